@@ -21,15 +21,15 @@ from design.simulate import simulate_batch
 from design.spec import Goals, Spec
 
 __all__ = [
-    "Goal",
     "GOALS",
+    "GOAL_TOLERANCE",
+    "Goal",
     "GoalValue",
     "ScenarioResult",
     "evaluate_scenarios",
+    "violated_goals",
     "weighted_objective",
     "worst_violation",
-    "violated_goals",
-    "GOAL_TOLERANCE",
 ]
 
 # A goal counts as met when value <= limit (1 + GOAL_TOLERANCE): absorbs float round-off of

@@ -4,20 +4,26 @@
 judges the answer by simulation only (:mod:`design.objective`, target operators, the full
 scenario) and runs a worst-case loop in the manner of ``systune`` for the nonlinear loop:
 
-1. **Start.** The initial point (``design.initial``, the spec's values, or a warm start)
-   competes with :data:`SCREEN_CANDIDATES` seeded Latin-hypercube draws
-   (``numpy.random.default_rng(design.seed)``); the ``design.multistart`` best by simulated
-   goal violation, then objective, start IPOPT. A warm start skips the screening.
+1. **Start.** The initial point (``design.initial``, else the spec's values), with its lowest
+   damping raised onto eq. (22) when that is a design variable (eq. 22 is algebraic, so this
+   costs nothing), always starts. ``design.multistart − 1`` further starts, and one fallback
+   when no start converged to a feasible point, are the best of :data:`SCREEN_CANDIDATES`
+   seeded Latin-hypercube draws (``numpy.random.default_rng(design.seed)``) ranked by
+   simulated goal violation, then objective; they are simulated only when needed.
 2. **Solve.** One NLP per start; the sample windows (contact instant, settling window) come
-   from a simulation at that start and are fixed for the round. A status other than
-   ``Solve_Succeeded`` / ``Solved_To_Acceptable_Level`` on every start raises
-   :class:`~design.errors.SolverFailure`.
+   from a simulation at that start and are fixed for the solve. ``Infeasible_Problem_Detected``
+   is a converged answer (the goals cannot be met from there); any other status that is not
+   ``Solve_Succeeded`` / ``Solved_To_Acceptable_Level`` on every start of a round raises
+   :class:`~design.errors.SolverFailure` carrying the status and :class:`SolverStats`.
 3. **Re-check.** The best solution is re-simulated on the sample set and on the worst-case
    search set: a dense log grid of ``verify.grid_points`` stiffness values plus
    :data:`WORST_CASE_DRAWS` seeded plant draws from ``[uncertainty]``.
 4. **Worst case.** If a goal is violated, the worst scenario joins the sample set and the
-   NLP is solved again from the current design, until nothing is violated or
-   ``design.max_rounds`` rounds have run.
+   NLP is solved again from the current design with the previous multipliers on the rows it
+   shares, until nothing is violated or ``design.max_rounds`` rounds have run.
+
+Warm start: a :class:`Design` or its ``design.json`` record restarts its final NLP exactly
+(samples, windows, primal-dual point); a plain parameter mapping starts from that point.
 
 A design that still violates a goal (or eq. 22) comes back with ``feasible = False`` and the
 goals named in ``violated``: a converged answer to an infeasible request, never a design that
@@ -37,7 +43,13 @@ import numpy as np
 
 from design.errors import SolverFailure, SpecError
 from design.metrics import SETTLING_BAND
-from design.objective import ScenarioResult, evaluate_scenarios, violated_goals, weighted_objective, worst_violation
+from design.objective import (
+    ScenarioResult,
+    evaluate_scenarios,
+    violated_goals,
+    weighted_objective,
+    worst_violation,
+)
 from design.problem import (
     DesignSpace,
     Scenario,
@@ -49,6 +61,7 @@ from design.problem import (
     uncertainty_scenarios,
 )
 from design.spec import Spec
+from design.starts import SCREEN_CANDIDATES, Spares, eq22_repair, with_values
 from design.transcription import (
     ScenarioWindows,
     Transcription,
@@ -59,34 +72,35 @@ from design.transcription import (
 )
 
 __all__ = [
-    "Design",
-    "SolverStats",
-    "RoundRecord",
-    "WarmStart",
-    "optimise",
-    "apply_design",
     "CONVERGED_STATUSES",
+    "EQ22_TOLERANCE",
     "INFEASIBLE_STATUSES",
     "SCREEN_CANDIDATES",
     "WORST_CASE_DRAWS",
-    "EQ22_TOLERANCE",
+    "Design",
+    "RoundRecord",
+    "SolverStats",
+    "WarmStart",
+    "apply_design",
+    "optimise",
 ]
 
 CONVERGED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # IPOPT converged to a point of locally least constraint violation: the goals cannot be met
 # from there. Reported as a Design with feasible = False, not as a failure of the solver.
 INFEASIBLE_STATUSES = ("Infeasible_Problem_Detected",)
-SCREEN_CANDIDATES = 16  # seeded Latin-hypercube start candidates screened by simulation
-START_EQ22_MARGIN = 0.02  # screened starts sit this far above the eq. (22) bound
 FALLBACK_STARTS = 1  # further screened start tried when no start converged to a feasible point
 WORST_CASE_DRAWS = 16  # seeded plant/stiffness draws of the worst-case search, besides the grid
 EQ22_TOLERANCE = 1e-6  # relative: B_low >= B_required (1 − tol) counts as meeting eq. 22
 # A later round or a parameters-only warm start: primal point only, small barrier.
 WARM_START_OPTIONS = {"mu_init": 1e-3, "bound_push": 1e-6, "bound_frac": 1e-6}
-# A restart from a Design: the same NLP (samples, windows) and its multipliers.
+# A restart from a Design: the same NLP (samples, windows) and its multipliers. L-BFGS has no
+# curvature pairs yet, so its first step is the Lagrangian gradient over B0 = init_val·I: a
+# large B0 keeps a converged point from being thrown across the box before curvature is known.
 RESTART_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
                    "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
-                   "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
+                   "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9,
+                   "limited_memory_initialization": "constant", "limited_memory_init_val": 100.0}
 # The next worst-case round: the previous multipliers on the rows it shares, a little barrier
 # room for the added scenario's rows (measured: about half the iterations of a cold round).
 ROUND_OPTIONS = {**RESTART_OPTIONS, "mu_init": 1e-4}
@@ -121,6 +135,7 @@ class SolverStats:
     rounds: int
     multistart_runs: int  # IPOPT solves, all rounds
     simulations: int  # closed-loop runs for screening, windows, re-checks and the worst-case search
+    nlp_evaluations: int  # IPOPT's constraint + Jacobian evaluations (each rolls out every sample)
     hessian: str
     horizon: float  # [s] simulated by the NLP
     round_log: tuple[RoundRecord, ...] = ()
@@ -152,7 +167,7 @@ class WarmStart:
                 "x": self.x.tolist(), "lam_x": self.lam_x.tolist(), "lam_g": self.lam_g.tolist()}
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, object]) -> "WarmStart":
+    def from_dict(cls, data: Mapping[str, object]) -> WarmStart:
         """Inverse of :meth:`to_dict`; raises SpecError on a malformed record."""
         try:
             samples = tuple(Scenario(float(s["env_stiffness"]), tuple((str(k), float(v)) for k, v in
@@ -238,6 +253,7 @@ class _Counter:
         self.solve_time = 0.0
         self.iterations = 0
         self.solves = 0
+        self.evaluations = 0
 
 
 def _check_values(space: DesignSpace, values: np.ndarray, source: str) -> None:
@@ -248,7 +264,7 @@ def _check_values(space: DesignSpace, values: np.ndarray, source: str) -> None:
                             "set design.initial or widen the bounds")
 
 
-def _warm_parameters(warm_start: "Design | Mapping[str, object]") -> Mapping[str, object]:
+def _warm_parameters(warm_start: Design | Mapping[str, object]) -> Mapping[str, object]:
     if isinstance(warm_start, Design):
         return warm_start.parameters
     if isinstance(warm_start, Mapping) and isinstance(warm_start.get("parameters"), Mapping):
@@ -256,7 +272,7 @@ def _warm_parameters(warm_start: "Design | Mapping[str, object]") -> Mapping[str
     return warm_start
 
 
-def _warm_restart(warm_start: "Design | Mapping[str, object] | None") -> WarmStart | None:
+def _warm_restart(warm_start: Design | Mapping[str, object] | None) -> WarmStart | None:
     if isinstance(warm_start, Design):
         return warm_start.warm
     if isinstance(warm_start, Mapping) and isinstance(warm_start.get("restart"), Mapping):
@@ -264,7 +280,7 @@ def _warm_restart(warm_start: "Design | Mapping[str, object] | None") -> WarmSta
     return None
 
 
-def _initial_values(spec: Spec, space: DesignSpace, warm_start: "Design | Mapping[str, object] | None") -> np.ndarray:
+def _initial_values(spec: Spec, space: DesignSpace, warm_start: Design | Mapping[str, object] | None) -> np.ndarray:
     if warm_start is not None:
         params = _warm_parameters(warm_start)
         if not isinstance(params, Mapping):
@@ -294,61 +310,13 @@ def _check_goals(spec: Spec) -> None:
                         f"around scenario.desired_torque = {target:g}", "a response must reach T_d to settle")
 
 
-def _latin_hypercube(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
-    cells = np.array([rng.permutation(n) for _ in range(dim)]).T
-    return (cells + rng.uniform(size=(n, dim))) / n
-
-
-def _with(spec: Spec, space: DesignSpace, values: Sequence[float]) -> Spec:
-    return apply_design(spec, dict(zip(space.names, (float(v) for v in values))))
-
-
-def _eq22_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
-    """Raise the lowest damping (if it is a variable) onto eq. (22) with margin; else return u.
-
-    Eq. (22) is algebraic in the design variables, so a start can meet it exactly for free.
-    """
-    if not spec.design.eq22_constraint:
-        return u
-    name = "fuzzy.damping_min" if spec.fuzzy.enabled else "impedance.damping"
-    if name not in space.names:
-        return u
-    values = np.array(space.from_unit(u))
-    trial = _with(spec, space, values)
-    lo, hi = spec.environment.stiffness_range
-    imp = trial.impedance
-    required = float(eq22_required_damping(imp.mass, imp.stiffness, hi)) * (1.0 + START_EQ22_MARGIN)
-    k = space.names.index(name)
-    values[k] = min(max(values[k], required), space.upper[k])
-    return np.clip(space.to_unit(values), 0.0, 1.0)
-
-
-def _screen(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_init: np.ndarray,
-            rng: np.random.Generator, counter: _Counter) -> list[np.ndarray]:
-    """The initial point and SCREEN_CANDIDATES seeded draws, each raised onto eq. (22), best
-    first (simulated goal violation, then objective)."""
-    candidates = [u_init] + list(_latin_hypercube(rng, SCREEN_CANDIDATES, space.size))
-    candidates = [_eq22_repair(spec, space, u) for u in candidates]
-    ranked = []
-    for k, u in enumerate(candidates):
-        try:
-            results = evaluate_scenarios(_with(spec, space, space.from_unit(u)), samples)
-        except SpecError:  # a draw the spec rejects (e.g. damping_min > damping_max)
-            continue
-        counter.simulations += len(samples)
-        _, _, worst = worst_violation(results)
-        ranked.append((max(worst, 1.0), weighted_objective(spec.goals, results), k, u))
-    ranked.sort(key=lambda item: item[:3])
-    return [item[3] for item in ranked]
-
-
 def _solve(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_start: np.ndarray, counter: _Counter,
-           warm: bool, restart: WarmStart | None = None, previous: "_Solve | None" = None) -> _Solve:
+           warm: bool, restart: WarmStart | None = None, previous: _Solve | None = None) -> _Solve:
     if restart is not None and restart.samples == tuple(samples):
         windows = restart.windows
     else:
         restart = None
-        start = nlp_spec(_with(spec, space, space.from_unit(u_start)))
+        start = nlp_spec(with_values(spec, space, space.from_unit(u_start)))
         windows = scenario_windows(start, samples, horizon_samples(spec))
         counter.simulations += len(samples)
     if restart is not None:
@@ -373,6 +341,7 @@ def _solve(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_start:
     iterations = int(st.get("iter_count", 0))
     counter.iterations += iterations
     counter.solves += 1
+    counter.evaluations += int(st.get("n_call_nlp_g", 0)) + int(st.get("n_call_nlp_jac_g", 0))
     def vector(key: str) -> np.ndarray:
         return np.asarray(sol[key].full(), float).ravel()
 
@@ -381,7 +350,6 @@ def _solve(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_start:
 
 
 def _search_set(spec: Spec) -> list[Scenario]:
-    lo, hi = spec.environment.stiffness_range
     grid = stiffness_samples(spec, spec.verify.grid_points)
     rng = np.random.default_rng([spec.design.seed, 1])  # independent of the screening stream
     return [Scenario(float(k), (), "search grid") for k in grid] + uncertainty_scenarios(
@@ -396,7 +364,7 @@ def _eq22_ratio(design_spec: Spec, samples: Sequence[Scenario]) -> float:
 
 
 def optimise(spec: Spec, *, progress: Progress | None = None,
-             warm_start: "Design | Mapping[str, object] | None" = None) -> Design:
+             warm_start: Design | Mapping[str, object] | None = None) -> Design:
     """Find design parameters meeting every goal over the stiffness range and plant tolerances.
 
     Parameters
@@ -436,8 +404,12 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
     known = {(s.env_stiffness, s.plant_scale) for s in samples}
     samples += [s for s in extra if (s.env_stiffness, s.plant_scale) not in known]
     u_init = space.to_unit(_initial_values(spec, space, warm_start))
-    first = u_init if warm_start is not None else _eq22_repair(spec, space, u_init)
-    spares = _Spares(spec, space, samples, u_init, first, counter, report, enabled=warm_start is None)
+    first = u_init if warm_start is not None else eq22_repair(spec, space, u_init)
+    def screened(simulations: int) -> None:
+        counter.simulations += simulations
+        report(f"screened {SCREEN_CANDIDATES} seeded start points by simulation")
+
+    spares = Spares(spec, space, samples, u_init, first, screened, enabled=warm_start is None)
     # The initial point (raised onto eq. 22) always starts; further starts come from screening.
     starts = [first] + [spares.pop() for _ in range(d.multistart - 1) if warm_start is None]
     starts = [u for u in starts if u is not None]
@@ -455,7 +427,7 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
             raise SolverFailure(f"IPOPT did not converge in round {rnd} from any of {len(solves)} start(s)",
                                 best.status, _stats(best.status, counter, t_start, rnd, records, spec))
         values = best.transcription.design_point(best.x)
-        candidate = _with(spec, space, values)
+        candidate = with_values(spec, space, values)
         sample_results = evaluate_scenarios(candidate, samples)
         everything = sample_results + evaluate_scenarios(candidate, search)
         counter.simulations += len(samples) + len(search)
@@ -488,29 +460,8 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
     )
 
 
-class _Spares:
-    """Screened start points, simulated only when the first is needed (most runs need none)."""
-
-    def __init__(self, spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_init: np.ndarray,
-                 first: np.ndarray, counter: _Counter, report: Progress, enabled: bool) -> None:
-        self._args = (spec, space, list(samples), u_init, counter)
-        self._first, self._report, self._enabled = first, report, enabled
-        self._ranking: list[np.ndarray] | None = None
-        self.fallbacks = 0
-
-    def pop(self) -> np.ndarray | None:
-        if not self._enabled:
-            return None
-        if self._ranking is None:
-            spec, space, samples, u_init, counter = self._args
-            draws = _screen(spec, space, samples, u_init, np.random.default_rng(spec.design.seed), counter)
-            self._ranking = [u for u in draws if not np.allclose(u, self._first)]
-            self._report(f"screened {SCREEN_CANDIDATES} seeded start points by simulation")
-        return self._ranking.pop(0) if self._ranking else None
-
-
 def _solve_round(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], starts: Sequence[np.ndarray],
-                 spares: _Spares, counter: _Counter, report: Progress, rnd: int, warm: bool,
+                 spares: Spares, counter: _Counter, report: Progress, rnd: int, warm: bool,
                  restart: WarmStart | None = None, previous: _Solve | None = None) -> list[_Solve]:
     """Solve from every start (plus fallbacks while none converged); best first."""
     solves: list[_Solve] = []
@@ -535,6 +486,6 @@ def _stats(status: str, counter: _Counter, t_start: float, rounds: int, records:
     return SolverStats(
         solver="ipopt", status=status, iterations=counter.iterations, wall_time=time.perf_counter() - t_start,
         solve_time=counter.solve_time, rounds=rounds, multistart_runs=counter.solves,
-        simulations=counter.simulations, hessian="limited-memory",
+        simulations=counter.simulations, nlp_evaluations=counter.evaluations, hessian="limited-memory",
         horizon=horizon_samples(spec) * spec.controller.sample_time, round_log=tuple(records),
     )

@@ -31,19 +31,19 @@ from design.loop import PARAMETER_NAMES, loop_parameters
 from design.spec import DESIGN_VARIABLES, Spec
 
 __all__ = [
-    "LOG_SCALE_RATIO",
     "EQ22_SMOOTHING",
+    "LOG_SCALE_RATIO",
     "UNCERTAIN_PLANT_FIELDS",
     "DesignSpace",
     "Scenario",
-    "design_space",
     "apply_design",
+    "design_space",
     "design_values",
-    "stiffness_samples",
-    "uncertainty_scenarios",
     "eq22_required_damping",
     "eq22_required_damping_smooth",
     "lowest_damping_name",
+    "stiffness_samples",
+    "uncertainty_scenarios",
 ]
 
 LOG_SCALE_RATIO = 10.0  # bounds 0 < lo with hi/lo at least this are scaled logarithmically

@@ -29,7 +29,7 @@ from design.loop import OUTPUT_NAMES, STATE_NAMES, LoopStructure, closed_loop_st
 from design.problem import DesignSpace
 from design.simulate import ROLLOUT_BLOCK, rollout_function
 
-__all__ = ["sensitivity_rollout", "torque_trajectories", "WORKER_THREADS"]
+__all__ = ["WORKER_THREADS", "sensitivity_rollout", "torque_trajectories"]
 
 _TORQUE = OUTPUT_NAMES.index("torque")
 # Scenarios run on this many threads: measured 1.6x on this 2-core machine when idle, no gain

@@ -37,8 +37,8 @@ The sample windows (contact instant, phase end) come from a simulation at the st
 stay fixed for the solve; the optimiser re-simulates every answer. Derivatives are exact:
 CasADi's forward AD of the loop step carried along the rollout
 (:func:`design.sensitivity.torque_trajectories`, equal to CasADi's AD through the ``mapaccum``
-to 1e-15), with an L-BFGS Hessian: the exact Hessian measured 6x the cost of a Jacobian per
-iteration and did not converge in fewer iterations.
+to 1e-12), with an L-BFGS Hessian: one exact Hessian costs about 12 Jacobians
+(docs/design.md, measured).
 """
 
 from __future__ import annotations
@@ -54,34 +54,40 @@ import numpy as np
 from design.damping import fuzzy_damping_law, law_parameters_for
 from design.loop import FIXED_DAMPING, PARAMETER_NAMES, loop_parameters, loop_structure
 from design.metrics import SETTLING_BAND, STEADY_FRACTION
-from design.problem import DesignSpace, Scenario, eq22_required_damping_smooth, lowest_damping_name
+from design.problem import (
+    DesignSpace,
+    Scenario,
+    eq22_required_damping_smooth,
+    lowest_damping_name,
+)
 from design.scenario import reference
 from design.sensitivity import WORKER_THREADS, torque_trajectories
 from design.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch
 from design.spec import Spec
 
 __all__ = [
-    "Transcription",
+    "AGGREGATE_CHUNK",
+    "CONTACT_ALLOWANCE",
+    "EQ22_MARGIN",
+    "GOAL_MARGIN",
+    "IAE_SMOOTHING",
+    "IPOPT_OPTIONS",
+    "KS_SHARPNESS",
+    "SETTLING_SURROGATE_WIDTH",
     "ScenarioWindows",
+    "Transcription",
+    "chunked_max",
+    "horizon_samples",
     "nlp_spec",
     "scenario_windows",
     "transcribe",
-    "CONTACT_ALLOWANCE",
-    "IAE_SMOOTHING",
-    "SETTLING_SURROGATE_WIDTH",
-    "IPOPT_OPTIONS",
-    "GOAL_MARGIN",
-    "EQ22_MARGIN",
-    "AGGREGATE_CHUNK",
-    "KS_SHARPNESS",
-    "chunked_max",
-    "horizon_samples",
 ]
 
 CONTACT_ALLOWANCE = 0.05  # [s] the windows tolerate the contact instant moving this much in a round
 IAE_SMOOTHING = 1e-4  # δ / T_d of sqrt(e² + δ²) ≈ |e|: adds at most δ · press time to the IAE
 SETTLING_SURROGATE_WIDTH = 0.1  # width of the sigmoid counting time outside the band (objective only)
 AGGREGATE_CHUNK = 50  # samples per aggregated path row (50 ms at 1 kHz); 0 = one row per sample
+JACOBIAN = "sensitivity"  # forward sensitivities (3x cheaper, measured) or "mapaccum" (CasADi AD)
 KS_SHARPNESS = 2000.0  # ρ of the smooth max, in units of the scaled row (limit = 1)
 EQ22_MARGIN = 0.005  # the NLP asks B_low >= (1 + margin) B_required: IPOPT's acceptable violation stays inside
 
@@ -124,10 +130,6 @@ IPOPT_OPTIONS: dict[str, object] = {
     "acceptable_constr_viol_tol": 2e-3,
     "acceptable_compl_inf_tol": 1e-3,
     "watchdog_shortened_iter_trigger": 0,
-    # B0 = 100 I: the default (sᵀy/sᵀs) first steps are 10-100x the [0, 1] box and end in
-    # tiny fraction-to-boundary steps; measured 3-5x fewer iterations with this (docs/design.md)
-    "limited_memory_initialization": "constant",
-    "limited_memory_init_val": 100.0,
     "print_level": 0,
     "sb": "yes",
 }
@@ -185,7 +187,12 @@ def scenario_windows(spec: Spec, scenarios: Sequence[Scenario], horizon_samples:
             k_phase = k_contact if k_contact is not None else int(np.argmax(ref.signals[0] >= ref.signals[2]))
             peak_start = max(0, k_phase - allowance)
         k_phase = min(k_phase, press_end - 1)
-        settle_start = min(press_end, max(k_phase, k_phase + n_settle - allowance))
+        # A response still outside the band at the last sample never settled (the metric is
+        # nan), so when contact + settling_time falls after the press the NLP still asks the
+        # last STEADY_FRACTION of the press to be inside the band: settled, not passing through.
+        n_phase = press_end - k_phase
+        latest = press_end - max(1, int(math.ceil(STEADY_FRACTION * n_phase)))
+        settle_start = min(latest, max(k_phase, k_phase + n_settle - allowance))
         target = float(ref.signals[3, press_end - 1])
         out.append(ScenarioWindows(
             contact_time=float(ref.time[k_contact]) if k_contact is not None else math.nan,
@@ -252,7 +259,7 @@ class Transcription:
         x[self.layout["gamma"]] = float(np.max(J)) if J.size else 0.0
         return x
 
-    def carry_multipliers(self, other: "Transcription", lam_g: np.ndarray) -> np.ndarray:
+    def carry_multipliers(self, other: Transcription, lam_g: np.ndarray) -> np.ndarray:
         """``lam_g`` of ``other`` mapped onto this NLP's rows: blocks with the same label,
         scenario and size keep their multipliers, every other row starts at 0."""
         offsets, k = {}, 0
@@ -290,7 +297,7 @@ def _trapezoid(values: ca.MX, h: float) -> ca.MX:
 
 def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
                windows: Sequence[ScenarioWindows], *, ipopt_options: Mapping[str, object] | None = None,
-               jacobian: str = "sensitivity", chunk: int = AGGREGATE_CHUNK,
+               jacobian: str | None = None, chunk: int | None = None,
                threads: int = WORKER_THREADS) -> Transcription:
     """Build the NLP for ``scenarios`` with windows fixed from a start simulation.
 
@@ -305,14 +312,17 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
         From :func:`scenario_windows`, one per scenario.
     ipopt_options : mapping, optional
         Overrides of :data:`IPOPT_OPTIONS`.
-    jacobian : {"sensitivity", "mapaccum"}
-        How the trajectory Jacobian is computed (see :func:`design.sensitivity.torque_trajectories`).
-    chunk : int
-        Samples per aggregated path row; 0 = one row per sample.
+    jacobian : {"sensitivity", "mapaccum"}, optional
+        How the trajectory Jacobian is computed (see :func:`design.sensitivity.torque_trajectories`);
+        default JACOBIAN.
+    chunk : int, optional
+        Samples per aggregated path row; 0 = one row per sample; default AGGREGATE_CHUNK.
     threads : int
         Threads for the scenario rollouts.
     """
     goals, h = spec.goals, spec.controller.sample_time
+    chunk = AGGREGATE_CHUNK if chunk is None else chunk
+    jacobian = JACOBIAN if jacobian is None else jacobian
     n_s = len(scenarios)
     N = horizon_samples(spec)
     law = fuzzy_damping_law(spec.fuzzy) if spec.fuzzy.enabled else FIXED_DAMPING

@@ -52,8 +52,15 @@ from design.objective import ScenarioResult
 from design.optimise import Design
 from design.spec import Spec, spec_hash
 
-__all__ = ["write_design", "read_design", "design_to_dict", "DESIGN_FILE", "INFEASIBLE_DESIGN_FILE",
-           "DESIGN_SCHEMA", "TOOL_VERSION"]
+__all__ = [
+    "DESIGN_FILE",
+    "DESIGN_SCHEMA",
+    "INFEASIBLE_DESIGN_FILE",
+    "TOOL_VERSION",
+    "design_to_dict",
+    "read_design",
+    "write_design",
+]
 
 DESIGN_FILE = "design.json"
 INFEASIBLE_DESIGN_FILE = "design.infeasible.json"

@@ -14,7 +14,12 @@ import numpy as np
 import pytest
 
 from design.errors import SolverFailure, SpecError
-from design.fuzzy import default_fis, fis_function, membership_widths, with_smooth_operators
+from design.fuzzy import (
+    default_fis,
+    fis_function,
+    membership_widths,
+    with_smooth_operators,
+)
 from design.loop import loop_structure
 from design.objective import GOALS, evaluate_scenarios, weighted_objective
 from design.optimise import CONVERGED_STATUSES, Design, optimise
@@ -31,7 +36,14 @@ from design.scenario import reference
 from design.sensitivity import torque_trajectories
 from design.simulate import initial_state
 from design.spec import DesignProblem, Spec, Uncertainty
-from design.transcription import GOAL_MARGIN, KS_SHARPNESS, chunked_max, nlp_spec, scenario_windows, transcribe
+from design.transcription import (
+    GOAL_MARGIN,
+    KS_SHARPNESS,
+    chunked_max,
+    nlp_spec,
+    scenario_windows,
+    transcribe,
+)
 from verify.checks import eq22_required_damping as verify_eq22
 
 VARIABLES = ("impedance.damping", "impedance.mass", "impedance.stiffness", "pid.kp", "pid.kd", "pid.ki")

@@ -1,0 +1,93 @@
+"""Start points of the design NLP: the eq. (22)-raised initial point and screened seeded draws.
+
+Eq. (22) is algebraic in the design variables, so a start can meet it for free: the lowest
+damping is raised onto the bound (with :data:`START_EQ22_MARGIN`) when it is a variable. The
+screening ranks seeded Latin-hypercube draws by simulated goal violation, then objective, and
+is run only when a further start is needed (``design.multistart > 1`` or a fallback).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from design.errors import SpecError
+from design.objective import evaluate_scenarios, weighted_objective, worst_violation
+from design.problem import DesignSpace, Scenario, apply_design, eq22_required_damping
+from design.spec import Spec
+
+__all__ = ["SCREEN_CANDIDATES", "START_EQ22_MARGIN", "Spares", "eq22_repair", "screen", "with_values"]
+
+SCREEN_CANDIDATES = 16  # seeded Latin-hypercube start candidates screened by simulation
+START_EQ22_MARGIN = 0.02  # screened starts sit this far above the eq. (22) bound
+
+
+def latin_hypercube(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
+    """``n`` points in [0, 1]^dim, one per row and column stratum."""
+    cells = np.array([rng.permutation(n) for _ in range(dim)]).T
+    return (cells + rng.uniform(size=(n, dim))) / n
+
+
+def with_values(spec: Spec, space: DesignSpace, values: Sequence[float]) -> Spec:
+    """The spec with design values (the variables' own units) applied."""
+    return apply_design(spec, dict(zip(space.names, (float(v) for v in values))))
+
+
+def eq22_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
+    """Raise the lowest damping (if it is a variable) onto eq. (22) at the stiffest K_e."""
+    if not spec.design.eq22_constraint:
+        return u
+    name = "fuzzy.damping_min" if spec.fuzzy.enabled else "impedance.damping"
+    if name not in space.names:
+        return u
+    values = np.array(space.from_unit(u))
+    imp = with_values(spec, space, values).impedance
+    required = float(eq22_required_damping(imp.mass, imp.stiffness, spec.environment.stiffness_range[1]))
+    k = space.names.index(name)
+    values[k] = min(max(values[k], required * (1.0 + START_EQ22_MARGIN)), space.upper[k])
+    return np.clip(space.to_unit(values), 0.0, 1.0)
+
+
+def screen(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_init: np.ndarray,
+           rng: np.random.Generator) -> tuple[list[np.ndarray], int]:
+    """The initial point and SCREEN_CANDIDATES draws, raised onto eq. (22), best first; and
+    the number of closed-loop simulations used."""
+    candidates = [u_init] + list(latin_hypercube(rng, SCREEN_CANDIDATES, space.size))
+    candidates = [eq22_repair(spec, space, u) for u in candidates]
+    ranked, simulations = [], 0
+    for k, u in enumerate(candidates):
+        try:
+            results = evaluate_scenarios(with_values(spec, space, space.from_unit(u)), samples)
+        except SpecError:  # a draw the spec rejects (e.g. damping_min > damping_max)
+            continue
+        simulations += len(samples)
+        _, _, worst = worst_violation(results)
+        ranked.append((max(worst, 1.0), weighted_objective(spec.goals, results), k, u))
+    ranked.sort(key=lambda item: item[:3])
+    return [item[3] for item in ranked], simulations
+
+
+class Spares:
+    """Screened start points, simulated only when the first one is asked for.
+
+    ``on_screen(simulations)`` is called once, when the screening runs.
+    """
+
+    def __init__(self, spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_init: np.ndarray,
+                 first: np.ndarray, on_screen: Callable[[int], None], enabled: bool) -> None:
+        self._spec, self._space, self._samples, self._u_init = spec, space, list(samples), u_init
+        self._first, self._on_screen, self._enabled = first, on_screen, enabled
+        self._ranking: list[np.ndarray] | None = None
+        self.fallbacks = 0
+
+    def pop(self) -> np.ndarray | None:
+        """The next best screened start, or None (none left, or screening disabled)."""
+        if not self._enabled:
+            return None
+        if self._ranking is None:
+            draws, simulations = screen(self._spec, self._space, self._samples, self._u_init,
+                                        np.random.default_rng(self._spec.design.seed))
+            self._ranking = [u for u in draws if not np.allclose(u, self._first)]
+            self._on_screen(simulations)
+        return self._ranking.pop(0) if self._ranking else None
