@@ -54,6 +54,7 @@ from design.problem import (
     DesignSpace,
     Scenario,
     apply_design,
+    corner_scenarios,
     design_space,
     design_values,
     eq22_required_damping,
@@ -61,7 +62,7 @@ from design.problem import (
     uncertainty_scenarios,
 )
 from design.spec import Spec
-from design.starts import SCREEN_CANDIDATES, Spares, eq22_repair, with_values
+from design.starts import SCREEN_CANDIDATES, Spares, repair, with_values
 from design.transcription import (
     ScenarioWindows,
     Transcription,
@@ -91,6 +92,7 @@ CONVERGED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 INFEASIBLE_STATUSES = ("Infeasible_Problem_Detected",)
 FALLBACK_STARTS = 1  # further screened start tried when no start converged to a feasible point
 WORST_CASE_DRAWS = 16  # seeded plant/stiffness draws of the worst-case search, besides the grid
+CORNER_STIFFNESS_POINTS = 5  # log-spaced K_e (ends included) at which every uncertainty vertex is searched
 EQ22_TOLERANCE = 1e-6  # relative: B_low >= B_required (1 − tol) counts as meeting eq. 22
 # A later round or a parameters-only warm start: primal point only, small barrier.
 WARM_START_OPTIONS = {"mu_init": 1e-3, "bound_push": 1e-6, "bound_frac": 1e-6}
@@ -352,8 +354,9 @@ def _solve(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_start:
 def _search_set(spec: Spec) -> list[Scenario]:
     grid = stiffness_samples(spec, spec.verify.grid_points)
     rng = np.random.default_rng([spec.design.seed, 1])  # independent of the screening stream
+    corners = corner_scenarios(spec, stiffness_samples(spec, CORNER_STIFFNESS_POINTS), "search corner")
     return [Scenario(float(k), (), "search grid") for k in grid] + uncertainty_scenarios(
-        spec, rng, WORST_CASE_DRAWS, "search draw")
+        spec, rng, WORST_CASE_DRAWS, "search draw") + corners
 
 
 def _eq22_ratio(design_spec: Spec, samples: Sequence[Scenario]) -> float:
@@ -404,7 +407,7 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
     known = {(s.env_stiffness, s.plant_scale) for s in samples}
     samples += [s for s in extra if (s.env_stiffness, s.plant_scale) not in known]
     u_init = space.to_unit(_initial_values(spec, space, warm_start))
-    first = u_init if warm_start is not None else eq22_repair(spec, space, u_init)
+    first = u_init if warm_start is not None else repair(spec, space, u_init)
     def screened(simulations: int) -> None:
         counter.simulations += simulations
         report(f"screened {SCREEN_CANDIDATES} seeded start points by simulation")

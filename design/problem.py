@@ -18,6 +18,7 @@ CasADi's solvers.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -39,8 +40,11 @@ __all__ = [
     "apply_design",
     "design_space",
     "design_values",
+    "corner_scenarios",
     "eq22_required_damping",
     "eq22_required_damping_smooth",
+    "INTEGRAL_ZERO_MARGIN",
+    "integral_zero_rate",
     "lowest_damping_name",
     "stiffness_samples",
     "uncertainty_scenarios",
@@ -275,6 +279,27 @@ def uncertainty_scenarios(spec: Spec, rng: np.random.Generator, n: int, origin: 
             for k in range(n)]
 
 
+def corner_scenarios(spec: Spec, env_stiffness: Sequence[float], origin: str = "corner") -> list[Scenario]:
+    """Every vertex of the ``[uncertainty]`` box (2^5 plant corners) at each stiffness.
+
+    Seeded draws rarely land near a vertex in five dimensions (within 10 % of the half-width
+    of a vertex in every coordinate with probability 0.1^5), and the worst plant usually sits
+    at one: a design meeting every goal on 16 seeded draws overshot 50 % at K_e = 100 with the
+    heavy, lightly damped motor of small R and L (measured while building the worst-case
+    search; the verification's 64-draw Monte Carlo had found 34 %).
+    """
+    u = spec.uncertainty
+    fields = [f for f in UNCERTAIN_PLANT_FIELDS if getattr(u, f) > 0]
+    if not fields:  # no tolerances: the nominal plant, which the caller already has
+        return []
+    out = []
+    for k_e in env_stiffness:
+        for signs in itertools.product((-1.0, 1.0), repeat=len(fields)):
+            scale = tuple((f, 1.0 + s * getattr(u, f)) for f, s in zip(fields, signs))
+            out.append(Scenario(float(k_e), scale, origin))
+    return out
+
+
 def eq22_required_damping(mass, stiffness, env_stiffness):
     """Smallest B_t meeting eq. (22): B_t >= √M_t (√(K_t + 2 K_e) − √K_t).
 
@@ -291,6 +316,24 @@ def eq22_required_damping_smooth(mass, stiffness, env_stiffness, sqrt=np.sqrt):
     """
     eps = EQ22_SMOOTHING
     return sqrt(mass) * (sqrt(stiffness + 2.0 * env_stiffness) - (sqrt(stiffness + eps) - math.sqrt(eps)))
+
+
+INTEGRAL_ZERO_MARGIN = 0.02  # the NLP asks K_i/K_p >= (1 + margin) λ_min
+
+
+def integral_zero_rate(kp, ki):
+    """K_i / K_p [1/s]: the slow zero of the PID, ≈ the decay rate of the closed-loop mode near it.
+
+    The PID's zeros are the roots of K_d s² + K_p s + K_i; for K_i ≪ K_p²/K_d the slow one sits
+    at −K_i/K_p (the exact root is a little faster, so K_i/K_p is the conservative side). The
+    inner loop's high gain pulls a closed-loop pole next to it, whatever the environment: a
+    design can meet every response goal with a tiny K_i by near pole-zero cancellation and still
+    carry a mode with a time constant of tens of seconds (measured on the default axis:
+    K_i/K_p = 0.0269 1/s gave the exact loop's slowest decay 0.0272 1/s at every K_e; 0.0996
+    gave 0.104). The design NLP keeps K_i/K_p >= ``verify.min_decay_rate`` (the decay the
+    verification requires); the exact spectral radius in ``verify`` stays the judge.
+    """
+    return ki / kp
 
 
 def lowest_damping_name(spec: Spec) -> str:

@@ -265,11 +265,11 @@ class Uncertainty:
     """Relative plant tolerances (±fraction of nominal) for robust checks and Monte Carlo."""
 
     SECTION: ClassVar[str] = "uncertainty"
-    inertia: float = 0.1
-    damping: float = 0.2
-    torque_constant: float = 0.05
-    resistance: float = 0.1
-    inductance: float = 0.1
+    inertia: float = 0.05
+    damping: float = 0.1
+    torque_constant: float = 0.025
+    resistance: float = 0.05
+    inductance: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("inertia", "damping", "torque_constant", "resistance", "inductance"):
@@ -366,9 +366,10 @@ class DesignProblem:
     """
 
     SECTION: ClassVar[str] = "design"
-    variables: tuple[str, ...] = ("impedance.damping", "impedance.mass", "impedance.stiffness", "pid.kp", "pid.kd")
-    lower: tuple[float, ...] = (0.01, 0.001, 0.0, 50.0, 10.0)
-    upper: tuple[float, ...] = (5.0, 0.1, 1.0, 400.0, 200.0)
+    variables: tuple[str, ...] = ("impedance.damping", "impedance.mass", "impedance.stiffness", "pid.kp", "pid.kd",
+                                  "pid.ki")
+    lower: tuple[float, ...] = (0.01, 0.001, 0.0, 50.0, 10.0, 0.0)
+    upper: tuple[float, ...] = (5.0, 0.1, 1.0, 400.0, 200.0, 200.0)
     initial: tuple[float, ...] = ()
     stiffness_samples: int = 5  # log-spaced K_e samples of the multi-model NLP, both ends included
     horizon: float = 0.0  # [s] simulated horizon of the NLP; 0 = scenario.duration

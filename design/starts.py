@@ -17,10 +17,12 @@ from design.objective import evaluate_scenarios, weighted_objective, worst_viola
 from design.problem import DesignSpace, Scenario, apply_design, eq22_required_damping
 from design.spec import Spec
 
-__all__ = ["SCREEN_CANDIDATES", "START_EQ22_MARGIN", "Spares", "eq22_repair", "screen", "with_values"]
+__all__ = ["SCREEN_CANDIDATES", "START_EQ22_MARGIN", "Spares", "eq22_repair", "integral_zero_repair", "repair", "screen",
+           "with_values"]
 
 SCREEN_CANDIDATES = 16  # seeded Latin-hypercube start candidates screened by simulation
 START_EQ22_MARGIN = 0.02  # screened starts sit this far above the eq. (22) bound
+ORDER_GAP = 1e-6  # relative B_max − B_min kept at a start: survives the round trip through the unit box
 
 
 def latin_hypercube(rng: np.random.Generator, n: int, dim: int) -> np.ndarray:
@@ -46,7 +48,31 @@ def eq22_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
     required = float(eq22_required_damping(imp.mass, imp.stiffness, spec.environment.stiffness_range[1]))
     k = space.names.index(name)
     values[k] = min(max(values[k], required * (1.0 + START_EQ22_MARGIN)), space.upper[k])
+    if spec.fuzzy.enabled:  # keep B_min <= B_max: raise B_max with it, or stop at a fixed B_max
+        if "fuzzy.damping_max" in space.names:
+            m = space.names.index("fuzzy.damping_max")
+            values[m] = min(max(values[m], values[k] * (1.0 + ORDER_GAP)), space.upper[m])
+            values[k] = min(values[k], values[m] / (1.0 + ORDER_GAP))
+        else:
+            values[k] = min(values[k], spec.fuzzy.damping_max / (1.0 + ORDER_GAP))
     return np.clip(space.to_unit(values), 0.0, 1.0)
+
+
+def integral_zero_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
+    """Raise K_i (if it is a variable) so that K_i/K_p meets ``verify.min_decay_rate``."""
+    rate = spec.verify.min_decay_rate
+    if rate <= 0 or "pid.ki" not in space.names:
+        return u
+    values = np.array(space.from_unit(u))
+    kp = with_values(spec, space, values).pid.kp
+    k = space.names.index("pid.ki")
+    values[k] = min(max(values[k], rate * kp * (1.0 + START_EQ22_MARGIN)), space.upper[k])
+    return np.clip(space.to_unit(values), 0.0, 1.0)
+
+
+def repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
+    """A start raised onto eq. (22) and onto the PID integral-zero rate (both algebraic)."""
+    return integral_zero_repair(spec, space, eq22_repair(spec, space, u))
 
 
 def screen(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_init: np.ndarray,
@@ -54,7 +80,7 @@ def screen(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_init: 
     """The initial point and SCREEN_CANDIDATES draws, raised onto eq. (22), best first; and
     the number of closed-loop simulations used."""
     candidates = [u_init] + list(latin_hypercube(rng, SCREEN_CANDIDATES, space.size))
-    candidates = [eq22_repair(spec, space, u) for u in candidates]
+    candidates = [repair(spec, space, u) for u in candidates]
     ranked, simulations = [], 0
     for k, u in enumerate(candidates):
         try:

@@ -10,6 +10,10 @@ SMALL = ["--quick", "--set", "scenario.duration=4", "--set", "design.stiffness_s
          "--set", 'design.variables=["impedance.damping"]', "--set", "design.lower=[0.05]",
          "--set", "design.upper=[3.0]", "--set", "design.eq22_constraint=false",
          "--set", "verify.grid_points=5"]
+# The nominal plant only: the robust search over the tolerance box has its own tests.
+NOMINAL = [arg for field in ("inertia", "damping", "torque_constant", "resistance", "inductance")
+           for arg in ("--set", f"uncertainty.{field}=0")]
+SMALL += NOMINAL
 LOOSE = ["--set", "goals.max_overshoot_pct=500", "--set", "goals.peak_torque=1", "--set", "goals.settling_time=50",
          "--set", "goals.steady_state_error=1", "--set", "goals.iae=10"]
 

@@ -26,6 +26,7 @@ from design.optimise import CONVERGED_STATUSES, Design, optimise
 from design.problem import (
     Scenario,
     apply_design,
+    corner_scenarios,
     design_space,
     design_values,
     eq22_required_damping,
@@ -72,7 +73,9 @@ def fast_spec(goals: dict | None = None, uncertainty: Uncertainty | None = None,
 
 @pytest.fixture(scope="module")
 def solved() -> tuple[Spec, Design]:
-    spec = fast_spec()
+    # Three rounds: this design ends exactly on its settling limit between samples (ratio 1.000
+    # at K_e = 1.63), so a restart that lands 1e-3 away needs a round to add that scenario.
+    spec = fast_spec(max_rounds=3)
     return spec, optimise(spec)
 
 
@@ -295,6 +298,46 @@ def test_worst_case_loop_adds_the_violated_scenario():
     assert design.stats.round_log[1].scenarios == len(design.samples[:2])
 
 
+def test_integral_zero_row_binds_the_slow_pid_zero_and_the_exact_loop_agrees(solved):
+    spec, design = solved
+    rate = spec.verify.min_decay_rate
+    assert design.parameters["pid.ki"] / design.parameters["pid.kp"] >= rate  # the design obeys the row
+    # The row is what keeps the exact loop's slowest mode above the verification's decay rate:
+    # at the same design with K_i/K_p at 0.3 of the rate the exact check fails, and it passes at
+    # the design itself.
+    from verify.checks import check_eq22, check_exact_stability, stiffness_grid
+
+    grid = stiffness_grid(design.spec, 5)
+    ok = check_exact_stability(design.spec, grid, check_eq22(design.spec, grid))[0]
+    slow = apply_design(design.spec, {"pid.ki": 0.3 * rate * design.parameters["pid.kp"]})
+    bad = check_exact_stability(slow, grid, check_eq22(slow, grid))[0]
+    assert ok.passed and not bad.passed
+    # The NLP row itself: violated (below its lower bound) at a start with K_i/K_p < rate.
+    space = design_space(spec)
+    samples = [Scenario(1.0)]
+    start = apply_design(spec, {"pid.ki": 0.5 * rate * spec.pid.kp})
+    tr = transcribe(nlp_spec(start), space, samples, scenario_windows(start, samples, 2000))
+    g = np.array(tr.nlp(tr.start_point(space.to_unit(design_values(start, space.names))))[1]).ravel()
+    offset = sum(n for _, _, n in tr.row_blocks[:[b[0] for b in tr.row_blocks].index("integral_zero")])
+    assert g[offset] < tr.lbg[offset]
+
+
+def test_corner_scenarios_enumerate_the_tolerance_box_and_the_search_uses_them():
+    from design.optimise import _search_set
+
+    u = Uncertainty(0.05, 0.1, 0.025, 0.05, 0.05)
+    corners = corner_scenarios(Spec(uncertainty=u), [1.0, 100.0])
+    assert len(corners) == 2 * 32 and len({c.plant_scale for c in corners}) == 32
+    scales = np.array([[v for _, v in c.plant_scale] for c in corners])
+    np.testing.assert_allclose(np.sort(np.unique(scales[:, 1])), [0.9, 1.1])  # damping ±10 %
+    assert corner_scenarios(Spec(uncertainty=Uncertainty(0, 0, 0, 0, 0)), [1.0]) == []
+    # A tolerance-free field is not doubled.
+    assert len(corner_scenarios(Spec(uncertainty=Uncertainty(0.05, 0.0, 0.0, 0.0, 0.0)), [1.0])) == 2
+    search = _search_set(Spec(uncertainty=u))
+    labels = {s.label for s in search}
+    assert all(c.label in labels for c in corners)  # every vertex at both range ends is searched
+
+
 def test_bad_inputs_are_rejected():
     spec = fast_spec()
     with pytest.raises(SpecError, match="warm_start"):
@@ -332,3 +375,20 @@ def test_fuzzy_design_optimises_smooth_and_reports_the_target_operators():
 
 def test_goal_margin_is_a_small_tightening():
     assert 0 < GOAL_MARGIN <= 0.05
+
+
+def test_eq22_start_repair_keeps_b_min_below_b_max():
+    from design.starts import repair
+
+    base = fast_spec()
+    spec = dataclasses.replace(
+        base, fuzzy=dataclasses.replace(base.fuzzy, enabled=True, damping_max=0.5),
+        design=dataclasses.replace(base.design, variables=("fuzzy.damping_min", "fuzzy.damping_max", "pid.kp"),
+                                   lower=(0.01, 0.1, 50.0), upper=(5.0, 5.0, 400.0)))
+    space = design_space(spec)
+    u = repair(spec, space, space.to_unit(design_values(spec, space.names)))
+    values = dict(zip(space.names, space.from_unit(u)))
+    required = eq22_required_damping(spec.impedance.mass, spec.impedance.stiffness, 30.0)
+    assert values["fuzzy.damping_min"] >= required > spec.fuzzy.damping_max  # raised past the old B_max
+    assert values["fuzzy.damping_max"] > values["fuzzy.damping_min"]
+    apply_design(spec, values)  # a valid spec: B_min <= B_max survived the unit-box round trip
