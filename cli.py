@@ -130,47 +130,57 @@ def _package_versions() -> dict[str, str]:
     return versions
 
 
-def _run_verification(spec, out: Path):
+def _run_verification(spec, design: dict | None = None):
     from design.spec import spec_to_mapping
     from reports.verdict_files import write_junit, write_traces, write_verdict
     from verify import verify
 
-    run = verify(spec, progress=_progress)
+    run = verify(spec, progress=_progress, design=design)
     extra = {"git_commit": _git_commit(), "packages": _package_versions(), "python": sys.version.split()[0],
              "spec": spec_to_mapping(spec)}
     return run, extra, (write_verdict, write_junit, write_traces)
 
 
-def _with_design(spec, design_path: str | None):
-    """The spec with a design.json's parameters applied (validated by read_design)."""
-    if not design_path:
-        return spec
-    from design.problem import apply_design
+def _read_design_record(design_path: str) -> dict:
+    """A design.json (or design.infeasible.json) record, schema-validated by read_design."""
     from reports.design_file import read_design
 
-    return apply_design(spec, read_design(design_path)["parameters"])
+    return read_design(design_path, require_feasible=False)
 
 
-def _cmd_design(args: argparse.Namespace) -> int:
+def _with_record(spec, record: dict | None):
+    """The spec with a design record's parameters applied."""
+    if record is None:
+        return spec
+    from design.problem import apply_design
+
+    return apply_design(spec, record["parameters"])
+
+
+def _with_design(spec, design_path: str | None):
+    """The spec with a design.json's parameters applied (validated by read_design)."""
+    return _with_record(spec, _read_design_record(design_path) if design_path else None)
+
+
+def _design_and_postcheck(spec, warm=None):
+    """optimise() plus the verification's exact sampled-loop test: a design it rejects is infeasible."""
     import dataclasses
 
-    from design.objective import evaluate_scenarios
     from design.optimise import optimise
-    from reports.design_file import read_design, write_design
     from verify.checks import check_eq22, check_exact_stability, stiffness_grid
 
-    spec = load_spec(args.spec, args.overrides)
-    if args.quick:
-        spec = dataclasses.replace(spec, design=dataclasses.replace(
-            spec.design, max_rounds=1, multistart=1, stiffness_samples=min(3, spec.design.stiffness_samples)))
-    warm = read_design(args.warm_start, require_feasible=False)["parameters"] if args.warm_start else None
     result = optimise(spec, progress=_progress, warm_start=warm)
-    # Post-check with the verification's exact sampled-loop test: a design it rejects is not a design.
     grid = stiffness_grid(result.spec)
     spectral, _ = check_exact_stability(result.spec, grid, check_eq22(result.spec, grid))
     if not spectral.passed:
         result = dataclasses.replace(result, feasible=False, violated=tuple(result.violated) + ("exact_stability",))
-    path = write_design(args.out, result, spec)
+    return result, spectral
+
+
+def _print_design(result, spec, spectral) -> None:
+    """Closing table: achieved worst case vs goal, with the spec's own parameters beside it."""
+    from design.objective import evaluate_scenarios
+
     seed = {r.scenario.label: r for r in evaluate_scenarios(spec, result.samples)}
     print(f"{'goal':<22} {'worst achieved':>15} {'limit':>10} {'margin':>8} {'seed params':>12}")
     for goal in result.worst_case.goals:
@@ -182,6 +192,26 @@ def _cmd_design(args: argparse.Namespace) -> int:
     st = result.stats
     print(f"solver {st.solver}: {st.status}, {st.iterations} iterations, {st.rounds} round(s), "
           f"{st.wall_time:.1f} s; exact stability post-check {'passed' if spectral.passed else 'FAILED'}")
+
+
+def _quick(spec, quick: bool):
+    """``--quick``: one worst-case round, one start, at most 3 stiffness samples."""
+    if not quick:
+        return spec
+    import dataclasses
+
+    return dataclasses.replace(spec, design=dataclasses.replace(
+        spec.design, max_rounds=1, multistart=1, stiffness_samples=min(3, spec.design.stiffness_samples)))
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    from reports.design_file import write_design
+
+    spec = _quick(load_spec(args.spec, args.overrides), args.quick)
+    warm = _read_design_record(args.warm_start)["parameters"] if args.warm_start else None
+    result, spectral = _design_and_postcheck(spec, warm)
+    path = write_design(args.out, result, spec)
+    _print_design(result, spec, spectral)
     if not result.feasible:
         print(f"INFEASIBLE: violated {', '.join(result.violated)}; wrote {path} (not a design.json)")
         return EXIT_CHECK_FAILED
@@ -192,8 +222,9 @@ def _cmd_design(args: argparse.Namespace) -> int:
 def _cmd_verify(args: argparse.Namespace) -> int:
     from reports.rundir import staged_run_dir
 
-    spec = _with_design(load_spec(args.spec, args.overrides), args.design)
-    run, extra, writers = _run_verification(spec, Path(args.out))
+    record = _read_design_record(args.design) if args.design else None
+    spec = _with_record(load_spec(args.spec, args.overrides), record)
+    run, extra, writers = _run_verification(spec, record)
     write_verdict, write_junit, write_traces = writers
     with staged_run_dir(args.out) as stage:
         write_verdict(stage, run, extra)
@@ -216,22 +247,49 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+SIGNOFF_FILES = ("design.json", "design.infeasible.json", "verdict.json", "junit.xml", "traces.npz",
+                 "report.html", "report.pdf")
+
+
 def _cmd_signoff(args: argparse.Namespace) -> int:
-    from reports.rundir import staged_run_dir
+    import shutil
+
+    from reports.design_file import write_design
     from reports.report import render_report
+    from reports.rundir import staged_run_dir
 
     spec = load_spec(args.spec, args.overrides)
-    _progress("stage 1/2: verification")
-    run, extra, (write_verdict, write_junit, write_traces) = _run_verification(spec, Path(args.out))
-    _progress("stage 2/2: sign-off report (HTML, PDF)")
-    with staged_run_dir(args.out) as stage:
+    stages = 2 if args.no_design else 3
+    with staged_run_dir(args.out, replaces=SIGNOFF_FILES) as stage:
+        record = None
+        if args.no_design:
+            pass
+        elif args.design:
+            _progress(f"stage 1/3: design from {args.design} (no optimisation)")
+            record = _read_design_record(args.design)
+            name = "design.json" if record["feasible"] else "design.infeasible.json"
+            shutil.copyfile(args.design, stage / name)
+        else:
+            _progress("stage 1/3: design optimisation")
+            problem = _quick(spec, args.quick)
+            result, spectral = _design_and_postcheck(problem)
+            path = write_design(stage, result, problem)
+            _print_design(result, spec, spectral)
+            record = _read_design_record(path)
+            if not result.feasible:
+                print(f"design INFEASIBLE (violated {', '.join(result.violated)}): verifying it anyway "
+                      "for the report; it cannot be signed off")
+        _progress(f"stage {stages - 1}/{stages}: verification")
+        run, extra, (write_verdict, write_junit, write_traces) = _run_verification(_with_record(spec, record), record)
+        _progress(f"stage {stages}/{stages}: sign-off report (HTML, PDF)")
         write_verdict(stage, run, extra)
         write_junit(stage, run)
         write_traces(stage, run)
         render_report(stage)
     _print_verdict(run.verdict)
     banner = "SIGNED OFF" if run.verdict.passed else "NOT SIGNED OFF"
-    print(f"{banner}: {args.out}/report.html, report.pdf, verdict.json, junit.xml")
+    print(f"{banner}: {args.out}/report.html, report.pdf, verdict.json, junit.xml"
+          + ("" if record is None else ", design" + ("" if record["feasible"] else ".infeasible") + ".json"))
     return EXIT_OK if run.verdict.passed else EXIT_CHECK_FAILED
 
 
@@ -387,9 +445,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run folder holding verdict.json and traces.npz")
     p.set_defaults(run=_cmd_report)
 
-    p = sub.add_parser("signoff", help="the main job: verify the spec's controller and write the sign-off report")
+    p = sub.add_parser("signoff", help="the main job: design, verify and write the sign-off report")
     _add_spec_args(p)
     p.add_argument("--out", default="runs/signoff", metavar="DIR", help="output folder (default: runs/signoff)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--design", metavar="FILE", help="sign off this design.json instead of optimising")
+    group.add_argument("--no-design", action="store_true",
+                       help="skip the design stage: verify the spec's own parameters")
+    p.add_argument("--quick", action="store_true", help="quick design stage (as design --quick)")
     p.set_defaults(run=_cmd_signoff)
     return parser
 

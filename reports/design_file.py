@@ -127,10 +127,17 @@ def write_design(folder: str | os.PathLike[str], design: Design, spec: Spec) -> 
     path = folder / (DESIGN_FILE if design.feasible else INFEASIBLE_DESIGN_FILE)
     text = json.dumps(design_to_dict(design, spec), indent=1, allow_nan=False) + "\n"
     handle, staging = tempfile.mkstemp(prefix=f".{path.name}.", dir=folder)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(staging, 0o666 & ~umask)  # mkstemp's 0600 would make the design unreadable to a team
     try:
         with os.fdopen(handle, "w") as stream:
             stream.write(text)
         os.replace(staging, path)
+        # The other name of an earlier run in this folder would contradict this one.
+        other = folder / (INFEASIBLE_DESIGN_FILE if design.feasible else DESIGN_FILE)
+        if other.is_file():
+            other.unlink()
     finally:
         if os.path.exists(staging):
             os.unlink(staging)

@@ -24,6 +24,7 @@ from verify.lmi import common_lyapunov
 from verify.verdict import Check
 
 __all__ = [
+    "check_design_record",
     "stiffness_grid",
     "eq22_required_damping",
     "check_eq22",
@@ -334,3 +335,43 @@ def check_inner_margins(spec: Spec) -> tuple[list[Check], dict]:
                      v.min_phase_margin_deg, ">=", "deg", p_case, evidence={"phase_margin_deg": pm}),
     ]
     return checks, {"gain_margin_db": gm_db, "phase_margin_deg": pm}
+
+
+def check_design_record(spec: Spec, record: dict) -> Check:
+    """The design being verified is one the optimiser declared feasible, and it is this spec's.
+
+    Fails for a ``design.infeasible.json`` (the optimiser could not meet a goal: the verdict
+    must not sign such a design off even if the sampled checks here happen to pass), and when
+    a design parameter differs from the verified spec's value (the verdict would be about other
+    numbers). A different ``design_spec_hash`` is recorded, not failed: verifying a design
+    against a wider stiffness range or other goals than it was designed for is legitimate.
+    """
+    from design.problem import design_values
+    from design.spec import spec_hash
+
+    params = dict(record.get("parameters") or {})
+    mismatched = {}
+    for name, value in params.items():
+        try:
+            mine = float(design_values(spec, [name])[0])
+        except (AttributeError, IndexError, ValueError):  # a name this spec does not carry
+            mine = math.nan
+        if not math.isclose(float(value), mine, rel_tol=1e-12, abs_tol=0.0):
+            mismatched[name] = {"design": float(value), "spec": mine}
+    violated = list(record.get("violated") or [])
+    feasible = bool(record.get("feasible"))
+    solver = record.get("solver") or {}
+    evidence = {"feasible": feasible, "violated": violated, "objective": record.get("objective"),
+                "solver_status": solver.get("status"), "rounds": solver.get("rounds"),
+                "design_spec_hash": record.get("design_spec_hash"), "verified_spec_hash": spec_hash(spec),
+                "design_spec_hash_matches": record.get("design_spec_hash") == spec_hash(spec),
+                "parameters": params, "mismatched": mismatched}
+    if mismatched:
+        reason = "design parameters differ from the verified spec: " + ", ".join(sorted(mismatched))
+    elif not feasible:
+        reason = "the optimiser reported the design infeasible: " + (", ".join(violated) or "no goal named")
+    else:
+        reason = ""
+    return Check.decide("design_feasible", "Design met its goals in the optimiser and is the verified one",
+                        float(len(violated)), 0.0, "<=", "goals", worst_case=", ".join(violated),
+                        evidence=evidence, reason=reason, require=feasible and not mismatched)

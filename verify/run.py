@@ -6,9 +6,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-
 from design.spec import Spec, spec_hash
 from verify.checks import (
+    check_design_record,
     check_eq22,
     check_exact_stability,
     check_inner_margins,
@@ -32,11 +32,13 @@ class VerificationRun:
     traces: dict[str, Any] = field(default_factory=dict)
 
 
-def verify(spec: Spec, *, progress=None) -> VerificationRun:
+def verify(spec: Spec, *, progress=None, design: dict | None = None) -> VerificationRun:
     """Run every check on the spec's own controller parameters.
 
     ``progress`` is an optional callable receiving a short text before each stage (the CLI
-    prints it; verify itself never prints).
+    prints it; verify itself never prints). ``design`` is the ``design.json`` record (from
+    :func:`reports.design_file.read_design`) whose parameters ``spec`` carries: it adds the
+    ``design_feasible`` check, which fails for a design the optimiser reported infeasible.
     """
     say = progress or (lambda _text: None)
     timings: dict[str, float] = {}
@@ -56,6 +58,8 @@ def verify(spec: Spec, *, progress=None) -> VerificationRun:
     monte = timed("Monte Carlo", check_monte_carlo, spec)
     margins, margin_data = timed("inner-loop margins", check_inner_margins, spec)
     checks = (eq22, *exact, *sweep, lmi, monte, *margins)
+    if design is not None:
+        checks = (check_design_record(spec, design), *checks)
     provenance = {
         "tool": "fuzzimp", "tool_version": TOOL_VERSION, "spec_hash": spec_hash(spec),
         "grid_points": int(grid.size), "timings_s": timings,

@@ -3,15 +3,20 @@
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 import cli
+from tests.test_cli_design import SMALL
+
+SHIPPED = Path(__file__).resolve().parents[2] / "specs" / "default.design.json"
 
 QUICK = ["--set", "verify.grid_points=5", "--set", "verify.monte_carlo_samples=4", "--set", "scenario.duration=5"]
 
 
 def test_signoff_writes_everything_and_report_rerenders(tmp_path, capsys):
     out = tmp_path / "so"
-    assert cli.main(["signoff", "--out", str(out), *QUICK]) == 1  # the seed's parameters fail
+    assert cli.main(["signoff", "--no-design", "--out", str(out), *QUICK]) == 1  # the seed's parameters fail
     text = capsys.readouterr().out
     assert "NOT SIGNED OFF" in text
     for name in ("verdict.json", "junit.xml", "traces.npz", "report.html", "report.pdf"):
@@ -30,3 +35,38 @@ def test_report_on_a_missing_or_corrupt_folder_exits_2(tmp_path, capsys):
     assert cli.main(["report", "--run", str(bad)]) == 2
     assert "verdict.json" in capsys.readouterr().err
     assert not (bad / "report.html").exists()
+
+
+def test_signoff_of_the_shipped_design_is_signed_off(tmp_path, capsys):
+    out = tmp_path / "ok"
+    assert cli.main(["signoff", "--design", str(SHIPPED), "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "SIGNED OFF" in text and "NOT SIGNED OFF" not in text
+    verdict = json.loads((out / "verdict.json").read_text())
+    assert verdict["passed"] is True
+    assert json.loads((out / "design.json").read_text()) == json.loads(SHIPPED.read_text())
+    html = (out / "report.html").read_text()
+    assert "SIGNED OFF" in html and "NOT SIGNED OFF" not in html
+    assert "Parameters from design.json" in html
+
+
+def test_signoff_design_stage_with_infeasible_goals_is_not_signed_off(tmp_path, capsys):
+    out = tmp_path / "inf"
+    out.mkdir()
+    shutil.copyfile(SHIPPED, out / "design.json")  # an earlier run's design must not survive
+    args = ["signoff", "--out", str(out), *SMALL, "--set", "goals.max_overshoot_pct=0.01",
+            "--set", "verify.monte_carlo_samples=4"]
+    assert cli.main(args) == 1
+    text = capsys.readouterr().out
+    assert "stage 1/3" in text or "INFEASIBLE" in text
+    assert "NOT SIGNED OFF" in text
+    assert (out / "design.infeasible.json").exists() and not (out / "design.json").exists()
+    verdict = json.loads((out / "verdict.json").read_text())
+    check = next(c for c in verdict["checks"] if c["name"] == "design_feasible")
+    assert check["passed"] is False and "max_overshoot_pct" in check["reason"]
+    assert "NOT SIGNED OFF" in (out / "report.html").read_text()
+
+
+def test_signoff_rejects_design_and_no_design_together(tmp_path, capsys):
+    assert cli.main(["signoff", "--no-design", "--design", str(SHIPPED), "--out", str(tmp_path / "x")]) == 2
+    assert not (tmp_path / "x").exists()
