@@ -381,11 +381,17 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from reports.rundir import staged_run_dir
 
     spec = load_spec(args.spec, args.overrides)
+    if args.design:  # only a design the optimiser declared feasible goes to the robot
+        from reports.design_file import read_design
+
+        spec = _with_record(spec, read_design(args.design, require_feasible=True))
     gen = generate_controller(spec)
     with staged_run_dir(args.out) as stage:
         for name, text in gen.files.items():
             (stage / name).write_text(text)
-    print(f"wrote {', '.join(gen.files)} to {args.out} (damping law {gen.law}, T_s = {gen.sample_time:g} s)")
+    source = f"design {args.design}" if args.design else "the spec's own parameters"
+    print(f"wrote {', '.join(gen.files)} to {args.out} ({source}; damping law {gen.law}, "
+          f"T_s = {gen.sample_time:g} s, spec hash {gen.spec_hash[:12]})")
     print(f"build: cc -std=c99 -O2 -c {args.out}/fimp_core.c {args.out}/fimp_controller.c; link with -lm")
     return EXIT_OK
 
@@ -437,6 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("export", help="generate the C99 controller (fimp_controller.h/.c + CasADi core)")
     _add_spec_args(p)
+    p.add_argument("--design", metavar="FILE", help="export this design.json's parameters (a feasible design only)")
     p.add_argument("--out", default="runs/c", metavar="DIR", help="output folder (default: runs/c)")
     p.set_defaults(run=_cmd_export)
 

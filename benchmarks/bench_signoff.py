@@ -25,8 +25,13 @@ def main() -> dict:
                               capture_output=True, text=True, cwd=ROOT)
         wall = time.perf_counter() - t0
         verdict = json.loads((out / "verdict.json").read_text()) if (out / "verdict.json").exists() else {}
+        design_file = out / "design.json"
+        design = json.loads(design_file.read_text()) if design_file.exists() else {}
+    timings = verdict.get("provenance", {}).get("timings_s", {})
+    design_s = design.get("solver", {}).get("wall_time")
     result = {"wall_time_s": wall, "exit_code": proc.returncode, "target_s": 180.0,
-              "stage_timings_s": verdict.get("provenance", {}).get("timings_s", {}),
+              "design_stage_s": design_s, "verify_stage_s": sum(timings.values()) if timings else None,
+              "design_feasible": design.get("feasible"), "stage_timings_s": timings,
               "passed": verdict.get("passed"), "progress_lines": proc.stderr.count("...")}
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(result, indent=2) + "\n")

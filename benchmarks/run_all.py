@@ -28,10 +28,11 @@ def main() -> int:
     failed = []
     for script in sorted(HERE.glob("bench_*.py")):
         print(f"== {script.name}", flush=True)
+        result = RESULTS / (script.stem.removeprefix("bench_") + ".json")
+        result.unlink(missing_ok=True)  # a benchmark that fails must not leave an old file to collect
         start = time.perf_counter()
         proc = subprocess.run([sys.executable, str(script)], cwd=HERE.parent)
         entry = {"exit_code": proc.returncode, "wall_time_s": time.perf_counter() - start}
-        result = RESULTS / (script.stem.removeprefix("bench_") + ".json")
         if result.exists():
             entry["results"] = json.loads(result.read_text())
         collected["benchmarks"][script.stem] = entry

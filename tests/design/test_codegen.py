@@ -107,3 +107,33 @@ def test_export_cli_writes_sources_that_compile(tmp_path, capsys):
     assert proc.returncode == 0 and proc.stderr == ""
     assert cli.main(["export", "--out", str(tmp_path / "bad"), "--set", "pid.kp=-1"]) == 2
     assert not (tmp_path / "bad").exists()
+
+
+def test_export_of_the_shipped_design_replays_its_simulation(tmp_path, capsys):
+    import json
+
+    import cli
+    from design.problem import apply_design
+
+    shipped = Path(__file__).resolve().parents[2] / "specs" / "default.design.json"
+    record = json.loads(shipped.read_text())
+    out = tmp_path / "c"
+    assert cli.main(["export", "--design", str(shipped), "--out", str(out)]) == 0
+    spec = apply_design(Spec(), record["parameters"])
+    header = (out / "fimp_controller.h").read_text()
+    assert record["design_spec_hash"] in header  # the exported controller is the designed one
+    exe = tmp_path / "harness"
+    cmd = [_compiler(), *CFLAGS, "-I", str(out), str(HARNESS), str(out / "fimp_core.c"),
+           str(out / "fimp_controller.c"), "-lm", "-o", str(exe)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    r = simulate(dataclasses.replace(spec, scenario=dataclasses.replace(spec.scenario, duration=4.0)))
+    got = replay(exe, _inputs(r), r.reference.start_engaged)
+    np.testing.assert_allclose(got[:, 0], r.command, rtol=0, atol=AGREEMENT * max(1.0, np.max(np.abs(r.command))))
+    # An infeasible design is refused, and nothing is written.
+    record["feasible"], record["violated"] = False, ["iae"]
+    bad = tmp_path / "design.infeasible.json"
+    bad.write_text(json.dumps(record))
+    assert cli.main(["export", "--design", str(bad), "--out", str(tmp_path / "no")]) == 2
+    assert not (tmp_path / "no").exists()
+    assert "infeasible" in capsys.readouterr().err
