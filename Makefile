@@ -10,7 +10,7 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
-.PHONY: signoff test bench install
+.PHONY: signoff test stability bench install
 install: $(STAMP)
 
 signoff: $(STAMP)
@@ -18,6 +18,10 @@ signoff: $(STAMP)
 
 test: $(STAMP)
 	$(VENV)/bin/python -m pytest
+
+# CI stability check of the shipped default design: verdict.json + junit.xml, exit 1 on a failed check.
+stability: $(STAMP)
+	$(VENV)/bin/fimp verify --design specs/default.design.json --out runs/stability
 
 bench: $(STAMP)
 	$(VENV)/bin/python -m pip install --quiet -e '.[bench]'

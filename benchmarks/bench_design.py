@@ -1,10 +1,11 @@
 """Design optimisation: fimp's IPOPT design against a derivative-free baseline, and how it scales.
 
-Measures, side by side in one run (the default axis, K_e in [1, 100], the default goals, with
-``pid.ki`` added to the design variables — see docs/design.md for why):
+Measures, side by side in one run (the embedded default spec: K_e in [1, 100], the default
+goals and tolerance box, six design variables):
 
 * ``fimp``: :func:`design.optimise.optimise` end to end (NLP over 5 stiffness samples, full
-  10 s horizon, worst-case loop over the 41-point grid and 16 plant draws): wall time, IPOPT
+  10 s horizon, worst-case loop over the 41-point grid, 16 plant draws and the 32 tolerance
+  vertices at 5 stiffnesses): wall time, IPOPT
   iterations, closed-loop simulations, objective, feasibility;
 * the seed's hand-picked parameters beside the design, per goal, worst over the 41-point grid;
 * peer ``scipy-differential_evolution``: the same objective (worst-case weighted goal value /
@@ -14,10 +15,12 @@ Measures, side by side in one run (the default axis, K_e in [1, 100], the defaul
 * growth of fimp's design time with the number of stiffness samples and with the horizon
   (one round each, so the rows compare one IPOPT solve);
 * the cost per iteration of the derivative choices (forward-sensitivity vs CasADi
-  ``mapaccum`` AD Jacobian, exact Hessian) and an ablation with one row per sample.
+  ``mapaccum`` AD Jacobian, exact Hessian) and ablations of the formulation (one row per
+  sample instead of smooth-max chunks; IPOPT with the exact Hessian, capped at 30 iterations).
 
 Run: ``.venv/bin/python benchmarks/bench_design.py`` -> ``benchmarks/results/design.json``
-(about 15 minutes; ``--quick`` skips the baseline and the ablation).
+(about 20 minutes; ``--quick`` skips the baseline and the ablations; ``--ablations-only``
+re-measures just the ablations into the existing file).
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 import casadi as ca  # noqa: E402
 from scipy.optimize import differential_evolution  # noqa: E402
 
-from design.errors import SpecError  # noqa: E402
+from design.errors import SolverFailure, SpecError  # noqa: E402
 from design.objective import GOALS, evaluate_scenarios, weighted_objective  # noqa: E402
 from design.optimise import optimise  # noqa: E402
 from design.problem import (  # noqa: E402
@@ -56,18 +59,24 @@ from design.transcription import horizon_samples, nlp_spec, scenario_windows, tr
 RESULTS = ROOT / "benchmarks" / "results" / "design.json"
 PENALTY = 10.0  # per unit of summed goal violation (value/limit − 1) in the baseline
 UNDEFINED_RATIO = 10.0  # value/limit charged for an undefined metric (never settles) in the baseline
-BASELINE_BUDGET_FACTOR = 12.0  # the baseline may run this many times fimp's wall time
+BASELINE_BUDGET_FACTOR = 30.0  # the baseline may run this many times fimp's single-round wall time
 BASELINE_BUDGET_CAP = 1200.0  # [s]
 GRID_POINTS = 41
 
 
 def design_spec(**design) -> Spec:
-    """The default spec with ``pid.ki`` in [0, 200] added to the design variables."""
+    """The embedded default spec with ``[design]`` fields overridden."""
     spec = Spec()
+    return dataclasses.replace(spec, design=dataclasses.replace(spec.design, **design))
+
+
+def without_ki(spec: Spec) -> Spec:
+    """The previous default design space: ``pid.ki`` fixed at the spec's 50."""
     d = spec.design
-    problem = dataclasses.replace(d, variables=d.variables + ("pid.ki",), lower=d.lower + (0.0,),
-                                  upper=d.upper + (200.0,), **design)
-    return dataclasses.replace(spec, design=problem)
+    keep = [k for k, name in enumerate(d.variables) if name != "pid.ki"]
+    return dataclasses.replace(spec, design=dataclasses.replace(
+        d, variables=tuple(d.variables[k] for k in keep), lower=tuple(d.lower[k] for k in keep),
+        upper=tuple(d.upper[k] for k in keep), initial=()))
 
 
 def goal_table(spec: Spec, grid: np.ndarray) -> dict[str, object]:
@@ -84,6 +93,11 @@ def goal_table(spec: Spec, grid: np.ndarray) -> dict[str, object]:
     return table
 
 
+def samples_met(design) -> bool:
+    """Every goal met on every sample scenario, and eq. 22 (what the baseline is held to)."""
+    return all(r.feasible for r in design.goals) and design.eq22_ratio >= 1.0
+
+
 def run_fimp(spec: Spec) -> tuple[dict[str, object], object]:
     t0 = time.perf_counter()
     design = optimise(spec)
@@ -92,19 +106,26 @@ def run_fimp(spec: Spec) -> tuple[dict[str, object], object]:
     return {
         "wall_time_s": wall, "ipopt_iterations": st.iterations, "ipopt_time_s": st.solve_time,
         "rounds": st.rounds, "ipopt_solves": st.multistart_runs, "simulations": st.simulations,
+        "nlp_evaluations": st.nlp_evaluations,
         "status": st.status, "objective": design.objective, "feasible": design.feasible,
-        "violated": list(design.violated), "parameters": dict(design.parameters), "eq22_ratio": design.eq22_ratio,
+        "violated": list(design.violated), "samples_met": samples_met(design),
+        "parameters": dict(design.parameters), "eq22_ratio": design.eq22_ratio,
         "samples": [s.label for s in design.samples], "horizon_s": st.horizon,
         "round_log": [dataclasses.asdict(r) for r in st.round_log],
     }, design
 
 
-def run_baseline(spec: Spec, target: float, budget: float) -> dict[str, object]:
-    """scipy's differential evolution on the same objective, goals and eq. 22 as penalties."""
+def run_baseline(spec: Spec, targets: dict[str, float], budget: float) -> dict[str, object]:
+    """scipy's differential evolution on the same objective, goals and eq. 22 as penalties.
+
+    Records when the best design meeting every sample goal and eq. 22 first reaches each of
+    ``targets`` (name -> objective); stops when all are reached or the budget is spent.
+    """
     space = design_space(spec)
     samples = [Scenario(float(k)) for k in stiffness_samples(spec)]
     high = spec.environment.stiffness_range[1]
-    state = {"simulations": 0, "evaluations": 0, "best": math.inf, "best_at": None, "reached": None}
+    state = {"simulations": 0, "evaluations": 0, "best": math.inf, "best_at": None,
+             "reached": {name: None for name in targets}}
     t0 = time.perf_counter()
 
     def penalised(u: np.ndarray) -> float:
@@ -122,20 +143,22 @@ def run_baseline(spec: Spec, target: float, budget: float) -> dict[str, object]:
         if violation == 0.0 and objective < state["best"]:
             state["best"] = objective
             state["best_at"] = {"time_s": time.perf_counter() - t0, "simulations": state["simulations"]}
-            if objective <= target and state["reached"] is None:
-                state["reached"] = dict(state["best_at"])
+            for name, target in targets.items():
+                if objective <= target and state["reached"][name] is None:
+                    state["reached"][name] = dict(state["best_at"])
         return objective + PENALTY * violation
 
     start = space.to_unit(design_values(spec, space.names))
     result = differential_evolution(
         penalised, bounds=[(0.0, 1.0)] * space.size, seed=spec.design.seed, popsize=10, maxiter=10_000,
         tol=0.0, atol=0.0, polish=False, x0=start, init="latinhypercube",
-        callback=lambda xk, convergence=None: state["reached"] is not None or time.perf_counter() - t0 > budget)
+        callback=lambda xk, convergence=None: (all(v is not None for v in state["reached"].values())
+                                               or time.perf_counter() - t0 > budget))
     wall = time.perf_counter() - t0
     return {
         "wall_time_s": wall, "budget_s": budget, "evaluations": state["evaluations"],
         "simulations": state["simulations"], "best_feasible_objective": state["best"],
-        "best_found_at": state["best_at"], "reached_fimp_objective": state["reached"],
+        "best_found_at": state["best_at"], "reached": state["reached"], "targets": targets,
         "final_penalised": float(result.fun), "generations": int(result.nit),
     }
 
@@ -166,7 +189,7 @@ def derivative_costs(spec: Spec) -> dict[str, object]:
     for jacobian in ("sensitivity", "mapaccum"):
         tr = transcribe(nlp_spec(spec), space, samples, windows, jacobian=jacobian)
         X = ca.MX.sym("x", tr.n_x)
-        f, g = tr.nlp(X)
+        _, g = tr.nlp(X)
         x0 = tr.start_point(u0)
         jac = ca.Function("jacobian_g", [X], [ca.jacobian(g, X)])
         jac(x0)
@@ -190,25 +213,35 @@ def derivative_costs(spec: Spec) -> dict[str, object]:
     return out
 
 
-def per_sample_rows(spec: Spec) -> dict[str, object]:
-    """The same first solve with one row per sample instead of 50-sample smooth-max chunks."""
-    import design.transcription as transcription
+def ablations(spec: Spec) -> dict[str, object]:
+    """One round of the default design with a formulation choice undone at a time."""
+    from design import transcription
 
-    saved = transcription.AGGREGATE_CHUNK
+    single = dataclasses.replace(spec, design=dataclasses.replace(spec.design, max_rounds=1))
+    capped = dataclasses.replace(single, design=dataclasses.replace(single.design, max_iterations=30))
+    exact = {**transcription.IPOPT_OPTIONS, "hessian_approximation": "exact"}
+    variants = {  # name -> (module settings, spec)
+        "as_shipped": ({}, single),
+        "one_row_per_sample": ({"AGGREGATE_CHUNK": 0}, single),
+        "exact_hessian_30_iterations": ({"IPOPT_OPTIONS": exact, "JACOBIAN": "mapaccum"}, capped),
+    }
     out = {}
-    for chunk in (saved, 0):
-        transcription.AGGREGATE_CHUNK = chunk
+    for name, (changes, problem) in variants.items():
+        saved = {key: getattr(transcription, key) for key in changes}
+        for key, value in changes.items():
+            setattr(transcription, key, value)
+        t0 = time.perf_counter()
         try:
-            t0 = time.perf_counter()
-            try:
-                design = optimise(dataclasses.replace(spec, design=dataclasses.replace(spec.design, max_rounds=1)))
-                st = design.stats
-                out[f"chunk_{chunk}"] = {"wall_time_s": time.perf_counter() - t0, "ipopt_iterations": st.iterations,
-                                         "status": st.status, "objective": design.objective}
-            except Exception as exc:  # a failure is the measurement
-                out[f"chunk_{chunk}"] = {"wall_time_s": time.perf_counter() - t0, "failed": f"{type(exc).__name__}: {exc}"}
+            design = optimise(problem)
+            st = design.stats
+            out[name] = {"wall_time_s": time.perf_counter() - t0, "ipopt_iterations": st.iterations,
+                         "ipopt_solves": st.multistart_runs, "status": st.status, "objective": design.objective}
+        except SolverFailure as exc:  # a failure is the measurement
+            out[name] = {"wall_time_s": time.perf_counter() - t0, "failed": str(exc)}
         finally:
-            transcription.AGGREGATE_CHUNK = saved
+            for key, value in saved.items():
+                setattr(transcription, key, value)
+        print(f"  {name}: {out[name]}", flush=True)
     return out
 
 
@@ -225,39 +258,53 @@ def _finite(value):
 
 
 def main(argv: list[str]) -> int:
+    if "--ablations-only" in argv:  # re-measure the ablations into an existing results file
+        report = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+        report.pop("ablation_rows", None)  # superseded by "ablations"
+        report["ablations"] = ablations(design_spec())
+        report.setdefault("machine", {})["load_average_ablations"] = os.getloadavg()
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        RESULTS.write_text(json.dumps(_finite(report), indent=1, allow_nan=False) + "\n")
+        return 0
     quick = "--quick" in argv
     report = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
                           "load_average_start": os.getloadavg()}}
     spec = design_spec()
     grid = np.logspace(0, 2, GRID_POINTS)
-    print("fimp design (default goals, pid.ki added) ...", flush=True)
+    print("fimp design (the embedded default spec) ...", flush=True)
     fimp, design = run_fimp(spec)
     print(f"  {fimp['wall_time_s']:.1f} s, {fimp['ipopt_iterations']} iterations, objective {fimp['objective']:.4f}, "
           f"feasible {fimp['feasible']}", flush=True)
     report["fimp"] = fimp
     report["seed_vs_design"] = {"seed": goal_table(spec, grid), "design": goal_table(design.spec, grid)}
-    print("default spec as shipped (pid.ki fixed at 50) ...", flush=True)
-    shipped, _ = run_fimp(Spec())
-    print(f"  {shipped['wall_time_s']:.1f} s, feasible {shipped['feasible']}, violated {shipped['violated']}")
-    report["default_spec_as_shipped"] = shipped
+    print("the default with pid.ki fixed at 50 (the earlier design space) ...", flush=True)
+    fixed_ki, _ = run_fimp(without_ki(spec))
+    print(f"  {fixed_ki['wall_time_s']:.1f} s, feasible {fixed_ki['feasible']}, violated {fixed_ki['violated']}")
+    report["ki_fixed"] = fixed_ki
+    print("fimp, one round on the 5 samples (the baseline's problem) ...", flush=True)
+    single, _ = run_fimp(design_spec(max_rounds=1))
+    print(f"  {single['wall_time_s']:.1f} s, objective {single['objective']:.4f}, samples met {single['samples_met']}")
+    report["fimp_one_round"] = single
     if not quick:
-        budget = min(BASELINE_BUDGET_CAP, BASELINE_BUDGET_FACTOR * fimp["wall_time_s"])
+        budget = min(BASELINE_BUDGET_CAP, BASELINE_BUDGET_FACTOR * single["wall_time_s"])
         print(f"differential evolution baseline (budget {budget:.0f} s) ...", flush=True)
-        base = run_baseline(spec, fimp["objective"], budget)
-        reached = base["reached_fimp_objective"]
-        base["speedup_to_equal_objective"] = (
-            (reached["time_s"] if reached else base["wall_time_s"]) / fimp["wall_time_s"])
-        base["speedup_is_lower_bound"] = reached is None
+        base = run_baseline(spec, {"one_round": single["objective"], "robust": fimp["objective"]}, budget)
+        for name, entry in (("one_round", single), ("robust", fimp)):
+            reached = base["reached"][name]
+            base[f"speedup_{name}"] = {
+                "ratio": (reached["time_s"] if reached else base["wall_time_s"]) / entry["wall_time_s"],
+                "lower_bound": reached is None,
+                "simulation_ratio": (reached["simulations"] if reached else base["simulations"]) / entry["simulations"]}
         report["baseline"] = base
-        print(f"  best feasible {base['best_feasible_objective']:.4f} after {base['simulations']} simulations; "
-              f"reached fimp's objective: {reached}", flush=True)
+        print(f"  best feasible {base['best_feasible_objective']:.4f} after {base['simulations']} simulations, "
+              f"{base['wall_time_s']:.0f} s; reached: {base['reached']}", flush=True)
     print("scaling ...", flush=True)
     report["scaling"] = scaling(spec)
     print("derivative costs ...", flush=True)
     report["derivative_costs"] = derivative_costs(spec)
     if not quick:
-        print("ablation: one row per sample ...", flush=True)
-        report["ablation_rows"] = per_sample_rows(spec)
+        print("ablations ...", flush=True)
+        report["ablations"] = ablations(spec)
     report["machine"]["load_average_end"] = os.getloadavg()
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(_finite(report), indent=1, allow_nan=False) + "\n")

@@ -145,13 +145,27 @@ double fimp_step(fimp_state *state, double position, double speed, double torque
 """
 
 
+# C99 fmin/fmax semantics written out: NaN in one argument returns the other (both NaN:
+# NaN), else the smaller/larger. CasADi's helpers call libm's fmin/fmax, which GCC does not
+# inline without -ffinite-math-only; the MATLAB-mode fuzzy law runs ~1,400 of them per step.
+_MIN_MAX = {"  return fmin(x, y);": "  return (x < y || y != y) ? x : y;",
+            "  return fmax(x, y);": "  return (x > y || y != y) ? x : y;"}
+
+
+def _inline_min_max(source: str) -> str:
+    """CasADi's C with fmin/fmax as branch-free selects (same results, NaN included)."""
+    for call, select in _MIN_MAX.items():
+        source = source.replace(call, select)
+    return source
+
+
 def generate_controller(spec: Spec) -> GeneratedController:
     """C99 sources ``fimp_core.c/.h`` (CasADi) and ``fimp_controller.c/.h`` (API wrapper)."""
     f = specialised_controller(spec)
     gen = ca.CodeGenerator(f"{CORE}.c", {"with_header": True, "casadi_real": "double",
                                          "casadi_int": "long"})
     gen.add(f)
-    core_c = gen.dump()
+    core_c = _inline_min_max(gen.dump())
     # The header CasADi would write beside the source: declarations of the core function.
     core_h = (f"/* {CORE}.h -- declarations of the generated controller core */\n"
               f"#ifndef FIMP_CORE_H\n#define FIMP_CORE_H\n"

@@ -7,6 +7,7 @@ All checks read the controller from the same CasADi graph the simulator uses
 from __future__ import annotations
 
 import math
+import os
 import time
 import warnings
 
@@ -47,6 +48,15 @@ GOAL_METRICS = {
     "peak_torque": ("peak_torque", "N m", "peak contact torque"),
     "iae": ("iae", "N m s", "integral of absolute force error"),
 }
+
+
+def _workers(spec: Spec, fixed_damping: bool = False) -> int:
+    """Processes for a sweep: every core for the fuzzy law in MATLAB mode, whose 101-point
+    centroid makes one 10 s run ~0.16 s (benchmarks/bench_verify.py), else one (a fixed-damping
+    run takes ~17 ms, less than the process start-up it would share)."""
+    heavy = spec.fuzzy.enabled and not fixed_damping and spec.fuzzy.operators == "matlab" \
+        and spec.fuzzy.controller == "continuous"
+    return max(1, min(os.cpu_count() or 1, 4)) if heavy else 1
 
 
 def stiffness_grid(spec: Spec, points: int | None = None) -> np.ndarray:
@@ -132,7 +142,7 @@ def check_exact_stability(spec: Spec, grid: np.ndarray, eq22: Check) -> list[Che
 
 
 def _sweep_table(spec: Spec, grid: np.ndarray, fixed_damping: bool):
-    batch = simulate_batch(spec, grid, fixed_damping=fixed_damping)
+    batch = simulate_batch(spec, grid, fixed_damping=fixed_damping, workers=_workers(spec, fixed_damping))
     metrics = [force_metrics(batch.run(k)) for k in range(grid.size)]
     table = {name: np.array([getattr(m, name) for m in metrics]) for name in SWEEP_METRICS}
     return batch, table
@@ -268,7 +278,7 @@ def check_monte_carlo(spec: Spec) -> Check:
                             ">=", "", require=False, reason="monte_carlo_samples = 0: not run")
     rng = np.random.default_rng(v.seed)
     P = _monte_carlo_parameters(spec, rng, n)
-    batch = simulate_batch(spec, parameters=P)
+    batch = simulate_batch(spec, parameters=P, workers=_workers(spec))
     metrics = [force_metrics(batch.run(k)) for k in range(n)]
     rates, values = {}, {}
     for goal, (metric, _, _) in GOAL_METRICS.items():

@@ -137,3 +137,37 @@ def test_export_of_the_shipped_design_replays_its_simulation(tmp_path, capsys):
     assert cli.main(["export", "--design", str(bad), "--out", str(tmp_path / "no")]) == 2
     assert not (tmp_path / "no").exists()
     assert "infeasible" in capsys.readouterr().err
+
+
+def test_inlined_min_max_keep_c99_fmin_fmax_semantics(tmp_path):
+    from design.codegen import _MIN_MAX
+
+    core = generate_controller(CASES["fuzzy-continuous"]).files["fimp_core.c"]
+    assert "return fmin(x, y);" not in core and "return fmax(x, y);" not in core
+    selects = list(_MIN_MAX.values())
+    assert all(s in core for s in selects)
+    program = tmp_path / "minmax.c"
+    program.write_text(f"""#include <math.h>
+#include <stdio.h>
+static double my_min(double x, double y) {{
+{selects[0]}
+}}
+static double my_max(double x, double y) {{
+{selects[1]}
+}}
+int main(void) {{
+    const double v[] = {{-INFINITY, -2.5, -0.0, 0.0, 1e-300, 3.0, INFINITY, NAN}};
+    int bad = 0, i, j;
+    for (i = 0; i < 8; ++i) for (j = 0; j < 8; ++j) {{
+        double a = my_min(v[i], v[j]), b = fmin(v[i], v[j]);
+        double c = my_max(v[i], v[j]), d = fmax(v[i], v[j]);
+        if (!((a == b) || (a != a && b != b))) ++bad;
+        if (!((c == d) || (c != c && d != d))) ++bad;
+    }}
+    printf("%d\\n", bad);
+    return 0;
+}}
+""")
+    exe = tmp_path / "minmax"
+    subprocess.run([_compiler(), *CFLAGS, str(program), "-lm", "-o", str(exe)], check=True)
+    assert subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.strip() == "0"
