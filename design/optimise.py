@@ -313,7 +313,8 @@ def _check_goals(spec: Spec) -> None:
 
 
 def _solve(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_start: np.ndarray, counter: _Counter,
-           warm: bool, restart: WarmStart | None = None, previous: _Solve | None = None) -> _Solve:
+           warm: bool, restart: WarmStart | None = None, previous: _Solve | None = None,
+           report: Progress | None = None, label: str = "") -> _Solve:
     if restart is not None and restart.samples == tuple(samples):
         windows = restart.windows
     else:
@@ -327,7 +328,8 @@ def _solve(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_start:
         options = ROUND_OPTIONS
     else:
         options = WARM_START_OPTIONS if warm else None
-    tr = transcribe(nlp_spec(spec), space, samples, windows, ipopt_options=options)
+    tr = transcribe(nlp_spec(spec), space, samples, windows, ipopt_options=options, progress=report,
+                    progress_label=label)
     args = {"x0": tr.start_point(u_start)}
     if restart is not None and restart.x.size == tr.n_x and restart.lam_g.size == tr.lbg.size:
         args = {"x0": restart.x, "lam_x0": restart.lam_x, "lam_g0": restart.lam_g}
@@ -474,7 +476,8 @@ def _solve_round(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], st
         report(f"round {rnd}/{spec.design.max_rounds}, start {len(solves) + 1}: IPOPT on {len(samples)} scenarios")
         first = not solves
         solves.append(_solve(spec, space, samples, u, counter, warm, restart if first else None,
-                             previous if first else None))
+                             previous if first else None, report=report,
+                             label=f"round {rnd}, start {len(solves) + 1}, "))
         if not queue and not any(s.ok for s in solves) and spares.fallbacks > 0:
             spares.fallbacks -= 1
             spare = spares.pop()

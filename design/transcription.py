@@ -236,6 +236,7 @@ class Transcription:
     horizon_samples: int
     row_blocks: tuple[tuple[str, int, int], ...]
     limits: dict[str, float]
+    monitor: IterationMonitor | None = None  # kept alive as long as the solver that calls it
 
     @property
     def n_x(self) -> int:
@@ -281,6 +282,52 @@ class Transcription:
         return np.array(self.space.from_unit(u))
 
 
+class IterationMonitor(ca.Callback):
+    """IPOPT's intermediate callback: ``report(text)`` every ``every`` iterations with the
+    iteration, the objective and the constraint violation (max over rows of the distance to
+    the row's bounds, in the rows' scaled units: 1e-2 = 1 % of a goal limit)."""
+
+    def __init__(self, n_x: int, lbg: np.ndarray, ubg: np.ndarray, report, every: int, label: str) -> None:
+        ca.Callback.__init__(self)
+        self._n_x, self._lbg, self._ubg = n_x, np.asarray(lbg), np.asarray(ubg)
+        self._report, self._every, self._label = report, max(1, int(every)), label
+        self.iteration = 0
+        self._names = [ca.nlpsol_out(i) for i in range(ca.nlpsol_n_out())]
+        self.construct("iteration_monitor", {})
+
+    def get_n_in(self) -> int:
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i: int) -> str:
+        return "ret"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self._n_x)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self._lbg.size)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        if self.iteration % self._every == 0:
+            g = np.asarray(arg[self._names.index("g")], float).ravel()
+            violation = float(np.max(np.maximum(np.maximum(self._lbg - g, g - self._ubg), 0.0), initial=0.0))
+            f = float(np.asarray(arg[self._names.index("f")], float).ravel()[0])
+            self._report(f"{self._label}iteration {self.iteration:3d}: objective {f:.5f}, "
+                         f"constraint violation {violation:.2e}")
+        self.iteration += 1
+        return [0]
+
+
 def _blocks(sizes: Mapping[str, int]) -> dict[str, slice]:
     out, start = {}, 0
     for name, size in sizes.items():
@@ -299,7 +346,8 @@ def _trapezoid(values: ca.MX, h: float) -> ca.MX:
 def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
                windows: Sequence[ScenarioWindows], *, ipopt_options: Mapping[str, object] | None = None,
                jacobian: str | None = None, chunk: int | None = None,
-               threads: int = WORKER_THREADS) -> Transcription:
+               threads: int = WORKER_THREADS, progress=None, progress_every: int = 10,
+               progress_label: str = "") -> Transcription:
     """Build the NLP for ``scenarios`` with windows fixed from a start simulation.
 
     Parameters
@@ -320,6 +368,9 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
         Samples per aggregated path row; 0 = one row per sample; default AGGREGATE_CHUNK.
     threads : int
         Threads for the scenario rollouts.
+    progress : callable, optional
+        ``progress(text)`` every ``progress_every`` IPOPT iterations (:class:`IterationMonitor`),
+        each line prefixed with ``progress_label``.
     """
     goals, h = spec.goals, spec.controller.sample_time
     chunk = AGGREGATE_CHUNK if chunk is None else chunk
@@ -448,7 +499,13 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
     options = dict(IPOPT_OPTIONS)
     options["max_iter"] = spec.design.max_iterations
     options.update(ipopt_options or {})
-    solver = ca.nlpsol("solver", "ipopt", nlp, {"ipopt": options, "print_time": False, "error_on_fail": False})
+    lbg_all, ubg_all = np.concatenate(lbg), np.concatenate(ubg)
+    solver_options = {"ipopt": options, "print_time": False, "error_on_fail": False}
+    monitor = None
+    if progress is not None:
+        monitor = IterationMonitor(X.numel(), lbg_all, ubg_all, progress, progress_every, progress_label)
+        solver_options["iteration_callback"] = monitor
+    solver = ca.nlpsol("solver", "ipopt", nlp, solver_options)
 
     lbx = np.zeros(X.numel())
     ubx = np.full(X.numel(), np.inf)
@@ -463,7 +520,7 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
               "target": windows[0].target, **w}
     return Transcription(
         solver=solver, nlp=ca.Function("nlp", [X], [gamma, g], ["x"], ["f", "g"]), quantities=quantities_u,
-        lbx=lbx, ubx=ubx, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg), layout=layout, space=space,
+        lbx=lbx, ubx=ubx, lbg=lbg_all, ubg=ubg_all, layout=layout, space=space,
         scenarios=tuple(scenarios), windows=tuple(windows), horizon_samples=N, row_blocks=tuple(row_blocks),
-        limits=limits,
+        limits=limits, monitor=monitor,
     )

@@ -392,3 +392,13 @@ def test_eq22_start_repair_keeps_b_min_below_b_max():
     assert values["fuzzy.damping_min"] >= required > spec.fuzzy.damping_max  # raised past the old B_max
     assert values["fuzzy.damping_max"] > values["fuzzy.damping_min"]
     apply_design(spec, values)  # a valid spec: B_min <= B_max survived the unit-box round trip
+
+
+def test_progress_reports_ipopt_iterations_with_objective_and_violation():
+    lines: list[str] = []
+    design = optimise(fast_spec(stiffness_samples=1, max_rounds=1), progress=lines.append)
+    iterations = [line for line in lines if "iteration" in line and "constraint violation" in line]
+    # every 10th iteration, from 0, of the one solve (IPOPT calls back once per iteration, incl. 0)
+    assert len(iterations) == design.stats.iterations // 10 + 1
+    assert iterations[0].startswith("round 1, start 1, iteration   0: objective ")
+    assert any(line.startswith("round 1/1") for line in lines)
