@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from reports.design_section import fuzzy_section, parameters_section
+from reports.design_section import fuzzy_section, optimisation_section, parameters_section
 from reports.document import (
     FAIL, PASS, WARN, BulletList, Cell, Document, Equation, Figure, Paragraph, Section, Table,
 )
@@ -372,7 +372,9 @@ def build_document(run: RunInputs) -> Document:
     subtitle = (f"spec {spec_hash[:12]} · verified "
                 f"{run.provenance.get('date', NO_VALUE)} · {run.provenance.get('tool', 'fuzzimp')} "
                 f"{run.provenance.get('tool_version', '')}").strip()
-    sections = [_verdict_section(run), _traceability_section(run), parameters_section(run), _model_section(),
+    optimisation = optimisation_section(run)
+    sections = [_verdict_section(run), _traceability_section(run), parameters_section(run),
+                *([optimisation] if optimisation is not None else []), _model_section(),
                 _plots_section(run), fuzzy_section(run)]
     other = _other_checks_section(run)
     if other is not None:

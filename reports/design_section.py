@@ -1,6 +1,6 @@
 """Report sections about the design: parameters beside the seed defaults, and the fuzzy controller.
 
-``design.json`` (written by the optimiser, a later issue) has no fixed schema yet, so it is
+``design.json`` (schema ``fimp.design/1``, :mod:`reports.design_file`) is read tolerantly here: it is
 read tolerantly: parameters come from a ``"parameters"`` mapping, flat (``"impedance.damping"``,
 or the loop names of :data:`design.loop.PARAMETER_NAMES` such as ``"impedance_damping"``) or
 nested (``{"impedance": {"damping": ...}}``), a value possibly wrapped as ``{"value": ...}``.
@@ -13,12 +13,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from reports.document import FAIL, WARN, BulletList, Cell, Figure, Paragraph, Section, Table
+from reports.document import FAIL, PASS, WARN, BulletList, Cell, Figure, Paragraph, Section, Table
 from reports.formatting import NO_VALUE, as_float, format_value
 from reports.plots import plot_membership_functions
 from reports.run_inputs import DESIGN_FILE, RunInputs
 
-__all__ = ["SEED_DEFAULTS", "PARAMETER_INFO", "design_parameters", "parameters_section", "fuzzy_section"]
+__all__ = ["SEED_DEFAULTS", "PARAMETER_INFO", "design_parameters", "parameters_section", "fuzzy_section",
+           "optimisation_section"]
 
 #: The seed paper's simulation values (motor and target impedance); K is both K_T and K_em.
 SEED_DEFAULTS: dict[str, float] = {
@@ -252,3 +253,69 @@ def fuzzy_section(run: RunInputs) -> Section:
                                 "or rule table.", WARN))
     return Section("fuzzy", "Fuzzy controller", tuple(blocks))
 
+
+
+_SHORT = (("inertiax", "J×"), ("dampingx", "b×"), ("torque_constantx", "K_T×"), ("resistancex", "R×"),
+          ("inductancex", "L×"))
+_GOAL_HEADERS = {"max_overshoot_pct": "overshoot [%]", "settling_time": "settling [s]",
+                 "steady_state_error": "steady-state error [N m]", "peak_torque": "peak torque [N m]",
+                 "iae": "IAE [N m s]"}
+
+
+def _short(label: Any) -> str:
+    """A scenario label for display: plant factors as J×, b×, K_T×, R×, L×."""
+    text = str(label if label else "—")
+    for long, short in _SHORT:
+        text = text.replace(long, short)
+    return text
+
+
+def _goal_cell(entry: Any) -> Cell:
+    """``value / limit`` of a design.json goal entry, coloured by its margin."""
+    if not isinstance(entry, dict):
+        return Cell(NO_VALUE)
+    value, limit, margin = (as_float(entry.get(k)) for k in ("value", "limit", "margin"))
+    status = "" if margin is None else (PASS if margin >= 0 else FAIL)
+    text = f"{format_value(entry.get('value'))} / {format_value(entry.get('limit'))}"
+    return Cell(text, status, data=(("value", repr(value)), ("limit", repr(limit))))
+
+
+def optimisation_section(run: RunInputs) -> Section | None:
+    """How the design was found: solver status, the worst-case rounds, the goals per sample.
+
+    Read from ``design.json`` (schema ``fimp.design/1``) only; ``None`` without one.
+    """
+    design = run.design
+    if not isinstance(design, dict) or not isinstance(design.get("solver"), dict):
+        return None
+    st = design["solver"]
+    blocks: list[Any] = [Paragraph(
+        f"Found by {st.get('solver', NO_VALUE)} ({st.get('hessian', NO_VALUE)} Hessian): status "
+        f"{st.get('status', NO_VALUE)}, {format_value(st.get('iterations'))} iterations over "
+        f"{format_value(st.get('rounds'))} worst-case round(s) and {format_value(st.get('multistart_runs'))} "
+        f"solve(s), {format_value(st.get('simulations'))} closed-loop simulations, "
+        f"{format_value(as_float(st.get('wall_time')))} s; horizon {format_value(st.get('horizon'))} s. "
+        f"Objective {format_value(design.get('objective'))} (weighted goal value / limit, worst sample); "
+        f"eq. (22) ratio {format_value(design.get('eq22_ratio'))} (>= 1 meets it). Every goal below was "
+        "re-simulated with the target operators after the solve; the worst-case search covered the "
+        "stiffness grid, seeded plant draws and every vertex of the tolerance box.",
+        PASS if design.get("feasible") else FAIL)]
+    rounds = st.get("round_log") or []
+    if rounds:
+        rows = tuple((Cell(format_value(r.get("round"))), Cell(format_value(r.get("scenarios"))),
+                      Cell(str(r.get("status", NO_VALUE))), Cell(format_value(r.get("iterations"))),
+                      Cell(f"{r.get('worst_goal', NO_VALUE)} at {_short(r.get('worst_scenario'))}"),
+                      Cell(format_value(r.get("worst_ratio")),
+                           PASS if (as_float(r.get("worst_ratio")) or 0.0) <= 1.0 else FAIL),
+                      Cell(_short(r.get("added")))) for r in rounds if isinstance(r, dict))
+        blocks.append(Table("design-rounds", ("round", "samples", "IPOPT status", "iterations",
+                                              "worst case found", "value / limit", "added to samples"),
+                            rows, (0.7, 0.8, 1.8, 0.9, 3.4, 1.0, 2.2)))
+    goals = [g for g in (design.get("goals") or []) if isinstance(g, dict)]
+    names = list(goals[0].get("goals", {})) if goals else []
+    if goals and names:
+        rows = tuple(tuple([Cell(_short(g.get("label"))), Cell(str(g.get("origin", "")))]
+                           + [_goal_cell(g.get("goals", {}).get(n)) for n in names]) for g in goals)
+        blocks.append(Table("design-goals", ("sample", "origin", *(_GOAL_HEADERS.get(n, n) for n in names)), rows,
+                            (2.6, 1.6, *([5.8 / len(names)] * len(names)))))
+    return Section("optimisation", "Design optimisation", tuple(blocks))

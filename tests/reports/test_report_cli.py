@@ -48,6 +48,11 @@ def test_signoff_of_the_shipped_design_is_signed_off(tmp_path, capsys):
     html = (out / "report.html").read_text()
     assert "SIGNED OFF" in html and "NOT SIGNED OFF" not in html
     assert "Parameters from design.json" in html
+    # The optimisation section shows design.json's own numbers (the report never recomputes).
+    record = json.loads(SHIPPED.read_text())
+    assert "Design optimisation" in html and record["solver"]["status"] in html
+    for goal in record["goals"][0]["goals"].values():
+        assert f'data-value="{goal["value"]!r}"' in html
 
 
 def test_signoff_design_stage_with_infeasible_goals_is_not_signed_off(tmp_path, capsys):
