@@ -1,7 +1,8 @@
-"""Report sections about the design: parameters beside the seed defaults, and the fuzzy controller.
+"""Report sections about the design: parameters beside the seed defaults, how the optimiser
+found them, and the fuzzy controller.
 
-``design.json`` (schema ``fimp.design/1``, :mod:`reports.design_file`) is read tolerantly here: it is
-read tolerantly: parameters come from a ``"parameters"`` mapping, flat (``"impedance.damping"``,
+``design.json`` (schema ``fimp.design/1``, :mod:`reports.design_file`) is read tolerantly:
+parameters come from a ``"parameters"`` mapping, flat (``"impedance.damping"``,
 or the loop names of :data:`design.loop.PARAMETER_NAMES` such as ``"impedance_damping"``) or
 nested (``{"impedance": {"damping": ...}}``), a value possibly wrapped as ``{"value": ...}``.
 Membership functions and a rule table are drawn only when ``design.json`` holds them under
