@@ -36,6 +36,8 @@ def test_design_writes_a_design_that_verify_accepts(tmp_path, capsys):
 
 def test_infeasible_goals_exit_1_without_a_design_json(tmp_path, capsys):
     out = tmp_path / "inf"
+    out.mkdir()
+    (out / "design.json").write_text("{}")  # an earlier run's file must not survive beside this one
     assert cli.main(["design", "--out", str(out), *SMALL, "--set", "goals.max_overshoot_pct=0.01"]) == 1
     assert not (out / "design.json").exists()
     assert (out / "design.infeasible.json").exists()
