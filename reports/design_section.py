@@ -1,7 +1,7 @@
 """Report sections about the design: parameters beside the seed defaults, how the optimiser
 found them, and the fuzzy controller.
 
-``design.json`` (schema ``fimp.design/1``, :mod:`reports.design_file`) is read tolerantly:
+``design.json`` (schema ``fuzzimp.design/1``, :mod:`reports.design_file`) is read tolerantly:
 parameters come from a ``"parameters"`` mapping, flat (``"impedance.damping"``,
 or the loop names of :data:`design.loop.PARAMETER_NAMES` such as ``"impedance_damping"``) or
 nested (``{"impedance": {"damping": ...}}``), a value possibly wrapped as ``{"value": ...}``.
@@ -284,7 +284,7 @@ def _goal_cell(entry: Any) -> Cell:
 def optimisation_section(run: RunInputs) -> Section | None:
     """How the design was found: solver status, the worst-case rounds, the goals per sample.
 
-    Read from ``design.json`` (schema ``fimp.design/1``) only; ``None`` without one.
+    Read from ``design.json`` (schema ``fuzzimp.design/1``) only; ``None`` without one.
     """
     design = run.design
     if not isinstance(design, dict) or not isinstance(design.get("solver"), dict):
