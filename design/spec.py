@@ -287,7 +287,7 @@ class Verification:
     monte_carlo_samples: int = 64
     monte_carlo_pass_rate: float = 1.0  # required fraction of draws meeting each goal
     seed: int = 2018  # rng seed of the Monte Carlo draw
-    min_decay_rate: float = 0.1  # [1/s] demand ρ(A) <= exp(−rate T_s): slowest mode decays at least this fast
+    min_decay_rate: float = 0.1  # [1/s] demand ρ(A) <= exp(−rate T_s); `fimp design` keeps K_i/K_p above it
     lmi_stiffness_points: int = 5  # K_e samples of the LMI vertex set
     lmi_damping_points: int = 3  # B samples of the LMI vertex set
     min_gain_margin_db: float = 6.0
