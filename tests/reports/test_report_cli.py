@@ -53,6 +53,10 @@ def test_signoff_of_the_shipped_design_is_signed_off(tmp_path, capsys):
     assert "Design optimisation" in html and record["solver"]["status"] in html
     for goal in record["goals"][0]["goals"].values():
         assert f'data-value="{goal["value"]!r}"' in html
+    # ... and the page with its design sections renders in a real browser without console errors.
+    from tests.reports.test_report import _chromium, _console_messages
+
+    assert _console_messages(_chromium(out / "report.html", tmp_path / "shot.png", tmp_path / "profile")) == []
 
 
 def test_signoff_design_stage_with_infeasible_goals_is_not_signed_off(tmp_path, capsys):
