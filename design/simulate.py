@@ -27,7 +27,7 @@ from design.loop import (
 )
 from design.damping import fuzzy_damping_law, law_parameters_for
 from design.scenario import Reference, reference
-from design.spec import Spec
+from design.spec import DesignProblem, Spec
 
 __all__ = ["TimeResponse", "simulate", "simulate_batch", "initial_state", "rollout_function", "run_rollout",
            "ROLLOUT_BLOCK"]
@@ -138,7 +138,9 @@ def _law(spec: Spec, fixed_damping: bool) -> tuple[DampingLaw, np.ndarray]:
 
 
 def _fixed(spec: Spec) -> Spec:
-    return dataclasses.replace(spec, fuzzy=dataclasses.replace(spec.fuzzy, enabled=False))
+    """The spec with B(k) = B_t. Its [design] section (which may name fuzzy variables, invalid
+    with the law off) is irrelevant to a simulation and is reset."""
+    return dataclasses.replace(spec, fuzzy=dataclasses.replace(spec.fuzzy, enabled=False), design=DesignProblem())
 
 
 def simulate(spec: Spec, *, fixed_damping: bool = False) -> TimeResponse:

@@ -116,3 +116,20 @@ def test_spec_widths_change_the_table_and_are_validated(spec):
     a = simulate(fuzzy(spec, controller="table"))
     b = simulate(narrow)
     assert not np.allclose(a.damping, b.damping)
+
+
+def test_fixed_damping_comparison_of_a_fuzzy_design_spec():
+    """A spec designing fuzzy variables stays valid for its fixed-damping comparison run."""
+    import dataclasses
+
+    from design.simulate import simulate_batch
+    from design.spec import DesignProblem, Spec
+
+    base = Spec()
+    spec = dataclasses.replace(
+        base, fuzzy=dataclasses.replace(base.fuzzy, enabled=True),
+        scenario=dataclasses.replace(base.scenario, duration=4.0),
+        design=DesignProblem(variables=("fuzzy.output_gain",), lower=(0.0,), upper=(2.0,)))
+    fixed = simulate_batch(spec, [1.0, 10.0], fixed_damping=True)
+    fuzzy = simulate_batch(spec, [1.0, 10.0])
+    assert np.ptp(fixed.damping) == 0.0 and np.ptp(fuzzy.damping) > 0.0
