@@ -9,18 +9,23 @@ from __future__ import annotations
 
 import copy
 import json
+import tomllib
 from pathlib import Path
 
 import pytest
 
 from design.problem import apply_design
-from design.spec import Spec, spec_hash
+from design.spec import Spec, spec_from_mapping, spec_hash
 from reports.design_file import read_design
 from verify import verify
 from verify.checks import check_design_record
 
-SHIPPED = Path(__file__).resolve().parents[2] / "specs" / "default.design.json"
+SPECS = Path(__file__).resolve().parents[2] / "specs"
+SHIPPED = SPECS / "default.design.json"
 REGENERATE = "regenerate: fimp design --out /tmp/d && cp /tmp/d/design.json specs/default.design.json"
+FUZZY_SPEC, FUZZY_DESIGN = SPECS / "fuzzy.toml", SPECS / "fuzzy.design.json"
+REGENERATE_FUZZY = ("regenerate: fimp design --spec specs/fuzzy.toml --out /tmp/f && "
+                    "cp /tmp/f/design.json specs/fuzzy.design.json")
 
 
 @pytest.fixture(scope="module")
@@ -68,3 +73,18 @@ def test_shipped_design_file_is_small_and_plain_json():
     text = SHIPPED.read_text()
     assert len(text) < 100_000
     assert json.loads(text)["feasible"] is True
+
+
+def test_shipped_fuzzy_design_passes_every_check_including_the_lmi_over_its_damping_range():
+    """The seed's self-adjusting damping, designed (specs/fuzzy.toml) and signed off."""
+    base = spec_from_mapping(tomllib.loads(FUZZY_SPEC.read_text()))
+    record = read_design(FUZZY_DESIGN)
+    assert record["spec_hash"] == spec_hash(base), f"specs/fuzzy.toml changed since the design; {REGENERATE_FUZZY}"
+    spec = apply_design(base, record["parameters"])
+    assert spec.fuzzy.enabled and spec.fuzzy.operators == "matlab"
+    assert spec.fuzzy.damping_max > spec.fuzzy.damping_min  # B(k) really varies
+    verdict = verify(spec, design=record).verdict
+    failing = [(c.name, c.reason) for c in verdict.checks if not c.passed]
+    assert verdict.passed, f"the shipped fuzzy design no longer verifies: {failing}; {REGENERATE_FUZZY}"
+    lmi = verdict.check("lmi_common_lyapunov")
+    assert lmi.passed and len(lmi.evidence["vertex_matrices"]) > 0  # certified for arbitrary B(k) in [B_min, B_max]
