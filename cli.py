@@ -226,7 +226,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     spec = _with_record(load_spec(args.spec, args.overrides), record)
     run, extra, writers = _run_verification(spec, record)
     write_verdict, write_junit, write_traces = writers
-    with staged_run_dir(args.out) as stage:
+    with staged_run_dir(args.out, replaces=("fuzzy.json",)) as stage:  # no stale FIS of an earlier run
         write_verdict(stage, run, extra)
         write_junit(stage, run)
         write_traces(stage, run)
@@ -248,7 +248,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 SIGNOFF_FILES = ("design.json", "design.infeasible.json", "verdict.json", "junit.xml", "traces.npz",
-                 "report.html", "report.pdf")
+                 "fuzzy.json", "report.html", "report.pdf")
 
 
 def _cmd_signoff(args: argparse.Namespace) -> int:

@@ -30,7 +30,10 @@ from design.fuzzy import (
 from design.loop import DampingLaw
 from design.spec import FUZZY_WIDTHS, Fuzzy, Spec
 
-__all__ = ["damping_fis", "physical_fis", "fuzzy_damping_law", "law_parameters_for", "LAW_PARAMETERS"]
+__all__ = ["damping_fis", "physical_fis", "fuzzy_damping_law", "law_parameters_for", "LAW_PARAMETERS",
+           "fuzzy_record", "SURFACE_POINTS"]
+
+SURFACE_POINTS = 41  # per input axis of the recorded control surface
 
 LAW_PARAMETERS = ("error_range", "change_range", "output_gain")  # then the FUZZY_WIDTHS sigmas
 
@@ -98,3 +101,47 @@ def physical_fis(fuzzy: Fuzzy) -> FuzzySystem:
     fis = default_fis((-fuzzy.error_range, fuzzy.error_range), (-fuzzy.change_range, fuzzy.change_range),
                       (-fuzzy.output_gain, fuzzy.output_gain), widths=normalised * scale)
     return with_smooth_operators(fis) if fuzzy.operators == "smooth" else fis
+
+
+def fuzzy_record(fuzzy: Fuzzy) -> dict | None:
+    """The damping FIS in physical units as plain data, for the run folder's ``fuzzy.json``.
+
+    ``{"inputs": [...], "outputs": [...]}`` (each ``{"name", "range", "terms": [{"name",
+    "shape", "params"}]}``), ``"rule_table"`` (consequent term names, rows = E terms, columns =
+    EC terms), ``"surface"`` (``x`` E [N m], ``y`` EC [N m/s], ``z`` ΔB [N m s/rad] on a
+    SURFACE_POINTS² grid, evaluated in the spec's operator mode, MATLAB's 101-point centroid
+    for "matlab") and the quantization/output settings. None when the law is off or has no
+    output range (output_gain = 0). The report draws from this record and never evaluates.
+    """
+    if not fuzzy.enabled or fuzzy.output_gain <= 0:
+        return None
+    import numpy as np
+
+    from design.fuzzy import evaluate
+
+    fis = physical_fis(fuzzy)
+
+    def variable(v) -> dict:
+        return {"name": v.name, "range": [float(v.range[0]), float(v.range[1])],
+                "terms": [{"name": t.name, "shape": t.shape, "params": [float(p) for p in t.params]} for t in v.terms]}
+
+    e_terms, ec_terms = (len(v.terms) for v in fis.inputs)
+    out_names = [t.name for t in fis.outputs[0].terms]
+    table = [["" for _ in range(ec_terms)] for _ in range(e_terms)]
+    for rule in fis.rules:
+        i, j = rule.antecedent
+        if i > 0 and j > 0 and rule.consequent[0] > 0:
+            table[i - 1][j - 1] = out_names[rule.consequent[0] - 1]
+    x = np.linspace(*fis.inputs[0].range, SURFACE_POINTS)
+    y = np.linspace(*fis.inputs[1].range, SURFACE_POINTS)
+    X, Y = np.meshgrid(x, y)
+    mode = "exact" if fuzzy.operators == "smooth" else "matlab"
+    Z = evaluate(fis, np.column_stack([X.ravel(), Y.ravel()]), mode=mode)[:, 0].reshape(X.shape)
+    return {
+        "inputs": [variable(v) for v in fis.inputs], "outputs": [variable(v) for v in fis.outputs],
+        "rule_table": table, "operators": fuzzy.operators, "controller": fuzzy.controller,
+        "damping_range": [fuzzy.damping_min, fuzzy.damping_max], "output_gain": fuzzy.output_gain,
+        "surface": {"x": x.tolist(), "y": y.tolist(), "z": Z.tolist(), "mode": mode,
+                    "note": "continuous FIS; a table controller quantizes it (eqs. 23-30)"
+                    if fuzzy.controller == "table" else "the controller's FIS"},
+    }

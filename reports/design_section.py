@@ -16,8 +16,8 @@ from typing import Any
 
 from reports.document import FAIL, PASS, WARN, BulletList, Cell, Figure, Paragraph, Section, Table
 from reports.formatting import NO_VALUE, as_float, format_value
-from reports.plots import plot_membership_functions
-from reports.run_inputs import DESIGN_FILE, RunInputs
+from reports.plots import plot_fuzzy_surface, plot_membership_functions
+from reports.run_inputs import DESIGN_FILE, FUZZY_FILE, RunInputs
 
 __all__ = ["SEED_DEFAULTS", "PARAMETER_INFO", "design_parameters", "parameters_section", "fuzzy_section",
            "optimisation_section"]
@@ -224,25 +224,34 @@ def fuzzy_section(run: RunInputs) -> Section:
     Section
         Figure and rule table when ``design.json`` provides them, else one paragraph.
     """
-    fis = _fis(run.design)
+    source = FUZZY_FILE if isinstance(run.fuzzy, dict) else DESIGN_FILE
+    fis = run.fuzzy if isinstance(run.fuzzy, dict) else _fis(run.design)
     fuzzy = run.spec.get("fuzzy") if isinstance(run.spec.get("fuzzy"), dict) else {}
     damping = run.spec.get("impedance", {}).get("damping") if isinstance(run.spec.get("impedance"), dict) else None
     if fis is None:
         if fuzzy.get("enabled"):
             text = (f"The verified spec enables fuzzy damping (B in [{format_value(fuzzy.get('damping_min'))}, "
                     f"{format_value(fuzzy.get('damping_max'))}] N m s/rad), but the run folder holds no "
-                    f"{DESIGN_FILE} with membership functions or a rule table, so none are drawn. The spec's "
-                    "[fuzzy] settings:")
+                    f"{FUZZY_FILE} (nor a {DESIGN_FILE} with membership functions or a rule table), so none "
+                    "are drawn. The spec's [fuzzy] settings:")
             items = tuple((key, format_value(value)) for key, value in fuzzy.items())
             return Section("fuzzy", "Fuzzy controller", (Paragraph(text, WARN), BulletList(items)))
         text = (f"The design uses fixed damping B_t = {format_value(damping)} N m s/rad (fuzzy.enabled = false); "
                 f"membership functions and the rule table are shown only when {DESIGN_FILE} provides them.")
         return Section("fuzzy", "Fuzzy controller", (Paragraph(text),))
-    blocks: list[Any] = [Paragraph(f"Fuzzy damping controller as given in {DESIGN_FILE}.")]
+    intro = (f"Fuzzy damping controller of the verified spec, in physical units, as recorded in {FUZZY_FILE} "
+             f"by the verification: B(k) = B_t + ΔB(E, EC) within [{format_value(fuzzy.get('damping_min'))}, "
+             f"{format_value(fuzzy.get('damping_max'))}] N m s/rad; operators {fuzzy.get('operators', NO_VALUE)}, "
+             f"controller {fuzzy.get('controller', NO_VALUE)}." if source == FUZZY_FILE
+             else f"Fuzzy damping controller as given in {DESIGN_FILE}.")
+    blocks: list[Any] = [Paragraph(intro)]
     variables = [v for key in ("inputs", "outputs") if isinstance(fis.get(key), list) for v in fis[key]]
     plot, notes = plot_membership_functions(variables)
     if plot is not None:
         blocks.append(Figure(plot))
+    surface = plot_fuzzy_surface(fis)
+    if surface is not None:
+        blocks.append(Figure(surface))
     table = _rule_table(fis)
     if table is not None:
         blocks.append(Paragraph("Rule table (consequent term per input-1 row and input-2 column):"))

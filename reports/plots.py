@@ -480,4 +480,33 @@ def plot_membership_functions(variables: Sequence[dict[str, Any]]) -> tuple[Plot
         ax.legend(fontsize=7, ncols=min(7, max(1, len(terms))), loc="upper center", frameon=False)
         ax.grid(alpha=0.3)
     return Plot("membership_functions", "Membership functions",
-                "Fuzzy variables as given in design.json.", _png(fig)), notes
+                "Fuzzy variables of the run folder (fuzzy.json, else design.json).", _png(fig)), notes
+
+
+def plot_fuzzy_surface(fis: dict[str, Any]) -> Plot | None:
+    """The control surface ΔB(E, EC) recorded in ``fuzzy.json`` (the seed's Fig. 6 view)."""
+    surface = fis.get("surface") if isinstance(fis, dict) else None
+    if not isinstance(surface, dict):
+        return None
+    x, y, z = (_array(surface.get(k)) for k in ("x", "y", "z"))
+    if x.ndim != 1 or y.ndim != 1 or z.shape != (y.size, x.size) or not np.all(np.isfinite(z)):
+        return None
+    names = [str(v.get("name", "")) for v in fis.get("inputs", []) if isinstance(v, dict)][:2]
+    out = [str(v.get("name", "")) for v in fis.get("outputs", []) if isinstance(v, dict)][:1]
+    X, Y = np.meshgrid(x, y)
+    fig = plt.figure(figsize=(9.0, 3.8))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    ax.plot_surface(X, Y, z, cmap="viridis", linewidth=0, antialiased=True)
+    ax.set_xlabel(names[0] if names else "input 1", fontsize=8)
+    ax.set_ylabel(names[1] if len(names) > 1 else "input 2", fontsize=8)
+    ax.set_zlabel(out[0] if out else "output", fontsize=8)
+    ax.tick_params(labelsize=7)
+    ax2 = fig.add_subplot(1, 2, 2)
+    image = ax2.contourf(X, Y, z, levels=21, cmap="viridis")
+    fig.colorbar(image, ax=ax2, shrink=0.9).ax.tick_params(labelsize=7)
+    ax2.set_xlabel(names[0] if names else "input 1", fontsize=8)
+    ax2.set_ylabel(names[1] if len(names) > 1 else "input 2", fontsize=8)
+    ax2.tick_params(labelsize=7)
+    return Plot("fuzzy_surface", "Fuzzy control surface",
+                f"ΔB over the input universes, {surface.get('mode', '')} evaluation recorded in fuzzy.json "
+                f"({surface.get('note', '')}).", _png(fig))

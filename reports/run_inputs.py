@@ -23,10 +23,11 @@ import numpy as np
 from design.errors import RunFolderError
 from reports.verdict_files import TRACES_FILE, VERDICT_FILE
 
-__all__ = ["CheckRecord", "RunInputs", "read_run_folder", "DESIGN_FILE", "SUPPORTED_SCHEMA",
+__all__ = ["CheckRecord", "RunInputs", "read_run_folder", "DESIGN_FILE", "FUZZY_FILE", "SUPPORTED_SCHEMA",
            "REQUIRED_TRACES"]
 
 DESIGN_FILE = "design.json"
+FUZZY_FILE = "fuzzy.json"
 SUPPORTED_SCHEMA = "fimp.verdict/1"
 # The force-response plot needs these; other arrays (position, damping, metric_*) are optional.
 REQUIRED_TRACES = ("time", "grid", "torque")
@@ -82,6 +83,9 @@ class RunInputs:
         ``position``/``damping`` (n, N) and ``metric_*`` (n,).
     design : dict or None
         ``design.json`` when present.
+    fuzzy : dict or None
+        ``fuzzy.json`` when present: the verified spec's damping FIS in physical units
+        (:func:`design.damping.fuzzy_record`), written by the verification.
     verdict_sha256 : str
         SHA-256 of the ``verdict.json`` bytes, so a reader can tie the report to the file.
     """
@@ -93,6 +97,7 @@ class RunInputs:
     traces: dict[str, np.ndarray]
     design: dict[str, Any] | None
     verdict_sha256: str
+    fuzzy: dict[str, Any] | None = None
 
     @property
     def spec(self) -> dict[str, Any]:
@@ -233,8 +238,8 @@ def _read_traces(run_dir: Path) -> dict[str, np.ndarray]:
     return arrays
 
 
-def _read_design(run_dir: Path) -> dict[str, Any] | None:
-    path = run_dir / DESIGN_FILE
+def _read_design(run_dir: Path, name: str = DESIGN_FILE) -> dict[str, Any] | None:
+    path = run_dir / name
     if not path.exists():
         return None
     data = _parse_json(path, _read_bytes(path, "optional, but present and unreadable"))
@@ -260,11 +265,12 @@ def read_run_folder(run_dir: Path) -> RunInputs:
     ------
     RunFolderError
         ``run_dir`` is not a folder; ``verdict.json`` or ``traces.npz`` is missing, unreadable
-        or malformed; ``design.json`` is present but not a JSON object.
+        or malformed; ``design.json`` or ``fuzzy.json`` is present but not a JSON object.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunFolderError(f"{run_dir}: not a folder; pass the folder written by `fimp verify --out`")
     passed, checks, provenance, digest = _read_verdict(run_dir)
     return RunInputs(run_dir=run_dir, passed=passed, checks=checks, provenance=provenance,
-                     traces=_read_traces(run_dir), design=_read_design(run_dir), verdict_sha256=digest)
+                     traces=_read_traces(run_dir), design=_read_design(run_dir), verdict_sha256=digest,
+                     fuzzy=_read_design(run_dir, FUZZY_FILE))

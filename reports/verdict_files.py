@@ -11,9 +11,10 @@ import numpy as np
 from verify.run import VerificationRun
 from verify.verdict import to_jsonable
 
-__all__ = ["write_verdict", "write_junit", "write_traces", "VERDICT_FILE", "JUNIT_FILE", "TRACES_FILE"]
+__all__ = ["write_verdict", "write_junit", "write_traces", "VERDICT_FILE", "JUNIT_FILE", "TRACES_FILE",
+           "FUZZY_FILE"]
 
-VERDICT_FILE, JUNIT_FILE, TRACES_FILE = "verdict.json", "junit.xml", "traces.npz"
+VERDICT_FILE, JUNIT_FILE, TRACES_FILE, FUZZY_FILE = "verdict.json", "junit.xml", "traces.npz", "fuzzy.json"
 
 
 def write_verdict(folder: Path, run: VerificationRun, extra_provenance: dict | None = None) -> Path:
@@ -44,7 +45,10 @@ def write_junit(folder: Path, run: VerificationRun) -> Path:
 
 
 def write_traces(folder: Path, run: VerificationRun) -> Path:
-    """Sweep time responses for the report's plots (plain arrays, no pickles)."""
+    """Sweep time responses for the report's plots (plain arrays, no pickles); with the fuzzy
+    law on, also ``fuzzy.json`` (its membership functions, rule table and control surface)."""
+    if run.fuzzy is not None:
+        (folder / FUZZY_FILE).write_text(json.dumps(to_jsonable(run.fuzzy), indent=1, allow_nan=False) + "\n")
     t = run.traces
     arrays = {"time": t["time"], "grid": t["grid"], "torque": t["torque"], "position": t["position"],
               "damping": t["damping"]}

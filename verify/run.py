@@ -6,6 +6,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from design.damping import fuzzy_record
 from design.spec import Spec, spec_hash
 from verify.checks import (
     check_design_record,
@@ -30,6 +31,7 @@ class VerificationRun:
 
     verdict: Verdict
     traces: dict[str, Any] = field(default_factory=dict)
+    fuzzy: dict[str, Any] | None = None  # design.damping.fuzzy_record of the verified spec
 
 
 def verify(spec: Spec, *, progress=None, design: dict | None = None) -> VerificationRun:
@@ -66,4 +68,5 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
         "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     traces = {**traces, "grid": grid, "margins": margin_data}
-    return VerificationRun(Verdict(checks=checks, provenance=provenance), traces)
+    fuzzy = timed("fuzzy controller record", fuzzy_record, spec.fuzzy) if spec.fuzzy.enabled else None
+    return VerificationRun(Verdict(checks=checks, provenance=provenance), traces, fuzzy)

@@ -282,7 +282,8 @@ def test_traceability_covers_every_goal(rendered):
             assert _html_escaped(expected) in text
     for section in ("traceability", "parameters", "model", "plots", "fuzzy", "provenance"):
         assert f'<section id="{section}">' in text
-    assert "The verified spec enables fuzzy damping" in text and verdict["provenance"]["spec_hash"] in text
+    assert "Fuzzy damping controller of the verified spec" in text and "Fuzzy control surface" in text
+    assert verdict["provenance"]["spec_hash"] in text
     assert "Objective weights of the design optimisation" in text
 
 

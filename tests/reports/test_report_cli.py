@@ -79,3 +79,42 @@ def test_signoff_design_stage_with_infeasible_goals_is_not_signed_off(tmp_path, 
 def test_signoff_rejects_design_and_no_design_together(tmp_path, capsys):
     assert cli.main(["signoff", "--no-design", "--design", str(SHIPPED), "--out", str(tmp_path / "x")]) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_fuzzy_run_records_its_fis_and_the_report_draws_it(tmp_path, capsys):
+    import numpy as np
+
+    from design.damping import physical_fis
+    from design.fuzzy import evaluate
+    from design.spec import Spec
+
+    out = tmp_path / "fz"
+    assert cli.main(["verify", "--out", str(out), *QUICK, "--set", "fuzzy.enabled=true"]) in (0, 1)
+    record = json.loads((out / "fuzzy.json").read_text())
+    fis = physical_fis(Spec().fuzzy)
+    # Figure 3 of the seed, rows E, columns EC, as the engine's rule base says
+    names = [t.name for t in fis.outputs[0].terms]
+    for rule in fis.rules:
+        i, j = rule.antecedent
+        assert record["rule_table"][i - 1][j - 1] == names[rule.consequent[0] - 1]
+    x, y, z = (np.array(record["surface"][k]) for k in ("x", "y", "z"))
+    probe = evaluate(fis, np.array([[x[3], y[30]], [x[20], y[20]]]), mode="matlab")[:, 0]
+    np.testing.assert_allclose([z[30, 3], z[20, 20]], probe, rtol=0, atol=1e-12)
+    assert cli.main(["report", "--run", str(out)]) == 0
+    html = (out / "report.html").read_text()
+    assert "Fuzzy control surface" in html and "recorded in fuzzy.json" in html and ">PB<" in html
+    # Without the record (a folder from an older version) the report says what is missing.
+    saved = (out / "fuzzy.json").read_text()
+    (out / "fuzzy.json").unlink()
+    assert cli.main(["report", "--run", str(out)]) == 0
+    assert "The verified spec enables fuzzy damping" in (out / "report.html").read_text()
+    (out / "fuzzy.json").write_text(saved)
+    # A fixed-damping run into the same folder drops the stale FIS, and the report says fixed.
+    assert cli.main(["verify", "--out", str(out), *QUICK]) == 1
+    assert not (out / "fuzzy.json").exists()
+    assert cli.main(["report", "--run", str(out)]) == 0
+    assert "fuzzy.enabled = false" in (out / "report.html").read_text()
+    # A corrupt fuzzy.json is a clear error, exit 2.
+    (out / "fuzzy.json").write_text("[1, 2")
+    assert cli.main(["report", "--run", str(out)]) == 2
+    assert "fuzzy.json" in capsys.readouterr().err
