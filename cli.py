@@ -163,21 +163,25 @@ def _with_design(spec, design_path: str | None):
 
 
 def _design_and_postcheck(spec, warm=None):
-    """optimise() plus the verification's exact sampled-loop test: a design it rejects is infeasible."""
+    """optimise() plus the verification's linear checks the NLP does not constrain: the exact
+    sampled-loop stability (decay rate) and the inner-loop gain and phase margins. A design
+    either rejects is reported infeasible, with the failed check named in ``violated``."""
     import dataclasses
 
     from design.optimise import optimise
-    from verify.checks import check_eq22, check_exact_stability, stiffness_grid
+    from verify.checks import check_eq22, check_exact_stability, check_inner_margins, stiffness_grid
 
     result = optimise(spec, progress=_progress, warm_start=warm)
     grid = stiffness_grid(result.spec)
     spectral, _ = check_exact_stability(result.spec, grid, check_eq22(result.spec, grid))
-    if not spectral.passed:
-        result = dataclasses.replace(result, feasible=False, violated=tuple(result.violated) + ("exact_stability",))
-    return result, spectral
+    margins, _ = check_inner_margins(result.spec)
+    failed = (["exact_stability"] if not spectral.passed else []) + [c.name for c in margins if not c.passed]
+    if failed:
+        result = dataclasses.replace(result, feasible=False, violated=tuple(result.violated) + tuple(failed))
+    return result, [spectral, *margins]
 
 
-def _print_design(result, spec, spectral) -> None:
+def _print_design(result, spec, postchecks) -> None:
     """Closing table: achieved worst case vs goal, with the spec's own parameters beside it."""
     from design.objective import evaluate_scenarios
 
@@ -190,8 +194,9 @@ def _print_design(result, spec, spectral) -> None:
     for name, value in result.parameters.items():
         print(f"  {name:<24} {value:.6g}")
     st = result.stats
+    post = ", ".join(f"{c.name} {'passed' if c.passed else 'FAILED'}" for c in postchecks)
     print(f"solver {st.solver}: {st.status}, {st.iterations} iterations, {st.rounds} round(s), "
-          f"{st.wall_time:.1f} s; exact stability post-check {'passed' if spectral.passed else 'FAILED'}")
+          f"{st.wall_time:.1f} s; post-checks: {post}")
 
 
 def _quick(spec, quick: bool):
@@ -209,9 +214,9 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
     spec = _quick(load_spec(args.spec, args.overrides), args.quick)
     warm = _read_design_record(args.warm_start)["parameters"] if args.warm_start else None
-    result, spectral = _design_and_postcheck(spec, warm)
+    result, postchecks = _design_and_postcheck(spec, warm)
     path = write_design(args.out, result, spec)
-    _print_design(result, spec, spectral)
+    _print_design(result, spec, postchecks)
     if not result.feasible:
         print(f"INFEASIBLE: violated {', '.join(result.violated)}; wrote {path} (not a design.json)")
         return EXIT_CHECK_FAILED
@@ -272,9 +277,9 @@ def _cmd_signoff(args: argparse.Namespace) -> int:
         else:
             _progress("stage 1/3: design optimisation")
             problem = _quick(spec, args.quick)
-            result, spectral = _design_and_postcheck(problem)
+            result, postchecks = _design_and_postcheck(problem)
             path = write_design(stage, result, problem)
-            _print_design(result, spec, spectral)
+            _print_design(result, spec, postchecks)
             record = _read_design_record(path)
             if not result.feasible:
                 print(f"design INFEASIBLE (violated {', '.join(result.violated)}): verifying it anyway "

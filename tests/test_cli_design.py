@@ -49,3 +49,13 @@ def test_verify_rejects_a_corrupt_design_file(tmp_path, capsys):
     bad.write_text("{oops")
     assert cli.main(["verify", "--out", str(tmp_path / "v"), "--design", str(bad)]) == 2
     assert "design.json" in capsys.readouterr().err
+
+
+def test_a_design_failing_the_inner_margin_post_check_is_infeasible(tmp_path, capsys):
+    out = tmp_path / "pm"
+    code = cli.main(["design", "--out", str(out), *SMALL, *LOOSE, "--set", "verify.min_phase_margin_deg=89"])
+    assert code == 1
+    data = json.loads((out / "design.infeasible.json").read_text())
+    assert data["feasible"] is False and "inner_phase_margin" in data["violated"]
+    assert not (out / "design.json").exists()
+    assert "inner_phase_margin FAILED" in capsys.readouterr().out
