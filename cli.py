@@ -231,7 +231,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     spec = _with_record(load_spec(args.spec, args.overrides), record)
     run, extra, writers = _run_verification(spec, record)
     write_verdict, write_junit, write_traces = writers
-    with staged_run_dir(args.out, replaces=("fuzzy.json",)) as stage:  # no stale FIS of an earlier run
+    # An earlier run's FIS record or report in this folder would not match this verdict.
+    with staged_run_dir(args.out, replaces=("fuzzy.json", "report.html", "report.pdf")) as stage:
         write_verdict(stage, run, extra)
         write_junit(stage, run)
         write_traces(stage, run)

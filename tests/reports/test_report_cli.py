@@ -109,9 +109,10 @@ def test_fuzzy_run_records_its_fis_and_the_report_draws_it(tmp_path, capsys):
     assert cli.main(["report", "--run", str(out)]) == 0
     assert "The verified spec enables fuzzy damping" in (out / "report.html").read_text()
     (out / "fuzzy.json").write_text(saved)
-    # A fixed-damping run into the same folder drops the stale FIS, and the report says fixed.
+    # A fixed-damping run into the same folder drops the stale FIS and report, and the new
+    # report says fixed.
     assert cli.main(["verify", "--out", str(out), *QUICK]) == 1
-    assert not (out / "fuzzy.json").exists()
+    assert not (out / "fuzzy.json").exists() and not (out / "report.html").exists()
     assert cli.main(["report", "--run", str(out)]) == 0
     assert "fuzzy.enabled = false" in (out / "report.html").read_text()
     # A corrupt fuzzy.json is a clear error, exit 2.
