@@ -19,7 +19,7 @@ goals and tolerance box, six design variables):
   sample instead of smooth-max chunks; IPOPT with the exact Hessian, capped at 30 iterations).
 
 Run: ``.venv/bin/python benchmarks/bench_design.py`` -> ``benchmarks/results/design.json``
-(about 20 minutes; ``--quick`` skips the baseline and the ablations; ``--ablations-only``
+(about 18 minutes; ``--quick`` skips the baseline and the ablations; ``--ablations-only``
 re-measures just the ablations into the existing file).
 """
 
