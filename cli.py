@@ -157,11 +157,6 @@ def _with_record(spec, record: dict | None):
     return apply_design(spec, record["parameters"])
 
 
-def _with_design(spec, design_path: str | None):
-    """The spec with a design.json's parameters applied (validated by read_design)."""
-    return _with_record(spec, _read_design_record(design_path) if design_path else None)
-
-
 def _design_and_postcheck(spec, warm=None):
     """optimise() plus the verification's linear checks the NLP does not constrain: the exact
     sampled-loop stability (decay rate) and the inner-loop gain and phase margins. A design

@@ -44,7 +44,7 @@ __all__ = [
     "eq22_required_damping",
     "eq22_required_damping_smooth",
     "INTEGRAL_ZERO_MARGIN",
-    "integral_zero_rate",
+    "min_integral_gain",
     "lowest_damping_name",
     "stiffness_samples",
     "uncertainty_scenarios",
@@ -321,8 +321,10 @@ def eq22_required_damping_smooth(mass, stiffness, env_stiffness, sqrt=np.sqrt):
 INTEGRAL_ZERO_MARGIN = 0.02  # the NLP asks K_i/K_p >= (1 + margin) λ_min
 
 
-def integral_zero_rate(kp, ki):
-    """K_i / K_p [1/s]: the slow zero of the PID, ≈ the decay rate of the closed-loop mode near it.
+def min_integral_gain(kp, rate):
+    """Smallest K_i the design allows: K_i/K_p [1/s], the PID's slow zero, at least (1 + margin) ``rate``.
+
+    K_i/K_p is ≈ the decay rate of the closed-loop mode near that zero.
 
     The PID's zeros are the roots of K_d s² + K_p s + K_i; for K_i ≪ K_p²/K_d the slow one sits
     at −K_i/K_p (the exact root is a little faster, so K_i/K_p is the conservative side). The
@@ -331,9 +333,10 @@ def integral_zero_rate(kp, ki):
     carry a mode with a time constant of tens of seconds (measured on the default axis:
     K_i/K_p = 0.0269 1/s gave the exact loop's slowest decay 0.0272 1/s at every K_e; 0.0996
     gave 0.104). The design NLP keeps K_i/K_p >= ``verify.min_decay_rate`` (the decay the
-    verification requires); the exact spectral radius in ``verify`` stays the judge.
+    verification requires); the exact spectral radius in ``verify`` stays the judge. Numbers or
+    CasADi expressions: the NLP row and the start repair both use it.
     """
-    return ki / kp
+    return rate * (1.0 + INTEGRAL_ZERO_MARGIN) * kp
 
 
 def lowest_damping_name(spec: Spec) -> str:

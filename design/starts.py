@@ -14,7 +14,7 @@ import numpy as np
 
 from design.errors import SpecError
 from design.objective import evaluate_scenarios, weighted_objective, worst_violation
-from design.problem import DesignSpace, Scenario, apply_design, eq22_required_damping
+from design.problem import DesignSpace, Scenario, apply_design, eq22_required_damping, min_integral_gain
 from design.spec import Spec
 
 __all__ = ["SCREEN_CANDIDATES", "START_EQ22_MARGIN", "Spares", "eq22_repair", "integral_zero_repair", "repair", "screen",
@@ -66,7 +66,7 @@ def integral_zero_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.nd
     values = np.array(space.from_unit(u))
     kp = with_values(spec, space, values).pid.kp
     k = space.names.index("pid.ki")
-    values[k] = min(max(values[k], rate * kp * (1.0 + START_EQ22_MARGIN)), space.upper[k])
+    values[k] = min(max(values[k], float(min_integral_gain(kp, rate))), space.upper[k])
     return np.clip(space.to_unit(values), 0.0, 1.0)
 
 

@@ -56,10 +56,10 @@ from design.loop import FIXED_DAMPING, PARAMETER_NAMES, loop_parameters, loop_st
 from design.metrics import SETTLING_BAND, STEADY_FRACTION
 from design.problem import (
     DesignSpace,
-    INTEGRAL_ZERO_MARGIN,
     Scenario,
     eq22_required_damping_smooth,
     lowest_damping_name,
+    min_integral_gain,
 )
 from design.scenario import reference
 from design.sensitivity import WORKER_THREADS, torque_trajectories
@@ -484,13 +484,13 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
             margins.append(margin)
             add(f"eq22 K_e={k_e:.12g}", -1, margin, math.log1p(EQ22_MARGIN), ca.inf)
     # The PID's slow zero no slower than the decay rate the verification requires (see
-    # design.problem.integral_zero_rate), when the NLP can move it.
+    # design.problem.min_integral_gain), when the NLP can move it.
     rate = spec.verify.min_decay_rate
     if rate > 0 and {"kp", "ki"} & {PARAMETER_NAMES[i] for i in design_p}:
         kp, ki = constant_or_design("kp"), constant_or_design("ki")
         # linear in K_i and K_p, scaled by the row's size at the start point
         scale = rate * max(abs(float(loop_parameters(spec)[PARAMETER_NAMES.index("kp")])), 1.0)
-        add("integral_zero", -1, (ki - rate * (1.0 + INTEGRAL_ZERO_MARGIN) * kp) / scale, 0.0, ca.inf)
+        add("integral_zero", -1, (ki - min_integral_gain(kp, rate)) / scale, 0.0, ca.inf)
     if spec.fuzzy.enabled and ({"damping_min", "damping_max"} & {PARAMETER_NAMES[i] for i in design_p}):
         add("damping_order", -1, constant_or_design("damping_max") - constant_or_design("damping_min"), 0.0, ca.inf)
 

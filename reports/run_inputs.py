@@ -21,13 +21,12 @@ from typing import Any
 import numpy as np
 
 from design.errors import RunFolderError
-from reports.verdict_files import TRACES_FILE, VERDICT_FILE
+from reports.verdict_files import FUZZY_FILE, TRACES_FILE, VERDICT_FILE
 
 __all__ = ["CheckRecord", "RunInputs", "read_run_folder", "DESIGN_FILE", "FUZZY_FILE", "SUPPORTED_SCHEMA",
            "REQUIRED_TRACES"]
 
 DESIGN_FILE = "design.json"
-FUZZY_FILE = "fuzzy.json"
 SUPPORTED_SCHEMA = "fimp.verdict/1"
 # The force-response plot needs these; other arrays (position, damping, metric_*) are optional.
 REQUIRED_TRACES = ("time", "grid", "torque")
@@ -238,7 +237,8 @@ def _read_traces(run_dir: Path) -> dict[str, np.ndarray]:
     return arrays
 
 
-def _read_design(run_dir: Path, name: str = DESIGN_FILE) -> dict[str, Any] | None:
+def _read_optional_object(run_dir: Path, name: str) -> dict[str, Any] | None:
+    """An optional JSON-object file of the run folder (design.json, fuzzy.json), None if absent."""
     path = run_dir / name
     if not path.exists():
         return None
@@ -272,5 +272,5 @@ def read_run_folder(run_dir: Path) -> RunInputs:
         raise RunFolderError(f"{run_dir}: not a folder; pass the folder written by `fimp verify --out`")
     passed, checks, provenance, digest = _read_verdict(run_dir)
     return RunInputs(run_dir=run_dir, passed=passed, checks=checks, provenance=provenance,
-                     traces=_read_traces(run_dir), design=_read_design(run_dir), verdict_sha256=digest,
-                     fuzzy=_read_design(run_dir, FUZZY_FILE))
+                     traces=_read_traces(run_dir), design=_read_optional_object(run_dir, DESIGN_FILE),
+                     verdict_sha256=digest, fuzzy=_read_optional_object(run_dir, FUZZY_FILE))
