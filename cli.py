@@ -99,7 +99,7 @@ def _progress(text: str) -> None:
 def _print_verdict(verdict) -> None:
     print(f"{'check':<28} {'result':<6} {'value':>12} {'':2} {'limit':>10} {'unit':<12} worst case")
     for c in verdict.ordered():
-        print(f"{c.name:<28} {'PASS' if c.passed else 'FAIL':<6} {c.value:>12.6g} {c.comparison:2} "
+        print(f"{c.name:<28} {'PASS' if c.passed else 'FAIL':<6} {c.value_text:>12} {c.comparison:2} "
               f"{c.limit:>10.6g} {c.unit:<12} {c.worst_case}")
     for c in verdict.ordered():
         if not c.passed:
@@ -131,13 +131,11 @@ def _package_versions() -> dict[str, str]:
 
 
 def _run_verification(spec, design: dict | None = None):
-    from design.spec import spec_to_mapping
     from reports.verdict_files import write_junit, write_traces, write_verdict
     from verify import verify
 
     run = verify(spec, progress=_progress, design=design)
-    extra = {"git_commit": _git_commit(), "packages": _package_versions(), "python": sys.version.split()[0],
-             "spec": spec_to_mapping(spec)}
+    extra = {"git_commit": _git_commit(), "packages": _package_versions(), "python": sys.version.split()[0]}
     return run, extra, (write_verdict, write_junit, write_traces)
 
 

@@ -1,8 +1,24 @@
 """Performance metrics computed from simulated signals.
 
-:func:`step_info` is the generic step-response analysis (same definitions as
-``control.step_info``: rise 10-90 %, settling into a 2 % band, overshoot relative to the target);
-:func:`force_metrics` applies it to the contact torque of a closed-loop run.
+:func:`step_info` is the generic step-response analysis of a sampled signal (same definitions
+as ``control.step_info``: rise 10-90 %, settling into a 2 % band, overshoot relative to the
+target). :func:`force_metrics` measures the contact torque of a closed-loop run over the whole
+press, not only the simulated window: where the press runs to the end of the window, the
+window's samples are joined by the run's future in closed form (:mod:`design.tail`), so
+
+* the steady-state error is the final value T* − T_d (the limit, not a window mean);
+* settling is the last instant the force is outside the band over the infinite future (nan if
+  T* itself is outside: it never settles);
+* the peak torque and the overshoot include the future's largest torque;
+* rise time, impact peak and IAE are transient measures of the simulated window (over an
+  infinite press with a static error the IAE would diverge).
+
+A run whose future cannot be established (out of contact or saturated at the end of the
+window, a reference still moving, an unstable loop, a linearised tail its nonlinear witness
+contradicts) has these whole-press metrics undefined (nan), with the reason in
+``ForceMetrics.tail_reason``: a goal that needs them fails rather than passing on an unsettled
+window. A retract scenario ends its press inside the window; its press is judged over the
+window, its steady-state error is the error when the press ends.
 """
 
 from __future__ import annotations
@@ -13,13 +29,16 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from design.simulate import TimeResponse
+from design.tail import invalid_tail
 
-__all__ = ["StepInfo", "ForceMetrics", "step_info", "force_metrics", "SETTLING_BAND", "IMPACT_WINDOW"]
+__all__ = ["StepInfo", "ForceMetrics", "step_info", "force_metrics", "SETTLING_BAND", "IMPACT_WINDOW",
+           "FINITE_PRESS"]
 
 SETTLING_BAND = 0.02  # ±2 % of the target
 RISE_LIMITS = (0.1, 0.9)
 IMPACT_WINDOW = 0.2  # [s] after first contact in which the impact peak is sought
-STEADY_FRACTION = 0.1  # last 10 % of the press phase gives the steady-state error
+STEADY_FRACTION = 0.1  # step_info's steady-state error: mean over the last 10 % of the signal
+FINITE_PRESS = "finite press"  # ForceMetrics.tail_status of a press that ends inside the window
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,31 +102,51 @@ def step_info(time: np.ndarray, signal: np.ndarray, target: float, *, start_valu
 
 @dataclass(frozen=True, slots=True)
 class ForceMetrics:
-    """Force-tracking metrics of one closed-loop run (torques in N m, times in s)."""
+    """Force-tracking metrics of one closed-loop run over the whole press (torques in N m, times in s)."""
 
     env_stiffness: float
     target_torque: float
     contact_time: float  # first instant with θ > θ_e (nan: never touched)
-    overshoot_pct: float
-    peak_torque: float
+    overshoot_pct: float  # largest torque above T_d over the whole press, % of T_d
+    peak_torque: float  # largest torque of the run and of its future
     impact_peak: float  # largest torque within IMPACT_WINDOW of first contact
     rise_time: float
-    settling_time: float
-    steady_state_error: float
-    iae: float
+    settling_time: float  # from the press start to the last instant outside ±2 % (future included)
+    steady_state_error: float  # T* − T_d: the final value (finite press: the error when it ends)
+    iae: float  # over the simulated press
     ise: float
     contact_loss_time: float  # time spent out of contact during the press phase after first contact
     release_time: float  # from the end of the press phase to loss of contact (retract), else nan
+    final_torque: float = math.nan  # T*, the limit of the contact torque [N m]
+    window_error: float = math.nan  # T − T_d at the last simulated press sample [N m]
+    certified_time: float = math.nan  # [s] from which the Lyapunov bound covers the future
+    tail_status: str = ""  # "exact", "linearised", FINITE_PRESS, or "" when undefined
+    tail_reason: str = ""  # why the whole-press metrics are undefined, else ""
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)
 
 
+def _settling(phase_time: np.ndarray, torque: np.ndarray, target: float, band: float, after: float,
+              phase_start: float, h: float) -> float:
+    """From the press start to the first sample after the last one outside the band.
+
+    ``after`` is the time of the last outside sample after the window (nan: none there).
+    """
+    outside = np.flatnonzero(np.abs(torque - target) > band)
+    if math.isfinite(after):
+        return after + h - phase_start
+    if outside.size == 0:
+        return 0.0
+    return float(phase_time[outside[-1]]) + h - phase_start
+
+
 def force_metrics(response: TimeResponse) -> ForceMetrics:
-    """Metrics of the contact torque of one (unbatched) run."""
+    """Metrics of the contact torque of one (unbatched) run, over the whole press (module docstring)."""
     ref = response.reference
     t = response.time
     torque = response.torque
+    h = float(t[1] - t[0]) if t.size > 1 else 0.0
     stiffness = float(np.atleast_1d(response.env_stiffness)[0])
     contact = np.flatnonzero(response.in_contact > 0.5)
     contact_time = float(t[contact[0]]) if contact.size else math.nan
@@ -118,15 +157,36 @@ def force_metrics(response: TimeResponse) -> ForceMetrics:
     nan = math.nan
     if not in_phase.any() or target == 0.0:
         return ForceMetrics(stiffness, target, contact_time, nan, float(torque.max()), nan, nan, nan,
-                            nan, nan, nan, nan, nan)
-    info = step_info(t[in_phase], torque[in_phase], target)
+                            nan, nan, nan, nan, nan, tail_reason="no press phase with a non-zero target")
+    phase_t, phase_T = t[in_phase], torque[in_phase]
+    info = step_info(phase_t, phase_T, target)
+    band = SETTLING_BAND * abs(target)
+    window_error = float(phase_T[-1] - target)
+    finite_press = ref.press_end < t[-1] + 0.5 * h
+    if finite_press:
+        settling, sse, peak, phase_peak = info.settling_time, window_error, float(torque.max()), info.peak
+        final, certified, status, why = float(phase_T[-1]), nan, FINITE_PRESS, ""
+    else:
+        tail = response.tails[0] if response.tails else invalid_tail("simulated without its whole-press tail")
+        future = tail.analyse(target, band)
+        if future.valid:
+            final, certified, status, why = future.final_torque, future.certified_time, future.status, ""
+            sse = final - target
+            settling = (_settling(phase_t, phase_T, target, band, future.last_outside, phase_start, h)
+                        if future.settles else nan)
+            peak = max(float(torque.max()), future.peak)
+            phase_peak = max(info.peak, future.peak)
+        else:
+            final = certified = sse = settling = peak = phase_peak = nan
+            status, why = future.status, future.reason
+    overshoot = max(0.0, (phase_peak / target - 1.0) * 100.0) if math.isfinite(phase_peak) else nan
     if math.isfinite(contact_time):
         window = (t >= contact_time) & (t <= contact_time + IMPACT_WINDOW)
         impact = float(torque[window].max())
     else:
         impact = nan
     after_contact = in_phase & (t >= (contact_time if math.isfinite(contact_time) else phase_start))
-    dt = np.diff(t, append=t[-1] + (t[1] - t[0] if t.size > 1 else 0.0))
+    dt = np.diff(t, append=t[-1] + h)
     loss = float(np.sum(dt[after_contact & (response.in_contact < 0.5)]))
     release = nan
     if ref.press_end < t[-1]:
@@ -134,8 +194,9 @@ def force_metrics(response: TimeResponse) -> ForceMetrics:
         release = float(t[after[0]] - ref.press_end) if after.size else nan
     return ForceMetrics(
         env_stiffness=stiffness, target_torque=target, contact_time=contact_time,
-        overshoot_pct=info.overshoot_pct, peak_torque=float(torque.max()), impact_peak=impact,
-        rise_time=info.rise_time, settling_time=info.settling_time,
-        steady_state_error=info.steady_state_error, iae=info.iae, ise=info.ise,
-        contact_loss_time=loss, release_time=release,
+        overshoot_pct=overshoot, peak_torque=peak, impact_peak=impact,
+        rise_time=info.rise_time, settling_time=settling,
+        steady_state_error=sse, iae=info.iae, ise=info.ise,
+        contact_loss_time=loss, release_time=release, final_torque=final, window_error=window_error,
+        certified_time=certified, tail_status=status, tail_reason=why,
     )

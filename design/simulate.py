@@ -18,6 +18,7 @@ from design.loop import (
     FIXED_DAMPING,
     OUTPUT_NAMES,
     PARAMETER_NAMES,
+    REFERENCE_NAMES,
     STATE_NAMES,
     DampingLaw,
     LoopStructure,
@@ -28,8 +29,17 @@ from design.loop import (
 from design.damping import fuzzy_damping_law, law_parameters_for
 from design.scenario import Reference, reference
 from design.spec import DesignProblem, Spec
+from design.tail import (
+    WITNESS_EXTENSION_LIMIT,
+    WITNESS_TIME,
+    WITNESS_TOLERANCE,
+    Tail,
+    invalid_tail,
+    whole_press_tail,
+)
 
 __all__ = ["TimeResponse", "simulate", "simulate_batch", "initial_state", "rollout_function", "run_rollout",
+           "rollout_with_state", "tail_applicability",
            "ROLLOUT_BLOCK"]
 
 
@@ -51,6 +61,8 @@ class TimeResponse:
     engaged, in_contact : contact latch and θ > θ_e flags (0/1)
     reference : the scenario's reference signals
     env_stiffness : K_e of each run [N m/rad]
+    tails : the future of each run after the window (:class:`design.tail.Tail`), one per run;
+        empty when simulated with ``tails=False``
     """
 
     time: np.ndarray
@@ -68,12 +80,13 @@ class TimeResponse:
     in_contact: np.ndarray
     reference: Reference
     env_stiffness: np.ndarray
+    tails: tuple[Tail, ...] = ()
 
     def run(self, index: int) -> "TimeResponse":
         """One run of a batch as an unbatched response."""
         fields = {name: getattr(self, name)[index] for name in OUTPUT_NAMES}
         return dataclasses.replace(self, env_stiffness=np.atleast_1d(self.env_stiffness)[index:index + 1],
-                                   **fields)
+                                   tails=self.tails[index:index + 1], **fields)
 
 
 def initial_state(ref: Reference, n_runs: int = 1) -> np.ndarray:
@@ -111,24 +124,87 @@ def rollout_function(structure: LoopStructure, n_blocks: int) -> ca.Function:
     return block.mapaccum("rollout", n_blocks, [0], [0])
 
 
-def run_rollout(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, p: np.ndarray,
-                q: np.ndarray) -> np.ndarray:
-    """Evaluate the rollout for one parameter column; returns Y as (n_outputs, N)."""
+def rollout_with_state(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, p: np.ndarray,
+                       q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Evaluate the rollout for one parameter column, padded to whole blocks with the last reference.
+
+    Returns Y as (n_outputs, N + pad) and the state after the last padded sample, (n_x,).
+    """
     n_steps = signals.shape[1]
     n_blocks = -(-n_steps // ROLLOUT_BLOCK)
     pad = n_blocks * ROLLOUT_BLOCK - n_steps
     if pad:
         signals = np.hstack([signals, np.repeat(signals[:, -1:], pad, axis=1)])
     roll = rollout_function(structure, n_blocks)
-    _, Y = roll(np.concatenate([x0, p, q]), signals)
-    return Y.full()[:, :n_steps]
+    z, Y = roll(np.concatenate([x0, p, q]), signals)
+    return Y.full(), np.asarray(z.full(), float)[: x0.size, -1]  # mapaccum returns z after every block
 
 
-def _as_response(ref: Reference, Y: np.ndarray, n_runs: int, stiffness: np.ndarray, batched: bool) -> TimeResponse:
+def run_rollout(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, p: np.ndarray,
+                q: np.ndarray) -> np.ndarray:
+    """Evaluate the rollout for one parameter column; returns Y as (n_outputs, N)."""
+    return rollout_with_state(structure, x0, signals, p, q)[0][:, : signals.shape[1]]
+
+
+def _as_response(ref: Reference, Y: np.ndarray, n_runs: int, stiffness: np.ndarray, batched: bool,
+                 tails: tuple[Tail, ...] = ()) -> TimeResponse:
     n_steps = ref.time.size
     Y = np.asarray(Y).reshape(len(OUTPUT_NAMES), n_runs, n_steps)
     data = {name: (Y[k] if batched else Y[k, 0]) for k, name in enumerate(OUTPUT_NAMES)}
-    return TimeResponse(time=ref.time, reference=ref, env_stiffness=stiffness, **data)
+    return TimeResponse(time=ref.time, reference=ref, env_stiffness=stiffness, tails=tuple(tails), **data)
+
+
+_TORQUE = OUTPUT_NAMES.index("torque")
+
+
+def tail_applicability(ref: Reference, sample_time: float) -> str:
+    """"" when the runs of ``ref`` have a whole-press tail to model, else why not.
+
+    The press must run to the end of the window (a retract ends it: the press is finite and is
+    judged over the window) and the references must be constant at the end (the loop is then
+    time-invariant from there on).
+    """
+    if ref.press_end < ref.time[-1] + 0.5 * sample_time:
+        return f"finite press: it ends at t = {ref.press_end:g} s, inside the window"
+    if ref.signals.shape[1] < 2 or not np.array_equal(ref.signals[:, -1], ref.signals[:, -2]):
+        moving = [name for name, a, b in zip(REFERENCE_NAMES, ref.signals[:, -1], ref.signals[:, -2]) if a != b]
+        return (f"the reference ({', '.join(moving) or 'window too short'}) still moves at the end of the window: "
+                "the loop is not time-invariant there, so its future is not modelled")
+    return ""
+
+
+def _run_tail(structure: LoopStructure, Y: np.ndarray, x_end: np.ndarray, signals: np.ndarray, p: np.ndarray,
+              q: np.ndarray) -> Tail:
+    """The whole-press tail of one run from its padded rollout (``Y`` (n_out, N + pad), ``x_end``)."""
+    h = structure.sample_time
+    n_steps = signals.shape[1]
+    r_end = signals[:, -1]
+    start = Y.shape[1] * h
+    tail = whole_press_tail(structure, x_end, r_end, p, q, start)
+    if not tail.valid:
+        return tail
+    padded = np.arange(n_steps, Y.shape[1]) * h
+    tail = tail.advanced(x_end, start, padded, Y[_TORQUE, n_steps:])
+    if tail.status == "exact":
+        return tail
+    # A linearised future is checked against the nonlinear loop itself, continued with the
+    # reference held; while they disagree (second-order terms still large) the simulation goes on.
+    witness = max(1, int(round(WITNESS_TIME / h)))
+    tolerance = WITNESS_TOLERANCE * max(abs(float(r_end[3])), 1e-12)
+    chunk = np.repeat(r_end[:, None], witness, axis=1)
+    state, time = x_end, start
+    while True:
+        Yw, x_w = rollout_with_state(structure, state, chunk, p, q)
+        error = float(np.max(np.abs(Yw[_TORQUE] - tail.predict(Yw.shape[1])[:, 0])))
+        times = time + np.arange(Yw.shape[1]) * h
+        time += Yw.shape[1] * h
+        tail = tail.advanced(x_w, time, times, Yw[_TORQUE], witness_error=error)
+        if error <= tolerance:
+            return tail
+        if time - start >= WITNESS_EXTENSION_LIMIT:
+            return invalid_tail(f"the linearised tail still differs from the nonlinear loop by {error:.3g} N m "
+                                f"(> {tolerance:.3g}) after continuing it {time - start:.3g} s past the window")
+        state = x_w
 
 
 def _law(spec: Spec, fixed_damping: bool) -> tuple[DampingLaw, np.ndarray]:
@@ -143,38 +219,44 @@ def _fixed(spec: Spec) -> Spec:
     return dataclasses.replace(spec, fuzzy=dataclasses.replace(spec.fuzzy, enabled=False), design=DesignProblem())
 
 
-def simulate(spec: Spec, *, fixed_damping: bool = False) -> TimeResponse:
+def simulate(spec: Spec, *, fixed_damping: bool = False, tails: bool = True) -> TimeResponse:
     """Simulate the spec's scenario once at its nominal environment stiffness.
 
     The damping law is the spec's (``[fuzzy] enabled`` selects the fuzzy B(k));
-    ``fixed_damping=True`` runs the same spec with B(k) = B_t for comparison.
+    ``fixed_damping=True`` runs the same spec with B(k) = B_t for comparison. ``tails`` adds the
+    whole-press future of the run (:mod:`design.tail`), which the metrics need.
     """
-    if fixed_damping:
-        spec = _fixed(spec)
-    ref = reference(spec)
-    law, q = _law(spec, fixed_damping)
-    structure = loop_structure(spec, law)
-    Y = run_rollout(structure, initial_state(ref)[:, 0], ref.signals, loop_parameters(spec), q)
-    return _as_response(ref, Y, 1, np.array([spec.environment.stiffness]), batched=False)
+    return simulate_batch(spec, [spec.environment.stiffness], fixed_damping=fixed_damping, tails=tails).run(0)
 
 
 PARALLEL_MIN_RUNS = 8  # below this a second process costs more than it saves
 
 
-def _rollout_chunk(args) -> np.ndarray:
-    """Worker body: rebuild (or reuse, after fork) the graph and roll a slice of runs."""
-    structure, x0, signals, parameters, q = args
-    out = np.empty((len(OUTPUT_NAMES), parameters.shape[1], signals.shape[1]))
+def _rollout_chunk(args) -> tuple[np.ndarray, tuple[Tail, ...]]:
+    """Worker body: rebuild (or reuse, after fork) the graph, roll a slice of runs, model their tails.
+
+    ``tail_mode`` is None (no tails), a reason (no run has a tail to model) or "" (model them).
+    """
+    structure, x0, signals, parameters, q, tail_mode = args
+    n_steps = signals.shape[1]
+    out = np.empty((len(OUTPUT_NAMES), parameters.shape[1], n_steps))
+    tails = []
     for k in range(parameters.shape[1]):
-        out[:, k, :] = run_rollout(structure, x0[:, k], signals, parameters[:, k], q[:, k])
-    return out
+        Y, x_end = rollout_with_state(structure, x0[:, k], signals, parameters[:, k], q[:, k])
+        out[:, k, :] = Y[:, :n_steps]
+        if tail_mode == "":
+            tails.append(_run_tail(structure, Y, x_end, signals, parameters[:, k], q[:, k]))
+        elif tail_mode is not None:
+            tails.append(invalid_tail(tail_mode))
+    return out, tuple(tails)
 
 
 def _roll_many(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, parameters: np.ndarray,
-               q: np.ndarray, workers: int) -> np.ndarray:
+               q: np.ndarray, workers: int, tail_mode: str | None) -> tuple[np.ndarray, tuple[Tail, ...]]:
     n_runs = parameters.shape[1]
+    whole = (structure, x0, signals, parameters, q, tail_mode)
     if workers <= 1 or n_runs < PARALLEL_MIN_RUNS:
-        return _rollout_chunk((structure, x0, signals, parameters, q))
+        return _rollout_chunk(whole)
     import multiprocessing
 
     # fork: the children inherit the already-built CasADi graph instead of pickling it (a
@@ -182,17 +264,18 @@ def _roll_many(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, pa
     try:
         context = multiprocessing.get_context("fork")
     except ValueError:  # platform without fork: stay serial, same answer
-        return _rollout_chunk((structure, x0, signals, parameters, q))
+        return _rollout_chunk(whole)
     bounds = np.linspace(0, n_runs, workers + 1).astype(int)
-    chunks = [(structure, x0[:, a:b], signals, parameters[:, a:b], q[:, a:b]) for a, b in zip(bounds, bounds[1:])]
+    chunks = [(structure, x0[:, a:b], signals, parameters[:, a:b], q[:, a:b], tail_mode)
+              for a, b in zip(bounds, bounds[1:])]
     with context.Pool(workers) as pool:
         parts = pool.map(_rollout_chunk, chunks)
-    return np.concatenate(parts, axis=1)
+    return np.concatenate([Y for Y, _ in parts], axis=1), tuple(t for _, tails in parts for t in tails)
 
 
 def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
                    parameters: np.ndarray | None = None, law_parameters: np.ndarray | None = None,
-                   fixed_damping: bool = False, workers: int = 1) -> TimeResponse:
+                   fixed_damping: bool = False, workers: int = 1, tails: bool = True) -> TimeResponse:
     """Simulate many runs of the spec's scenario in one call.
 
     Parameters
@@ -212,6 +295,9 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
         Processes to spread the runs over (batches of at least ``PARALLEL_MIN_RUNS`` runs).
         Results are identical to the serial evaluation. Default 1: with another job on the
         second core, two processes were measured slower (2.1-2.5 s vs 1.8 s for 100 runs).
+    tails : bool
+        Model each run's whole-press future (:mod:`design.tail`; needed by
+        :func:`design.metrics.force_metrics`). False for callers that only read the window.
     """
     if fixed_damping:
         spec = _fixed(spec)
@@ -231,5 +317,6 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
     # free VM poorly on this machine, and no per-batch-size graph has to be built.
     run_rollout(structure, initial_state(ref, 1)[:, 0], ref.signals[:, :1], parameters[:, 0], q[:, 0])  # build once
     workers = max(1, int(workers))
-    Y = _roll_many(structure, initial_state(ref, n_runs), ref.signals, parameters, q, workers)
-    return _as_response(ref, Y, n_runs, stiffness, batched=True)
+    tail_mode = tail_applicability(ref, structure.sample_time) if tails else None
+    Y, run_tails = _roll_many(structure, initial_state(ref, n_runs), ref.signals, parameters, q, workers, tail_mode)
+    return _as_response(ref, Y, n_runs, stiffness, batched=True, tails=run_tails)

@@ -17,7 +17,11 @@ Rows (``g``), each divided by its limit so that it is O(1):
   settling_time − CONTACT_ALLOWANCE) to the press end. Inside that window
   ``T_k <= 1.02 T_d``, below both peak limits, so the peak rows need not repeat it (they do
   when a limit is tighter than the band);
-* steady state: ``−1 <= mean(T_k − T_d over the last 10 % of the press) / e_max <= 1``;
+* steady state: ``−1 <= (T* − T_d) / e_max <= 1`` and ``−1 <= (T* − T_d) / band <= 1``, with
+  T* the loop's final value, algebraic in the parameters
+  (:func:`design.tail.equilibrium_torque_function`): the goal over the whole press, not the
+  window's last samples (which a slow mode can leave short of T*). A finite press (retract)
+  uses its error when it ends;
 * IAE: ``h Σ_trapezoid sqrt((T_k − T_d)² + δ²) / IAE_max <= 1`` (δ = IAE_SMOOTHING T_d);
 * eq. (22) at every scenario stiffness: ``log(B_low / B_req(M_t, K_t, K_e)) >= log(1 + EQ22_MARGIN)``
   (if ``design.eq22_constraint``; B_req with the conservative smoothing of
@@ -63,8 +67,9 @@ from design.problem import (
 )
 from design.scenario import reference
 from design.sensitivity import WORKER_THREADS, torque_trajectories
-from design.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch
+from design.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch, tail_applicability
 from design.spec import Spec
+from design.tail import equilibrium_operating_point, equilibrium_torque_function
 
 __all__ = [
     "AGGREGATE_CHUNK",
@@ -172,7 +177,7 @@ def scenario_windows(spec: Spec, scenarios: Sequence[Scenario], horizon_samples:
     ref = reference(spec)
     h = spec.controller.sample_time
     P = np.column_stack([s.parameter_column(spec) for s in scenarios])
-    batch = simulate_batch(spec, parameters=P)
+    batch = simulate_batch(spec, parameters=P, tails=False)  # the windows only
     allowance = int(round(CONTACT_ALLOWANCE / h))
     n_settle = int(round(spec.goals.settling_time / h))
     press_end = min(horizon_samples, int(np.searchsorted(ref.time, ref.press_end, side="left")))
@@ -401,6 +406,12 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
     T_all = trajectories(u)
     torques = [T_all[j * N:(j + 1) * N] for j in range(n_s)]
     design_p = {idx: v for (kind, idx), v in zip(space.targets, values) if kind == "p"}
+    parameter_columns = [ca.vertcat(*[design_p.get(k, column[k]) for k in range(column.size)]) for column in columns]
+    # Whole press: the steady-state rows use the loop's final value (see the module docstring).
+    whole_press = not tail_applicability(ref, h)
+    final_torque = equilibrium_torque_function(structure)
+    r_end = ref.signals[:, -1]
+    x_operating = equilibrium_operating_point(r_end, x0.size)
 
     def constant_or_design(name: str) -> ca.MX:
         k = PARAMETER_NAMES.index(name)
@@ -449,10 +460,16 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
         else:
             band_ratio = ca.MX(0.0)
         phase = T[win.phase_start:win.phase_end] - win.target
-        n_phase = win.phase_end - win.phase_start
-        tail = max(1, int(math.ceil(STEADY_FRACTION * n_phase)))
-        sse = ca.sum1(phase[n_phase - tail:]) / tail
-        add("steady_state_error", j, sse / sse_limit, -1.0, 1.0)
+        if whole_press:
+            # The true steady state: the final value T* − T_d of the loop with these parameters
+            # (algebraic, design.tail.equilibrium_torque_function), not the window's last samples;
+            # the force must also settle inside the band, so T* must lie in it.
+            sse = final_torque(x_operating, r_end, parameter_columns[j]) - win.target
+            add("steady_state_error", j, sse / sse_limit, -1.0, 1.0)
+            add("final_value_in_band", j, sse / band, -1.0, 1.0)
+        else:  # a finite press (retract): the error when it ends
+            sse = phase[phase.numel() - 1]
+            add("steady_state_error", j, sse / sse_limit, -1.0, 1.0)
         if sizes["sse"]:
             e = X[layout["sse"]][j]
             add("sse_epigraph", j, ca.vertcat(sse / sse_limit - e, -sse / sse_limit - e), -ca.inf, 0.0)

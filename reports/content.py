@@ -74,6 +74,8 @@ def _json(value: Any) -> str:
 
 def _num_cell(check: CheckRecord, field: str, value: float | None, unit: str = "") -> Cell:
     text = format_quantity(value, unit) if unit else format_number(value)
+    if field == "value" and check.lower_bound:
+        text = "≥ " + text  # a search limit, not a measured value
     return Cell(text, data=(("check", check.name), ("field", field), ("json", _json(value))))
 
 
@@ -273,7 +275,8 @@ def _stability_summary(run: RunInputs) -> list[Any]:
     margin = run.check("stiffness_margin")
     if margin is not None:
         limit_hit = margin.evidence.get("unstable_found_below_limit") is False
-        items.append(("stiffness_margin", f"k_e,max = {format_quantity(margin.value, margin.unit)}"
+        items.append(("stiffness_margin", f"k_e,max {'≥' if limit_hit else '='} "
+                      f"{format_quantity(margin.value, margin.unit)}"
                       + (" (no instability up to the search limit)" if limit_hit else "")))
     return [BulletList(tuple(items))] if items else []
 

@@ -1,12 +1,13 @@
 """``design.json``: the result of ``fimp design``, written and read back with validation.
 
-Schema ``fuzzimp.design/1`` (one JSON object; NaN and ±inf are written as ``null``)::
+Schema ``fuzzimp.design/2`` (one JSON object; NaN and ±inf are written as ``null``)::
 
     {
-      "schema": "fuzzimp.design/1",
+      "schema": "fuzzimp.design/2",
       "tool_version": "0.1.0",
       "spec_hash": "<sha256 of the spec that was optimised, design.spec.spec_hash>",
       "design_spec_hash": "<sha256 of that spec with the design applied>",
+      "spec": {"motor": {...}, ...},          # that spec itself (design applied): what the design is for
       "feasible": true,                       # every goal met on every sample, search set and eq. 22
       "violated": [],                         # goal names ("iae", ..., "eq22") not met
       "objective": 0.64,                      # worst-case weighted goal value / limit (samples)
@@ -28,7 +29,9 @@ Schema ``fuzzimp.design/1`` (one JSON object; NaN and ±inf are written as ``nul
 ``restart`` (optional) is the final NLP's primal-dual point with its sample set and sample
 windows: ``optimise(spec, warm_start=read_design(path))`` restarts that NLP exactly.
 
-``margin = 1 − value/limit``: > 0 met with that fraction to spare, < 0 violated.
+``margin = 1 − value/limit``: > 0 met with that fraction to spare, < 0 violated. Goal values
+are over the whole press (:mod:`design.metrics`). Version 2 added ``spec`` and judges steady
+state and settling over the whole press; version 1 files are refused (re-run ``fimp design``).
 
 A design that is not feasible is never written as ``design.json``: :func:`write_design` names
 it ``design.infeasible.json`` (same schema, ``"feasible": false``), so a folder holding a
@@ -50,7 +53,7 @@ from typing import Any
 from design.errors import RunFolderError
 from design.objective import ScenarioResult
 from design.optimise import Design
-from design.spec import Spec, spec_hash
+from design.spec import Spec, spec_hash, spec_to_mapping
 
 __all__ = [
     "DESIGN_FILE",
@@ -64,7 +67,7 @@ __all__ = [
 
 DESIGN_FILE = "design.json"
 INFEASIBLE_DESIGN_FILE = "design.infeasible.json"
-DESIGN_SCHEMA = "fuzzimp.design/1"
+DESIGN_SCHEMA = "fuzzimp.design/2"
 TOOL_VERSION = "0.1.0"
 _HASH = re.compile(r"^[0-9a-f]{64}$")
 _SOLVER_FIELDS = {"solver": str, "status": str, "iterations": int, "wall_time": (int, float), "rounds": int}
@@ -96,6 +99,7 @@ def design_to_dict(design: Design, spec: Spec) -> dict[str, Any]:
         "tool_version": TOOL_VERSION,
         "spec_hash": spec_hash(spec),
         "design_spec_hash": spec_hash(design.spec),
+        "spec": spec_to_mapping(design.spec),
         "feasible": bool(design.feasible),
         "violated": list(design.violated),
         "objective": float(design.objective),
@@ -207,6 +211,8 @@ def read_design(path: str | os.PathLike[str], *, require_feasible: bool = True) 
         raise _fail(path, f"spec_hash = {data.get('spec_hash')!r} is not a SHA-256 hex digest")
     if not isinstance(data.get("feasible"), bool):
         raise _fail(path, "'feasible' must be true or false")
+    if not isinstance(data.get("spec"), dict):
+        raise _fail(path, "'spec' must be an object: the spec the design was found for")
     params = data.get("parameters")
     if not isinstance(params, dict) or not params:
         raise _fail(path, "'parameters' must be a non-empty object of name -> number")

@@ -22,12 +22,14 @@ import numpy as np
 
 from design.errors import RunFolderError
 from reports.verdict_files import FUZZY_FILE, TRACES_FILE, VERDICT_FILE
+from verify.requirements import audit_verdict
+from verify.verdict import SCHEMA as VERDICT_SCHEMA
 
 __all__ = ["CheckRecord", "RunInputs", "read_run_folder", "DESIGN_FILE", "FUZZY_FILE", "SUPPORTED_SCHEMA",
            "REQUIRED_TRACES"]
 
 DESIGN_FILE = "design.json"
-SUPPORTED_SCHEMA = "fimp.verdict/1"
+SUPPORTED_SCHEMA = VERDICT_SCHEMA
 # The force-response plot needs these; other arrays (position, damping, metric_*) are optional.
 REQUIRED_TRACES = ("time", "grid", "torque")
 _COMPARISONS = ("<=", ">=", "<", ">")
@@ -61,6 +63,7 @@ class CheckRecord:
     worst_case: str = ""
     reason: str = ""
     evidence: dict[str, Any] = field(default_factory=dict)
+    lower_bound: bool = False  # ``value`` is a lower bound (a search stopped at its limit)
 
 
 @dataclass(frozen=True, slots=True)
@@ -176,6 +179,7 @@ def _check_record(path: Path, index: int, raw: Any) -> CheckRecord:
         unit=_text(path, f"{where}.unit", raw.get("unit")), comparison=comparison,
         worst_case=_text(path, f"{where}.worst_case", raw.get("worst_case")),
         reason=_text(path, f"{where}.reason", raw.get("reason")), evidence=evidence,
+        lower_bound=raw.get("value_is_lower_bound") is True,
     )
 
 
@@ -206,6 +210,10 @@ def _read_verdict(run_dir: Path) -> tuple[bool, tuple[CheckRecord, ...], dict[st
     provenance = data.get("provenance", {})
     if not isinstance(provenance, dict):
         raise _fail(path, f"'provenance' is {type(provenance).__name__}, expected an object")
+    problems = audit_verdict(data)
+    if problems:
+        raise _fail(path, "is inconsistent, so it cannot be reported: " + "; ".join(problems)
+                    + "; re-run `fimp verify` to rewrite it")
     return data["passed"], checks, provenance, hashlib.sha256(raw).hexdigest()
 
 

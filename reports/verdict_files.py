@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from verify.requirements import audit_verdict
 from verify.run import VerificationRun
 from verify.verdict import to_jsonable
 
@@ -18,8 +19,12 @@ VERDICT_FILE, JUNIT_FILE, TRACES_FILE, FUZZY_FILE = "verdict.json", "junit.xml",
 
 
 def write_verdict(folder: Path, run: VerificationRun, extra_provenance: dict | None = None) -> Path:
+    """Write ``verdict.json``; refuses (ValueError) a verdict the audit finds inconsistent."""
     data = run.verdict.to_dict()
     data["provenance"].update(to_jsonable(extra_provenance or {}))
+    problems = audit_verdict(json.loads(json.dumps(data, allow_nan=False)))
+    if problems:
+        raise ValueError("refusing to write an inconsistent verdict: " + "; ".join(problems))
     path = folder / VERDICT_FILE
     path.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")
     return path

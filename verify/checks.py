@@ -15,13 +15,14 @@ import control
 import numpy as np
 
 from design.loop import PARAMETER_NAMES, loop_parameters
-from design.metrics import force_metrics
+from design.metrics import SETTLING_BAND, force_metrics
 from design.plant import state_space
 from design.simulate import simulate_batch
-from design.errors import SolverFailure
+from design.errors import SolverFailure, SpecError
 from design.spec import Spec
 from verify.linear import STIFFNESS_SEARCH_LIMIT, LINEAR_STATES, minimal_coordinates, spectral_radii, stiffness_margin, transition_matrices
 from verify.lmi import common_lyapunov
+from verify.requirements import requirement
 from verify.verdict import Check
 
 __all__ = [
@@ -38,7 +39,9 @@ __all__ = [
 ]
 
 SWEEP_METRICS = ("overshoot_pct", "settling_time", "steady_state_error", "peak_torque", "iae", "impact_peak",
-                 "rise_time", "contact_time")
+                 "rise_time", "contact_time", "final_torque", "window_error", "certified_time")
+# goals judged on the run's whole-press future (design.tail), not only on the simulated window
+WHOLE_PRESS_GOALS = ("max_overshoot_pct", "settling_time", "steady_state_error", "peak_torque")
 
 # goal field -> (metric field, unit, title); every goal is tested by a sweep and a Monte Carlo check
 GOAL_METRICS = {
@@ -75,6 +78,12 @@ def eq22_required_damping(mass: float, stiffness: float, env_stiffness: np.ndarr
     return math.sqrt(mass) * (np.sqrt(stiffness + 2.0 * np.asarray(env_stiffness)) - math.sqrt(stiffness))
 
 
+def _decide(spec: Spec, name: str, title: str, value: float, worst_case: str = "", **kwargs) -> Check:
+    """A check decided against its requirement (verify.requirements: comparison, limit, unit)."""
+    r = requirement(name)
+    return Check.decide(name, title, value, r.limit_for(spec), r.comparison, r.unit, worst_case, **kwargs)
+
+
 def _worst(grid: np.ndarray, values: np.ndarray, largest: bool) -> tuple[float, str]:
     finite = np.where(np.isfinite(values), values, np.inf if largest else -np.inf)
     k = int(np.argmax(finite) if largest else np.argmin(finite))
@@ -94,9 +103,9 @@ def check_eq22(spec: Spec, grid: np.ndarray) -> Check:
     value, where = _worst(grid, ratio, largest=False)
     xi = damping / (2 * math.sqrt(imp.stiffness * imp.mass)) if imp.stiffness > 0 else math.inf
     xi_min = 0.5 * (np.sqrt(1 + 2 * grid / imp.stiffness) - 1) if imp.stiffness > 0 else np.full(grid.size, math.inf)
-    return Check.decide(
-        "eq22_stability_bound", "Eq. (22) damping bound ξ ≥ ½(√(1+2k) − 1) over the stiffness range",
-        value, 1.0, ">=", "× required", where,
+    return _decide(
+        spec, "eq22_stability_bound", "Eq. (22) damping bound ξ ≥ ½(√(1+2k) − 1) over the stiffness range",
+        value, where,
         evidence={"env_stiffness": grid, "damping": damping, "required_damping": required, "ratio": ratio,
                   "xi": xi, "xi_min": xi_min, "stable_by_eq22": ratio >= 1.0},
     )
@@ -123,20 +132,24 @@ def check_exact_stability(spec: Spec, grid: np.ndarray, eq22: Check) -> list[Che
         "eq22_conservative": grid[~eq22_ok & exact_ok],  # eq. 22 says unstable, exact loop is stable
         "poles": {k: {"real": v.real, "imag": v.imag} for k, v in poles.items()},
     }
-    spectral = Check.decide(
-        "exact_spectral_radius", "Spectral radius of the linearised sampled closed loop (plant, PID, "
-        "admittance, ZOH, delay, filter)", value, limit, "<=", "", where, evidence=evidence,
+    spectral = _decide(
+        spec, "exact_spectral_radius", "Spectral radius of the linearised sampled closed loop (plant, PID, "
+        "admittance, ZOH, delay, filter)", value, where, evidence=evidence,
     )
     k_max = min(stiffness_margin(spec, damping=b) for b in dampings)
     hi = spec.environment.stiffness_range[1]
     searched = hi * STIFFNESS_SEARCH_LIMIT
-    # inf means "stable up to the search limit": report the limit, a finite, checkable lower bound.
-    value = min(k_max, searched)
-    margin = Check.decide(
-        "stiffness_margin", "Largest environment stiffness k_e,max with a stable sampled loop",
-        value, hi, ">", "N m/rad", "", evidence={"k_e_max": value, "range_max": hi, "ratio": value / hi,
-                                                 "search_limit": searched,
-                                                 "unstable_found_below_limit": bool(k_max < searched)},
+    found = bool(k_max < searched)
+    # Not found below the search limit: the margin is at least the limit, which is all that is
+    # known; the value is that lower bound, flagged as one, never shown as a measured margin.
+    value = k_max if found else searched
+    where = (f"unstable above K_e = {value:.6g} N m/rad" if found
+             else f"no instability found up to the search limit {searched:g} N m/rad")
+    margin = _decide(
+        spec, "stiffness_margin", "Largest environment stiffness k_e,max with a stable sampled loop",
+        value, where, lower_bound=not found,
+        evidence={"k_e_max": value if found else None, "k_e_max_at_least": value, "range_max": hi,
+                  "ratio": value / hi, "search_limit": searched, "unstable_found_below_limit": found},
     )
     return [spectral, margin]
 
@@ -145,7 +158,26 @@ def _sweep_table(spec: Spec, grid: np.ndarray, fixed_damping: bool):
     batch = simulate_batch(spec, grid, fixed_damping=fixed_damping, workers=_workers(spec, fixed_damping))
     metrics = [force_metrics(batch.run(k)) for k in range(grid.size)]
     table = {name: np.array([getattr(m, name) for m in metrics]) for name in SWEEP_METRICS}
-    return batch, table
+    return batch, table, _horizon(metrics)
+
+
+def _horizon(metrics) -> dict:
+    """How far each run's goals reach: its future's status, the reasons where it is undefined."""
+    statuses = [m.tail_status for m in metrics]
+    reasons = {}
+    for k, m in enumerate(metrics):
+        if m.tail_reason:
+            reasons.setdefault(m.tail_reason, []).append(k)
+    return {"tail_status": statuses, "undefined": [{"reason": r, "runs": ks} for r, ks in reasons.items()],
+            "meaning": "overshoot, peak, settling and steady state over the whole press: the simulated window "
+                       "and the run's future in closed form (design.tail); IAE over the simulated press"}
+
+
+def _undefined_reason(title: str, where: str, horizon: dict, index: int | None) -> str:
+    for entry in horizon["undefined"]:
+        if index is None or index in entry["runs"]:
+            return f"{title} undefined at {where}: {entry['reason']}"
+    return f"{title} undefined (no contact or never settles) at {where}"
 
 
 def _goal_values(table: dict, metric: str) -> np.ndarray:
@@ -159,8 +191,9 @@ def check_response_sweep(spec: Spec, grid: np.ndarray) -> tuple[list[Check], dic
     The checks judge the controller the spec describes (fuzzy B(k) when enabled); with fuzzy
     damping the fixed-damping loop (B = B_t) is simulated too and shown beside it as evidence.
     """
-    batch, table = _sweep_table(spec, grid, fixed_damping=False)
-    fixed_batch, fixed_table = _sweep_table(spec, grid, fixed_damping=True) if spec.fuzzy.enabled else (None, None)
+    batch, table, horizon = _sweep_table(spec, grid, fixed_damping=False)
+    fixed_batch, fixed_table, _ = (_sweep_table(spec, grid, fixed_damping=True) if spec.fuzzy.enabled
+                                   else (None, None, None))
     checks = []
     for goal, (metric, unit, title) in GOAL_METRICS.items():
         values = _goal_values(table, metric)
@@ -168,14 +201,25 @@ def check_response_sweep(spec: Spec, grid: np.ndarray) -> tuple[list[Check], dic
         limit = getattr(spec.goals, goal)
         reason = ""
         if not math.isfinite(value):
-            reason = f"{title} undefined (no contact or never settles) at {where}"
+            k = int(np.argmax(~np.isfinite(values)))
+            reason = _undefined_reason(title, where, horizon, k)
+            if goal == "settling_time" and math.isfinite(table["final_torque"][k]):
+                error = table["final_torque"][k] - spec.scenario.desired_torque
+                reason = (f"{title} undefined at {where}: the force never settles, its final value is "
+                          f"{error:+.4g} N m from T_d, outside the ±{SETTLING_BAND:.0%} band")
         evidence = {"env_stiffness": grid, "values": values, "goal": goal,
                     "damping": "fuzzy" if spec.fuzzy.enabled else "fixed"}
+        if goal in WHOLE_PRESS_GOALS:
+            evidence["horizon"] = horizon
+            evidence["certified_time"] = table["certified_time"]
+        if goal == "steady_state_error":
+            evidence["final_torque"] = table["final_torque"]
+            evidence["window_end_error"] = table["window_error"]
         if fixed_table is not None:
             evidence["fixed_damping_values"] = _goal_values(fixed_table, metric)
-        checks.append(Check.decide(
-            f"sweep_{goal}", f"Worst {title} over the stiffness grid (nonlinear simulation)",
-            value, limit, "<=", unit, where, reason=reason, evidence=evidence,
+        checks.append(_decide(
+            spec, f"sweep_{goal}", f"Worst {title} over the stiffness grid (nonlinear simulation)",
+            value, where, reason=reason, evidence=evidence,
         ))
     traces = {"time": batch.time, "torque": batch.torque, "position": batch.position, "damping": batch.damping,
               "metrics": table}
@@ -224,7 +268,10 @@ def check_lmi(spec: Spec) -> Check:
         rate = cert.decay_rate if ok else math.inf
         reason = "" if ok else (f"the SDP solver failed: {cert}" if isinstance(cert, SolverFailure) else cert.reason)
         entry = {"env_stiffness": float(k), "feasible": ok, "decay_rate": rate, "reason": reason,
-                 "vertex_damping": b_points}
+                 "vertex_damping": b_points, "vertex_matrices": vertices,
+                 "states": [LINEAR_STATES[i] for i in kept], "state_scaling": scaling}
+        if ok:  # everything needed to re-verify this point with numpy from verdict.json alone
+            entry.update({"P": cert.P, "margin": cert.margin})
         points.append(entry)
         if worst is None or rate > worst[0]["decay_rate"] or (not ok and worst[0]["feasible"]):
             worst = (entry, cert, vertices, kept, scaling)
@@ -246,8 +293,8 @@ def check_lmi(spec: Spec) -> Check:
     if failing:
         reason = (f"no certificate at {len(failing)} of {len(points)} stiffness points, first at "
                   f"K_e = {failing[0]['env_stiffness']:.4g} N m/rad: {failing[0]['reason']}")
-    return Check.decide(
-        "lmi_common_lyapunov", LMI_TITLE, entry["decay_rate"], 1.0, "<", "per sample",
+    return _decide(
+        spec, "lmi_common_lyapunov", LMI_TITLE, entry["decay_rate"],
         f"K_e = {entry['env_stiffness']:.4g} N m/rad", evidence=evidence, require=not failing, reason=reason,
     )
 
@@ -274,12 +321,13 @@ def check_monte_carlo(spec: Spec) -> Check:
     v = spec.verify
     n = v.monte_carlo_samples
     if n == 0:
-        return Check.decide("monte_carlo", "Monte Carlo over plant uncertainty", math.nan, v.monte_carlo_pass_rate,
-                            ">=", "", require=False, reason="monte_carlo_samples = 0: not run")
+        return _decide(spec, "monte_carlo", "Monte Carlo over plant uncertainty", math.nan,
+                       require=False, reason="monte_carlo_samples = 0: not run")
     rng = np.random.default_rng(v.seed)
     P = _monte_carlo_parameters(spec, rng, n)
     batch = simulate_batch(spec, parameters=P, workers=_workers(spec))
     metrics = [force_metrics(batch.run(k)) for k in range(n)]
+    horizon = _horizon(metrics)
     rates, values = {}, {}
     for goal, (metric, _, _) in GOAL_METRICS.items():
         vals = np.array([getattr(m, metric) for m in metrics])
@@ -288,10 +336,10 @@ def check_monte_carlo(spec: Spec) -> Check:
         rates[goal] = float(np.mean(ok))
         values[goal] = vals
     worst_goal = min(rates, key=rates.get)
-    return Check.decide(
-        "monte_carlo", f"Lowest goal pass rate over {n} plant/stiffness draws (seed {v.seed})",
-        rates[worst_goal], v.monte_carlo_pass_rate, ">=", "fraction", f"goal {worst_goal}",
-        evidence={"pass_rates": rates, "values": values, "seed": v.seed, "samples": n,
+    return _decide(
+        spec, "monte_carlo", f"Lowest goal pass rate over {n} plant/stiffness draws (seed {v.seed})",
+        rates[worst_goal], f"goal {worst_goal}",
+        evidence={"pass_rates": rates, "values": values, "seed": v.seed, "samples": n, "horizon": horizon,
                   "parameters": {name: P[PARAMETER_NAMES.index(name)] for name in
                                  ("motor_inertia", "motor_damping", "torque_constant", "resistance",
                                   "inductance", "env_stiffness")}},
@@ -339,25 +387,53 @@ def check_inner_margins(spec: Spec) -> tuple[list[Check], dict]:
     p_case = min(pm, key=pm.get)
     v = spec.verify
     checks = [
-        Check.decide("inner_gain_margin", "Inner-loop gain margin (discrete PID × ZOH plant)", gm_db[g_case],
-                     v.min_gain_margin_db, ">=", "dB", g_case, evidence={"gain_margin_db": gm_db, "bode": bode}),
-        Check.decide("inner_phase_margin", "Inner-loop phase margin (discrete PID × ZOH plant)", pm[p_case],
-                     v.min_phase_margin_deg, ">=", "deg", p_case, evidence={"phase_margin_deg": pm}),
+        _decide(spec, "inner_gain_margin", "Inner-loop gain margin (discrete PID × ZOH plant)", gm_db[g_case],
+                g_case, evidence={"gain_margin_db": gm_db, "bode": bode}),
+        _decide(spec, "inner_phase_margin", "Inner-loop phase margin (discrete PID × ZOH plant)", pm[p_case],
+                p_case, evidence={"phase_margin_deg": pm}),
     ]
     return checks, {"gain_margin_db": gm_db, "phase_margin_deg": pm}
+
+
+# A design verified with other values of these is still the same design: they say over which
+# ranges it is verified (stiffness, tolerance box) and how the tools search (verify, design).
+DESIGN_ALLOWED_DIFFERENCES = ("environment.stiffness_range", "uncertainty.", "verify.", "design.")
+
+
+def _law(spec: Spec) -> str:
+    f = spec.fuzzy
+    if not f.enabled:
+        return "fixed damping"
+    text = f"fuzzy damping ({f.controller}, {f.operators} operators"
+    if f.controller == "table":
+        text += f", {f.levels} levels, {f.stages} stage(s), companding {f.companding:g}"
+    return text + ")"
+
+
+def _spec_differences(mine: dict, theirs: dict) -> list[str]:
+    out = []
+    for section in sorted(set(mine) | set(theirs)):
+        a, b = mine.get(section, {}), theirs.get(section, {})
+        for key in sorted(set(a) | set(b)):
+            if a.get(key) != b.get(key):
+                out.append(f"{section}.{key}")
+    return out
 
 
 def check_design_record(spec: Spec, record: dict) -> Check:
     """The design being verified is one the optimiser declared feasible, and it is this spec's.
 
     Fails for a ``design.infeasible.json`` (the optimiser could not meet a goal: the verdict
-    must not sign such a design off even if the sampled checks here happen to pass), and when
-    a design parameter differs from the verified spec's value (the verdict would be about other
-    numbers). A different ``design_spec_hash`` is recorded, not failed: verifying a design
-    against a wider stiffness range or other goals than it was designed for is legitimate.
+    must not sign such a design off even if the sampled checks here happen to pass); when a
+    design parameter differs from the verified spec's value (the verdict would be about other
+    numbers); when the design's damping law (fixed or fuzzy, its operators and controller)
+    is not the verified spec's; and when the spec the design was found for differs from the
+    verified one in anything but :data:`DESIGN_ALLOWED_DIFFERENCES` (the stiffness range and
+    tolerance box it is verified over, and the verification's and optimiser's settings). The
+    value counts the problems; the reason names each.
     """
     from design.problem import design_values
-    from design.spec import spec_hash
+    from design.spec import spec_from_mapping, spec_hash, spec_to_mapping
 
     params = dict(record.get("parameters") or {})
     mismatched = {}
@@ -370,18 +446,32 @@ def check_design_record(spec: Spec, record: dict) -> Check:
             mismatched[name] = {"design": float(value), "spec": mine}
     violated = list(record.get("violated") or [])
     feasible = bool(record.get("feasible"))
+    problems = []
+    if mismatched:
+        problems.append("design parameters differ from the verified spec: " + ", ".join(sorted(mismatched)))
+    if not feasible:
+        problems.append("the optimiser reported the design infeasible: " + (", ".join(violated) or "no goal named"))
+    differences, law = [], ""
+    try:
+        design_spec = spec_from_mapping(record.get("spec"))
+    except (SpecError, TypeError, ValueError, AttributeError) as exc:
+        problems.append(f"the design record's spec cannot be read ({exc}); re-run `fimp design`")
+    else:
+        law = _law(design_spec)
+        if law != _law(spec):
+            problems.append(f"the design is for {law}, the verified spec has {_law(spec)}")
+        differences = _spec_differences(spec_to_mapping(design_spec), spec_to_mapping(spec))
+        forbidden = [d for d in differences if not d.startswith(DESIGN_ALLOWED_DIFFERENCES)]
+        if forbidden:
+            problems.append("the verified spec differs from the design's in " + ", ".join(forbidden))
     solver = record.get("solver") or {}
     evidence = {"feasible": feasible, "violated": violated, "objective": record.get("objective"),
                 "solver_status": solver.get("status"), "rounds": solver.get("rounds"),
                 "design_spec_hash": record.get("design_spec_hash"), "verified_spec_hash": spec_hash(spec),
                 "design_spec_hash_matches": record.get("design_spec_hash") == spec_hash(spec),
-                "parameters": params, "mismatched": mismatched}
-    if mismatched:
-        reason = "design parameters differ from the verified spec: " + ", ".join(sorted(mismatched))
-    elif not feasible:
-        reason = "the optimiser reported the design infeasible: " + (", ".join(violated) or "no goal named")
-    else:
-        reason = ""
-    return Check.decide("design_feasible", "Design met its goals in the optimiser and is the verified one",
-                        float(len(violated)), 0.0, "<=", "goals", worst_case=", ".join(violated),
-                        evidence=evidence, reason=reason, require=feasible and not mismatched)
+                "design_law": law, "verified_law": _law(spec), "spec_differences": differences,
+                "allowed_differences": list(DESIGN_ALLOWED_DIFFERENCES),
+                "parameters": params, "mismatched": mismatched, "problems": problems}
+    return _decide(spec, "design_feasible", "Design met its goals in the optimiser and is the verified one",
+                   float(len(problems)), worst_case="; ".join(problems), evidence=evidence,
+                   reason="; ".join(problems))

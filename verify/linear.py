@@ -30,6 +30,7 @@ from design.loop import (
     loop_structure,
 )
 from design.spec import Spec
+from design.tail import operating_point
 
 __all__ = [
     "LINEAR_STATES",
@@ -57,23 +58,6 @@ def _jacobian_function(structure: LoopStructure) -> ca.Function:
     x_next, _ = step(x, r, p, q)
     jac = ca.jacobian(x_next, x)
     return ca.Function("transition", [x, r, p, q], [jac], ["x", "r", "p", "q"], ["A"])
-
-
-def operating_point(spec: Spec, env_stiffness: float) -> tuple[np.ndarray, np.ndarray]:
-    """A state and reference inside the contact region with every branch at its linear side.
-
-    Pressing at T_d (or, with T_d = 0, at a small positive torque) with zero tracking error,
-    so contact is active, the command is unsaturated and the latch is closed.
-    """
-    torque = max(spec.scenario.desired_torque, 2.0 * spec.controller.contact_threshold, 1e-6)
-    theta = spec.environment.position + torque / env_stiffness
-    x = np.zeros(len(STATE_NAMES))
-    x[STATE_NAMES.index("position")] = theta
-    x[STATE_NAMES.index("engaged")] = 1.0
-    x[STATE_NAMES.index("filtered_torque")] = torque
-    x[STATE_NAMES.index("previous_force_error")] = 0.0
-    r = np.array([theta, 0.0, spec.environment.position, torque])
-    return x, r
 
 
 def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Sequence[float] | None = None,

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from design.damping import fuzzy_record
-from design.spec import Spec, spec_hash
+from design.spec import Spec, spec_hash, spec_to_mapping
 from verify.checks import (
     check_design_record,
     check_eq22,
@@ -18,6 +18,7 @@ from verify.checks import (
     check_response_sweep,
     stiffness_grid,
 )
+from verify.requirements import audit_verdict
 from verify.verdict import Verdict
 
 __all__ = ["VerificationRun", "verify", "TOOL_VERSION"]
@@ -64,9 +65,14 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
         checks = (check_design_record(spec, design), *checks)
     provenance = {
         "tool": "fuzzimp", "tool_version": TOOL_VERSION, "spec_hash": spec_hash(spec),
+        "spec": spec_to_mapping(spec), "design_verified": design is not None,
         "grid_points": int(grid.size), "timings_s": timings,
         "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
+    verdict = Verdict(checks=checks, provenance=provenance)
+    problems = audit_verdict(verdict.to_dict())
+    if problems:  # the checks and the requirements table disagree: a bug, never a verdict
+        raise RuntimeError("verification produced an inconsistent verdict: " + "; ".join(problems))
     traces = {**traces, "grid": grid, "margins": margin_data}
     fuzzy = timed("fuzzy controller record", fuzzy_record, spec.fuzzy) if spec.fuzzy.enabled else None
-    return VerificationRun(Verdict(checks=checks, provenance=provenance), traces, fuzzy)
+    return VerificationRun(verdict, traces, fuzzy)

@@ -1,9 +1,9 @@
 """Verdicts: immutable bundles of checks, each carrying the evidence that decided it.
 
-``verdict.json`` schema (version 1)::
+``verdict.json`` schema (version 2)::
 
     {
-      "schema": "fimp.verdict/1",
+      "schema": "fimp.verdict/2",
       "passed": bool,                 # all checks passed
       "checks": [
         {
@@ -16,14 +16,18 @@
           "comparison": "<=" | ">=" | "<" | ">",  # passed iff value <comparison> limit
           "worst_case": str,          # where the worst case occurred, e.g. "K_e = 100 N m/rad"
           "reason": str,              # why it failed (or "" when passed)
+          "value_is_lower_bound": bool,  # the true value is at least "value" (a search limit)
           "evidence": {...}           # arrays and numbers that decided it (JSON: lists/floats)
         }, ...
       ],
-      "provenance": {...}             # tool version, spec hash, date, solver stats
-    }
+      "provenance": {...}             # tool version, spec (verified), spec hash, design_verified,
+    }                                 # date, timings
 
 A check's ``passed`` is computed from ``value``, ``limit`` and ``comparison`` in
-:meth:`Check.decide`, never set by hand, so a pass cannot exist without the number behind it.
+:meth:`Check.decide`, never set by hand, so a pass cannot exist without the number behind it;
+:func:`verify.requirements.audit_verdict` re-derives all of it from a written file.
+Version 2 (whole-press goals, the audit, lower bounds) replaced version 1, whose steady state
+and settling were judged on the simulated window only: files of version 1 are refused.
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ import numpy as np
 
 __all__ = ["Check", "Verdict", "SCHEMA", "to_jsonable"]
 
-SCHEMA = "fimp.verdict/1"
+SCHEMA = "fimp.verdict/2"
 _COMPARE = {"<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt}
 
 
@@ -70,15 +74,22 @@ class Check:
     worst_case: str = ""
     reason: str = ""
     evidence: dict[str, Any] = field(default_factory=dict)
+    lower_bound: bool = False  # the true value is at least ``value`` (a search stopped at its limit)
+
+    @property
+    def value_text(self) -> str:
+        """The value as shown to a reader: ``≥ v`` for a lower bound."""
+        return ("≥ " if self.lower_bound else "") + f"{self.value:.6g}"
 
     @classmethod
     def decide(cls, name: str, title: str, value: float, limit: float, comparison: str, unit: str = "",
                worst_case: str = "", evidence: dict[str, Any] | None = None, reason: str = "",
-               require: bool = True) -> "Check":
+               require: bool = True, lower_bound: bool = False) -> "Check":
         """Build a check whose ``passed`` follows from ``value <comparison> limit``.
 
         ``require=False`` forces a fail (e.g. a solver that did not converge) with ``reason``;
-        a non-finite value always fails.
+        a non-finite value always fails. ``lower_bound`` marks a value the true one is at least
+        (passing only with ``>``/``>=``, where a lower bound proves the claim).
         """
         ok = bool(require and math.isfinite(value) and _COMPARE[comparison](value, limit))
         if not ok and not reason:
@@ -86,15 +97,18 @@ class Check:
             reason = f"{value:.6g}{suffix} is not {comparison} {limit:.6g}{suffix}"
             if worst_case:
                 reason += f" at {worst_case}"
+        if lower_bound and comparison not in (">", ">="):
+            raise ValueError(f"{name}: a lower bound proves only a '>' or '>=' check")
         return cls(name=name, title=title, passed=ok, value=float(value), limit=float(limit), unit=unit,
                    comparison=comparison, worst_case=worst_case, reason="" if ok else reason,
-                   evidence=dict(evidence or {}))
+                   evidence=dict(evidence or {}), lower_bound=lower_bound)
 
     def to_dict(self) -> dict[str, Any]:
         return to_jsonable({
             "name": self.name, "title": self.title, "passed": self.passed, "value": self.value,
             "limit": self.limit, "unit": self.unit, "comparison": self.comparison,
-            "worst_case": self.worst_case, "reason": self.reason, "evidence": self.evidence,
+            "worst_case": self.worst_case, "reason": self.reason, "value_is_lower_bound": self.lower_bound,
+            "evidence": self.evidence,
         })
 
 

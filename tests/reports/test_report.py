@@ -74,26 +74,25 @@ def rendered(run_folder, tmp_path_factory) -> tuple[Path, Path, dict, dict]:
     return html_path, pdf_path, json.loads((folder / "verdict.json").read_text()), inputs
 
 
+# Loose goals and a damping range above eq. 22's requirement: every check of a real verification
+# passes (fuzzy B(k), so the B(k) and fixed-vs-fuzzy plots are drawn).
+PASSING_ARGS = ["--set", "verify.grid_points=9", "--set", "verify.monte_carlo_samples=8",
+                "--set", "scenario.duration=5", "--set", "fuzzy.enabled=true", "--set", "fuzzy.operators=smooth",
+                "--set", "fuzzy.damping_min=1.5", "--set", "fuzzy.damping_max=2.0", "--set", "impedance.damping=1.6",
+                "--set", "goals.max_overshoot_pct=1000", "--set", "goals.peak_torque=1",
+                "--set", "goals.settling_time=100", "--set", "goals.steady_state_error=1", "--set", "goals.iae=10"]
+
+
 @pytest.fixture(scope="session")
-def passing(run_folder, tmp_path_factory) -> tuple[Path, Path, dict]:
-    """The run folder with verdict.json edited to all-passed, plus a check this report does not know."""
-    folder = _copy(run_folder, tmp_path_factory.mktemp("passing") / "run")
+def passing(tmp_path_factory) -> tuple[Path, Path, dict]:
+    """A real verification that passes every check; a check title and worst case carry markup
+    (text fields the audit does not judge), which the report must escape."""
+    folder = tmp_path_factory.mktemp("passing") / "run"
+    assert cli.main(["verify", "--out", str(folder), *PASSING_ARGS]) == 0
     verdict = json.loads((folder / "verdict.json").read_text())
-    for check in verdict["checks"]:
-        check["passed"], check["reason"] = True, ""
-    verdict["checks"].append({
-        "name": "future_check", "title": "A <b>future</b> check & <script>alert(1)</script>", "passed": True,
-        "value": 2.5, "limit": 3.0, "unit": "<u>", "comparison": "<=", "worst_case": "", "reason": "",
-        "evidence": {"scalar": 1.25, "label": "<i>x</i>", "array": [1, 2, 3]},
-    })
-    verdict["passed"] = True
+    verdict["checks"][0]["title"] = "A <b>bold</b> title & <script>alert(1)</script>"
+    verdict["checks"][0]["worst_case"] = "<u>here</u>"
     (folder / "verdict.json").write_text(json.dumps(verdict))
-    # A fuzzy-damping run's traces: B(k) varies and the fixed-damping loop is stored beside it.
-    with np.load(folder / "traces.npz") as archive:
-        arrays = {k: archive[k] for k in archive.files}
-    arrays["torque_fixed"] = 1.1 * arrays["torque"]
-    arrays["damping"] = arrays["damping"] * (1.0 + 0.5 * np.sin(arrays["time"]))[None, :]
-    np.savez_compressed(folder / "traces.npz", **arrays)
     html_path, pdf_path = render_report(folder)
     return html_path, pdf_path, verdict
 
@@ -231,6 +230,9 @@ def test_html_numbers_equal_verdict_json(rendered):
         if field in ("value", "limit"):
             assert json.loads(cell["data-json"]) == check[field]  # exact, from the data attribute
             shown = cell["text"].strip()
+            if field == "value" and check["value_is_lower_bound"]:
+                assert shown.startswith("≥ ")  # a search limit, marked as one
+                shown = shown.removeprefix("≥ ")
             assert shown.startswith(format_number(check[field]))  # same rule in the visible text
             if check[field] is None:
                 assert shown == NOT_COMPUTABLE
@@ -327,19 +329,25 @@ def test_all_passed_verdict_is_signed_off(passing, tmp_path):
     for text in (html_text, pdf_text):
         assert "SIGNED OFF" in text and "NOT SIGNED OFF" not in text
     assert _console_messages(_chromium(html_path, tmp_path / "shot.png", tmp_path / "profile")) == []
-    assert "fixed damping B_t, for comparison" in html_text  # torque_fixed drawn when traces.npz has it
+    assert "fixed damping B_t, for comparison" in html_text  # torque_fixed drawn: a fuzzy run stores it
 
 
-def test_unknown_check_rendered_generically_and_escaped(passing):
-    html_path, pdf_path, _ = passing
+def test_text_fields_are_escaped(passing):
+    html_path, _, _ = passing
     html_text = html_path.read_text(encoding="utf-8")
     assert "<script>alert(1)</script>" not in html_text and "&lt;script&gt;alert(1)&lt;/script&gt;" in html_text
-    assert "<b>future</b>" not in html_text and "<u>" not in html_text
-    cells = [c for c in _parse(html_path).cells if c["data-check"] == "future_check"]
-    assert {c["data-field"] for c in cells} >= {"value", "limit", "passed"}
-    assert '<section id="other_checks">' in html_text and "1.25" in html_text
-    row = next(ln for ln in _pdf_text(pdf_path).splitlines() if re.match(r"\s*PASS\s+future_check\s", ln))
-    assert "2.5" in row and "3" in row
+    assert "<b>bold</b>" not in html_text and "<u>here</u>" not in html_text
+
+
+def test_a_lower_bound_is_shown_as_one(passing):
+    """stiffness_margin found no instability up to its search limit: "≥ 10000", not a margin of 10000."""
+    html_path, pdf_path, verdict = passing
+    margin = next(c for c in verdict["checks"] if c["name"] == "stiffness_margin")
+    assert margin["value_is_lower_bound"] is True and margin["evidence"]["k_e_max"] is None
+    cell = next(c for c in _parse(html_path).cells if c["data-check"] == "stiffness_margin" and c["data-field"] == "value")
+    assert cell["text"].startswith("≥ ")
+    row = next(ln for ln in _pdf_text(pdf_path).splitlines() if re.search(r"PASS\s+stiffness_margin\s", ln))
+    assert "≥" in row
 
 
 # ---------------------------------------------------------------- design.json
@@ -385,6 +393,17 @@ def _edit_verdict(edit):
     return apply
 
 
+def _flip_all(data: dict) -> None:
+    for check in data["checks"]:
+        check["passed"], check["reason"] = True, ""
+    data["passed"] = True
+
+
+def _set(data: dict, name: str, **fields) -> None:
+    next(c for c in data["checks"] if c["name"] == name).update(fields)
+    data["passed"] = all(c["passed"] for c in data["checks"])
+
+
 def _write(name: str, content: bytes):
     return lambda folder: (folder / name).write_bytes(content)
 
@@ -407,6 +426,18 @@ BAD_FOLDERS = {
     "check without value": (_edit_verdict(lambda d: d["checks"][0].pop("value")), "has no 'value' key"),
     "value not a number": (_edit_verdict(lambda d: d["checks"][1].update(value="big")), "not a number"),
     "passed contradicts checks": (_edit_verdict(lambda d: d.update(passed=True)), "contradicts its checks"),
+    "failing checks flipped to passed": (_edit_verdict(_flip_all), "is marked passed but its value"),
+    "a single check": (_edit_verdict(lambda d: d.update(checks=[dict(d["checks"][0], passed=True)], passed=True)),
+                       "checks missing: "),
+    "null value marked passed": (_edit_verdict(lambda d: _set(d, "sweep_peak_torque", value=None, passed=True)),
+                                 "sweep_peak_torque is marked passed with no finite value"),
+    "limit loosened": (_edit_verdict(lambda d: _set(d, "sweep_peak_torque", limit=1.0, passed=True)),
+                       "sweep_peak_torque.limit = 1.0, but the verified spec sets 0.075"),
+    "extra check": (_edit_verdict(lambda d: d["checks"].append(dict(d["checks"][0], name="future_check"))),
+                    "checks this verification does not define: future_check"),
+    "spec edited": (_edit_verdict(lambda d: d["provenance"]["spec"]["goals"].update(peak_torque=1.0)),
+                    "is not the hash of provenance.spec"),
+    "version 1 verdict": (_edit_verdict(lambda d: d.update(schema="fimp.verdict/1")), "schema"),
     "missing traces": (lambda f: (f / "traces.npz").unlink(), "traces.npz: missing"),
     "corrupt traces": (_write("traces.npz", b"PK\x03\x04 not a zip"), "traces.npz: is not a readable"),
     "traces without torque": (_drop_trace("torque"), "lacks the arrays ['torque']"),

@@ -132,7 +132,18 @@ def test_exact_stability_fails_for_an_unstable_inner_loop_where_eq22_is_optimist
     assert unstable.size > 0
     np.testing.assert_array_equal(spectral.evidence["eq22_optimistic"], unstable)
     assert spectral.worst_case.startswith("K_e = 1 ")
-    assert not margin.passed and margin.value == 0.0
+    assert not margin.passed and margin.value == 0.0 and not margin.lower_bound
+
+
+def test_a_stiffness_margin_not_reached_is_a_lower_bound_not_a_value(spec):
+    grid = stiffness_grid(spec, 5)
+    _, margin = check_exact_stability(spec, grid, check_eq22(spec, grid))
+    limit = spec.environment.stiffness_range[1] * 100.0
+    assert margin.passed and margin.lower_bound and margin.value == limit
+    assert margin.value_text == f"≥ {limit:.6g}" and margin.evidence["k_e_max"] is None
+    assert "no instability found up to the search limit" in margin.worst_case
+    with pytest.raises(ValueError, match="lower bound"):  # a lower bound cannot prove an upper limit
+        Check.decide("x", "x", 1.0, 2.0, "<=", lower_bound=True)
 
 
 def test_linearisation_predicts_the_simulated_decay(spec):
@@ -165,6 +176,18 @@ def test_sweep_fails_the_seed_overshoot_and_passes_loose_goals(spec):
     loose = fast(spec, goals={"max_overshoot_pct": 1000.0, "peak_torque": 1.0, "settling_time": 100.0,
                               "steady_state_error": 1.0, "iae": 10.0})
     assert all(c.passed for c in check_response_sweep(loose, grid)[0])
+
+
+def test_sweep_fails_a_force_that_only_looks_settled_in_the_window(spec):
+    spec = fast(spec, scenario={"duration": 10.0}, impedance={"damping": 1.5, "stiffness": 0.04}, pid={"ki": 16.0},
+                goals={"max_overshoot_pct": 1000.0, "peak_torque": 1.0, "settling_time": 100.0, "iae": 10.0})
+    checks, traces = check_response_sweep(spec, np.array([1.0]))
+    by_name = {c.name: c for c in checks}
+    window_mean = np.mean(traces["torque"][0, -1000:]) - spec.scenario.desired_torque  # last 10 % of the window
+    assert abs(window_mean) < spec.goals.steady_state_error
+    assert not by_name["sweep_steady_state_error"].passed
+    assert not by_name["sweep_settling_time"].passed and "never settles" in by_name["sweep_settling_time"].reason
+    assert by_name["sweep_iae"].passed and by_name["sweep_peak_torque"].passed
 
 
 def test_sweep_reports_a_never_reached_contact_as_a_failure(spec):

@@ -8,13 +8,17 @@ spec, the model or the checks that breaks it fails here, with the command to reg
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from design.metrics import SETTLING_BAND, force_metrics
 from design.problem import apply_design
+from design.simulate import simulate_batch
 from design.spec import Spec, spec_from_mapping, spec_hash
 from reports.design_file import read_design
 from verify import verify
@@ -67,12 +71,71 @@ def test_design_feasible_check_fails_an_infeasible_or_foreign_design(record):
     widths = copy.deepcopy(record)
     widths["parameters"]["fuzzy.widths[0]"] = 0.3
     assert not check_design_record(spec, widths).passed
+    # A record without the spec it was found for cannot be tied to this one.
+    anonymous = copy.deepcopy(record)
+    del anonymous["spec"]
+    assert not check_design_record(spec, anonymous).passed
 
 
-def test_shipped_design_file_is_small_and_plain_json():
-    text = SHIPPED.read_text()
-    assert len(text) < 100_000
-    assert json.loads(text)["feasible"] is True
+def test_design_feasible_names_every_difference_but_the_verified_ranges(record):
+    spec = apply_design(Spec(), record["parameters"])
+    goals = dataclasses.replace(spec, goals=dataclasses.replace(spec.goals, iae=0.04))
+    check = check_design_record(goals, record)
+    assert not check.passed and "goals.iae" in check.reason and check.value == 1
+    # Verifying over a wider stiffness range, a wider tolerance box, a finer grid or another
+    # optimiser setting is verifying the same design: allowed, recorded in the evidence.
+    wider = dataclasses.replace(
+        spec, environment=dataclasses.replace(spec.environment, stiffness_range=(0.5, 200.0)),
+        uncertainty=dataclasses.replace(spec.uncertainty, inertia=0.1),
+        verify=dataclasses.replace(spec.verify, grid_points=200),
+        design=dataclasses.replace(spec.design, max_rounds=1))
+    check = check_design_record(wider, record)
+    assert check.passed, check.reason
+    assert set(check.evidence["spec_differences"]) == {"environment.stiffness_range", "uncertainty.inertia",
+                                                        "verify.grid_points", "design.max_rounds"}
+
+
+def test_a_fuzzy_design_is_not_verified_as_a_fixed_damping_one():
+    """specs/fuzzy.design.json applied to the default spec (fuzzy law off) is not the design the
+    optimiser found: its numbers on a fixed-damping loop."""
+    record = read_design(FUZZY_DESIGN)
+    params = {k: v for k, v in record["parameters"].items() if not k.startswith("fuzzy.")}
+    spec = apply_design(Spec(), params)
+    check = check_design_record(spec, {**record, "parameters": params})
+    assert not check.passed
+    assert "the design is for fuzzy damping (continuous, matlab operators), the verified spec has fixed damping" \
+        in check.reason
+    assert "fuzzy.enabled" in check.reason
+
+
+LONG_RUN = 100.0  # [s] the press simulated for ten times the designs' slowest time constant
+LONG_STIFFNESS = (1.0, 3.16, 10.0, 31.6, 100.0)
+LONG_RUN_RESIDUE = 1e-6  # of T_d: what is left of the slowest mode (τ ≈ 9.5 s) after 100 s
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", [SHIPPED, FUZZY_DESIGN], ids=["default", "fuzzy"])
+def test_shipped_designs_meet_their_goals_over_a_100_s_press(path):
+    """The done-when of the whole-press sign-off: 100 s simulations (no closed-form tail) meet the
+    steady-state and settling goals, and verify's steady-state error does not understate them."""
+    record = read_design(path)
+    spec = spec_from_mapping(record["spec"])
+    long_spec = dataclasses.replace(spec, scenario=dataclasses.replace(spec.scenario, duration=LONG_RUN))
+    batch = simulate_batch(long_spec, LONG_STIFFNESS, tails=False)
+    reported = simulate_batch(spec, LONG_STIFFNESS)
+    T_d, g = spec.scenario.desired_torque, spec.goals
+    band = SETTLING_BAND * T_d
+    for k, stiffness in enumerate(LONG_STIFFNESS):
+        t, torque = batch.time, batch.torque[k]
+        final_error = torque[-1] - T_d
+        assert abs(final_error) <= g.steady_state_error, f"K_e = {stiffness}"
+        contact = t[np.argmax(batch.in_contact[k] > 0.5)]
+        outside = np.flatnonzero(np.abs(torque - T_d) > band)
+        assert t[outside[-1]] + (t[1] - t[0]) - contact <= g.settling_time, f"K_e = {stiffness}"
+        # e^-10 of the slowest mode is left at 100 s: the limit and the long run agree to 1e-6 T_d
+        verified = force_metrics(reported.run(k))
+        assert abs(verified.steady_state_error) >= abs(final_error) - LONG_RUN_RESIDUE * T_d, f"K_e = {stiffness}"
+        assert verified.steady_state_error == pytest.approx(final_error, abs=LONG_RUN_RESIDUE * T_d)
 
 
 def test_shipped_fuzzy_design_passes_every_check_including_the_lmi_over_its_damping_range():
@@ -87,4 +150,15 @@ def test_shipped_fuzzy_design_passes_every_check_including_the_lmi_over_its_damp
     failing = [(c.name, c.reason) for c in verdict.checks if not c.passed]
     assert verdict.passed, f"the shipped fuzzy design no longer verifies: {failing}; {REGENERATE_FUZZY}"
     lmi = verdict.check("lmi_common_lyapunov")
-    assert lmi.passed and len(lmi.evidence["vertex_matrices"]) > 0  # certified for arbitrary B(k) in [B_min, B_max]
+    # Every certified stiffness can be re-verified with numpy from verdict.json alone: P > 0 and
+    # A_iᵀ P A_i − ρ² P < 0 at each damping vertex of that point, with the recorded margin.
+    points = json.loads(json.dumps(lmi.to_dict()))["evidence"]["points"]
+    assert len(points) == spec.verify.lmi_stiffness_points and all(p["feasible"] for p in points)
+    for point in points:
+        P = np.array(point["P"])
+        vertices = [np.array(A) for A in point["vertex_matrices"]]
+        assert len(vertices) == spec.verify.lmi_damping_points
+        assert np.linalg.eigvalsh(P).min() > point["margin"]
+        for A in vertices:
+            decrease = A.T @ P @ A - point["decay_rate"] ** 2 * P
+            assert np.linalg.eigvalsh(0.5 * (decrease + decrease.T)).max() < -point["margin"]

@@ -28,7 +28,7 @@ def test_seed_parameters_fail_with_exit_1(failing_run):
     code, out = failing_run
     assert code == 1
     data = json.loads((out / "verdict.json").read_text())
-    assert data["schema"] == "fimp.verdict/1"
+    assert data["schema"] == "fimp.verdict/2"
     assert data["passed"] is False
     names = {c["name"]: c for c in data["checks"]}
     for required in ("eq22_stability_bound", "exact_spectral_radius", "stiffness_margin", "sweep_max_overshoot_pct",
@@ -65,3 +65,49 @@ def test_bad_spec_exits_2_and_writes_nothing(tmp_path, capsys):
     assert cli.main(["verify", "--out", str(out), "--set", "verify.grid_points=1"]) == 2
     assert "verify.grid_points" in capsys.readouterr().err
     assert not out.exists()
+
+
+# A press that only looks settled: K_t = 0.04 and a slow PID zero at K_e = 1 leave the 10 s
+# window's last-10 % mean at 4.9e-4 N m, while the force tends to 1.15e-3 N m (goal 1e-3).
+LOOKS_SETTLED = QUICK + [
+    "--set", "scenario.duration=10", "--set", "environment.stiffness_range=[1.0, 1.0]",
+    "--set", "impedance.damping=1.5", "--set", "impedance.stiffness=0.04", "--set", "pid.ki=16",
+    "--set", "goals.max_overshoot_pct=1000", "--set", "goals.peak_torque=1", "--set", "goals.settling_time=100",
+    "--set", "goals.iae=10",
+]
+
+
+def test_a_press_that_only_looks_settled_in_its_window_fails(tmp_path, capsys):
+    out = tmp_path / "unsettled"
+    assert cli.main(["verify", "--out", str(out), *LOOKS_SETTLED]) == 1
+    checks = {c["name"]: c for c in json.loads((out / "verdict.json").read_text())["checks"]}
+    sse, settling = checks["sweep_steady_state_error"], checks["sweep_settling_time"]
+    assert not sse.get("passed") and sse["value"] == pytest.approx(1.154e-3, rel=1e-3)
+    assert abs(sse["evidence"]["window_end_error"][0]) < 0.5e-3  # the window's end looks fine
+    assert not settling["passed"] and "never settles" in settling["reason"]
+    assert "outside the ±2% band" in settling["reason"]
+
+
+@pytest.mark.parametrize("tamper", ["flip", "single", "null"])
+def test_report_refuses_a_tampered_or_incomplete_verdict(failing_run, tmp_path, tamper, capsys):
+    import shutil
+
+    _, out = failing_run
+    folder = tmp_path / "run"
+    shutil.copytree(out, folder)
+    data = json.loads((folder / "verdict.json").read_text())
+    if tamper == "flip":  # every check flipped to passed, failing values unchanged ("PASS 0.0923 <= 0.075")
+        for check in data["checks"]:
+            check["passed"] = True
+    elif tamper == "single":
+        data["checks"] = [dict(data["checks"][0], passed=True)]
+    else:
+        peak = next(c for c in data["checks"] if c["name"] == "sweep_peak_torque")
+        peak["value"], peak["passed"] = None, True
+        data["checks"] = [dict(c, passed=True) if c["name"] == "sweep_peak_torque" else c for c in data["checks"]]
+    data["passed"] = all(c["passed"] for c in data["checks"])
+    (folder / "verdict.json").write_text(json.dumps(data))
+    assert cli.main(["report", "--run", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "inconsistent" in err
+    assert not (folder / "report.html").exists() and not (folder / "report.pdf").exists()
