@@ -1,22 +1,42 @@
 # Two entry points (see README): `make signoff` runs the main job, `make test` the test suite.
-# Both create .venv and install the project on first use; nothing has to be installed by hand.
+# Both create .venv and install fuzzimp with its Python dependencies on first use; `make test`
+# also makes sure the report tests' browser and PDF tools are there (Chromium, poppler).
+# Nothing has to be installed by hand.
 PY ?= python3
 VENV := .venv
 STAMP := $(VENV)/.installed
 
 $(STAMP): pyproject.toml
+	@echo "== creating $(VENV) and installing fuzzimp with its Python dependencies (about a minute)"
 	$(PY) -m venv $(VENV)
-	$(VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
+	$(VENV)/bin/python -m pip install --disable-pip-version-check --upgrade pip
+	$(VENV)/bin/python -m pip install --disable-pip-version-check --progress-bar on -e '.[test]'
 	touch $(STAMP)
 
-.PHONY: signoff test stability bench install
+.PHONY: signoff test stability bench install test-tools
 install: $(STAMP)
 
 signoff: $(STAMP)
 	$(VENV)/bin/fimp signoff --out runs/signoff
 
-test: $(STAMP)
+# The report tests open the HTML in headless Chromium and read the PDF with poppler's tools.
+# Missing ones are installed with apt-get when this user may (root, or password-less sudo);
+# otherwise the command to run is printed and make stops.
+test-tools:
+	@missing=""; \
+	command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || missing="chromium"; \
+	{ command -v pdftotext >/dev/null 2>&1 && command -v pdftoppm >/dev/null 2>&1; } || missing="$$missing poppler-utils"; \
+	if [ -n "$$missing" ]; then \
+	  echo "== the report tests need:$$missing; installing with apt-get"; \
+	  if [ "$$(id -u)" = 0 ]; then sudo=""; \
+	  elif command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then sudo="sudo"; \
+	  else echo "error: cannot install$$missing as this user; run: sudo apt-get install -y$$missing" >&2; exit 1; fi; \
+	  if ! command -v apt-get >/dev/null 2>&1; then \
+	    echo "error: no apt-get here; install$$missing with this system's package manager" >&2; exit 1; fi; \
+	  $$sudo apt-get update && DEBIAN_FRONTEND=noninteractive $$sudo apt-get install -y $$missing; \
+	fi
+
+test: $(STAMP) test-tools
 	$(VENV)/bin/python -m pytest
 
 # CI stability check of the shipped default design: verdict.json + junit.xml, exit 1 on a failed check.

@@ -20,8 +20,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from design.codegen import generate_controller, initial_controller_state, specialised_controller  # noqa: E402
-from design.spec import Spec  # noqa: E402
+from fuzzimp.design.codegen import generate_controller, initial_controller_state, specialised_controller  # noqa: E402
+from fuzzimp.design.spec import Spec  # noqa: E402
 
 HARNESS = ROOT / "tests" / "design" / "data" / "harness.c"
 RESULTS = ROOT / "benchmarks" / "results" / "codegen.json"

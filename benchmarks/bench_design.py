@@ -42,10 +42,10 @@ sys.path.insert(0, str(ROOT))
 import casadi as ca  # noqa: E402
 from scipy.optimize import differential_evolution  # noqa: E402
 
-from design.errors import SolverFailure, SpecError  # noqa: E402
-from design.objective import GOALS, evaluate_scenarios, weighted_objective  # noqa: E402
-from design.optimise import optimise  # noqa: E402
-from design.problem import (  # noqa: E402
+from fuzzimp.design.errors import SolverFailure, SpecError  # noqa: E402
+from fuzzimp.design.objective import GOALS, evaluate_scenarios, weighted_objective  # noqa: E402
+from fuzzimp.design.optimise import optimise  # noqa: E402
+from fuzzimp.design.problem import (  # noqa: E402
     Scenario,
     apply_design,
     design_space,
@@ -53,8 +53,8 @@ from design.problem import (  # noqa: E402
     eq22_required_damping,
     stiffness_samples,
 )
-from design.spec import Spec  # noqa: E402
-from design.transcription import horizon_samples, nlp_spec, scenario_windows, transcribe  # noqa: E402
+from fuzzimp.design.spec import Spec  # noqa: E402
+from fuzzimp.design.transcription import horizon_samples, nlp_spec, scenario_windows, transcribe  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "design.json"
 PENALTY = 10.0  # per unit of summed goal violation (value/limit − 1) in the baseline
@@ -215,7 +215,7 @@ def derivative_costs(spec: Spec) -> dict[str, object]:
 
 def ablations(spec: Spec) -> dict[str, object]:
     """One round of the default design with a formulation choice undone at a time."""
-    from design import transcription
+    from fuzzimp.design import transcription
 
     single = dataclasses.replace(spec, design=dataclasses.replace(spec.design, max_rounds=1))
     capped = dataclasses.replace(single, design=dataclasses.replace(single.design, max_iterations=30))

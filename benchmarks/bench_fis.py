@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT))  # run as a script from a checkout, without instal
 
 import casadi as ca  # noqa: E402
 
-from design.fuzzy import (  # noqa: E402
+from fuzzimp.design.fuzzy import (  # noqa: E402
     FisEvaluator,
     FuzzySystem,
     QuantizerSpec,

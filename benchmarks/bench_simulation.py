@@ -27,9 +27,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from design.scenario import reference  # noqa: E402
-from design.simulate import simulate, simulate_batch  # noqa: E402
-from design.spec import Spec  # noqa: E402
+from fuzzimp.design.scenario import reference  # noqa: E402
+from fuzzimp.design.simulate import simulate, simulate_batch  # noqa: E402
+from fuzzimp.design.spec import Spec  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "simulation.json"
 

@@ -15,8 +15,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from design.spec import Spec  # noqa: E402
-from verify import verify  # noqa: E402
+from fuzzimp.design.spec import Spec  # noqa: E402
+from fuzzimp.verify import verify  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "verify.json"
 

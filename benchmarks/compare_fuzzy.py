@@ -16,9 +16,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from design.metrics import force_metrics  # noqa: E402
-from design.simulate import simulate_batch  # noqa: E402
-from design.spec import Spec  # noqa: E402
+from fuzzimp.design.metrics import force_metrics  # noqa: E402
+from fuzzimp.design.simulate import simulate_batch  # noqa: E402
+from fuzzimp.design.spec import Spec  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "fuzzy_comparison.json"
 FIELDS = ("overshoot_pct", "settling_time", "steady_state_error", "impact_peak", "peak_torque", "iae")

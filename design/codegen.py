@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from design.damping import fuzzy_damping_law, law_parameters_for
-from design.loop import (
+from fuzzimp.design.damping import fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.loop import (
     CONTROLLER_INFO_NAMES,
     CONTROLLER_REFERENCE_NAMES,
     CONTROLLER_STATE_NAMES,
@@ -27,7 +27,7 @@ from design.loop import (
     loop_parameters,
     loop_structure,
 )
-from design.spec import Spec, spec_hash
+from fuzzimp.design.spec import Spec, spec_hash
 
 __all__ = ["GeneratedController", "generate_controller", "specialised_controller", "initial_controller_state"]
 
@@ -71,7 +71,7 @@ def _header(nc: int, spec: Spec, law: str, digest: str) -> str:
  * Call fimp_step once per sample period, in this order: read the sensors, step, write the
  * command to the PWM stage. Units: rad, rad/s, N m, command units (V per pwm_gain).
  *
- * State (fimp_state.c), cleared by fimp_init:
+ * State (the array c of fimp_state), cleared by fimp_init:
 {states}
  * Diagnostics (optional output of fimp_step_info):
 {info}
@@ -160,7 +160,15 @@ def _inline_min_max(source: str) -> str:
 
 
 def generate_controller(spec: Spec) -> GeneratedController:
-    """C99 sources ``fimp_core.c/.h`` (CasADi) and ``fimp_controller.c/.h`` (API wrapper)."""
+    """C99 sources ``fimp_core.c/.h`` (CasADi) and ``fimp_controller.c/.h`` (API wrapper).
+
+    Examples
+    --------
+    >>> from fuzzimp.specs import load_spec
+    >>> generated = generate_controller(load_spec(None))
+    >>> sorted(generated.files), generated.law, generated.sample_time
+    (['fimp_controller.c', 'fimp_controller.h', 'fimp_core.c', 'fimp_core.h'], 'fixed', 0.001)
+    """
     f = specialised_controller(spec)
     gen = ca.CodeGenerator(f"{CORE}.c", {"with_header": True, "casadi_real": "double",
                                          "casadi_int": "long"})

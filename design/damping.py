@@ -17,7 +17,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from design.fuzzy import (
+from fuzzimp.design.fuzzy import (
     FuzzySystem,
     QuantizerSpec,
     build_table_controller,
@@ -27,8 +27,8 @@ from design.fuzzy import (
     table_function,
     with_smooth_operators,
 )
-from design.loop import DampingLaw
-from design.spec import FUZZY_WIDTHS, Fuzzy, Spec
+from fuzzimp.design.loop import DampingLaw
+from fuzzimp.design.spec import FUZZY_WIDTHS, Fuzzy, Spec
 
 __all__ = ["damping_fis", "physical_fis", "fuzzy_damping_law", "law_parameters_for", "LAW_PARAMETERS",
            "fuzzy_record", "SURFACE_POINTS"]
@@ -92,7 +92,7 @@ def physical_fis(fuzzy: Fuzzy) -> FuzzySystem:
     SpecError
         ``output_gain`` is 0 (a degenerate output universe cannot be written).
     """
-    from design.errors import SpecError
+    from fuzzimp.design.errors import SpecError
 
     if fuzzy.output_gain <= 0:
         raise SpecError("fuzzy.output_gain", fuzzy.output_gain, "> 0 to build a FIS in physical units")
@@ -117,7 +117,7 @@ def fuzzy_record(fuzzy: Fuzzy) -> dict | None:
         return None
     import numpy as np
 
-    from design.fuzzy import evaluate
+    from fuzzimp.design.fuzzy import evaluate
 
     fis = physical_fis(fuzzy)
 

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from design.errors import SpecError
-from design.plant import contact_torque, plant_ode, plant_parameters, state_space
-from design.spec import Spec
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.plant import contact_torque, plant_ode, plant_parameters, state_space
+from fuzzimp.design.spec import Spec
 
 __all__ = [
     "STATE_NAMES",

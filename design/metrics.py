@@ -28,8 +28,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from design.simulate import TimeResponse
-from design.tail import invalid_tail
+from fuzzimp.design.simulate import TimeResponse
+from fuzzimp.design.tail import invalid_tail
 
 __all__ = ["StepInfo", "ForceMetrics", "step_info", "force_metrics", "SETTLING_BAND", "IMPACT_WINDOW",
            "FINITE_PRESS"]
@@ -142,7 +142,21 @@ def _settling(phase_time: np.ndarray, torque: np.ndarray, target: float, band: f
 
 
 def force_metrics(response: TimeResponse) -> ForceMetrics:
-    """Metrics of the contact torque of one (unbatched) run, over the whole press (module docstring)."""
+    """Metrics of the contact torque of one (unbatched) run, over the whole press (module docstring).
+
+    Examples
+    --------
+    The seed's axis with target stiffness K_t = 0.5 pressing on K_e = 10: the force settles at
+    T_d / (1 + K_t/K_e) whatever the simulated window (here 2 s, far shorter than its settling).
+
+    >>> from fuzzimp.design.simulate import simulate
+    >>> from fuzzimp.specs import load_spec
+    >>> spec = load_spec(None, ["impedance.stiffness=0.5", "impedance.damping=0.5", "scenario.kind='step'",
+    ...                         "scenario.duration=2.0"])
+    >>> m = force_metrics(simulate(spec))
+    >>> round(m.final_torque, 12) == round(0.05 / (1 + 0.5 / 10), 12), m.tail_status
+    (True, 'exact')
+    """
     ref = response.reference
     t = response.time
     torque = response.torque

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from design.metrics import force_metrics
-from design.problem import Scenario
-from design.simulate import simulate_batch
-from design.spec import Goals, Spec
+from fuzzimp.design.metrics import force_metrics
+from fuzzimp.design.problem import Scenario
+from fuzzimp.design.simulate import simulate_batch
+from fuzzimp.design.spec import Goals, Spec
 
 __all__ = [
     "GOALS",

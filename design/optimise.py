@@ -41,16 +41,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from design.errors import SolverFailure, SpecError
-from design.metrics import SETTLING_BAND
-from design.objective import (
+from fuzzimp.design.errors import SolverFailure, SpecError
+from fuzzimp.design.metrics import SETTLING_BAND
+from fuzzimp.design.objective import (
     ScenarioResult,
     evaluate_scenarios,
     violated_goals,
     weighted_objective,
     worst_violation,
 )
-from design.problem import (
+from fuzzimp.design.problem import (
     DesignSpace,
     Scenario,
     apply_design,
@@ -61,9 +61,9 @@ from design.problem import (
     stiffness_samples,
     uncertainty_scenarios,
 )
-from design.spec import Spec
-from design.starts import SCREEN_CANDIDATES, Spares, repair, with_values
-from design.transcription import (
+from fuzzimp.design.spec import Spec
+from fuzzimp.design.starts import SCREEN_CANDIDATES, Spares, repair, with_values
+from fuzzimp.design.transcription import (
     ScenarioWindows,
     Transcription,
     horizon_samples,
@@ -396,6 +396,17 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
         a warm start missing variables.
     SolverFailure
         IPOPT did not converge (status not in :data:`CONVERGED_STATUSES`) from any start.
+
+    Examples
+    --------
+    A force step on a surface of 5-20 N m/rad, two stiffness samples, one round, nominal plant:
+
+    >>> from fuzzimp.specs import load_spec
+    >>> from importlib import resources
+    >>> spec = load_spec(resources.files("fuzzimp.specs") / "quick.toml")  # a 1 s design problem
+    >>> design = optimise(spec)
+    >>> design.feasible, design.stats.solver, sorted(design.parameters)[:2]
+    (True, 'ipopt', ['impedance.damping', 'impedance.mass'])
     """
     t_start = time.perf_counter()
     report = progress or (lambda message: None)

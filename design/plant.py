@@ -46,7 +46,7 @@ import casadi as ca
 import control
 import numpy as np
 
-from design.spec import Loads, Motor, Spec, Transmission
+from fuzzimp.design.spec import Loads, Motor, Spec, Transmission
 
 __all__ = [
     "PLANT_STATES",

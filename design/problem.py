@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from design.damping import LAW_PARAMETERS, law_parameters_for
-from design.errors import SpecError
-from design.loop import PARAMETER_NAMES, loop_parameters
-from design.spec import DESIGN_VARIABLES, Spec
+from fuzzimp.design.damping import LAW_PARAMETERS, law_parameters_for
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.loop import PARAMETER_NAMES, loop_parameters
+from fuzzimp.design.spec import DESIGN_VARIABLES, Spec
 
 __all__ = [
     "EQ22_SMOOTHING",
@@ -64,6 +64,8 @@ UNCERTAIN_PLANT_FIELDS = {
     "resistance": "resistance",
     "inductance": "inductance",
 }
+
+PLANT_SYMBOLS = {"inertia": "J", "damping": "b", "torque_constant": "K_T", "resistance": "R", "inductance": "L"}
 
 _DIRECT = {  # design variable -> loop parameter of the same quantity
     "impedance.mass": "impedance_mass",
@@ -236,9 +238,10 @@ class Scenario:
 
     @property
     def label(self) -> str:
+        """``K_e=100, J×1.0500, b×0.9000, …``: the plant factors by their symbols (console and report)."""
         text = f"K_e={self.env_stiffness:.4g}"
         for name, factor in self.plant_scale:
-            text += f", {name}x{factor:.4f}"
+            text += f", {PLANT_SYMBOLS[name]}×{factor:.4f}"
         return text
 
     def parameter_column(self, spec: Spec) -> np.ndarray:

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from design.spec import Spec
+from fuzzimp.design.spec import Spec
 
 __all__ = ["Reference", "reference"]
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from design.loop import (
+from fuzzimp.design.loop import (
     FIXED_DAMPING,
     OUTPUT_NAMES,
     PARAMETER_NAMES,
@@ -26,10 +26,10 @@ from design.loop import (
     loop_parameters,
     loop_structure,
 )
-from design.damping import fuzzy_damping_law, law_parameters_for
-from design.scenario import Reference, reference
-from design.spec import DesignProblem, Spec
-from design.tail import (
+from fuzzimp.design.damping import fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.scenario import Reference, reference
+from fuzzimp.design.spec import DesignProblem, Spec
+from fuzzimp.design.tail import (
     WITNESS_EXTENSION_LIMIT,
     WITNESS_TIME,
     WITNESS_TOLERANCE,
@@ -225,6 +225,13 @@ def simulate(spec: Spec, *, fixed_damping: bool = False, tails: bool = True) -> 
     The damping law is the spec's (``[fuzzy] enabled`` selects the fuzzy B(k));
     ``fixed_damping=True`` runs the same spec with B(k) = B_t for comparison. ``tails`` adds the
     whole-press future of the run (:mod:`design.tail`), which the metrics need.
+
+    Examples
+    --------
+    >>> from fuzzimp.specs import load_spec
+    >>> response = simulate(load_spec(None, ["scenario.duration=4"]))
+    >>> response.time.shape, round(float(response.torque.max()), 4)
+    ((4000,), 0.0773)
     """
     return simulate_batch(spec, [spec.environment.stiffness], fixed_damping=fixed_damping, tails=tails).run(0)
 
@@ -298,6 +305,13 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
     tails : bool
         Model each run's whole-press future (:mod:`design.tail`; needed by
         :func:`design.metrics.force_metrics`). False for callers that only read the window.
+
+    Examples
+    --------
+    >>> from fuzzimp.specs import load_spec
+    >>> batch = simulate_batch(load_spec(None, ["scenario.duration=4"]), [1.0, 10.0, 100.0])
+    >>> batch.torque.shape, [t.status for t in batch.tails]
+    ((3, 4000), ['exact', 'exact', 'exact'])
     """
     if fixed_damping:
         spec = _fixed(spec)

@@ -21,8 +21,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from design.errors import SpecError
-from design.validation import (
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.validation import (
     field_name,
     require_choice,
     require_finite,

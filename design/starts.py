@@ -12,10 +12,10 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from design.errors import SpecError
-from design.objective import evaluate_scenarios, weighted_objective, worst_violation
-from design.problem import DesignSpace, Scenario, apply_design, eq22_required_damping, min_integral_gain
-from design.spec import Spec
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.objective import evaluate_scenarios, weighted_objective, worst_violation
+from fuzzimp.design.problem import DesignSpace, Scenario, apply_design, eq22_required_damping, min_integral_gain
+from fuzzimp.design.spec import Spec
 
 __all__ = ["SCREEN_CANDIDATES", "START_EQ22_MARGIN", "Spares", "eq22_repair", "integral_zero_repair", "repair", "screen",
            "with_values"]

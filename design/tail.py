@@ -55,8 +55,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from design.loop import FIXED_DAMPING, OUTPUT_NAMES, PARAMETER_NAMES, STATE_NAMES, LoopStructure, closed_loop_step
-from design.spec import Spec
+from fuzzimp.design.loop import FIXED_DAMPING, OUTPUT_NAMES, PARAMETER_NAMES, STATE_NAMES, LoopStructure, closed_loop_step
+from fuzzimp.design.spec import Spec
 
 __all__ = [
     "BLOCK_SAMPLES",

@@ -55,21 +55,21 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from design.damping import fuzzy_damping_law, law_parameters_for
-from design.loop import FIXED_DAMPING, PARAMETER_NAMES, loop_parameters, loop_structure
-from design.metrics import SETTLING_BAND, STEADY_FRACTION
-from design.problem import (
+from fuzzimp.design.damping import fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.loop import FIXED_DAMPING, PARAMETER_NAMES, loop_parameters, loop_structure
+from fuzzimp.design.metrics import SETTLING_BAND, STEADY_FRACTION
+from fuzzimp.design.problem import (
     DesignSpace,
     Scenario,
     eq22_required_damping_smooth,
     lowest_damping_name,
     min_integral_gain,
 )
-from design.scenario import reference
-from design.sensitivity import WORKER_THREADS, torque_trajectories
-from design.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch, tail_applicability
-from design.spec import Spec
-from design.tail import equilibrium_operating_point, equilibrium_torque_function
+from fuzzimp.design.scenario import reference
+from fuzzimp.design.sensitivity import WORKER_THREADS, torque_trajectories
+from fuzzimp.design.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch, tail_applicability
+from fuzzimp.design.spec import Spec
+from fuzzimp.design.tail import equilibrium_operating_point, equilibrium_torque_function
 
 __all__ = [
     "AGGREGATE_CHUNK",

@@ -10,7 +10,7 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
-from design.errors import SpecError
+from fuzzimp.design.errors import SpecError
 
 __all__ = [
     "field_name",

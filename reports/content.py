@@ -15,19 +15,19 @@ from typing import Any
 
 import numpy as np
 
-from reports.design_section import fuzzy_section, optimisation_section, parameters_section
-from reports.document import (
+from fuzzimp.reports.design_section import fuzzy_section, optimisation_section, parameters_section
+from fuzzimp.reports.document import (
     FAIL, PASS, WARN, BulletList, Cell, Document, Equation, Figure, Paragraph, Section, Table,
 )
-from reports.formatting import (
+from fuzzimp.reports.formatting import (
     NO_VALUE, NOT_COMPUTABLE, as_float, format_margin, format_margin_percent, format_number, format_quantity,
     format_value, signed_margin,
 )
-from reports.plots import (
+from fuzzimp.reports.plots import (
     Plot, plot_bode, plot_force_responses, plot_goal_sweeps, plot_lmi, plot_monte_carlo, plot_pole_map,
     plot_stability,
 )
-from reports.run_inputs import CheckRecord, RunInputs
+from fuzzimp.reports.run_inputs import CheckRecord, RunInputs
 
 __all__ = ["build_document", "SIGNED_OFF", "NOT_SIGNED_OFF", "KNOWN_CHECKS", "EQUATIONS", "WEIGHT_SUFFIX"]
 
@@ -236,11 +236,19 @@ def _lmi_blocks(run: RunInputs) -> list[Any]:
     rate = lmi.value
     points = ev.get("points") or []
     joint = ev.get("joint") or {}
-    if feasible:
+    dampings = ev.get("vertex_damping") or []
+    fixed = len(dampings) <= 1
+    if feasible and fixed:
+        summary = (f"At each of the {len(points)} stiffness points a quadratic Lyapunov function of the loop with "
+                   f"its fixed damping B_t was found and re-checked with numpy eigenvalues: V(x) = xᵀPx contracts "
+                   f"by at least ρ = {format_number(rate)} per sample at those stiffnesses. (With fixed damping this "
+                   "certifies one damping; a fuzzy law is certified over its whole range [B_min, B_max].)")
+    elif feasible:
         summary = (f"At each of the {len(points)} stiffness points a quadratic Lyapunov function common to every "
-                   f"damping vertex was found and re-checked with numpy eigenvalues: V(x) = xᵀPx contracts by at "
-                   f"least ρ = {format_number(rate)} per sample, so the loop is stable for any variation of B(k) "
-                   "inside [B_min, B_max] at those stiffnesses.")
+                   f"damping vertex ({len(dampings)} dampings in [{format_number(min(dampings))}, "
+                   f"{format_number(max(dampings))}]) was found and re-checked with numpy eigenvalues: V(x) = xᵀPx "
+                   f"contracts by at least ρ = {format_number(rate)} per sample, so the loop is stable for any "
+                   "variation of B(k) among those dampings at those stiffnesses.")
     else:
         reason = str(lmi.reason or ev.get("reason") or "no reason recorded")
         summary = f"Not certified: {reason}"

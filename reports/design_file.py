@@ -50,10 +50,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from design.errors import RunFolderError
-from design.objective import ScenarioResult
-from design.optimise import Design
-from design.spec import Spec, spec_hash, spec_to_mapping
+from fuzzimp import __version__ as TOOL_VERSION
+from fuzzimp.design.errors import RunFolderError
+from fuzzimp.design.objective import ScenarioResult
+from fuzzimp.design.optimise import Design
+from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 
 __all__ = [
     "DESIGN_FILE",
@@ -68,7 +69,6 @@ __all__ = [
 DESIGN_FILE = "design.json"
 INFEASIBLE_DESIGN_FILE = "design.infeasible.json"
 DESIGN_SCHEMA = "fuzzimp.design/2"
-TOOL_VERSION = "0.1.0"
 _HASH = re.compile(r"^[0-9a-f]{64}$")
 _SOLVER_FIELDS = {"solver": str, "status": str, "iterations": int, "wall_time": (int, float), "rounds": int}
 
@@ -125,6 +125,17 @@ def write_design(folder: str | os.PathLike[str], design: Design, spec: Spec) -> 
         Result of :func:`design.optimise.optimise`.
     spec : Spec
         The spec that was optimised (its hash is recorded).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from fuzzimp.design.optimise import optimise
+    >>> from fuzzimp.specs import load_spec
+    >>> from importlib import resources
+    >>> spec = load_spec(resources.files("fuzzimp.specs") / "quick.toml")  # a 1 s design problem
+    >>> path = write_design(tempfile.mkdtemp(), optimise(spec), spec)
+    >>> path.name, read_design(path)["schema"]
+    ('design.json', 'fuzzimp.design/2')
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -187,6 +198,13 @@ def read_design(path: str | os.PathLike[str], *, require_feasible: bool = True) 
     RunFolderError
         Missing, unreadable, not JSON, wrong schema, a required field missing or of the wrong
         type, or (with ``require_feasible``) an infeasible design; the message names the file.
+
+    Examples
+    --------
+    >>> from importlib import resources
+    >>> record = read_design(resources.files("fuzzimp.specs") / "default.design.json")
+    >>> record["feasible"], sorted(record["parameters"])[0]
+    (True, 'impedance.damping')
     """
     path = Path(path)
     if path.is_dir():

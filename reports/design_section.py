@@ -14,10 +14,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from reports.document import FAIL, PASS, WARN, BulletList, Cell, Figure, Paragraph, Section, Table
-from reports.formatting import NO_VALUE, as_float, format_value
-from reports.plots import plot_fuzzy_surface, plot_membership_functions
-from reports.run_inputs import DESIGN_FILE, FUZZY_FILE, RunInputs
+from fuzzimp.reports.document import FAIL, PASS, WARN, BulletList, Cell, Figure, Paragraph, Section, Table
+from fuzzimp.reports.formatting import NO_VALUE, as_float, format_value
+from fuzzimp.reports.plots import plot_fuzzy_surface, plot_membership_functions
+from fuzzimp.reports.run_inputs import DESIGN_FILE, FUZZY_FILE, RunInputs
 
 __all__ = ["SEED_DEFAULTS", "PARAMETER_INFO", "design_parameters", "parameters_section", "fuzzy_section",
            "optimisation_section"]
@@ -134,10 +134,15 @@ def parameters_section(run: RunInputs) -> Section:
     """
     spec, design = run.spec, design_parameters(run.design)
     blocks: list[Any] = []
+    fuzzy_on = bool((spec.get("fuzzy") or {}).get("enabled")) if spec else False
+
+    def shown(key: str) -> bool:  # fuzzy-only parameters mean nothing with the law off
+        return fuzzy_on or not key.startswith("fuzzy.") or key == "fuzzy.enabled"
+
     if run.design is None:
         blocks.append(Paragraph(f"No {DESIGN_FILE} in the run folder: the parameters are those of the verified "
                                 "spec (verdict.json provenance.spec)."))
-        keys = [k for k in PARAMETER_INFO if _spec_value(spec, k) is not NO_VALUE] if spec else []
+        keys = [k for k in PARAMETER_INFO if _spec_value(spec, k) is not NO_VALUE and shown(k)] if spec else []
         rows = [tuple(_name_cells(k) + [Cell(format_value(_spec_value(spec, k)), data=(("param", k),)),
                                         Cell(format_value(SEED_DEFAULTS.get(k, NO_VALUE))), _versus_seed(
                                             _spec_value(spec, k), k)]) for k in keys]
@@ -161,7 +166,8 @@ def parameters_section(run: RunInputs) -> Section:
                 "to the verified spec values, not to these design values. Re-run `fimp verify` on the design.",
                 FAIL))
         # Design keys first, then the usual spec parameters the design leaves alone ("—": the spec applies).
-        keys = list(design) + [k for k in PARAMETER_INFO if k not in design and _spec_value(spec, k) is not NO_VALUE]
+        keys = list(design) + [k for k in PARAMETER_INFO
+                               if k not in design and _spec_value(spec, k) is not NO_VALUE and shown(k)]
         rows = [tuple(_name_cells(k) + [
             Cell(format_value(design[k]), FAIL if k in mismatched else "", (("param", k),)) if k in design
             else Cell(NO_VALUE),
@@ -265,19 +271,14 @@ def fuzzy_section(run: RunInputs) -> Section:
 
 
 
-_SHORT = (("inertiax", "J×"), ("dampingx", "b×"), ("torque_constantx", "K_T×"), ("resistancex", "R×"),
-          ("inductancex", "L×"))
 _GOAL_HEADERS = {"max_overshoot_pct": "overshoot [%]", "settling_time": "settling [s]",
                  "steady_state_error": "steady-state error [N m]", "peak_torque": "peak torque [N m]",
                  "iae": "IAE [N m s]"}
 
 
 def _short(label: Any) -> str:
-    """A scenario label for display: plant factors as J×, b×, K_T×, R×, L×."""
-    text = str(label if label else "—")
-    for long, short in _SHORT:
-        text = text.replace(long, short)
-    return text
+    """A scenario label for display (design.problem.Scenario.label already names J×, b×, …)."""
+    return str(label if label else "—")
 
 
 def _goal_cell(entry: Any) -> Cell:
@@ -293,7 +294,7 @@ def _goal_cell(entry: Any) -> Cell:
 def optimisation_section(run: RunInputs) -> Section | None:
     """How the design was found: solver status, the worst-case rounds, the goals per sample.
 
-    Read from ``design.json`` (schema ``fuzzimp.design/1``) only; ``None`` without one.
+    Read from ``design.json`` (schema ``fuzzimp.design/2``) only; ``None`` without one.
     """
     design = run.design
     if not isinstance(design, dict) or not isinstance(design.get("solver"), dict):

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Union
 
-from reports.plots import Plot
+from fuzzimp.reports.plots import Plot
 
 __all__ = ["Cell", "Table", "Paragraph", "BulletList", "Equation", "Figure", "Section", "Document", "Block",
            "PASS", "FAIL", "WARN"]

@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from design.fuzzy import FuzzySystem, evaluate, membership_value  # noqa: E402
+from fuzzimp.design.fuzzy import FuzzySystem, evaluate, membership_value  # noqa: E402
 
 __all__ = ["plot_memberships", "plot_surface", "summary_text"]
 

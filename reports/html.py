@@ -14,7 +14,7 @@ import re
 import struct
 from collections.abc import Iterable
 
-from reports.document import (
+from fuzzimp.reports.document import (
     BulletList, Cell, Document, Equation, Figure, Paragraph, Section, Table,
 )
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import matplotlib
 from fpdf import FPDF, FontFace, XPos, YPos
 
-from reports.document import (
+from fuzzimp.reports.document import (
     FAIL, PASS, WARN, BulletList, Cell, Document, Equation, Figure, Paragraph, Section, Table,
 )
 

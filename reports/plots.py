@@ -21,8 +21,8 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.colors import LogNorm, Normalize  # noqa: E402
 
-from reports.formatting import as_float, format_number, format_stiffness  # noqa: E402
-from reports.run_inputs import RunInputs  # noqa: E402
+from fuzzimp.reports.formatting import as_float, format_number, format_stiffness  # noqa: E402
+from fuzzimp.reports.run_inputs import RunInputs  # noqa: E402
 
 __all__ = [
     "Plot",
@@ -444,8 +444,8 @@ def plot_membership_functions(variables: Sequence[dict[str, Any]]) -> tuple[Plot
     notes : list of str
         Why a variable or term was skipped.
     """
-    from design.errors import SpecError
-    from design.fuzzy.membership import membership_value
+    from fuzzimp.design.errors import SpecError
+    from fuzzimp.design.fuzzy.membership import membership_value
 
     notes: list[str] = []
     drawable = []

@@ -20,10 +20,10 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from reports.content import build_document
-from reports.html import render_html
-from reports.pdf import render_pdf
-from reports.run_inputs import read_run_folder
+from fuzzimp.reports.content import build_document
+from fuzzimp.reports.html import render_html
+from fuzzimp.reports.pdf import render_pdf
+from fuzzimp.reports.run_inputs import read_run_folder
 
 __all__ = ["render_report", "REPORT_HTML", "REPORT_PDF"]
 
@@ -57,6 +57,17 @@ def render_report(run_dir: Path) -> tuple[Path, Path]:
     RunFolderError
         A required file is missing or corrupt (the message names the file and the problem).
         Nothing is written, and an earlier report in the folder is removed.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from fuzzimp.reports.signoff import write_verification
+    >>> from fuzzimp.specs import load_spec
+    >>> from fuzzimp.verify import verify
+    >>> spec = load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2", "scenario.duration=5"])
+    >>> html, pdf = render_report(write_verification(tempfile.mkdtemp(), verify(spec)))
+    >>> html.name, pdf.name, "NOT SIGNED OFF" in html.read_text(encoding="utf-8")
+    ('report.html', 'report.pdf', True)
     """
     run_dir = Path(run_dir)
     try:

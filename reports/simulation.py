@@ -12,10 +12,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from design.metrics import ForceMetrics  # noqa: E402
-from design.simulate import TimeResponse  # noqa: E402
+from fuzzimp.design.metrics import ForceMetrics  # noqa: E402
+from fuzzimp.design.simulate import TimeResponse  # noqa: E402
+from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping  # noqa: E402
+from fuzzimp.reports.rundir import staged_run_dir  # noqa: E402
 
-__all__ = ["TIMESERIES_COLUMNS", "write_timeseries", "write_metrics", "plot_response", "json_ready"]
+__all__ = ["TIMESERIES_COLUMNS", "write_simulation", "write_timeseries", "write_metrics", "plot_response", "json_ready"]
 
 TIMESERIES_COLUMNS = (
     ("time", "s"), ("position", "rad"), ("speed", "rad/s"), ("current", "A"), ("torque", "N m"),
@@ -89,3 +91,12 @@ def plot_response(folder: Path, response: TimeResponse) -> list[Path]:
         plt.close(fig)
         paths.append(folder / name)
     return paths
+
+
+def write_simulation(out, spec: Spec, response: TimeResponse, metrics: ForceMetrics) -> Path:
+    """``fimp simulate``'s folder in one step: timeseries.csv, metrics.json and the PNG plots."""
+    with staged_run_dir(out) as stage:
+        write_timeseries(stage / "timeseries.csv", response, spec.transmission.screw_lead)
+        write_metrics(stage / "metrics.json", metrics, {"spec_hash": spec_hash(spec), "spec": spec_to_mapping(spec)})
+        plot_response(stage, response)
+    return Path(out)

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 
-from verify.requirements import audit_verdict
-from verify.run import VerificationRun
-from verify.verdict import to_jsonable
+from fuzzimp.verify.requirements import audit_verdict
+from fuzzimp.verify.run import VerificationRun
+from fuzzimp.verify.verdict import to_jsonable
 
 __all__ = ["write_verdict", "write_junit", "write_traces", "VERDICT_FILE", "JUNIT_FILE", "TRACES_FILE",
            "FUZZY_FILE"]
@@ -30,6 +30,20 @@ def write_verdict(folder: Path, run: VerificationRun, extra_provenance: dict | N
     return path
 
 
+_NEGATION = {"<=": ">", ">=": "<", "<": ">=", ">": "<="}
+
+
+def _outcome(c) -> str:
+    """``0.0712 < required 1 × required (at K_e = 100 N m/rad)``: what happened, then what was required."""
+    unit = f" {c.unit}" if c.unit else ""
+    where = f" (at {c.worst_case})" if c.worst_case else ""
+    if c.passed:
+        return f"{c.value_text} {c.comparison} required {c.limit:.6g}{unit}{where}"
+    if c.value != c.value or c.value in (float("inf"), float("-inf")):
+        return f"no finite value (required {c.comparison} {c.limit:.6g}{unit}): {c.reason}"
+    return f"{c.value_text} {_NEGATION[c.comparison]} required {c.limit:.6g}{unit}{where}"
+
+
 def write_junit(folder: Path, run: VerificationRun) -> Path:
     """One testcase per check; a failed check is a <failure> carrying its reason."""
     checks = run.verdict.checks
@@ -37,10 +51,9 @@ def write_junit(folder: Path, run: VerificationRun) -> Path:
                        failures=str(sum(not c.passed for c in checks)), errors="0")
     for c in checks:
         case = ET.SubElement(suite, "testcase", classname="fimp.verify", name=c.name)
-        ET.SubElement(case, "system-out").text = (
-            f"{c.title}: value {c.value:.6g} {c.comparison} limit {c.limit:.6g} {c.unit} {c.worst_case}".strip())
+        ET.SubElement(case, "system-out").text = f"{c.title}: {_outcome(c)}"
         if not c.passed:
-            ET.SubElement(case, "failure", message=c.reason or "check failed").text = c.reason
+            ET.SubElement(case, "failure", message=_outcome(c)).text = c.reason
     path = folder / JUNIT_FILE
     ET.ElementTree(ET.Element("testsuites", name="fimp")).getroot().append(suite)
     tree = ET.ElementTree(suite)

@@ -1,0 +1,111 @@
+"""Specs: the embedded default (``default.toml``), the shipped designs, and the spec loader.
+
+:func:`load_spec` is how both the CLI (``--spec``, ``--set``) and library users get a
+:class:`~fuzzimp.design.spec.Spec`: from the embedded default, a TOML file, or TOML text, with
+``section.key=value`` overrides in TOML syntax.
+
+Examples
+--------
+>>> from fuzzimp.specs import load_spec
+>>> load_spec(None, overrides=["impedance.damping=0.5"]).impedance.damping
+0.5
+>>> load_spec("[motor]\\ninertia = 0.02\\n").motor.inertia
+0.02
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+
+__all__ = ["load_spec", "spec_from_toml", "default_spec_text", "DEFAULT_SPEC_NAME"]
+
+DEFAULT_SPEC_NAME = "specs/default.toml (embedded)"
+
+
+def default_spec_text() -> str:
+    """The embedded default spec, as TOML text."""
+    return resources.files(__name__).joinpath("default.toml").read_text(encoding="utf-8")
+
+
+def spec_from_toml(text: str, overrides: Sequence[str] = (), *, name: str = "<spec text>"):
+    """A validated spec from TOML text, with ``section.key=value`` overrides applied.
+
+    Raises
+    ------
+    SpecError
+        Invalid TOML (naming ``name``), an unknown section or key, a wrong type or an
+        out-of-range value (naming the field, the value and what is allowed).
+
+    Examples
+    --------
+    >>> spec_from_toml("[pid]\\nkp = 200.0\\n", ["pid.kd=50"]).pid.kp, spec_from_toml("").pid.kd
+    (200.0, 80.0)
+    >>> spec_from_toml("[pid]\\nkp = -1.0\\n")
+    Traceback (most recent call last):
+    ...
+    fuzzimp.design.errors.SpecError: pid.kp = -1.0 is invalid: expected a finite number >= 0
+    """
+    from fuzzimp.design.errors import SpecError
+    from fuzzimp.design.spec import apply_overrides, spec_from_mapping
+
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError("--spec", name, "valid TOML", str(exc)) from None
+    return spec_from_mapping(apply_overrides(data, overrides))
+
+
+def _is_toml_text(source: str) -> bool:
+    return "\n" in source or "=" in source
+
+
+def load_spec(source: str | os.PathLike[str] | None = None, overrides: Sequence[str] = ()):
+    """Load a spec: the embedded default (``None``), a TOML file, or TOML text.
+
+    Parameters
+    ----------
+    source : None, path or str
+        ``None`` for ``specs/default.toml``; a :class:`pathlib.Path` or a string naming a file;
+        or TOML text (a string containing a newline or ``=``). Sections and keys not given take
+        the default spec's values.
+    overrides : sequence of str
+        ``"section.key=value"`` in TOML syntax, applied in order (as ``--set``).
+
+    Returns
+    -------
+    Spec
+
+    Raises
+    ------
+    SpecError
+        The file cannot be read or is not UTF-8 text, the TOML is invalid, or a value is not
+        allowed; the message names the file or field, the value and what is allowed.
+
+    Examples
+    --------
+    >>> spec = load_spec(None, ["environment.stiffness_range=[2.0, 50.0]"])
+    >>> spec.environment.stiffness_range, spec.motor.inertia
+    ((2.0, 50.0), 0.01)
+    >>> load_spec("no/such/axis.toml")
+    Traceback (most recent call last):
+    ...
+    fuzzimp.design.errors.SpecError: --spec = 'no/such/axis.toml' is invalid: expected a readable TOML file (No such file or directory)
+    """
+    from fuzzimp.design.errors import SpecError
+
+    if source is None:
+        return spec_from_toml(default_spec_text(), overrides, name=DEFAULT_SPEC_NAME)
+    if isinstance(source, str) and _is_toml_text(source):
+        return spec_from_toml(source, overrides)
+    path = Path(source)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SpecError("--spec", str(path), "UTF-8 text", f"byte {exc.start} is not UTF-8") from None
+    except OSError as exc:
+        raise SpecError("--spec", str(path), "a readable TOML file", exc.strerror or str(exc)) from None
+    return spec_from_toml(text, overrides, name=str(path))

@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from design.spec import Spec
+from fuzzimp.design.spec import Spec
 
 MODEL_RTOL = 1e-9  # model views (TF / state space / CasADi ODE) must agree to this
 CROSS_INTEGRATOR_RTOL = 1e-6  # RK4 at 1 ms against solve_ivp at rtol 1e-11

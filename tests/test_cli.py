@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-import cli
+from fuzzimp import cli
 
 
 def test_model_prints_transfer_functions(capsys):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-import cli
+from fuzzimp import cli
 
 SMALL = ["--quick", "--set", "scenario.duration=4", "--set", "design.stiffness_samples=2",
          "--set", 'design.variables=["impedance.damping"]', "--set", "design.lower=[0.05]",
@@ -23,7 +23,7 @@ def test_design_writes_a_design_that_verify_accepts(tmp_path, capsys):
     assert cli.main(["design", "--out", str(out), *SMALL, *LOOSE]) == 0
     data = json.loads((out / "design.json").read_text())
     assert data["feasible"] is True and "impedance.damping" in data["parameters"]
-    assert "worst achieved" in capsys.readouterr().out
+    assert "worst (samples)" in capsys.readouterr().out
     ver = tmp_path / "v"
     code = cli.main(["verify", "--out", str(ver), "--design", str(out / "design.json"), *LOOSE,
                      "--set", "scenario.duration=4", "--set", "verify.grid_points=5",
@@ -31,7 +31,12 @@ def test_design_writes_a_design_that_verify_accepts(tmp_path, capsys):
     verdict = json.loads((ver / "verdict.json").read_text())
     spec_b = verdict["provenance"]["spec"]["impedance"]["damping"]
     assert spec_b == data["parameters"]["impedance.damping"]  # the design's value was verified
-    assert code in (0, 1)
+    checks = {c["name"]: c for c in verdict["checks"]}
+    # Verified over another tolerance box and with other search settings: still this design.
+    assert checks["design_feasible"]["passed"]
+    # Designed without eq. 22 (design.eq22_constraint = false), the low damping fails it: exit 1.
+    assert not checks["eq22_stability_bound"]["passed"] and checks["eq22_stability_bound"]["value"] < 0.2
+    assert code == 1 and [n for n, c in checks.items() if not c["passed"]] == ["eq22_stability_bound"]
 
 
 def test_infeasible_goals_exit_1_without_a_design_json(tmp_path, capsys):

@@ -1,10 +1,16 @@
-"""Verification of a controller against its spec: checks, certificates, verdicts."""
+"""Verification of a controller against its spec: checks, certificates, verdicts.
 
-from verify.checks import eq22_required_damping, stiffness_grid
-from verify.linear import spectral_radii, stiffness_margin, transition_matrices
-from verify.lmi import LyapunovCertificate, common_lyapunov
-from verify.run import VerificationRun, verify
-from verify.verdict import Check, Verdict
+The package is also its main function: ``fuzzimp.verify(spec)`` is :func:`verify`.
+"""
+
+import sys
+import types
+
+from fuzzimp.verify.checks import eq22_required_damping, stiffness_grid
+from fuzzimp.verify.linear import spectral_radii, stiffness_margin, transition_matrices
+from fuzzimp.verify.lmi import LyapunovCertificate, common_lyapunov
+from fuzzimp.verify.run import VerificationRun, verify
+from fuzzimp.verify.verdict import Check, Verdict
 
 __all__ = [
     "Check",
@@ -19,3 +25,14 @@ __all__ = [
     "stiffness_grid",
     "eq22_required_damping",
 ]
+
+
+class _VerifyPackage(types.ModuleType):
+    """``fuzzimp.verify(spec, ...)`` calls :func:`verify` (module ``__class__`` assignment, supported
+    since Python 3.5), so the package reads as the function a notebook user expects."""
+
+    def __call__(self, spec, **kwargs):
+        return verify(spec, **kwargs)
+
+
+sys.modules[__name__].__class__ = _VerifyPackage

@@ -14,16 +14,16 @@ import warnings
 import control
 import numpy as np
 
-from design.loop import PARAMETER_NAMES, loop_parameters
-from design.metrics import SETTLING_BAND, force_metrics
-from design.plant import state_space
-from design.simulate import simulate_batch
-from design.errors import SolverFailure, SpecError
-from design.spec import Spec
-from verify.linear import STIFFNESS_SEARCH_LIMIT, LINEAR_STATES, minimal_coordinates, spectral_radii, stiffness_margin, transition_matrices
-from verify.lmi import common_lyapunov
-from verify.requirements import requirement
-from verify.verdict import Check
+from fuzzimp.design.loop import PARAMETER_NAMES, loop_parameters
+from fuzzimp.design.metrics import SETTLING_BAND, force_metrics
+from fuzzimp.design.plant import state_space
+from fuzzimp.design.simulate import simulate_batch
+from fuzzimp.design.errors import SolverFailure, SpecError
+from fuzzimp.design.spec import Spec
+from fuzzimp.verify.linear import STIFFNESS_SEARCH_LIMIT, LINEAR_STATES, minimal_coordinates, spectral_radii, stiffness_margin, transition_matrices
+from fuzzimp.verify.lmi import common_lyapunov
+from fuzzimp.verify.requirements import requirement
+from fuzzimp.verify.verdict import Check
 
 __all__ = [
     "check_design_record",
@@ -336,9 +336,11 @@ def check_monte_carlo(spec: Spec) -> Check:
         rates[goal] = float(np.mean(ok))
         values[goal] = vals
     worst_goal = min(rates, key=rates.get)
+    worst = (f"goal {worst_goal}: {round((1 - rates[worst_goal]) * n)} of {n} draws fail" if rates[worst_goal] < 1.0
+             else f"every goal met on all {n} draws")
     return _decide(
         spec, "monte_carlo", f"Lowest goal pass rate over {n} plant/stiffness draws (seed {v.seed})",
-        rates[worst_goal], f"goal {worst_goal}",
+        rates[worst_goal], worst,
         evidence={"pass_rates": rates, "values": values, "seed": v.seed, "samples": n, "horizon": horizon,
                   "parameters": {name: P[PARAMETER_NAMES.index(name)] for name in
                                  ("motor_inertia", "motor_damping", "torque_constant", "resistance",
@@ -432,8 +434,8 @@ def check_design_record(spec: Spec, record: dict) -> Check:
     tolerance box it is verified over, and the verification's and optimiser's settings). The
     value counts the problems; the reason names each.
     """
-    from design.problem import design_values
-    from design.spec import spec_from_mapping, spec_hash, spec_to_mapping
+    from fuzzimp.design.problem import design_values
+    from fuzzimp.design.spec import spec_from_mapping, spec_hash, spec_to_mapping
 
     params = dict(record.get("parameters") or {})
     mismatched = {}

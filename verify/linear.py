@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from design.loop import (
+from fuzzimp.design.loop import (
     FIXED_DAMPING,
     PARAMETER_NAMES,
     REFERENCE_NAMES,
@@ -29,8 +29,8 @@ from design.loop import (
     loop_parameters,
     loop_structure,
 )
-from design.spec import Spec
-from design.tail import operating_point
+from fuzzimp.design.spec import Spec
+from fuzzimp.design.tail import operating_point
 
 __all__ = [
     "LINEAR_STATES",

@@ -16,8 +16,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from design.errors import SpecError
-from design.spec import Spec, spec_from_mapping, spec_hash
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.spec import Spec, spec_from_mapping, spec_hash
 
 __all__ = ["Requirement", "requirements", "requirement", "audit_verdict", "COMPARISONS", "GOAL_CHECKS",
            "LIMIT_RTOL"]

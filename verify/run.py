@@ -6,9 +6,11 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from design.damping import fuzzy_record
-from design.spec import Spec, spec_hash, spec_to_mapping
-from verify.checks import (
+from fuzzimp import __version__ as TOOL_VERSION
+from fuzzimp.design.damping import fuzzy_record
+from fuzzimp.design.problem import apply_design
+from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
+from fuzzimp.verify.checks import (
     check_design_record,
     check_eq22,
     check_exact_stability,
@@ -18,12 +20,11 @@ from verify.checks import (
     check_response_sweep,
     stiffness_grid,
 )
-from verify.requirements import audit_verdict
-from verify.verdict import Verdict
+from fuzzimp.verify.requirements import audit_verdict
+from fuzzimp.verify.verdict import Verdict
 
 __all__ = ["VerificationRun", "verify", "TOOL_VERSION"]
 
-TOOL_VERSION = "0.1.0"
 
 
 @dataclass(frozen=True, slots=True)
@@ -36,13 +37,34 @@ class VerificationRun:
 
 
 def verify(spec: Spec, *, progress=None, design: dict | None = None) -> VerificationRun:
-    """Run every check on the spec's own controller parameters.
+    """Run every check on the spec's controller (with a design record's parameters applied).
 
-    ``progress`` is an optional callable receiving a short text before each stage (the CLI
-    prints it; verify itself never prints). ``design`` is the ``design.json`` record (from
-    :func:`reports.design_file.read_design`) whose parameters ``spec`` carries: it adds the
-    ``design_feasible`` check, which fails for a design the optimiser reported infeasible.
+    Parameters
+    ----------
+    spec : Spec
+        The axis, controller, goals and verification settings.
+    progress : callable, optional
+        Receives a short text before each stage (the CLI prints it; verify itself never prints).
+    design : dict, optional
+        A ``design.json`` record (:func:`fuzzimp.reports.design_file.read_design`): its
+        parameters are applied to ``spec`` first, and the ``design_feasible`` check is added,
+        which fails for a design the optimiser reported infeasible or that is not this spec's.
+
+    Returns
+    -------
+    VerificationRun
+        ``.verdict`` (every check, ``.passed``), ``.traces`` for the report's plots, ``.fuzzy``.
+
+    Examples
+    --------
+    >>> from fuzzimp.specs import load_spec
+    >>> spec = load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2"])
+    >>> verdict = verify(spec).verdict
+    >>> verdict.passed, [c.name for c in verdict.checks if not c.passed]  # the seed's parameters
+    (False, ['eq22_stability_bound', 'sweep_max_overshoot_pct', 'sweep_peak_torque', 'monte_carlo'])
     """
+    if design is not None:
+        spec = apply_design(spec, design["parameters"])
     say = progress or (lambda _text: None)
     timings: dict[str, float] = {}
     grid = stiffness_grid(spec)

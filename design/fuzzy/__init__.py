@@ -26,10 +26,10 @@ Semantics (orientation of the rule table, the two evaluation modes, error bounds
 documented in ``docs/fuzzy.md``.
 """
 
-from design.fuzzy.exact import EXACT_FALLBACK_POINTS
-from design.fuzzy.inference import EVALUATION_MODES, FisEvaluator, aggregated_membership, evaluate, firing_strengths
-from design.fuzzy.plan import MATLAB_POINTS, output_grid
-from design.fuzzy.membership import (
+from fuzzimp.design.fuzzy.exact import EXACT_FALLBACK_POINTS
+from fuzzimp.design.fuzzy.inference import EVALUATION_MODES, FisEvaluator, aggregated_membership, evaluate, firing_strengths
+from fuzzimp.design.fuzzy.plan import MATLAB_POINTS, output_grid
+from fuzzimp.design.fuzzy.membership import (
     MEMBERSHIP_SHAPES,
     gauss2mf,
     gaussmf,
@@ -42,8 +42,8 @@ from design.fuzzy.membership import (
     trimf,
     zmf,
 )
-from design.fuzzy.fisfile import parse_fis, read_fis, write_fis
-from design.fuzzy.quantization import (
+from fuzzimp.design.fuzzy.fisfile import parse_fis, read_fis, write_fis
+from fuzzimp.design.fuzzy.quantization import (
     ApproximationError,
     QuantizerSpec,
     TableController,
@@ -55,8 +55,8 @@ from design.fuzzy.quantization import (
     table_function,
     table_output,
 )
-from design.fuzzy.symbolic import FIS_METHODS, fis_expression, fis_function, require_smooth
-from design.fuzzy.system import (
+from fuzzimp.design.fuzzy.symbolic import FIS_METHODS, fis_expression, fis_function, require_smooth
+from fuzzimp.design.fuzzy.system import (
     AGGREGATION_METHODS,
     AND_METHODS,
     CONNECTIVES,

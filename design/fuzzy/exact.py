@@ -18,8 +18,8 @@ import math
 import numpy as np
 from scipy import integrate, special
 
-from design.fuzzy.plan import OutputPlan, ratio_or_middle
-from design.fuzzy.system import FuzzySystem, MembershipFunction
+from fuzzimp.design.fuzzy.plan import OutputPlan, ratio_or_middle
+from fuzzimp.design.fuzzy.system import FuzzySystem, MembershipFunction
 
 __all__ = ["EXACT_FALLBACK_POINTS", "exact_kind", "group_moments", "gaussian_moments", "linear_exact", "envelope_exact"]
 

@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 
-from design.errors import FisFormatError, SpecError
-from design.fuzzy.membership import MEMBERSHIP_SHAPES
-from design.fuzzy.system import (
+from fuzzimp.design.errors import FisFormatError, SpecError
+from fuzzimp.design.fuzzy.membership import MEMBERSHIP_SHAPES
+from fuzzimp.design.fuzzy.system import (
     AGGREGATION_METHODS,
     AND_METHODS,
     DEFUZZIFICATION_METHODS,
@@ -308,6 +308,13 @@ def read_fis(source: str | os.PathLike[str]) -> FuzzySystem:
     ------
     FisFormatError
         Malformed or unsupported content (message names the file and line).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.fuzzy import default_fis
+    >>> fis = read_fis(write_fis(default_fis()))
+    >>> fis == default_fis(), len(fis.rules), [v.name for v in fis.inputs]
+    (True, 49, ['force_error', 'change_of_error'])
     """
     if isinstance(source, os.PathLike):
         path = Path(source)
@@ -336,6 +343,12 @@ def write_fis(fis: FuzzySystem) -> str:
     -------
     str
         File contents, ``\\n`` line endings.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.fuzzy import default_fis
+    >>> write_fis(default_fis()).splitlines()[0]
+    '[System]'
     """
     lines = [
         "[System]",

@@ -23,10 +23,10 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numpy.typing import ArrayLike
 
-from design.errors import SpecError
-from design.fuzzy.exact import EXACT_FALLBACK_POINTS, envelope_exact, exact_kind, group_moments, linear_exact
-from design.fuzzy.plan import MATLAB_POINTS, OutputPlan, output_grid, ratio_or_middle, rule_plan
-from design.fuzzy.system import FuzzySystem, LinguisticVariable
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.fuzzy.exact import EXACT_FALLBACK_POINTS, envelope_exact, exact_kind, group_moments, linear_exact
+from fuzzimp.design.fuzzy.plan import MATLAB_POINTS, OutputPlan, output_grid, ratio_or_middle, rule_plan
+from fuzzimp.design.fuzzy.system import FuzzySystem, LinguisticVariable
 
 __all__ = [
     "EVALUATION_MODES",

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from design.fuzzy.system import FuzzySystem, LinguisticVariable, MembershipFunction
+from fuzzimp.design.fuzzy.system import FuzzySystem, LinguisticVariable, MembershipFunction
 
 __all__ = ["MATLAB_POINTS", "OutputPlan", "RulePlan", "rule_plan", "output_grid", "ratio_or_middle"]
 

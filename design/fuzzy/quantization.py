@@ -49,9 +49,9 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from design.errors import SpecError
-from design.fuzzy.inference import EVALUATION_MODES, evaluate
-from design.fuzzy.system import FuzzySystem
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.fuzzy.inference import EVALUATION_MODES, evaluate
+from fuzzimp.design.fuzzy.system import FuzzySystem
 
 __all__ = [
     "QuantizerSpec",

@@ -33,11 +33,11 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from design.errors import SpecError
-from design.fuzzy.exact import gaussian_moments
-from design.fuzzy.plan import MATLAB_POINTS, OutputPlan, output_grid, rule_plan
-from design.fuzzy.membership import membership_value
-from design.fuzzy.system import FuzzySystem, MembershipFunction, membership_widths
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.fuzzy.exact import gaussian_moments
+from fuzzimp.design.fuzzy.plan import MATLAB_POINTS, OutputPlan, output_grid, rule_plan
+from fuzzimp.design.fuzzy.membership import membership_value
+from fuzzimp.design.fuzzy.system import FuzzySystem, MembershipFunction, membership_widths
 
 __all__ = ["FIS_METHODS", "fis_function", "fis_expression", "require_smooth"]
 

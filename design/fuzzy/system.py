@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from design.errors import SpecError
-from design.fuzzy.membership import membership_value, validate_membership_params
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.fuzzy.membership import membership_value, validate_membership_params
 
 __all__ = [
     "AND_METHODS",

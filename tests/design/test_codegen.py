@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from design.codegen import generate_controller, initial_controller_state, specialised_controller
-from design.loop import CONTROLLER_STATE_NAMES
-from design.simulate import simulate
-from design.spec import Spec
+from fuzzimp.design.codegen import generate_controller, initial_controller_state, specialised_controller
+from fuzzimp.design.loop import CONTROLLER_STATE_NAMES
+from fuzzimp.design.simulate import simulate
+from fuzzimp.design.spec import Spec
 
 HARNESS = Path(__file__).parent / "data" / "harness.c"
 CFLAGS = ["-std=c99", "-Wall", "-pedantic", "-Werror", "-O2"]  # -Wextra flags CasADi's unused iw/w/mem
@@ -96,7 +96,7 @@ def test_step_latency_is_under_a_microsecond(tmp_path):
 
 
 def test_export_cli_writes_sources_that_compile(tmp_path, capsys):
-    import cli
+    from fuzzimp import cli
 
     out = tmp_path / "c"
     assert cli.main(["export", "--out", str(out), "--set", "fuzzy.enabled=true"]) == 0
@@ -112,8 +112,8 @@ def test_export_cli_writes_sources_that_compile(tmp_path, capsys):
 def test_export_of_the_shipped_design_replays_its_simulation(tmp_path, capsys):
     import json
 
-    import cli
-    from design.problem import apply_design
+    from fuzzimp import cli
+    from fuzzimp.design.problem import apply_design
 
     shipped = Path(__file__).resolve().parents[2] / "specs" / "default.design.json"
     record = json.loads(shipped.read_text())
@@ -140,7 +140,7 @@ def test_export_of_the_shipped_design_replays_its_simulation(tmp_path, capsys):
 
 
 def test_inlined_min_max_keep_c99_fmin_fmax_semantics(tmp_path):
-    from design.codegen import _MIN_MAX
+    from fuzzimp.design.codegen import _MIN_MAX
 
     core = generate_controller(CASES["fuzzy-continuous"]).files["fimp_core.c"]
     assert "return fmin(x, y);" not in core and "return fmax(x, y);" not in core

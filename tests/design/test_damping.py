@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from design.damping import damping_fis, fuzzy_damping_law, law_parameters_for
-from design.fuzzy import evaluate
-from design.metrics import force_metrics
-from design.simulate import simulate, simulate_batch
-from design.spec import Spec
+from fuzzimp.design.damping import damping_fis, fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.fuzzy import evaluate
+from fuzzimp.design.metrics import force_metrics
+from fuzzimp.design.simulate import simulate, simulate_batch
+from fuzzimp.design.spec import Spec
 from tests.design.test_loop import replace
 
 
@@ -96,7 +96,7 @@ def test_membership_widths_are_graph_inputs(spec):
     law = fuzzy_damping_law(spec.fuzzy)
     wide = q.copy()
     wide[3:] *= 2.0
-    from design.fuzzy import default_fis, with_smooth_operators
+    from fuzzimp.design.fuzzy import default_fis, with_smooth_operators
 
     fis = with_smooth_operators(default_fis(widths=wide[3:]))
     u = evaluate(fis, np.array([[0.3, -0.6]]), mode="exact")[0, 0]
@@ -105,8 +105,8 @@ def test_membership_widths_are_graph_inputs(spec):
 
 
 def test_spec_widths_change_the_table_and_are_validated(spec):
-    from design.errors import SpecError
-    from design.spec import spec_from_mapping
+    from fuzzimp.design.errors import SpecError
+    from fuzzimp.design.spec import spec_from_mapping
 
     with pytest.raises(SpecError, match="fuzzy.widths"):
         spec_from_mapping({"fuzzy": {"widths": [0.1] * 5}})
@@ -122,8 +122,8 @@ def test_fixed_damping_comparison_of_a_fuzzy_design_spec():
     """A spec designing fuzzy variables stays valid for its fixed-damping comparison run."""
     import dataclasses
 
-    from design.simulate import simulate_batch
-    from design.spec import DesignProblem, Spec
+    from fuzzimp.design.simulate import simulate_batch
+    from fuzzimp.design.spec import DesignProblem, Spec
 
     base = Spec()
     spec = dataclasses.replace(

@@ -11,13 +11,13 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
-from design.errors import SpecError
-from design.loop import PARAMETER_NAMES, admittance_matrices, loop_structure, required_substeps
-from design.metrics import force_metrics
-from design.plant import state_space, transfer_functions
-from design.scenario import reference
-from design.simulate import simulate, simulate_batch
-from design.spec import Controller, Spec
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.loop import PARAMETER_NAMES, admittance_matrices, loop_structure, required_substeps
+from fuzzimp.design.metrics import force_metrics
+from fuzzimp.design.plant import state_space, transfer_functions
+from fuzzimp.design.scenario import reference
+from fuzzimp.design.simulate import simulate, simulate_batch
+from fuzzimp.design.spec import Controller, Spec
 from tests.conftest import CROSS_INTEGRATOR_RTOL
 
 
@@ -243,7 +243,7 @@ def test_batch_equals_single_runs(spec):
 
 
 def test_parameter_columns_in_batches(spec):
-    from design.loop import loop_parameters
+    from fuzzimp.design.loop import loop_parameters
 
     p = np.repeat(loop_parameters(spec)[:, None], 2, axis=1)
     p[PARAMETER_NAMES.index("impedance_damping"), 1] = 1.0

@@ -13,17 +13,17 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from design.errors import SolverFailure, SpecError
-from design.fuzzy import (
+from fuzzimp.design.errors import SolverFailure, SpecError
+from fuzzimp.design.fuzzy import (
     default_fis,
     fis_function,
     membership_widths,
     with_smooth_operators,
 )
-from design.loop import loop_structure
-from design.objective import GOALS, evaluate_scenarios, weighted_objective
-from design.optimise import CONVERGED_STATUSES, Design, optimise
-from design.problem import (
+from fuzzimp.design.loop import loop_structure
+from fuzzimp.design.objective import GOALS, evaluate_scenarios, weighted_objective
+from fuzzimp.design.optimise import CONVERGED_STATUSES, Design, optimise
+from fuzzimp.design.problem import (
     Scenario,
     apply_design,
     corner_scenarios,
@@ -33,11 +33,11 @@ from design.problem import (
     eq22_required_damping_smooth,
     stiffness_samples,
 )
-from design.scenario import reference
-from design.sensitivity import torque_trajectories
-from design.simulate import initial_state
-from design.spec import DesignProblem, Spec, Uncertainty
-from design.transcription import (
+from fuzzimp.design.scenario import reference
+from fuzzimp.design.sensitivity import torque_trajectories
+from fuzzimp.design.simulate import initial_state
+from fuzzimp.design.spec import DesignProblem, Spec, Uncertainty
+from fuzzimp.design.transcription import (
     GOAL_MARGIN,
     KS_SHARPNESS,
     chunked_max,
@@ -45,7 +45,7 @@ from design.transcription import (
     scenario_windows,
     transcribe,
 )
-from verify.checks import eq22_required_damping as verify_eq22
+from fuzzimp.verify.checks import eq22_required_damping as verify_eq22
 
 VARIABLES = ("impedance.damping", "impedance.mass", "impedance.stiffness", "pid.kp", "pid.kd", "pid.ki")
 LOWER = (0.01, 0.001, 0.0, 50.0, 10.0, 0.0)
@@ -305,7 +305,7 @@ def test_integral_zero_row_binds_the_slow_pid_zero_and_the_exact_loop_agrees(sol
     # The row is what keeps the exact loop's slowest mode above the verification's decay rate:
     # at the same design with K_i/K_p at 0.3 of the rate the exact check fails, and it passes at
     # the design itself.
-    from verify.checks import check_eq22, check_exact_stability, stiffness_grid
+    from fuzzimp.verify.checks import check_eq22, check_exact_stability, stiffness_grid
 
     grid = stiffness_grid(design.spec, 5)
     ok = check_exact_stability(design.spec, grid, check_eq22(design.spec, grid))[0]
@@ -323,7 +323,7 @@ def test_integral_zero_row_binds_the_slow_pid_zero_and_the_exact_loop_agrees(sol
 
 
 def test_corner_scenarios_enumerate_the_tolerance_box_and_the_search_uses_them():
-    from design.optimise import _search_set
+    from fuzzimp.design.optimise import _search_set
 
     u = Uncertainty(0.05, 0.1, 0.025, 0.05, 0.05)
     corners = corner_scenarios(Spec(uncertainty=u), [1.0, 100.0])
@@ -378,7 +378,7 @@ def test_goal_margin_is_a_small_tightening():
 
 
 def test_eq22_start_repair_keeps_b_min_below_b_max():
-    from design.starts import repair
+    from fuzzimp.design.starts import repair
 
     base = fast_spec()
     spec = dataclasses.replace(

@@ -9,8 +9,8 @@ import control
 import numpy as np
 import pytest
 
-from design.plant import plant_ode, plant_parameters, state_space, transfer_functions
-from design.spec import Motor, Spec, Transmission
+from fuzzimp.design.plant import plant_ode, plant_parameters, state_space, transfer_functions
+from fuzzimp.design.spec import Motor, Spec, Transmission
 from tests.conftest import MODEL_RTOL
 
 FREQUENCIES = np.logspace(-2, 3, 41)  # [rad/s]

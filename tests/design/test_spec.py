@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from design.errors import SpecError
-from design.spec import (
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.spec import (
     Environment,
     ImpedanceTarget,
     Motor,

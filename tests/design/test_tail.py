@@ -17,13 +17,13 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from design.loop import STATE_NAMES, loop_parameters, loop_structure
-from design.metrics import SETTLING_BAND, force_metrics, step_info
-from design.problem import apply_design
-from design.scenario import reference
-from design.simulate import simulate, simulate_batch
-from design.spec import Spec, spec_from_mapping
-from design.tail import equilibrium_operating_point, equilibrium_torque_function
+from fuzzimp.design.loop import STATE_NAMES, loop_parameters, loop_structure
+from fuzzimp.design.metrics import SETTLING_BAND, force_metrics, step_info
+from fuzzimp.design.problem import apply_design
+from fuzzimp.design.scenario import reference
+from fuzzimp.design.simulate import simulate, simulate_batch
+from fuzzimp.design.spec import Spec, spec_from_mapping
+from fuzzimp.design.tail import equilibrium_operating_point, equilibrium_torque_function
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 LONG_RTOL = 1e-6  # the bar: closed form vs a long simulation

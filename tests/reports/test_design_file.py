@@ -5,14 +5,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from importlib import metadata
 
 import pytest
 
-from design.errors import RunFolderError
-from design.objective import GoalValue
-from design.optimise import optimise
-from design.spec import spec_hash
-from reports.design_file import (
+from fuzzimp.design.errors import RunFolderError
+from fuzzimp.design.objective import GoalValue
+from fuzzimp.design.optimise import optimise
+from fuzzimp.design.spec import spec_hash
+from fuzzimp.reports.design_file import (
     DESIGN_FILE,
     DESIGN_SCHEMA,
     INFEASIBLE_DESIGN_FILE,
@@ -34,7 +35,7 @@ def test_round_trip_keeps_every_number(tmp_path, found):
     path = write_design(tmp_path, design, spec)
     assert path == tmp_path / DESIGN_FILE
     data = read_design(path)
-    assert data["schema"] == DESIGN_SCHEMA and data["tool_version"] == TOOL_VERSION == "0.1.0"
+    assert data["schema"] == DESIGN_SCHEMA and data["tool_version"] == TOOL_VERSION == metadata.version("fuzzimp")
     assert data["spec_hash"] == spec_hash(spec) and data["design_spec_hash"] == spec_hash(design.spec)
     assert data["feasible"] is True and data["violated"] == []
     assert data["parameters"] == dict(design.parameters)

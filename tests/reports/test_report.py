@@ -22,12 +22,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import cli
-from design.errors import RunFolderError
-from reports.content import WEIGHT_SUFFIX
-from reports.formatting import NOT_COMPUTABLE, format_margin, format_margin_percent, format_number
-from reports.html import CONTENT_SECURITY_POLICY
-from reports.report import REPORT_HTML, REPORT_PDF, render_report
+from fuzzimp import cli
+from fuzzimp.design.errors import RunFolderError
+from fuzzimp.reports.content import WEIGHT_SUFFIX
+from fuzzimp.reports.formatting import NOT_COMPUTABLE, format_margin, format_margin_percent, format_number
+from fuzzimp.reports.html import CONTENT_SECURITY_POLICY
+from fuzzimp.reports.report import REPORT_HTML, REPORT_PDF, render_report
 
 # Fuzzy damping over a wide range: exercises the B(k) and fixed-vs-fuzzy plots, and the LMI check
 # fails at low stiffness, so the verdict holds a null (non-finite) value the report must render.
@@ -354,7 +354,7 @@ def test_a_lower_bound_is_shown_as_one(passing):
 
 
 def test_design_json_parameters_and_fuzzy_controller(run_folder, tmp_path):
-    from design.fuzzy.system import default_fis, rule_table
+    from fuzzimp.design.fuzzy.system import default_fis, rule_table
 
     fis = default_fis()
     variables = [{"name": v.name, "range": list(v.range),

@@ -6,7 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
-import cli
+from fuzzimp import cli
 from tests.test_cli_design import SMALL
 
 SHIPPED = Path(__file__).resolve().parents[2] / "specs" / "default.design.json"
@@ -84,9 +84,9 @@ def test_signoff_rejects_design_and_no_design_together(tmp_path, capsys):
 def test_fuzzy_run_records_its_fis_and_the_report_draws_it(tmp_path, capsys):
     import numpy as np
 
-    from design.damping import physical_fis
-    from design.fuzzy import evaluate
-    from design.spec import Spec
+    from fuzzimp.design.damping import physical_fis
+    from fuzzimp.design.fuzzy import evaluate
+    from fuzzimp.design.spec import Spec
 
     out = tmp_path / "fz"
     assert cli.main(["verify", "--out", str(out), *QUICK, "--set", "fuzzy.enabled=true"]) in (0, 1)

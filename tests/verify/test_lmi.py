@@ -17,9 +17,9 @@ import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from design.errors import SolverFailure, SpecError
-from verify import lmi
-from verify.lmi import STABILITY_RHO_GAP, common_lyapunov
+from fuzzimp.design.errors import SolverFailure, SpecError
+from fuzzimp.verify import lmi
+from fuzzimp.verify.lmi import STABILITY_RHO_GAP, common_lyapunov
 
 # Test-side strictness for the independent check of a returned P (normalised to max eig 1).
 CHECK_MARGIN = 1e-9

@@ -16,13 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from design.metrics import SETTLING_BAND, force_metrics
-from design.problem import apply_design
-from design.simulate import simulate_batch
-from design.spec import Spec, spec_from_mapping, spec_hash
-from reports.design_file import read_design
-from verify import verify
-from verify.checks import check_design_record
+from fuzzimp.design.metrics import SETTLING_BAND, force_metrics
+from fuzzimp.design.problem import apply_design
+from fuzzimp.design.simulate import simulate_batch
+from fuzzimp.design.spec import Spec, spec_from_mapping, spec_hash
+from fuzzimp.reports.design_file import read_design
+from fuzzimp.verify import verify
+from fuzzimp.verify.checks import check_design_record
 
 SPECS = Path(__file__).resolve().parents[2] / "specs"
 SHIPPED = SPECS / "default.design.json"

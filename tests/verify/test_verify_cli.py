@@ -7,7 +7,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-import cli
+from fuzzimp import cli
 
 QUICK = ["--set", "verify.grid_points=5", "--set", "verify.monte_carlo_samples=4", "--set", "scenario.duration=5"]
 PASSING = QUICK + [

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from design.fuzzy import FuzzySystem, default_fis, parse_fis, with_smooth_operators
+from fuzzimp.design.fuzzy import FuzzySystem, default_fis, parse_fis, with_smooth_operators
 from tests.design.fuzzy.support import TIPPER_FIS
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from design.fuzzy import FuzzySystem
+from fuzzimp.design.fuzzy import FuzzySystem
 
 
 def skfuzzy_simulation(fis: FuzzySystem, universe_points: int):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from hypothesis import HealthCheck, settings
 
-from design.fuzzy import FuzzySystem, LinguisticVariable, MembershipFunction, Rule
+from fuzzimp.design.fuzzy import FuzzySystem, LinguisticVariable, MembershipFunction, Rule
 
 #: CasADi transcriptions against the NumPy engine (brief: 1e-9; we see ~1e-15).
 CASADI_ATOL = 1e-9

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import inspect
 
-import design.fuzzy as fuzzy
+import fuzzimp.design.fuzzy as fuzzy
 
 
 def test_every_public_name_is_documented() -> None:

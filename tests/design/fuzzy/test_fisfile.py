@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from design.errors import FisFormatError
-from design.fuzzy import (
+from fuzzimp.design.errors import FisFormatError
+from fuzzimp.design.fuzzy import (
     FuzzySystem,
     MembershipFunction,
     Rule,

@@ -9,8 +9,8 @@ import skfuzzy as fuzz
 from hypothesis import given
 from hypothesis import strategies as st
 
-from design.errors import SpecError
-from design.fuzzy import (
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.fuzzy import (
     MEMBERSHIP_SHAPES,
     MembershipFunction,
     gauss2mf,

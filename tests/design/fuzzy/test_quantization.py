@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from design.errors import SpecError
-from design.fuzzy import (
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.fuzzy import (
     FuzzySystem,
     QuantizerSpec,
     approximation_error,

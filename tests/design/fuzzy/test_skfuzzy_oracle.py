@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from design.fuzzy import FuzzySystem, evaluate
+from fuzzimp.design.fuzzy import FuzzySystem, evaluate
 from tests.design.fuzzy.oracles import skfuzzy_evaluate
 
 UNIVERSE_POINTS = 2001

@@ -9,8 +9,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from design.errors import SpecError
-from design.fuzzy import (
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.fuzzy import (
     FuzzySystem,
     evaluate,
     fis_function,

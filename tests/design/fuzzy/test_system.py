@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from design.errors import SpecError
-from design.fuzzy import (
+from fuzzimp.design.errors import SpecError
+from fuzzimp.design.fuzzy import (
     DAMPING_RULE_TABLE,
     SEVEN_TERMS,
     FuzzySystem,
