@@ -7,6 +7,7 @@ CLI are then imported from there, from a working directory outside the checkout.
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -29,9 +30,12 @@ def test_pyproject_lists_every_package_of_the_tree():
 
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("wheel")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out),
-                    str(ROOT)], check=True, timeout=TIMEOUT, capture_output=True)
+    """The wheel, built from a copy of the checkout (setuptools writes build/ into the source tree)."""
+    source, out = tmp_path_factory.mktemp("source") / "fuzzimp", tmp_path_factory.mktemp("wheel")
+    shutil.copytree(ROOT, source, ignore=shutil.ignore_patterns(".git", ".venv", "build", "runs", "*.egg-info",
+                                                                 "__pycache__", ".pytest_cache", ".hypothesis"))
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(source)],
+                   check=True, timeout=TIMEOUT, capture_output=True)
     return next(out.glob("fuzzimp-*.whl"))
 
 
