@@ -36,7 +36,7 @@ def _progress(text: str) -> None:
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
-    from fuzzimp.design.plant import transfer_functions
+    from fuzzimp.design.model.plant import transfer_functions
 
     model = transfer_functions(load_spec(args.spec, args.overrides))
 
@@ -54,8 +54,8 @@ def _cmd_model(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from fuzzimp.design.metrics import force_metrics
-    from fuzzimp.design.simulate import simulate
+    from fuzzimp.design.simulation.metrics import force_metrics
+    from fuzzimp.design.simulation.simulate import simulate
     from fuzzimp.reports.simulation import write_simulation
 
     spec = load_spec(args.spec, args.overrides)
@@ -99,7 +99,7 @@ def _read_design_record(design_path: str) -> dict:
 def _print_design(checked, spec) -> None:
     """Closing table: the achieved worst case over the sample set against the goal, with the
     margin 1 − value/limit and the spec's own parameters on the same samples beside it."""
-    from fuzzimp.design.objective import evaluate_scenarios
+    from fuzzimp.design.optimisation.objective import evaluate_scenarios
 
     result = checked.design
     seed = {r.scenario.label: r for r in evaluate_scenarios(spec, result.samples)}
@@ -197,7 +197,7 @@ def _variables_text(variables) -> str:
 
 
 def _cmd_fis_export(args: argparse.Namespace) -> int:
-    from fuzzimp.design.damping import physical_fis
+    from fuzzimp.design.model.damping import physical_fis
     from fuzzimp.reports.exports import write_fis_file
 
     fis = physical_fis(load_spec(args.spec, args.overrides).fuzzy)
@@ -250,7 +250,7 @@ def _cmd_fis_show(args: argparse.Namespace) -> int:
 
 def _cmd_export(args: argparse.Namespace) -> int:
     from fuzzimp.design.codegen import generate_controller
-    from fuzzimp.design.problem import apply_design
+    from fuzzimp.design.optimisation.space import apply_design
     from fuzzimp.reports.exports import write_controller
 
     spec = load_spec(args.spec, args.overrides)

@@ -3,7 +3,7 @@
 Measures, side by side in one run (the embedded default spec: K_e in [1, 100], the default
 goals and tolerance box, six design variables):
 
-* ``fimp``: :func:`design.optimise.optimise` end to end (NLP over 5 stiffness samples, full
+* ``fimp``: :func:`design.optimisation.optimise.optimise` end to end (NLP over 5 stiffness samples, full
   10 s horizon, worst-case loop over the 41-point grid, 16 plant draws and the 32 tolerance
   vertices at 5 stiffnesses): wall time, IPOPT
   iterations, closed-loop simulations, objective, feasibility;
@@ -43,9 +43,9 @@ import casadi as ca  # noqa: E402
 from scipy.optimize import differential_evolution  # noqa: E402
 
 from fuzzimp.design.errors import SolverFailure, SpecError  # noqa: E402
-from fuzzimp.design.objective import GOALS, evaluate_scenarios, weighted_objective  # noqa: E402
-from fuzzimp.design.optimise import optimise  # noqa: E402
-from fuzzimp.design.problem import (  # noqa: E402
+from fuzzimp.design.optimisation.objective import GOALS, evaluate_scenarios, weighted_objective  # noqa: E402
+from fuzzimp.design.optimisation.optimise import optimise  # noqa: E402
+from fuzzimp.design.optimisation.space import (  # noqa: E402
     Scenario,
     apply_design,
     design_space,
@@ -54,7 +54,7 @@ from fuzzimp.design.problem import (  # noqa: E402
     stiffness_samples,
 )
 from fuzzimp.design.spec import Spec  # noqa: E402
-from fuzzimp.design.transcription import horizon_samples, nlp_spec, scenario_windows, transcribe  # noqa: E402
+from fuzzimp.design.optimisation.transcription import horizon_samples, nlp_spec, scenario_windows, transcribe  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "design.json"
 PENALTY = 10.0  # per unit of summed goal violation (value/limit − 1) in the baseline

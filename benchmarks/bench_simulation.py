@@ -1,8 +1,8 @@
 """Closed-loop simulation speed: the CasADi rollout against a plain Python/SciPy loop.
 
 Measures, side by side in one run on the default spec (10 s at 1 kHz, approach and press):
-* ``fimp``: :func:`design.simulate.simulate` (CasADi ``mapaccum`` of the one step graph), single
-  run, first call (graph build) and warm; :func:`design.simulate.simulate_batch` over 100
+* ``fimp``: :func:`design.simulation.simulate.simulate` (CasADi ``mapaccum`` of the one step graph), single
+  run, first call (graph build) and warm; :func:`design.simulation.simulate.simulate_batch` over 100
   stiffness values; growth with batch size and horizon;
 * peer ``python-rk4``: the same controller and RK4 plant written as a NumPy-scalar Python loop;
 * peer ``scipy-solve_ivp``: the same controller with the plant integrated by
@@ -27,8 +27,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fuzzimp.design.scenario import reference  # noqa: E402
-from fuzzimp.design.simulate import simulate, simulate_batch  # noqa: E402
+from fuzzimp.design.model.reference import reference  # noqa: E402
+from fuzzimp.design.simulation.simulate import simulate, simulate_batch  # noqa: E402
 from fuzzimp.design.spec import Spec  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "simulation.json"

@@ -16,8 +16,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fuzzimp.design.metrics import force_metrics  # noqa: E402
-from fuzzimp.design.simulate import simulate_batch  # noqa: E402
+from fuzzimp.design.simulation.metrics import force_metrics  # noqa: E402
+from fuzzimp.design.simulation.simulate import simulate_batch  # noqa: E402
 from fuzzimp.design.spec import Spec  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "fuzzy_comparison.json"

@@ -20,7 +20,6 @@ __all__ = [
     "require_choice",
     "require_interval",
     "require_int_range",
-    "require_fraction",
 ]
 
 
@@ -57,14 +56,6 @@ def require_nonnegative(obj: Any, *names: str) -> None:
     for name in names:
         if _number(obj, name) < 0.0:
             raise SpecError(field_name(obj, name), getattr(obj, name), "a finite number >= 0")
-
-
-def require_fraction(obj: Any, *names: str) -> None:
-    """Every named field lies in [0, 1]."""
-    for name in names:
-        v = _number(obj, name)
-        if not 0.0 <= v <= 1.0:
-            raise SpecError(field_name(obj, name), getattr(obj, name), "a number in [0, 1]")
 
 
 def require_choice(obj: Any, name: str, choices: Iterable[str]) -> None:

@@ -50,7 +50,7 @@ EQUATIONS = (
              "s [ n (J s + B)(L s + R) + K_T K_em ]",
              "T = T_L + T_g + T_f (contact, gravity, friction). The seed's eqs. (14) and (16) multiply the "
              "back-emf term K_T K_em into the denominator instead of adding it, and flip the signs of the load "
-             "torques; the toolkit's plant (design/plant.py) uses this corrected form."),
+             "torques; the toolkit's plant (design/model/plant.py) uses this corrected form."),
     Equation("(20)", "Z(s)", "=", "M_t s² + B_t s + K_t",
              note="Target impedance; the admittance 1/Z(s) turns the force error T_L − T_d into the position "
                   "correction Δθ that is added to the reference."),

@@ -30,7 +30,7 @@ Schema ``fuzzimp.design/2`` (one JSON object; NaN and ±inf are written as ``nul
 windows: ``optimise(spec, warm_start=read_design(path))`` restarts that NLP exactly.
 
 ``margin = 1 − value/limit``: > 0 met with that fraction to spare, < 0 violated. Goal values
-are over the whole press (:mod:`design.metrics`). Version 2 added ``spec`` and judges steady
+are over the whole press (:mod:`design.simulation.metrics`). Version 2 added ``spec`` and judges steady
 state and settling over the whole press; version 1 files are refused (re-run ``fimp design``).
 
 A design that is not feasible is never written as ``design.json``: :func:`write_design` names
@@ -52,8 +52,8 @@ from typing import Any
 
 from fuzzimp import __version__ as TOOL_VERSION
 from fuzzimp.design.errors import RunFolderError
-from fuzzimp.design.objective import ScenarioResult
-from fuzzimp.design.optimise import Design
+from fuzzimp.design.optimisation.objective import ScenarioResult
+from fuzzimp.design.optimisation.optimise import Design
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 
 __all__ = [
@@ -122,14 +122,14 @@ def write_design(folder: str | os.PathLike[str], design: Design, spec: Spec) -> 
     folder : path
         Output folder, created if needed.
     design : Design
-        Result of :func:`design.optimise.optimise`.
+        Result of :func:`design.optimisation.optimise.optimise`.
     spec : Spec
         The spec that was optimised (its hash is recorded).
 
     Examples
     --------
     >>> import tempfile
-    >>> from fuzzimp.design.optimise import optimise
+    >>> from fuzzimp.design.optimisation.optimise import optimise
     >>> from fuzzimp.specs import load_spec
     >>> from importlib import resources
     >>> spec = load_spec(resources.files("fuzzimp.specs") / "quick.toml")  # a 1 s design problem

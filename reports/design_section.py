@@ -3,7 +3,7 @@ found them, and the fuzzy controller.
 
 ``design.json`` (schema ``fuzzimp.design/1``, :mod:`reports.design_file`) is read tolerantly:
 parameters come from a ``"parameters"`` mapping, flat (``"impedance.damping"``,
-or the loop names of :data:`design.loop.PARAMETER_NAMES` such as ``"impedance_damping"``) or
+or the loop names of :data:`design.model.loop.PARAMETER_NAMES` such as ``"impedance_damping"``) or
 nested (``{"impedance": {"damping": ...}}``), a value possibly wrapped as ``{"value": ...}``.
 Membership functions and a rule table are drawn only when ``design.json`` holds them under
 ``"fuzzy"`` (or ``"fis"``): ``{"inputs": [...], "outputs": [...], "rule_table": [[...]]}``.
@@ -45,7 +45,7 @@ PARAMETER_INFO: dict[str, tuple[str, str]] = {
     "fuzzy.damping_max": ("B_max", "N m s/rad"),
 }
 
-# Loop parameter names (design.loop.PARAMETER_NAMES) -> spec keys, for flat design.json files.
+# Loop parameter names (design.model.loop.PARAMETER_NAMES) -> spec keys, for flat design.json files.
 _ALIASES = {
     "motor_inertia": "motor.inertia", "motor_damping": "motor.damping", "emf_constant": "motor.emf_constant",
     "torque_constant": "motor.torque_constant", "resistance": "motor.resistance",
@@ -277,7 +277,7 @@ _GOAL_HEADERS = {"max_overshoot_pct": "overshoot [%]", "settling_time": "settlin
 
 
 def _short(label: Any) -> str:
-    """A scenario label for display (design.problem.Scenario.label already names J×, b×, …)."""
+    """A scenario label for display (design.optimisation.space.Scenario.label already names J×, b×, …)."""
     return str(label if label else "—")
 
 

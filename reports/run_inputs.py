@@ -87,7 +87,7 @@ class RunInputs:
         ``design.json`` when present.
     fuzzy : dict or None
         ``fuzzy.json`` when present: the verified spec's damping FIS in physical units
-        (:func:`design.damping.fuzzy_record`), written by the verification.
+        (:func:`design.model.damping.fuzzy_record`), written by the verification.
     verdict_sha256 : str
         SHA-256 of the ``verdict.json`` bytes, so a reader can tie the report to the file.
     """

@@ -12,8 +12,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fuzzimp.design.metrics import ForceMetrics  # noqa: E402
-from fuzzimp.design.simulate import TimeResponse  # noqa: E402
+from fuzzimp.design.simulation.metrics import ForceMetrics  # noqa: E402
+from fuzzimp.design.simulation.simulate import TimeResponse  # noqa: E402
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping  # noqa: E402
 from fuzzimp.reports.rundir import staged_run_dir  # noqa: E402
 

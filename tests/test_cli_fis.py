@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fuzzimp import cli
-from fuzzimp.design.damping import damping_fis, physical_fis
+from fuzzimp.design.model.damping import damping_fis, physical_fis
 from fuzzimp.design.fuzzy import evaluate, parse_fis
 from fuzzimp.design.spec import Fuzzy
 

@@ -7,7 +7,7 @@ import sys
 import types
 
 from fuzzimp.verify.checks import eq22_required_damping, stiffness_grid
-from fuzzimp.verify.linear import spectral_radii, stiffness_margin, transition_matrices
+from fuzzimp.design.model.linear import spectral_radii, stiffness_margin, transition_matrices
 from fuzzimp.verify.lmi import LyapunovCertificate, common_lyapunov
 from fuzzimp.verify.run import VerificationRun, verify
 from fuzzimp.verify.verdict import Check, Verdict

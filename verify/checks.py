@@ -1,7 +1,7 @@
 """The verification checks. Each returns :class:`verify.verdict.Check` objects with evidence.
 
 All checks read the controller from the same CasADi graph the simulator uses
-(:mod:`design.loop`): the eq. (22) bound is the only one computed from a formula.
+(:mod:`design.model.loop`): the eq. (22) bound is the only one computed from a formula.
 """
 
 from __future__ import annotations
@@ -14,13 +14,20 @@ import warnings
 import control
 import numpy as np
 
-from fuzzimp.design.loop import PARAMETER_NAMES, loop_parameters
-from fuzzimp.design.metrics import SETTLING_BAND, force_metrics
-from fuzzimp.design.plant import state_space
-from fuzzimp.design.simulate import simulate_batch
+from fuzzimp.design.model.loop import PARAMETER_NAMES, loop_parameters
+from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
+from fuzzimp.design.model.plant import state_space
+from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.design.errors import SolverFailure, SpecError
 from fuzzimp.design.spec import Spec
-from fuzzimp.verify.linear import STIFFNESS_SEARCH_LIMIT, LINEAR_STATES, minimal_coordinates, spectral_radii, stiffness_margin, transition_matrices
+from fuzzimp.design.model.linear import (
+    LINEAR_STATES,
+    STIFFNESS_SEARCH_LIMIT,
+    minimal_coordinates,
+    spectral_radii,
+    stiffness_margin,
+    transition_matrices,
+)
 from fuzzimp.verify.lmi import common_lyapunov
 from fuzzimp.verify.requirements import requirement
 from fuzzimp.verify.verdict import Check
@@ -40,7 +47,7 @@ __all__ = [
 
 SWEEP_METRICS = ("overshoot_pct", "settling_time", "steady_state_error", "peak_torque", "iae", "impact_peak",
                  "rise_time", "contact_time", "final_torque", "window_error", "certified_time")
-# goals judged on the run's whole-press future (design.tail), not only on the simulated window
+# goals judged on the run's whole-press future (design.simulation.tail), not only on the simulated window
 WHOLE_PRESS_GOALS = ("max_overshoot_pct", "settling_time", "steady_state_error", "peak_torque")
 
 # goal field -> (metric field, unit, title); every goal is tested by a sweep and a Monte Carlo check
@@ -170,7 +177,7 @@ def _horizon(metrics) -> dict:
             reasons.setdefault(m.tail_reason, []).append(k)
     return {"tail_status": statuses, "undefined": [{"reason": r, "runs": ks} for r, ks in reasons.items()],
             "meaning": "overshoot, peak, settling and steady state over the whole press: the simulated window "
-                       "and the run's future in closed form (design.tail); IAE over the simulated press"}
+                       "and the run's future in closed form (design.simulation.tail); IAE over the simulated press"}
 
 
 def _undefined_reason(title: str, where: str, horizon: dict, index: int | None) -> str:
@@ -434,7 +441,7 @@ def check_design_record(spec: Spec, record: dict) -> Check:
     tolerance box it is verified over, and the verification's and optimiser's settings). The
     value counts the problems; the reason names each.
     """
-    from fuzzimp.design.problem import design_values
+    from fuzzimp.design.optimisation.space import design_values
     from fuzzimp.design.spec import spec_from_mapping, spec_hash, spec_to_mapping
 
     params = dict(record.get("parameters") or {})

@@ -7,8 +7,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fuzzimp import __version__ as TOOL_VERSION
-from fuzzimp.design.damping import fuzzy_record
-from fuzzimp.design.problem import apply_design
+from fuzzimp.design.model.damping import fuzzy_record
+from fuzzimp.design.optimisation.space import apply_design
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 from fuzzimp.verify.checks import (
     check_design_record,
@@ -33,7 +33,7 @@ class VerificationRun:
 
     verdict: Verdict
     traces: dict[str, Any] = field(default_factory=dict)
-    fuzzy: dict[str, Any] | None = None  # design.damping.fuzzy_record of the verified spec
+    fuzzy: dict[str, Any] | None = None  # design.model.damping.fuzzy_record of the verified spec
 
 
 def verify(spec: Spec, *, progress=None, design: dict | None = None) -> VerificationRun:

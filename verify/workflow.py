@@ -11,7 +11,7 @@ import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-from fuzzimp.design.optimise import Design, optimise
+from fuzzimp.design.optimisation.optimise import Design, optimise
 from fuzzimp.design.spec import Spec
 from fuzzimp.verify.checks import check_eq22, check_exact_stability, check_inner_margins, stiffness_grid
 from fuzzimp.verify.verdict import Check
@@ -44,7 +44,7 @@ def design_and_check(spec: Spec, *, progress: Callable[[str], None] | None = Non
     progress : callable, optional
         Receives one-line progress messages.
     warm_start : Design or mapping, optional
-        As :func:`fuzzimp.design.optimise.optimise`.
+        As :func:`fuzzimp.design.optimisation.optimise.optimise`.
 
     Returns
     -------

@@ -10,8 +10,8 @@ from importlib import metadata
 import pytest
 
 from fuzzimp.design.errors import RunFolderError
-from fuzzimp.design.objective import GoalValue
-from fuzzimp.design.optimise import optimise
+from fuzzimp.design.optimisation.objective import GoalValue
+from fuzzimp.design.optimisation.optimise import optimise
 from fuzzimp.design.spec import spec_hash
 from fuzzimp.reports.design_file import (
     DESIGN_FILE,
@@ -21,7 +21,7 @@ from fuzzimp.reports.design_file import (
     read_design,
     write_design,
 )
-from tests.design.test_optimise import fast_spec
+from tests.design.optimisation.test_optimise import fast_spec
 
 
 @pytest.fixture(scope="module")

@@ -84,7 +84,7 @@ def test_signoff_rejects_design_and_no_design_together(tmp_path, capsys):
 def test_fuzzy_run_records_its_fis_and_the_report_draws_it(tmp_path, capsys):
     import numpy as np
 
-    from fuzzimp.design.damping import physical_fis
+    from fuzzimp.design.model.damping import physical_fis
     from fuzzimp.design.fuzzy import evaluate
     from fuzzimp.design.spec import Spec
 

@@ -8,9 +8,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fuzzimp.design.loop import FIXED_DAMPING, PARAMETER_NAMES, STATE_NAMES, closed_loop_step, loop_parameters, loop_structure
+from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETER_NAMES, STATE_NAMES, closed_loop_step, loop_parameters, loop_structure
 from fuzzimp.design.spec import Spec
-from tests.design.test_loop import replace
+from tests.design.model.test_loop import replace
 from fuzzimp.verify.checks import (
     check_eq22,
     check_exact_stability,
@@ -21,7 +21,7 @@ from fuzzimp.verify.checks import (
     eq22_required_damping,
     stiffness_grid,
 )
-from fuzzimp.verify.linear import LINEAR_STATES, minimal_coordinates, operating_point, spectral_radii, transition_matrices
+from fuzzimp.design.model.linear import LINEAR_STATES, minimal_coordinates, operating_point, spectral_radii, transition_matrices
 from fuzzimp.verify.verdict import Check, Verdict
 
 FAST = {"scenario": {"duration": 5.0}, "verify": {"grid_points": 5, "monte_carlo_samples": 6}}
@@ -148,7 +148,7 @@ def test_a_stiffness_margin_not_reached_is_a_lower_bound_not_a_value(spec):
 
 def test_linearisation_predicts_the_simulated_decay(spec):
     """ρ(A) from the Jacobian matches the decay of a simulated perturbation in contact."""
-    from fuzzimp.design.simulate import simulate
+    from fuzzimp.design.simulation.simulate import simulate
 
     spec = replace(spec, scenario={"kind": "step", "duration": 30.0, "step_time": 0.0})
     ke = spec.environment.stiffness
@@ -289,7 +289,7 @@ def test_inner_margins_pass_by_default_and_fail_for_high_gain(spec):
 def test_inner_margin_matches_python_control_on_the_tf(spec):
     import control
 
-    from fuzzimp.design.plant import transfer_functions
+    from fuzzimp.design.model.plant import transfer_functions
 
     checks, data = check_inner_margins(spec)
     h = spec.controller.sample_time

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fuzzimp.design.metrics import SETTLING_BAND, force_metrics
-from fuzzimp.design.problem import apply_design
-from fuzzimp.design.simulate import simulate_batch
+from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
+from fuzzimp.design.optimisation.space import apply_design
+from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_hash
 from fuzzimp.reports.design_file import read_design
 from fuzzimp.verify import verify

@@ -1,6 +1,6 @@
 """The sampled closed loop linearised in contact, taken from the simulation graph itself.
 
-In contact, below saturation and with the latch closed, :func:`design.loop.closed_loop_step`
+In contact, below saturation and with the latch closed, :func:`design.model.loop.closed_loop_step`
 is affine in its state, so its Jacobian with respect to the state is the exact one-sample
 transition matrix of the real loop (plant + RK4 substeps, inner PID, admittance, ZOH,
 optional delay and force filter). No second model is written: the matrices come from
@@ -19,7 +19,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.loop import (
+from fuzzimp.design.model.loop import (
     FIXED_DAMPING,
     PARAMETER_NAMES,
     REFERENCE_NAMES,
@@ -30,7 +30,6 @@ from fuzzimp.design.loop import (
     loop_structure,
 )
 from fuzzimp.design.spec import Spec
-from fuzzimp.design.tail import operating_point
 
 __all__ = [
     "LINEAR_STATES",
@@ -40,7 +39,6 @@ __all__ = [
     "operating_point",
     "STIFFNESS_SEARCH_LIMIT",
     "minimal_coordinates",
-    "with_damping",
 ]
 
 LINEAR_STATES = tuple(n for n in STATE_NAMES if n != "engaged")
@@ -58,6 +56,22 @@ def _jacobian_function(structure: LoopStructure) -> ca.Function:
     x_next, _ = step(x, r, p, q)
     jac = ca.jacobian(x_next, x)
     return ca.Function("transition", [x, r, p, q], [jac], ["x", "r", "p", "q"], ["A"])
+
+
+def operating_point(spec: Spec, env_stiffness: float) -> tuple[np.ndarray, np.ndarray]:
+    """A state and reference inside the contact region with every branch at its linear side.
+
+    Pressing at T_d (or, with T_d = 0, at a small positive torque) with zero tracking error,
+    so contact is active, the command is unsaturated and the latch is closed.
+    """
+    torque = max(spec.scenario.desired_torque, 2.0 * spec.controller.contact_threshold, 1e-6)
+    theta = spec.environment.position + torque / env_stiffness
+    x = np.zeros(len(STATE_NAMES))
+    x[STATE_NAMES.index("position")] = theta
+    x[STATE_NAMES.index("engaged")] = 1.0
+    x[STATE_NAMES.index("filtered_torque")] = torque
+    r = np.array([theta, 0.0, spec.environment.position, torque])
+    return x, r
 
 
 def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Sequence[float] | None = None,
@@ -123,11 +137,6 @@ def stiffness_margin(spec: Spec, *, spectral_limit: float = 1.0, damping: float 
         else:
             k_bad = mid
     return k_ok
-
-
-def with_damping(spec: Spec, damping: float) -> Spec:
-    """Copy of ``spec`` with admittance damping B_t = ``damping``."""
-    return dataclasses.replace(spec, impedance=dataclasses.replace(spec.impedance, damping=float(damping)))
 
 
 def minimal_coordinates(matrices: np.ndarray, tol: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

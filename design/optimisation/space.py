@@ -1,12 +1,12 @@
 """What the design optimisation works on: variables, their scaling, scenarios, eq. (22).
 
-The transcription into an NLP (:mod:`design.transcription`) and the solve loop
-(:mod:`design.optimise`) are built from the pieces here; nothing in this module knows about
+The transcription into an NLP (:mod:`design.optimisation.transcription`) and the solve loop
+(:mod:`design.optimisation.optimise`) are built from the pieces here; nothing in this module knows about
 CasADi's solvers.
 
 * :class:`DesignSpace` — the ``[design]`` variables, each mapped to an entry of the loop's
-  parameter vector ``p`` (:data:`design.loop.PARAMETER_NAMES`) or of the damping-law vector
-  ``q`` (:func:`design.damping.law_parameters_for`), and scaled to O(1) by its bounds:
+  parameter vector ``p`` (:data:`design.model.loop.PARAMETER_NAMES`) or of the damping-law vector
+  ``q`` (:func:`design.model.damping.law_parameters_for`), and scaled to O(1) by its bounds:
   ``v = lo + (hi − lo) u`` or, for positive bounds spanning at least
   :data:`LOG_SCALE_RATIO`, ``v = lo (hi/lo)^u``, so ``u ∈ [0, 1]`` either way.
 * :class:`Scenario` — one closed-loop run the design must satisfy: an environment stiffness
@@ -26,9 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fuzzimp.design.damping import LAW_PARAMETERS, law_parameters_for
+from fuzzimp.design.model.damping import LAW_PARAMETERS, law_parameters_for
 from fuzzimp.design.errors import SpecError
-from fuzzimp.design.loop import PARAMETER_NAMES, loop_parameters
+from fuzzimp.design.model.loop import PARAMETER_NAMES, loop_parameters
 from fuzzimp.design.spec import DESIGN_VARIABLES, Spec
 
 __all__ = [
@@ -245,7 +245,7 @@ class Scenario:
         return text
 
     def parameter_column(self, spec: Spec) -> np.ndarray:
-        """Loop parameter vector (:data:`design.loop.PARAMETER_NAMES` order) of this run."""
+        """Loop parameter vector (:data:`design.model.loop.PARAMETER_NAMES` order) of this run."""
         p = loop_parameters(spec).copy()
         p[PARAMETER_NAMES.index("env_stiffness")] = self.env_stiffness
         for field, factor in self.plant_scale:

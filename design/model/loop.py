@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from fuzzimp.design.errors import SpecError
-from fuzzimp.design.plant import contact_torque, plant_ode, plant_parameters, state_space
+from fuzzimp.design.model.plant import contact_torque, plant_ode, plant_parameters, state_space
 from fuzzimp.design.spec import Spec
 
 __all__ = [

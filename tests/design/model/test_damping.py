@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fuzzimp.design.damping import damping_fis, fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.model.damping import damping_fis, fuzzy_damping_law, law_parameters_for
 from fuzzimp.design.fuzzy import evaluate
-from fuzzimp.design.metrics import force_metrics
-from fuzzimp.design.simulate import simulate, simulate_batch
+from fuzzimp.design.simulation.metrics import force_metrics
+from fuzzimp.design.simulation.simulate import simulate, simulate_batch
 from fuzzimp.design.spec import Spec
-from tests.design.test_loop import replace
+from tests.design.model.test_loop import replace
 
 
 def fuzzy(spec: Spec, **values) -> Spec:
@@ -122,7 +122,7 @@ def test_fixed_damping_comparison_of_a_fuzzy_design_spec():
     """A spec designing fuzzy variables stays valid for its fixed-damping comparison run."""
     import dataclasses
 
-    from fuzzimp.design.simulate import simulate_batch
+    from fuzzimp.design.simulation.simulate import simulate_batch
     from fuzzimp.design.spec import DesignProblem, Spec
 
     base = Spec()

@@ -2,7 +2,7 @@
 
 A sign-off is a promise about the axis for as long as it presses; a simulation ends. Once the
 axis is in contact, latched and unsaturated and the references are constant, one sample of
-:func:`design.loop.closed_loop_step` is an affine map of the state, so the whole future is
+:func:`design.model.loop.closed_loop_step` is an affine map of the state, so the whole future is
 
     x[k] − x* = A^(k − K) (x[K] − x*),     T[k] = T* + c_T (x[k] − x*)
 
@@ -37,7 +37,7 @@ region and everything above is exact up to rounding. A fuzzy damping law, Coulom
 cosine gravity make the step nonlinear: the equilibrium is still found exactly (Newton on the
 graph; the damping does not move it, because B(k) multiplies only velocities, so at x* the
 Jacobian with respect to B vanishes and A is the frozen-damping Jacobian), but the future is
-its linearisation (``status = "linearised"``). :mod:`design.simulate` checks it against the
+its linearisation (``status = "linearised"``). :mod:`design.simulation.simulate` checks it against the
 nonlinear loop itself, continued with the reference held for :data:`WITNESS_TIME`: if they differ
 by more than :data:`WITNESS_TOLERANCE` of T_d (the second-order terms are still large, e.g. the
 damping still moving), the nonlinear simulation goes on and the check is repeated from where it
@@ -55,8 +55,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.loop import FIXED_DAMPING, OUTPUT_NAMES, PARAMETER_NAMES, STATE_NAMES, LoopStructure, closed_loop_step
-from fuzzimp.design.spec import Spec
+from fuzzimp.design.model.loop import FIXED_DAMPING, OUTPUT_NAMES, PARAMETER_NAMES, STATE_NAMES, LoopStructure, closed_loop_step
 
 __all__ = [
     "BLOCK_SAMPLES",
@@ -69,7 +68,6 @@ __all__ = [
     "TailAnalysis",
     "equilibrium_torque_function",
     "equilibrium_operating_point",
-    "operating_point",
     "whole_press_tail",
     "invalid_tail",
     "tail_is_exact",
@@ -111,22 +109,6 @@ def tail_is_exact(structure: LoopStructure, parameters: np.ndarray) -> bool:
     p = {name: parameters[k] for k, name in enumerate(PARAMETER_NAMES)}
     return (structure.damping_law.function is None and p["coulomb_friction"] == 0.0
             and (structure.gravity_mode == "constant" or p["gravity_torque"] == 0.0))
-
-
-def operating_point(spec: Spec, env_stiffness: float) -> tuple[np.ndarray, np.ndarray]:
-    """A state and reference inside the contact region with every branch at its linear side.
-
-    Pressing at T_d (or, with T_d = 0, at a small positive torque) with zero tracking error,
-    so contact is active, the command is unsaturated and the latch is closed.
-    """
-    torque = max(spec.scenario.desired_torque, 2.0 * spec.controller.contact_threshold, 1e-6)
-    theta = spec.environment.position + torque / env_stiffness
-    x = np.zeros(len(STATE_NAMES))
-    x[STATE_NAMES.index("position")] = theta
-    x[_ENGAGED] = 1.0
-    x[STATE_NAMES.index("filtered_torque")] = torque
-    r = np.array([theta, 0.0, spec.environment.position, torque])
-    return x, r
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,7 +179,7 @@ class Tail:
     equilibrium : ndarray (3,)
         T* [N m], θ* [rad] and the command U* at x*.
     equilibrium_state : ndarray (n_x,)
-        x* itself (:data:`design.loop.STATE_NAMES`).
+        x* itself (:data:`design.model.loop.STATE_NAMES`).
     surface_position : float
         θ_e [rad] (contact means θ > θ_e).
     command_limit : float
@@ -367,9 +349,9 @@ def whole_press_tail(structure: LoopStructure, state: np.ndarray, reference: np.
     structure : LoopStructure
         The graph the run was simulated with.
     state : ndarray (n_x,)
-        Closed-loop state at ``start_time`` (:data:`design.loop.STATE_NAMES`).
+        Closed-loop state at ``start_time`` (:data:`design.model.loop.STATE_NAMES`).
     reference : ndarray (4,)
-        The reference held for ever after (:data:`design.loop.REFERENCE_NAMES`).
+        The reference held for ever after (:data:`design.model.loop.REFERENCE_NAMES`).
     parameters, law_parameters : ndarray
         The run's ``p`` and ``q``.
     start_time : float

@@ -2,7 +2,7 @@
 
 Decision vector ``x = [u; σ; o; e; γ]``
 
-* ``u`` (n) — design variables scaled to [0, 1] by their bounds (:class:`design.problem.DesignSpace`);
+* ``u`` (n) — design variables scaled to [0, 1] by their bounds (:class:`design.optimisation.space.DesignSpace`);
 * ``σ_j`` — epigraph slack of the peak torque of scenario j, in units of the peak limit;
 * ``o_j``, ``e_j`` — epigraph slacks of the overshoot and of |steady-state error|, only when
   their objective weight is > 0 (max(0, ·) and |·| are not smooth);
@@ -19,13 +19,13 @@ Rows (``g``), each divided by its limit so that it is O(1):
   when a limit is tighter than the band);
 * steady state: ``−1 <= (T* − T_d) / e_max <= 1`` and ``−1 <= (T* − T_d) / band <= 1``, with
   T* the loop's final value, algebraic in the parameters
-  (:func:`design.tail.equilibrium_torque_function`): the goal over the whole press, not the
+  (:func:`design.simulation.tail.equilibrium_torque_function`): the goal over the whole press, not the
   window's last samples (which a slow mode can leave short of T*). A finite press (retract)
   uses its error when it ends;
 * IAE: ``h Σ_trapezoid sqrt((T_k − T_d)² + δ²) / IAE_max <= 1`` (δ = IAE_SMOOTHING T_d);
 * eq. (22) at every scenario stiffness: ``log(B_low / B_req(M_t, K_t, K_e)) >= log(1 + EQ22_MARGIN)``
   (if ``design.eq22_constraint``; B_req with the conservative smoothing of
-  :func:`design.problem.eq22_required_damping_smooth`);
+  :func:`design.optimisation.space.eq22_required_damping_smooth`);
 * objective: ``J_j − γ <= 0``, ``J_j = Σ_g w_g value_g / limit_g`` (settling through the smooth
   time-outside-the-band surrogate, see :data:`SETTLING_SURROGATE_WIDTH`).
 
@@ -40,7 +40,7 @@ in IPOPT's infeasibility detection.
 The sample windows (contact instant, phase end) come from a simulation at the start point and
 stay fixed for the solve; the optimiser re-simulates every answer. Derivatives are exact:
 CasADi's forward AD of the loop step carried along the rollout
-(:func:`design.sensitivity.torque_trajectories`, equal to CasADi's AD through the ``mapaccum``
+(:func:`design.optimisation.sensitivity.torque_trajectories`, equal to CasADi's AD through the ``mapaccum``
 to 1e-12), with an L-BFGS Hessian: one exact Hessian costs about 12 Jacobians
 (docs/design.md, measured).
 """
@@ -55,21 +55,21 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.damping import fuzzy_damping_law, law_parameters_for
-from fuzzimp.design.loop import FIXED_DAMPING, PARAMETER_NAMES, loop_parameters, loop_structure
-from fuzzimp.design.metrics import SETTLING_BAND, STEADY_FRACTION
-from fuzzimp.design.problem import (
+from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETER_NAMES, loop_parameters, loop_structure
+from fuzzimp.design.simulation.metrics import SETTLING_BAND, STEADY_FRACTION
+from fuzzimp.design.optimisation.space import (
     DesignSpace,
     Scenario,
     eq22_required_damping_smooth,
     lowest_damping_name,
     min_integral_gain,
 )
-from fuzzimp.design.scenario import reference
-from fuzzimp.design.sensitivity import WORKER_THREADS, torque_trajectories
-from fuzzimp.design.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch, tail_applicability
+from fuzzimp.design.model.reference import reference
+from fuzzimp.design.optimisation.sensitivity import WORKER_THREADS, torque_trajectories
+from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch, tail_applicability
 from fuzzimp.design.spec import Spec
-from fuzzimp.design.tail import equilibrium_operating_point, equilibrium_torque_function
+from fuzzimp.design.simulation.tail import equilibrium_operating_point, equilibrium_torque_function
 
 __all__ = [
     "AGGREGATE_CHUNK",
@@ -367,7 +367,7 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
     ipopt_options : mapping, optional
         Overrides of :data:`IPOPT_OPTIONS`.
     jacobian : {"sensitivity", "mapaccum"}, optional
-        How the trajectory Jacobian is computed (see :func:`design.sensitivity.torque_trajectories`);
+        How the trajectory Jacobian is computed (see :func:`design.optimisation.sensitivity.torque_trajectories`);
         default JACOBIAN.
     chunk : int, optional
         Samples per aggregated path row; 0 = one row per sample; default AGGREGATE_CHUNK.
@@ -462,7 +462,7 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
         phase = T[win.phase_start:win.phase_end] - win.target
         if whole_press:
             # The true steady state: the final value T* − T_d of the loop with these parameters
-            # (algebraic, design.tail.equilibrium_torque_function), not the window's last samples;
+            # (algebraic, design.simulation.tail.equilibrium_torque_function), not the window's last samples;
             # the force must also settle inside the band, so T* must lie in it.
             sse = final_torque(x_operating, r_end, parameter_columns[j]) - win.target
             add("steady_state_error", j, sse / sse_limit, -1.0, 1.0)
@@ -501,7 +501,7 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
             margins.append(margin)
             add(f"eq22 K_e={k_e:.12g}", -1, margin, math.log1p(EQ22_MARGIN), ca.inf)
     # The PID's slow zero no slower than the decay rate the verification requires (see
-    # design.problem.min_integral_gain), when the NLP can move it.
+    # design.optimisation.space.min_integral_gain), when the NLP can move it.
     rate = spec.verify.min_decay_rate
     if rate > 0 and {"kp", "ki"} & {PARAMETER_NAMES[i] for i in design_p}:
         kp, ki = constant_or_design("kp"), constant_or_design("ki")

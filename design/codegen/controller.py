@@ -1,6 +1,6 @@
 """Deployable controller: C99 source generated from the controller graph.
 
-:func:`generate_controller` specialises :func:`design.loop.controller_step` to the numeric
+:func:`generate_controller` specialises :func:`design.model.loop.controller_step` to the numeric
 parameters of a spec (every coefficient becomes a literal, the graph is constant-folded) and
 asks CasADi's code generator for the C of that one function. A small hand-written wrapper
 (``fimp_controller.h``/``.c``) gives it a plain API with a state struct and static work
@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.damping import fuzzy_damping_law, law_parameters_for
-from fuzzimp.design.loop import (
+from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.model.loop import (
     CONTROLLER_INFO_NAMES,
     CONTROLLER_REFERENCE_NAMES,
     CONTROLLER_STATE_NAMES,

@@ -1,4 +1,4 @@
-"""The self-adjusting fuzzy damping of Figure 10 as a :class:`design.loop.DampingLaw`.
+"""The self-adjusting fuzzy damping of Figure 10 as a :class:`design.model.loop.DampingLaw`.
 
 B(k) = B_t + K_B · u(E/T_E, EC/T_EC), with u the seed's 49-rule Mamdani FIS on normalised
 universes [-1, 1] (inputs saturate at the edge, as the ±n saturation of eqs. 24-25 does), E
@@ -27,7 +27,7 @@ from fuzzimp.design.fuzzy import (
     table_function,
     with_smooth_operators,
 )
-from fuzzimp.design.loop import DampingLaw
+from fuzzimp.design.model.loop import DampingLaw
 from fuzzimp.design.spec import FUZZY_WIDTHS, Fuzzy, Spec
 
 __all__ = ["damping_fis", "physical_fis", "fuzzy_damping_law", "law_parameters_for", "LAW_PARAMETERS",

@@ -2,9 +2,9 @@
 
 This is the judge of every design: the optimiser's re-check, its worst-case search and the
 derivative-free baseline all call :func:`evaluate_scenarios`, which simulates with
-:func:`design.simulate.simulate_batch` (the spec's own damping law, i.e. the *target*
-operators) and measures :func:`design.metrics.force_metrics`. The NLP's smooth expressions
-(:mod:`design.transcription`) approximate these numbers; they never replace them.
+:func:`design.simulation.simulate.simulate_batch` (the spec's own damping law, i.e. the *target*
+operators) and measures :func:`design.simulation.metrics.force_metrics`. The NLP's smooth expressions
+(:mod:`design.optimisation.transcription`) approximate these numbers; they never replace them.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fuzzimp.design.metrics import force_metrics
-from fuzzimp.design.problem import Scenario
-from fuzzimp.design.simulate import simulate_batch
+from fuzzimp.design.simulation.metrics import force_metrics
+from fuzzimp.design.optimisation.space import Scenario
+from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.design.spec import Goals, Spec
 
 __all__ = [

@@ -25,9 +25,9 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.loop import OUTPUT_NAMES, STATE_NAMES, LoopStructure, closed_loop_step
-from fuzzimp.design.problem import DesignSpace
-from fuzzimp.design.simulate import ROLLOUT_BLOCK, rollout_function
+from fuzzimp.design.model.loop import OUTPUT_NAMES, STATE_NAMES, LoopStructure, closed_loop_step
+from fuzzimp.design.optimisation.space import DesignSpace
+from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, rollout_function
 
 __all__ = ["WORKER_THREADS", "sensitivity_rollout", "torque_trajectories"]
 

@@ -12,11 +12,11 @@ from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
 from fuzzimp.design.errors import SpecError
-from fuzzimp.design.loop import PARAMETER_NAMES, admittance_matrices, loop_structure, required_substeps
-from fuzzimp.design.metrics import force_metrics
-from fuzzimp.design.plant import state_space, transfer_functions
-from fuzzimp.design.scenario import reference
-from fuzzimp.design.simulate import simulate, simulate_batch
+from fuzzimp.design.model.loop import PARAMETER_NAMES, admittance_matrices, loop_structure, required_substeps
+from fuzzimp.design.simulation.metrics import force_metrics
+from fuzzimp.design.model.plant import state_space, transfer_functions
+from fuzzimp.design.model.reference import reference
+from fuzzimp.design.simulation.simulate import simulate, simulate_batch
 from fuzzimp.design.spec import Controller, Spec
 from tests.conftest import CROSS_INTEGRATOR_RTOL
 
@@ -82,7 +82,7 @@ def _oracle(spec: Spec, substep_rtol: float = 1e-11):
         T = contact(theta, omega, theta_e)
         return [omega, (KT * i - B * omega - n * T) / J, (C * u - R * i - Kem * omega / n) / L]
 
-    # Tustin admittance, written from the textbook formulas rather than design.loop.
+    # Tustin admittance, written from the textbook formulas rather than design.model.loop.
     Ac = np.array([[0, 1], [-imp.stiffness / imp.mass, -imp.damping / imp.mass]])
     Bc = np.array([0, 1 / imp.mass])
     G = np.linalg.inv(np.eye(2) - h / 2 * Ac)
@@ -243,7 +243,7 @@ def test_batch_equals_single_runs(spec):
 
 
 def test_parameter_columns_in_batches(spec):
-    from fuzzimp.design.loop import loop_parameters
+    from fuzzimp.design.model.loop import loop_parameters
 
     p = np.repeat(loop_parameters(spec)[:, None], 2, axis=1)
     p[PARAMETER_NAMES.index("impedance_damping"), 1] = 1.0

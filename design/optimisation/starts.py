@@ -13,8 +13,8 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from fuzzimp.design.errors import SpecError
-from fuzzimp.design.objective import evaluate_scenarios, weighted_objective, worst_violation
-from fuzzimp.design.problem import DesignSpace, Scenario, apply_design, eq22_required_damping, min_integral_gain
+from fuzzimp.design.optimisation.objective import evaluate_scenarios, weighted_objective, worst_violation
+from fuzzimp.design.optimisation.space import DesignSpace, Scenario, apply_design, eq22_required_damping, min_integral_gain
 from fuzzimp.design.spec import Spec
 
 __all__ = ["SCREEN_CANDIDATES", "START_EQ22_MARGIN", "Spares", "eq22_repair", "integral_zero_repair", "repair", "screen",

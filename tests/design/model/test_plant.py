@@ -9,7 +9,7 @@ import control
 import numpy as np
 import pytest
 
-from fuzzimp.design.plant import plant_ode, plant_parameters, state_space, transfer_functions
+from fuzzimp.design.model.plant import plant_ode, plant_parameters, state_space, transfer_functions
 from fuzzimp.design.spec import Motor, Spec, Transmission
 from tests.conftest import MODEL_RTOL
 

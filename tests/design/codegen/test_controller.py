@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from fuzzimp.design.codegen import generate_controller, initial_controller_state, specialised_controller
-from fuzzimp.design.loop import CONTROLLER_STATE_NAMES
-from fuzzimp.design.simulate import simulate
+from fuzzimp.design.model.loop import CONTROLLER_STATE_NAMES
+from fuzzimp.design.simulation.simulate import simulate
 from fuzzimp.design.spec import Spec
 
 HARNESS = Path(__file__).parent / "data" / "harness.c"
@@ -113,9 +113,9 @@ def test_export_of_the_shipped_design_replays_its_simulation(tmp_path, capsys):
     import json
 
     from fuzzimp import cli
-    from fuzzimp.design.problem import apply_design
+    from fuzzimp.design.optimisation.space import apply_design
 
-    shipped = Path(__file__).resolve().parents[2] / "specs" / "default.design.json"
+    shipped = Path(__file__).resolve().parents[3] / "specs" / "default.design.json"
     record = json.loads(shipped.read_text())
     out = tmp_path / "c"
     assert cli.main(["export", "--design", str(shipped), "--out", str(out)]) == 0
@@ -140,7 +140,7 @@ def test_export_of_the_shipped_design_replays_its_simulation(tmp_path, capsys):
 
 
 def test_inlined_min_max_keep_c99_fmin_fmax_semantics(tmp_path):
-    from fuzzimp.design.codegen import _MIN_MAX
+    from fuzzimp.design.codegen.controller import _MIN_MAX
 
     core = generate_controller(CASES["fuzzy-continuous"]).files["fimp_core.c"]
     assert "return fmin(x, y);" not in core and "return fmax(x, y);" not in core

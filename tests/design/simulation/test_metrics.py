@@ -8,8 +8,8 @@ import control
 import numpy as np
 import pytest
 
-from fuzzimp.design.metrics import force_metrics, step_info
-from fuzzimp.design.simulate import simulate
+from fuzzimp.design.simulation.metrics import force_metrics, step_info
+from fuzzimp.design.simulation.simulate import simulate
 
 
 @pytest.mark.parametrize("zeta", [0.2, 0.5, 0.7])

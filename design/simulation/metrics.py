@@ -4,7 +4,7 @@
 as ``control.step_info``: rise 10-90 %, settling into a 2 % band, overshoot relative to the
 target). :func:`force_metrics` measures the contact torque of a closed-loop run over the whole
 press, not only the simulated window: where the press runs to the end of the window, the
-window's samples are joined by the run's future in closed form (:mod:`design.tail`), so
+window's samples are joined by the run's future in closed form (:mod:`design.simulation.tail`), so
 
 * the steady-state error is the final value T* − T_d (the limit, not a window mean);
 * settling is the last instant the force is outside the band over the infinite future (nan if
@@ -28,8 +28,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from fuzzimp.design.simulate import TimeResponse
-from fuzzimp.design.tail import invalid_tail
+from fuzzimp.design.simulation.simulate import TimeResponse
+from fuzzimp.design.simulation.tail import invalid_tail
 
 __all__ = ["StepInfo", "ForceMetrics", "step_info", "force_metrics", "SETTLING_BAND", "IMPACT_WINDOW",
            "FINITE_PRESS"]
@@ -149,7 +149,7 @@ def force_metrics(response: TimeResponse) -> ForceMetrics:
     The seed's axis with target stiffness K_t = 0.5 pressing on K_e = 10: the force settles at
     T_d / (1 + K_t/K_e) whatever the simulated window (here 2 s, far shorter than its settling).
 
-    >>> from fuzzimp.design.simulate import simulate
+    >>> from fuzzimp.design.simulation.simulate import simulate
     >>> from fuzzimp.specs import load_spec
     >>> spec = load_spec(None, ["impedance.stiffness=0.5", "impedance.damping=0.5", "scenario.kind='step'",
     ...                         "scenario.duration=2.0"])

@@ -1,4 +1,4 @@
-"""Closed-loop simulation: the :func:`design.loop.closed_loop_step` graph rolled over time.
+"""Closed-loop simulation: the :func:`design.model.loop.closed_loop_step` graph rolled over time.
 
 The per-sample step is rolled with ``Function.mapaccum`` (one compact graph, evaluated in a
 loop by CasADi's virtual machine); a batch evaluates that rollout once per parameter column.
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.loop import (
+from fuzzimp.design.model.loop import (
     FIXED_DAMPING,
     OUTPUT_NAMES,
     PARAMETER_NAMES,
@@ -26,10 +26,10 @@ from fuzzimp.design.loop import (
     loop_parameters,
     loop_structure,
 )
-from fuzzimp.design.damping import fuzzy_damping_law, law_parameters_for
-from fuzzimp.design.scenario import Reference, reference
+from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.model.reference import Reference, reference
 from fuzzimp.design.spec import DesignProblem, Spec
-from fuzzimp.design.tail import (
+from fuzzimp.design.simulation.tail import (
     WITNESS_EXTENSION_LIMIT,
     WITNESS_TIME,
     WITNESS_TOLERANCE,
@@ -61,7 +61,7 @@ class TimeResponse:
     engaged, in_contact : contact latch and θ > θ_e flags (0/1)
     reference : the scenario's reference signals
     env_stiffness : K_e of each run [N m/rad]
-    tails : the future of each run after the window (:class:`design.tail.Tail`), one per run;
+    tails : the future of each run after the window (:class:`design.simulation.tail.Tail`), one per run;
         empty when simulated with ``tails=False``
     """
 
@@ -224,7 +224,7 @@ def simulate(spec: Spec, *, fixed_damping: bool = False, tails: bool = True) -> 
 
     The damping law is the spec's (``[fuzzy] enabled`` selects the fuzzy B(k));
     ``fixed_damping=True`` runs the same spec with B(k) = B_t for comparison. ``tails`` adds the
-    whole-press future of the run (:mod:`design.tail`), which the metrics need.
+    whole-press future of the run (:mod:`design.simulation.tail`), which the metrics need.
 
     Examples
     --------
@@ -292,7 +292,7 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
     env_stiffness : sequence of float, optional
         K_e [N m/rad] of each run; the other parameters are the spec's.
     parameters : ndarray (n_p, n_runs), optional
-        Full parameter columns (:data:`design.loop.PARAMETER_NAMES` order), e.g. from a Monte
+        Full parameter columns (:data:`design.model.loop.PARAMETER_NAMES` order), e.g. from a Monte
         Carlo draw; overrides ``env_stiffness``.
     law_parameters : ndarray (n_q, n_runs), optional
         Damping-law parameters per run; default the spec's for every run.
@@ -303,8 +303,8 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
         Results are identical to the serial evaluation. Default 1: with another job on the
         second core, two processes were measured slower (2.1-2.5 s vs 1.8 s for 100 runs).
     tails : bool
-        Model each run's whole-press future (:mod:`design.tail`; needed by
-        :func:`design.metrics.force_metrics`). False for callers that only read the window.
+        Model each run's whole-press future (:mod:`design.simulation.tail`; needed by
+        :func:`design.simulation.metrics.force_metrics`). False for callers that only read the window.
 
     Examples
     --------

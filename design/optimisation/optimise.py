@@ -1,7 +1,7 @@
 """Robust design optimisation: find parameters meeting the goals at every environment stiffness.
 
-:func:`optimise` solves the multi-model NLP of :mod:`design.transcription` with IPOPT, then
-judges the answer by simulation only (:mod:`design.objective`, target operators, the full
+:func:`optimise` solves the multi-model NLP of :mod:`design.optimisation.transcription` with IPOPT, then
+judges the answer by simulation only (:mod:`design.optimisation.objective`, target operators, the full
 scenario) and runs a worst-case loop in the manner of ``systune`` for the nonlinear loop:
 
 1. **Start.** The initial point (``design.initial``, else the spec's values), with its lowest
@@ -42,15 +42,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fuzzimp.design.errors import SolverFailure, SpecError
-from fuzzimp.design.metrics import SETTLING_BAND
-from fuzzimp.design.objective import (
+from fuzzimp.design.simulation.metrics import SETTLING_BAND
+from fuzzimp.design.optimisation.objective import (
     ScenarioResult,
     evaluate_scenarios,
     violated_goals,
     weighted_objective,
     worst_violation,
 )
-from fuzzimp.design.problem import (
+from fuzzimp.design.optimisation.space import (
     DesignSpace,
     Scenario,
     apply_design,
@@ -62,8 +62,8 @@ from fuzzimp.design.problem import (
     uncertainty_scenarios,
 )
 from fuzzimp.design.spec import Spec
-from fuzzimp.design.starts import SCREEN_CANDIDATES, Spares, repair, with_values
-from fuzzimp.design.transcription import (
+from fuzzimp.design.optimisation.starts import SCREEN_CANDIDATES, Spares, repair, with_values
+from fuzzimp.design.optimisation.transcription import (
     ScenarioWindows,
     Transcription,
     horizon_samples,

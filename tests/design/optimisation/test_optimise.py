@@ -20,10 +20,10 @@ from fuzzimp.design.fuzzy import (
     membership_widths,
     with_smooth_operators,
 )
-from fuzzimp.design.loop import loop_structure
-from fuzzimp.design.objective import GOALS, evaluate_scenarios, weighted_objective
-from fuzzimp.design.optimise import CONVERGED_STATUSES, Design, optimise
-from fuzzimp.design.problem import (
+from fuzzimp.design.model.loop import loop_structure
+from fuzzimp.design.optimisation.objective import GOALS, evaluate_scenarios, weighted_objective
+from fuzzimp.design.optimisation.optimise import CONVERGED_STATUSES, Design, optimise
+from fuzzimp.design.optimisation.space import (
     Scenario,
     apply_design,
     corner_scenarios,
@@ -33,11 +33,11 @@ from fuzzimp.design.problem import (
     eq22_required_damping_smooth,
     stiffness_samples,
 )
-from fuzzimp.design.scenario import reference
-from fuzzimp.design.sensitivity import torque_trajectories
-from fuzzimp.design.simulate import initial_state
+from fuzzimp.design.model.reference import reference
+from fuzzimp.design.optimisation.sensitivity import torque_trajectories
+from fuzzimp.design.simulation.simulate import initial_state
 from fuzzimp.design.spec import DesignProblem, Spec, Uncertainty
-from fuzzimp.design.transcription import (
+from fuzzimp.design.optimisation.transcription import (
     GOAL_MARGIN,
     KS_SHARPNESS,
     chunked_max,
@@ -323,7 +323,7 @@ def test_integral_zero_row_binds_the_slow_pid_zero_and_the_exact_loop_agrees(sol
 
 
 def test_corner_scenarios_enumerate_the_tolerance_box_and_the_search_uses_them():
-    from fuzzimp.design.optimise import _search_set
+    from fuzzimp.design.optimisation.optimise import _search_set
 
     u = Uncertainty(0.05, 0.1, 0.025, 0.05, 0.05)
     corners = corner_scenarios(Spec(uncertainty=u), [1.0, 100.0])
@@ -378,7 +378,7 @@ def test_goal_margin_is_a_small_tightening():
 
 
 def test_eq22_start_repair_keeps_b_min_below_b_max():
-    from fuzzimp.design.starts import repair
+    from fuzzimp.design.optimisation.starts import repair
 
     base = fast_spec()
     spec = dataclasses.replace(

@@ -17,15 +17,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fuzzimp.design.loop import STATE_NAMES, loop_parameters, loop_structure
-from fuzzimp.design.metrics import SETTLING_BAND, force_metrics, step_info
-from fuzzimp.design.problem import apply_design
-from fuzzimp.design.scenario import reference
-from fuzzimp.design.simulate import simulate, simulate_batch
+from fuzzimp.design.model.loop import STATE_NAMES, loop_parameters, loop_structure
+from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics, step_info
+from fuzzimp.design.optimisation.space import apply_design
+from fuzzimp.design.model.reference import reference
+from fuzzimp.design.simulation.simulate import simulate, simulate_batch
 from fuzzimp.design.spec import Spec, spec_from_mapping
-from fuzzimp.design.tail import equilibrium_operating_point, equilibrium_torque_function
+from fuzzimp.design.simulation.tail import equilibrium_operating_point, equilibrium_torque_function
 
-SPECS = Path(__file__).resolve().parents[2] / "specs"
+SPECS = Path(__file__).resolve().parents[3] / "specs"
 LONG_RTOL = 1e-6  # the bar: closed form vs a long simulation
 LONG_FACTOR = 10  # long runs last this many slowest time constants past the window
 
