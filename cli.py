@@ -99,10 +99,10 @@ def _read_design_record(design_path: str) -> dict:
 def _print_design(checked, spec) -> None:
     """Closing table: the achieved worst case over the sample set against the goal, with the
     margin 1 − value/limit and the spec's own parameters on the same samples beside it."""
-    from fuzzimp.design.optimisation.objective import evaluate_scenarios
+    from fuzzimp.design.optimisation.objective import evaluate_cases
 
     result = checked.design
-    seed = {r.scenario.label: r for r in evaluate_scenarios(spec, result.samples)}
+    seed = {r.case.label: r for r in evaluate_cases(spec, result.samples)}
     print(f"{'goal':<20} {'worst (samples)':>15} {'limit':>10} {'margin':>8} {'spec params':>12}")
     for goal in result.worst_case.goals:
         seed_worst = max(seed[label].goal(goal.goal).value for label in seed)

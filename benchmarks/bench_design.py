@@ -43,18 +43,13 @@ import casadi as ca  # noqa: E402
 from scipy.optimize import differential_evolution  # noqa: E402
 
 from fuzzimp.design.errors import SolverFailure, SpecError  # noqa: E402
-from fuzzimp.design.optimisation.objective import GOALS, evaluate_scenarios, weighted_objective  # noqa: E402
+from fuzzimp.design.optimisation.objective import evaluate_cases, weighted_objective  # noqa: E402
+from fuzzimp.design.requirements import GOALS  # noqa: E402
 from fuzzimp.design.optimisation.optimise import optimise  # noqa: E402
-from fuzzimp.design.optimisation.space import (  # noqa: E402
-    Scenario,
-    apply_design,
-    design_space,
-    design_values,
-    eq22_required_damping,
-    stiffness_samples,
-)
+from fuzzimp.design.optimisation.space import apply_design, design_space, design_values  # noqa: E402
+from fuzzimp.design.requirements import PlantCase, eq22_required_damping, stiffness_grid  # noqa: E402
 from fuzzimp.design.spec import Spec  # noqa: E402
-from fuzzimp.design.optimisation.transcription import horizon_samples, nlp_spec, scenario_windows, transcribe  # noqa: E402
+from fuzzimp.design.optimisation.transcription import horizon_samples, nlp_spec, case_windows, transcribe  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "design.json"
 PENALTY = 10.0  # per unit of summed goal violation (value/limit − 1) in the baseline
@@ -80,7 +75,7 @@ def without_ki(spec: Spec) -> Spec:
 
 
 def goal_table(spec: Spec, grid: np.ndarray) -> dict[str, object]:
-    results = evaluate_scenarios(spec, [Scenario(float(k)) for k in grid])
+    results = evaluate_cases(spec, [PlantCase(float(k)) for k in grid])
     table = {}
     for goal in GOALS:
         values = np.array([r.goal(goal.name).value for r in results])
@@ -122,7 +117,7 @@ def run_baseline(spec: Spec, targets: dict[str, float], budget: float) -> dict[s
     ``targets`` (name -> objective); stops when all are reached or the budget is spent.
     """
     space = design_space(spec)
-    samples = [Scenario(float(k)) for k in stiffness_samples(spec)]
+    samples = [PlantCase(float(k)) for k in stiffness_grid(spec, spec.design.stiffness_samples)]
     high = spec.environment.stiffness_range[1]
     state = {"simulations": 0, "evaluations": 0, "best": math.inf, "best_at": None,
              "reached": {name: None for name in targets}}
@@ -134,7 +129,7 @@ def run_baseline(spec: Spec, targets: dict[str, float], budget: float) -> dict[s
             trial = apply_design(spec, dict(zip(space.names, space.from_unit(u))))
         except SpecError:
             return 1e6
-        results = evaluate_scenarios(trial, samples)
+        results = evaluate_cases(trial, samples)
         state["simulations"] += len(samples)
         violation = sum(max(0.0, min(g.ratio, UNDEFINED_RATIO) - 1.0) for r in results for g in r.goals)
         imp = trial.impedance
@@ -182,8 +177,8 @@ def scaling(base: Spec) -> list[dict[str, object]]:
 def derivative_costs(spec: Spec) -> dict[str, object]:
     """One evaluation of each derivative on the default NLP (5 samples, full horizon)."""
     space = design_space(spec)
-    samples = [Scenario(float(k)) for k in stiffness_samples(spec)]
-    windows = scenario_windows(spec, samples, horizon_samples(spec))
+    samples = [PlantCase(float(k)) for k in stiffness_grid(spec, spec.design.stiffness_samples)]
+    windows = case_windows(spec, samples, horizon_samples(spec))
     u0 = space.to_unit(design_values(spec, space.names))
     out = {}
     for jacobian in ("sensitivity", "mapaccum"):

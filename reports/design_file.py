@@ -52,7 +52,7 @@ from typing import Any
 
 from fuzzimp import __version__ as TOOL_VERSION
 from fuzzimp.design.errors import RunFolderError
-from fuzzimp.design.optimisation.objective import ScenarioResult
+from fuzzimp.design.optimisation.objective import CaseResult
 from fuzzimp.design.optimisation.optimise import Design
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 
@@ -83,8 +83,8 @@ def _finite_or_none(value: Any) -> Any:
     return value
 
 
-def _scenario_entry(result: ScenarioResult) -> dict[str, Any]:
-    s = result.scenario
+def _scenario_entry(result: CaseResult) -> dict[str, Any]:
+    s = result.case
     return {
         "label": s.label, "origin": s.origin, "env_stiffness": s.env_stiffness, "plant_scale": dict(s.plant_scale),
         "contact_time": result.contact_time,

@@ -315,7 +315,7 @@ def optimisation_section(run: RunInputs) -> Section | None:
     if rounds:
         rows = tuple((Cell(format_value(r.get("round"))), Cell(format_value(r.get("scenarios"))),
                       Cell(str(r.get("status", NO_VALUE))), Cell(format_value(r.get("iterations"))),
-                      Cell(f"{r.get('worst_goal', NO_VALUE)} at {_short(r.get('worst_scenario'))}"),
+                      Cell(f"{r.get('worst_goal', NO_VALUE)} at {_short(r.get('worst_case_label'))}"),
                       Cell(format_value(r.get("worst_ratio")),
                            PASS if (as_float(r.get("worst_ratio")) or 0.0) <= 1.0 else FAIL),
                       Cell(_short(r.get("added")))) for r in rounds if isinstance(r, dict))

@@ -6,7 +6,7 @@ The package is also its main function: ``fuzzimp.verify(spec)`` is :func:`verify
 import sys
 import types
 
-from fuzzimp.verify.checks import eq22_required_damping, stiffness_grid
+from fuzzimp.design.requirements import eq22_required_damping, stiffness_grid
 from fuzzimp.design.model.linear import spectral_radii, stiffness_margin, transition_matrices
 from fuzzimp.verify.lmi import LyapunovCertificate, common_lyapunov
 from fuzzimp.verify.run import VerificationRun, verify

@@ -14,7 +14,15 @@ import warnings
 import control
 import numpy as np
 
-from fuzzimp.design.model.loop import PARAMETER_NAMES, loop_parameters
+from fuzzimp.design.model.loop import PARAMETER_NAMES
+from fuzzimp.design.requirements import (
+    GOALS,
+    eq22_required_damping,
+    goal_value,
+    lowest_damping,
+    plant_draws,
+    stiffness_grid,
+)
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
 from fuzzimp.design.model.plant import state_space
 from fuzzimp.design.simulation.simulate import simulate_batch
@@ -34,31 +42,18 @@ from fuzzimp.verify.verdict import Check
 
 __all__ = [
     "check_design_record",
-    "stiffness_grid",
-    "eq22_required_damping",
     "check_eq22",
     "check_exact_stability",
     "check_response_sweep",
     "check_lmi",
     "check_monte_carlo",
     "check_inner_margins",
-    "GOAL_METRICS",
 ]
 
 SWEEP_METRICS = ("overshoot_pct", "settling_time", "steady_state_error", "peak_torque", "iae", "impact_peak",
                  "rise_time", "contact_time", "final_torque", "window_error", "certified_time")
 # goals judged on the run's whole-press future (design.simulation.tail), not only on the simulated window
 WHOLE_PRESS_GOALS = ("max_overshoot_pct", "settling_time", "steady_state_error", "peak_torque")
-
-# goal field -> (metric field, unit, title); every goal is tested by a sweep and a Monte Carlo check
-GOAL_METRICS = {
-    "max_overshoot_pct": ("overshoot_pct", "%", "force overshoot"),
-    "settling_time": ("settling_time", "s", "force settling time (2 %)"),
-    "steady_state_error": ("steady_state_error", "N m", "steady-state force error |T_L − T_d|"),
-    "peak_torque": ("peak_torque", "N m", "peak contact torque"),
-    "iae": ("iae", "N m s", "integral of absolute force error"),
-}
-
 
 def _workers(spec: Spec, fixed_damping: bool = False) -> int:
     """Processes for a sweep: every core for the fuzzy law in MATLAB mode, whose 101-point
@@ -67,22 +62,6 @@ def _workers(spec: Spec, fixed_damping: bool = False) -> int:
     heavy = spec.fuzzy.enabled and not fixed_damping and spec.fuzzy.operators == "matlab" \
         and spec.fuzzy.controller == "continuous"
     return max(1, min(os.cpu_count() or 1, 4)) if heavy else 1
-
-
-def stiffness_grid(spec: Spec, points: int | None = None) -> np.ndarray:
-    """Log-spaced K_e grid over the spec's range, both ends included."""
-    lo, hi = spec.environment.stiffness_range
-    n = spec.verify.grid_points if points is None else points
-    return np.logspace(math.log10(lo), math.log10(hi), n) if hi > lo else np.array([lo])
-
-
-def eq22_required_damping(mass: float, stiffness: float, env_stiffness: np.ndarray) -> np.ndarray:
-    """Smallest B_t meeting eq. (22), ξ >= ½(√(1 + 2k) − 1), k = K_e/K_t.
-
-    Multiplying eq. (22) by 2√(K_t M_t) gives B_t >= √M_t (√(K_t + 2 K_e) − √K_t), which stays
-    finite as K_t -> 0 (force tracking with a pure mass-damper target: B_t >= √(2 K_e M_t)).
-    """
-    return math.sqrt(mass) * (np.sqrt(stiffness + 2.0 * np.asarray(env_stiffness)) - math.sqrt(stiffness))
 
 
 def _decide(spec: Spec, name: str, title: str, value: float, worst_case: str = "", **kwargs) -> Check:
@@ -97,14 +76,10 @@ def _worst(grid: np.ndarray, values: np.ndarray, largest: bool) -> tuple[float, 
     return float(finite[k]), f"K_e = {grid[k]:.4g} N m/rad"
 
 
-def _lowest_damping(spec: Spec) -> float:
-    return spec.fuzzy.damping_min if spec.fuzzy.enabled else spec.impedance.damping
-
-
 def check_eq22(spec: Spec, grid: np.ndarray) -> Check:
     """Eq. (22) at every grid point; value = min B/B_required (>= 1 passes)."""
     imp = spec.impedance
-    damping = _lowest_damping(spec)
+    damping = lowest_damping(spec)
     required = eq22_required_damping(imp.mass, imp.stiffness, grid)
     ratio = damping / required
     value, where = _worst(grid, ratio, largest=False)
@@ -165,7 +140,7 @@ def _sweep_table(spec: Spec, grid: np.ndarray, fixed_damping: bool):
     batch = simulate_batch(spec, grid, fixed_damping=fixed_damping, workers=_workers(spec, fixed_damping))
     metrics = [force_metrics(batch.run(k)) for k in range(grid.size)]
     table = {name: np.array([getattr(m, name) for m in metrics]) for name in SWEEP_METRICS}
-    return batch, table, _horizon(metrics)
+    return batch, metrics, table, _horizon(metrics)
 
 
 def _horizon(metrics) -> dict:
@@ -187,9 +162,9 @@ def _undefined_reason(title: str, where: str, horizon: dict, index: int | None) 
     return f"{title} undefined (no contact or never settles) at {where}"
 
 
-def _goal_values(table: dict, metric: str) -> np.ndarray:
-    values = np.abs(table[metric]) if metric == "steady_state_error" else table[metric]
-    return np.where(np.isfinite(values), values, np.inf)
+def _goal_values(metrics, g) -> np.ndarray:
+    """Each run's value of a goal (inf where undefined), by the requirements' rule."""
+    return np.array([goal_value(m, g) for m in metrics])
 
 
 def check_response_sweep(spec: Spec, grid: np.ndarray) -> tuple[list[Check], dict]:
@@ -198,12 +173,13 @@ def check_response_sweep(spec: Spec, grid: np.ndarray) -> tuple[list[Check], dic
     The checks judge the controller the spec describes (fuzzy B(k) when enabled); with fuzzy
     damping the fixed-damping loop (B = B_t) is simulated too and shown beside it as evidence.
     """
-    batch, table, horizon = _sweep_table(spec, grid, fixed_damping=False)
-    fixed_batch, fixed_table, _ = (_sweep_table(spec, grid, fixed_damping=True) if spec.fuzzy.enabled
-                                   else (None, None, None))
+    batch, metrics, table, horizon = _sweep_table(spec, grid, fixed_damping=False)
+    fixed_batch, fixed_metrics, _, _ = (_sweep_table(spec, grid, fixed_damping=True) if spec.fuzzy.enabled
+                                        else (None, None, None, None))
     checks = []
-    for goal, (metric, unit, title) in GOAL_METRICS.items():
-        values = _goal_values(table, metric)
+    for g in GOALS:
+        goal, title = g.name, g.title
+        values = _goal_values(metrics, g)
         value, where = _worst(grid, values, largest=True)
         limit = getattr(spec.goals, goal)
         reason = ""
@@ -222,8 +198,8 @@ def check_response_sweep(spec: Spec, grid: np.ndarray) -> tuple[list[Check], dic
         if goal == "steady_state_error":
             evidence["final_torque"] = table["final_torque"]
             evidence["window_end_error"] = table["window_error"]
-        if fixed_table is not None:
-            evidence["fixed_damping_values"] = _goal_values(fixed_table, metric)
+        if fixed_metrics is not None:
+            evidence["fixed_damping_values"] = _goal_values(fixed_metrics, g)
         checks.append(_decide(
             spec, f"sweep_{goal}", f"Worst {title} over the stiffness grid (nonlinear simulation)",
             value, where, reason=reason, evidence=evidence,
@@ -306,23 +282,6 @@ def check_lmi(spec: Spec) -> Check:
     )
 
 
-def _monte_carlo_parameters(spec: Spec, rng: np.random.Generator, n: int) -> np.ndarray:
-    base = loop_parameters(spec)
-    P = np.repeat(base[:, None], n, axis=1)
-    u = spec.uncertainty
-    for field, name in (("inertia", "motor_inertia"), ("damping", "motor_damping"),
-                        ("torque_constant", "torque_constant"), ("resistance", "resistance"),
-                        ("inductance", "inductance")):
-        tol = getattr(u, field)
-        P[PARAMETER_NAMES.index(name)] *= rng.uniform(1 - tol, 1 + tol, n)
-    # K_T and K_em are the same physical constant in SI units: perturb them together.
-    P[PARAMETER_NAMES.index("emf_constant")] = (
-        P[PARAMETER_NAMES.index("torque_constant")] * spec.motor.emf_constant / spec.motor.torque_constant)
-    lo, hi = spec.environment.stiffness_range
-    P[PARAMETER_NAMES.index("env_stiffness")] = np.exp(rng.uniform(math.log(lo), math.log(hi), n))
-    return P
-
-
 def check_monte_carlo(spec: Spec) -> Check:
     """Pass rate of every goal over random plant draws (seeded) and log-uniform K_e."""
     v = spec.verify
@@ -330,18 +289,17 @@ def check_monte_carlo(spec: Spec) -> Check:
     if n == 0:
         return _decide(spec, "monte_carlo", "Monte Carlo over plant uncertainty", math.nan,
                        require=False, reason="monte_carlo_samples = 0: not run")
-    rng = np.random.default_rng(v.seed)
-    P = _monte_carlo_parameters(spec, rng, n)
+    # The one distribution of plant draws (design.requirements.plant_draws), as the design's search.
+    draws = plant_draws(spec, np.random.default_rng(v.seed), n)
+    P = np.column_stack([case.parameter_column(spec) for case in draws])
     batch = simulate_batch(spec, parameters=P, workers=_workers(spec))
     metrics = [force_metrics(batch.run(k)) for k in range(n)]
     horizon = _horizon(metrics)
     rates, values = {}, {}
-    for goal, (metric, _, _) in GOAL_METRICS.items():
-        vals = np.array([getattr(m, metric) for m in metrics])
-        vals = np.abs(vals) if metric == "steady_state_error" else vals
-        ok = np.isfinite(vals) & (vals <= getattr(spec.goals, goal))
-        rates[goal] = float(np.mean(ok))
-        values[goal] = vals
+    for g in GOALS:
+        vals = _goal_values(metrics, g)
+        rates[g.name] = float(np.mean(vals <= g.limit(spec.goals)))
+        values[g.name] = vals
     worst_goal = min(rates, key=rates.get)
     worst = (f"goal {worst_goal}: {round((1 - rates[worst_goal]) * n)} of {n} draws fail" if rates[worst_goal] < 1.0
              else f"every goal met on all {n} draws")

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from fuzzimp.design.errors import SpecError
+from fuzzimp.design.requirements import GOALS
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_hash
 
 __all__ = ["Requirement", "requirements", "requirement", "audit_verdict", "COMPARISONS", "GOAL_CHECKS",
@@ -25,8 +26,7 @@ __all__ = ["Requirement", "requirements", "requirement", "audit_verdict", "COMPA
 COMPARISONS: dict[str, Callable[[float, float], bool]] = {
     "<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt}
 LIMIT_RTOL = 1e-12  # a written limit must equal the spec's to this (it is copied, not computed)
-GOALS = ("max_overshoot_pct", "settling_time", "steady_state_error", "peak_torque", "iae")
-GOAL_CHECKS = tuple(f"sweep_{goal}" for goal in GOALS)
+GOAL_CHECKS = tuple(f"sweep_{g.name}" for g in GOALS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -48,8 +48,7 @@ _TABLE: tuple[Requirement, ...] = (
     Requirement("exact_spectral_radius", "<=", "",
                 lambda s: math.exp(-s.verify.min_decay_rate * s.controller.sample_time)),
     Requirement("stiffness_margin", ">", "N m/rad", lambda s: s.environment.stiffness_range[1]),
-    *(Requirement(f"sweep_{goal}", "<=", unit, (lambda g: lambda s: getattr(s.goals, g))(goal))
-      for goal, unit in zip(GOALS, ("%", "s", "N m", "N m", "N m s"))),
+    *(Requirement(f"sweep_{g.name}", "<=", g.unit, g.limit_for_spec) for g in GOALS),
     Requirement("lmi_common_lyapunov", "<", "per sample", lambda s: 1.0),
     Requirement("monte_carlo", ">=", "fraction", lambda s: s.verify.monte_carlo_pass_rate),
     Requirement("inner_gain_margin", ">=", "dB", lambda s: s.verify.min_gain_margin_db),

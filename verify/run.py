@@ -9,6 +9,7 @@ from typing import Any
 from fuzzimp import __version__ as TOOL_VERSION
 from fuzzimp.design.model.damping import fuzzy_record
 from fuzzimp.design.optimisation.space import apply_design
+from fuzzimp.design.requirements import stiffness_grid
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 from fuzzimp.verify.checks import (
     check_design_record,
@@ -18,7 +19,6 @@ from fuzzimp.verify.checks import (
     check_lmi,
     check_monte_carlo,
     check_response_sweep,
-    stiffness_grid,
 )
 from fuzzimp.verify.requirements import audit_verdict
 from fuzzimp.verify.verdict import Verdict
@@ -67,7 +67,7 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
         spec = apply_design(spec, design["parameters"])
     say = progress or (lambda _text: None)
     timings: dict[str, float] = {}
-    grid = stiffness_grid(spec)
+    grid = stiffness_grid(spec, spec.verify.grid_points)
 
     def timed(name, fn, *args):
         say(name)

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 from fuzzimp.design.optimisation.optimise import Design, optimise
 from fuzzimp.design.spec import Spec
-from fuzzimp.verify.checks import check_eq22, check_exact_stability, check_inner_margins, stiffness_grid
+from fuzzimp.design.requirements import stiffness_grid
+from fuzzimp.verify.checks import check_eq22, check_exact_stability, check_inner_margins
 from fuzzimp.verify.verdict import Check
 
 __all__ = ["CheckedDesign", "design_and_check", "quick_design_problem"]
@@ -62,7 +63,7 @@ def design_and_check(spec: Spec, *, progress: Callable[[str], None] | None = Non
     (True, ['exact_spectral_radius', 'inner_gain_margin', 'inner_phase_margin'])
     """
     design = optimise(spec, progress=progress, warm_start=warm_start)
-    grid = stiffness_grid(design.spec)
+    grid = stiffness_grid(design.spec, design.spec.verify.grid_points)
     spectral, _ = check_exact_stability(design.spec, grid, check_eq22(design.spec, grid))
     margins, _ = check_inner_margins(design.spec)
     postchecks = (spectral, *margins)

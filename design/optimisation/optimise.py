@@ -44,31 +44,29 @@ import numpy as np
 from fuzzimp.design.errors import SolverFailure, SpecError
 from fuzzimp.design.simulation.metrics import SETTLING_BAND
 from fuzzimp.design.optimisation.objective import (
-    ScenarioResult,
-    evaluate_scenarios,
+    CaseResult,
+    evaluate_cases,
     violated_goals,
     weighted_objective,
     worst_violation,
 )
-from fuzzimp.design.optimisation.space import (
-    DesignSpace,
-    Scenario,
-    apply_design,
-    corner_scenarios,
-    design_space,
-    design_values,
+from fuzzimp.design.optimisation.space import DesignSpace, apply_design, design_space, design_values
+from fuzzimp.design.requirements import (
+    PlantCase,
     eq22_required_damping,
-    stiffness_samples,
-    uncertainty_scenarios,
+    lowest_damping,
+    plant_draws,
+    stiffness_grid,
+    tolerance_vertices,
 )
 from fuzzimp.design.spec import Spec
 from fuzzimp.design.optimisation.starts import SCREEN_CANDIDATES, Spares, repair, with_values
 from fuzzimp.design.optimisation.transcription import (
-    ScenarioWindows,
+    CaseWindows,
     Transcription,
     horizon_samples,
     nlp_spec,
-    scenario_windows,
+    case_windows,
     transcribe,
 )
 
@@ -119,7 +117,7 @@ class RoundRecord:
     status: str  # IPOPT status of the kept start
     iterations: int  # IPOPT iterations over all starts of the round
     nlp_objective: float
-    worst_scenario: str  # label of the worst scenario of the search
+    worst_case_label: str  # label of the worst scenario of the search
     worst_goal: str
     worst_ratio: float  # value/limit of that goal (> 1 violates)
     added: str  # label of the scenario added for the next round, or ""
@@ -157,8 +155,8 @@ class WarmStart:
     directions let IPOPT drift to a neighbouring design of similar objective).
     """
 
-    samples: tuple[Scenario, ...]
-    windows: tuple[ScenarioWindows, ...]
+    samples: tuple[PlantCase, ...]
+    windows: tuple[CaseWindows, ...]
     x: np.ndarray
     lam_x: np.ndarray
     lam_g: np.ndarray
@@ -172,10 +170,10 @@ class WarmStart:
     def from_dict(cls, data: Mapping[str, object]) -> WarmStart:
         """Inverse of :meth:`to_dict`; raises SpecError on a malformed record."""
         try:
-            samples = tuple(Scenario(float(s["env_stiffness"]), tuple((str(k), float(v)) for k, v in
+            samples = tuple(PlantCase(float(s["env_stiffness"]), tuple((str(k), float(v)) for k, v in
                                                                          dict(s["plant_scale"]).items()),
                                      str(s.get("origin", "sample"))) for s in data["samples"])
-            windows = tuple(ScenarioWindows(**{k: (float(v) if k in ("contact_time", "target") else int(v))
+            windows = tuple(CaseWindows(**{k: (float(v) if k in ("contact_time", "target") else int(v))
                                                for k, v in w.items()}) for w in data["windows"])
             arrays = [np.asarray(data[k], dtype=float).ravel() for k in ("x", "lam_x", "lam_g")]
         except (KeyError, TypeError, ValueError) as exc:
@@ -197,15 +195,15 @@ class Design:
         Design variable name -> value, every ``[design]`` variable.
     objective : float
         Worst-case weighted objective re-simulated on the sample set (target operators).
-    goals : tuple of ScenarioResult
+    goals : tuple of CaseResult
         Per sample scenario: every goal's value, limit and margin.
-    worst_case : ScenarioResult
+    worst_case : CaseResult
         The worst scenario the search found (grid + plant draws).
     feasible : bool
         Every goal met on every sample and on the whole search set, and eq. 22 when required.
     violated : tuple of str
         Goals (and ``"eq22"``) not met, empty when feasible.
-    samples : tuple of Scenario
+    samples : tuple of PlantCase
         The final sample set (log-spaced K_e, then worst-case additions).
     spec : Spec
         The input spec with the design applied.
@@ -216,11 +214,11 @@ class Design:
 
     parameters: Mapping[str, float]
     objective: float
-    goals: tuple[ScenarioResult, ...]
-    worst_case: ScenarioResult
+    goals: tuple[CaseResult, ...]
+    worst_case: CaseResult
     feasible: bool
     violated: tuple[str, ...]
-    samples: tuple[Scenario, ...]
+    samples: tuple[PlantCase, ...]
     spec: Spec
     stats: SolverStats
     eq22_ratio: float
@@ -312,7 +310,7 @@ def _check_goals(spec: Spec) -> None:
                         f"around scenario.desired_torque = {target:g}", "a response must reach T_d to settle")
 
 
-def _solve(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_start: np.ndarray, counter: _Counter,
+def _solve(spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], u_start: np.ndarray, counter: _Counter,
            warm: bool, restart: WarmStart | None = None, previous: _Solve | None = None,
            report: Progress | None = None, label: str = "") -> _Solve:
     if restart is not None and restart.samples == tuple(samples):
@@ -320,7 +318,7 @@ def _solve(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_start:
     else:
         restart = None
         start = nlp_spec(with_values(spec, space, space.from_unit(u_start)))
-        windows = scenario_windows(start, samples, horizon_samples(spec))
+        windows = case_windows(start, samples, horizon_samples(spec))
         counter.simulations += len(samples)
     if restart is not None:
         options = RESTART_OPTIONS
@@ -353,19 +351,18 @@ def _solve(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_start:
                   float(sol["f"]), tr)
 
 
-def _search_set(spec: Spec) -> list[Scenario]:
-    grid = stiffness_samples(spec, spec.verify.grid_points)
+def _search_set(spec: Spec) -> list[PlantCase]:
+    grid = stiffness_grid(spec, spec.verify.grid_points)
     rng = np.random.default_rng([spec.design.seed, 1])  # independent of the screening stream
-    corners = corner_scenarios(spec, stiffness_samples(spec, CORNER_STIFFNESS_POINTS), "search corner")
-    return [Scenario(float(k), (), "search grid") for k in grid] + uncertainty_scenarios(
+    corners = tolerance_vertices(spec, stiffness_grid(spec, CORNER_STIFFNESS_POINTS), "search corner")
+    return [PlantCase(float(k), (), "search grid") for k in grid] + plant_draws(
         spec, rng, WORST_CASE_DRAWS, "search draw") + corners
 
 
-def _eq22_ratio(design_spec: Spec, samples: Sequence[Scenario]) -> float:
+def _eq22_ratio(design_spec: Spec, samples: Sequence[PlantCase]) -> float:
     imp = design_spec.impedance
-    low = design_spec.fuzzy.damping_min if design_spec.fuzzy.enabled else imp.damping
     required = eq22_required_damping(imp.mass, imp.stiffness, np.array([s.env_stiffness for s in samples]))
-    return float(np.min(low / required))
+    return float(np.min(lowest_damping(design_spec) / required))
 
 
 def optimise(spec: Spec, *, progress: Progress | None = None,
@@ -414,7 +411,7 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
     counter = _Counter()
     d = spec.design
     _check_goals(spec)
-    samples = [Scenario(float(k)) for k in stiffness_samples(spec)]
+    samples = [PlantCase(float(k)) for k in stiffness_grid(spec, spec.design.stiffness_samples)]
     restart = _warm_restart(warm_start)
     extra = restart.samples if restart is not None else warm_start.samples if isinstance(warm_start, Design) else ()
     known = {(s.env_stiffness, s.plant_scale) for s in samples}
@@ -444,20 +441,20 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
                                 best.status, _stats(best.status, counter, t_start, rnd, records, spec))
         values = best.transcription.design_point(best.x)
         candidate = with_values(spec, space, values)
-        sample_results = evaluate_scenarios(candidate, samples)
-        everything = sample_results + evaluate_scenarios(candidate, search)
+        sample_results = evaluate_cases(candidate, samples)
+        everything = sample_results + evaluate_cases(candidate, search)
         counter.simulations += len(samples) + len(search)
         index, goal, ratio = worst_violation(everything)
         worst = everything[index]
         violated = not all(r.feasible for r in everything)
         added = ""
         if violated and best.ok and rnd < d.max_rounds and index >= len(samples):
-            scenario = dataclasses.replace(worst.scenario, origin=f"worst case, round {rnd}")
+            scenario = dataclasses.replace(worst.case, origin=f"worst case, round {rnd}")
             added = scenario.label
         records.append(RoundRecord(rnd, len(samples), best.status, sum(s.iterations for s in solves),
-                                   best.objective, worst.scenario.label, goal, ratio, added))
+                                   best.objective, worst.case.label, goal, ratio, added))
         report(f"round {rnd}: {best.status} after {records[-1].iterations} iterations; worst {goal} "
-               f"{ratio:.3g} x limit at {worst.scenario.label}" + ("; adding it" if added else ""))
+               f"{ratio:.3g} x limit at {worst.case.label}" + ("; adding it" if added else ""))
         if not violated or best.infeasible:
             break
         if added:
@@ -476,7 +473,7 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
     )
 
 
-def _solve_round(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], starts: Sequence[np.ndarray],
+def _solve_round(spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], starts: Sequence[np.ndarray],
                  spares: Spares, counter: _Counter, report: Progress, rnd: int, warm: bool,
                  restart: WarmStart | None = None, previous: _Solve | None = None) -> list[_Solve]:
     """Solve from every start (plus fallbacks while none converged); best first."""

@@ -13,8 +13,15 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from fuzzimp.design.errors import SpecError
-from fuzzimp.design.optimisation.objective import evaluate_scenarios, weighted_objective, worst_violation
-from fuzzimp.design.optimisation.space import DesignSpace, Scenario, apply_design, eq22_required_damping, min_integral_gain
+from fuzzimp.design.optimisation.objective import evaluate_cases, weighted_objective, worst_violation
+from fuzzimp.design.optimisation.space import DesignSpace, apply_design
+from fuzzimp.design.requirements import (
+    LOWEST_DAMPING_FIELD,
+    PlantCase,
+    eq22_required_damping,
+    law_kind,
+    min_integral_gain,
+)
 from fuzzimp.design.spec import Spec
 
 __all__ = ["SCREEN_CANDIDATES", "START_EQ22_MARGIN", "Spares", "eq22_repair", "integral_zero_repair", "repair", "screen",
@@ -40,7 +47,7 @@ def eq22_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
     """Raise the lowest damping (if it is a variable) onto eq. (22) at the stiffest K_e."""
     if not spec.design.eq22_constraint:
         return u
-    name = "fuzzy.damping_min" if spec.fuzzy.enabled else "impedance.damping"
+    name = LOWEST_DAMPING_FIELD[law_kind(spec)]
     if name not in space.names:
         return u
     values = np.array(space.from_unit(u))
@@ -75,7 +82,7 @@ def repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
     return integral_zero_repair(spec, space, eq22_repair(spec, space, u))
 
 
-def screen(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_init: np.ndarray,
+def screen(spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], u_init: np.ndarray,
            rng: np.random.Generator) -> tuple[list[np.ndarray], int]:
     """The initial point and SCREEN_CANDIDATES draws, raised onto eq. (22), best first; and
     the number of closed-loop simulations used."""
@@ -84,7 +91,7 @@ def screen(spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_init: 
     ranked, simulations = [], 0
     for k, u in enumerate(candidates):
         try:
-            results = evaluate_scenarios(with_values(spec, space, space.from_unit(u)), samples)
+            results = evaluate_cases(with_values(spec, space, space.from_unit(u)), samples)
         except SpecError:  # a draw the spec rejects (e.g. damping_min > damping_max)
             continue
         simulations += len(samples)
@@ -100,7 +107,7 @@ class Spares:
     ``on_screen(simulations)`` is called once, when the screening runs.
     """
 
-    def __init__(self, spec: Spec, space: DesignSpace, samples: Sequence[Scenario], u_init: np.ndarray,
+    def __init__(self, spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], u_init: np.ndarray,
                  first: np.ndarray, on_screen: Callable[[int], None], enabled: bool) -> None:
         self._spec, self._space, self._samples, self._u_init = spec, space, list(samples), u_init
         self._first, self._on_screen, self._enabled = first, on_screen, enabled

@@ -25,7 +25,7 @@ Rows (``g``), each divided by its limit so that it is O(1):
 * IAE: ``h Σ_trapezoid sqrt((T_k − T_d)² + δ²) / IAE_max <= 1`` (δ = IAE_SMOOTHING T_d);
 * eq. (22) at every scenario stiffness: ``log(B_low / B_req(M_t, K_t, K_e)) >= log(1 + EQ22_MARGIN)``
   (if ``design.eq22_constraint``; B_req with the conservative smoothing of
-  :func:`design.optimisation.space.eq22_required_damping_smooth`);
+  :func:`fuzzimp.design.requirements.eq22_required_damping_smooth`);
 * objective: ``J_j − γ <= 0``, ``J_j = Σ_g w_g value_g / limit_g`` (settling through the smooth
   time-outside-the-band surrogate, see :data:`SETTLING_SURROGATE_WIDTH`).
 
@@ -58,11 +58,12 @@ import numpy as np
 from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
 from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETER_NAMES, loop_parameters, loop_structure
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, STEADY_FRACTION
-from fuzzimp.design.optimisation.space import (
-    DesignSpace,
-    Scenario,
+from fuzzimp.design.optimisation.space import DesignSpace
+from fuzzimp.design.requirements import (
+    LOWEST_DAMPING_PARAMETER,
+    PlantCase,
     eq22_required_damping_smooth,
-    lowest_damping_name,
+    law_kind,
     min_integral_gain,
 )
 from fuzzimp.design.model.reference import reference
@@ -80,12 +81,12 @@ __all__ = [
     "IPOPT_OPTIONS",
     "KS_SHARPNESS",
     "SETTLING_SURROGATE_WIDTH",
-    "ScenarioWindows",
+    "CaseWindows",
     "Transcription",
     "chunked_max",
     "horizon_samples",
     "nlp_spec",
-    "scenario_windows",
+    "case_windows",
     "transcribe",
 ]
 
@@ -152,7 +153,7 @@ def nlp_spec(spec: Spec) -> Spec:
 
 
 @dataclass(frozen=True, slots=True)
-class ScenarioWindows:
+class CaseWindows:
     """Sample windows of one scenario, fixed for a round (indices into the NLP horizon)."""
 
     contact_time: float  # [s] first θ > θ_e in the round's start simulation (nan: none)
@@ -172,7 +173,7 @@ def horizon_samples(spec: Spec) -> int:
     return max(ROLLOUT_BLOCK, min(full, int(round(spec.design.horizon / h))))
 
 
-def scenario_windows(spec: Spec, scenarios: Sequence[Scenario], horizon_samples: int) -> tuple[ScenarioWindows, ...]:
+def case_windows(spec: Spec, scenarios: Sequence[PlantCase], horizon_samples: int) -> tuple[CaseWindows, ...]:
     """Windows of every scenario from one simulation of ``spec`` (the round's start design)."""
     ref = reference(spec)
     h = spec.controller.sample_time
@@ -200,7 +201,7 @@ def scenario_windows(spec: Spec, scenarios: Sequence[Scenario], horizon_samples:
         latest = press_end - max(1, int(math.ceil(STEADY_FRACTION * n_phase)))
         settle_start = min(latest, max(k_phase, k_phase + n_settle - allowance))
         target = float(ref.signals[3, press_end - 1])
-        out.append(ScenarioWindows(
+        out.append(CaseWindows(
             contact_time=float(ref.time[k_contact]) if k_contact is not None else math.nan,
             phase_start=k_phase, phase_end=press_end, peak_start=peak_start,
             settle_start=settle_start, target=target))
@@ -236,8 +237,8 @@ class Transcription:
     ubg: np.ndarray
     layout: dict[str, slice]
     space: DesignSpace
-    scenarios: tuple[Scenario, ...]
-    windows: tuple[ScenarioWindows, ...]
+    scenarios: tuple[PlantCase, ...]
+    windows: tuple[CaseWindows, ...]
     horizon_samples: int
     row_blocks: tuple[tuple[str, int, int], ...]
     limits: dict[str, float]
@@ -348,8 +349,8 @@ def _trapezoid(values: ca.MX, h: float) -> ca.MX:
     return h * (ca.sum1(values) - 0.5 * (values[0] + values[n - 1]))
 
 
-def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
-               windows: Sequence[ScenarioWindows], *, ipopt_options: Mapping[str, object] | None = None,
+def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[PlantCase],
+               windows: Sequence[CaseWindows], *, ipopt_options: Mapping[str, object] | None = None,
                jacobian: str | None = None, chunk: int | None = None,
                threads: int = WORKER_THREADS, progress=None, progress_every: int = 10,
                progress_label: str = "") -> Transcription:
@@ -361,9 +362,9 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
         The NLP spec (:func:`nlp_spec`); its current values are the constants of everything
         that is not a design variable.
     space : DesignSpace
-    scenarios : sequence of Scenario
-    windows : sequence of ScenarioWindows
-        From :func:`scenario_windows`, one per scenario.
+    scenarios : sequence of PlantCase
+    windows : sequence of CaseWindows
+        From :func:`case_windows`, one per scenario.
     ipopt_options : mapping, optional
         Overrides of :data:`IPOPT_OPTIONS`.
     jacobian : {"sensitivity", "mapaccum"}, optional
@@ -490,7 +491,7 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[Scenario],
     # Eq. (22) at every scenario stiffness, on the lowest damping the law can reach.
     mass = constant_or_design("impedance_mass")
     k_t = constant_or_design("impedance_stiffness")
-    b_low = constant_or_design(lowest_damping_name(spec))
+    b_low = constant_or_design(LOWEST_DAMPING_PARAMETER[law_kind(spec)])
     margins = []
     if spec.design.eq22_constraint:
         for k_e in sorted(set(stiffness)):

@@ -42,7 +42,7 @@ def test_round_trip_keeps_every_number(tmp_path, found):
     assert data["objective"] == design.objective and data["eq22_ratio"] == design.eq22_ratio
     assert len(data["goals"]) == len(design.goals)
     for entry, result in zip(data["goals"], design.goals):
-        assert entry["env_stiffness"] == result.scenario.env_stiffness
+        assert entry["env_stiffness"] == result.case.env_stiffness
         for g in result.goals:
             assert entry["goals"][g.goal] == {"value": g.value, "limit": g.limit, "margin": g.margin}
     solver = data["solver"]

@@ -11,6 +11,7 @@ import pytest
 from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETER_NAMES, STATE_NAMES, closed_loop_step, loop_parameters, loop_structure
 from fuzzimp.design.spec import Spec
 from tests.design.model.test_loop import replace
+from fuzzimp.design.requirements import eq22_required_damping, stiffness_grid
 from fuzzimp.verify.checks import (
     check_eq22,
     check_exact_stability,
@@ -18,8 +19,6 @@ from fuzzimp.verify.checks import (
     check_lmi,
     check_monte_carlo,
     check_response_sweep,
-    eq22_required_damping,
-    stiffness_grid,
 )
 from fuzzimp.design.model.linear import LINEAR_STATES, minimal_coordinates, operating_point, spectral_radii, transition_matrices
 from fuzzimp.verify.verdict import Check, Verdict
@@ -73,7 +72,7 @@ def test_eq22_required_damping_is_the_papers_bound():
 
 
 def test_eq22_fails_for_the_seed_and_passes_with_enough_damping(spec):
-    grid = stiffness_grid(spec)
+    grid = stiffness_grid(spec, spec.verify.grid_points)
     seed = check_eq22(spec, grid)
     assert not seed.passed
     assert "K_e = 100" in seed.worst_case and "not >= 1" in seed.reason
@@ -84,7 +83,7 @@ def test_eq22_fails_for_the_seed_and_passes_with_enough_damping(spec):
 
 
 def test_eq22_uses_the_lowest_fuzzy_damping(spec):
-    grid = stiffness_grid(spec)
+    grid = stiffness_grid(spec, spec.verify.grid_points)
     spec = replace(spec, impedance={"damping": 1.5}, fuzzy={"enabled": True, "damping_min": 0.2, "damping_max": 2.0})
     assert not check_eq22(spec, grid).passed
 
@@ -167,7 +166,7 @@ def test_linearisation_predicts_the_simulated_decay(spec):
 
 def test_sweep_fails_the_seed_overshoot_and_passes_loose_goals(spec):
     spec = fast(spec)
-    grid = stiffness_grid(spec)
+    grid = stiffness_grid(spec, spec.verify.grid_points)
     checks, traces = check_response_sweep(spec, grid)
     by_name = {c.name: c for c in checks}
     over = by_name["sweep_max_overshoot_pct"]
@@ -192,7 +191,7 @@ def test_sweep_fails_a_force_that_only_looks_settled_in_the_window(spec):
 
 def test_sweep_reports_a_never_reached_contact_as_a_failure(spec):
     spec = fast(spec, environment={"position": 50.0})  # surface out of reach
-    checks, _ = check_response_sweep(spec, stiffness_grid(spec))
+    checks, _ = check_response_sweep(spec, stiffness_grid(spec, spec.verify.grid_points))
     over = next(c for c in checks if c.name == "sweep_max_overshoot_pct")
     assert not over.passed and "undefined" in over.reason
 
@@ -304,7 +303,7 @@ def test_inner_margin_matches_python_control_on_the_tf(spec):
 
 def test_sweep_with_fuzzy_damping_shows_the_fixed_loop_beside_it(spec):
     spec = fast(spec, fuzzy={"enabled": True})
-    grid = stiffness_grid(spec)
+    grid = stiffness_grid(spec, spec.verify.grid_points)
     checks, traces = check_response_sweep(spec, grid)
     over = next(c for c in checks if c.name == "sweep_max_overshoot_pct")
     assert over.evidence["damping"] == "fuzzy"

@@ -21,17 +21,16 @@ from fuzzimp.design.fuzzy import (
     with_smooth_operators,
 )
 from fuzzimp.design.model.loop import loop_structure
-from fuzzimp.design.optimisation.objective import GOALS, evaluate_scenarios, weighted_objective
+from fuzzimp.design.optimisation.objective import evaluate_cases, weighted_objective
 from fuzzimp.design.optimisation.optimise import CONVERGED_STATUSES, Design, optimise
-from fuzzimp.design.optimisation.space import (
-    Scenario,
-    apply_design,
-    corner_scenarios,
-    design_space,
-    design_values,
+from fuzzimp.design.optimisation.space import apply_design, design_space, design_values
+from fuzzimp.design.requirements import (
+    GOALS,
+    PlantCase,
     eq22_required_damping,
     eq22_required_damping_smooth,
-    stiffness_samples,
+    stiffness_grid,
+    tolerance_vertices,
 )
 from fuzzimp.design.model.reference import reference
 from fuzzimp.design.optimisation.sensitivity import torque_trajectories
@@ -42,10 +41,9 @@ from fuzzimp.design.optimisation.transcription import (
     KS_SHARPNESS,
     chunked_max,
     nlp_spec,
-    scenario_windows,
+    case_windows,
     transcribe,
 )
-from fuzzimp.verify.checks import eq22_required_damping as verify_eq22
 
 VARIABLES = ("impedance.damping", "impedance.mass", "impedance.stiffness", "pid.kp", "pid.kd", "pid.ki")
 LOWER = (0.01, 0.001, 0.0, 50.0, 10.0, 0.0)
@@ -82,12 +80,13 @@ def solved() -> tuple[Spec, Design]:
 # --------------------------------------------------------------------------- eq. (22)
 
 
-def test_eq22_bound_equals_the_verification_formula_and_the_xi_form():
+def test_eq22_bound_is_the_xi_form_of_the_paper():
     mass = np.array([0.001, 0.01, 0.1])
     for m in mass:
         for k_t in (0.0, 0.01, 1.0):
             k_e = np.logspace(0, 2, 7)
-            np.testing.assert_allclose(eq22_required_damping(m, k_t, k_e), verify_eq22(m, k_t, k_e), rtol=1e-14)
+            if k_t == 0:  # a pure mass-damper target: B >= √(2 K_e M_t)
+                np.testing.assert_allclose(eq22_required_damping(m, k_t, k_e), np.sqrt(2 * k_e * m), rtol=1e-14)
             if k_t > 0:  # at B = B_required, ξ equals ½(√(1 + 2k) − 1) of eq. (22)
                 xi = eq22_required_damping(m, k_t, k_e) / (2 * math.sqrt(k_t * m))
                 np.testing.assert_allclose(xi, 0.5 * (np.sqrt(1 + 2 * k_e / k_t) - 1), rtol=1e-12)
@@ -139,8 +138,8 @@ def test_apply_design_writes_values_and_rejects_bad_names():
     assert widened.fuzzy.widths[3] == 0.25 and len(widened.fuzzy.widths) == 21
 
 
-def test_stiffness_samples_are_log_spaced_with_both_ends():
-    samples = stiffness_samples(fast_spec(stiffness_samples=4))
+def test_stiffness_grid_is_log_spaced_with_both_ends():
+    samples = stiffness_grid(fast_spec(), 4)
     assert samples[0] == pytest.approx(1.0) and samples[-1] == pytest.approx(30.0)
     np.testing.assert_allclose(np.diff(np.log(samples)), math.log(30.0) / 3)
 
@@ -157,7 +156,7 @@ def test_chunked_smooth_max_bounds_the_max_from_above():
 
 def _trajectories(spec: Spec, jacobian: str):
     space = design_space(spec)
-    scenarios = [Scenario(1.0), Scenario(30.0)]
+    scenarios = [PlantCase(1.0), PlantCase(30.0)]
     ref = reference(spec)
     structure = loop_structure(spec, max_env_stiffness=30.0)
     columns = [s.parameter_column(spec) for s in scenarios]
@@ -180,9 +179,9 @@ def test_sensitivity_jacobian_equals_casadi_ad_through_the_mapaccum():
 def test_nlp_constraint_jacobian_matches_finite_differences():
     spec = fast_spec()
     space = design_space(spec)
-    samples = [Scenario(float(k)) for k in stiffness_samples(spec)]
+    samples = [PlantCase(float(k)) for k in stiffness_grid(spec, spec.design.stiffness_samples)]
     start = apply_design(spec, {"impedance.damping": 0.45, "impedance.mass": 0.002, "pid.ki": 5.0})
-    tr = transcribe(nlp_spec(start), space, samples, scenario_windows(start, samples, 2000))
+    tr = transcribe(nlp_spec(start), space, samples, case_windows(start, samples, 2000))
     x0 = tr.start_point(space.to_unit(design_values(start, space.names)))
     X = ca.MX.sym("x", tr.n_x)
     jac = ca.Function("jacobian_g", [X], [ca.jacobian(tr.nlp(X)[1], X)])
@@ -241,14 +240,14 @@ def test_design_meets_every_goal_by_resimulation(solved):
     assert design.stats.status in CONVERGED_STATUSES and design.feasible and design.violated == ()
     assert set(design.parameters) == set(VARIABLES)
     assert design.eq22_ratio >= 1.0
-    again = evaluate_scenarios(design.spec, design.samples)  # the report's numbers are the simulation's
+    again = evaluate_cases(design.spec, design.samples)  # the report's numbers are the simulation's
     for mine, theirs in zip(design.goals, again):
         assert [g.value for g in mine.goals] == pytest.approx([g.value for g in theirs.goals], rel=1e-12)
         assert all(g.margin >= 0 for g in mine.goals)
     assert design.objective == pytest.approx(weighted_objective(spec.goals, again))
     assert {g.goal for g in design.goals[0].goals} == {g.name for g in GOALS}
     # The seed's own gains do not meet these goals: the optimiser changed something that mattered.
-    seed = evaluate_scenarios(spec, design.samples)
+    seed = evaluate_cases(spec, design.samples)
     assert not all(r.feasible for r in seed)
     assert design.spec.impedance.damping == design.parameters["impedance.damping"]
 
@@ -305,7 +304,7 @@ def test_integral_zero_row_binds_the_slow_pid_zero_and_the_exact_loop_agrees(sol
     # The row is what keeps the exact loop's slowest mode above the verification's decay rate:
     # at the same design with K_i/K_p at 0.3 of the rate the exact check fails, and it passes at
     # the design itself.
-    from fuzzimp.verify.checks import check_eq22, check_exact_stability, stiffness_grid
+    from fuzzimp.verify.checks import check_eq22, check_exact_stability
 
     grid = stiffness_grid(design.spec, 5)
     ok = check_exact_stability(design.spec, grid, check_eq22(design.spec, grid))[0]
@@ -314,9 +313,9 @@ def test_integral_zero_row_binds_the_slow_pid_zero_and_the_exact_loop_agrees(sol
     assert ok.passed and not bad.passed
     # The NLP row itself: violated (below its lower bound) at a start with K_i/K_p < rate.
     space = design_space(spec)
-    samples = [Scenario(1.0)]
+    samples = [PlantCase(1.0)]
     start = apply_design(spec, {"pid.ki": 0.5 * rate * spec.pid.kp})
-    tr = transcribe(nlp_spec(start), space, samples, scenario_windows(start, samples, 2000))
+    tr = transcribe(nlp_spec(start), space, samples, case_windows(start, samples, 2000))
     g = np.array(tr.nlp(tr.start_point(space.to_unit(design_values(start, space.names))))[1]).ravel()
     offset = sum(n for _, _, n in tr.row_blocks[:[b[0] for b in tr.row_blocks].index("integral_zero")])
     assert g[offset] < tr.lbg[offset]
@@ -326,13 +325,13 @@ def test_corner_scenarios_enumerate_the_tolerance_box_and_the_search_uses_them()
     from fuzzimp.design.optimisation.optimise import _search_set
 
     u = Uncertainty(0.05, 0.1, 0.025, 0.05, 0.05)
-    corners = corner_scenarios(Spec(uncertainty=u), [1.0, 100.0])
+    corners = tolerance_vertices(Spec(uncertainty=u), [1.0, 100.0])
     assert len(corners) == 2 * 32 and len({c.plant_scale for c in corners}) == 32
     scales = np.array([[v for _, v in c.plant_scale] for c in corners])
     np.testing.assert_allclose(np.sort(np.unique(scales[:, 1])), [0.9, 1.1])  # damping ±10 %
-    assert corner_scenarios(Spec(uncertainty=Uncertainty(0, 0, 0, 0, 0)), [1.0]) == []
+    assert tolerance_vertices(Spec(uncertainty=Uncertainty(0, 0, 0, 0, 0)), [1.0]) == []
     # A tolerance-free field is not doubled.
-    assert len(corner_scenarios(Spec(uncertainty=Uncertainty(0.05, 0.0, 0.0, 0.0, 0.0)), [1.0])) == 2
+    assert len(tolerance_vertices(Spec(uncertainty=Uncertainty(0.05, 0.0, 0.0, 0.0, 0.0)), [1.0])) == 2
     search = _search_set(Spec(uncertainty=u))
     labels = {s.label for s in search}
     assert all(c.label in labels for c in corners)  # every vertex at both range ends is searched
@@ -365,7 +364,7 @@ def test_fuzzy_design_optimises_smooth_and_reports_the_target_operators():
     assert nlp_spec(spec).fuzzy.operators == "smooth" and spec.fuzzy.operators == "matlab"
     design = optimise(spec)
     assert design.spec.fuzzy.operators == "matlab"  # the answer is the target controller
-    again = evaluate_scenarios(design.spec, design.samples)
+    again = evaluate_cases(design.spec, design.samples)
     assert [g.value for g in design.goals[0].goals] == pytest.approx([g.value for g in again[0].goals], rel=1e-12)
     # eq. (22) is judged on the lowest damping the fuzzy law can reach
     assert design.eq22_ratio == pytest.approx(

@@ -1,0 +1,281 @@
+"""The rules of the domain, each written once: what the optimiser aims at is what the verifier checks.
+
+* **eq. (22)** — :func:`eq22_required_damping` (the K_t-safe form the verdict reports) and
+  :func:`eq22_required_damping_smooth` (the NLP's differentiable, never less conservative form);
+* **the lowest damping of a law** — :func:`lowest_damping` (B_min of an enabled fuzzy law, else
+  B_t), which eq. (22) is judged on, with its spec field and loop parameter;
+* **the stiffness grid** — :func:`stiffness_grid`, log-spaced over ``environment.stiffness_range``;
+* **plant cases** — :class:`PlantCase` (a stiffness and plant factors within ``[uncertainty]``),
+  :func:`plant_draws` (the one Monte Carlo distribution: the verification's Monte Carlo and the
+  design's worst-case search both draw from it) and :func:`tolerance_vertices` (every corner of
+  the tolerance box);
+* **goals** — :data:`GOALS`: each ``[goals]`` entry, the metric of
+  :class:`~fuzzimp.design.simulation.metrics.ForceMetrics` that measures it, whether it is judged
+  on the magnitude, its unit and title; :func:`goal_value`;
+* **the PID's slow zero** — :func:`min_integral_gain`, the decay-rate floor the design keeps.
+
+Examples
+--------
+>>> from fuzzimp.design.spec import Spec
+>>> spec = Spec()
+>>> [round(float(k), 3) for k in stiffness_grid(spec, 3)]
+[1.0, 10.0, 100.0]
+>>> round(float(eq22_required_damping(0.01, 0.01, 100.0)), 4)  # the seed's impedance at K_e = 100
+1.4042
+>>> lowest_damping(spec), LOWEST_DAMPING_FIELD["fixed"]
+(0.1, 'impedance.damping')
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from fuzzimp.design.model.loop import PARAMETER_NAMES, loop_parameters
+from fuzzimp.design.spec import Spec
+
+__all__ = [
+    "EQ22_SMOOTHING",
+    "GOALS",
+    "Goal",
+    "INTEGRAL_ZERO_MARGIN",
+    "LOWEST_DAMPING_FIELD",
+    "LOWEST_DAMPING_PARAMETER",
+    "PLANT_SYMBOLS",
+    "PLANT_TOLERANCES",
+    "PlantCase",
+    "eq22_required_damping",
+    "eq22_required_damping_smooth",
+    "goal",
+    "goal_value",
+    "law_kind",
+    "lowest_damping",
+    "min_integral_gain",
+    "plant_draws",
+    "stiffness_grid",
+    "tolerance_vertices",
+]
+
+# ----------------------------------------------------------------------------- eq. (22)
+
+# √K_t has an infinite slope at K_t = 0; the NLP uses √(K_t + ε) − √ε <= √K_t instead, which
+# only raises the required damping (conservative), by at most √ε / (√(K_t + 2 K_e) − √K_t):
+# < 2e-5 relative for K_e >= 1 N m/rad and K_t <= 1 N m/rad.
+EQ22_SMOOTHING = 1e-10  # ε [N m/rad]
+
+
+def eq22_required_damping(mass, stiffness, env_stiffness):
+    """Smallest B_t meeting eq. (22): B_t >= √M_t (√(K_t + 2 K_e) − √K_t).
+
+    Eq. (22), ξ >= ½(√(1 + 2k) − 1) with ξ = B_t/(2√(K_t M_t)) and k = K_e/K_t, multiplied by
+    2√(K_t M_t); finite as K_t -> 0 (then B_t >= √(2 K_e M_t)). Numbers or arrays.
+    """
+    return np.sqrt(mass) * (np.sqrt(stiffness + 2.0 * np.asarray(env_stiffness)) - np.sqrt(stiffness))
+
+
+def eq22_required_damping_smooth(mass, stiffness, env_stiffness, sqrt=np.sqrt):
+    """The NLP's form of :func:`eq22_required_damping`: √K_t -> √(K_t + ε) − √ε (see EQ22_SMOOTHING).
+
+    Never below the exact bound; differentiable at K_t = 0. ``sqrt=ca.sqrt`` for expressions.
+    """
+    eps = EQ22_SMOOTHING
+    return sqrt(mass) * (sqrt(stiffness + 2.0 * env_stiffness) - (sqrt(stiffness + eps) - math.sqrt(eps)))
+
+
+# ----------------------------------------------------------------------------- the lowest damping
+
+# Eq. (22) and the exact stability are judged on the lowest damping the law can reach.
+LOWEST_DAMPING_FIELD = {"fixed": "impedance.damping", "fuzzy": "fuzzy.damping_min"}
+LOWEST_DAMPING_PARAMETER = {"fixed": "impedance_damping", "fuzzy": "damping_min"}
+
+
+def law_kind(spec: Spec) -> str:
+    """``"fuzzy"`` when the self-adjusting damping is on, else ``"fixed"``."""
+    return "fuzzy" if spec.fuzzy.enabled else "fixed"
+
+
+def lowest_damping(spec: Spec) -> float:
+    """The lowest damping the spec's law can reach [N m s/rad]: B_min (fuzzy) or B_t (fixed)."""
+    return spec.fuzzy.damping_min if spec.fuzzy.enabled else spec.impedance.damping
+
+
+# ----------------------------------------------------------------------------- the stiffness grid
+
+
+def stiffness_grid(spec: Spec, points: int) -> np.ndarray:
+    """``points`` log-spaced K_e [N m/rad] over ``environment.stiffness_range``, both ends included.
+
+    One point is the geometric middle of the range; a degenerate range is its one value.
+    """
+    lo, hi = spec.environment.stiffness_range
+    if hi <= lo:
+        return np.array([lo])
+    if points == 1:
+        return np.array([math.sqrt(lo * hi)])
+    return np.logspace(math.log10(lo), math.log10(hi), points)
+
+
+# ----------------------------------------------------------------------------- plant cases
+
+# [uncertainty] field -> the loop parameter it scales; K_em moves with K_T (one constant in SI units)
+PLANT_TOLERANCES = {
+    "inertia": "motor_inertia",
+    "damping": "motor_damping",
+    "torque_constant": "torque_constant",
+    "resistance": "resistance",
+    "inductance": "inductance",
+}
+PLANT_SYMBOLS = {"inertia": "J", "damping": "b", "torque_constant": "K_T", "resistance": "R", "inductance": "L"}
+
+
+@dataclass(frozen=True, slots=True)
+class PlantCase:
+    """One closed-loop run a design must satisfy: a stiffness and a plant within the tolerance box.
+
+    Attributes
+    ----------
+    env_stiffness : float
+        K_e [N m/rad].
+    plant_scale : tuple of (str, float)
+        ``[uncertainty]`` field -> multiplier of the nominal value (empty: nominal plant).
+    origin : str
+        Where the case comes from: ``"sample"``, ``"search grid"``, ``"draw"``, ``"worst case, round k"``…
+    """
+
+    env_stiffness: float
+    plant_scale: tuple[tuple[str, float], ...] = ()
+    origin: str = "sample"
+
+    @property
+    def label(self) -> str:
+        """``K_e=100, J×1.0500, b×0.9000, …``: the plant factors by their symbols (console and report)."""
+        text = f"K_e={self.env_stiffness:.4g}"
+        for name, factor in self.plant_scale:
+            text += f", {PLANT_SYMBOLS[name]}×{factor:.4f}"
+        return text
+
+    def parameter_column(self, spec: Spec) -> np.ndarray:
+        """Loop parameter vector (:data:`~fuzzimp.design.model.loop.PARAMETER_NAMES` order) of this run."""
+        p = loop_parameters(spec).copy()
+        p[PARAMETER_NAMES.index("env_stiffness")] = self.env_stiffness
+        for field, factor in self.plant_scale:
+            p[PARAMETER_NAMES.index(PLANT_TOLERANCES[field])] *= factor
+            if field == "torque_constant":
+                p[PARAMETER_NAMES.index("emf_constant")] *= factor
+        return p
+
+    def to_dict(self) -> dict[str, object]:
+        return {"env_stiffness": self.env_stiffness, "plant_scale": dict(self.plant_scale), "origin": self.origin}
+
+
+def plant_draws(spec: Spec, rng: np.random.Generator, n: int, origin: str = "draw") -> list[PlantCase]:
+    """``n`` seeded draws of the one Monte Carlo distribution: every plant factor uniform within
+    ±``[uncertainty]``, K_e log-uniform over the range (K_T and K_em move together).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> draws = plant_draws(Spec(), np.random.default_rng(0), 100)  # J within ±5 %, K_e in [1, 100]
+    >>> all(0.95 <= dict(d.plant_scale)["inertia"] <= 1.05 and 1 <= d.env_stiffness <= 100 for d in draws)
+    True
+    """
+    lo, hi = spec.environment.stiffness_range
+    u = spec.uncertainty
+    factors = {field: rng.uniform(1 - getattr(u, field), 1 + getattr(u, field), n) for field in PLANT_TOLERANCES}
+    stiffness = np.exp(rng.uniform(math.log(lo), math.log(hi), n))
+    return [PlantCase(float(stiffness[k]), tuple((f, float(factors[f][k])) for f in PLANT_TOLERANCES), origin)
+            for k in range(n)]
+
+
+def tolerance_vertices(spec: Spec, env_stiffness: Sequence[float], origin: str = "corner") -> list[PlantCase]:
+    """Every vertex of the ``[uncertainty]`` box (2^5 plant corners) at each stiffness.
+
+    Seeded draws rarely land near a vertex in five dimensions (within 10 % of the half-width
+    of a vertex in every coordinate with probability 0.1^5), and the worst plant usually sits
+    at one: a design meeting every goal on 16 seeded draws overshot 50 % at K_e = 100 with the
+    heavy, lightly damped motor of small R and L (measured while building the worst-case
+    search; the verification's 64-draw Monte Carlo had found 34 %).
+    """
+    u = spec.uncertainty
+    fields = [f for f in PLANT_TOLERANCES if getattr(u, f) > 0]
+    if not fields:  # no tolerances: the nominal plant, which the caller already has
+        return []
+    out = []
+    for k_e in env_stiffness:
+        for signs in itertools.product((-1.0, 1.0), repeat=len(fields)):
+            scale = tuple((f, 1.0 + s * getattr(u, f)) for f, s in zip(fields, signs))
+            out.append(PlantCase(float(k_e), scale, origin))
+    return out
+
+
+# ----------------------------------------------------------------------------- goals
+
+
+@dataclass(frozen=True, slots=True)
+class Goal:
+    """One ``[goals]`` entry: its limit field, the metric that measures it, its objective weight field."""
+
+    name: str  # field of Goals holding the limit
+    metric: str  # field of ForceMetrics
+    weight: str  # field of Goals holding the objective weight
+    unit: str
+    title: str
+    absolute: bool = False  # judged on |metric|
+
+    def limit(self, goals) -> float:
+        return float(getattr(goals, self.name))
+
+    def limit_for_spec(self, spec: Spec) -> float:
+        return self.limit(spec.goals)
+
+    def weight_of(self, goals) -> float:
+        return float(getattr(goals, self.weight))
+
+
+GOALS = (
+    Goal("max_overshoot_pct", "overshoot_pct", "overshoot_weight", "%", "force overshoot"),
+    Goal("settling_time", "settling_time", "settling_weight", "s", "force settling time (2 %)"),
+    Goal("steady_state_error", "steady_state_error", "steady_state_weight", "N m",
+         "steady-state force error |T_L − T_d|", absolute=True),
+    Goal("peak_torque", "peak_torque", "peak_weight", "N m", "peak contact torque"),
+    Goal("iae", "iae", "iae_weight", "N m s", "integral of absolute force error"),
+)
+_GOALS = {g.name: g for g in GOALS}
+
+
+def goal(name: str) -> Goal:
+    """The goal called ``name`` (KeyError if there is none)."""
+    return _GOALS[name]
+
+
+def goal_value(metrics, g: Goal) -> float:
+    """The value a goal is judged on, from one run's metrics: inf where it is undefined (a goal that
+    cannot be measured is not met)."""
+    raw = float(getattr(metrics, g.metric))
+    value = abs(raw) if g.absolute else raw
+    return value if math.isfinite(value) else math.inf
+
+
+# ----------------------------------------------------------------------------- the PID's slow zero
+
+INTEGRAL_ZERO_MARGIN = 0.02  # the NLP asks K_i/K_p >= (1 + margin) λ_min
+
+
+def min_integral_gain(kp, rate):
+    """Smallest K_i the design allows: K_i/K_p [1/s], the PID's slow zero, at least (1 + margin) ``rate``.
+
+    The PID's zeros are the roots of K_d s² + K_p s + K_i; for K_i ≪ K_p²/K_d the slow one sits
+    at −K_i/K_p (the exact root is a little faster, so K_i/K_p is the conservative side). The
+    inner loop's high gain pulls a closed-loop pole next to it, whatever the environment: a
+    design can meet every response goal with a tiny K_i by near pole-zero cancellation and still
+    carry a mode with a time constant of tens of seconds (measured on the default axis:
+    K_i/K_p = 0.0269 1/s gave the exact loop's slowest decay 0.0272 1/s at every K_e; 0.0996
+    gave 0.104). The design NLP keeps K_i/K_p >= ``verify.min_decay_rate`` (the decay the
+    verification requires); the exact spectral radius in ``verify`` stays the judge. Numbers or
+    CasADi expressions: the NLP row and the start repair both use it.
+    """
+    return rate * (1.0 + INTEGRAL_ZERO_MARGIN) * kp
