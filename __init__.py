@@ -7,8 +7,8 @@ does (the CLI only parses arguments, prints and maps exit codes).
 ``load_spec(source, overrides)``        the embedded default, a TOML file or TOML text, with overrides
 ``simulate(spec)``                      one closed-loop run (:class:`TimeResponse`, whole-press tail)
 ``force_metrics(response)``             the goals' metrics of a run, over the whole press
-``design_and_check(spec)``              optimise ``[design]`` against ``[goals]``, post-checked
-``optimise(spec)``                      the optimiser alone (:class:`Design`)
+``optimise(spec)``                      ``fimp design``: optimise ``[design]`` against ``[goals]``,
+                                        post-checked (:class:`Design`)
 ``verify(spec, design=None)``           every check (:class:`VerificationRun`; ``.verdict``); the
                                         package ``fuzzimp.verify`` is itself this function
 ``write_verification(out, run)``        verdict.json, junit.xml, traces.npz
@@ -60,8 +60,6 @@ _API = {
     "force_metrics": "fuzzimp.design.simulation.metrics",
     "Design": "fuzzimp.design.optimisation.optimise",
     "optimise": "fuzzimp.design.optimisation.optimise",
-    "CheckedDesign": "fuzzimp.verify.workflow",
-    "design_and_check": "fuzzimp.verify.workflow",
     "VerificationRun": "fuzzimp.verify.run",
     "Verdict": "fuzzimp.verify.verdict",
     "Check": "fuzzimp.verify.verdict",

@@ -96,16 +96,12 @@ def _read_design_record(design_path: str) -> dict:
     return read_design(design_path, require_feasible=False)
 
 
-def _print_design(checked, spec) -> None:
+def _print_design(result) -> None:
     """Closing table: the achieved worst case over the sample set against the goal, with the
     margin 1 − value/limit and the spec's own parameters on the same samples beside it."""
-    from fuzzimp.design.optimisation.objective import evaluate_cases
-
-    result = checked.design
-    seed = {r.case.label: r for r in evaluate_cases(spec, result.samples)}
     print(f"{'goal':<20} {'worst (samples)':>15} {'limit':>10} {'margin':>8} {'spec params':>12}")
     for goal in result.worst_case.goals:
-        seed_worst = max(seed[label].goal(goal.goal).value for label in seed)
+        seed_worst = max(r.goal(goal.goal).value for r in result.baseline)
         print(f"{goal.goal:<20} {max(r.goal(goal.goal).value for r in result.goals):>15.6g} "
               f"{goal.limit:>10.6g} {min(r.goal(goal.goal).margin for r in result.goals):>8.3f} {seed_worst:>12.6g}")
     print("  (margin = 1 − worst/limit: > 0 met with that fraction to spare; spec params: the spec's own "
@@ -113,23 +109,23 @@ def _print_design(checked, spec) -> None:
     for name, value in result.parameters.items():
         print(f"  {name:<24} {value:.6g}")
     st = result.stats
-    post = ", ".join(f"{c.name} {'passed' if c.passed else 'FAILED'}" for c in checked.postchecks)
+    post = ", ".join(f"{c.name} {'passed' if c.passed else 'FAILED'}" for c in result.postchecks)
     print(f"solver {st.solver}: {st.status}, {st.iterations} iterations in {st.multistart_runs} solve(s), "
           f"{st.rounds} round(s), {st.wall_time:.1f} s; post-checks: {post}")
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
+    from fuzzimp.design.optimisation.optimise import optimise, quick_design_problem
     from fuzzimp.reports.design_file import write_design
-    from fuzzimp.verify.workflow import design_and_check, quick_design_problem
 
     spec = load_spec(args.spec, args.overrides)
     spec = quick_design_problem(spec) if args.quick else spec
     warm = _read_design_record(args.warm_start)["parameters"] if args.warm_start else None
-    checked = design_and_check(spec, progress=_progress, warm_start=warm)
-    path = write_design(args.out, checked.design, spec)
-    _print_design(checked, spec)
-    if not checked.design.feasible:
-        print(f"INFEASIBLE: violated {', '.join(checked.design.violated)}; wrote {path} (not a design.json)")
+    result = optimise(spec, progress=_progress, warm_start=warm)
+    path = write_design(args.out, result, spec)
+    _print_design(result)
+    if not result.feasible:
+        print(f"INFEASIBLE: violated {', '.join(result.violated)}; wrote {path} (not a design.json)")
         return EXIT_CHECK_FAILED
     print(f"wrote {path}")
     return EXIT_OK
@@ -164,10 +160,10 @@ def _cmd_signoff(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec, args.overrides)
     source = None if args.no_design else (args.design or OPTIMISE)
     result = signoff(spec, args.out, design=source, quick=args.quick, progress=_progress)
-    if result.checked is not None:
-        _print_design(result.checked, spec)
-        if not result.checked.design.feasible:
-            print(f"design INFEASIBLE (violated {', '.join(result.checked.design.violated)}): verified anyway "
+    if result.design is not None:
+        _print_design(result.design)
+        if not result.design.feasible:
+            print(f"design INFEASIBLE (violated {', '.join(result.design.violated)}): verified anyway "
                   "for the report; it cannot be signed off")
     _print_verdict(result.run.verdict)
     banner = "SIGNED OFF" if result.passed else "NOT SIGNED OFF"

@@ -12,7 +12,10 @@
 * **goals** — :data:`GOALS`: each ``[goals]`` entry, the metric of
   :class:`~fuzzimp.design.simulation.metrics.ForceMetrics` that measures it, whether it is judged
   on the magnitude, its unit and title; :func:`goal_value`;
-* **the PID's slow zero** — :func:`min_integral_gain`, the decay-rate floor the design keeps.
+* **the PID's slow zero** — :func:`min_integral_gain`, the decay-rate floor the design keeps;
+* **the checks** — :func:`requirements`: every verification check's name, comparison and limit
+  as a function of the spec. The checks decide with it, the design's post-checks too, and
+  :func:`fuzzimp.verify.audit.audit_verdict` re-derives a written verdict from it.
 
 Examples
 --------
@@ -30,7 +33,8 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+import operator
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +43,11 @@ from fuzzimp.design.model.loop import PARAMETER_NAMES, loop_parameters
 from fuzzimp.design.spec import Spec
 
 __all__ = [
+    "COMPARISONS",
+    "GOAL_CHECKS",
+    "Requirement",
+    "requirement",
+    "requirements",
     "EQ22_SMOOTHING",
     "GOALS",
     "Goal",
@@ -52,6 +61,8 @@ __all__ = [
     "eq22_required_damping_smooth",
     "goal",
     "goal_value",
+    "damping_extremes",
+    "decay_limit",
     "law_kind",
     "lowest_damping",
     "min_integral_gain",
@@ -101,6 +112,20 @@ def law_kind(spec: Spec) -> str:
 def lowest_damping(spec: Spec) -> float:
     """The lowest damping the spec's law can reach [N m s/rad]: B_min (fuzzy) or B_t (fixed)."""
     return spec.fuzzy.damping_min if spec.fuzzy.enabled else spec.impedance.damping
+
+
+def damping_extremes(spec: Spec) -> tuple[float, ...]:
+    """The dampings the exact stability is judged at: (B_t,) or (B_min, B_max) of a fuzzy law."""
+    return (spec.fuzzy.damping_min, spec.fuzzy.damping_max) if spec.fuzzy.enabled else (spec.impedance.damping,)
+
+
+# ----------------------------------------------------------------------------- decay and margins
+
+
+def decay_limit(spec: Spec) -> float:
+    """Largest spectral radius allowed: every mode decays at ``verify.min_decay_rate`` or faster,
+    ρ(A) <= exp(−rate · T_s)."""
+    return math.exp(-spec.verify.min_decay_rate * spec.controller.sample_time)
 
 
 # ----------------------------------------------------------------------------- the stiffness grid
@@ -279,3 +304,49 @@ def min_integral_gain(kp, rate):
     CasADi expressions: the NLP row and the start repair both use it.
     """
     return rate * (1.0 + INTEGRAL_ZERO_MARGIN) * kp
+
+
+# ----------------------------------------------------------------------------- the checks
+
+COMPARISONS: dict[str, Callable[[float, float], bool]] = {
+    "<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt}
+GOAL_CHECKS = tuple(f"sweep_{g.name}" for g in GOALS)
+
+
+@dataclass(frozen=True, slots=True)
+class Requirement:
+    """One check of the verification: passed iff ``value <comparison> limit(spec)``."""
+
+    name: str
+    comparison: str
+    unit: str
+    limit: Callable[[Spec], float]
+
+    def limit_for(self, spec: Spec) -> float:
+        return float(self.limit(spec))
+
+
+_DESIGN = Requirement("design_feasible", "<=", "problems", lambda s: 0.0)
+_TABLE: tuple[Requirement, ...] = (
+    Requirement("eq22_stability_bound", ">=", "× required", lambda s: 1.0),
+    Requirement("exact_spectral_radius", "<=", "", decay_limit),
+    Requirement("stiffness_margin", ">", "N m/rad", lambda s: s.environment.stiffness_range[1]),
+    *(Requirement(f"sweep_{g.name}", "<=", g.unit, g.limit_for_spec) for g in GOALS),
+    Requirement("lmi_common_lyapunov", "<", "per sample", lambda s: 1.0),
+    Requirement("monte_carlo", ">=", "fraction", lambda s: s.verify.monte_carlo_pass_rate),
+    Requirement("inner_gain_margin", ">=", "dB", lambda s: s.verify.min_gain_margin_db),
+    Requirement("inner_phase_margin", ">=", "deg", lambda s: s.verify.min_phase_margin_deg),
+)
+_BY_NAME = {r.name: r for r in (_DESIGN, *_TABLE)}
+
+
+def requirements(spec: Spec, *, design: bool) -> tuple[Requirement, ...]:
+    """The checks a verification of ``spec`` must hold, in verdict order (``design``: a design
+    record is verified, which adds ``design_feasible``)."""
+    del spec  # every check applies to every spec; the limits depend on it
+    return ((_DESIGN,) if design else ()) + _TABLE
+
+
+def requirement(name: str) -> Requirement:
+    """The requirement of the check called ``name`` (KeyError if there is none)."""
+    return _BY_NAME[name]

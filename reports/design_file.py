@@ -19,6 +19,8 @@ Schema ``fuzzimp.design/2`` (one JSON object; NaN and ±inf are written as ``nul
          "goals": {"max_overshoot_pct": {"value": 0.07, "limit": 20.0, "margin": 0.996}, ...}}
       ],
       "worst_case": {same layout as one "goals" entry: the worst scenario of the search},
+      "postchecks": [{"name": "exact_spectral_radius", "value": 0.99989, "limit": 0.9999,
+                      "comparison": "<=", "where": "K_e = 100 N m/rad", "passed": true}, ...],
       "solver": {"solver": "ipopt", "status": "Solved_To_Acceptable_Level", "iterations": 98,
                  "wall_time": 34.2, "solve_time": 31.8, "rounds": 1, "multistart_runs": 1,
                  "simulations": 152, "hessian": "limited-memory", "horizon": 6.0,
@@ -108,6 +110,7 @@ def design_to_dict(design: Design, spec: Spec) -> dict[str, Any]:
         "goals": [_scenario_entry(r) for r in design.goals],
         "worst_case": _scenario_entry(design.worst_case),
         "solver": design.stats.to_dict(),
+        "postchecks": [c.to_dict() for c in design.postchecks],
     }
     if design.warm is not None:
         data["restart"] = design.warm.to_dict()

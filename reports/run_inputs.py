@@ -22,7 +22,7 @@ import numpy as np
 
 from fuzzimp.design.errors import RunFolderError
 from fuzzimp.reports.verdict_files import FUZZY_FILE, TRACES_FILE, VERDICT_FILE
-from fuzzimp.verify.requirements import audit_verdict
+from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.verify.verdict import SCHEMA as VERDICT_SCHEMA
 
 __all__ = ["CheckRecord", "RunInputs", "read_run_folder", "DESIGN_FILE", "FUZZY_FILE", "SUPPORTED_SCHEMA",

@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from fuzzimp.design.optimisation.optimise import Design, optimise, quick_design_problem
 from fuzzimp.design.spec import Spec
 from fuzzimp.reports.design_file import DESIGN_FILE, INFEASIBLE_DESIGN_FILE, read_design, write_design
 from fuzzimp.reports.provenance import environment
@@ -19,7 +20,6 @@ from fuzzimp.reports.report import render_report
 from fuzzimp.reports.rundir import staged_run_dir
 from fuzzimp.reports.verdict_files import FUZZY_FILE, write_junit, write_traces, write_verdict
 from fuzzimp.verify.run import VerificationRun, verify
-from fuzzimp.verify.workflow import CheckedDesign, design_and_check, quick_design_problem
 
 __all__ = ["OPTIMISE", "SIGNOFF_FILES", "SignoffResult", "signoff", "write_verification"]
 
@@ -63,7 +63,7 @@ class SignoffResult:
     out: Path
     run: VerificationRun
     record: dict | None  # the design.json (or design.infeasible.json) record, None without a design stage
-    checked: CheckedDesign | None  # the optimiser's answer, when the design stage ran
+    design: Design | None  # the optimiser's answer, when the design stage ran
 
     @property
     def passed(self) -> bool:
@@ -84,7 +84,7 @@ def signoff(spec: Spec, out: str | os.PathLike[str], *, design: str | os.PathLik
         ``"optimise"`` runs the design stage; a path signs off that design.json (or folder
         holding one); ``None`` signs off the spec's own parameters.
     quick : bool
-        A quick design stage (:func:`fuzzimp.verify.workflow.quick_design_problem`).
+        A quick design stage (:func:`fuzzimp.design.optimisation.optimise.quick_design_problem`).
     progress : callable, optional
         One-line messages per stage.
 
@@ -107,13 +107,13 @@ def signoff(spec: Spec, out: str | os.PathLike[str], *, design: str | os.PathLik
     """
     say = progress or (lambda _text: None)
     stages = 2 if design is None else 3
-    checked, record = None, None
+    found, record = None, None
     with staged_run_dir(out, replaces=SIGNOFF_FILES) as stage:
         if design == OPTIMISE:
             say("stage 1/3: design optimisation")
             problem = quick_design_problem(spec) if quick else spec
-            checked = design_and_check(problem, progress=progress)
-            record = read_design(write_design(stage, checked.design, problem), require_feasible=False)
+            found = optimise(problem, progress=progress)
+            record = read_design(write_design(stage, found, problem), require_feasible=False)
         elif design is not None:
             say(f"stage 1/3: design from {design} (no optimisation)")
             source = Path(design)
@@ -125,4 +125,4 @@ def signoff(spec: Spec, out: str | os.PathLike[str], *, design: str | os.PathLik
         say(f"stage {stages}/{stages}: sign-off report (HTML, PDF)")
         _write_run(stage, run)
         render_report(stage)
-    return SignoffResult(Path(out), run, record, checked)
+    return SignoffResult(Path(out), run, record, found)

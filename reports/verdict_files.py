@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fuzzimp.verify.requirements import audit_verdict
+from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.verify.run import VerificationRun
 from fuzzimp.verify.verdict import to_jsonable
 

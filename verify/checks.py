@@ -9,14 +9,13 @@ from __future__ import annotations
 import math
 import os
 import time
-import warnings
 
-import control
 import numpy as np
 
 from fuzzimp.design.model.loop import PARAMETER_NAMES
 from fuzzimp.design.requirements import (
     GOALS,
+    damping_extremes,
     eq22_required_damping,
     goal_value,
     lowest_damping,
@@ -24,20 +23,21 @@ from fuzzimp.design.requirements import (
     stiffness_grid,
 )
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
-from fuzzimp.design.model.plant import state_space
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.design.errors import SolverFailure, SpecError
 from fuzzimp.design.spec import Spec
 from fuzzimp.design.model.linear import (
     LINEAR_STATES,
     STIFFNESS_SEARCH_LIMIT,
+    inner_margins,
+    loop_radii,
     minimal_coordinates,
     spectral_radii,
     stiffness_margin,
     transition_matrices,
 )
 from fuzzimp.verify.lmi import common_lyapunov
-from fuzzimp.verify.requirements import requirement
+from fuzzimp.design.requirements import requirement
 from fuzzimp.verify.verdict import Check
 
 __all__ = [
@@ -65,7 +65,7 @@ def _workers(spec: Spec, fixed_damping: bool = False) -> int:
 
 
 def _decide(spec: Spec, name: str, title: str, value: float, worst_case: str = "", **kwargs) -> Check:
-    """A check decided against its requirement (verify.requirements: comparison, limit, unit)."""
+    """A check decided against its requirement (design.requirements: comparison, limit, unit)."""
     r = requirement(name)
     return Check.decide(name, title, value, r.limit_for(spec), r.comparison, r.unit, worst_case, **kwargs)
 
@@ -95,15 +95,11 @@ def check_eq22(spec: Spec, grid: np.ndarray) -> Check:
 
 def check_exact_stability(spec: Spec, grid: np.ndarray, eq22: Check) -> list[Check]:
     """ρ(A) of the exact sampled loop at every grid point, and the stiffness margin k_e,max."""
-    dampings = [spec.impedance.damping]
-    if spec.fuzzy.enabled:
-        dampings = [spec.fuzzy.damping_min, spec.fuzzy.damping_max]
-    matrices = [transition_matrices(spec, grid, np.full(grid.size, b)) for b in dampings]
-    radii = np.max([spectral_radii(m) for m in matrices], axis=0)
+    dampings = list(damping_extremes(spec))
+    radii, matrices = loop_radii(spec, grid)
     # Closed-loop poles (z-plane) at the ends and middle of the range, for the report's pole map.
     pole_points = sorted({0, grid.size // 2, grid.size - 1})
     poles = {f"{grid[i]:.4g}": np.linalg.eigvals(matrices[0][i]) for i in pole_points}
-    limit = math.exp(-spec.verify.min_decay_rate * spec.controller.sample_time)
     value, where = _worst(grid, radii, largest=True)
     exact_ok = radii < 1.0
     eq22_ok = np.asarray(eq22.evidence["stable_by_eq22"], bool)
@@ -313,53 +309,22 @@ def check_monte_carlo(spec: Spec) -> Check:
     )
 
 
-def _inner_loop(spec: Spec, env_stiffness: float) -> control.TransferFunction:
-    """Discrete inner loop C(z) P(z) (ZOH), in free space (K_e = 0) or pressing on K_e."""
-    ss = state_space(spec)
-    A = np.array(ss.A, float)
-    J, n = spec.motor.inertia, spec.transmission.speed_ratio
-    A[1, 0] -= n * env_stiffness / J
-    A[1, 1] -= n * spec.environment.damping / J
-    h = spec.controller.sample_time
-    plant = control.sample_system(control.ss(A, np.array(ss.B)[:, :1], np.array(ss.C)[:1], 0), h, method="zoh")
-    pid = spec.pid
-    z = control.tf([1.0, 0.0], [1.0], h)
-    tf = pid.derivative_filter
-    controller = pid.kp + h * pid.ki / (z - 1) + pid.kd * (z - 1) / ((tf + h) * z - tf)
-    if spec.controller.delay_samples:
-        controller = controller / z
-    return control.ss(controller) * plant
-
-
 def check_inner_margins(spec: Spec) -> tuple[list[Check], dict]:
-    """Gain and phase margins of the inner position loop (python-control), free and in contact."""
-    cases = {"free space": 0.0, "contact K_e,max": spec.environment.stiffness_range[1]}
-    gm_db, pm, bode = {}, {}, {}
-    nyquist = math.pi / spec.controller.sample_time
-    omega = np.logspace(-2, math.log10(nyquist * 0.999), 400)
-    for label, k in cases.items():
-        loop = _inner_loop(spec, k)
-        with warnings.catch_warnings():
-            # python-control announces its switch to the frequency-response method; the
-            # margins are then computed on a dense grid, which is what we want.
-            warnings.simplefilter("ignore", UserWarning)
-            gm, phase, _, _ = control.margin(loop)
-        gm_db[label] = 20 * math.log10(gm) if np.isfinite(gm) and gm > 0 else math.inf
-        pm[label] = float(phase) if np.isfinite(phase) else math.inf
-        response = loop(np.exp(1j * omega * spec.controller.sample_time))
-        response = np.asarray(response).reshape(-1)
-        bode[label] = {"frequency": omega, "magnitude_db": 20 * np.log10(np.abs(response)),
-                       "phase_deg": np.degrees(np.unwrap(np.angle(response)))}
-    g_case = min(gm_db, key=gm_db.get)
-    p_case = min(pm, key=pm.get)
-    v = spec.verify
+    """Gain and phase margins of the inner position loop, free and in contact.
+
+    The loop is the graph's own linearisation (:func:`fuzzimp.design.model.linear.inner_loop`:
+    the RK4 plant step and the controller step the simulation and the generated C run).
+    """
+    margins = inner_margins(spec)
+    g_case, gm = margins.worst_gain
+    p_case, pm = margins.worst_phase
     checks = [
-        _decide(spec, "inner_gain_margin", "Inner-loop gain margin (discrete PID × ZOH plant)", gm_db[g_case],
-                g_case, evidence={"gain_margin_db": gm_db, "bode": bode}),
-        _decide(spec, "inner_phase_margin", "Inner-loop phase margin (discrete PID × ZOH plant)", pm[p_case],
-                p_case, evidence={"phase_margin_deg": pm}),
+        _decide(spec, "inner_gain_margin", "Inner-loop gain margin (discrete PID × sampled plant, from the graph)",
+                gm, g_case, evidence={"gain_margin_db": margins.gain_margin_db, "bode": margins.bode}),
+        _decide(spec, "inner_phase_margin", "Inner-loop phase margin (discrete PID × sampled plant, from the graph)",
+                pm, p_case, evidence={"phase_margin_deg": margins.phase_margin_deg}),
     ]
-    return checks, {"gain_margin_db": gm_db, "phase_margin_deg": pm}
+    return checks, {"gain_margin_db": margins.gain_margin_db, "phase_margin_deg": margins.phase_margin_deg}
 
 
 # A design verified with other values of these is still the same design: they say over which

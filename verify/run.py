@@ -20,7 +20,7 @@ from fuzzimp.verify.checks import (
     check_monte_carlo,
     check_response_sweep,
 )
-from fuzzimp.verify.requirements import audit_verdict
+from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.verify.verdict import Verdict
 
 __all__ = ["VerificationRun", "verify", "TOOL_VERSION"]

@@ -25,7 +25,7 @@
 
 A check's ``passed`` is computed from ``value``, ``limit`` and ``comparison`` in
 :meth:`Check.decide`, never set by hand, so a pass cannot exist without the number behind it;
-:func:`verify.requirements.audit_verdict` re-derives all of it from a written file.
+:func:`fuzzimp.verify.audit.audit_verdict` re-derives all of it from a written file.
 Version 2 (whole-press goals, the audit, lower bounds) replaced version 1, whose steady state
 and settling were judged on the simulated window only: files of version 1 are refused.
 """

@@ -11,23 +11,28 @@ The contact latch is dropped from the state (it is constant once closed).
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from fuzzimp.design.model.loop import (
+    CONTROLLER_REFERENCE_NAMES,
+    CONTROLLER_STATE_NAMES,
     FIXED_DAMPING,
+    MEASUREMENT_NAMES,
     PARAMETER_NAMES,
     REFERENCE_NAMES,
     STATE_NAMES,
     LoopStructure,
     closed_loop_step,
+    controller_step,
     loop_parameters,
     loop_structure,
+    plant_step,
 )
 from fuzzimp.design.spec import Spec
 
@@ -35,10 +40,15 @@ __all__ = [
     "LINEAR_STATES",
     "transition_matrices",
     "spectral_radii",
+    "loop_radii",
     "stiffness_margin",
     "operating_point",
     "STIFFNESS_SEARCH_LIMIT",
     "minimal_coordinates",
+    "INNER_LOOP_CASES",
+    "InnerMargins",
+    "inner_loop",
+    "inner_margins",
 ]
 
 LINEAR_STATES = tuple(n for n in STATE_NAMES if n != "engaged")
@@ -97,6 +107,19 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
         A = np.array(jac(x, r, p, q))
         out[i] = A[np.ix_(_KEEP, _KEEP)]
     return out
+
+
+def loop_radii(spec: Spec, env_stiffness: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """ρ(A) at each stiffness, the largest over the law's damping extremes, and the matrices.
+
+    Returns ``(radii (n,), [A(K_e, B) (n, m, m) for each damping of
+    :func:`~fuzzimp.design.requirements.damping_extremes`])``.
+    """
+    from fuzzimp.design.requirements import damping_extremes
+
+    grid = np.asarray(env_stiffness, float)
+    matrices = [transition_matrices(spec, grid, np.full(grid.size, b)) for b in damping_extremes(spec)]
+    return np.max([spectral_radii(m) for m in matrices], axis=0), matrices
 
 
 def spectral_radii(matrices: np.ndarray) -> np.ndarray:
@@ -170,3 +193,149 @@ def minimal_coordinates(matrices: np.ndarray, tol: float = 0.0) -> tuple[np.ndar
     _, (scale, _) = matrix_balance(np.sum(np.abs(sub), axis=0), permute=False, separate=True)
     reduced = sub * (1.0 / scale)[None, :, None] * scale[None, None, :]
     return reduced, keep, scale
+
+
+# ----------------------------------------------------------------------------- the inner loop
+
+INNER_LOOP_CASES = ("free space", "contact K_e,max")
+_MEASURED = ("position", "speed")  # the inner loop feeds back the encoder; the force path stays open
+BODE_POINTS = 400  # frequencies of the recorded inner-loop response, log-spaced up to Nyquist
+
+
+@functools.lru_cache(maxsize=16)
+def _inner_loop_functions(structure: LoopStructure) -> tuple[ca.Function, ca.Function]:
+    """Jacobians of the plant step and of the controller step, for :func:`inner_loop`."""
+    plant = plant_step(structure)
+    x = ca.SX.sym("x", 3)
+    u = ca.SX.sym("u")
+    surface = ca.SX.sym("surface")
+    p = ca.SX.sym("p", len(PARAMETER_NAMES))
+    x_next = plant(x, u, surface, p)
+    plant_jac = ca.Function("plant_jacobians", [x, u, surface, p], [ca.jacobian(x_next, x), ca.jacobian(x_next, u)])
+    ctrl = controller_step(structure)
+    c = ca.SX.sym("c", len(CONTROLLER_STATE_NAMES))
+    m = ca.SX.sym("m", len(MEASUREMENT_NAMES))
+    r = ca.SX.sym("r", len(CONTROLLER_REFERENCE_NAMES))
+    pc = ca.SX.sym("p", len(PARAMETER_NAMES))
+    q = ca.SX.sym("q", structure.damping_law.n_parameters)
+    c_next, command, _ = ctrl(c, m, r, pc, q)
+    ctrl_jac = ca.Function("controller_jacobians", [c, m, r, pc, q],
+                           [ca.jacobian(c_next, c), ca.jacobian(c_next, m), ca.jacobian(command, c),
+                            ca.jacobian(command, m)])
+    return plant_jac, ctrl_jac
+
+
+def inner_loop(spec: Spec, env_stiffness: float):
+    """The inner position loop L(z) = −K(z) P(z), linearised from the graph itself.
+
+    P(z) is :func:`~fuzzimp.design.model.loop.plant_step` (the RK4-integrated plant the
+    simulation runs, command held over the sample) from the command to the encoder's position
+    and speed, pressing on ``env_stiffness`` (0: free space); K(z) is
+    :func:`~fuzzimp.design.model.loop.controller_step` from those measurements to the applied
+    command (PID with its filtered derivative, the optional one-sample delay), with the force
+    measurement held: the outer admittance loop is open. Both come from ``ca.jacobian`` of the
+    graphs the simulation and the generated C run; nothing is re-derived by hand.
+
+    Returns
+    -------
+    control.StateSpace
+        Discrete, sample time ``controller.sample_time``; the loop closes with negative feedback.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> loop = inner_loop(Spec(), 0.0)  # the seed's PID in free space
+    >>> loop.nstates, loop.dt
+    (6, 0.001)
+    >>> round(inner_margins(Spec()).phase_margin_deg["free space"], 1)
+    39.6
+    """
+    import control
+
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=max(env_stiffness, 0.0))
+    plant_jac, ctrl_jac = _inner_loop_functions(structure)
+    p = loop_parameters(spec).copy()
+    p[PARAMETER_NAMES.index("env_stiffness")] = env_stiffness
+    surface = spec.environment.position
+    # In contact: pressing at T_d (the contact branch of eq. 21); in free space: off the surface.
+    position = surface + (max(spec.scenario.desired_torque, 1e-6) / env_stiffness if env_stiffness > 0 else -1.0)
+    A_p, B_p = (np.array(M, float) for M in plant_jac([position, 0.0, 0.0], 0.0, surface, p))
+    c = np.zeros(len(CONTROLLER_STATE_NAMES))
+    c[CONTROLLER_STATE_NAMES.index("engaged")] = 1.0
+    m = np.array([position, 0.0, 0.0])
+    r = np.array([position, 0.0, 0.0])
+    q = np.zeros(structure.damping_law.n_parameters)
+    A_c, B_c, C_c, D_c = (np.array(M, float) for M in ctrl_jac(c, m, r, p, q))
+    rows = [MEASUREMENT_NAMES.index(n) for n in _MEASURED]
+    B_c, D_c = B_c[:, rows], D_c[:, rows]
+    keep = _structural_minimal(A_c, B_c, C_c)
+    h = spec.controller.sample_time
+    plant = control.ss(A_p, B_p, np.eye(3)[[STATE_NAMES.index(n) for n in _MEASURED]], np.zeros((2, 1)), h)
+    controller = control.ss(A_c[np.ix_(keep, keep)], B_c[keep], C_c[:, keep], D_c, h)
+    return -controller * plant
+
+
+def _structural_minimal(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """States reachable from the inputs and seen by the outputs, by the Jacobians' exact zeros.
+
+    The controller memory holds states the position path neither drives nor reads (the
+    admittance, driven by the force measurement alone; the latch; stored previous values): they
+    do not change the transfer function, but their poles on the unit circle confuse the margin
+    search. CasADi's structural zeros are exact, so this is an exact minimal realisation of the
+    position-to-command path (no tolerance; python-control's minreal needs slycot).
+    """
+    n = A.shape[0]
+    reach = set(np.flatnonzero(np.any(B != 0, axis=1)))
+    seen = set(np.flatnonzero(np.any(C != 0, axis=0)))
+    for _ in range(n):
+        reach |= {j for j in range(n) for i in reach if A[j, i] != 0}
+        seen |= {i for i in range(n) for j in seen if A[j, i] != 0}
+    return np.array(sorted(reach & seen), dtype=int)
+
+
+@dataclass(frozen=True, slots=True)
+class InnerMargins:
+    """Gain and phase margins of the inner loop in free space and pressing on K_e,max.
+
+    ``gain_margin_db`` and ``phase_margin_deg`` map each case of :data:`INNER_LOOP_CASES` to its
+    margin (inf: the loop never crosses); ``bode`` holds each case's frequency response.
+    """
+
+    gain_margin_db: dict[str, float]
+    phase_margin_deg: dict[str, float]
+    bode: dict[str, dict[str, np.ndarray]]
+
+    @property
+    def worst_gain(self) -> tuple[str, float]:
+        case = min(self.gain_margin_db, key=self.gain_margin_db.get)
+        return case, self.gain_margin_db[case]
+
+    @property
+    def worst_phase(self) -> tuple[str, float]:
+        case = min(self.phase_margin_deg, key=self.phase_margin_deg.get)
+        return case, self.phase_margin_deg[case]
+
+
+def inner_margins(spec: Spec) -> InnerMargins:
+    """Gain and phase margins of :func:`inner_loop` (python-control), free and at the range's stiffest K_e."""
+    import warnings
+
+    import control
+
+    stiffness = dict(zip(INNER_LOOP_CASES, (0.0, spec.environment.stiffness_range[1])))
+    h = spec.controller.sample_time
+    omega = np.logspace(-2, math.log10(math.pi / h * 0.999), BODE_POINTS)
+    gm_db, pm, bode = {}, {}, {}
+    for label, k in stiffness.items():
+        loop = inner_loop(spec, k)
+        with warnings.catch_warnings():
+            # python-control announces its switch to the frequency-response method; the
+            # margins are then computed on a dense grid, which is what we want.
+            warnings.simplefilter("ignore", UserWarning)
+            gm, phase, _, _ = control.margin(loop)
+        gm_db[label] = 20 * math.log10(gm) if np.isfinite(gm) and gm > 0 else math.inf
+        pm[label] = float(phase) if np.isfinite(phase) else math.inf
+        response = np.asarray(loop(np.exp(1j * omega * h))).reshape(-1)
+        bode[label] = {"frequency": omega, "magnitude_db": 20 * np.log10(np.abs(response)),
+                       "phase_deg": np.degrees(np.unwrap(np.angle(response)))}
+    return InnerMargins(gm_db, pm, bode)

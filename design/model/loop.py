@@ -44,6 +44,7 @@ __all__ = [
     "loop_parameters",
     "closed_loop_step",
     "controller_step",
+    "plant_step",
     "CONTROLLER_STATE_NAMES",
     "MEASUREMENT_NAMES",
     "CONTROLLER_REFERENCE_NAMES",
@@ -317,6 +318,26 @@ def controller_step(structure: LoopStructure) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=64)
+def plant_step(structure: LoopStructure) -> ca.Function:
+    """The plant over one sample with the command held: ``(x, u, surface, p) -> x_next``.
+
+    RK4 with the structure's substeps, contact torque of eq. (21) at every stage; ``x`` is
+    (θ, ω, i) and ``p`` the loop parameters (:data:`PARAMETER_NAMES`). The closed loop
+    integrates its plant with this function, and the inner-loop linearisation
+    (:func:`fuzzimp.design.model.linear.inner_loop`) differentiates it.
+    """
+    s = structure
+    x = ca.SX.sym("x", 3)
+    u = ca.SX.sym("u")
+    surface = ca.SX.sym("surface")
+    p = ca.SX.sym("p", len(PARAMETER_NAMES))
+    P = {name: p[k] for k, name in enumerate(PARAMETER_NAMES)}
+    x_next = _rk4(plant_ode(s.gravity_mode), x, u, surface, p[: len(PLANT_PARAMETER_NAMES)],
+                  P["env_stiffness"], P["env_damping"], s.sample_time, s.substeps)
+    return ca.Function("plant_step", [x, u, surface, p], [x_next], ["x", "u", "surface", "p"], ["x_next"])
+
+
+@functools.lru_cache(maxsize=64)
 def closed_loop_step(structure: LoopStructure) -> ca.Function:
     """One controller sample plus plant integration: ``step(x, r, p, q) -> (x_next, y)``.
 
@@ -335,8 +356,7 @@ def closed_loop_step(structure: LoopStructure) -> ca.Function:
     c_next, applied, info = controller_step(s)(
         x[3:], ca.vertcat(theta, omega, torque), ca.vertcat(theta_r, omega_r, torque_d), p, q)
     I = {name: info[k] for k, name in enumerate(CONTROLLER_INFO_NAMES)}
-    plant_x = _rk4(plant_ode(s.gravity_mode), x[:3], applied, theta_e, p[: len(PLANT_PARAMETER_NAMES)],
-                   P["env_stiffness"], P["env_damping"], h, s.substeps)
+    plant_x = plant_step(s)(x[:3], applied, theta_e, p)
     x_next = ca.vertcat(plant_x, c_next)
     y = ca.vertcat(
         theta, omega, x[2], torque, I["measured_torque"], applied, I["damping"], I["correction"],

@@ -51,8 +51,11 @@ from fuzzimp.design.optimisation.objective import (
     worst_violation,
 )
 from fuzzimp.design.optimisation.space import DesignSpace, apply_design, design_space, design_values
+from fuzzimp.design.model.linear import inner_margins, loop_radii
 from fuzzimp.design.requirements import (
+    COMPARISONS,
     PlantCase,
+    requirement,
     eq22_required_damping,
     lowest_damping,
     plant_draws,
@@ -77,11 +80,14 @@ __all__ = [
     "SCREEN_CANDIDATES",
     "WORST_CASE_DRAWS",
     "Design",
+    "PostCheck",
     "RoundRecord",
     "SolverStats",
     "WarmStart",
     "apply_design",
+    "linear_postchecks",
     "optimise",
+    "quick_design_problem",
 ]
 
 CONVERGED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -183,6 +189,58 @@ class WarmStart:
 
 
 @dataclass(frozen=True, slots=True)
+class PostCheck:
+    """One of the verification's linear checks, evaluated on a design by the optimiser.
+
+    ``name`` is the verification check of the same name; its comparison and limit are that
+    check's (:func:`fuzzimp.design.requirements.requirement`), so the optimiser and the verifier
+    cannot disagree on what passes.
+    """
+
+    name: str
+    value: float
+    limit: float
+    comparison: str
+    where: str
+
+    @property
+    def passed(self) -> bool:
+        return math.isfinite(self.value) and COMPARISONS[self.comparison](self.value, self.limit)
+
+    def to_dict(self) -> dict[str, object]:
+        return {"name": self.name, "value": self.value, "limit": self.limit, "comparison": self.comparison,
+                "where": self.where, "passed": self.passed}
+
+
+def linear_postchecks(design_spec: Spec) -> tuple[PostCheck, ...]:
+    """The exact spectral radius over the verification's stiffness grid and the inner-loop margins.
+
+    The NLP constrains the responses and eq. 22, not these: a design meeting every response goal
+    by near pole-zero cancellation can still carry a slow mode, and a fast inner loop can have
+    too little phase margin. Both are linearisations of the graph
+    (:mod:`fuzzimp.design.model.linear`), the same functions the verification calls.
+    """
+    grid = stiffness_grid(design_spec, design_spec.verify.grid_points)
+    radii, _ = loop_radii(design_spec, grid)
+    k = int(np.argmax(radii))
+    margins = inner_margins(design_spec)
+    values = (("exact_spectral_radius", float(radii[k]), f"K_e = {grid[k]:.4g} N m/rad"),
+              ("inner_gain_margin", margins.worst_gain[1], margins.worst_gain[0]),
+              ("inner_phase_margin", margins.worst_phase[1], margins.worst_phase[0]))
+    out = []
+    for name, value, where in values:
+        r = requirement(name)
+        out.append(PostCheck(name, value, r.limit_for(design_spec), r.comparison, where))
+    return tuple(out)
+
+
+def quick_design_problem(spec: Spec) -> Spec:
+    """The ``--quick`` design problem: one worst-case round, one start, at most 3 stiffness samples."""
+    return dataclasses.replace(spec, design=dataclasses.replace(
+        spec.design, max_rounds=1, multistart=1, stiffness_samples=min(3, spec.design.stiffness_samples)))
+
+
+@dataclass(frozen=True, slots=True)
 class Design:
     """Result of :func:`optimise`.
 
@@ -200,9 +258,11 @@ class Design:
     worst_case : CaseResult
         The worst scenario the search found (grid + plant draws).
     feasible : bool
-        Every goal met on every sample and on the whole search set, and eq. 22 when required.
+        Every goal met on every sample and on the whole search set, eq. 22 when required, and
+        every post-check passed.
     violated : tuple of str
-        Goals (and ``"eq22"``) not met, empty when feasible.
+        Goals (and ``"eq22"``, and failed post-checks by their check names) not met, empty when
+        feasible.
     samples : tuple of PlantCase
         The final sample set (log-spaced K_e, then worst-case additions).
     spec : Spec
@@ -210,6 +270,12 @@ class Design:
     stats : SolverStats
     eq22_ratio : float
         min over the sampled K_e of B_low / B_required (>= 1 meets eq. 22).
+    postchecks : tuple of PostCheck
+        The verification's linear checks the NLP does not constrain, on the design: the exact
+        spectral radius over the stiffness grid and the inner-loop gain and phase margins. A
+        failing one makes the design infeasible, with its name in ``violated``.
+    baseline : tuple of CaseResult
+        The spec's own parameters (the start) on the final sample set, for comparison.
     """
 
     parameters: Mapping[str, float]
@@ -222,6 +288,8 @@ class Design:
     spec: Spec
     stats: SolverStats
     eq22_ratio: float
+    postchecks: tuple[PostCheck, ...] = ()
+    baseline: tuple[CaseResult, ...] = ()
     warm: WarmStart | None = field(default=None, compare=False, repr=False)
 
 
@@ -464,12 +532,16 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
     eq22 = _eq22_ratio(candidate, samples)
     if d.eq22_constraint and eq22 < 1.0 - EQ22_TOLERANCE:
         bad.append("eq22")
+    postchecks = linear_postchecks(candidate)
+    bad += [c.name for c in postchecks if not c.passed]
+    baseline = evaluate_cases(spec, samples)
+    counter.simulations += len(samples)
     return Design(
         parameters=types.MappingProxyType(dict(zip(space.names, (float(v) for v in values)))),
         objective=weighted_objective(spec.goals, sample_results), goals=tuple(sample_results),
         worst_case=worst, feasible=not bad, violated=tuple(bad), samples=tuple(samples), spec=candidate,
         stats=_stats(best.status, counter, t_start, len(records), records, spec), eq22_ratio=eq22,
-        warm=WarmStart(tuple(samples), best.transcription.windows, best.x, best.lam_x, best.lam_g),
+        postchecks=postchecks, baseline=baseline, warm=WarmStart(tuple(samples), best.transcription.windows, best.x, best.lam_x, best.lam_g),
     )
 
 

@@ -284,21 +284,55 @@ def test_inner_margins_pass_by_default_and_fail_for_high_gain(spec):
     assert not gm.passed and gm.value < 6.0
 
 
-@pytest.mark.filterwarnings("ignore:stability_margins:UserWarning")  # the oracle's own method note
-def test_inner_margin_matches_python_control_on_the_tf(spec):
+def _textbook_inner_loop(spec, env_stiffness: float):
+    """The oracle: the plant's state space (design/model/plant.py's linear view) with the
+    environment spring added by hand, sampled with an exact ZOH, times the discrete PID written
+    from its textbook difference equations (and z^-1 for the one-sample delay)."""
     import control
 
-    from fuzzimp.design.model.plant import transfer_functions
+    from fuzzimp.design.model.plant import state_space
 
-    checks, data = check_inner_margins(spec)
+    ss = state_space(spec)
+    A = np.array(ss.A, float)
+    J, n = spec.motor.inertia, spec.transmission.speed_ratio
+    A[1, 0] -= n * env_stiffness / J
+    A[1, 1] -= n * spec.environment.damping / J
     h = spec.controller.sample_time
-    plant = control.sample_system(transfer_functions(spec).position_tf, h, "zoh")
-    z = control.tf([1, 0], [1], h)
-    p = spec.pid
-    loop = (p.kp + h * p.ki / (z - 1) + p.kd * (z - 1) / ((p.derivative_filter + h) * z - p.derivative_filter)) * plant
-    gm, pm, _, _ = control.margin(loop)
-    assert data["gain_margin_db"]["free space"] == pytest.approx(20 * math.log10(gm), abs=0.05)
-    assert data["phase_margin_deg"]["free space"] == pytest.approx(pm, abs=0.2)
+    plant = control.sample_system(control.ss(A, np.array(ss.B)[:, :1], np.array(ss.C)[:1], 0), h, method="zoh")
+    p, z, tf = spec.pid, control.tf([1.0, 0.0], [1.0], h), spec.pid.derivative_filter
+    controller = p.kp + h * p.ki / (z - 1) + p.kd * (z - 1) / ((tf + h) * z - tf)
+    if spec.controller.delay_samples:
+        controller = controller / z
+    return control.ss(controller) * plant
+
+
+# The graph integrates the plant with RK4 substeps, the oracle with the exact exponential: at
+# K_e = 100 they differ by up to 2e-3 of |L| near Nyquist (measured), where the gain margin is read,
+# which moves the phase crossover: 0.065 dB at K_p = 300 (measured), against a 6 dB requirement.
+MARGIN_ABS = {"free space": (1e-4, 1e-3), "contact K_e,max": (0.1, 0.01)}  # (dB, deg)
+
+
+@pytest.mark.filterwarnings("ignore:stability_margins:UserWarning")  # the oracle's own method note
+@pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")  # scipy, on the oracle's z^-1
+@pytest.mark.parametrize("variant", [{}, {"controller": {"delay_samples": 1}}, {"pid": {"kp": 300.0, "kd": 40.0}}])
+def test_inner_margins_from_the_graph_equal_the_textbook_loop(spec, variant):
+    import control
+
+    from fuzzimp.design.model.linear import inner_loop, inner_margins
+
+    spec = replace(spec, **variant)
+    margins = inner_margins(spec)
+    h = spec.controller.sample_time
+    omega = np.logspace(-1, math.log10(math.pi / h * 0.99), 200)
+    for label, k in (("free space", 0.0), ("contact K_e,max", spec.environment.stiffness_range[1])):
+        oracle = _textbook_inner_loop(spec, k)
+        graph = np.asarray(inner_loop(spec, k)(np.exp(1j * omega * h))).ravel()
+        textbook = np.asarray(oracle(np.exp(1j * omega * h))).ravel()
+        np.testing.assert_allclose(graph, textbook, rtol=2e-3)
+        gm, pm, _, _ = control.margin(oracle)
+        db, deg = MARGIN_ABS[label]
+        assert margins.gain_margin_db[label] == pytest.approx(20 * math.log10(gm), abs=db)
+        assert margins.phase_margin_deg[label] == pytest.approx(pm, abs=deg)
 
 
 def test_sweep_with_fuzzy_damping_shows_the_fixed_loop_beside_it(spec):

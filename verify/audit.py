@@ -1,72 +1,26 @@
-"""What a verification requires: every check's name, comparison and limit, from the spec alone.
+"""The audit of a written verdict: it cannot contradict itself or the spec it verified.
 
-One table serves the checks (which decide with these limits and comparisons) and the audit of a
-written verdict (:func:`audit_verdict`), which re-derives every limit from the verified spec
-recorded in the verdict's provenance and every ``passed`` from ``value <comparison> limit``, and
-requires exactly the set of checks the verification defines for that spec. A verdict.json that
-was edited (a ``passed`` flipped, a limit loosened, a check removed or added, a value nulled),
-or one whose spec does not hash to its recorded hash, is therefore refused rather than signed.
+:func:`audit_verdict` re-derives every limit from the verified spec recorded in the verdict's
+provenance (through :func:`fuzzimp.design.requirements.requirements`, the table the checks
+decide with) and every ``passed`` from ``value <comparison> limit``, and requires exactly the set
+of checks the verification defines for that spec. A verdict.json that was edited (a ``passed``
+flipped, a limit loosened, a check removed or added, a value nulled), or one whose spec does not
+hash to its recorded hash, is therefore refused rather than signed.
 """
 
 from __future__ import annotations
 
 import math
-import operator
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any
 
 from fuzzimp.design.errors import SpecError
-from fuzzimp.design.requirements import GOALS
+from fuzzimp.design.requirements import COMPARISONS, Requirement, requirements
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_hash
 
-__all__ = ["Requirement", "requirements", "requirement", "audit_verdict", "COMPARISONS", "GOAL_CHECKS",
-           "LIMIT_RTOL"]
+__all__ = ["audit_verdict", "LIMIT_RTOL"]
 
-COMPARISONS: dict[str, Callable[[float, float], bool]] = {
-    "<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt}
 LIMIT_RTOL = 1e-12  # a written limit must equal the spec's to this (it is copied, not computed)
-GOAL_CHECKS = tuple(f"sweep_{g.name}" for g in GOALS)
-
-
-@dataclass(frozen=True, slots=True)
-class Requirement:
-    """One check of the verification: passed iff ``value <comparison> limit(spec)``."""
-
-    name: str
-    comparison: str
-    unit: str
-    limit: Callable[[Spec], float]
-
-    def limit_for(self, spec: Spec) -> float:
-        return float(self.limit(spec))
-
-
-_DESIGN = Requirement("design_feasible", "<=", "problems", lambda s: 0.0)
-_TABLE: tuple[Requirement, ...] = (
-    Requirement("eq22_stability_bound", ">=", "× required", lambda s: 1.0),
-    Requirement("exact_spectral_radius", "<=", "",
-                lambda s: math.exp(-s.verify.min_decay_rate * s.controller.sample_time)),
-    Requirement("stiffness_margin", ">", "N m/rad", lambda s: s.environment.stiffness_range[1]),
-    *(Requirement(f"sweep_{g.name}", "<=", g.unit, g.limit_for_spec) for g in GOALS),
-    Requirement("lmi_common_lyapunov", "<", "per sample", lambda s: 1.0),
-    Requirement("monte_carlo", ">=", "fraction", lambda s: s.verify.monte_carlo_pass_rate),
-    Requirement("inner_gain_margin", ">=", "dB", lambda s: s.verify.min_gain_margin_db),
-    Requirement("inner_phase_margin", ">=", "deg", lambda s: s.verify.min_phase_margin_deg),
-)
-_BY_NAME = {r.name: r for r in (_DESIGN, *_TABLE)}
-
-
-def requirements(spec: Spec, *, design: bool) -> tuple[Requirement, ...]:
-    """The checks a verification of ``spec`` must hold, in verdict order (``design``: a design
-    record is verified, which adds ``design_feasible``)."""
-    del spec  # every check applies to every spec; the limits depend on it
-    return ((_DESIGN,) if design else ()) + _TABLE
-
-
-def requirement(name: str) -> Requirement:
-    """The requirement of the check called ``name`` (KeyError if there is none)."""
-    return _BY_NAME[name]
 
 
 def _number(raw: Any) -> float | None:
