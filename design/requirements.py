@@ -39,7 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fuzzimp.design.model.loop import PARAMETER_NAMES, loop_parameters
+from fuzzimp.design.model.loop import PARAMETERS, loop_parameters
 from fuzzimp.design.spec import Spec
 
 __all__ = [
@@ -186,11 +186,11 @@ class PlantCase:
     def parameter_column(self, spec: Spec) -> np.ndarray:
         """Loop parameter vector (:data:`~fuzzimp.design.model.loop.PARAMETER_NAMES` order) of this run."""
         p = loop_parameters(spec).copy()
-        p[PARAMETER_NAMES.index("env_stiffness")] = self.env_stiffness
+        p[PARAMETERS["env_stiffness"]] = self.env_stiffness
         for field, factor in self.plant_scale:
-            p[PARAMETER_NAMES.index(PLANT_TOLERANCES[field])] *= factor
+            p[PARAMETERS[PLANT_TOLERANCES[field]]] *= factor
             if field == "torque_constant":
-                p[PARAMETER_NAMES.index("emf_constant")] *= factor
+                p[PARAMETERS["emf_constant"]] *= factor
         return p
 
     def to_dict(self) -> dict[str, object]:

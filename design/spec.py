@@ -389,12 +389,12 @@ class DesignProblem:
                                 + ", fuzzy.widths[0..20]")
         if len(set(self.variables)) != n:
             raise SpecError("design.variables", list(self.variables), "names without repetition")
-        for field in ("lower", "upper") + (("initial",) if self.initial else ()):
-            values = getattr(self, field)
+        for key in ("lower", "upper") + (("initial",) if self.initial else ()):
+            values = getattr(self, key)
             if len(values) != n:
-                raise SpecError(f"design.{field}", list(values), f"{n} numbers, one per design.variables entry")
+                raise SpecError(f"design.{key}", list(values), f"{n} numbers, one per design.variables entry")
             if not all(math.isfinite(v) for v in values):
-                raise SpecError(f"design.{field}", list(values), "finite numbers")
+                raise SpecError(f"design.{key}", list(values), "finite numbers")
         for k, (name, lo, hi) in enumerate(zip(self.variables, self.lower, self.upper)):
             if lo > hi:
                 raise SpecError(f"design.lower[{k}]", lo, f"<= design.upper[{k}] = {hi} ({name})")

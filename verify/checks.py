@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from fuzzimp.design.model.loop import PARAMETER_NAMES
+from fuzzimp.design.model.loop import PARAMETERS
 from fuzzimp.design.requirements import (
     GOALS,
     damping_extremes,
@@ -32,7 +32,6 @@ from fuzzimp.design.model.linear import (
     inner_margins,
     loop_radii,
     minimal_coordinates,
-    spectral_radii,
     stiffness_margin,
     transition_matrices,
 )
@@ -177,7 +176,6 @@ def check_response_sweep(spec: Spec, grid: np.ndarray) -> tuple[list[Check], dic
         goal, title = g.name, g.title
         values = _goal_values(metrics, g)
         value, where = _worst(grid, values, largest=True)
-        limit = getattr(spec.goals, goal)
         reason = ""
         if not math.isfinite(value):
             k = int(np.argmax(~np.isfinite(values)))
@@ -303,7 +301,7 @@ def check_monte_carlo(spec: Spec) -> Check:
         spec, "monte_carlo", f"Lowest goal pass rate over {n} plant/stiffness draws (seed {v.seed})",
         rates[worst_goal], worst,
         evidence={"pass_rates": rates, "values": values, "seed": v.seed, "samples": n, "horizon": horizon,
-                  "parameters": {name: P[PARAMETER_NAMES.index(name)] for name in
+                  "parameters": {name: P[PARAMETERS[name]] for name in
                                  ("motor_inertia", "motor_damping", "torque_constant", "resistance",
                                   "inductance", "env_stiffness")}},
     )

@@ -20,6 +20,7 @@ from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
 from fuzzimp.design.model.loop import (
     CONTROLLER_INFO_NAMES,
     CONTROLLER_REFERENCE_NAMES,
+    CONTROLLER_STATES,
     CONTROLLER_STATE_NAMES,
     FIXED_DAMPING,
     MEASUREMENT_NAMES,
@@ -58,7 +59,7 @@ def specialised_controller(spec: Spec) -> ca.Function:
 def initial_controller_state(start_engaged: bool = False) -> np.ndarray:
     """Controller memory at power-up: cleared, contact latch open (or closed)."""
     c = np.zeros(len(CONTROLLER_STATE_NAMES))
-    c[CONTROLLER_STATE_NAMES.index("engaged")] = 1.0 if start_engaged else 0.0
+    c[CONTROLLER_STATES["engaged"]] = 1.0 if start_engaged else 0.0
     return c
 
 
@@ -118,7 +119,7 @@ void fimp_init(fimp_state *state, int start_engaged)
 {{
     int k;
     for (k = 0; k < FIMP_N_STATE; ++k) state->c[k] = 0.0;
-    state->c[{CONTROLLER_STATE_NAMES.index("engaged")}] = start_engaged ? 1.0 : 0.0;
+    state->c[{CONTROLLER_STATES["engaged"]}] = start_engaged ? 1.0 : 0.0;
 }}
 
 double fimp_step_info(fimp_state *state, double position, double speed, double torque,

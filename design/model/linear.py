@@ -21,13 +21,17 @@ import numpy as np
 
 from fuzzimp.design.model.loop import (
     CONTROLLER_REFERENCE_NAMES,
+    CONTROLLER_STATES,
     CONTROLLER_STATE_NAMES,
     FIXED_DAMPING,
+    LoopStructure,
+    MEASUREMENTS,
     MEASUREMENT_NAMES,
+    PARAMETERS,
     PARAMETER_NAMES,
     REFERENCE_NAMES,
+    STATES,
     STATE_NAMES,
-    LoopStructure,
     closed_loop_step,
     controller_step,
     loop_parameters,
@@ -52,7 +56,7 @@ __all__ = [
 ]
 
 LINEAR_STATES = tuple(n for n in STATE_NAMES if n != "engaged")
-_KEEP = np.array([STATE_NAMES.index(n) for n in LINEAR_STATES])
+_KEEP = np.array(STATES.indices(LINEAR_STATES))
 STIFFNESS_SEARCH_LIMIT = 100.0  # k_e,max search stops at this multiple of the range's upper end
 
 
@@ -77,9 +81,9 @@ def operating_point(spec: Spec, env_stiffness: float) -> tuple[np.ndarray, np.nd
     torque = max(spec.scenario.desired_torque, 2.0 * spec.controller.contact_threshold, 1e-6)
     theta = spec.environment.position + torque / env_stiffness
     x = np.zeros(len(STATE_NAMES))
-    x[STATE_NAMES.index("position")] = theta
-    x[STATE_NAMES.index("engaged")] = 1.0
-    x[STATE_NAMES.index("filtered_torque")] = torque
+    x[STATES["position"]] = theta
+    x[STATES["engaged"]] = 1.0
+    x[STATES["filtered_torque"]] = torque
     r = np.array([theta, 0.0, spec.environment.position, torque])
     return x, r
 
@@ -97,7 +101,7 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
         structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=float(stiffness.max()))
     jac = _jacobian_function(structure)
     base = loop_parameters(spec)
-    k_e, k_b = PARAMETER_NAMES.index("env_stiffness"), PARAMETER_NAMES.index("impedance_damping")
+    k_e, k_b = PARAMETERS["env_stiffness"], PARAMETERS["impedance_damping"]
     out = np.empty((stiffness.size, _KEEP.size, _KEEP.size))
     q = np.zeros(jac.size1_in(3))
     for i, (ke, b) in enumerate(zip(stiffness, damp)):
@@ -255,22 +259,22 @@ def inner_loop(spec: Spec, env_stiffness: float):
     structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=max(env_stiffness, 0.0))
     plant_jac, ctrl_jac = _inner_loop_functions(structure)
     p = loop_parameters(spec).copy()
-    p[PARAMETER_NAMES.index("env_stiffness")] = env_stiffness
+    p[PARAMETERS["env_stiffness"]] = env_stiffness
     surface = spec.environment.position
     # In contact: pressing at T_d (the contact branch of eq. 21); in free space: off the surface.
     position = surface + (max(spec.scenario.desired_torque, 1e-6) / env_stiffness if env_stiffness > 0 else -1.0)
     A_p, B_p = (np.array(M, float) for M in plant_jac([position, 0.0, 0.0], 0.0, surface, p))
     c = np.zeros(len(CONTROLLER_STATE_NAMES))
-    c[CONTROLLER_STATE_NAMES.index("engaged")] = 1.0
+    c[CONTROLLER_STATES["engaged"]] = 1.0
     m = np.array([position, 0.0, 0.0])
     r = np.array([position, 0.0, 0.0])
     q = np.zeros(structure.damping_law.n_parameters)
     A_c, B_c, C_c, D_c = (np.array(M, float) for M in ctrl_jac(c, m, r, p, q))
-    rows = [MEASUREMENT_NAMES.index(n) for n in _MEASURED]
+    rows = MEASUREMENTS.indices(_MEASURED)
     B_c, D_c = B_c[:, rows], D_c[:, rows]
     keep = _structural_minimal(A_c, B_c, C_c)
     h = spec.controller.sample_time
-    plant = control.ss(A_p, B_p, np.eye(3)[[STATE_NAMES.index(n) for n in _MEASURED]], np.zeros((2, 1)), h)
+    plant = control.ss(A_p, B_p, np.eye(3)[STATES.indices(_MEASURED)], np.zeros((2, 1)), h)
     controller = control.ss(A_c[np.ix_(keep, keep)], B_c[keep], C_c[:, keep], D_c, h)
     return -controller * plant
 

@@ -33,6 +33,13 @@ from fuzzimp.design.model.plant import contact_torque, plant_ode, plant_paramete
 from fuzzimp.design.spec import Spec
 
 __all__ = [
+    "Layout",
+    "STATES",
+    "REFERENCES",
+    "PARAMETERS",
+    "OUTPUTS",
+    "CONTROLLER_STATES",
+    "MEASUREMENTS",
     "STATE_NAMES",
     "REFERENCE_NAMES",
     "PARAMETER_NAMES",
@@ -81,6 +88,45 @@ OUTPUT_NAMES = (
     "position", "speed", "current", "torque", "measured_torque", "command", "damping",
     "correction", "commanded", "force_error", "engaged", "in_contact",
 )
+
+class Layout:
+    """The named entries of a vector — a state, a parameter column, an output row — in the spirit
+    of ``casadi.tools`` structs: ``PARAMETERS["env_stiffness"]`` is the entry's index, so code
+    reads ``p[PARAMETERS["kp"]]`` instead of index arithmetic over a tuple of names.
+
+    Examples
+    --------
+    >>> layout = Layout(("position", "speed"))
+    >>> layout["speed"], len(layout), layout.named([0.1, 2.0])
+    (1, 2, {'position': 0.1, 'speed': 2.0})
+    """
+
+    __slots__ = ("names", "_index")
+
+    def __init__(self, names) -> None:
+        self.names = tuple(names)
+        self._index = {name: k for k, name in enumerate(self.names)}
+
+    def __getitem__(self, name: str) -> int:
+        try:
+            return self._index[name]
+        except KeyError:
+            raise KeyError(f"{name!r} is not one of {self.names}") from None
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __iter__(self):
+        return iter(self.names)
+
+    def indices(self, names) -> list[int]:
+        """The indices of several entries, in the order given."""
+        return [self[name] for name in names]
+
+    def named(self, vector) -> dict:
+        """The entries of ``vector`` by name."""
+        return {name: vector[k] for k, name in enumerate(self.names)}
+
 
 # RK4's real-axis stability boundary is h|λ| ≈ 2.785; we demand a margin below it, and choose
 # automatic substeps so that h|λ| stays in the accurate range (local error ~ (h|λ|)^5/120).
@@ -242,6 +288,10 @@ MEASUREMENT_NAMES = ("position", "speed", "torque")  # encoder θ [rad], ω [rad
 CONTROLLER_REFERENCE_NAMES = ("reference_position", "reference_speed", "desired_torque")
 CONTROLLER_INFO_NAMES = ("measured_torque", "damping", "correction", "commanded", "force_error", "engaged")
 
+STATES, REFERENCES, PARAMETERS, OUTPUTS = (Layout(n) for n in (STATE_NAMES, REFERENCE_NAMES, PARAMETER_NAMES,
+                                                                OUTPUT_NAMES))
+CONTROLLER_STATES, MEASUREMENTS = Layout(CONTROLLER_STATE_NAMES), Layout(MEASUREMENT_NAMES)
+
 
 @functools.lru_cache(maxsize=64)
 def controller_step(structure: LoopStructure) -> ca.Function:
@@ -344,7 +394,6 @@ def closed_loop_step(structure: LoopStructure) -> ca.Function:
     ``q`` holds the damping law's own parameters (empty for fixed damping).
     """
     s = structure
-    h = s.sample_time
     x = ca.SX.sym("x", len(STATE_NAMES))
     r = ca.SX.sym("r", len(REFERENCE_NAMES))
     p = ca.SX.sym("p", len(PARAMETER_NAMES))

@@ -25,13 +25,13 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.model.loop import OUTPUT_NAMES, STATE_NAMES, LoopStructure, closed_loop_step
+from fuzzimp.design.model.loop import LoopStructure, OUTPUTS, STATE_NAMES, closed_loop_step
 from fuzzimp.design.optimisation.space import DesignSpace
 from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, rollout_function
 
 __all__ = ["WORKER_THREADS", "sensitivity_rollout", "torque_trajectories"]
 
-_TORQUE = OUTPUT_NAMES.index("torque")
+_TORQUE = OUTPUTS["torque"]
 # Scenarios run on this many threads: measured 1.6x on this 2-core machine when idle, no gain
 # (and no loss) while another process holds a core.
 WORKER_THREADS = 2

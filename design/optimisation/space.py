@@ -25,7 +25,7 @@ import numpy as np
 
 from fuzzimp.design.model.damping import LAW_PARAMETERS, law_parameters_for
 from fuzzimp.design.errors import SpecError
-from fuzzimp.design.model.loop import PARAMETER_NAMES
+from fuzzimp.design.model.loop import PARAMETERS
 from fuzzimp.design.spec import DESIGN_VARIABLES, Spec
 
 __all__ = [
@@ -53,7 +53,7 @@ _WIDTH = re.compile(r"^fuzzy\.widths\[(\d+)\]$")
 def _target(name: str) -> tuple[str, int]:
     """Where a design variable enters the graph: ("p", index) or ("q", index)."""
     if name in _DIRECT:
-        return "p", PARAMETER_NAMES.index(_DIRECT[name])
+        return "p", PARAMETERS[_DIRECT[name]]
     field = name.removeprefix("fuzzy.")
     if field in LAW_PARAMETERS:
         return "q", LAW_PARAMETERS.index(field)

@@ -56,7 +56,13 @@ import casadi as ca
 import numpy as np
 
 from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
-from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETER_NAMES, loop_parameters, loop_structure
+from fuzzimp.design.model.loop import (
+    FIXED_DAMPING,
+    PARAMETERS,
+    PARAMETER_NAMES,
+    loop_parameters,
+    loop_structure,
+)
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, STEADY_FRACTION
 from fuzzimp.design.optimisation.space import DesignSpace
 from fuzzimp.design.requirements import (
@@ -415,7 +421,7 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[PlantCase],
     x_operating = equilibrium_operating_point(r_end, x0.size)
 
     def constant_or_design(name: str) -> ca.MX:
-        k = PARAMETER_NAMES.index(name)
+        k = PARAMETERS[name]
         return design_p.get(k, ca.MX(loop_parameters(spec)[k]))
 
     tight = 1.0 - GOAL_MARGIN
@@ -507,7 +513,7 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[PlantCase],
     if rate > 0 and {"kp", "ki"} & {PARAMETER_NAMES[i] for i in design_p}:
         kp, ki = constant_or_design("kp"), constant_or_design("ki")
         # linear in K_i and K_p, scaled by the row's size at the start point
-        scale = rate * max(abs(float(loop_parameters(spec)[PARAMETER_NAMES.index("kp")])), 1.0)
+        scale = rate * max(abs(float(loop_parameters(spec)[PARAMETERS["kp"]])), 1.0)
         add("integral_zero", -1, (ki - min_integral_gain(kp, rate)) / scale, 0.0, ca.inf)
     if spec.fuzzy.enabled and ({"damping_min", "damping_max"} & {PARAMETER_NAMES[i] for i in design_p}):
         add("damping_order", -1, constant_or_design("damping_max") - constant_or_design("damping_min"), 0.0, ca.inf)

@@ -15,13 +15,15 @@ import casadi as ca
 import numpy as np
 
 from fuzzimp.design.model.loop import (
-    FIXED_DAMPING,
-    OUTPUT_NAMES,
-    PARAMETER_NAMES,
-    REFERENCE_NAMES,
-    STATE_NAMES,
     DampingLaw,
+    FIXED_DAMPING,
     LoopStructure,
+    OUTPUTS,
+    OUTPUT_NAMES,
+    PARAMETERS,
+    REFERENCE_NAMES,
+    STATES,
+    STATE_NAMES,
     closed_loop_step,
     loop_parameters,
     loop_structure,
@@ -92,8 +94,8 @@ class TimeResponse:
 def initial_state(ref: Reference, n_runs: int = 1) -> np.ndarray:
     """Initial state (rest at the start position, controller memory cleared), (n_x, n_runs)."""
     x0 = np.zeros((len(STATE_NAMES), n_runs))
-    x0[STATE_NAMES.index("position")] = ref.start_position
-    x0[STATE_NAMES.index("engaged")] = 1.0 if ref.start_engaged else 0.0
+    x0[STATES["position"]] = ref.start_position
+    x0[STATES["engaged"]] = 1.0 if ref.start_engaged else 0.0
     return x0
 
 
@@ -154,7 +156,7 @@ def _as_response(ref: Reference, Y: np.ndarray, n_runs: int, stiffness: np.ndarr
     return TimeResponse(time=ref.time, reference=ref, env_stiffness=stiffness, tails=tuple(tails), **data)
 
 
-_TORQUE = OUTPUT_NAMES.index("torque")
+_TORQUE = OUTPUTS["torque"]
 
 
 def tail_applicability(ref: Reference, sample_time: float) -> str:
@@ -319,10 +321,10 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
     if parameters is None:
         stiffness = np.asarray(env_stiffness if env_stiffness is not None else [spec.environment.stiffness], float)
         parameters = np.repeat(loop_parameters(spec)[:, None], stiffness.size, axis=1)
-        parameters[PARAMETER_NAMES.index("env_stiffness")] = stiffness
+        parameters[PARAMETERS["env_stiffness"]] = stiffness
     parameters = np.asarray(parameters, dtype=float)
     n_runs = parameters.shape[1]
-    stiffness = parameters[PARAMETER_NAMES.index("env_stiffness")].copy()
+    stiffness = parameters[PARAMETERS["env_stiffness"]].copy()
     law, q0 = _law(spec, fixed_damping)
     structure = loop_structure(spec, law, max_env_stiffness=float(stiffness.max()))
     q = np.repeat(q0[:, None], n_runs, axis=1) if law_parameters is None else np.asarray(law_parameters, float)

@@ -55,7 +55,15 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.model.loop import FIXED_DAMPING, OUTPUT_NAMES, PARAMETER_NAMES, STATE_NAMES, LoopStructure, closed_loop_step
+from fuzzimp.design.model.loop import (
+    FIXED_DAMPING,
+    LoopStructure,
+    OUTPUTS,
+    PARAMETER_NAMES,
+    STATES,
+    STATE_NAMES,
+    closed_loop_step,
+)
 
 __all__ = [
     "BLOCK_SAMPLES",
@@ -83,10 +91,10 @@ NEWTON_ITERATIONS = 30
 NEWTON_TOLERANCE = 1e-11  # relative change of the state per Newton step at convergence
 LYAPUNOV_DECREASE = -0.5  # max eig(Aᵀ P A − P) must be below this (it is −1 when P is exact)
 
-_ENGAGED = STATE_NAMES.index("engaged")
+_ENGAGED = STATES["engaged"]
 _KEEP = np.array([i for i in range(len(STATE_NAMES)) if i != _ENGAGED])  # the latch is constant once closed
 _ROWS = ("torque", "position", "command")  # outputs whose future is tracked
-_ROW_INDEX = [OUTPUT_NAMES.index(name) for name in _ROWS]
+_ROW_INDEX = OUTPUTS.indices(_ROWS)
 _TORQUE, _POSITION, _COMMAND = range(3)
 
 
@@ -427,7 +435,7 @@ def equilibrium_operating_point(reference: np.ndarray, state_size: int) -> np.nd
     every design a solver may try; the step's affine map there is the map of the whole region.
     """
     x = np.zeros(state_size)
-    x[STATE_NAMES.index("position")] = max(float(reference[0]), float(reference[2]) + _OPERATING_PENETRATION)
+    x[STATES["position"]] = max(float(reference[0]), float(reference[2]) + _OPERATING_PENETRATION)
     x[_ENGAGED] = 1.0
     return x
 
@@ -458,5 +466,5 @@ def equilibrium_torque_function(structure: LoopStructure) -> ca.Function:
     change = ca.solve(ca.MX.eye(len(keep)) - A[keep, keep], (x_next - x)[keep], "lapacklu", {})
     x_star = ca.vertcat(*[x[k] + change[keep.index(k)] if k in keep else x[k] for k in range(x.numel())])
     _, _, y = affine(x_star, r, p)
-    return ca.Function("equilibrium_torque", [x, r, p], [y[OUTPUT_NAMES.index("torque")]],
+    return ca.Function("equilibrium_torque", [x, r, p], [y[OUTPUTS["torque"]]],
                        ["x", "r", "p"], ["T_final"])

@@ -8,7 +8,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETER_NAMES, STATE_NAMES, closed_loop_step, loop_parameters, loop_structure
+from fuzzimp.design.model.loop import (
+    FIXED_DAMPING,
+    PARAMETERS,
+    STATES,
+    STATE_NAMES,
+    closed_loop_step,
+    loop_parameters,
+    loop_structure,
+)
 from fuzzimp.design.spec import Spec
 from tests.design.model.test_loop import replace
 from fuzzimp.design.requirements import eq22_required_damping, stiffness_grid
@@ -97,9 +105,9 @@ def test_transition_matrix_equals_finite_differences_of_the_step(spec):
     A = transition_matrices(spec, [ke], structure=structure)[0]
     step = closed_loop_step(structure)
     p = loop_parameters(spec)
-    p[PARAMETER_NAMES.index("env_stiffness")] = ke
+    p[PARAMETERS["env_stiffness"]] = ke
     x0, r = operating_point(spec, ke)
-    keep = [STATE_NAMES.index(n) for n in LINEAR_STATES]
+    keep = STATES.indices(LINEAR_STATES)
     rng = np.random.default_rng(1)
     for _ in range(3):
         d = np.zeros(len(STATE_NAMES))

@@ -12,12 +12,17 @@ from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
 from fuzzimp.design.errors import SpecError
-from fuzzimp.design.model.loop import PARAMETER_NAMES, admittance_matrices, loop_structure, required_substeps
+from fuzzimp.design.model.loop import (
+    PARAMETERS,
+    admittance_matrices,
+    loop_structure,
+    required_substeps,
+)
 from fuzzimp.design.simulation.metrics import force_metrics
-from fuzzimp.design.model.plant import state_space, transfer_functions
+from fuzzimp.design.model.plant import state_space
 from fuzzimp.design.model.reference import reference
 from fuzzimp.design.simulation.simulate import simulate, simulate_batch
-from fuzzimp.design.spec import Controller, Spec
+from fuzzimp.design.spec import Spec
 from tests.conftest import CROSS_INTEGRATOR_RTOL
 
 
@@ -246,7 +251,7 @@ def test_parameter_columns_in_batches(spec):
     from fuzzimp.design.model.loop import loop_parameters
 
     p = np.repeat(loop_parameters(spec)[:, None], 2, axis=1)
-    p[PARAMETER_NAMES.index("impedance_damping"), 1] = 1.0
+    p[PARAMETERS["impedance_damping"], 1] = 1.0
     batch = simulate_batch(spec, parameters=p)
     single = simulate(replace(spec, impedance={"damping": 1.0}))
     np.testing.assert_array_equal(batch.torque[1], single.torque)

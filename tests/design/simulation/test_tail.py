@@ -13,13 +13,11 @@ import json
 import math
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 import pytest
 
 from fuzzimp.design.model.loop import STATE_NAMES, loop_parameters, loop_structure
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics, step_info
-from fuzzimp.design.optimisation.space import apply_design
 from fuzzimp.design.model.reference import reference
 from fuzzimp.design.simulation.simulate import simulate, simulate_batch
 from fuzzimp.design.spec import Spec, spec_from_mapping
