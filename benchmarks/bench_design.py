@@ -44,6 +44,7 @@ from scipy.optimize import differential_evolution  # noqa: E402
 
 from fuzzimp.design.errors import SolverFailure, SpecError  # noqa: E402
 from fuzzimp.design.optimisation.objective import evaluate_cases, weighted_objective  # noqa: E402
+from fuzzimp.design.optimisation.settings import DesignSettings, NlpSettings  # noqa: E402
 from fuzzimp.design.requirements import GOALS  # noqa: E402
 from fuzzimp.design.optimisation.optimise import optimise  # noqa: E402
 from fuzzimp.design.optimisation.space import apply_design, design_space, design_values  # noqa: E402
@@ -182,7 +183,7 @@ def derivative_costs(spec: Spec) -> dict[str, object]:
     u0 = space.to_unit(design_values(spec, space.names))
     out = {}
     for jacobian in ("sensitivity", "mapaccum"):
-        tr = transcribe(nlp_spec(spec), space, samples, windows, jacobian=jacobian)
+        tr = transcribe(nlp_spec(spec), space, samples, windows, settings=NlpSettings(jacobian=jacobian))
         X = ca.MX.sym("x", tr.n_x)
         _, g = tr.nlp(X)
         x0 = tr.start_point(u0)
@@ -210,32 +211,25 @@ def derivative_costs(spec: Spec) -> dict[str, object]:
 
 def ablations(spec: Spec) -> dict[str, object]:
     """One round of the default design with a formulation choice undone at a time."""
-    from fuzzimp.design import transcription
-
     single = dataclasses.replace(spec, design=dataclasses.replace(spec.design, max_rounds=1))
     capped = dataclasses.replace(single, design=dataclasses.replace(single.design, max_iterations=30))
-    exact = {**transcription.IPOPT_OPTIONS, "hessian_approximation": "exact"}
-    variants = {  # name -> (module settings, spec)
-        "as_shipped": ({}, single),
-        "one_row_per_sample": ({"AGGREGATE_CHUNK": 0}, single),
-        "exact_hessian_30_iterations": ({"IPOPT_OPTIONS": exact, "JACOBIAN": "mapaccum"}, capped),
+    shipped = NlpSettings()
+    variants = {  # name -> (settings, spec)
+        "as_shipped": (shipped, single),
+        "one_row_per_sample": (dataclasses.replace(shipped, aggregate_chunk=0), single),
+        "exact_hessian_30_iterations": (dataclasses.replace(shipped, jacobian="mapaccum").with_ipopt(
+            hessian_approximation="exact"), capped),
     }
     out = {}
-    for name, (changes, problem) in variants.items():
-        saved = {key: getattr(transcription, key) for key in changes}
-        for key, value in changes.items():
-            setattr(transcription, key, value)
+    for name, (nlp, problem) in variants.items():
         t0 = time.perf_counter()
         try:
-            design = optimise(problem)
+            design = optimise(problem, settings=DesignSettings(nlp=nlp))
             st = design.stats
             out[name] = {"wall_time_s": time.perf_counter() - t0, "ipopt_iterations": st.iterations,
                          "ipopt_solves": st.multistart_runs, "status": st.status, "objective": design.objective}
         except SolverFailure as exc:  # a failure is the measurement
             out[name] = {"wall_time_s": time.perf_counter() - t0, "failed": str(exc)}
-        finally:
-            for key, value in saved.items():
-                setattr(transcription, key, value)
         print(f"  {name}: {out[name]}", flush=True)
     return out
 

@@ -65,6 +65,7 @@ __all__ = [
     "TOOL_VERSION",
     "design_to_dict",
     "read_design",
+    "validate_design",
     "write_design",
 ]
 
@@ -213,15 +214,27 @@ def read_design(path: str | os.PathLike[str], *, require_feasible: bool = True) 
     if path.is_dir():
         path = path / DESIGN_FILE
     try:
-        text = path.read_text()
+        text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise RunFolderError(f"{path}: no such design file; run `fimp design --out {path.parent}` first") from None
+    except UnicodeDecodeError as exc:
+        raise _fail(path, f"is not UTF-8 text (byte {exc.start})") from None
     except OSError as exc:
         raise _fail(path, f"cannot be read ({exc.strerror})") from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise _fail(path, f"is not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    validate_design(path, data)
+    if require_feasible and not data["feasible"]:
+        raise _fail(path, "records an infeasible design (violated: " + ", ".join(data.get("violated") or ["?"])
+                    + "), not one to use")
+    return data
+
+
+def validate_design(path: str | os.PathLike[str], data: Any) -> None:
+    """Raise RunFolderError (naming ``path`` and the field) unless ``data`` is a design record."""
+    path = Path(path)
     if not isinstance(data, dict):
         raise _fail(path, f"holds a JSON {type(data).__name__}, expected an object")
     if data.get("schema") != DESIGN_SCHEMA:
@@ -252,7 +265,3 @@ def read_design(path: str | os.PathLike[str], *, require_feasible: bool = True) 
     for key, kind in _SOLVER_FIELDS.items():
         if not isinstance(solver.get(key), kind) or isinstance(solver.get(key), bool):
             raise _fail(path, f"solver.{key} = {solver.get(key)!r} has the wrong type")
-    if require_feasible and not data["feasible"]:
-        raise _fail(path, "records an infeasible design (violated: " + ", ".join(data.get("violated") or ["?"])
-                    + "), not one to use")
-    return data

@@ -1,13 +1,12 @@
 """Report sections about the design: parameters beside the seed defaults, how the optimiser
 found them, and the fuzzy controller.
 
-``design.json`` (schema ``fuzzimp.design/1``, :mod:`reports.design_file`) is read tolerantly:
-parameters come from a ``"parameters"`` mapping, flat (``"impedance.damping"``,
-or the loop names of :data:`design.model.loop.PARAMETER_NAMES` such as ``"impedance_damping"``) or
-nested (``{"impedance": {"damping": ...}}``), a value possibly wrapped as ``{"value": ...}``.
-Membership functions and a rule table are drawn only when ``design.json`` holds them under
-``"fuzzy"`` (or ``"fis"``): ``{"inputs": [...], "outputs": [...], "rule_table": [[...]]}``.
-Without ``design.json`` the parameters are those of the verified spec (``provenance.spec``).
+``design.json`` is the record :mod:`fuzzimp.reports.design_file` writes and validates (schema
+``fuzzimp.design/2``): its ``"parameters"`` are flat design-variable names
+(``"impedance.damping"``). The membership functions and the rule table come from ``fuzzy.json``,
+which the verification writes for a fuzzy law. Without ``design.json`` the parameters are those
+of the verified spec (``provenance.spec``). The seed values the parameters are compared with are
+the embedded default spec's (the seed's axis and impedance), read from it, not copied here.
 """
 
 from __future__ import annotations
@@ -22,12 +21,21 @@ from fuzzimp.reports.run_inputs import DESIGN_FILE, FUZZY_FILE, RunInputs
 __all__ = ["SEED_DEFAULTS", "PARAMETER_INFO", "design_parameters", "parameters_section", "fuzzy_section",
            "optimisation_section"]
 
+_SEED_KEYS = ("motor.inertia", "motor.damping", "motor.emf_constant", "motor.torque_constant", "motor.resistance",
+              "motor.inductance", "impedance.mass", "impedance.damping", "impedance.stiffness")
+
+
+def _seed_defaults() -> dict[str, float]:
+    """The seed's motor and target impedance: the embedded default spec's values (specs/default.toml)."""
+    from fuzzimp.design.spec import spec_to_mapping
+    from fuzzimp.specs import load_spec
+
+    mapping = spec_to_mapping(load_spec(None))
+    return {key: float(mapping[key.partition(".")[0]][key.partition(".")[2]]) for key in _SEED_KEYS}
+
+
 #: The seed paper's simulation values (motor and target impedance); K is both K_T and K_em.
-SEED_DEFAULTS: dict[str, float] = {
-    "motor.inertia": 0.01, "motor.damping": 0.1, "motor.emf_constant": 0.01, "motor.torque_constant": 0.01,
-    "motor.resistance": 1.0, "motor.inductance": 0.5,
-    "impedance.mass": 0.01, "impedance.damping": 0.1, "impedance.stiffness": 0.01,
-}
+SEED_DEFAULTS: dict[str, float] = _seed_defaults()
 
 #: Parameters shown from the spec, with their symbol and unit, in this order.
 PARAMETER_INFO: dict[str, tuple[str, str]] = {
@@ -45,51 +53,17 @@ PARAMETER_INFO: dict[str, tuple[str, str]] = {
     "fuzzy.damping_max": ("B_max", "N m s/rad"),
 }
 
-# Loop parameter names (design.model.loop.PARAMETER_NAMES) -> spec keys, for flat design.json files.
-_ALIASES = {
-    "motor_inertia": "motor.inertia", "motor_damping": "motor.damping", "emf_constant": "motor.emf_constant",
-    "torque_constant": "motor.torque_constant", "resistance": "motor.resistance",
-    "inductance": "motor.inductance", "speed_ratio": "transmission.speed_ratio",
-    "pwm_gain": "transmission.pwm_gain", "impedance_mass": "impedance.mass",
-    "impedance_damping": "impedance.damping", "impedance_stiffness": "impedance.stiffness",
-    "env_stiffness": "environment.stiffness", "env_damping": "environment.damping", "kp": "pid.kp",
-    "ki": "pid.ki", "kd": "pid.kd", "derivative_filter": "pid.derivative_filter",
-    "output_limit": "pid.output_limit", "tracking_time": "pid.tracking_time",
-    "contact_threshold": "controller.contact_threshold", "damping_min": "fuzzy.damping_min",
-    "damping_max": "fuzzy.damping_max", "damping_rate_limit": "fuzzy.damping_rate_limit",
-}
 _REL_TOL = 1e-12  # a design value equal to the verified spec value up to rounding
 
 
 def design_parameters(design: dict[str, Any] | None) -> dict[str, Any]:
-    """``design.json``'s ``"parameters"`` flattened to spec-style dotted keys (order kept).
+    """``design.json``'s ``"parameters"``: design-variable name -> value, as written (empty without one).
 
-    Parameters
-    ----------
-    design : dict or None
-        Parsed ``design.json``.
-
-    Returns
-    -------
-    dict
-        ``{"impedance.damping": 0.3, ...}``; loop names such as ``"impedance_damping"`` are
-        mapped to their spec key, unknown keys kept as written; empty without ``"parameters"``.
+    The record was validated by :func:`fuzzimp.reports.design_file.validate_design` when the run
+    folder was read: a non-empty mapping of names to finite numbers.
     """
     params = design.get("parameters") if isinstance(design, dict) else None
-    flat: dict[str, Any] = {}
-
-    def walk(prefix: str, mapping: dict[str, Any]) -> None:
-        for key, raw in mapping.items():
-            name = f"{prefix}.{key}" if prefix else str(key)
-            value = raw["value"] if isinstance(raw, dict) and "value" in raw else raw
-            if isinstance(value, dict):
-                walk(name, value)
-            else:
-                flat[_ALIASES.get(name, name)] = value
-
-    if isinstance(params, dict):
-        walk("", params)
-    return flat
+    return dict(params) if isinstance(params, dict) else {}
 
 
 def _spec_value(spec: dict[str, Any], key: str) -> Any:
@@ -183,17 +157,6 @@ def parameters_section(run: RunInputs) -> Section:
     return Section("parameters", "Design parameters", tuple(blocks))
 
 
-def _fis(design: dict[str, Any] | None) -> dict[str, Any] | None:
-    if not isinstance(design, dict):
-        return None
-    for key in ("fuzzy", "fis"):
-        if isinstance(design.get(key), dict):
-            return design[key]
-    if "membership_functions" in design or "rule_table" in design:
-        return {"inputs": design.get("membership_functions", []), "rule_table": design.get("rule_table")}
-    return None
-
-
 def _term_names(variable: Any) -> list[str]:
     terms = variable.get("terms") if isinstance(variable, dict) else None
     return [str(t.get("name", "?")) for t in terms if isinstance(t, dict)] if isinstance(terms, list) else []
@@ -218,7 +181,7 @@ def _rule_table(fis: dict[str, Any]) -> Table | None:
 
 
 def fuzzy_section(run: RunInputs) -> Section:
-    """Membership functions and rule table from design.json, or a note that damping is fixed.
+    """Membership functions, surface and rule table from fuzzy.json, or a note that damping is fixed.
 
     Parameters
     ----------
@@ -228,28 +191,24 @@ def fuzzy_section(run: RunInputs) -> Section:
     Returns
     -------
     Section
-        Figure and rule table when ``design.json`` provides them, else one paragraph.
+        Figures and the rule table when the verification recorded the FIS, else one paragraph.
     """
-    source = FUZZY_FILE if isinstance(run.fuzzy, dict) else DESIGN_FILE
-    fis = run.fuzzy if isinstance(run.fuzzy, dict) else _fis(run.design)
+    fis = run.fuzzy if isinstance(run.fuzzy, dict) else None
     fuzzy = run.spec.get("fuzzy") if isinstance(run.spec.get("fuzzy"), dict) else {}
     damping = run.spec.get("impedance", {}).get("damping") if isinstance(run.spec.get("impedance"), dict) else None
     if fis is None:
         if fuzzy.get("enabled"):
             text = (f"The verified spec enables fuzzy damping (B in [{format_value(fuzzy.get('damping_min'))}, "
                     f"{format_value(fuzzy.get('damping_max'))}] N m s/rad), but the run folder holds no "
-                    f"{FUZZY_FILE} (nor a {DESIGN_FILE} with membership functions or a rule table), so none "
-                    "are drawn. The spec's [fuzzy] settings:")
+                    f"{FUZZY_FILE}, so its membership functions are not drawn. The spec's [fuzzy] settings:")
             items = tuple((key, format_value(value)) for key, value in fuzzy.items())
             return Section("fuzzy", "Fuzzy controller", (Paragraph(text, WARN), BulletList(items)))
-        text = (f"The design uses fixed damping B_t = {format_value(damping)} N m s/rad (fuzzy.enabled = false); "
-                f"membership functions and the rule table are shown only when {DESIGN_FILE} provides them.")
+        text = f"The design uses fixed damping B_t = {format_value(damping)} N m s/rad (fuzzy.enabled = false)."
         return Section("fuzzy", "Fuzzy controller", (Paragraph(text),))
     intro = (f"Fuzzy damping controller of the verified spec, in physical units, as recorded in {FUZZY_FILE} "
              f"by the verification: B(k) = B_t + ΔB(E, EC) within [{format_value(fuzzy.get('damping_min'))}, "
              f"{format_value(fuzzy.get('damping_max'))}] N m s/rad; operators {fuzzy.get('operators', NO_VALUE)}, "
-             f"controller {fuzzy.get('controller', NO_VALUE)}." if source == FUZZY_FILE
-             else f"Fuzzy damping controller as given in {DESIGN_FILE}.")
+             f"controller {fuzzy.get('controller', NO_VALUE)}.")
     blocks: list[Any] = [Paragraph(intro)]
     variables = [v for key in ("inputs", "outputs") if isinstance(fis.get(key), list) for v in fis[key]]
     plot, notes = plot_membership_functions(variables)
@@ -265,10 +224,8 @@ def fuzzy_section(run: RunInputs) -> Section:
     if notes:
         blocks.append(BulletList(tuple(("", n) for n in notes)))
     if plot is None and table is None:
-        blocks.append(Paragraph(f"{DESIGN_FILE} has a fuzzy entry but no drawable membership functions "
-                                "or rule table.", WARN))
+        blocks.append(Paragraph(f"{FUZZY_FILE} holds no drawable membership functions or rule table.", WARN))
     return Section("fuzzy", "Fuzzy controller", tuple(blocks))
-
 
 
 _GOAL_HEADERS = {"max_overshoot_pct": "overshoot [%]", "settling_time": "settling [s]",

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from fuzzimp.design.errors import RunFolderError
+from fuzzimp.reports.design_file import DESIGN_FILE, validate_design
 from fuzzimp.reports.verdict_files import FUZZY_FILE, TRACES_FILE, VERDICT_FILE
 from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.verify.verdict import SCHEMA as VERDICT_SCHEMA
@@ -28,7 +29,6 @@ from fuzzimp.verify.verdict import SCHEMA as VERDICT_SCHEMA
 __all__ = ["CheckRecord", "RunInputs", "read_run_folder", "DESIGN_FILE", "FUZZY_FILE", "SUPPORTED_SCHEMA",
            "REQUIRED_TRACES"]
 
-DESIGN_FILE = "design.json"
 SUPPORTED_SCHEMA = VERDICT_SCHEMA
 # The force-response plot needs these; other arrays (position, damping, metric_*) are optional.
 REQUIRED_TRACES = ("time", "grid", "torque")
@@ -273,12 +273,17 @@ def read_run_folder(run_dir: Path) -> RunInputs:
     ------
     RunFolderError
         ``run_dir`` is not a folder; ``verdict.json`` or ``traces.npz`` is missing, unreadable
-        or malformed; ``design.json`` or ``fuzzy.json`` is present but not a JSON object.
+        or malformed; ``design.json`` is present but not a valid design record
+        (:func:`fuzzimp.reports.design_file.validate_design`); ``fuzzy.json`` is present but not
+        a JSON object.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunFolderError(f"{run_dir}: not a folder; pass the folder written by `fimp verify --out`")
     passed, checks, provenance, digest = _read_verdict(run_dir)
+    design = _read_optional_object(run_dir, DESIGN_FILE)
+    if design is not None:
+        validate_design(run_dir / DESIGN_FILE, design)
     return RunInputs(run_dir=run_dir, passed=passed, checks=checks, provenance=provenance,
-                     traces=_read_traces(run_dir), design=_read_optional_object(run_dir, DESIGN_FILE),
+                     traces=_read_traces(run_dir), design=design,
                      verdict_sha256=digest, fuzzy=_read_optional_object(run_dir, FUZZY_FILE))

@@ -7,7 +7,7 @@ scenario) and runs a worst-case loop in the manner of ``systune`` for the nonlin
 1. **Start.** The initial point (``design.initial``, else the spec's values), with its lowest
    damping raised onto eq. (22) when that is a design variable (eq. 22 is algebraic, so this
    costs nothing), always starts. ``design.multistart − 1`` further starts, and one fallback
-   when no start converged to a feasible point, are the best of :data:`SCREEN_CANDIDATES`
+   when no start converged to a feasible point, are the best of ``screen_candidates``
    seeded Latin-hypercube draws (``numpy.random.default_rng(design.seed)``) ranked by
    simulated goal violation, then objective; they are simulated only when needed.
 2. **Solve.** One NLP per start; the sample windows (contact instant, settling window) come
@@ -17,7 +17,8 @@ scenario) and runs a worst-case loop in the manner of ``systune`` for the nonlin
    :class:`~design.errors.SolverFailure` carrying the status and :class:`SolverStats`.
 3. **Re-check.** The best solution is re-simulated on the sample set and on the worst-case
    search set: a dense log grid of ``verify.grid_points`` stiffness values plus
-   :data:`WORST_CASE_DRAWS` seeded plant draws from ``[uncertainty]``.
+   ``worst_case_draws`` seeded plant draws from ``[uncertainty]`` and every vertex of the
+   tolerance box (the ``-quoted tunables are :class:`~fuzzimp.design.optimisation.settings.SearchSettings`).
 4. **Worst case.** If a goal is violated, the worst scenario joins the sample set and the
    NLP is solved again from the current design with the previous multipliers on the rows it
    shares, until nothing is violated or ``design.max_rounds`` rounds have run.
@@ -63,7 +64,8 @@ from fuzzimp.design.requirements import (
     tolerance_vertices,
 )
 from fuzzimp.design.spec import Spec
-from fuzzimp.design.optimisation.starts import SCREEN_CANDIDATES, Spares, repair, with_values
+from fuzzimp.design.optimisation.settings import DEFAULT_SETTINGS, DesignSettings, StartSettings
+from fuzzimp.design.optimisation.starts import Spares, repair, with_values
 from fuzzimp.design.optimisation.transcription import (
     CaseWindows,
     Transcription,
@@ -75,10 +77,7 @@ from fuzzimp.design.optimisation.transcription import (
 
 __all__ = [
     "CONVERGED_STATUSES",
-    "EQ22_TOLERANCE",
     "INFEASIBLE_STATUSES",
-    "SCREEN_CANDIDATES",
-    "WORST_CASE_DRAWS",
     "Design",
     "PostCheck",
     "RoundRecord",
@@ -94,23 +93,6 @@ CONVERGED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 # IPOPT converged to a point of locally least constraint violation: the goals cannot be met
 # from there. Reported as a Design with feasible = False, not as a failure of the solver.
 INFEASIBLE_STATUSES = ("Infeasible_Problem_Detected",)
-FALLBACK_STARTS = 1  # further screened start tried when no start converged to a feasible point
-WORST_CASE_DRAWS = 16  # seeded plant/stiffness draws of the worst-case search, besides the grid
-CORNER_STIFFNESS_POINTS = 5  # log-spaced K_e (ends included) at which every uncertainty vertex is searched
-EQ22_TOLERANCE = 1e-6  # relative: B_low >= B_required (1 − tol) counts as meeting eq. 22
-# A later round or a parameters-only warm start: primal point only, small barrier.
-WARM_START_OPTIONS = {"mu_init": 1e-3, "bound_push": 1e-6, "bound_frac": 1e-6}
-# A restart from a Design: the same NLP (samples, windows) and its multipliers. L-BFGS has no
-# curvature pairs yet, so its first step is the Lagrangian gradient over B0 = init_val·I: a
-# large B0 keeps a converged point from being thrown across the box before curvature is known.
-RESTART_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
-                   "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
-                   "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9,
-                   "limited_memory_initialization": "constant", "limited_memory_init_val": 100.0}
-# The next worst-case round: the previous multipliers on the rows it shares, a little barrier
-# room for the added scenario's rows (measured: about half the iterations of a cold round).
-ROUND_OPTIONS = {**RESTART_OPTIONS, "mu_init": 1e-4}
-
 Progress = Callable[[str], None]
 
 
@@ -378,53 +360,109 @@ def _check_goals(spec: Spec) -> None:
                         f"around scenario.desired_torque = {target:g}", "a response must reach T_d to settle")
 
 
-def _solve(spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], u_start: np.ndarray, counter: _Counter,
-           warm: bool, restart: WarmStart | None = None, previous: _Solve | None = None,
-           report: Progress | None = None, label: str = "") -> _Solve:
-    if restart is not None and restart.samples == tuple(samples):
-        windows = restart.windows
-    else:
-        restart = None
-        start = nlp_spec(with_values(spec, space, space.from_unit(u_start)))
-        windows = case_windows(start, samples, horizon_samples(spec))
-        counter.simulations += len(samples)
-    if restart is not None:
-        options = RESTART_OPTIONS
-    elif previous is not None:
-        options = ROUND_OPTIONS
-    else:
-        options = WARM_START_OPTIONS if warm else None
-    tr = transcribe(nlp_spec(spec), space, samples, windows, ipopt_options=options, progress=report,
-                    progress_label=label)
-    args = {"x0": tr.start_point(u_start)}
-    if restart is not None and restart.x.size == tr.n_x and restart.lam_g.size == tr.lbg.size:
-        args = {"x0": restart.x, "lam_x0": restart.lam_x, "lam_g0": restart.lam_g}
-    elif previous is not None:
-        lam_x = np.zeros(tr.n_x)
-        lam_x[tr.layout["u"]] = previous.lam_x[previous.transcription.layout["u"]]
-        args["lam_x0"] = lam_x
-        args["lam_g0"] = tr.carry_multipliers(previous.transcription, previous.lam_g)
-    t0 = time.perf_counter()
-    sol = tr.solver(lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg, **args)
-    counter.solve_time += time.perf_counter() - t0
-    st = tr.solver.stats()
-    iterations = int(st.get("iter_count", 0))
-    counter.iterations += iterations
-    counter.solves += 1
-    counter.evaluations += int(st.get("n_call_nlp_g", 0)) + int(st.get("n_call_nlp_jac_g", 0))
-    def vector(key: str) -> np.ndarray:
-        return np.asarray(sol[key].full(), float).ravel()
+@dataclass(frozen=True)
+class _Start:
+    """Where one IPOPT solve starts: a design point ``u`` and what it carries along.
 
-    return _Solve(vector("x"), vector("lam_x"), vector("lam_g"), str(st.get("return_status", "unknown")), iterations,
-                  float(sol["f"]), tr)
+    ``restart`` (an earlier final NLP: the same samples, windows and multipliers), ``previous``
+    (the last round's solve: its multipliers on the rows both NLPs share) or neither, with
+    ``warm`` saying whether the point is an earlier answer (a small barrier) or a cold start.
+    """
+
+    u: np.ndarray
+    warm: bool = False
+    restart: WarmStart | None = None
+    previous: _Solve | None = None
+
+    def options(self, starts: StartSettings) -> Mapping[str, object]:
+        if self.restart is not None:
+            return starts.restart
+        if self.previous is not None:
+            return starts.next_round
+        return starts.warm if self.warm else starts.cold
 
 
-def _search_set(spec: Spec) -> list[PlantCase]:
-    grid = stiffness_grid(spec, spec.verify.grid_points)
-    rng = np.random.default_rng([spec.design.seed, 1])  # independent of the screening stream
-    corners = tolerance_vertices(spec, stiffness_grid(spec, CORNER_STIFFNESS_POINTS), "search corner")
-    return [PlantCase(float(k), (), "search grid") for k in grid] + plant_draws(
-        spec, rng, WORST_CASE_DRAWS, "search draw") + corners
+class _Optimiser:
+    """One :func:`optimise` call: its problem, settings, counters and round log."""
+
+    def __init__(self, spec: Spec, settings: DesignSettings, report: Progress) -> None:
+        self.spec, self.settings, self.report = spec, settings, report
+        self.space = design_space(spec)
+        self.counter = _Counter()
+        self.records: list[RoundRecord] = []
+        self.t_start = time.perf_counter()
+
+    def solve(self, samples: Sequence[PlantCase], start: _Start, label: str) -> _Solve:
+        spec, space, counter = self.spec, self.space, self.counter
+        restart = start.restart if start.restart is not None and start.restart.samples == tuple(samples) else None
+        if restart is not None:
+            windows = restart.windows
+        else:
+            start = dataclasses.replace(start, restart=None)
+            at_start = nlp_spec(with_values(spec, space, space.from_unit(start.u)))
+            windows = case_windows(at_start, samples, horizon_samples(spec), self.settings.nlp)
+            counter.simulations += len(samples)
+        tr = transcribe(nlp_spec(spec), space, samples, windows, settings=self.settings.nlp,
+                        ipopt_options=start.options(self.settings.starts), progress=self.report,
+                        progress_label=label)
+        args = {"x0": tr.start_point(start.u)}
+        if restart is not None and restart.x.size == tr.n_x and restart.lam_g.size == tr.lbg.size:
+            args = {"x0": restart.x, "lam_x0": restart.lam_x, "lam_g0": restart.lam_g}
+        elif start.previous is not None:
+            lam_x = np.zeros(tr.n_x)
+            lam_x[tr.layout["u"]] = start.previous.lam_x[start.previous.transcription.layout["u"]]
+            args["lam_x0"] = lam_x
+            args["lam_g0"] = tr.carry_multipliers(start.previous.transcription, start.previous.lam_g)
+        t0 = time.perf_counter()
+        sol = tr.solver(lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg, **args)
+        counter.solve_time += time.perf_counter() - t0
+        st = tr.solver.stats()
+        iterations = int(st.get("iter_count", 0))
+        counter.iterations += iterations
+        counter.solves += 1
+        counter.evaluations += int(st.get("n_call_nlp_g", 0)) + int(st.get("n_call_nlp_jac_g", 0))
+
+        def vector(key: str) -> np.ndarray:
+            return np.asarray(sol[key].full(), float).ravel()
+
+        return _Solve(vector("x"), vector("lam_x"), vector("lam_g"), str(st.get("return_status", "unknown")),
+                      iterations, float(sol["f"]), tr)
+
+    def solve_round(self, samples: Sequence[PlantCase], starts: Sequence[_Start], spares: Spares,
+                    rnd: int) -> list[_Solve]:
+        """Solve from every start (plus fallbacks while none converged); best first."""
+        solves: list[_Solve] = []
+        queue = list(starts)
+        while queue:
+            start = queue.pop(0)
+            self.report(f"round {rnd}/{self.spec.design.max_rounds}, start {len(solves) + 1}: IPOPT on "
+                        f"{len(samples)} cases")
+            solves.append(self.solve(samples, start, f"round {rnd}, start {len(solves) + 1}, "))
+            if not queue and not any(s.ok for s in solves) and spares.fallbacks > 0:
+                spares.fallbacks -= 1
+                spare = spares.pop()
+                if spare is not None:
+                    self.report(f"no start converged to a feasible point ({solves[-1].status}); trying a screened start")
+                    queue.append(_Start(spare, warm=start.warm))
+        return sorted(solves, key=_Solve.rank)
+
+    def search_set(self) -> list[PlantCase]:
+        """The worst-case search: the verification's grid, seeded plant draws, the box's vertices."""
+        spec, search = self.spec, self.settings.search
+        grid = stiffness_grid(spec, spec.verify.grid_points)
+        rng = np.random.default_rng([spec.design.seed, 1])  # independent of the screening stream
+        corners = tolerance_vertices(spec, stiffness_grid(spec, search.corner_stiffness_points), "search corner")
+        return [PlantCase(float(k), (), "search grid") for k in grid] + plant_draws(
+            spec, rng, search.worst_case_draws, "search draw") + corners
+
+    def stats(self, status: str, rounds: int) -> SolverStats:
+        c, spec = self.counter, self.spec
+        return SolverStats(
+            solver="ipopt", status=status, iterations=c.iterations, wall_time=time.perf_counter() - self.t_start,
+            solve_time=c.solve_time, rounds=rounds, multistart_runs=c.solves, simulations=c.simulations,
+            nlp_evaluations=c.evaluations, hessian=str(self.settings.nlp.ipopt.get("hessian_approximation", "")),
+            horizon=horizon_samples(spec) * spec.controller.sample_time, round_log=tuple(self.records),
+        )
 
 
 def _eq22_ratio(design_spec: Spec, samples: Sequence[PlantCase]) -> float:
@@ -433,8 +471,18 @@ def _eq22_ratio(design_spec: Spec, samples: Sequence[PlantCase]) -> float:
     return float(np.min(lowest_damping(design_spec) / required))
 
 
+def _first_samples(spec: Spec, warm_start: Design | Mapping[str, object] | None) -> list[PlantCase]:
+    """The log-spaced stiffness samples, plus the cases an earlier design had added."""
+    samples = [PlantCase(float(k)) for k in stiffness_grid(spec, spec.design.stiffness_samples)]
+    restart = _warm_restart(warm_start)
+    extra = restart.samples if restart is not None else warm_start.samples if isinstance(warm_start, Design) else ()
+    known = {(s.env_stiffness, s.plant_scale) for s in samples}
+    return samples + [s for s in extra if (s.env_stiffness, s.plant_scale) not in known]
+
+
 def optimise(spec: Spec, *, progress: Progress | None = None,
-             warm_start: Design | Mapping[str, object] | None = None) -> Design:
+             warm_start: Design | Mapping[str, object] | None = None,
+             settings: DesignSettings = DEFAULT_SETTINGS) -> Design:
     """Find design parameters meeting every goal over the stiffness range and plant tolerances.
 
     Parameters
@@ -448,11 +496,14 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
         final NLP restarts exactly (its samples, windows and multipliers) and ends in a few
         iterations at the same design. A plain mapping of design parameters starts there
         (primal point only). Screening is skipped either way.
+    settings : DesignSettings
+        How the NLP is built and solved (:mod:`fuzzimp.design.optimisation.settings`).
 
     Returns
     -------
     Design
-        ``feasible`` is False when a goal or eq. 22 is still violated after the last round.
+        ``feasible`` is False when a goal, eq. 22 or a post-check is still violated after the
+        last round.
 
     Raises
     ------
@@ -473,40 +524,34 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
     >>> design.feasible, design.stats.solver, sorted(design.parameters)[:2]
     (True, 'ipopt', ['impedance.damping', 'impedance.mass'])
     """
-    t_start = time.perf_counter()
-    report = progress or (lambda message: None)
-    space = design_space(spec)
-    counter = _Counter()
-    d = spec.design
+    run = _Optimiser(spec, settings, progress or (lambda message: None))
+    space, counter, d, search_settings = run.space, run.counter, spec.design, settings.search
     _check_goals(spec)
-    samples = [PlantCase(float(k)) for k in stiffness_grid(spec, spec.design.stiffness_samples)]
+    samples = _first_samples(spec, warm_start)
     restart = _warm_restart(warm_start)
-    extra = restart.samples if restart is not None else warm_start.samples if isinstance(warm_start, Design) else ()
-    known = {(s.env_stiffness, s.plant_scale) for s in samples}
-    samples += [s for s in extra if (s.env_stiffness, s.plant_scale) not in known]
     u_init = space.to_unit(_initial_values(spec, space, warm_start))
-    first = u_init if warm_start is not None else repair(spec, space, u_init)
+    first = u_init if warm_start is not None else repair(spec, space, u_init, search_settings)
+
     def screened(simulations: int) -> None:
         counter.simulations += simulations
-        report(f"screened {SCREEN_CANDIDATES} seeded start points by simulation")
+        run.report(f"screened {search_settings.screen_candidates} seeded start points by simulation")
 
-    spares = Spares(spec, space, samples, u_init, first, screened, enabled=warm_start is None)
+    spares = Spares(spec, space, samples, u_init, first, screened, enabled=warm_start is None,
+                    settings=search_settings)
     # The initial point (raised onto eq. 22) always starts; further starts come from screening.
-    starts = [first] + [spares.pop() for _ in range(d.multistart - 1) if warm_start is None]
-    starts = [u for u in starts if u is not None]
-    spares.fallbacks = FALLBACK_STARTS if warm_start is None else 0
-    search = _search_set(spec)
-    records: list[RoundRecord] = []
+    warm = warm_start is not None
+    starts = [_Start(first, warm=warm, restart=restart)] + [
+        _Start(u) for u in (spares.pop() for _ in range(d.multistart - 1) if not warm) if u is not None]
+    spares.fallbacks = search_settings.fallback_starts if not warm else 0
+    search = run.search_set()
     best: _Solve | None = None
     for rnd in range(1, d.max_rounds + 1):
-        solves = _solve_round(spec, space, samples, starts, spares, counter, report, rnd,
-                              warm=rnd > 1 or warm_start is not None, restart=restart if rnd == 1 else None,
-                              previous=best if rnd > 1 else None)
+        solves = run.solve_round(samples, starts, spares, rnd)
         spares.fallbacks = 0  # later rounds start from the current design
         best = solves[0]
         if not (best.ok or best.infeasible):
             raise SolverFailure(f"IPOPT did not converge in round {rnd} from any of {len(solves)} start(s)",
-                                best.status, _stats(best.status, counter, t_start, rnd, records, spec))
+                                best.status, run.stats(best.status, rnd))
         values = best.transcription.design_point(best.x)
         candidate = with_values(spec, space, values)
         sample_results = evaluate_cases(candidate, samples)
@@ -515,22 +560,22 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
         index, goal, ratio = worst_violation(everything)
         worst = everything[index]
         violated = not all(r.feasible for r in everything)
-        added = ""
+        added = None
         if violated and best.ok and rnd < d.max_rounds and index >= len(samples):
-            scenario = dataclasses.replace(worst.case, origin=f"worst case, round {rnd}")
-            added = scenario.label
-        records.append(RoundRecord(rnd, len(samples), best.status, sum(s.iterations for s in solves),
-                                   best.objective, worst.case.label, goal, ratio, added))
-        report(f"round {rnd}: {best.status} after {records[-1].iterations} iterations; worst {goal} "
-               f"{ratio:.3g} x limit at {worst.case.label}" + ("; adding it" if added else ""))
+            added = dataclasses.replace(worst.case, origin=f"worst case, round {rnd}")
+        run.records.append(RoundRecord(rnd, len(samples), best.status, sum(s.iterations for s in solves),
+                                       best.objective, worst.case.label, goal, ratio, added.label if added else ""))
+        run.report(f"round {rnd}: {best.status} after {run.records[-1].iterations} iterations; worst {goal} "
+                   f"{ratio:.3g} x limit at {worst.case.label}" + ("; adding it" if added else ""))
         if not violated or best.infeasible:
             break
         if added:
-            samples.append(scenario)
-        starts = [space.to_unit(values)]  # re-solve warm, windows refreshed at the current design
+            samples.append(added)
+        # re-solve warm from the current design, windows refreshed there
+        starts = [_Start(space.to_unit(values), warm=True, previous=best)]
     bad = list(violated_goals(everything))
     eq22 = _eq22_ratio(candidate, samples)
-    if d.eq22_constraint and eq22 < 1.0 - EQ22_TOLERANCE:
+    if d.eq22_constraint and eq22 < 1.0 - search_settings.eq22_tolerance:
         bad.append("eq22")
     postchecks = linear_postchecks(candidate)
     bad += [c.name for c in postchecks if not c.passed]
@@ -540,38 +585,6 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
         parameters=types.MappingProxyType(dict(zip(space.names, (float(v) for v in values)))),
         objective=weighted_objective(spec.goals, sample_results), goals=tuple(sample_results),
         worst_case=worst, feasible=not bad, violated=tuple(bad), samples=tuple(samples), spec=candidate,
-        stats=_stats(best.status, counter, t_start, len(records), records, spec), eq22_ratio=eq22,
-        postchecks=postchecks, baseline=baseline, warm=WarmStart(tuple(samples), best.transcription.windows, best.x, best.lam_x, best.lam_g),
-    )
-
-
-def _solve_round(spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], starts: Sequence[np.ndarray],
-                 spares: Spares, counter: _Counter, report: Progress, rnd: int, warm: bool,
-                 restart: WarmStart | None = None, previous: _Solve | None = None) -> list[_Solve]:
-    """Solve from every start (plus fallbacks while none converged); best first."""
-    solves: list[_Solve] = []
-    queue = list(starts)
-    while queue:
-        u = queue.pop(0)
-        report(f"round {rnd}/{spec.design.max_rounds}, start {len(solves) + 1}: IPOPT on {len(samples)} scenarios")
-        first = not solves
-        solves.append(_solve(spec, space, samples, u, counter, warm, restart if first else None,
-                             previous if first else None, report=report,
-                             label=f"round {rnd}, start {len(solves) + 1}, "))
-        if not queue and not any(s.ok for s in solves) and spares.fallbacks > 0:
-            spares.fallbacks -= 1
-            spare = spares.pop()
-            if spare is not None:
-                report(f"no start converged to a feasible point ({solves[-1].status}); trying a screened start")
-                queue.append(spare)
-    return sorted(solves, key=_Solve.rank)
-
-
-def _stats(status: str, counter: _Counter, t_start: float, rounds: int, records: list[RoundRecord],
-           spec: Spec) -> SolverStats:
-    return SolverStats(
-        solver="ipopt", status=status, iterations=counter.iterations, wall_time=time.perf_counter() - t_start,
-        solve_time=counter.solve_time, rounds=rounds, multistart_runs=counter.solves,
-        simulations=counter.simulations, nlp_evaluations=counter.evaluations, hessian="limited-memory",
-        horizon=horizon_samples(spec) * spec.controller.sample_time, round_log=tuple(records),
+        stats=run.stats(best.status, len(run.records)), eq22_ratio=eq22, postchecks=postchecks, baseline=baseline,
+        warm=WarmStart(tuple(samples), best.transcription.windows, best.x, best.lam_x, best.lam_g),
     )

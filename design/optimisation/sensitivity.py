@@ -29,12 +29,9 @@ from fuzzimp.design.model.loop import LoopStructure, OUTPUTS, STATE_NAMES, close
 from fuzzimp.design.optimisation.space import DesignSpace
 from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, rollout_function
 
-__all__ = ["WORKER_THREADS", "sensitivity_rollout", "torque_trajectories"]
+__all__ = ["sensitivity_rollout", "torque_trajectories"]
 
 _TORQUE = OUTPUTS["torque"]
-# Scenarios run on this many threads: measured 1.6x on this 2-core machine when idle, no gain
-# (and no loss) while another process holds a core.
-WORKER_THREADS = 2
 
 
 @functools.lru_cache(maxsize=32)
@@ -92,7 +89,7 @@ def sensitivity_rollout(structure: LoopStructure, p_seeds: tuple[int, ...], q_se
 
 def torque_trajectories(structure: LoopStructure, space: DesignSpace, x0: np.ndarray, columns: Sequence[np.ndarray],
                         q0: np.ndarray, signals: np.ndarray, jacobian: str = "sensitivity",
-                        threads: int = WORKER_THREADS) -> ca.Function:
+                        threads: int = 2) -> ca.Function:
     """``trajectories(u) -> T``: contact torque of every scenario stacked, (n_scenarios·N, 1).
 
     Parameters

@@ -1,7 +1,8 @@
 """Start points of the design NLP: the eq. (22)-raised initial point and screened seeded draws.
 
 Eq. (22) is algebraic in the design variables, so a start can meet it for free: the lowest
-damping is raised onto the bound (with :data:`START_EQ22_MARGIN`) when it is a variable. The
+damping is raised onto the bound (with ``start_eq22_margin`` of
+:class:`~fuzzimp.design.optimisation.settings.SearchSettings`) when it is a variable. The
 screening ranks seeded Latin-hypercube draws by simulated goal violation, then objective, and
 is run only when a further start is needed (``design.multistart > 1`` or a fallback).
 """
@@ -14,6 +15,7 @@ import numpy as np
 
 from fuzzimp.design.errors import SpecError
 from fuzzimp.design.optimisation.objective import evaluate_cases, weighted_objective, worst_violation
+from fuzzimp.design.optimisation.settings import SearchSettings
 from fuzzimp.design.optimisation.space import DesignSpace, apply_design
 from fuzzimp.design.requirements import (
     LOWEST_DAMPING_FIELD,
@@ -24,11 +26,8 @@ from fuzzimp.design.requirements import (
 )
 from fuzzimp.design.spec import Spec
 
-__all__ = ["SCREEN_CANDIDATES", "START_EQ22_MARGIN", "Spares", "eq22_repair", "integral_zero_repair", "repair", "screen",
-           "with_values"]
+__all__ = ["Spares", "eq22_repair", "integral_zero_repair", "repair", "screen", "with_values"]
 
-SCREEN_CANDIDATES = 16  # seeded Latin-hypercube start candidates screened by simulation
-START_EQ22_MARGIN = 0.02  # screened starts sit this far above the eq. (22) bound
 ORDER_GAP = 1e-6  # relative B_max − B_min kept at a start: survives the round trip through the unit box
 
 
@@ -43,7 +42,7 @@ def with_values(spec: Spec, space: DesignSpace, values: Sequence[float]) -> Spec
     return apply_design(spec, dict(zip(space.names, (float(v) for v in values))))
 
 
-def eq22_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
+def eq22_repair(spec: Spec, space: DesignSpace, u: np.ndarray, settings: SearchSettings = SearchSettings()) -> np.ndarray:
     """Raise the lowest damping (if it is a variable) onto eq. (22) at the stiffest K_e."""
     if not spec.design.eq22_constraint:
         return u
@@ -54,7 +53,7 @@ def eq22_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
     imp = with_values(spec, space, values).impedance
     required = float(eq22_required_damping(imp.mass, imp.stiffness, spec.environment.stiffness_range[1]))
     k = space.names.index(name)
-    values[k] = min(max(values[k], required * (1.0 + START_EQ22_MARGIN)), space.upper[k])
+    values[k] = min(max(values[k], required * (1.0 + settings.start_eq22_margin)), space.upper[k])
     if spec.fuzzy.enabled:  # keep B_min <= B_max: raise B_max with it, or stop at a fixed B_max
         if "fuzzy.damping_max" in space.names:
             m = space.names.index("fuzzy.damping_max")
@@ -77,17 +76,17 @@ def integral_zero_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.nd
     return np.clip(space.to_unit(values), 0.0, 1.0)
 
 
-def repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
+def repair(spec: Spec, space: DesignSpace, u: np.ndarray, settings: SearchSettings = SearchSettings()) -> np.ndarray:
     """A start raised onto eq. (22) and onto the PID integral-zero rate (both algebraic)."""
-    return integral_zero_repair(spec, space, eq22_repair(spec, space, u))
+    return integral_zero_repair(spec, space, eq22_repair(spec, space, u, settings))
 
 
 def screen(spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], u_init: np.ndarray,
-           rng: np.random.Generator) -> tuple[list[np.ndarray], int]:
-    """The initial point and SCREEN_CANDIDATES draws, raised onto eq. (22), best first; and
-    the number of closed-loop simulations used."""
-    candidates = [u_init] + list(latin_hypercube(rng, SCREEN_CANDIDATES, space.size))
-    candidates = [repair(spec, space, u) for u in candidates]
+           rng: np.random.Generator, settings: SearchSettings = SearchSettings()) -> tuple[list[np.ndarray], int]:
+    """The initial point and ``settings.screen_candidates`` draws, raised onto eq. (22), best first;
+    and the number of closed-loop simulations used."""
+    candidates = [u_init] + list(latin_hypercube(rng, settings.screen_candidates, space.size))
+    candidates = [repair(spec, space, u, settings) for u in candidates]
     ranked, simulations = [], 0
     for k, u in enumerate(candidates):
         try:
@@ -108,9 +107,10 @@ class Spares:
     """
 
     def __init__(self, spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], u_init: np.ndarray,
-                 first: np.ndarray, on_screen: Callable[[int], None], enabled: bool) -> None:
+                 first: np.ndarray, on_screen: Callable[[int], None], enabled: bool,
+                 settings: SearchSettings = SearchSettings()) -> None:
         self._spec, self._space, self._samples, self._u_init = spec, space, list(samples), u_init
-        self._first, self._on_screen, self._enabled = first, on_screen, enabled
+        self._first, self._on_screen, self._enabled, self._settings = first, on_screen, enabled, settings
         self._ranking: list[np.ndarray] | None = None
         self.fallbacks = 0
 
@@ -120,7 +120,7 @@ class Spares:
             return None
         if self._ranking is None:
             draws, simulations = screen(self._spec, self._space, self._samples, self._u_init,
-                                        np.random.default_rng(self._spec.design.seed))
+                                        np.random.default_rng(self._spec.design.seed), self._settings)
             self._ranking = [u for u in draws if not np.allclose(u, self._first)]
             self._on_screen(simulations)
         return self._ranking.pop(0) if self._ranking else None

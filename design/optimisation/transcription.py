@@ -10,11 +10,11 @@ Decision vector ``x = [u; σ; o; e; γ]``
 
 Rows (``g``), each divided by its limit so that it is O(1):
 
-* peak: ``KS_c(T_k / T_peak) − σ_j <= 0`` for every chunk c of AGGREGATE_CHUNK consecutive
-  samples from CONTACT_ALLOWANCE before contact to the start of the settling window (and
+* peak: ``KS_c(T_k / T_peak) − σ_j <= 0`` for every chunk c of ``aggregate_chunk`` consecutive
+  samples from ``contact_allowance`` before contact to the start of the settling window (and
   after the press phase), and the goals ``σ_j <= min(T_peak, T_d (1 + OS_max/100)) / T_peak``;
 * settling: ``KS_c(±(T_k − T_d) / (0.02 T_d)) <= 1`` over the chunks from (contact +
-  settling_time − CONTACT_ALLOWANCE) to the press end. Inside that window
+  settling_time − ``contact_allowance``) to the press end. Inside that window
   ``T_k <= 1.02 T_d``, below both peak limits, so the peak rows need not repeat it (they do
   when a limit is tighter than the band);
 * steady state: ``−1 <= (T* − T_d) / e_max <= 1`` and ``−1 <= (T* − T_d) / band <= 1``, with
@@ -22,18 +22,19 @@ Rows (``g``), each divided by its limit so that it is O(1):
   (:func:`design.simulation.tail.equilibrium_torque_function`): the goal over the whole press, not the
   window's last samples (which a slow mode can leave short of T*). A finite press (retract)
   uses its error when it ends;
-* IAE: ``h Σ_trapezoid sqrt((T_k − T_d)² + δ²) / IAE_max <= 1`` (δ = IAE_SMOOTHING T_d);
-* eq. (22) at every scenario stiffness: ``log(B_low / B_req(M_t, K_t, K_e)) >= log(1 + EQ22_MARGIN)``
+* IAE: ``h Σ_trapezoid sqrt((T_k − T_d)² + δ²) / IAE_max <= 1`` (δ = ``iae_smoothing`` T_d);
+* eq. (22) at every scenario stiffness: ``log(B_low / B_req(M_t, K_t, K_e)) >= log(1 + ``eq22_margin``)``
   (if ``design.eq22_constraint``; B_req with the conservative smoothing of
   :func:`fuzzimp.design.requirements.eq22_required_damping_smooth`);
 * objective: ``J_j − γ <= 0``, ``J_j = Σ_g w_g value_g / limit_g`` (settling through the smooth
-  time-outside-the-band surrogate, see :data:`SETTLING_SURROGATE_WIDTH`).
+  time-outside-the-band surrogate, see ``settling_surrogate_width``).
 
 ``KS_c`` is the Kreisselmeier-Steinhauser smooth maximum of a chunk; it is never below the
-chunk's largest sample and exceeds it by at most log(chunk)/KS_SHARPNESS (0.2 % of a limit),
+chunk's largest sample and exceeds it by at most log(chunk)/``ks_sharpness`` (0.2 % of a limit),
 so every per-sample constraint ``y_k <= slack`` holds whenever its chunk row holds: a
 conservative equivalent of one row per sample with 50x fewer rows (docs/design.md measures
-both). Every limit is tightened by GOAL_MARGIN. Goals are constraints, never penalty terms: a
+both). Every limit is tightened by ``goal_margin``. (The ``-quoted names are fields of
+:class:`~fuzzimp.design.optimisation.settings.NlpSettings`.) Goals are constraints, never penalty terms: a
 start that violates them is fine (IPOPT's filter handles it) and an infeasible request ends
 in IPOPT's infeasibility detection.
 
@@ -49,7 +50,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -73,20 +74,13 @@ from fuzzimp.design.requirements import (
     min_integral_gain,
 )
 from fuzzimp.design.model.reference import reference
-from fuzzimp.design.optimisation.sensitivity import WORKER_THREADS, torque_trajectories
+from fuzzimp.design.optimisation.sensitivity import torque_trajectories
+from fuzzimp.design.optimisation.settings import NlpSettings
 from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch, tail_applicability
 from fuzzimp.design.spec import Spec
 from fuzzimp.design.simulation.tail import equilibrium_operating_point, equilibrium_torque_function
 
 __all__ = [
-    "AGGREGATE_CHUNK",
-    "CONTACT_ALLOWANCE",
-    "EQ22_MARGIN",
-    "GOAL_MARGIN",
-    "IAE_SMOOTHING",
-    "IPOPT_OPTIONS",
-    "KS_SHARPNESS",
-    "SETTLING_SURROGATE_WIDTH",
     "CaseWindows",
     "Transcription",
     "chunked_max",
@@ -96,21 +90,13 @@ __all__ = [
     "transcribe",
 ]
 
-CONTACT_ALLOWANCE = 0.05  # [s] the windows tolerate the contact instant moving this much in a round
-IAE_SMOOTHING = 1e-4  # δ / T_d of sqrt(e² + δ²) ≈ |e|: adds at most δ · press time to the IAE
-SETTLING_SURROGATE_WIDTH = 0.1  # width of the sigmoid counting time outside the band (objective only)
-AGGREGATE_CHUNK = 50  # samples per aggregated path row (50 ms at 1 kHz); 0 = one row per sample
-JACOBIAN = "sensitivity"  # forward sensitivities (3x cheaper, measured) or "mapaccum" (CasADi AD)
-KS_SHARPNESS = 2000.0  # ρ of the smooth max, in units of the scaled row (limit = 1)
-EQ22_MARGIN = 0.005  # the NLP asks B_low >= (1 + margin) B_required: IPOPT's acceptable violation stays inside
 
-
-def chunked_max(y: ca.MX, chunk: int) -> ca.MX:
+def chunked_max(y: ca.MX, chunk: int, sharpness: float) -> ca.MX:
     """Kreisselmeier-Steinhauser smooth max of each run of ``chunk`` consecutive entries of y.
 
     ``KS = m + log Σ exp(ρ (y_k − m)) / ρ`` with m the chunk's max (for numerical range; the
-    value and derivative do not depend on it): ``max(y) <= KS <= max(y) + log(chunk)/ρ``.
-    ``chunk = 0`` returns y itself (one row per sample).
+    value and derivative do not depend on it) and ρ = ``sharpness``:
+    ``max(y) <= KS <= max(y) + log(chunk)/ρ``. ``chunk = 0`` returns y itself (one row per sample).
     """
     if chunk <= 0:
         return y
@@ -119,33 +105,8 @@ def chunked_max(y: ca.MX, chunk: int) -> ca.MX:
     for a in range(0, n, chunk):
         part = y[a:min(n, a + chunk)]
         m = ca.mmax(part)
-        out.append(m + ca.log(ca.sum1(ca.exp(KS_SHARPNESS * (part - m)))) / KS_SHARPNESS)
+        out.append(m + ca.log(ca.sum1(ca.exp(sharpness * (part - m)))) / sharpness)
     return ca.vertcat(*out)
-
-GOAL_MARGIN = 0.02  # the NLP aims 2 % inside every limit: IPOPT's acceptable violation and the
-# latch-timing jumps (below) move a constraint by up to ~1 % between the NLP and the re-check
-
-# The contact latch closes on a threshold crossing, so the sample it closes at jumps as the
-# parameters move: the peak torque is a saw-tooth of ~0.1 % in the gains and the dual
-# infeasibility never falls to IPOPT's default tolerance. Convergence is therefore declared
-# at that noise level: "acceptable" = constraint violation <= 2e-3 (of a limit),
-# complementarity <= 1e-3, objective changing by < 0.5 % for 3 iterations, dual
-# infeasibility not required. The re-simulation, not this status, decides the goals.
-IPOPT_OPTIONS: dict[str, object] = {
-    "hessian_approximation": "limited-memory",
-    "limited_memory_max_history": 6,
-    "mu_strategy": "adaptive",
-    "tol": 1e-4,
-    "constr_viol_tol": 1e-4,
-    "acceptable_tol": 1e10,
-    "acceptable_iter": 3,
-    "acceptable_obj_change_tol": 5e-3,
-    "acceptable_constr_viol_tol": 2e-3,
-    "acceptable_compl_inf_tol": 1e-3,
-    "watchdog_shortened_iter_trigger": 0,
-    "print_level": 0,
-    "sb": "yes",
-}
 
 
 def nlp_spec(spec: Spec) -> Spec:
@@ -179,13 +140,14 @@ def horizon_samples(spec: Spec) -> int:
     return max(ROLLOUT_BLOCK, min(full, int(round(spec.design.horizon / h))))
 
 
-def case_windows(spec: Spec, scenarios: Sequence[PlantCase], horizon_samples: int) -> tuple[CaseWindows, ...]:
-    """Windows of every scenario from one simulation of ``spec`` (the round's start design)."""
+def case_windows(spec: Spec, scenarios: Sequence[PlantCase], horizon_samples: int,
+                 settings: NlpSettings = NlpSettings()) -> tuple[CaseWindows, ...]:
+    """Windows of every case from one simulation of ``spec`` (the round's start design)."""
     ref = reference(spec)
     h = spec.controller.sample_time
     P = np.column_stack([s.parameter_column(spec) for s in scenarios])
     batch = simulate_batch(spec, parameters=P, tails=False)  # the windows only
-    allowance = int(round(CONTACT_ALLOWANCE / h))
+    allowance = int(round(settings.contact_allowance / h))
     n_settle = int(round(spec.goals.settling_time / h))
     press_end = min(horizon_samples, int(np.searchsorted(ref.time, ref.press_end, side="left")))
     out = []
@@ -355,12 +317,148 @@ def _trapezoid(values: ca.MX, h: float) -> ca.MX:
     return h * (ca.sum1(values) - 0.5 * (values[0] + values[n - 1]))
 
 
-def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[PlantCase],
-               windows: Sequence[CaseWindows], *, ipopt_options: Mapping[str, object] | None = None,
-               jacobian: str | None = None, chunk: int | None = None,
-               threads: int = WORKER_THREADS, progress=None, progress_every: int = 10,
-               progress_label: str = "") -> Transcription:
-    """Build the NLP for ``scenarios`` with windows fixed from a start simulation.
+@dataclass(frozen=True)
+class _Limits:
+    """The goal limits the NLP aims at (each tightened by the goal margin), the weights, h."""
+
+    peak: float
+    overshoot: float
+    sse: float
+    iae: float
+    settling_time: float
+    tight: float
+    h: float
+    weights: dict[str, float]
+
+    @classmethod
+    def of(cls, spec: Spec, settings: NlpSettings) -> _Limits:
+        g, tight = spec.goals, 1.0 - settings.goal_margin
+        weights = {name: float(getattr(g, field)) for name, field in (
+            ("w_overshoot", "overshoot_weight"), ("w_settling", "settling_weight"), ("w_sse", "steady_state_weight"),
+            ("w_peak", "peak_weight"), ("w_iae", "iae_weight"))}
+        return cls(g.peak_torque * tight, g.max_overshoot_pct * tight, g.steady_state_error * tight, g.iae * tight,
+                   g.settling_time, tight, spec.controller.sample_time, weights)
+
+
+class _Rows:
+    """The NLP's constraint rows with their bounds, and the block labels in ``g`` order."""
+
+    def __init__(self) -> None:
+        self.rows: list[ca.MX] = []
+        self.lbg: list[np.ndarray] = []
+        self.ubg: list[np.ndarray] = []
+        self.blocks: list[tuple[str, int, int]] = []
+
+    def add(self, label: str, case: int, expr: ca.MX, lo: float, hi: float) -> None:
+        self.blocks.append((label, case, expr.numel()))
+        self.rows.append(expr)
+        self.lbg.append(np.full(expr.numel(), lo))
+        self.ubg.append(np.full(expr.numel(), hi))
+
+
+@dataclass(frozen=True)
+class _SteadyState:
+    """How the steady-state rows reach the loop's final value (whole press) or the press's end."""
+
+    whole_press: bool
+    final_torque: ca.Function
+    operating_point: np.ndarray
+    reference_end: np.ndarray
+
+
+def _peak_rows(rows: _Rows, j: int, T: ca.MX, win: CaseWindows, sigma: ca.MX, lim: _Limits, band: float, N: int,
+               settings: NlpSettings) -> list[int]:
+    """Peak-torque epigraph rows and the peak/overshoot goal row on the slack; returns the samples."""
+    peak_idx = list(range(win.peak_start, win.settle_start)) + list(range(win.phase_end, N))
+    overshoot_cap = win.target * (1 + lim.overshoot / 100.0)
+    if win.target + band > min(lim.peak, overshoot_cap):  # the band does not imply the peak goals
+        peak_idx += list(range(win.settle_start, win.phase_end))
+    peak_idx = sorted(set(peak_idx))
+    if peak_idx:
+        rows.add("peak_samples", j, chunked_max(T[peak_idx] / lim.peak, settings.aggregate_chunk,
+                                                settings.ks_sharpness) - sigma, -ca.inf, 0.0)
+    # The goal as one row on the slack (as a bound on σ it would be projected onto at the
+    # start, moving the violation into every peak row: measured to stall IPOPT).
+    rows.add("peak_goals", j, sigma, -ca.inf, min(lim.peak, overshoot_cap) / lim.peak)
+    return peak_idx
+
+
+def _settling_rows(rows: _Rows, j: int, T: ca.MX, win: CaseWindows, band: float, settings: NlpSettings) -> ca.MX:
+    """The force inside the band from contact + settling time to the press end; returns max |ratio|."""
+    if win.phase_end <= win.settle_start:
+        return ca.MX(0.0)
+    ratio = (T[win.settle_start:win.phase_end] - win.target) / band
+    chunk, rho = settings.aggregate_chunk, settings.ks_sharpness
+    if chunk:
+        rows.add("settling_band", j, ca.vertcat(chunked_max(ratio, chunk, rho), chunked_max(-ratio, chunk, rho)),
+                 -ca.inf, 1.0)
+    else:
+        rows.add("settling_band", j, ratio, -1.0, 1.0)
+    return ca.mmax(ca.fabs(ratio))
+
+
+def _steady_state_rows(rows: _Rows, j: int, phase: ca.MX, win: CaseWindows, parameters: ca.MX, lim: _Limits,
+                       band: float, steady: _SteadyState) -> ca.MX:
+    """The steady-state goal on the true steady state; returns T* − T_d (or the press-end error)."""
+    if steady.whole_press:
+        # The final value T* − T_d of the loop with these parameters (algebraic,
+        # design.simulation.tail.equilibrium_torque_function), not the window's last samples;
+        # the force must also settle inside the band, so T* must lie in it.
+        sse = steady.final_torque(steady.operating_point, steady.reference_end, parameters) - win.target
+        rows.add("steady_state_error", j, sse / lim.sse, -1.0, 1.0)
+        rows.add("final_value_in_band", j, sse / band, -1.0, 1.0)
+    else:  # a finite press (retract): the error when it ends
+        sse = phase[phase.numel() - 1]
+        rows.add("steady_state_error", j, sse / lim.sse, -1.0, 1.0)
+    return sse
+
+
+def _iae_row(rows: _Rows, j: int, phase: ca.MX, win: CaseWindows, lim: _Limits, settings: NlpSettings) -> ca.MX:
+    delta = settings.iae_smoothing * abs(win.target)
+    iae = _trapezoid(ca.sqrt(phase**2 + delta**2), lim.h)
+    rows.add("iae", j, iae / lim.iae, -ca.inf, 1.0)
+    return iae
+
+
+def _eq22_rows(rows: _Rows, spec: Spec, stiffness: Sequence[float], parameter: Callable[[str], ca.MX],
+               settings: NlpSettings) -> list[ca.MX]:
+    """Eq. (22) at every case stiffness on the lowest damping the law can reach; returns the margins."""
+    if not spec.design.eq22_constraint:
+        return []
+    mass, k_t = parameter("impedance_mass"), parameter("impedance_stiffness")
+    b_low = parameter(LOWEST_DAMPING_PARAMETER[law_kind(spec)])
+    margins = []
+    for k_e in sorted(set(stiffness)):
+        # log(B_low / B_req): linear in log-scaled B_t and M_t, so well conditioned for IPOPT
+        # fmax: IPOPT relaxes bounds by 1e-8, so a K_t bounded at 0 can be evaluated at −1e-8
+        required = eq22_required_damping_smooth(mass, ca.fmax(k_t, 0.0), k_e, sqrt=ca.sqrt)
+        margin = ca.log(b_low) - ca.log(required)
+        margins.append(margin)
+        rows.add(f"eq22 K_e={k_e:.12g}", -1, margin, math.log1p(settings.eq22_margin), ca.inf)
+    return margins
+
+
+def _parameter_rows(rows: _Rows, spec: Spec, designed: set[str], parameter: Callable[[str], ca.MX]) -> None:
+    """The PID's slow zero no slower than the verification's decay rate
+    (:func:`fuzzimp.design.requirements.min_integral_gain`), and B_min <= B_max, when the NLP moves them."""
+    rate = spec.verify.min_decay_rate
+    if rate > 0 and {"kp", "ki"} & designed:
+        kp, ki = parameter("kp"), parameter("ki")
+        # linear in K_i and K_p, scaled by the row's size at the start point
+        scale = rate * max(abs(float(loop_parameters(spec)[PARAMETERS["kp"]])), 1.0)
+        rows.add("integral_zero", -1, (ki - min_integral_gain(kp, rate)) / scale, 0.0, ca.inf)
+    if spec.fuzzy.enabled and {"damping_min", "damping_max"} & designed:
+        rows.add("damping_order", -1, parameter("damping_max") - parameter("damping_min"), 0.0, ca.inf)
+
+
+def transcribe(spec: Spec, space: DesignSpace, cases: Sequence[PlantCase], windows: Sequence[CaseWindows], *,
+               settings: NlpSettings = NlpSettings(), ipopt_options: Mapping[str, object] | None = None,
+               progress=None, progress_every: int = 10, progress_label: str = "") -> Transcription:
+    """Build the NLP for ``cases`` with windows fixed from a start simulation.
+
+    The rows per case come from one builder per goal (:func:`_peak_rows`,
+    :func:`_settling_rows`, :func:`_steady_state_rows`, :func:`_iae_row`) and the objective's
+    epigraph; then eq. (22) and the parameter rows; the module docstring lists them all.
 
     Parameters
     ----------
@@ -368,183 +466,102 @@ def transcribe(spec: Spec, space: DesignSpace, scenarios: Sequence[PlantCase],
         The NLP spec (:func:`nlp_spec`); its current values are the constants of everything
         that is not a design variable.
     space : DesignSpace
-    scenarios : sequence of PlantCase
+    cases : sequence of PlantCase
     windows : sequence of CaseWindows
-        From :func:`case_windows`, one per scenario.
+        From :func:`case_windows`, one per case.
+    settings : NlpSettings
+        How the NLP is built (:mod:`fuzzimp.design.optimisation.settings`).
     ipopt_options : mapping, optional
-        Overrides of :data:`IPOPT_OPTIONS`.
-    jacobian : {"sensitivity", "mapaccum"}, optional
-        How the trajectory Jacobian is computed (see :func:`design.optimisation.sensitivity.torque_trajectories`);
-        default JACOBIAN.
-    chunk : int, optional
-        Samples per aggregated path row; 0 = one row per sample; default AGGREGATE_CHUNK.
-    threads : int
-        Threads for the scenario rollouts.
+        Options added to ``settings.ipopt`` for this solve (warm starts).
     progress : callable, optional
         ``progress(text)`` every ``progress_every`` IPOPT iterations (:class:`IterationMonitor`),
         each line prefixed with ``progress_label``.
     """
-    goals, h = spec.goals, spec.controller.sample_time
-    chunk = AGGREGATE_CHUNK if chunk is None else chunk
-    jacobian = JACOBIAN if jacobian is None else jacobian
-    n_s = len(scenarios)
-    N = horizon_samples(spec)
+    n_s, N = len(cases), horizon_samples(spec)
+    lim = _Limits.of(spec, settings)
     law = fuzzy_damping_law(spec.fuzzy) if spec.fuzzy.enabled else FIXED_DAMPING
-    stiffness = [s.env_stiffness for s in scenarios]
+    stiffness = [case.env_stiffness for case in cases]
     structure = loop_structure(spec, law, max_env_stiffness=max(stiffness))
     ref = reference(spec)
-    signals = ref.signals[:, :N]
     x0 = initial_state(ref)[:, 0]
     q0 = law_parameters_for(spec) if spec.fuzzy.enabled else np.zeros(0)
-
-    w = {name: float(getattr(goals, field)) for name, field in (
-        ("w_overshoot", "overshoot_weight"), ("w_settling", "settling_weight"), ("w_sse", "steady_state_weight"),
-        ("w_peak", "peak_weight"), ("w_iae", "iae_weight"))}
+    w = lim.weights
     sizes = {"u": space.size, "peak": n_s, "overshoot": n_s if w["w_overshoot"] > 0 else 0,
              "sse": n_s if w["w_sse"] > 0 else 0, "gamma": 1}
     layout = _blocks(sizes)
     X = ca.MX.sym("x", sum(sizes.values()))
-    u = X[layout["u"]]
-    sigma, gamma = X[layout["peak"]], X[layout["gamma"]]
+    u, sigma, gamma = X[layout["u"]], X[layout["peak"]], X[layout["gamma"]]
     values = space.from_unit(ca.vertsplit(u), exp=ca.exp)
-
-    columns = [scenario.parameter_column(spec) for scenario in scenarios]
-    trajectories = torque_trajectories(structure, space, x0, columns, q0, signals, jacobian, threads)
+    columns = [case.parameter_column(spec) for case in cases]
+    trajectories = torque_trajectories(structure, space, x0, columns, q0, ref.signals[:, :N], settings.jacobian,
+                                       settings.threads)
     T_all = trajectories(u)
-    torques = [T_all[j * N:(j + 1) * N] for j in range(n_s)]
     design_p = {idx: v for (kind, idx), v in zip(space.targets, values) if kind == "p"}
-    parameter_columns = [ca.vertcat(*[design_p.get(k, column[k]) for k in range(column.size)]) for column in columns]
-    # Whole press: the steady-state rows use the loop's final value (see the module docstring).
-    whole_press = not tail_applicability(ref, h)
-    final_torque = equilibrium_torque_function(structure)
-    r_end = ref.signals[:, -1]
-    x_operating = equilibrium_operating_point(r_end, x0.size)
+    columns_u = [ca.vertcat(*[design_p.get(k, column[k]) for k in range(column.size)]) for column in columns]
+    steady = _SteadyState(not tail_applicability(ref, lim.h), equilibrium_torque_function(structure),
+                          equilibrium_operating_point(ref.signals[:, -1], x0.size), ref.signals[:, -1])
 
-    def constant_or_design(name: str) -> ca.MX:
+    def parameter(name: str) -> ca.MX:
         k = PARAMETERS[name]
         return design_p.get(k, ca.MX(loop_parameters(spec)[k]))
 
-    tight = 1.0 - GOAL_MARGIN
-    peak_limit = goals.peak_torque * tight
-    os_limit = goals.max_overshoot_pct * tight
-    sse_limit = goals.steady_state_error * tight
-    iae_limit = goals.iae * tight
-    rows: list[ca.MX] = []
-    lbg: list[np.ndarray] = []
-    ubg: list[np.ndarray] = []
-    row_blocks: list[tuple[str, int, int]] = []
-
-    def add(label: str, scenario: int, expr: ca.MX, lo: float, hi: float) -> None:
-        row_blocks.append((label, scenario, expr.numel()))
-        rows.append(expr)
-        lbg.append(np.full(expr.numel(), lo))
-        ubg.append(np.full(expr.numel(), hi))
-
-    per_scenario = []
+    rows, per_case = _Rows(), []
     for j, win in enumerate(windows):
-        T = torques[j]
-        band = SETTLING_BAND * abs(win.target) * tight
-        peak_idx = list(range(win.peak_start, win.settle_start)) + list(range(win.phase_end, N))
-        overshoot_cap = win.target * (1 + os_limit / 100.0)
-        if win.target + band > min(peak_limit, overshoot_cap):  # the band does not imply the peak goals
-            peak_idx += list(range(win.settle_start, win.phase_end))
-        peak_idx = sorted(set(peak_idx))
-        if peak_idx:
-            add("peak_samples", j, chunked_max(T[peak_idx] / peak_limit, chunk) - sigma[j], -ca.inf, 0.0)
-        # The goal as one row on the slack (as a bound on σ it would be projected onto at the
-        # start, moving the violation into every peak row: measured to stall IPOPT).
-        add("peak_goals", j, sigma[j], -ca.inf, min(peak_limit, overshoot_cap) / peak_limit)
-        overshoot = (sigma[j] * peak_limit / win.target - 1.0) * 100.0 / os_limit
+        T = T_all[j * N:(j + 1) * N]
+        band = SETTLING_BAND * abs(win.target) * lim.tight
+        peak_idx = _peak_rows(rows, j, T, win, sigma[j], lim, band, N, settings)
         if sizes["overshoot"]:
-            add("overshoot_epigraph", j, overshoot - X[layout["overshoot"]][j], -ca.inf, 0.0)
-        if win.phase_end > win.settle_start:
-            ratio = (T[win.settle_start:win.phase_end] - win.target) / band
-            if chunk:
-                add("settling_band", j, ca.vertcat(chunked_max(ratio, chunk), chunked_max(-ratio, chunk)), -ca.inf, 1.0)
-            else:
-                add("settling_band", j, ratio, -1.0, 1.0)
-            band_ratio = ca.mmax(ca.fabs(ratio))
-        else:
-            band_ratio = ca.MX(0.0)
+            overshoot = (sigma[j] * lim.peak / win.target - 1.0) * 100.0 / lim.overshoot
+            rows.add("overshoot_epigraph", j, overshoot - X[layout["overshoot"]][j], -ca.inf, 0.0)
+        band_ratio = _settling_rows(rows, j, T, win, band, settings)
         phase = T[win.phase_start:win.phase_end] - win.target
-        if whole_press:
-            # The true steady state: the final value T* − T_d of the loop with these parameters
-            # (algebraic, design.simulation.tail.equilibrium_torque_function), not the window's last samples;
-            # the force must also settle inside the band, so T* must lie in it.
-            sse = final_torque(x_operating, r_end, parameter_columns[j]) - win.target
-            add("steady_state_error", j, sse / sse_limit, -1.0, 1.0)
-            add("final_value_in_band", j, sse / band, -1.0, 1.0)
-        else:  # a finite press (retract): the error when it ends
-            sse = phase[phase.numel() - 1]
-            add("steady_state_error", j, sse / sse_limit, -1.0, 1.0)
+        sse = _steady_state_rows(rows, j, phase, win, columns_u[j], lim, band, steady)
         if sizes["sse"]:
             e = X[layout["sse"]][j]
-            add("sse_epigraph", j, ca.vertcat(sse / sse_limit - e, -sse / sse_limit - e), -ca.inf, 0.0)
-        delta = IAE_SMOOTHING * abs(win.target)
-        iae = _trapezoid(ca.sqrt(phase**2 + delta**2), h)
-        add("iae", j, iae / iae_limit, -ca.inf, 1.0)
-        outside = 1.0 / (1.0 + ca.exp(-((phase / band) ** 2 - 1.0) / SETTLING_SURROGATE_WIDTH))
-        settle_surrogate = h * ca.sum1(outside) / goals.settling_time
-        J = w["w_peak"] * sigma[j] + w["w_iae"] * iae / iae_limit + w["w_settling"] * settle_surrogate
+            rows.add("sse_epigraph", j, ca.vertcat(sse / lim.sse - e, -sse / lim.sse - e), -ca.inf, 0.0)
+        iae = _iae_row(rows, j, phase, win, lim, settings)
+        outside = 1.0 / (1.0 + ca.exp(-((phase / band) ** 2 - 1.0) / settings.settling_surrogate_width))
+        settle_surrogate = lim.h * ca.sum1(outside) / lim.settling_time
+        J = w["w_peak"] * sigma[j] + w["w_iae"] * iae / lim.iae + w["w_settling"] * settle_surrogate
         if sizes["overshoot"]:
             J = J + w["w_overshoot"] * X[layout["overshoot"]][j]
         if sizes["sse"]:
             J = J + w["w_sse"] * X[layout["sse"]][j]
-        add("objective_epigraph", j, J - gamma, -ca.inf, 0.0)
-        peak_value = ca.mmax(T[peak_idx]) / peak_limit if peak_idx else ca.MX(0.0)
-        per_scenario.append(ca.vertcat(peak_value, band_ratio, sse, iae, settle_surrogate))
+        rows.add("objective_epigraph", j, J - gamma, -ca.inf, 0.0)
+        peak_value = ca.mmax(T[peak_idx]) / lim.peak if peak_idx else ca.MX(0.0)
+        per_case.append(ca.vertcat(peak_value, band_ratio, sse, iae, settle_surrogate))
+    margins = _eq22_rows(rows, spec, stiffness, parameter, settings)
+    _parameter_rows(rows, spec, {PARAMETER_NAMES[i] for i in design_p}, parameter)
+    return _assemble(spec, space, cases, windows, settings, ipopt_options, X, layout, gamma, rows, per_case,
+                     margins, lim, N, (progress, progress_every, progress_label))
 
-    # Eq. (22) at every scenario stiffness, on the lowest damping the law can reach.
-    mass = constant_or_design("impedance_mass")
-    k_t = constant_or_design("impedance_stiffness")
-    b_low = constant_or_design(LOWEST_DAMPING_PARAMETER[law_kind(spec)])
-    margins = []
-    if spec.design.eq22_constraint:
-        for k_e in sorted(set(stiffness)):
-            # log(B_low / B_req): linear in log-scaled B_t and M_t, so well conditioned for IPOPT
-            # fmax: IPOPT relaxes bounds by 1e-8, so a K_t bounded at 0 can be evaluated at −1e-8
-            required = eq22_required_damping_smooth(mass, ca.fmax(k_t, 0.0), k_e, sqrt=ca.sqrt)
-            margin = ca.log(b_low) - ca.log(required)
-            margins.append(margin)
-            add(f"eq22 K_e={k_e:.12g}", -1, margin, math.log1p(EQ22_MARGIN), ca.inf)
-    # The PID's slow zero no slower than the decay rate the verification requires (see
-    # design.optimisation.space.min_integral_gain), when the NLP can move it.
-    rate = spec.verify.min_decay_rate
-    if rate > 0 and {"kp", "ki"} & {PARAMETER_NAMES[i] for i in design_p}:
-        kp, ki = constant_or_design("kp"), constant_or_design("ki")
-        # linear in K_i and K_p, scaled by the row's size at the start point
-        scale = rate * max(abs(float(loop_parameters(spec)[PARAMETERS["kp"]])), 1.0)
-        add("integral_zero", -1, (ki - min_integral_gain(kp, rate)) / scale, 0.0, ca.inf)
-    if spec.fuzzy.enabled and ({"damping_min", "damping_max"} & {PARAMETER_NAMES[i] for i in design_p}):
-        add("damping_order", -1, constant_or_design("damping_max") - constant_or_design("damping_min"), 0.0, ca.inf)
 
-    g = ca.vertcat(*rows)
-    nlp = {"x": X, "f": gamma, "g": g}
-    options = dict(IPOPT_OPTIONS)
-    options["max_iter"] = spec.design.max_iterations
-    options.update(ipopt_options or {})
-    lbg_all, ubg_all = np.concatenate(lbg), np.concatenate(ubg)
+def _assemble(spec, space, cases, windows, settings, ipopt_options, X, layout, gamma, rows: _Rows, per_case,
+              margins, lim: _Limits, N: int, monitoring) -> Transcription:
+    """The solver, its bounds and the diagnostic functions of the rows :func:`transcribe` built."""
+    g = ca.vertcat(*rows.rows)
+    options = {**settings.ipopt, "max_iter": spec.design.max_iterations, **(ipopt_options or {})}
+    lbg_all, ubg_all = np.concatenate(rows.lbg), np.concatenate(rows.ubg)
     solver_options = {"ipopt": options, "print_time": False, "error_on_fail": False}
+    progress, every, label = monitoring
     monitor = None
     if progress is not None:
-        monitor = IterationMonitor(X.numel(), lbg_all, ubg_all, progress, progress_every, progress_label)
+        monitor = IterationMonitor(X.numel(), lbg_all, ubg_all, progress, every, label)
         solver_options["iteration_callback"] = monitor
-    solver = ca.nlpsol("solver", "ipopt", nlp, solver_options)
-
+    solver = ca.nlpsol("solver", "ipopt", {"x": X, "f": gamma, "g": g}, solver_options)
     lbx = np.zeros(X.numel())
     ubx = np.full(X.numel(), np.inf)
     ubx[layout["u"]] = np.where(space.upper <= space.lower, 0.0, 1.0)  # a fixed variable sits at u = 0
     U = ca.MX.sym("u", space.size)
     Xu = ca.vertcat(U, ca.MX.zeros(X.numel() - space.size))
-    Q = ca.horzcat(*per_scenario)
     M = ca.vertcat(*margins) if margins else ca.MX(0, 1)
-    quantities = ca.Function("quantities", [X], [Q, M], ["x"], ["Q", "eq22_margins"])
+    quantities = ca.Function("quantities", [X], [ca.horzcat(*per_case), M], ["x"], ["Q", "eq22_margins"])
     quantities_u = ca.Function("quantities_u", [U], quantities(Xu), ["u"], ["Q", "eq22_margins"])
-    limits = {"peak": peak_limit, "overshoot": os_limit, "sse": sse_limit, "iae": iae_limit,
-              "target": windows[0].target, **w}
+    limits = {"peak": lim.peak, "overshoot": lim.overshoot, "sse": lim.sse, "iae": lim.iae,
+              "target": windows[0].target, **lim.weights}
     return Transcription(
         solver=solver, nlp=ca.Function("nlp", [X], [gamma, g], ["x"], ["f", "g"]), quantities=quantities_u,
         lbx=lbx, ubx=ubx, lbg=lbg_all, ubg=ubg_all, layout=layout, space=space,
-        scenarios=tuple(scenarios), windows=tuple(windows), horizon_samples=N, row_blocks=tuple(row_blocks),
+        scenarios=tuple(cases), windows=tuple(windows), horizon_samples=N, row_blocks=tuple(rows.blocks),
         limits=limits, monitor=monitor,
     )

@@ -39,6 +39,7 @@ MIN_INK_FRACTION = 0.05  # share of non-white pixels in the first screen
 MIN_PDF_IMAGES = 7  # force responses, goal sweeps, stability, poles, Bode, Monte Carlo, LMI
 TOOL_TIMEOUT_S = 120
 INSTALL_HINT = "install it with `apt-get install -y chromium poppler-utils` (CI does)"
+SHIPPED_DESIGN = Path(__file__).resolve().parents[2] / "specs" / "default.design.json"
 
 
 def _tool(*names: str) -> str:
@@ -354,27 +355,25 @@ def test_a_lower_bound_is_shown_as_one(passing):
 
 
 def test_design_json_parameters_and_fuzzy_controller(run_folder, tmp_path):
-    from fuzzimp.design.fuzzy.system import default_fis, rule_table
-
-    fis = default_fis()
-    variables = [{"name": v.name, "range": list(v.range),
-                  "terms": [{"name": t.name, "shape": t.shape, "params": list(t.params)} for t in v.terms]}
-                 for v in (*fis.inputs, *fis.outputs)]
-    design = {"parameters": {"impedance": {"damping": 0.35}, "kp": 150.0, "membership_scale": [1, 2]},
-              "fuzzy": {"inputs": variables[:2], "outputs": variables[2:],
-                        "rule_table": [list(r) for r in rule_table(fis)]},
-              "solver_stats": {"status": "Solve_Succeeded", "iterations": 12}}
+    """A real design record beside a verdict of other parameters: shown, and flagged as not the
+    verified values; the FIS comes from the verification's fuzzy.json (a fuzzy run)."""
     folder = _copy(run_folder, tmp_path / "run")
-    (folder / "design.json").write_text(json.dumps(design))
+    shutil.copyfile(SHIPPED_DESIGN, folder / "design.json")
+    record = json.loads(SHIPPED_DESIGN.read_text())
     html_path, _ = render_report(folder)
     text = html_path.read_text(encoding="utf-8")
-    assert 'id="fig-membership_functions"' in text and 'id="rule_table"' in text
-    assert "The design uses fixed damping" not in text
+    assert 'id="fig-membership_functions"' in text and 'id="rule_table"' in text  # from fuzzy.json
     params = _params(html_path)
-    assert params["impedance.damping"] == "0.35" and params["pid.kp"] == "150"
-    assert "membership_scale" in params
+    assert params["impedance.damping"] == format_number(record["parameters"]["impedance.damping"])
     assert "differs from the verified spec in impedance.damping" in text  # the verdict is about the spec
-    assert "Solve_Succeeded" in text
+    assert record["solver"]["status"] in text
+
+
+def test_a_design_json_that_is_not_a_design_record_is_refused(run_folder, tmp_path):
+    folder = _copy(run_folder, tmp_path / "run")
+    (folder / "design.json").write_text(json.dumps({"parameters": {"impedance": {"damping": 0.35}}}))
+    with pytest.raises(RunFolderError, match="design.json: schema"):
+        render_report(folder)
 
 
 def _params(html_path: Path) -> dict[str, str]:

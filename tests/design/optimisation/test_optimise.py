@@ -23,6 +23,7 @@ from fuzzimp.design.fuzzy import (
 from fuzzimp.design.model.loop import loop_structure
 from fuzzimp.design.optimisation.objective import evaluate_cases, weighted_objective
 from fuzzimp.design.optimisation.optimise import CONVERGED_STATUSES, Design, optimise
+from fuzzimp.design.optimisation.settings import DesignSettings, NlpSettings
 from fuzzimp.design.optimisation.space import apply_design, design_space, design_values
 from fuzzimp.design.requirements import (
     GOALS,
@@ -37,8 +38,6 @@ from fuzzimp.design.optimisation.sensitivity import torque_trajectories
 from fuzzimp.design.simulation.simulate import initial_state
 from fuzzimp.design.spec import DesignProblem, Spec, Uncertainty
 from fuzzimp.design.optimisation.transcription import (
-    GOAL_MARGIN,
-    KS_SHARPNESS,
     chunked_max,
     nlp_spec,
     case_windows,
@@ -149,9 +148,9 @@ def test_stiffness_grid_is_log_spaced_with_both_ends():
 
 def test_chunked_smooth_max_bounds_the_max_from_above():
     y = ca.DM(np.random.default_rng(1).uniform(0.5, 1.0, 230))
-    ks = np.array(chunked_max(y, 50)).ravel()
+    ks = np.array(chunked_max(y, 50, NlpSettings().ks_sharpness)).ravel()
     true = np.array([float(np.max(np.array(y)[a:a + 50])) for a in range(0, 230, 50)])
-    assert np.all(ks >= true) and np.all(ks <= true + math.log(50) / KS_SHARPNESS)
+    assert np.all(ks >= true) and np.all(ks <= true + math.log(50) / NlpSettings().ks_sharpness)
 
 
 # --------------------------------------------------------------------------- derivatives
@@ -325,7 +324,8 @@ def test_integral_zero_row_binds_the_slow_pid_zero_and_the_exact_loop_agrees(sol
 
 
 def test_corner_scenarios_enumerate_the_tolerance_box_and_the_search_uses_them():
-    from fuzzimp.design.optimisation.optimise import _search_set
+    from fuzzimp.design.optimisation.optimise import _Optimiser
+    from fuzzimp.design.optimisation.settings import DEFAULT_SETTINGS
 
     u = Uncertainty(0.05, 0.1, 0.025, 0.05, 0.05)
     corners = tolerance_vertices(Spec(uncertainty=u), [1.0, 100.0])
@@ -335,7 +335,7 @@ def test_corner_scenarios_enumerate_the_tolerance_box_and_the_search_uses_them()
     assert tolerance_vertices(Spec(uncertainty=Uncertainty(0, 0, 0, 0, 0)), [1.0]) == []
     # A tolerance-free field is not doubled.
     assert len(tolerance_vertices(Spec(uncertainty=Uncertainty(0.05, 0.0, 0.0, 0.0, 0.0)), [1.0])) == 2
-    search = _search_set(Spec(uncertainty=u))
+    search = _Optimiser(Spec(uncertainty=u), DEFAULT_SETTINGS, lambda text: None).search_set()
     labels = {s.label for s in search}
     assert all(c.label in labels for c in corners)  # every vertex at both range ends is searched
 
@@ -375,8 +375,14 @@ def test_fuzzy_design_optimises_smooth_and_reports_the_target_operators():
                                                               design.spec.impedance.stiffness, 30.0), rel=1e-9)
 
 
-def test_goal_margin_is_a_small_tightening():
-    assert 0 < GOAL_MARGIN <= 0.05
+def test_the_goal_margin_keeps_the_re_simulated_design_inside_every_limit():
+    """With a 10 % goal margin the NLP aims at 0.9 of each limit: the re-simulated goals of the
+    answer sit inside 0.92 of theirs (the latch-timing noise is ~1 % of a limit)."""
+    spec = fast_spec(max_rounds=1)
+    design = optimise(spec, settings=DesignSettings(nlp=NlpSettings(goal_margin=0.1)))
+    assert design.feasible
+    worst = max(g.ratio for r in design.goals for g in r.goals)
+    assert 0.5 < worst <= 0.92
 
 
 def test_eq22_start_repair_keeps_b_min_below_b_max():
