@@ -27,9 +27,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fuzzimp.design.model.reference import reference  # noqa: E402
 from fuzzimp.design.simulation.simulate import simulate, simulate_batch  # noqa: E402
 from fuzzimp.design.spec import Spec  # noqa: E402
+from tests.oracles import oracle_torque  # noqa: E402  (the one independent simulator)
 
 RESULTS = ROOT / "benchmarks" / "results" / "simulation.json"
 
@@ -44,55 +44,11 @@ def best_of(fn, repeats: int = 5) -> float:
 
 
 def python_loop(spec: Spec, duration: float | None = None, integrator: str = "rk4") -> np.ndarray:
-    """Peer implementation: the same loop in plain Python (RK4 or solve_ivp plant)."""
-    from scipy.integrate import solve_ivp
-
-    if duration is not None:
-        spec = dataclasses.replace(spec, scenario=dataclasses.replace(spec.scenario, duration=duration))
-    m, tr, imp, env, pid = spec.motor, spec.transmission, spec.impedance, spec.environment, spec.pid
-    J, B, Kem, KT, R, L, n, C = (m.inertia, m.damping, m.emf_constant, m.torque_constant, m.resistance,
-                                 m.inductance, tr.speed_ratio, tr.pwm_gain)
-    h = spec.controller.sample_time
-    ref = reference(spec)
-    Ac = np.array([[0, 1], [-imp.stiffness / imp.mass, -imp.damping / imp.mass]])
-    G = np.linalg.inv(np.eye(2) - h / 2 * Ac)
-    Ad, Bd = G @ (np.eye(2) + h / 2 * Ac), G @ np.array([0, 1 / imp.mass]) * h
-    Cd, Dd = G[0], 0.5 * Bd[0]
-
-    def rhs(_t, x, u, th_e):
-        pen = x[0] - th_e
-        T = max(0.0, env.stiffness * pen) if pen > 0 else 0.0
-        return np.array([x[1], (KT * x[2] - B * x[1] - n * T) / J, (C * u - R * x[2] - Kem * x[1] / n) / L])
-
-    x = np.array([ref.start_position, 0.0, 0.0])
-    w = np.zeros(2)
-    integ = deriv = e_prev = 0.0
-    engaged = 0.0
-    out = np.zeros(ref.time.size)
-    for k in range(ref.time.size):
-        th_r, _, th_e, T_d = ref.signals[:, k]
-        pen = x[0] - th_e
-        T = max(0.0, env.stiffness * pen) if pen > 0 else 0.0
-        out[k] = T
-        engaged = 1.0 if T > spec.controller.contact_threshold else engaged
-        ef = T - engaged * T_d
-        corr = Cd @ w + Dd * ef
-        w = Ad @ w + Bd * ef
-        e = th_r - corr - x[0]
-        deriv = (pid.derivative_filter * deriv + pid.kd * (e - e_prev)) / (pid.derivative_filter + h)
-        raw = pid.kp * e + integ + deriv
-        u = min(max(raw, -pid.output_limit), pid.output_limit)
-        integ += h * pid.ki * e + h / pid.tracking_time * (u - raw)
-        e_prev = e
-        if integrator == "rk4":
-            k1 = rhs(0, x, u, th_e)
-            k2 = rhs(0, x + h / 2 * k1, u, th_e)
-            k3 = rhs(0, x + h / 2 * k2, u, th_e)
-            k4 = rhs(0, x + h * k3, u, th_e)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        else:
-            x = solve_ivp(rhs, (0, h), x, args=(u, th_e), rtol=1e-8, atol=1e-12).y[:, -1]
-    return out
+    """Peer implementation: the same loop in plain Python (tests/oracles.py: RK4 with one step per
+    sample, or solve_ivp's RK45 to rtol 1e-8 between samples, as a user would write it)."""
+    if integrator == "rk4":
+        return oracle_torque(spec, integrator="rk4", substeps=1, duration=duration)
+    return oracle_torque(spec, integrator="solve_ivp", rtol=1e-8, method="RK45", duration=duration)
 
 
 def main() -> dict:

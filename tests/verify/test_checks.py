@@ -218,19 +218,41 @@ def test_lmi_certifies_a_single_stiffness(spec):
         assert np.max(np.linalg.eigvalsh(A.T @ P @ A - P)) < 0
 
 
+def _switching_growth(A1: np.ndarray, a: int, A2: np.ndarray, b: int) -> float:
+    """Per-sample growth of the periodic switching a samples at A1, then b at A2: a value above 1
+    is a witness that no common quadratic Lyapunov function of A1 and A2 exists (one would make
+    every switching sequence decay)."""
+    product = np.linalg.matrix_power(A1, a) @ np.linalg.matrix_power(A2, b)
+    return float(np.max(np.abs(np.linalg.eigvals(product))) ** (1.0 / (a + b)))
+
+
 def test_lmi_certifies_fixed_damping_at_every_stiffness_but_not_joint_switching(spec):
     check = check_lmi(spec)
     assert check.passed, check.reason
     assert len(check.evidence["points"]) == spec.verify.lmi_stiffness_points
-    # the joint polytope (stiffness also switching every sample) has no common P on this range
+    # the joint polytope (stiffness also switching every sample) has no common P on this range ...
     assert check.evidence["joint"]["feasible"] is False
+    # ... and none can exist: 64 samples at K_e = 1 then 16 at K_e = 100, repeated, grows (witness)
+    soft, stiff = transition_matrices(spec, [1.0, 100.0])
+    assert max(np.max(np.abs(np.linalg.eigvals(A))) for A in (soft, stiff)) < 1  # each alone is stable
+    assert _switching_growth(soft, 64, stiff, 16) > 1.01
 
 
-def test_lmi_fails_for_a_wide_fuzzy_damping_range_at_low_stiffness(spec):
-    spec = replace(spec, fuzzy={"enabled": True, "damping_min": 0.05, "damping_max": 1.0})
+def test_lmi_fails_where_switching_the_damping_destabilises_the_loop(spec):
+    """K_p = 400, K_d = 40, B(k) in [0.1, 3] at K_e = 100: every frozen damping is stable, but
+    256 samples at B_min then 512 at B_max, repeated, grow the state: the check must fail, and the
+    witness proves that no certificate could exist."""
+    spec = replace(spec, pid={"kp": 400.0, "kd": 40.0}, environment={"stiffness_range": (100.0, 100.0)},
+                   fuzzy={"enabled": True, "damping_min": 0.1, "damping_max": 3.0})
     check = check_lmi(spec)
-    assert not check.passed
-    assert "K_e = 1 " in check.reason and "Lyapunov" in check.reason
+    assert not check.passed and "Lyapunov" in check.reason
+    vertices = [np.asarray(A) for A in check.evidence["points"][0]["vertex_matrices"]]  # B = 0.1, 1.55, 3
+    assert max(np.max(np.abs(np.linalg.eigvals(A))) for A in vertices) < 1
+    assert _switching_growth(vertices[0], 256, vertices[-1], 512) > 1.0005
+
+
+def test_lmi_certifies_a_narrow_fuzzy_damping_range(spec):
+    spec = replace(spec, fuzzy={"enabled": True, "damping_min": 0.05, "damping_max": 1.0})
     narrow = check_lmi(replace(spec, fuzzy={"enabled": True, "damping_min": 0.05, "damping_max": 0.2},
                                environment={"stiffness_range": (3.0, 100.0)}))
     assert narrow.passed, narrow.reason

@@ -20,6 +20,7 @@ from fuzzimp.design.fuzzy import (
     firing_strengths,
     with_membership_widths,
 )
+from tests.design.fuzzy.oracles import simpful_evaluate
 from tests.design.fuzzy.support import EXACT_CENTROID_ATOL, MATLAB_DOC_ATOL, TIPPER_MATLAB, feature_rich_fis
 
 
@@ -31,11 +32,9 @@ def test_matlab_mode_reproduces_evalfis_on_tipper(tipper: FuzzySystem) -> None:
 
 def test_matlab_mode_equals_simpful_discrete_centroid(fis: FuzzySystem) -> None:
     # simpful's Mamdani centroid is the same 101-point sum: an independent implementation.
-    oracles = pytest.importorskip("tests.design.fuzzy.oracles")
-    pytest.importorskip("simpful")
     x = np.random.default_rng(11).uniform(-1, 1, (15, 2))
     for system in (fis, dataclasses.replace(fis, and_method="prod")):
-        np.testing.assert_allclose(evaluate(system, x, "matlab")[:, 0], oracles.simpful_evaluate(system, x), atol=1e-12)
+        np.testing.assert_allclose(evaluate(system, x, "matlab")[:, 0], simpful_evaluate(system, x), atol=1e-12)
 
 
 def _one_input(terms: tuple[MembershipFunction, ...], rules: tuple[Rule, ...], out_terms: tuple[MembershipFunction, ...], out_range=(-10.0, 10.0), **ops) -> FuzzySystem:
@@ -156,13 +155,18 @@ def test_exact_bisector_matches_fine_cumulative_area(fis: FuzzySystem) -> None:
         np.testing.assert_allclose(evaluate(system, x, "exact")[:, 0], reference, atol=4e-6)
 
 
-def test_modes_differ_by_the_measured_gap(fis: FuzzySystem) -> None:
-    # docs/fuzzy.md: on the default system the 101-point centroid differs from the exact
-    # one by up to ~0.011 (mostly the grid's full-weight endpoints).
-    axis = np.linspace(-1, 1, 81)
-    grid = np.stack(np.meshgrid(axis, axis, indexing="ij"), -1).reshape(-1, 2)
-    gap = np.abs(evaluate(fis, grid, "matlab") - evaluate(fis, grid, "exact")).max()
-    assert 5e-3 < gap < 2e-2
+def test_the_gap_between_modes_is_the_peers_discretisation_gap(fis: FuzzySystem) -> None:
+    """simpful (a peer) with 101 subdivisions is MATLAB's discrete centroid, with 10,001 nearly
+    the converged one: the two modes differ from each other as the peer's two answers do."""
+    x = np.random.default_rng(12).uniform(-1, 1, (3, 2))
+    coarse, fine = simpful_evaluate(fis, x, subdivisions=101), simpful_evaluate(fis, x, subdivisions=10_001)
+    matlab, exact = evaluate(fis, x, "matlab")[:, 0], evaluate(fis, x, "exact")[:, 0]
+    np.testing.assert_allclose(matlab, coarse, atol=1e-12)
+    # A discrete centroid over N points weighs the range's ends fully: an O(range/N) bias, 1.5e-5
+    # at N = 10,001 (measured 7.6e-6 at 20,001), which bounds how close the peer can come.
+    np.testing.assert_allclose(exact, fine, atol=5e-5)
+    np.testing.assert_allclose(matlab - exact, coarse - fine, atol=5e-5)
+    assert np.max(np.abs(matlab - exact)) > 1e-3  # the gap is 20x that: real, not the peer's bias
 
 
 def test_chunking_does_not_change_results(fis: FuzzySystem, points: np.ndarray) -> None:

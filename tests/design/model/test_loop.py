@@ -8,7 +8,6 @@ import math
 import control
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
 from fuzzimp.design.errors import SpecError
@@ -24,6 +23,7 @@ from fuzzimp.design.model.reference import reference
 from fuzzimp.design.simulation.simulate import simulate, simulate_batch
 from fuzzimp.design.spec import Spec
 from tests.conftest import CROSS_INTEGRATOR_RTOL
+from tests.oracles import oracle_torque
 
 
 def replace(spec: Spec, **sections) -> Spec:
@@ -69,62 +69,12 @@ def test_free_space_loop_equals_python_control_discrete_loop():
     np.testing.assert_allclose(r.position, expected, rtol=0, atol=1e-9 * np.max(np.abs(expected)))
 
 
-def _oracle(spec: Spec, substep_rtol: float = 1e-11):
-    """Independent implementation: numpy controller, solve_ivp plant between samples."""
-    m, tr, imp, env, pid = spec.motor, spec.transmission, spec.impedance, spec.environment, spec.pid
-    J, B, Kem, KT, R, L, n, C = (m.inertia, m.damping, m.emf_constant, m.torque_constant,
-                                 m.resistance, m.inductance, tr.speed_ratio, tr.pwm_gain)
-    h = spec.controller.sample_time
-    ref = reference(spec)
-    N = ref.time.size
-
-    def contact(theta, omega, theta_e):
-        pen = theta - theta_e
-        return max(0.0, env.stiffness * pen + env.damping * omega) if pen > 0 else 0.0
-
-    def rhs(_t, x, u, theta_e):
-        theta, omega, i = x
-        T = contact(theta, omega, theta_e)
-        return [omega, (KT * i - B * omega - n * T) / J, (C * u - R * i - Kem * omega / n) / L]
-
-    # Tustin admittance, written from the textbook formulas rather than design.model.loop.
-    Ac = np.array([[0, 1], [-imp.stiffness / imp.mass, -imp.damping / imp.mass]])
-    Bc = np.array([0, 1 / imp.mass])
-    G = np.linalg.inv(np.eye(2) - h / 2 * Ac)
-    Ad, Bd = G @ (np.eye(2) + h / 2 * Ac), G @ Bc * h
-    Cd = G[0]
-    Dd = 0.5 * Bd[0]
-    x = np.array([ref.start_position, 0.0, 0.0])
-    w = np.zeros(2)
-    integ = deriv = e_prev = 0.0
-    engaged = 1.0 if ref.start_engaged else 0.0
-    torque = np.zeros(N)
-    for k in range(N):
-        th_r, _, th_e, T_d = ref.signals[:, k]
-        T = contact(x[0], x[1], th_e)
-        torque[k] = T
-        if T > spec.controller.contact_threshold:
-            engaged = 1.0
-        ef = T - engaged * T_d
-        corr = Cd @ w + Dd * ef
-        w = Ad @ w + Bd * ef
-        e = th_r - corr - x[0]
-        deriv = (pid.derivative_filter * deriv + pid.kd * (e - e_prev)) / (pid.derivative_filter + h)
-        raw = pid.kp * e + integ + deriv
-        u = min(max(raw, -pid.output_limit), pid.output_limit)
-        integ += h * pid.ki * e + h / pid.tracking_time * (u - raw)
-        e_prev = e
-        sol = solve_ivp(rhs, (0, h), x, args=(u, th_e), rtol=substep_rtol, atol=1e-14, method="DOP853")
-        x = sol.y[:, -1]
-    return torque
-
-
 @pytest.mark.slow
 def test_closed_loop_against_solve_ivp_through_impact():
     spec = replace(Spec(), scenario={"duration": 2.6, "approach_speed": 0.06},
                    controller={"substeps": 8})  # contact at ~1.67 s, impact and press
     got = simulate(spec).torque
-    expected = _oracle(spec)
+    expected = oracle_torque(spec)
     assert expected.max() > 0.03  # the check covers real contact
     np.testing.assert_allclose(got, expected, rtol=0, atol=CROSS_INTEGRATOR_RTOL * expected.max() * 10)
 

@@ -20,8 +20,8 @@ from fuzzimp.design.fuzzy import (
     membership_widths,
     with_smooth_operators,
 )
-from fuzzimp.design.model.loop import loop_structure
-from fuzzimp.design.optimisation.objective import evaluate_cases, weighted_objective
+from fuzzimp.design.model.loop import loop_structure, required_substeps
+from fuzzimp.design.optimisation.objective import evaluate_cases
 from fuzzimp.design.optimisation.optimise import CONVERGED_STATUSES, Design, optimise
 from fuzzimp.design.optimisation.settings import DesignSettings, NlpSettings
 from fuzzimp.design.optimisation.space import apply_design, design_space, design_values
@@ -43,6 +43,8 @@ from fuzzimp.design.optimisation.transcription import (
     case_windows,
     transcribe,
 )
+
+from tests.oracles import integral_of_absolute_error, oracle_torque  # noqa: E402
 
 VARIABLES = ("impedance.damping", "impedance.mass", "impedance.stiffness", "pid.kp", "pid.kd", "pid.ki")
 LOWER = (0.01, 0.001, 0.0, 50.0, 10.0, 0.0)
@@ -242,11 +244,22 @@ def test_design_meets_every_goal_by_resimulation(solved):
     assert design.stats.status in CONVERGED_STATUSES and design.feasible and design.violated == ()
     assert set(design.parameters) == set(VARIABLES)
     assert design.eq22_ratio >= 1.0
-    again = evaluate_cases(design.spec, design.samples)  # the report's numbers are the simulation's
-    for mine, theirs in zip(design.goals, again):
-        assert [g.value for g in mine.goals] == pytest.approx([g.value for g in theirs.goals], rel=1e-12)
-        assert all(g.margin >= 0 for g in mine.goals)
-    assert design.objective == pytest.approx(weighted_objective(spec.goals, again))
+    # Re-judged on the independent simulator (tests/oracles.py, written from the equations): the
+    # window's peak torque and the IAE of every sample, which the objective and the goals report.
+    substeps = required_substeps(design.spec, max(c.env_stiffness for c in design.samples))
+    h, T_d = spec.controller.sample_time, spec.scenario.desired_torque
+    step = int(round(spec.scenario.step_time / h))
+    iae = []
+    for result in design.goals:
+        case = dataclasses.replace(design.spec, environment=dataclasses.replace(
+            design.spec.environment, stiffness=result.case.env_stiffness))
+        torque = oracle_torque(case, integrator="rk4", substeps=substeps)
+        assert result.goal("peak_torque").value >= torque.max() * (1 - 1e-9)
+        iae.append(integral_of_absolute_error(torque, T_d, h, step))
+        assert result.goal("iae").value == pytest.approx(iae[-1], rel=1e-9)
+        assert all(g.margin >= 0 for g in result.goals)
+    # the default weights make the objective the worst IAE over the limit
+    assert design.objective == pytest.approx(max(iae) / spec.goals.iae, rel=1e-9)
     assert {g.goal for g in design.goals[0].goals} == {g.name for g in GOALS}
     # The seed's own gains do not meet these goals: the optimiser changed something that mattered.
     seed = evaluate_cases(spec, design.samples)
@@ -367,8 +380,10 @@ def test_fuzzy_design_optimises_smooth_and_reports_the_target_operators():
     assert nlp_spec(spec).fuzzy.operators == "smooth" and spec.fuzzy.operators == "matlab"
     design = optimise(spec)
     assert design.spec.fuzzy.operators == "matlab"  # the answer is the target controller
-    again = evaluate_cases(design.spec, design.samples)
-    assert [g.value for g in design.goals[0].goals] == pytest.approx([g.value for g in again[0].goals], rel=1e-12)
+    # ... judged with min/max: the smooth operators the NLP used give other goal values.
+    smooth = evaluate_cases(nlp_spec(design.spec), design.samples)
+    assert any(abs(a.value - b.value) > 1e-6 * abs(b.value)
+               for mine, theirs in zip(design.goals, smooth) for a, b in zip(mine.goals, theirs.goals))
     # eq. (22) is judged on the lowest damping the fuzzy law can reach
     assert design.eq22_ratio == pytest.approx(
         design.spec.fuzzy.damping_min / eq22_required_damping(design.spec.impedance.mass,

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from fuzzimp.design.simulation.metrics import force_metrics, step_info
+from fuzzimp.design.model.loop import loop_structure
 from fuzzimp.design.simulation.simulate import simulate
+from tests.oracles import integral_of_absolute_error, oracle_torque
 
 
 @pytest.mark.parametrize("zeta", [0.2, 0.5, 0.7])
@@ -60,13 +62,20 @@ def test_step_info_rejects_zero_step():
         step_info(np.arange(3.0), np.zeros(3), 0.0)
 
 
-def test_force_metrics_on_the_default_run(spec):
+def test_force_metrics_on_the_default_run_agree_with_the_independent_simulator(spec):
+    """Contact instant, window peak and IAE of the default run, measured on the oracle's torque
+    (tests/oracles.py: the loop written from the equations, RK4 with the graph's substeps)."""
     r = simulate(spec)
     m = force_metrics(r)
-    k = np.argmax(r.in_contact > 0.5)
-    assert m.contact_time == pytest.approx(r.time[k])
-    assert m.peak_torque == pytest.approx(r.torque.max())
-    assert m.overshoot_pct == pytest.approx(100 * (r.torque.max() / spec.scenario.desired_torque - 1))
+    substeps = loop_structure(spec).substeps
+    torque = oracle_torque(spec, integrator="rk4", substeps=substeps)
+    h, T_d = spec.controller.sample_time, spec.scenario.desired_torque
+    first = int(np.flatnonzero(torque > 0)[0])
+    assert m.contact_time == pytest.approx(first * h, abs=1e-12)
+    assert m.peak_torque >= torque.max() * (1 - 1e-9)  # the future cannot lower the peak...
+    assert m.peak_torque == pytest.approx(torque.max(), rel=1e-9)  # ...and here does not raise it
+    assert m.overshoot_pct == pytest.approx(100 * (torque.max() / T_d - 1), rel=1e-9)
+    assert m.iae == pytest.approx(integral_of_absolute_error(torque, T_d, h, first), rel=1e-9)
     assert 0 < m.impact_peak <= m.peak_torque
-    assert m.settling_time > 0 and math.isfinite(m.settling_time)
+    assert 0 < m.settling_time < spec.scenario.duration
     assert math.isnan(m.release_time)
