@@ -144,7 +144,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from fuzzimp.design.errors import RunFolderError
+    from fuzzimp.errors import RunFolderError
     from fuzzimp.reports.report import render_report
 
     if not os.path.isdir(args.run_dir):
@@ -174,7 +174,7 @@ def _cmd_signoff(args: argparse.Namespace) -> int:
 
 
 def _read_fis_file(path: str):
-    from fuzzimp.design.errors import FisFormatError
+    from fuzzimp.errors import FisFormatError
     from fuzzimp.design.fuzzy import parse_fis
 
     try:
@@ -365,7 +365,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse already printed its message
         return EXIT_OK if exc.code == 0 else EXIT_BAD_INPUT
     try:
-        from fuzzimp.design.errors import FisFormatError, RunFolderError, SolverFailure, SpecError
+        from fuzzimp.errors import FisFormatError, RunFolderError, SolverFailure, SpecError
     except ModuleNotFoundError as exc:
         print(f"error: {exc.name} is not installed: {SETUP_HINT}", file=sys.stderr)
         return EXIT_BAD_INPUT

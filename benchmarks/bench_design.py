@@ -42,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 import casadi as ca  # noqa: E402
 from scipy.optimize import differential_evolution  # noqa: E402
 
-from fuzzimp.design.errors import SolverFailure, SpecError  # noqa: E402
+from fuzzimp.errors import SolverFailure, SpecError  # noqa: E402
 from fuzzimp.design.optimisation.objective import evaluate_cases, weighted_objective  # noqa: E402
 from fuzzimp.design.optimisation.settings import DesignSettings, NlpSettings  # noqa: E402
 from fuzzimp.design.requirements import GOALS  # noqa: E402

@@ -6,7 +6,7 @@ with the plant by :func:`design.model.loop.closed_loop_step`; everything else de
 
 from fuzzimp.design.codegen import GeneratedController, generate_controller
 from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for, physical_fis
-from fuzzimp.design.errors import FisFormatError, RunFolderError, SolverFailure, SpecError
+from fuzzimp.errors import FisFormatError, RunFolderError, SolverFailure, SpecError
 from fuzzimp.design.model.loop import closed_loop_step, controller_step, loop_parameters, loop_structure
 from fuzzimp.design.simulation.metrics import ForceMetrics, StepInfo, force_metrics, step_info
 from fuzzimp.design.model.plant import PlantModel, plant_ode, state_space, transfer_functions

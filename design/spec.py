@@ -1,7 +1,7 @@
 """Frozen, validated specifications of the axis, the controller and the scenario.
 
 One dataclass per physical concept, units written once beside each field. An invalid spec
-cannot be constructed: every ``__post_init__`` raises :class:`~design.errors.SpecError`
+cannot be constructed: every ``__post_init__`` raises :class:`~fuzzimp.errors.SpecError`
 naming ``section.field``, the value and what is allowed. Variants come from
 :func:`dataclasses.replace` (or :func:`apply_overrides` on the mapping form).
 
@@ -21,7 +21,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.validation import (
     field_name,
     require_choice,

@@ -1,6 +1,6 @@
 """Field validators shared by the frozen spec dataclasses.
 
-Each validator raises :class:`design.errors.SpecError` naming ``section.field``, the value and
+Each validator raises :class:`fuzzimp.errors.SpecError` naming ``section.field``, the value and
 what is allowed. Specs call them from ``__post_init__`` so an invalid spec cannot exist.
 """
 
@@ -10,7 +10,7 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 
 __all__ = [
     "field_name",

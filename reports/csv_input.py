@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 
 __all__ = ["read_named_columns"]
 

@@ -53,7 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from fuzzimp import __version__ as TOOL_VERSION
-from fuzzimp.design.errors import RunFolderError
+from fuzzimp.errors import RunFolderError
 from fuzzimp.design.optimisation.objective import CaseResult
 from fuzzimp.design.optimisation.optimise import Design
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping

@@ -7,7 +7,7 @@ import tempfile
 from pathlib import Path
 
 from fuzzimp.design.codegen import GeneratedController
-from fuzzimp.design.errors import RunFolderError
+from fuzzimp.errors import RunFolderError
 from fuzzimp.design.fuzzy import FuzzySystem, write_fis
 from fuzzimp.reports.rundir import staged_run_dir
 

@@ -444,7 +444,7 @@ def plot_membership_functions(variables: Sequence[dict[str, Any]]) -> tuple[Plot
     notes : list of str
         Why a variable or term was skipped.
     """
-    from fuzzimp.design.errors import SpecError
+    from fuzzimp.errors import SpecError
     from fuzzimp.design.fuzzy.membership import membership_value
 
     notes: list[str] = []

@@ -3,7 +3,7 @@
 :func:`read_run_folder` is the only place the report touches its inputs. It reads
 ``verdict.json`` (required), ``traces.npz`` (required) and ``design.json`` (optional) and
 returns a :class:`RunInputs` bundle; anything missing or malformed raises
-:class:`~design.errors.RunFolderError` naming the file and what is wrong. Nothing here
+:class:`~fuzzimp.errors.RunFolderError` naming the file and what is wrong. Nothing here
 computes a verdict number: values are carried exactly as they were written (JSON ``null``,
 which stands for a non-finite value, becomes ``None``).
 """
@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from fuzzimp.design.errors import RunFolderError
+from fuzzimp.errors import RunFolderError
 from fuzzimp.reports.design_file import DESIGN_FILE, validate_design
 from fuzzimp.reports.verdict_files import FUZZY_FILE, TRACES_FILE, VERDICT_FILE
 from fuzzimp.verify.audit import audit_verdict

@@ -47,9 +47,9 @@ def spec_from_toml(text: str, overrides: Sequence[str] = (), *, name: str = "<sp
     >>> spec_from_toml("[pid]\\nkp = -1.0\\n")
     Traceback (most recent call last):
     ...
-    fuzzimp.design.errors.SpecError: pid.kp = -1.0 is invalid: expected a finite number >= 0
+    fuzzimp.errors.SpecError: pid.kp = -1.0 is invalid: expected a finite number >= 0
     """
-    from fuzzimp.design.errors import SpecError
+    from fuzzimp.errors import SpecError
     from fuzzimp.design.spec import apply_overrides, spec_from_mapping
 
     try:
@@ -93,9 +93,9 @@ def load_spec(source: str | os.PathLike[str] | None = None, overrides: Sequence[
     >>> load_spec("no/such/axis.toml")
     Traceback (most recent call last):
     ...
-    fuzzimp.design.errors.SpecError: --spec = 'no/such/axis.toml' is invalid: expected a readable TOML file (No such file or directory)
+    fuzzimp.errors.SpecError: --spec = 'no/such/axis.toml' is invalid: expected a readable TOML file (No such file or directory)
     """
-    from fuzzimp.design.errors import SpecError
+    from fuzzimp.errors import SpecError
 
     if source is None:
         return spec_from_toml(default_spec_text(), overrides, name=DEFAULT_SPEC_NAME)

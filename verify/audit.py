@@ -14,7 +14,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.requirements import COMPARISONS, Requirement, requirements
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_hash
 

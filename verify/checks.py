@@ -24,7 +24,7 @@ from fuzzimp.design.requirements import (
 )
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
 from fuzzimp.design.simulation.simulate import simulate_batch
-from fuzzimp.design.errors import SolverFailure, SpecError
+from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.spec import Spec
 from fuzzimp.design.model.linear import (
     LINEAR_STATES,

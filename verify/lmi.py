@@ -65,7 +65,7 @@ from dataclasses import dataclass
 import cvxpy as cp
 import numpy as np
 
-from fuzzimp.design.errors import SolverFailure, SpecError
+from fuzzimp.errors import SolverFailure, SpecError
 
 __all__ = [
     "DEFAULT_MARGIN",

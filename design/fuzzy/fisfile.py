@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 
-from fuzzimp.design.errors import FisFormatError, SpecError
+from fuzzimp.errors import FisFormatError, SpecError
 from fuzzimp.design.fuzzy.membership import MEMBERSHIP_SHAPES
 from fuzzimp.design.fuzzy.system import (
     AGGREGATION_METHODS,

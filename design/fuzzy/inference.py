@@ -23,7 +23,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.fuzzy.exact import EXACT_FALLBACK_POINTS, envelope_exact, exact_kind, group_moments, linear_exact
 from fuzzimp.design.fuzzy.plan import MATLAB_POINTS, OutputPlan, output_grid, ratio_or_middle, rule_plan
 from fuzzimp.design.fuzzy.system import FuzzySystem, LinguisticVariable

@@ -21,7 +21,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 
 __all__ = [
     "MEMBERSHIP_SHAPES",

@@ -49,7 +49,7 @@ import casadi as ca
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.fuzzy.inference import EVALUATION_MODES, evaluate
 from fuzzimp.design.fuzzy.system import FuzzySystem
 

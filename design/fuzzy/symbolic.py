@@ -33,7 +33,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.fuzzy.exact import gaussian_moments
 from fuzzimp.design.fuzzy.plan import MATLAB_POINTS, OutputPlan, output_grid, rule_plan
 from fuzzimp.design.fuzzy.membership import membership_value

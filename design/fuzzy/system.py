@@ -3,7 +3,7 @@
 A :class:`FuzzySystem` holds linguistic variables (:class:`LinguisticVariable`, each a
 range and a tuple of :class:`MembershipFunction` terms), a rule base (:class:`Rule`) and
 the operator choices. Every object validates itself in ``__post_init__`` and raises
-:class:`~design.errors.SpecError` naming the offending field, so an invalid system cannot
+:class:`~fuzzimp.errors.SpecError` naming the offending field, so an invalid system cannot
 exist. Variants come from :func:`dataclasses.replace`.
 
 :func:`default_fis` builds the damping-adjustment controller of the seed paper: inputs
@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.fuzzy.membership import membership_value, validate_membership_params
 
 __all__ = [

@@ -92,7 +92,7 @@ def physical_fis(fuzzy: Fuzzy) -> FuzzySystem:
     SpecError
         ``output_gain`` is 0 (a degenerate output universe cannot be written).
     """
-    from fuzzimp.design.errors import SpecError
+    from fuzzimp.errors import SpecError
 
     if fuzzy.output_gain <= 0:
         raise SpecError("fuzzy.output_gain", fuzzy.output_gain, "> 0 to build a FIS in physical units")

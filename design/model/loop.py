@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.model.plant import contact_torque, plant_ode, plant_parameters, state_space
 from fuzzimp.design.spec import Spec
 

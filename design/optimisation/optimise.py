@@ -14,7 +14,7 @@ scenario) and runs a worst-case loop in the manner of ``systune`` for the nonlin
    from a simulation at that start and are fixed for the solve. ``Infeasible_Problem_Detected``
    is a converged answer (the goals cannot be met from there); any other status that is not
    ``Solve_Succeeded`` / ``Solved_To_Acceptable_Level`` on every start of a round raises
-   :class:`~design.errors.SolverFailure` carrying the status and :class:`SolverStats`.
+   :class:`~fuzzimp.errors.SolverFailure` carrying the status and :class:`SolverStats`.
 3. **Re-check.** The best solution is re-simulated on the sample set and on the worst-case
    search set: a dense log grid of ``verify.grid_points`` stiffness values plus
    ``worst_case_draws`` seeded plant draws from ``[uncertainty]`` and every vertex of the
@@ -42,7 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fuzzimp.design.errors import SolverFailure, SpecError
+from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.simulation.metrics import SETTLING_BAND
 from fuzzimp.design.optimisation.objective import (
     CaseResult,

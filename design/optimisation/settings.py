@@ -13,7 +13,7 @@ Examples
 >>> NlpSettings(goal_margin=0.5)
 Traceback (most recent call last):
 ...
-fuzzimp.design.errors.SpecError: settings.nlp.goal_margin = 0.5 is invalid: expected a fraction in [0, 0.2)
+fuzzimp.errors.SpecError: settings.nlp.goal_margin = 0.5 is invalid: expected a fraction in [0, 0.2)
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import types
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 
 __all__ = ["IPOPT_DEFAULTS", "NlpSettings", "StartSettings", "SearchSettings", "DesignSettings", "DEFAULT_SETTINGS"]
 

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fuzzimp.design.model.damping import LAW_PARAMETERS, law_parameters_for
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.model.loop import PARAMETERS
 from fuzzimp.design.spec import DESIGN_VARIABLES, Spec
 

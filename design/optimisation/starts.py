@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.optimisation.objective import evaluate_cases, weighted_objective, worst_violation
 from fuzzimp.design.optimisation.settings import SearchSettings
 from fuzzimp.design.optimisation.space import DesignSpace, apply_design

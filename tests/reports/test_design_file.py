@@ -9,7 +9,7 @@ from importlib import metadata
 
 import pytest
 
-from fuzzimp.design.errors import RunFolderError
+from fuzzimp.errors import RunFolderError
 from fuzzimp.design.optimisation.objective import GoalValue
 from fuzzimp.design.optimisation.optimise import optimise
 from fuzzimp.design.spec import spec_hash

@@ -23,7 +23,7 @@ import pytest
 from PIL import Image
 
 from fuzzimp import cli
-from fuzzimp.design.errors import RunFolderError
+from fuzzimp.errors import RunFolderError
 from fuzzimp.reports.content import WEIGHT_SUFFIX
 from fuzzimp.reports.formatting import NOT_COMPUTABLE, format_margin, format_margin_percent, format_number
 from fuzzimp.reports.html import CONTENT_SECURITY_POLICY

@@ -17,7 +17,7 @@ import scipy.linalg
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fuzzimp.design.errors import SolverFailure, SpecError
+from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.verify import lmi
 from fuzzimp.verify.lmi import STABILITY_RHO_GAP, common_lyapunov
 

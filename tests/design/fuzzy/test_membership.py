@@ -9,7 +9,7 @@ import skfuzzy as fuzz
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.fuzzy import (
     MEMBERSHIP_SHAPES,
     MembershipFunction,

@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.fuzzy import (
     FuzzySystem,
     evaluate,

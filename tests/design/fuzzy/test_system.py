@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.fuzzy import (
     DAMPING_RULE_TABLE,
     SEVEN_TERMS,

@@ -105,7 +105,7 @@ def test_membership_widths_are_graph_inputs(spec):
 
 
 def test_spec_widths_change_the_table_and_are_validated(spec):
-    from fuzzimp.design.errors import SpecError
+    from fuzzimp.errors import SpecError
     from fuzzimp.design.spec import spec_from_mapping
 
     with pytest.raises(SpecError, match="fuzzy.widths"):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from fuzzimp.design.errors import SpecError
+from fuzzimp.errors import SpecError
 from fuzzimp.design.model.loop import (
     PARAMETERS,
     admittance_matrices,

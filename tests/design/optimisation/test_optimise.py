@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fuzzimp.design.errors import SolverFailure, SpecError
+from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.fuzzy import (
     default_fis,
     fis_function,

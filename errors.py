@@ -1,4 +1,4 @@
-"""Error classes of the toolkit.
+"""Error classes of the toolkit, one module under every layer (design, verify, reports, cli).
 
 Every error subclasses a built-in so callers can catch it the usual way; the message
 names what was wrong, the value, what is allowed and what to do next.
