@@ -84,6 +84,15 @@ def eq22_required_damping(mass, stiffness, env_stiffness):
 
     Eq. (22), ξ >= ½(√(1 + 2k) − 1) with ξ = B_t/(2√(K_t M_t)) and k = K_e/K_t, multiplied by
     2√(K_t M_t); finite as K_t -> 0 (then B_t >= √(2 K_e M_t)). Numbers or arrays.
+
+    Examples
+    --------
+    The seed's M_t = 0.01, K_t = 0.01 against K_e = 4: √0.01 (√8.01 − √0.01) = 0.1(2.8302 − 0.1):
+
+    >>> round(float(eq22_required_damping(0.01, 0.01, 4.0)), 6)
+    0.273019
+    >>> eq22_required_damping(0.01, 0.0, [0.5, 2.0]).round(6).tolist()  # K_t = 0: √(2 K_e M_t)
+    [0.1, 0.2]
     """
     return np.sqrt(mass) * (np.sqrt(stiffness + 2.0 * np.asarray(env_stiffness)) - np.sqrt(stiffness))
 
@@ -135,6 +144,13 @@ def stiffness_grid(spec: Spec, points: int) -> np.ndarray:
     """``points`` log-spaced K_e [N m/rad] over ``environment.stiffness_range``, both ends included.
 
     One point is the geometric middle of the range; a degenerate range is its one value.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec, spec_from_mapping
+    >>> spec = spec_from_mapping({"environment": {"stiffness_range": [1.0, 100.0]}})
+    >>> stiffness_grid(spec, 3).tolist(), stiffness_grid(spec, 1).tolist()
+    ([1.0, 10.0, 100.0], [10.0])
     """
     lo, hi = spec.environment.stiffness_range
     if hi <= lo:

@@ -540,6 +540,16 @@ def spec_from_mapping(data: Mapping[str, Any]) -> Spec:
     ------
     SpecError
         Unknown section or key, wrong type, or a value outside what the field allows.
+
+    Examples
+    --------
+    >>> spec = spec_from_mapping({"pid": {"kp": 200.0}})
+    >>> spec.pid.kp, spec.pid.kd  # every key not given takes the default
+    (200.0, 80.0)
+    >>> spec_from_mapping({"pid": {"gain": 1.0}})
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.SpecError: pid.gain = 1.0 is invalid: expected a known key: kp, ki, kd, ... (unknown key)
     """
     if not isinstance(data, Mapping):
         raise SpecError("<spec>", data, "a TOML table")
@@ -552,7 +562,14 @@ def spec_from_mapping(data: Mapping[str, Any]) -> Spec:
 
 
 def spec_to_mapping(spec: Spec) -> dict[str, dict[str, Any]]:
-    """Plain nested dict of a spec (tuples as lists), the inverse of :func:`spec_from_mapping`."""
+    """Plain nested dict of a spec (tuples as lists), the inverse of :func:`spec_from_mapping`.
+
+    Examples
+    --------
+    >>> mapping = spec_to_mapping(Spec())
+    >>> mapping["motor"]["inertia"], spec_from_mapping(mapping) == Spec()
+    (0.01, True)
+    """
     out: dict[str, dict[str, Any]] = {}
     for section in _SECTIONS:
         obj = getattr(spec, section)
@@ -578,7 +595,15 @@ def _toml_value(value: Any) -> str:
 
 
 def spec_to_toml(spec: Spec) -> str:
-    """TOML text of a spec; ``spec_from_mapping(tomllib.loads(text)) == spec``."""
+    """TOML text of a spec; ``spec_from_mapping(tomllib.loads(text)) == spec``.
+
+    Examples
+    --------
+    >>> import tomllib
+    >>> text = spec_to_toml(Spec())
+    >>> spec_from_mapping(tomllib.loads(text)) == Spec()  # reads back to an equal spec
+    True
+    """
     lines = []
     for section, content in spec_to_mapping(spec).items():
         lines.append(f"[{section}]")
@@ -588,7 +613,17 @@ def spec_to_toml(spec: Spec) -> str:
 
 
 def spec_hash(spec: Spec) -> str:
-    """SHA-256 of the canonical JSON of a spec (stable across key order and formatting)."""
+    """SHA-256 of the canonical JSON of a spec (stable across key order and formatting).
+
+    Examples
+    --------
+    >>> import dataclasses
+    >>> a, b = Spec(), Spec()
+    >>> spec_hash(a) == spec_hash(b), len(spec_hash(a))
+    (True, 64)
+    >>> spec_hash(dataclasses.replace(a, pid=dataclasses.replace(a.pid, kp=151.0))) == spec_hash(a)
+    False
+    """
     text = json.dumps(spec_to_mapping(spec), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -620,7 +655,13 @@ def parse_override(text: str) -> tuple[str, str, Any]:
 
 
 def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
-    """Return a copy of a spec mapping with ``section.key=value`` overrides applied."""
+    """Return a copy of a spec mapping with ``section.key=value`` overrides applied.
+
+    Examples
+    --------
+    >>> apply_overrides({"pid": {"kp": 1.0}}, ["pid.kd=2", "environment.stiffness_range=[1, 30]"])
+    {'pid': {'kp': 1.0, 'kd': 2}, 'environment': {'stiffness_range': [1, 30]}}
+    """
     out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
     for text in overrides:
         section, key, value = parse_override(text)

@@ -23,6 +23,18 @@ def staged_run_dir(out: str | os.PathLike[str], replaces: tuple[str, ...] = ()) 
     ``replaces`` names files of ``out`` that belong to the run: those the new run did not
     write are removed, so no stale file (a design.json of an earlier run beside this run's
     design.infeasible.json) survives to look like part of this run.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> out = Path(tempfile.mkdtemp()) / "run"
+    >>> with staged_run_dir(out) as stage:
+    ...     _ = (stage / "a.txt").write_text("complete")
+    ...     out.exists()  # nothing is visible until the block ends
+    False
+    >>> (out / "a.txt").read_text()
+    'complete'
     """
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)

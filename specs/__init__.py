@@ -27,7 +27,13 @@ DEFAULT_SPEC_NAME = "specs/default.toml (embedded)"
 
 
 def default_spec_text() -> str:
-    """The embedded default spec, as TOML text."""
+    """The embedded default spec, as TOML text.
+
+    Examples
+    --------
+    >>> default_spec_text().splitlines()[0].startswith("# Embedded default spec")
+    True
+    """
     return resources.files(__name__).joinpath("default.toml").read_text(encoding="utf-8")
 
 

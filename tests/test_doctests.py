@@ -1,5 +1,5 @@
 """The examples in the docstrings run: every module of fuzzimp is doctested, and every function the
-top-level API lists has an Examples section."""
+top-level API or a (sub)package's ``__all__`` lists has an Examples section."""
 
 from __future__ import annotations
 
@@ -9,8 +9,6 @@ import inspect
 import pkgutil
 
 import pytest
-
-import fuzzimp
 
 # The installed packages (pyproject's list; tests/ and benchmarks/ are not part of fuzzimp).
 SUBPACKAGES = ("design", "verify", "reports", "specs")
@@ -26,10 +24,13 @@ def test_docstring_examples_run(name):
     assert result.failed == 0, f"{result.failed} of {result.attempted} examples failed in {name}"
 
 
-def test_every_api_function_has_an_example():
-    missing = []
-    for name in fuzzimp.__all__:
-        value = getattr(fuzzimp, name)
-        if inspect.isfunction(value) and ">>>" not in (value.__doc__ or ""):
-            missing.append(name)
-    assert not missing, f"API functions without an Examples section: {missing}"
+PACKAGES = [m for m in MODULES if hasattr(importlib.import_module(m), "__path__")]
+
+
+@pytest.mark.parametrize("name", PACKAGES)
+def test_every_exported_function_has_an_example(name):
+    package = importlib.import_module(name)
+    assert package.__all__, f"{name} exports nothing"
+    missing = [n for n in package.__all__
+               if inspect.isfunction(getattr(package, n)) and ">>>" not in (getattr(package, n).__doc__ or "")]
+    assert not missing, f"functions {name} exports without an Examples section: {missing}"

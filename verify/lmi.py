@@ -209,6 +209,19 @@ def common_lyapunov(
     SolverFailure
         If the solver raises an error during the stability check (a failed run, not a
         failed check). An error during bisection counts as "not feasible" at that rate.
+
+    Examples
+    --------
+    Two stable matrices with a common quadratic Lyapunov function (both are contractions in the
+    Euclidean norm), and a pair whose switching product is unstable (no common one can exist):
+
+    >>> import numpy as np
+    >>> ok = common_lyapunov([np.array([[0.5, 0.2], [0.0, 0.6]]), np.array([[0.6, 0.0], [-0.2, 0.5]])])
+    >>> ok.feasible, bool(ok.decay_rate < 1)
+    (True, True)
+    >>> A1, A2 = np.array([[0.0, 2.0], [0.0, 0.0]]) + 0.5 * np.eye(2), np.array([[0.0, 0.0], [2.0, 0.0]]) + 0.5 * np.eye(2)
+    >>> bool(max(abs(np.linalg.eigvals(A1 @ A2))) > 1), common_lyapunov([A1, A2]).feasible
+    (True, False)
     """
     start = time.perf_counter()
     vertices = _validated_vertices(vertex_matrices)

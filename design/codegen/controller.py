@@ -46,7 +46,15 @@ class GeneratedController:
 
 
 def specialised_controller(spec: Spec) -> ca.Function:
-    """``controller(c, m, r) -> (c_next, command, info)`` with the spec's numbers folded in."""
+    """``controller(c, m, r) -> (c_next, command, info)`` with the spec's numbers folded in.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> f = specialised_controller(Spec())  # the spec's numbers folded into the controller graph
+    >>> f.name_in(), f.name_out()
+    (['c', 'm', 'r'], ['c_next', 'command', 'info'])
+    """
     law = fuzzy_damping_law(spec.fuzzy) if spec.fuzzy.enabled else FIXED_DAMPING
     step = controller_step(loop_structure(spec, law))
     c = ca.SX.sym("c", len(CONTROLLER_STATE_NAMES))
@@ -57,7 +65,14 @@ def specialised_controller(spec: Spec) -> ca.Function:
 
 
 def initial_controller_state(start_engaged: bool = False) -> np.ndarray:
-    """Controller memory at power-up: cleared, contact latch open (or closed)."""
+    """Controller memory at power-up: cleared, contact latch open (or closed).
+
+    Examples
+    --------
+    >>> c = initial_controller_state(start_engaged=True)
+    >>> float(c[CONTROLLER_STATES["engaged"]]), float(abs(c).sum())  # only the latch is set
+    (1.0, 1.0)
+    """
     c = np.zeros(len(CONTROLLER_STATE_NAMES))
     c[CONTROLLER_STATES["engaged"]] = 1.0 if start_engaged else 0.0
     return c

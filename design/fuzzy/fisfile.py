@@ -240,6 +240,16 @@ def parse_fis(text: str, *, path: str = "") -> FuzzySystem:
     ------
     FisFormatError
         Malformed or unsupported content, with the 1-based line number.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> parse_fis(write_fis(default_fis())) == default_fis()
+    True
+    >>> parse_fis("[System]\\nType='sugeno'\\n", path="x.fis")
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.FisFormatError: x.fis:2: ...
     """
 
     def fail(message: str, line: int | None = None) -> FisFormatError:

@@ -311,6 +311,15 @@ def evaluate(fis: FuzzySystem, inputs: ArrayLike, mode: str = "matlab", *, chunk
     -------
     ndarray of shape (N, n_outputs)
         Crisp outputs [units of each output].
+
+    Examples
+    --------
+    The seed's table is odd-symmetric (E, EC) -> −(−E, −EC), and ZO at the origin:
+
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> y = evaluate(default_fis(), [[0.3, -0.2], [-0.3, 0.2], [0.0, 0.0]])[:, 0]
+    >>> bool(abs(y[0] + y[1]) < 1e-12), bool(abs(y[2]) < 1e-12)
+    (True, True)
     """
     return FisEvaluator(fis, mode, chunk_size=chunk_size, workers=workers)(inputs)
 
@@ -327,6 +336,15 @@ def firing_strengths(fis: FuzzySystem, inputs: ArrayLike) -> np.ndarray:
     -------
     ndarray of shape (N, n_rules)
         ``weight * AND/OR(antecedent grades)`` in [0, 1].
+
+    Examples
+    --------
+    At the centre of a term on both inputs, the one rule of those two terms fires fully:
+
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> w = firing_strengths(default_fis(), [[0.0, 0.0]])
+    >>> w.shape, float(w.max()), int((w == 1.0).sum())
+    ((1, 49), 1.0, 1)
     """
     return FisEvaluator(fis).firing_strengths(inputs)
 
@@ -348,6 +366,13 @@ def aggregated_membership(fis: FuzzySystem, inputs: ArrayLike, output_index: int
         Grid over the output range.
     grades : ndarray of shape (N, points)
         Aggregated grade at every grid point, before defuzzification.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> y, mu = aggregated_membership(default_fis(), [[0.0, 0.0]])
+    >>> y.shape, mu.shape, float(y[0]), float(y[-1])  # MATLAB's 101-point output grid
+    ((101,), (1, 101), -1.0, 1.0)
     """
     evaluator = FisEvaluator(fis)
     out = evaluator.plan.outputs[output_index]

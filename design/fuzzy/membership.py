@@ -83,6 +83,12 @@ def gaussmf(x: Any, params: Sequence[Any]) -> Any:
     -------
     ndarray or casadi expression
         Membership grades in (0, 1], shape of ``x``.
+
+    Examples
+    --------
+    >>> import math
+    >>> float(gaussmf(0.0, (1.0, 0.0))), round(float(gaussmf(1.0, (1.0, 0.0))), 12) == round(math.exp(-0.5), 12)
+    (1.0, True)
     """
     be, x = _backend(x, params)
     sigma, centre = params
@@ -105,6 +111,11 @@ def trimf(x: Any, params: Sequence[float]) -> Any:
     -------
     ndarray or casadi expression
         Grades in [0, 1], shape of ``x``.
+
+    Examples
+    --------
+    >>> [float(v) for v in trimf(np.array([0.0, 0.5, 1.0, 1.5, 3.0]), (0.0, 1.0, 2.0))]
+    [0.0, 0.5, 1.0, 0.5, 0.0]
     """
     be, x = _backend(x, params)
     a, b, c = (float(p) for p in params)
@@ -127,6 +138,11 @@ def trapmf(x: Any, params: Sequence[float]) -> Any:
     -------
     ndarray or casadi expression
         Grades in [0, 1], shape of ``x``.
+
+    Examples
+    --------
+    >>> [float(v) for v in trapmf(np.array([0.0, 0.5, 1.5, 2.5, 3.0]), (0.0, 1.0, 2.0, 3.0))]
+    [0.0, 0.5, 1.0, 0.5, 0.0]
     """
     be, x = _backend(x, params)
     a, b, c, d = (float(p) for p in params)
@@ -150,6 +166,13 @@ def gbellmf(x: Any, params: Sequence[float]) -> Any:
     -------
     ndarray or casadi expression
         Grades in (0, 1], shape of ``x``.
+
+    Examples
+    --------
+    The generalised bell 1 / (1 + |(x − c)/a|^(2b)) is 1/2 at x = c ± a:
+
+    >>> float(gbellmf(2.0, (1.0, 3.0, 1.0))), float(gbellmf(1.0, (1.0, 3.0, 1.0)))
+    (0.5, 1.0)
     """
     be, x = _backend(x, params)
     a, b, c = params
@@ -176,6 +199,13 @@ def gauss2mf(x: Any, params: Sequence[Any]) -> Any:
     -------
     ndarray or casadi expression
         Grades in (0, 1], shape of ``x``.
+
+    Examples
+    --------
+    Flat (= 1) between the two centres:
+
+    >>> [float(v) for v in gauss2mf(np.array([0.0, 0.5, 1.0]), (1.0, 0.0, 1.0, 1.0))]
+    [1.0, 1.0, 1.0]
     """
     be, x = _backend(x, params)
     sig1, c1, sig2, c2 = params
@@ -199,6 +229,11 @@ def sigmf(x: Any, params: Sequence[float]) -> Any:
     -------
     ndarray or casadi expression
         Grades in [0, 1], shape of ``x``.
+
+    Examples
+    --------
+    >>> float(sigmf(2.0, (5.0, 2.0)))  # 1 / (1 + exp(−a (x − c))) is 1/2 at x = c
+    0.5
     """
     be, x = _backend(x, params)
     a, c = params
@@ -229,6 +264,11 @@ def smf(x: Any, params: Sequence[float]) -> Any:
     -------
     ndarray or casadi expression
         Grades in [0, 1], shape of ``x``.
+
+    Examples
+    --------
+    >>> [float(v) for v in smf(np.array([0.0, 1.0, 2.0]), (0.0, 2.0))]  # 0, the midpoint 1/2, 1
+    [0.0, 0.5, 1.0]
     """
     be, x = _backend(x, params)
     a, b = (float(p) for p in params)
@@ -251,6 +291,11 @@ def zmf(x: Any, params: Sequence[float]) -> Any:
     -------
     ndarray or casadi expression
         Grades in [0, 1], shape of ``x``.
+
+    Examples
+    --------
+    >>> [float(v) for v in zmf(np.array([0.0, 1.0, 2.0]), (0.0, 2.0))]  # the mirror of smf
+    [1.0, 0.5, 0.0]
     """
     be, x = _backend(x, params)
     a, b = (float(p) for p in params)
@@ -277,6 +322,11 @@ def pimf(x: Any, params: Sequence[float]) -> Any:
     -------
     ndarray or casadi expression
         Grades in [0, 1], shape of ``x``.
+
+    Examples
+    --------
+    >>> [float(v) for v in pimf(np.array([0.0, 1.0, 2.0, 3.0, 4.0]), (0.0, 1.0, 3.0, 4.0))]
+    [0.0, 1.0, 1.0, 1.0, 0.0]
     """
     a, b, c, d = params
     return smf(x, [a, b]) * zmf(x, [c, d])
@@ -373,6 +423,11 @@ def membership_value(shape: str, x: Any, params: Sequence[Any]) -> Any:
     -------
     ndarray or casadi expression
         Grades, shape of ``x``.
+
+    Examples
+    --------
+    >>> float(membership_value("trimf", 0.5, (0.0, 1.0, 2.0)))
+    0.5
     """
     try:
         function = _FUNCTIONS[shape]

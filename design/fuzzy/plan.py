@@ -128,6 +128,13 @@ def output_grid(variable: LinguisticVariable, points: int = MATLAB_POINTS) -> np
     Returns
     -------
     ndarray of shape (points,)
+
+    Examples
+    --------
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> grid = output_grid(default_fis().outputs[0])
+    >>> grid.size, float(grid[50])
+    (101, 0.0)
     """
     return np.linspace(variable.range[0], variable.range[1], points)
 

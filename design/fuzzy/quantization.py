@@ -209,6 +209,13 @@ def build_table_controller(fis: FuzzySystem, spec: QuantizerSpec | None = None, 
     Returns
     -------
     TableController
+
+    Examples
+    --------
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> table = build_table_controller(default_fis(), QuantizerSpec(levels=6))
+    >>> table.table.shape  # 2n + 1 = 13 levels per input (eq. 23), one output
+    (13, 13, 1)
     """
     spec = QuantizerSpec() if spec is None else spec
     if mode not in EVALUATION_MODES:
@@ -243,6 +250,13 @@ def level_coordinates(controller: TableController, inputs: ArrayLike) -> np.ndar
     -------
     ndarray of shape (N, d)
         Level units, within [-n, n].
+
+    Examples
+    --------
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> table = build_table_controller(default_fis(), QuantizerSpec(levels=6))
+    >>> level_coordinates(table, [[0.5, -1.0]]).tolist()  # K = n / T_m (eq. 23): 0.5 -> 3 of ±6
+    [[3.0, -6.0]]
     """
     x = np.asarray(inputs, dtype=float)
     d = len(controller.centres)
@@ -272,6 +286,13 @@ def quantize(coordinates: ArrayLike, spec: QuantizerSpec) -> np.ndarray:
     ndarray of int, shape ``S + (stages,)``
         ``L_1 = sat(floor(v + 0.5))``, ``L_j = sat(floor(K_{j-1} r_{j-1} + 0.5))``,
         every entry within ``[-n, n]``.
+
+    Examples
+    --------
+    Eqs. (24)-(25): ⟨K x + 0.5⟩, rounding half up, saturated at ±n (one stage here):
+
+    >>> quantize([2.5, -2.5, 9.0], QuantizerSpec(levels=6)).tolist()
+    [[3], [-2], [6]]
     """
     n = spec.levels
     residual = np.asarray(coordinates, dtype=float)
@@ -298,6 +319,13 @@ def quantization_levels(controller: TableController, inputs: ArrayLike) -> np.nd
     Returns
     -------
     ndarray of int, shape (N, d, stages)
+
+    Examples
+    --------
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> table = build_table_controller(default_fis(), QuantizerSpec(levels=6, stages=2))
+    >>> quantization_levels(table, [[0.5, 0.0]]).shape  # (points, inputs, stages)
+    (1, 2, 2)
     """
     return quantize(level_coordinates(controller, inputs), controller.spec)
 
@@ -315,6 +343,18 @@ def table_output(controller: TableController, inputs: ArrayLike) -> np.ndarray:
     -------
     ndarray of shape (N, n_outputs)
         [units of each output].
+
+    Examples
+    --------
+    At a level point the table holds the FIS itself:
+
+    >>> from fuzzimp.design.fuzzy.inference import evaluate
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> fis = default_fis()
+    >>> table = build_table_controller(fis, QuantizerSpec(levels=6))
+    >>> x = [[0.5, -1.0 / 3.0]]
+    >>> bool(abs(table_output(table, x)[0, 0] - evaluate(fis, x, "matlab")[0, 0]) < 1e-12)
+    True
     """
     levels = quantization_levels(controller, inputs) + controller.spec.levels
     d = len(controller.centres)
@@ -349,6 +389,16 @@ def table_function(controller: TableController, *, name: str = "fuzzy_table") ->
     -------
     casadi.Function
         Input ``x`` (d x 1); outputs ``y`` (n_outputs x 1) and ``levels`` (d x stages).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> table = build_table_controller(default_fis(), QuantizerSpec(levels=6))
+    >>> f = table_function(table)
+    >>> x = np.array([0.41, -0.77])
+    >>> bool(float(f(x)[0]) == table_output(table, [x])[0, 0])
+    True
     """
     spec = controller.spec
     n, mu = spec.levels, spec.companding
@@ -400,6 +450,14 @@ def approximation_error(controller: TableController, *, points_per_axis: int = 2
     -------
     ApproximationError
         Against ``evaluate(fis, x, mode=controller.mode)``.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.fuzzy.system import default_fis
+    >>> coarse, fine = (approximation_error(build_table_controller(default_fis(), QuantizerSpec(levels=n)))
+    ...                 for n in (6, 12))
+    >>> fine.rms < coarse.rms  # more levels, a closer table
+    True
     """
     if not (0.0 < region <= 1.0):
         raise SpecError("region", region, "a fraction in (0, 1]")

@@ -58,6 +58,15 @@ def require_smooth(fis: FuzzySystem) -> None:
     ------
     SpecError
         Naming the first offending field.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.fuzzy.system import default_fis, with_smooth_operators
+    >>> require_smooth(with_smooth_operators(default_fis()))  # passes silently
+    >>> require_smooth(default_fis())  # min/max
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.SpecError: ...
     """
     hint = "use with_smooth_operators(fis), or method='matlab'"
     required = {"and_method": "prod", "implication": "prod", "aggregation": "sum", "defuzzification": "centroid"}
@@ -180,6 +189,15 @@ def fis_expression(fis: FuzzySystem, x: ca.SX, *, method: str = "smooth", widths
     Returns
     -------
     casadi.SX of shape (n_outputs, 1)
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> from fuzzimp.design.fuzzy.system import default_fis, with_smooth_operators
+    >>> x = ca.SX.sym("x", 2)
+    >>> y = fis_expression(with_smooth_operators(default_fis()), x)
+    >>> y.shape, bool(ca.depends_on(y, x))
+    ((1, 1), True)
     """
     if method not in FIS_METHODS:
         raise SpecError("method", method, "one of " + ", ".join(FIS_METHODS))
@@ -258,6 +276,19 @@ def fis_function(fis: FuzzySystem, *, method: str = "smooth", symbolic_widths: b
     casadi.Function
         Inputs ``x`` (n_inputs x 1) [and ``widths`` (n_widths x 1)], output ``y``
         (n_outputs x 1).
+
+    Examples
+    --------
+    The CasADi closed form of the smooth (prod/sum) system equals the numpy engine's exact mode:
+
+    >>> import numpy as np
+    >>> from fuzzimp.design.fuzzy.inference import evaluate
+    >>> from fuzzimp.design.fuzzy.system import default_fis, with_smooth_operators
+    >>> fis = with_smooth_operators(default_fis())
+    >>> f = fis_function(fis)
+    >>> x = np.array([0.3, -0.2])
+    >>> bool(abs(float(f(x)) - evaluate(fis, [x], "exact")[0, 0]) < 1e-12)
+    True
     """
     x = ca.SX.sym("x", len(fis.inputs))
     inputs, names = [x], ["x"]

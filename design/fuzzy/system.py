@@ -283,6 +283,14 @@ def rule_table(fis: FuzzySystem, output_index: int = 0) -> tuple[tuple[str, ...]
     tuple of tuple of str
         ``table[i][j]`` is the consequent term for input 1 = term ``i`` (rows) and input 2
         = term ``j`` (columns): for :func:`default_fis`, rows E and columns EC.
+
+    Examples
+    --------
+    The seed's Figure 3, rows = force error E, columns = its change EC:
+
+    >>> table = rule_table(default_fis())
+    >>> table[0], table[3]
+    (('NB', 'NM', 'NS', 'ZO', 'ZO', 'ZO', 'ZO'), ('NB', 'NM', 'NS', 'ZO', 'PS', 'PM', 'PB'))
     """
     if len(fis.inputs) != 2:
         raise SpecError("fis.inputs", len(fis.inputs), "exactly 2 inputs for a rule table")
@@ -311,6 +319,14 @@ def gaussian_sigma_for_spacing(spacing: float) -> float:
     -------
     float
         ``spacing / (2 sqrt(2 ln 2))``; neighbouring terms cross at grade 0.5.
+
+    Examples
+    --------
+    Neighbouring Gaussians spaced ``d`` apart cross at membership 0.5: σ = d / (2 √(2 ln 2)).
+
+    >>> import math
+    >>> round(gaussian_sigma_for_spacing(1 / 3), 6) == round((1 / 3) / (2 * math.sqrt(2 * math.log(2))), 6)
+    True
     """
     return spacing / _FWHM_PER_SIGMA
 
@@ -375,6 +391,12 @@ def default_fis(
     -------
     FuzzySystem
         Name ``"damping_adjustment"``.
+
+    Examples
+    --------
+    >>> fis = default_fis()
+    >>> len(fis.rules), [len(v.terms) for v in fis.inputs], fis.inputs[0].terms[3].name
+    (49, [7, 7], 'ZO')
     """
     ranges = [
         _symmetric_range("error_range", error_range),
@@ -433,6 +455,12 @@ def membership_widths(fis: FuzzySystem) -> np.ndarray:
     -------
     ndarray of shape (n_widths,)
         Standard deviations [units of each variable].
+
+    Examples
+    --------
+    >>> widths = membership_widths(default_fis())
+    >>> widths.shape  # 7 terms x (E, EC, output)
+    (21,)
     """
     return np.array([getattr(fis, g)[v].terms[t].params[0] for g, v, t in _width_slots(fis)], dtype=float)
 
@@ -449,6 +477,13 @@ def with_membership_widths(fis: FuzzySystem, widths: ArrayLike) -> FuzzySystem:
     Returns
     -------
     FuzzySystem
+
+    Examples
+    --------
+    >>> fis = default_fis()
+    >>> wider = with_membership_widths(fis, 1.5 * membership_widths(fis))
+    >>> bool(abs(membership_widths(wider)[0] / membership_widths(fis)[0] - 1.5) < 1e-12)
+    True
     """
     slots = _width_slots(fis)
     values = np.asarray(widths, dtype=float).ravel()
@@ -482,6 +517,12 @@ def with_smooth_operators(fis: FuzzySystem) -> FuzzySystem:
     Returns
     -------
     FuzzySystem
+
+    Examples
+    --------
+    >>> smooth = with_smooth_operators(default_fis())
+    >>> smooth.and_method, smooth.implication, smooth.aggregation
+    ('prod', 'prod', 'sum')
     """
     return dataclasses.replace(
         fis, and_method="prod", or_method="probor", implication="prod", aggregation="sum", defuzzification="centroid"

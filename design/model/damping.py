@@ -73,7 +73,15 @@ def fuzzy_damping_law(fuzzy: Fuzzy) -> DampingLaw:
 
 
 def law_parameters_for(spec: Spec) -> np.ndarray:
-    """``q`` of the spec's damping law (empty for fixed damping)."""
+    """``q`` of the spec's damping law (empty for fixed damping).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec, Fuzzy
+    >>> q = law_parameters_for(Spec(fuzzy=Fuzzy(enabled=True)))
+    >>> [float(v) for v in q[:3]], q.size  # T_E, T_EC, K_B, then the 21 membership widths
+    ([0.05, 0.5, 0.5], 24)
+    """
     if not spec.fuzzy.enabled:
         return np.zeros(0)
     widths = membership_widths(damping_fis(spec.fuzzy))
@@ -91,6 +99,13 @@ def physical_fis(fuzzy: Fuzzy) -> FuzzySystem:
     ------
     SpecError
         ``output_gain`` is 0 (a degenerate output universe cannot be written).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Fuzzy
+    >>> fis = physical_fis(Fuzzy(error_range=0.05, change_range=0.5, output_gain=0.5))
+    >>> [v.range for v in (*fis.inputs, *fis.outputs)]
+    [(-0.05, 0.05), (-0.5, 0.5), (-0.5, 0.5)]
     """
     from fuzzimp.errors import SpecError
 

@@ -94,6 +94,13 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
 
     ``damping`` (same length as ``env_stiffness``) freezes the admittance damping at each point;
     default: the spec's B_t.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> A = transition_matrices(Spec(), [1.0, 100.0])
+    >>> A.shape  # two stiffnesses, the loop's states but the latch
+    (2, 12, 12)
     """
     stiffness = np.asarray(env_stiffness, float)
     damp = np.full(stiffness.shape, spec.impedance.damping) if damping is None else np.asarray(damping, float)
@@ -127,7 +134,14 @@ def loop_radii(spec: Spec, env_stiffness: np.ndarray) -> tuple[np.ndarray, list[
 
 
 def spectral_radii(matrices: np.ndarray) -> np.ndarray:
-    """ρ(A) of each matrix, shape (n_points,)."""
+    """ρ(A) of each matrix, shape (n_points,).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> spectral_radii(np.array([[[0.5, 1.0], [0.0, 0.9]], [[0.0, -1.0], [1.0, 0.0]]]))
+    array([0.9, 1. ])
+    """
     return np.array([np.max(np.abs(np.linalg.eigvals(A))) for A in matrices])
 
 
@@ -137,6 +151,12 @@ def stiffness_margin(spec: Spec, *, spectral_limit: float = 1.0, damping: float 
 
     Returns 0 if the loop is unstable already at the lower end of the range, and
     ``STIFFNESS_SEARCH_LIMIT × K_e,max`` (``inf``) if no instability is found below it.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> stiffness_margin(Spec())  # the seed's loop: no instability up to 100 x the range's end
+    inf
     """
     lo_range, hi_range = spec.environment.stiffness_range
     b = spec.impedance.damping if damping is None else damping

@@ -198,6 +198,13 @@ def loop_structure(spec: Spec, damping_law: DampingLaw = FIXED_DAMPING,
     SpecError
         ``controller.substeps`` is too small for the fastest plant mode at the largest
         environment stiffness (RK4 would be unstable).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> s = loop_structure(Spec())
+    >>> s.sample_time, s.mode, s.flow, s.substeps >= 1
+    (0.001, 'force_tracking', 'position', True)
     """
     c = spec.controller
     substeps = c.substeps
@@ -227,6 +234,13 @@ def loop_parameters(spec: Spec) -> np.ndarray:
 
     With ``[fuzzy] enabled`` the damping is bounded to [damping_min, damping_max] and
     rate-limited; otherwise the band never binds (B(k) = B_t).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> p = loop_parameters(Spec())
+    >>> float(p[PARAMETERS["kp"]]), float(p[PARAMETERS["env_stiffness"]]), len(p) == len(PARAMETER_NAMES)
+    (150.0, 10.0, True)
     """
     imp, env, pid, c, fz = spec.impedance, spec.environment, spec.pid, spec.controller, spec.fuzzy
     alpha = math.exp(-2.0 * math.pi * c.force_filter_cutoff * c.sample_time) if c.force_filter_cutoff > 0 else 0.0

@@ -91,6 +91,16 @@ def transfer_functions(spec: Spec) -> PlantModel:
 
     Viscous friction of ``[loads]`` adds to the motor damping; Coulomb friction and gravity are
     not part of the linear model.
+
+    Examples
+    --------
+    The seed's motor (J = 0.01, b = 0.1, K = 0.01, R = 1, L = 0.5) and n = 1 give the familiar
+    ω/U = K / ((J s + b)(L s + R) + K²) = 0.01 / (0.005 s² + 0.06 s + 0.1001):
+
+    >>> from fuzzimp.design.spec import Spec
+    >>> tf = transfer_functions(Spec()).speed_tf
+    >>> [float(c) for c in tf.num[0][0]], [round(float(c), 6) for c in tf.den[0][0]]
+    ([0.01], [0.005, 0.06, 0.1001])
     """
     J, B, Kem, KT, R, L, n, C = _coefficients(spec.motor, spec.transmission, spec.loads)
     # n (J s + B)(L s + R) + K_T K_em
@@ -102,7 +112,18 @@ def transfer_functions(spec: Spec) -> PlantModel:
 
 
 def state_space(spec: Spec) -> control.StateSpace:
-    """Linear state-space model, states (θ, ω, i), inputs (U_c, T), outputs (θ, ω_n)."""
+    """Linear state-space model, states (θ, ω, i), inputs (U_c, T), outputs (θ, ω_n).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fuzzimp.design.spec import Spec
+    >>> ss = state_space(Spec())
+    >>> ss.nstates, ss.ninputs, ss.noutputs  # (θ, ω, i); inputs (U_c, T); outputs (θ, ω_n)
+    (3, 2, 2)
+    >>> bool(np.allclose(np.sort(np.linalg.eigvals(ss.A).real)[-1], 0.0))  # the position integrator
+    True
+    """
     J, B, Kem, KT, R, L, n, C = _coefficients(spec.motor, spec.transmission, spec.loads)
     A = np.array([[0.0, 1.0, 0.0], [0.0, -B / J, KT / J], [0.0, -Kem / (n * L), -R / L]])
     Bm = np.array([[0.0, 0.0], [0.0, -n / J], [C / L, 0.0]])
@@ -135,6 +156,17 @@ def plant_ode(gravity_mode: str = "constant") -> ca.Function:
 
     Inputs ``x`` (θ, ω, i), ``u`` (U_c), ``torque`` (external load T_L at the output), and
     ``p`` = (J, B_total, K_em, K_T, R, L, n, C_PWM, T_g, T_c, ω_s); output ``xdot``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fuzzimp.design.model.loop import loop_parameters
+    >>> from fuzzimp.design.spec import Spec
+    >>> f = plant_ode()
+    >>> p = loop_parameters(Spec())[:11]
+    >>> xdot = np.array(f([0.0, 0.0, 0.0], 1.0, 0.0, p)).ravel()  # 1 V at rest: di/dt = U/L = 2 A/s
+    >>> [round(float(v), 9) for v in xdot]
+    [0.0, 0.0, 2.0]
     """
     x = ca.SX.sym("x", 3)
     u = ca.SX.sym("u")

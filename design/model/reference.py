@@ -52,7 +52,15 @@ def _approach(t: np.ndarray, start: float, speed: float, target: float) -> tuple
 
 
 def reference(spec: Spec) -> Reference:
-    """Sample the scenario of ``spec`` at the controller rate."""
+    """Sample the scenario of ``spec`` at the controller rate.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> ref = reference(Spec())  # approach at 0.05 rad/s from 0 to θ_e + 0.02 = 0.12 rad
+    >>> ref.time.size, round(float(ref.signals[0, 1000]), 6), round(float(ref.signals[0, -1]), 6)
+    (10000, 0.05, 0.12)
+    """
     sc, env = spec.scenario, spec.environment
     h = spec.controller.sample_time
     n = int(round(sc.duration / h))

@@ -119,6 +119,13 @@ def design_space(spec: Spec) -> DesignSpace:
     SpecError
         A fuzzy membership width is a variable while the table controller is selected (the
         table is precomputed from the spec's widths, so they do not enter the graph).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> space = design_space(Spec())
+    >>> space.names[:2], space.logarithmic.tolist()[:2]  # B_t and M_t span decades: log-scaled
+    (('impedance.damping', 'impedance.mass'), [True, True])
     """
     d = spec.design
     lower, upper = np.array(d.lower, float), np.array(d.upper, float)
@@ -137,7 +144,14 @@ def _base_widths(spec: Spec) -> np.ndarray:
 
 
 def design_values(spec: Spec, names: Sequence[str]) -> np.ndarray:
-    """Current values of design variables in a spec."""
+    """Current values of design variables in a spec.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> design_values(Spec(), ["impedance.damping", "pid.kp"]).tolist()
+    [0.1, 150.0]
+    """
     widths = _base_widths(spec) if spec.fuzzy.enabled else np.zeros(0)
     out = []
     for name in names:
@@ -164,6 +178,13 @@ def apply_design(spec: Spec, parameters: Mapping[str, float]) -> Spec:
     ------
     SpecError
         An unknown name, a non-finite value, or a value the spec section rejects.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> spec = apply_design(Spec(), {"impedance.damping": 0.45, "pid.ki": 14.0})
+    >>> spec.impedance.damping, spec.pid.ki, spec.pid.kp
+    (0.45, 14.0, 150.0)
     """
     changes: dict[str, dict[str, object]] = {}
     widths: np.ndarray | None = None

@@ -68,6 +68,17 @@ def step_info(time: np.ndarray, signal: np.ndarray, target: float, *, start_valu
     ``time`` starts at the step instant. Settling time is the last instant the signal is outside
     ``target ± settling_band·|target − start_value|`` (0 if never outside, nan if still outside
     at the end); rise time is between the first crossings of 10 % and 90 % of the change.
+
+    Examples
+    --------
+    A first-order step 1 − e^(−t/τ) settles into ±2 % at τ ln 50 and its IAE is τ:
+
+    >>> import math
+    >>> import numpy as np
+    >>> t = np.linspace(0, 5, 500_001)
+    >>> info = step_info(t, 1 - np.exp(-t / 0.5), 1.0)
+    >>> round(info.settling_time, 4), round(0.5 * math.log(50), 4), round(info.iae, 4), info.overshoot_pct
+    (1.956, 1.956, 0.5, 0.0)
     """
     time = np.asarray(time, float) - float(time[0])
     signal = np.asarray(signal, float)

@@ -371,6 +371,16 @@ def whole_press_tail(structure: LoopStructure, state: np.ndarray, reference: np.
         Invalid (with the reason) when the state is not in the linear regime (out of contact,
         latch open, saturated), no equilibrium is found, or the equilibrium lies outside the
         regime.
+
+    Examples
+    --------
+    The future of a simulated run from its last state (the simulation does this for every run):
+
+    >>> from fuzzimp.design.simulation.simulate import simulate
+    >>> from fuzzimp.design.spec import Spec
+    >>> tail = simulate(Spec()).tails[0]
+    >>> tail.status, round(tail.final_torque, 8)  # T* = the force the press settles at
+    ('exact', 0.05014985)
     """
     model = _model(structure)
     P = {name: parameters[k] for k, name in enumerate(PARAMETER_NAMES)}
