@@ -331,27 +331,34 @@ GOAL_CHECKS = tuple(f"sweep_{g.name}" for g in GOALS)
 
 @dataclass(frozen=True, slots=True)
 class Requirement:
-    """One check of the verification: passed iff ``value <comparison> limit(spec)``."""
+    """One check of the verification: passed iff ``value <comparison> limit(spec)``.
+
+    ``summary`` is the requirement in a few words, as the report's traceability table names it.
+    """
 
     name: str
     comparison: str
     unit: str
     limit: Callable[[Spec], float]
+    summary: str
 
     def limit_for(self, spec: Spec) -> float:
         return float(self.limit(spec))
 
 
-_DESIGN = Requirement("design_feasible", "<=", "problems", lambda s: 0.0)
+_DESIGN = Requirement("design_feasible", "<=", "problems", lambda s: 0.0, "design record matches the spec")
 _TABLE: tuple[Requirement, ...] = (
-    Requirement("eq22_stability_bound", ">=", "× required", lambda s: 1.0),
-    Requirement("exact_spectral_radius", "<=", "", decay_limit),
-    Requirement("stiffness_margin", ">", "N m/rad", lambda s: s.environment.stiffness_range[1]),
-    *(Requirement(f"sweep_{g.name}", "<=", g.unit, g.limit_for_spec) for g in GOALS),
-    Requirement("lmi_common_lyapunov", "<", "per sample", lambda s: 1.0),
-    Requirement("monte_carlo", ">=", "fraction", lambda s: s.verify.monte_carlo_pass_rate),
-    Requirement("inner_gain_margin", ">=", "dB", lambda s: s.verify.min_gain_margin_db),
-    Requirement("inner_phase_margin", ">=", "deg", lambda s: s.verify.min_phase_margin_deg),
+    Requirement("eq22_stability_bound", ">=", "× required", lambda s: 1.0, "eq. (22) damping bound"),
+    Requirement("exact_spectral_radius", "<=", "", decay_limit, "exact sampled-loop stability"),
+    Requirement("stiffness_margin", ">", "N m/rad", lambda s: s.environment.stiffness_range[1],
+                "stiffness margin k_e,max"),
+    *(Requirement(f"sweep_{g.name}", "<=", g.unit, g.limit_for_spec, f"{g.title} goal") for g in GOALS),
+    Requirement("lmi_common_lyapunov", "<", "per sample", lambda s: 1.0, "LMI stability certificate"),
+    Requirement("monte_carlo", ">=", "fraction", lambda s: s.verify.monte_carlo_pass_rate,
+                "Monte Carlo pass rate"),
+    Requirement("inner_gain_margin", ">=", "dB", lambda s: s.verify.min_gain_margin_db, "inner-loop gain margin"),
+    Requirement("inner_phase_margin", ">=", "deg", lambda s: s.verify.min_phase_margin_deg,
+                "inner-loop phase margin"),
 )
 _BY_NAME = {r.name: r for r in (_DESIGN, *_TABLE)}
 

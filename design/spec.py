@@ -244,7 +244,7 @@ class Goals:
     SECTION: ClassVar[str] = "goals"
     max_overshoot_pct: float = 20.0  # [%] of T_d
     settling_time: float = 3.0  # [s] into ±2 % of T_d, from first contact
-    steady_state_error: float = 0.001  # [N m] |mean(T_L − T_d)| at the end of the press
+    steady_state_error: float = 0.001  # [N m] |T* − T_d|: the final value the press settles to (finite press: at its end)
     peak_torque: float = 0.075  # [N m]
     iae: float = 0.05  # [N m s] ∫|T_L − T_d| dt over the press phase
     # Objective weights of the design optimisation (each goal's value divided by its limit).

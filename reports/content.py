@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from fuzzimp.design.requirements import requirement
 from fuzzimp.reports.design_section import fuzzy_section, optimisation_section, parameters_section
 from fuzzimp.reports.document import (
     FAIL, PASS, WARN, BulletList, Cell, Document, Equation, Figure, Paragraph, Section, Table,
@@ -37,13 +38,6 @@ KNOWN_CHECKS = ("eq22_stability_bound", "exact_spectral_radius", "stiffness_marg
 _RENDERERS = ("matplotlib", "fpdf2")
 # spec.goals also holds the optimiser's objective weights ("iae_weight", ...): not requirements to trace.
 WEIGHT_SUFFIX = "_weight"
-# Short requirement names of the stability checks for the traceability table (titles are listed in full
-# under the checks table); a check added later shows its title instead.
-_REQUIREMENTS = {
-    "eq22_stability_bound": "eq. (22) damping bound", "exact_spectral_radius": "exact sampled-loop stability",
-    "stiffness_margin": "stiffness margin k_e,max", "lmi_common_lyapunov": "LMI stability certificate",
-    "inner_gain_margin": "inner-loop gain margin", "inner_phase_margin": "inner-loop phase margin",
-}
 
 EQUATIONS = (
     Equation("(14, 16) corrected", "θ(s)", "=", "n K_T C_PWM U_c(s) − n² (R + L s) T(s)",
@@ -146,8 +140,17 @@ def _worst_draw(values: Any, comparison: str) -> tuple[float | None, int]:
     return float(data.max() if comparison in ("<=", "<", "") else data.min()), int(data.size)
 
 
-def _check_row(requirement: str, check: CheckRecord) -> tuple[Cell, ...]:
-    return (Cell(requirement), Cell(check.name), _result_cell(check),
+def _requirement_summary(check: CheckRecord) -> str:
+    """The requirement's short name (design/requirements.py); a check this version does not know
+    (a newer verdict) shows its own title."""
+    try:
+        return requirement(check.name).summary
+    except KeyError:
+        return check.title
+
+
+def _check_row(label: str, check: CheckRecord) -> tuple[Cell, ...]:
+    return (Cell(label), Cell(check.name), _result_cell(check),
             _num_cell(check, "value", check.value, check.unit), _num_cell(check, "limit", check.limit),
             *_margin_cells(check, check.value, check.limit, check.unit), Cell(check.worst_case or NO_VALUE))
 
@@ -201,7 +204,7 @@ def _traceability_section(run: RunInputs) -> Section:
             status.append(row_status)
     for check in run.checks:
         if not (check.name.startswith("sweep_") or check.name == "monte_carlo"):
-            rows.append(_check_row(_REQUIREMENTS.get(check.name, check.title), check))
+            rows.append(_check_row(_requirement_summary(check), check))
             status.append(PASS if check.passed else FAIL)
     intro = Paragraph("Each goal of spec.goals is tested by a nonlinear sweep over the stiffness grid "
                       "(sweep_<goal>) and by the Monte Carlo pass rate (monte_carlo); the remaining rows are the "

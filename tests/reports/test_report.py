@@ -23,6 +23,7 @@ import pytest
 from PIL import Image
 
 from fuzzimp import cli
+from fuzzimp.design.requirements import requirement
 from fuzzimp.errors import RunFolderError
 from fuzzimp.reports.content import WEIGHT_SUFFIX
 from fuzzimp.reports.formatting import NOT_COMPUTABLE, format_margin, format_margin_percent, format_number
@@ -283,6 +284,9 @@ def test_traceability_covers_every_goal(rendered):
         if check["name"].startswith("sweep_"):
             expected = format_margin(check["value"], check["limit"], check["comparison"], check["unit"])
             assert _html_escaped(expected) in text
+    for check in verdict["checks"]:  # each row names its requirement, from the one requirement table
+        if not check["name"].startswith("sweep_"):
+            assert _html_escaped(requirement(check["name"]).summary) in text
     for section in ("traceability", "parameters", "model", "plots", "fuzzy", "provenance"):
         assert f'<section id="{section}">' in text
     assert "Fuzzy damping controller of the verified spec" in text and "Fuzzy control surface" in text
