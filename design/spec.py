@@ -458,6 +458,7 @@ class Spec:
                 "scenario.retract_time", self.scenario.retract_time,
                 f"< scenario.duration = {self.scenario.duration}",
             )
+        _require_whole_samples(self.controller.sample_time, self.scenario.duration)
 
     def with_stiffness(self, env_stiffness: float) -> "Spec":
         """Copy with a different nominal environment stiffness K_e [N m/rad]."""
@@ -466,7 +467,58 @@ class Spec:
         )
 
 
+MIN_SAMPLES = 10  # samples per scenario: fewer cannot resolve a contact transient (nor fill the metrics' windows)
+SAMPLE_RTOL = 1e-9  # duration / sample_time must be a whole number to this relative tolerance
+
+
+def _require_whole_samples(sample_time: float, duration: float) -> None:
+    """``duration`` is a whole number (at least :data:`MIN_SAMPLES`) of ``sample_time`` samples.
+
+    The controller runs at T_s for the whole scenario: a fractional last sample would shift every
+    time-based goal, and a T_s longer than the scenario leaves nothing to simulate.
+    """
+    count = duration / sample_time
+    whole = round(count) if math.isfinite(count) else 0
+    if whole >= MIN_SAMPLES and abs(whole * sample_time - duration) <= SAMPLE_RTOL * duration:
+        return
+    if not math.isfinite(count):
+        advice = "more than can be counted: use a longer controller.sample_time"
+    elif whole < MIN_SAMPLES:
+        advice = f"too few: use controller.sample_time <= {duration / MIN_SAMPLES:g} s"
+    else:
+        advice = f"not a whole number: e.g. controller.sample_time = {duration / whole:.6g} s"
+    raise SpecError(
+        "controller.sample_time", sample_time,
+        f"a divisor of scenario.duration = {duration:g} s giving at least {MIN_SAMPLES} samples",
+        f"{duration:g} / {sample_time:g} = {count:.6g} samples, {advice}, or change scenario.duration",
+    )
+
+
 # --------------------------------------------------------------------------- mapping / TOML
+
+
+def _printable(value: Any) -> Any:
+    """``value`` for an error message, or a placeholder when Python refuses to print it (an
+    integer of more than ``sys.get_int_max_str_digits()`` digits)."""
+    try:
+        repr(value)
+    except ValueError:
+        return "<a number too long to print>"
+    return value
+
+
+def _key_text(key: Any) -> str:
+    """A TOML key for a message: as written, or quoted when it holds a line break or other
+    non-printable character (a quoted TOML key may), so the message stays one line."""
+    return key if isinstance(key, str) and key.isprintable() else repr(key)
+
+
+def _float(name: str, raw: Any, whole: Any) -> float:
+    """``raw`` (an int or float) as a float; an integer beyond the float range is refused."""
+    try:
+        return float(raw)
+    except OverflowError:
+        raise SpecError(name, _printable(whole), "numbers within ±1.8e308 (a float)") from None
 
 
 def _coerce(section: str, key: str, raw: Any, default: Any, element: type | None = None) -> Any:
@@ -478,57 +530,60 @@ def _coerce(section: str, key: str, raw: Any, default: Any, element: type | None
     name = f"{section}.{key}"
     if element is not None:
         if not isinstance(raw, (list, tuple)):
-            raise SpecError(name, raw, f"a list of {'strings' if element is str else 'numbers'}")
+            raise SpecError(name, _printable(raw), f"a list of {'strings' if element is str else 'numbers'}")
         out = []
         for item in raw:
             if element is str:
                 if not isinstance(item, str):
-                    raise SpecError(name, raw, "a list of strings")
+                    raise SpecError(name, _printable(raw), "a list of strings")
                 out.append(item)
             else:
                 if isinstance(item, bool) or not isinstance(item, (int, float)):
-                    raise SpecError(name, raw, "a list of numbers")
-                out.append(float(item))
+                    raise SpecError(name, _printable(raw), "a list of numbers")
+                out.append(_float(name, item, raw))
         return tuple(out)
     if isinstance(default, bool):
         if not isinstance(raw, bool):
-            raise SpecError(name, raw, "true or false")
+            raise SpecError(name, _printable(raw), "true or false")
         return raw
     if isinstance(default, int):
         if isinstance(raw, bool) or not isinstance(raw, int):
             if isinstance(raw, float) and raw.is_integer():
                 return int(raw)
-            raise SpecError(name, raw, "an integer")
+            raise SpecError(name, _printable(raw), "an integer")
+        if _printable(raw) is not raw:
+            raise SpecError(name, _printable(raw), "an integer of at most 64 bits")
         return raw
     if isinstance(default, float):
         if isinstance(raw, bool) or not isinstance(raw, (int, float)):
-            raise SpecError(name, raw, "a number")
-        return float(raw)
+            raise SpecError(name, _printable(raw), "a number")
+        return _float(name, raw, raw)
     if isinstance(default, str):
         if not isinstance(raw, str):
-            raise SpecError(name, raw, "a string")
+            raise SpecError(name, _printable(raw), "a string")
         return raw
     if isinstance(default, tuple):
         if not isinstance(raw, (list, tuple)) or len(raw) != len(default):
-            raise SpecError(name, raw, f"a list of {len(default)} numbers")
+            raise SpecError(name, _printable(raw), f"a list of {len(default)} numbers")
         out = []
         for item in raw:
             if isinstance(item, bool) or not isinstance(item, (int, float)):
-                raise SpecError(name, raw, f"a list of {len(default)} numbers")
-            out.append(float(item))
+                raise SpecError(name, _printable(raw), f"a list of {len(default)} numbers")
+            out.append(_float(name, item, raw))
         return tuple(out)
-    raise SpecError(name, raw, "a supported value")  # pragma: no cover - every field is typed
+    raise SpecError(name, _printable(raw), "a supported value")  # pragma: no cover - every field is typed
 
 
 def _section_from_mapping(cls: type, section: str, data: Any) -> Any:
     if not isinstance(data, Mapping):
-        raise SpecError(section, data, "a table of keys")
+        raise SpecError(section, _printable(data), "a table of keys")
     defaults = cls()
     known = [f.name for f in dataclasses.fields(cls)]
     kwargs = {}
     for key, raw in data.items():
         if key not in known:
-            raise SpecError(f"{section}.{key}", raw, "a known key: " + ", ".join(known), "unknown key")
+            raise SpecError(f"{section}.{_key_text(key)}", _printable(raw), "a known key: " + ", ".join(known),
+                            "unknown key")
         kwargs[key] = _coerce(section, key, raw, getattr(defaults, key), getattr(cls, "LIST_FIELDS", {}).get(key))
     return cls(**kwargs)
 
@@ -552,11 +607,11 @@ def spec_from_mapping(data: Mapping[str, Any]) -> Spec:
     fuzzimp.errors.SpecError: pid.gain = 1.0 is invalid: expected a known key: kp, ki, kd, ... (unknown key)
     """
     if not isinstance(data, Mapping):
-        raise SpecError("<spec>", data, "a TOML table")
+        raise SpecError("<spec>", _printable(data), "a TOML table")
     sections = {}
     for section, content in data.items():
         if section not in _SECTIONS:
-            raise SpecError(section, "[...]", "a known section: " + ", ".join(_SECTIONS), "unknown section")
+            raise SpecError(_key_text(section), "[...]", "a known section: " + ", ".join(_SECTIONS), "unknown section")
         sections[section] = _section_from_mapping(_SECTIONS[section], section, content)
     return Spec(**sections)
 
@@ -634,8 +689,20 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     Raises
     ------
     SpecError
-        The text has no ``=``, no ``section.key`` form, or the value is not TOML.
+        The text is not a string, has no ``=`` or no ``section.key`` form, or the value is not
+        one TOML value (a bare word is taken as a string).
+
+    Examples
+    --------
+    >>> parse_override("pid.kp=200"), parse_override("impedance.mode=impedance")
+    (('pid', 'kp', 200), ('impedance', 'mode', 'impedance'))
+    >>> parse_override("pid.kp=1\\nki = 2")
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.SpecError: pid.kp = '1\\nki = 2' is invalid: expected one TOML value (number, string, [list], true/false)
     """
+    if not isinstance(text, str):
+        raise SpecError("--set", _printable(text), "section.key=value (a string)")
     if "=" not in text:
         raise SpecError("--set", text, "section.key=value")
     path, _, value_text = text.partition("=")
@@ -644,13 +711,15 @@ def parse_override(text: str) -> tuple[str, str, Any]:
         raise SpecError("--set", text, "section.key=value with exactly one dot in the name")
     value_text = value_text.strip()
     try:
-        value = tomllib.loads(f"v = {value_text}")["v"]
-    except tomllib.TOMLDecodeError:
-        # Bare words are taken as strings so that --set impedance.mode=impedance works.
-        if value_text and all(c.isalnum() or c in "_-" for c in value_text):
-            value = value_text
-        else:
-            raise SpecError(path.strip(), value_text, "a TOML value (number, string, [list], true/false)")
+        parsed = tomllib.loads(f"v = {value_text}")
+    except (ValueError, RecursionError):  # TOMLDecodeError, an integer of too many digits, deep nesting
+        parsed = None
+    if parsed is not None and list(parsed) == ["v"]:
+        value = parsed["v"]
+    elif parsed is None and value_text and all(c.isalnum() or c in "_-" for c in value_text):
+        value = value_text  # a bare word is a string, so that --set impedance.mode=impedance works
+    else:  # not TOML, or TOML with more than the one value (a line break and another key)
+        raise SpecError(_key_text(path.strip()), value_text, "one TOML value (number, string, [list], true/false)")
     return parts[0], parts[1], value
 
 
@@ -662,11 +731,17 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[s
     >>> apply_overrides({"pid": {"kp": 1.0}}, ["pid.kd=2", "environment.stiffness_range=[1, 30]"])
     {'pid': {'kp': 1.0, 'kd': 2}, 'environment': {'stiffness_range': [1, 30]}}
     """
+    if not isinstance(data, Mapping):
+        raise SpecError("<spec>", _printable(data), "a TOML table")
+    if isinstance(overrides, str):
+        raise SpecError("--set", overrides, "a sequence of section.key=value strings, not one string")
     out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
     for text in overrides:
+        if not isinstance(text, str):
+            raise SpecError("--set", _printable(text), "section.key=value (a string)")
         section, key, value = parse_override(text)
         table = out.setdefault(section, {})
         if not isinstance(table, dict):
-            raise SpecError(section, table, "a table of keys")
+            raise SpecError(_key_text(section), _printable(table), "a table of keys")
         table[key] = value
     return out

@@ -43,7 +43,8 @@ def spec_from_toml(text: str, overrides: Sequence[str] = (), *, name: str = "<sp
     Raises
     ------
     SpecError
-        Invalid TOML (naming ``name``), an unknown section or key, a wrong type or an
+        Invalid TOML (naming ``name``; also numbers of more digits than Python converts and
+        nesting deeper than it recurses), an unknown section or key, a wrong type or an
         out-of-range value (naming the field, the value and what is allowed).
 
     Examples
@@ -58,10 +59,16 @@ def spec_from_toml(text: str, overrides: Sequence[str] = (), *, name: str = "<sp
     from fuzzimp.errors import SpecError
     from fuzzimp.design.spec import apply_overrides, spec_from_mapping
 
+    if not isinstance(text, str):
+        raise SpecError("--spec", name, "TOML text (a str)", f"got {type(text).__name__}")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise SpecError("--spec", name, "valid TOML", str(exc)) from None
+    except ValueError as exc:  # tomllib lets Python's int() limit through: an integer of > 4300 digits
+        raise SpecError("--spec", name, "valid TOML with numbers of at most 4300 digits", str(exc)) from None
+    except RecursionError:
+        raise SpecError("--spec", name, "valid TOML", "arrays or tables nested too deeply to read") from None
     return spec_from_mapping(apply_overrides(data, overrides))
 
 
@@ -112,6 +119,8 @@ def load_spec(source: str | os.PathLike[str] | None = None, overrides: Sequence[
         text = path.read_bytes().decode("utf-8")
     except UnicodeDecodeError as exc:
         raise SpecError("--spec", str(path), "UTF-8 text", f"byte {exc.start} is not UTF-8") from None
-    except OSError as exc:
+    except OSError as exc:  # missing, a folder, no permission, a name too long
         raise SpecError("--spec", str(path), "a readable TOML file", exc.strerror or str(exc)) from None
+    except ValueError as exc:  # a NUL byte in the name
+        raise SpecError("--spec", str(path), "a file name", str(exc)) from None
     return spec_from_toml(text, overrides, name=str(path))
