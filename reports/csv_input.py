@@ -11,6 +11,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from fuzzimp.errors import SpecError
+from fuzzimp.textfile import UnreadableFile, read_text
 
 __all__ = ["read_named_columns"]
 
@@ -40,11 +41,9 @@ def read_named_columns(path: str | os.PathLike[str], names: Sequence[str], *, he
     """
     where = str(path)
     try:
-        text = open(path, "rb").read().decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise SpecError(field, where, "a UTF-8 CSV file", f"byte {exc.start} is not UTF-8") from None
-    except OSError as exc:
-        raise SpecError(field, where, "a readable CSV file", exc.strerror or str(exc)) from None
+        text = read_text(path, encoding="utf-8-sig")
+    except UnreadableFile as exc:
+        raise SpecError(field, where, "a readable UTF-8 CSV file", exc.reason) from None
     rows = [(k, row) for k, row in enumerate(csv.reader(io.StringIO(text, newline="")), start=1)
             if any(cell.strip() for cell in row)]
     expected = ", ".join(names)

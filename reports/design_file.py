@@ -54,6 +54,7 @@ from typing import Any
 
 from fuzzimp import __version__ as TOOL_VERSION
 from fuzzimp.errors import RunFolderError
+from fuzzimp.textfile import UnreadableFile, read_text
 from fuzzimp.design.optimisation.objective import CaseResult
 from fuzzimp.design.optimisation.optimise import Design
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
@@ -213,14 +214,12 @@ def read_design(path: str | os.PathLike[str], *, require_feasible: bool = True) 
     path = Path(path)
     if path.is_dir():
         path = path / DESIGN_FILE
+    if not path.exists():
+        raise RunFolderError(f"{path}: no such design file; run `fimp design --out {path.parent}` first")
     try:
-        text = path.read_bytes().decode("utf-8")
-    except FileNotFoundError:
-        raise RunFolderError(f"{path}: no such design file; run `fimp design --out {path.parent}` first") from None
-    except UnicodeDecodeError as exc:
-        raise _fail(path, f"is not UTF-8 text (byte {exc.start})") from None
-    except OSError as exc:
-        raise _fail(path, f"cannot be read ({exc.strerror})") from None
+        text = read_text(path)
+    except UnreadableFile as exc:
+        raise _fail(path, exc.reason) from None
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -106,7 +106,7 @@ def load_spec(source: str | os.PathLike[str] | None = None, overrides: Sequence[
     >>> load_spec("no/such/axis.toml")
     Traceback (most recent call last):
     ...
-    fuzzimp.errors.SpecError: --spec = 'no/such/axis.toml' is invalid: expected a readable TOML file (No such file or directory)
+    fuzzimp.errors.SpecError: --spec = 'no/such/axis.toml' is invalid: expected a readable UTF-8 TOML file (no such file)
     """
     from fuzzimp.errors import SpecError
 
@@ -114,13 +114,11 @@ def load_spec(source: str | os.PathLike[str] | None = None, overrides: Sequence[
         return spec_from_toml(default_spec_text(), overrides, name=DEFAULT_SPEC_NAME)
     if isinstance(source, str) and _is_toml_text(source):
         return spec_from_toml(source, overrides)
+    from fuzzimp.textfile import UnreadableFile, read_text
+
     path = Path(source)
     try:
-        text = path.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise SpecError("--spec", str(path), "UTF-8 text", f"byte {exc.start} is not UTF-8") from None
-    except OSError as exc:  # missing, a folder, no permission, a name too long
-        raise SpecError("--spec", str(path), "a readable TOML file", exc.strerror or str(exc)) from None
-    except ValueError as exc:  # a NUL byte in the name
-        raise SpecError("--spec", str(path), "a file name", str(exc)) from None
+        text = read_text(path)
+    except UnreadableFile as exc:
+        raise SpecError("--spec", str(path), "a readable UTF-8 TOML file", exc.reason) from None
     return spec_from_toml(text, overrides, name=str(path))

@@ -55,7 +55,7 @@ def test_simulate_linear_units_with_screw_lead(tmp_path):
         (["--set", "motor.inertia=\"x\""], "a number"),
         (["--set", "environment.stiffness_range=[100,1]"], "min <= max"),
         (["--set", "bogus"], "section.key=value"),
-        (["--spec", "/nonexistent/spec.toml"], "readable TOML file"),
+        (["--spec", "/nonexistent/spec.toml"], "readable UTF-8 TOML file (no such file)"),
     ],
 )
 def test_bad_input_exits_2_with_a_named_message(tmp_path, capsys, args, fragment):

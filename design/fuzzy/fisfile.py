@@ -26,7 +26,6 @@ import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from types import MappingProxyType
 
 from fuzzimp.errors import FisFormatError, SpecError
@@ -187,9 +186,9 @@ def _parse_variable(section: _Section, where: str, fail: Callable[..., FisFormat
             terms[index] = MembershipFunction(label, shape, tuple(params))
         except SpecError as exc:
             raise fail(f"{original}: {exc}", line) from None
-    missing = [k for k in range(1, count + 1) if k not in terms]
-    if missing:
-        raise fail(f"missing MF{missing[0]} in {where} (NumMFs={count})", section.line)
+    if len(terms) != count:  # every index is in 1..count, so some index is missing: name the first
+        first = next(k for k in range(1, len(terms) + 2) if k not in terms)
+        raise fail(f"missing MF{first} in {where} (NumMFs={count})", section.line)
     try:
         return LinguisticVariable(name, (bounds[0], bounds[1]), tuple(terms[k] for k in range(1, count + 1)))
     except SpecError as exc:
@@ -317,7 +316,8 @@ def read_fis(source: str | os.PathLike[str]) -> FuzzySystem:
     Raises
     ------
     FisFormatError
-        Malformed or unsupported content (message names the file and line).
+        Malformed or unsupported content (message names the file and line), or a file that
+        cannot be read as UTF-8 text (missing, a folder, unreadable, not UTF-8).
 
     Examples
     --------
@@ -326,9 +326,16 @@ def read_fis(source: str | os.PathLike[str]) -> FuzzySystem:
     >>> fis == default_fis(), len(fis.rules), [v.name for v in fis.inputs]
     (True, 49, ['force_error', 'change_of_error'])
     """
+    from fuzzimp.textfile import UnreadableFile, read_text
+
     if isinstance(source, os.PathLike):
-        path = Path(source)
-        return parse_fis(path.read_text(encoding="utf-8"), path=str(path))
+        try:
+            text = read_text(source)
+        except UnreadableFile as exc:
+            raise FisFormatError(exc.reason, path=exc.path) from None
+        return parse_fis(text, path=os.fspath(source))
+    if not isinstance(source, str):
+        raise FisFormatError(f"expected .fis text (a str) or a path, got {type(source).__name__}")
     return parse_fis(source)
 
 
