@@ -6,7 +6,9 @@ names what was wrong, the value, what is allowed and what to do next.
 
 from __future__ import annotations
 
-__all__ = ["SpecError", "FisFormatError", "SolverFailure", "RunFolderError"]
+import signal
+
+__all__ = ["SpecError", "FisFormatError", "SolverFailure", "RunFolderError", "CostLimitError", "RunInterrupted"]
 
 
 class SpecError(ValueError):
@@ -78,3 +80,38 @@ class SolverFailure(RuntimeError):
 
 class RunFolderError(ValueError):
     """A run folder lacks a file a command needs, or holds a corrupt one."""
+
+
+class CostLimitError(ValueError):
+    """A run would exceed a limit of work or memory (announced before it starts).
+
+    Parameters
+    ----------
+    message : str
+        The estimate, the limit, the spec key that drives it and how to raise the limit.
+    """
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped a run (a ``KeyboardInterrupt``, so ``except KeyboardInterrupt`` sees it).
+
+    Parameters
+    ----------
+    signum : int
+        The signal; the CLI exits with ``128 + signum`` (130 for SIGINT, 143 for SIGTERM).
+    """
+
+    def __init__(self, signum: int = signal.SIGINT) -> None:
+        self.signum = int(signum)
+        super().__init__(self.signal_name)
+
+    @property
+    def signal_name(self) -> str:
+        try:
+            return signal.Signals(self.signum).name
+        except ValueError:
+            return f"signal {self.signum}"
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum

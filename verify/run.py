@@ -8,6 +8,7 @@ from typing import Any
 
 from fuzzimp import __version__ as TOOL_VERSION
 from fuzzimp.design.model.damping import fuzzy_record
+from fuzzimp.design.model.loop import OUTPUT_NAMES, loop_structure
 from fuzzimp.design.optimisation.space import apply_design
 from fuzzimp.design.requirements import stiffness_grid
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
@@ -22,6 +23,7 @@ from fuzzimp.verify.checks import (
 )
 from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.verify.verdict import Verdict
+from fuzzimp.limits import charge
 
 __all__ = ["VerificationRun", "verify", "TOOL_VERSION"]
 
@@ -34,6 +36,15 @@ class VerificationRun:
     verdict: Verdict
     traces: dict[str, Any] = field(default_factory=dict)
     fuzzy: dict[str, Any] | None = None  # design.model.damping.fuzzy_record of the verified spec
+
+
+def _forecast(spec: Spec, grid) -> None:
+    """The sweeps' and Monte Carlo's rollouts, checked against the run's limits before any stage."""
+    runs = grid.size * (2 if spec.fuzzy.enabled else 1) + spec.verify.monte_carlo_samples
+    substeps = loop_structure(spec, max_env_stiffness=float(max(grid.max(), spec.environment.stiffness))).substeps
+    samples = int(round(spec.scenario.duration / spec.controller.sample_time))
+    largest = max(grid.size, spec.verify.monte_carlo_samples)
+    charge(runs=largest, total_runs=runs, samples=samples, substeps=substeps, outputs=len(OUTPUT_NAMES), spend=False)
 
 
 def verify(spec: Spec, *, progress=None, design: dict | None = None) -> VerificationRun:
@@ -55,6 +66,12 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     VerificationRun
         ``.verdict`` (every check, ``.passed``), ``.traces`` for the report's plots, ``.fuzzy``.
 
+    Raises
+    ------
+    CostLimitError
+        Before any stage, when the sweeps and Monte Carlo would exceed the run's limits of work,
+        memory or substeps (:mod:`fuzzimp.limits`).
+
     Examples
     --------
     >>> from fuzzimp.specs import load_spec
@@ -68,6 +85,7 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     say = progress or (lambda _text: None)
     timings: dict[str, float] = {}
     grid = stiffness_grid(spec, spec.verify.grid_points)
+    _forecast(spec, grid)
 
     def timed(name, fn, *args):
         say(name)

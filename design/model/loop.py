@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fuzzimp.errors import SpecError
+from fuzzimp.errors import CostLimitError, SpecError
+from fuzzimp.limits import current as current_limits, require_substeps
 from fuzzimp.design.model.plant import contact_torque, plant_ode, plant_parameters, state_space
 from fuzzimp.design.spec import Spec
 
@@ -175,18 +176,49 @@ def _fastest_rate(spec: Spec, env_stiffness: float) -> float:
     A_contact = A.copy()
     A_contact[1, 0] -= n * env_stiffness / J
     A_contact[1, 1] -= n * spec.environment.damping / J
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(A_contact))):
+        return math.inf
     rate = max(np.max(np.abs(np.linalg.eigvals(A))), np.max(np.abs(np.linalg.eigvals(A_contact))))
     friction = n * spec.loads.coulomb_friction / (spec.loads.friction_smoothing * J)
     return float(max(rate, friction))
 
 
+def _fast_mode_keys(spec: Spec, env_stiffness: float) -> str:
+    """The spec values behind the fastest mode, for a message: the largest of three rough rates."""
+    m, n, loads = spec.motor, spec.transmission.speed_ratio, spec.loads
+    candidates = (
+        (m.resistance / m.inductance, f"electrical R/L: motor.resistance = {m.resistance:g}, "
+                                      f"motor.inductance = {m.inductance:g}"),
+        (math.sqrt(n * env_stiffness / m.inertia), f"contact sqrt(n K_e / J): K_e = {env_stiffness:g}, the stiffest "
+                                                   f"this run analyses, motor.inertia = {m.inertia:g}"),
+        (n * loads.coulomb_friction / (loads.friction_smoothing * m.inertia),
+         f"friction: loads.coulomb_friction = {loads.coulomb_friction:g}, "
+         f"loads.friction_smoothing = {loads.friction_smoothing:g}"),
+    )
+    return max(candidates, key=lambda c: c[0] if math.isfinite(c[0]) else math.inf)[1]
+
+
+def _substeps_for(spec: Spec, stiffness: float, step_limit: float) -> int:
+    """Substeps keeping h|λ| <= ``step_limit``; refused above the run's substep limit."""
+    rate = _fastest_rate(spec, stiffness)
+    needed = rate * spec.controller.sample_time / step_limit
+    require_substeps(math.ceil(needed) if math.isfinite(needed) else needed, rate,
+                     _fast_mode_keys(spec, stiffness), spec.controller.sample_time)
+    return max(1, math.ceil(needed))
+
+
 def required_substeps(spec: Spec, env_stiffness: float | None = None) -> int:
-    """Fewest RK4 substeps per sample keeping h|λ| within :data:`RK4_ACCURACY_LIMIT`."""
+    """Fewest RK4 substeps per sample keeping h|λ| within :data:`RK4_ACCURACY_LIMIT`.
+
+    Raises
+    ------
+    CostLimitError
+        More substeps than the run's limit (:mod:`fuzzimp.limits`, default 1000) would be needed.
+    """
     stiffness = max(spec.environment.stiffness_range[1], spec.environment.stiffness)
     if env_stiffness is not None:
         stiffness = max(stiffness, env_stiffness)
-    rate = _fastest_rate(spec, stiffness)
-    return max(1, math.ceil(rate * spec.controller.sample_time / RK4_ACCURACY_LIMIT))
+    return _substeps_for(spec, stiffness, RK4_ACCURACY_LIMIT)
 
 
 def loop_structure(spec: Spec, damping_law: DampingLaw = FIXED_DAMPING,
@@ -198,6 +230,9 @@ def loop_structure(spec: Spec, damping_law: DampingLaw = FIXED_DAMPING,
     SpecError
         ``controller.substeps`` is too small for the fastest plant mode at the largest
         environment stiffness (RK4 would be unstable).
+    CostLimitError
+        The loop would need (or ``controller.substeps`` asks for) more RK4 substeps per sample
+        than the run's limit (:mod:`fuzzimp.limits`).
 
     Examples
     --------
@@ -213,14 +248,17 @@ def loop_structure(spec: Spec, damping_law: DampingLaw = FIXED_DAMPING,
     else:
         stiffness = max(spec.environment.stiffness_range[1], spec.environment.stiffness,
                         max_env_stiffness or 0.0)
-        rate = _fastest_rate(spec, stiffness)
-        needed = math.ceil(rate * c.sample_time / RK4_STABILITY_LIMIT)
+        needed = _substeps_for(spec, stiffness, RK4_STABILITY_LIMIT)
         if substeps < needed:
             raise SpecError(
                 "controller.substeps", substeps, f">= {needed} for the fastest mode "
-                f"|λ| = {rate:.3g} rad/s at K_e = {stiffness:g}",
+                f"|λ| = {_fastest_rate(spec, stiffness):.3g} rad/s at K_e = {stiffness:g}",
                 "or set substeps = 0 to choose automatically",
             )
+        if substeps > current_limits().substeps:
+            raise CostLimitError(
+                f"controller.substeps = {substeps} is more than the limit substeps = {current_limits().substeps} "
+                f"(the loop needs {needed}): lower controller.substeps, or raise the limit with --limit substeps=N")
     return LoopStructure(
         sample_time=c.sample_time, substeps=substeps, mode=spec.impedance.mode,
         flow=spec.impedance.flow, discretization=spec.impedance.discretization,

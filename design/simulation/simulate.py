@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from fuzzimp.limits import charge
 from fuzzimp.design.model.loop import (
     DampingLaw,
     FIXED_DAMPING,
@@ -260,6 +261,14 @@ def _rollout_chunk(args) -> tuple[np.ndarray, tuple[Tail, ...]]:
     return out, tuple(tails)
 
 
+def _worker_signals() -> None:
+    """A worker leaves Ctrl-C to its parent (which stops the pool) and dies at once on SIGTERM."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _roll_many(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, parameters: np.ndarray,
                q: np.ndarray, workers: int, tail_mode: str | None) -> tuple[np.ndarray, tuple[Tail, ...]]:
     n_runs = parameters.shape[1]
@@ -277,7 +286,7 @@ def _roll_many(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, pa
     bounds = np.linspace(0, n_runs, workers + 1).astype(int)
     chunks = [(structure, x0[:, a:b], signals, parameters[:, a:b], q[:, a:b], tail_mode)
               for a, b in zip(bounds, bounds[1:])]
-    with context.Pool(workers) as pool:
+    with context.Pool(workers, initializer=_worker_signals) as pool:
         parts = pool.map(_rollout_chunk, chunks)
     return np.concatenate([Y for Y, _ in parts], axis=1), tuple(t for _, tails in parts for t in tails)
 
@@ -328,6 +337,7 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
     law, q0 = _law(spec, fixed_damping)
     structure = loop_structure(spec, law, max_env_stiffness=float(stiffness.max()))
     q = np.repeat(q0[:, None], n_runs, axis=1) if law_parameters is None else np.asarray(law_parameters, float)
+    charge(runs=n_runs, samples=ref.time.size, substeps=structure.substeps, outputs=len(OUTPUT_NAMES))
     # One call per run, runs spread over processes: measured faster here than CasADi's serial or
     # threaded Function.map over runs (benchmarks/bench_simulation.py), whose threads share the GIL-
     # free VM poorly on this machine, and no per-batch-size graph has to be built.

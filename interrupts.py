@@ -1,0 +1,132 @@
+"""Interrupts (SIGINT, SIGTERM) that stop a run cleanly, even inside a C solver.
+
+The one piece of process state in the toolkit. IPOPT, called through CasADi, catches the
+``KeyboardInterrupt`` that Ctrl-C raises inside its iterations and returns the status
+``NonIpopt_Exception_Thrown`` as if the start had merely failed, so an optimiser would carry on
+with its next start. :func:`reraise_swallowed` records the signals that arrive around such a
+call and raises :class:`~fuzzimp.errors.RunInterrupted` once the call has returned.
+:func:`installed` (the CLI's) makes SIGTERM behave as SIGINT does, with its own exit code;
+:func:`deferred` holds both back over a few lines that must not be cut in half (the swap of a
+run folder).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
+
+from fuzzimp.errors import RunInterrupted
+
+__all__ = ["installed", "reraise_swallowed", "deferred", "SIGNALS"]
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_received: list[int] = []  # every interrupt signal seen by a handler of this module
+
+
+def _raise(signum: int, _frame) -> None:
+    _received.append(signum)
+    raise RunInterrupted(signum)
+
+
+@contextlib.contextmanager
+def installed() -> Iterator[None]:
+    """Within the block, SIGINT and SIGTERM raise :class:`RunInterrupted` (a ``KeyboardInterrupt``).
+
+    The handlers before the block are restored after it (the CLI runs in-process in tests).
+    Outside the main thread, where signal handlers cannot be set, nothing changes.
+
+    Examples
+    --------
+    >>> import signal
+    >>> before = signal.getsignal(signal.SIGTERM)
+    >>> with installed():
+    ...     try:
+    ...         signal.raise_signal(signal.SIGTERM)
+    ...     except RunInterrupted as exc:
+    ...         print(exc.signal_name, exc.exit_code)
+    SIGTERM 143
+    >>> signal.getsignal(signal.SIGTERM) is before
+    True
+    """
+    if not _in_main_thread():
+        yield
+        return
+    previous = {signum: signal.signal(signum, _raise) for signum in SIGNALS}
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
+
+
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextlib.contextmanager
+def reraise_swallowed() -> Iterator[None]:
+    """Around a call that swallows Python exceptions: raise the interrupt that came during it.
+
+    SIGINT is recorded even when :func:`install` was not called (a library user's default
+    handler); SIGTERM only within :func:`installed` (otherwise it ends the process).
+
+    Examples
+    --------
+    >>> import signal
+    >>> try:
+    ...     with reraise_swallowed():
+    ...         try:  # what CasADi does with the KeyboardInterrupt raised inside IPOPT
+    ...             signal.raise_signal(signal.SIGINT)
+    ...         except KeyboardInterrupt:
+    ...             pass
+    ... except RunInterrupted as exc:
+    ...     print("raised after the call:", exc.signal_name)
+    raised after the call: SIGINT
+    """
+    before = len(_received)
+    installed = False
+    if _in_main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _raise)
+        installed = True
+    try:
+        yield
+    finally:
+        if installed:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+    if len(_received) > before:
+        raise RunInterrupted(_received[-1])
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back until the block has run, then deliver them as they would have been.
+
+    Examples
+    --------
+    >>> import signal
+    >>> done = []
+    >>> try:
+    ...     with deferred():
+    ...         signal.raise_signal(signal.SIGINT)
+    ...         done.append("the block ran to its end")
+    ... except KeyboardInterrupt:
+    ...     done.append("then the interrupt")
+    >>> done
+    ['the block ran to its end', 'then the interrupt']
+    """
+    if not _in_main_thread():  # signals reach Python code in the main thread only
+        yield
+        return
+    pending: list[int] = []
+    previous = {}
+    for signum in SIGNALS:
+        previous[signum] = signal.signal(signum, lambda s, _f: pending.append(s))
+    try:
+        yield
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
+        for signum in dict.fromkeys(pending):
+            signal.raise_signal(signum)  # the disposition the signal had before the block

@@ -1,0 +1,206 @@
+"""How much a run may cost: RK4 substeps per sample, rolled-out work, memory of one batch.
+
+A spec can ask for a run of hours or of tens of gigabytes without looking unusual: a small
+``motor.inductance`` makes the electrical mode fast and the automatic RK4 substep count huge; a
+small ``controller.sample_time`` multiplies the samples of every run. Every rollout is charged
+here *before* it starts; a run that would exceed a limit stops with :class:`CostLimitError`
+naming the estimate, the limit, the spec keys that drive it, and ``--limit KEY=VALUE`` to raise it.
+
+Limits are options of a run, not of the spec: they change whether a run is allowed, never its
+result, so raising one keeps the spec (and its hash) as it was. The CLI applies them per command
+(:func:`applied`); library callers get :data:`DEFAULT` and may wrap their calls the same way.
+Work is counted in sample-substeps (one RK4 substep of one run); it is charged against the
+limit cumulatively inside :func:`applied`, and per rollout batch outside it.
+"""
+
+from __future__ import annotations
+
+import contextvars
+import dataclasses
+import math
+from collections.abc import Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+
+from fuzzimp.errors import CostLimitError, SpecError
+
+__all__ = ["DEFAULT", "Limits", "applied", "charge", "current", "limits_from_options", "require_substeps"]
+
+
+@dataclass(frozen=True, slots=True)
+class Limits:
+    """Ceilings of one run.
+
+    Attributes
+    ----------
+    substeps : int
+        RK4 substeps per controller sample (the closed-loop graph grows with them).
+    work : float
+        Sample-substeps one command may roll out (the default verify spends ~1e6; 2e9 is about
+        half an hour of the CasADi VM on this project's benchmark machine).
+    memory_gib : float
+        Traces of one rollout batch (outputs x runs x samples x 8 bytes), in GiB.
+    """
+
+    substeps: int = 1000
+    work: float = 2e9
+    memory_gib: float = 4.0
+
+    def __post_init__(self) -> None:
+        for key in ("substeps", "work", "memory_gib"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise SpecError(f"--limit {key}", value, "a finite number > 0")
+        if self.substeps != int(self.substeps):
+            raise SpecError("--limit substeps", self.substeps, "a whole number of substeps")
+
+
+DEFAULT = Limits()
+
+
+@dataclass
+class _Budget:
+    limits: Limits
+    spent: float = 0.0
+    cumulative: bool = False
+
+
+_ACTIVE: contextvars.ContextVar[_Budget | None] = contextvars.ContextVar("fimp_limits", default=None)
+
+
+def current() -> Limits:
+    """The limits in force (:data:`DEFAULT` outside :func:`applied`).
+
+    Examples
+    --------
+    >>> current().substeps
+    1000
+    >>> with applied(Limits(substeps=50)):
+    ...     current().substeps
+    50
+    """
+    budget = _ACTIVE.get()
+    return DEFAULT if budget is None else budget.limits
+
+
+@contextmanager
+def applied(limits: Limits = DEFAULT) -> Iterator[Limits]:
+    """Apply ``limits`` to every rollout inside the block, work counted cumulatively.
+
+    Examples
+    --------
+    >>> with applied(Limits(work=1.05e5)):
+    ...     charge(runs=10, samples=10_000, substeps=1, outputs=8)
+    ...     charge(runs=1, samples=10_000, substeps=1, outputs=8)
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.CostLimitError: this run would roll out 1.1e+05 sample-substeps after 1e+05 already rolled out ...
+    """
+    token = _ACTIVE.set(_Budget(limits, cumulative=True))
+    try:
+        yield limits
+    finally:
+        _ACTIVE.reset(token)
+
+
+def limits_from_options(options: Mapping[str, str] | list[str]) -> Limits:
+    """Limits from ``KEY=VALUE`` strings (the CLI's ``--limit``), the rest at their defaults.
+
+    Raises
+    ------
+    SpecError
+        An unknown key, a value that is not a positive finite number, or text without ``=``.
+
+    Examples
+    --------
+    >>> limits_from_options(["work=1e10", "memory_gib=8"])
+    Limits(substeps=1000, work=10000000000.0, memory_gib=8.0)
+    >>> limits_from_options(["speed=3"])
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.SpecError: --limit = 'speed=3' is invalid: expected one of substeps, work, memory_gib
+    """
+    items = list(options.items()) if isinstance(options, Mapping) else [_split(text) for text in options]
+    fields = {f.name: f.type for f in dataclasses.fields(Limits)}
+    values: dict[str, float] = {}
+    for key, text in items:
+        if key not in fields:
+            raise SpecError("--limit", f"{key}={text}", f"one of {', '.join(fields)}")
+        try:
+            number = float(text)
+        except ValueError:
+            raise SpecError(f"--limit {key}", text, "a number") from None
+        values[key] = int(number) if key == "substeps" and number.is_integer() else number
+    return Limits(**values)
+
+
+def _split(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    if not sep:
+        raise SpecError("--limit", text, "KEY=VALUE with KEY one of substeps, work, memory_gib")
+    return key.strip(), value.strip()
+
+
+def require_substeps(needed: int | float, rate: float, driver: str, sample_time: float) -> None:
+    """``needed`` RK4 substeps per sample are within the limit (``driver`` names the fast mode's keys).
+
+    Examples
+    --------
+    >>> require_substeps(4000, 1e6, "electrical R/L: motor.resistance = 1, motor.inductance = 1e-06", 1e-3)
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.CostLimitError: the fastest mode of the loop, |λ| = 1e+06 rad/s (electrical R/L: ...
+    """
+    limit = current().substeps
+    if math.isfinite(needed) and needed <= limit:
+        return
+    count = (f"{int(needed):,}" if needed < 1e15 else f"{needed:.3g}") if math.isfinite(needed) else "more than can be counted"
+    raise CostLimitError(
+        f"the fastest mode of the loop, |λ| = {rate:.3g} rad/s ({driver}), needs {count} RK4 substeps per "
+        f"sample at controller.sample_time = {sample_time:g} s; the limit is substeps = {limit}. Check those "
+        f"values (a mode this fast is usually a unit slip), lower controller.sample_time, or raise the limit "
+        f"with --limit substeps=N")
+
+
+def charge(*, runs: int, samples: int, substeps: int, outputs: int, spend: bool = True,
+           total_runs: int | None = None) -> None:
+    """Charge one rollout batch against the limits in force, before it runs.
+
+    ``spend=False`` only forecasts: a command announces its whole plan before its first stage
+    (verify: its largest batch as ``runs``, every sweep and Monte Carlo run as ``total_runs``),
+    so an over-limit run stops at once, not after minutes.
+
+    Raises
+    ------
+    CostLimitError
+        The batch's traces exceed ``memory_gib``, or its work (added to what this command has
+        already rolled out, inside :func:`applied`) exceeds ``work``.
+
+    Examples
+    --------
+    >>> charge(runs=64, samples=1_000_000, substeps=1, outputs=10)
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.CostLimitError: one rollout batch would hold 4.77 GiB of traces ...
+    """
+    budget = _ACTIVE.get() or _Budget(DEFAULT)
+    limits = budget.limits
+    memory = outputs * runs * samples * 8 / 2**30
+    total_runs = runs if total_runs is None else total_runs
+    shape = (f"{total_runs} runs x {samples} samples (scenario.duration / controller.sample_time) x {substeps} "
+             "substeps (controller.substeps, automatic when 0)")
+    if memory > limits.memory_gib:
+        raise CostLimitError(
+            f"one rollout batch would hold {memory:.3g} GiB of traces ({outputs} outputs x {runs} runs x {samples} "
+            f"samples x 8 bytes), more than the limit memory_gib = {limits.memory_gib:g}: shorten scenario.duration, "
+            f"raise controller.sample_time, run fewer points (verify.grid_points, verify.monte_carlo_samples), "
+            f"or raise the limit with --limit memory_gib=N")
+    work = float(total_runs) * samples * substeps
+    total = budget.spent + work if budget.cumulative else work
+    if total > limits.work:
+        before = f" after {budget.spent:.3g} already rolled out" if budget.cumulative and budget.spent else ""
+        raise CostLimitError(
+            f"this run would roll out {total:.3g} sample-substeps{before} ({shape}), more than the limit "
+            f"work = {limits.work:.3g}: run fewer or shorter simulations, or raise the limit with --limit work=N")
+    if spend:
+        budget.spent = total
