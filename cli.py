@@ -1,8 +1,11 @@
 """Command-line interface: ``fimp`` (or ``python cli.py`` from a set-up checkout).
 
 The only place that parses arguments, prints and chooses exit codes: 0 success / all checks
-pass, 1 a check failed, 2 bad input or a run that could not complete. Every command is a call
-of the library (:mod:`fuzzimp`) followed by printing; nothing here computes or writes.
+pass, 1 a check failed, 2 bad input or a run that could not complete, 130 / 143 interrupted by
+SIGINT / SIGTERM (the output folder is left as it was). Every command is a call of the library
+(:mod:`fuzzimp`) followed by printing; nothing here computes or writes. A command that writes a
+folder claims it first (:func:`fuzzimp.reports.rundir.claim_run_folder`), so a bad ``--out``
+or a second writer is refused before any computation.
 """
 
 from __future__ import annotations
@@ -31,8 +34,21 @@ def _add_spec_args(parser: argparse.ArgumentParser) -> None:
                         help="override one spec value, TOML syntax (repeatable)")
 
 
+def _add_limit_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--limit", dest="limits", action="append", default=[], metavar="KEY=VALUE",
+                        help="raise (or lower) a cost limit of this run: substeps (RK4 substeps per sample, "
+                             "default 1000), work (sample-substeps rolled out, default 2e9), memory_gib "
+                             "(traces of one batch, default 4); repeatable. Limits never change results")
+
+
+_STARTED = [0.0]  # time.monotonic() when main() began: progress lines show the elapsed time
+
+
 def _progress(text: str) -> None:
-    print(f"  ... {text}", file=sys.stderr, flush=True)
+    import time
+
+    elapsed = time.monotonic() - _STARTED[0] if _STARTED[0] else 0.0
+    print(f"  ... [{elapsed:6.1f} s] {text}", file=sys.stderr, flush=True)
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
@@ -53,15 +69,22 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _claim(out: str):
+    from fuzzimp.reports.rundir import claim_run_folder
+
+    return claim_run_folder(out)
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from fuzzimp.design.simulation.metrics import force_metrics
     from fuzzimp.design.simulation.simulate import simulate
     from fuzzimp.reports.simulation import write_simulation
 
     spec = load_spec(args.spec, args.overrides)
-    response = simulate(spec)
-    metrics = force_metrics(response)
-    write_simulation(args.out, spec, response, metrics)
+    with _claim(args.out):
+        response = simulate(spec)
+        metrics = force_metrics(response)
+        write_simulation(args.out, spec, response, metrics)
     m = metrics
     print(f"{spec.scenario.kind}, K_e = {m.env_stiffness:g} N m/rad, T_d = {m.target_torque:g} N m")
     for label, value, unit in (
@@ -91,9 +114,9 @@ def _print_verdict(verdict) -> None:
 
 def _read_design_record(design_path: str) -> dict:
     """A design.json (or design.infeasible.json, or a folder holding design.json), validated."""
-    from fuzzimp.reports.design_file import read_design
+    from fuzzimp.reports.signoff import design_source
 
-    return read_design(design_path, require_feasible=False)
+    return design_source(design_path)[1]
 
 
 def _print_design(result) -> None:
@@ -116,13 +139,14 @@ def _print_design(result) -> None:
 
 def _cmd_design(args: argparse.Namespace) -> int:
     from fuzzimp.design.optimisation.optimise import optimise, quick_design_problem
-    from fuzzimp.reports.design_file import write_design
+    from fuzzimp.reports.signoff import write_design_run
 
     spec = load_spec(args.spec, args.overrides)
     spec = quick_design_problem(spec) if args.quick else spec
     warm = _read_design_record(args.warm_start)["parameters"] if args.warm_start else None
-    result = optimise(spec, progress=_progress, warm_start=warm)
-    path = write_design(args.out, result, spec)
+    with _claim(args.out):
+        result = optimise(spec, progress=_progress, warm_start=warm)
+        path = write_design_run(args.out, result, spec)
     _print_design(result)
     if not result.feasible:
         print(f"INFEASIBLE: violated {', '.join(result.violated)}; wrote {path} (not a design.json)")
@@ -135,11 +159,13 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from fuzzimp.reports.signoff import write_verification
     from fuzzimp.verify import verify
 
+    spec = load_spec(args.spec, args.overrides)
     record = _read_design_record(args.design) if args.design else None
-    run = verify(load_spec(args.spec, args.overrides), progress=_progress, design=record)
-    write_verification(args.out, run)
+    with _claim(args.out):
+        run = verify(spec, progress=_progress, design=record)
+        write_verification(args.out, run, design=args.design)
     _print_verdict(run.verdict)
-    print(f"wrote {args.out}/verdict.json, junit.xml, traces.npz")
+    print(f"wrote {args.out}/verdict.json, junit.xml, traces.npz" + (", design.json" if record else ""))
     return EXIT_OK if run.verdict.passed else EXIT_CHECK_FAILED
 
 
@@ -174,18 +200,11 @@ def _cmd_signoff(args: argparse.Namespace) -> int:
 
 
 def _read_fis_file(path: str):
-    from fuzzimp.errors import FisFormatError
-    from fuzzimp.design.fuzzy import parse_fis
+    from pathlib import Path
 
-    try:
-        raw = open(path, "rb").read()
-    except OSError as exc:
-        raise FisFormatError(f"cannot read the file: {exc.strerror or exc}", path=path) from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise FisFormatError(f"not UTF-8 text (byte {exc.start})", path=path) from None
-    return parse_fis(text, path=path)
+    from fuzzimp.design.fuzzy import read_fis
+
+    return read_fis(Path(path))
 
 
 def _variables_text(variables) -> str:
@@ -232,12 +251,12 @@ def _cmd_fis_eval(args: argparse.Namespace) -> int:
 
 def _cmd_fis_show(args: argparse.Namespace) -> int:
     from fuzzimp.reports.fis_plots import plot_memberships, plot_surface, summary_text
-    from fuzzimp.reports.rundir import staged_run_dir
+    from fuzzimp.reports.rundir import run_transaction
 
     fis = _read_fis_file(args.fis)
     print(summary_text(fis))
     if args.out:
-        with staged_run_dir(args.out) as stage:
+        with run_transaction(args.out, command="fis show") as stage:
             plot_memberships(stage, fis)
             plot_surface(stage, fis)
         print(f"wrote {args.out}/memberships.png" + (", surface.png" if len(fis.inputs) == 2 else ""))
@@ -286,6 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="simulate the spec's scenario; write timeseries, metrics, plots")
     _add_spec_args(p)
     p.add_argument("--out", default="runs/simulate", metavar="DIR", help="output folder (default: runs/simulate)")
+    _add_limit_arg(p)
     p.set_defaults(run=_cmd_simulate)
 
     p = sub.add_parser("verify", help="verify the spec's controller: eq. 22, exact stability, sweeps, LMI, "
@@ -294,6 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/verify", metavar="DIR", help="output folder (default: runs/verify)")
     p.add_argument("--design", metavar="FILE", help="verify the parameters of a design.json (or a folder holding "
                                                      "one) instead of the spec's")
+    _add_limit_arg(p)
     p.set_defaults(run=_cmd_verify)
 
     p = sub.add_parser("design", help="optimise the [design] variables against [goals] over the stiffness range")
@@ -301,6 +322,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/design", metavar="DIR", help="output folder (default: runs/design)")
     p.add_argument("--quick", action="store_true", help="one round, one start, at most 3 stiffness samples")
     p.add_argument("--warm-start", metavar="FILE", help="start from an earlier design.json")
+    _add_limit_arg(p)
     p.set_defaults(run=_cmd_design)
 
     p = sub.add_parser("fis", help="MATLAB .fis files: export the spec's FIS, evaluate a file, show one")
@@ -343,6 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
     group.add_argument("--no-design", action="store_true",
                        help="skip the design stage: verify the spec's own parameters")
     p.add_argument("--quick", action="store_true", help="quick design stage (as design --quick)")
+    _add_limit_arg(p)
     p.set_defaults(run=_cmd_signoff)
     return parser
 
@@ -357,6 +380,16 @@ def _quiet_broken_pipe() -> int:
     return EXIT_OK
 
 
+def _interrupted(exc: KeyboardInterrupt) -> int:
+    """Ctrl-C or SIGTERM: say what the output folder holds; exit 128 + the signal number."""
+    import signal
+
+    signum = getattr(exc, "signum", signal.SIGINT)
+    notes = getattr(exc, "__notes__", None) or ["no run folder was changed"]
+    print(f"interrupted ({signal.Signals(signum).name}): " + "; ".join(notes), file=sys.stderr)
+    return 128 + signum
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code instead of exiting (tests call it in-process)."""
     parser = build_parser()
@@ -364,19 +397,38 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse already printed its message
         return EXIT_OK if exc.code == 0 else EXIT_BAD_INPUT
+    import time
+
+    _STARTED[0] = time.monotonic()
     try:
-        from fuzzimp.errors import FisFormatError, RunFolderError, SolverFailure, SpecError
+        from fuzzimp import interrupts
     except ModuleNotFoundError as exc:
         print(f"error: {exc.name} is not installed: {SETUP_HINT}", file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        return args.run(args)
+        with interrupts.installed():
+            return _run(args)
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc)
+
+
+def _run(args: argparse.Namespace) -> int:
+    try:
+        from fuzzimp.errors import CostLimitError, FisFormatError, RunFolderError, SolverFailure, SpecError
+    except ModuleNotFoundError as exc:
+        print(f"error: {exc.name} is not installed: {SETUP_HINT}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        from fuzzimp.limits import applied, limits_from_options
+
+        with applied(limits_from_options(getattr(args, "limits", []))):
+            return args.run(args)
     except BrokenPipeError:
         return _quiet_broken_pipe()
     except ModuleNotFoundError as exc:
         print(f"error: {exc.name} is not installed: {SETUP_HINT}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (SpecError, FisFormatError, RunFolderError) as exc:
+    except (SpecError, FisFormatError, RunFolderError, CostLimitError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except SolverFailure as exc:

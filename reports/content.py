@@ -29,6 +29,7 @@ from fuzzimp.reports.plots import (
     plot_stability,
 )
 from fuzzimp.reports.run_inputs import CheckRecord, RunInputs
+from fuzzimp.reports.rundir import UNRECORDED
 
 __all__ = ["build_document", "SIGNED_OFF", "NOT_SIGNED_OFF", "KNOWN_CHECKS", "EQUATIONS", "WEIGHT_SUFFIX"]
 
@@ -335,6 +336,7 @@ def _provenance_section(run: RunInputs) -> Section:
                                    ("tool", "tool_version", "git_commit", "spec_hash", "date", "python",
                                     "grid_points")]
     rows.append(("verdict.json sha256", run.verdict_sha256))
+    rows.append(("run manifest", _manifest_text(run.manifest)))
     packages = prov.get("packages")
     if isinstance(packages, dict):
         rows += [(f"package {name}", format_value(version)) for name, version in packages.items()]
@@ -363,6 +365,20 @@ def _provenance_section(run: RunInputs) -> Section:
     rows += [(f"rendered with {name}", _version(name)) for name in _RENDERERS]
     table = Table("provenance", ("item", "value"), tuple((Cell(k), Cell(v)) for k, v in rows), (2.4, 7.6))
     return Section("provenance", "Provenance", (table,))
+
+
+def _manifest_text(manifest: dict[str, Any] | None) -> str:
+    if manifest is None:
+        return ("none: this folder's files were not checked against a record of the run that wrote them "
+                "(written before run manifests, or manifest.json was removed)")
+    files = {name: entry for name, entry in manifest["files"].items() if not name.startswith("report.")}
+    unrecorded = sorted(n for n, e in files.items() if isinstance(e, dict) and e.get("carried_from") == UNRECORDED)
+    recorded = sorted(set(files) - set(unrecorded))
+    text = (f"{manifest.get('schema')}, written by `fimp {manifest.get('command', NO_VALUE)}` at "
+            f"{manifest.get('written', NO_VALUE)}: {', '.join(recorded) or 'no files'} match their recorded SHA-256")
+    if unrecorded:
+        text += f"; {', '.join(unrecorded)} were found in the folder, not written by a recorded run (unchecked)"
+    return text
 
 
 def build_document(run: RunInputs) -> Document:

@@ -9,7 +9,7 @@ from pathlib import Path
 from fuzzimp.design.codegen import GeneratedController
 from fuzzimp.errors import RunFolderError
 from fuzzimp.design.fuzzy import FuzzySystem, write_fis
-from fuzzimp.reports.rundir import staged_run_dir
+from fuzzimp.reports.rundir import run_transaction
 
 __all__ = ["write_text_file", "write_fis_file", "write_controller"]
 
@@ -50,8 +50,8 @@ def _umask() -> int:
 
 
 def write_controller(out: str | os.PathLike[str], generated: GeneratedController) -> Path:
-    """Write the generated C sources into the folder ``out`` as one step."""
-    with staged_run_dir(out) as stage:
+    """Write the generated C sources into the folder ``out`` as one step (:func:`run_transaction`)."""
+    with run_transaction(out, command="export") as stage:
         for name, text in generated.files.items():
             (stage / name).write_text(text, encoding="utf-8")
     return Path(out)

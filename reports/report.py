@@ -7,43 +7,58 @@ value in ``verdict.json``, formatted by one rule (:func:`reports.formatting.form
 Pipeline: :func:`reports.run_inputs.read_run_folder` (validate) ->
 :func:`reports.content.build_document` (format-neutral document, figures via
 :mod:`reports.plots`) -> :func:`reports.html.render_html` and :func:`reports.pdf.render_pdf`.
-Both files are rendered completely in memory, written into a hidden staging folder inside the
-run folder and only then renamed into place, so a failure never leaves a report that looks
-valid: it also removes a stale ``report.html``/``report.pdf`` of an earlier rendering, since
-that one no longer describes the folder's (now unreadable) verdict.
+Both files are rendered completely in memory and added to the run folder as one transaction
+(:func:`reports.rundir.run_transaction`, the folder's other files carried over), so a failure or
+an interrupt never leaves a report that looks valid beside files it does not describe. A folder
+whose verdict can no longer be read loses its earlier ``report.html``/``report.pdf``: that
+report no longer describes it.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
-import tempfile
 from pathlib import Path
 
 from fuzzimp.reports.content import build_document
 from fuzzimp.reports.html import render_html
 from fuzzimp.reports.pdf import render_pdf
+from fuzzimp.errors import RunFolderError
+from fuzzimp.reports.rundir import claim_run_folder, run_transaction
 from fuzzimp.reports.run_inputs import read_run_folder
 
-__all__ = ["render_report", "REPORT_HTML", "REPORT_PDF"]
+__all__ = ["render_report", "write_report", "REPORT_HTML", "REPORT_PDF"]
 
 REPORT_HTML, REPORT_PDF = "report.html", "report.pdf"
 
 
-def _remove_stale(run_dir: Path) -> None:
-    for name in (REPORT_HTML, REPORT_PDF):
-        try:
-            (run_dir / name).unlink()
-        except FileNotFoundError:
-            pass
+def _render(folder: Path) -> tuple[str, bytes]:
+    run = read_run_folder(folder)
+    document = build_document(run)
+    return render_html(document), render_pdf(document, created=str(run.provenance.get("date", "")))
 
 
-def render_report(run_dir: Path) -> tuple[Path, Path]:
+def _write(folder: Path, html_text: str, pdf_bytes: bytes) -> tuple[Path, Path]:
+    html_path, pdf_path = folder / REPORT_HTML, folder / REPORT_PDF
+    html_path.write_text(html_text, encoding="utf-8")
+    pdf_path.write_bytes(pdf_bytes)
+    return html_path, pdf_path
+
+
+def write_report(folder: str | os.PathLike[str]) -> tuple[Path, Path]:
+    """Render the report of a folder another transaction is writing (signoff's staging folder).
+
+    Use :func:`render_report` for a run folder on disk: it writes as a transaction of its own.
+    """
+    folder = Path(folder)
+    return _write(folder, *_render(folder))
+
+
+def render_report(run_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
     """Write the sign-off report of a run folder.
 
     Parameters
     ----------
-    run_dir : Path
+    run_dir : path
         Folder written by ``fimp verify --out`` (``verdict.json``, ``traces.npz``, and
         optionally ``design.json``).
 
@@ -55,8 +70,9 @@ def render_report(run_dir: Path) -> tuple[Path, Path]:
     Raises
     ------
     RunFolderError
-        A required file is missing or corrupt (the message names the file and the problem).
-        Nothing is written, and an earlier report in the folder is removed.
+        The folder is missing, a required file is missing or corrupt (the message names the
+        file and the problem), or another fimp run is writing it. Nothing is written, and an
+        earlier report in the folder is removed: it no longer describes the folder's verdict.
 
     Examples
     --------
@@ -70,25 +86,22 @@ def render_report(run_dir: Path) -> tuple[Path, Path]:
     ('report.html', 'report.pdf', True)
     """
     run_dir = Path(run_dir)
-    try:
-        run = read_run_folder(run_dir)
-        document = build_document(run)
-        html_text = render_html(document)
-        pdf_bytes = render_pdf(document, created=str(run.provenance.get("date", "")))
-    except BaseException:
-        if run_dir.is_dir():
-            _remove_stale(run_dir)
-        raise
-    html_path, pdf_path = run_dir / REPORT_HTML, run_dir / REPORT_PDF
-    stage = Path(tempfile.mkdtemp(prefix=".report.partial-", dir=run_dir))
-    try:
-        (stage / REPORT_HTML).write_text(html_text, encoding="utf-8")
-        (stage / REPORT_PDF).write_bytes(pdf_bytes)
-        os.replace(stage / REPORT_HTML, html_path)
-        os.replace(stage / REPORT_PDF, pdf_path)
-    except BaseException:
-        _remove_stale(run_dir)  # never leave a new HTML beside an old PDF
-        raise
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
-    return html_path, pdf_path
+    if not run_dir.is_dir():
+        raise RunFolderError(f"{run_dir}: not a folder; expected a run folder written by `fimp verify`")
+    with claim_run_folder(run_dir, replaces=False):
+        try:
+            html_text, pdf_bytes = _render(run_dir)
+        except RunFolderError:
+            _drop_report(run_dir)
+            raise
+        with run_transaction(run_dir, command="report", keep=True) as stage:
+            _write(stage, html_text, pdf_bytes)
+    return run_dir / REPORT_HTML, run_dir / REPORT_PDF
+
+
+def _drop_report(run_dir: Path) -> None:
+    if not any((run_dir / name).exists() for name in (REPORT_HTML, REPORT_PDF)):
+        return
+    with run_transaction(run_dir, command="report removed", keep=True) as stage:
+        for name in (REPORT_HTML, REPORT_PDF):
+            (stage / name).unlink(missing_ok=True)

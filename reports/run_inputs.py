@@ -14,6 +14,7 @@ import hashlib
 import json
 import math
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +22,9 @@ from typing import Any
 import numpy as np
 
 from fuzzimp.errors import RunFolderError
+from fuzzimp.textfile import UnreadableFile, read_text
 from fuzzimp.reports.design_file import DESIGN_FILE, validate_design
+from fuzzimp.reports.rundir import MANIFEST, manifest_problems, read_manifest
 from fuzzimp.reports.verdict_files import FUZZY_FILE, TRACES_FILE, VERDICT_FILE
 from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.verify.verdict import SCHEMA as VERDICT_SCHEMA
@@ -90,6 +93,9 @@ class RunInputs:
         (:func:`design.model.damping.fuzzy_record`), written by the verification.
     verdict_sha256 : str
         SHA-256 of the ``verdict.json`` bytes, so a reader can tie the report to the file.
+    manifest : dict or None
+        ``manifest.json`` (the run's record of the files it wrote, every one checked against its
+        SHA-256 on reading), or None for a folder without one.
     """
 
     run_dir: Path
@@ -100,6 +106,7 @@ class RunInputs:
     design: dict[str, Any] | None
     verdict_sha256: str
     fuzzy: dict[str, Any] | None = None
+    manifest: dict[str, Any] | None = None
 
     @property
     def spec(self) -> dict[str, Any]:
@@ -120,19 +127,17 @@ def _fail(path: Path, what: str) -> RunFolderError:
 
 
 def _read_bytes(path: Path, purpose: str) -> bytes:
-    if not path.is_file():
+    if not path.exists():
         raise _fail(path, f"missing; {purpose}")
     try:
-        return path.read_bytes()
-    except OSError as exc:
-        raise _fail(path, f"cannot be read ({exc.strerror or exc})") from None
+        return read_text(path).encode("utf-8")
+    except UnreadableFile as exc:
+        raise _fail(path, exc.reason) from None
 
 
 def _parse_json(path: Path, raw: bytes) -> Any:
     try:
         return json.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise _fail(path, f"is not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except json.JSONDecodeError as exc:
         raise _fail(path, f"is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}); "
                           "re-run `fimp verify` to rewrite it") from None
@@ -142,7 +147,7 @@ def _number(path: Path, where: str, raw: Any) -> float | None:
     if raw is None:
         return None
     if isinstance(raw, bool) or not isinstance(raw, (int, float)):
-        raise _fail(path, f"{where} = {raw!r} is not a number or null")
+        raise _fail(path, f"{where} = {_clipped(raw)} is not a number or null")
     value = float(raw)
     return value if math.isfinite(value) else None
 
@@ -151,8 +156,35 @@ def _text(path: Path, where: str, raw: Any, default: str = "") -> str:
     if raw is None:
         return default
     if not isinstance(raw, str):
-        raise _fail(path, f"{where} = {raw!r} is not a string")
+        raise _fail(path, f"{where} = {_clipped(raw)} is not a string")
     return raw
+
+
+def _is_number_or_null(item: Any) -> bool:
+    return item is None or (isinstance(item, (int, float)) and not isinstance(item, bool))
+
+
+# Evidence the report reads as structure (everything else it reads tolerantly, as numbers or
+# text): (check, key) -> (what is allowed, test). Checked on reading, so a hand-edited verdict
+# fails with the path of the bad value instead of deep inside a figure.
+_EVIDENCE_SHAPES: dict[tuple[str, str], tuple[str, Callable[[Any], bool]]] = {
+    ("lmi_common_lyapunov", "joint"): ("an object", lambda v: isinstance(v, dict)),
+    ("lmi_common_lyapunov", "points"): ("a list of objects",
+                                        lambda v: isinstance(v, list) and all(isinstance(p, dict) for p in v)),
+    ("monte_carlo", "values"): ("an object of lists of numbers or nulls", lambda v: isinstance(v, dict) and all(
+        isinstance(draws, list) and all(_is_number_or_null(d) for d in draws) for draws in v.values())),
+}
+
+
+def _require_evidence_shapes(path: Path, where: str, name: str, evidence: dict[str, Any]) -> None:
+    for (check, key), (allowed, holds) in _EVIDENCE_SHAPES.items():
+        if check == name and evidence.get(key) is not None and not holds(evidence[key]):
+            raise _fail(path, f"{where}.{key} = {_clipped(evidence[key])} is not {allowed}")
+
+
+def _clipped(value: Any, limit: int = 80) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _check_record(path: Path, index: int, raw: Any) -> CheckRecord:
@@ -166,13 +198,14 @@ def _check_record(path: Path, index: int, raw: Any) -> CheckRecord:
     if not name:
         raise _fail(path, f"{where}.name is empty")
     if not isinstance(raw["passed"], bool):
-        raise _fail(path, f"{where}.passed = {raw['passed']!r} is not true/false")
+        raise _fail(path, f"{where}.passed = {_clipped(raw['passed'])} is not true/false")
     comparison = _text(path, f"{where}.comparison", raw.get("comparison"))
     if comparison and comparison not in _COMPARISONS:
-        raise _fail(path, f"{where}.comparison = {comparison!r}, expected one of {', '.join(_COMPARISONS)}")
+        raise _fail(path, f"{where}.comparison = {_clipped(comparison)}, expected one of {', '.join(_COMPARISONS)}")
     evidence = raw.get("evidence") or {}
     if not isinstance(evidence, dict):
         raise _fail(path, f"{where}.evidence is {type(evidence).__name__}, expected an object")
+    _require_evidence_shapes(path, f"{where}.evidence", name, evidence)
     return CheckRecord(
         name=name, title=_text(path, f"{where}.title", raw.get("title"), name), passed=raw["passed"],
         value=_number(path, f"{where}.value", raw["value"]), limit=_number(path, f"{where}.limit", raw["limit"]),
@@ -191,9 +224,9 @@ def _read_verdict(run_dir: Path) -> tuple[bool, tuple[CheckRecord, ...], dict[st
         raise _fail(path, f"holds a JSON {type(data).__name__}, expected an object")
     schema = data.get("schema")
     if schema != SUPPORTED_SCHEMA:
-        raise _fail(path, f"schema = {schema!r}; this report reads {SUPPORTED_SCHEMA!r}")
+        raise _fail(path, f"schema = {_clipped(schema)}; this report reads {SUPPORTED_SCHEMA!r}")
     if not isinstance(data.get("passed"), bool):
-        raise _fail(path, f"'passed' = {data.get('passed')!r} is not true/false")
+        raise _fail(path, f"'passed' = {_clipped(data.get('passed'))} is not true/false")
     checks_raw = data.get("checks")
     if not isinstance(checks_raw, list) or not checks_raw:
         raise _fail(path, "'checks' is missing or empty; a verdict needs at least one check")
@@ -275,15 +308,31 @@ def read_run_folder(run_dir: Path) -> RunInputs:
         ``run_dir`` is not a folder; ``verdict.json`` or ``traces.npz`` is missing, unreadable
         or malformed; ``design.json`` is present but not a valid design record
         (:func:`fuzzimp.reports.design_file.validate_design`); ``fuzzy.json`` is present but not
-        a JSON object.
+        a JSON object; the folder has a ``manifest.json`` and its files (other than a report,
+        which is output) are not the ones it lists.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunFolderError(f"{run_dir}: not a folder; pass the folder written by `fimp verify --out`")
+    _require_as_written(run_dir)
     passed, checks, provenance, digest = _read_verdict(run_dir)
     design = _read_optional_object(run_dir, DESIGN_FILE)
     if design is not None:
         validate_design(run_dir / DESIGN_FILE, design)
     return RunInputs(run_dir=run_dir, passed=passed, checks=checks, provenance=provenance,
                      traces=_read_traces(run_dir), design=design,
-                     verdict_sha256=digest, fuzzy=_read_optional_object(run_dir, FUZZY_FILE))
+                     verdict_sha256=digest, fuzzy=_read_optional_object(run_dir, FUZZY_FILE),
+                     manifest=read_manifest(run_dir))
+
+
+_OUTPUTS = ("report.html", "report.pdf")  # what reading a folder produces; never evidence of the run
+
+
+def _require_as_written(run_dir: Path) -> None:
+    """A folder with a manifest holds exactly the files its run wrote (report files aside)."""
+    problems = [p for p in manifest_problems(run_dir) if not p.startswith(tuple(f"{n}:" for n in _OUTPUTS))]
+    if problems:
+        more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+        raise RunFolderError(
+            f"{run_dir}: the folder is not as fimp wrote it: {problems[0]}{more}; re-run `fimp verify --out "
+            f"{run_dir}`, or delete {MANIFEST} to report on the edited files (the report then says they are unchecked)")

@@ -1,55 +1,393 @@
-"""Run folders written all-or-nothing.
+"""Run folders as transactions: a reader sees the complete old run or the complete new one.
 
-Files are staged in a hidden sibling folder and moved into place only when every file has
-been written, so a failed command never leaves a run folder that looks complete.
+A command claims its output folder before it computes anything (:func:`claim_run_folder`): the
+path is checked (a folder, writable, holding only files fimp wrote) and locked against a second
+writer. Its files are then written into a hidden staging folder beside it, with a
+``manifest.json`` naming every file, its SHA-256 and where a file carried over from elsewhere
+came from, and the staging folder is swapped in as a unit (:func:`run_transaction`): one
+``renameat2(RENAME_EXCHANGE)`` where the kernel and file system have it, else two renames whose
+gap leaves no folder at all, never a mixed one (the next claim restores the old run if a kill
+fell in the gap). Interrupts are held back over the swap. What a kill leaves (the staging
+folder, the lock file) is hidden, never mistaken for a run, and removed by the next claim.
+
+docs/runs.md states the guarantees; tests/reports/test_rundir.py and tests/test_interrupts.py
+kill real runs to hold the code to them.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
+import fcntl
+import hashlib
+import json
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["staged_run_dir"]
+from fuzzimp import __version__
+from fuzzimp.errors import RunFolderError
+from fuzzimp.interrupts import deferred
+
+__all__ = ["MANIFEST", "MANIFEST_SCHEMA", "claim_run_folder", "run_transaction", "read_manifest",
+           "manifest_problems"]
+
+MANIFEST = "manifest.json"
+MANIFEST_SCHEMA = "fimp.run/1"
+# Every name a fimp command writes into a run folder (tests/reports/test_rundir.py holds the
+# commands to it): a folder holding only these, or what its manifest lists, may be replaced.
+FIMP_FILES = frozenset({
+    "design.json", "design.infeasible.json", "verdict.json", "junit.xml", "traces.npz", "fuzzy.json",
+    "report.html", "report.pdf", "timeseries.csv", "metrics.json", "position.png", "speed.png", "torque.png",
+    "damping.png", "memberships.png", "surface.png", "fimp_core.c", "fimp_core.h", "fimp_controller.c",
+    "fimp_controller.h",
+})
+_STAGE, _OLD, _LOCK = ".partial-", ".old-", ".lock"
+# ``carried_from`` of a file a run kept (``report``) that no manifest recorded: its bytes are not
+# known to come from a fimp run (a folder from before manifests, or one edited by hand).
+UNRECORDED = "unrecorded: found in the folder, not written by a recorded run"
+_RENAME_EXCHANGE, _AT_FDCWD = 2, -100  # <linux/fs.h>, <fcntl.h>
 
 
-@contextlib.contextmanager
-def staged_run_dir(out: str | os.PathLike[str], replaces: tuple[str, ...] = ()) -> Iterator[Path]:
-    """Yield a staging folder; on success move its files into ``out`` (created if needed).
+@dataclass
+class _Claim:
+    path: Path
+    lock: int  # file descriptor holding the flock
+    depth: int = 1
+    committed: bool = False  # a transaction has swapped its run in
 
-    ``replaces`` names files of ``out`` that belong to the run: those the new run did not
-    write are removed, so no stale file (a design.json of an earlier run beside this run's
-    design.infeasible.json) survives to look like part of this run.
+
+_CLAIMS: dict[Path, _Claim] = {}  # folders this process holds (a claim is re-entrant)
+
+
+def _hidden(path: Path, kind: str) -> str:
+    return f".{path.name}{kind}"
+
+
+def read_manifest(folder: str | os.PathLike[str]) -> dict | None:
+    """The folder's ``manifest.json`` as a dict, or None when it has none or it is unreadable.
 
     Examples
     --------
     >>> import tempfile
-    >>> from pathlib import Path
+    >>> with run_transaction(Path(tempfile.mkdtemp()) / "run", command="example") as stage:
+    ...     _ = (stage / "a.txt").write_text("complete")
+    >>> manifest = read_manifest(stage.parent / "run")
+    >>> manifest["schema"], manifest["command"], sorted(manifest["files"])
+    ('fimp.run/1', 'example', ['a.txt'])
+    """
+    try:
+        data = json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    if not isinstance(data, dict) or data.get("schema") != MANIFEST_SCHEMA or not isinstance(data.get("files"), dict):
+        return None
+    return data
+
+
+def _foreign(path: Path) -> list[str]:
+    """Entries of an existing folder that no fimp run wrote (a run would delete them)."""
+    if not path.is_dir():
+        return []
+    manifest = read_manifest(path)
+    known = FIMP_FILES | {MANIFEST} | (set(manifest["files"]) if manifest is not None else set())
+    return sorted(p.name for p in path.iterdir() if p.name not in known and not _is_debris(p.name))
+
+
+def _is_debris(name: str) -> bool:
+    """Staging left inside a folder by versions before run folders were swapped whole."""
+    return name.startswith(".report.partial-") or (name.startswith(".") and name.endswith(".partial"))
+
+
+def _check_path(path: Path, *, replaces: bool) -> None:
+    if path.exists() and not path.is_dir():
+        raise RunFolderError(f"{path}: is a file, not a folder; a run writes a folder: remove the file or "
+                             "choose another --out")
+    parent = path.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RunFolderError(f"{path}: cannot create its parent folder {parent}: {exc.strerror or exc}") from None
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise RunFolderError(f"{path}: its parent folder {parent} is not writable; choose another --out")
+    foreign = _foreign(path) if replaces else []
+    if foreign:
+        shown = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
+        raise RunFolderError(f"{path}: holds files no fimp run wrote ({shown}); a run replaces its whole "
+                             "folder, so move them or choose another --out")
+
+
+def _lock(path: Path) -> int:
+    lock_path = path.parent / _hidden(path, _LOCK)
+    while True:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "unknown"
+            os.close(fd)
+            raise RunFolderError(f"{path}: another fimp run (process {holder}) is writing this folder; wait for "
+                                 "it to finish or choose another --out") from None
+        try:  # the holder may have removed the file between our open and our lock: take the new one
+            same = os.fstat(fd).st_ino == os.stat(lock_path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            return fd
+        os.close(fd)
+
+
+def _unlock(path: Path, fd: int) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path.parent / _hidden(path, _LOCK))
+    os.close(fd)
+
+
+def _recover(path: Path) -> None:
+    """Under the lock: remove what a killed run left, restoring an old run caught between renames."""
+    for entry in sorted(path.parent.iterdir()):
+        if entry.name.startswith(_hidden(path, _OLD)):
+            if not path.exists() and (entry / "run").is_dir():
+                os.rename(entry / "run", path)
+            shutil.rmtree(entry, ignore_errors=True)
+        elif entry.name.startswith(_hidden(path, _STAGE)):
+            shutil.rmtree(entry, ignore_errors=True)
+    if path.is_dir():
+        for entry in path.iterdir():
+            if _is_debris(entry.name):
+                shutil.rmtree(entry, ignore_errors=True) if entry.is_dir() else entry.unlink()
+
+
+@contextlib.contextmanager
+def claim_run_folder(out: str | os.PathLike[str], *, replaces: bool = True) -> Iterator[Path]:
+    """Check and lock the output folder ``out`` for this run, before any computation.
+
+    Parameters
+    ----------
+    out : path
+        The run folder (need not exist yet).
+    replaces : bool
+        The run replaces the folder's contents (every command but ``report``): refuse a folder
+        holding files no fimp run wrote.
+
+    Yields
+    ------
+    Path
+        ``out``, absolute. Claims nest: a run that claims a folder it already holds goes on.
+
+    Raises
+    ------
+    RunFolderError
+        ``out`` is a file, its parent cannot be written, it holds foreign files, or another
+        fimp process holds it.
+
+    Examples
+    --------
+    >>> import tempfile
     >>> out = Path(tempfile.mkdtemp()) / "run"
-    >>> with staged_run_dir(out) as stage:
+    >>> with claim_run_folder(out):
+    ...     (out.parent / ".run.lock").exists()  # a second writer is refused until the block ends
+    True
+    >>> (out.parent / ".run.lock").exists()
+    False
+    """
+    path = Path(os.path.abspath(out))
+    claim = _CLAIMS.get(path)
+    if claim is not None:
+        claim.depth += 1
+        try:
+            yield path
+        finally:
+            claim.depth -= 1
+        return
+    _check_path(path, replaces=replaces)
+    claim = _CLAIMS[path] = _Claim(path, _lock(path))
+    try:
+        _recover(path)
+        _check_path(path, replaces=replaces)  # again, now that no one else can change it
+        yield path
+    except KeyboardInterrupt as exc:
+        state = "holds the new run (complete before the interrupt)" if claim.committed else "left as it was"
+        exc.add_note(f"{path}: {state}")
+        raise
+    finally:
+        del _CLAIMS[path]
+        _unlock(path, claim.lock)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        for block in iter(lambda: stream.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _write_manifest(stage: Path, command: str, carried: Mapping[str, str]) -> None:
+    files = {}
+    for item in sorted(stage.iterdir()):
+        if item.is_file():
+            entry: dict[str, object] = {"sha256": _sha256(item), "bytes": item.stat().st_size}
+            if item.name in carried:
+                entry["carried_from"] = carried[item.name]
+            files[item.name] = entry
+        else:
+            files[item.name] = {"folder": True}
+    manifest = {"schema": MANIFEST_SCHEMA, "command": command, "tool_version": __version__,
+                "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "files": files}
+    (stage / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two folders atomically; False where the kernel or file system cannot."""
+    renameat2 = getattr(ctypes.CDLL(None, use_errno=True), "renameat2", None)
+    if renameat2 is None:
+        return False
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    code = ctypes.get_errno()
+    if code in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EXDEV):
+        return False
+    raise OSError(code, os.strerror(code), str(b))
+
+
+def _swap_in(stage: Path, path: Path) -> None:
+    """Make ``stage`` the folder ``path``; the old folder ends up (and is removed) at ``stage``."""
+    if not path.exists():
+        os.rename(stage, path)
+        return
+    if _exchange(stage, path):
+        shutil.rmtree(stage)
+        return
+    old = Path(tempfile.mkdtemp(prefix=_hidden(path, _OLD), dir=path.parent))
+    os.rename(path, old / "run")  # from here to the next rename there is no folder at all
+    os.rename(stage, path)
+    shutil.rmtree(old)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping[str, str | os.PathLike[str]] = {},
+                    keep: bool = False) -> Iterator[Path]:
+    """Yield a staging folder; when the block ends without error, it becomes ``out`` as a unit.
+
+    Parameters
+    ----------
+    out : path
+        The run folder (claimed here if the caller has not claimed it).
+    command : str
+        Recorded in the manifest (``"verify"``, ``"signoff"``, ...).
+    carry : mapping of name -> path
+        Files from elsewhere to include (copied into the stage before the block runs; the
+        manifest records where each came from).
+    keep : bool
+        Start from the folder's current files (``report``, which adds to a run); else the new
+        folder holds only what the block writes and ``carry`` brings.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> out = Path(tempfile.mkdtemp()) / "run"
+    >>> with run_transaction(out, command="example") as stage:
     ...     _ = (stage / "a.txt").write_text("complete")
     ...     out.exists()  # nothing is visible until the block ends
     False
-    >>> (out / "a.txt").read_text()
-    'complete'
+    >>> sorted(p.name for p in out.iterdir())
+    ['a.txt', 'manifest.json']
     """
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
-    try:
-        yield stage
-        out.mkdir(parents=True, exist_ok=True)
-        written = {item.name for item in stage.iterdir()}
-        for name in replaces:  # stale files go first: an interrupted move leaves gaps, not a mix
-            if name not in written and (out / name).is_file():
-                (out / name).unlink()
-        for item in sorted(stage.iterdir()):
-            target = out / item.name
-            if target.is_dir() and not item.is_dir():
-                shutil.rmtree(target)
-            os.replace(item, target)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
+    with claim_run_folder(out, replaces=not keep) as path:
+        claim = _CLAIMS[path]
+        stage = Path(tempfile.mkdtemp(prefix=_hidden(path, _STAGE), dir=path.parent))
+        try:
+            carried = _fill(stage, path, carry, keep)
+            if keep:  # the run's history: "verify + report"
+                earlier = (read_manifest(path) or {}).get("command")
+                command = f"{earlier} + {command}" if isinstance(earlier, str) and earlier else command
+            yield stage
+            _write_manifest(stage, command, carried)
+            os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 would hide the run from a team
+            for item in stage.iterdir():
+                if item.is_file():
+                    _fsync(item)
+            with deferred():  # an interrupt now would cut the swap in half: it waits until the end
+                _swap_in(stage, path)
+                _fsync(path.parent)
+                claim.committed = True
+        finally:
+            with deferred():
+                shutil.rmtree(stage, ignore_errors=True)
+
+
+def _fill(stage: Path, path: Path, carry: Mapping[str, str | os.PathLike[str]], keep: bool) -> dict[str, str]:
+    carried: dict[str, str] = {}
+    if keep and path.is_dir():
+        before = (read_manifest(path) or {}).get("files", {})
+        for item in path.iterdir():
+            if item.name == MANIFEST:
+                continue
+            if item.is_dir():
+                shutil.copytree(item, stage / item.name)
+            else:
+                shutil.copy2(item, stage / item.name)  # a copy: a writer may change it in place
+            entry = before.get(item.name)
+            if not isinstance(entry, dict) or (not item.is_dir() and entry.get("sha256") != _sha256(item)):
+                carried[item.name] = UNRECORDED  # no run recorded these bytes: the manifest says so
+            elif entry.get("carried_from"):
+                carried[item.name] = entry["carried_from"]
+    for name, source in carry.items():
+        shutil.copyfile(source, stage / name)
+        carried[name] = os.path.abspath(source)
+    return carried
+
+
+def manifest_problems(folder: str | os.PathLike[str]) -> list[str]:
+    """How the folder's files differ from its manifest ([] for a folder without one: older runs).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> out = Path(tempfile.mkdtemp()) / "run"
+    >>> with run_transaction(out, command="example") as stage:
+    ...     _ = (stage / "a.txt").write_text("complete")
+    >>> manifest_problems(out)
+    []
+    >>> _ = (out / "a.txt").write_text("edited by hand")
+    >>> manifest_problems(out)
+    ['a.txt: its contents are not the ones this run wrote (SHA-256 differs from manifest.json)']
+    """
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    if manifest is None:
+        return [f"{MANIFEST}: unreadable or not a {MANIFEST_SCHEMA} manifest"] if (folder / MANIFEST).exists() else []
+    problems = []
+    for name, entry in manifest["files"].items():
+        item = folder / name
+        if not isinstance(entry, dict) or entry.get("folder"):
+            continue
+        if not item.is_file():
+            problems.append(f"{name}: listed in manifest.json but missing")
+        elif _sha256(item) != entry.get("sha256"):
+            problems.append(f"{name}: its contents are not the ones this run wrote (SHA-256 differs from manifest.json)")
+    extra = sorted(p.name for p in folder.iterdir() if p.name not in manifest["files"] and p.name != MANIFEST)
+    problems += [f"{name}: not written by this run (not in manifest.json)" for name in extra]
+    return problems

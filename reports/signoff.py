@@ -1,13 +1,15 @@
 """The main job as a library call: design -> verify -> report into one run folder.
 
 :func:`signoff` does exactly what ``fimp signoff`` does (the CLI only parses, prints and maps
-the exit code); :func:`write_verification` is ``fimp verify``'s writing step.
+the exit code); :func:`write_verification` and :func:`write_design_run` are ``fimp verify``'s
+and ``fimp design``'s writing steps. Every folder is written as one transaction
+(:func:`fuzzimp.reports.rundir.run_transaction`): it holds the new run's files and nothing of an
+earlier one, except a design record that is carried over on purpose (the manifest says from where).
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,25 +18,63 @@ from fuzzimp.design.optimisation.optimise import Design, optimise, quick_design_
 from fuzzimp.design.spec import Spec
 from fuzzimp.reports.design_file import DESIGN_FILE, INFEASIBLE_DESIGN_FILE, read_design, write_design
 from fuzzimp.reports.provenance import environment
-from fuzzimp.reports.report import render_report
-from fuzzimp.reports.rundir import staged_run_dir
-from fuzzimp.reports.verdict_files import FUZZY_FILE, write_junit, write_traces, write_verdict
+from fuzzimp.reports.report import write_report
+from fuzzimp.reports.rundir import claim_run_folder, run_transaction
+from fuzzimp.reports.verdict_files import write_junit, write_traces, write_verdict
 from fuzzimp.verify.run import VerificationRun, verify
 
-__all__ = ["OPTIMISE", "SIGNOFF_FILES", "SignoffResult", "signoff", "write_verification"]
+__all__ = ["OPTIMISE", "SignoffResult", "signoff", "write_verification", "write_design_run", "design_source"]
 
 OPTIMISE = "optimise"  # signoff's design source: run the design stage
-SIGNOFF_FILES = (DESIGN_FILE, INFEASIBLE_DESIGN_FILE, "verdict.json", "junit.xml", "traces.npz", FUZZY_FILE,
-                 "report.html", "report.pdf")
-# A verification rewrites its folder's verdict; an earlier run's FIS record or report would not match it.
-VERIFY_REPLACES = (FUZZY_FILE, "report.html", "report.pdf")
 
 Progress = Callable[[str], None]
 
 
+def design_source(path: str | os.PathLike[str]) -> tuple[Path, dict]:
+    """The design file a ``--design`` path names (a folder: its design.json), and its validated record.
+
+    Examples
+    --------
+    >>> from importlib import resources
+    >>> path, record = design_source(resources.files("fuzzimp.specs") / "default.design.json")
+    >>> path.name, record["feasible"]
+    ('default.design.json', True)
+    """
+    source = Path(path)
+    source = source / DESIGN_FILE if source.is_dir() else source
+    return source, read_design(source, require_feasible=False)
+
+
+def _carried_design(source: Path | None, record: dict | None) -> dict[str, Path]:
+    if source is None or record is None:
+        return {}
+    return {DESIGN_FILE if record["feasible"] else INFEASIBLE_DESIGN_FILE: source}
+
+
+def write_design_run(folder: str | os.PathLike[str], design: Design, spec: Spec) -> Path:
+    """``fimp design``'s folder as one step: design.json (or design.infeasible.json); returns its path.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from importlib import resources
+    >>> from fuzzimp.specs import load_spec
+    >>> spec = load_spec(resources.files("fuzzimp.specs") / "quick.toml")  # a 1 s design problem
+    >>> path = write_design_run(tempfile.mkdtemp(), optimise(spec), spec)
+    >>> sorted(p.name for p in path.parent.iterdir())
+    ['design.json', 'manifest.json']
+    """
+    with run_transaction(folder, command="design") as stage:
+        name = write_design(stage, design, spec).name
+    return Path(folder) / name
+
+
 def write_verification(folder: str | os.PathLike[str], run: VerificationRun, *,
-                       replaces: tuple[str, ...] = VERIFY_REPLACES) -> Path:
+                       design: str | os.PathLike[str] | None = None) -> Path:
     """Write verdict.json, junit.xml and traces.npz (and fuzzy.json) into ``folder`` as one step.
+
+    ``design``: the design file (or folder) that was verified; it is carried into the folder,
+    so the run holds the design its verdict is about.
 
     Examples
     --------
@@ -43,9 +83,10 @@ def write_verification(folder: str | os.PathLike[str], run: VerificationRun, *,
     >>> spec = load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2", "scenario.duration=5"])
     >>> folder = write_verification(tempfile.mkdtemp(), verify(spec))
     >>> sorted(p.name for p in folder.iterdir())
-    ['junit.xml', 'traces.npz', 'verdict.json']
+    ['junit.xml', 'manifest.json', 'traces.npz', 'verdict.json']
     """
-    with staged_run_dir(folder, replaces=replaces) as stage:
+    source, record = design_source(design) if design is not None else (None, None)
+    with run_transaction(folder, command="verify", carry=_carried_design(source, record)) as stage:
         _write_run(stage, run)
     return Path(folder)
 
@@ -103,26 +144,31 @@ def signoff(spec: Spec, out: str | os.PathLike[str], *, design: str | os.PathLik
     >>> spec = load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2", "scenario.duration=5"])
     >>> result = signoff(spec, tempfile.mkdtemp(), design=None)
     >>> result.passed, sorted(p.name for p in result.out.iterdir())
-    (False, ['junit.xml', 'report.html', 'report.pdf', 'traces.npz', 'verdict.json'])
+    (False, ['junit.xml', 'manifest.json', 'report.html', 'report.pdf', 'traces.npz', 'verdict.json'])
     """
     say = progress or (lambda _text: None)
     stages = 2 if design is None else 3
-    found, record = None, None
-    with staged_run_dir(out, replaces=SIGNOFF_FILES) as stage:
-        if design == OPTIMISE:
-            say("stage 1/3: design optimisation")
-            problem = quick_design_problem(spec) if quick else spec
-            found = optimise(problem, progress=progress)
-            record = read_design(write_design(stage, found, problem), require_feasible=False)
-        elif design is not None:
-            say(f"stage 1/3: design from {design} (no optimisation)")
-            source = Path(design)
-            source = source / DESIGN_FILE if source.is_dir() else source
-            record = read_design(source, require_feasible=False)
-            shutil.copyfile(source, stage / (DESIGN_FILE if record["feasible"] else INFEASIBLE_DESIGN_FILE))
-        say(f"stage {stages - 1}/{stages}: verification")
-        run = verify(spec, progress=progress, design=record)
-        say(f"stage {stages}/{stages}: sign-off report (HTML, PDF)")
-        _write_run(stage, run)
-        render_report(stage)
+    found, record, source = None, None, None
+    with claim_run_folder(out):  # checked and locked before the design is read or anything computed
+        if design not in (None, OPTIMISE):
+            source, record = design_source(design)
+        with run_transaction(out, command="signoff", carry=_carried_design(source, record)) as stage:
+            if design == OPTIMISE:
+                say("stage 1/3: design optimisation")
+                problem = quick_design_problem(spec) if quick else spec
+                found = optimise(problem, progress=progress)
+                record = read_design(write_design(stage, found, problem), require_feasible=False)
+            elif design is not None:
+                say(f"stage 1/3: design from {design} (no optimisation)")
+            run = _verify_and_report(stage, spec, record, stages, say, progress)
     return SignoffResult(Path(out), run, record, found)
+
+
+def _verify_and_report(stage: Path, spec: Spec, record: dict | None, stages: int, say: Progress,
+                       progress: Progress | None) -> VerificationRun:
+    say(f"stage {stages - 1}/{stages}: verification")
+    run = verify(spec, progress=progress, design=record)
+    say(f"stage {stages}/{stages}: sign-off report (HTML, PDF)")
+    _write_run(stage, run)
+    write_report(stage)
+    return run

@@ -6,16 +6,13 @@ import json
 import math
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from fuzzimp.reports.mpl import plt
 import numpy as np  # noqa: E402
 
 from fuzzimp.design.simulation.metrics import ForceMetrics  # noqa: E402
 from fuzzimp.design.simulation.simulate import TimeResponse  # noqa: E402
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping  # noqa: E402
-from fuzzimp.reports.rundir import staged_run_dir  # noqa: E402
+from fuzzimp.reports.rundir import run_transaction  # noqa: E402
 
 __all__ = ["TIMESERIES_COLUMNS", "write_simulation", "write_timeseries", "write_metrics", "plot_response", "json_ready"]
 
@@ -95,7 +92,7 @@ def plot_response(folder: Path, response: TimeResponse) -> list[Path]:
 
 def write_simulation(out, spec: Spec, response: TimeResponse, metrics: ForceMetrics) -> Path:
     """``fimp simulate``'s folder in one step: timeseries.csv, metrics.json and the PNG plots."""
-    with staged_run_dir(out) as stage:
+    with run_transaction(out, command="simulate") as stage:
         write_timeseries(stage / "timeseries.csv", response, spec.transmission.screw_lead)
         write_metrics(stage / "metrics.json", metrics, {"spec_hash": spec_hash(spec), "spec": spec_to_mapping(spec)})
         plot_response(stage, response)

@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from fuzzimp.interrupts import reraise_swallowed
 from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.simulation.metrics import SETTLING_BAND
 from fuzzimp.design.optimisation.objective import (
@@ -414,7 +415,8 @@ class _Optimiser:
             args["lam_x0"] = lam_x
             args["lam_g0"] = tr.carry_multipliers(start.previous.transcription, start.previous.lam_g)
         t0 = time.perf_counter()
-        sol = tr.solver(lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg, **args)
+        with reraise_swallowed():  # IPOPT turns Ctrl-C into a failed start: make it an interrupt again
+            sol = tr.solver(lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg, **args)
         counter.solve_time += time.perf_counter() - t0
         st = tr.solver.stats()
         iterations = int(st.get("iter_count", 0))

@@ -29,6 +29,7 @@ from fuzzimp.reports.content import WEIGHT_SUFFIX
 from fuzzimp.reports.formatting import NOT_COMPUTABLE, format_margin, format_margin_percent, format_number
 from fuzzimp.reports.html import CONTENT_SECURITY_POLICY
 from fuzzimp.reports.report import REPORT_HTML, REPORT_PDF, render_report
+from fuzzimp.reports.rundir import MANIFEST, manifest_problems, read_manifest
 
 # Fuzzy damping over a wide range: exercises the B(k) and fixed-vs-fuzzy plots, and the LMI check
 # fails at low stiffness, so the verdict holds a null (non-finite) value the report must render.
@@ -62,15 +63,19 @@ def run_folder(tmp_path_factory) -> Path:
     return out
 
 
-def _copy(run_folder: Path, target: Path) -> Path:
-    shutil.copytree(run_folder, target, ignore=shutil.ignore_patterns("report.*"))
+def _copy(run_folder: Path, target: Path, manifest: bool = False) -> Path:
+    """A copy of the run folder without its report. Without its manifest by default: the tests
+    edit files, and a manifest refuses any edit before the check under test sees it
+    (test_a_folder_edited_after_its_run_is_refused covers that)."""
+    ignored = ("report.*",) if manifest else ("report.*", MANIFEST)
+    shutil.copytree(run_folder, target, ignore=shutil.ignore_patterns(*ignored))
     return target
 
 
 @pytest.fixture(scope="session")
 def rendered(run_folder, tmp_path_factory) -> tuple[Path, Path, dict, dict]:
     """report.html, report.pdf of the failing run, its verdict.json, and the input files' SHA-256."""
-    folder = _copy(run_folder, tmp_path_factory.mktemp("failing") / "run")
+    folder = _copy(run_folder, tmp_path_factory.mktemp("failing") / "run", manifest=True)
     inputs = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in folder.iterdir()}
     html_path, pdf_path = render_report(folder)
     return html_path, pdf_path, json.loads((folder / "verdict.json").read_text()), inputs
@@ -95,6 +100,7 @@ def passing(tmp_path_factory) -> tuple[Path, Path, dict]:
     verdict["checks"][0]["title"] = "A <b>bold</b> title & <script>alert(1)</script>"
     verdict["checks"][0]["worst_case"] = "<u>here</u>"
     (folder / "verdict.json").write_text(json.dumps(verdict))
+    (folder / MANIFEST).unlink()  # edited by hand: no longer the run's own files
     html_path, pdf_path = render_report(folder)
     return html_path, pdf_path, verdict
 
@@ -461,13 +467,48 @@ def test_bad_run_folder_raises_and_writes_nothing(case, run_folder, tmp_path):
     assert not [p for p in folder.iterdir() if p.name.startswith(".")]
 
 
+@pytest.mark.parametrize(("edit", "fragment"), [
+    (lambda f: (f / "verdict.json").write_text((f / "verdict.json").read_text().replace('"passed": false', '"passed": true')),
+     "verdict.json: its contents are not the ones this run wrote"),
+    (lambda f: (f / "traces.npz").unlink(), "traces.npz: listed in manifest.json but missing"),
+    (lambda f: shutil.copyfile(SHIPPED_DESIGN, f / "design.json"), "design.json: not written by this run"),
+    (lambda f: (f / MANIFEST).write_text("{}"), "manifest.json: unreadable or not a fimp.run/1 manifest"),
+])
+def test_a_folder_edited_after_its_run_is_refused(run_folder, tmp_path, edit, fragment):
+    """With its manifest, a folder must hold exactly the bytes its run wrote; the report refuses
+    anything else, names the file, and says how to go on. A report file is output, not evidence."""
+    folder = _copy(run_folder, tmp_path / "run", manifest=True)
+    (folder / REPORT_HTML).write_text("<p>an earlier report, edited</p>")  # output: never a reason to refuse
+    render_report(folder)
+    edit(folder)
+    with pytest.raises(RunFolderError, match=re.escape(fragment)) as info:
+        render_report(folder)
+    assert "re-run `fimp verify" in str(info.value) and f"delete {MANIFEST}" in str(info.value)
+    assert not (folder / REPORT_HTML).exists()
+
+
+def test_a_folder_without_a_manifest_is_reported_as_unchecked(run_folder, tmp_path):
+    folder = _copy(run_folder, tmp_path / "run")
+    html_path, _ = render_report(folder)
+    assert "none: this folder&#x27;s files were not checked against a record of the run" in html_path.read_text()
+    manifest = read_manifest(folder)  # the report's own manifest does not vouch for what it found
+    assert manifest["command"] == "report" and manifest["files"]["verdict.json"]["carried_from"].startswith("unrecorded")
+    html_path, _ = render_report(folder)
+    assert "were found in the folder, not written by a recorded run (unchecked)" in html_path.read_text()
+
+
 def test_missing_run_folder_raises(tmp_path):
     with pytest.raises(RunFolderError, match="not a folder"):
         render_report(tmp_path / "nowhere")
 
 
 def test_rendering_leaves_the_inputs_untouched(rendered):
-    """The report reads the run folder's files only; they are byte-identical afterwards."""
+    """The report reads the run folder's files only; they are byte-identical afterwards, and the
+    manifest (the one file that changes) lists the report beside them."""
     folder = rendered[0].parent
     for name, digest in rendered[3].items():
-        assert hashlib.sha256((folder / name).read_bytes()).hexdigest() == digest
+        if name != MANIFEST:
+            assert hashlib.sha256((folder / name).read_bytes()).hexdigest() == digest
+    manifest = read_manifest(folder)
+    assert manifest["command"] == "verify + report" and manifest_problems(folder) == []
+    assert set(manifest["files"]) == (set(rendered[3]) - {MANIFEST}) | {REPORT_HTML, REPORT_PDF}

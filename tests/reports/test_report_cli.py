@@ -106,6 +106,7 @@ def test_fuzzy_run_records_its_fis_and_the_report_draws_it(tmp_path, capsys):
     # Without the record (a folder from an older version) the report says what is missing.
     saved = (out / "fuzzy.json").read_text()
     (out / "fuzzy.json").unlink()
+    (out / "manifest.json").unlink()  # an older version wrote no manifest either
     assert cli.main(["report", "--run", str(out)]) == 0
     assert "The verified spec enables fuzzy damping" in (out / "report.html").read_text()
     (out / "fuzzy.json").write_text(saved)

@@ -107,6 +107,7 @@ def test_report_refuses_a_tampered_or_incomplete_verdict(failing_run, tmp_path, 
         data["checks"] = [dict(c, passed=True) if c["name"] == "sweep_peak_torque" else c for c in data["checks"]]
     data["passed"] = all(c["passed"] for c in data["checks"])
     (folder / "verdict.json").write_text(json.dumps(data))
+    (folder / "manifest.json").unlink()  # else the manifest refuses the edit before the audit sees it
     assert cli.main(["report", "--run", str(folder)]) == 2
     err = capsys.readouterr().err
     assert "inconsistent" in err

@@ -101,7 +101,7 @@ def test_export_cli_writes_sources_that_compile(tmp_path, capsys):
     out = tmp_path / "c"
     assert cli.main(["export", "--out", str(out), "--set", "fuzzy.enabled=true"]) == 0
     names = {p.name for p in out.iterdir()}
-    assert names == {"fimp_core.c", "fimp_core.h", "fimp_controller.c", "fimp_controller.h"}
+    assert names == {"fimp_core.c", "fimp_core.h", "fimp_controller.c", "fimp_controller.h", "manifest.json"}
     proc = subprocess.run([_compiler(), *CFLAGS, "-c", str(out / "fimp_core.c"), str(out / "fimp_controller.c")],
                           cwd=tmp_path, capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stderr == ""

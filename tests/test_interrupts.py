@@ -1,0 +1,122 @@
+"""Fault injection: real ``fimp`` processes stopped by SIGINT, SIGTERM or SIGKILL at many moments.
+
+The property, checked on the folder's bytes: after any stop the run folder holds either the old
+run exactly (every SHA-256 as before) or a complete new one (its manifest matches every file),
+never a mixture; SIGINT and SIGTERM exit 130 and 143 within seconds and leave no staging folder
+(SIGKILL cannot clean up: the next run on the folder clears what it left, which is checked too).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from fuzzimp import cli
+from fuzzimp.reports.rundir import MANIFEST, claim_run_folder, manifest_problems, read_manifest
+
+SMALL = ["--set", "verify.grid_points=3", "--set", "verify.monte_carlo_samples=2", "--set", "scenario.duration=5"]
+EXIT_SECONDS = 10.0  # from the signal to the process's exit (a Python process, a CasADi call in flight)
+
+
+def _digest(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def _fimp(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "fuzzimp.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+def _stop_after(process: subprocess.Popen, signum: int, marker: str) -> tuple[int, float, str]:
+    """Send ``signum`` once stderr shows ``marker``; return (exit code, seconds to exit, stderr)."""
+    seen = []
+    for line in process.stderr:
+        seen.append(line)
+        if marker in line:
+            break
+    sent = time.monotonic()
+    process.send_signal(signum)
+    out, err = process.communicate(timeout=120)
+    return process.returncode, time.monotonic() - sent, "".join(seen) + err
+
+
+def _old_or_complete_new(out: Path, before: dict[str, str]) -> str:
+    after = _digest(out)
+    if after == before:
+        return "old"
+    assert manifest_problems(out) == [] and read_manifest(out)["command"] == "verify", after
+    return "new"
+
+
+@pytest.fixture(scope="module")
+def old_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("old") / "run"
+    assert cli.main(["verify", "--out", str(out), *SMALL]) == 1  # the seed's parameters fail checks
+    assert cli.main(["report", "--run", str(out)]) == 0  # written; the verdict inside fails
+    return out
+
+
+def _fresh_copy(old_run: Path, tmp_path: Path) -> tuple[Path, dict[str, str]]:
+    import shutil
+
+    out = shutil.copytree(old_run, tmp_path / "run")
+    return out, _digest(out)
+
+
+# Stages of a verify, as its progress lines name them, and a verify whose sweep and Monte Carlo
+# take seconds, so the signal lands inside the stage it follows (a process of the suite's own
+# SMALL size finishes faster than a pipe is read on a busy machine).
+STOPS = [(signal.SIGINT, "nonlinear response sweep"), (signal.SIGINT, "LMI certificate"),
+         (signal.SIGTERM, "Monte Carlo")]
+SLOW = ["--set", "verify.grid_points=81", "--set", "verify.monte_carlo_samples=160"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("signum", "stage"), STOPS, ids=[f"{s.name}-{stage}" for s, stage in STOPS])
+def test_verify_stopped_at_any_stage_leaves_the_old_run_exactly(old_run, tmp_path, signum, stage):
+    out, before = _fresh_copy(old_run, tmp_path)
+    code, seconds, err = _stop_after(_fimp("verify", "--out", str(out), *SLOW), signum, stage)
+    assert code == 128 + signum, err
+    assert seconds < EXIT_SECONDS
+    assert f"interrupted ({signal.Signals(signum).name})" in err and f"{out}: left as it was" in err
+    assert _old_or_complete_new(out, before) == "old"
+    assert not [p.name for p in out.parent.iterdir() if p.name.startswith(".run")]  # no stage, no lock
+
+
+@pytest.mark.slow
+def test_sigkill_at_many_moments_never_leaves_a_mixture(old_run, tmp_path):
+    """SIGKILL runs no handler: at every delay the folder is old or complete-new, and the next
+    claim clears the debris (a staging folder, a lock file) the killed process left."""
+    outcomes = []
+    for number, delay in enumerate((0.5, 2.0, 2.8, 3.4, 4.5, 7.0)):
+        out, before = _fresh_copy(old_run, tmp_path / f"k{number}")
+        process = _fimp("verify", "--out", str(out), *SMALL)
+        try:
+            process.wait(timeout=delay)
+        except subprocess.TimeoutExpired:
+            process.kill()
+        process.communicate(timeout=60)
+        outcomes.append(_old_or_complete_new(out, before))
+        with claim_run_folder(out):
+            pass
+        assert not [p.name for p in out.parent.iterdir() if p.name.startswith(".run")]
+        assert _old_or_complete_new(out, before) == outcomes[-1]
+    assert "old" in outcomes  # the delays do reach inside the run (and, on most machines, past it)
+
+
+@pytest.mark.slow
+def test_design_interrupted_inside_ipopt_stops_at_once_and_keeps_the_old_run(old_run, tmp_path):
+    """IPOPT catches Ctrl-C itself and reports a failed start; the run must stop, not go on."""
+    out, before = _fresh_copy(old_run, tmp_path)
+    code, seconds, err = _stop_after(_fimp("design", "--quick", "--out", str(out)), signal.SIGINT, "objective")
+    assert code == 130, err
+    assert seconds < EXIT_SECONDS and "NOT SIGNED OFF" not in err
+    assert _digest(out) == before and not (out / "design.json").exists()
+    assert MANIFEST in before
