@@ -4,10 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from fuzzimp.reports.mpl import plt
 import numpy as np  # noqa: E402
 
 from fuzzimp.design.fuzzy import FuzzySystem, evaluate, membership_value  # noqa: E402

@@ -141,9 +141,18 @@ def _table(pdf: FPDF, table: Table) -> None:
             row_status = table.row_status[index] if index < len(table.row_status) else ""
             target = out.row()
             for number, cell in enumerate(row):
-                target.cell(cell.text, style=_cell_style(cell, row_status if number == 0 else ""),
+                target.cell(_fitting(cell.text), style=_cell_style(cell, row_status if number == 0 else ""),
                             align="RIGHT" if _numeric(cell) else "LEFT")
     pdf.ln(2.5)
+
+
+PDF_CELL_CHARS = 600  # a table row must fit on a page: longer cell text is cut (report.html keeps it whole)
+
+
+def _fitting(text: str) -> str:
+    if len(text) <= PDF_CELL_CHARS:
+        return text
+    return f"{text[:PDF_CELL_CHARS]}… [{len(text) - PDF_CELL_CHARS} more characters in report.html]"
 
 
 def _numeric(cell: Cell) -> bool:

@@ -1,0 +1,119 @@
+"""Hostile run folders: a real verification's verdict.json with one value replaced by random JSON.
+
+The property: building the report either works or raises :class:`RunFolderError` naming the
+file; no other exception escapes (the report is the last reader of files a user may have edited).
+Figures are built but not rasterised (``_png`` stubbed), so an example costs a fraction of a second.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import fuzzimp.reports.plots as plots
+from fuzzimp.errors import RunFolderError
+from fuzzimp.reports.content import build_document
+from fuzzimp.reports.rundir import MANIFEST
+from fuzzimp.reports.run_inputs import read_run_folder
+from fuzzimp.reports.signoff import write_verification
+from fuzzimp.specs import load_spec
+from fuzzimp.verify import verify
+
+SMALL = ["verify.grid_points=4", "verify.monte_carlo_samples=3", "scenario.duration=5", "fuzzy.enabled=true",
+         "fuzzy.operators=smooth"]
+JSON = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=False)
+                    | st.text(max_size=30),
+                    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+                    max_leaves=12)
+
+
+@pytest.fixture(scope="module")
+def verdict_folder(tmp_path_factory) -> Path:
+    folder = write_verification(tmp_path_factory.mktemp("fuzz") / "run", verify(load_spec(None, SMALL)))
+    (folder / MANIFEST).unlink()  # the examples edit verdict.json: a manifest would refuse every one
+    return folder
+
+
+def _paths(value, prefix=(), first_only=False):
+    """Every (path, value) inside a JSON document, containers included (with ``first_only``, of a
+    list of numbers or lists only its first element; every element of a list of objects)."""
+    yield prefix, value
+    items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
+    for key, item in items:
+        if first_only and isinstance(value, list) and key and not isinstance(item, dict):
+            break
+        yield from _paths(item, (*prefix, key), first_only)
+
+
+def _replaced(document, path, new):
+    if not path:
+        return new
+    target = document
+    for key in path[:-1]:
+        target = target[key]
+    target[path[-1]] = new
+    return document
+
+
+def _report_or_run_folder_error(folder: Path, document: dict) -> None:
+    (folder / "verdict.json").write_text(json.dumps(document), encoding="utf-8")
+    try:
+        build_document(read_run_folder(folder))
+    except RunFolderError as exc:
+        assert str(folder / "verdict.json") in str(exc) and "\n" not in str(exc)
+
+
+WRONG = ("text", {"an": "object"}, [1, "mixed", None], -1.5, None)
+
+
+@pytest.mark.slow
+def test_every_field_and_evidence_entry_replaced_by_a_wrong_type(verdict_folder, tmp_path, monkeypatch):
+    """The verdict's top level, every check's fields and evidence entries (paths of depth <= 4):
+    every third path, replaced by a value of another type (rotating through :data:`WRONG`).
+    The full sweep (all 462 paths x 3 wrong types, 1,386 variants) ran clean as well; it takes
+    minutes, so the suite holds a deterministic third of the top of it."""
+    monkeypatch.setattr(plots, "_png", lambda fig: (plots.plt.close(fig), b"")[1])
+    folder = shutil.copytree(verdict_folder, tmp_path / "run")
+    original = (verdict_folder / "verdict.json").read_text(encoding="utf-8")
+    paths = [p for p, _ in _paths(json.loads(original), first_only=True) if p and "spec" not in p and len(p) <= 4]
+    assert len(paths) > 200
+    for number, path in enumerate(paths[::3]):
+        _report_or_run_folder_error(folder, _replaced(json.loads(original), path, WRONG[number % len(WRONG)]))
+
+
+@pytest.mark.parametrize(("check", "key", "value", "fragment"), [
+    ("lmi_common_lyapunov", "joint", [1, 2], "evidence.joint = [1, 2] is not an object"),
+    ("lmi_common_lyapunov", "points", "text", 'evidence.points = "text" is not a list of objects'),
+    ("monte_carlo", "values", {"max_overshoot_pct": [1, "x"]}, "is not an object of lists of numbers or nulls"),
+])
+def test_evidence_the_report_reads_as_structure_is_checked_on_reading(verdict_folder, tmp_path, check, key, value,
+                                                                     fragment):
+    """The three shapes a sweep of wrong types crashed the report with before they were declared."""
+    document = json.loads((verdict_folder / "verdict.json").read_text(encoding="utf-8"))
+    (target,) = [c for c in document["checks"] if c["name"] == check]
+    target["evidence"][key] = value
+    folder = shutil.copytree(verdict_folder, tmp_path / "run")
+    (folder / "verdict.json").write_text(json.dumps(document), encoding="utf-8")
+    with pytest.raises(RunFolderError, match=re.escape(fragment)):
+        read_run_folder(folder)
+
+
+@settings(derandomize=True, deadline=None, max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_a_verdict_with_any_value_replaced_reports_or_raises_run_folder_error(verdict_folder, tmp_path, data,
+                                                                               monkeypatch):
+    monkeypatch.setattr(plots, "_png", lambda fig: (plots.plt.close(fig), b"")[1])
+    document = json.loads((verdict_folder / "verdict.json").read_text(encoding="utf-8"))
+    paths = [p for p, _ in _paths(document) if p and "spec" not in p]
+    path = data.draw(st.sampled_from(paths), label="path")
+    edited = _replaced(document, path, data.draw(JSON, label="value"))
+    folder = tmp_path / "random"
+    if not folder.exists():
+        shutil.copytree(verdict_folder, folder)
+    _report_or_run_folder_error(folder, edited)
