@@ -12,7 +12,8 @@ import pytest
 
 # The installed packages (pyproject's list; tests/ and benchmarks/ are not part of fuzzimp).
 SUBPACKAGES = ("design", "verify", "reports", "specs")
-MODULES = sorted(["fuzzimp", "fuzzimp.cli"] + [
+FOUNDATION = ("errors", "interrupts", "limits", "textfile")
+MODULES = sorted(["fuzzimp", "fuzzimp.cli"] + [f"fuzzimp.{m}" for m in FOUNDATION] + [
     m.name for sub in SUBPACKAGES for m in pkgutil.walk_packages(
         importlib.import_module(f"fuzzimp.{sub}").__path__, f"fuzzimp.{sub}.")] + [f"fuzzimp.{s}" for s in SUBPACKAGES])
 

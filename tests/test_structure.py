@@ -11,7 +11,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = ("design", "verify", "reports")  # then cli.py; each may import only the layers before it
 MAX_FUNCTION_LINES = 80  # of code, docstring excluded; a longer one says why ("long because")
-SOURCES = sorted(p for layer in LAYERS for p in (ROOT / layer).rglob("*.py")) + [ROOT / "cli.py", ROOT / "__init__.py"]
+# Below every layer: exceptions, the process's signal handling, run cost limits, reading a text file.
+FOUNDATION = ("errors.py", "interrupts.py", "limits.py", "textfile.py")
+SOURCES = (sorted(p for layer in LAYERS for p in (ROOT / layer).rglob("*.py"))
+           + [ROOT / name for name in FOUNDATION] + [ROOT / "cli.py", ROOT / "__init__.py"])
 
 
 def _imports(path: Path) -> set[str]:
@@ -35,6 +38,14 @@ def test_imports_point_one_way(layer):
         if bad:
             offenders[str(path.relative_to(ROOT))] = bad
     assert not offenders, offenders
+
+
+@pytest.mark.parametrize("name", FOUNDATION)
+def test_the_foundation_imports_no_layer(name):
+    """errors, interrupts, limits and textfile serve every layer, so they import none of them."""
+    bad = sorted(m for m in _imports(ROOT / name) if any(m == f"fuzzimp.{x}" or m.startswith(f"fuzzimp.{x}.")
+                                                          for x in (*LAYERS, "cli", "specs")))
+    assert not bad, bad
 
 
 def test_nothing_imports_the_generic_top_level_names():
