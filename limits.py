@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 from fuzzimp.errors import CostLimitError, SpecError
 
-__all__ = ["DEFAULT", "Limits", "applied", "charge", "current", "limits_from_options", "require_substeps"]
+__all__ = ["DEFAULT", "Limits", "applied", "charge", "current", "limits_from_options", "require_substeps", "spent"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -81,6 +81,22 @@ def current() -> Limits:
     """
     budget = _ACTIVE.get()
     return DEFAULT if budget is None else budget.limits
+
+
+def spent() -> float:
+    """Sample-substeps rolled out so far inside :func:`applied` (0 outside it).
+
+    Examples
+    --------
+    >>> with applied():
+    ...     charge(runs=2, samples=1000, substeps=3, outputs=8)
+    ...     spent()
+    6000.0
+    >>> spent()
+    0.0
+    """
+    budget = _ACTIVE.get()
+    return budget.spent if budget is not None and budget.cumulative else 0.0
 
 
 @contextmanager

@@ -468,26 +468,31 @@ class Spec:
 
 
 MIN_SAMPLES = 10  # samples per scenario: fewer cannot resolve a contact transient (nor fill the metrics' windows)
+SAMPLE_RTOL = 1e-9  # duration / sample_time must be a whole number to this relative tolerance
 
 
 def _require_whole_samples(sample_time: float, duration: float) -> None:
-    """The scenario holds at least :data:`MIN_SAMPLES` controller samples.
+    """``duration`` is a whole number (at least :data:`MIN_SAMPLES`) of ``sample_time`` samples.
 
-    The controller runs at T_s for round(duration / T_s) samples (a duration that is not a
-    multiple of T_s is rounded to the nearest sample, as the simulation does); a T_s as long as
-    the scenario would leave nothing to simulate.
+    The controller runs at T_s for the whole scenario: a fractional last sample would be dropped
+    or added silently (every time-based goal shifts with it), and a T_s longer than the scenario
+    leaves nothing to simulate.
     """
     count = duration / sample_time
-    if math.isfinite(count) and round(count) >= MIN_SAMPLES:
+    whole = round(count) if math.isfinite(count) else 0
+    if whole >= MIN_SAMPLES and abs(whole * sample_time - duration) <= SAMPLE_RTOL * duration:
         return
     if not math.isfinite(count):
         advice = "more than can be counted: use a longer controller.sample_time"
-    else:
+    elif whole < MIN_SAMPLES:
         advice = f"too few: use controller.sample_time <= {duration / MIN_SAMPLES:g} s"
+    else:
+        advice = (f"not a whole number: use scenario.duration = {whole * sample_time:.10g} s "
+                  f"or controller.sample_time = {duration / whole:.10g} s")
     raise SpecError(
         "controller.sample_time", sample_time,
-        f"at most scenario.duration / {MIN_SAMPLES} = {duration / MIN_SAMPLES:g} s (at least {MIN_SAMPLES} samples)",
-        f"{duration:g} / {sample_time:g} = {count:.6g} samples, {advice}, or lengthen scenario.duration",
+        f"a divisor of scenario.duration = {duration:g} s giving at least {MIN_SAMPLES} samples",
+        f"{duration:g} / {sample_time:g} = {count:.10g} samples, {advice}",
     )
 
 

@@ -48,13 +48,14 @@ def read_named_columns(path: str | os.PathLike[str], names: Sequence[str], *, he
             if any(cell.strip() for cell in row)]
     expected = ", ".join(names)
     order = list(range(len(names)))
+    at = f"{field} {where}"  # every message names the file
     if header:
         if not rows:
             raise SpecError(field, where, f"a header row naming the columns {expected}")
         line, first = rows.pop(0)
         found = [cell.strip() for cell in first]
         if all(_number(cell) is not None for cell in found):
-            raise SpecError(f"{field} line {line}", first, f"a header naming the columns {expected}",
+            raise SpecError(f"{at} line {line}", first, f"a header naming the columns {expected}",
                             "the first row is numbers; add the header, or pass --no-header for columns in that order")
         missing = [n for n in names if n not in found]
         unknown = [c for c in found if c not in names]
@@ -67,12 +68,12 @@ def read_named_columns(path: str | os.PathLike[str], names: Sequence[str], *, he
                 problems.append("unknown " + ", ".join(repr(c) for c in unknown))
             if repeated:
                 problems.append("repeated " + ", ".join(repeated))
-            raise SpecError(f"{field} header", found, f"each of {expected} once, in any order", "; ".join(problems))
+            raise SpecError(f"{at} header", found, f"each of {expected} once, in any order", "; ".join(problems))
         order = [found.index(n) for n in names]
     data = []
     for line, row in rows:
         values = [_number(cell.strip()) for cell in row]
         if len(row) != len(names) or any(v is None or not math.isfinite(v) for v in values):
-            raise SpecError(f"{field} line {line}", row, f"{len(names)} finite numbers ({expected})")
+            raise SpecError(f"{at} line {line}", row, f"{len(names)} finite numbers ({expected})")
         data.append([values[k] for k in order])
     return np.array(data, dtype=float).reshape(-1, len(names))

@@ -120,3 +120,36 @@ def test_design_interrupted_inside_ipopt_stops_at_once_and_keeps_the_old_run(old
     assert seconds < EXIT_SECONDS and "NOT SIGNED OFF" not in err
     assert _digest(out) == before and not (out / "design.json").exists()
     assert MANIFEST in before
+
+
+SHIPPED_DESIGN = str(Path(__file__).resolve().parents[1] / "specs" / "default.design.json")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("signum", "stage"), [(signal.SIGINT, "nonlinear response sweep"),
+                                               (signal.SIGTERM, "Monte Carlo")], ids=["SIGINT", "SIGTERM"])
+def test_signoff_stopped_inside_its_verification_leaves_the_old_run_exactly(old_run, tmp_path, signum, stage):
+    out, before = _fresh_copy(old_run, tmp_path)
+    process = _fimp("signoff", "--design", SHIPPED_DESIGN, "--out", str(out), *SLOW)
+    code, seconds, err = _stop_after(process, signum, stage)
+    assert code == 128 + signum and seconds < EXIT_SECONDS, err
+    assert _digest(out) == before and "SIGNED OFF" not in err
+
+
+@pytest.mark.slow
+def test_signoff_killed_at_any_moment_is_old_or_complete_new(old_run, tmp_path):
+    outcomes = []
+    for number, delay in enumerate((2.0, 3.5, 5.0, 12.0)):
+        out, before = _fresh_copy(old_run, tmp_path / f"k{number}")
+        process = _fimp("signoff", "--design", SHIPPED_DESIGN, "--out", str(out), *SMALL)
+        try:
+            process.wait(timeout=delay)
+        except subprocess.TimeoutExpired:
+            process.kill()
+        process.communicate(timeout=60)
+        after = _digest(out)
+        if after != before:
+            assert manifest_problems(out) == [] and read_manifest(out)["command"] == "signoff"
+            assert {"report.html", "report.pdf", "verdict.json", "design.json"} <= set(after)
+        outcomes.append("old" if after == before else "new")
+    assert "old" in outcomes

@@ -23,7 +23,7 @@ from fuzzimp.verify.checks import (
 )
 from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.verify.verdict import Verdict
-from fuzzimp.limits import charge
+from fuzzimp.limits import charge, spent
 
 __all__ = ["VerificationRun", "verify", "TOOL_VERSION"]
 
@@ -38,13 +38,23 @@ class VerificationRun:
     fuzzy: dict[str, Any] | None = None  # design.model.damping.fuzzy_record of the verified spec
 
 
-def _forecast(spec: Spec, grid) -> None:
+def _forecast(spec: Spec, grid) -> float:
     """The sweeps' and Monte Carlo's rollouts, checked against the run's limits before any stage."""
     runs = grid.size * (2 if spec.fuzzy.enabled else 1) + spec.verify.monte_carlo_samples
     substeps = loop_structure(spec, max_env_stiffness=float(max(grid.max(), spec.environment.stiffness))).substeps
     samples = int(round(spec.scenario.duration / spec.controller.sample_time))
     largest = max(grid.size, spec.verify.monte_carlo_samples)
     charge(runs=largest, total_runs=runs, samples=samples, substeps=substeps, outputs=len(OUTPUT_NAMES), spend=False)
+    return float(runs) * samples * substeps
+
+
+def _remaining(plan: float, before: float, started: float) -> str:
+    """" (40 % of the planned rollouts done, about 12 s left)", from the rate so far; "" before any."""
+    done = spent() - before
+    if not 0 < done < plan:
+        return ""
+    left = (time.perf_counter() - started) * (plan - done) / done
+    return f" ({done / plan:.0%} of the planned rollouts done, about {left:.0f} s left)"
 
 
 def verify(spec: Spec, *, progress=None, design: dict | None = None) -> VerificationRun:
@@ -85,10 +95,10 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     say = progress or (lambda _text: None)
     timings: dict[str, float] = {}
     grid = stiffness_grid(spec, spec.verify.grid_points)
-    _forecast(spec, grid)
+    plan, before, started = _forecast(spec, grid), spent(), time.perf_counter()
 
     def timed(name, fn, *args):
-        say(name)
+        say(name + _remaining(plan, before, started))
         t0 = time.perf_counter()
         out = fn(*args)
         timings[name] = time.perf_counter() - t0

@@ -1,8 +1,8 @@
 """Hostile spec inputs: random TOML text, random mappings, random bytes in a file, random ``--set``.
 
 The property everywhere: the loader returns a :class:`Spec` or raises :class:`SpecError` with a
-one-line message; no other exception escapes. Plus the cross-field rule that the scenario holds
-at least ``MIN_SAMPLES`` controller samples.
+one-line message; no other exception escapes. Plus the cross-field rule that the sample time
+divides the scenario into a whole number (at least ``MIN_SAMPLES``) of samples.
 """
 
 from __future__ import annotations
@@ -183,29 +183,31 @@ def test_unreadable_spec_sources_are_spec_errors(tmp_path):
         assert fragment in str(info.value) and "\n" not in str(info.value)
 
 
-# ---------------------------------------------------------------- enough samples in the scenario
+# ---------------------------------------------------------------- sample time divides the scenario
 
 
 @pytest.mark.parametrize(("sample_time", "duration", "fragment"), [
     (20.0, 10.0, "10 / 20 = 0.5 samples"),
-    (1.0, 9.4, "9.4 / 1 = 9.4 samples, too few: use controller.sample_time <= 0.94 s"),
+    (0.3, 10.0, "33.33333333 samples, not a whole number: use scenario.duration = 9.9 s or "
+                "controller.sample_time = 0.303030303 s"),
+    (1.0, 9.5, "not a whole number: use scenario.duration = 10 s or controller.sample_time = 0.95 s"),
     (0.5, 4.0, "4 / 0.5 = 8 samples, too few: use controller.sample_time <= 0.4 s"),
     (1e-320, 10.0, "more than can be counted"),
 ])
-def test_the_scenario_must_hold_enough_samples(sample_time, duration, fragment):
+def test_sample_time_must_divide_the_scenario_into_enough_samples(sample_time, duration, fragment):
     with pytest.raises(SpecError) as info:
         spec_from_mapping({"controller": {"sample_time": sample_time}, "scenario": {"duration": duration}})
     message = str(info.value)
     assert info.value.field == "controller.sample_time" and info.value.value == sample_time
-    assert f"at most scenario.duration / {MIN_SAMPLES} = {duration / MIN_SAMPLES:g} s" in message
+    assert f"a divisor of scenario.duration = {duration:g} s giving at least {MIN_SAMPLES} samples" in message
     assert fragment in message
 
 
 @pytest.mark.parametrize(("sample_time", "duration"), [
     (0.001, 10.0), (0.001, 2.6), (0.5, 5.0), (1.0, 10.0), (0.002, 0.02), (0.1, 3.0), (1 / 3, 10 / 3),
-    (0.3, 10.0), (1.0, 9.5), (0.001, 105.151),  # not multiples: the scenario is rounded to the nearest sample
+    (0.001, 105.151), (0.003, 9.999),
 ])
-def test_sample_times_leaving_enough_samples_are_accepted(sample_time, duration):
+def test_sample_times_dividing_the_scenario_are_accepted(sample_time, duration):
     spec = spec_from_mapping({"controller": {"sample_time": sample_time}, "scenario": {"duration": duration}})
     assert spec.controller.sample_time == sample_time
     assert round(duration / sample_time) >= MIN_SAMPLES
@@ -219,7 +221,7 @@ def test_the_sample_time_rule_holds_for_overrides_and_replace():
     import dataclasses
 
     with pytest.raises(SpecError, match="controller.sample_time"):
-        dataclasses.replace(Spec(), scenario=dataclasses.replace(Spec().scenario, duration=0.0094))
+        dataclasses.replace(Spec(), scenario=dataclasses.replace(Spec().scenario, duration=10.0005))
 
 
 def test_shipped_specs_and_recorded_design_specs_still_load():

@@ -39,7 +39,8 @@ def shipped(name: str) -> Spec:
 
 def _long(spec: Spec, stiffness: float, tau: float) -> tuple[np.ndarray, np.ndarray]:
     """The same run simulated LONG_FACTOR slowest time constants past the window (no tail)."""
-    duration = spec.scenario.duration + LONG_FACTOR * tau
+    h = spec.controller.sample_time
+    duration = math.ceil((spec.scenario.duration + LONG_FACTOR * tau) / h) * h  # whole samples
     long_spec = replace(spec, scenario={"duration": duration})
     r = simulate_batch(long_spec, [stiffness], tails=False).run(0)
     return r.time, r.torque
