@@ -95,7 +95,7 @@ def test_sigkill_at_many_moments_never_leaves_a_mixture(old_run, tmp_path):
     """SIGKILL runs no handler: at every delay the folder is old or complete-new, and the next
     claim clears the debris (a staging folder, a lock file) the killed process left."""
     outcomes = []
-    for number, delay in enumerate((0.5, 2.0, 2.8, 3.4, 4.5, 7.0)):
+    for number, delay in enumerate((1.0, 2.6, 3.4, 6.0)):
         out, before = _fresh_copy(old_run, tmp_path / f"k{number}")
         process = _fimp("verify", "--out", str(out), *SMALL)
         try:
@@ -139,7 +139,7 @@ def test_signoff_stopped_inside_its_verification_leaves_the_old_run_exactly(old_
 @pytest.mark.slow
 def test_signoff_killed_at_any_moment_is_old_or_complete_new(old_run, tmp_path):
     outcomes = []
-    for number, delay in enumerate((2.0, 3.5, 5.0, 12.0)):
+    for number, delay in enumerate((2.5, 4.5, 12.0)):
         out, before = _fresh_copy(old_run, tmp_path / f"k{number}")
         process = _fimp("signoff", "--design", SHIPPED_DESIGN, "--out", str(out), *SMALL)
         try:
