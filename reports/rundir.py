@@ -104,25 +104,26 @@ def _is_debris(name: str) -> bool:
     return name.startswith(".report.partial-") or (name.startswith(".") and name.endswith(".partial"))
 
 
-def _check_path(path: Path, *, replaces: bool) -> None:
+def _check_path(path: Path, *, replaces: bool, shown: Path) -> None:
+    """``path`` (absolute) may become a run folder; messages name it as the user gave it, ``shown``."""
     if path.exists() and not path.is_dir():
-        raise RunFolderError(f"{path}: is a file, not a folder; a run writes a folder: remove the file or "
+        raise RunFolderError(f"{shown}: is a file, not a folder; a run writes a folder: remove the file or "
                              "choose another --out")
     parent = path.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise RunFolderError(f"{path}: cannot create its parent folder {parent}: {exc.strerror or exc}") from None
+        raise RunFolderError(f"{shown}: cannot create its parent folder {shown.parent}: {exc.strerror or exc}") from None
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise RunFolderError(f"{path}: its parent folder {parent} is not writable; choose another --out")
+        raise RunFolderError(f"{shown}: its parent folder {shown.parent} is not writable; choose another --out")
     foreign = _foreign(path) if replaces else []
     if foreign:
         shown = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
-        raise RunFolderError(f"{path}: holds files no fimp run wrote ({shown}); a run replaces its whole "
+        raise RunFolderError(f"{shown}: holds files no fimp run wrote ({shown}); a run replaces its whole "
                              "folder, so move them or choose another --out")
 
 
-def _lock(path: Path) -> int:
+def _lock(path: Path, shown: Path) -> int:
     lock_path = path.parent / _hidden(path, _LOCK)
     while True:
         fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
@@ -131,7 +132,7 @@ def _lock(path: Path) -> int:
         except BlockingIOError:
             holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "unknown"
             os.close(fd)
-            raise RunFolderError(f"{path}: another fimp run (process {holder}) is writing this folder; wait for "
+            raise RunFolderError(f"{shown}: another fimp run (process {holder}) is writing this folder; wait for "
                                  "it to finish or choose another --out") from None
         try:  # the holder may have removed the file between our open and our lock: take the new one
             same = os.fstat(fd).st_ino == os.stat(lock_path).st_ino
@@ -198,7 +199,7 @@ def claim_run_folder(out: str | os.PathLike[str], *, replaces: bool = True) -> I
     >>> (out.parent / ".run.lock").exists()
     False
     """
-    path = Path(os.path.abspath(out))
+    path, shown = Path(os.path.abspath(out)), Path(out)
     claim = _CLAIMS.get(path)
     if claim is not None:
         claim.depth += 1
@@ -207,15 +208,15 @@ def claim_run_folder(out: str | os.PathLike[str], *, replaces: bool = True) -> I
         finally:
             claim.depth -= 1
         return
-    _check_path(path, replaces=replaces)
-    claim = _CLAIMS[path] = _Claim(path, _lock(path))
+    _check_path(path, replaces=replaces, shown=shown)
+    claim = _CLAIMS[path] = _Claim(path, _lock(path, shown))
     try:
         _recover(path)
-        _check_path(path, replaces=replaces)  # again, now that no one else can change it
+        _check_path(path, replaces=replaces, shown=shown)  # again, now that no one else can change it
         yield path
     except KeyboardInterrupt as exc:
         state = "holds the new run (complete before the interrupt)" if claim.committed else "left as it was"
-        exc.add_note(f"{path}: {state}")
+        exc.add_note(f"{shown}: {state}")
         raise
     finally:
         del _CLAIMS[path]
