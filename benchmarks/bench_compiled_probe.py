@@ -11,8 +11,11 @@ mapaccum iteration, as the VM path uses, and 1), one 10 s run of the default spe
   controller export does), built with ``cc -std=c99 -O3 -fPIC -shared``, loaded with ctypes and
   called on numpy buffers directly: no DM on either side.
 
-Agreement (max |Y_compiled - Y_vm| / max |Y_vm|) and the compile time are recorded. Ratios are the
-result; absolute times are context (the machine is shared).
+Agreement (max |Y_compiled - Y_vm| / max |Y_vm|) and the compile time are recorded. Then the
+shipped entry point itself, ``simulate_batch`` with ``compute.backend = "vm"`` against
+``"compiled"`` (design/simulation/native.py: the step compiled once, a C loop over samples and
+runs), warm cache, tails included: one run, and batches of 100 and 1000 stiffness values, per law.
+Ratios are the result; absolute times are context (the machine is shared).
 
 Run: ``.venv/bin/python benchmarks/bench_compiled_probe.py`` -> ``benchmarks/results/compiled_probe.json``.
 """
@@ -35,7 +38,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fuzzimp.design.codegen.controller import _inline_min_max  # noqa: E402  (the export's own C rewrite)
+from fuzzimp.design.codegen.controller import inline_min_max  # noqa: E402  (the export's own C rewrite)
 from fuzzimp.design.model.loop import OUTPUT_NAMES, closed_loop_step, loop_parameters, loop_structure  # noqa: E402
 from fuzzimp.design.model.reference import reference  # noqa: E402
 from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, _law, initial_state, rollout_function  # noqa: E402
@@ -66,7 +69,7 @@ class Compiled:
         generator = ca.CodeGenerator("probe.c", {"with_header": False})
         generator.add(function)
         source = folder / "probe.c"
-        source.write_text(_inline_min_max(generator.dump()))
+        source.write_text(inline_min_max(generator.dump()))
         library = folder / "probe.so"
         started = time.perf_counter()
         subprocess.run([shutil.which("cc") or "gcc", *CFLAGS, str(source), "-o", str(library), "-lm"], check=True)
@@ -124,6 +127,31 @@ def measure(law: str, block: int, folder: Path) -> dict:
             "max_rel_difference": float(np.max(np.abs(y_c - y_vm)) / np.max(np.abs(y_vm)))}
 
 
+def measure_batches(law: str) -> list[dict]:
+    from fuzzimp.design.simulation.simulate import simulate_batch
+
+    rows = []
+    for runs in (1, 100, 1000):
+        stiffness = np.geomspace(0.5, 100.0, runs)
+        times = {}
+        for backend in ("vm", "compiled"):
+            spec = load_spec(None, [*LAWS[law], f'compute.backend="{backend}"'])
+            simulate_batch(spec, stiffness[:1])  # graph built, library compiled or loaded
+            repeats = 3 if runs < 1000 or backend == "compiled" else 1
+            times[backend] = min(_timed(lambda: simulate_batch(spec, stiffness)) for _ in range(repeats))
+        rows.append({"law": law, "runs": runs, "vm_s": times["vm"], "compiled_s": times["compiled"],
+                     "speedup": times["vm"] / times["compiled"]})
+        print(f"simulate_batch {law:13s} {runs:5d} runs: VM {times['vm']:7.3f} s, compiled {times['compiled']:7.3f} s "
+              f"-> {times['vm'] / times['compiled']:.2f}x")
+    return rows
+
+
+def _timed(fn) -> float:
+    started = time.perf_counter()
+    fn()
+    return time.perf_counter() - started
+
+
 def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -137,10 +165,12 @@ def main() -> None:
                       f" compiled {row['compiled_s'] * 1e3:7.2f} ms -> {row['speedup_vs_vm']:.2f}x"
                       f" (vs the call alone {row['speedup_vs_vm_call']:.2f}x), compile {row['compile_s']:.2f} s,"
                       f" max rel diff {row['max_rel_difference']:.1e}")
+    batches = [row for law in LAWS for row in measure_batches(law)]
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({"command": "benchmarks/bench_compiled_probe.py", "baseline": "CasADi VM",
                                    "casadi": ca.__version__, "machine": platform.platform(),
-                                   "date": time.strftime("%Y-%m-%d"), "rows": rows}, indent=1) + "\n")
+                                   "date": time.strftime("%Y-%m-%d"), "rows": rows, "simulate_batch": batches},
+                                  indent=1) + "\n")
     print(f"wrote {RESULTS}")
 
 

@@ -408,6 +408,17 @@ class DesignProblem:
         require_int_range(self, "max_iterations", 1, 100_000)
 
 
+@dataclass(frozen=True, slots=True)
+class Compute:
+    """How rollouts are evaluated; never what they compute (so not part of :func:`spec_hash`)."""
+
+    SECTION: ClassVar[str] = "compute"
+    backend: str = "auto"  # "auto" (compiled when a C compiler works, else the VM) | "compiled" | "vm"
+
+    def __post_init__(self) -> None:
+        require_choice(self, "backend", ("auto", "compiled", "vm"))
+
+
 _SECTIONS: dict[str, type] = {
     "motor": Motor,
     "transmission": Transmission,
@@ -422,7 +433,11 @@ _SECTIONS: dict[str, type] = {
     "verify": Verification,
     "fuzzy": Fuzzy,
     "design": DesignProblem,
+    "compute": Compute,
 }
+# Sections that choose how a result is computed, not what it is: left out of the spec hash, so a
+# verdict computed on the VM and one compiled (equal to 1e-12) belong to the same spec.
+HASH_EXCLUDED = ("compute",)
 
 
 @dataclass(frozen=True, slots=True)
@@ -442,6 +457,7 @@ class Spec:
     verify: Verification = field(default_factory=Verification)
     fuzzy: Fuzzy = field(default_factory=Fuzzy)
     design: DesignProblem = field(default_factory=DesignProblem)
+    compute: Compute = field(default_factory=Compute)
 
     def __post_init__(self) -> None:
         for name, cls in _SECTIONS.items():
@@ -680,8 +696,11 @@ def spec_hash(spec: Spec) -> str:
     (True, 64)
     >>> spec_hash(dataclasses.replace(a, pid=dataclasses.replace(a.pid, kp=151.0))) == spec_hash(a)
     False
+    >>> spec_hash(dataclasses.replace(a, compute=Compute(backend="vm"))) == spec_hash(a)  # how, not what
+    True
     """
-    text = json.dumps(spec_to_mapping(spec), sort_keys=True, separators=(",", ":"))
+    mapping = {k: v for k, v in spec_to_mapping(spec).items() if k not in HASH_EXCLUDED}
+    text = json.dumps(mapping, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -327,7 +327,7 @@ def check_inner_margins(spec: Spec) -> tuple[list[Check], dict]:
 
 # A design verified with other values of these is still the same design: they say over which
 # ranges it is verified (stiffness, tolerance box) and how the tools search (verify, design).
-DESIGN_ALLOWED_DIFFERENCES = ("environment.stiffness_range", "uncertainty.", "verify.", "design.")
+DESIGN_ALLOWED_DIFFERENCES = ("environment.stiffness_range", "uncertainty.", "verify.", "design.", "compute.")
 
 
 def _law(spec: Spec) -> str:

@@ -168,8 +168,14 @@ _MIN_MAX = {"  return fmin(x, y);": "  return (x < y || y != y) ? x : y;",
             "  return fmax(x, y);": "  return (x > y || y != y) ? x : y;"}
 
 
-def _inline_min_max(source: str) -> str:
-    """CasADi's C with fmin/fmax as branch-free selects (same results, NaN included)."""
+def inline_min_max(source: str) -> str:
+    """CasADi's C with fmin/fmax as branch-free selects (same results, NaN included).
+
+    Examples
+    --------
+    >>> inline_min_max("  return fmin(x, y);")
+    '  return (x < y || y != y) ? x : y;'
+    """
     for call, select in _MIN_MAX.items():
         source = source.replace(call, select)
     return source
@@ -189,7 +195,7 @@ def generate_controller(spec: Spec) -> GeneratedController:
     gen = ca.CodeGenerator(f"{CORE}.c", {"with_header": True, "casadi_real": "double",
                                          "casadi_int": "long"})
     gen.add(f)
-    core_c = _inline_min_max(gen.dump())
+    core_c = inline_min_max(gen.dump())
     # The header CasADi would write beside the source: declarations of the core function.
     core_h = (f"/* {CORE}.h -- declarations of the generated controller core */\n"
               f"#ifndef FIMP_CORE_H\n#define FIMP_CORE_H\n"

@@ -31,6 +31,7 @@ from fuzzimp.design.model.loop import (
 )
 from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
 from fuzzimp.design.model.reference import Reference, reference
+from fuzzimp.design.simulation.native import native_rollout
 from fuzzimp.design.spec import DesignProblem, Spec
 from fuzzimp.design.simulation.tail import (
     WITNESS_EXTENSION_LIMIT,
@@ -127,17 +128,26 @@ def rollout_function(structure: LoopStructure, n_blocks: int) -> ca.Function:
     return block.mapaccum("rollout", n_blocks, [0], [0])
 
 
+def _padded(signals: np.ndarray) -> np.ndarray:
+    """The reference extended to whole rollout blocks by holding its last column."""
+    pad = -signals.shape[1] % ROLLOUT_BLOCK
+    return np.hstack([signals, np.repeat(signals[:, -1:], pad, axis=1)]) if pad else signals
+
+
 def rollout_with_state(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, p: np.ndarray,
-                       q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                       q: np.ndarray, *, backend: str = "vm") -> tuple[np.ndarray, np.ndarray]:
     """Evaluate the rollout for one parameter column, padded to whole blocks with the last reference.
 
     Returns Y as (n_outputs, N + pad) and the state after the last padded sample, (n_x,).
+    ``backend`` (``compute.backend``) picks the compiled loop (:mod:`design.simulation.native`)
+    or CasADi's VM; both give the same numbers.
     """
-    n_steps = signals.shape[1]
-    n_blocks = -(-n_steps // ROLLOUT_BLOCK)
-    pad = n_blocks * ROLLOUT_BLOCK - n_steps
-    if pad:
-        signals = np.hstack([signals, np.repeat(signals[:, -1:], pad, axis=1)])
+    signals = _padded(signals)
+    native = native_rollout(structure, backend)
+    if native is not None:
+        Y, z_end = native(np.concatenate([x0, p, q])[:, None], signals)
+        return Y[0].T, z_end[: x0.size, 0]
+    n_blocks = signals.shape[1] // ROLLOUT_BLOCK
     roll = rollout_function(structure, n_blocks)
     z, Y = roll(np.concatenate([x0, p, q]), signals)
     return Y.full(), np.asarray(z.full(), float)[: x0.size, -1]  # mapaccum returns z after every block
@@ -177,7 +187,7 @@ def tail_applicability(ref: Reference, sample_time: float) -> str:
 
 
 def _run_tail(structure: LoopStructure, Y: np.ndarray, x_end: np.ndarray, signals: np.ndarray, p: np.ndarray,
-              q: np.ndarray) -> Tail:
+              q: np.ndarray, backend: str = "vm") -> Tail:
     """The whole-press tail of one run from its padded rollout (``Y`` (n_out, N + pad), ``x_end``)."""
     h = structure.sample_time
     n_steps = signals.shape[1]
@@ -197,7 +207,7 @@ def _run_tail(structure: LoopStructure, Y: np.ndarray, x_end: np.ndarray, signal
     chunk = np.repeat(r_end[:, None], witness, axis=1)
     state, time = x_end, start
     while True:
-        Yw, x_w = rollout_with_state(structure, state, chunk, p, q)
+        Yw, x_w = rollout_with_state(structure, state, chunk, p, q, backend=backend)
         error = float(np.max(np.abs(Yw[_TORQUE] - tail.predict(Yw.shape[1])[:, 0])))
         times = time + np.arange(Yw.shape[1]) * h
         time += Yw.shape[1] * h
@@ -247,15 +257,21 @@ def _rollout_chunk(args) -> tuple[np.ndarray, tuple[Tail, ...]]:
 
     ``tail_mode`` is None (no tails), a reason (no run has a tail to model) or "" (model them).
     """
-    structure, x0, signals, parameters, q, tail_mode = args
+    structure, x0, signals, parameters, q, tail_mode, backend = args
     n_steps = signals.shape[1]
     out = np.empty((len(OUTPUT_NAMES), parameters.shape[1], n_steps))
     tails = []
+    native = native_rollout(structure, backend)
+    if native is not None:  # every run of the chunk in one C call
+        Y_all, z_end = native(np.vstack([x0, parameters, q]), _padded(signals))
     for k in range(parameters.shape[1]):
-        Y, x_end = rollout_with_state(structure, x0[:, k], signals, parameters[:, k], q[:, k])
+        if native is not None:
+            Y, x_end = Y_all[k].T, z_end[: x0.shape[0], k]
+        else:
+            Y, x_end = rollout_with_state(structure, x0[:, k], signals, parameters[:, k], q[:, k])
         out[:, k, :] = Y[:, :n_steps]
         if tail_mode == "":
-            tails.append(_run_tail(structure, Y, x_end, signals, parameters[:, k], q[:, k]))
+            tails.append(_run_tail(structure, Y, x_end, signals, parameters[:, k], q[:, k], backend))
         elif tail_mode is not None:
             tails.append(invalid_tail(tail_mode))
     return out, tuple(tails)
@@ -270,9 +286,10 @@ def _worker_signals() -> None:
 
 
 def _roll_many(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, parameters: np.ndarray,
-               q: np.ndarray, workers: int, tail_mode: str | None) -> tuple[np.ndarray, tuple[Tail, ...]]:
+               q: np.ndarray, workers: int, tail_mode: str | None,
+               backend: str = "vm") -> tuple[np.ndarray, tuple[Tail, ...]]:
     n_runs = parameters.shape[1]
-    whole = (structure, x0, signals, parameters, q, tail_mode)
+    whole = (structure, x0, signals, parameters, q, tail_mode, backend)
     if workers <= 1 or n_runs < PARALLEL_MIN_RUNS:
         return _rollout_chunk(whole)
     import multiprocessing
@@ -284,7 +301,7 @@ def _roll_many(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, pa
     except ValueError:  # platform without fork: stay serial, same answer
         return _rollout_chunk(whole)
     bounds = np.linspace(0, n_runs, workers + 1).astype(int)
-    chunks = [(structure, x0[:, a:b], signals, parameters[:, a:b], q[:, a:b], tail_mode)
+    chunks = [(structure, x0[:, a:b], signals, parameters[:, a:b], q[:, a:b], tail_mode, backend)
               for a, b in zip(bounds, bounds[1:])]
     with context.Pool(workers, initializer=_worker_signals) as pool:
         parts = pool.map(_rollout_chunk, chunks)
@@ -341,8 +358,11 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
     # One call per run, runs spread over processes: measured faster here than CasADi's serial or
     # threaded Function.map over runs (benchmarks/bench_simulation.py), whose threads share the GIL-
     # free VM poorly on this machine, and no per-batch-size graph has to be built.
-    run_rollout(structure, initial_state(ref, 1)[:, 0], ref.signals[:, :1], parameters[:, 0], q[:, 0])  # build once
+    backend = spec.compute.backend
+    if native_rollout(structure, backend) is None:
+        run_rollout(structure, initial_state(ref, 1)[:, 0], ref.signals[:, :1], parameters[:, 0], q[:, 0])  # build once
     workers = max(1, int(workers))
     tail_mode = tail_applicability(ref, structure.sample_time) if tails else None
-    Y, run_tails = _roll_many(structure, initial_state(ref, n_runs), ref.signals, parameters, q, workers, tail_mode)
+    Y, run_tails = _roll_many(structure, initial_state(ref, n_runs), ref.signals, parameters, q, workers, tail_mode,
+                              backend)
     return _as_response(ref, Y, n_runs, stiffness, batched=True, tails=run_tails)
