@@ -176,6 +176,33 @@ def _build(source: str, key: str, compiler: str, folder: Path) -> Path:
 _FALLBACK_SAID: list[str] = []
 
 
+def _library(source: str, backend: str, what: str) -> Path | None:
+    """The cached shared library of ``source`` (built on first use), or None for the VM."""
+    if backend == "vm":
+        return None
+    if backend not in BACKENDS:
+        raise SpecError("compute.backend", backend, "one of " + ", ".join(BACKENDS))
+    found = _compiler(os.environ.get("CC"))
+    try:
+        if found is None:
+            raise OSError("no C compiler found ($CC, cc or gcc)")
+        compiler, version = found
+        key = hashlib.sha256("\0".join([source, compiler, version, " ".join(CFLAGS), ca.__version__])
+                             .encode()).hexdigest()[:32]
+        folder = cache_dir() / "native"
+        if not (folder / f"{key}.so").is_file():
+            print(f"  ... compiling {what} (first use; cached in {folder})", file=sys.stderr, flush=True)
+        return _build(source, key, compiler, folder)
+    except OSError as exc:
+        if backend == "compiled":
+            raise SpecError("compute.backend", backend, "a working C compiler ($CC, cc or gcc)", str(exc)) from None
+        if not _FALLBACK_SAID:
+            _FALLBACK_SAID.append(str(exc))
+            print(f"note: using CasADi's virtual machine for rollouts ({exc}); set compute.backend = \"vm\" "
+                  "to choose it explicitly", file=sys.stderr, flush=True)
+        return None
+
+
 @functools.lru_cache(maxsize=64)
 def native_rollout(structure: LoopStructure, backend: str = "auto") -> NativeRollout | None:
     """The compiled loop of ``structure`` for ``backend``, or None for the VM.
@@ -194,26 +221,6 @@ def native_rollout(structure: LoopStructure, backend: str = "auto") -> NativeRol
     """
     if backend == "vm":
         return None
-    if backend not in BACKENDS:
-        raise SpecError("compute.backend", backend, "one of " + ", ".join(BACKENDS))
     source, nz, nr, ny = _source(structure)
-    found = _compiler(os.environ.get("CC"))
-    try:
-        if found is None:
-            raise OSError("no C compiler found ($CC, cc or gcc)")
-        compiler, version = found
-        key = hashlib.sha256("\0".join([source, compiler, version, " ".join(CFLAGS), ca.__version__])
-                             .encode()).hexdigest()[:32]
-        folder = cache_dir() / "native"
-        if not (folder / f"{key}.so").is_file():
-            print(f"  ... compiling the closed loop for this structure (first use; cached in {folder})",
-                  file=sys.stderr, flush=True)
-        return NativeRollout(_build(source, key, compiler, folder), nz, nr, ny)
-    except OSError as exc:
-        if backend == "compiled":
-            raise SpecError("compute.backend", backend, "a working C compiler ($CC, cc or gcc)", str(exc)) from None
-        if not _FALLBACK_SAID:
-            _FALLBACK_SAID.append(str(exc))
-            print(f"note: using CasADi's virtual machine for rollouts ({exc}); set compute.backend = \"vm\" "
-                  "to choose it explicitly", file=sys.stderr, flush=True)
-        return None
+    library = _library(source, backend, "the closed loop for this structure")
+    return None if library is None else NativeRollout(library, nz, nr, ny)
