@@ -46,15 +46,16 @@ _DRIVER = """
 #include <string.h>
 
 /* Roll the step over n samples for each of `runs` runs sharing the reference R (NR x n,
-   column-major). z0 and z_end are NZ x runs, Y is (runs, n, NY) row-major = NY x n per run. */
+   column-major). z0 and z_end are NZ x runs; Y is (NY, runs, n) row-major: each output's
+   trajectory of each run is contiguous, the layout the callers keep. */
 CASADI_SYMBOL_EXPORT int fimp_rollout(const casadi_real* z0, const casadi_real* R, casadi_int n,
                                       casadi_int runs, casadi_real* Y, casadi_real* z_end) {
   casadi_int sz_arg, sz_res, sz_iw, sz_w, run, k;
   const casadi_real** arg;
   casadi_real** res;
   casadi_int* iw;
-  casadi_real *w, *buf, *z, *next, *swap;
-  int failed;
+  casadi_real *w, *buf, *z, *next, *swap, y[NY];
+  int failed, j;
   STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
   arg = (const casadi_real**) malloc(sizeof(casadi_real*) * (size_t) sz_arg);
   res = (casadi_real**) malloc(sizeof(casadi_real*) * (size_t) sz_res);
@@ -70,8 +71,9 @@ CASADI_SYMBOL_EXPORT int fimp_rollout(const casadi_real* z0, const casadi_real* 
       arg[0] = z;
       arg[1] = R + k * NR;
       res[0] = next;
-      res[1] = Y + (run * n + k) * NY;
+      res[1] = y;
       failed = STEP(arg, res, iw, w, 0);
+      for (j = 0; j < NY; ++j) Y[(j * runs + run) * n + k] = y[j];
       swap = z; z = next; next = swap;
     }
     memcpy(z_end + run * NZ, z, sizeof(casadi_real) * NZ);
@@ -131,7 +133,7 @@ class NativeRollout:
     """A compiled closed loop: ``rollout(z0, R) -> (Y, z_end)`` for many runs in one C call.
 
     ``z0`` is (n_z, runs) with ``z = [x; p; q]`` as in the VM rollout, ``R`` the shared reference
-    (n_r, N); ``Y`` comes back as (runs, N, n_y) and ``z_end`` as (n_z, runs).
+    (n_r, N); ``Y`` comes back as (n_y, runs, N) and ``z_end`` as (n_z, runs).
     """
 
     def __init__(self, library: Path, nz: int, nr: int, ny: int) -> None:
@@ -148,7 +150,7 @@ class NativeRollout:
         runs, n = z0.shape[1], signals.shape[1]
         if signals.shape[0] != self.nr:
             raise ValueError(f"reference has {signals.shape[0]} rows, the loop {self.nr}")
-        Y = np.empty((runs, n, self.ny))
+        Y = np.empty((self.ny, runs, n))
         z_end = np.empty((self.nz, runs), order="F")
         double_p = ctypes.POINTER(ctypes.c_double)
         if self._fn(z0.ctypes.data_as(double_p), signals.ctypes.data_as(double_p), n, runs,

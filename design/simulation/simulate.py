@@ -146,7 +146,7 @@ def rollout_with_state(structure: LoopStructure, x0: np.ndarray, signals: np.nda
     native = native_rollout(structure, backend)
     if native is not None:
         Y, z_end = native(np.concatenate([x0, p, q])[:, None], signals)
-        return Y[0].T, z_end[: x0.size, 0]
+        return Y[:, 0, :], z_end[: x0.size, 0]
     n_blocks = signals.shape[1] // ROLLOUT_BLOCK
     roll = rollout_function(structure, n_blocks)
     z, Y = roll(np.concatenate([x0, p, q]), signals)
@@ -259,17 +259,19 @@ def _rollout_chunk(args) -> tuple[np.ndarray, tuple[Tail, ...]]:
     """
     structure, x0, signals, parameters, q, tail_mode, backend = args
     n_steps = signals.shape[1]
-    out = np.empty((len(OUTPUT_NAMES), parameters.shape[1], n_steps))
     tails = []
     native = native_rollout(structure, backend)
-    if native is not None:  # every run of the chunk in one C call
+    if native is not None:  # every run of the chunk in one C call, written in the layout kept here
         Y_all, z_end = native(np.vstack([x0, parameters, q]), _padded(signals))
+        out = Y_all[:, :, :n_steps]
+    else:
+        out = np.empty((len(OUTPUT_NAMES), parameters.shape[1], n_steps))
     for k in range(parameters.shape[1]):
         if native is not None:
-            Y, x_end = Y_all[k].T, z_end[: x0.shape[0], k]
+            Y, x_end = Y_all[:, k, :], z_end[: x0.shape[0], k]
         else:
             Y, x_end = rollout_with_state(structure, x0[:, k], signals, parameters[:, k], q[:, k])
-        out[:, k, :] = Y[:, :n_steps]
+            out[:, k, :] = Y[:, :n_steps]
         if tail_mode == "":
             tails.append(_run_tail(structure, Y, x_end, signals, parameters[:, k], q[:, k], backend))
         elif tail_mode is not None:
