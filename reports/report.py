@@ -102,6 +102,6 @@ def render_report(run_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
 def _drop_report(run_dir: Path) -> None:
     if not any((run_dir / name).exists() for name in (REPORT_HTML, REPORT_PDF)):
         return
-    with run_transaction(run_dir, command="report removed", keep=True) as stage:
+    with run_transaction(run_dir, command="report removed", keep=True, record=False) as stage:
         for name in (REPORT_HTML, REPORT_PDF):
             (stage / name).unlink(missing_ok=True)

@@ -289,7 +289,7 @@ def _umask() -> int:
 
 @contextlib.contextmanager
 def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping[str, str | os.PathLike[str]] = {},
-                    keep: bool = False) -> Iterator[Path]:
+                    keep: bool = False, record: bool = True) -> Iterator[Path]:
     """Yield a staging folder; when the block ends without error, it becomes ``out`` as a unit.
 
     Parameters
@@ -304,6 +304,10 @@ def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping
     keep : bool
         Start from the folder's current files (``report``, which adds to a run); else the new
         folder holds only what the block writes and ``carry`` brings.
+    record : bool
+        Write a new manifest of the stage. ``False`` (with ``keep``) keeps the folder's manifest
+        byte for byte: a block that only removes output (a stale report) must not make the
+        manifest vouch for files it refused.
 
     Examples
     --------
@@ -325,7 +329,10 @@ def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping
                 earlier = (read_manifest(path) or {}).get("command")
                 command = f"{earlier} + {command}" if isinstance(earlier, str) and earlier else command
             yield stage
-            _write_manifest(stage, command, carried)
+            if record:
+                _write_manifest(stage, command, carried)
+            elif keep and (path / MANIFEST).is_file():
+                shutil.copy2(path / MANIFEST, stage / MANIFEST)
             os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 would hide the run from a team
             for item in stage.iterdir():
                 if item.is_file():

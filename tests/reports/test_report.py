@@ -485,6 +485,8 @@ def test_a_folder_edited_after_its_run_is_refused(run_folder, tmp_path, edit, fr
         render_report(folder)
     assert "re-run `fimp verify" in str(info.value) and f"delete {MANIFEST}" in str(info.value)
     assert not (folder / REPORT_HTML).exists()
+    with pytest.raises(RunFolderError, match=re.escape(fragment)):  # removing the stale report vouched for nothing
+        render_report(folder)
 
 
 def test_a_folder_without_a_manifest_is_reported_as_unchecked(run_folder, tmp_path):
