@@ -33,6 +33,7 @@ from pathlib import Path
 from fuzzimp import __version__
 from fuzzimp.errors import RunFolderError
 from fuzzimp.interrupts import deferred
+from fuzzimp.textfile import read_text
 
 __all__ = ["MANIFEST", "MANIFEST_SCHEMA", "claim_run_folder", "run_transaction", "read_manifest",
            "manifest_problems"]
@@ -82,8 +83,8 @@ def read_manifest(folder: str | os.PathLike[str]) -> dict | None:
     ('fimp.run/1', 'example', ['a.txt'])
     """
     try:
-        data = json.loads((Path(folder) / MANIFEST).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
+        data = json.loads(read_text(Path(folder) / MANIFEST))
+    except ValueError:  # unreadable (UnreadableFile) or not JSON
         return None
     if not isinstance(data, dict) or data.get("schema") != MANIFEST_SCHEMA or not isinstance(data.get("files"), dict):
         return None
@@ -324,10 +325,10 @@ def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping
         claim = _CLAIMS[path]
         stage = Path(tempfile.mkdtemp(prefix=_hidden(path, _STAGE), dir=path.parent))
         try:
-            carried = _fill(stage, path, carry, keep)
-            if keep:  # the run's history: "verify + report"
-                earlier = (read_manifest(path) or {}).get("command")
-                command = f"{earlier} + {command}" if isinstance(earlier, str) and earlier else command
+            before = (read_manifest(path) or {}) if keep else {}
+            carried = _fill(stage, path, carry, before.get("files", {}) if keep else None)
+            earlier = before.get("command")  # the run's history: "verify + report"
+            command = f"{earlier} + {command}" if isinstance(earlier, str) and earlier else command
             yield stage
             if record:
                 _write_manifest(stage, command, carried)
@@ -346,10 +347,12 @@ def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping
                 shutil.rmtree(stage, ignore_errors=True)
 
 
-def _fill(stage: Path, path: Path, carry: Mapping[str, str | os.PathLike[str]], keep: bool) -> dict[str, str]:
+def _fill(stage: Path, path: Path, carry: Mapping[str, str | os.PathLike[str]],
+          before: Mapping[str, object] | None) -> dict[str, str]:
+    """Copy into the stage what the run keeps (``before``: the folder's manifest entries, None
+    for a run that starts empty) and carries; returns each copied file's ``carried_from``."""
     carried: dict[str, str] = {}
-    if keep and path.is_dir():
-        before = (read_manifest(path) or {}).get("files", {})
+    if before is not None and path.is_dir():
         for item in path.iterdir():
             if item.name == MANIFEST:
                 continue
