@@ -57,8 +57,13 @@ def installed() -> Iterator[None]:
     try:
         yield
     finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
+        _restore(previous)
+
+
+def _restore(previous: dict) -> None:
+    """Put back the handlers ``signal.signal`` returned (None: one not set from Python -> default)."""
+    for signum, handler in previous.items():
+        signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
 
 
 def _in_main_thread() -> bool:
@@ -69,7 +74,7 @@ def _in_main_thread() -> bool:
 def reraise_swallowed() -> Iterator[None]:
     """Around a call that swallows Python exceptions: raise the interrupt that came during it.
 
-    SIGINT is recorded even when :func:`install` was not called (a library user's default
+    SIGINT is recorded even when :func:`installed` was not used (a library user's default
     handler); SIGTERM only within :func:`installed` (otherwise it ends the process).
 
     Examples
@@ -126,7 +131,6 @@ def deferred() -> Iterator[None]:
     try:
         yield
     finally:
-        for signum, handler in previous.items():
-            signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
+        _restore(previous)
         for signum in dict.fromkeys(pending):
             signal.raise_signal(signum)  # the disposition the signal had before the block

@@ -126,18 +126,18 @@ def _fail(path: Path, what: str) -> RunFolderError:
     return RunFolderError(f"{path}: {what}")
 
 
-def _read_bytes(path: Path, purpose: str) -> bytes:
+def _read(path: Path, purpose: str) -> str:
     if not path.exists():
         raise _fail(path, f"missing; {purpose}")
     try:
-        return read_text(path).encode("utf-8")
+        return read_text(path)
     except UnreadableFile as exc:
         raise _fail(path, exc.reason) from None
 
 
-def _parse_json(path: Path, raw: bytes) -> Any:
+def _parse_json(path: Path, text: str) -> Any:
     try:
-        return json.loads(raw.decode("utf-8"))
+        return json.loads(text)
     except json.JSONDecodeError as exc:
         raise _fail(path, f"is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}); "
                           "re-run `fimp verify` to rewrite it") from None
@@ -218,8 +218,8 @@ def _check_record(path: Path, index: int, raw: Any) -> CheckRecord:
 
 def _read_verdict(run_dir: Path) -> tuple[bool, tuple[CheckRecord, ...], dict[str, Any], str]:
     path = run_dir / VERDICT_FILE
-    raw = _read_bytes(path, "run `fimp verify --out <run folder>` first")
-    data = _parse_json(path, raw)
+    text = _read(path, "run `fimp verify --out <run folder>` first")
+    data = _parse_json(path, text)
     if not isinstance(data, dict):
         raise _fail(path, f"holds a JSON {type(data).__name__}, expected an object")
     schema = data.get("schema")
@@ -247,7 +247,7 @@ def _read_verdict(run_dir: Path) -> tuple[bool, tuple[CheckRecord, ...], dict[st
     if problems:
         raise _fail(path, "is inconsistent, so it cannot be reported: " + "; ".join(problems)
                     + "; re-run `fimp verify` to rewrite it")
-    return data["passed"], checks, provenance, hashlib.sha256(raw).hexdigest()
+    return data["passed"], checks, provenance, hashlib.sha256(text.encode("utf-8")).hexdigest()  # the file's bytes: UTF-8 round-trips
 
 
 def _read_traces(run_dir: Path) -> dict[str, np.ndarray]:
@@ -283,7 +283,7 @@ def _read_optional_object(run_dir: Path, name: str) -> dict[str, Any] | None:
     path = run_dir / name
     if not path.exists():
         return None
-    data = _parse_json(path, _read_bytes(path, "optional, but present and unreadable"))
+    data = _parse_json(path, _read(path, "optional, but present and unreadable"))
     if not isinstance(data, dict):
         raise _fail(path, f"holds a JSON {type(data).__name__}, expected an object")
     return data
