@@ -159,11 +159,14 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from fuzzimp.reports.signoff import write_verification
     from fuzzimp.verify import verify
 
+    from fuzzimp.reports.signoff import design_source
+
     spec = load_spec(args.spec, args.overrides)
-    record = _read_design_record(args.design) if args.design else None
+    source = design_source(args.design) if args.design else None  # read once: verified and carried
+    record = source[1] if source else None
     with _claim(args.out):
         run = verify(spec, progress=_progress, design=record)
-        write_verification(args.out, run, design=args.design)
+        write_verification(args.out, run, design=source)
     _print_verdict(run.verdict)
     print(f"wrote {args.out}/verdict.json, junit.xml, traces.npz" + (", design.json" if record else ""))
     return EXIT_OK if run.verdict.passed else EXIT_CHECK_FAILED

@@ -70,11 +70,12 @@ def write_design_run(folder: str | os.PathLike[str], design: Design, spec: Spec)
 
 
 def write_verification(folder: str | os.PathLike[str], run: VerificationRun, *,
-                       design: str | os.PathLike[str] | None = None) -> Path:
+                       design: str | os.PathLike[str] | tuple[Path, dict] | None = None) -> Path:
     """Write verdict.json, junit.xml and traces.npz (and fuzzy.json) into ``folder`` as one step.
 
-    ``design``: the design file (or folder) that was verified; it is carried into the folder,
-    so the run holds the design its verdict is about.
+    ``design``: the design file (or folder) that was verified, or the ``(file, record)`` pair
+    :func:`design_source` returned for it (the file is then not read a second time); it is
+    carried into the folder, so the run holds the design its verdict is about.
 
     Examples
     --------
@@ -85,7 +86,10 @@ def write_verification(folder: str | os.PathLike[str], run: VerificationRun, *,
     >>> sorted(p.name for p in folder.iterdir())
     ['junit.xml', 'manifest.json', 'traces.npz', 'verdict.json']
     """
-    source, record = design_source(design) if design is not None else (None, None)
+    if isinstance(design, tuple):
+        source, record = design
+    else:
+        source, record = design_source(design) if design is not None else (None, None)
     with run_transaction(folder, command="verify", carry=_carried_design(source, record)) as stage:
         _write_run(stage, run)
     return Path(folder)

@@ -258,25 +258,28 @@ def _rollout_chunk(args) -> tuple[np.ndarray, tuple[Tail, ...]]:
     ``tail_mode`` is None (no tails), a reason (no run has a tail to model) or "" (model them).
     """
     structure, x0, signals, parameters, q, tail_mode, backend = args
-    n_steps = signals.shape[1]
+    Y_all, x_end = _roll_runs(structure, x0, signals, parameters, q, backend)
     tails = []
-    native = native_rollout(structure, backend)
-    if native is not None:  # every run of the chunk in one C call, written in the layout kept here
-        Y_all, z_end = native(np.vstack([x0, parameters, q]), _padded(signals))
-        out = Y_all[:, :, :n_steps]
-    else:
-        out = np.empty((len(OUTPUT_NAMES), parameters.shape[1], n_steps))
     for k in range(parameters.shape[1]):
-        if native is not None:
-            Y, x_end = Y_all[:, k, :], z_end[: x0.shape[0], k]
-        else:
-            Y, x_end = rollout_with_state(structure, x0[:, k], signals, parameters[:, k], q[:, k])
-            out[:, k, :] = Y[:, :n_steps]
         if tail_mode == "":
-            tails.append(_run_tail(structure, Y, x_end, signals, parameters[:, k], q[:, k], backend))
+            tails.append(_run_tail(structure, Y_all[:, k, :], x_end[:, k], signals, parameters[:, k], q[:, k],
+                                   backend))
         elif tail_mode is not None:
             tails.append(invalid_tail(tail_mode))
-    return out, tuple(tails)
+    return Y_all[:, :, : signals.shape[1]], tuple(tails)
+
+
+def _roll_runs(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, parameters: np.ndarray,
+               q: np.ndarray, backend: str) -> tuple[np.ndarray, np.ndarray]:
+    """Every run's padded outputs (n_outputs, runs, N + pad) and end state (n_x, runs): one C call
+    for all of them when compiled, one VM call per run otherwise."""
+    native = native_rollout(structure, backend)
+    if native is not None:
+        Y_all, z_end = native(np.vstack([x0, parameters, q]), _padded(signals))
+        return Y_all, z_end[: x0.shape[0]]
+    runs = [rollout_with_state(structure, x0[:, k], signals, parameters[:, k], q[:, k])
+            for k in range(parameters.shape[1])]
+    return np.stack([Y for Y, _ in runs], axis=1), np.column_stack([x for _, x in runs])
 
 
 def _worker_signals() -> None:

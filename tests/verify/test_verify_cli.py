@@ -112,3 +112,21 @@ def test_report_refuses_a_tampered_or_incomplete_verdict(failing_run, tmp_path, 
     err = capsys.readouterr().err
     assert "inconsistent" in err
     assert not (folder / "report.html").exists() and not (folder / "report.pdf").exists()
+
+
+def test_verify_of_a_design_carries_that_design_into_its_folder(tmp_path):
+    """The folder holds the design its verdict is about: the same bytes, recorded as carried."""
+    from pathlib import Path
+
+    from fuzzimp.reports.rundir import manifest_problems, read_manifest
+
+    shipped = Path(__file__).resolve().parents[2] / "specs" / "default.design.json"
+    design_folder = tmp_path / "des"
+    design_folder.mkdir()
+    (design_folder / "design.json").write_bytes(shipped.read_bytes())
+    out = tmp_path / "ver"
+    assert cli.main(["verify", "--design", str(design_folder), "--out", str(out), *QUICK]) in (0, 1)
+    assert (out / "design.json").read_bytes() == shipped.read_bytes()
+    manifest = read_manifest(out)
+    assert manifest["files"]["design.json"]["carried_from"] == str(design_folder / "design.json")
+    assert manifest_problems(out) == []
