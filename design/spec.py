@@ -414,9 +414,11 @@ class Compute:
 
     SECTION: ClassVar[str] = "compute"
     backend: str = "auto"  # "auto" (compiled when a C compiler works, else the VM) | "compiled" | "vm"
+    threads: int = 0  # threads a compiled batch splits its runs over (0: one per core this process may use)
 
     def __post_init__(self) -> None:
         require_choice(self, "backend", ("auto", "compiled", "vm"))
+        require_int_range(self, "threads", 0, 1024)
 
 
 _SECTIONS: dict[str, type] = {

@@ -164,8 +164,11 @@ double fimp_step(fimp_state *state, double position, double speed, double torque
 # C99 fmin/fmax semantics written out: NaN in one argument returns the other (both NaN:
 # NaN), else the smaller/larger. CasADi's helpers call libm's fmin/fmax, which GCC does not
 # inline without -ffinite-math-only; the MATLAB-mode fuzzy law runs ~1,400 of them per step.
-_MIN_MAX = {"  return fmin(x, y);": "  return (x < y || y != y) ? x : y;",
-            "  return fmax(x, y);": "  return (x > y || y != y) ? x : y;"}
+# Two selects, not one with `||`: GCC turns `x < y ? x : y` into minsd and `y != y ? x : t` into
+# a cmov, where `(x < y || y != y) ? x : y` became a conditional jump per call, mispredicted on
+# the fuzzy law's data (3.1 against 1.5 us per loop step, benchmarks/bench_compiled_probe.py).
+_MIN_MAX = {"  return fmin(x, y);": "  double t = x < y ? x : y;\n  return y != y ? x : t;",
+            "  return fmax(x, y);": "  double t = x > y ? x : y;\n  return y != y ? x : t;"}
 
 
 def inline_min_max(source: str) -> str:
@@ -173,11 +176,17 @@ def inline_min_max(source: str) -> str:
 
     Examples
     --------
-    >>> inline_min_max("  return fmin(x, y);")
-    '  return (x < y || y != y) ? x : y;'
+    >>> print(inline_min_max("  return fmin(x, y);"))
+      double t = x < y ? x : y;
+      return y != y ? x : t;
     """
     for call, select in _MIN_MAX.items():
         source = source.replace(call, select)
+    # File-local, so a compiler building a shared library (-fPIC) may inline them: a global
+    # function there can be interposed at load time and every use stays a call through the PLT.
+    for name in ("fmin", "fmax"):
+        source = source.replace(f"\ncasadi_real casadi_{name}(casadi_real x, casadi_real y) {{",
+                                f"\nstatic casadi_real casadi_{name}(casadi_real x, casadi_real y) {{")
     return source
 
 

@@ -14,6 +14,12 @@ five directions. Here the same forward AD is applied to the per-sample step
 evaluated by ``step.forward`` without forming the step Jacobians. Same graph, same
 derivative (tests hold it to CasADi's own AD through the rollout to 1e-9), about 3x cheaper
 (``docs/design.md``).
+
+With ``compute.backend`` compiled (the default when a C compiler is found), the nominal loop
+and this sensitivity step are compiled by :mod:`design.simulation.native` and the NLP calls
+them through :class:`NativeTrajectories`, a CasADi Callback whose Jacobian is the compiled
+sensitivity rollout: the same per-sample expressions evaluated in C, with the scenarios split
+over ``threads`` threads (tests hold values and Jacobian to the VM path to 1e-12).
 """
 
 from __future__ import annotations
@@ -27,11 +33,41 @@ import numpy as np
 
 from fuzzimp.design.model.loop import LoopStructure, OUTPUTS, STATE_NAMES, closed_loop_step
 from fuzzimp.design.optimisation.space import DesignSpace
+from fuzzimp.design.simulation.native import NativeRollout, compile_loop, native_rollout
 from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, rollout_function
 
-__all__ = ["sensitivity_rollout", "torque_trajectories"]
+__all__ = ["NativeTrajectories", "native_sensitivity", "sensitivity_rollout", "torque_trajectories"]
 
 _TORQUE = OUTPUTS["torque"]
+
+
+def _seed_matrices(n_p: int, nq: int, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...]) -> tuple[ca.DM, ca.DM]:
+    """∂p/∂v and ∂q/∂v: a one in the entry each design value sets."""
+    Sp, Sq = ca.DM.zeros(n_p, len(p_seeds)), ca.DM.zeros(nq, len(p_seeds))
+    for d, (ip, iq) in enumerate(zip(p_seeds, q_seeds)):
+        if ip >= 0:
+            Sp[ip, d] = 1.0
+        if iq >= 0:
+            Sq[iq, d] = 1.0
+    return Sp, Sq
+
+
+@functools.lru_cache(maxsize=32)
+def native_sensitivity(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...],
+                       backend: str) -> NativeRollout | None:
+    """The step with its forward sensitivities, compiled: ``z = [x; vec(S); p; q]``, outputs
+    ``[T; ∂T/∂v]`` per sample (the one-sample form of :func:`sensitivity_rollout`), or None for the VM."""
+    step = closed_loop_step(structure)
+    nx, nr, n_p, nq = (step.size1_in(k) for k in range(4))
+    nd = len(p_seeds)
+    Sp, Sq = _seed_matrices(n_p, nq, p_seeds, q_seeds)
+    x, S, r = ca.SX.sym("x", nx), ca.SX.sym("S", nx, nd), ca.SX.sym("r", nr)
+    p, q = ca.SX.sym("p", n_p), ca.SX.sym("q", nq)
+    x_next, y = step(x, r, p, q)
+    dx, dy = step.forward(nd)(x, r, p, q, x_next, y, S, ca.SX.zeros(nr, nd), ca.SX(Sp), ca.SX(Sq))
+    return compile_loop(ca.vertcat(x, ca.vec(S)), r, ca.vertcat(p, q), ca.vertcat(x_next, ca.vec(dx)),
+                        ca.vertcat(y[_TORQUE], dy[_TORQUE, :].T), backend,
+                        f"the closed loop's sensitivities to {nd} design values ({structure.damping_law.name})")
 
 
 @functools.lru_cache(maxsize=32)
@@ -39,13 +75,7 @@ def _sensitivity_block(structure: LoopStructure, p_seeds: tuple[int, ...], q_see
     step = closed_loop_step(structure)
     nx, nr, n_p, nq = (step.size1_in(k) for k in range(4))
     nd = len(p_seeds)
-    Sp = ca.DM.zeros(n_p, nd)
-    Sq = ca.DM.zeros(nq, nd)
-    for d, (ip, iq) in enumerate(zip(p_seeds, q_seeds)):
-        if ip >= 0:
-            Sp[ip, d] = 1.0
-        if iq >= 0:
-            Sq[iq, d] = 1.0
+    Sp, Sq = _seed_matrices(n_p, nq, p_seeds, q_seeds)
     forward = step.forward(nd)
     x = ca.SX.sym("x", nx)
     S = ca.SX.sym("S", nx, nd)
@@ -87,9 +117,133 @@ def sensitivity_rollout(structure: LoopStructure, p_seeds: tuple[int, ...], q_se
     return _sensitivity_block(structure, p_seeds, q_seeds).mapaccum("sensitivity_rollout", n_blocks, [0], [0])
 
 
+class NativeTrajectories(ca.Callback):
+    """``trajectories(u) -> T`` on the compiled loop, with the compiled sensitivity rollout as
+    its Jacobian (CasADi asks for it through ``get_jacobian``).
+
+    The Jacobian call rolls the loop and its sensitivities together and keeps the torque it
+    computed, so IPOPT's ``g`` at the point whose ``jac_g`` it just took costs nothing. Keep
+    the object alive as long as any Function built on it (CasADi holds no Python reference).
+    """
+
+    def __init__(self, nominal: NativeRollout, sensitivities: NativeRollout, space: DesignSpace,
+                 x0: np.ndarray, columns: Sequence[np.ndarray], q0: np.ndarray, signals: np.ndarray,
+                 threads: int) -> None:
+        ca.Callback.__init__(self)
+        self._nominal, self._sens, self._space = nominal, sensitivities, space
+        self._signals = np.asfortranarray(signals, dtype=float)
+        self._threads = threads
+        n_s = len(columns)
+        self._x0 = np.repeat(np.asarray(x0, float)[:, None], n_s, axis=1)
+        self._P = np.column_stack([np.asarray(c, float) for c in columns])
+        self._Q = np.repeat(np.asarray(q0, float).reshape(-1, 1), n_s, axis=1)
+        self._S0 = np.zeros((x0.size * space.size, n_s))
+        self._rows = n_s * self._signals.shape[1]
+        self._last: tuple[bytes, np.ndarray] | None = None
+        self._jacobian: _NativeJacobian | None = None
+        self.construct("trajectories", {})
+
+    def get_n_in(self) -> int:
+        return 1
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_name_in(self, i: int) -> str:
+        return "u"
+
+    def get_name_out(self, i: int) -> str:
+        return "T"
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self._space.size)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self._rows)
+
+    def _parameters(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(P, Q, ∂v/∂u) at the scaled point ``u``: design values written into every column."""
+        space = self._space
+        values = np.asarray(space.from_unit(u), float)
+        P, Q = self._P.copy(), self._Q.copy()
+        for (kind, idx), value in zip(space.targets, values):
+            (P if kind == "p" else Q)[idx, :] = value
+        span = np.array([v * math.log(hi / lo) if log else hi - lo  # the chain rule of the scaling v(u)
+                         for v, lo, hi, log in zip(values, space.lower, space.upper, space.logarithmic)])
+        return P, Q, span
+
+    def torque(self, u: np.ndarray) -> np.ndarray:
+        """Every scenario's contact torque stacked, (n_s·N,)."""
+        u = np.asarray(u, float).ravel()
+        if self._last is not None and self._last[0] == u.tobytes():
+            return self._last[1]
+        P, Q, _ = self._parameters(u)
+        Y, _ = self._nominal(np.vstack([self._x0, P, Q]), self._signals, self._threads)
+        T = Y[_TORQUE].ravel()
+        self._last = (u.tobytes(), T)
+        return T
+
+    def jacobian_at(self, u: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """∂T/∂u from one compiled rollout of the loop and its sensitivities, as (n_u, n_s·N):
+        the column-major buffer of the (n_s·N, n_u) Jacobian (written into ``out`` if given)."""
+        u = np.asarray(u, float).ravel()
+        P, Q, span = self._parameters(u)
+        Y, _ = self._sens(np.vstack([self._x0, self._S0, P, Q]), self._signals, self._threads)
+        self._last = (u.tobytes(), Y[0].ravel())
+        out = np.empty((span.size, self._rows)) if out is None else out
+        np.multiply(Y[1:].reshape(span.size, self._rows), span[:, None], out=out)
+        return out
+
+    # eval_buffer: CasADi's copy-free interface (the nonzeros as memoryviews). Converting a
+    # 50,000 x 6 numpy Jacobian to a DM costs more than the compiled rollout that computed it.
+    def has_eval_buffer(self) -> bool:
+        return True
+
+    def eval_buffer(self, arg, res) -> int:
+        np.frombuffer(res[0], dtype=float)[:] = self.torque(np.frombuffer(arg[0], dtype=float))
+        return 0
+
+    def has_jacobian(self) -> bool:
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jacobian = _NativeJacobian(name, self, opts)
+        return self._jacobian
+
+
+class _NativeJacobian(ca.Callback):
+    """``(u, T) -> ∂T/∂u`` of a :class:`NativeTrajectories`."""
+
+    def __init__(self, name: str, owner: NativeTrajectories, opts) -> None:
+        ca.Callback.__init__(self)
+        self._owner = owner
+        self.construct(name, dict(opts))
+
+    def get_n_in(self) -> int:
+        return 2
+
+    def get_n_out(self) -> int:
+        return 1
+
+    def get_sparsity_in(self, i: int) -> ca.Sparsity:
+        return self._owner.get_sparsity_in(0) if i == 0 else self._owner.get_sparsity_out(0)
+
+    def get_sparsity_out(self, i: int) -> ca.Sparsity:
+        return ca.Sparsity.dense(self._owner.get_sparsity_out(0).size1(), self._owner.get_sparsity_in(0).size1())
+
+    def has_eval_buffer(self) -> bool:
+        return True
+
+    def eval_buffer(self, arg, res) -> int:
+        owner = self._owner
+        out = np.frombuffer(res[0], dtype=float).reshape(owner.get_sparsity_in(0).size1(), -1)
+        owner.jacobian_at(np.frombuffer(arg[0], dtype=float), out)
+        return 0
+
+
 def torque_trajectories(structure: LoopStructure, space: DesignSpace, x0: np.ndarray, columns: Sequence[np.ndarray],
                         q0: np.ndarray, signals: np.ndarray, jacobian: str = "sensitivity",
-                        threads: int = 2) -> ca.Function:
+                        threads: int = 2, backend: str = "vm") -> ca.Function:
     """``trajectories(u) -> T``: contact torque of every scenario stacked, (n_scenarios·N, 1).
 
     Parameters
@@ -109,8 +263,19 @@ def torque_trajectories(structure: LoopStructure, space: DesignSpace, x0: np.nda
         ``"sensitivity"`` attaches :func:`sensitivity_rollout` as the function's Jacobian;
         ``"mapaccum"`` leaves CasADi's AD through the rollout graph (same values, slower).
     threads : int
-        Scenarios are evaluated on this many threads (CasADi ``map(..., "thread", n)``).
+        Scenarios are evaluated on this many threads (CasADi ``map(..., "thread", n)``, or the
+        compiled driver's threads).
+    backend : {"auto", "compiled", "vm"}
+        ``compute.backend``: with a compiled loop (and ``jacobian = "sensitivity"``) the result
+        is a :class:`NativeTrajectories`, which the caller must keep alive.
     """
+    if jacobian == "sensitivity" and backend != "vm":
+        p_seeds = tuple(idx if kind == "p" else -1 for kind, idx in space.targets)
+        q_seeds = tuple(idx if kind == "q" else -1 for kind, idx in space.targets)
+        nominal = native_rollout(structure, backend)
+        sensitivities = native_sensitivity(structure, p_seeds, q_seeds, backend) if nominal is not None else None
+        if sensitivities is not None:
+            return NativeTrajectories(nominal, sensitivities, space, x0, columns, q0, signals, threads)
     N = signals.shape[1]
     n_blocks = -(-N // ROLLOUT_BLOCK)
     pad = n_blocks * ROLLOUT_BLOCK - N

@@ -87,8 +87,9 @@ class NlpSettings:
         ``"sensitivity"`` (forward sensitivities of the step, 3x cheaper, measured) or
         ``"mapaccum"`` (CasADi's AD through the rollout).
     threads : int
-        Threads for the cases' rollouts: measured 1.6x on this 2-core machine when idle, no gain
-        (and no loss) while another process holds a core.
+        Threads for the cases' rollouts on CasADi's VM (``compute.backend = "vm"``): measured
+        1.6x on this 2-core machine when idle, no gain (and no loss) while another process holds
+        a core. A compiled loop uses ``compute.threads`` instead.
     ipopt : mapping
         IPOPT options (:data:`IPOPT_DEFAULTS`; ``max_iter`` comes from ``design.max_iterations``).
     """

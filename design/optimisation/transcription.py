@@ -49,6 +49,7 @@ to 1e-12), with an L-BFGS Hessian: one exact Hessian costs about 12 Jacobians
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -65,6 +66,7 @@ from fuzzimp.design.model.loop import (
     loop_structure,
 )
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, STEADY_FRACTION
+from fuzzimp.design.simulation.native import batch_threads
 from fuzzimp.design.optimisation.space import DesignSpace
 from fuzzimp.design.requirements import (
     LOWEST_DAMPING_PARAMETER,
@@ -97,16 +99,35 @@ def chunked_max(y: ca.MX, chunk: int, sharpness: float) -> ca.MX:
     ``KS = m + log Σ exp(ρ (y_k − m)) / ρ`` with m the chunk's max (for numerical range; the
     value and derivative do not depend on it) and ρ = ``sharpness``:
     ``max(y) <= KS <= max(y) + log(chunk)/ρ``. ``chunk = 0`` returns y itself (one row per sample).
+
+    The whole chunks are one mapped call of an SX function over the columns of ``y`` reshaped
+    (chunk x n_chunks): one MX node instead of nine per chunk, whose per-node cost dominated
+    the NLP's constraint evaluation once the rollout was compiled.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> y = np.array([0.0, 1.0, 0.5, 2.0, -1.0])
+    >>> [round(float(v), 4) for v in np.array(chunked_max(ca.DM(y), 2, 50.0)).ravel()]
+    [1.0, 2.0, -1.0]
     """
     if chunk <= 0:
         return y
     n = y.numel()
+    whole, rest = divmod(n, chunk)
     out = []
-    for a in range(0, n, chunk):
-        part = y[a:min(n, a + chunk)]
-        m = ca.mmax(part)
-        out.append(m + ca.log(ca.sum1(ca.exp(sharpness * (part - m)))) / sharpness)
+    if whole:
+        out.append(_ks(chunk, sharpness).map(whole)(ca.reshape(y[:whole * chunk], chunk, whole)).T)
+    if rest:
+        out.append(_ks(rest, sharpness)(y[whole * chunk:]))
     return ca.vertcat(*out)
+
+
+@functools.lru_cache(maxsize=64)
+def _ks(size: int, sharpness: float) -> ca.Function:
+    y = ca.SX.sym("y", size)
+    m = ca.mmax(y)
+    return ca.Function("ks", [y], [m + ca.log(ca.sum1(ca.exp(sharpness * (y - m)))) / sharpness])
 
 
 def nlp_spec(spec: Spec) -> Spec:
@@ -211,6 +232,7 @@ class Transcription:
     row_blocks: tuple[tuple[str, int, int], ...]
     limits: dict[str, float]
     monitor: IterationMonitor | None = None  # kept alive as long as the solver that calls it
+    trajectories: ca.Function | None = None  # the same (a compiled-loop Callback must outlive the solver)
 
     @property
     def n_x(self) -> int:
@@ -493,8 +515,10 @@ def transcribe(spec: Spec, space: DesignSpace, cases: Sequence[PlantCase], windo
     u, sigma, gamma = X[layout["u"]], X[layout["peak"]], X[layout["gamma"]]
     values = space.from_unit(ca.vertsplit(u), exp=ca.exp)
     columns = [case.parameter_column(spec) for case in cases]
+    # settings.threads sizes the VM's thread map; a compiled loop uses compute.threads (one per core).
+    threads = settings.threads if spec.compute.backend == "vm" else batch_threads(spec.compute.threads)
     trajectories = torque_trajectories(structure, space, x0, columns, q0, ref.signals[:, :N], settings.jacobian,
-                                       settings.threads)
+                                       threads, spec.compute.backend)
     T_all = trajectories(u)
     design_p = {idx: v for (kind, idx), v in zip(space.targets, values) if kind == "p"}
     columns_u = [ca.vertcat(*[design_p.get(k, column[k]) for k in range(column.size)]) for column in columns]
@@ -533,11 +557,11 @@ def transcribe(spec: Spec, space: DesignSpace, cases: Sequence[PlantCase], windo
     margins = _eq22_rows(rows, spec, stiffness, parameter, settings)
     _parameter_rows(rows, spec, {PARAMETER_NAMES[i] for i in design_p}, parameter)
     return _assemble(spec, space, cases, windows, settings, ipopt_options, X, layout, gamma, rows, per_case,
-                     margins, lim, N, (progress, progress_every, progress_label))
+                     margins, lim, N, (progress, progress_every, progress_label), trajectories)
 
 
 def _assemble(spec, space, cases, windows, settings, ipopt_options, X, layout, gamma, rows: _Rows, per_case,
-              margins, lim: _Limits, N: int, monitoring) -> Transcription:
+              margins, lim: _Limits, N: int, monitoring, trajectories: ca.Function) -> Transcription:
     """The solver, its bounds and the diagnostic functions of the rows :func:`transcribe` built."""
     g = ca.vertcat(*rows.rows)
     options = {**settings.ipopt, "max_iter": spec.design.max_iterations, **(ipopt_options or {})}
@@ -563,5 +587,5 @@ def _assemble(spec, space, cases, windows, settings, ipopt_options, X, layout, g
         solver=solver, nlp=ca.Function("nlp", [X], [gamma, g], ["x"], ["f", "g"]), quantities=quantities_u,
         lbx=lbx, ubx=ubx, lbg=lbg_all, ubg=ubg_all, layout=layout, space=space,
         scenarios=tuple(cases), windows=tuple(windows), horizon_samples=N, row_blocks=tuple(rows.blocks),
-        limits=limits, monitor=monitor,
+        limits=limits, monitor=monitor, trajectories=trajectories,
     )

@@ -27,6 +27,8 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import casadi as ca
@@ -36,47 +38,64 @@ from fuzzimp.design.codegen.controller import inline_min_max
 from fuzzimp.design.model.loop import LoopStructure, closed_loop_step
 from fuzzimp.errors import SpecError
 
-__all__ = ["BACKENDS", "NativeRollout", "cache_dir", "native_rollout"]
+__all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_loop", "native_rollout"]
 
 BACKENDS = ("auto", "compiled", "vm")
-CFLAGS = ("-std=c99", "-O3", "-fPIC", "-shared")
-_STEP = "fimp_native_step"
+CFLAGS = ("-std=c99", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared")
 _DRIVER = """
 #include <stdlib.h>
 #include <string.h>
 
-/* Roll the step over n samples for each of `runs` runs sharing the reference R (NR x n,
-   column-major). z0 and z_end are NZ x runs; Y is (NY, runs, n) row-major: each output's
-   trajectory of each run is contiguous, the layout the callers keep. */
+/* Roll runs r0 <= run < r1 of `runs` over n samples sharing the reference R (NR x n, column-major).
+   z = [x; c]: x (NX) is carried from sample to sample, c (NC) is constant over a run. PRE(c) gives
+   the NW values of the step that depend on c alone (hoisted out of the sample loop); STEP(x, r,
+   c, w) gives the next x and the NY outputs. z0 and z_end are NZ x runs; Y is (NY, runs, n)
+   row-major: each output's trajectory of each run is contiguous, the layout the callers keep.
+   Threads may roll disjoint run ranges of one call at once: nothing here is shared. */
 CASADI_SYMBOL_EXPORT int fimp_rollout(const casadi_real* z0, const casadi_real* R, casadi_int n,
-                                      casadi_int runs, casadi_real* Y, casadi_real* z_end) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w, run, k;
+                                      casadi_int r0, casadi_int r1, casadi_int runs,
+                                      casadi_real* Y, casadi_real* z_end) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2, run, k;
   const casadi_real** arg;
   casadi_real** res;
   casadi_int* iw;
-  casadi_real *w, *buf, *z, *next, *swap, y[NY];
+  casadi_real *w, *buf, *x, *next, *swap, *hoisted, y[FIMP_NY];
+  const casadi_real* c;
   int failed, j;
-  STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  FIMP_STEP_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  FIMP_PRE_work(&a2, &r2, &i2, &w2);
+  if (a2 > sz_arg) sz_arg = a2;
+  if (r2 > sz_res) sz_res = r2;
+  if (i2 > sz_iw) sz_iw = i2;
+  if (w2 > sz_w) sz_w = w2;
   arg = (const casadi_real**) malloc(sizeof(casadi_real*) * (size_t) sz_arg);
   res = (casadi_real**) malloc(sizeof(casadi_real*) * (size_t) sz_res);
   iw = (casadi_int*) malloc(sizeof(casadi_int) * (size_t) (sz_iw > 0 ? sz_iw : 1));
   w = (casadi_real*) malloc(sizeof(casadi_real) * (size_t) (sz_w > 0 ? sz_w : 1));
-  buf = (casadi_real*) malloc(sizeof(casadi_real) * 2 * NZ);
+  buf = (casadi_real*) malloc(sizeof(casadi_real) * (2 * FIMP_NX + FIMP_NW + 1));
   failed = !arg || !res || !iw || !w || !buf;
-  for (run = 0; run < runs && !failed; ++run) {
-    z = buf;
-    next = buf + NZ;
-    memcpy(z, z0 + run * NZ, sizeof(casadi_real) * NZ);
+  for (run = r0; run < r1 && !failed; ++run) {
+    x = buf;
+    next = buf + FIMP_NX;
+    hoisted = buf + 2 * FIMP_NX;
+    c = z0 + run * FIMP_NZ + FIMP_NX;
+    memcpy(x, z0 + run * FIMP_NZ, sizeof(casadi_real) * FIMP_NX);
+    arg[0] = c;
+    res[0] = hoisted;
+    failed = FIMP_PRE(arg, res, iw, w, 0);
     for (k = 0; k < n && !failed; ++k) {
-      arg[0] = z;
-      arg[1] = R + k * NR;
+      arg[0] = x;
+      arg[1] = R + k * FIMP_NR;
+      arg[2] = c;
+      arg[3] = hoisted;
       res[0] = next;
       res[1] = y;
-      failed = STEP(arg, res, iw, w, 0);
-      for (j = 0; j < NY; ++j) Y[(j * runs + run) * n + k] = y[j];
-      swap = z; z = next; next = swap;
+      failed = FIMP_STEP(arg, res, iw, w, 0);
+      for (j = 0; j < FIMP_NY; ++j) Y[(j * runs + run) * n + k] = y[j];
+      swap = x; x = next; next = swap;
     }
-    memcpy(z_end + run * NZ, z, sizeof(casadi_real) * NZ);
+    memcpy(z_end + run * FIMP_NZ, x, sizeof(casadi_real) * FIMP_NX);
+    memcpy(z_end + run * FIMP_NZ + FIMP_NX, c, sizeof(casadi_real) * FIMP_NC);
   }
   free((void*) arg); free(res); free(iw); free(w); free(buf);
   return failed;
@@ -100,6 +119,22 @@ def cache_dir() -> Path:
     return Path(base) / "fuzzimp"
 
 
+def batch_threads(requested: int) -> int:
+    """Threads for a compiled batch: ``compute.threads``, or 0 for one per core this process may use.
+
+    Examples
+    --------
+    >>> batch_threads(3), batch_threads(0) >= 1
+    (3, True)
+    """
+    if requested > 0:
+        return requested
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
 @functools.lru_cache(maxsize=8)
 def _compiler(name: str | None) -> tuple[str, str] | None:
     """(path, first line of --version) of the C compiler, or None."""
@@ -114,37 +149,50 @@ def _compiler(name: str | None) -> tuple[str, str] | None:
     return None
 
 
-def _source(structure: LoopStructure) -> tuple[str, int, int, int]:
-    step = closed_loop_step(structure)
-    nx, nr, n_p, nq = (step.size1_in(k) for k in range(4))
-    x, r, p, q = ca.SX.sym("x", nx), ca.SX.sym("r", nr), ca.SX.sym("p", n_p), ca.SX.sym("q", nq)
-    x_next, y = step(x, r, p, q)
-    one = ca.Function(_STEP, [ca.vertcat(x, p, q), r], [ca.vertcat(x_next, p, q), y])
+def _source(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX) -> tuple[str, tuple[int, int, int, int, int]]:
+    """C of the step ``(x, r, c) -> (x_next, y)`` with its c-only parts hoisted, and the driver.
+
+    ``casadi.extract_parametric`` splits the step into ``PRE(c) -> w``, evaluated once per run,
+    and ``STEP(x, r, c, w)``: the operations are the same, only where they run changes (the
+    MATLAB-mode law's 101-point output terms depend on its widths alone and leave the loop).
+    """
+    stacked, symbols, parametric = ca.extract_parametric(ca.vertcat(x_next, y), c)
+    w = ca.vertcat(*symbols) if symbols else ca.SX(0, 1)
+    nx, nr, nc, nw, ny = x.numel(), r.numel(), c.numel(), w.numel(), y.numel()
+    pre = ca.Function("fimp_native_pre", [c], [ca.vertcat(*parametric) if parametric else ca.SX(0, 1)])
+    step = ca.Function("fimp_native_step", [x, r, c, w], [stacked[:nx], stacked[nx:]])
     generator = ca.CodeGenerator("fimp_native.c", {"with_header": False, "casadi_real": "double",
                                                    "casadi_int": "long long int"})
-    generator.add(one)
-    nz, ny = nx + n_p + nq, one.size1_out(1)
-    driver = (_DRIVER.replace("STEP_work", f"{_STEP}_work").replace("STEP(", f"{_STEP}(")
-              .replace("NZ", str(nz)).replace("NR", str(nr)).replace("NY", str(ny)))
-    return inline_min_max(generator.dump()) + driver, nz, nr, ny
+    generator.add(pre)
+    generator.add(step)
+    sizes = {"NX": nx, "NR": nr, "NC": nc, "NZ": nx + nc, "NW": nw, "NY": ny}
+    defines = "".join(f"#define FIMP_{k} {v}\n" for k, v in sizes.items())
+    defines += ("#define FIMP_PRE fimp_native_pre\n#define FIMP_PRE_work fimp_native_pre_work\n"
+                "#define FIMP_STEP fimp_native_step\n#define FIMP_STEP_work fimp_native_step_work\n")
+    return inline_min_max(generator.dump()) + defines + _DRIVER, (nx + nc, nr, ny, nx, nw)
 
 
 class NativeRollout:
     """A compiled closed loop: ``rollout(z0, R) -> (Y, z_end)`` for many runs in one C call.
 
-    ``z0`` is (n_z, runs) with ``z = [x; p; q]`` as in the VM rollout, ``R`` the shared reference
-    (n_r, N); ``Y`` comes back as (n_y, runs, N) and ``z_end`` as (n_z, runs).
+    ``z0`` is (n_z, runs) with ``z = [x; c]`` (the carried state, then what stays constant over
+    a run: ``[p; q]`` for the loop), ``R`` the shared reference (n_r, N); ``Y`` comes back as
+    (n_y, runs, N) and ``z_end`` as (n_z, runs). ``hoisted`` counts the step's values computed
+    once per run instead of once per sample.
     """
 
-    def __init__(self, library: Path, nz: int, nr: int, ny: int) -> None:
-        self.library, self.nz, self.nr, self.ny = library, nz, nr, ny
+    def __init__(self, library: Path, nz: int, nr: int, ny: int, nx: int = 0, hoisted: int = 0) -> None:
+        self.library, self.nz, self.nr, self.ny, self.nx, self.hoisted = library, nz, nr, ny, nx, hoisted
         self._lib = ctypes.CDLL(str(library))
         self._fn = self._lib.fimp_rollout
         self._fn.restype = ctypes.c_int
         double_p = ctypes.POINTER(ctypes.c_double)
-        self._fn.argtypes = [double_p, double_p, ctypes.c_longlong, ctypes.c_longlong, double_p, double_p]
+        self._fn.argtypes = [double_p, double_p, ctypes.c_longlong, ctypes.c_longlong, ctypes.c_longlong,
+                             ctypes.c_longlong, double_p, double_p]
 
-    def __call__(self, z0: np.ndarray, signals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, z0: np.ndarray, signals: np.ndarray, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """Roll every column of ``z0``; ``threads`` > 1 splits the runs over that many threads
+        (ctypes releases the GIL for the call; each run is computed exactly as serially)."""
         z0 = np.asfortranarray(z0, dtype=float).reshape(self.nz, -1, order="F")
         signals = np.asfortranarray(signals, dtype=float)
         runs, n = z0.shape[1], signals.shape[1]
@@ -153,10 +201,37 @@ class NativeRollout:
         Y = np.empty((self.ny, runs, n))
         z_end = np.empty((self.nz, runs), order="F")
         double_p = ctypes.POINTER(ctypes.c_double)
-        if self._fn(z0.ctypes.data_as(double_p), signals.ctypes.data_as(double_p), n, runs,
-                    Y.ctypes.data_as(double_p), z_end.ctypes.data_as(double_p)):
+        pointers = (z0.ctypes.data_as(double_p), signals.ctypes.data_as(double_p))
+        outputs = (Y.ctypes.data_as(double_p), z_end.ctypes.data_as(double_p))
+
+        def roll(bounds: tuple[int, int]) -> int:
+            return self._fn(*pointers, n, bounds[0], bounds[1], runs, *outputs)
+
+        parts = max(1, min(int(threads), runs))
+        edges = np.linspace(0, runs, parts + 1).astype(int)
+        ranges = list(zip(edges[:-1].tolist(), edges[1:].tolist()))
+        if parts == 1:
+            failed = [roll(ranges[0])]
+        else:
+            head = _pool(parts - 1).map(roll, ranges[1:])  # this thread rolls the first range itself
+            failed = [roll(ranges[0]), *head]
+        if any(failed):
             raise MemoryError("the compiled rollout could not allocate its work arrays")
         return Y, z_end
+
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+if hasattr(os, "register_at_fork"):  # a forked child has none of its parent's threads: start afresh
+    os.register_at_fork(after_in_child=_POOLS.clear)
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """A process-wide pool of ``workers`` threads, kept between calls (the NLP calls the loop
+    hundreds of times; starting threads each time cost ~5 % of a design)."""
+    pool = _POOLS.get(workers)
+    if pool is None:
+        pool = _POOLS[workers] = ThreadPoolExecutor(workers, thread_name_prefix="fimp-native")
+    return pool
 
 
 def _build(source: str, key: str, compiler: str, folder: Path) -> Path:
@@ -192,9 +267,13 @@ def _library(source: str, backend: str, what: str) -> Path | None:
         key = hashlib.sha256("\0".join([source, compiler, version, " ".join(CFLAGS), ca.__version__])
                              .encode()).hexdigest()[:32]
         folder = cache_dir() / "native"
-        if not (folder / f"{key}.so").is_file():
-            print(f"  ... compiling {what} (first use; cached in {folder})", file=sys.stderr, flush=True)
-        return _build(source, key, compiler, folder)
+        if (folder / f"{key}.so").is_file():
+            return folder / f"{key}.so"
+        print(f"  ... compiling {what} to C (first use; cached in {folder})", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        library = _build(source, key, compiler, folder)
+        print(f"  ... compiled in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+        return library
     except OSError as exc:
         if backend == "compiled":
             raise SpecError("compute.backend", backend, "a working C compiler ($CC, cc or gcc)", str(exc)) from None
@@ -205,9 +284,25 @@ def _library(source: str, backend: str, what: str) -> Path | None:
         return None
 
 
+def compile_loop(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX, backend: str,
+                 what: str) -> NativeRollout | None:
+    """The step ``(x, r, c) -> (x_next, y)`` compiled with the sample-and-run driver, or None for the VM.
+
+    ``x`` is carried over the samples, ``r`` is a column of the shared reference and ``c`` is
+    constant over a run; ``what`` names the loop in the one-line notice of a first-use compile.
+    """
+    if backend == "vm":
+        return None
+    source, (nz, nr, ny, nx, nw) = _source(x, r, c, x_next, y)
+    library = _library(source, backend, what)
+    return None if library is None else NativeRollout(library, nz, nr, ny, nx, nw)
+
+
 @functools.lru_cache(maxsize=64)
 def native_rollout(structure: LoopStructure, backend: str = "auto") -> NativeRollout | None:
     """The compiled loop of ``structure`` for ``backend``, or None for the VM.
+
+    ``z = [x; p; q]`` as in the VM rollout; the outputs are :data:`design.model.loop.OUTPUTS`.
 
     Raises
     ------
@@ -223,6 +318,9 @@ def native_rollout(structure: LoopStructure, backend: str = "auto") -> NativeRol
     """
     if backend == "vm":
         return None
-    source, nz, nr, ny = _source(structure)
-    library = _library(source, backend, "the closed loop for this structure")
-    return None if library is None else NativeRollout(library, nz, nr, ny)
+    step = closed_loop_step(structure)
+    nx, nr, n_p, nq = (step.size1_in(k) for k in range(4))
+    x, r, p, q = ca.SX.sym("x", nx), ca.SX.sym("r", nr), ca.SX.sym("p", n_p), ca.SX.sym("q", nq)
+    x_next, y = step(x, r, p, q)
+    return compile_loop(x, r, ca.vertcat(p, q), x_next, y, backend,
+                        f"the closed loop ({structure.damping_law.name}, {structure.substeps} RK4 substeps)")

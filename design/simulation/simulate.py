@@ -31,7 +31,7 @@ from fuzzimp.design.model.loop import (
 )
 from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
 from fuzzimp.design.model.reference import Reference, reference
-from fuzzimp.design.simulation.native import native_rollout
+from fuzzimp.design.simulation.native import batch_threads, native_rollout
 from fuzzimp.design.spec import DesignProblem, Spec
 from fuzzimp.design.simulation.tail import (
     WITNESS_EXTENSION_LIMIT,
@@ -257,8 +257,8 @@ def _rollout_chunk(args) -> tuple[np.ndarray, tuple[Tail, ...]]:
 
     ``tail_mode`` is None (no tails), a reason (no run has a tail to model) or "" (model them).
     """
-    structure, x0, signals, parameters, q, tail_mode, backend = args
-    Y_all, x_end = _roll_runs(structure, x0, signals, parameters, q, backend)
+    structure, x0, signals, parameters, q, tail_mode, backend, threads = args
+    Y_all, x_end = _roll_runs(structure, x0, signals, parameters, q, backend, threads)
     tails = []
     for k in range(parameters.shape[1]):
         if tail_mode == "":
@@ -270,12 +270,12 @@ def _rollout_chunk(args) -> tuple[np.ndarray, tuple[Tail, ...]]:
 
 
 def _roll_runs(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, parameters: np.ndarray,
-               q: np.ndarray, backend: str) -> tuple[np.ndarray, np.ndarray]:
+               q: np.ndarray, backend: str, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Every run's padded outputs (n_outputs, runs, N + pad) and end state (n_x, runs): one C call
-    for all of them when compiled, one VM call per run otherwise."""
+    for all of them when compiled (its runs split over ``threads``), one VM call per run otherwise."""
     native = native_rollout(structure, backend)
     if native is not None:
-        Y_all, z_end = native(np.vstack([x0, parameters, q]), _padded(signals))
+        Y_all, z_end = native(np.vstack([x0, parameters, q]), _padded(signals), threads)
         return Y_all, z_end[: x0.shape[0]]
     runs = [rollout_with_state(structure, x0[:, k], signals, parameters[:, k], q[:, k])
             for k in range(parameters.shape[1])]
@@ -292,9 +292,9 @@ def _worker_signals() -> None:
 
 def _roll_many(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, parameters: np.ndarray,
                q: np.ndarray, workers: int, tail_mode: str | None,
-               backend: str = "vm") -> tuple[np.ndarray, tuple[Tail, ...]]:
+               backend: str = "vm", threads: int = 1) -> tuple[np.ndarray, tuple[Tail, ...]]:
     n_runs = parameters.shape[1]
-    whole = (structure, x0, signals, parameters, q, tail_mode, backend)
+    whole = (structure, x0, signals, parameters, q, tail_mode, backend, threads)
     if workers <= 1 or n_runs < PARALLEL_MIN_RUNS:
         return _rollout_chunk(whole)
     import multiprocessing
@@ -306,7 +306,7 @@ def _roll_many(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, pa
     except ValueError:  # platform without fork: stay serial, same answer
         return _rollout_chunk(whole)
     bounds = np.linspace(0, n_runs, workers + 1).astype(int)
-    chunks = [(structure, x0[:, a:b], signals, parameters[:, a:b], q[:, a:b], tail_mode, backend)
+    chunks = [(structure, x0[:, a:b], signals, parameters[:, a:b], q[:, a:b], tail_mode, backend, 1)
               for a, b in zip(bounds, bounds[1:])]
     with context.Pool(workers, initializer=_worker_signals) as pool:
         parts = pool.map(_rollout_chunk, chunks)
@@ -369,5 +369,5 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
     workers = max(1, int(workers))
     tail_mode = tail_applicability(ref, structure.sample_time) if tails else None
     Y, run_tails = _roll_many(structure, initial_state(ref, n_runs), ref.signals, parameters, q, workers, tail_mode,
-                              backend)
+                              backend, batch_threads(spec.compute.threads))
     return _as_response(ref, Y, n_runs, stiffness, batched=True, tails=run_tails)

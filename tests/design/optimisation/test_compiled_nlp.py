@@ -1,0 +1,90 @@
+"""The NLP's torque trajectories and their Jacobian on the compiled loop against the VM path.
+
+The VM path (CasADi's ``mapaccum`` rollout with the sensitivity rollout as custom Jacobian) is
+itself held to CasADi's AD through the rollout (test_optimise.py); the compiled path evaluates
+the same per-sample expressions in C, so both must agree to rounding: 1e-12 relative, on the
+values, on the Jacobian with respect to every design value (impedance, PID, fuzzy gains and
+membership widths), and on the whole NLP's constraint Jacobian.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.model.loop import FIXED_DAMPING, loop_structure
+from fuzzimp.design.model.reference import reference
+from fuzzimp.design.optimisation.sensitivity import NativeTrajectories, torque_trajectories
+from fuzzimp.design.optimisation.space import design_space, design_values
+from fuzzimp.design.optimisation.transcription import case_windows, nlp_spec, transcribe
+from fuzzimp.design.requirements import PlantCase
+from fuzzimp.design.simulation.simulate import initial_state
+from fuzzimp.specs import load_spec
+
+RTOL = 1e-12
+FIXED = ["scenario.duration=1.5", "scenario.kind=\"step\"", "scenario.step_time=0.1"]
+FUZZY = [*FIXED, "fuzzy.enabled=true", "fuzzy.operators=\"smooth\"",
+         'design.variables=["impedance.damping", "pid.kp", "fuzzy.change_range", "fuzzy.output_gain",'
+         ' "fuzzy.error_range", "fuzzy.widths[3]", "fuzzy.widths[17]"]',
+         "design.lower=[0.2, 50.0, 0.1, 0.1, 0.01, 0.1, 0.1]", "design.upper=[1.0, 300.0, 2.0, 1.0, 0.2, 0.6, 0.6]"]
+
+
+def _trajectories(overrides, backend, threads=2):
+    spec = nlp_spec(load_spec(None, [*overrides, f'compute.backend="{backend}"']))
+    space = design_space(spec)
+    cases = [PlantCase(1.0), PlantCase(40.0)]
+    law = fuzzy_damping_law(spec.fuzzy) if spec.fuzzy.enabled else FIXED_DAMPING
+    structure = loop_structure(spec, law, max_env_stiffness=40.0)
+    ref = reference(spec)
+    q0 = law_parameters_for(spec) if spec.fuzzy.enabled else np.zeros(0)
+    f = torque_trajectories(structure, space, initial_state(ref)[:, 0], [c.parameter_column(spec) for c in cases],
+                            q0, ref.signals, "sensitivity", threads, backend)
+    u0 = np.clip(space.to_unit(design_values(spec, space.names)), 0.05, 0.95)
+    return space, f, u0
+
+
+@pytest.mark.parametrize("overrides", [FIXED, FUZZY], ids=["fixed", "fuzzy-widths"])
+def test_compiled_trajectories_and_jacobian_equal_the_vm(overrides):
+    space, vm, u0 = _trajectories(overrides, "vm")
+    _, compiled, _ = _trajectories(overrides, "compiled")
+    assert isinstance(compiled, NativeTrajectories) and not isinstance(vm, NativeTrajectories)
+    U = ca.MX.sym("u", space.size)
+    values = [np.array(ca.Function("f", [U], [f(U)])(u0)).ravel() for f in (vm, compiled)]
+    jacobians = [np.array(ca.Function("j", [U], [ca.jacobian(f(U), U)])(u0)) for f in (vm, compiled)]
+    scale = np.abs(values[0]).max()
+    assert scale > 1e-3 and values[0].size == values[1].size
+    np.testing.assert_allclose(values[1], values[0], rtol=0, atol=RTOL * scale)
+    J_scale = np.abs(jacobians[0]).max(axis=0)
+    assert np.all(J_scale > 1e-9)  # every design value moves the torque
+    np.testing.assert_allclose(jacobians[1], jacobians[0], rtol=0, atol=RTOL * J_scale.max())
+    # A second point: the memo of the last point must not answer for a new one.
+    u1 = np.clip(u0 + 0.1, 0.0, 1.0)
+    again = [np.array(ca.Function("j", [U], [ca.jacobian(f(U), U)])(u1)) for f in (vm, compiled)]
+    assert np.abs(again[0] - jacobians[0]).max() > 1e-6
+    np.testing.assert_allclose(again[1], again[0], rtol=0, atol=RTOL * np.abs(again[0]).max())
+
+
+def test_the_compiled_nlp_has_the_vm_nlps_constraints_and_jacobian():
+    jacobians = []
+    for backend in ("vm", "compiled"):
+        spec = load_spec(None, [*FIXED, f'compute.backend="{backend}"'])
+        space = design_space(spec)
+        cases = [PlantCase(1.0), PlantCase(40.0)]
+        tr = transcribe(nlp_spec(spec), space, cases, case_windows(spec, cases, 1500))
+        x0 = tr.start_point(np.full(space.size, 0.4))
+        X = ca.MX.sym("x", tr.n_x)
+        g = np.array(tr.nlp(x0)[1]).ravel()
+        J = np.array(ca.Function("j", [X], [ca.jacobian(tr.nlp(X)[1], X)])(x0))
+        jacobians.append((g, J))
+    (g_vm, J_vm), (g_c, J_c) = jacobians
+    np.testing.assert_allclose(g_c, g_vm, rtol=0, atol=RTOL * np.abs(g_vm).max())
+    np.testing.assert_allclose(J_c, J_vm, rtol=0, atol=RTOL * np.abs(J_vm).max())
+
+
+def test_scenarios_split_over_threads_give_the_serial_answer_bit_for_bit():
+    _, threaded, u0 = _trajectories(FIXED, "compiled", threads=2)
+    _, serial, _ = _trajectories(FIXED, "compiled", threads=1)
+    assert np.array_equal(threaded.jacobian_at(u0), serial.jacobian_at(u0))
+    assert np.array_equal(threaded.torque(u0), serial.torque(u0))
