@@ -23,6 +23,7 @@ from fuzzimp.design.requirements import (
     stiffness_grid,
 )
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
+from fuzzimp.design.simulation.native import compiles
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.spec import Spec
@@ -55,12 +56,15 @@ SWEEP_METRICS = ("overshoot_pct", "settling_time", "steady_state_error", "peak_t
 WHOLE_PRESS_GOALS = ("max_overshoot_pct", "settling_time", "steady_state_error", "peak_torque")
 
 def _workers(spec: Spec, fixed_damping: bool = False) -> int:
-    """Processes for a sweep: every core for the fuzzy law in MATLAB mode, whose 101-point
-    centroid makes one 10 s run ~0.16 s (benchmarks/bench_verify.py), else one (a fixed-damping
-    run takes ~17 ms, less than the process start-up it would share)."""
+    """Processes for a sweep. On CasADi's VM: every core for the fuzzy law in MATLAB mode, whose
+    101-point centroid makes one 10 s run ~0.16 s there (benchmarks/bench_verify.py), else one (a
+    fixed-damping run takes ~17 ms, less than the process start-up it would share). A compiled
+    loop runs a MATLAB-mode run in ~13 ms and splits its runs over threads itself: one process."""
     heavy = spec.fuzzy.enabled and not fixed_damping and spec.fuzzy.operators == "matlab" \
         and spec.fuzzy.controller == "continuous"
-    return max(1, min(os.cpu_count() or 1, 4)) if heavy else 1
+    if not heavy or compiles(spec.compute.backend):
+        return 1
+    return max(1, min(os.cpu_count() or 1, 4))
 
 
 def _decide(spec: Spec, name: str, title: str, value: float, worst_case: str = "", **kwargs) -> Check:

@@ -164,7 +164,8 @@ class NativeTrajectories(ca.Callback):
     def _parameters(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(P, Q, ∂v/∂u) at the scaled point ``u``: design values written into every column."""
         space = self._space
-        values = np.asarray(space.from_unit(u), float)
+        # math.exp (libm, as CasADi evaluates the VM path): numpy's vectorised exp can differ in the last bit
+        values = np.asarray(space.from_unit([float(v) for v in u], exp=math.exp), float)
         P, Q = self._P.copy(), self._Q.copy()
         for (kind, idx), value in zip(space.targets, values):
             (P if kind == "p" else Q)[idx, :] = value

@@ -42,6 +42,23 @@ def with_values(spec: Spec, space: DesignSpace, values: Sequence[float]) -> Spec
     return apply_design(spec, dict(zip(space.names, (float(v) for v in values))))
 
 
+def order_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
+    """Keep B_min <= B_max in a start whose draws crossed them (overlapping bounds): B_max is raised
+    to B_min (within its bound), then B_min lowered under B_max; a fixed B_max caps B_min."""
+    if not spec.fuzzy.enabled or "fuzzy.damping_min" not in space.names:
+        return u
+    values = np.array(space.from_unit(u))
+    k = space.names.index("fuzzy.damping_min")
+    if "fuzzy.damping_max" in space.names:
+        m = space.names.index("fuzzy.damping_max")
+        values[m] = min(max(values[m], values[k] * (1.0 + ORDER_GAP)), space.upper[m])
+        ceiling = values[m]
+    else:
+        ceiling = spec.fuzzy.damping_max
+    values[k] = max(min(values[k], ceiling / (1.0 + ORDER_GAP)), space.lower[k])
+    return np.clip(space.to_unit(values), 0.0, 1.0)
+
+
 def eq22_repair(spec: Spec, space: DesignSpace, u: np.ndarray, settings: SearchSettings = SearchSettings()) -> np.ndarray:
     """Raise the lowest damping (if it is a variable) onto eq. (22) at the stiffest K_e."""
     if not spec.design.eq22_constraint:
@@ -77,8 +94,8 @@ def integral_zero_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.nd
 
 
 def repair(spec: Spec, space: DesignSpace, u: np.ndarray, settings: SearchSettings = SearchSettings()) -> np.ndarray:
-    """A start raised onto eq. (22) and onto the PID integral-zero rate (both algebraic)."""
-    return integral_zero_repair(spec, space, eq22_repair(spec, space, u, settings))
+    """A start with B_min <= B_max, raised onto eq. (22) and onto the PID integral-zero rate (all algebraic)."""
+    return integral_zero_repair(spec, space, eq22_repair(spec, space, order_repair(spec, space, u), settings))
 
 
 def screen(spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], u_init: np.ndarray,

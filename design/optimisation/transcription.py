@@ -49,7 +49,6 @@ to 1e-12), with an L-BFGS Hessian: one exact Hessian costs about 12 Jacobians
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -99,35 +98,16 @@ def chunked_max(y: ca.MX, chunk: int, sharpness: float) -> ca.MX:
     ``KS = m + log Σ exp(ρ (y_k − m)) / ρ`` with m the chunk's max (for numerical range; the
     value and derivative do not depend on it) and ρ = ``sharpness``:
     ``max(y) <= KS <= max(y) + log(chunk)/ρ``. ``chunk = 0`` returns y itself (one row per sample).
-
-    The whole chunks are one mapped call of an SX function over the columns of ``y`` reshaped
-    (chunk x n_chunks): one MX node instead of nine per chunk, whose per-node cost dominated
-    the NLP's constraint evaluation once the rollout was compiled.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> y = np.array([0.0, 1.0, 0.5, 2.0, -1.0])
-    >>> [round(float(v), 4) for v in np.array(chunked_max(ca.DM(y), 2, 50.0)).ravel()]
-    [1.0, 2.0, -1.0]
     """
     if chunk <= 0:
         return y
     n = y.numel()
-    whole, rest = divmod(n, chunk)
     out = []
-    if whole:
-        out.append(_ks(chunk, sharpness).map(whole)(ca.reshape(y[:whole * chunk], chunk, whole)).T)
-    if rest:
-        out.append(_ks(rest, sharpness)(y[whole * chunk:]))
+    for a in range(0, n, chunk):
+        part = y[a:min(n, a + chunk)]
+        m = ca.mmax(part)
+        out.append(m + ca.log(ca.sum1(ca.exp(sharpness * (part - m)))) / sharpness)
     return ca.vertcat(*out)
-
-
-@functools.lru_cache(maxsize=64)
-def _ks(size: int, sharpness: float) -> ca.Function:
-    y = ca.SX.sym("y", size)
-    m = ca.mmax(y)
-    return ca.Function("ks", [y], [m + ca.log(ca.sum1(ca.exp(sharpness * (y - m)))) / sharpness])
 
 
 def nlp_spec(spec: Spec) -> Spec:

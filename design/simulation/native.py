@@ -38,7 +38,7 @@ from fuzzimp.design.codegen.controller import inline_min_max
 from fuzzimp.design.model.loop import LoopStructure, closed_loop_step
 from fuzzimp.errors import SpecError
 
-__all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_loop", "native_rollout"]
+__all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_loop", "compiles", "native_rollout"]
 
 BACKENDS = ("auto", "compiled", "vm")
 CFLAGS = ("-std=c99", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared")
@@ -296,6 +296,17 @@ def compile_loop(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX, backend:
     source, (nz, nr, ny, nx, nw) = _source(x, r, c, x_next, y)
     library = _library(source, backend, what)
     return None if library is None else NativeRollout(library, nz, nr, ny, nx, nw)
+
+
+def compiles(backend: str) -> bool:
+    """Whether ``backend`` evaluates rollouts compiled (not the VM): a C compiler is there to use.
+
+    Examples
+    --------
+    >>> compiles("vm")
+    False
+    """
+    return backend != "vm" and _compiler(os.environ.get("CC")) is not None
 
 
 @functools.lru_cache(maxsize=64)

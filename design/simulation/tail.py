@@ -221,12 +221,13 @@ class Tail:
 
     def predict(self, samples: int) -> np.ndarray:
         """The tracked outputs (torque, position, command) of the next ``samples`` samples, (samples, 3)."""
-        out = np.empty((samples, 3))
-        e = self.deviation.copy()
-        for k in range(samples):
-            out[k] = self.equilibrium + self.C @ e
-            e = self.A @ e
-        return out
+        # Rows A^k e by doubling ([E; E (A^m)ᵀ] with m = rows so far): log2(samples) products, not
+        # one Python-level step per sample (the witness compares 1,000 samples per run).
+        E, power = self.deviation[None, :], self.A
+        while E.shape[0] < samples:
+            E = np.vstack([E, E @ power.T])
+            power = power @ power
+        return self.equilibrium + E[:samples] @ self.C.T
 
     def advanced(self, state: np.ndarray, start_time: float, observed_time: np.ndarray,
                  observed_torque: np.ndarray, witness_error: float = 0.0) -> "Tail":

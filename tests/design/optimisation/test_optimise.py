@@ -417,6 +417,27 @@ def test_eq22_start_repair_keeps_b_min_below_b_max():
     apply_design(spec, values)  # a valid spec: B_min <= B_max survived the unit-box round trip
 
 
+def test_screened_draws_that_cross_b_min_over_b_max_are_repaired_not_a_crash():
+    """specs/fuzzy.toml's bounds overlap ([0.2, 2] and [0.5, 5]): a Latin-hypercube draw can put
+    B_min above B_max; screening once died there with a SpecError from the eq. 22 repair."""
+    from fuzzimp.design.optimisation.starts import latin_hypercube, repair
+
+    base = fast_spec()
+    spec = dataclasses.replace(
+        base, fuzzy=dataclasses.replace(base.fuzzy, enabled=True, damping_max=1.0),
+        design=dataclasses.replace(base.design, variables=("fuzzy.damping_min", "fuzzy.damping_max", "pid.kp"),
+                                   lower=(0.2, 0.5, 50.0), upper=(2.0, 5.0, 400.0)))
+    space = design_space(spec)
+    draws = latin_hypercube(np.random.default_rng(3), 64, space.size)
+    crossed = [u for u in draws if space.from_unit(u)[0] > space.from_unit(u)[1]]
+    assert len(crossed) > 5  # the case the screening meets
+    for u in crossed:
+        values = dict(zip(space.names, space.from_unit(repair(spec, space, u))))
+        assert values["fuzzy.damping_min"] < values["fuzzy.damping_max"]
+        assert 0.2 <= values["fuzzy.damping_min"] and values["fuzzy.damping_max"] <= 5.0
+        apply_design(spec, values)  # valid
+
+
 def test_progress_reports_ipopt_iterations_with_objective_and_violation():
     lines: list[str] = []
     design = optimise(fast_spec(stiffness_samples=1, max_rounds=1), progress=lines.append)

@@ -31,6 +31,7 @@ CASES = {
     "fuzzy-smooth": ["fuzzy.enabled=true", "fuzzy.operators=smooth"],
     "fuzzy-table": ["fuzzy.enabled=true", "fuzzy.controller=\"table\"", "fuzzy.stages=2"],
     "delay": ["controller.delay_samples=1"],
+    "force-filter": ["controller.force_filter_cutoff=40.0"],
     "speed-flow": ["impedance.flow=\"speed\""],
     "backward-euler": ["impedance.discretization=\"backward_euler\"", "pid.antiwindup=\"none\""],
 }
