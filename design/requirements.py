@@ -45,6 +45,7 @@ from fuzzimp.design.spec import Spec
 __all__ = [
     "COMPARISONS",
     "GOAL_CHECKS",
+    "SEARCH_CHECKS",
     "Requirement",
     "requirement",
     "requirements",
@@ -327,6 +328,7 @@ def min_integral_gain(kp, rate):
 COMPARISONS: dict[str, Callable[[float, float], bool]] = {
     "<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt}
 GOAL_CHECKS = tuple(f"sweep_{g.name}" for g in GOALS)
+SEARCH_CHECKS = tuple(f"search_{g.name}" for g in GOALS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -356,6 +358,8 @@ _TABLE: tuple[Requirement, ...] = (
     Requirement("lmi_common_lyapunov", "<", "per sample", lambda s: 1.0, "LMI stability certificate"),
     Requirement("monte_carlo", ">=", "fraction", lambda s: s.verify.monte_carlo_pass_rate,
                 "Monte Carlo pass rate"),
+    *(Requirement(f"search_{g.name}", "<=", g.unit, g.limit_for_spec, f"{g.title} goal, searched worst case")
+      for g in GOALS),
     Requirement("inner_gain_margin", ">=", "dB", lambda s: s.verify.min_gain_margin_db, "inner-loop gain margin"),
     Requirement("inner_phase_margin", ">=", "deg", lambda s: s.verify.min_phase_margin_deg,
                 "inner-loop phase margin"),

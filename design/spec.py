@@ -292,9 +292,11 @@ class Verification:
     lmi_damping_points: int = 3  # B samples of the LMI vertex set
     min_gain_margin_db: float = 6.0
     min_phase_margin_deg: float = 30.0
+    search_starts: int = 3  # starts per goal of the adversarial worst-case search; 0 = not run
 
     def __post_init__(self) -> None:
         require_int_range(self, "grid_points", 2, 100_000)
+        require_int_range(self, "search_starts", 0, 100)
         require_int_range(self, "monte_carlo_samples", 0, 1_000_000)
         require_int_range(self, "seed", 0, 2**63 - 1)
         require_int_range(self, "lmi_stiffness_points", 2, 200)

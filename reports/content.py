@@ -203,12 +203,18 @@ def _traceability_section(run: RunInputs) -> Section:
             row, row_status = _monte_carlo_row(monte, goal, sweep)
             rows.append(row)
             status.append(row_status)
+        search = run.check(f"search_{goal}")
+        if search is not None:
+            rows.append(_check_row(_requirement_summary(search), search))
+            status.append(PASS if search.passed else FAIL)
     for check in run.checks:
-        if not (check.name.startswith("sweep_") or check.name == "monte_carlo"):
+        if not (check.name.startswith(("sweep_", "search_")) or check.name == "monte_carlo"):
             rows.append(_check_row(_requirement_summary(check), check))
             status.append(PASS if check.passed else FAIL)
     intro = Paragraph("Each goal of spec.goals is tested by a nonlinear sweep over the stiffness grid "
-                      "(sweep_<goal>) and by the Monte Carlo pass rate (monte_carlo); the remaining rows are the "
+                      "(sweep_<goal>), by the Monte Carlo pass rate (monte_carlo) and by a gradient search for its "
+                      "worst case over the stiffness range and the tolerance box (search_<goal>: a violation "
+                      "found is a counterexample, a pass means none was found); the remaining rows are the "
                       "stability and robustness checks. Margin = limit − value for upper bounds and value − limit "
                       "for lower bounds (positive = inside the limit). PASS/FAIL is the verdict file's own; a "
                       "Monte Carlo row says whether that goal's pass rate meets the required rate (the monte_carlo "
@@ -310,7 +316,7 @@ def _plots_section(run: RunInputs) -> Section:
 
 
 def _other_checks_section(run: RunInputs) -> Section | None:
-    unknown = [c for c in run.checks if c.name not in KNOWN_CHECKS and not c.name.startswith("sweep_")]
+    unknown = [c for c in run.checks if c.name not in KNOWN_CHECKS and not c.name.startswith(("sweep_", "search_"))]
     if not unknown:
         return None
     blocks: list[Any] = [Paragraph("Checks this report has no dedicated view for; their scalar evidence:")]

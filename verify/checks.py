@@ -9,12 +9,14 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
 from fuzzimp.design.model.loop import PARAMETERS
 from fuzzimp.design.requirements import (
     GOALS,
+    PlantCase,
     damping_extremes,
     eq22_required_damping,
     goal_value,
@@ -37,10 +39,12 @@ from fuzzimp.design.model.linear import (
     transition_matrices,
 )
 from fuzzimp.verify.lmi import common_lyapunov
+from fuzzimp.verify.search import SearchBox, worst_case_search
 from fuzzimp.design.requirements import requirement
 from fuzzimp.verify.verdict import Check
 
 __all__ = [
+    "check_worst_case_search",
     "check_design_record",
     "check_eq22",
     "check_exact_stability",
@@ -309,6 +313,59 @@ def check_monte_carlo(spec: Spec) -> Check:
                                  ("motor_inertia", "motor_damping", "torque_constant", "resistance",
                                   "inductance", "env_stiffness")}},
     )
+
+
+def _search_starts(spec: Spec, g, sweep: Check, monte: Check) -> list[PlantCase]:
+    """A goal's search starts: its worst grid points and worst Monte Carlo draws, alternately, distinct."""
+    n = spec.verify.search_starts
+    grid = np.asarray(sweep.evidence["env_stiffness"], float)
+    values = np.asarray(sweep.evidence["values"], float)
+    by_grid = [PlantCase(float(grid[k]), (), "grid") for k in np.argsort(-values, kind="stable")]
+    by_draw: list[PlantCase] = []
+    draw_values = (monte.evidence or {}).get("values", {}).get(g.name)
+    if draw_values is not None and spec.verify.monte_carlo_samples:
+        draws = plant_draws(spec, np.random.default_rng(spec.verify.seed), spec.verify.monte_carlo_samples)
+        by_draw = [draws[k] for k in np.argsort(-np.asarray(draw_values, float), kind="stable")]
+    out: list[PlantCase] = []
+    for pair in zip(by_grid, by_draw + [None] * len(by_grid)):
+        for case in pair:
+            if case is not None and len(out) < n and case not in out:
+                out.append(case)
+    return out
+
+
+SEARCH_TITLE = "Worst {title} found by gradient search over the stiffness range and the plant tolerance box"
+
+
+def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check) -> list[Check]:
+    """Each goal maximised over K_e and the tolerance box from its worst grid points and draws
+    (:mod:`fuzzimp.verify.search`); every point found judged by simulation with its whole-press tail."""
+    if spec.verify.search_starts == 0:
+        return [_decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), math.nan, require=False,
+                        reason="verify.search_starts = 0: not run") for g in GOALS]
+    by_name = {c.name: c for c in sweep}
+    starts = {g.name: _search_starts(spec, g, by_name[f"sweep_{g.name}"], monte) for g in GOALS}
+    t0 = time.perf_counter()
+    results = worst_case_search(spec, starts)
+    elapsed = time.perf_counter() - t0
+    box = SearchBox.of(spec)
+    checks = []
+    for g in GOALS:
+        r = results[g.name]
+        grid_worst = float(by_name[f"sweep_{g.name}"].value)
+        ratio = r.value / grid_worst if grid_worst not in (0.0,) and math.isfinite(grid_worst) else math.nan
+        evidence = {**r.to_dict(), "grid_worst": grid_worst, "ratio_to_grid_worst": ratio,
+                    "box": {"env_stiffness": list(box.k_range),
+                            **{f: [1.0 - t, 1.0 + t] for f, t in zip(box.fields, box.tolerances)}},
+                    "wall_time": elapsed,
+                    "proves": "nothing over the box: a violation found is a counterexample; a pass means none "
+                              "was found from these starts (docs/verify.md)"}
+        reason = ""
+        if not math.isfinite(r.value):
+            reason = f"{g.title} undefined at {r.worst.label} (no contact or never settles there)"
+        checks.append(_decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), r.value,
+                              r.worst.label, reason=reason, evidence=evidence))
+    return checks
 
 
 def check_inner_margins(spec: Spec) -> tuple[list[Check], dict]:

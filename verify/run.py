@@ -10,7 +10,7 @@ from fuzzimp import __version__ as TOOL_VERSION
 from fuzzimp.design.model.damping import fuzzy_record
 from fuzzimp.design.model.loop import OUTPUT_NAMES, loop_structure
 from fuzzimp.design.optimisation.space import apply_design
-from fuzzimp.design.requirements import stiffness_grid
+from fuzzimp.design.requirements import GOALS, stiffness_grid
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 from fuzzimp.verify.checks import (
     check_design_record,
@@ -20,8 +20,10 @@ from fuzzimp.verify.checks import (
     check_lmi,
     check_monte_carlo,
     check_response_sweep,
+    check_worst_case_search,
 )
 from fuzzimp.verify.audit import audit_verdict
+from fuzzimp.verify.search import MAX_ROLLOUTS
 from fuzzimp.verify.verdict import Verdict
 from fuzzimp.limits import charge, spent
 
@@ -40,7 +42,9 @@ class VerificationRun:
 
 def _forecast(spec: Spec, grid) -> float:
     """The sweeps' and Monte Carlo's rollouts, checked against the run's limits before any stage."""
-    runs = grid.size * (2 if spec.fuzzy.enabled else 1) + spec.verify.monte_carlo_samples
+    # the worst-case search: its rollouts with sensitivities, then every start and end point judged
+    search = len(GOALS) * spec.verify.search_starts * (MAX_ROLLOUTS + 2)
+    runs = grid.size * (2 if spec.fuzzy.enabled else 1) + spec.verify.monte_carlo_samples + search
     substeps = loop_structure(spec, max_env_stiffness=float(max(grid.max(), spec.environment.stiffness))).substeps
     samples = int(round(spec.scenario.duration / spec.controller.sample_time))
     largest = max(grid.size, spec.verify.monte_carlo_samples)
@@ -88,7 +92,7 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     >>> spec = load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2"])
     >>> verdict = verify(spec).verdict
     >>> verdict.passed, [c.name for c in verdict.checks if not c.passed]  # the seed's parameters
-    (False, ['eq22_stability_bound', 'sweep_max_overshoot_pct', 'sweep_peak_torque', 'monte_carlo'])
+    (False, ['eq22_stability_bound', 'sweep_max_overshoot_pct', 'sweep_peak_torque', 'monte_carlo', 'search_max_overshoot_pct', 'search_peak_torque'])
     """
     if design is not None:
         spec = apply_design(spec, design["parameters"])
@@ -109,8 +113,9 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     sweep, traces = timed("nonlinear response sweep", check_response_sweep, spec, grid)
     lmi = timed("LMI certificate", check_lmi, spec)
     monte = timed("Monte Carlo", check_monte_carlo, spec)
+    search = timed("worst-case search", check_worst_case_search, spec, sweep, monte)
     margins, margin_data = timed("inner-loop margins", check_inner_margins, spec)
-    checks = (eq22, *exact, *sweep, lmi, monte, *margins)
+    checks = (eq22, *exact, *sweep, lmi, monte, *search, *margins)
     if design is not None:
         checks = (check_design_record(spec, design), *checks)
     provenance = {

@@ -67,7 +67,7 @@ def native_sensitivity(structure: LoopStructure, p_seeds: tuple[int, ...], q_see
     dx, dy = step.forward(nd)(x, r, p, q, x_next, y, S, ca.SX.zeros(nr, nd), ca.SX(Sp), ca.SX(Sq))
     return compile_loop(ca.vertcat(x, ca.vec(S)), r, ca.vertcat(p, q), ca.vertcat(x_next, ca.vec(dx)),
                         ca.vertcat(y[_TORQUE], dy[_TORQUE, :].T), backend,
-                        f"the closed loop's sensitivities to {nd} design values ({structure.damping_law.name})")
+                        f"the closed loop's sensitivities to {nd} parameters ({structure.damping_law.name})")
 
 
 @functools.lru_cache(maxsize=32)

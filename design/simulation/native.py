@@ -42,6 +42,22 @@ __all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_l
 
 BACKENDS = ("auto", "compiled", "vm")
 CFLAGS = ("-std=c99", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared")
+# A step of more lines than this (the MATLAB-mode fuzzy law's sensitivities: ~41,000) is built at
+# -O1: measured 13 s against 37 s at -O3 (over the 10 s a first use may take), running 1.24x slower.
+LARGE_SOURCE_LINES = 20_000
+
+
+def cflags(source: str) -> tuple[str, ...]:
+    """The flags ``source`` is built with: CFLAGS, at -O1 for a source over LARGE_SOURCE_LINES.
+
+    Examples
+    --------
+    >>> cflags("int x;")[1], cflags("\\n" * 30_000)[1]
+    ('-O3', '-O1')
+    """
+    if source.count("\n") > LARGE_SOURCE_LINES:
+        return tuple("-O1" if flag == "-O3" else flag for flag in CFLAGS)
+    return CFLAGS
 _DRIVER = """
 #include <stdlib.h>
 #include <string.h>
@@ -242,7 +258,7 @@ def _build(source: str, key: str, compiler: str, folder: Path) -> Path:
     with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
         c_file, so_file = Path(tmp) / "fimp_native.c", Path(tmp) / "fimp_native.so"
         c_file.write_text(source, encoding="utf-8")
-        result = subprocess.run([compiler, *CFLAGS, str(c_file), "-o", str(so_file), "-lm"],
+        result = subprocess.run([compiler, *cflags(source), str(c_file), "-o", str(so_file), "-lm"],
                                 capture_output=True, text=True, timeout=600)
         if result.returncode != 0:
             raise OSError(f"{compiler} failed: {(result.stderr.strip().splitlines() or ['?'])[-1]}")
@@ -264,7 +280,7 @@ def _library(source: str, backend: str, what: str) -> Path | None:
         if found is None:
             raise OSError("no C compiler found ($CC, cc or gcc)")
         compiler, version = found
-        key = hashlib.sha256("\0".join([source, compiler, version, " ".join(CFLAGS), ca.__version__])
+        key = hashlib.sha256("\0".join([source, compiler, version, " ".join(cflags(source)), ca.__version__])
                              .encode()).hexdigest()[:32]
         folder = cache_dir() / "native"
         if (folder / f"{key}.so").is_file():

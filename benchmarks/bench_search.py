@@ -1,0 +1,99 @@
+"""The adversarial worst-case search (verify/search.py) against the grid it starts from, a dense
+brute-force grid and the Monte Carlo, on the seed's parameters and on both shipped designs.
+
+For each case and goal: the worst over the verification's 41-point grid (nominal plant), over a
+2,000-point log-spaced grid (nominal plant: between the grid points, not the box), over the 64
+Monte Carlo draws, and the searched worst (K_e and the tolerance box, 3 starts), each judged by
+the same simulation and whole-press metric; the search's wall time and rollouts beside the dense
+grid's. The claim checked: the searched worst is never better than the dense grid's.
+
+Run: ``.venv/bin/python benchmarks/bench_search.py`` -> ``benchmarks/results/search.json``
+(about 5 minutes; ``--quick`` uses a 400-point dense grid).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fuzzimp.design.optimisation.space import apply_design  # noqa: E402
+from fuzzimp.design.requirements import GOALS, goal_value, stiffness_grid  # noqa: E402
+from fuzzimp.design.simulation.metrics import force_metrics  # noqa: E402
+from fuzzimp.design.simulation.simulate import simulate_batch  # noqa: E402
+from fuzzimp.design.spec import Spec, spec_from_mapping  # noqa: E402
+from fuzzimp.reports.design_file import read_design  # noqa: E402
+from fuzzimp.verify.checks import check_monte_carlo, check_response_sweep, check_worst_case_search  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results" / "search.json"
+
+
+def _cases() -> dict[str, Spec]:
+    fuzzy = spec_from_mapping(tomllib.loads((ROOT / "specs" / "fuzzy.toml").read_text()))
+    return {
+        "seed parameters (default spec)": Spec(),
+        "shipped default design": apply_design(Spec(), read_design(ROOT / "specs" / "default.design.json")["parameters"]),
+        "shipped fuzzy design (MATLAB mode)": apply_design(fuzzy, read_design(ROOT / "specs" / "fuzzy.design.json")[
+            "parameters"]),
+    }
+
+
+def measure(spec: Spec, dense_points: int) -> dict:
+    grid = stiffness_grid(spec, spec.verify.grid_points)
+    sweep, _ = check_response_sweep(spec, grid)
+    monte = check_monte_carlo(spec)
+    t0 = time.perf_counter()
+    search = check_worst_case_search(spec, sweep, monte)
+    search_time = time.perf_counter() - t0
+    dense = stiffness_grid(spec, dense_points)
+    t0 = time.perf_counter()
+    batch = simulate_batch(spec, dense)
+    metrics = [force_metrics(batch.run(k)) for k in range(dense.size)]
+    dense_time = time.perf_counter() - t0
+    out = {"search_wall_time_s": search_time, "dense_grid_points": dense_points, "dense_wall_time_s": dense_time,
+           "goals": {}}
+    sweeps = {c.name: c for c in sweep}
+    for g, check in zip(GOALS, search):
+        values = np.array([goal_value(m, g) for m in metrics])
+        k = int(np.argmax(values))
+        mc = np.asarray(monte.evidence["values"][g.name], float)
+        entry = {
+            "limit": check.limit, "grid_worst": sweeps[f"sweep_{g.name}"].value,
+            "dense_worst": float(values[k]), "dense_worst_at_K_e": float(dense[k]),
+            "monte_carlo_worst": float(mc.max()), "searched_worst": check.value, "searched_at": check.worst_case,
+            "search_rollouts": check.evidence["evaluations"],
+            "searched_not_better_than_dense": bool(check.value >= values[k] * (1 - 1e-9)),
+        }
+        entry["searched_over_grid"] = entry["searched_worst"] / entry["grid_worst"] if entry["grid_worst"] else None
+        entry["dense_over_grid"] = entry["dense_worst"] / entry["grid_worst"] if entry["grid_worst"] else None
+        out["goals"][g.name] = entry
+        print(f"  {g.name}: grid {entry['grid_worst']:.6g}, dense {entry['dense_worst']:.6g}, "
+              f"MC {entry['monte_carlo_worst']:.6g}, searched {entry['searched_worst']:.6g} "
+              f"({entry['search_rollouts']} rollouts)", flush=True)
+    return out
+
+
+def main() -> None:
+    dense_points = 400 if "--quick" in sys.argv else 2000
+    results = {}
+    for name, spec in _cases().items():
+        print(name, flush=True)
+        results[name] = measure(spec, dense_points)
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps({
+        "command": "benchmarks/bench_search.py" + (" --quick" if "--quick" in sys.argv else ""),
+        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "machine": platform.platform(),
+        "cases": results}, indent=2) + "\n")
+    print(f"wrote {RESULTS}")
+
+
+if __name__ == "__main__":
+    main()

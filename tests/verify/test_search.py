@@ -1,0 +1,100 @@
+"""The adversarial worst-case search against independent witnesses.
+
+* its gradients against central differences of the same surrogate (the search climbs them);
+* its worst against a dense grid of nominal runs simulated and measured independently of it
+  (``simulate_batch`` + ``force_metrics`` at 60 stiffnesses): never better, for every goal;
+* a goal whose limit lies between the coarse grid's worst and an interior worst: the sweep passes,
+  the search fails, and the counterexample it reports violates the goal when re-simulated alone;
+* ``verify.search_starts = 0``: the checks say "not run" and fail, as a Monte Carlo of no draws
+  does: a sign-off cannot rest on a search that was skipped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fuzzimp.design.requirements import GOALS, PlantCase, goal, goal_value, stiffness_grid
+from fuzzimp.design.simulation.metrics import force_metrics
+from fuzzimp.design.simulation.simulate import simulate, simulate_batch
+from fuzzimp.specs import load_spec
+from fuzzimp.verify.checks import check_worst_case_search
+from fuzzimp.verify.run import verify
+from fuzzimp.verify.search import SearchBox, _Loop, _surrogate, worst_case_search
+
+SHORT = ["scenario.kind=\"step\"", "scenario.step_time=0.1", "scenario.duration=2.0",
+         "environment.stiffness_range=[1.0, 30.0]", "verify.monte_carlo_samples=4"]
+
+
+NOMINAL = [f"uncertainty.{f}=0.0" for f in ("inertia", "damping", "torque_constant", "resistance", "inductance")]
+
+
+def _spec(*extra):
+    return load_spec(None, [*SHORT, *extra])
+
+
+@pytest.mark.parametrize("name", [g.name for g in GOALS])
+def test_surrogate_gradients_equal_central_differences(name):
+    spec = _spec()
+    loop, box, g = _Loop(spec), SearchBox.of(spec), goal(name)
+    z = np.array([0.63, 0.3, 0.7, 0.45, 0.2, 0.8])
+
+    def value(zz):
+        case = box.case(zz, "test")
+        p = case.parameter_column(spec)
+        return _surrogate(g, loop, p, *loop.torque(p))
+
+    v, grad_p = value(z)
+    case = box.case(z, "test")
+    grad = grad_p @ box.chain(case, case.parameter_column(spec))
+    step = 1e-6
+    fd = np.array([(value(z + step * e)[0] - value(z - step * e)[0]) / (2 * step) for e in np.eye(z.size)])
+    assert np.abs(grad).max() > 0 or name == "steady_state_error"
+    np.testing.assert_allclose(grad, fd, rtol=2e-3, atol=2e-3 * max(np.abs(fd).max(), 1e-12))
+
+
+def test_the_searched_worst_is_never_better_than_a_dense_grid():
+    spec = _spec("verify.grid_points=5")
+    dense = stiffness_grid(spec, 60)
+    witness = simulate_batch(spec, dense)
+    dense_worst = {g.name: max(goal_value(force_metrics(witness.run(k)), g) for k in range(dense.size))
+                   for g in GOALS}
+    coarse = stiffness_grid(spec, 5)
+    batch = simulate_batch(spec, coarse)
+    starts = {}
+    for g in GOALS:
+        values = [goal_value(force_metrics(batch.run(k)), g) for k in range(coarse.size)]
+        starts[g.name] = [PlantCase(float(coarse[int(np.argmax(values))]))]
+    results = worst_case_search(spec, starts)
+    for g in GOALS:
+        assert results[g.name].value >= dense_worst[g.name] * (1 - 1e-6), g.name
+
+
+def test_a_goal_missed_between_grid_points_fails_the_search_with_a_counterexample():
+    base = _spec(*NOMINAL)
+    # IAE over K_e on the nominal plant, independently: its worst lies inside the range.
+    dense = stiffness_grid(base, 40)
+    witness = simulate_batch(base, dense)
+    iae = np.array([force_metrics(witness.run(k)).iae for k in range(dense.size)])
+    ends = max(iae[0], iae[-1])
+    assert iae.max() > ends * 1.02, "the witness needs an interior maximum"
+    limit = float(0.5 * (ends + iae.max()))  # met at both grid points (the range's ends), missed inside
+    spec = load_spec(None, [*SHORT, *NOMINAL, "verify.grid_points=2", f"goals.iae={limit!r}"])
+    verdict = verify(spec).verdict
+    checks = {c.name: c for c in verdict.checks}
+    assert checks["sweep_iae"].passed
+    search = checks["search_iae"]
+    assert not search.passed and not verdict.passed
+    found = search.evidence["worst"]
+    assert 1.0 < found["env_stiffness"] < 30.0 and found["plant_scale"] == {}
+    alone = simulate(load_spec(None, [*SHORT, f"environment.stiffness={float(found['env_stiffness'])!r}"]))
+    assert force_metrics(alone).iae > limit  # the counterexample, re-simulated by itself
+
+
+def test_no_starts_means_not_run_and_a_failed_check():
+    spec = _spec("verify.grid_points=3", "verify.search_starts=0")
+    checks = check_worst_case_search(spec, [], None)
+    assert [c.name for c in checks] == [f"search_{g.name}" for g in GOALS]
+    assert all(not c.passed and math.isnan(c.value) and "not run" in c.reason for c in checks)

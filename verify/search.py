@@ -1,0 +1,288 @@
+"""The adversarial worst case: every goal maximised over the stiffness range and the tolerance box.
+
+The sweep judges the goals at the grid's stiffnesses on the nominal plant and the Monte Carlo at
+its draws; a design can still violate a goal between grid points or at a plant inside the box
+that no draw hit. Here each goal is *searched*: its value is maximised over
+
+    z = (K_e, J, b, K_T (with K_em), R, L) in [K_e,min, K_e,max] x the [uncertainty] box,
+
+K_e log-scaled, each plant factor in [1 - tol, 1 + tol] (a zero tolerance drops its axis), by
+bounded L-BFGS (scipy) with exact gradients: the closed loop's forward sensitivities with respect
+to the plant parameters (:func:`design.optimisation.sensitivity.native_sensitivity`, compiled; the
+VM's sensitivity rollout without a compiler), started from the worst grid points and the worst
+Monte Carlo draws of that goal (``verify.search_starts`` starts per goal, seeded by the sweep and
+the draw, so the search is deterministic).
+
+The search climbs a surrogate of each goal computed from the simulated window, whose gradient the
+sensitivities give exactly (a.e.):
+
+* overshoot and peak torque: the largest torque sample (the gradient at the argmax);
+* IAE: the trapezoid of |T - T_d| over the press;
+* settling time: the last crossing of the ±2 % band, linearly interpolated between samples (its
+  gradient by the implicit-function rule at the crossing);
+* steady-state error: |T* - T_d| with T* the loop's final value, algebraic in the parameters
+  (:func:`design.simulation.tail.equilibrium_torque_function`; its exact Jacobian from CasADi).
+
+Every point the search ends at is then **judged** like any other run: simulated with its
+whole-press tail and measured by :func:`design.simulation.metrics.force_metrics`, the metric the
+sweep uses, so a surrogate that misleads can make the search miss, never make it pass a violation
+it found. What this proves and what it does not: a violation found is a counterexample (the run is
+in the evidence and can be re-simulated); a pass means the search, from these starts, found none. It
+is a determined search for a counterexample, not a proof over the box: the LMI and exact-stability
+checks are the proofs (of stability), and their coverage is stated in docs/verify.md.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.model.loop import FIXED_DAMPING, OUTPUTS, PARAMETERS, STATE_NAMES, loop_structure
+from fuzzimp.design.model.reference import reference
+from fuzzimp.design.optimisation.sensitivity import native_sensitivity, sensitivity_rollout
+from fuzzimp.design.requirements import GOALS, PLANT_TOLERANCES, Goal, PlantCase, goal_value
+from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
+from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch, tail_applicability
+from fuzzimp.design.simulation.tail import equilibrium_operating_point, equilibrium_torque_function
+from fuzzimp.design.spec import Spec
+from fuzzimp.limits import charge
+
+__all__ = ["SearchBox", "SearchResult", "worst_case_search"]
+
+# Per start: at most this many L-BFGS iterations and rollouts (a MATLAB-mode fuzzy rollout with its
+# sensitivities costs ~0.1 s). Measured on the seed's parameters (5 grid points, 3 starts): up to
+# 25 iterations took 449 rollouts, these bounds 180; the same overshoot and peak worst cases, the
+# settling time 1.386 s against 1.447 s and the IAE 0.0209 against 0.0211 (grid: 1.316, 0.0184).
+MAX_ITERATIONS = 8
+MAX_ROLLOUTS = 12
+_SEEDED = ("env_stiffness", "motor_inertia", "motor_damping", "torque_constant", "emf_constant", "resistance",
+           "inductance")  # the loop parameters the sensitivities are taken with respect to
+_TORQUE = OUTPUTS["torque"]
+
+
+@dataclass(frozen=True)
+class SearchBox:
+    """The searched region: K_e over the range (log-scaled) and every plant factor with a tolerance."""
+
+    k_range: tuple[float, float]
+    fields: tuple[str, ...]  # [uncertainty] fields with a non-zero tolerance
+    tolerances: tuple[float, ...]
+
+    @classmethod
+    def of(cls, spec: Spec) -> "SearchBox":
+        fields = tuple(f for f in PLANT_TOLERANCES if getattr(spec.uncertainty, f) > 0)
+        return cls(tuple(spec.environment.stiffness_range), fields,
+                   tuple(float(getattr(spec.uncertainty, f)) for f in fields))
+
+    @property
+    def size(self) -> int:
+        return 1 + len(self.fields)
+
+    def case(self, z: np.ndarray, origin: str) -> PlantCase:
+        lo, hi = self.k_range
+        k_e = lo * (hi / lo) ** float(z[0]) if hi > lo else lo
+        scale = tuple((f, 1.0 - t + 2.0 * t * float(zi)) for f, t, zi in zip(self.fields, self.tolerances, z[1:]))
+        return PlantCase(float(k_e), scale, origin)
+
+    def point(self, case: PlantCase) -> np.ndarray:
+        lo, hi = self.k_range
+        factors = dict(case.plant_scale)
+        z = [math.log(case.env_stiffness / lo) / math.log(hi / lo) if hi > lo else 0.0]
+        z += [(factors.get(f, 1.0) - (1.0 - t)) / (2.0 * t) for f, t in zip(self.fields, self.tolerances)]
+        return np.clip(np.array(z), 0.0, 1.0)
+
+    def chain(self, case: PlantCase, p: np.ndarray) -> np.ndarray:
+        """∂p_seeded/∂z: (len(_SEEDED), size), the scaling of the seeded loop parameters."""
+        D = np.zeros((len(_SEEDED), self.size))
+        lo, hi = self.k_range
+        D[0, 0] = case.env_stiffness * math.log(hi / lo) if hi > lo else 0.0
+        nominal = {name: p[PARAMETERS[name]] / dict(case.plant_scale).get(f, 1.0)
+                   for f, name in PLANT_TOLERANCES.items()}
+        for j, (f, t) in enumerate(zip(self.fields, self.tolerances), start=1):
+            D[_SEEDED.index(PLANT_TOLERANCES[f]), j] = 2.0 * t * nominal[PLANT_TOLERANCES[f]]
+            if f == "torque_constant":  # K_em is the same constant
+                D[_SEEDED.index("emf_constant"), j] = 2.0 * t * p[PARAMETERS["emf_constant"]] / dict(
+                    case.plant_scale).get(f, 1.0)
+        return D
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    """One goal's search: the judged worst over the starts and the points found, and the record."""
+
+    goal: str
+    worst: PlantCase
+    value: float  # judged (force_metrics) value of the goal at ``worst``
+    starts: tuple[dict, ...]  # each start, where it ended, the surrogate there, judged values
+    evaluations: int
+
+    def to_dict(self) -> dict:
+        return {"goal": self.goal, "worst": self.worst.to_dict(), "worst_label": self.worst.label,
+                "value": self.value, "starts": list(self.starts), "evaluations": self.evaluations}
+
+
+class _Loop:
+    """One spec's closed loop with its torque sensitivities to the seeded parameters."""
+
+    def __init__(self, spec: Spec) -> None:
+        self.spec = spec
+        law = fuzzy_damping_law(spec.fuzzy) if spec.fuzzy.enabled else FIXED_DAMPING
+        self.structure = loop_structure(spec, law, max_env_stiffness=spec.environment.stiffness_range[1])
+        self.ref = reference(spec)
+        self.q = law_parameters_for(spec) if spec.fuzzy.enabled else np.zeros(0)
+        self.x0 = initial_state(self.ref)[:, 0]
+        self.h = self.structure.sample_time
+        seeds = tuple(PARAMETERS[name] for name in _SEEDED)
+        self.native = native_sensitivity(self.structure, seeds, (-1,) * len(seeds), spec.compute.backend)
+        self.seeds = seeds
+        self.final = equilibrium_torque_function(self.structure)
+        P = ca.MX.sym("p", self.final.size1_in(2))
+        self.final_jacobian = ca.Function("final_jacobian", [P], [ca.jacobian(
+            self.final(equilibrium_operating_point(self.ref.signals[:, -1], self.x0.size), self.ref.signals[:, -1], P),
+            P)])
+        self.whole_press = not tail_applicability(self.ref, self.h)
+        self.target = float(self.ref.signals[3, -1])
+
+    def torque(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Contact torque (N,) and its derivatives to the seeded parameters (N, len(_SEEDED))."""
+        charge(runs=1, samples=self.ref.time.size, substeps=self.structure.substeps, outputs=1 + len(self.seeds))
+        if self.native is not None:
+            z0 = np.concatenate([self.x0, np.zeros(self.x0.size * len(self.seeds)), p, self.q])
+            Y, _ = self.native(z0[:, None], self.ref.signals)
+            return Y[0, 0], Y[1:, 0].T
+        n = self.ref.time.size
+        blocks = -(-n // ROLLOUT_BLOCK)
+        signals = np.hstack([self.ref.signals, np.repeat(self.ref.signals[:, -1:], blocks * ROLLOUT_BLOCK - n, 1)])
+        roll = sensitivity_rollout(self.structure, self.seeds, (-1,) * len(self.seeds), blocks)
+        z0 = np.concatenate([self.x0, np.zeros(len(STATE_NAMES) * len(self.seeds)), p, self.q])
+        _, T, dT = roll(z0, signals)
+        return np.asarray(T.full()).ravel()[:n], np.asarray(dT.full())[:, :n].T
+
+    def final_value(self, p: np.ndarray) -> tuple[float, np.ndarray]:
+        op = equilibrium_operating_point(self.ref.signals[:, -1], self.x0.size)
+        value = float(self.final(op, self.ref.signals[:, -1], p))
+        grad = np.asarray(self.final_jacobian(p).full()).ravel()[list(self.seeds)]
+        return value, grad
+
+
+def _phase(loop: _Loop, T: np.ndarray) -> np.ndarray:
+    """Sample indices of the press phase: from the press start (engaged) or first contact, to its end."""
+    t = loop.ref.time
+    if loop.ref.start_engaged:
+        start = loop.ref.press_start
+    else:
+        touching = np.flatnonzero(T > 0.0)
+        if touching.size == 0:
+            return np.zeros(0, int)
+        start = t[touching[0]]
+    return np.flatnonzero((t >= start) & (t < loop.ref.press_end))
+
+
+def _surrogate(goal: Goal, loop: _Loop, p: np.ndarray, T: np.ndarray, dT: np.ndarray) -> tuple[float, np.ndarray]:
+    """The goal's smooth-enough value from the window and its gradient to the seeded parameters."""
+    target, h = loop.target, loop.h
+    phase = _phase(loop, T)
+    zero = np.zeros(dT.shape[1])
+    if phase.size < 2:
+        return 0.0, zero
+    name = goal.name
+    if name in ("max_overshoot_pct", "peak_torque"):
+        idx = phase if name == "max_overshoot_pct" else np.arange(T.size)
+        k = idx[int(np.argmax(T[idx]))]
+        if name == "peak_torque":
+            return float(T[k]), dT[k]
+        return 100.0 * (T[k] / target - 1.0), 100.0 * dT[k] / target
+    if name == "iae":
+        e = T[phase] - target
+        w = np.full(phase.size, h)
+        w[[0, -1]] = 0.5 * h
+        return float(np.sum(w * np.abs(e))), (w * np.sign(e)) @ dT[phase]
+    if name == "steady_state_error":
+        if not loop.whole_press:
+            e = T[phase[-1]] - target
+            return abs(e), np.sign(e) * dT[phase[-1]]
+        value, grad = loop.final_value(p)
+        return abs(value - target), np.sign(value - target) * grad
+    # settling time: the last crossing of the band, between samples k and k + 1
+    band = SETTLING_BAND * abs(target)
+    e = T[phase] - target
+    outside = np.flatnonzero(np.abs(e) > band)
+    if outside.size == 0 or outside[-1] == phase.size - 1:
+        value = 0.0 if outside.size == 0 else (phase.size - 1) * h
+        return value, zero
+    k = outside[-1]
+    edge = math.copysign(band, e[k])
+    a, b = e[k], e[k + 1]
+    frac = (edge - a) / (b - a) if b != a else 0.0
+    da, db = dT[phase[k]], dT[phase[k + 1]]
+    dfrac = (-(da) * (b - a) - (edge - a) * (db - da)) / (b - a) ** 2 if b != a else zero
+    return (k + frac) * h, h * dfrac
+
+
+def _climb(goal: Goal, loop: _Loop, box: SearchBox, start: np.ndarray, budget: list[int]) -> tuple[np.ndarray, float]:
+    """Bounded L-BFGS from ``start`` on the goal's surrogate (maximised); the point and its value."""
+    from scipy.optimize import minimize
+
+    scale = max(goal.limit(loop.spec.goals), 1e-300)
+
+    def negative(z):
+        budget[0] += 1
+        case = box.case(z, "search")
+        p = case.parameter_column(loop.spec)
+        T, dT = loop.torque(p)
+        value, grad_p = _surrogate(goal, loop, p, T, dT)
+        grad_z = grad_p @ box.chain(case, p)
+        return -value / scale, -grad_z / scale
+
+    result = minimize(negative, start, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * box.size,
+                      options={"maxiter": MAX_ITERATIONS, "maxfun": MAX_ROLLOUTS, "ftol": 1e-6, "gtol": 1e-8})
+    return np.clip(result.x, 0.0, 1.0), -float(result.fun) * scale
+
+
+def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]]) -> dict[str, SearchResult]:
+    """Search every goal from its ``starts`` and judge every start and end point (module docstring).
+
+    Parameters
+    ----------
+    spec : Spec
+    starts : dict of goal name -> sequence of PlantCase
+        Where each goal's search begins (the verification passes its worst grid points and draws).
+    """
+    box = SearchBox.of(spec)
+    loop = _Loop(spec)
+    found: dict[str, list[tuple[PlantCase, PlantCase, float]]] = {}
+    counts = {}
+    for g in GOALS:
+        budget = [0]
+        found[g.name] = []
+        for case in starts.get(g.name, ()):
+            z, surrogate = _climb(g, loop, box, box.point(case), budget)
+            found[g.name].append((case, box.case(z, f"search of {g.name}"), surrogate))
+        counts[g.name] = budget[0]
+    # Judge every start and end point as the sweep judges a run: one batch, whole-press tails.
+    cases = [c for entries in found.values() for start, end, _ in entries for c in (start, end)]
+    judged = {}
+    if cases:
+        batch = simulate_batch(spec, parameters=np.column_stack([c.parameter_column(spec) for c in cases]))
+        metrics = [force_metrics(batch.run(k)) for k in range(len(cases))]
+        judged = {id(c): m for c, m in zip(cases, metrics)}
+    results = {}
+    for g in GOALS:
+        records, best = [], None
+        for start, end, surrogate in found[g.name]:
+            v_start, v_end = goal_value(judged[id(start)], g), goal_value(judged[id(end)], g)
+            records.append({"start": start.to_dict(), "start_label": start.label, "start_value": v_start,
+                            "end": end.to_dict(), "end_label": end.label, "end_value": v_end,
+                            "end_surrogate": surrogate})
+            for case, value in ((start, v_start), (end, v_end)):
+                if best is None or value > best[1]:
+                    best = (case, value)
+        if best is not None:
+            results[g.name] = SearchResult(g.name, best[0], best[1], tuple(records), counts[g.name])
+    return results
+
