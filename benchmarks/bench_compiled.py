@@ -12,8 +12,9 @@ Pairs, each command run alternately with ``--set compute.backend="vm"`` and ``"c
 * ``signoff``: ``fimp signoff`` on the default (design, verification, HTML and PDF report).
 
 Then the compiled loop's first use: each structure the commands compile (fixed, fuzzy MATLAB
-mode, fuzzy smooth, and the NLP's sensitivity loops) built in a fresh process into an empty
-cache, and the same call again in another fresh process (a cache hit), timed separately.
+mode, fuzzy smooth, the NLP's sensitivity loops and the worst-case search's) built in a fresh
+process into an empty cache, and the same call again in another fresh process (a cache hit),
+timed separately. ``--compile-only`` measures just these.
 
 Ratios (median VM time / median compiled time) are the result; absolute times are context
 (the machine is shared). The targets of issue 15 are recorded beside each ratio.
@@ -72,11 +73,14 @@ _COMPILE = textwrap.dedent("""
     out = {}
     for name, (source, overrides) in json.loads(sys.argv[1]).items():
         spec = load_spec(source, overrides + ['compute.backend="compiled"'])
-        kind = "sensitivity" if name.startswith("sensitivity") else "loop"
+        kind = name.split(",")[0]
         spec = nlp_spec(spec) if kind == "sensitivity" else spec
         structure = loop_structure(spec, _law(spec, False)[0])
         t = time.perf_counter()
-        if kind == "loop":
+        if kind == "search":
+            from fuzzimp.verify.search import _Loop
+            _Loop(spec)  # compiles the loop's sensitivities to the plant parameters
+        elif kind == "loop":
             native_rollout(structure, "compiled")
         else:
             space = design_space(spec)
@@ -93,6 +97,8 @@ STRUCTURES = {  # name: (spec file or None for the embedded default, overrides)
     "loop, fuzzy smooth": (None, ["fuzzy.enabled=true", 'fuzzy.operators="smooth"']),
     "sensitivity, default design": (None, []),
     "sensitivity, specs/fuzzy.toml design": ("specs/fuzzy.toml", []),
+    "search, fixed damping (7 plant parameters)": (None, []),
+    "search, fuzzy MATLAB mode (7 plant parameters)": ("specs/fuzzy.toml", []),
 }
 
 
@@ -122,6 +128,13 @@ def measure_compile(env: dict[str, str]) -> dict:
 
 
 def main() -> None:
+    if "--compile-only" in sys.argv:
+        data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+        data["compile"] = measure_compile({**os.environ})
+        RESULTS.parent.mkdir(parents=True, exist_ok=True)
+        RESULTS.write_text(json.dumps(data, indent=2) + "\n")
+        print(json.dumps(data["compile"], indent=1))
+        return
     quick = "--quick" in sys.argv
     repeats = 1 if quick else REPEATS
     env = {**os.environ}
