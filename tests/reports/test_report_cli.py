@@ -89,7 +89,9 @@ def test_fuzzy_run_records_its_fis_and_the_report_draws_it(tmp_path, capsys):
     from fuzzimp.design.spec import Spec
 
     out = tmp_path / "fz"
-    assert cli.main(["verify", "--out", str(out), *QUICK, "--set", "fuzzy.enabled=true"]) == 1  # the seed fails eq. 22
+    # the seed fails eq. 22; the worst-case search (tests/verify/test_search.py) is not this test's subject
+    assert cli.main(["verify", "--out", str(out), *QUICK, "--set", "fuzzy.enabled=true",
+                     "--set", "verify.search_starts=0"]) == 1
     record = json.loads((out / "fuzzy.json").read_text())
     fis = physical_fis(Spec().fuzzy)
     # Figure 3 of the seed, rows E, columns EC, as the engine's rule base says
