@@ -78,7 +78,7 @@ _COMPILE = textwrap.dedent("""
         structure = loop_structure(spec, _law(spec, False)[0])
         t = time.perf_counter()
         if kind == "search":
-            from fuzzimp.verify.search import _Loop
+            from fuzzimp.design.optimisation.adversarial import _Loop
             _Loop(spec)  # compiles the loop's sensitivities to the plant parameters
         elif kind == "loop":
             native_rollout(structure, "compiled")

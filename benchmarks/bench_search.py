@@ -1,5 +1,6 @@
-"""The adversarial worst-case search (verify/search.py) against the grid it starts from, a dense
-brute-force grid and the Monte Carlo, on the seed's parameters and on both shipped designs.
+"""The adversarial worst-case search (design/optimisation/adversarial.py) against the grid it
+starts from, a dense brute-force grid and the Monte Carlo, on the seed's parameters and on both
+shipped designs.
 
 For each case and goal: the worst over the verification's 41-point grid (nominal plant), over a
 2,000-point log-spaced grid (nominal plant: between the grid points, not the box), over the 64
@@ -40,7 +41,8 @@ def _cases() -> dict[str, Spec]:
     fuzzy = spec_from_mapping(tomllib.loads((ROOT / "specs" / "fuzzy.toml").read_text()))
     return {
         "seed parameters (default spec)": Spec(),
-        "shipped default design": apply_design(Spec(), read_design(ROOT / "specs" / "default.design.json")["parameters"]),
+        "shipped default design": apply_design(Spec(), read_design(ROOT / "specs" / "default.design.json")[
+            "parameters"]),
         "shipped fuzzy design (MATLAB mode)": apply_design(fuzzy, read_design(ROOT / "specs" / "fuzzy.design.json")[
             "parameters"]),
     }

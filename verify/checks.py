@@ -39,7 +39,7 @@ from fuzzimp.design.model.linear import (
     transition_matrices,
 )
 from fuzzimp.verify.lmi import common_lyapunov
-from fuzzimp.verify.search import SearchBox, worst_case_search
+from fuzzimp.design.optimisation.adversarial import SearchBox, worst_case_search
 from fuzzimp.design.requirements import requirement
 from fuzzimp.verify.verdict import Check
 
@@ -339,7 +339,7 @@ SEARCH_TITLE = "Worst {title} found by gradient search over the stiffness range 
 
 def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check) -> list[Check]:
     """Each goal maximised over K_e and the tolerance box from its worst grid points and draws
-    (:mod:`fuzzimp.verify.search`); every point found judged by simulation with its whole-press tail."""
+    (:mod:`fuzzimp.design.optimisation.adversarial`); every point found judged by simulation with its whole-press tail."""
     if spec.verify.search_starts == 0:
         return [_decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), math.nan, require=False,
                         reason="verify.search_starts = 0: not run") for g in GOALS]

@@ -23,7 +23,7 @@ from fuzzimp.verify.checks import (
     check_worst_case_search,
 )
 from fuzzimp.verify.audit import audit_verdict
-from fuzzimp.verify.search import MAX_ROLLOUTS
+from fuzzimp.design.optimisation.adversarial import MAX_ROLLOUTS
 from fuzzimp.verify.verdict import Verdict
 from fuzzimp.limits import charge, spent
 

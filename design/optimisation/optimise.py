@@ -54,8 +54,10 @@ from fuzzimp.design.optimisation.objective import (
 )
 from fuzzimp.design.optimisation.space import DesignSpace, apply_design, design_space, design_values
 from fuzzimp.design.model.linear import inner_margins, loop_radii
+from fuzzimp.design.optimisation.adversarial import worst_case_search
 from fuzzimp.design.requirements import (
     COMPARISONS,
+    GOALS,
     PlantCase,
     requirement,
     eq22_required_damping,
@@ -457,6 +459,22 @@ class _Optimiser:
         return [PlantCase(float(k), (), "search grid") for k in grid] + plant_draws(
             spec, rng, search.worst_case_draws, "search draw") + corners
 
+    def adversarial(self, candidate: Spec, results: Sequence[CaseResult]) -> list[CaseResult]:
+        """The cases the adversarial search finds violating a goal, each judged by simulation
+        (empty when it finds none, or when ``settings.search.adversarial_starts`` is 0)."""
+        n = self.settings.search.adversarial_starts
+        if n == 0:
+            return []
+        starts = {}
+        for g in GOALS:
+            ranked = sorted(results, key=lambda r: -r.goal(g.name).ratio)
+            starts[g.name] = [r.case for r in ranked[:n]]
+        self.report(f"searching every goal's worst case over K_e and the tolerance box ({n} start(s) each)")
+        found = worst_case_search(candidate, starts)
+        violating = [dataclasses.replace(r.worst, origin="adversarial search")
+                     for g in GOALS if (r := found.get(g.name)) is not None and r.value > g.limit(candidate.goals)]
+        return list(evaluate_cases(candidate, violating)) if violating else []
+
     def stats(self, status: str, rounds: int) -> SolverStats:
         c, spec = self.counter, self.spec
         return SolverStats(
@@ -559,6 +577,11 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
         sample_results = evaluate_cases(candidate, samples)
         everything = sample_results + evaluate_cases(candidate, search)
         counter.simulations += len(samples) + len(search)
+        if all(r.feasible for r in everything) and not best.infeasible:
+            # Met everywhere it was sampled: search between the samples, as verify will.
+            found = run.adversarial(candidate, everything)
+            everything = (*everything, *found)
+            counter.simulations += len(found)
         index, goal, ratio = worst_violation(everything)
         worst = everything[index]
         violated = not all(r.feasible for r in everything)

@@ -181,6 +181,11 @@ class SearchSettings:
         Log-spaced K_e (ends included) at which every vertex of the tolerance box is searched.
     eq22_tolerance : float
         Relative: B_low >= B_required (1 − tol) counts as meeting eq. 22.
+    adversarial_starts : int
+        Once a round's design meets every goal on the samples, the grid, the draws and the
+        vertices, each goal is searched for a worse case over K_e and the tolerance box
+        (:mod:`fuzzimp.design.optimisation.adversarial`, the search ``verify`` runs) from this
+        many of its worst cases; a violation found becomes a sample of the next round. 0: off.
     """
 
     screen_candidates: int = 16
@@ -189,10 +194,12 @@ class SearchSettings:
     worst_case_draws: int = 16
     corner_stiffness_points: int = 5
     eq22_tolerance: float = 1e-6
+    adversarial_starts: int = 1
 
     def __post_init__(self) -> None:
         p = "settings.search."
-        for name in ("screen_candidates", "fallback_starts", "worst_case_draws", "corner_stiffness_points"):
+        for name in ("screen_candidates", "fallback_starts", "worst_case_draws", "corner_stiffness_points",
+                     "adversarial_starts"):
             value = getattr(self, name)
             _require(p + name, value, isinstance(value, int) and value >= 0, "an integer >= 0")
         for name in ("start_eq22_margin", "eq22_tolerance"):

@@ -22,7 +22,7 @@ from fuzzimp.design.simulation.simulate import simulate, simulate_batch
 from fuzzimp.specs import load_spec
 from fuzzimp.verify.checks import check_worst_case_search
 from fuzzimp.verify.run import verify
-from fuzzimp.verify.search import SearchBox, _Loop, _surrogate, worst_case_search
+from fuzzimp.design.optimisation.adversarial import SearchBox, _Loop, _surrogate, worst_case_search
 
 SHORT = ["scenario.kind=\"step\"", "scenario.step_time=0.1", "scenario.duration=2.0",
          "environment.stiffness_range=[1.0, 30.0]", "verify.monte_carlo_samples=4"]

@@ -446,3 +446,33 @@ def test_progress_reports_ipopt_iterations_with_objective_and_violation():
     assert len(iterations) == design.stats.iterations // 10 + 1
     assert iterations[0].startswith("round 1, start 1, iteration   0: objective ")
     assert any(line.startswith("round 1/1") for line in lines)
+
+
+def test_a_violation_the_adversarial_search_finds_becomes_a_sample_of_the_next_round(monkeypatch):
+    """Once a round meets every goal where it looked, the design runs the verification's search;
+    what it returns is judged by simulation and, if that violates a goal, solved for next round."""
+    import importlib
+
+    module = importlib.import_module("fuzzimp.design.optimisation.optimise")
+    from fuzzimp.design.optimisation.adversarial import SearchResult
+
+    calls = []
+    outside = PlantCase(30.0, (("inertia", 3.0),), "fake search")  # 3x the inertia: overshoots (measured)
+
+    def fake_search(spec, starts):
+        calls.append({name: list(cases) for name, cases in starts.items()})
+        return {"max_overshoot_pct": SearchResult("max_overshoot_pct", outside, 1e9, (), 1)}
+
+    monkeypatch.setattr(module, "worst_case_search", fake_search)
+    design = optimise(fast_spec(max_rounds=4, stiffness_samples=2))  # goals met from round 3 (measured)
+    assert calls, "the search ran once a round met every goal"
+    assert all(len(cases) == 1 for cases in calls[0].values())  # settings.search.adversarial_starts = 1
+    added = [c for c in design.samples if c.plant_scale == (("inertia", 3.0),)]  # judged: it violates
+    assert len(added) == 1 and added[0].env_stiffness == 30.0
+    searched = [r for r in design.stats.round_log if r.added == added[0].label]
+    assert searched and searched[0].round < len(design.stats.round_log)  # and a further round solved it
+    # Off: the search is never called.
+    calls.clear()
+    off = DesignSettings(search=dataclasses.replace(DesignSettings().search, adversarial_starts=0))
+    optimise(fast_spec(max_rounds=3, stiffness_samples=2), settings=off)
+    assert not calls
