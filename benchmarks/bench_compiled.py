@@ -20,7 +20,8 @@ Ratios (median VM time / median compiled time) are the result; absolute times ar
 (the machine is shared). The targets of issue 15 are recorded beside each ratio.
 
 Run: ``.venv/bin/python benchmarks/bench_compiled.py`` -> ``benchmarks/results/compiled.json``
-(about 20 minutes; ``--quick`` runs each pair once and skips the fuzzy design on the VM).
+(about 25 minutes; ``--quick`` runs each pair once and skips the fuzzy design on the VM;
+``--only TEXT`` re-measures the commands whose name contains TEXT into the existing file).
 """
 
 from __future__ import annotations
@@ -141,7 +142,10 @@ def main() -> None:
     results: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
         env["FIMP_CACHE_DIR"] = str(Path(tmp) / "cache")
+        only = sys.argv[sys.argv.index("--only") + 1] if "--only" in sys.argv else ""
         for name, (arguments, target, count) in COMMANDS.items():
+            if only not in name:
+                continue
             out = Path(tmp) / "run"
             first = _run(arguments, "compiled", out, env)  # may compile: reported, not in the ratio
             times: dict[str, list[float]] = {"vm": [], "compiled": []}
@@ -162,6 +166,14 @@ def main() -> None:
             if "compiled_at_most_s" in target:
                 entry["met"] = compiled <= target["compiled_at_most_s"]
             results[name] = entry
+    if only:  # a partial run updates those commands in the results file
+        data = json.loads(RESULTS.read_text()) if RESULTS.exists() else {"commands": {}}
+        data["commands"].update(results)
+        data.setdefault("partial_runs", []).append({"only": only, "date": time.strftime("%Y-%m-%dT%H:%M:%SZ",
+                                                                                         time.gmtime())})
+        RESULTS.write_text(json.dumps(data, indent=2) + "\n")
+        print(f"updated {RESULTS}")
+        return
     compile_times = measure_compile({**os.environ})
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({
