@@ -42,12 +42,9 @@ def with_values(spec: Spec, space: DesignSpace, values: Sequence[float]) -> Spec
     return apply_design(spec, dict(zip(space.names, (float(v) for v in values))))
 
 
-def order_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
-    """Keep B_min <= B_max in a start whose draws crossed them (overlapping bounds): B_max is raised
-    to B_min (within its bound), then B_min lowered under B_max; a fixed B_max caps B_min."""
-    if not spec.fuzzy.enabled or "fuzzy.damping_min" not in space.names:
-        return u
-    values = np.array(space.from_unit(u))
+def _keep_order(spec: Spec, space: DesignSpace, values: np.ndarray) -> None:
+    """B_min <= B_max in ``values`` (in place): B_max is raised to B_min (within its bound), then
+    B_min lowered under B_max (not under its own bound); a fixed B_max caps B_min."""
     k = space.names.index("fuzzy.damping_min")
     if "fuzzy.damping_max" in space.names:
         m = space.names.index("fuzzy.damping_max")
@@ -56,6 +53,14 @@ def order_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
     else:
         ceiling = spec.fuzzy.damping_max
     values[k] = max(min(values[k], ceiling / (1.0 + ORDER_GAP)), space.lower[k])
+
+
+def order_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
+    """Keep B_min <= B_max in a start whose draws crossed them (overlapping bounds)."""
+    if not spec.fuzzy.enabled or "fuzzy.damping_min" not in space.names:
+        return u
+    values = np.array(space.from_unit(u))
+    _keep_order(spec, space, values)
     return np.clip(space.to_unit(values), 0.0, 1.0)
 
 
@@ -71,13 +76,8 @@ def eq22_repair(spec: Spec, space: DesignSpace, u: np.ndarray, settings: SearchS
     required = float(eq22_required_damping(imp.mass, imp.stiffness, spec.environment.stiffness_range[1]))
     k = space.names.index(name)
     values[k] = min(max(values[k], required * (1.0 + settings.start_eq22_margin)), space.upper[k])
-    if spec.fuzzy.enabled:  # keep B_min <= B_max: raise B_max with it, or stop at a fixed B_max
-        if "fuzzy.damping_max" in space.names:
-            m = space.names.index("fuzzy.damping_max")
-            values[m] = min(max(values[m], values[k] * (1.0 + ORDER_GAP)), space.upper[m])
-            values[k] = min(values[k], values[m] / (1.0 + ORDER_GAP))
-        else:
-            values[k] = min(values[k], spec.fuzzy.damping_max / (1.0 + ORDER_GAP))
+    if spec.fuzzy.enabled:  # B_min was raised: B_max rises with it, or a fixed B_max stops it
+        _keep_order(spec, space, values)
     return np.clip(space.to_unit(values), 0.0, 1.0)
 
 

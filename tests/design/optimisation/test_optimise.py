@@ -400,14 +400,19 @@ def test_the_goal_margin_keeps_the_re_simulated_design_inside_every_limit():
     assert 0.5 < worst <= 0.92
 
 
+def _damping_range_spec(damping_max: float, lower: tuple, upper: tuple) -> Spec:
+    """fast_spec with the fuzzy law on and B_min, B_max, K_p as the design variables."""
+    base = fast_spec()
+    return dataclasses.replace(
+        base, fuzzy=dataclasses.replace(base.fuzzy, enabled=True, damping_max=damping_max),
+        design=dataclasses.replace(base.design, variables=("fuzzy.damping_min", "fuzzy.damping_max", "pid.kp"),
+                                   lower=lower, upper=upper))
+
+
 def test_eq22_start_repair_keeps_b_min_below_b_max():
     from fuzzimp.design.optimisation.starts import repair
 
-    base = fast_spec()
-    spec = dataclasses.replace(
-        base, fuzzy=dataclasses.replace(base.fuzzy, enabled=True, damping_max=0.5),
-        design=dataclasses.replace(base.design, variables=("fuzzy.damping_min", "fuzzy.damping_max", "pid.kp"),
-                                   lower=(0.01, 0.1, 50.0), upper=(5.0, 5.0, 400.0)))
+    spec = _damping_range_spec(0.5, (0.01, 0.1, 50.0), (5.0, 5.0, 400.0))
     space = design_space(spec)
     u = repair(spec, space, space.to_unit(design_values(spec, space.names)))
     values = dict(zip(space.names, space.from_unit(u)))
@@ -422,11 +427,7 @@ def test_screened_draws_that_cross_b_min_over_b_max_are_repaired_not_a_crash():
     B_min above B_max; screening once died there with a SpecError from the eq. 22 repair."""
     from fuzzimp.design.optimisation.starts import latin_hypercube, repair
 
-    base = fast_spec()
-    spec = dataclasses.replace(
-        base, fuzzy=dataclasses.replace(base.fuzzy, enabled=True, damping_max=1.0),
-        design=dataclasses.replace(base.design, variables=("fuzzy.damping_min", "fuzzy.damping_max", "pid.kp"),
-                                   lower=(0.2, 0.5, 50.0), upper=(2.0, 5.0, 400.0)))
+    spec = _damping_range_spec(1.0, (0.2, 0.5, 50.0), (2.0, 5.0, 400.0))
     space = design_space(spec)
     draws = latin_hypercube(np.random.default_rng(3), 64, space.size)
     crossed = [u for u in draws if space.from_unit(u)[0] > space.from_unit(u)[1]]
