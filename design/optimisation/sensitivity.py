@@ -52,44 +52,49 @@ def _seed_matrices(n_p: int, nq: int, p_seeds: tuple[int, ...], q_seeds: tuple[i
     return Sp, Sq
 
 
+def _sample(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...]):
+    """The step, its sizes and ``one(x, S, r, p, q) -> (x_next, S_next, T, ∂T/∂v)``: one sample of
+    the loop with its forward sensitivities, the expressions both rollouts below are made of."""
+    step = closed_loop_step(structure)
+    nx, nr, n_p, nq = (step.size1_in(k) for k in range(4))
+    nd = len(p_seeds)
+    Sp, Sq = (ca.SX(m) for m in _seed_matrices(n_p, nq, p_seeds, q_seeds))
+    forward = step.forward(nd)
+    zero_r = ca.SX.zeros(nr, nd)
+
+    def one(x, S, r, p, q):
+        x_next, y = step(x, r, p, q)
+        dx, dy = forward(x, r, p, q, x_next, y, S, zero_r, Sp, Sq)
+        return x_next, dx, y[_TORQUE], dy[_TORQUE, :].T
+
+    return (nx, nr, n_p, nq, nd), one
+
+
 @functools.lru_cache(maxsize=32)
 def native_sensitivity(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...],
                        backend: str) -> NativeRollout | None:
     """The step with its forward sensitivities, compiled: ``z = [x; vec(S); p; q]``, outputs
     ``[T; ∂T/∂v]`` per sample (the one-sample form of :func:`sensitivity_rollout`), or None for the VM."""
-    step = closed_loop_step(structure)
-    nx, nr, n_p, nq = (step.size1_in(k) for k in range(4))
-    nd = len(p_seeds)
-    Sp, Sq = _seed_matrices(n_p, nq, p_seeds, q_seeds)
+    (nx, nr, n_p, nq, nd), one = _sample(structure, p_seeds, q_seeds)
     x, S, r = ca.SX.sym("x", nx), ca.SX.sym("S", nx, nd), ca.SX.sym("r", nr)
     p, q = ca.SX.sym("p", n_p), ca.SX.sym("q", nq)
-    x_next, y = step(x, r, p, q)
-    dx, dy = step.forward(nd)(x, r, p, q, x_next, y, S, ca.SX.zeros(nr, nd), ca.SX(Sp), ca.SX(Sq))
+    x_next, dx, T, dT = one(x, S, r, p, q)
     return compile_loop(ca.vertcat(x, ca.vec(S)), r, ca.vertcat(p, q), ca.vertcat(x_next, ca.vec(dx)),
-                        ca.vertcat(y[_TORQUE], dy[_TORQUE, :].T), backend,
+                        ca.vertcat(T, dT), backend,
                         f"the closed loop's sensitivities to {nd} parameters ({structure.damping_law.name})")
 
 
 @functools.lru_cache(maxsize=32)
 def _sensitivity_block(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...]) -> ca.Function:
-    step = closed_loop_step(structure)
-    nx, nr, n_p, nq = (step.size1_in(k) for k in range(4))
-    nd = len(p_seeds)
-    Sp, Sq = _seed_matrices(n_p, nq, p_seeds, q_seeds)
-    forward = step.forward(nd)
-    x = ca.SX.sym("x", nx)
-    S = ca.SX.sym("S", nx, nd)
-    p = ca.SX.sym("p", n_p)
-    q = ca.SX.sym("q", nq)
+    (nx, nr, n_p, nq, nd), one = _sample(structure, p_seeds, q_seeds)
+    x, S = ca.SX.sym("x", nx), ca.SX.sym("S", nx, nd)
+    p, q = ca.SX.sym("p", n_p), ca.SX.sym("q", nq)
     R = ca.SX.sym("R", nr, ROLLOUT_BLOCK)
-    zero_r = ca.SX.zeros(nr, nd)
     state, sens, torque, dtorque = x, S, [], []
     for j in range(ROLLOUT_BLOCK):
-        x_next, y = step(state, R[:, j], p, q)
-        dx, dy = forward(state, R[:, j], p, q, x_next, y, sens, zero_r, ca.SX(Sp), ca.SX(Sq))
-        torque.append(y[_TORQUE])
-        dtorque.append(dy[_TORQUE, :].T)
-        state, sens = x_next, dx
+        state, sens, T, dT = one(state, sens, R[:, j], p, q)
+        torque.append(T)
+        dtorque.append(dT)
     z = ca.vertcat(x, ca.vec(S), p, q)
     return ca.Function("sensitivity_block", [z, R],
                        [ca.vertcat(state, ca.vec(sens), p, q), ca.horzcat(*torque), ca.horzcat(*dtorque)],
