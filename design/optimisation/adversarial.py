@@ -42,12 +42,18 @@ import casadi as ca
 import numpy as np
 
 from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
-from fuzzimp.design.model.loop import FIXED_DAMPING, OUTPUTS, PARAMETERS, STATE_NAMES, loop_structure
+from fuzzimp.design.model.loop import FIXED_DAMPING, OUTPUTS, PARAMETERS, loop_structure
 from fuzzimp.design.model.reference import reference
 from fuzzimp.design.optimisation.sensitivity import native_sensitivity, sensitivity_rollout
 from fuzzimp.design.requirements import GOALS, PLANT_TOLERANCES, Goal, PlantCase, goal_value
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
-from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch, tail_applicability
+from fuzzimp.design.simulation.simulate import (
+    ROLLOUT_BLOCK,
+    _padded,
+    initial_state,
+    simulate_batch,
+    tail_applicability,
+)
 from fuzzimp.design.simulation.tail import equilibrium_operating_point, equilibrium_torque_function
 from fuzzimp.design.spec import Spec
 from fuzzimp.limits import charge
@@ -101,13 +107,11 @@ class SearchBox:
         D = np.zeros((len(_SEEDED), self.size))
         lo, hi = self.k_range
         D[0, 0] = case.env_stiffness * math.log(hi / lo) if hi > lo else 0.0
-        nominal = {name: p[PARAMETERS[name]] / dict(case.plant_scale).get(f, 1.0)
-                   for f, name in PLANT_TOLERANCES.items()}
+        scale = dict(case.plant_scale)
         for j, (f, t) in enumerate(zip(self.fields, self.tolerances), start=1):
-            D[_SEEDED.index(PLANT_TOLERANCES[f]), j] = 2.0 * t * nominal[PLANT_TOLERANCES[f]]
-            if f == "torque_constant":  # K_em is the same constant
-                D[_SEEDED.index("emf_constant"), j] = 2.0 * t * p[PARAMETERS["emf_constant"]] / dict(
-                    case.plant_scale).get(f, 1.0)
+            names = [PLANT_TOLERANCES[f]] + (["emf_constant"] if f == "torque_constant" else [])  # K_em moves with K_T
+            for name in names:  # p = nominal x factor, factor = 1 - t + 2 t z
+                D[_SEEDED.index(name), j] = 2.0 * t * p[PARAMETERS[name]] / scale.get(f, 1.0)
         return D
 
 
@@ -140,11 +144,11 @@ class _Loop:
         seeds = tuple(PARAMETERS[name] for name in _SEEDED)
         self.native = native_sensitivity(self.structure, seeds, (-1,) * len(seeds), spec.compute.backend)
         self.seeds = seeds
-        self.final = equilibrium_torque_function(self.structure)
-        P = ca.MX.sym("p", self.final.size1_in(2))
-        self.final_jacobian = ca.Function("final_jacobian", [P], [ca.jacobian(
-            self.final(equilibrium_operating_point(self.ref.signals[:, -1], self.x0.size), self.ref.signals[:, -1], P),
-            P)])
+        final = equilibrium_torque_function(self.structure)
+        P = ca.MX.sym("p", final.size1_in(2))
+        r_end = self.ref.signals[:, -1]
+        T_final = final(equilibrium_operating_point(r_end, self.x0.size), r_end, P)
+        self.final = ca.Function("final_torque", [P], [T_final, ca.jacobian(T_final, P)])  # T* and ∂T*/∂p
         self.whole_press = not tail_applicability(self.ref, self.h)
         self.target = float(self.ref.signals[3, -1])
 
@@ -156,18 +160,16 @@ class _Loop:
             Y, _ = self.native(z0[:, None], self.ref.signals)
             return Y[0, 0], Y[1:, 0].T
         n = self.ref.time.size
-        blocks = -(-n // ROLLOUT_BLOCK)
-        signals = np.hstack([self.ref.signals, np.repeat(self.ref.signals[:, -1:], blocks * ROLLOUT_BLOCK - n, 1)])
+        signals = _padded(self.ref.signals)
+        blocks = signals.shape[1] // ROLLOUT_BLOCK
         roll = sensitivity_rollout(self.structure, self.seeds, (-1,) * len(self.seeds), blocks)
-        z0 = np.concatenate([self.x0, np.zeros(len(STATE_NAMES) * len(self.seeds)), p, self.q])
+        z0 = np.concatenate([self.x0, np.zeros(self.x0.size * len(self.seeds)), p, self.q])
         _, T, dT = roll(z0, signals)
         return np.asarray(T.full()).ravel()[:n], np.asarray(dT.full())[:, :n].T
 
     def final_value(self, p: np.ndarray) -> tuple[float, np.ndarray]:
-        op = equilibrium_operating_point(self.ref.signals[:, -1], self.x0.size)
-        value = float(self.final(op, self.ref.signals[:, -1], p))
-        grad = np.asarray(self.final_jacobian(p).full()).ravel()[list(self.seeds)]
-        return value, grad
+        value, jacobian = self.final(p)
+        return float(value), np.asarray(jacobian.full()).ravel()[list(self.seeds)]
 
 
 def _phase(loop: _Loop, T: np.ndarray) -> np.ndarray:

@@ -34,7 +34,7 @@ import numpy as np
 from fuzzimp.design.model.loop import LoopStructure, OUTPUTS, STATE_NAMES, closed_loop_step
 from fuzzimp.design.optimisation.space import DesignSpace
 from fuzzimp.design.simulation.native import NativeRollout, compile_loop, native_rollout
-from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, rollout_function
+from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, _padded, rollout_function
 
 __all__ = ["NativeTrajectories", "native_sensitivity", "sensitivity_rollout", "torque_trajectories"]
 
@@ -283,9 +283,8 @@ def torque_trajectories(structure: LoopStructure, space: DesignSpace, x0: np.nda
         if sensitivities is not None:
             return NativeTrajectories(nominal, sensitivities, space, x0, columns, q0, signals, threads)
     N = signals.shape[1]
-    n_blocks = -(-N // ROLLOUT_BLOCK)
-    pad = n_blocks * ROLLOUT_BLOCK - N
-    R = ca.DM(np.hstack([signals, np.repeat(signals[:, -1:], pad, axis=1)]) if pad else signals)
+    R = ca.DM(_padded(signals))
+    n_blocks = R.shape[1] // ROLLOUT_BLOCK
     U = ca.MX.sym("u", space.size)
     values = space.from_unit(ca.vertsplit(U), exp=ca.exp)
     design_p = {idx: v for (kind, idx), v in zip(space.targets, values) if kind == "p"}

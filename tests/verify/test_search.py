@@ -98,3 +98,13 @@ def test_no_starts_means_not_run_and_a_failed_check():
     checks = check_worst_case_search(spec, [], None)
     assert [c.name for c in checks] == [f"search_{g.name}" for g in GOALS]
     assert all(not c.passed and math.isnan(c.value) and "not run" in c.reason for c in checks)
+
+
+def test_without_a_compiler_the_search_climbs_the_vms_sensitivities_the_same():
+    compiled, vm = _Loop(_spec('compute.backend="compiled"')), _Loop(_spec('compute.backend="vm"'))
+    assert compiled.native is not None and vm.native is None
+    p = SearchBox.of(compiled.spec).case(np.full(6, 0.4), "test").parameter_column(compiled.spec)
+    (T_c, dT_c), (T_v, dT_v) = compiled.torque(p), vm.torque(p)
+    assert T_c.shape == T_v.shape and dT_c.shape == dT_v.shape
+    np.testing.assert_allclose(T_v, T_c, rtol=0, atol=1e-12 * np.abs(T_c).max())
+    np.testing.assert_allclose(dT_v, dT_c, rtol=0, atol=1e-12 * np.abs(dT_c).max())
