@@ -6,6 +6,7 @@ All checks read the controller from the same CasADi graph the simulator uses
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import time
@@ -327,7 +328,7 @@ def _search_starts(spec: Spec, g, sweep: Check, monte: Check) -> list[PlantCase]
         draws = plant_draws(spec, np.random.default_rng(spec.verify.seed), spec.verify.monte_carlo_samples)
         by_draw = [draws[k] for k in np.argsort(-np.asarray(draw_values, float), kind="stable")]
     out: list[PlantCase] = []
-    for pair in zip(by_grid, by_draw + [None] * len(by_grid)):
+    for pair in itertools.zip_longest(by_grid, by_draw):
         for case in pair:
             if case is not None and len(out) < n and case not in out:
                 out.append(case)
@@ -353,7 +354,7 @@ def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check) ->
     for g in GOALS:
         r = results[g.name]
         grid_worst = float(by_name[f"sweep_{g.name}"].value)
-        ratio = r.value / grid_worst if grid_worst not in (0.0,) and math.isfinite(grid_worst) else math.nan
+        ratio = r.value / grid_worst if grid_worst != 0.0 and math.isfinite(grid_worst) else math.nan
         evidence = {**r.to_dict(), "grid_worst": grid_worst, "ratio_to_grid_worst": ratio,
                     "box": {"env_stiffness": list(box.k_range),
                             **{f: [1.0 - t, 1.0 + t] for f, t in zip(box.fields, box.tolerances)}},

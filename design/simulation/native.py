@@ -197,7 +197,7 @@ class NativeRollout:
     once per run instead of once per sample.
     """
 
-    def __init__(self, library: Path, nz: int, nr: int, ny: int, nx: int = 0, hoisted: int = 0) -> None:
+    def __init__(self, library: Path, nz: int, nr: int, ny: int, nx: int, hoisted: int) -> None:
         self.library, self.nz, self.nr, self.ny, self.nx, self.hoisted = library, nz, nr, ny, nx, hoisted
         self._lib = ctypes.CDLL(str(library))
         self._fn = self._lib.fimp_rollout
