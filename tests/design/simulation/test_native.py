@@ -97,6 +97,14 @@ def test_a_bad_backend_is_named():
         load_spec(None, ['compute.backend="gpu"'])
 
 
+@pytest.mark.parametrize("override", ["compute.threads=-1", "compute.threads=2000", "compute.threads=1.5",
+                                      "verify.search_starts=-1", "verify.search_starts=101"])
+def test_out_of_range_threads_and_search_starts_are_named(override):
+    key, value = override.split("=")
+    with pytest.raises(SpecError, match=rf"{key} = {value} is invalid"):
+        load_spec(None, [override])
+
+
 _CHILD = textwrap.dedent("""
     from fuzzimp.specs import load_spec
     from fuzzimp.design.simulation.simulate import simulate
