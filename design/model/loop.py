@@ -346,13 +346,20 @@ CONTROLLER_STATES, MEASUREMENTS = Layout(CONTROLLER_STATE_NAMES), Layout(MEASURE
 
 
 @functools.lru_cache(maxsize=64)
-def controller_step(structure: LoopStructure) -> ca.Function:
+def controller_step(structure: LoopStructure, law_held: bool = False) -> ca.Function:
     """The discrete controller alone: ``(c, m, r, p, q) -> (c_next, command, info)``.
 
     ``c`` is the controller memory (:data:`CONTROLLER_STATE_NAMES`), ``m`` the sampled
     measurements (:data:`MEASUREMENT_NAMES`), ``r`` the reference
     (:data:`CONTROLLER_REFERENCE_NAMES`). This is the law that runs on the robot: the
     simulation (:func:`closed_loop_step`) and the generated C both call this graph.
+
+    With ``law_held`` (a fuzzy law only) the law's output is an input instead:
+    ``(c, m, r, p, q, b) -> (c_next, command, info, u)`` where ``b`` stands for
+    ``damping_law.function(u[0], u[1], B_t, q)`` and ``u`` = (force error, its rate) are the
+    law's inputs at this sample. Derivatives then pass through the law by the chain rule on its
+    two inputs (:func:`fuzzimp.design.optimisation.sensitivity._sample`) instead of through its
+    whole graph once per direction.
     """
     s = structure
     h = s.sample_time
@@ -377,8 +384,12 @@ def controller_step(structure: LoopStructure) -> ca.Function:
     force_rate = (force_error - C["previous_force_error"]) / h
 
     nominal = P["impedance_damping"]
+    held = law_held and s.damping_law.function is not None
+    b = ca.SX.sym("b", 1 if held else 0)
     if s.damping_law.function is None:
         damping = nominal
+    elif held:
+        damping = b[0]
     else:
         damping = s.damping_law.function(force_error, force_rate, nominal, q)
     rate_step = P["damping_rate_limit"] * h
@@ -415,6 +426,10 @@ def controller_step(structure: LoopStructure) -> ca.Function:
     c_next = ca.vertcat(w0_next, w1_next, integral, derivative, error, command, measured, engaged,
                         force_error, damping)
     info = ca.vertcat(measured, damping, correction, commanded, force_error, engaged)
+    if held:
+        return ca.Function("controller_step_held", [c, m, r, p, q, b],
+                           [c_next, applied, info, ca.vertcat(force_error, force_rate)],
+                           ["c", "m", "r", "p", "q", "b"], ["c_next", "command", "info", "u"])
     return ca.Function("controller_step", [c, m, r, p, q], [c_next, applied, info],
                        ["c", "m", "r", "p", "q"], ["c_next", "command", "info"])
 
@@ -440,10 +455,12 @@ def plant_step(structure: LoopStructure) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=64)
-def closed_loop_step(structure: LoopStructure) -> ca.Function:
+def closed_loop_step(structure: LoopStructure, law_held: bool = False) -> ca.Function:
     """One controller sample plus plant integration: ``step(x, r, p, q) -> (x_next, y)``.
 
-    ``q`` holds the damping law's own parameters (empty for fixed damping).
+    ``q`` holds the damping law's own parameters (empty for fixed damping). With ``law_held``
+    and a fuzzy law, ``step(x, r, p, q, b) -> (x_next, y, u)``: the law's output ``b`` is an
+    input and its inputs ``u`` an output (see :func:`controller_step`).
     """
     s = structure
     x = ca.SX.sym("x", len(STATE_NAMES))
@@ -454,8 +471,11 @@ def closed_loop_step(structure: LoopStructure) -> ca.Function:
     theta_r, omega_r, theta_e, torque_d = (r[k] for k in range(4))
     theta, omega = x[0], x[1]
     torque = contact_torque(theta, omega, theta_e, P["env_stiffness"], P["env_damping"])  # eq. (21)
-    c_next, applied, info = controller_step(s)(
-        x[3:], ca.vertcat(theta, omega, torque), ca.vertcat(theta_r, omega_r, torque_d), p, q)
+    held = law_held and s.damping_law.function is not None
+    b = ca.SX.sym("b", 1 if held else 0)
+    controller = controller_step(s, held)(
+        x[3:], ca.vertcat(theta, omega, torque), ca.vertcat(theta_r, omega_r, torque_d), p, q, *([b] if held else []))
+    c_next, applied, info = controller[:3]
     I = {name: info[k] for k, name in enumerate(CONTROLLER_INFO_NAMES)}
     plant_x = plant_step(s)(x[:3], applied, theta_e, p)
     x_next = ca.vertcat(plant_x, c_next)
@@ -463,4 +483,7 @@ def closed_loop_step(structure: LoopStructure) -> ca.Function:
         theta, omega, x[2], torque, I["measured_torque"], applied, I["damping"], I["correction"],
         I["commanded"], I["force_error"], I["engaged"], ca.if_else(theta > theta_e, 1, 0),
     )
+    if held:
+        return ca.Function("closed_loop_step_held", [x, r, p, q, b], [x_next, y, controller[3]],
+                           ["x", "r", "p", "q", "b"], ["x_next", "y", "u"])
     return ca.Function("closed_loop_step", [x, r, p, q], [x_next, y], ["x", "r", "p", "q"], ["x_next", "y"])

@@ -142,7 +142,8 @@ class _Loop:
         self.x0 = initial_state(self.ref)[:, 0]
         self.h = self.structure.sample_time
         seeds = tuple(PARAMETERS[name] for name in _SEEDED)
-        self.native = native_sensitivity(self.structure, seeds, (-1,) * len(seeds), spec.compute.backend)
+        # The law held out of the 7 directions (sensitivity._sample): the MATLAB-mode step 2.3x smaller
+        self.native = native_sensitivity(self.structure, seeds, (-1,) * len(seeds), spec.compute.backend, True)
         self.seeds = seeds
         final = equilibrium_torque_function(self.structure)
         P = ca.MX.sym("p", final.size1_in(2))
@@ -162,7 +163,7 @@ class _Loop:
         n = self.ref.time.size
         signals = _padded(self.ref.signals)
         blocks = signals.shape[1] // ROLLOUT_BLOCK
-        roll = sensitivity_rollout(self.structure, self.seeds, (-1,) * len(self.seeds), blocks)
+        roll = sensitivity_rollout(self.structure, self.seeds, (-1,) * len(self.seeds), blocks, True)
         z0 = np.concatenate([self.x0, np.zeros(self.x0.size * len(self.seeds)), p, self.q])
         _, T, dT = roll(z0, signals)
         return np.asarray(T.full()).ravel()[:n], np.asarray(dT.full())[:, :n].T

@@ -31,7 +31,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.model.loop import LoopStructure, OUTPUTS, STATE_NAMES, closed_loop_step
+from fuzzimp.design.model.loop import LoopStructure, OUTPUTS, PARAMETERS, STATE_NAMES, closed_loop_step
 from fuzzimp.design.optimisation.space import DesignSpace
 from fuzzimp.design.simulation.native import NativeRollout, compile_loop, native_rollout
 from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, _padded, rollout_function
@@ -52,19 +52,55 @@ def _seed_matrices(n_p: int, nq: int, p_seeds: tuple[int, ...], q_seeds: tuple[i
     return Sp, Sq
 
 
-def _sample(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...]):
+def _sample(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...], hold_law: bool = False):
     """The step, its sizes and ``one(x, S, r, p, q) -> (x_next, S_next, T, ∂T/∂v)``: one sample of
-    the loop with its forward sensitivities, the expressions both rollouts below are made of."""
+    the loop with its forward sensitivities, the expressions both rollouts below are made of.
+
+    With ``hold_law`` and a fuzzy law, the law is held out of the step
+    (``closed_loop_step(..., law_held=True)``) and its derivative enters by the chain rule,
+    ``dB = ∂B/∂u · du + ∂B/∂(B_t, q) · (dB_t, dq)`` with ``u`` = (force error, rate), the law's
+    gradient taken once by reverse mode instead of the law's whole graph being carried along
+    each of the ``n_d`` directions. Same derivative to rounding (tests hold it to CasADi's AD
+    through the rollout); for the MATLAB-mode law and the worst-case search's 7 directions the
+    step's code is 2.3x smaller and runs 2x faster (``docs/compute.md``). The NLP keeps the
+    direct form: its fuzzy design is sensitive to last-bit changes of its Jacobian, and the
+    shipped design was found with it.
+    """
+    law = structure.damping_law.function if hold_law else None
     step = closed_loop_step(structure)
     nx, nr, n_p, nq = (step.size1_in(k) for k in range(4))
     nd = len(p_seeds)
     Sp, Sq = (ca.SX(m) for m in _seed_matrices(n_p, nq, p_seeds, q_seeds))
-    forward = step.forward(nd)
     zero_r = ca.SX.zeros(nr, nd)
+    if law is None:
+        forward = step.forward(nd)
+
+        def one(x, S, r, p, q):
+            x_next, y = step(x, r, p, q)
+            dx, dy = forward(x, r, p, q, x_next, y, S, zero_r, Sp, Sq)
+            return x_next, dx, y[_TORQUE], dy[_TORQUE, :].T
+
+        return (nx, nr, n_p, nq, nd), one
+
+    held = closed_loop_step(structure, True)
+    forward = held.forward(nd)
+    # The law reads p only for B_t; its gradient is taken to u and to the seeded values it reads.
+    nominal = PARAMETERS["impedance_damping"]
+    p_read = [nominal] if nominal in p_seeds else []
+    q_read = sorted({i for i in q_seeds if i >= 0})
+    u_, p_, q_ = ca.SX.sym("u", 2), ca.SX.sym("p", n_p), ca.SX.sym("q", nq)
+    B = law(u_[0], u_[1], p_[nominal], q_)
+    # ca.gradient: one reverse sweep (CasADi's jacobian picks forward mode for two inputs: 1.2x the code)
+    gradient = ca.Function("law_gradient", [u_, p_, q_], [B, ca.gradient(B, ca.vertcat(u_, p_[p_read], q_[q_read]))])
+    seeds_read = ca.vertcat(Sp[p_read, :], Sq[q_read, :])
 
     def one(x, S, r, p, q):
-        x_next, y = step(x, r, p, q)
-        dx, dy = forward(x, r, p, q, x_next, y, S, zero_r, Sp, Sq)
+        u = held(x, r, p, q, 0)[2]  # the law's inputs do not depend on its output
+        b, dB = gradient(u, p, q)
+        x_next, y, _ = held(x, r, p, q, b)
+        du = forward(x, r, p, q, 0, x_next, y, u, S, zero_r, Sp, Sq, ca.SX.zeros(1, nd))[2]
+        db = ca.mtimes(dB.T, ca.vertcat(du, seeds_read))
+        dx, dy, _ = forward(x, r, p, q, b, x_next, y, u, S, zero_r, Sp, Sq, db)
         return x_next, dx, y[_TORQUE], dy[_TORQUE, :].T
 
     return (nx, nr, n_p, nq, nd), one
@@ -72,10 +108,11 @@ def _sample(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[i
 
 @functools.lru_cache(maxsize=32)
 def native_sensitivity(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...],
-                       backend: str) -> NativeRollout | None:
+                       backend: str, hold_law: bool = False) -> NativeRollout | None:
     """The step with its forward sensitivities, compiled: ``z = [x; vec(S); p; q]``, outputs
-    ``[T; ∂T/∂v]`` per sample (the one-sample form of :func:`sensitivity_rollout`), or None for the VM."""
-    (nx, nr, n_p, nq, nd), one = _sample(structure, p_seeds, q_seeds)
+    ``[T; ∂T/∂v]`` per sample (the one-sample form of :func:`sensitivity_rollout`), or None for the VM.
+    ``hold_law``: see :func:`_sample`."""
+    (nx, nr, n_p, nq, nd), one = _sample(structure, p_seeds, q_seeds, hold_law)
     x, S, r = ca.SX.sym("x", nx), ca.SX.sym("S", nx, nd), ca.SX.sym("r", nr)
     p, q = ca.SX.sym("p", n_p), ca.SX.sym("q", nq)
     x_next, dx, T, dT = one(x, S, r, p, q)
@@ -85,8 +122,9 @@ def native_sensitivity(structure: LoopStructure, p_seeds: tuple[int, ...], q_see
 
 
 @functools.lru_cache(maxsize=32)
-def _sensitivity_block(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...]) -> ca.Function:
-    (nx, nr, n_p, nq, nd), one = _sample(structure, p_seeds, q_seeds)
+def _sensitivity_block(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...],
+                       hold_law: bool) -> ca.Function:
+    (nx, nr, n_p, nq, nd), one = _sample(structure, p_seeds, q_seeds, hold_law)
     x, S = ca.SX.sym("x", nx), ca.SX.sym("S", nx, nd)
     p, q = ca.SX.sym("p", n_p), ca.SX.sym("q", nq)
     R = ca.SX.sym("R", nr, ROLLOUT_BLOCK)
@@ -103,7 +141,7 @@ def _sensitivity_block(structure: LoopStructure, p_seeds: tuple[int, ...], q_see
 
 @functools.lru_cache(maxsize=32)
 def sensitivity_rollout(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...],
-                        n_blocks: int) -> ca.Function:
+                        n_blocks: int, hold_law: bool = False) -> ca.Function:
     """``roll(z0, R) -> (Z, T, dT)`` over ``n_blocks * ROLLOUT_BLOCK`` samples.
 
     Parameters
@@ -112,6 +150,8 @@ def sensitivity_rollout(structure: LoopStructure, p_seeds: tuple[int, ...], q_se
     p_seeds, q_seeds : tuple of int
         For each design value d, the entry of ``p`` (resp. ``q``) it sets, or -1.
     n_blocks : int
+    hold_law : bool
+        Differentiate a fuzzy law by the chain rule on its inputs (:func:`_sample`).
 
     Notes
     -----
@@ -119,7 +159,8 @@ def sensitivity_rollout(structure: LoopStructure, p_seeds: tuple[int, ...], q_se
     design); ``T`` is (1, N) contact torque [N m] and ``dT`` (n_d, N) its derivative with
     respect to each design value.
     """
-    return _sensitivity_block(structure, p_seeds, q_seeds).mapaccum("sensitivity_rollout", n_blocks, [0], [0])
+    return _sensitivity_block(structure, p_seeds, q_seeds, hold_law).mapaccum("sensitivity_rollout", n_blocks,
+                                                                              [0], [0])
 
 
 class NativeTrajectories(ca.Callback):

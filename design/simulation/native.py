@@ -42,9 +42,11 @@ __all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_l
 
 BACKENDS = ("auto", "compiled", "vm")
 CFLAGS = ("-std=c99", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared")
-# A step of more lines than this (the MATLAB-mode fuzzy law's sensitivities: ~41,000) is built at
-# -O1: measured 13 s against 37 s at -O3 (over the 10 s a first use may take), running 1.24x slower.
-LARGE_SOURCE_LINES = 20_000
+# A step of more lines than this is built at -O1: gcc's time grows faster than the function
+# (register allocation over thousands of live values). The MATLAB-mode fuzzy loop (5,900 lines)
+# builds at -O3 in ~5 s; its sensitivities to the 7 plant parameters (17,900 lines, the law's
+# gradient held out of the directions) take ~30 s at -O3 and ~8 s at -O1.
+LARGE_SOURCE_LINES = 10_000
 
 
 def cflags(source: str) -> tuple[str, ...]:

@@ -13,14 +13,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.model.damping import LAW_PARAMETERS, fuzzy_damping_law, law_parameters_for
 from fuzzimp.design.model.loop import FIXED_DAMPING, loop_structure
 from fuzzimp.design.model.reference import reference
-from fuzzimp.design.optimisation.sensitivity import NativeTrajectories, torque_trajectories
+from fuzzimp.design.model.loop import OUTPUTS, PARAMETERS
+from fuzzimp.design.optimisation.sensitivity import NativeTrajectories, sensitivity_rollout, torque_trajectories
 from fuzzimp.design.optimisation.space import design_space, design_values
 from fuzzimp.design.optimisation.transcription import case_windows, nlp_spec, transcribe
 from fuzzimp.design.requirements import PlantCase
-from fuzzimp.design.simulation.simulate import initial_state
+from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, _padded, initial_state, rollout_function
 from fuzzimp.specs import load_spec
 
 RTOL = 1e-12
@@ -31,7 +32,7 @@ FUZZY = [*FIXED, "fuzzy.enabled=true", "fuzzy.operators=\"smooth\"",
          "design.lower=[0.2, 50.0, 0.1, 0.1, 0.01, 0.1, 0.1]", "design.upper=[1.0, 300.0, 2.0, 1.0, 0.2, 0.6, 0.6]"]
 
 
-def _trajectories(overrides, backend, threads=2):
+def _trajectories(overrides, backend, threads=2, jacobian="sensitivity"):
     spec = nlp_spec(load_spec(None, [*overrides, f'compute.backend="{backend}"']))
     space = design_space(spec)
     cases = [PlantCase(1.0), PlantCase(40.0)]
@@ -40,7 +41,7 @@ def _trajectories(overrides, backend, threads=2):
     ref = reference(spec)
     q0 = law_parameters_for(spec) if spec.fuzzy.enabled else np.zeros(0)
     f = torque_trajectories(structure, space, initial_state(ref)[:, 0], [c.parameter_column(spec) for c in cases],
-                            q0, ref.signals, "sensitivity", threads, backend)
+                            q0, ref.signals, jacobian, threads, backend)
     u0 = np.clip(space.to_unit(design_values(spec, space.names)), 0.05, 0.95)
     return space, f, u0
 
@@ -64,6 +65,35 @@ def test_compiled_trajectories_and_jacobian_equal_the_vm(overrides):
     again = [np.array(ca.Function("j", [U], [ca.jacobian(f(U), U)])(u1)) for f in (vm, compiled)]
     assert np.abs(again[0] - jacobians[0]).max() > 1e-6
     np.testing.assert_allclose(again[1], again[0], rtol=0, atol=RTOL * np.abs(again[0]).max())
+
+
+@pytest.mark.parametrize("operators", ["smooth", "matlab"])
+def test_the_fuzzy_laws_chain_rule_equals_casadi_ad_through_the_rollout(operators):
+    """``hold_law`` (the worst-case search's form) holds the law out of the sensitivity step and
+    applies its gradient by the chain rule (sensitivity._sample); CasADi's own AD through the
+    plain rollout, law and all, is the oracle. Seeds: plant, stiffness and the law's nominal
+    damping (p), its output gain and a width (q)."""
+    spec = load_spec(None, [*FIXED, "fuzzy.enabled=true", f'fuzzy.operators="{operators}"'])
+    structure = loop_structure(spec, fuzzy_damping_law(spec.fuzzy), max_env_stiffness=40.0)
+    ref = reference(spec)
+    signals = _padded(ref.signals)
+    blocks = signals.shape[1] // ROLLOUT_BLOCK
+    p0 = PlantCase(20.0).parameter_column(spec)
+    q0 = law_parameters_for(spec)
+    x0 = initial_state(ref)[:, 0]
+    p_seeds = (PARAMETERS["env_stiffness"], PARAMETERS["motor_inertia"], PARAMETERS["impedance_damping"], -1, -1)
+    q_seeds = (-1, -1, -1, LAW_PARAMETERS.index("output_gain"), len(LAW_PARAMETERS) + 3)
+    S0 = np.zeros(x0.size * len(p_seeds))
+    _, _, dT = sensitivity_rollout(structure, p_seeds, q_seeds, blocks, True)(np.concatenate([x0, S0, p0, q0]), signals)
+    P, Q = ca.MX.sym("p", p0.size), ca.MX.sym("q", q0.size)
+    _, Y = rollout_function(structure, blocks)(ca.vertcat(x0, P, Q), signals)
+    T = Y[OUTPUTS["torque"], :].T
+    plain = ca.Function("j", [P, Q], [ca.jacobian(T, ca.vertcat(P, Q))])(p0, q0)
+    columns = [i if i >= 0 else p0.size + j for i, j in zip(p_seeds, q_seeds)]
+    J_plain, J_held = np.array(plain)[:, columns], np.array(dT).T
+    J_scale = np.abs(J_plain).max(axis=0)
+    assert np.all(J_scale > 1e-9)  # every seeded value, the law's included, moves the torque
+    np.testing.assert_allclose(J_held, J_plain, rtol=0, atol=1e-12 * J_scale.max())
 
 
 def test_the_compiled_nlp_has_the_vm_nlps_constraints_and_jacobian():
