@@ -183,6 +183,27 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_certificate_check(args: argparse.Namespace) -> int:
+    from fuzzimp.certificate import check_run
+    from fuzzimp.errors import RunFolderError
+
+    if not os.path.isdir(args.run_dir):
+        raise RunFolderError(f"{args.run_dir}: not a folder; expected a run folder written by `fimp verify`")
+    try:
+        findings = check_run(args.run_dir)
+    except ValueError as exc:
+        raise RunFolderError(str(exc)) from None
+    for finding in findings:
+        print(finding.line())
+    failed = [f for f in findings if not f.ok]
+    if failed:
+        print(f"CERTIFICATE CHECK FAILED: {len(failed)} of {len(findings)} claims do not hold")
+        return EXIT_CHECK_FAILED
+    print(f"CERTIFICATE RE-VERIFIED: {len(findings)} claims hold (numpy only; the recorded points, "
+          "not the intervals between them)")
+    return EXIT_OK
+
+
 def _cmd_signoff(args: argparse.Namespace) -> int:
     from fuzzimp.reports.signoff import OPTIMISE, signoff
 
@@ -296,6 +317,15 @@ The result is CSV with a header of the output names, on stdout or in --out FILE.
 """
 
 
+def _add_certificate_parser(sub) -> None:
+    p = sub.add_parser("certificate", help="re-check a verdict's Lyapunov certificate with numpy alone")
+    cert_sub = p.add_subparsers(dest="certificate_command", required=True, metavar="ACTION")
+    q = cert_sub.add_parser("check", help="re-verify every inequality of verdict.json's LMI certificate "
+                                          "(exit 0 all hold, 1 one fails, 2 unreadable)")
+    q.add_argument("run_dir", metavar="RUN_DIR", help="run folder holding verdict.json (fimp verify or signoff)")
+    q.set_defaults(run=_cmd_certificate_check)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fimp", description="Design, verify and sign off fuzzy impedance controllers for robot-arm axes.")
@@ -359,6 +389,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run folder holding verdict.json and traces.npz")
     p.set_defaults(run=_cmd_report)
 
+    _add_certificate_parser(sub)
     p = sub.add_parser("signoff", help="the main job: design, verify and write the sign-off report")
     _add_spec_args(p)
     p.add_argument("--out", default="runs/signoff", metavar="DIR", help="output folder (default: runs/signoff)")
