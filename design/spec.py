@@ -78,16 +78,31 @@ class Motor:
 
 @dataclass(frozen=True, slots=True)
 class Transmission:
-    """Speed ratio of the driver (eq. 4) and PWM stage (eq. 15)."""
+    """Speed ratio of the driver (eq. 4), PWM stage (eq. 15) and how the reduction reflects loads.
+
+    ``convention = "physical"``: motor-side inertia J_eq = J_m + n² J_link and damping
+    b_eq = b_m + n² (b_link + viscous friction), output loads reflected by n
+    (:mod:`fuzzimp.design.model.plant`). ``"seed"``: the seed's eq. (6) as printed,
+    T_em/n = J θ̈_n + B θ̇_n + T (effective motor-side inertia n J); the link terms must be 0.
+    With n = 1 and no link terms the two are the same model.
+    """
 
     SECTION: ClassVar[str] = "transmission"
     speed_ratio: float = 1.0  # n = dθ/dθ_n  [-]   eq. (4)
     pwm_gain: float = 1.0  # C_PWM = U_a/U_c [V per command unit]  eq. (15)
     screw_lead: float = 0.0  # [m/rad] output-shaft rotation -> linear travel; 0 = rotational units only
+    convention: str = "physical"  # "physical" | "seed"
+    link_inertia: float = 0.0  # J_link [kg m^2] at the output shaft (reflected to the motor by n^2)
+    link_damping: float = 0.0  # b_link [N m s/rad] at the output shaft (reflected by n^2)
 
     def __post_init__(self) -> None:
         require_positive(self, "speed_ratio", "pwm_gain")
-        require_nonnegative(self, "screw_lead")
+        require_nonnegative(self, "screw_lead", "link_inertia", "link_damping")
+        require_choice(self, "convention", ("physical", "seed"))
+        if self.convention == "seed" and (self.link_inertia or self.link_damping):
+            raise SpecError("transmission.convention", "seed", "physical when transmission.link_inertia or "
+                            "link_damping is set (the seed's eq. (6) has no link-side terms)",
+                            f"link_inertia = {self.link_inertia:g}, link_damping = {self.link_damping:g}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,7 +112,7 @@ class Loads:
     SECTION: ClassVar[str] = "loads"
     gravity_torque: float = 0.0  # [N m]  constant, or amplitude of m g l cos(θ)
     gravity_mode: str = "constant"  # "constant" | "cosine"
-    viscous_friction: float = 0.0  # [N m s/rad] added to the motor damping
+    viscous_friction: float = 0.0  # [N m s/rad] at the output shaft: reflected by n^2 (physical), added to b (seed)
     coulomb_friction: float = 0.0  # [N m]  T_c in T_c tanh(ω/ω_s)
     friction_smoothing: float = 0.01  # ω_s [rad/s] velocity scale of the smooth Coulomb law
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from fuzzimp.errors import CostLimitError, SpecError
 from fuzzimp.limits import current as current_limits, require_substeps
-from fuzzimp.design.model.plant import contact_torque, plant_ode, plant_parameters, state_space
+from fuzzimp.design.model.plant import contact_torque, equation_inertia, plant_ode, plant_parameters, state_space
 from fuzzimp.design.spec import Spec
 
 __all__ = [
@@ -172,7 +172,7 @@ def _fastest_rate(spec: Spec, env_stiffness: float) -> float:
     """|λ|max of the plant linearised in contact at ``env_stiffness`` plus the friction rate."""
     ss = state_space(spec)
     A = np.array(ss.A, dtype=float)
-    J, n = spec.motor.inertia, spec.transmission.speed_ratio
+    J, n = equation_inertia(spec), spec.transmission.speed_ratio
     A_contact = A.copy()
     A_contact[1, 0] -= n * env_stiffness / J
     A_contact[1, 1] -= n * spec.environment.damping / J
@@ -186,12 +186,15 @@ def _fastest_rate(spec: Spec, env_stiffness: float) -> float:
 def _fast_mode_keys(spec: Spec, env_stiffness: float) -> str:
     """The spec values behind the fastest mode, for a message: the largest of three rough rates."""
     m, n, loads = spec.motor, spec.transmission.speed_ratio, spec.loads
+    J = equation_inertia(spec)
+    inertia = (f"motor.inertia = {m.inertia:g}" if not spec.transmission.link_inertia else
+               f"motor.inertia = {m.inertia:g}, transmission.link_inertia = {spec.transmission.link_inertia:g}")
     candidates = (
         (m.resistance / m.inductance, f"electrical R/L: motor.resistance = {m.resistance:g}, "
                                       f"motor.inductance = {m.inductance:g}"),
-        (math.sqrt(n * env_stiffness / m.inertia), f"contact sqrt(n K_e / J): K_e = {env_stiffness:g}, the stiffest "
-                                                   f"this run analyses, motor.inertia = {m.inertia:g}"),
-        (n * loads.coulomb_friction / (loads.friction_smoothing * m.inertia),
+        (math.sqrt(n * env_stiffness / J), f"contact sqrt(n K_e / J): K_e = {env_stiffness:g}, the stiffest "
+                                           f"this run analyses, {inertia}, transmission.speed_ratio = {n:g}"),
+        (n * loads.coulomb_friction / (loads.friction_smoothing * J),
          f"friction: loads.coulomb_friction = {loads.coulomb_friction:g}, "
          f"loads.friction_smoothing = {loads.friction_smoothing:g}"),
     )

@@ -36,6 +36,34 @@ State-space form, states x = [θ, ω = θ̇, i] in output coordinates:
 Motor-side speed is ω_n = ω/n. Everything numeric in the toolkit (simulation, optimisation,
 verification) uses :func:`plant_ode`; :func:`transfer_functions` and :func:`state_space` are
 the linear views of the same equations, tested to agree with it.
+
+The gearbox (``transmission.convention``)
+-----------------------------------------
+Eq. (6) as the seed prints it, T_em/n = J θ̈_n + B θ̇_n + T, multiplies the *output* torque
+balance with the *motor's* acceleration: its motor-side inertia is n J. For n = 1 that is
+harmless; for a 100:1 reduction (n = 0.01) it models the axis with 1 % of its rotor inertia.
+The physical balance on the motor shaft, with the link's inertia J_l and damping b_l at the
+output and the loads T reflected through the reduction (output torque = motor torque / n,
+so a load T at the output is n T at the motor), is
+
+.. math::
+
+    J_{eq} \ddot θ_n + b_{eq} \dot θ_n = K_T i - n T, \qquad
+    J_{eq} = J_m + n^2 J_l, \quad b_{eq} = b_m + n^2 (b_l + b_{visc})
+
+which in output coordinates (θ̈_n = ω̇/n) is ω̇ = (n K_T i − b_eq ω − n² T)/J_eq: the equations
+above with J = J_eq/n and B = b_eq/n. So both conventions share :func:`plant_ode`, differing
+only in the J and B they are given (:func:`_coefficients`), and
+
+.. math::
+
+    \frac{ω_n}{U_c} = \frac{K_T C_{PWM}}{(J_{eq} s + b_{eq})(L s + R) + K_T K_{em}}
+
+``"physical"`` is the default; ``"seed"`` reproduces eq. (6) exactly. With n = 1 and no link
+terms they coincide (the seed's textbook motor and the default spec are unchanged). Viscous
+friction of ``[loads]`` acts at the output shaft (reflected by n²) under ``"physical"``; under
+``"seed"`` it adds to B as given. The ``[uncertainty]`` inertia and damping tolerances scale the
+equation's J and B, i.e. the whole reflected inertia and damping.
 """
 
 from __future__ import annotations
@@ -56,6 +84,7 @@ __all__ = [
     "plant_ode",
     "load_torque",
     "contact_torque",
+    "equation_inertia",
 ]
 
 PLANT_STATES = ("position", "speed", "current")  # θ [rad], ω [rad/s], i [A]
@@ -81,9 +110,25 @@ class PlantModel:
 
 
 def _coefficients(motor: Motor, transmission: Transmission, loads: Loads):
-    J, B = motor.inertia, motor.damping + loads.viscous_friction
+    """(J, B, K_em, K_T, R, L, n, C_PWM) of the equations above, J and B in the seed's eq. (6) form.
+
+    Physical convention: J = J_eq / n, B = b_eq / n (module docstring), so one set of equations
+    serves both conventions; seed convention: the motor's J and b (plus viscous friction) as given.
+    """
+    n = transmission.speed_ratio
+    if transmission.convention == "seed":
+        J, B = motor.inertia, motor.damping + loads.viscous_friction
+    else:
+        J = (motor.inertia + n * n * transmission.link_inertia) / n
+        B = (motor.damping + n * n * (transmission.link_damping + loads.viscous_friction)) / n
     return (J, B, motor.emf_constant, motor.torque_constant, motor.resistance, motor.inductance,
-            transmission.speed_ratio, transmission.pwm_gain)
+            n, transmission.pwm_gain)
+
+
+def equation_inertia(spec: Spec) -> float:
+    """The J of the plant's equations (output coordinates, seed's form): J_eq / n, or the motor's J
+    under ``transmission.convention = "seed"``. Rates and contact stiffness scale with it."""
+    return float(_coefficients(spec.motor, spec.transmission, spec.loads)[0])
 
 
 def transfer_functions(spec: Spec) -> PlantModel:

@@ -106,3 +106,107 @@ def test_load_torque_enters_with_n_squared_and_the_armature_impedance():
     m = spec.motor
     expected = -(2.0**2) * (m.resistance + m.inductance * s) / (2.0 * m.torque_constant)
     assert abs(ratio - expected) < 1e-12 * abs(expected)
+
+
+# --------------------------------------------------------------------------- the gearbox
+# Independent oracle: the motor-shaft balance written here from first principles, in motor
+# coordinates (θ_n, ω_n, i), and solved by the resolvent (s I - A)^-1 B and by solve_ivp.
+#   J_eq ω̇_n = K_T i - b_eq ω_n - n T,   L i̇ = C U - R i - K_em ω_n,   θ = n θ_n
+# with J_eq = J_m + n² J_link, b_eq = b_m + n² b_link (physical), or the seed's eq. (6) as printed,
+#   T_em / n = J θ̈_n + B θ̇_n + T  =>  J ω̇_n = K_T i / n - B ω_n - T.
+
+HARMONIC = Motor(inertia=3.3e-5, damping=2e-5, emf_constant=0.045, torque_constant=0.045, resistance=1.2,
+                 inductance=1.0e-3)  # a small BLDC behind a 100:1 reduction
+
+
+def _motor_side(spec: Spec):
+    """(A, B, C) of the motor-side model above: inputs (U_c, T), outputs (θ, ω_n)."""
+    m, t = spec.motor, spec.transmission
+    n = t.speed_ratio
+    if t.convention == "seed":
+        J, b, kt = m.inertia, m.damping, m.torque_constant / n
+        load = -1.0
+    else:
+        J, b, kt = m.inertia + n * n * t.link_inertia, m.damping + n * n * t.link_damping, m.torque_constant
+        load = -n
+    A = np.array([[0.0, 1.0, 0.0], [0.0, -b / J, kt / J], [0.0, -m.emf_constant / m.inductance,
+                                                           -m.resistance / m.inductance]])
+    B = np.array([[0.0, 0.0], [0.0, load / J], [t.pwm_gain / m.inductance, 0.0]])
+    C = np.array([[n, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    return A, B, C
+
+
+def _gearbox_specs():
+    for n in (0.01, 1.0):
+        for convention, link in (("physical", (0.0, 0.0)), ("physical", (0.02, 0.05)), ("seed", (0.0, 0.0))):
+            yield dataclasses.replace(Spec(), motor=HARMONIC, transmission=Transmission(
+                speed_ratio=n, pwm_gain=24.0, convention=convention, link_inertia=link[0], link_damping=link[1]))
+
+
+@pytest.mark.parametrize("spec", list(_gearbox_specs()),
+                         ids=lambda s: f"n={s.transmission.speed_ratio:g}-{s.transmission.convention}"
+                                       f"-link={s.transmission.link_inertia:g}")
+def test_gearbox_frequency_responses_equal_the_motor_shaft_balance(spec):
+    A, B, C = _motor_side(spec)
+    model = transfer_functions(spec)
+    for w in FREQUENCIES:
+        s = 1j * w
+        G = C @ np.linalg.solve(s * np.eye(3) - A, B)  # [[θ/U, θ/T], [ω_n/U, ω_n/T]]
+        assert abs(complex(model.speed_tf(s)) - G[1, 0]) <= 1e-9 * abs(G[1, 0])
+        assert abs(complex(model.position_tf(s)) - G[0, 0]) <= 1e-9 * abs(G[0, 0])
+        assert abs(complex(model.load_tf(s)) - G[0, 1]) <= 1e-9 * abs(G[0, 1])
+
+
+@pytest.mark.parametrize("spec", list(_gearbox_specs())[::2],
+                         ids=lambda s: f"n={s.transmission.speed_ratio:g}-{s.transmission.convention}")
+def test_gearbox_step_response_of_the_casadi_ode_equals_the_motor_shaft_balance(spec):
+    from scipy.integrate import solve_ivp
+
+    A, B, C = _motor_side(spec)
+    u, torque = 1.0, 2e-3 / spec.transmission.speed_ratio * 0.01  # a small load at the output
+    f = plant_ode()
+    p = plant_parameters(spec)
+    t_end = 0.2
+    times = np.linspace(0.0, t_end, 41)
+    fimp = solve_ivp(lambda t, x: np.array(f(x, u, torque, p)).ravel(), (0, t_end), np.zeros(3), t_eval=times,
+                     rtol=1e-11, atol=1e-13, method="LSODA")
+    oracle = solve_ivp(lambda t, x: A @ x + B @ np.array([u, torque]), (0, t_end), np.zeros(3), t_eval=times,
+                       rtol=1e-11, atol=1e-13, method="LSODA")
+    n = spec.transmission.speed_ratio
+    omega_n = fimp.y[1] / n  # the ODE is in output coordinates: ω = n ω_n
+    np.testing.assert_allclose(omega_n, oracle.y[1], rtol=0, atol=1e-7 * np.abs(oracle.y[1]).max())
+    np.testing.assert_allclose(fimp.y[0], n * oracle.y[0], rtol=0, atol=1e-7 * np.abs(n * oracle.y[0]).max())
+    assert np.abs(oracle.y[1]).max() > 1.0  # the motor did turn
+
+
+def test_the_conventions_differ_behind_a_reduction_and_agree_without_one():
+    def tf(n, convention):
+        spec = dataclasses.replace(Spec(), motor=HARMONIC, transmission=Transmission(
+            speed_ratio=n, pwm_gain=24.0, convention=convention))
+        return transfer_functions(spec).speed_tf, plant_parameters(spec)
+
+    n = 0.01
+    (seed, _), (physical, _) = tf(n, "seed"), tf(n, "physical")
+    assert not np.allclose(seed.den[0][0], physical.den[0][0])
+    # the seed's eq. (6) is the physical model of a rotor with n J and n b: 1 % of them behind 100:1
+    shrunk = dataclasses.replace(Spec(), motor=dataclasses.replace(HARMONIC, inertia=n * HARMONIC.inertia,
+                                                                   damping=n * HARMONIC.damping),
+                                 transmission=Transmission(speed_ratio=n, pwm_gain=24.0))
+    for w in FREQUENCIES:
+        assert abs(complex(seed(1j * w)) - complex(transfer_functions(shrunk).speed_tf(1j * w))) <= \
+            1e-12 * abs(complex(seed(1j * w)))
+    (_, p1), (_, q1) = tf(1.0, "seed"), tf(1.0, "physical")
+    np.testing.assert_array_equal(p1, q1)  # n = 1: one model, bit for bit
+    np.testing.assert_array_equal(plant_parameters(Spec()), plant_parameters(
+        dataclasses.replace(Spec(), transmission=Transmission(convention="seed"))))  # the default spec unchanged
+
+
+def test_link_terms_under_the_seed_convention_are_refused():
+    from fuzzimp.errors import SpecError
+
+    with pytest.raises(SpecError, match="transmission.convention"):
+        Transmission(convention="seed", link_inertia=0.1)
+    with pytest.raises(SpecError, match="transmission.convention"):
+        Transmission(convention="gearbox")
+    with pytest.raises(SpecError, match="link_damping"):
+        Transmission(link_damping=-1.0)
