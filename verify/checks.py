@@ -285,8 +285,17 @@ def check_lmi(spec: Spec) -> Check:
     )
 
 
-def check_monte_carlo(spec: Spec) -> Check:
-    """Pass rate of every goal over random plant draws (seeded) and log-uniform K_e."""
+MONTE_CARLO_CHUNK = 64  # draws simulated at once: their traces are dropped once measured (10,000+ draws fit)
+PROGRESS_STEP = 0.05  # a progress line each time another 5 % of the draws is done
+
+
+def check_monte_carlo(spec: Spec, progress=None) -> Check:
+    """Pass rate of every goal over random plant draws (seeded) and log-uniform K_e.
+
+    The draws are simulated ``MONTE_CARLO_CHUNK`` at a time and only their metrics kept, so the
+    memory does not grow with ``verify.monte_carlo_samples``; each run is computed exactly as in
+    one batch (tested). ``progress(text)`` hears "N of M draws" as the chunks complete.
+    """
     v = spec.verify
     n = v.monte_carlo_samples
     if n == 0:
@@ -295,8 +304,15 @@ def check_monte_carlo(spec: Spec) -> Check:
     # The one distribution of plant draws (design.requirements.plant_draws), as the design's search.
     draws = plant_draws(spec, np.random.default_rng(v.seed), n)
     P = np.column_stack([case.parameter_column(spec) for case in draws])
-    batch = simulate_batch(spec, parameters=P, workers=_workers(spec))
-    metrics = [force_metrics(batch.run(k)) for k in range(n)]
+    metrics, reported, started = [], 0.0, time.perf_counter()
+    for start in range(0, n, MONTE_CARLO_CHUNK):
+        batch = simulate_batch(spec, parameters=P[:, start:start + MONTE_CARLO_CHUNK], workers=_workers(spec))
+        metrics += [force_metrics(batch.run(k)) for k in range(batch.torque.shape[0])]
+        if progress is not None and n > MONTE_CARLO_CHUNK and (len(metrics) / n - reported >= PROGRESS_STEP
+                                                              or len(metrics) == n):
+            reported = len(metrics) / n
+            left = (time.perf_counter() - started) * (n - len(metrics)) / len(metrics)
+            progress(f"Monte Carlo: {len(metrics):,} of {n:,} draws" + (f", about {left:.0f} s left" if left else ""))
     horizon = _horizon(metrics)
     rates, values = {}, {}
     for g in GOALS:

@@ -13,6 +13,7 @@ from fuzzimp.design.optimisation.space import apply_design
 from fuzzimp.design.requirements import GOALS, stiffness_grid
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 from fuzzimp.verify.checks import (
+    MONTE_CARLO_CHUNK,
     check_design_record,
     check_eq22,
     check_exact_stability,
@@ -47,7 +48,7 @@ def _forecast(spec: Spec, grid) -> float:
     runs = grid.size * (2 if spec.fuzzy.enabled else 1) + spec.verify.monte_carlo_samples + search
     substeps = loop_structure(spec, max_env_stiffness=float(max(grid.max(), spec.environment.stiffness))).substeps
     samples = int(round(spec.scenario.duration / spec.controller.sample_time))
-    largest = max(grid.size, spec.verify.monte_carlo_samples)
+    largest = max(grid.size, min(spec.verify.monte_carlo_samples, MONTE_CARLO_CHUNK))  # the Monte Carlo in chunks
     charge(runs=largest, total_runs=runs, samples=samples, substeps=substeps, outputs=len(OUTPUT_NAMES), spend=False)
     return float(runs) * samples * substeps
 
@@ -112,7 +113,7 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     exact = timed("exact sampled-loop stability", check_exact_stability, spec, grid, eq22)
     sweep, traces = timed("nonlinear response sweep", check_response_sweep, spec, grid)
     lmi = timed("LMI certificate", check_lmi, spec)
-    monte = timed("Monte Carlo", check_monte_carlo, spec)
+    monte = timed("Monte Carlo", check_monte_carlo, spec, say)
     search = timed("worst-case search", check_worst_case_search, spec, sweep, monte)
     margins, margin_data = timed("inner-loop margins", check_inner_margins, spec)
     checks = (eq22, *exact, *sweep, lmi, monte, *search, *margins)

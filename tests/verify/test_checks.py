@@ -297,6 +297,23 @@ def test_monte_carlo_passes_loose_goals(spec):
     assert check.passed and check.value == 1.0
 
 
+def test_monte_carlo_in_chunks_gives_the_one_batch_answer_and_reports_progress(spec, monkeypatch):
+    import fuzzimp.verify.checks as checks
+
+    spec = fast(spec, verify={"monte_carlo_samples": 8})
+    monkeypatch.setattr(checks, "MONTE_CARLO_CHUNK", 100)
+    whole = check_monte_carlo(spec)
+    monkeypatch.setattr(checks, "MONTE_CARLO_CHUNK", 3)  # 3 + 3 + 2 draws
+    heard = []
+    chunked = check_monte_carlo(spec, heard.append)
+    assert chunked.value == whole.value and chunked.evidence["pass_rates"] == whole.evidence["pass_rates"]
+    for goal, values in whole.evidence["values"].items():
+        np.testing.assert_array_equal(chunked.evidence["values"][goal], values)
+    assert [h.split(",")[0] for h in heard] == ["Monte Carlo: 3 of 8 draws", "Monte Carlo: 6 of 8 draws",
+                                                "Monte Carlo: 8 of 8 draws"]
+    assert "s left" in heard[0] and heard[-1] == "Monte Carlo: 8 of 8 draws"
+
+
 def test_monte_carlo_with_no_samples_is_not_a_pass(spec):
     assert not check_monte_carlo(fast(spec, verify={"monte_carlo_samples": 0})).passed
 
