@@ -34,6 +34,20 @@ def _add_spec_args(parser: argparse.ArgumentParser) -> None:
                         help="override one spec value, TOML syntax (repeatable)")
 
 
+def _add_scheduler_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="run the Monte Carlo on this dask.distributed scheduler (tcp://host:8786); "
+                             "default: compute.scheduler, else $DASK_SCHEDULER_ADDRESS, else in this process")
+
+
+def _spec_of(args: argparse.Namespace):
+    """The command's spec: --spec and --set, and --scheduler as compute.scheduler."""
+    overrides = list(args.overrides)
+    if getattr(args, "scheduler", None):
+        overrides.append(f"compute.scheduler={json.dumps(args.scheduler)}")
+    return load_spec(args.spec, overrides)
+
+
 def _add_limit_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--limit", dest="limits", action="append", default=[], metavar="KEY=VALUE",
                         help="raise (or lower) a cost limit of this run: substeps (RK4 substeps per sample, "
@@ -161,7 +175,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
     from fuzzimp.reports.signoff import design_source
 
-    spec = load_spec(args.spec, args.overrides)
+    spec = _spec_of(args)
     source = design_source(args.design) if args.design else None  # read once: verified and carried
     record = source[1] if source else None
     with _claim(args.out):
@@ -207,7 +221,7 @@ def _cmd_certificate_check(args: argparse.Namespace) -> int:
 def _cmd_signoff(args: argparse.Namespace) -> int:
     from fuzzimp.reports.signoff import OPTIMISE, signoff
 
-    spec = load_spec(args.spec, args.overrides)
+    spec = _spec_of(args)
     source = None if args.no_design else (args.design or OPTIMISE)
     result = signoff(spec, args.out, design=source, quick=args.quick, progress=_progress)
     if result.design is not None:
@@ -348,6 +362,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--design", metavar="FILE", help="verify the parameters of a design.json (or a folder holding "
                                                      "one) instead of the spec's")
     _add_limit_arg(p)
+    _add_scheduler_arg(p)
     p.set_defaults(run=_cmd_verify)
 
     p = sub.add_parser("design", help="optimise the [design] variables against [goals] over the stiffness range")
@@ -400,6 +415,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="skip the design stage: verify the spec's own parameters")
     p.add_argument("--quick", action="store_true", help="quick design stage (as design --quick)")
     _add_limit_arg(p)
+    _add_scheduler_arg(p)
     p.set_defaults(run=_cmd_signoff)
     return parser
 
@@ -448,7 +464,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     try:
-        from fuzzimp.errors import CostLimitError, FisFormatError, RunFolderError, SolverFailure, SpecError
+        from fuzzimp.errors import ClusterFailure, CostLimitError, FisFormatError, RunFolderError, SolverFailure, SpecError
     except ModuleNotFoundError as exc:
         print(f"error: {exc.name} is not installed: {SETUP_HINT}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -456,7 +472,11 @@ def _run(args: argparse.Namespace) -> int:
         from fuzzimp.limits import applied, limits_from_options
 
         with applied(limits_from_options(getattr(args, "limits", []))):
-            return args.run(args)
+            try:
+                return args.run(args)
+            finally:
+                if "fuzzimp.executor" in sys.modules:  # a cluster client was opened: close it
+                    sys.modules["fuzzimp.executor"].close_all()
     except BrokenPipeError:
         return _quiet_broken_pipe()
     except ModuleNotFoundError as exc:
@@ -465,7 +485,7 @@ def _run(args: argparse.Namespace) -> int:
     except (SpecError, FisFormatError, RunFolderError, CostLimitError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except SolverFailure as exc:
+    except (SolverFailure, ClusterFailure) as exc:
         print(f"error: run could not complete: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except OSError as exc:

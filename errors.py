@@ -82,6 +82,10 @@ class RunFolderError(ValueError):
     """A run folder lacks a file a command needs, or holds a corrupt one."""
 
 
+class ClusterFailure(RuntimeError):
+    """A batch sent to a Dask cluster could not complete (unreachable, a task failed, no progress)."""
+
+
 class CostLimitError(ValueError):
     """A run would exceed a limit of work or memory (announced before it starts).
 

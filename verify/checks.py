@@ -29,7 +29,8 @@ from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
 from fuzzimp.design.simulation.native import compiles
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.errors import SolverFailure, SpecError
-from fuzzimp.design.spec import Spec
+from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
+from fuzzimp.executor import executor_for
 from fuzzimp.design.model.linear import (
     LINEAR_STATES,
     STIFFNESS_SEARCH_LIMIT,
@@ -286,6 +287,14 @@ def check_lmi(spec: Spec) -> Check:
 
 
 MONTE_CARLO_CHUNK = 64  # draws simulated at once: their traces are dropped once measured (10,000+ draws fit)
+
+
+def _monte_carlo_chunk(spec_mapping: dict, parameters: np.ndarray) -> list:
+    """One task of the Monte Carlo (here or on a cluster worker): the spec rebuilt from its mapping
+    (graphs come from the worker's own caches), the draws simulated with their tails, measured."""
+    spec = spec_from_mapping(spec_mapping)
+    batch = simulate_batch(spec, parameters=parameters, workers=_workers(spec))
+    return [force_metrics(batch.run(k)) for k in range(parameters.shape[1])]
 PROGRESS_STEP = 0.05  # a progress line each time another 5 % of the draws is done
 
 
@@ -304,15 +313,22 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
     # The one distribution of plant draws (design.requirements.plant_draws), as the design's search.
     draws = plant_draws(spec, np.random.default_rng(v.seed), n)
     P = np.column_stack([case.parameter_column(spec) for case in draws])
-    metrics, reported, started = [], 0.0, time.perf_counter()
-    for start in range(0, n, MONTE_CARLO_CHUNK):
-        batch = simulate_batch(spec, parameters=P[:, start:start + MONTE_CARLO_CHUNK], workers=_workers(spec))
-        metrics += [force_metrics(batch.run(k)) for k in range(batch.torque.shape[0])]
-        if progress is not None and n > MONTE_CARLO_CHUNK and (len(metrics) / n - reported >= PROGRESS_STEP
-                                                              or len(metrics) == n):
-            reported = len(metrics) / n
-            left = (time.perf_counter() - started) * (n - len(metrics)) / len(metrics)
-            progress(f"Monte Carlo: {len(metrics):,} of {n:,} draws" + (f", about {left:.0f} s left" if left else ""))
+    starts = range(0, n, MONTE_CARLO_CHUNK)
+    sizes = [min(MONTE_CARLO_CHUNK, n - a) for a in starts]
+    reported, started = [0.0], time.perf_counter()
+    executor = executor_for(spec.compute)
+
+    def chunk_done(tasks: int) -> None:
+        done = sum(sizes[:tasks]) if tasks < len(sizes) else n  # draws, counting finished chunks as the first ones
+        if progress is not None and n > MONTE_CARLO_CHUNK and (done / n - reported[0] >= PROGRESS_STEP or done == n):
+            reported[0] = done / n
+            left = (time.perf_counter() - started) * (n - done) / done
+            where = "" if executor.name == "serial" else f" on {executor.name}"
+            progress(f"Monte Carlo: {done:,} of {n:,} draws{where}" + (f", about {left:.0f} s left" if left >= 1 else ""))
+
+    chunks = executor.map(_monte_carlo_chunk, [(spec_to_mapping(spec), P[:, a:a + MONTE_CARLO_CHUNK]) for a in starts],
+                          chunk_done)
+    metrics = [m for chunk in chunks for m in chunk]
     horizon = _horizon(metrics)
     rates, values = {}, {}
     for g in GOALS:

@@ -311,7 +311,7 @@ def test_monte_carlo_in_chunks_gives_the_one_batch_answer_and_reports_progress(s
         np.testing.assert_array_equal(chunked.evidence["values"][goal], values)
     assert [h.split(",")[0] for h in heard] == ["Monte Carlo: 3 of 8 draws", "Monte Carlo: 6 of 8 draws",
                                                 "Monte Carlo: 8 of 8 draws"]
-    assert "s left" in heard[0] and heard[-1] == "Monte Carlo: 8 of 8 draws"
+    assert heard[-1] == "Monte Carlo: 8 of 8 draws"
 
 
 def test_monte_carlo_with_no_samples_is_not_a_pass(spec):

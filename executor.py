@@ -1,0 +1,133 @@
+"""One way to run a batch of independent tasks: in this process, or on a Dask cluster.
+
+Verification's Monte Carlo (and any other batch of independent work given to it) goes through
+:func:`executor_for`:
+
+* **serial** (the default, nothing to start): the tasks run here, one after the other;
+* **Dask** (``--scheduler tcp://host:8786``, ``[compute] scheduler = "tcp://..."`` or the
+  ``DASK_SCHEDULER_ADDRESS`` environment variable, in that order): the tasks go to a
+  ``dask.distributed`` scheduler and its workers, local or on other machines. Start them with
+  the ``dask`` CLI (docs/scale.md).
+
+A task is a module-level function and plain arguments (a spec as its mapping, parameter columns
+as arrays): a worker rebuilds the CasADi graph from the spec (CasADi Functions do not pickle)
+and keeps it, and the compiled loop, in its own caches for the next task of the same structure.
+Results come back in the order of the tasks, so a batch computed serially and on a cluster is
+the same batch (tests compare the verdicts).
+
+Faults: a worker that dies mid-task is the scheduler's to handle (it reruns the task on another
+worker; ``distributed`` gives up on a task after its ``allowed-failures``); a task that raises,
+a task given up on, or no task finishing for ``compute.task_timeout`` seconds (every worker
+gone) raises :class:`~fuzzimp.errors.ClusterFailure`: the command exits 2 and writes nothing, never
+a verdict from a partial batch.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from fuzzimp.errors import ClusterFailure, SpecError
+
+__all__ = ["ENVIRONMENT", "DaskExecutor", "SerialExecutor", "executor_for"]
+
+ENVIRONMENT = "DASK_SCHEDULER_ADDRESS"
+
+
+class SerialExecutor:
+    """The tasks run in this process, in order."""
+
+    name = "serial"
+
+    def map(self, fn: Callable, tasks: Sequence[tuple], progress: Callable[[int], None] | None = None) -> list:
+        out = []
+        for args in tasks:
+            out.append(fn(*args))
+            if progress is not None:
+                progress(len(out))
+        return out
+
+
+class DaskExecutor:
+    """The tasks run on a ``dask.distributed`` scheduler's workers."""
+
+    def __init__(self, address: str, timeout: float) -> None:
+        try:
+            from distributed import Client
+        except ModuleNotFoundError:  # a declared dependency; say what to do if it went missing
+            raise SpecError("compute.scheduler", address, "a scheduler address with dask.distributed installed",
+                            "pip install distributed") from None
+        try:
+            self.client = Client(address, timeout=timeout, set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ClusterFailure(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+        self.address, self.timeout = address, timeout
+        self.name = f"dask scheduler {address}"
+
+    def workers(self) -> int:
+        return len(self.client.scheduler_info(n_workers=-1)["workers"])
+
+    def map(self, fn: Callable, tasks: Sequence[tuple], progress: Callable[[int], None] | None = None) -> list:
+        from distributed import wait
+
+        futures = [self.client.submit(fn, *args, pure=False) for args in tasks]
+        index = {f.key: k for k, f in enumerate(futures)}
+        out: list[Any] = [None] * len(futures)
+        pending, done = set(futures), 0
+        try:
+            while pending:
+                try:  # the wait is for the next task, not for the batch: a long batch is fine
+                    with self.client.as_current():
+                        finished, pending = wait(pending, timeout=self.timeout, return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    raise ClusterFailure(
+                        f"no task of {fn.__name__} finished for {self.timeout:g} s on the cluster at {self.address} "
+                        f"({done} of {len(futures)} done; are its workers alive?); nothing was written "
+                        "(compute.task_timeout sets the wait)") from None
+                for future in finished:
+                    try:
+                        out[index[future.key]] = future.result()
+                    except Exception as exc:  # noqa: BLE001 - a task that raised, or one the scheduler gave up on
+                        raise ClusterFailure(f"a task of {fn.__name__} failed on the cluster at {self.address}: "
+                                             f"{type(exc).__name__}: {exc}; nothing was written") from None
+                    done += 1
+                    if progress is not None:
+                        progress(done)
+        finally:
+            self.client.cancel(list(pending))
+        return out
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def scheduler_address(configured: str, given: str | None = None) -> str:
+    """The scheduler to use: the command line's, else the spec's, else ``$DASK_SCHEDULER_ADDRESS``, else none."""
+    for value in (given, configured, os.environ.get(ENVIRONMENT, "")):
+        if value:
+            return value
+    return ""
+
+
+_OPEN: dict[tuple[str, float], DaskExecutor] = {}
+
+
+def executor_for(compute: Any) -> SerialExecutor | DaskExecutor:
+    """The executor a ``[compute]`` section asks for (its ``scheduler``, else the environment).
+
+    One client per scheduler address is kept for the process (a verification maps several
+    batches); :func:`close_all` closes them.
+    """
+    address = scheduler_address(compute.scheduler)
+    if not address:
+        return SerialExecutor()
+    key = (address, float(compute.task_timeout))
+    if key not in _OPEN:
+        _OPEN[key] = DaskExecutor(address, float(compute.task_timeout))
+    return _OPEN[key]
+
+
+def close_all() -> None:
+    while _OPEN:
+        _OPEN.popitem()[1].close()
