@@ -41,13 +41,17 @@ def test_a_verdict_on_the_cluster_is_the_serial_one_even_when_a_worker_is_killed
     import fuzzimp.verify.checks as checks
 
     monkeypatch.setattr(checks, "MONTE_CARLO_CHUNK", 1)  # 16 tasks: the kill lands mid-run
+    monkeypatch.setattr(checks, "SWEEP_CHUNK", 2)  # the 5-point sweep in 3 tasks
     serial = verify(load_spec(None, OVERRIDES))
     with distributed.Client(cluster) as client:
         pids = list(client.run(os.getpid).values())
     assert len(pids) == 2
     killed = []
 
+    heard = []
+
     def progress(text):
+        heard.append(text)
         if text.startswith("Monte Carlo: ") and not killed:
             os.kill(pids[0], signal.SIGKILL)  # a worker dies with tasks still queued
             killed.append(text)
@@ -55,7 +59,10 @@ def test_a_verdict_on_the_cluster_is_the_serial_one_even_when_a_worker_is_killed
     on_cluster = verify(load_spec(None, [*OVERRIDES, f'compute.scheduler="{cluster.scheduler_address}"']),
                         progress=progress)
     assert killed and "on dask scheduler" in killed[0]
+    assert any(h.startswith("sweep: 2 of 5 runs on dask scheduler") for h in heard), heard
     assert _values(on_cluster) == _values(serial)
+    for name in ("time", "torque", "position", "damping"):  # the sweep's traces, reassembled in grid order
+        np.testing.assert_array_equal(on_cluster.traces[name], serial.traces[name])
     a, b = (r.verdict.check("monte_carlo").evidence["values"] for r in (serial, on_cluster))
     for goal in a:
         np.testing.assert_array_equal(b[goal], a[goal])
@@ -68,7 +75,7 @@ def test_no_worker_left_is_exit_2_and_no_verdict(tmp_path, capsys):
                          "--set", "compute.task_timeout=2", "--scheduler", empty.scheduler_address])
     assert code == 2
     err = capsys.readouterr().err
-    assert "no task of _monte_carlo_chunk finished for 2 s" in err and "nothing was written" in err
+    assert "no task of _sweep_chunk finished for 2 s" in err and "nothing was written" in err
     assert not out.exists()
 
 

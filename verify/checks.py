@@ -7,6 +7,7 @@ All checks read the controller from the same CasADi graph the simulator uses
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass
 import math
 import os
 import time
@@ -141,9 +142,45 @@ def check_exact_stability(spec: Spec, grid: np.ndarray, eq22: Check) -> list[Che
     return [spectral, margin]
 
 
-def _sweep_table(spec: Spec, grid: np.ndarray, fixed_damping: bool):
-    batch = simulate_batch(spec, grid, fixed_damping=fixed_damping, workers=_workers(spec, fixed_damping))
-    metrics = [force_metrics(batch.run(k)) for k in range(grid.size)]
+SWEEP_CHUNK = 16  # grid points per task when the sweep runs on a cluster (in this process: one batch)
+
+
+@dataclass(frozen=True)
+class _Sweep:
+    """What the checks keep of a sweep's batch: the signals traces.npz records."""
+
+    time: np.ndarray
+    torque: np.ndarray
+    position: np.ndarray
+    damping: np.ndarray
+
+
+def _sweep_chunk(spec_mapping: dict, stiffness: np.ndarray, fixed_damping: bool, workers: int):
+    """One task of a sweep (here or on a cluster worker): the runs at ``stiffness``, measured."""
+    spec = spec_from_mapping(spec_mapping)
+    batch = simulate_batch(spec, stiffness, fixed_damping=fixed_damping, workers=workers)
+    metrics = [force_metrics(batch.run(k)) for k in range(stiffness.size)]
+    return metrics, _Sweep(batch.time, batch.torque, batch.position, batch.damping)
+
+
+def _sweep_table(spec: Spec, grid: np.ndarray, fixed_damping: bool, progress=None):
+    executor = executor_for(spec.compute)
+    if executor.name == "serial":
+        tasks = [(spec_to_mapping(spec), grid, fixed_damping, _workers(spec, fixed_damping))]
+    else:  # a worker runs one process (a daemonic worker cannot fork a pool)
+        tasks = [(spec_to_mapping(spec), grid[a:a + SWEEP_CHUNK], fixed_damping, 1)
+                 for a in range(0, grid.size, SWEEP_CHUNK)]
+
+    def done(count: int) -> None:
+        if progress is not None and len(tasks) > 1:
+            runs = min(grid.size, count * SWEEP_CHUNK) if count < len(tasks) else grid.size
+            progress(f"{'fixed-damping ' if fixed_damping else ''}sweep: {runs:,} of {grid.size:,} runs "
+                     f"on {executor.name}")
+
+    parts = executor.map(_sweep_chunk, tasks, done)
+    metrics = [m for part, _ in parts for m in part]
+    batch = _Sweep(parts[0][1].time, *(np.concatenate([getattr(s, name) for _, s in parts])
+                                       for name in ("torque", "position", "damping")))
     table = {name: np.array([getattr(m, name) for m in metrics]) for name in SWEEP_METRICS}
     return batch, metrics, table, _horizon(metrics)
 
@@ -172,14 +209,14 @@ def _goal_values(metrics, g) -> np.ndarray:
     return np.array([goal_value(m, g) for m in metrics])
 
 
-def check_response_sweep(spec: Spec, grid: np.ndarray) -> tuple[list[Check], dict]:
+def check_response_sweep(spec: Spec, grid: np.ndarray, progress=None) -> tuple[list[Check], dict]:
     """Nonlinear simulation of the scenario at every grid point, one check per goal.
 
     The checks judge the controller the spec describes (fuzzy B(k) when enabled); with fuzzy
     damping the fixed-damping loop (B = B_t) is simulated too and shown beside it as evidence.
     """
-    batch, metrics, table, horizon = _sweep_table(spec, grid, fixed_damping=False)
-    fixed_batch, fixed_metrics, _, _ = (_sweep_table(spec, grid, fixed_damping=True) if spec.fuzzy.enabled
+    batch, metrics, table, horizon = _sweep_table(spec, grid, False, progress)
+    fixed_batch, fixed_metrics, _, _ = (_sweep_table(spec, grid, True, progress) if spec.fuzzy.enabled
                                         else (None, None, None, None))
     checks = []
     for g in GOALS:
@@ -289,11 +326,11 @@ def check_lmi(spec: Spec) -> Check:
 MONTE_CARLO_CHUNK = 64  # draws simulated at once: their traces are dropped once measured (10,000+ draws fit)
 
 
-def _monte_carlo_chunk(spec_mapping: dict, parameters: np.ndarray) -> list:
+def _monte_carlo_chunk(spec_mapping: dict, parameters: np.ndarray, workers: int) -> list:
     """One task of the Monte Carlo (here or on a cluster worker): the spec rebuilt from its mapping
     (graphs come from the worker's own caches), the draws simulated with their tails, measured."""
     spec = spec_from_mapping(spec_mapping)
-    batch = simulate_batch(spec, parameters=parameters, workers=_workers(spec))
+    batch = simulate_batch(spec, parameters=parameters, workers=workers)
     return [force_metrics(batch.run(k)) for k in range(parameters.shape[1])]
 PROGRESS_STEP = 0.05  # a progress line each time another 5 % of the draws is done
 
@@ -326,8 +363,9 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
             where = "" if executor.name == "serial" else f" on {executor.name}"
             progress(f"Monte Carlo: {done:,} of {n:,} draws{where}" + (f", about {left:.0f} s left" if left >= 1 else ""))
 
-    chunks = executor.map(_monte_carlo_chunk, [(spec_to_mapping(spec), P[:, a:a + MONTE_CARLO_CHUNK]) for a in starts],
-                          chunk_done)
+    workers = _workers(spec) if executor.name == "serial" else 1  # a daemonic worker cannot fork a pool
+    chunks = executor.map(_monte_carlo_chunk, [(spec_to_mapping(spec), P[:, a:a + MONTE_CARLO_CHUNK], workers)
+                                               for a in starts], chunk_done)
     metrics = [m for chunk in chunks for m in chunk]
     horizon = _horizon(metrics)
     rates, values = {}, {}

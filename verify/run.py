@@ -111,7 +111,7 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
 
     eq22 = timed("eq. 22 bound", check_eq22, spec, grid)
     exact = timed("exact sampled-loop stability", check_exact_stability, spec, grid, eq22)
-    sweep, traces = timed("nonlinear response sweep", check_response_sweep, spec, grid)
+    sweep, traces = timed("nonlinear response sweep", check_response_sweep, spec, grid, say)
     lmi = timed("LMI certificate", check_lmi, spec)
     monte = timed("Monte Carlo", check_monte_carlo, spec, say)
     search = timed("worst-case search", check_worst_case_search, spec, sweep, monte)
