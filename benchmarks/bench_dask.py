@@ -10,8 +10,10 @@ The shipped default design verified with 2,048 draws (32 tasks of 64 draws), ``c
 
 Reported: the Monte Carlo stage's time (the verdict's ``timings_s``), the speed-up of 2 workers
 over 1, the overhead per task of the cluster ((dask-1 - serial) / tasks), and whether every
-verdict's check values equal the serial ones. The absolute times are context; the machine is
-shared and has 2 cores.
+verdict's check values equal the serial ones. Then the shipped fuzzy design (MATLAB mode, the
+default 41 points and 64 draws) verified serially and on the 2-worker cluster: every stage's time
+(the sweeps, the Monte Carlo and the worst-case search's 15 climbs are the distributed ones).
+The absolute times are context; the machine is shared and has 2 cores.
 
 Run: ``.venv/bin/python benchmarks/bench_dask.py`` -> ``benchmarks/results/dask.json`` (about 2 minutes).
 """
@@ -57,11 +59,28 @@ def main() -> None:
             stage, values = _verify(DRAWS, cluster.scheduler_address)
             close_all()
         rows[f"dask-{workers}"] = {"monte_carlo_s": stage, "values_equal_serial": values == reference}
+    fuzzy = json.loads((ROOT / "specs" / "fuzzy.design.json").read_text())["parameters"]
+
+    def fuzzy_verify(scheduler: str = "") -> tuple[dict, dict]:
+        spec = apply_design(load_spec(ROOT / "specs" / "fuzzy.toml", ["compute.threads=1",
+                                                                      f'compute.scheduler="{scheduler}"']), fuzzy)
+        run = verify(spec)
+        return run.verdict.provenance["timings_s"], {c.name: c.value for c in run.verdict.checks}
+
+    fuzzy_rows = {}
+    fuzzy_rows["serial"], fuzzy_reference = fuzzy_verify()
+    with LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=":0",
+                      silence_logs=40) as cluster:
+        _verify(2 * MONTE_CARLO_CHUNK, cluster.scheduler_address)  # warm the workers
+        fuzzy_rows["dask-2"], values = fuzzy_verify(cluster.scheduler_address)
+        close_all()
+    fuzzy_rows["values_equal_serial"] = values == fuzzy_reference
     tasks = -(-DRAWS // MONTE_CARLO_CHUNK)
     summary = {"speedup_2_over_1_workers": rows["dask-1"]["monte_carlo_s"] / rows["dask-2"]["monte_carlo_s"],
                "speedup_2_workers_over_serial": rows["serial"]["monte_carlo_s"] / rows["dask-2"]["monte_carlo_s"],
                "overhead_per_task_s": (rows["dask-1"]["monte_carlo_s"] - rows["serial"]["monte_carlo_s"]) / tasks,
                "work_per_task_s": rows["serial"]["monte_carlo_s"] / tasks, "tasks": tasks, "draws": DRAWS}
+    summary["fuzzy_verify_stages_s"] = fuzzy_rows
     print(json.dumps(rows, indent=1), json.dumps(summary, indent=1))
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps({"command": "benchmarks/bench_dask.py", "baseline": "serial, compute.threads = 1",

@@ -60,6 +60,7 @@ def test_a_verdict_on_the_cluster_is_the_serial_one_even_when_a_worker_is_killed
                         progress=progress)
     assert killed and "on dask scheduler" in killed[0]
     assert any(h.startswith("sweep: 2 of 5 runs on dask scheduler") for h in heard), heard
+    assert any(h.startswith("worst-case search: 5 of 5 climbs on dask scheduler") for h in heard), heard
     assert _values(on_cluster) == _values(serial)
     for name in ("time", "torque", "position", "damping"):  # the sweep's traces, reassembled in grid order
         np.testing.assert_array_equal(on_cluster.traces[name], serial.traces[name])

@@ -408,7 +408,7 @@ def _search_starts(spec: Spec, g, sweep: Check, monte: Check) -> list[PlantCase]
 SEARCH_TITLE = "Worst {title} found by gradient search over the stiffness range and the plant tolerance box"
 
 
-def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check) -> list[Check]:
+def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check, progress=None) -> list[Check]:
     """Each goal maximised over K_e and the tolerance box from its worst grid points and draws
     (:mod:`fuzzimp.design.optimisation.adversarial`); every point found judged by simulation with its whole-press tail."""
     if spec.verify.search_starts == 0:
@@ -417,7 +417,7 @@ def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check) ->
     by_name = {c.name: c for c in sweep}
     starts = {g.name: _search_starts(spec, g, by_name[f"sweep_{g.name}"], monte) for g in GOALS}
     t0 = time.perf_counter()
-    results = worst_case_search(spec, starts)
+    results = worst_case_search(spec, starts, progress)
     elapsed = time.perf_counter() - t0
     box = SearchBox.of(spec)
     checks = []

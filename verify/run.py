@@ -114,7 +114,7 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     sweep, traces = timed("nonlinear response sweep", check_response_sweep, spec, grid, say)
     lmi = timed("LMI certificate", check_lmi, spec)
     monte = timed("Monte Carlo", check_monte_carlo, spec, say)
-    search = timed("worst-case search", check_worst_case_search, spec, sweep, monte)
+    search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)
     margins, margin_data = timed("inner-loop margins", check_inner_margins, spec)
     checks = (eq22, *exact, *sweep, lmi, monte, *search, *margins)
     if design is not None:

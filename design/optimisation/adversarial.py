@@ -34,6 +34,7 @@ checks are the proofs (of stability), and their coverage is stated in docs/verif
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -55,7 +56,8 @@ from fuzzimp.design.simulation.simulate import (
     tail_applicability,
 )
 from fuzzimp.design.simulation.tail import equilibrium_operating_point, equilibrium_torque_function
-from fuzzimp.design.spec import Spec
+from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
+from fuzzimp.executor import executor_for
 from fuzzimp.limits import charge
 
 __all__ = ["SearchBox", "SearchResult", "worst_case_search"]
@@ -247,7 +249,23 @@ def _climb(goal: Goal, loop: _Loop, box: SearchBox, start: np.ndarray, budget: l
     return np.clip(result.x, 0.0, 1.0), -float(result.fun) * scale
 
 
-def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]]) -> dict[str, SearchResult]:
+@functools.lru_cache(maxsize=4)
+def _loop_for(spec: Spec) -> _Loop:
+    """One spec's loop with its compiled sensitivities, kept for the next climb of the same spec
+    (in this process or in a cluster worker, which builds it on its first task)."""
+    return _Loop(spec)
+
+
+def _climb_task(spec_mapping: dict, goal_name: str, start: PlantCase) -> tuple[np.ndarray, float, int]:
+    """One climb (here or on a cluster worker): where it ended, its surrogate there, its rollouts."""
+    spec = spec_from_mapping(spec_mapping)
+    goal = next(g for g in GOALS if g.name == goal_name)
+    box, budget = SearchBox.of(spec), [0]
+    z, surrogate = _climb(goal, _loop_for(spec), box, box.point(start), budget)
+    return z, surrogate, budget[0]
+
+
+def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]], progress=None) -> dict[str, SearchResult]:
     """Search every goal from its ``starts`` and judge every start and end point (module docstring).
 
     Parameters
@@ -255,18 +273,25 @@ def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]]) -> dic
     spec : Spec
     starts : dict of goal name -> sequence of PlantCase
         Where each goal's search begins (the verification passes its worst grid points and draws).
+    progress : callable, optional
+        Hears "worst-case search: N of M climbs on ..." when the climbs run on a cluster
+        (``compute.scheduler``; each climb is one task, the same climb wherever it runs).
     """
     box = SearchBox.of(spec)
-    loop = _Loop(spec)
-    found: dict[str, list[tuple[PlantCase, PlantCase, float]]] = {}
-    counts = {}
-    for g in GOALS:
-        budget = [0]
-        found[g.name] = []
-        for case in starts.get(g.name, ()):
-            z, surrogate = _climb(g, loop, box, box.point(case), budget)
-            found[g.name].append((case, box.case(z, f"search of {g.name}"), surrogate))
-        counts[g.name] = budget[0]
+    tasks = [(g.name, case) for g in GOALS for case in starts.get(g.name, ())]
+    executor = executor_for(spec.compute)
+
+    def done(count: int) -> None:
+        if progress is not None and executor.name != "serial":
+            progress(f"worst-case search: {count} of {len(tasks)} climbs on {executor.name}")
+
+    mapping = spec_to_mapping(spec)
+    climbs = executor.map(_climb_task, [(mapping, name, case) for name, case in tasks], done)
+    found: dict[str, list[tuple[PlantCase, PlantCase, float]]] = {g.name: [] for g in GOALS}
+    counts = {g.name: 0 for g in GOALS}
+    for (name, case), (z, surrogate, rollouts) in zip(tasks, climbs):
+        found[name].append((case, box.case(z, f"search of {name}"), surrogate))
+        counts[name] += rollouts
     # Judge every start and end point as the sweep judges a run: one batch, whole-press tails.
     cases = [c for entries in found.values() for start, end, _ in entries for c in (start, end)]
     judged = {}
