@@ -4,6 +4,9 @@ Verification's Monte Carlo (and any other batch of independent work given to it)
 :func:`executor_for`:
 
 * **serial** (the default, nothing to start): the tasks run here, one after the other;
+* **forked local processes** (:class:`ForkExecutor`): what a VM-backend batch of the MATLAB-mode
+  fuzzy law spreads over the cores (``simulate_batch(workers=N)``), the children inheriting the
+  built graphs;
 * **Dask** (``--scheduler tcp://host:8786``, ``[compute] scheduler = "tcp://..."`` or the
   ``DASK_SCHEDULER_ADDRESS`` environment variable, in that order): the tasks go to a
   ``dask.distributed`` scheduler and its workers, local or on other machines. Start them with
@@ -30,7 +33,7 @@ from typing import Any
 
 from fuzzimp.errors import ClusterFailure, SpecError
 
-__all__ = ["ENVIRONMENT", "DaskExecutor", "SerialExecutor", "executor_for"]
+__all__ = ["ENVIRONMENT", "DaskExecutor", "ForkExecutor", "SerialExecutor", "executor_for"]
 
 ENVIRONMENT = "DASK_SCHEDULER_ADDRESS"
 
@@ -46,6 +49,39 @@ class SerialExecutor:
             out.append(fn(*args))
             if progress is not None:
                 progress(len(out))
+        return out
+
+
+def _quiet_worker() -> None:
+    """A forked worker leaves Ctrl-C to its parent (which stops the pool) and dies at once on SIGTERM."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+class ForkExecutor:
+    """The tasks run in ``workers`` forked processes of this one, which inherit its built graphs
+    (a ``ca.Function`` cannot be pickled; the parent's caches make a rebuild free). Where the
+    platform cannot fork, the tasks run serially: the same answer."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = max(1, int(workers))
+        self.name = f"{self.workers} local processes"
+
+    def map(self, fn: Callable, tasks: Sequence[tuple], progress: Callable[[int], None] | None = None) -> list:
+        import multiprocessing
+
+        try:
+            context = multiprocessing.get_context("fork")
+        except ValueError:
+            return SerialExecutor().map(fn, tasks, progress)
+        out = []
+        with context.Pool(min(self.workers, max(1, len(tasks))), initializer=_quiet_worker) as pool:
+            for result in pool.starmap(fn, tasks):  # in order; progress once the batch is back
+                out.append(result)
+        if progress is not None:
+            progress(len(out))
         return out
 
 

@@ -282,14 +282,6 @@ def _roll_runs(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, pa
     return np.stack([Y for Y, _ in runs], axis=1), np.column_stack([x for _, x in runs])
 
 
-def _worker_signals() -> None:
-    """A worker leaves Ctrl-C to its parent (which stops the pool) and dies at once on SIGTERM."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
 def _roll_many(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, parameters: np.ndarray,
                q: np.ndarray, workers: int, tail_mode: str | None,
                backend: str = "vm", threads: int = 1) -> tuple[np.ndarray, tuple[Tail, ...]]:
@@ -297,19 +289,12 @@ def _roll_many(structure: LoopStructure, x0: np.ndarray, signals: np.ndarray, pa
     whole = (structure, x0, signals, parameters, q, tail_mode, backend, threads)
     if workers <= 1 or n_runs < PARALLEL_MIN_RUNS:
         return _rollout_chunk(whole)
-    import multiprocessing
+    from fuzzimp.executor import ForkExecutor
 
-    # fork: the children inherit the already-built CasADi graph instead of pickling it (a
-    # ca.Function cannot be pickled); the parent's lru caches make the rebuild free.
-    try:
-        context = multiprocessing.get_context("fork")
-    except ValueError:  # platform without fork: stay serial, same answer
-        return _rollout_chunk(whole)
     bounds = np.linspace(0, n_runs, workers + 1).astype(int)
-    chunks = [(structure, x0[:, a:b], signals, parameters[:, a:b], q[:, a:b], tail_mode, backend, 1)
+    chunks = [((structure, x0[:, a:b], signals, parameters[:, a:b], q[:, a:b], tail_mode, backend, 1),)
               for a, b in zip(bounds, bounds[1:])]
-    with context.Pool(workers, initializer=_worker_signals) as pool:
-        parts = pool.map(_rollout_chunk, chunks)
+    parts = ForkExecutor(workers).map(_rollout_chunk, chunks)
     return np.concatenate([Y for Y, _ in parts], axis=1), tuple(t for _, tails in parts for t in tails)
 
 

@@ -270,8 +270,10 @@ def test_impedance_mode_settles_at_the_spring_series_torque(step_spec):
 
 
 def test_process_parallel_batch_is_identical_to_serial(spec):
+    """On the VM a batch may spread over forked processes (executor.ForkExecutor); a compiled
+    batch splits over threads instead (tests/design/simulation/test_native.py)."""
     stiffness = list(np.logspace(0, 2, 10))
-    short = replace(spec, scenario={"duration": 2.0})
+    short = replace(spec, scenario={"duration": 2.0}, compute={"backend": "vm"})
     serial = simulate_batch(short, stiffness, workers=1)
     parallel = simulate_batch(short, stiffness, workers=2)
     np.testing.assert_array_equal(serial.torque, parallel.torque)
