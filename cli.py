@@ -36,8 +36,9 @@ def _add_spec_args(parser: argparse.ArgumentParser) -> None:
 
 def _add_scheduler_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="run the Monte Carlo on this dask.distributed scheduler (tcp://host:8786); "
-                             "default: compute.scheduler, else $DASK_SCHEDULER_ADDRESS, else in this process")
+                        help="run the sweeps, Monte Carlo and worst-case search climbs on this dask.distributed "
+                             "scheduler (tcp://host:8786); default: compute.scheduler, else "
+                             "$DASK_SCHEDULER_ADDRESS, else in this process")
 
 
 def _spec_of(args: argparse.Namespace):
@@ -155,7 +156,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
     from fuzzimp.design.optimisation.optimise import optimise, quick_design_problem
     from fuzzimp.reports.signoff import write_design_run
 
-    spec = load_spec(args.spec, args.overrides)
+    spec = _spec_of(args)
     spec = quick_design_problem(spec) if args.quick else spec
     warm = _read_design_record(args.warm_start)["parameters"] if args.warm_start else None
     with _claim(args.out):
@@ -371,6 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="one round, one start, at most 3 stiffness samples")
     p.add_argument("--warm-start", metavar="FILE", help="start from an earlier design.json")
     _add_limit_arg(p)
+    _add_scheduler_arg(p)
     p.set_defaults(run=_cmd_design)
 
     p = sub.add_parser("fis", help="MATLAB .fis files: export the spec's FIS, evaluate a file, show one")
