@@ -450,9 +450,10 @@ def check_inner_margins(spec: Spec) -> tuple[list[Check], dict]:
     p_case, pm = margins.worst_phase
     checks = [
         _decide(spec, "inner_gain_margin", "Inner-loop gain margin (discrete PID × sampled plant, from the graph)",
-                gm, g_case, evidence={"gain_margin_db": margins.gain_margin_db, "bode": margins.bode}),
+                gm, g_case, evidence={"gain_margin_db": margins.gain_margin_db, "bode": margins.bode,
+                                      "contact": margins.contact}),
         _decide(spec, "inner_phase_margin", "Inner-loop phase margin (discrete PID × sampled plant, from the graph)",
-                pm, p_case, evidence={"phase_margin_deg": margins.phase_margin_deg}),
+                pm, p_case, evidence={"phase_margin_deg": margins.phase_margin_deg, "contact": margins.contact}),
     ]
     return checks, {"gain_margin_db": margins.gain_margin_db, "phase_margin_deg": margins.phase_margin_deg}
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -222,6 +222,10 @@ def minimal_coordinates(matrices: np.ndarray, tol: float = 0.0) -> tuple[np.ndar
 # ----------------------------------------------------------------------------- the inner loop
 
 INNER_LOOP_CASES = ("free space", "contact K_e,max")
+# Contact stiffnesses the margins are also read at, log-spaced over the range (its ends included):
+# the worst contact margin need not be at either end (a direct-drive axis's inner loop resonates
+# with the surface in between; docs/examples.md).
+INNER_LOOP_CONTACT_POINTS = 17
 _MEASURED = ("position", "speed")  # the inner loop feeds back the encoder; the force path stays open
 BODE_POINTS = 400  # frequencies of the recorded inner-loop response, log-spaced up to Nyquist
 
@@ -319,15 +323,18 @@ def _structural_minimal(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarr
 
 @dataclass(frozen=True, slots=True)
 class InnerMargins:
-    """Gain and phase margins of the inner loop in free space and pressing on K_e,max.
+    """Gain and phase margins of the inner loop in free space and pressing on the range's surfaces.
 
     ``gain_margin_db`` and ``phase_margin_deg`` map each case of :data:`INNER_LOOP_CASES` to its
-    margin (inf: the loop never crosses); ``bode`` holds each case's frequency response.
+    margin (inf: the loop never crosses), plus ``"contact K_e = ..."`` where a stiffness inside
+    the range is worse than both; ``bode`` holds those cases' frequency responses; ``contact``
+    the margins at every one of the :data:`INNER_LOOP_CONTACT_POINTS` stiffnesses.
     """
 
     gain_margin_db: dict[str, float]
     phase_margin_deg: dict[str, float]
     bode: dict[str, dict[str, np.ndarray]]
+    contact: dict[str, list[float]] = field(default_factory=dict)
 
     @property
     def worst_gain(self) -> tuple[str, float]:
@@ -341,25 +348,44 @@ class InnerMargins:
 
 
 def inner_margins(spec: Spec) -> InnerMargins:
-    """Gain and phase margins of :func:`inner_loop` (python-control), free and at the range's stiffest K_e."""
+    """Gain and phase margins of :func:`inner_loop` (python-control): free, and pressing on every
+    one of :data:`INNER_LOOP_CONTACT_POINTS` stiffnesses over the range (its stiffest included)."""
     import warnings
 
     import control
 
-    stiffness = dict(zip(INNER_LOOP_CASES, (0.0, spec.environment.stiffness_range[1])))
+    lo, hi = (float(v) for v in spec.environment.stiffness_range)
     h = spec.controller.sample_time
     omega = np.logspace(-2, math.log10(math.pi / h * 0.999), BODE_POINTS)
-    gm_db, pm, bode = {}, {}, {}
-    for label, k in stiffness.items():
+
+    def margins(k: float):
         loop = inner_loop(spec, k)
         with warnings.catch_warnings():
             # python-control announces its switch to the frequency-response method; the
             # margins are then computed on a dense grid, which is what we want.
             warnings.simplefilter("ignore", UserWarning)
             gm, phase, _, _ = control.margin(loop)
-        gm_db[label] = 20 * math.log10(gm) if np.isfinite(gm) and gm > 0 else math.inf
-        pm[label] = float(phase) if np.isfinite(phase) else math.inf
-        response = np.asarray(loop(np.exp(1j * omega * h))).reshape(-1)
-        bode[label] = {"frequency": omega, "magnitude_db": 20 * np.log10(np.abs(response)),
-                       "phase_deg": np.degrees(np.unwrap(np.angle(response)))}
-    return InnerMargins(gm_db, pm, bode)
+        gm = 20 * math.log10(gm) if np.isfinite(gm) and gm > 0 else math.inf
+        return loop, gm, float(phase) if np.isfinite(phase) else math.inf
+
+    def response(loop):
+        r = np.asarray(loop(np.exp(1j * omega * h))).reshape(-1)
+        return {"frequency": omega, "magnitude_db": 20 * np.log10(np.abs(r)),
+                "phase_deg": np.degrees(np.unwrap(np.angle(r)))}
+
+    gm_db, pm, bode = {}, {}, {}
+    for label, k in zip(INNER_LOOP_CASES, (0.0, hi)):
+        loop, gm_db[label], pm[label] = margins(k)
+        bode[label] = response(loop)
+    grid = np.geomspace(lo, hi, INNER_LOOP_CONTACT_POINTS) if hi > lo else np.array([hi])
+    sweep = [margins(float(k)) for k in grid[:-1]]  # the last is K_e,max, done above
+    gains = [g for _, g, _ in sweep] + [gm_db["contact K_e,max"]]
+    phases = [p for _, _, p in sweep] + [pm["contact K_e,max"]]
+    for values, out in ((gains, gm_db), (phases, pm)):
+        k = int(np.argmin(values))
+        if k < len(sweep) and values[k] < min(out.values()):  # worse inside the range than at its ends
+            label = f"contact K_e = {grid[k]:.4g}"
+            loop, gm_db[label], pm[label] = sweep[k]
+            bode.setdefault(label, response(loop))
+    contact = {"env_stiffness": grid.tolist(), "gain_margin_db": gains, "phase_margin_deg": phases}
+    return InnerMargins(gm_db, pm, bode, contact)

@@ -331,6 +331,35 @@ def test_inner_margins_pass_by_default_and_fail_for_high_gain(spec):
     assert not gm.passed and gm.value < 6.0
 
 
+@pytest.mark.filterwarnings("ignore:stability_margins:UserWarning")
+@pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")
+def test_inner_margins_fail_inside_the_range_where_both_ends_pass(spec):
+    """A direct-drive axis (docs/examples.md): the inner loop resonates with surfaces inside the
+    range. Its margins at free space and at K_e,max pass; at a stiffness in between they do not,
+    and the check fails there. Oracle: the textbook loop at that stiffness."""
+    import control
+
+    from fuzzimp.design.model.linear import inner_margins
+
+    axis = replace(spec, motor={"inertia": 1.8e-4 + 0.01, "damping": 1.0e-4 + 0.01, "emf_constant": 0.49,
+                                "torque_constant": 0.49, "resistance": 3.07, "inductance": 6.57e-3},
+                   environment={"stiffness_range": (200.0, 20000.0), "stiffness": 2000.0},
+                   pid={"kp": 100.0, "kd": 8.0, "ki": 20.0, "output_limit": 310.0})
+    margins = inner_margins(axis)
+    ends = [margins.gain_margin_db[c] for c in ("free space", "contact K_e,max")]
+    assert min(ends) > 6.0  # what the two-end check of before passed
+    checks, _ = check_inner_margins(axis)
+    gain = next(c for c in checks if c.name == "inner_gain_margin")
+    assert not gain.passed and gain.worst_case.startswith("contact K_e = ")
+    contact = gain.evidence["contact"]
+    assert len(contact["env_stiffness"]) == 17
+    worst = int(np.argmin(contact["gain_margin_db"]))
+    k = contact["env_stiffness"][worst]
+    assert 200.0 < k < 20000.0 and gain.value == contact["gain_margin_db"][worst] < 6.0
+    gm, _, _, _ = control.margin(_textbook_inner_loop(axis, k))  # the textbook loop fails there too
+    assert 20 * math.log10(gm) < 6.0
+
+
 def _textbook_inner_loop(spec, env_stiffness: float):
     """The oracle: the plant's state space (design/model/plant.py's linear view) with the
     environment spring added by hand, sampled with an exact ZOH, times the discrete PID written
