@@ -4,6 +4,7 @@ For each ``specs/examples/*.toml``:
 
 1. ``fimp signoff --spec FILE`` in a fresh process (design, then verify with every check, then
    the report): exit code, the design's parameters, every check's result and value, stage times;
+   when the design cannot complete (exit 2), the spec's own parameters verified instead;
 2. eq. 22 on this axis: the signed-off parameters verified again (no search, no Monte Carlo)
    with the impedance damping B_t lowered to a quarter and to a tenth of the design's, where
    eq. 22 no longer holds: the exact loop's stiffness margin against the stiffness up to which
@@ -36,12 +37,12 @@ RESULTS = ROOT / "benchmarks" / "results" / "examples.json"
 FIMP = [sys.executable, "-m", "fuzzimp.cli"]
 
 
-def _fimp(*arguments: str) -> tuple[int, float]:
+def _fimp(*arguments: str, allowed=(0, 1)) -> tuple[int, float, str]:
     t0 = time.perf_counter()
     proc = subprocess.run([*FIMP, *arguments], cwd=ROOT, capture_output=True, text=True)
-    if proc.returncode not in (0, 1):
+    if proc.returncode not in allowed:
         raise RuntimeError(f"fimp {' '.join(arguments)} exited {proc.returncode}: {proc.stderr[-2000:]}")
-    return proc.returncode, time.perf_counter() - t0
+    return proc.returncode, time.perf_counter() - t0, proc.stderr.strip().splitlines()[-1] if proc.stderr else ""
 
 
 def _checks(folder: Path) -> dict:
@@ -65,15 +66,20 @@ def main() -> None:
         for path in sorted((ROOT / "specs" / "examples").glob("*.toml")):
             name = path.stem
             out = Path(tmp) / name
-            code, wall = _fimp("signoff", "--spec", str(path), "--out", str(out))
-            checks, verdict = _checks(out)
-            design = json.loads((out / "design.json").read_text())
-            spec = verdict["provenance"]["spec"]
-            row = {"signoff_exit": code, "signoff_wall_s": wall, "design": design["parameters"],
-                   "design_feasible": design["feasible"], "checks": checks,
-                   "timings_s": verdict["provenance"]["timings_s"]}
-            given = [item for k, v in design["parameters"].items() for item in ("--set", f"{k}={v!r}")]
+            code, wall, message = _fimp("signoff", "--spec", str(path), "--out", str(out), allowed=(0, 1, 2))
             quick = ["--set", "verify.search_starts=0", "--set", "verify.monte_carlo_samples=0"]
+            if code == 2:  # the design could not complete: the spec's own parameters are what there is
+                out = Path(tmp) / f"{name}-own"
+                _fimp("verify", "--spec", str(path), "--out", str(out))
+            checks, verdict = _checks(out)
+            spec = verdict["provenance"]["spec"]
+            design = (json.loads((out / "design.json").read_text()) if code != 2 else
+                      {"parameters": {}, "feasible": False})
+            row = {"signoff_exit": code, "signoff_wall_s": wall, "signoff_message": message,
+                   "design": design["parameters"], "design_feasible": design["feasible"],
+                   "checks_of": "the signed-off design" if code != 2 else "the spec's own parameters (no design)",
+                   "checks": checks, "timings_s": verdict["provenance"]["timings_s"]}
+            given = [item for k, v in design["parameters"].items() for item in ("--set", f"{k}={v!r}")]
             b_design = design["parameters"].get("impedance.damping", spec["impedance"]["damping"])
             probes = {}
             for fraction in (0.25, 0.1):
@@ -97,9 +103,10 @@ def main() -> None:
             _fimp("verify", "--spec", str(path), *given, "--set", 'transmission.convention="seed"', "--set",
                   "transmission.link_inertia=0", "--set", "transmission.link_damping=0", *quick, "--out", str(seed))
             seed_checks, _ = _checks(seed)
+            quick_run = ("search_", "monte_carlo", "design_feasible")  # not computed by the quick verify
             row["seed_convention_changes"] = {k: {"physical": checks[k], "seed": v} for k, v in seed_checks.items()
-                                              if k in checks and (v["passed"] != checks[k]["passed"]
-                                                                  or v["value"] != checks[k]["value"])}
+                                              if k in checks and not k.startswith(quick_run)
+                                              and (v["passed"] != checks[k]["passed"] or v["value"] != checks[k]["value"])}
             rows[name] = row
             print(name, json.dumps({k: row[k] for k in ("signoff_exit", "design", "eq22_probes")}, indent=1))
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
