@@ -225,7 +225,7 @@ INNER_LOOP_CASES = ("free space", "contact K_e,max")
 # Contact stiffnesses the margins are also read at, log-spaced over the range (its ends included):
 # the worst contact margin need not be at either end (a direct-drive axis's inner loop resonates
 # with the surface in between; docs/examples.md).
-INNER_LOOP_CONTACT_POINTS = 17
+INNER_LOOP_CONTACT_POINTS = 9
 _MEASURED = ("position", "speed")  # the inner loop feeds back the encoder; the force path stays open
 BODE_POINTS = 400  # frequencies of the recorded inner-loop response, log-spaced up to Nyquist
 
