@@ -10,7 +10,8 @@ Verification's Monte Carlo (and any other batch of independent work given to it)
 * **Dask** (``--scheduler tcp://host:8786``, ``[compute] scheduler = "tcp://..."`` or the
   ``DASK_SCHEDULER_ADDRESS`` environment variable, in that order): the tasks go to a
   ``dask.distributed`` scheduler and its workers, local or on other machines. Start them with
-  the ``dask`` CLI (docs/scale.md).
+  the ``dask`` CLI (docs/scale.md), or give ``local:N`` (``local``: one per core) for a cluster
+  of N one-thread worker processes on this machine that lives as long as the command.
 
 A task is a module-level function and plain arguments (a spec as its mapping, parameter columns
 as arrays): a worker rebuilds the CasADi graph from the spec (CasADi Functions do not pickle)
@@ -90,16 +91,22 @@ class DaskExecutor:
 
     def __init__(self, address: str, timeout: float) -> None:
         try:
-            from distributed import Client
+            from distributed import Client, LocalCluster
         except ModuleNotFoundError:  # a declared dependency; say what to do if it went missing
             raise SpecError("compute.scheduler", address, "a scheduler address with dask.distributed installed",
                             "pip install distributed") from None
+        self.cluster = None
+        workers = local_workers(address)
+        if workers:  # "local:N": a cluster of N one-thread worker processes on this machine, for this command
+            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                        dashboard_address=":0", silence_logs=40)
+            address = self.cluster.scheduler_address
         try:
             self.client = Client(address, timeout=timeout, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as exc:
             raise ClusterFailure(f"cannot reach the Dask scheduler at {address}: {exc}") from None
         self.address, self.timeout = address, timeout
-        self.name = f"dask scheduler {address}"
+        self.name = f"dask scheduler {address}" if not workers else f"{workers} local dask workers"
 
     def workers(self) -> int:
         return len(self.client.scheduler_info(n_workers=-1)["workers"])
@@ -136,6 +143,26 @@ class DaskExecutor:
 
     def close(self) -> None:
         self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def local_workers(scheduler: str) -> int:
+    """N of ``"local:N"`` (``"local"``: one per core this process may use), else 0.
+
+    Examples
+    --------
+    >>> local_workers("local:3"), local_workers("tcp://head:8786")
+    (3, 0)
+    """
+    if scheduler == "local":
+        try:
+            return max(1, len(os.sched_getaffinity(0)))
+        except (AttributeError, OSError):
+            return max(1, os.cpu_count() or 1)
+    if scheduler.startswith("local:") and scheduler[6:].isdigit() and int(scheduler[6:]) > 0:
+        return int(scheduler[6:])
+    return 0
 
 
 def scheduler_address(configured: str, given: str | None = None) -> str:

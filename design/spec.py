@@ -16,6 +16,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -432,16 +433,18 @@ class Compute:
     SECTION: ClassVar[str] = "compute"
     backend: str = "auto"  # "auto" (compiled when a C compiler works, else the VM) | "compiled" | "vm"
     threads: int = 0  # threads a compiled batch splits its runs over (0: one per core this process may use)
-    scheduler: str = ""  # a dask.distributed scheduler ("tcp://host:8786"); "" = $DASK_SCHEDULER_ADDRESS or none
+    scheduler: str = ""  # "tcp://host:8786", "local:N" (N local worker processes); "" = $DASK_SCHEDULER_ADDRESS or none
     task_timeout: float = 600.0  # [s] a cluster batch fails when no task finishes for this long
 
     def __post_init__(self) -> None:
         require_choice(self, "backend", ("auto", "compiled", "vm"))
         require_int_range(self, "threads", 0, 1024)
         require_positive(self, "task_timeout")
-        if self.scheduler and "://" not in self.scheduler:
+        if self.scheduler and "://" not in self.scheduler and not re.fullmatch(r"local(:[1-9][0-9]*)?",
+                                                                              self.scheduler):
             raise SpecError(field_name(self, "scheduler"), self.scheduler,
-                            "a scheduler address such as tcp://host:8786 (or \"\" for none)")
+                            "a scheduler address such as tcp://host:8786, local or local:N (N worker processes "
+                            "on this machine), or \"\" for none")
 
 
 _SECTIONS: dict[str, type] = {

@@ -97,3 +97,18 @@ def test_an_unreachable_scheduler_is_exit_2(tmp_path, capsys):
     assert code == 2
     assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
+
+
+def test_local_workers_are_a_cluster_for_the_command_and_give_the_serial_verdict():
+    from fuzzimp.executor import close_all
+
+    serial = verify(load_spec(None, OVERRIDES))
+    heard = []
+    try:
+        local = verify(load_spec(None, [*OVERRIDES, 'compute.scheduler="local:2"']), progress=heard.append)
+    finally:
+        close_all()  # the command's cluster goes with it
+    assert _values(local) == _values(serial)
+    assert any("on 2 local dask workers" in h for h in heard), heard
+    with pytest.raises(SpecError, match="local:N"):
+        load_spec(None, ['compute.scheduler="local:0"'])
