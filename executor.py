@@ -34,15 +34,30 @@ from typing import Any
 
 from fuzzimp.errors import ClusterFailure, SpecError
 
-__all__ = ["ENVIRONMENT", "DaskExecutor", "ForkExecutor", "SerialExecutor", "executor_for"]
+__all__ = ["ENVIRONMENT", "DaskExecutor", "ForkExecutor", "SerialExecutor", "executor_for", "usable_cores"]
 
 ENVIRONMENT = "DASK_SCHEDULER_ADDRESS"
+
+
+def usable_cores() -> int:
+    """Cores this process may use (its CPU affinity where the platform has one).
+
+    Examples
+    --------
+    >>> usable_cores() >= 1
+    True
+    """
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
 
 
 class SerialExecutor:
     """The tasks run in this process, in order."""
 
     name = "serial"
+    remote = False  # tasks run where the caller is (so they may fork, and need no chunking)
 
     def map(self, fn: Callable, tasks: Sequence[tuple], progress: Callable[[int], None] | None = None) -> list:
         out = []
@@ -66,6 +81,8 @@ class ForkExecutor:
     (a ``ca.Function`` cannot be pickled; the parent's caches make a rebuild free). Where the
     platform cannot fork, the tasks run serially: the same answer."""
 
+    remote = False
+
     def __init__(self, workers: int) -> None:
         self.workers = max(1, int(workers))
         self.name = f"{self.workers} local processes"
@@ -77,10 +94,8 @@ class ForkExecutor:
             context = multiprocessing.get_context("fork")
         except ValueError:
             return SerialExecutor().map(fn, tasks, progress)
-        out = []
         with context.Pool(min(self.workers, max(1, len(tasks))), initializer=_quiet_worker) as pool:
-            for result in pool.starmap(fn, tasks):  # in order; progress once the batch is back
-                out.append(result)
+            out = pool.starmap(fn, tasks)  # in order; progress once the batch is back
         if progress is not None:
             progress(len(out))
         return out
@@ -88,6 +103,8 @@ class ForkExecutor:
 
 class DaskExecutor:
     """The tasks run on a ``dask.distributed`` scheduler's workers."""
+
+    remote = True  # in worker processes (daemonic: they cannot fork a pool of their own)
 
     def __init__(self, address: str, timeout: float) -> None:
         try:
@@ -107,9 +124,6 @@ class DaskExecutor:
             raise ClusterFailure(f"cannot reach the Dask scheduler at {address}: {exc}") from None
         self.address, self.timeout = address, timeout
         self.name = f"dask scheduler {address}" if not workers else f"{workers} local dask workers"
-
-    def workers(self) -> int:
-        return len(self.client.scheduler_info(n_workers=-1)["workers"])
 
     def map(self, fn: Callable, tasks: Sequence[tuple], progress: Callable[[int], None] | None = None) -> list:
         from distributed import wait
@@ -156,10 +170,7 @@ def local_workers(scheduler: str) -> int:
     (3, 0)
     """
     if scheduler == "local":
-        try:
-            return max(1, len(os.sched_getaffinity(0)))
-        except (AttributeError, OSError):
-            return max(1, os.cpu_count() or 1)
+        return usable_cores()
     if scheduler.startswith("local:") and scheduler[6:].isdigit() and int(scheduler[6:]) > 0:
         return int(scheduler[6:])
     return 0

@@ -7,11 +7,10 @@ All checks read the controller from the same CasADi graph the simulator uses
 from __future__ import annotations
 
 import itertools
-from dataclasses import dataclass
 import math
-import os
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,7 +30,7 @@ from fuzzimp.design.simulation.native import compiles
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
-from fuzzimp.executor import executor_for
+from fuzzimp.executor import executor_for, usable_cores
 from fuzzimp.design.model.linear import (
     LINEAR_STATES,
     STIFFNESS_SEARCH_LIMIT,
@@ -71,7 +70,7 @@ def _workers(spec: Spec, fixed_damping: bool = False) -> int:
         and spec.fuzzy.controller == "continuous"
     if not heavy or compiles(spec.compute.backend):
         return 1
-    return max(1, min(os.cpu_count() or 1, 4))
+    return min(usable_cores(), 4)
 
 
 def _decide(spec: Spec, name: str, title: str, value: float, worst_case: str = "", **kwargs) -> Check:
@@ -164,12 +163,11 @@ def _sweep_chunk(spec_mapping: dict, stiffness: np.ndarray, fixed_damping: bool,
 
 
 def _sweep_table(spec: Spec, grid: np.ndarray, fixed_damping: bool, progress=None):
-    executor = executor_for(spec.compute)
-    if executor.name == "serial":
-        tasks = [(spec_to_mapping(spec), grid, fixed_damping, _workers(spec, fixed_damping))]
+    executor, mapping = executor_for(spec.compute), spec_to_mapping(spec)
+    if not executor.remote:
+        tasks = [(mapping, grid, fixed_damping, _workers(spec, fixed_damping))]
     else:  # a worker runs one process (a daemonic worker cannot fork a pool)
-        tasks = [(spec_to_mapping(spec), grid[a:a + SWEEP_CHUNK], fixed_damping, 1)
-                 for a in range(0, grid.size, SWEEP_CHUNK)]
+        tasks = [(mapping, grid[a:a + SWEEP_CHUNK], fixed_damping, 1) for a in range(0, grid.size, SWEEP_CHUNK)]
 
     def done(count: int) -> None:
         if progress is not None and len(tasks) > 1:
@@ -332,6 +330,8 @@ def _monte_carlo_chunk(spec_mapping: dict, parameters: np.ndarray, workers: int)
     spec = spec_from_mapping(spec_mapping)
     batch = simulate_batch(spec, parameters=parameters, workers=workers)
     return [force_metrics(batch.run(k)) for k in range(parameters.shape[1])]
+
+
 PROGRESS_STEP = 0.05  # a progress line each time another 5 % of the draws is done
 
 
@@ -360,12 +360,13 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
         if progress is not None and n > MONTE_CARLO_CHUNK and (done / n - reported[0] >= PROGRESS_STEP or done == n):
             reported[0] = done / n
             left = (time.perf_counter() - started) * (n - done) / done
-            where = "" if executor.name == "serial" else f" on {executor.name}"
+            where = f" on {executor.name}" if executor.remote else ""
             progress(f"Monte Carlo: {done:,} of {n:,} draws{where}" + (f", about {left:.0f} s left" if left >= 1 else ""))
 
-    workers = _workers(spec) if executor.name == "serial" else 1  # a daemonic worker cannot fork a pool
-    chunks = executor.map(_monte_carlo_chunk, [(spec_to_mapping(spec), P[:, a:a + MONTE_CARLO_CHUNK], workers)
-                                               for a in starts], chunk_done)
+    workers = 1 if executor.remote else _workers(spec)  # a daemonic worker cannot fork a pool
+    mapping = spec_to_mapping(spec)
+    chunks = executor.map(_monte_carlo_chunk, [(mapping, P[:, a:a + MONTE_CARLO_CHUNK], workers) for a in starts],
+                          chunk_done)
     metrics = [m for chunk in chunks for m in chunk]
     horizon = _horizon(metrics)
     rates, values = {}, {}

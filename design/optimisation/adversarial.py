@@ -282,7 +282,7 @@ def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]], progre
     executor = executor_for(spec.compute)
 
     def done(count: int) -> None:
-        if progress is not None and executor.name != "serial":
+        if progress is not None and executor.remote:
             progress(f"worst-case search: {count} of {len(tasks)} climbs on {executor.name}")
 
     mapping = spec_to_mapping(spec)

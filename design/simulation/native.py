@@ -147,10 +147,9 @@ def batch_threads(requested: int) -> int:
     """
     if requested > 0:
         return requested
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
+    from fuzzimp.executor import usable_cores
+
+    return usable_cores()
 
 
 @functools.lru_cache(maxsize=8)
