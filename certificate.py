@@ -39,6 +39,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 __all__ = ["Finding", "check_run", "check_verdict"]
 
 CHECK = "lmi_common_lyapunov"
@@ -58,7 +60,7 @@ class Finding:
         return f"{'ok  ' if self.ok else 'FAIL'} {self.where}: {self.text}"
 
 
-def _matrix(np, value, name: str, size: int | None = None):
+def _matrix(value, name: str, size: int | None = None):
     A = np.asarray(value, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
         raise ValueError(f"{name} is not a square matrix (shape {A.shape})")
@@ -73,13 +75,13 @@ def _close(a: float, b: float) -> bool:
     return abs(a - b) <= RANGE_TOL * max(abs(a), abs(b), 1e-300)
 
 
-def _point(np, k: int, point: dict, expected_damping: tuple[float, float]) -> list[Finding]:
+def _point(k: int, point: dict, expected_damping: tuple[float, float]) -> list[Finding]:
     where = f"point {k} (K_e = {point.get('env_stiffness')})"
     out = []
     try:
         states = point["states"]
-        P = _matrix(np, point["P"], "P", len(states))
-        vertices = [_matrix(np, A, f"vertex_matrices[{i}]", len(states)) for i, A in enumerate(point["vertex_matrices"])]
+        P = _matrix(point["P"], "P", len(states))
+        vertices = [_matrix(A, f"vertex_matrices[{i}]", len(states)) for i, A in enumerate(point["vertex_matrices"])]
         rho, margin = float(point["decay_rate"]), float(point["margin"])
         damping = [float(b) for b in point["vertex_damping"]]
     except (KeyError, TypeError, ValueError) as exc:
@@ -116,8 +118,6 @@ def _point(np, k: int, point: dict, expected_damping: tuple[float, float]) -> li
 
 def check_verdict(verdict: dict) -> list[Finding]:
     """Every claim of the verdict's LMI certificate, re-verified (see the module docstring)."""
-    import numpy as np
-
     try:
         check = next(c for c in verdict["checks"] if c.get("name") == CHECK)
         evidence = check["evidence"]
@@ -145,7 +145,7 @@ def check_verdict(verdict: dict) -> list[Finding]:
                                     f"recorded as not certified ({point.get('reason', '')}): nothing to re-check"))
             certified.append(False)
             continue
-        point_findings = _point(np, k, point, damping)
+        point_findings = _point(k, point, damping)
         findings += point_findings
         certified.append(all(f.ok for f in point_findings))
     rates = [float(p["decay_rate"]) if p.get("feasible") else math.inf for p in points]
