@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import signal
 
+import distributed
 import numpy as np
 import pytest
 
@@ -20,7 +21,6 @@ from fuzzimp.executor import SerialExecutor, executor_for, scheduler_address
 from fuzzimp.specs import load_spec
 from fuzzimp.verify import verify
 
-distributed = pytest.importorskip("distributed")  # a declared dependency: never skipped where installed
 
 OVERRIDES = ["verify.grid_points=5", "verify.monte_carlo_samples=16", "verify.search_starts=1",
              "scenario.duration=3"]
