@@ -1,7 +1,7 @@
 """One way to run a batch of independent tasks: in this process, or on a Dask cluster.
 
-Verification's Monte Carlo (and any other batch of independent work given to it) goes through
-:func:`executor_for`:
+Every batch of independent work goes through :func:`executor_for`: the verification's sweeps,
+Monte Carlo and worst-case climbs, the design's screening and a round's starts:
 
 * **serial** (the default, nothing to start): the tasks run here, one after the other;
 * **forked local processes** (:class:`ForkExecutor`): what a VM-backend batch of the MATLAB-mode
@@ -29,6 +29,7 @@ a verdict from a partial batch.
 from __future__ import annotations
 
 import os
+import uuid
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -128,7 +129,9 @@ class DaskExecutor:
     def map(self, fn: Callable, tasks: Sequence[tuple], progress: Callable[[int], None] | None = None) -> list:
         from distributed import wait
 
-        futures = [self.client.submit(fn, *args, pure=False) for args in tasks]
+        # keyed by the task's function (the dashboard and task stream name it, not the wrapper)
+        futures = [self.client.submit(_on_worker, fn, *args, key=f"{fn.__name__}-{uuid.uuid4().hex}")
+                   for args in tasks]
         index = {f.key: k for k, f in enumerate(futures)}
         out: list[Any] = [None] * len(futures)
         pending, done = set(futures), 0
@@ -159,6 +162,40 @@ class DaskExecutor:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+
+# glibc's mallopt parameters (malloc.h) and the values its dynamic threshold tops out at on 64 bits
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_MMAP_THRESHOLD, _TRIM_THRESHOLD = 32 << 20, 64 << 20
+_ALLOCATOR_TUNED = [False]
+
+
+def restore_allocator() -> bool:
+    """Undo a fixed ``MALLOC_TRIM_THRESHOLD_`` in this process (glibc only); True if it did.
+
+    A Dask nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` (to hand freed memory
+    back to the system). Setting it fixes glibc's mmap threshold at 128 KiB as a side effect, so
+    every array of a rollout or a tail over 128 KiB becomes a fresh ``mmap`` whose pages fault in
+    again: a Monte Carlo task ran about 40 % slower in a worker than in the command's process
+    (benchmarks/bench_dask.py). The thresholds are set back to where glibc's own adaptive rule
+    ends (mmap 32 MiB, trim 64 MiB): a worker keeps at most that much freed memory.
+    """
+    if _ALLOCATOR_TUNED[0] or not os.environ.get("MALLOC_TRIM_THRESHOLD_"):
+        return False
+    _ALLOCATOR_TUNED[0] = True
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):  # not glibc: nothing to undo
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, _MMAP_THRESHOLD)) and bool(mallopt(_M_TRIM_THRESHOLD, _TRIM_THRESHOLD))
+
+
+def _on_worker(fn: Callable, *args: Any) -> Any:
+    """A task as a worker runs it: the allocator restored once per process, then the task."""
+    restore_allocator()
+    return fn(*args)
 
 
 def local_workers(scheduler: str) -> int:

@@ -8,6 +8,7 @@ verdict written, never one from a partial batch.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 
@@ -112,3 +113,66 @@ def test_local_workers_are_a_cluster_for_the_command_and_give_the_serial_verdict
     assert any("on 2 local dask workers" in h for h in heard), heard
     with pytest.raises(SpecError, match="local:N"):
         load_spec(None, ['compute.scheduler="local:0"'])
+
+
+def test_a_design_s_starts_and_screening_on_the_cluster_give_the_serial_design(cluster, monkeypatch):
+    from importlib import resources
+
+    from fuzzimp.design.optimisation.optimise import optimise
+
+    path = resources.files("fuzzimp.specs") / "quick.toml"
+    serial = optimise(load_spec(path, ["design.multistart=3"]))
+    tasks = []
+    real_map = distributed.Client.submit
+
+    def counting_submit(self, fn, *args, **kwargs):  # which batches went to the cluster
+        tasks.append(kwargs["key"].rsplit("-", 1)[0])
+        return real_map(self, fn, *args, **kwargs)
+
+    monkeypatch.setattr(distributed.Client, "submit", counting_submit)
+    heard = []
+    remote = optimise(load_spec(path, ["design.multistart=3", f'compute.scheduler="{cluster.scheduler_address}"']),
+                      progress=heard.append)
+    assert tasks.count("_start_task") == 3 and tasks.count("_screen_score") == 17, tasks  # 1 + 16 candidates
+    assert any("3 of 3 starts solved on dask scheduler" in h for h in heard), heard
+    assert dict(remote.parameters) == dict(serial.parameters) and remote.objective == serial.objective
+    assert (remote.stats.multistart_runs, remote.stats.iterations, remote.stats.simulations) == (
+        serial.stats.multistart_runs, serial.stats.iterations, serial.stats.simulations)
+
+
+ALLOCATIONS = '''
+import ctypes, sys
+from fuzzimp.executor import restore_allocator
+
+class Info(ctypes.Structure):  # glibc's struct mallinfo2
+    _fields_ = [(n, ctypes.c_size_t) for n in ("arena", "ordblks", "smblks", "hblks", "hblkhd", "usmblks",
+                                                "fsmblks", "uordblks", "fordblks", "keepcost")]
+
+libc = ctypes.CDLL(None)
+libc.mallinfo2.restype = Info
+restored = [restore_allocator(), restore_allocator()]
+before = libc.mallinfo2().hblks
+blocks = [ctypes.create_string_buffer(1 << 20) for _ in range(8)]
+print(restored, libc.mallinfo2().hblks - before)
+'''
+
+
+@pytest.mark.skipif(not hasattr(ctypes.CDLL(None), "mallinfo2"), reason="glibc >= 2.33 counts its mmapped blocks")
+def test_a_worker_started_with_a_fixed_trim_threshold_gets_its_allocator_back():
+    """A Dask nanny's MALLOC_TRIM_THRESHOLD_ fixes glibc's mmap threshold at 128 KiB: every MiB-sized
+    array is a fresh mmap (the witness: glibc's own count of mmapped blocks). Once restored they
+    come from the heap; restoring happens once, and not at all in a process without the variable."""
+    import subprocess
+    import sys
+
+    def run(code, trim):
+        env = {k: v for k, v in os.environ.items() if k != "MALLOC_TRIM_THRESHOLD_"}
+        if trim:
+            env["MALLOC_TRIM_THRESHOLD_"] = "65536"
+        return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                              check=True).stdout.strip()
+
+    not_restored = ALLOCATIONS.replace("restore_allocator(), restore_allocator()", "False, False")
+    assert run(not_restored, trim=True) == "[False, False] 8"  # as a nanny starts a worker: all mmapped
+    assert run(ALLOCATIONS, trim=True) == "[True, False] 0"  # restored once: from the heap
+    assert run(ALLOCATIONS, trim=False).startswith("[False, False]")  # nothing to undo

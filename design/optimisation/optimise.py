@@ -66,7 +66,8 @@ from fuzzimp.design.requirements import (
     stiffness_grid,
     tolerance_vertices,
 )
-from fuzzimp.design.spec import Spec
+from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
+from fuzzimp.executor import executor_for
 from fuzzimp.design.optimisation.settings import DEFAULT_SETTINGS, DesignSettings, StartSettings
 from fuzzimp.design.optimisation.starts import Spares, repair, with_values
 from fuzzimp.design.optimisation.transcription import (
@@ -286,7 +287,8 @@ class _Solve:
     status: str
     iterations: int
     objective: float
-    transcription: Transcription
+    transcription: Transcription | None  # None when solved on a cluster worker until rebuilt
+    windows: tuple[CaseWindows, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -430,13 +432,16 @@ class _Optimiser:
             return np.asarray(sol[key].full(), float).ravel()
 
         return _Solve(vector("x"), vector("lam_x"), vector("lam_g"), str(st.get("return_status", "unknown")),
-                      iterations, float(sol["f"]), tr)
+                      iterations, float(sol["f"]), tr, tuple(windows))
 
     def solve_round(self, samples: Sequence[PlantCase], starts: Sequence[_Start], spares: Spares,
                     rnd: int) -> list[_Solve]:
         """Solve from every start (plus fallbacks while none converged); best first."""
         solves: list[_Solve] = []
         queue = list(starts)
+        executor = executor_for(self.spec.compute)
+        if executor.remote and len(queue) > 1 and all(s.restart is None and s.previous is None for s in queue):
+            solves, queue = self.solve_remote(executor, samples, queue, rnd), []
         while queue:
             start = queue.pop(0)
             self.report(f"round {rnd}/{self.spec.design.max_rounds}, start {len(solves) + 1}: IPOPT on "
@@ -448,7 +453,33 @@ class _Optimiser:
                 if spare is not None:
                     self.report(f"no start converged to a feasible point ({solves[-1].status}); trying a screened start")
                     queue.append(_Start(spare, warm=start.warm))
-        return sorted(solves, key=_Solve.rank)
+        solves = sorted(solves, key=_Solve.rank)
+        if solves[0].transcription is None:  # solved on a worker: its NLP rebuilt here, where it is used
+            best = solves[0]
+            solves[0] = dataclasses.replace(best, transcription=transcribe(
+                nlp_spec(self.spec), self.space, samples, best.windows, settings=self.settings.nlp))
+        return solves
+
+    def solve_remote(self, executor, samples: Sequence[PlantCase], starts: Sequence[_Start], rnd: int) -> list[_Solve]:
+        """A round's independent starts as one batch on a cluster (each task one IPOPT solve);
+        the same solves as one after the other here (IPOPT is deterministic), in start order."""
+        spec_mapping = spec_to_mapping(self.spec)
+
+        def done(count: int) -> None:
+            self.report(f"round {rnd}/{self.spec.design.max_rounds}: {count} of {len(starts)} starts solved "
+                        f"on {executor.name}")
+
+        self.report(f"round {rnd}/{self.spec.design.max_rounds}: {len(starts)} starts, IPOPT on {len(samples)} "
+                    f"cases each, on {executor.name}")
+        out = executor.map(_start_task, [(spec_mapping, self.settings, tuple(samples), start.u, start.warm)
+                                         for start in starts], done)
+        solves = []
+        for solve, (simulations, solve_time, iterations, evaluations) in out:
+            c = self.counter
+            c.simulations, c.solve_time = c.simulations + simulations, c.solve_time + solve_time
+            c.iterations, c.evaluations, c.solves = c.iterations + iterations, c.evaluations + evaluations, c.solves + 1
+            solves.append(solve)
+        return solves
 
     def search_set(self) -> list[PlantCase]:
         """The worst-case search: the verification's grid, seeded plant draws, the box's vertices."""
@@ -483,6 +514,17 @@ class _Optimiser:
             nlp_evaluations=c.evaluations, hessian=str(self.settings.nlp.ipopt.get("hessian_approximation", "")),
             horizon=horizon_samples(spec) * spec.controller.sample_time, round_log=tuple(self.records),
         )
+
+
+def _start_task(spec_mapping: dict, settings: DesignSettings, samples: tuple[PlantCase, ...], u: np.ndarray,
+                warm: bool) -> tuple[_Solve, tuple[int, float, int, int]]:
+    """One start's solve, where a cluster worker runs it: the spec rebuilt from its mapping, the
+    solve without its NLP (CasADi objects do not pickle; the caller rebuilds the best one's),
+    and what it counted."""
+    run = _Optimiser(spec_from_mapping(spec_mapping), settings, lambda message: None)
+    solve = run.solve(samples, _Start(u, warm=warm), "")
+    c = run.counter
+    return dataclasses.replace(solve, transcription=None), (c.simulations, c.solve_time, c.iterations, c.evaluations)
 
 
 def _eq22_ratio(design_spec: Spec, samples: Sequence[PlantCase]) -> float:

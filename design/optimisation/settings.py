@@ -54,6 +54,13 @@ def _frozen(mapping: Mapping[str, object]) -> Mapping[str, object]:
     return types.MappingProxyType(dict(mapping))
 
 
+def _reduce(self: object) -> tuple:
+    """Pickle a settings object by its fields, read-only mappings as dicts (``__post_init__``
+    freezes them again): settings travel with a design start to a Dask worker."""
+    values = (getattr(self, f.name) for f in dataclasses.fields(self))
+    return type(self), tuple(dict(v) if isinstance(v, types.MappingProxyType) else v for v in values)
+
+
 def _require(name: str, value: object, ok: bool, allowed: str) -> None:
     if not ok:
         raise SpecError(name, value, allowed)
@@ -93,6 +100,8 @@ class NlpSettings:
     ipopt : mapping
         IPOPT options (:data:`IPOPT_DEFAULTS`; ``max_iter`` comes from ``design.max_iterations``).
     """
+
+    __reduce__ = _reduce
 
     goal_margin: float = 0.02
     aggregate_chunk: int = 50
@@ -151,6 +160,8 @@ class StartSettings:
         The next worst-case round: the previous multipliers on the rows it shares, a little
         barrier room for the added case's rows (measured: about half the iterations of a cold round).
     """
+
+    __reduce__ = _reduce
 
     cold: Mapping[str, object] = field(default_factory=dict)
     warm: Mapping[str, object] = field(default_factory=lambda: dict(_WARM))

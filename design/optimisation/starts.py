@@ -24,7 +24,8 @@ from fuzzimp.design.requirements import (
     law_kind,
     min_integral_gain,
 )
-from fuzzimp.design.spec import Spec
+from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
+from fuzzimp.executor import executor_for
 
 __all__ = ["Spares", "eq22_repair", "integral_zero_repair", "repair", "screen", "with_values"]
 
@@ -101,20 +102,35 @@ def repair(spec: Spec, space: DesignSpace, u: np.ndarray, settings: SearchSettin
 def screen(spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], u_init: np.ndarray,
            rng: np.random.Generator, settings: SearchSettings = SearchSettings()) -> tuple[list[np.ndarray], int]:
     """The initial point and ``settings.screen_candidates`` draws, raised onto eq. (22), best first;
-    and the number of closed-loop simulations used."""
+    and the number of closed-loop simulations used.
+
+    The candidates are simulated as one batch of independent tasks (the spec's executor: here, or
+    one candidate per task on a cluster); the ranking does not depend on where they ran."""
     candidates = [u_init] + list(latin_hypercube(rng, settings.screen_candidates, space.size))
     candidates = [repair(spec, space, u, settings) for u in candidates]
-    ranked, simulations = [], 0
+    kept = []
     for k, u in enumerate(candidates):
         try:
-            results = evaluate_cases(with_values(spec, space, space.from_unit(u)), samples)
+            kept.append((k, u, with_values(spec, space, space.from_unit(u))))
         except SpecError:  # a draw the spec rejects (e.g. damping_min > damping_max)
             continue
-        simulations += len(samples)
-        _, _, worst = worst_violation(results)
-        ranked.append((max(worst, 1.0), weighted_objective(spec.goals, results), k, u))
+    executor = executor_for(spec.compute)
+    scores = executor.map(_screen_score, [(spec_to_mapping(c) if executor.remote else c, tuple(samples))
+                                          for _, _, c in kept])
+    ranked = [(max(score[0], 1.0), score[1], k, u) for (k, u, _), score in zip(kept, scores) if score is not None]
     ranked.sort(key=lambda item: item[:3])
-    return [item[3] for item in ranked], simulations
+    return [item[3] for item in ranked], len(ranked) * len(samples)
+
+
+def _screen_score(candidate: Spec | dict, samples: tuple[PlantCase, ...]) -> tuple[float, float] | None:
+    """A candidate's worst goal ratio and objective on the samples, None if the spec rejects it
+    (a task: the spec may come as its mapping)."""
+    spec = candidate if isinstance(candidate, Spec) else spec_from_mapping(candidate)
+    try:
+        results = evaluate_cases(spec, samples)
+    except SpecError:
+        return None
+    return worst_violation(results)[2], weighted_objective(spec.goals, results)
 
 
 class Spares:

@@ -477,3 +477,17 @@ def test_a_violation_the_adversarial_search_finds_becomes_a_sample_of_the_next_r
     off = DesignSettings(search=dataclasses.replace(DesignSettings().search, adversarial_starts=0))
     optimise(fast_spec(max_rounds=3, stiffness_samples=2), settings=off)
     assert not calls
+
+
+def test_settings_travel_to_a_worker_by_pickle_unchanged_and_still_read_only():
+    import pickle
+
+    from fuzzimp.design.optimisation.settings import StartSettings
+
+    settings = DesignSettings(nlp=NlpSettings(goal_margin=0.1, ipopt={"max_cpu_time": 5.0}),
+                              starts=StartSettings(cold={"mu_init": 0.1}))
+    back = pickle.loads(pickle.dumps(settings))
+    assert back == settings and back != DesignSettings()
+    assert back.nlp.ipopt["max_cpu_time"] == 5.0 and back.starts.cold["mu_init"] == 0.1
+    with pytest.raises(TypeError):
+        back.nlp.ipopt["tol"] = 1.0  # frozen again on arrival
