@@ -36,7 +36,8 @@ def _add_spec_args(parser: argparse.ArgumentParser) -> None:
 
 def _add_scheduler_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="run the sweeps, Monte Carlo and worst-case search climbs on this dask.distributed "
+                        help="run the sweeps, Monte Carlo, worst-case search climbs and the design's screening "
+                             "and starts on this dask.distributed "
                              "scheduler (tcp://host:8786), or on local:N worker processes started for the command; "
                              "default: compute.scheduler, else $DASK_SCHEDULER_ADDRESS, else in this process")
 
