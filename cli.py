@@ -156,12 +156,13 @@ def _print_design(result) -> None:
 def _cmd_design(args: argparse.Namespace) -> int:
     from fuzzimp.design.optimisation.optimise import optimise, quick_design_problem
     from fuzzimp.reports.signoff import write_design_run
+    from fuzzimp.verify.run import certify_design
 
     spec = _spec_of(args)
     spec = quick_design_problem(spec) if args.quick else spec
     warm = _read_design_record(args.warm_start)["parameters"] if args.warm_start else None
     with _claim(args.out):
-        result = optimise(spec, progress=_progress, warm_start=warm)
+        result = certify_design(optimise(spec, progress=_progress, warm_start=warm))
         path = write_design_run(args.out, result, spec)
     _print_design(result)
     if not result.feasible:

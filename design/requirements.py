@@ -58,11 +58,14 @@ __all__ = [
     "PLANT_SYMBOLS",
     "PLANT_TOLERANCES",
     "PlantCase",
+    "EQ22_CHECK",
+    "eq22_required",
     "eq22_required_damping",
     "eq22_required_damping_smooth",
     "goal",
     "goal_value",
     "damping_extremes",
+    "damping_extreme_parameters",
     "decay_limit",
     "law_kind",
     "lowest_damping",
@@ -127,6 +130,11 @@ def lowest_damping(spec: Spec) -> float:
 def damping_extremes(spec: Spec) -> tuple[float, ...]:
     """The dampings the exact stability is judged at: (B_t,) or (B_min, B_max) of a fuzzy law."""
     return (spec.fuzzy.damping_min, spec.fuzzy.damping_max) if spec.fuzzy.enabled else (spec.impedance.damping,)
+
+
+def damping_extreme_parameters(spec: Spec) -> tuple[str, ...]:
+    """The loop parameters holding :func:`damping_extremes`: ``("impedance_damping",)`` or B_min, B_max."""
+    return ("damping_min", "damping_max") if spec.fuzzy.enabled else ("impedance_damping",)
 
 
 # ----------------------------------------------------------------------------- decay and margins
@@ -348,9 +356,10 @@ class Requirement:
         return float(self.limit(spec))
 
 
+EQ22_CHECK = "eq22_stability_bound"
 _DESIGN = Requirement("design_feasible", "<=", "problems", lambda s: 0.0, "design record matches the spec")
 _TABLE: tuple[Requirement, ...] = (
-    Requirement("eq22_stability_bound", ">=", "× required", lambda s: 1.0, "eq. (22) damping bound"),
+    Requirement(EQ22_CHECK, ">=", "× required", lambda s: 1.0, "eq. (22) damping bound"),
     Requirement("exact_spectral_radius", "<=", "", decay_limit, "exact sampled-loop stability"),
     Requirement("stiffness_margin", ">", "N m/rad", lambda s: s.environment.stiffness_range[1],
                 "stiffness margin k_e,max"),
@@ -369,9 +378,20 @@ _BY_NAME = {r.name: r for r in (_DESIGN, *_TABLE)}
 
 def requirements(spec: Spec, *, design: bool) -> tuple[Requirement, ...]:
     """The checks a verification of ``spec`` must hold, in verdict order (``design``: a design
-    record is verified, which adds ``design_feasible``)."""
-    del spec  # every check applies to every spec; the limits depend on it
-    return ((_DESIGN,) if design else ()) + _TABLE
+    record is verified, which adds ``design_feasible``).
+
+    Eq. (22) is a requirement unless ``design.stability = "exact"``: then the exact sampled loop
+    (its spectral radius, the stiffness margin and the LMI certificate, required always) decides
+    stability, and eq. (22) is reported as information in ``exact_spectral_radius``'s evidence.
+    """
+    table = tuple(r for r in _TABLE if r.name != EQ22_CHECK or eq22_required(spec))
+    return ((_DESIGN,) if design else ()) + table
+
+
+
+def eq22_required(spec: Spec) -> bool:
+    """Whether eq. (22) is a check of the verdict (else information): not with ``design.stability = "exact"``."""
+    return spec.design.stability != "exact"
 
 
 def requirement(name: str) -> Requirement:

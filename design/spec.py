@@ -323,6 +323,8 @@ class Verification:
             raise SpecError(field_name(self, "monte_carlo_pass_rate"), self.monte_carlo_pass_rate, "a fraction in (0, 1]")
 
 
+STABILITY_CONSTRAINTS = ("eq22", "exact", "none")  # design.stability
+
 FUZZY_WIDTHS = 21  # 7 terms × (E, EC, output)
 
 
@@ -391,13 +393,17 @@ class DesignProblem:
     initial: tuple[float, ...] = ()
     stiffness_samples: int = 5  # log-spaced K_e samples of the multi-model NLP, both ends included
     horizon: float = 0.0  # [s] simulated horizon of the NLP; 0 = scenario.duration
-    eq22_constraint: bool = True
+    # "eq22": the lowest damping meets eq. (22) at every sample; "exact": every mode of the exact
+    # sampled loop decays at verify.min_decay_rate (eq. 22 then reported as information); "none"
+    stability: str = "eq22"
     smooth_operators: bool = True  # optimise with prod/sum and smooth max, re-check with the target operators
     max_rounds: int = 3  # worst-case rounds (add the worst scenario, re-solve)
     multistart: int = 1
     seed: int = 0
     max_iterations: int = 300
     LIST_FIELDS: ClassVar[dict[str, type]] = {"variables": str, "lower": float, "upper": float, "initial": float}
+    REPLACED: ClassVar[dict[str, str]] = {
+        "eq22_constraint": 'design.stability = "eq22" (for true) or "none" (for false), or "exact"'}
 
     def __post_init__(self) -> None:
         n = len(self.variables)
@@ -424,6 +430,7 @@ class DesignProblem:
         require_int_range(self, "multistart", 1, 1000)
         require_int_range(self, "seed", 0, 2**63 - 1)
         require_int_range(self, "max_iterations", 1, 100_000)
+        require_choice(self, "stability", STABILITY_CONSTRAINTS)
 
 
 @dataclass(frozen=True, slots=True)
@@ -627,6 +634,8 @@ def _section_from_mapping(cls: type, section: str, data: Any) -> Any:
     known = [f.name for f in dataclasses.fields(cls)]
     kwargs = {}
     for key, raw in data.items():
+        if key in getattr(cls, "REPLACED", {}):
+            raise SpecError(f"{section}.{key}", _printable(raw), cls.REPLACED[key], "a key of earlier versions")
         if key not in known:
             raise SpecError(f"{section}.{_key_text(key)}", _printable(raw), "a known key: " + ", ".join(known),
                             "unknown key")

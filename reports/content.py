@@ -290,6 +290,14 @@ def _stability_summary(run: RunInputs) -> list[Any]:
             points = exact.evidence.get(key)
             if isinstance(points, list):
                 items.append((key, f"{len(points)} of {len(grid)} grid points ({meaning})"))
+        if exact.evidence.get("eq22_required") is False:  # design.stability = "exact"
+            relied = exact.evidence.get("eq22_conservative")
+            ratio = exact.evidence.get("eq22_min_ratio")
+            items.append(("eq. 22", "not required (design.stability = \"exact\": the exact loop, the stiffness "
+                          "margin and the LMI certificate decide stability); lowest B_low/B_required "
+                          + (format_value(ratio) if isinstance(ratio, (int, float)) else NOT_COMPUTABLE)
+                          + (f"; the design relies on eq. 22 being conservative at {len(relied)} of {len(grid)} "
+                             "grid points" if isinstance(relied, list) and relied else "")))
     margin = run.check("stiffness_margin")
     if margin is not None:
         limit_hit = margin.evidence.get("unstable_found_below_limit") is False

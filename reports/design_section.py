@@ -66,6 +66,18 @@ def design_parameters(design: dict[str, Any] | None) -> dict[str, Any]:
     return dict(params) if isinstance(params, dict) else {}
 
 
+def _eq22_role(run: RunInputs) -> str:
+    """How the design treated eq. (22): say so when it was not its stability constraint."""
+    section = run.spec.get("design")
+    stability = section.get("stability") if isinstance(section, dict) else None
+    if stability == "exact":
+        return ("; information only: designed with design.stability = \"exact\", every mode of the sampled loop "
+                "decaying at verify.min_decay_rate on the stiffness grid")
+    if stability == "none":
+        return "; not constrained: design.stability = \"none\""
+    return ""
+
+
 def _spec_value(spec: dict[str, Any], key: str) -> Any:
     section, _, name = key.partition(".")
     part = spec.get(section)
@@ -264,7 +276,8 @@ def optimisation_section(run: RunInputs) -> Section | None:
         f"solve(s), {format_value(st.get('simulations'))} closed-loop simulations, "
         f"{format_value(as_float(st.get('wall_time')))} s; horizon {format_value(st.get('horizon'))} s. "
         f"Objective {format_value(design.get('objective'))} (weighted goal value / limit, worst sample); "
-        f"eq. (22) ratio {format_value(design.get('eq22_ratio'))} (>= 1 meets it). Every goal below was "
+        f"eq. (22) ratio {format_value(design.get('eq22_ratio'))} (>= 1 meets it{_eq22_role(run)}). "
+        "Every goal below was "
         "re-simulated with the target operators after the solve; the worst-case search covered the "
         "stiffness grid, seeded plant draws and every vertex of the tolerance box.",
         PASS if design.get("feasible") else FAIL)]

@@ -220,14 +220,17 @@ def plot_stability(run: RunInputs) -> Plot | None:
         ax.set_xscale("log")
         ax.set_xlabel("K_e [N m/rad]")
         ax.grid(alpha=0.3, which="both")
-    if eq22 is not None:
-        k, ratio = _array(eq22.evidence.get("env_stiffness")), _array(eq22.evidence.get("ratio"))
+    # eq. 22 from its check, or (design.stability = "exact") from the exact check's evidence, as information
+    informational = eq22 is None and exact is not None and exact.evidence.get("eq22_required") is False
+    if eq22 is not None or informational:
+        source = eq22.evidence if eq22 is not None else exact.evidence
+        k, ratio = _array(source.get("env_stiffness")), _array(source.get("ratio" if eq22 is not None else "eq22_ratio"))
         if k.size and k.shape == ratio.shape:
             axes[0].plot(k, ratio, color="#1f5fa8", marker=".", lw=1)
             if np.all(ratio[np.isfinite(ratio)] > 0):
                 axes[0].set_yscale("log")
-        _limit_line(axes[0], eq22.limit, "required (eq. 22)")
-        axes[0].set_title("eq. (22): B_t / B_required", fontsize=9)
+        _limit_line(axes[0], 1.0, "eq. 22 bound" + (" (information)" if informational else " (required)"))
+        axes[0].set_title("eq. (22): B_low / B_required" + (", not required" if informational else ""), fontsize=9)
         axes[0].legend(fontsize=7)
     if exact is not None:
         k = _array(exact.evidence.get("env_stiffness"))
@@ -245,7 +248,8 @@ def plot_stability(run: RunInputs) -> Plot | None:
         axes[2].set_title("slowest-mode decay rate [1/s]", fontsize=9)
         axes[2].legend(fontsize=7)
     return Plot("stability", "Stability against environment stiffness",
-                "Left: eq. (22) damping ratio B_t/B_required (≥ 1 passes). Middle: spectral radius of the exact "
+                "Left: eq. (22) damping ratio B_low/B_required (≥ 1 meets it; information only when the spec's "
+                "design.stability is \"exact\"). Middle: spectral radius of the exact "
                 "linearised sampled loop with its limit. Right: decay rate of the slowest mode.", _png(fig))
 
 

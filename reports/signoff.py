@@ -21,7 +21,7 @@ from fuzzimp.reports.provenance import environment
 from fuzzimp.reports.report import write_report
 from fuzzimp.reports.rundir import claim_run_folder, run_transaction
 from fuzzimp.reports.verdict_files import write_junit, write_traces, write_verdict
-from fuzzimp.verify.run import VerificationRun, verify
+from fuzzimp.verify.run import VerificationRun, certify_design, verify
 
 __all__ = ["OPTIMISE", "SignoffResult", "signoff", "write_verification", "write_design_run", "design_source"]
 
@@ -160,7 +160,7 @@ def signoff(spec: Spec, out: str | os.PathLike[str], *, design: str | os.PathLik
             if design == OPTIMISE:
                 say("stage 1/3: design optimisation")
                 problem = quick_design_problem(spec) if quick else spec
-                found = optimise(problem, progress=progress)
+                found = certify_design(optimise(problem, progress=progress))
                 record = read_design(write_design(stage, found, problem), require_feasible=False)
             elif design is not None:
                 say(f"stage 1/3: design from {design} (no optimisation)")

@@ -8,7 +8,7 @@ from fuzzimp import cli
 
 SMALL = ["--quick", "--set", "scenario.duration=4", "--set", "design.stiffness_samples=2",
          "--set", 'design.variables=["impedance.damping"]', "--set", "design.lower=[0.05]",
-         "--set", "design.upper=[3.0]", "--set", "design.eq22_constraint=false",
+         "--set", "design.upper=[3.0]", "--set", 'design.stability="none"',
          "--set", "verify.grid_points=5"]
 # The nominal plant only: the robust search over the tolerance box has its own tests.
 NOMINAL = [arg for field in ("inertia", "damping", "torque_constant", "resistance", "inductance")
@@ -34,7 +34,7 @@ def test_design_writes_a_design_that_verify_accepts(tmp_path, capsys):
     checks = {c["name"]: c for c in verdict["checks"]}
     # Verified over another tolerance box and with other search settings: still this design.
     assert checks["design_feasible"]["passed"]
-    # Designed without eq. 22 (design.eq22_constraint = false), the low damping fails it: exit 1.
+    # Designed without eq. 22 (design.stability = "none"), the low damping fails it: exit 1.
     assert not checks["eq22_stability_bound"]["passed"] and checks["eq22_stability_bound"]["value"] < 0.2
     assert code == 1 and [n for n, c in checks.items() if not c["passed"]] == ["eq22_stability_bound"]
 

@@ -19,6 +19,7 @@ from fuzzimp.design.requirements import (
     GOALS,
     PlantCase,
     damping_extremes,
+    eq22_required,
     eq22_required_damping,
     goal_value,
     lowest_damping,
@@ -117,6 +118,10 @@ def check_exact_stability(spec: Spec, grid: np.ndarray, eq22: Check) -> list[Che
         "decay_rate": -np.log(np.maximum(radii, 1e-300)) / spec.controller.sample_time,
         "eq22_optimistic": grid[eq22_ok & ~exact_ok],  # eq. 22 says stable, exact loop is not
         "eq22_conservative": grid[~eq22_ok & exact_ok],  # eq. 22 says unstable, exact loop is stable
+        # eq. 22 itself: a check of the verdict, or only this information (design.stability = "exact",
+        # where a design may rely on eq. 22 being conservative: the eq22_conservative points)
+        "eq22_required": eq22_required(spec), "eq22_ratio": eq22.evidence["ratio"], "eq22_min_ratio": eq22.value,
+        "eq22_worst_case": eq22.worst_case,
         "poles": {k: {"real": v.real, "imag": v.imag} for k, v in poles.items()},
     }
     spectral = _decide(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -9,8 +11,9 @@ from typing import Any
 from fuzzimp import __version__ as TOOL_VERSION
 from fuzzimp.design.model.damping import fuzzy_record
 from fuzzimp.design.model.loop import OUTPUT_NAMES, loop_structure
+from fuzzimp.design.optimisation.optimise import Design, PostCheck
 from fuzzimp.design.optimisation.space import apply_design
-from fuzzimp.design.requirements import GOALS, stiffness_grid
+from fuzzimp.design.requirements import GOALS, eq22_required, stiffness_grid
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 from fuzzimp.verify.checks import (
     MONTE_CARLO_CHUNK,
@@ -28,7 +31,7 @@ from fuzzimp.design.optimisation.adversarial import MAX_ROLLOUTS
 from fuzzimp.verify.verdict import Verdict
 from fuzzimp.limits import charge, spent
 
-__all__ = ["VerificationRun", "verify", "TOOL_VERSION"]
+__all__ = ["VerificationRun", "certify_design", "verify", "TOOL_VERSION"]
 
 
 
@@ -116,7 +119,8 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     monte = timed("Monte Carlo", check_monte_carlo, spec, say)
     search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)
     margins, margin_data = timed("inner-loop margins", check_inner_margins, spec)
-    checks = (eq22, *exact, *sweep, lmi, monte, *search, *margins)
+    # eq. 22 as a check, or (design.stability = "exact") as information in the exact check's evidence
+    checks = ((eq22,) if eq22_required(spec) else ()) + (*exact, *sweep, lmi, monte, *search, *margins)
     if design is not None:
         checks = (check_design_record(spec, design), *checks)
     provenance = {
@@ -132,3 +136,19 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     traces = {**traces, "grid": grid, "margins": margin_data}
     fuzzy = timed("fuzzy controller record", fuzzy_record, spec.fuzzy) if spec.fuzzy.enabled else None
     return VerificationRun(verdict, traces, fuzzy)
+
+
+def certify_design(design: Design) -> Design:
+    """The design with the LMI certificate among its post-checks when ``design.stability =
+    "exact"``: eq. (22) no longer stands behind its stability, the NLP's decay rows hold on the
+    stiffness grid at frozen dampings, and the certificate covers each stiffness's whole damping
+    range (a fuzzy law switching B every sample). A failing certificate makes the design infeasible,
+    named in ``violated``. Other designs come back unchanged (their verification checks it)."""
+    if design.spec.design.stability != "exact":
+        return design
+    lmi = check_lmi(design.spec)
+    # a stiffness without a certificate fails the post-check whatever the others' worst rate
+    post = PostCheck(lmi.name, lmi.value if lmi.passed else math.inf, lmi.limit, lmi.comparison,
+                     lmi.worst_case if lmi.passed else lmi.reason)
+    return dataclasses.replace(design, postchecks=(*design.postchecks, post), feasible=design.feasible and post.passed,
+                               violated=design.violated + (() if post.passed else (lmi.name,)))

@@ -43,6 +43,7 @@ from fuzzimp.design.spec import Spec
 __all__ = [
     "LINEAR_STATES",
     "transition_matrices",
+    "symbolic_transition",
     "spectral_radii",
     "loop_radii",
     "stiffness_margin",
@@ -118,6 +119,16 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
         A = np.array(jac(x, r, p, q))
         out[i] = A[np.ix_(_KEEP, _KEEP)]
     return out
+
+
+def symbolic_transition(spec: Spec, structure: LoopStructure, env_stiffness: float, parameters: ca.MX) -> ca.MX:
+    """A(K_e, p) of :func:`transition_matrices` as a CasADi expression in a symbolic parameter
+    column ``p`` (the design NLP's exact-stability rows): the same graph, operating point and
+    states (the latch dropped)."""
+    jac = _jacobian_function(structure)
+    x, r = operating_point(spec, env_stiffness)
+    A = jac(x, r, parameters, np.zeros(jac.size1_in(3)))
+    return A[_KEEP.tolist(), _KEEP.tolist()]
 
 
 def loop_radii(spec: Spec, env_stiffness: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:

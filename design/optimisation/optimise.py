@@ -642,7 +642,7 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
         starts = [_Start(space.to_unit(values), warm=True, previous=best)]
     bad = list(violated_goals(everything))
     eq22 = _eq22_ratio(candidate, samples)
-    if d.eq22_constraint and eq22 < 1.0 - search_settings.eq22_tolerance:
+    if d.stability == "eq22" and eq22 < 1.0 - search_settings.eq22_tolerance:
         bad.append("eq22")
     postchecks = linear_postchecks(candidate)
     bad += [c.name for c in postchecks if not c.passed]

@@ -90,6 +90,9 @@ class NlpSettings:
         Width of the sigmoid counting time outside the band (the objective's settling term only).
     eq22_margin : float
         The NLP asks B_low >= (1 + margin) B_required, so IPOPT's acceptable violation stays inside.
+    decay_margin : float
+        With ``design.stability = "exact"`` the NLP asks every mode's decay rate (its smooth lower
+        bound) >= (1 + margin) ``verify.min_decay_rate``.
     jacobian : str
         ``"sensitivity"`` (forward sensitivities of the step, 3x cheaper, measured) or
         ``"mapaccum"`` (CasADi's AD through the rollout).
@@ -110,6 +113,7 @@ class NlpSettings:
     iae_smoothing: float = 1e-4
     settling_surrogate_width: float = 0.1
     eq22_margin: float = 0.005
+    decay_margin: float = 0.01
     jacobian: str = "sensitivity"
     threads: int = 2
     ipopt: Mapping[str, object] = field(default_factory=lambda: IPOPT_DEFAULTS)
@@ -122,7 +126,8 @@ class NlpSettings:
         for name in ("ks_sharpness", "contact_allowance", "iae_smoothing", "settling_surrogate_width"):
             value = getattr(self, name)
             _require(p + name, value, value > 0, "a number > 0")
-        _require(p + "eq22_margin", self.eq22_margin, self.eq22_margin >= 0, "a number >= 0")
+        for name in ("eq22_margin", "decay_margin"):
+            _require(p + name, getattr(self, name), getattr(self, name) >= 0, "a number >= 0")
         _require(p + "jacobian", self.jacobian, self.jacobian in ("sensitivity", "mapaccum"),
                  "'sensitivity' or 'mapaccum'")
         _require(p + "threads", self.threads, isinstance(self.threads, int) and self.threads >= 1, "an integer >= 1")

@@ -67,7 +67,7 @@ def order_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
 
 def eq22_repair(spec: Spec, space: DesignSpace, u: np.ndarray, settings: SearchSettings = SearchSettings()) -> np.ndarray:
     """Raise the lowest damping (if it is a variable) onto eq. (22) at the stiffest K_e."""
-    if not spec.design.eq22_constraint:
+    if spec.design.stability != "eq22":
         return u
     name = LOWEST_DAMPING_FIELD[law_kind(spec)]
     if name not in space.names:

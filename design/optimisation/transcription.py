@@ -24,8 +24,12 @@ Rows (``g``), each divided by its limit so that it is O(1):
   uses its error when it ends;
 * IAE: ``h Σ_trapezoid sqrt((T_k − T_d)² + δ²) / IAE_max <= 1`` (δ = ``iae_smoothing`` T_d);
 * eq. (22) at every scenario stiffness: ``log(B_low / B_req(M_t, K_t, K_e)) >= log(1 + ``eq22_margin``)``
-  (if ``design.eq22_constraint``; B_req with the conservative smoothing of
+  (if ``design.stability = "eq22"``; B_req with the conservative smoothing of
   :func:`fuzzimp.design.requirements.eq22_required_damping_smooth`);
+* exact stability (if ``design.stability = "exact"``, instead of eq. 22): the soft minimum of the
+  sampled loop's decay rates ``>= (1 + decay_margin) · verify.min_decay_rate`` on the
+  verification's stiffness grid (nominal plant) and at every case, at each damping the law can
+  reach (:mod:`fuzzimp.design.optimisation.stability`);
 * objective: ``J_j − γ <= 0``, ``J_j = Σ_g w_g value_g / limit_g`` (settling through the smooth
   time-outside-the-band surrogate, see ``settling_surrogate_width``).
 
@@ -77,6 +81,7 @@ from fuzzimp.design.requirements import (
 from fuzzimp.design.model.reference import reference
 from fuzzimp.design.optimisation.sensitivity import torque_trajectories
 from fuzzimp.design.optimisation.settings import NlpSettings
+from fuzzimp.design.optimisation.stability import decay_margins
 from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch, tail_applicability
 from fuzzimp.design.spec import Spec
 from fuzzimp.design.simulation.tail import equilibrium_operating_point, equilibrium_torque_function
@@ -425,7 +430,7 @@ def _iae_row(rows: _Rows, j: int, phase: ca.MX, win: CaseWindows, lim: _Limits, 
 def _eq22_rows(rows: _Rows, spec: Spec, stiffness: Sequence[float], parameter: Callable[[str], ca.MX],
                settings: NlpSettings) -> list[ca.MX]:
     """Eq. (22) at every case stiffness on the lowest damping the law can reach; returns the margins."""
-    if not spec.design.eq22_constraint:
+    if spec.design.stability != "eq22":
         return []
     mass, k_t = parameter("impedance_mass"), parameter("impedance_stiffness")
     b_low = parameter(LOWEST_DAMPING_PARAMETER[law_kind(spec)])
@@ -438,6 +443,16 @@ def _eq22_rows(rows: _Rows, spec: Spec, stiffness: Sequence[float], parameter: C
         margins.append(margin)
         rows.add(f"eq22 K_e={k_e:.12g}", -1, margin, math.log1p(settings.eq22_margin), ca.inf)
     return margins
+
+
+def _exact_stability_rows(rows: _Rows, spec: Spec, cases: Sequence[PlantCase], design_p: Mapping[int, ca.MX],
+                          settings: NlpSettings) -> None:
+    """``design.stability = "exact"``: every mode of the sampled loop decays at
+    ``verify.min_decay_rate`` (:func:`fuzzimp.design.optimisation.stability.decay_margins`)."""
+    if spec.design.stability != "exact":
+        return
+    for label, margin in decay_margins(spec, cases, design_p):
+        rows.add(label, -1, margin, 1.0 + settings.decay_margin, ca.inf)
 
 
 def _parameter_rows(rows: _Rows, spec: Spec, designed: set[str], parameter: Callable[[str], ca.MX]) -> None:
@@ -535,6 +550,7 @@ def transcribe(spec: Spec, space: DesignSpace, cases: Sequence[PlantCase], windo
         peak_value = ca.mmax(T[peak_idx]) / lim.peak if peak_idx else ca.MX(0.0)
         per_case.append(ca.vertcat(peak_value, band_ratio, sse, iae, settle_surrogate))
     margins = _eq22_rows(rows, spec, stiffness, parameter, settings)
+    _exact_stability_rows(rows, spec, cases, design_p, settings)
     _parameter_rows(rows, spec, {PARAMETER_NAMES[i] for i in design_p}, parameter)
     return _assemble(spec, space, cases, windows, settings, ipopt_options, X, layout, gamma, rows, per_case,
                      margins, lim, N, (progress, progress_every, progress_label), trajectories)

@@ -82,6 +82,8 @@ def test_hash_changes_with_any_value():
         ({"controller": {"force_filter_cutoff": 600.0}}, "controller.force_filter_cutoff", "Nyquist"),
         ({"pid": {"antiwindup": "clamp"}}, "pid.antiwindup", "one of"),
         ({"scenario": {"kind": "retract", "retract_time": 20.0}}, "scenario.retract_time", "duration"),
+        ({"design": {"stability": "lmi"}}, "design.stability", "one of 'eq22', 'exact', 'none'"),
+        ({"design": {"eq22_constraint": False}}, "design.eq22_constraint", 'design.stability = "eq22" (for true)'),
     ],
 )
 def test_bad_values_are_named(mapping, field, fragment):

@@ -514,3 +514,20 @@ def test_rendering_leaves_the_inputs_untouched(rendered):
     manifest = read_manifest(folder)
     assert manifest["command"] == "verify + report" and manifest_problems(folder) == []
     assert set(manifest["files"]) == (set(rendered[3]) - {MANIFEST}) | {REPORT_HTML, REPORT_PDF}
+
+
+def test_log_axes_label_their_ticks_in_plain_text_while_mathtext_stays_off():
+    """Mathtext is off for user text; matplotlib's own log labels would then print as the literal
+    ``$\\mathdefault{10^{1}}$`` (every stiffness axis of the report did). They read 10⁰, 10¹, 10²."""
+    from fuzzimp.reports.mpl import plt
+
+    fig, ax = plt.subplots()
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.plot([1.0, 100.0], [2e-4, 3e-2])
+    ax.set_title("$x^{$ from a user file")  # drawn literally, not parsed
+    fig.canvas.draw()
+    labels = [t.get_text() for t in ax.get_xticklabels() + ax.get_yticklabels() if t.get_text()]
+    plt.close(fig)
+    assert labels and not any("$" in t or "mathdefault" in t for t in labels), labels
+    assert {"10⁰", "10¹", "10²"} <= set(labels) and "10⁻³" in labels, labels
