@@ -79,7 +79,11 @@ def reraise_swallowed() -> Iterator[None]:
 
     Examples
     --------
+    Python's own SIGINT handler (a process started in the background of a shell inherits SIGINT
+    ignored, and then nothing is raised, as it should not be):
+
     >>> import signal
+    >>> inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
     >>> try:
     ...     with reraise_swallowed():
     ...         try:  # what CasADi does with the KeyboardInterrupt raised inside IPOPT
@@ -89,6 +93,7 @@ def reraise_swallowed() -> Iterator[None]:
     ... except RunInterrupted as exc:
     ...     print("raised after the call:", exc.signal_name)
     raised after the call: SIGINT
+    >>> _ = signal.signal(signal.SIGINT, inherited)
     """
     before = len(_received)
     installed = False
@@ -110,7 +115,10 @@ def deferred() -> Iterator[None]:
 
     Examples
     --------
+    With Python's own SIGINT handler (one inherited as ignored stays ignored):
+
     >>> import signal
+    >>> inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
     >>> done = []
     >>> try:
     ...     with deferred():
@@ -120,6 +128,7 @@ def deferred() -> Iterator[None]:
     ...     done.append("then the interrupt")
     >>> done
     ['the block ran to its end', 'then the interrupt']
+    >>> _ = signal.signal(signal.SIGINT, inherited)
     """
     if not _in_main_thread():  # signals reach Python code in the main thread only
         yield

@@ -24,3 +24,9 @@ def step_spec() -> Spec:
     base = Spec()
     return dataclasses.replace(base, scenario=dataclasses.replace(base.scenario, kind="step", duration=2.0,
                                                                   step_time=0.1))
+
+
+def pytest_collection_modifyitems(items):
+    """The tests marked slow run first, so that the two workers start them early and the many
+    short tests fill in behind them, instead of one slow test running alone at the end."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: file order otherwise

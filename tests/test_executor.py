@@ -100,6 +100,7 @@ def test_an_unreachable_scheduler_is_exit_2(tmp_path, capsys):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_local_workers_are_a_cluster_for_the_command_and_give_the_serial_verdict():
     from fuzzimp.executor import close_all
 

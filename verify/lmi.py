@@ -62,7 +62,6 @@ import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass
 
-import cvxpy as cp
 import numpy as np
 
 from fuzzimp.errors import SolverFailure, SpecError
@@ -223,6 +222,8 @@ def common_lyapunov(
     >>> bool(max(abs(np.linalg.eigvals(A1 @ A2))) > 1), common_lyapunov([A1, A2]).feasible
     (True, False)
     """
+    import cvxpy as cp  # here, not at import: cvxpy costs 0.6 s to import, and most commands never solve an LMI
+
     start = time.perf_counter()
     vertices = _validated_vertices(vertex_matrices)
     _require_in_open_interval("margin", margin, 0.0, 1.0)
@@ -320,6 +321,8 @@ class _LmiFamily:
     """The SDP of the module docstring, built once with rho^2 as a cvxpy Parameter."""
 
     def __init__(self, vertices: tuple[np.ndarray, ...]) -> None:
+        import cvxpy as cp
+
         size = vertices[0].shape[0]
         identity = np.eye(size)
         self.rho_squared = cp.Parameter(nonneg=True, value=1.0)
@@ -333,6 +336,8 @@ class _LmiFamily:
 
     def solve(self, rho: float, solver: str) -> tuple[str, float, np.ndarray | None]:
         """Solve at rate ``rho``; return (status, slack t, P or None)."""
+        import cvxpy as cp
+
         self.rho_squared.value = rho * rho
         attempts = _CLARABEL_ATTEMPTS if solver == cp.CLARABEL else ({},)
         for settings in attempts:

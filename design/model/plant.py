@@ -69,12 +69,15 @@ equation's J and B, i.e. the whole reflected inertia and damping.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import casadi as ca
-import control
 import numpy as np
 
 from fuzzimp.design.spec import Loads, Motor, Spec, Transmission
+
+if TYPE_CHECKING:  # imported where used: python-control (and scipy.signal) cost a second to import
+    import control
 
 __all__ = [
     "PLANT_STATES",
@@ -147,6 +150,8 @@ def transfer_functions(spec: Spec) -> PlantModel:
     >>> [float(c) for c in tf.num[0][0]], [round(float(c), 6) for c in tf.den[0][0]]
     ([0.01], [0.005, 0.06, 0.1001])
     """
+    import control
+
     J, B, Kem, KT, R, L, n, C = _coefficients(spec.motor, spec.transmission, spec.loads)
     # n (J s + B)(L s + R) + K_T K_em
     core = np.polyadd(n * np.polymul([J, B], [L, R]), [KT * Kem])
@@ -173,6 +178,8 @@ def state_space(spec: Spec) -> control.StateSpace:
     A = np.array([[0.0, 1.0, 0.0], [0.0, -B / J, KT / J], [0.0, -Kem / (n * L), -R / L]])
     Bm = np.array([[0.0, 0.0], [0.0, -n / J], [C / L, 0.0]])
     Cm = np.array([[1.0, 0.0, 0.0], [0.0, 1.0 / n, 0.0]])
+    import control
+
     return control.ss(A, Bm, Cm, np.zeros((2, 2)))
 
 

@@ -489,6 +489,7 @@ def test_a_folder_edited_after_its_run_is_refused(run_folder, tmp_path, edit, fr
         render_report(folder)
 
 
+@pytest.mark.slow
 def test_a_folder_without_a_manifest_is_reported_as_unchecked(run_folder, tmp_path):
     folder = _copy(run_folder, tmp_path / "run")
     html_path, _ = render_report(folder)

@@ -6,6 +6,8 @@ import json
 import shutil
 from pathlib import Path
 
+import pytest
+
 from fuzzimp import cli
 from tests.test_cli_design import SMALL
 
@@ -14,6 +16,7 @@ SHIPPED = Path(__file__).resolve().parents[2] / "specs" / "default.design.json"
 QUICK = ["--set", "verify.grid_points=5", "--set", "verify.monte_carlo_samples=4", "--set", "scenario.duration=5"]
 
 
+@pytest.mark.slow
 def test_signoff_writes_everything_and_report_rerenders(tmp_path, capsys):
     out = tmp_path / "so"
     assert cli.main(["signoff", "--no-design", "--out", str(out), *QUICK]) == 1  # the seed's parameters fail
@@ -37,6 +40,7 @@ def test_report_on_a_missing_or_corrupt_folder_exits_2(tmp_path, capsys):
     assert not (bad / "report.html").exists()
 
 
+@pytest.mark.slow
 def test_signoff_of_the_shipped_design_is_signed_off(tmp_path, capsys):
     out = tmp_path / "ok"
     assert cli.main(["signoff", "--design", str(SHIPPED), "--out", str(out)]) == 0
@@ -81,6 +85,7 @@ def test_signoff_rejects_design_and_no_design_together(tmp_path, capsys):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.slow
 def test_fuzzy_run_records_its_fis_and_the_report_draws_it(tmp_path, capsys):
     import numpy as np
 

@@ -104,6 +104,7 @@ def test_evidence_the_report_reads_as_structure_is_checked_on_reading(verdict_fo
         read_run_folder(folder)
 
 
+@pytest.mark.slow
 @settings(derandomize=True, deadline=None, max_examples=25, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_a_verdict_with_any_value_replaced_reports_or_raises_run_folder_error(verdict_folder, tmp_path, data,

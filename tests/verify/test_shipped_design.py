@@ -138,6 +138,7 @@ def test_shipped_designs_meet_their_goals_over_a_100_s_press(path):
         assert verified.steady_state_error == pytest.approx(final_error, abs=LONG_RUN_RESIDUE * T_d)
 
 
+@pytest.mark.slow
 def test_shipped_fuzzy_design_passes_every_check_including_the_lmi_over_its_damping_range():
     """The seed's self-adjusting damping, designed (specs/fuzzy.toml) and signed off."""
     base = spec_from_mapping(tomllib.loads(FUZZY_SPEC.read_text()))

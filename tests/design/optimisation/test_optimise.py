@@ -449,6 +449,7 @@ def test_progress_reports_ipopt_iterations_with_objective_and_violation():
     assert any(line.startswith("round 1/1") for line in lines)
 
 
+@pytest.mark.slow
 def test_a_violation_the_adversarial_search_finds_becomes_a_sample_of_the_next_round(monkeypatch):
     """Once a round meets every goal where it looked, the design runs the verification's search;
     what it returns is judged by simulation and, if that violates a goal, solved for next round."""
