@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
-from fuzzimp.design.optimisation.space import apply_design
+from fuzzimp.design.optimisation.space import apply_design, design_values
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_hash
 from fuzzimp.reports.design_file import read_design
@@ -30,6 +30,9 @@ REGENERATE = "regenerate: fimp design --out /tmp/d && cp /tmp/d/design.json spec
 FUZZY_SPEC, FUZZY_DESIGN = SPECS / "fuzzy.toml", SPECS / "fuzzy.design.json"
 REGENERATE_FUZZY = ("regenerate: fimp design --spec specs/fuzzy.toml --out /tmp/f && "
                     "cp /tmp/f/design.json specs/fuzzy.design.json")
+WIDTHS_SPEC, WIDTHS_DESIGN = SPECS / "fuzzy_widths.toml", SPECS / "fuzzy_widths.design.json"
+REGENERATE_WIDTHS = ("regenerate: fimp design --spec specs/fuzzy_widths.toml --out /tmp/w && "
+                     "cp /tmp/w/design.json specs/fuzzy_widths.design.json")
 
 
 @pytest.fixture(scope="module")
@@ -163,3 +166,28 @@ def test_shipped_fuzzy_design_passes_every_check_including_the_lmi_over_its_damp
         for A in vertices:
             decrease = A.T @ P @ A - point["decay_rate"] ** 2 * P
             assert np.linalg.eigvalsh(0.5 * (decrease + decrease.T)).max() < -point["margin"]
+
+
+@pytest.mark.slow
+def test_shipped_widths_design_verifies_under_exact_stability_with_eq22_as_information():
+    """specs/fuzzy_widths.toml: the output membership widths designed with the impedance, PID and
+    fuzzy gains, under design.stability = "exact". Its verification passes with every goal
+    re-checked with the target (MATLAB) operators over the grid, the draws and a searched worst
+    case (one start per goal here, to keep the suite short; docs/fuzzy_loop.md has the full run);
+    eq. 22 is information, and the design relies on it being conservative."""
+    base = spec_from_mapping(tomllib.loads(WIDTHS_SPEC.read_text()))
+    record = read_design(WIDTHS_DESIGN)
+    assert record["spec_hash"] == spec_hash(base), f"specs/fuzzy_widths.toml changed since the design; {REGENERATE_WIDTHS}"
+    spec = apply_design(base, record["parameters"])
+    assert spec.design.stability == "exact" and spec.fuzzy.operators == "matlab"
+    names = [f"fuzzy.widths[{k}]" for k in range(14, 21)]
+    designed, seed = np.array([record["parameters"][n] for n in names]), design_values(base, names)
+    assert np.abs(designed - seed).max() > 0.01 * seed.max()  # the widths really moved from the seed's
+    quick = dataclasses.replace(spec, verify=dataclasses.replace(spec.verify, search_starts=1))
+    verdict = verify(quick, design=record).verdict
+    failing = [(c.name, c.reason) for c in verdict.checks if not c.passed]
+    assert verdict.passed, f"the shipped widths design no longer verifies: {failing}; {REGENERATE_WIDTHS}"
+    names = {c.name for c in verdict.checks}
+    assert "eq22_stability_bound" not in names and {"lmi_common_lyapunov", "exact_spectral_radius"} <= names
+    exact = verdict.check("exact_spectral_radius").evidence
+    assert exact["eq22_required"] is False and exact["eq22_min_ratio"] < 1 and len(exact["eq22_conservative"]) > 0
