@@ -18,7 +18,6 @@ from fuzzimp.design.optimisation.optimise import Design, optimise, quick_design_
 from fuzzimp.design.spec import Spec
 from fuzzimp.reports.design_file import DESIGN_FILE, INFEASIBLE_DESIGN_FILE, read_design, write_design
 from fuzzimp.reports.provenance import environment
-from fuzzimp.reports.report import write_report
 from fuzzimp.reports.rundir import claim_run_folder, run_transaction
 from fuzzimp.reports.verdict_files import write_junit, write_traces, write_verdict
 from fuzzimp.verify.run import VerificationRun, certify_design, verify
@@ -174,5 +173,7 @@ def _verify_and_report(stage: Path, spec: Spec, record: dict | None, stages: int
     run = verify(spec, progress=progress, design=record)
     say(f"stage {stages}/{stages}: sign-off report (HTML, PDF)")
     _write_run(stage, run)
+    from fuzzimp.reports.report import write_report  # matplotlib and fpdf2: only when a report is drawn
+
     write_report(stage)
     return run
