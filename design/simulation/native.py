@@ -11,14 +11,15 @@ same order: tests/design/simulation/test_native.py holds the two paths equal to 
 The shared library is cached under ``$FIMP_CACHE_DIR`` (default ``~/.cache/fuzzimp``) in
 ``native/<key>.so``, the key a SHA-256 of everything that determines the code: the generated C,
 the driver, the compiler (path and ``--version``), the flags and the CasADi version. Two processes
-building one entry at once each compile to a private temporary file and rename it into place
-(the rename is atomic and both files are identical), so a reader never loads a half-written
-library. The compiler is ``$CC``, else ``cc``, else ``gcc``; with none (or a failing build),
+building one entry at once take turns on a lock file: the first compiles, the others wait and
+load its library; it is compiled to a private temporary file and renamed into place (atomic), so
+a reader never loads a half-written library. The compiler is ``$CC``, else ``cc``, else ``gcc``; with none (or a failing build),
 ``backend = "auto"`` falls back to the VM with one line on stderr, and ``"compiled"`` is an error.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import hashlib
@@ -251,20 +252,51 @@ def _pool(workers: int) -> ThreadPoolExecutor:
     return pool
 
 
-def _build(source: str, key: str, compiler: str, folder: Path) -> Path:
+def _build(source: str, key: str, compiler: str, folder: Path, what: str) -> Path:
+    """The entry ``key``, compiled here unless another process compiled it meanwhile.
+
+    Builders of one entry take turns on a lock file (``native/.locks/<key>``, where ``fcntl``
+    exists): the first compiles, the others wait and find the library made (one compile per
+    machine and structure, not one per process started at once). The library itself is still
+    compiled to a private temporary file and renamed into place, so a reader that does not lock
+    (or a platform without ``fcntl``) never loads a half-written file.
+    """
     library = folder / f"{key}.so"
     if library.is_file():
         return library
     folder.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
-        c_file, so_file = Path(tmp) / "fimp_native.c", Path(tmp) / "fimp_native.so"
-        c_file.write_text(source, encoding="utf-8")
-        result = subprocess.run([compiler, *cflags(source), str(c_file), "-o", str(so_file), "-lm"],
-                                capture_output=True, text=True, timeout=600)
-        if result.returncode != 0:
-            raise OSError(f"{compiler} failed: {(result.stderr.strip().splitlines() or ['?'])[-1]}")
-        os.replace(so_file, library)  # atomic: a concurrent builder's identical file may win, never half of one
+    with _build_lock(folder, key):
+        if library.is_file():  # made by the process that held the lock before us
+            return library
+        print(f"  ... compiling {what} to C (first use; cached in {folder})", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
+            c_file, so_file = Path(tmp) / "fimp_native.c", Path(tmp) / "fimp_native.so"
+            c_file.write_text(source, encoding="utf-8")
+            result = subprocess.run([compiler, *cflags(source), str(c_file), "-o", str(so_file), "-lm"],
+                                    capture_output=True, text=True, timeout=600)
+            if result.returncode != 0:
+                raise OSError(f"{compiler} failed: {(result.stderr.strip().splitlines() or ['?'])[-1]}")
+            os.replace(so_file, library)  # atomic: never half a file
+        print(f"  ... compiled in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     return library
+
+
+@contextlib.contextmanager
+def _build_lock(folder: Path, key: str):
+    try:
+        import fcntl
+    except ImportError:  # no advisory locks here: concurrent builders each compile (still safe)
+        yield
+        return
+    locks = folder / ".locks"
+    locks.mkdir(exist_ok=True)
+    with open(locks / key, "a") as handle:  # the lock files stay: removing one races its next user
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 _FALLBACK_SAID: list[str] = []
@@ -286,11 +318,7 @@ def _library(source: str, backend: str, what: str) -> Path | None:
         folder = cache_dir() / "native"
         if (folder / f"{key}.so").is_file():
             return folder / f"{key}.so"
-        print(f"  ... compiling {what} to C (first use; cached in {folder})", file=sys.stderr, flush=True)
-        t0 = time.perf_counter()
-        library = _build(source, key, compiler, folder)
-        print(f"  ... compiled in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
-        return library
+        return _build(source, key, compiler, folder, what)
     except OSError as exc:
         if backend == "compiled":
             raise SpecError("compute.backend", backend, "a working C compiler ($CC, cc or gcc)", str(exc)) from None

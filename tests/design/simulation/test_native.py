@@ -127,7 +127,9 @@ def test_the_cache_is_shared_by_processes_and_safe_when_two_build_at_once(tmp_pa
     first = _children(cache, 2)  # two processes building the same entry at the same time
     assert [code for code, _, _ in first] == [0, 0], first
     assert first[0][1] == first[1][1]
-    libraries = sorted((cache / "native").iterdir())
+    # they took turns: one compiled, the other waited and loaded its library
+    assert sorted("compiling" in err for _, _, err in first) == [False, True], [err for _, _, err in first]
+    libraries = sorted(p for p in (cache / "native").iterdir() if p.name != ".locks")
     assert [p.suffix for p in libraries] == [".so"]  # one entry, no half-built or temporary file left
     [(code, out, err)] = _children(cache, 1)
     assert code == 0 and out == first[0][1] and "compiling" not in err  # a cache hit: nothing rebuilt
