@@ -440,19 +440,25 @@ class _Optimiser:
         solves: list[_Solve] = []
         queue = list(starts)
         executor = executor_for(self.spec.compute)
-        if executor.remote and len(queue) > 1 and all(s.restart is None and s.previous is None for s in queue):
-            solves, queue = self.solve_remote(executor, samples, queue, rnd), []
-        while queue:
-            start = queue.pop(0)
-            self.report(f"round {rnd}/{self.spec.design.max_rounds}, start {len(solves) + 1}: IPOPT on "
-                        f"{len(samples)} cases")
-            solves.append(self.solve(samples, start, f"round {rnd}, start {len(solves) + 1}, "))
+        warm = bool(queue) and queue[-1].warm  # as the last start given
+
+        def fallback() -> None:  # a screened start while none converged (and fallbacks are left)
             if not queue and not any(s.ok for s in solves) and spares.fallbacks > 0:
                 spares.fallbacks -= 1
                 spare = spares.pop()
                 if spare is not None:
                     self.report(f"no start converged to a feasible point ({solves[-1].status}); trying a screened start")
-                    queue.append(_Start(spare, warm=start.warm))
+                    queue.append(_Start(spare, warm=warm))
+
+        if executor.remote and len(queue) > 1 and all(s.restart is None and s.previous is None for s in queue):
+            solves, queue = self.solve_remote(executor, samples, queue, rnd), []
+            fallback()
+        while queue:
+            start = queue.pop(0)
+            self.report(f"round {rnd}/{self.spec.design.max_rounds}, start {len(solves) + 1}: IPOPT on "
+                        f"{len(samples)} cases")
+            solves.append(self.solve(samples, start, f"round {rnd}, start {len(solves) + 1}, "))
+            fallback()
         solves = sorted(solves, key=_Solve.rank)
         if solves[0].transcription is None:  # solved on a worker: its NLP rebuilt here, where it is used
             best = solves[0]
