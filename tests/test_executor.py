@@ -152,6 +152,8 @@ class Info(ctypes.Structure):  # glibc's struct mallinfo2
 libc = ctypes.CDLL(None)
 libc.mallinfo2.restype = Info
 restored = [restore_allocator(), restore_allocator()]
+first = ctypes.create_string_buffer(1 << 20)  # mmapped (128 KiB is where glibc starts) ...
+del first  # ... and freed: glibc's adaptive rule now raises its threshold, unless it was fixed
 before = libc.mallinfo2().hblks
 blocks = [ctypes.create_string_buffer(1 << 20) for _ in range(8)]
 print(restored, libc.mallinfo2().hblks - before)
@@ -160,9 +162,10 @@ print(restored, libc.mallinfo2().hblks - before)
 
 @pytest.mark.skipif(not hasattr(ctypes.CDLL(None), "mallinfo2"), reason="glibc >= 2.33 counts its mmapped blocks")
 def test_a_worker_started_with_a_fixed_trim_threshold_gets_its_allocator_back():
-    """A Dask nanny's MALLOC_TRIM_THRESHOLD_ fixes glibc's mmap threshold at 128 KiB: every MiB-sized
-    array is a fresh mmap (the witness: glibc's own count of mmapped blocks). Once restored they
-    come from the heap; restoring happens once, and not at all in a process without the variable."""
+    """A Dask nanny's MALLOC_TRIM_THRESHOLD_ fixes glibc's mmap threshold at 128 KiB: after a MiB
+    block is freed, glibc's adaptive rule would serve the next ones from the heap, but with the
+    variable every one is a fresh mmap (the witness: glibc's own count of mmapped blocks). Once
+    restored they come from the heap; restoring happens once, and not at all without the variable."""
     import subprocess
     import sys
 
@@ -174,6 +177,7 @@ def test_a_worker_started_with_a_fixed_trim_threshold_gets_its_allocator_back():
                               check=True).stdout.strip()
 
     not_restored = ALLOCATIONS.replace("restore_allocator(), restore_allocator()", "False, False")
+    assert run(not_restored, trim=False) == "[False, False] 0"  # glibc's own rule: from the heap
     assert run(not_restored, trim=True) == "[False, False] 8"  # as a nanny starts a worker: all mmapped
-    assert run(ALLOCATIONS, trim=True) == "[True, False] 0"  # restored once: from the heap
-    assert run(ALLOCATIONS, trim=False).startswith("[False, False]")  # nothing to undo
+    assert run(ALLOCATIONS, trim=True) == "[True, False] 0"  # restored once: from the heap again
+    assert run(ALLOCATIONS, trim=False) == "[False, False] 0"  # nothing to undo

@@ -533,6 +533,10 @@ def check_design_record(spec: Spec, record: dict) -> Check:
         forbidden = [d for d in differences if not d.startswith(DESIGN_ALLOWED_DIFFERENCES)]
         if forbidden:
             problems.append("the verified spec differs from the design's in " + ", ".join(forbidden))
+        if eq22_required(design_spec) and not eq22_required(spec):  # never a verify-time switch
+            problems.append(f"the design was made with design.stability = \"{design_spec.design.stability}\"; "
+                            "verifying it with \"exact\" would drop eq. 22 from its checks (design it with "
+                            "\"exact\", which also certifies it)")
     solver = record.get("solver") or {}
     evidence = {"feasible": feasible, "violated": violated, "objective": record.get("objective"),
                 "solver_status": solver.get("status"), "rounds": solver.get("rounds"),

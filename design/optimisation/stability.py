@@ -44,10 +44,16 @@ from fuzzimp.design.spec import Spec
 __all__ = ["DECAY_SHARPNESS", "DecayRate", "decay_function", "decay_margins", "smooth_decay", "smooth_decay_gradient"]
 
 DECAY_SHARPNESS = 125.0  # s · min_decay_rate: ln(12) / 125 = 2 % of the required rate at most
+SCALE_FLOOR = 1e-12  # |λ wᴴv| is kept above this (unit eigenvectors): a defective eigenvalue's gradient stays finite
 
 
 def _decay_terms(A: np.ndarray, sample_time: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Eigenvalues, left and right eigenvectors, and each eigenvalue's decay rate −ln|λ|/T_s."""
+    """Eigenvalues, left and right eigenvectors, and each eigenvalue's decay rate −ln|λ|/T_s
+    (all NaN for a matrix with a non-finite entry: IPOPT treats NaN as a failed evaluation)."""
+    if not np.all(np.isfinite(A)):
+        n = A.shape[0]
+        nan = np.full(n, np.nan)
+        return nan, np.full((n, n), np.nan), np.full((n, n), np.nan), nan
     lam, vl, vr = scipy.linalg.eig(A, left=True, right=True)
     modulus = np.maximum(np.abs(lam), 1e-300)
     return lam, vl, vr, -np.log(modulus) / sample_time
@@ -71,12 +77,16 @@ def smooth_decay(A: np.ndarray, sample_time: float, sharpness: float) -> float:
 def smooth_decay_gradient(A: np.ndarray, sample_time: float, sharpness: float) -> np.ndarray:
     """∂ smooth_decay / ∂A (n × n), from the simple-eigenvalue perturbation formula."""
     lam, vl, vr, sigma = _decay_terms(A, sample_time)
+    if not np.all(np.isfinite(lam)):
+        return np.full(A.shape, np.nan)
     weights = np.exp(-sharpness * (sigma - np.min(sigma)))
     weights /= weights.sum()
     grad = np.zeros(A.shape)
     for i in np.flatnonzero(weights > 1e-14):
         w, v = vl[:, i], vr[:, i]
-        scale = lam[i] * np.vdot(w, v)  # λ wᴴv
+        scale = lam[i] * np.vdot(w, v)  # λ wᴴv; ~0 only at a defective eigenvalue: large but finite
+        if abs(scale) < SCALE_FLOOR:
+            scale = SCALE_FLOOR * (scale / abs(scale) if scale != 0 else 1.0)
         grad += weights[i] * -np.real(np.outer(w.conj(), v) / scale) / sample_time
     return grad
 
@@ -139,10 +149,10 @@ class DecayRate(ca.Callback):
         return self._gradient
 
 
-@functools.lru_cache(maxsize=8)
+@functools.cache  # unbounded: an evicted callback would be freed under a live NLP graph
 def decay_function(n: int, sample_time: float, sharpness: float) -> DecayRate:
     """The one :class:`DecayRate` per size, sample time and sharpness (the cache keeps it alive
-    for as long as an NLP graph may call it)."""
+    for the process, as long as any NLP graph may call it)."""
     return DecayRate(f"decay_rate_{n}", n, sample_time, sharpness)
 
 

@@ -80,6 +80,20 @@ def test_design_feasible_check_fails_an_infeasible_or_foreign_design(record):
     assert not check_design_record(spec, anonymous).passed
 
 
+def test_a_design_made_under_eq22_cannot_be_verified_without_it(record):
+    """design.stability may differ between design and verification ([design] is the optimiser's),
+    but not so that eq. 22 drops out of the checks of a design that was never made without it."""
+    spec = apply_design(Spec(), record["parameters"])
+    exact = dataclasses.replace(spec, design=dataclasses.replace(spec.design, stability="exact"))
+    check = check_design_record(exact, record)
+    assert not check.passed and 'design.stability = "eq22"' in check.reason and "drop eq. 22" in check.reason
+    widths = read_design(WIDTHS_DESIGN)  # made under "exact": verifying it under "eq22" only adds a check
+    base = spec_from_mapping(tomllib.loads(WIDTHS_SPEC.read_text()))
+    stricter = apply_design(base, widths["parameters"])
+    stricter = dataclasses.replace(stricter, design=dataclasses.replace(stricter.design, stability="eq22"))
+    assert check_design_record(stricter, widths).passed
+
+
 def test_design_feasible_names_every_difference_but_the_verified_ranges(record):
     spec = apply_design(Spec(), record["parameters"])
     goals = dataclasses.replace(spec, goals=dataclasses.replace(spec.goals, iae=0.04))

@@ -49,14 +49,35 @@ def _finite_difference(f, A, h=1e-7):
     return grad
 
 
-@pytest.mark.parametrize("sharpness", [0.5, 50.0])
+def _slowest_pair_matrix():
+    """5 x 5, its slowest mode a complex pair (|λ| = 0.9) next to a real 0.85, and faster ones."""
+    rotation = 0.9 * np.array([[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]])
+    T = np.random.default_rng(3).standard_normal((5, 5)) + 3 * np.eye(5)  # a generic change of basis
+    D = np.zeros((5, 5))
+    D[:2, :2], D[2, 2], D[3, 3], D[4, 4] = rotation, 0.85, 0.3, -0.2
+    return T @ D @ np.linalg.inv(T)
+
+
+@pytest.mark.parametrize("sharpness", [0.5, 5.0, 50.0])
 def test_the_gradient_is_the_finite_difference_one(sharpness):
-    rng = np.random.default_rng(3)
-    A = 0.4 * rng.standard_normal((5, 5))  # real and complex eigenvalues
-    assert np.iscomplex(np.linalg.eigvals(A)).any()
-    exact = smooth_decay_gradient(A, TS, sharpness)
-    numeric = _finite_difference(lambda M: smooth_decay(M, TS, sharpness), A)
+    """At T_s = 1 the decay rates are 0.105 (the pair), 0.163, 1.2 and 1.6: with these sharpnesses
+    the soft minimum weighs several modes, complex and real, so the weighting and the complex
+    eigenvector path both enter the gradient."""
+    A = _slowest_pair_matrix()
+    lam = np.linalg.eigvals(A)
+    slowest = lam[np.argmax(np.abs(lam))]
+    assert abs(slowest.imag) > 0.1 and abs(abs(slowest) - 0.9) < 1e-9
+    weights = np.exp(-sharpness * (-np.log(np.abs(lam))))
+    assert np.sort(weights / weights.sum())[-3] > 1e-3  # more than the pair carries weight
+    exact = smooth_decay_gradient(A, 1.0, sharpness)
+    numeric = _finite_difference(lambda M: smooth_decay(M, 1.0, sharpness), A)
     np.testing.assert_allclose(exact, numeric, rtol=1e-5, atol=1e-6 * np.abs(numeric).max())
+
+
+def test_a_non_finite_matrix_is_a_failed_evaluation_not_an_exception():
+    A = np.eye(3)
+    A[0, 1] = np.nan
+    assert math.isnan(smooth_decay(A, TS, 10.0)) and np.isnan(smooth_decay_gradient(A, TS, 10.0)).all()
 
 
 def test_casadi_chains_the_callback_through_the_loop_graph():
