@@ -388,7 +388,6 @@ def requirements(spec: Spec, *, design: bool) -> tuple[Requirement, ...]:
     return ((_DESIGN,) if design else ()) + table
 
 
-
 def eq22_required(spec: Spec) -> bool:
     """Whether eq. (22) is a check of the verdict (else information): not with ``design.stability = "exact"``."""
     return spec.design.stability != "exact"

@@ -229,7 +229,8 @@ def plot_stability(run: RunInputs) -> Plot | None:
             axes[0].plot(k, ratio, color="#1f5fa8", marker=".", lw=1)
             if np.all(ratio[np.isfinite(ratio)] > 0):
                 axes[0].set_yscale("log")
-        _limit_line(axes[0], 1.0, "eq. 22 bound" + (" (information)" if informational else " (required)"))
+        bound = eq22.limit if eq22 is not None else 1.0  # the information carries no limit: B_low/B_required >= 1
+        _limit_line(axes[0], bound, "eq. 22 bound" + (" (information)" if informational else " (required)"))
         axes[0].set_title("eq. (22): B_low / B_required" + (", not required" if informational else ""), fontsize=9)
         axes[0].legend(fontsize=7)
     if exact is not None:

@@ -144,7 +144,7 @@ def certify_design(design: Design) -> Design:
     stiffness grid at frozen dampings, and the certificate covers each stiffness's whole damping
     range (a fuzzy law switching B every sample). A failing certificate makes the design infeasible,
     named in ``violated``. Other designs come back unchanged (their verification checks it)."""
-    if design.spec.design.stability != "exact":
+    if eq22_required(design.spec):
         return design
     lmi = check_lmi(design.spec)
     # a stiffness without a certificate fails the post-check whatever the others' worst rate

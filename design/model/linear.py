@@ -43,7 +43,7 @@ from fuzzimp.design.spec import Spec
 __all__ = [
     "LINEAR_STATES",
     "transition_matrices",
-    "symbolic_transition",
+    "transition_matrix",
     "spectral_radii",
     "loop_radii",
     "stiffness_margin",
@@ -107,24 +107,20 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
     damp = np.full(stiffness.shape, spec.impedance.damping) if damping is None else np.asarray(damping, float)
     if structure is None:
         structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=float(stiffness.max()))
-    jac = _jacobian_function(structure)
     base = loop_parameters(spec)
     k_e, k_b = PARAMETERS["env_stiffness"], PARAMETERS["impedance_damping"]
     out = np.empty((stiffness.size, _KEEP.size, _KEEP.size))
-    q = np.zeros(jac.size1_in(3))
     for i, (ke, b) in enumerate(zip(stiffness, damp)):
         p = base.copy()
         p[k_e], p[k_b] = ke, b
-        x, r = operating_point(spec, ke)
-        A = np.array(jac(x, r, p, q))
-        out[i] = A[np.ix_(_KEEP, _KEEP)]
+        out[i] = np.array(transition_matrix(spec, structure, ke, p))
     return out
 
 
-def symbolic_transition(spec: Spec, structure: LoopStructure, env_stiffness: float, parameters: ca.MX) -> ca.MX:
-    """A(K_e, p) of :func:`transition_matrices` as a CasADi expression in a symbolic parameter
-    column ``p`` (the design NLP's exact-stability rows): the same graph, operating point and
-    states (the latch dropped)."""
+def transition_matrix(spec: Spec, structure: LoopStructure, env_stiffness: float, parameters):
+    """A(K_e, p) at one stiffness (the latch dropped), for a parameter column of numbers (a DM)
+    or of CasADi expressions (an MX: the design NLP's exact-stability rows): the same graph and
+    operating point either way."""
     jac = _jacobian_function(structure)
     x, r = operating_point(spec, env_stiffness)
     A = jac(x, r, parameters, np.zeros(jac.size1_in(3)))

@@ -310,6 +310,11 @@ class _Counter:
         self.solves = 0
         self.evaluations = 0
 
+    def add(self, other: _Counter) -> None:
+        """Count what another run counted (a start solved on a cluster worker)."""
+        for name, value in vars(other).items():
+            setattr(self, name, getattr(self, name) + value)
+
 
 def _check_values(space: DesignSpace, values: np.ndarray, source: str) -> None:
     for k, name in enumerate(space.names):
@@ -479,13 +484,9 @@ class _Optimiser:
                     f"cases each, on {executor.name}")
         out = executor.map(_start_task, [(spec_mapping, self.settings, tuple(samples), start.u, start.warm)
                                          for start in starts], done)
-        solves = []
-        for solve, (simulations, solve_time, iterations, evaluations) in out:
-            c = self.counter
-            c.simulations, c.solve_time = c.simulations + simulations, c.solve_time + solve_time
-            c.iterations, c.evaluations, c.solves = c.iterations + iterations, c.evaluations + evaluations, c.solves + 1
-            solves.append(solve)
-        return solves
+        for _, counted in out:
+            self.counter.add(counted)
+        return [solve for solve, _ in out]
 
     def search_set(self) -> list[PlantCase]:
         """The worst-case search: the verification's grid, seeded plant draws, the box's vertices."""
@@ -523,14 +524,13 @@ class _Optimiser:
 
 
 def _start_task(spec_mapping: dict, settings: DesignSettings, samples: tuple[PlantCase, ...], u: np.ndarray,
-                warm: bool) -> tuple[_Solve, tuple[int, float, int, int]]:
+                warm: bool) -> tuple[_Solve, _Counter]:
     """One start's solve, where a cluster worker runs it: the spec rebuilt from its mapping, the
     solve without its NLP (CasADi objects do not pickle; the caller rebuilds the best one's),
     and what it counted."""
     run = _Optimiser(spec_from_mapping(spec_mapping), settings, lambda message: None)
     solve = run.solve(samples, _Start(u, warm=warm), "")
-    c = run.counter
-    return dataclasses.replace(solve, transcription=None), (c.simulations, c.solve_time, c.iterations, c.evaluations)
+    return dataclasses.replace(solve, transcription=None), run.counter
 
 
 def _eq22_ratio(design_spec: Spec, samples: Sequence[PlantCase]) -> float:

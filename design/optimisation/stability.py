@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from fuzzimp.design.model.linear import LINEAR_STATES, symbolic_transition
+from fuzzimp.design.model.linear import LINEAR_STATES, transition_matrix
 from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_structure
 from fuzzimp.design.requirements import PlantCase, damping_extreme_parameters, stiffness_grid
 from fuzzimp.design.spec import Spec
@@ -179,6 +179,6 @@ def decay_margins(spec: Spec, cases: Sequence[PlantCase], design_p: Mapping[int,
         for name in damping_extreme_parameters(spec):
             frozen = list(p)
             frozen[PARAMETERS["impedance_damping"]] = p[PARAMETERS[name]]
-            A = symbolic_transition(spec, structure, case.env_stiffness, ca.vertcat(*frozen))
+            A = transition_matrix(spec, structure, case.env_stiffness, ca.vertcat(*frozen))
             out.append((f"decay {name} {case.label}", decay(ca.vec(A)) / rate))
     return out

@@ -115,17 +115,16 @@ def screen(spec: Spec, space: DesignSpace, samples: Sequence[PlantCase], u_init:
         except SpecError:  # a draw the spec rejects (e.g. damping_min > damping_max)
             continue
     executor = executor_for(spec.compute)
-    scores = executor.map(_screen_score, [(spec_to_mapping(c) if executor.remote else c, tuple(samples))
-                                          for _, _, c in kept])
+    scores = executor.map(_screen_score, [(spec_to_mapping(c), tuple(samples)) for _, _, c in kept])
     ranked = [(max(score[0], 1.0), score[1], k, u) for (k, u, _), score in zip(kept, scores) if score is not None]
     ranked.sort(key=lambda item: item[:3])
     return [item[3] for item in ranked], len(ranked) * len(samples)
 
 
-def _screen_score(candidate: Spec | dict, samples: tuple[PlantCase, ...]) -> tuple[float, float] | None:
-    """A candidate's worst goal ratio and objective on the samples, None if the spec rejects it
-    (a task: the spec may come as its mapping)."""
-    spec = candidate if isinstance(candidate, Spec) else spec_from_mapping(candidate)
+def _screen_score(spec_mapping: dict, samples: tuple[PlantCase, ...]) -> tuple[float, float] | None:
+    """One task of the screening (here or on a cluster worker): a candidate's worst goal ratio
+    and objective on the samples, None if the spec rejects it."""
+    spec = spec_from_mapping(spec_mapping)
     try:
         results = evaluate_cases(spec, samples)
     except SpecError:

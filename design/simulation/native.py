@@ -315,10 +315,7 @@ def _library(source: str, backend: str, what: str) -> Path | None:
         compiler, version = found
         key = hashlib.sha256("\0".join([source, compiler, version, " ".join(cflags(source)), ca.__version__])
                              .encode()).hexdigest()[:32]
-        folder = cache_dir() / "native"
-        if (folder / f"{key}.so").is_file():
-            return folder / f"{key}.so"
-        return _build(source, key, compiler, folder, what)
+        return _build(source, key, compiler, cache_dir() / "native", what)
     except OSError as exc:
         if backend == "compiled":
             raise SpecError("compute.backend", backend, "a working C compiler ($CC, cc or gcc)", str(exc)) from None
