@@ -161,6 +161,12 @@ def _cmd_design(args: argparse.Namespace) -> int:
     spec = _spec_of(args)
     spec = quick_design_problem(spec) if args.quick else spec
     warm = _read_design_record(args.warm_start)["parameters"] if args.warm_start else None
+    if args.pareto is not None:
+        return _design_fronts(args, spec, warm)
+    if args.pareto_points is not None:
+        from fuzzimp.errors import SpecError
+
+        raise SpecError("--pareto-points", args.pareto_points, "only with --pareto GOAL_A,GOAL_B")
     with _claim(args.out):
         result = certify_design(optimise(spec, progress=_progress, warm_start=warm))
         path = write_design_run(args.out, result, spec)
@@ -170,6 +176,35 @@ def _cmd_design(args: argparse.Namespace) -> int:
         return EXIT_CHECK_FAILED
     print(f"wrote {path}")
     return EXIT_OK
+
+
+def _design_fronts(args: argparse.Namespace, spec, warm) -> int:
+    """``fimp design --pareto A,B``: the fronts of the spec's law (and, for a fuzzy law, of fixed
+    damping on the same axis), written with their report; exit 0 when every front has a feasible point."""
+    from fuzzimp.design.optimisation.pareto import check_points, fixed_counterpart, parse_goal_pair, trace_front
+    from fuzzimp.reports.pareto import point_folder, write_pareto_run
+    from fuzzimp.verify.run import certify_design
+
+    objective, constrained = parse_goal_pair(args.pareto)
+    points = check_points(5 if args.pareto_points is None else args.pareto_points)
+    problems = [spec] + ([fixed_counterpart(spec)] if spec.fuzzy.enabled else [])
+    fronts = []
+    with _claim(args.out):
+        for problem in problems:
+            fronts.append(trace_front(problem, objective, constrained, points, progress=_progress,
+                                      finish=certify_design, warm_start=warm if problem is spec else None))
+        path = write_pareto_run(args.out, fronts, spec)
+    for front in fronts:
+        print(f"{front.law} damping: least worst {objective} against worst {constrained}"
+              + (f" ({front.note})" if front.note else ""))
+        print(f"  {'point':>5} {'role':<9} {'eps':>10} {'worst ' + objective:>20} {'worst ' + constrained:>24}  result")
+        for k, p in enumerate(front.points):
+            flags = "".join((", dominated" if p.dominated else "", ", re-solved" if p.repaired else ""))
+            print(f"  {k:>5} {p.role:<9} {p.epsilon:>10.4g} {p.objective_value:>20.6g} {p.constrained_value:>24.6g}  "
+                  + ("feasible" if p.feasible else "infeasible") + flags
+                  + (f"  -> {point_folder(front.law, k)}" if p.design is not None else ""))
+    print(f"wrote {path}, front.csv, points/, report.html and report.pdf")
+    return EXIT_OK if all(any(p.feasible for p in f.points) for f in fronts) else EXIT_CHECK_FAILED
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
@@ -343,6 +378,23 @@ def _add_certificate_parser(sub) -> None:
     q.set_defaults(run=_cmd_certificate_check)
 
 
+def _add_design_parser(sub) -> None:
+    p = sub.add_parser("design", help="optimise the [design] variables against [goals] over the stiffness range")
+    _add_spec_args(p)
+    p.add_argument("--out", default="runs/design", metavar="DIR", help="output folder (default: runs/design)")
+    p.add_argument("--quick", action="store_true", help="one round, one start, at most 3 stiffness samples")
+    p.add_argument("--warm-start", metavar="FILE", help="start from an earlier design.json")
+    p.add_argument("--pareto", metavar="GOAL_A,GOAL_B",
+                   help="trace the trade-off front instead of one design: least worst GOAL_A with worst GOAL_B "
+                        "at most ε, ε from GOAL_B's value at least GOAL_A down to its least (each point a full "
+                        "design; a fuzzy spec also gets the fixed-damping front); writes pareto.json, front.csv, "
+                        "points/<law>-<k>/design.json and the report")
+    p.add_argument("--pareto-points", type=int, metavar="N", help="designs per front, anchors included (default 5)")
+    _add_limit_arg(p)
+    _add_scheduler_arg(p)
+    p.set_defaults(run=_cmd_design)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fimp", description="Design, verify and sign off fuzzy impedance controllers for robot-arm axes.")
@@ -368,14 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scheduler_arg(p)
     p.set_defaults(run=_cmd_verify)
 
-    p = sub.add_parser("design", help="optimise the [design] variables against [goals] over the stiffness range")
-    _add_spec_args(p)
-    p.add_argument("--out", default="runs/design", metavar="DIR", help="output folder (default: runs/design)")
-    p.add_argument("--quick", action="store_true", help="one round, one start, at most 3 stiffness samples")
-    p.add_argument("--warm-start", metavar="FILE", help="start from an earlier design.json")
-    _add_limit_arg(p)
-    _add_scheduler_arg(p)
-    p.set_defaults(run=_cmd_design)
+    _add_design_parser(sub)
 
     p = sub.add_parser("fis", help="MATLAB .fis files: export the spec's FIS, evaluate a file, show one")
     fis_sub = p.add_subparsers(dest="fis_command", required=True, metavar="ACTION")

@@ -147,6 +147,9 @@ class Document:
         One line under the banner (counts, spec hash).
     sections : tuple of Section
         In reading order.
+    study : bool
+        A document that decides nothing (a trade-off study): its banner is a notice, neither a
+        pass nor a fail, and ``signed_off`` is False.
     """
 
     title: str
@@ -155,3 +158,14 @@ class Document:
     verdict_text: str
     verdict_detail: str
     sections: tuple[Section, ...]
+    study: bool = False
+
+    @property
+    def banner_status(self) -> str:
+        """The banner's colour: ``"warn"`` for a study, else ``"pass"`` or ``"fail"``."""
+        return WARN if self.study else PASS if self.signed_off else FAIL
+
+    @property
+    def banner_id(self) -> str:
+        """``data-verdict`` of the HTML banner: ``study``, ``signed-off`` or ``not-signed-off``."""
+        return "study" if self.study else "signed-off" if self.signed_off else "not-signed-off"

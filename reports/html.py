@@ -35,6 +35,7 @@ header.top .subtitle { color: var(--muted); font-size: .9rem; margin: 0 0 14px; 
 .banner { border-radius: 8px; padding: 16px 22px; margin: 0 0 14px; border: 2px solid; }
 .banner.pass { background: var(--pass-bg); border-color: var(--pass); color: var(--pass); }
 .banner.fail { background: var(--fail-bg); border-color: var(--fail); color: var(--fail); }
+.banner.warn { background: var(--warn-bg); border-color: var(--warn); color: var(--warn); }
 .banner .verdict { font-size: 2.1rem; font-weight: 800; letter-spacing: .04em; }
 .banner .detail { color: var(--ink); margin-top: 2px; }
 nav ol { columns: 2; margin: 6px 0 4px; padding-left: 22px; font-size: .92rem; }
@@ -189,8 +190,7 @@ def render_html(document: Document) -> str:
     str
         UTF-8 HTML text (no scripts, no external resources).
     """
-    status = "pass" if document.signed_off else "fail"
-    verdict_id = "signed-off" if document.signed_off else "not-signed-off"
+    status, verdict_id = document.banner_status, document.banner_id
     body = "\n".join(_section(s) for s in document.sections)
     return f"""<!DOCTYPE html>
 <html lang="en">

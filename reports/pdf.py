@@ -241,7 +241,7 @@ def _section(pdf: FPDF, section: Section, level: int) -> None:
 
 
 def _banner(pdf: FPDF, document: Document) -> None:
-    status = PASS if document.signed_off else FAIL
+    status = document.banner_status
     top = pdf.get_y()
     pdf.set_fill_color(*_FILLS[status])
     pdf.set_draw_color(*_COLOURS[status])

@@ -24,7 +24,8 @@ from fuzzimp.reports.html import render_html
 from fuzzimp.reports.pdf import render_pdf
 from fuzzimp.errors import RunFolderError
 from fuzzimp.reports.rundir import claim_run_folder, run_transaction
-from fuzzimp.reports.run_inputs import read_run_folder
+from fuzzimp.reports.run_inputs import read_run_folder, require_as_written
+from fuzzimp.reports.pareto import PARETO_FILE, build_pareto_document, read_pareto
 
 __all__ = ["render_report", "write_report", "REPORT_HTML", "REPORT_PDF"]
 
@@ -32,6 +33,11 @@ REPORT_HTML, REPORT_PDF = "report.html", "report.pdf"
 
 
 def _render(folder: Path) -> tuple[str, bytes]:
+    if (folder / PARETO_FILE).exists() and not (folder / "verdict.json").exists():  # a trade-off study
+        require_as_written(folder, "fimp design --pareto A,B --out")
+        record = read_pareto(folder)
+        document = build_pareto_document(record)
+        return render_html(document), render_pdf(document, created=str(record.get("date", "")))
     run = read_run_folder(folder)
     document = build_document(run)
     return render_html(document), render_pdf(document, created=str(run.provenance.get("date", "")))
@@ -60,7 +66,8 @@ def render_report(run_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
     ----------
     run_dir : path
         Folder written by ``fimp verify --out`` (``verdict.json``, ``traces.npz``, and
-        optionally ``design.json``).
+        optionally ``design.json``), or a trade-off study of ``fimp design --pareto``
+        (``pareto.json``: :mod:`reports.pareto`).
 
     Returns
     -------

@@ -314,7 +314,7 @@ def read_run_folder(run_dir: Path) -> RunInputs:
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunFolderError(f"{run_dir}: not a folder; pass the folder written by `fimp verify --out`")
-    _require_as_written(run_dir)
+    require_as_written(run_dir)
     passed, checks, provenance, digest = _read_verdict(run_dir)
     design = _read_optional_object(run_dir, DESIGN_FILE)
     if design is not None:
@@ -328,11 +328,12 @@ def read_run_folder(run_dir: Path) -> RunInputs:
 _OUTPUTS = ("report.html", "report.pdf")  # what reading a folder produces; never evidence of the run
 
 
-def _require_as_written(run_dir: Path) -> None:
-    """A folder with a manifest holds exactly the files its run wrote (report files aside)."""
+def require_as_written(run_dir: Path, command: str = "fimp verify --out") -> None:
+    """A folder with a manifest holds exactly the files its run wrote (report files aside);
+    ``command`` is the one the message suggests re-running."""
     problems = [p for p in manifest_problems(run_dir) if not p.startswith(tuple(f"{n}:" for n in _OUTPUTS))]
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise RunFolderError(
-            f"{run_dir}: the folder is not as fimp wrote it: {problems[0]}{more}; re-run `fimp verify --out "
+            f"{run_dir}: the folder is not as fimp wrote it: {problems[0]}{more}; re-run `{command} "
             f"{run_dir}`, or delete {MANIFEST} to report on the edited files (the report then says they are unchecked)")

@@ -46,7 +46,7 @@ FIMP_FILES = frozenset({
     "design.json", "design.infeasible.json", "verdict.json", "junit.xml", "traces.npz", "fuzzy.json",
     "report.html", "report.pdf", "timeseries.csv", "metrics.json", "position.png", "speed.png", "torque.png",
     "damping.png", "memberships.png", "surface.png", "fimp_core.c", "fimp_core.h", "fimp_controller.c",
-    "fimp_controller.h",
+    "fimp_controller.h", "pareto.json", "front.csv", "points",
 })
 _STAGE, _OLD, _LOCK = ".partial-", ".old-", ".lock"
 # ``carried_from`` of a file a run kept (``report``) that no manifest recorded: its bytes are not
@@ -242,6 +242,9 @@ def _write_manifest(stage: Path, command: str, carried: Mapping[str, str]) -> No
             files[item.name] = entry
         else:
             files[item.name] = {"folder": True}
+            for inner in sorted(item.rglob("*")):  # a folder's files by their paths: checked like the rest
+                if inner.is_file():
+                    files[inner.relative_to(stage).as_posix()] = {"sha256": _sha256(inner), "bytes": inner.stat().st_size}
     manifest = {"schema": MANIFEST_SCHEMA, "command": command, "tool_version": __version__,
                 "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "files": files}
     (stage / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
@@ -400,5 +403,9 @@ def manifest_problems(folder: str | os.PathLike[str]) -> list[str]:
         elif _sha256(item) != entry.get("sha256"):
             problems.append(f"{name}: its contents are not the ones this run wrote (SHA-256 differs from manifest.json)")
     extra = sorted(p.name for p in folder.iterdir() if p.name not in manifest["files"] and p.name != MANIFEST)
+    for name, entry in manifest["files"].items():  # inside a listed folder: only the files listed with it
+        if isinstance(entry, dict) and entry.get("folder") and (folder / name).is_dir():
+            extra += sorted(p.relative_to(folder).as_posix() for p in (folder / name).rglob("*")
+                            if p.is_file() and p.relative_to(folder).as_posix() not in manifest["files"])
     problems += [f"{name}: not written by this run (not in manifest.json)" for name in extra]
     return problems

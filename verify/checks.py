@@ -479,6 +479,18 @@ def _law(spec: Spec) -> str:
     return text + ")"
 
 
+def _goal_difference_allowed(key: str, design_spec: Spec, spec: Spec) -> bool:
+    """A ``[goals]`` difference that leaves the design the verified spec's: an objective weight
+    (it only steers the optimiser), or a limit the design was found under that is no looser than
+    the verified one (a point of a trade-off front, ``fimp design --pareto``, met a tighter ε)."""
+    section, _, name = key.partition(".")
+    if section != "goals":
+        return False
+    if name in {g.weight for g in GOALS}:
+        return True
+    return name in {g.name for g in GOALS} and getattr(design_spec.goals, name) <= getattr(spec.goals, name)
+
+
 def _spec_differences(mine: dict, theirs: dict) -> list[str]:
     out = []
     for section in sorted(set(mine) | set(theirs)):
@@ -498,7 +510,9 @@ def check_design_record(spec: Spec, record: dict) -> Check:
     numbers); when the design's damping law (fixed or fuzzy, its operators and controller)
     is not the verified spec's; and when the spec the design was found for differs from the
     verified one in anything but :data:`DESIGN_ALLOWED_DIFFERENCES` (the stiffness range and
-    tolerance box it is verified over, and the verification's and optimiser's settings). The
+    tolerance box it is verified over, and the verification's and optimiser's settings), the
+    goals' objective weights, and goal limits no looser than the verified ones (a point of a
+    trade-off front was designed under a tighter ε). The
     value counts the problems; the reason names each.
     """
     from fuzzimp.design.optimisation.space import design_values
@@ -530,7 +544,8 @@ def check_design_record(spec: Spec, record: dict) -> Check:
         if law != _law(spec):
             problems.append(f"the design is for {law}, the verified spec has {_law(spec)}")
         differences = _spec_differences(spec_to_mapping(design_spec), spec_to_mapping(spec))
-        forbidden = [d for d in differences if not d.startswith(DESIGN_ALLOWED_DIFFERENCES)]
+        forbidden = [d for d in differences if not d.startswith(DESIGN_ALLOWED_DIFFERENCES)
+                     and not _goal_difference_allowed(d, design_spec, spec)]
         if forbidden:
             problems.append("the verified spec differs from the design's in " + ", ".join(forbidden))
         if eq22_required(design_spec) and not eq22_required(spec):  # never a verify-time switch
