@@ -42,6 +42,7 @@ __all__ = ["MAX_POINTS", "Front", "FrontPoint", "check_points", "fixed_counterpa
 MAX_POINTS = 25  # each point is a full design run
 # anchors closer than this (relative, in B) mean the two goals do not conflict inside the limits
 NO_CONFLICT = 1e-3
+SAME = 1e-6  # relative difference below which two worst-case values are the same
 REPAIR_PASSES = 2  # passes of re-solving points another point beats on their own problem
 
 Progress = Callable[[str], None]
@@ -173,16 +174,32 @@ def fixed_counterpart(spec: Spec) -> Spec:
     return dataclasses.replace(spec, fuzzy=dataclasses.replace(spec.fuzzy, enabled=False), design=design)
 
 
+def _below(a: float, b: float) -> bool:
+    """a is less than b by more than :data:`SAME` (relative): a difference a re-solve's round-off
+    or the contact latch's saw-tooth can make is no improvement."""
+    return a < b - SAME * abs(b)
+
+
 def _mark_dominated(points: Sequence[FrontPoint]) -> tuple[FrontPoint, ...]:
     out = []
     for p in points:
         dominated = p.feasible and any(
-            q is not p and q.feasible and q.objective_value <= p.objective_value
-            and q.constrained_value <= p.constrained_value
-            and (q.objective_value < p.objective_value or q.constrained_value < p.constrained_value)
+            q is not p and q.feasible and not _below(p.objective_value, q.objective_value)
+            and not _below(p.constrained_value, q.constrained_value)
+            and (_below(q.objective_value, p.objective_value) or _below(q.constrained_value, p.constrained_value))
             for q in points)
         out.append(dataclasses.replace(p, dominated=dominated))
     return tuple(out)
+
+
+def _carried(source: FrontPoint, role: str):
+    """How ``source``'s design starts a point of ``role``: its NLP restarted exactly (samples,
+    windows, multipliers) when both minimise the same goal, else its parameters alone (another
+    objective has other epigraph rows, and IPOPT's restart options on another problem's
+    multipliers stopped in 3 iterations where it stood)."""
+    if (source.role == "anchor B") == (role == "anchor B"):
+        return source.design
+    return dict(source.design.parameters)
 
 
 def _point(role: str, epsilon: float, objective: str, constrained: str, problem: Spec,
@@ -249,11 +266,11 @@ def trace_front(spec: Spec, objective: str, constrained: str, points: int = 5, *
     if not first.feasible:
         return Front(law, objective, constrained, (first,), f"no design meets every goal (anchor A: "
                      f"{first.status}, violated {', '.join(first.design.violated) if first.design else 'solver'})", spec)
-    # anchor B from anchor A and from the spec's own start (screened like any design): a warm
-    # start from A can stop in A's basin, where B is locally least (measured on specs/fuzzy.toml)
+    # anchor B from anchor A's parameters and from the spec's own start (screened like any
+    # design), the better kept: either alone missed the least B on specs/fuzzy.toml's axis
     last = min((_point("anchor B", b_limit, objective, constrained, _weighted(spec, constrained),
                        lambda problem: run(f"anchor B (least {constrained}) from {where}", problem, warm))
-                for where, warm in (("anchor A", first.design), ("the spec's start", warm_start))),
+                for where, warm in (("anchor A", _carried(first, "anchor B")), ("the spec's start", warm_start))),
                key=lambda p: (not p.feasible, p.constrained_value))
     top = first.constrained_value
     bottom = last.constrained_value if last.feasible else top
@@ -281,8 +298,8 @@ def _better(p: FrontPoint, q: FrontPoint) -> bool:
     if not q.feasible or q is p:
         return False
     if p.role == "anchor B":
-        return q.constrained_value < p.constrained_value
-    return q.constrained_value <= p.epsilon and (not p.feasible or q.objective_value < p.objective_value)
+        return _below(q.constrained_value, p.constrained_value)
+    return q.constrained_value <= p.epsilon and (not p.feasible or _below(q.objective_value, p.objective_value))
 
 
 def _repair(points: list[FrontPoint], objective: str, constrained: str,
@@ -303,7 +320,8 @@ def _repair(points: list[FrontPoint], objective: str, constrained: str,
             q = min(rivals, key=key)
             name = p.role if p.role != "ε" else f"point {k}"
             again = _point(p.role, p.epsilon, objective, constrained, p.problem,
-                           lambda problem: run(f"{name} again, from a better design of the front", problem, q.design))
+                           lambda problem: run(f"{name} again, from a better design of the front", problem,
+                                                  _carried(q, p.role)))
             best = again if _better(p, again) and key(again) <= key(q) else q
             points[k] = dataclasses.replace(best, role=p.role, epsilon=p.epsilon, repaired=True)
             changed = True
