@@ -69,7 +69,7 @@ from fuzzimp.design.requirements import (
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
 from fuzzimp.executor import executor_for
 from fuzzimp.design.optimisation.settings import DEFAULT_SETTINGS, DesignSettings, StartSettings
-from fuzzimp.design.optimisation.starts import Spares, repair, with_values
+from fuzzimp.design.optimisation.starts import Spares, ordered, repair, with_values
 from fuzzimp.design.optimisation.transcription import (
     CaseWindows,
     Transcription,
@@ -620,7 +620,7 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
         if not (best.ok or best.infeasible):
             raise SolverFailure(f"IPOPT did not converge in round {rnd} from any of {len(solves)} start(s)",
                                 best.status, run.stats(best.status, rnd))
-        values = best.transcription.design_point(best.x)
+        values = ordered(spec, space, best.transcription.design_point(best.x))
         candidate = with_values(spec, space, values)
         sample_results = evaluate_cases(candidate, samples)
         everything = sample_results + evaluate_cases(candidate, search)

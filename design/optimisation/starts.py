@@ -56,6 +56,21 @@ def _keep_order(spec: Spec, space: DesignSpace, values: np.ndarray) -> None:
     values[k] = max(min(values[k], ceiling / (1.0 + ORDER_GAP)), space.lower[k])
 
 
+def ordered(spec: Spec, space: DesignSpace, values: Sequence[float]) -> np.ndarray:
+    """Design values with B_min <= B_max restored where a solver's answer crossed them (IPOPT's
+    acceptable or infeasible points may violate the order row by a little; the spec refuses a
+    crossed pair). Values in order come back unchanged."""
+    values = np.array(values, float)
+    if not spec.fuzzy.enabled or "fuzzy.damping_min" not in space.names:
+        return values
+    k = space.names.index("fuzzy.damping_min")
+    ceiling = values[space.names.index("fuzzy.damping_max")] if "fuzzy.damping_max" in space.names \
+        else spec.fuzzy.damping_max
+    if values[k] > ceiling:
+        _keep_order(spec, space, values)
+    return values
+
+
 def order_repair(spec: Spec, space: DesignSpace, u: np.ndarray) -> np.ndarray:
     """Keep B_min <= B_max in a start whose draws crossed them (overlapping bounds)."""
     if not spec.fuzzy.enabled or "fuzzy.damping_min" not in space.names:

@@ -492,3 +492,27 @@ def test_settings_travel_to_a_worker_by_pickle_unchanged_and_still_read_only():
     assert back.nlp.ipopt["max_cpu_time"] == 5.0 and back.starts.cold["mu_init"] == 0.1
     with pytest.raises(TypeError):
         back.nlp.ipopt["tol"] = 1.0  # frozen again on arrival
+
+
+def test_a_solvers_crossed_damping_pair_is_put_back_in_order():
+    """IPOPT's acceptable point may cross B_min > B_max by a little (measured: 0.4436 against
+    0.4404 on specs/fuzzy.toml's anchor B of a front), which the spec refuses: the optimiser
+    restores the order before it judges the design; values in order are left alone."""
+    from importlib import resources
+
+    from fuzzimp.design.optimisation.starts import ordered, with_values
+    from fuzzimp.specs import load_spec
+
+    spec = load_spec(resources.files("fuzzimp.specs") / "fuzzy.toml")
+    space = design_space(spec)
+    k, m = space.names.index("fuzzy.damping_min"), space.names.index("fuzzy.damping_max")
+    values = design_values(spec, space.names)
+    values[k], values[m] = 0.4436476735944745, 0.4404395206968033
+    with pytest.raises(SpecError, match="damping_min"):
+        with_values(spec, space, values)
+    fixed = ordered(spec, space, values)
+    assert fixed[k] <= fixed[m] and fixed[m] == pytest.approx(0.4436476735944745, rel=1e-5)
+    assert with_values(spec, space, fixed).fuzzy.damping_min == fixed[k]
+    np.testing.assert_array_equal(np.delete(fixed, [k, m]), np.delete(values, [k, m]))
+    in_order = design_values(spec, space.names)
+    np.testing.assert_array_equal(ordered(spec, space, in_order), in_order)
