@@ -246,10 +246,7 @@ def trace_front(spec: Spec, objective: str, constrained: str, points: int = 5, *
     traces the quick problem's front in about 15 s (tests/design/optimisation/test_pareto.py
     judges it against the method's definition and the independent simulator).
     """
-    for name in (objective, constrained):
-        goal(name)  # KeyError for a name that is not a goal
-    if objective == constrained:
-        raise SpecError("--pareto", f"{objective},{constrained}", "two different goals")
+    parse_goal_pair(f"{objective},{constrained}")  # two different goal names, else SpecError
     check_points(points)
     say = progress or (lambda message: None)
     law = law_kind(spec)
@@ -279,7 +276,8 @@ def trace_front(spec: Spec, objective: str, constrained: str, points: int = 5, *
                 + (f", violated {', '.join(last.design.violated)}" if last.design else "") + "): the front is anchor A"
                 if not last.feasible else
                 f"the goals do not conflict inside the limits: least {constrained} costs no {objective}")
-        return Front(law, objective, constrained, _mark_dominated((first, last)), note, spec)
+        ends = _repair([first, last], objective, constrained, run) if last.feasible else _mark_dominated((first, last))
+        return Front(law, objective, constrained, ends, note, spec)
     found = [first]
     previous = first.design
     for k, epsilon in enumerate(np.linspace(top, bottom, points)[1:-1], start=1):
