@@ -10,7 +10,8 @@ is a full design (every round, worst-case loop and post-check of :func:`optimise
    of the range.
 3. **Between.** ``points − 2`` values ε_k spaced evenly between the two; at each, minimise A
    with B's limit lowered to ε_k, warm-started from the previous feasible point (its NLP's
-   samples, windows and multipliers), walking from anchor A towards anchor B.
+   samples, windows and multipliers), walking from anchor A towards anchor B. An infeasible
+   anchor B still bounds the walk (its worst B), so the walk finds where the other goals stop B.
 
 The front is traced inside the spec's limits: every point meets every goal (A and B included) or
 is marked infeasible. To see what relaxing a goal would buy, raise its limit (``--set goals.X=…``).
@@ -269,13 +270,17 @@ def trace_front(spec: Spec, objective: str, constrained: str, points: int = 5, *
                        lambda problem: run(f"anchor B (least {constrained}) from {where}", problem, warm))
                 for where, warm in (("anchor A", _carried(first, "anchor B")), ("the spec's start", warm_start))),
                key=lambda p: (not p.feasible, p.constrained_value))
-    top = first.constrained_value
-    bottom = last.constrained_value if last.feasible else top
-    if not last.feasible or bottom >= top * (1 - NO_CONFLICT):
-        note = (f"anchor B found no feasible design ({last.status}"
-                + (f", violated {', '.join(last.design.violated)}" if last.design else "") + "): the front is anchor A"
-                if not last.feasible else
-                f"the goals do not conflict inside the limits: least {constrained} costs no {objective}")
+    # An infeasible anchor B still says how far B went: the ε points walk towards its value from
+    # anchor A, each from the last feasible point, and find where the goals stop it.
+    top, bottom = first.constrained_value, last.constrained_value
+    note = "" if last.feasible else (
+        f"anchor B found no feasible design ({last.status}"
+        + (f", violated {', '.join(last.design.violated)}" if last.design else "")
+        + (f"): the ε points walk from anchor A towards its {constrained} {bottom:.4g}" if math.isfinite(bottom)
+           else "): the front is anchor A"))
+    if not math.isfinite(bottom) or bottom >= top * (1 - NO_CONFLICT):
+        if last.feasible:
+            note = f"the goals do not conflict inside the limits: least {constrained} costs no {objective}"
         ends = _repair([first, last], objective, constrained, run) if last.feasible else _mark_dominated((first, last))
         return Front(law, objective, constrained, ends, note, spec)
     found = [first]
@@ -288,7 +293,7 @@ def trace_front(spec: Spec, objective: str, constrained: str, points: int = 5, *
         if point.feasible:
             previous = point.design
     found.append(last)
-    return Front(law, objective, constrained, _repair(found, objective, constrained, run), "", spec)
+    return Front(law, objective, constrained, _repair(found, objective, constrained, run), note, spec)
 
 
 def _better(p: FrontPoint, q: FrontPoint) -> bool:
