@@ -186,10 +186,11 @@ def read_pareto(folder: str | os.PathLike[str]) -> dict[str, Any]:
 
 def plot_fronts(record: dict[str, Any]):
     """Worst A against worst B, one series per law; the limits as lines (a :class:`Plot`)."""
-    from fuzzimp.reports.plots import LIMIT_COLOUR, Plot, _png, plt
+    from fuzzimp.reports.plots import LIMIT_COLOUR, Plot, _layout, _png, plt
 
     a, b = record["objective"], record["constrained"]
-    fig, ax = plt.subplots(figsize=(7.5, 4.6), layout="constrained")
+    fig, ax = plt.subplots(figsize=(7.5, 4.6))
+    _layout(fig, top=0.2)
     for front in record["fronts"]:
         colour = LAW_COLOURS[front["law"]]
         good = sorted((p for p in front["points"] if p["feasible"] and p["objective_value"] is not None

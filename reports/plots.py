@@ -59,6 +59,17 @@ class Plot:
     png: bytes
 
 
+def _layout(fig: plt.Figure, *, left: float = 0.8, right: float = 0.25, top: float = 0.4, bottom: float = 0.55,
+            hspace: float = 0.5, wspace: float = 0.3) -> None:
+    """A fixed layout: margins in inches (so a label keeps its room whatever the figure's size),
+    gaps as fractions of an axes. Matplotlib's constrained layout measured every tick label of
+    every axes before drawing: 45 % of a report's figure time (1.3 of 3.0 s, the 7 figures of a
+    verification report), for margins these fixed ones give as well."""
+    width, height = fig.get_size_inches()
+    fig.subplots_adjust(left=left / width, right=1 - right / width, top=1 - top / height, bottom=bottom / height,
+                        hspace=hspace, wspace=wspace)
+
+
 def _array(raw: Any) -> np.ndarray:
     """Evidence list (JSON nulls allowed) as a float array, null -> nan."""
     try:
@@ -112,8 +123,8 @@ def plot_force_responses(run: RunInputs) -> Plot | None:
         panels.append((run.traces["position"], "position θ [rad]"))
     if _damping_varies(run.traces.get("damping")):
         panels.append((run.traces["damping"], "damping B(k) [N m s/rad]"))
-    fig, axes = plt.subplots(len(panels), 1, figsize=(WIDE, 2.6 * len(panels) + 1.2), sharex=True, squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(len(panels), 1, figsize=(WIDE, 2.6 * len(panels) + 1.2), sharex=True, squeeze=False)
+    _layout(fig, right=0.75, hspace=0.12)
     positive = grid[grid > 0]
     norm = (LogNorm(positive.min(), max(positive.max(), positive.min() * 1.0001)) if positive.size == grid.size
             else Normalize(grid.min(), grid.max()))
@@ -136,7 +147,8 @@ def plot_force_responses(run: RunInputs) -> Plot | None:
         axes[0, 0].legend(loc="upper right", fontsize=8)
     axes[0, 0].set_title(f"Force responses over the stiffness grid ({grid.size} simulations)")
     axes[-1, 0].set_xlabel("t [s]")
-    fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes[:, 0].tolist(), label="K_e [N m/rad]")
+    fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes[:, 0].tolist(), label="K_e [N m/rad]",
+                 fraction=0.03, pad=0.015, aspect=20 * len(panels))  # the full height of the panels
     caption = (f"Nonlinear simulations of the scenario at {grid.size} environment stiffnesses "
                f"K_e = {format_stiffness(grid.min())} … {format_stiffness(grid.max())} N m/rad (traces.npz), "
                "colour = K_e.")
@@ -147,8 +159,8 @@ def plot_force_responses(run: RunInputs) -> Plot | None:
 
 def _grid_axes(count: int, ncols: int = 3, height: float = 2.7) -> tuple[plt.Figure, list[plt.Axes]]:
     nrows = -(-count // ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(WIDE, height * nrows + 0.3), squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(WIDE, height * nrows + 0.3), squeeze=False)
+    _layout(fig, top=0.3, bottom=0.5, hspace=0.5, wspace=0.32)
     flat = list(axes.ravel())
     for ax in flat[count:]:
         ax.set_visible(False)
@@ -215,7 +227,8 @@ def plot_stability(run: RunInputs) -> Plot | None:
     eq22, exact = run.check("eq22_stability_bound"), run.check("exact_spectral_radius")
     if eq22 is None and exact is None:
         return None
-    fig, axes = plt.subplots(1, 3, figsize=(WIDE, 3.3), constrained_layout=True)
+    fig, axes = plt.subplots(1, 3, figsize=(WIDE, 3.3))
+    _layout(fig, left=0.65, top=0.3, wspace=0.35)
     for ax in axes:
         ax.set_xscale("log")
         ax.set_xlabel("K_e [N m/rad]")
@@ -271,7 +284,8 @@ def plot_pole_map(run: RunInputs) -> Plot | None:
     poles = exact.evidence.get("poles") if exact is not None else None
     if not isinstance(poles, dict) or not poles:
         return None
-    fig, axes = plt.subplots(1, 2, figsize=(WIDE, 4.4), constrained_layout=True)
+    fig, axes = plt.subplots(1, 2, figsize=(WIDE, 4.4))
+    _layout(fig, top=0.3, wspace=0.22)
     circle = np.exp(1j * np.linspace(0, 2 * np.pi, 2000))
     colours = plt.get_cmap("plasma")(np.linspace(0.0, 0.8, len(poles)))
     near = []
@@ -327,7 +341,8 @@ def plot_bode(run: RunInputs) -> Plot | None:
     phase = run.check("inner_phase_margin")
     gm = gain.evidence.get("gain_margin_db", {})
     pm = phase.evidence.get("phase_margin_deg", {}) if phase is not None else {}
-    fig, (mag_ax, ph_ax) = plt.subplots(2, 1, figsize=(WIDE, 5.6), sharex=True, constrained_layout=True)
+    fig, (mag_ax, ph_ax) = plt.subplots(2, 1, figsize=(WIDE, 5.6), sharex=True)
+    _layout(fig, hspace=0.1)
     for case, data in bode.items():
         if not isinstance(data, dict):
             continue
@@ -414,7 +429,8 @@ def plot_lmi(run: RunInputs) -> Plot | None:
     k = np.array([as_float(p.get("env_stiffness")) for p in points], dtype=float)
     rates = np.array([as_float(p.get("decay_rate")) if p.get("feasible") else np.nan for p in points], dtype=float)
     failed = np.array([not p.get("feasible") for p in points])
-    fig, ax = plt.subplots(figsize=(WIDE, 3.2), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(WIDE, 3.2))
+    _layout(fig, left=1.0, top=0.3)
     ax.semilogx(k[~failed], rates[~failed], "o", color=PASS_COLOUR, label="certified decay rate ρ")
     if failed.any():
         ax.semilogx(k[failed], np.ones(int(failed.sum())), "x", color=FAIL_COLOUR, ms=9, label="no certificate")
@@ -497,6 +513,7 @@ def plot_fuzzy_surface(fis: dict[str, Any]) -> Plot | None:
     out = [str(v.get("name", "")) for v in fis.get("outputs", []) if isinstance(v, dict)][:1]
     X, Y = np.meshgrid(x, y)
     fig = plt.figure(figsize=(9.0, 3.8))
+    _layout(fig, left=0.1, right=0.1, top=0.15, bottom=0.5, wspace=0.45)  # room for the 3-D axes' z label
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     ax.plot_surface(X, Y, z, cmap="viridis", linewidth=0, antialiased=True)
     ax.set_xlabel(names[0] if names else "input 1", fontsize=8)
