@@ -195,9 +195,10 @@ def plot_fronts(record: dict[str, Any]):
         colour = LAW_COLOURS[front["law"]]
         good = sorted((p for p in front["points"] if p["feasible"] and p["objective_value"] is not None
                        and p["constrained_value"] is not None), key=lambda p: p["constrained_value"])
-        ax.plot([p["constrained_value"] for p in good if not p["dominated"]],
-                [p["objective_value"] for p in good if not p["dominated"]], "o-", color=colour,
-                label=f"{front['law']} damping")
+        front_points = [p for p in good if not p["dominated"]]
+        if front_points:
+            ax.plot([p["constrained_value"] for p in front_points], [p["objective_value"] for p in front_points],
+                    "o-", color=colour, label=f"{front['law']} damping")
         labels: dict[tuple[float, float], list[str]] = {}  # coincident points share one label
         for p in good:
             labels.setdefault((p["constrained_value"], p["objective_value"]), []).append(str(p["point"]))
