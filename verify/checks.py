@@ -25,6 +25,7 @@ from fuzzimp.design.requirements import (
     lowest_damping,
     plant_draws,
     stiffness_grid,
+    tolerance_vertices,
 )
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
 from fuzzimp.design.simulation.native import compiles
@@ -392,8 +393,27 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
     )
 
 
-def _search_starts(spec: Spec, g, sweep: Check, monte: Check) -> list[PlantCase]:
-    """A goal's search starts: its worst grid points and worst Monte Carlo draws, alternately, distinct."""
+def range_end_vertices(spec: Spec) -> list[PlantCase]:
+    """Every vertex of the tolerance box at both ends of the stiffness range (empty without
+    tolerances): where the worst cases of these axes sit. The design judges these corners; the
+    search starts from them too, so the verdict never reports a box better than the design knew
+    it to be (measured: a front point's design held a 10.3 % overshoot at K_e = 100 on a corner,
+    which a search started from the grid and the draws alone ended at 7.5 %)."""
+    lo, hi = spec.environment.stiffness_range
+    return tolerance_vertices(spec, sorted({lo, hi}), "corner")
+
+
+def _vertex_ranking(spec: Spec) -> dict[str, list[PlantCase]]:
+    """Each goal's vertices of :func:`range_end_vertices`, worst first (one simulation batch)."""
+    from fuzzimp.design.optimisation.objective import evaluate_cases
+
+    results = evaluate_cases(spec, range_end_vertices(spec))
+    return {g.name: [r.case for r in sorted(results, key=lambda r: -r.goal(g.name).value)] for g in GOALS}
+
+
+def _search_starts(spec: Spec, g, sweep: Check, monte: Check, by_vertex: Sequence[PlantCase] = ()) -> list[PlantCase]:
+    """A goal's search starts: its worst grid points, worst Monte Carlo draws and worst vertices
+    at the range's ends, in turn, distinct."""
     n = spec.verify.search_starts
     grid = np.asarray(sweep.evidence["env_stiffness"], float)
     values = np.asarray(sweep.evidence["values"], float)
@@ -404,8 +424,8 @@ def _search_starts(spec: Spec, g, sweep: Check, monte: Check) -> list[PlantCase]
         draws = plant_draws(spec, np.random.default_rng(spec.verify.seed), spec.verify.monte_carlo_samples)
         by_draw = [draws[k] for k in np.argsort(-np.asarray(draw_values, float), kind="stable")]
     out: list[PlantCase] = []
-    for pair in itertools.zip_longest(by_grid, by_draw):
-        for case in pair:
+    for group in itertools.zip_longest(by_grid, by_draw, by_vertex):
+        for case in group:
             if case is not None and len(out) < n and case not in out:
                 out.append(case)
     return out
@@ -415,13 +435,15 @@ SEARCH_TITLE = "Worst {title} found by gradient search over the stiffness range 
 
 
 def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check, progress=None) -> list[Check]:
-    """Each goal maximised over K_e and the tolerance box from its worst grid points and draws
-    (:mod:`fuzzimp.design.optimisation.adversarial`); every point found judged by simulation with its whole-press tail."""
+    """Each goal maximised over K_e and the tolerance box from its worst grid points, draws and
+    vertices at the range's ends (:mod:`fuzzimp.design.optimisation.adversarial`); every point
+    found judged by simulation with its whole-press tail."""
     if spec.verify.search_starts == 0:
         return [_decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), math.nan, require=False,
                         reason="verify.search_starts = 0: not run") for g in GOALS]
     by_name = {c.name: c for c in sweep}
-    starts = {g.name: _search_starts(spec, g, by_name[f"sweep_{g.name}"], monte) for g in GOALS}
+    vertices = _vertex_ranking(spec)
+    starts = {g.name: _search_starts(spec, g, by_name[f"sweep_{g.name}"], monte, vertices[g.name]) for g in GOALS}
     t0 = time.perf_counter()
     results = worst_case_search(spec, starts, progress)
     elapsed = time.perf_counter() - t0

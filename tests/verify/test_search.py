@@ -108,3 +108,37 @@ def test_without_a_compiler_the_search_climbs_the_vms_sensitivities_the_same():
     assert T_c.shape == T_v.shape and dT_c.shape == dT_v.shape
     np.testing.assert_allclose(T_v, T_c, rtol=0, atol=1e-12 * np.abs(T_c).max())
     np.testing.assert_allclose(dT_v, dT_c, rtol=0, atol=1e-12 * np.abs(dT_c).max())
+
+
+def test_the_search_is_never_better_than_the_box_corners_at_the_range_ends():
+    """The verification's search starts from the box's vertices at both ends of the stiffness
+    range too: its worst is never better than every corner's, each simulated here on its own
+    (simulate + force_metrics, one run per corner), and a corner is among every goal's starts.
+    (A front point's design held 10.3 % overshoot on a corner at K_e = 100; the search from the
+    grid and the draws alone had ended at 7.5 %.)"""
+    import dataclasses
+    import itertools
+
+    spec = _spec("verify.grid_points=3", "verify.search_starts=3")
+    verdict = verify(spec).verdict
+    u, lo, hi = spec.uncertainty, *spec.environment.stiffness_range
+    corner_worst = {g.name: -math.inf for g in GOALS}
+    for k_e, signs in itertools.product((lo, hi), itertools.product((-1, 1), repeat=5)):
+        f = dict(zip(("inertia", "damping", "torque_constant", "resistance", "inductance"),
+                     (1 + s * getattr(u, name) for s, name in zip(signs, ("inertia", "damping", "torque_constant",
+                                                                           "resistance", "inductance")))))
+        m = spec.motor
+        alone = dataclasses.replace(spec, environment=dataclasses.replace(spec.environment, stiffness=k_e),
+                                    motor=dataclasses.replace(
+                                        m, inertia=m.inertia * f["inertia"], damping=m.damping * f["damping"],
+                                        torque_constant=m.torque_constant * f["torque_constant"],
+                                        emf_constant=m.emf_constant * f["torque_constant"],
+                                        resistance=m.resistance * f["resistance"],
+                                        inductance=m.inductance * f["inductance"]))
+        metrics = force_metrics(simulate(alone))
+        for g in GOALS:
+            corner_worst[g.name] = max(corner_worst[g.name], goal_value(metrics, g))
+    for g in GOALS:
+        check = verdict.check(f"search_{g.name}")
+        assert check.value >= corner_worst[g.name] * (1 - 1e-9), g.name
+        assert any(s["start"]["origin"] == "corner" for s in check.evidence["starts"]), g.name
