@@ -253,3 +253,30 @@ def test_looser_goal_limits_make_a_design_someone_elses():
     looser = dataclasses.replace(spec, goals=dataclasses.replace(spec.goals, iae=0.08))
     assert problems(tighter) == []
     assert problems(looser) == ["the verified spec differs from the design's in goals.iae"]
+
+
+def test_a_two_law_study_with_infeasible_and_dominated_points_renders_each_mark(study, tmp_path):
+    """The report of a fuzzy spec's study: two fronts, one with a dominated point, one whose only
+    point is infeasible (fixed damping under exact stability, measured): each law gets its table and
+    its marks, and the plot is drawn from pareto.json alone."""
+    import copy
+
+    from fuzzimp.reports.html import render_html
+    from fuzzimp.reports.pareto import build_pareto_document
+
+    _, record = study
+    two = copy.deepcopy(record)
+    fuzzy = copy.deepcopy(two["fronts"][0])
+    fuzzy["law"] = "fuzzy"
+    fuzzy["points"][1]["dominated"] = True
+    fixed = two["fronts"][0]
+    fixed["points"] = [dict(fixed["points"][0], feasible=False, violated=["inner_gain_margin"])]
+    fixed["note"] = "no design meets every goal (anchor A: Solved_To_Acceptable_Level, violated inner_gain_margin)"
+    two["fronts"] = [fuzzy, fixed]
+    (tmp_path / PARETO_FILE).write_text(json.dumps(two))
+    document = build_pareto_document(read_pareto(tmp_path))
+    html = render_html(document)
+    assert document.study and not document.signed_off and "1 of 4 designs feasible" not in document.verdict_detail
+    assert "3 of 4 designs feasible" in document.verdict_detail
+    assert 'id="front_fuzzy"' in html and 'id="front_fixed"' in html and "infeasible: inner_gain_margin" in html
+    assert html.count(">dominated") == 1 and "no design meets every goal" in html  # the flags cell
