@@ -181,7 +181,8 @@ def _cmd_design(args: argparse.Namespace) -> int:
 def _design_fronts(args: argparse.Namespace, spec, warm) -> int:
     """``fimp design --pareto A,B``: the fronts of the spec's law (and, for a fuzzy law, of fixed
     damping on the same axis), written with their report; exit 0 when every front has a feasible point."""
-    from fuzzimp.design.optimisation.pareto import check_points, fixed_counterpart, parse_goal_pair, trace_front
+    from fuzzimp.design.optimisation.pareto import (
+        check_points, fixed_counterpart, parse_goal_pair, seed_from_fixed, trace_front)
     from fuzzimp.reports.pareto import point_folder, write_pareto_run
     from fuzzimp.verify.run import certify_design
 
@@ -193,6 +194,8 @@ def _design_fronts(args: argparse.Namespace, spec, warm) -> int:
         for problem in problems:
             fronts.append(trace_front(problem, objective, constrained, points, progress=_progress,
                                       finish=certify_design, warm_start=warm if problem is spec else None))
+        if len(fronts) == 2:  # the fuzzy front never left above the fixed one where a re-solve can help
+            fronts[0] = seed_from_fixed(fronts[0], fronts[1], progress=_progress, finish=certify_design)
         path = write_pareto_run(args.out, fronts, spec)
     for front in fronts:
         print(f"{front.law} damping: least worst {objective} against worst {constrained}"

@@ -38,7 +38,8 @@ from fuzzimp.design.requirements import GOALS, goal, law_kind
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SolverFailure, SpecError
 
-__all__ = ["MAX_POINTS", "Front", "FrontPoint", "check_points", "fixed_counterpart", "parse_goal_pair", "trace_front"]
+__all__ = ["MAX_POINTS", "Front", "FrontPoint", "check_points", "fixed_counterpart", "parse_goal_pair",
+           "seed_from_fixed", "trace_front"]
 
 MAX_POINTS = 25  # each point is a full design run
 # anchors closer than this (relative, in B) mean the two goals do not conflict inside the limits
@@ -213,6 +214,19 @@ def _point(role: str, epsilon: float, objective: str, constrained: str, problem:
                       design.stats.status, problem)
 
 
+def _runner(law: str, progress: Progress | None, settings: DesignSettings,
+            finish: Callable[[Design], Design]) -> Callable[[str, Spec, object], Design]:
+    """One design of a front: :func:`optimise` with its progress lines prefixed, then ``finish``."""
+    say = progress or (lambda message: None)
+
+    def run(label: str, problem: Spec, warm) -> Design:
+        say(f"{law} front, {label}")
+        return finish(optimise(problem, progress=lambda m: say(f"  {label}: {m}"), warm_start=warm,
+                               settings=settings))
+
+    return run
+
+
 def trace_front(spec: Spec, objective: str, constrained: str, points: int = 5, *,
                 progress: Progress | None = None, settings: DesignSettings = DEFAULT_SETTINGS,
                 finish: Callable[[Design], Design] = lambda design: design,
@@ -249,14 +263,9 @@ def trace_front(spec: Spec, objective: str, constrained: str, points: int = 5, *
     """
     parse_goal_pair(f"{objective},{constrained}")  # two different goal names, else SpecError
     check_points(points)
-    say = progress or (lambda message: None)
     law = law_kind(spec)
     b_limit = goal(constrained).limit(spec.goals)
-
-    def run(label: str, problem: Spec, warm) -> Design:
-        say(f"{law} front, {label}")
-        return finish(optimise(problem, progress=lambda m: say(f"  {label}: {m}"), warm_start=warm,
-                               settings=settings))
+    run = _runner(law, progress, settings, finish)
 
     a_spec = _weighted(spec, objective)
     first = _point("anchor A", b_limit, objective, constrained, a_spec,
@@ -336,3 +345,53 @@ def _repair(points: list[FrontPoint], objective: str, constrained: str,
             best = min(rivals, key=(lambda q: q.constrained_value) if p.role == "anchor B" else (lambda q: q.objective_value))
             points[k] = dataclasses.replace(best, role=p.role, epsilon=p.epsilon, repaired=True)
     return _mark_dominated(points)
+
+
+def _embedded(design: Design, problem: Spec) -> dict[str, float]:
+    """A fixed-damping design as a start of the fuzzy problem: its shared variables as they are,
+    B_min = B_max = its B_t (the fuzzy law is then that fixed damping), the rest at the problem's values."""
+    from fuzzimp.design.optimisation.space import design_space, design_values
+
+    names = design_space(problem).names
+    b_t = float(design.parameters["impedance.damping"])
+    out = {}
+    for name in names:
+        if name in design.parameters:
+            out[name] = float(design.parameters[name])
+        elif name in ("fuzzy.damping_min", "fuzzy.damping_max"):
+            out[name] = b_t
+        else:
+            out[name] = float(design_values(problem, [name])[0])
+    return out
+
+
+def seed_from_fixed(front: Front, fixed: Front, *, progress: Progress | None = None,
+                    settings: DesignSettings = DEFAULT_SETTINGS,
+                    finish: Callable[[Design], Design] = lambda design: design) -> Front:
+    """The fuzzy front, with every point the fixed-damping front beats on its own problem solved
+    again from that fixed design (a fuzzy law with B_min = B_max = B_t *is* that fixed damping,
+    so the fuzzy front should never lie above the fixed one). A re-solve replaces the point only
+    when it is feasible and better; the fixed design itself cannot stand in (it is another law).
+
+    Fronts of other laws come back unchanged.
+    """
+    if front.law != "fuzzy" or fixed.law != "fixed" or "impedance.damping" not in (front.spec.design.variables
+                                                                                  if front.spec else ()):
+        return front
+    run = _runner(front.law, progress, settings, finish)
+    points, changed = list(front.points), False
+    for k, p in enumerate(points):
+        rivals = [q for q in fixed.points if _better(p, q)]
+        if not rivals:
+            continue
+        key = (lambda q: q.constrained_value) if p.role == "anchor B" else (lambda q: q.objective_value)
+        q = min(rivals, key=key)
+        start = _embedded(q.design, p.problem)
+        name = p.role if p.role != "ε" else f"point {k}"
+        again = _point(p.role, p.epsilon, front.objective, front.constrained, p.problem,
+                       lambda problem: run(f"{name} again, from the fixed-damping front's better design", problem,
+                                           start))
+        if again.feasible and (not p.feasible or _below(key(again), key(p))):
+            points[k] = dataclasses.replace(again, repaired=True)
+            changed = True
+    return dataclasses.replace(front, points=_mark_dominated(points)) if changed else front

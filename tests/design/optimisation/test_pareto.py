@@ -280,3 +280,53 @@ def test_a_two_law_study_with_infeasible_and_dominated_points_renders_each_mark(
     assert "3 of 4 designs feasible" in document.verdict_detail
     assert 'id="front_fuzzy"' in html and 'id="front_fixed"' in html and "infeasible: inner_gain_margin" in html
     assert html.count(">dominated") == 1 and "no design meets every goal" in html  # the flags cell
+
+
+def test_a_fixed_design_embedded_in_the_fuzzy_problem_is_the_same_loop():
+    """B_min = B_max = B_t makes the fuzzy law that fixed damping: the embedded start of
+    seed_from_fixed simulates to the fixed design's contact torque exactly."""
+    from fuzzimp.design.optimisation.pareto import _embedded
+    from fuzzimp.design.simulation.simulate import simulate
+    from fuzzimp.reports.design_file import read_design
+
+    params = read_design(resources.files("fuzzimp.specs") / "default.design.json")["parameters"]
+    fixed = apply_design(load_spec(None), params)
+    problem = load_spec(str(resources.files("fuzzimp.specs") / "fuzzy.toml"))
+    start = _embedded(SimpleNamespace(parameters=params), problem)
+    assert start["fuzzy.damping_min"] == start["fuzzy.damping_max"] == params["impedance.damping"]
+    fuzzy = apply_design(problem, start)
+    assert fuzzy.fuzzy.enabled
+    np.testing.assert_array_equal(simulate(fuzzy).torque, simulate(fixed).torque)
+
+
+def test_a_fuzzy_point_the_fixed_front_beats_is_solved_again_from_it(monkeypatch):
+    from fuzzimp.design.optimisation import pareto
+    from fuzzimp.design.optimisation.pareto import Front, seed_from_fixed
+
+    spec = load_spec(str(resources.files("fuzzimp.specs") / "fuzzy.toml"))
+    fuzzy = [_fake("anchor A", 20.0, 0.030, 19.0), _fake("ε", 15.0, 0.034, 14.0), _fake("anchor B", 20.0, 0.040, 11.0)]
+    fuzzy = [dataclasses.replace(p, problem=spec) for p in fuzzy]
+    fixed_design = SimpleNamespace(feasible=True, violated=(), parameters={"impedance.damping": 0.44, "pid.kp": 140.0})
+    fixed = [FrontPoint("ε", 15.0, 0.031, 14.5, fixed_design, "ok", problem="fixed problem")]
+    starts = []
+
+    def runner(law, progress, settings, finish):
+        def run(label, problem, warm):
+            starts.append(warm)
+            return SimpleNamespace(feasible=True, violated=(), name="again", stats=SimpleNamespace(status="ok"))
+        return run
+
+    monkeypatch.setattr(pareto, "_runner", runner)
+    monkeypatch.setattr(pareto, "worst_value", lambda design, name: {"iae": 0.0305, "settling_time": 14.2}[name])
+    out = seed_from_fixed(Front("fuzzy", "iae", "settling_time", tuple(fuzzy), "", spec),
+                          Front("fixed", "iae", "settling_time", tuple(fixed), "", spec))
+    # only the ε point is beaten (the fixed point's B 14.5 <= its ε 15 and A 0.031 < 0.034)
+    assert len(starts) == 1 and starts[0]["fuzzy.damping_min"] == starts[0]["fuzzy.damping_max"] == 0.44
+    assert starts[0]["pid.kp"] == 140.0
+    assert [p.objective_value for p in out.points] == [0.030, 0.0305, 0.040] and out.points[1].repaired
+    # a re-solve that ends worse leaves the point as it was
+    starts.clear()
+    monkeypatch.setattr(pareto, "worst_value", lambda design, name: {"iae": 0.035, "settling_time": 14.0}[name])
+    same = seed_from_fixed(Front("fuzzy", "iae", "settling_time", tuple(fuzzy), "", spec),
+                           Front("fixed", "iae", "settling_time", tuple(fixed), "", spec))
+    assert len(starts) == 1 and [p.objective_value for p in same.points] == [0.030, 0.034, 0.040]
