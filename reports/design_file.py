@@ -77,13 +77,14 @@ _HASH = re.compile(r"^[0-9a-f]{64}$")
 _SOLVER_FIELDS = {"solver": str, "status": str, "iterations": int, "wall_time": (int, float), "rounds": int}
 
 
-def _finite_or_none(value: Any) -> Any:
+def finite_or_none(value: Any) -> Any:
+    """``value`` with every non-finite float (at any depth of dicts and lists) replaced by None: JSON's null."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, Mapping):
-        return {str(k): _finite_or_none(v) for k, v in value.items()}
+        return {str(k): finite_or_none(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_finite_or_none(v) for v in value]
+        return [finite_or_none(v) for v in value]
     return value
 
 
@@ -116,7 +117,7 @@ def design_to_dict(design: Design, spec: Spec) -> dict[str, Any]:
     }
     if design.warm is not None:
         data["restart"] = design.warm.to_dict()
-    return _finite_or_none(data)
+    return finite_or_none(data)
 
 
 def write_design(folder: str | os.PathLike[str], design: Design, spec: Spec) -> Path:

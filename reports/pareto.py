@@ -43,7 +43,7 @@ from fuzzimp.design.optimisation.pareto import Front
 from fuzzimp.design.requirements import goal
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 from fuzzimp.errors import RunFolderError
-from fuzzimp.reports.design_file import write_design
+from fuzzimp.reports.design_file import finite_or_none, write_design
 from fuzzimp.reports.document import FAIL, PASS, WARN, Cell, Document, Figure, Paragraph, Section, Table
 from fuzzimp.reports.formatting import format_number
 from fuzzimp.reports.provenance import environment
@@ -55,10 +55,6 @@ __all__ = ["PARETO_FILE", "FRONT_CSV", "PARETO_SCHEMA", "pareto_to_dict", "read_
 
 PARETO_FILE, FRONT_CSV, PARETO_SCHEMA = "pareto.json", "front.csv", "fuzzimp.pareto/1"
 LAW_COLOURS = {"fixed": "#1f5fa8", "fuzzy": "#c0561b"}
-
-
-def _number(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None
 
 
 def _goal_entry(name: str, spec: Spec) -> dict[str, Any]:
@@ -80,19 +76,19 @@ def pareto_to_dict(fronts: list[Front], spec: Spec, designs: dict[tuple[str, int
         points = []
         for k, p in enumerate(front.points):
             d = p.design
-            points.append({"point": k, "role": p.role, "epsilon": _number(p.epsilon),
-                           "objective_value": _number(p.objective_value),
-                           "constrained_value": _number(p.constrained_value), "feasible": p.feasible,
+            points.append({"point": k, "role": p.role, "epsilon": p.epsilon,
+                           "objective_value": p.objective_value,
+                           "constrained_value": p.constrained_value, "feasible": p.feasible,
                            "violated": list(d.violated) if d else ["solver"], "dominated": p.dominated,
                            "repaired": p.repaired, "status": p.status, "design": designs.get((front.law, k)),
-                           "parameters": {n: _number(v) for n, v in d.parameters.items()} if d else {}})
+                           "parameters": dict(d.parameters) if d else {}})
         out.append({"law": front.law, "note": front.note, "points": points})
     first = fronts[0]
-    return {"schema": PARETO_SCHEMA, "tool_version": TOOL_VERSION,
-            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-            "spec_hash": spec_hash(spec), "spec": spec_to_mapping(spec),
-            "objective": _goal_entry(first.objective, spec), "constrained": _goal_entry(first.constrained, spec),
-            "fronts": out, "environment": environment()}
+    return finite_or_none({
+        "schema": PARETO_SCHEMA, "tool_version": TOOL_VERSION, "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "spec_hash": spec_hash(spec), "spec": spec_to_mapping(spec),
+        "objective": _goal_entry(first.objective, spec), "constrained": _goal_entry(first.constrained, spec),
+        "fronts": out, "environment": environment()})
 
 
 def _csv(record: dict[str, Any]) -> str:

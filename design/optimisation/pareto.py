@@ -305,6 +305,15 @@ def trace_front(spec: Spec, objective: str, constrained: str, points: int = 5, *
     return Front(law, objective, constrained, _repair(found, objective, constrained, run), note, spec)
 
 
+def _minimised(p: FrontPoint) -> Callable[[FrontPoint], float]:
+    """What ``p``'s problem minimises, as a key of points: B for anchor B, A for the others."""
+    return (lambda q: q.constrained_value) if p.role == "anchor B" else (lambda q: q.objective_value)
+
+
+def _label(p: FrontPoint, k: int) -> str:
+    return p.role if p.role != "ε" else f"point {k}"
+
+
 def _better(p: FrontPoint, q: FrontPoint) -> bool:
     """q is feasible for p's problem and better in its objective (anchor B minimises B, the rest A)."""
     if not q.feasible or q is p:
@@ -328,11 +337,10 @@ def _repair(points: list[FrontPoint], objective: str, constrained: str,
             rivals = [q for q in points if _better(p, q)]
             if not rivals:
                 continue
-            key = (lambda q: q.constrained_value) if p.role == "anchor B" else (lambda q: q.objective_value)
+            key = _minimised(p)
             q = min(rivals, key=key)
-            name = p.role if p.role != "ε" else f"point {k}"
             again = _point(p.role, p.epsilon, objective, constrained, p.problem,
-                           lambda problem: run(f"{name} again, from a better design of the front", problem,
+                           lambda problem: run(f"{_label(p, k)} again, from a better design of the front", problem,
                                                   _carried(q, p.role)))
             best = again if _better(p, again) and key(again) <= key(q) else q
             points[k] = dataclasses.replace(best, role=p.role, epsilon=p.epsilon, repaired=True)
@@ -342,7 +350,7 @@ def _repair(points: list[FrontPoint], objective: str, constrained: str,
     for k, p in enumerate(points):  # still beaten after the passes: adopt the beating design itself
         rivals = [q for q in points if _better(p, q)]
         if rivals:
-            best = min(rivals, key=(lambda q: q.constrained_value) if p.role == "anchor B" else (lambda q: q.objective_value))
+            best = min(rivals, key=_minimised(p))
             points[k] = dataclasses.replace(best, role=p.role, epsilon=p.epsilon, repaired=True)
     return _mark_dominated(points)
 
@@ -353,15 +361,11 @@ def _embedded(design: Design, problem: Spec) -> dict[str, float]:
     from fuzzimp.design.optimisation.space import design_space, design_values
 
     names = design_space(problem).names
-    b_t = float(design.parameters["impedance.damping"])
-    out = {}
-    for name in names:
-        if name in design.parameters:
-            out[name] = float(design.parameters[name])
-        elif name in ("fuzzy.damping_min", "fuzzy.damping_max"):
-            out[name] = b_t
-        else:
-            out[name] = float(design_values(problem, [name])[0])
+    out = {name: float(v) for name, v in zip(names, design_values(problem, names))}
+    out.update({name: float(v) for name, v in design.parameters.items() if name in out})
+    for name in ("fuzzy.damping_min", "fuzzy.damping_max"):
+        if name in out:
+            out[name] = float(design.parameters["impedance.damping"])
     return out
 
 
@@ -384,13 +388,11 @@ def seed_from_fixed(front: Front, fixed: Front, *, progress: Progress | None = N
         rivals = [q for q in fixed.points if _better(p, q)]
         if not rivals:
             continue
-        key = (lambda q: q.constrained_value) if p.role == "anchor B" else (lambda q: q.objective_value)
-        q = min(rivals, key=key)
-        start = _embedded(q.design, p.problem)
-        name = p.role if p.role != "ε" else f"point {k}"
+        key = _minimised(p)
+        start = _embedded(min(rivals, key=key).design, p.problem)
         again = _point(p.role, p.epsilon, front.objective, front.constrained, p.problem,
-                       lambda problem: run(f"{name} again, from the fixed-damping front's better design", problem,
-                                           start))
+                       lambda problem: run(f"{_label(p, k)} again, from the fixed-damping front's better design",
+                                           problem, start))
         if again.feasible and (not p.feasible or _below(key(again), key(p))):
             points[k] = dataclasses.replace(again, repaired=True)
             changed = True
