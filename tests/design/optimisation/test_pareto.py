@@ -330,3 +330,18 @@ def test_a_fuzzy_point_the_fixed_front_beats_is_solved_again_from_it(monkeypatch
     same = seed_from_fixed(Front("fuzzy", "iae", "settling_time", tuple(fuzzy), "", spec),
                            Front("fixed", "iae", "settling_time", tuple(fixed), "", spec))
     assert len(starts) == 1 and [p.objective_value for p in same.points] == [0.030, 0.034, 0.040]
+
+
+def test_a_front_without_a_feasible_design_exits_1_and_says_why(tmp_path, capsys):
+    """An IAE goal no design meets on the quick problem: anchor A is infeasible, the front is that
+    one point, the study is written (it is the answer) and the command exits 1."""
+    out = tmp_path / "front"
+    code = main(["design", "--spec", QUICK, "--set", "goals.iae=0.009", "--pareto", "iae,settling_time",
+                 "--out", str(out)])
+    assert code == 1
+    record = read_pareto(out)
+    (front,) = record["fronts"]
+    assert [p["role"] for p in front["points"]] == ["anchor A"] and not front["points"][0]["feasible"]
+    assert front["note"].startswith("no design meets every goal") and "iae" in front["note"]
+    assert (out / front["points"][0]["design"]).name == "design.infeasible.json"
+    assert "no design meets every goal" in capsys.readouterr().out
