@@ -305,7 +305,7 @@ def _cmd_fis_eval(args: argparse.Namespace) -> int:
     import numpy as np
 
     from fuzzimp.design.fuzzy import evaluate
-    from fuzzimp.reports.csv_input import read_named_columns
+    from fuzzimp.design.csv_input import read_named_columns
 
     fis = _read_fis_file(args.fis)
     names = [v.name for v in fis.inputs]

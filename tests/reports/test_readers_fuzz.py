@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from fuzzimp.design.optimisation.space import apply_design
 from fuzzimp.design.spec import spec_from_mapping
 from fuzzimp.errors import RunFolderError, SpecError
-from fuzzimp.reports.csv_input import read_named_columns
+from fuzzimp.design.csv_input import read_named_columns
 from fuzzimp.reports.design_file import read_design
 from fuzzimp.reports.design_section import design_parameters, optimisation_section, parameters_section
 from tests.reports.test_run_inputs_fuzz import WRONG, _paths, _replaced
