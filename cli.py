@@ -342,6 +342,47 @@ def _cmd_fis_show(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from fuzzimp.design.identify import identify_contact, identify_motor, read_log
+    from fuzzimp.design.identify.motor import unknowns_of
+    from fuzzimp.reports.identify import write_identification
+    from fuzzimp.reports.rundir import run_transaction
+
+    spec = load_spec(args.spec, args.overrides)
+    log = read_log(args.data, spec, unknowns=len(unknowns_of(spec)) + 3)
+    with _claim(args.out):
+        _progress(f"{log.kind.replace('_', '-')} log, {len(log.time)} rows: fitting")
+        fit = identify_motor(log, spec) if log.kind == "free_space" else identify_contact(log, spec)
+        with run_transaction(args.out, command="identify") as stage:
+            files = write_identification(stage, fit, log, spec, args.spec or "specs/default.toml (embedded)")
+    _print_identification(fit)
+    print(f"wrote {args.out}/" + ", ".join(files))
+    return EXIT_OK
+
+
+def _print_identification(fit) -> None:
+    if hasattr(fit, "estimates"):
+        for e in fit.estimates:
+            text = (f"{e.value:12.6g} ± {e.standard_error:.3g} {e.unit}" if e.identified
+                    else f"{e.value:12.6g} {e.unit}  NOT identified: {e.reason}")
+            print(f"  {e.name:<24} {text}")
+        for d in fit.directions:
+            print(f"  unidentified ({d.kind}): {d.text()}")
+        print("  residual RMS: " + ", ".join(f"{s} {v:.3g}" for s, v in fit.residual_rms.items()))
+        return
+    lo, hi = fit.stiffness_interval
+    print(f"  K_e = {fit.stiffness:.6g} N m/rad, {100 * fit.confidence:g} % interval [{lo:.6g}, {hi:.6g}], "
+          f"{len(fit.presses)} press(es)")
+    print(f"  D_e = {fit.damping:.4g} N m s/rad, interval [{fit.damping_interval[0]:.4g}, {fit.damping_interval[1]:.4g}]"
+          + ("" if fit.damping_resolved else " (not resolved from 0)"))
+    for k, p in enumerate(fit.presses, start=1):
+        print(f"    press {k} (t = {p.start_time:.4g}-{p.end_time:.4g} s, {p.samples} rows): K_e = {p.stiffness:.6g} "
+              f"[{p.stiffness_interval[0]:.6g}, {p.stiffness_interval[1]:.6g}]")
+    if not fit.consistent:
+        print("  the presses differ beyond their intervals: the surface is not one stiffness")
+    print(f"  suggested stiffness_range = [{fit.suggested_range[0]:.6g}, {fit.suggested_range[1]:.6g}]")
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from fuzzimp.design.codegen import generate_controller
     from fuzzimp.design.optimisation.space import apply_design
@@ -398,6 +439,18 @@ def _add_design_parser(sub) -> None:
     p.set_defaults(run=_cmd_design)
 
 
+def _add_identify_parser(sub) -> None:
+    p = sub.add_parser("identify", help="estimate motor parameters (free-space log) or K_e (contact log) from a CSV; "
+                                        "write identify.json, identified.toml and a plot")
+    _add_spec_args(p)
+    p.add_argument("--data", required=True, metavar="LOG.csv",
+                   help="the log: time, command and position/speed/current (free space), or time, torque, position "
+                        "and optionally surface, speed (contact); header names, any order")
+    p.add_argument("--out", default="runs/identify", metavar="DIR", help="output folder (default: runs/identify)")
+    _add_limit_arg(p)
+    p.set_defaults(run=_cmd_identify)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fimp", description="Design, verify and sign off fuzzy impedance controllers for robot-arm axes.")
@@ -445,6 +498,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", metavar="DIR", help="write memberships.png and surface.png here")
     q.set_defaults(run=_cmd_fis_show)
 
+    _add_identify_parser(sub)
     p = sub.add_parser("export", help="generate the C99 controller (fimp_controller.h/.c + CasADi core)")
     _add_spec_args(p)
     p.add_argument("--design", metavar="FILE", help="export this design.json's parameters (a feasible design only)")

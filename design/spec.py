@@ -47,6 +47,8 @@ __all__ = [
     "Verification",
     "Fuzzy",
     "DesignProblem",
+    "Identification",
+    "IDENTIFIABLE",
     "DESIGN_VARIABLES",
     "FUZZY_WIDTHS",
     "Spec",
@@ -454,6 +456,54 @@ class Compute:
                             "on this machine), or \"\" for none")
 
 
+IDENTIFIABLE = ("motor.inertia", "motor.damping", "motor.emf_constant", "motor.torque_constant",
+                "motor.resistance", "motor.inductance")  # identify.parameters
+
+
+@dataclass(frozen=True, slots=True)
+class Identification:
+    """How ``fimp identify`` estimates the motor from a free-space log and K_e from a contact log.
+
+    How, not what: like ``[compute]`` it is left out of :func:`spec_hash` (an identified spec is a
+    new spec anyway, with its own hash).
+    """
+
+    SECTION: ClassVar[str] = "identify"
+    parameters: tuple[str, ...] = ("motor.inertia", "motor.damping", "motor.torque_constant", "motor.resistance",
+                                   "motor.inductance")
+    emf_equals_torque_constant: bool = True  # K_em follows the estimated K_T (equal in SI units)
+    multistart: int = 3  # IPOPT starts: the spec's values, then log-uniform draws within x/÷ 2 of them
+    seed: int = 0
+    max_iterations: int = 200
+    max_relative_error: float = 0.01  # identified: standard error at most this fraction (so within 3 % at 3 errors)
+    command_limit: float = 0.0  # |command| at or above it is saturated; 0 = pid.output_limit
+    confidence: float = 0.95  # of the contact stiffness and damping intervals
+    stiffness_margin: float = 1.25  # suggested stiffness_range = [low / margin, high * margin] of the measured
+    LIST_FIELDS: ClassVar[dict[str, type]] = {"parameters": str}
+
+    def __post_init__(self) -> None:
+        if not self.parameters:
+            raise SpecError("identify.parameters", [], "at least one of " + ", ".join(IDENTIFIABLE))
+        for k, name in enumerate(self.parameters):
+            if name not in IDENTIFIABLE:
+                raise SpecError(f"identify.parameters[{k}]", name, "one of " + ", ".join(IDENTIFIABLE))
+        if len(set(self.parameters)) != len(self.parameters):
+            raise SpecError("identify.parameters", list(self.parameters), "names without repetition")
+        if (self.emf_equals_torque_constant and "motor.emf_constant" in self.parameters):
+            raise SpecError("identify.parameters", list(self.parameters),
+                            "no motor.emf_constant while identify.emf_equals_torque_constant = true (it follows "
+                            "motor.torque_constant)", "set emf_equals_torque_constant = false to estimate both")
+        require_int_range(self, "multistart", 1, 100)
+        require_int_range(self, "seed", 0, 2**63 - 1)
+        require_int_range(self, "max_iterations", 1, 100_000)
+        require_nonnegative(self, "command_limit")
+        require_positive(self, "max_relative_error")
+        if not 0.0 < self.confidence < 1.0:
+            raise SpecError(field_name(self, "confidence"), self.confidence, "a fraction in (0, 1)")
+        if not self.stiffness_margin >= 1.0:
+            raise SpecError(field_name(self, "stiffness_margin"), self.stiffness_margin, "a factor >= 1")
+
+
 _SECTIONS: dict[str, type] = {
     "motor": Motor,
     "transmission": Transmission,
@@ -469,10 +519,12 @@ _SECTIONS: dict[str, type] = {
     "fuzzy": Fuzzy,
     "design": DesignProblem,
     "compute": Compute,
+    "identify": Identification,
 }
 # Sections that choose how a result is computed, not what it is: left out of the spec hash, so a
-# verdict computed on the VM and one compiled (equal to 1e-12) belong to the same spec.
-HASH_EXCLUDED = ("compute",)
+# verdict computed on the VM and one compiled (equal to 1e-12) belong to the same spec ([identify]
+# only says how `fimp identify` estimates a new spec).
+HASH_EXCLUDED = ("compute", "identify")
 
 
 @dataclass(frozen=True, slots=True)
@@ -493,6 +545,7 @@ class Spec:
     fuzzy: Fuzzy = field(default_factory=Fuzzy)
     design: DesignProblem = field(default_factory=DesignProblem)
     compute: Compute = field(default_factory=Compute)
+    identify: Identification = field(default_factory=Identification)
 
     def __post_init__(self) -> None:
         for name, cls in _SECTIONS.items():

@@ -46,7 +46,8 @@ FIMP_FILES = frozenset({
     "design.json", "design.infeasible.json", "verdict.json", "junit.xml", "traces.npz", "fuzzy.json",
     "report.html", "report.pdf", "timeseries.csv", "metrics.json", "position.png", "speed.png", "torque.png",
     "damping.png", "memberships.png", "surface.png", "fimp_core.c", "fimp_core.h", "fimp_controller.c",
-    "fimp_controller.h", "pareto.json", "front.csv", "points",
+    "fimp_controller.h", "pareto.json", "front.csv", "points", "identify.json", "identified.toml", "fit.png",
+    "contact.png",
 })
 _STAGE, _OLD, _LOCK = ".partial-", ".old-", ".lock"
 # ``carried_from`` of a file a run kept (``report``) that no manifest recorded: its bytes are not

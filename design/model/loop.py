@@ -35,6 +35,7 @@ from fuzzimp.design.spec import Spec
 
 __all__ = [
     "Layout",
+    "rk4_plant_step",
     "STATES",
     "REFERENCES",
     "PARAMETERS",
@@ -336,6 +337,18 @@ def _rk4(ode: ca.Function, x, u, theta_e, p_plant, env_k, env_d, h: float, subst
         k4 = f(x + dt * k3)
         x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return x
+
+
+def rk4_plant_step(ode: ca.Function, substeps: int) -> ca.Function:
+    """The free plant (no contact) over one interval with its command held: the loop's RK4.
+
+    ``plant_interval(x, [u, h], p)``: state after h seconds of command u, ``substeps`` RK4 steps,
+    ``p`` as :func:`~fuzzimp.design.model.plant.plant_ode` takes it. ``fimp identify`` rolls it
+    over a log's intervals (each its own h).
+    """
+    x, uh, p = ca.SX.sym("x", 3), ca.SX.sym("uh", 2), ca.SX.sym("p", 11)
+    return ca.Function("plant_interval", [x, uh, p], [_rk4(ode, x, uh[0], 0.0, p, 0.0, 0.0, uh[1], substeps)],
+                       ["x", "uh", "p"], ["x_next"])
 
 
 CONTROLLER_STATE_NAMES = STATE_NAMES[3:]

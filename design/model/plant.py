@@ -88,6 +88,7 @@ __all__ = [
     "load_torque",
     "contact_torque",
     "equation_inertia",
+    "plant_parameters",
 ]
 
 PLANT_STATES = ("position", "speed", "current")  # θ [rad], ω [rad/s], i [A]
@@ -238,8 +239,11 @@ def plant_ode(gravity_mode: str = "constant") -> ca.Function:
     return ca.Function("plant_ode", [x, u, torque, p], [xdot], ["x", "u", "torque", "p"], ["xdot"])
 
 
-def plant_parameters(spec: Spec) -> np.ndarray:
-    """Numeric ``p`` vector of :func:`plant_ode` for a spec."""
-    J, B, Kem, KT, R, L, n, C = _coefficients(spec.motor, spec.transmission, spec.loads)
+def plant_parameters(spec: Spec, motor=None):
+    """The ``p`` vector of :func:`plant_ode` for a spec: a numpy array, or with ``motor`` (any
+    object with :class:`~fuzzimp.design.spec.Motor`'s attributes, e.g. CasADi symbols, as
+    ``fimp identify`` estimates them) a column of the same expressions in its values."""
+    J, B, Kem, KT, R, L, n, C = _coefficients(spec.motor if motor is None else motor, spec.transmission, spec.loads)
     lo = spec.loads
-    return np.array([J, B, Kem, KT, R, L, n, C, lo.gravity_torque, lo.coulomb_friction, lo.friction_smoothing])
+    values = [J, B, Kem, KT, R, L, n, C, lo.gravity_torque, lo.coulomb_friction, lo.friction_smoothing]
+    return np.array(values) if motor is None else ca.vertcat(*values)

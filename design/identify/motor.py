@@ -1,0 +1,477 @@
+r"""Motor parameters from a free-space log: least squares on the toolkit's own plant graph.
+
+The model is the one everything else simulates: :func:`~fuzzimp.design.model.plant.plant_ode`
+with the spec's transmission, loads and driver (free space, no contact torque), integrated by
+the loop's RK4 (:func:`~fuzzimp.design.model.loop.plant_step`'s integrator) over each logged
+interval with the logged command held (zero-order hold, as a digital drive applies it). The log
+may be sampled unevenly: each interval has its own step.
+
+Estimation (single shooting, well conditioned: the plant's speed and current are stable modes
+and position is their integral, so one rollout over the log stays bounded)
+---------------------------------------------------------------------------------------------
+The unknowns are the ``identify.parameters`` scaled by the spec's values, x_k = p_k / p_k⁰, and
+the initial state (θ₀ where position is measured, ω₀ and i₀). The residual of each measured
+signal s (position [rad, output side], speed [rad/s, motor side], current [A]) is divided by a
+noise level σ_s, and IPOPT minimises
+
+.. math:: \tfrac12 \sum_s \sum_k \big((y_s(t_k; x) - \tilde y_{s,k}) / σ_s\big)^2
+          + \tfrac12 \sum_j \big((x_j - 1) / P\big)^2
+
+with the Gauss-Newton Hessian JᵀJ (+ the prior's) as its Hessian (``hess_lag``), from the
+spec's values and ``identify.multistart - 1`` draws within ×/÷ 2 of them; the lowest cost wins.
+σ_s is first each signal's spread, then (a second solve from the first's answer) each signal's
+residual RMS, the maximum-likelihood weights of independent Gaussian noise per signal. The last
+term is a weak prior, ±P = ±100 % of the spec's values: it decides only the directions the log
+cannot see (below) and moves an identified parameter by a reported fraction of its standard
+error (``prior_shift``, far below 1 on any usable log).
+
+Standard errors, correlations, and what the log cannot identify
+----------------------------------------------------------------
+At the solution, with J the residual Jacobian in relative coordinates (δp/p) and s² the
+residual variance per degree of freedom, the data's information about the parameters is the
+Schur complement H of JᵀJ onto them (the initial state marginalised). Its eigen-directions v
+with λ ≤ 1e-11 λ_max are **structural**: the signals do not change at all to first order when the
+parameters move as p_k ∝ s^{v_k} (from command and position or speed alone, for instance, the
+motor's five parameters reach the signals only through the three coefficients of ω_n/U_c).
+Directions whose one-standard-error spread s/√λ exceeds ``identify.max_relative_error`` are
+**practical**: the model could tell them apart, this log does not (the seed's textbook motor's
+back-emf term K² is 0.1 % of b R, so J, b and K scaled together barely change its response).
+Both are reported as named combinations (exponents per parameter, one basis vector per pivot
+parameter), never as numbers. A parameter is identified when it has no component along a
+structural direction and its standard error s √((H⁺)_jj) is within ``max_relative_error``; its
+standard error and correlations are then those of a linearised, Gaussian least-squares estimate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from fuzzimp.design.identify.log import Log
+from fuzzimp.design.model.loop import RK4_ACCURACY_LIMIT, rk4_plant_step
+from fuzzimp.design.model.plant import plant_ode, plant_parameters, state_space
+from fuzzimp.design.spec import Spec
+from fuzzimp.errors import SolverFailure, SpecError
+from fuzzimp.limits import charge, require_substeps
+
+__all__ = ["PARAMETER_INFO", "Estimate", "Direction", "MotorFit", "identify_motor", "unknowns_of"]
+
+PARAMETER_INFO = {  # name -> (symbol, unit)
+    "motor.inertia": ("J_m", "kg m^2"),
+    "motor.damping": ("b_m", "N m s/rad"),
+    "motor.emf_constant": ("K_em", "V s/rad"),
+    "motor.torque_constant": ("K_T", "N m/A"),
+    "motor.resistance": ("R", "ohm"),
+    "motor.inductance": ("L", "H"),
+}
+PRIOR_SPREAD = 1.0  # P: the spec's values as a ±100 % prior on every parameter
+STRUCTURAL = 1e-11  # eigenvalue of the information, relative to the largest, below which a direction is unseen
+START_SPREAD = math.log(2.0)  # multistart draws: log-uniform within ×/÷ 2 of the spec's values
+STATIONARY = 1e-8  # relative gradient norm accepted as a solution when IPOPT stops on a tiny step
+REWEIGHTS = 4  # re-weighted solves at most
+RESIDUAL_FLOOR = 1e-6  # σ_s never below this fraction of the signal's spread (a noise-free log)
+EXPONENT_ZERO = 0.02  # exponents below this (the largest being 1) are shown as 0
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One parameter: where the fit started, the value identified.toml gets, and whether the log identifies it."""
+
+    name: str
+    start: float
+    value: float
+    identified: bool
+    standard_error: float | None  # absolute, same unit as value; None when not identified
+    relative_error: float | None  # standard error / value (from the information, also when not identified)
+    reason: str = ""  # why not identified
+
+    @property
+    def symbol(self) -> str:
+        return PARAMETER_INFO[self.name][0]
+
+    @property
+    def unit(self) -> str:
+        return PARAMETER_INFO[self.name][1]
+
+
+@dataclass(frozen=True)
+class Direction:
+    """A combination the log cannot identify: moving p_k ∝ s^{exponent_k} leaves the signals unchanged
+    (``structural``) or changes them by less than the noise allows to resolve (``practical``)."""
+
+    kind: str
+    exponents: dict[str, float]
+    spread: float | None  # one standard error along it, in log units (None when structural)
+
+    def text(self) -> str:
+        terms = " · ".join(f"{PARAMETER_INFO[name][0]}^{e:+.2f}" for name, e in self.exponents.items())
+        if self.kind == "structural":
+            return (f"{terms} is not resolved by the measured signals: moving the parameters together this way "
+                    "changes them by nothing measurable (structural, or nearly)")
+        size = (f"±{100 * math.expm1(self.spread):.2g} %" if self.spread < 0.25
+                else f"a factor of {math.exp(self.spread):.2g} either way")
+        return f"{terms} changes the signals by less than their noise: one standard error along it is {size}"
+
+
+@dataclass(frozen=True)
+class MotorFit:
+    """What :func:`identify_motor` found (written to identify.json by reports/identify.py)."""
+
+    spec: Spec  # the input spec with the fitted motor values
+    estimates: tuple[Estimate, ...]
+    correlations: np.ndarray  # among the identified estimates, in their order
+    directions: tuple[Direction, ...]
+    residual_rms: dict[str, float]  # per measured signal, in its unit
+    initial_state: dict[str, float]
+    time: np.ndarray
+    measured: dict[str, np.ndarray]
+    simulated: dict[str, np.ndarray]
+    starts: tuple[dict, ...]  # per start: its scaled values, IPOPT status, cost
+    status: str
+    cost: float
+    samples: int
+    substeps: int
+    prior_shift: float  # the prior's largest pull on an identified parameter, in its standard errors
+    emf_tied: bool
+
+    @property
+    def identified(self) -> tuple[Estimate, ...]:
+        return tuple(e for e in self.estimates if e.identified)
+
+
+def unknowns_of(spec: Spec) -> tuple[str, ...]:
+    """The parameters a fit estimates (``identify.parameters``), each with a positive start."""
+    for k, name in enumerate(spec.identify.parameters):
+        value = getattr(spec.motor, name.split(".")[1])
+        if not value > 0:
+            raise SpecError(name, value, "a positive start for identify (the fit is scaled by the spec's value)",
+                            f"listed in identify.parameters[{k}]")
+    return spec.identify.parameters
+
+
+class _Motor:
+    """The motor's attributes, with the estimated ones replaced by expressions in the unknowns."""
+
+    def __init__(self, spec: Spec, names: tuple[str, ...], values) -> None:
+        for field in dataclasses.fields(spec.motor):
+            setattr(self, field.name, getattr(spec.motor, field.name))
+        for k, name in enumerate(names):
+            setattr(self, name.split(".")[1], values[k])
+        if spec.identify.emf_equals_torque_constant and "motor.torque_constant" in names:
+            self.emf_constant = self.torque_constant
+
+
+def _fitted_spec(spec: Spec, names: tuple[str, ...], values: np.ndarray) -> Spec:
+    motor = _Motor(spec, names, [float(v) for v in values])
+    fields = {f.name: float(getattr(motor, f.name)) for f in dataclasses.fields(spec.motor)}
+    return dataclasses.replace(spec, motor=dataclasses.replace(spec.motor, **fields))
+
+
+def _substeps(spec: Spec, steps: np.ndarray) -> int:
+    """RK4 substeps per logged interval keeping h|λ| within the loop's accuracy limit."""
+    rate = float(np.max(np.abs(np.linalg.eigvals(state_space(spec).A))))
+    n, J = spec.transmission.speed_ratio, float(plant_parameters(spec)[0])
+    rate = max(rate, n * spec.loads.coulomb_friction / (spec.loads.friction_smoothing * J))
+    needed = math.ceil(rate * float(np.max(steps)) / RK4_ACCURACY_LIMIT)
+    require_substeps(needed, rate, "the plant at identify's current estimate", float(np.max(steps)))
+    return max(1, needed)
+
+
+@dataclass
+class _Problem:
+    """The scaled least-squares problem of one log at one substep count."""
+
+    residual: ca.Function  # (w, weights) -> r
+    jacobian: ca.Function  # (w, weights) -> dr/dw
+    rollout: ca.Function  # w -> (3, N) states
+    solver: ca.Function
+    names: tuple[str, ...]
+    state_guess: np.ndarray
+    state_scale: np.ndarray
+    state_free: np.ndarray  # which of (θ₀, ω₀, i₀) are unknowns
+    cut: np.ndarray | None = None  # (k, p): the solve keeps cut @ x fixed (the unresolved directions)
+
+
+def _initial_guess(log: Log, spec: Spec):
+    n, cols = spec.transmission.speed_ratio, log.columns
+    guess = np.array([cols["position"][0] if "position" in cols else spec.scenario.start_position,
+                      n * cols["speed"][0] if "speed" in cols else 0.0,
+                      cols["current"][0] if "current" in cols else 0.0])
+    scale = np.array([float(np.std(cols["position"])) if "position" in cols else 1.0,
+                      n * float(np.std(cols["speed"])) if "speed" in cols else 1.0,
+                      float(np.std(cols["current"])) if "current" in cols else 1.0])
+    free = np.array(["position" in cols, True, True])
+    return guess, np.where(scale > 0, scale, 1.0), free
+
+
+def _build(log: Log, spec: Spec, names: tuple[str, ...], substeps: int, max_iterations: int,
+           cut: np.ndarray | None = None) -> _Problem:
+    p_count = len(names)
+    guess, scale, free = _initial_guess(log, spec)
+    w = ca.MX.sym("w", p_count + int(free.sum()))
+    weights = ca.MX.sym("weights", len(log.signals))
+    start = np.array([getattr(spec.motor, name.split(".")[1]) for name in names])
+    p = plant_parameters(spec, _Motor(spec, names, [start[k] * w[k] for k in range(p_count)]))
+    x0, j = [], p_count
+    for k in range(3):
+        if free[k]:
+            x0.append(guess[k] + scale[k] * w[j])
+            j += 1
+        else:
+            x0.append(ca.MX(guess[k]))
+    x0 = ca.vertcat(*x0)
+    step = rk4_plant_step(plant_ode(spec.loads.gravity_mode), substeps)
+    time = log.time
+    controls = ca.DM(np.vstack([log.columns["command"][:-1], np.diff(time)]))
+    states = ca.horzcat(x0, step.mapaccum("identify_rollout", len(time) - 1)(x0, controls, p))
+    rows = {"position": (0, 1.0), "speed": (1, 1.0 / spec.transmission.speed_ratio), "current": (2, 1.0)}
+    r = ca.vertcat(*[weights[k] * (states[rows[s][0], :].T * rows[s][1] - log.columns[s])
+                     for k, s in enumerate(log.signals)])
+    jac = ca.jacobian(r, w)
+    prior = np.r_[np.full(p_count, 1.0 / PRIOR_SPREAD**2), np.zeros(w.numel() - p_count)]
+    objective = 0.5 * ca.sumsqr(r) + 0.5 * ca.sumsqr((w[:p_count] - 1) / PRIOR_SPREAD)
+    lam_f = ca.MX.sym("lam_f")
+    g = ca.MX(0, 1) if cut is None else ca.mtimes(ca.DM(cut), w[:p_count])  # linear: no Hessian term
+    hess = ca.Function("identify_gn_hessian", [w, weights, lam_f, ca.MX.sym("lam_g", g.numel())],
+                       [ca.triu(lam_f * (jac.T @ jac + ca.diag(prior)))])
+    solver = ca.nlpsol("identify", "ipopt", {"x": w, "p": weights, "f": objective, "g": g}, {
+        "hess_lag": hess, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
+        "ipopt.max_iter": max_iterations, "ipopt.tol": 1e-10, "ipopt.acceptable_iter": 0,
+        "ipopt.obj_scaling_factor": 1.0 / max(1, len(time) * len(log.signals))})
+    return _Problem(residual=ca.Function("identify_residual", [w, weights], [r]),
+                    jacobian=ca.Function("identify_jacobian", [w, weights], [jac]),
+                    rollout=ca.Function("identify_states", [w], [states]),
+                    solver=solver, names=names, state_guess=guess, state_scale=scale, state_free=free, cut=cut)
+
+
+def _solve(problem: _Problem, start: np.ndarray, weights: np.ndarray, p_count: int):
+    """IPOPT from ``start`` (keeping ``problem.cut @ x`` at its start value).
+
+    A solve IPOPT ends otherwise than converged (a step below the iterate's precision, the
+    iteration limit reached while circling the optimum of a flat valley) is accepted, and said
+    so in the status, only when the answer is stationary: the gradient (projected on the cut)
+    at most :data:`STATIONARY` of the largest column-residual product.
+    """
+    bound = np.zeros(0) if problem.cut is None else problem.cut @ start[:p_count]
+    sol = problem.solver(x0=start, p=weights, lbx=-np.inf, ubx=np.inf, lbg=bound, ubg=bound)
+    w, status = np.array(sol["x"]).ravel(), problem.solver.stats()["return_status"]
+    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        level = _stationarity(problem, w, weights, p_count)
+        status = f"{status} (stationary to {level:.1e})" if level <= STATIONARY else status
+    return w, float(sol["f"]), status
+
+
+def _stationarity(problem: _Problem, w: np.ndarray, weights: np.ndarray, p_count: int) -> float:
+    J = np.asarray(problem.jacobian(w, weights))
+    r = np.asarray(problem.residual(w, weights)).ravel()
+    g = J.T @ r
+    g[:p_count] += (w[:p_count] - 1) / PRIOR_SPREAD**2
+    if problem.cut is not None:
+        C = problem.cut
+        g[:p_count] -= C.T @ np.linalg.solve(C @ C.T, C @ g[:p_count])
+    scale = float(np.max(np.linalg.norm(J, axis=0)) * np.linalg.norm(r)) or 1.0
+    return float(np.linalg.norm(g)) / scale
+
+
+def _accepted(status: str) -> bool:
+    return status in ("Solve_Succeeded", "Solved_To_Acceptable_Level") or status.endswith(")")
+
+
+def _residual_rms(problem: _Problem, w: np.ndarray, log: Log) -> np.ndarray:
+    r = np.asarray(problem.residual(w, np.ones(len(log.signals)))).ravel()
+    return np.sqrt(np.mean(r.reshape(len(log.signals), -1) ** 2, axis=1))
+
+
+def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int):
+    """Pass 1 from every start with spread weights, then from the best with residual weights
+    (``rebuild(cut)`` makes the problem that keeps ``cut @ x`` fixed)."""
+    spread = np.array([max(float(np.std(log.columns[s])), 1e-300) for s in log.signals])
+    rng = np.random.default_rng(spec.identify.seed)
+    nuisance = np.zeros(len(first.state_guess[first.state_free]))
+    starts, best = [], None
+    for k in range(spec.identify.multistart):
+        x = np.ones(p_count) if k == 0 else np.exp(rng.uniform(-START_SPREAD, START_SPREAD, p_count))
+        w, cost, status = _solve(first, np.r_[x, nuisance], 1.0 / spread, p_count)
+        starts.append({"start": [float(v) for v in x], "status": status, "cost": cost})
+        if _accepted(status) and (best is None or cost < best[1]):
+            best = (w, cost)
+    if best is None:
+        raise SolverFailure(f"identify: IPOPT converged from none of the {len(starts)} starts ("
+                            + ", ".join(s["status"] for s in starts) + "); raise identify.max_iterations "
+                            "or identify.multistart, or check the spec's values against the log")
+    # Along an unresolved direction the cost is flat but for the prior, and curved: Gauss-Newton,
+    # whose Hessian leaves out the residuals' curvature, crawls along it once the weights are the
+    # noise's (the data then outweigh the prior a million-fold). So the re-weighted solves stay on
+    # the plane through the first pass's answer orthogonal (in relative terms) to the unresolved
+    # directions found there: the first pass, where the prior still counts, chose the point
+    # along them; the plane cuts them transversally, so the rest of the fit is free. The weights
+    # (1 / each signal's residual RMS) are updated until they settle within 10 %.
+    # A re-weighted solve that does not converge (a log so clean that its residual is the RK4's
+    # own error, at the precision limit) leaves the last converged answer and its weights.
+    w, cost, status = best[0], best[1], "converged"
+    weights, problem = 1.0 / spread, first
+    for k in range(REWEIGHTS):
+        rms = np.maximum(_residual_rms(first, w, log), RESIDUAL_FLOOR * spread)
+        if k and np.all(np.abs(weights * rms - 1) < 0.1):
+            break
+        if k == 0:
+            lam, vec = np.linalg.eigh(_information(first, w, 1.0 / rms, p_count)[0])
+            unresolved = vec[:, lam <= STRUCTURAL * max(float(lam[-1]), 1e-300)]
+            problem = first if not unresolved.size else rebuild(unresolved.T / w[:p_count])
+        w_new, cost_new, status_new = _solve(problem, w, 1.0 / rms, p_count)
+        if not _accepted(status_new):
+            status = f"{status}; a re-weighted solve ended {status_new}: the previous weights kept"
+            break
+        w, cost, status, weights = w_new, cost_new, status_new, 1.0 / rms
+    return problem, w, cost, status, weights, tuple(starts)
+
+
+def _pivot_basis(vectors: np.ndarray) -> np.ndarray:
+    """Rows spanning the same space, each 1 on its own pivot parameter and 0 on the others'
+    pivots (largest |entry| first), scaled to a largest |entry| of 1."""
+    basis = vectors.copy()
+    pivots = []
+    for row in range(basis.shape[0]):
+        candidates = np.abs(basis[row]).copy()
+        candidates[pivots] = 0.0
+        col = int(np.argmax(candidates))
+        basis[row] /= basis[row, col]
+        for other in range(basis.shape[0]):
+            if other != row:
+                basis[other] -= basis[other, col] * basis[row]
+        pivots.append(col)
+    basis /= np.max(np.abs(basis), axis=1, keepdims=True)
+    return np.where(np.abs(basis) < EXPONENT_ZERO, 0.0, basis)
+
+
+def _information(problem: _Problem, w: np.ndarray, weights: np.ndarray, p_count: int):
+    """(H, s²): the data's information on the relative parameters, initial state marginalised."""
+    J = np.asarray(problem.jacobian(w, weights))
+    r = np.asarray(problem.residual(w, weights)).ravel()
+    J[:, :p_count] *= w[:p_count]  # d r / d log p
+    H = J.T @ J
+    hpp, hpz, hzz = H[:p_count, :p_count], H[:p_count, p_count:], H[p_count:, p_count:]
+    info = hpp - hpz @ np.linalg.pinv(hzz) @ hpz.T if hzz.size else hpp
+    dof = max(1, r.size - len(w))
+    return 0.5 * (info + info.T), float(r @ r) / dof
+
+
+def _analyse(info: np.ndarray, s2: float, names: tuple[str, ...], limit: float):
+    """Structural and practical directions; per parameter its relative error and whether identified."""
+    lam, vec = np.linalg.eigh(info)
+    top = max(float(lam[-1]), 1e-300)
+    structural = lam <= STRUCTURAL * top
+    spread = np.sqrt(s2 / np.maximum(lam, 1e-300))
+    practical = ~structural & (spread > limit)
+    seen = ~structural
+    cov = s2 * (vec[:, seen] / lam[seen]) @ vec[:, seen].T
+    relative = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    blind = np.linalg.norm(vec[:, structural], axis=1) if structural.any() else np.zeros(len(names))
+    identified = (blind < 1e-6) & (relative <= limit)
+    directions = []
+    for kind, mask in (("structural", structural), ("practical", practical)):
+        if mask.any():
+            for row, k in zip(_pivot_basis(vec[:, mask].T), np.flatnonzero(mask)):
+                directions.append(Direction(kind=kind, spread=None if kind == "structural" else float(spread[k]),
+                                            exponents={names[j]: round(float(e), 2) for j, e in enumerate(row) if e}))
+    return cov, relative, blind, identified, tuple(directions)
+
+
+def _reason(blind: float, relative: float, limit: float) -> str:
+    if blind >= 1e-6:
+        return "not resolved by the measured signals: it moves along an unresolved combination"
+    return f"standard error {100 * relative:.3g} % of the estimate, above identify.max_relative_error = {100 * limit:g} %"
+
+
+def identify_motor(log: Log, spec: Spec) -> MotorFit:
+    """Estimate ``identify.parameters`` from a free-space log (module docstring).
+
+    Raises
+    ------
+    SpecError
+        A parameter to estimate whose spec value is not positive.
+    SolverFailure
+        IPOPT converged from none of the starts.
+    CostLimitError
+        The log would need more RK4 substeps, or more rolled-out work, than the run's limits.
+
+    Examples
+    --------
+    The seed's motor driven by a square wave, its speed and current logged without noise at
+    1 kHz (an exact zero-order-hold simulation, not the toolkit's integrator): R and L come
+    back, while J, b and K are one combination the weak back-emf hides (docstring above).
+
+    >>> import tempfile, pathlib
+    >>> import numpy as np
+    >>> from scipy.linalg import expm
+    >>> from fuzzimp.design.identify.log import read_log
+    >>> from fuzzimp.design.spec import Spec
+    >>> A = np.array([[-10.0, 1.0, 0.0], [-0.02, -2.0, 2.0], [0.0, 0.0, 0.0]])  # (ω, i, u), J = 0.01 ...
+    >>> M = expm(A * 1e-3)
+    >>> x, lines = np.zeros(2), ["time,command,speed,current"]
+    >>> for k in range(400):
+    ...     u = 5.0 if (k // 50) % 2 else -5.0
+    ...     lines.append(f"{k * 1e-3},{u},{x[0]},{x[1]}")
+    ...     x = M[:2, :2] @ x + M[:2, 2] * u
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "free.csv"
+    >>> _ = path.write_text("\\n".join(lines) + "\\n")
+    >>> fit = identify_motor(read_log(path, Spec()), Spec())
+    >>> {e.symbol: (round(e.value, 4), e.identified) for e in fit.estimates if e.symbol in ("R", "L")}
+    {'R': (1.0, True), 'L': (0.5, True)}
+    """
+    names = unknowns_of(spec)
+    p_count, steps = len(names), np.diff(log.time)
+    substeps = _substeps(spec, steps)
+    for _ in range(3):  # rebuild while the estimate's fastest mode needs more substeps than the spec's
+        charge(runs=(spec.identify.multistart + 1) * 10, samples=len(log.time), substeps=substeps,
+               outputs=3, spend=False)
+        first = _build(log, spec, names, substeps, spec.identify.max_iterations)
+        problem, w, cost, status, weights, starts = _fit(
+            first, lambda cut: _build(log, spec, names, substeps, spec.identify.max_iterations, cut),
+            log, spec, p_count)
+        start = np.array([getattr(spec.motor, n.split(".")[1]) for n in names])
+        fitted = _fitted_spec(spec, names, start * w[:p_count])
+        needed = _substeps(fitted, steps)
+        if needed <= substeps:
+            break
+        substeps = needed
+    return _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, substeps)
+
+
+def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, substeps) -> MotorFit:
+    names, p_count = problem.names, len(problem.names)
+    limit = spec.identify.max_relative_error
+    info, s2 = _information(problem, w, weights, p_count)
+    cov, relative, blind, identified, directions = _analyse(info, s2, names, limit)
+    values = np.array([getattr(fitted.motor, n.split(".")[1]) for n in names])
+    starts_values = np.array([getattr(spec.motor, n.split(".")[1]) for n in names])
+    estimates = tuple(Estimate(name=n, start=float(starts_values[k]), value=float(values[k]),
+                               identified=bool(identified[k]),
+                               standard_error=float(relative[k] * values[k]) if identified[k] else None,
+                               relative_error=None if blind[k] >= 1e-6 else float(relative[k]),
+                               reason="" if identified[k] else _reason(blind[k], relative[k], limit))
+                      for k, n in enumerate(names))
+    # The prior's pull: its gradient at the answer, mapped through the data's information.
+    prior_gradient = (w[:p_count] - 1) / PRIOR_SPREAD**2 * w[:p_count]
+    shift = np.abs(cov @ prior_gradient / s2) if identified.any() else np.zeros(p_count)
+    prior_shift = float(np.max(shift[identified] / np.maximum(relative[identified], 1e-300))) if identified.any() else 0.0
+    sel = np.flatnonzero(identified)
+    sub = cov[np.ix_(sel, sel)]
+    d = np.sqrt(np.diag(sub)) if sel.size else np.zeros(0)
+    states = np.asarray(problem.rollout(w))
+    n = spec.transmission.speed_ratio
+    simulated = {"position": states[0], "speed": states[1] / n, "current": states[2]}
+    x0 = problem.state_guess.copy()
+    x0[problem.state_free] += problem.state_scale[problem.state_free] * w[p_count:]
+    rms = {s: float(np.sqrt(np.mean((simulated[s] - log.columns[s]) ** 2))) for s in log.signals}
+    return MotorFit(spec=fitted, estimates=estimates, correlations=sub / np.outer(d, d) if sel.size else sub,
+                    directions=directions, residual_rms=rms,
+                    initial_state={"position": float(x0[0]), "speed": float(x0[1] / n), "current": float(x0[2])},
+                    time=log.time, measured={s: log.columns[s] for s in log.signals},
+                    simulated={s: simulated[s] for s in log.signals}, starts=starts, status=status, cost=cost,
+                    samples=len(log.time), substeps=substeps, prior_shift=prior_shift,
+                    emf_tied=spec.identify.emf_equals_torque_constant and "motor.torque_constant" in names)

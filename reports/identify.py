@@ -1,0 +1,186 @@
+"""``fimp identify``'s folder: identify.json, identified.toml and the fit's figure.
+
+- ``identify.json`` (schema ``fuzzimp.identify/1``): the log (path, SHA-256, rows, columns), the
+  spec it started from (source, hash), and for a free-space log each parameter's start, value,
+  whether the log identifies it, its standard error and relative error (or why not), the
+  correlations among the identified ones, the combinations the log cannot identify (named by
+  their exponents, never as numbers), the residual RMS per signal, the fitted initial state, the
+  solver's starts and status; for a contact log K_e and D_e with their intervals, each press's
+  own stiffness and the suggested ``stiffness_range``.
+- ``identified.toml``: the whole input spec with the estimates in place, readable by ``--spec``;
+  its header comments say what was identified and what only fits.
+- ``fit.png`` (free space: measured against simulated, and the residual, per signal) or
+  ``contact.png`` (torque against penetration with the fitted law, per press).
+
+Written by :func:`write_identification` into a staging folder (the CLI's transaction): a
+reader never sees a half-written identification.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from fuzzimp.design.identify import ContactFit, Log, MotorFit
+from fuzzimp.design.model.plant import transfer_functions
+from fuzzimp.design.spec import Spec, spec_hash, spec_to_toml
+from fuzzimp.reports.design_file import finite_or_none
+from fuzzimp.reports.mpl import plt
+from fuzzimp.reports.plots import FAIL_COLOUR, WIDE, _layout, _png
+from fuzzimp.reports.provenance import TOOL_VERSION, environment
+
+__all__ = ["IDENTIFY_FILE", "IDENTIFIED_SPEC", "IDENTIFY_SCHEMA", "identification_to_dict", "write_identification"]
+
+IDENTIFY_FILE, IDENTIFIED_SPEC, IDENTIFY_SCHEMA = "identify.json", "identified.toml", "fuzzimp.identify/1"
+UNITS = {"position": "rad", "speed": "rad/s", "current": "A"}
+
+
+def _sha256(path: str) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _coefficients(tf) -> dict[str, list[float]]:
+    return {"num": [float(c) for c in tf.num[0][0]], "den": [float(c) for c in tf.den[0][0]]}
+
+
+def _motor_section(fit: MotorFit) -> dict:
+    names = [e.name for e in fit.identified]
+    return {
+        "parameters": [{"name": e.name, "symbol": e.symbol, "unit": e.unit, "start": e.start, "value": e.value,
+                        "identified": e.identified, "standard_error": e.standard_error,
+                        "relative_error": finite_or_none(e.relative_error), "reason": e.reason or None}
+                       for e in fit.estimates],
+        "emf_constant": "equals torque_constant (identify.emf_equals_torque_constant)" if fit.emf_tied else "as given",
+        "correlations": {"names": names, "matrix": [[float(v) for v in row] for row in fit.correlations]},
+        "unidentified": [{"kind": d.kind, "exponents": d.exponents, "spread_log": d.spread, "text": d.text()}
+                         for d in fit.directions],
+        "residual_rms": {s: {"value": v, "unit": UNITS[s]} for s, v in fit.residual_rms.items()},
+        "initial_state": fit.initial_state,
+        "prior_shift_in_standard_errors": fit.prior_shift,
+        "fitted_speed_tf": _coefficients(transfer_functions(fit.spec).speed_tf),
+        "solver": {"method": "single shooting, IPOPT with the Gauss-Newton Hessian", "status": fit.status,
+                   "cost": fit.cost, "samples": fit.samples, "rk4_substeps": fit.substeps,
+                   "starts": list(fit.starts)},
+    }
+
+
+def _contact_section(fit: ContactFit) -> dict:
+    return {
+        "stiffness": {"value": fit.stiffness, "standard_error": fit.stiffness_error,
+                      "interval": list(fit.stiffness_interval), "unit": "N m/rad"},
+        "damping": {"value": fit.damping, "standard_error": fit.damping_error, "interval": list(fit.damping_interval),
+                    "unit": "N m s/rad", "resolved": fit.damping_resolved},
+        "confidence": fit.confidence,
+        "surface": {"known": fit.surface_known, "positions": list(fit.surfaces), "unit": "rad"},
+        "presses": [{"start_time": p.start_time, "end_time": p.end_time, "samples": p.samples,
+                     "stiffness": p.stiffness, "stiffness_interval": list(p.stiffness_interval), "surface": p.surface}
+                    for p in fit.presses],
+        "presses_consistent": fit.consistent,
+        "suggested_stiffness_range": list(fit.suggested_range),
+        "residual_rms": {"value": fit.residual_rms, "unit": "N m"},
+        "speed_source": fit.speed_source,
+        "contact_samples": fit.samples,
+    }
+
+
+def identification_to_dict(fit: MotorFit | ContactFit, log: Log, spec: Spec, spec_source: str) -> dict:
+    """identify.json's content (module docstring)."""
+    section = _motor_section(fit) if isinstance(fit, MotorFit) else _contact_section(fit)
+    return {
+        "schema": IDENTIFY_SCHEMA,
+        "tool_version": TOOL_VERSION,
+        "kind": log.kind,
+        "log": {"path": log.path, "sha256": _sha256(log.path), "rows": int(len(log.time)),
+                "columns": list(log.columns), "ignored_columns": list(log.ignored),
+                "duration": float(log.time[-1] - log.time[0])},
+        "spec": {"source": spec_source, "hash": spec_hash(spec)},
+        "identified_spec": {"file": IDENTIFIED_SPEC, "hash": spec_hash(fit.spec)},
+        log.kind: section,
+        "environment": environment(),
+    }
+
+
+def _header(fit: MotorFit | ContactFit, log: Log, spec_source: str) -> list[str]:
+    lines = [f"# Identified by fimp identify {TOOL_VERSION} from {log.path} ({log.kind.replace('_', '-')} log,",
+             f"# {len(log.time)} rows), starting from {spec_source}. identify.json holds the errors and the fit.", "#"]
+    if isinstance(fit, MotorFit):
+        for e in fit.estimates:
+            status = (f"{e.value:.6g} +/- {e.standard_error:.2g} {e.unit} (identified)" if e.identified
+                      else f"{e.value:.6g} {e.unit}: NOT identified ({e.reason}); the value fits the log, "
+                           "chosen closest to the spec's")
+            lines.append(f"# {e.name} = {status}")
+        if fit.emf_tied:
+            lines.append("# motor.emf_constant = motor.torque_constant (identify.emf_equals_torque_constant)")
+        for d in fit.directions:
+            lines.append(f"# unidentified ({d.kind}): {d.text()}")
+    else:
+        lines.append(f"# environment.stiffness = {fit.stiffness:.6g} N m/rad, {100 * fit.confidence:g} % interval "
+                     f"[{fit.stiffness_interval[0]:.6g}, {fit.stiffness_interval[1]:.6g}]")
+        lines.append(f"# environment.stiffness_range = [{fit.suggested_range[0]:.6g}, {fit.suggested_range[1]:.6g}]:"
+                     f" the {len(fit.presses)} press(es)' intervals widened by identify.stiffness_margin; it covers "
+                     "only the surfaces the log touched")
+        if not fit.consistent:
+            lines.append("# the presses differ beyond their intervals: the surface is not one stiffness "
+                         "(identify.json lists each press)")
+        lines.append("# environment.damping: " + (f"{fit.damping:.4g} N m s/rad from the log" if fit.damping_resolved
+                     else "kept (the log does not resolve D_e from 0)"))
+    return lines + [""]
+
+
+def _plot_motor(fit: MotorFit) -> bytes:
+    signals = list(fit.measured)
+    fig, axes = plt.subplots(2, len(signals), figsize=(WIDE, 5.2), squeeze=False, sharex=True,
+                             gridspec_kw={"height_ratios": [2.2, 1]})
+    for k, s in enumerate(signals):
+        top, bottom = axes[0, k], axes[1, k]
+        top.plot(fit.time, fit.measured[s], color="#888888", lw=0.8, label="measured")
+        top.plot(fit.time, fit.simulated[s], color="#1f5fa8", lw=1.0, label="simulated (identified)")
+        top.set_title(f"{s} [{UNITS[s]}]", fontsize=10)
+        bottom.plot(fit.time, fit.measured[s] - fit.simulated[s], color=FAIL_COLOUR, lw=0.6)
+        bottom.set_xlabel("time [s]")
+        bottom.set_ylabel(f"residual [{UNITS[s]}]", fontsize=9)
+        if k == 0:
+            top.legend(fontsize=8, loc="best")
+    _layout(fig, left=0.9, hspace=0.25, wspace=0.45)
+    return _png(fig)
+
+
+def _plot_contact(fit: ContactFit) -> bytes:
+    fig, ax = plt.subplots(figsize=(WIDE * 0.7, 4.4))
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, p in enumerate(fit.presses):
+        colour = colours[k % len(colours)]
+        ax.plot(p.penetration * 1e3, p.torque, ".", ms=2, color=colour, alpha=0.35)
+        depth = np.array([0.0, float(np.max(p.penetration))])
+        ax.plot(depth * 1e3, p.stiffness * depth, "-", lw=1.2, color=colour,
+                label=f"press {k + 1} (t = {p.start_time:.3g} s): K_e = {p.stiffness:.4g} N m/rad")
+    ax.set_xlabel("penetration θ − θ_e [mrad] (each press's own θ_e)")
+    ax.set_ylabel("torque [N m]")
+    ax.set_title(f"measured (dots), each press's K_e (penetration) (lines)\nall presses together: "
+                 f"K_e = {fit.stiffness:.4g} N m/rad, D_e = {fit.damping:.3g} N m s/rad", fontsize=9)
+    if len(fit.presses) <= 12:
+        ax.legend(fontsize=7, loc="upper left")
+    _layout(fig, left=0.8, top=0.6)
+    return _png(fig)
+
+
+def write_identification(stage: str | os.PathLike[str], fit: MotorFit | ContactFit, log: Log, spec: Spec,
+                         spec_source: str) -> list[str]:
+    """Write identify.json, identified.toml and the figure into ``stage``; returns the file names."""
+    stage = Path(stage)
+    data = identification_to_dict(fit, log, spec, spec_source)
+    (stage / IDENTIFY_FILE).write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+    (stage / IDENTIFIED_SPEC).write_text("\n".join(_header(fit, log, spec_source)) + spec_to_toml(fit.spec),
+                                         encoding="utf-8")
+    figure = "fit.png" if isinstance(fit, MotorFit) else "contact.png"
+    (stage / figure).write_bytes(_plot_motor(fit) if isinstance(fit, MotorFit) else _plot_contact(fit))
+    return [IDENTIFY_FILE, IDENTIFIED_SPEC, figure]
+

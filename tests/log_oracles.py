@@ -1,0 +1,114 @@
+"""Independent logs for ``fimp identify``: a motor and a surface simulated without the toolkit.
+
+The free-space log is the motor-shaft balance written from issue 18's formula, not from
+``design/model/plant.py``: states (θ_n, ω_n, i) on the motor side,
+
+    J_eq ω̇_n = K_T i − b_eq ω_n,   L i̇ = C_PWM U_c − R i − K_em ω_n,   θ = n θ_n,
+    J_eq = J_m + n² J_link,   b_eq = b_m + n² b_link,
+
+integrated exactly over each held-command interval by the matrix exponential of the augmented
+system (scipy.linalg.expm), on a PRBS command, with Gaussian noise on each logged signal. The
+toolkit integrates with RK4 on its own graph: a different integrator on a different derivation.
+
+The contact log presses a spring-damper T = K_e (θ − θ_e) + D_e ω (never pulling) along an
+analytic position trajectory (its speed differentiated by hand), one press per surface spot.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = ["write_free_space_log", "write_contact_log", "speed_tf_coefficients"]
+
+
+def _write(path: Path, columns: dict[str, np.ndarray], digits: int | None = None) -> Path:
+    names = list(columns)
+    rows = np.column_stack([columns[n] for n in names])
+    cell = repr if digits is None else (lambda v: f"{v:.{digits}g}")
+    path.write_text(",".join(names) + "\n" + "\n".join(",".join(cell(float(v)) for v in row) for row in rows) + "\n")
+    return path
+
+
+def write_free_space_log(path: Path, truth: Sequence[float], *, n: float = 1.0, pwm_gain: float = 1.0,
+                         link: tuple[float, float] = (0.0, 0.0), dt: float = 1e-3, rows: int = 2000,
+                         amplitude: float = 5.0, hold: int = 50, signals: Sequence[str] = ("speed", "current"),
+                         noise: float = 1e-3, jitter: float = 0.0, seed: int = 1, digits: int | None = None) -> Path:
+    """A PRBS free-space log of the motor ``truth`` = (J_m, b_m, K_T = K_em, R, L).
+
+    ``noise`` is each signal's noise standard deviation as a fraction of its own spread;
+    ``jitter`` spreads the sample intervals uniformly by ±that fraction of ``dt``.
+    """
+    J_m, b_m, K, R, L = truth
+    J_eq, b_eq = J_m + n * n * link[0], b_m + n * n * link[1]
+    A = np.array([[0.0, 1.0, 0.0], [0.0, -b_eq / J_eq, K / J_eq], [0.0, -K / L, -R / L]])
+    B = np.array([0.0, 0.0, pwm_gain / L])
+    rng = np.random.default_rng(seed)
+    command = np.repeat(rng.choice([-amplitude, amplitude], rows // hold + 1), hold)[:rows]
+    steps = dt * (1.0 + jitter * rng.uniform(-1.0, 1.0, rows - 1))
+    augmented = np.zeros((4, 4))
+    augmented[:3, :3], augmented[:3, 3] = A, B
+    x, states = np.zeros(3), np.empty((rows, 3))
+    for k in range(rows):
+        states[k] = x
+        if k < rows - 1:
+            M = expm(augmented * steps[k])
+            x = M[:3, :3] @ x + M[:3, 3] * command[k]
+    time = np.r_[0.0, np.cumsum(steps)]
+    clean = {"position": n * states[:, 0], "speed": states[:, 1], "current": states[:, 2]}
+    columns = {"time": time, "command": command}
+    for name in signals:
+        columns[name] = clean[name] + rng.normal(0.0, noise * np.std(clean[name]), rows)
+    return _write(path, columns, digits)
+
+
+def speed_tf_coefficients(truth: Sequence[float], *, n: float = 1.0, pwm_gain: float = 1.0,
+                          link: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+    """ω_n/U_c = K_T C / ((J_eq s + b_eq)(L s + R) + K_T K_em), normalised to a monic denominator."""
+    J_m, b_m, K, R, L = truth
+    J_eq, b_eq = J_m + n * n * link[0], b_m + n * n * link[1]
+    den = np.array([J_eq * L, J_eq * R + b_eq * L, b_eq * R + K * K])
+    return np.array([K * pwm_gain]) / den[0], den / den[0]
+
+
+def write_contact_log(path: Path, stiffness: Sequence[float], damping: float, surfaces: Sequence[float], *,
+                      dt: float = 1e-3, noise: float = 1e-3, surface_column: bool = False, seed: int = 3,
+                      digits: int | None = None) -> Path:
+    """One 2 s press per surface spot: into the surface 10 mrad deep and out, with a small wiggle."""
+    rng = np.random.default_rng(seed)
+    parts: dict[str, list[np.ndarray]] = {"time": [], "torque": [], "position": [], "surface": []}
+    t = np.arange(0.0, 2.0, dt)
+    for k, (theta_e, k_e) in enumerate(zip(surfaces, stiffness)):
+        theta = theta_e - 0.01 + 0.02 * np.sin(np.pi * t / 2) ** 2 + 0.001 * np.sin(6 * np.pi * t)
+        omega = 0.01 * np.pi * np.sin(np.pi * t) + 0.006 * np.pi * np.cos(6 * np.pi * t)
+        torque = np.where(theta > theta_e, np.maximum(0.0, k_e * (theta - theta_e) + damping * omega), 0.0)
+        parts["time"].append(t + k * (2.0 + dt))
+        parts["torque"].append(torque + rng.normal(0.0, noise, t.size))
+        parts["position"].append(theta)
+        parts["surface"].append(np.full(t.size, theta_e))
+    columns = {name: np.concatenate(values) for name, values in parts.items()}
+    if not surface_column:
+        del columns["surface"]
+    return _write(path, columns, digits)
+
+
+# The example logs of docs/identify.md and the README (``python -m tests.log_oracles`` rewrites them):
+# the harmonic-drive joint's motor 4-15 % away from specs/examples/harmonic_drive.toml, and a tool
+# pressing two spots of a mould (45 and 60 N m/rad, surfaces 0.1 and 0.104 rad, not logged).
+EXAMPLE_MOTOR = (1.81e-5 * 1.08, 1.86e-5 * 0.85, 0.0404 * 1.04, 0.573 * 0.93, 0.301e-3 * 1.07)
+
+
+def write_example_logs(folder: Path) -> tuple[Path, Path]:
+    motor = write_free_space_log(folder / "harmonic_drive_log.csv", EXAMPLE_MOTOR, n=0.01, link=(0.05, 0.2),
+                                 dt=1e-4, rows=1500, amplitude=3.0, hold=40, noise=5e-4, seed=7, digits=9)
+    contact = write_contact_log(folder / "contact_log.csv", [45.0, 60.0], 0.2, [0.1, 0.104], dt=2e-3, seed=8,
+                                digits=9)
+    return motor, contact
+
+
+if __name__ == "__main__":
+    for written in write_example_logs(Path(__file__).resolve().parents[1] / "docs" / "examples"):
+        print(f"wrote {written}")

@@ -1,0 +1,260 @@
+"""``fimp identify``: motor parameters and contact stiffness recovered from independently simulated logs.
+
+The logs come from tests/log_oracles.py (exact matrix-exponential integration of a separately
+derived motor-shaft balance, and an analytic spring-damper press), never from the toolkit's
+graph. What the issue asks is checked as stated: every identifiable parameter within 3 % with
+standard errors covering the truth, unidentifiable combinations named (and checked against
+their closed form), bad logs refused with exit 2 and nothing written.
+"""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from fuzzimp.cli import main
+from fuzzimp.design.spec import spec_from_mapping
+from fuzzimp.specs import load_spec
+from tests.log_oracles import speed_tf_coefficients, write_contact_log, write_free_space_log
+
+HARMONIC = "specs/examples/harmonic_drive.toml"
+HD_LINK = (0.05, 0.2)  # the example's link_inertia, link_damping
+HD_START = (1.81e-5, 1.86e-5, 0.0404, 0.573, 0.301e-3)  # the example's motor values (the fit's start)
+HD_TRUTH = (1.81e-5 * 1.08, 1.86e-5 * 0.85, 0.0404 * 1.04, 0.573 * 0.93, 0.301e-3 * 1.07)
+TEXTBOOK_TRUTH = (0.012, 0.085, 0.0105, 1.1, 0.45)  # the default spec starts from 0.01, 0.1, 0.01, 1, 0.5
+NAMES = ("motor.inertia", "motor.damping", "motor.torque_constant", "motor.resistance", "motor.inductance")
+
+
+def _identify(tmp_path, log, *args):
+    out = tmp_path / "out"
+    code = main(["identify", "--data", str(log), "--out", str(out), *args])
+    return code, out
+
+
+def _parameters(out):
+    data = json.loads((out / "identify.json").read_text())
+    return data, {p["name"]: p for p in data["free_space"]["parameters"]}
+
+
+@pytest.fixture(scope="module")
+def harmonic_fit(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("hd")
+    log = write_free_space_log(tmp / "hd.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=2500, amplitude=3.0,
+                               hold=40, noise=5e-4, jitter=0.2, seed=2)
+    code, out = _identify(tmp, log, "--spec", HARMONIC)
+    assert code == 0
+    return out
+
+
+def test_a_harmonic_drive_motor_is_recovered_within_3_percent_and_its_errors_cover_the_truth(harmonic_fit):
+    """Speed and current of a 100:1 joint, unevenly sampled (±20 % jitter): every parameter identified."""
+    data, params = _parameters(harmonic_fit)
+    for name, truth in zip(NAMES, HD_TRUTH):
+        p = params[name]
+        assert p["identified"], (name, p["reason"])
+        assert abs(p["value"] / truth - 1) < 0.03, (name, p["value"], truth)
+        assert abs(p["value"] - truth) <= 3 * p["standard_error"], (name, p["value"], truth, p["standard_error"])
+        assert p["start"] == pytest.approx(HD_START[NAMES.index(name)])
+    assert data["free_space"]["unidentified"] == []
+    assert data["free_space"]["prior_shift_in_standard_errors"] < 0.01
+    corr = np.array(data["free_space"]["correlations"]["matrix"])
+    assert corr.shape == (5, 5) and np.allclose(np.diag(corr), 1.0) and np.allclose(corr, corr.T)
+    assert np.all(np.abs(corr) <= 1 + 1e-12)
+    # The fitted speed transfer function is the physical formula evaluated at the truth (within the errors).
+    num, den = speed_tf_coefficients(HD_TRUTH, n=0.01, link=HD_LINK)
+    tf = data["free_space"]["fitted_speed_tf"]
+    assert np.array(tf["num"]) / tf["den"][0] == pytest.approx(num, rel=0.01)
+    assert np.array(tf["den"]) / tf["den"][0] == pytest.approx(den, rel=0.01)
+
+
+def test_identified_toml_is_the_spec_with_the_estimates(harmonic_fit):
+    data, params = _parameters(harmonic_fit)
+    text = (harmonic_fit / "identified.toml").read_text()
+    identified = spec_from_mapping(tomllib.loads(text))
+    start = load_spec(HARMONIC, [])
+    for name in NAMES:
+        assert getattr(identified.motor, name.split(".")[1]) == params[name]["value"]
+    assert identified.motor.emf_constant == identified.motor.torque_constant  # tied, as identify says
+    assert identified.transmission == start.transmission and identified.pid == start.pid
+    assert "(identified)" in text and text.startswith("# Identified by fimp identify")
+    from fuzzimp.design.spec import spec_hash
+
+    assert data["identified_spec"]["hash"] == spec_hash(identified)
+    assert (harmonic_fit / "fit.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in harmonic_fit.iterdir()) == ["fit.png", "identified.toml", "identify.json",
+                                                             "manifest.json"]
+
+
+def test_the_textbook_motor_names_the_combination_its_weak_back_emf_hides(tmp_path):
+    """K² is 0.1 % of b R on the seed's motor: scaling J, b and K together barely changes the
+    response, so they are reported as one weak combination (exponents 1, 1, 1), while R and L are
+    recovered within 3 %."""
+    log = write_free_space_log(tmp_path / "tb.csv", TEXTBOOK_TRUTH, signals=("position", "speed", "current"),
+                               rows=2000, seed=1)
+    code, out = _identify(tmp_path, log, "--set", "identify.multistart=1")
+    assert code == 0
+    data, params = _parameters(out)
+    for name, truth in zip(NAMES, TEXTBOOK_TRUTH):
+        if name in ("motor.resistance", "motor.inductance"):
+            assert params[name]["identified"] and abs(params[name]["value"] / truth - 1) < 0.03
+            assert abs(params[name]["value"] - truth) <= 3 * params[name]["standard_error"]
+        else:
+            assert not params[name]["identified"] and params[name]["standard_error"] is None
+            assert "above identify.max_relative_error" in params[name]["reason"]
+    (direction,) = data["free_space"]["unidentified"]
+    assert direction["kind"] == "practical"
+    assert direction["exponents"] == pytest.approx({"motor.inertia": 1.0, "motor.damping": 1.0,
+                                                   "motor.torque_constant": 1.0}, abs=0.05)
+
+
+def test_from_position_alone_nothing_is_identified_but_the_transfer_function_is(tmp_path):
+    """Command and position reach the five parameters only through ω_n/U_c's three coefficients:
+    two unresolved combinations, no parameter returned as identified, and the fitted transfer
+    function equal to the truth's."""
+    log = write_free_space_log(tmp_path / "pos.csv", TEXTBOOK_TRUTH, signals=("position",), rows=2000, seed=4)
+    code, out = _identify(tmp_path, log, "--set", "identify.multistart=1")
+    assert code == 0
+    data, params = _parameters(out)
+    assert not any(p["identified"] for p in params.values())
+    kinds = [d["kind"] for d in data["free_space"]["unidentified"]]
+    assert kinds.count("structural") == 2
+    num, den = speed_tf_coefficients(TEXTBOOK_TRUTH)
+    tf = data["free_space"]["fitted_speed_tf"]
+    assert np.array(tf["num"]) / tf["den"][0] == pytest.approx(num, rel=0.01)
+    assert np.array(tf["den"]) / tf["den"][0] == pytest.approx(den, rel=0.01)
+    assert "NOT identified" in (out / "identified.toml").read_text()
+    # Each named combination is (to the back-emf's 0.1 %) invisible in the closed-form coefficients
+    # of ω_n/U_c, while moving any single parameter alone is not.
+    fitted = [params[n]["value"] for n in NAMES]
+
+    def coefficients(values):
+        num, den = speed_tf_coefficients(values)
+        return np.log(np.r_[num, den[1:]])
+
+    def change(exponents):
+        step = 1e-4
+        moved = [v * np.exp(step * exponents.get(n, 0.0)) for n, v in zip(NAMES, fitted)]
+        return np.linalg.norm(coefficients(moved) - coefficients(fitted)) / step
+
+    alone = min(change({n: 1.0}) for n in NAMES)
+    for direction in data["free_space"]["unidentified"]:
+        assert change(direction["exponents"]) < 0.01 * alone, direction
+
+
+def test_a_contact_log_gives_the_stiffness_with_an_interval_that_holds_the_truth(tmp_path):
+    log = write_contact_log(tmp_path / "c.csv", [50.0], 0.3, [0.1], surface_column=True)
+    code, out = _identify(tmp_path, log)
+    assert code == 0
+    data = json.loads((out / "identify.json").read_text())["contact"]
+    lo, hi = data["stiffness"]["interval"]
+    assert lo < 50.0 < hi and abs(data["stiffness"]["value"] / 50 - 1) < 0.01
+    dlo, dhi = data["damping"]["interval"]
+    assert dlo < 0.3 < dhi and data["damping"]["resolved"]
+    low, high = data["suggested_stiffness_range"]
+    assert low < 50.0 < high and data["presses_consistent"] is True
+    spec = spec_from_mapping(tomllib.loads((out / "identified.toml").read_text()))
+    assert spec.environment.stiffness_range == (low, high)
+    assert spec.environment.stiffness == data["stiffness"]["value"]
+
+
+def test_presses_on_spots_of_different_stiffness_widen_the_suggested_range(tmp_path):
+    """Three spots (40, 60 and 50 N m/rad, surfaces at three heights, none given): each press is
+    fitted with its own surface and the suggested range covers all three spots."""
+    log = write_contact_log(tmp_path / "c3.csv", [40.0, 60.0, 50.0], 0.3, [0.1, 0.12, 0.095])
+    code, out = _identify(tmp_path, log, "--set", "identify.stiffness_margin=1.0")
+    assert code == 0
+    data = json.loads((out / "identify.json").read_text())["contact"]
+    low, high = data["suggested_stiffness_range"]
+    assert low < 40.0 and high > 60.0
+    stiffnesses = sorted(p["stiffness"] for p in data["presses"])
+    assert stiffnesses[0] == pytest.approx(40.0, rel=0.02) and stiffnesses[-1] == pytest.approx(60.0, rel=0.02)
+    assert not data["surface"]["known"]
+    assert data["presses_consistent"] is False  # 40, 60, 50 are not one stiffness
+
+
+def test_a_contact_log_with_speed_and_unused_columns(tmp_path):
+    """A contact log that also logged command and current: they are named as not used; the motor
+    speed column (times the speed ratio) replaces differentiating position."""
+    log = write_contact_log(tmp_path / "c.csv", [50.0], 0.3, [0.1], surface_column=True)
+    lines = log.read_text().splitlines()
+    t = np.array([float(line.split(",")[0]) for line in lines[1:]])
+    speed = 0.01 * np.pi * np.sin(np.pi * t) + 0.006 * np.pi * np.cos(6 * np.pi * t)  # the press's ω, n = 1
+    log.write_text("\n".join([lines[0] + ",speed,command,current"]
+                             + [f"{line},{float(w)!r},0.0,0.0" for line, w in zip(lines[1:], speed)]) + "\n")
+    code, out = _identify(tmp_path, log)
+    assert code == 0
+    data = json.loads((out / "identify.json").read_text())
+    assert data["log"]["ignored_columns"] == ["command", "current"]
+    assert data["contact"]["speed_source"].startswith("speed column")
+    lo, hi = data["contact"]["damping"]["interval"]
+    assert lo < 0.3 < hi
+
+
+def _rows(path, header, rows):
+    path.write_text(header + "\n" + "\n".join(",".join(str(v) for v in r) for r in rows) + "\n")
+    return path
+
+
+def _good_rows(count=400, command=lambda k: 5.0 if (k // 40) % 2 else -5.0):
+    return [(k * 1e-3, command(k), 0.01 * np.sin(k / 30)) for k in range(count)]
+
+
+BAD_LOGS = {
+    "too short": ("time,command,speed", _good_rows(50), "at least 160 rows"),
+    "constant command": ("time,command,speed", _good_rows(command=lambda k: 2.0), "a command that varies"),
+    "nan": ("time,command,speed", _good_rows()[:10] + [(0.01, "nan", 0.0)] + _good_rows()[11:],
+            "line 12"),
+    "time goes back": ("time,command,speed", _good_rows()[:20] + [(0.0, 1.0, 0.0)] + _good_rows()[21:],
+                       "line 22"),
+    "unknown column": ("time,command,speed,voltage", [r + (1.0,) for r in _good_rows()], "unknown 'voltage'"),
+    "saturated command": ("time,command,speed", _good_rows(command=lambda k: 24.0 if (k // 40) % 2 else -5.0),
+                          "saturation"),
+    "no measured signal": ("time,command", [r[:2] for r in _good_rows()], "at least one of position, speed"),
+    "no contact": ("time,torque,position", [(k * 1e-3, 0.0, 0.01 * k) for k in range(100)], "rows in contact"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_LOGS))
+def test_a_bad_log_exits_2_names_the_problem_and_writes_nothing(tmp_path, capsys, case):
+    header, rows, expected = BAD_LOGS[case]
+    log = _rows(tmp_path / "log.csv", header, rows)
+    out = tmp_path / "out"
+    assert main(["identify", "--data", str(log), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and str(log) in err, err
+    assert not out.exists()
+
+
+def test_an_unreadable_log_and_an_earlier_run_left_as_it_was(tmp_path, capsys):
+    out = tmp_path / "out"
+    log = write_contact_log(tmp_path / "c.csv", [50.0], 0.3, [0.1], surface_column=True)
+    assert main(["identify", "--data", str(log), "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert main(["identify", "--data", str(tmp_path / "missing.csv"), "--out", str(out)]) == 2
+    assert "a readable UTF-8 CSV file" in capsys.readouterr().err
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+@pytest.mark.parametrize("setting, expected", [
+    ("identify.parameters=[\"motor.mass\"]", "identify.parameters[0] = 'motor.mass'"),
+    ("identify.parameters=[\"motor.emf_constant\"]", "emf_equals_torque_constant"),
+    ("identify.confidence=1.0", "identify.confidence"),
+    ("motor.damping=0.0", "motor.damping = 0.0 is invalid: expected a positive start"),
+])
+def test_bad_identify_settings_are_refused_by_name(tmp_path, capsys, setting, expected):
+    log = write_free_space_log(tmp_path / "tb.csv", TEXTBOOK_TRUTH, rows=400)
+    assert main(["identify", "--data", str(log), "--out", str(tmp_path / "o"), "--set", setting]) == 2
+    assert expected in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_fit_that_converges_from_no_start_is_a_failed_run(tmp_path, capsys):
+    log = write_free_space_log(tmp_path / "tb.csv", TEXTBOOK_TRUTH, rows=400)
+    code = main(["identify", "--data", str(log), "--out", str(tmp_path / "o"), "--set", "identify.max_iterations=1",
+                 "--set", "identify.multistart=2"])
+    assert code == 2
+    assert "converged from none of the 2 starts" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
