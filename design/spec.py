@@ -457,7 +457,8 @@ class Compute:
 
 
 IDENTIFIABLE = ("motor.inertia", "motor.damping", "motor.emf_constant", "motor.torque_constant",
-                "motor.resistance", "motor.inductance")  # identify.parameters
+                "motor.resistance", "motor.inductance", "transmission.link_inertia", "transmission.link_damping",
+                "loads.viscous_friction", "loads.coulomb_friction")  # identify.parameters
 
 
 @dataclass(frozen=True, slots=True)

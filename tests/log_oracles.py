@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 __all__ = ["write_free_space_log", "write_contact_log", "speed_tf_coefficients"]
@@ -36,11 +37,14 @@ def _write(path: Path, columns: dict[str, np.ndarray], digits: int | None = None
 def write_free_space_log(path: Path, truth: Sequence[float], *, n: float = 1.0, pwm_gain: float = 1.0,
                          link: tuple[float, float] = (0.0, 0.0), dt: float = 1e-3, rows: int = 2000,
                          amplitude: float = 5.0, hold: int = 50, signals: Sequence[str] = ("speed", "current"),
-                         noise: float = 1e-3, jitter: float = 0.0, seed: int = 1, digits: int | None = None) -> Path:
+                         noise: float = 1e-3, jitter: float = 0.0, seed: int = 1, digits: int | None = None,
+                         coulomb: tuple[float, float] = (0.0, 0.01)) -> Path:
     """A PRBS free-space log of the motor ``truth`` = (J_m, b_m, K_T = K_em, R, L).
 
     ``noise`` is each signal's noise standard deviation as a fraction of its own spread;
-    ``jitter`` spreads the sample intervals uniformly by ±that fraction of ``dt``.
+    ``jitter`` spreads the sample intervals uniformly by ±that fraction of ``dt``; ``coulomb`` =
+    (T_c, ω_s) adds output-side friction T_c tanh(ω/ω_s), reflected to the motor as n T_c tanh(n ω_n
+    / ω_s), and then each interval is integrated by scipy's DOP853 (rtol 1e-11) instead.
     """
     J_m, b_m, K, R, L = truth
     J_eq, b_eq = J_m + n * n * link[0], b_m + n * n * link[1]
@@ -52,9 +56,18 @@ def write_free_space_log(path: Path, truth: Sequence[float], *, n: float = 1.0, 
     augmented = np.zeros((4, 4))
     augmented[:3, :3], augmented[:3, 3] = A, B
     x, states = np.zeros(3), np.empty((rows, 3))
+    friction, smoothing = coulomb
+
+    def rhs(_, state, u):
+        drag = n * friction * np.tanh(n * state[1] / smoothing) / J_eq
+        return A @ state + B * u - np.array([0.0, drag, 0.0])
+
     for k in range(rows):
         states[k] = x
-        if k < rows - 1:
+        if k < rows - 1 and friction:
+            x = solve_ivp(rhs, (0.0, steps[k]), x, method="DOP853", rtol=1e-11, atol=1e-14,
+                          args=(command[k],)).y[:, -1]
+        elif k < rows - 1:
             M = expm(augmented * steps[k])
             x = M[:3, :3] @ x + M[:3, 3] * command[k]
     time = np.r_[0.0, np.cumsum(steps)]

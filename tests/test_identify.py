@@ -88,6 +88,26 @@ def test_identified_toml_is_the_spec_with_the_estimates(harmonic_fit):
                                                              "manifest.json"]
 
 
+def test_coulomb_friction_is_estimated_beside_the_motor(tmp_path):
+    """The joint with 0.4 N m of output-side Coulomb friction (T_c tanh(ω/ω_s), integrated by
+    DOP853 in the oracle): listed in identify.parameters from a start of 0.3, it comes back within
+    3 %, as do the motor's five, and the estimate lands in identified.toml's [loads]."""
+    log = write_free_space_log(tmp_path / "f.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=2500,
+                               amplitude=3.0, hold=40, noise=5e-4, seed=5, coulomb=(0.4, 0.01))
+    names = [*NAMES, "loads.coulomb_friction"]
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC, "--set", "loads.coulomb_friction=0.3",
+                          "--set", "identify.multistart=1", "--set", f"identify.parameters={json.dumps(names)}")
+    assert code == 0
+    _, params = _parameters(out)
+    for name, truth in zip(names, (*HD_TRUTH, 0.4)):
+        p = params[name]
+        assert p["identified"] and abs(p["value"] / truth - 1) < 0.03, (name, p)
+        assert abs(p["value"] - truth) <= 3 * p["standard_error"], (name, p)
+    assert params["loads.coulomb_friction"]["symbol"] == "T_c"
+    identified = spec_from_mapping(tomllib.loads((out / "identified.toml").read_text()))
+    assert identified.loads.coulomb_friction == params["loads.coulomb_friction"]["value"]
+
+
 def test_the_textbook_motor_names_the_combination_its_weak_back_emf_hides(tmp_path):
     """K² is 0.1 % of b R on the seed's motor: scaling J, b and K together barely changes the
     response, so they are reported as one weak combination (exponents 1, 1, 1), while R and L are
@@ -243,6 +263,7 @@ def test_an_unreadable_log_and_an_earlier_run_left_as_it_was(tmp_path, capsys):
     ("identify.parameters=[\"motor.emf_constant\"]", "emf_equals_torque_constant"),
     ("identify.confidence=1.0", "identify.confidence"),
     ("motor.damping=0.0", "motor.damping = 0.0 is invalid: expected a positive start"),
+    ("identify.parameters=[\"loads.coulomb_friction\"]", "loads.coulomb_friction = 0.0 is invalid: expected a positive"),
 ])
 def test_bad_identify_settings_are_refused_by_name(tmp_path, capsys, setting, expected):
     log = write_free_space_log(tmp_path / "tb.csv", TEXTBOOK_TRUTH, rows=400)

@@ -58,7 +58,7 @@ from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.limits import charge, require_substeps
 
-__all__ = ["PARAMETER_INFO", "Estimate", "Direction", "MotorFit", "identify_motor", "unknowns_of"]
+__all__ = ["PARAMETER_INFO", "Estimate", "Direction", "MotorFit", "identify_motor", "unknowns_of", "value_of"]
 
 PARAMETER_INFO = {  # name -> (symbol, unit)
     "motor.inertia": ("J_m", "kg m^2"),
@@ -67,6 +67,10 @@ PARAMETER_INFO = {  # name -> (symbol, unit)
     "motor.torque_constant": ("K_T", "N m/A"),
     "motor.resistance": ("R", "ohm"),
     "motor.inductance": ("L", "H"),
+    "transmission.link_inertia": ("J_link", "kg m^2"),
+    "transmission.link_damping": ("b_link", "N m s/rad"),
+    "loads.viscous_friction": ("b_v", "N m s/rad"),
+    "loads.coulomb_friction": ("T_c", "N m"),
 }
 PRIOR_SPREAD = 1.0  # P: the spec's values as a ±100 % prior on every parameter
 STRUCTURAL = 1e-11  # eigenvalue of the information, relative to the largest, below which a direction is unseen
@@ -146,29 +150,34 @@ class MotorFit:
 def unknowns_of(spec: Spec) -> tuple[str, ...]:
     """The parameters a fit estimates (``identify.parameters``), each with a positive start."""
     for k, name in enumerate(spec.identify.parameters):
-        value = getattr(spec.motor, name.split(".")[1])
+        value = value_of(spec, name)
         if not value > 0:
             raise SpecError(name, value, "a positive start for identify (the fit is scaled by the spec's value)",
                             f"listed in identify.parameters[{k}]")
     return spec.identify.parameters
 
 
-class _Motor:
-    """The motor's attributes, with the estimated ones replaced by expressions in the unknowns."""
+def value_of(spec: Spec, name: str) -> float:
+    """The spec's value of an ``identify.parameters`` name (``"motor.inertia"``, ``"loads.coulomb_friction"``)."""
+    section, field = name.split(".", 1)
+    return float(getattr(getattr(spec, section), field))
 
-    def __init__(self, spec: Spec, names: tuple[str, ...], values) -> None:
-        for field in dataclasses.fields(spec.motor):
-            setattr(self, field.name, getattr(spec.motor, field.name))
-        for k, name in enumerate(names):
-            setattr(self, name.split(".")[1], values[k])
-        if spec.identify.emf_equals_torque_constant and "motor.torque_constant" in names:
-            self.emf_constant = self.torque_constant
+
+def _replaced(spec: Spec, names: tuple[str, ...], values) -> dict:
+    """The estimated fields as a mapping for :func:`plant_parameters`, K_em following K_T when tied."""
+    out = dict(zip(names, values))
+    if spec.identify.emf_equals_torque_constant and "motor.torque_constant" in out:
+        out["motor.emf_constant"] = out["motor.torque_constant"]
+    return out
 
 
 def _fitted_spec(spec: Spec, names: tuple[str, ...], values: np.ndarray) -> Spec:
-    motor = _Motor(spec, names, [float(v) for v in values])
-    fields = {f.name: float(getattr(motor, f.name)) for f in dataclasses.fields(spec.motor)}
-    return dataclasses.replace(spec, motor=dataclasses.replace(spec.motor, **fields))
+    changes: dict[str, dict[str, float]] = {}
+    for name, value in _replaced(spec, names, [float(v) for v in values]).items():
+        section, field = name.split(".", 1)
+        changes.setdefault(section, {})[field] = value
+    return dataclasses.replace(spec, **{section: dataclasses.replace(getattr(spec, section), **fields)
+                                        for section, fields in changes.items()})
 
 
 def _substeps(spec: Spec, steps: np.ndarray) -> int:
@@ -214,8 +223,8 @@ def _build(log: Log, spec: Spec, names: tuple[str, ...], substeps: int, max_iter
     guess, scale, free = _initial_guess(log, spec)
     w = ca.MX.sym("w", p_count + int(free.sum()))
     weights = ca.MX.sym("weights", len(log.signals))
-    start = np.array([getattr(spec.motor, name.split(".")[1]) for name in names])
-    p = plant_parameters(spec, _Motor(spec, names, [start[k] * w[k] for k in range(p_count)]))
+    start = np.array([value_of(spec, name) for name in names])
+    p = plant_parameters(spec, _replaced(spec, names, [start[k] * w[k] for k in range(p_count)]))
     x0, j = [], p_count
     for k in range(3):
         if free[k]:
@@ -433,7 +442,7 @@ def identify_motor(log: Log, spec: Spec) -> MotorFit:
         problem, w, cost, status, weights, starts = _fit(
             first, lambda cut: _build(log, spec, names, substeps, spec.identify.max_iterations, cut),
             log, spec, p_count)
-        start = np.array([getattr(spec.motor, n.split(".")[1]) for n in names])
+        start = np.array([value_of(spec, n) for n in names])
         fitted = _fitted_spec(spec, names, start * w[:p_count])
         needed = _substeps(fitted, steps)
         if needed <= substeps:
@@ -447,8 +456,8 @@ def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, sub
     limit = spec.identify.max_relative_error
     info, s2 = _information(problem, w, weights, p_count)
     cov, relative, blind, identified, directions = _analyse(info, s2, names, limit)
-    values = np.array([getattr(fitted.motor, n.split(".")[1]) for n in names])
-    starts_values = np.array([getattr(spec.motor, n.split(".")[1]) for n in names])
+    values = np.array([value_of(fitted, n) for n in names])
+    starts_values = np.array([value_of(spec, n) for n in names])
     estimates = tuple(Estimate(name=n, start=float(starts_values[k]), value=float(values[k]),
                                identified=bool(identified[k]),
                                standard_error=float(relative[k] * values[k]) if identified[k] else None,

@@ -68,6 +68,7 @@ equation's J and B, i.e. the whole reflected inertia and damping.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -239,11 +240,36 @@ def plant_ode(gravity_mode: str = "constant") -> ca.Function:
     return ca.Function("plant_ode", [x, u, torque, p], [xdot], ["x", "u", "torque", "p"], ["xdot"])
 
 
-def plant_parameters(spec: Spec, motor=None):
-    """The ``p`` vector of :func:`plant_ode` for a spec: a numpy array, or with ``motor`` (any
-    object with :class:`~fuzzimp.design.spec.Motor`'s attributes, e.g. CasADi symbols, as
-    ``fimp identify`` estimates them) a column of the same expressions in its values."""
-    J, B, Kem, KT, R, L, n, C = _coefficients(spec.motor if motor is None else motor, spec.transmission, spec.loads)
-    lo = spec.loads
-    values = [J, B, Kem, KT, R, L, n, C, lo.gravity_torque, lo.coulomb_friction, lo.friction_smoothing]
-    return np.array(values) if motor is None else ca.vertcat(*values)
+class _Section:
+    """A spec section's attributes, some replaced (by CasADi expressions, as ``fimp identify`` estimates them)."""
+
+    def __init__(self, section, replaced) -> None:
+        for f in dataclasses.fields(section):
+            setattr(self, f.name, replaced.get(f.name, getattr(section, f.name)))
+
+
+def plant_parameters(spec: Spec, values=None):
+    """The ``p`` vector of :func:`plant_ode` for a spec: a numpy array; or, with ``values`` (a
+    mapping of ``"motor.…"``, ``"transmission.…"`` or ``"loads.…"`` field names to expressions,
+    e.g. CasADi symbols), a CasADi column of the same formulas with those fields replaced.
+
+    Examples
+    --------
+    >>> import casadi as ca
+    >>> from fuzzimp.design.spec import Spec
+    >>> plant_parameters(Spec())[:2]  # J, B of the equations: the seed's motor
+    array([0.01, 0.1 ])
+    >>> j = ca.SX.sym("j")
+    >>> plant_parameters(Spec(), {"motor.inertia": j, "loads.coulomb_friction": 0.2})[[0, 9]]
+    SX([j, 0.2])
+    """
+    if values is None:
+        motor, transmission, loads = spec.motor, spec.transmission, spec.loads
+    else:
+        motor, transmission, loads = (
+            _Section(getattr(spec, name), {k.split(".", 1)[1]: v for k, v in values.items()
+                                          if k.split(".", 1)[0] == name})
+            for name in ("motor", "transmission", "loads"))
+    J, B, Kem, KT, R, L, n, C = _coefficients(motor, transmission, loads)
+    entries = [J, B, Kem, KT, R, L, n, C, loads.gravity_torque, loads.coulomb_friction, loads.friction_smoothing]
+    return np.array(entries) if values is None else ca.vertcat(*entries)
