@@ -344,19 +344,23 @@ def _cmd_fis_show(args: argparse.Namespace) -> int:
 
 def _cmd_identify(args: argparse.Namespace) -> int:
     from fuzzimp.design.identify import identify_contact, identify_motor, read_log
-    from fuzzimp.design.identify.motor import unknowns_of
     from fuzzimp.reports.identify import write_identification
     from fuzzimp.reports.rundir import run_transaction
 
     spec = load_spec(args.spec, args.overrides)
-    log = read_log(args.data, spec, unknowns=len(unknowns_of(spec)) + 3)
+    log = read_log(args.data, spec, kind=args.kind.replace("-", "_"))
     with _claim(args.out):
         _progress(f"{log.kind.replace('_', '-')} log, {len(log.time)} rows: fitting")
-        fit = identify_motor(log, spec) if log.kind == "free_space" else identify_contact(log, spec)
+        fit = identify_motor(log, spec, _progress) if log.kind == "free_space" else identify_contact(log, spec)
         with run_transaction(args.out, command="identify") as stage:
             files = write_identification(stage, fit, log, spec, args.spec or "specs/default.toml (embedded)")
     _print_identification(fit)
     print(f"wrote {args.out}/" + ", ".join(files))
+    if not getattr(fit, "model_fits", True):
+        print("MODEL DOES NOT FIT: " + ", ".join(f"{s} residual {r:.3g} x its noise level" for s, r in
+                                                 fit.misfits.items())
+              + "; no parameter is reported as identified (docs/identify.md)", file=sys.stderr)
+        return EXIT_CHECK_FAILED
     return EXIT_OK
 
 
@@ -373,11 +377,20 @@ def _print_identification(fit) -> None:
     lo, hi = fit.stiffness_interval
     print(f"  K_e = {fit.stiffness:.6g} N m/rad, {100 * fit.confidence:g} % interval [{lo:.6g}, {hi:.6g}], "
           f"{len(fit.presses)} press(es)")
-    print(f"  D_e = {fit.damping:.4g} N m s/rad, interval [{fit.damping_interval[0]:.4g}, {fit.damping_interval[1]:.4g}]"
-          + ("" if fit.damping_resolved else " (not resolved from 0)"))
+    if fit.damping is not None:
+        print(f"  D_e = {fit.damping:.4g} N m s/rad, interval [{fit.damping_interval[0]:.4g}, "
+              f"{fit.damping_interval[1]:.4g}]; environment.damping: {fit.damping_note}")
+    else:
+        print(f"  D_e not fitted; environment.damping: {fit.damping_note}")
     for k, p in enumerate(fit.presses, start=1):
         print(f"    press {k} (t = {p.start_time:.4g}-{p.end_time:.4g} s, {p.samples} rows): K_e = {p.stiffness:.6g} "
-              f"[{p.stiffness_interval[0]:.6g}, {p.stiffness_interval[1]:.6g}]")
+              f"[{p.stiffness_interval[0]:.6g}, {p.stiffness_interval[1]:.6g}]"
+              + ("" if p.usable else " (interval reaches 0: not used for the range)"))
+    for start, rows in fit.dropped:
+        print(f"    a contact of {rows} rows at t = {start:.4g} s: too short to fit, not used")
+    if fit.excluded[0]:
+        print(f"    {fit.excluded[0]} rows with torque above the threshold are not past the surface (first: line "
+              f"{fit.excluded[1]}): not used")
     if not fit.consistent:
         print("  the presses differ beyond their intervals: the surface is not one stiffness")
     print(f"  suggested stiffness_range = [{fit.suggested_range[0]:.6g}, {fit.suggested_range[1]:.6g}]")
@@ -446,6 +459,8 @@ def _add_identify_parser(sub) -> None:
     p.add_argument("--data", required=True, metavar="LOG.csv",
                    help="the log: time, command and position/speed/current (free space), or time, torque, position "
                         "and optionally surface, speed (contact); header names, any order")
+    p.add_argument("--kind", choices=("auto", "free-space", "contact"), default="auto",
+                   help="what the log is: auto (default) = contact when it has a torque column, else free space")
     p.add_argument("--out", default="runs/identify", metavar="DIR", help="output folder (default: runs/identify)")
     _add_limit_arg(p)
     p.set_defaults(run=_cmd_identify)

@@ -11,7 +11,8 @@ fresh noise per seed), and identified from the case's spec:
 - ``textbook``: the seed's motor (truth 5-20 % from the default spec), position, speed and
   current at 1 kHz, 0.1 % noise: R and L are identified, J, b and K are one weak combination.
 
-Per case: the largest relative error of each identified parameter over the seeds, the fraction
+Per case: how many logs the model was judged not to fit (it should be none: the logs come from
+the model's physics), the largest relative error of each identified parameter over the seeds, the fraction
 of (seed, parameter) pairs whose truth lies within 1.96 standard errors (95 % for a calibrated
 Gaussian estimate; it is counted, not assumed), how often each parameter was identified, and the
 median fit time (for orientation only: this shared machine's times are not results).
@@ -35,7 +36,6 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fuzzimp.design.identify import identify_motor, read_log  # noqa: E402
-from fuzzimp.design.identify.motor import unknowns_of  # noqa: E402
 from fuzzimp.specs import load_spec  # noqa: E402
 from tests.log_oracles import write_free_space_log  # noqa: E402
 
@@ -57,13 +57,14 @@ CASES = {
 def _case(name: str, spec_path: str | None, truth, options: dict, folder: Path) -> dict:
     spec = load_spec(str(ROOT / spec_path) if spec_path else None, ["identify.multistart=1"])
     errors = {n: [] for n in NAMES}
-    covered, pairs, identified, times = 0, 0, {n: 0 for n in NAMES}, []
+    covered, pairs, identified, times, misfits = 0, 0, {n: 0 for n in NAMES}, [], 0
     for seed in range(SEEDS):
         path = write_free_space_log(folder / f"{name}-{seed}.csv", truth, seed=100 + seed, **options)
-        log = read_log(path, spec, unknowns=len(unknowns_of(spec)) + 3)
+        log = read_log(path, spec)
         start = time.perf_counter()
         fit = identify_motor(log, spec)
         times.append(time.perf_counter() - start)
+        misfits += not fit.model_fits
         for e, true in zip(fit.estimates, truth):
             if e.identified:
                 identified[e.name] += 1
@@ -73,7 +74,7 @@ def _case(name: str, spec_path: str | None, truth, options: dict, folder: Path) 
     return {
         "spec": spec_path or "specs/default.toml", "seeds": SEEDS, "log": {k: list(v) if isinstance(v, tuple) else v
                                                                             for k, v in options.items()},
-        "identified_count": identified,
+        "identified_count": identified, "logs_the_model_did_not_fit": misfits,
         "max_relative_error": {n: (max(v) if v else None) for n, v in errors.items()},
         "coverage_1.96_se": covered / pairs if pairs else None, "pairs": pairs,
         "fit_time_median_s": float(np.median(times)),

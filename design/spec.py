@@ -478,6 +478,7 @@ class Identification:
     max_iterations: int = 200
     max_relative_error: float = 0.01  # identified: standard error at most this fraction (so within 3 % at 3 errors)
     command_limit: float = 0.0  # |command| at or above it is saturated; 0 = pid.output_limit
+    command_delay_samples: int = 0  # rows between a logged command and the axis receiving it
     confidence: float = 0.95  # of the contact stiffness and damping intervals
     stiffness_margin: float = 1.25  # suggested stiffness_range = [low / margin, high * margin] of the measured
     LIST_FIELDS: ClassVar[dict[str, type]] = {"parameters": str}
@@ -498,6 +499,7 @@ class Identification:
         require_int_range(self, "seed", 0, 2**63 - 1)
         require_int_range(self, "max_iterations", 1, 100_000)
         require_nonnegative(self, "command_limit")
+        require_int_range(self, "command_delay_samples", 0, 1000)
         require_positive(self, "max_relative_error")
         if not 0.0 < self.confidence < 1.0:
             raise SpecError(field_name(self, "confidence"), self.confidence, "a fraction in (0, 1)")

@@ -63,6 +63,11 @@ def _motor_section(fit: MotorFit) -> dict:
         "unidentified": [{"kind": d.kind, "exponents": d.exponents, "spread_log": d.spread, "text": d.text()}
                          for d in fit.directions],
         "residual_rms": {s: {"value": v, "unit": UNITS[s]} for s, v in fit.residual_rms.items()},
+        "model_fits": fit.model_fits,
+        "fit_quality": {s: {"residual_rms": fit.residual_rms[s], "noise_level": fit.noise_levels[s],
+                            "ratio": finite_or_none(fit.residual_rms[s] / fit.noise_levels[s])
+                            if fit.noise_levels[s] > 0 else None, "explained": s not in fit.misfits}
+                        for s in fit.residual_rms},
         "initial_state": fit.initial_state,
         "prior_shift_in_standard_errors": fit.prior_shift,
         "fitted_speed_tf": _coefficients(transfer_functions(fit.spec).speed_tf),
@@ -76,13 +81,17 @@ def _contact_section(fit: ContactFit) -> dict:
     return {
         "stiffness": {"value": fit.stiffness, "standard_error": fit.stiffness_error,
                       "interval": list(fit.stiffness_interval), "unit": "N m/rad"},
-        "damping": {"value": fit.damping, "standard_error": fit.damping_error, "interval": list(fit.damping_interval),
-                    "unit": "N m s/rad", "resolved": fit.damping_resolved},
+        "damping": {"value": fit.damping, "standard_error": fit.damping_error,
+                    "interval": None if fit.damping_interval is None else list(fit.damping_interval),
+                    "unit": "N m s/rad", "written": fit.spec.environment.damping, "note": fit.damping_note},
         "confidence": fit.confidence,
         "surface": {"known": fit.surface_known, "positions": list(fit.surfaces), "unit": "rad"},
         "presses": [{"start_time": p.start_time, "end_time": p.end_time, "samples": p.samples,
-                     "stiffness": p.stiffness, "stiffness_interval": list(p.stiffness_interval), "surface": p.surface}
+                     "stiffness": p.stiffness, "stiffness_interval": list(p.stiffness_interval), "surface": p.surface,
+                     "usable": p.usable, "damping_fitted": p.damping_fitted}
                     for p in fit.presses],
+        "dropped_presses": [{"start_time": t, "rows": rows} for t, rows in fit.dropped],
+        "rows_with_torque_not_past_surface": {"count": fit.excluded[0], "first_line": fit.excluded[1] or None},
         "presses_consistent": fit.consistent,
         "suggested_stiffness_range": list(fit.suggested_range),
         "residual_rms": {"value": fit.residual_rms, "unit": "N m"},
@@ -112,10 +121,13 @@ def _header(fit: MotorFit | ContactFit, log: Log, spec_source: str) -> list[str]
     lines = [f"# Identified by fimp identify {TOOL_VERSION} from {log.path} ({log.kind.replace('_', '-')} log,",
              f"# {len(log.time)} rows), starting from {spec_source}. identify.json holds the errors and the fit.", "#"]
     if isinstance(fit, MotorFit):
+        if not fit.model_fits:
+            lines.append("# THE MODEL DOES NOT FIT THE LOG (identify.json fit_quality): the values below are a "
+                         "least-squares answer, not estimates")
         for e in fit.estimates:
             status = (f"{e.value:.6g} +/- {e.standard_error:.2g} {e.unit} (identified)" if e.identified
                       else f"{e.value:.6g} {e.unit}: NOT identified ({e.reason}); the value fits the log, "
-                           "chosen closest to the spec's")
+                           "placed along what the log cannot see by the spec's values")
             lines.append(f"# {e.name} = {status}")
         if fit.emf_tied:
             lines.append("# motor.emf_constant = motor.torque_constant (identify.emf_equals_torque_constant)")
@@ -130,8 +142,7 @@ def _header(fit: MotorFit | ContactFit, log: Log, spec_source: str) -> list[str]
         if not fit.consistent:
             lines.append("# the presses differ beyond their intervals: the surface is not one stiffness "
                          "(identify.json lists each press)")
-        lines.append("# environment.damping: " + (f"{fit.damping:.4g} N m s/rad from the log" if fit.damping_resolved
-                     else "kept (the log does not resolve D_e from 0)"))
+        lines.append(f"# environment.damping: {fit.damping_note}")
     return lines + [""]
 
 
@@ -157,6 +168,8 @@ def _plot_contact(fit: ContactFit) -> bytes:
     fig, ax = plt.subplots(figsize=(WIDE * 0.7, 4.4))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, p in enumerate(fit.presses):
+        if not p.usable:
+            continue
         colour = colours[k % len(colours)]
         ax.plot(p.penetration * 1e3, p.torque, ".", ms=2, color=colour, alpha=0.35)
         depth = np.array([0.0, float(np.max(p.penetration))])
@@ -164,8 +177,9 @@ def _plot_contact(fit: ContactFit) -> bytes:
                 label=f"press {k + 1} (t = {p.start_time:.3g} s): K_e = {p.stiffness:.4g} N m/rad")
     ax.set_xlabel("penetration θ − θ_e [mrad] (each press's own θ_e)")
     ax.set_ylabel("torque [N m]")
+    damping = "" if fit.damping is None else f", D_e = {fit.damping:.3g} N m s/rad"
     ax.set_title(f"measured (dots), each press's K_e (penetration) (lines)\nall presses together: "
-                 f"K_e = {fit.stiffness:.4g} N m/rad, D_e = {fit.damping:.3g} N m s/rad", fontsize=9)
+                 f"K_e = {fit.stiffness:.4g} N m/rad{damping}", fontsize=9)
     if len(fit.presses) <= 12:
         ax.legend(fontsize=7, loc="upper left")
     _layout(fig, left=0.8, top=0.6)

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-__all__ = ["write_free_space_log", "write_contact_log", "speed_tf_coefficients"]
+__all__ = ["simulate_free_space", "write_free_space_log", "write_contact_log", "speed_tf_coefficients"]
 
 
 def _write(path: Path, columns: dict[str, np.ndarray], digits: int | None = None) -> Path:
@@ -34,44 +34,65 @@ def _write(path: Path, columns: dict[str, np.ndarray], digits: int | None = None
     return path
 
 
-def write_free_space_log(path: Path, truth: Sequence[float], *, n: float = 1.0, pwm_gain: float = 1.0,
-                         link: tuple[float, float] = (0.0, 0.0), dt: float = 1e-3, rows: int = 2000,
-                         amplitude: float = 5.0, hold: int = 50, signals: Sequence[str] = ("speed", "current"),
-                         noise: float = 1e-3, jitter: float = 0.0, seed: int = 1, digits: int | None = None,
-                         coulomb: tuple[float, float] = (0.0, 0.01)) -> Path:
-    """A PRBS free-space log of the motor ``truth`` = (J_m, b_m, K_T = K_em, R, L).
+def simulate_free_space(truth: Sequence[float], time: np.ndarray, command: np.ndarray, *, n: float = 1.0,
+                        pwm_gain: float = 1.0, link: tuple[float, float] = (0.0, 0.0),
+                        coulomb: tuple[float, float] = (0.0, 0.01), gravity: float = 0.0,
+                        start_position: float = 0.0, initial: Sequence[float] | None = None) -> dict[str, np.ndarray]:
+    """The clean position [rad, output], speed [rad/s, motor] and current [A] at ``time``, each
+    command held until the next row, of the motor ``truth`` = (J_m, b_m, K_T = K_em, R, L).
 
-    ``noise`` is each signal's noise standard deviation as a fraction of its own spread;
-    ``jitter`` spreads the sample intervals uniformly by ±that fraction of ``dt``; ``coulomb`` =
-    (T_c, ω_s) adds output-side friction T_c tanh(ω/ω_s), reflected to the motor as n T_c tanh(n ω_n
-    / ω_s), and then each interval is integrated by scipy's DOP853 (rtol 1e-11) instead.
+    Linear: exact over each interval by the matrix exponential. With ``coulomb`` = (T_c, ω_s)
+    (output-side friction T_c tanh(ω/ω_s), n T_c tanh(n ω_n / ω_s) at the motor) or ``gravity``
+    (T_g cos θ at the output, n T_g cos θ at the motor, the axis starting at ``start_position``),
+    each interval is integrated by scipy's DOP853 (rtol 1e-11) instead. ``initial`` = (θ [output],
+    ω_n [motor], i) starts it elsewhere than at rest at ``start_position``.
     """
     J_m, b_m, K, R, L = truth
     J_eq, b_eq = J_m + n * n * link[0], b_m + n * n * link[1]
     A = np.array([[0.0, 1.0, 0.0], [0.0, -b_eq / J_eq, K / J_eq], [0.0, -K / L, -R / L]])
     B = np.array([0.0, 0.0, pwm_gain / L])
-    rng = np.random.default_rng(seed)
-    command = np.repeat(rng.choice([-amplitude, amplitude], rows // hold + 1), hold)[:rows]
-    steps = dt * (1.0 + jitter * rng.uniform(-1.0, 1.0, rows - 1))
     augmented = np.zeros((4, 4))
     augmented[:3, :3], augmented[:3, 3] = A, B
-    x, states = np.zeros(3), np.empty((rows, 3))
     friction, smoothing = coulomb
+    rows, steps = len(time), np.diff(time)
+    x = np.array([start_position / n, 0.0, 0.0]) if initial is None else np.array(
+        [initial[0] / n, initial[1], initial[2]], dtype=float)
+    states = np.empty((rows, 3))
 
     def rhs(_, state, u):
-        drag = n * friction * np.tanh(n * state[1] / smoothing) / J_eq
-        return A @ state + B * u - np.array([0.0, drag, 0.0])
+        load = friction * np.tanh(n * state[1] / smoothing) + gravity * np.cos(n * state[0])
+        return A @ state + B * u - np.array([0.0, n * load / J_eq, 0.0])
 
     for k in range(rows):
         states[k] = x
-        if k < rows - 1 and friction:
+        if k < rows - 1 and (friction or gravity):
             x = solve_ivp(rhs, (0.0, steps[k]), x, method="DOP853", rtol=1e-11, atol=1e-14,
                           args=(command[k],)).y[:, -1]
         elif k < rows - 1:
             M = expm(augmented * steps[k])
             x = M[:3, :3] @ x + M[:3, 3] * command[k]
+    return {"position": n * states[:, 0], "speed": states[:, 1], "current": states[:, 2]}
+
+
+def write_free_space_log(path: Path, truth: Sequence[float], *, n: float = 1.0, pwm_gain: float = 1.0,
+                         link: tuple[float, float] = (0.0, 0.0), dt: float = 1e-3, rows: int = 2000,
+                         amplitude: float = 5.0, hold: int = 50, signals: Sequence[str] = ("speed", "current"),
+                         noise: float = 1e-3, jitter: float = 0.0, seed: int = 1, digits: int | None = None,
+                         coulomb: tuple[float, float] = (0.0, 0.01), gravity: float = 0.0,
+                         start_position: float = 0.0, delay: int = 0) -> Path:
+    """A PRBS free-space log of the motor ``truth`` (:func:`simulate_free_space`).
+
+    ``noise`` is each signal's noise standard deviation as a fraction of its own spread;
+    ``jitter`` spreads the sample intervals uniformly by ±that fraction of ``dt``; ``delay``
+    logs each command ``delay`` rows before the axis receives it (a drive's delay).
+    """
+    rng = np.random.default_rng(seed)
+    command = np.repeat(rng.choice([-amplitude, amplitude], rows // hold + 1), hold)[:rows]
+    steps = dt * (1.0 + jitter * rng.uniform(-1.0, 1.0, rows - 1))
     time = np.r_[0.0, np.cumsum(steps)]
-    clean = {"position": n * states[:, 0], "speed": states[:, 1], "current": states[:, 2]}
+    applied = np.r_[np.full(delay, command[0]), command[:rows - delay]] if delay else command
+    clean = simulate_free_space(truth, time, applied, n=n, pwm_gain=pwm_gain, link=link, coulomb=coulomb,
+                                gravity=gravity, start_position=start_position)
     columns = {"time": time, "command": command}
     for name in signals:
         columns[name] = clean[name] + rng.normal(0.0, noise * np.std(clean[name]), rows)

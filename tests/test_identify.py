@@ -18,7 +18,7 @@ import pytest
 from fuzzimp.cli import main
 from fuzzimp.design.spec import spec_from_mapping
 from fuzzimp.specs import load_spec
-from tests.log_oracles import speed_tf_coefficients, write_contact_log, write_free_space_log
+from tests.log_oracles import simulate_free_space, speed_tf_coefficients, write_contact_log, write_free_space_log
 
 HARMONIC = "specs/examples/harmonic_drive.toml"
 HD_LINK = (0.05, 0.2)  # the example's link_inertia, link_damping
@@ -60,9 +60,8 @@ def test_a_harmonic_drive_motor_is_recovered_within_3_percent_and_its_errors_cov
         assert p["start"] == pytest.approx(HD_START[NAMES.index(name)])
     assert data["free_space"]["unidentified"] == []
     assert data["free_space"]["prior_shift_in_standard_errors"] < 0.01
-    corr = np.array(data["free_space"]["correlations"]["matrix"])
-    assert corr.shape == (5, 5) and np.allclose(np.diag(corr), 1.0) and np.allclose(corr, corr.T)
-    assert np.all(np.abs(corr) <= 1 + 1e-12)
+    assert data["free_space"]["model_fits"] is True
+    assert all(q["explained"] and q["ratio"] < 1.5 for q in data["free_space"]["fit_quality"].values())
     # The fitted speed transfer function is the physical formula evaluated at the truth (within the errors).
     num, den = speed_tf_coefficients(HD_TRUTH, n=0.01, link=HD_LINK)
     tf = data["free_space"]["fitted_speed_tf"]
@@ -101,11 +100,47 @@ def test_coulomb_friction_is_estimated_beside_the_motor(tmp_path):
     _, params = _parameters(out)
     for name, truth in zip(names, (*HD_TRUTH, 0.4)):
         p = params[name]
-        assert p["identified"] and abs(p["value"] / truth - 1) < 0.03, (name, p)
+        assert p["identified"] and abs(p["value"] / truth - 1) < 0.01, (name, p)
         assert abs(p["value"] - truth) <= 3 * p["standard_error"], (name, p)
     assert params["loads.coulomb_friction"]["symbol"] == "T_c"
     identified = spec_from_mapping(tomllib.loads((out / "identified.toml").read_text()))
     assert identified.loads.coulomb_friction == params["loads.coulomb_friction"]["value"]
+
+
+def test_a_delayed_command_is_caught_as_a_misfit_and_fitted_when_the_delay_is_given(tmp_path, capsys):
+    """The drive applies each command one row after the log records it. Fitted as if it did not,
+    the residual is far above the log's noise: exit 1, nothing reported as identified. Told the
+    delay (identify.command_delay_samples = 1), the motor comes back within 3 %."""
+    log = write_free_space_log(tmp_path / "d.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=2500,
+                               amplitude=3.0, hold=40, noise=5e-4, seed=6, delay=1)
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC, "--set", "identify.multistart=1")
+    assert code == 1 and "MODEL DOES NOT FIT" in capsys.readouterr().err
+    data, params = _parameters(out)
+    assert data["free_space"]["model_fits"] is False and not any(p["identified"] for p in params.values())
+    assert "does not explain the log" in params["motor.inductance"]["reason"]
+    assert "THE MODEL DOES NOT FIT" in (out / "identified.toml").read_text()
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC, "--set", "identify.multistart=1",
+                          "--set", "identify.command_delay_samples=1")
+    assert code == 0
+    _, params = _parameters(out)
+    for name, truth in zip(NAMES, HD_TRUTH):
+        assert params[name]["identified"] and abs(params[name]["value"] / truth - 1) < 0.03, name
+
+
+def test_cosine_gravity_makes_the_start_position_an_unknown(tmp_path):
+    """5 N m of cosine gravity at the output, the axis starting at 0.15 rad, position not logged:
+    the start position is estimated (gravity makes the motion depend on it) and the motor comes
+    back within 3 %, its errors covering the truth."""
+    log = write_free_space_log(tmp_path / "g.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=2500,
+                               amplitude=3.0, hold=40, noise=5e-4, seed=9, gravity=5.0, start_position=0.15)
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC, "--set", "identify.multistart=1",
+                          "--set", 'loads.gravity_mode="cosine"', "--set", "loads.gravity_torque=5.0")
+    assert code == 0
+    data, params = _parameters(out)
+    for name, truth in zip(NAMES, HD_TRUTH):
+        assert params[name]["identified"] and abs(params[name]["value"] / truth - 1) < 0.03, name
+        assert abs(params[name]["value"] - truth) <= 3 * params[name]["standard_error"], name
+    assert data["free_space"]["initial_state"]["position"] == pytest.approx(0.15, abs=0.01)
 
 
 def test_the_textbook_motor_names_the_combination_its_weak_back_emf_hides(tmp_path):
@@ -126,8 +161,35 @@ def test_the_textbook_motor_names_the_combination_its_weak_back_emf_hides(tmp_pa
             assert "above identify.max_relative_error" in params[name]["reason"]
     (direction,) = data["free_space"]["unidentified"]
     assert direction["kind"] == "practical"
-    assert direction["exponents"] == pytest.approx({"motor.inertia": 1.0, "motor.damping": 1.0,
-                                                   "motor.torque_constant": 1.0}, abs=0.05)
+    exponents = direction["exponents"]
+    assert [exponents[n] for n in NAMES] == pytest.approx([1.0, 1.0, 1.0, 0.0, 0.0], abs=0.05)
+    # Its "one standard error" is what it says: moving the motor that far along the combination
+    # raises the log's chi-square (weights 1 / each signal's residual RMS, as identify.json states
+    # them) by about 1 in the independent simulator, the initial state re-fitted (the profile).
+    fs = data["free_space"]
+    columns = np.loadtxt(log, delimiter=",", skiprows=1)
+    header = log.read_text().splitlines()[0].split(",")
+    col = {name: columns[:, k] for k, name in enumerate(header)}
+    start = (fs["initial_state"]["position"], fs["initial_state"]["speed"], fs["initial_state"]["current"])
+
+    def residuals(values, initial):
+        sim = simulate_free_space(values, col["time"], col["command"], initial=initial)
+        return np.concatenate([(sim[s] - col[s]) / fs["residual_rms"][s]["value"]
+                               for s in ("position", "speed", "current")])
+
+    def chi2(scale):
+        from scipy.optimize import least_squares
+
+        values = [params[n]["value"] * np.exp(scale * exponents[n]) for n in NAMES]
+        best = least_squares(lambda x0: residuals(values, x0), start, x_scale=[1e-3, 1e-2, 1e-2], ftol=1e-12,
+                             xtol=1e-12)
+        return float(best.fun @ best.fun)
+
+    base, spread = chi2(0.0), direction["spread_log"]
+    # ±0.3 standard errors, where chi-square is still a parabola (±1 is a ±38 % change of J, b, K):
+    # the curvature, (Δ+ + Δ-) / 2 / 0.3², is 1 for a correct standard error (√3 off was the old bug)
+    curvature = (chi2(0.3 * spread) + chi2(-0.3 * spread) - 2 * base) / 2 / 0.3**2
+    assert curvature == pytest.approx(1.0, rel=0.15), (curvature, spread)
 
 
 def test_from_position_alone_nothing_is_identified_but_the_transfer_function_is(tmp_path):
@@ -172,7 +234,7 @@ def test_a_contact_log_gives_the_stiffness_with_an_interval_that_holds_the_truth
     lo, hi = data["stiffness"]["interval"]
     assert lo < 50.0 < hi and abs(data["stiffness"]["value"] / 50 - 1) < 0.01
     dlo, dhi = data["damping"]["interval"]
-    assert dlo < 0.3 < dhi and data["damping"]["resolved"]
+    assert dlo < 0.3 < dhi and data["damping"]["written"] == data["damping"]["value"]
     low, high = data["suggested_stiffness_range"]
     assert low < 50.0 < high and data["presses_consistent"] is True
     spec = spec_from_mapping(tomllib.loads((out / "identified.toml").read_text()))
@@ -223,7 +285,7 @@ def _good_rows(count=400, command=lambda k: 5.0 if (k // 40) % 2 else -5.0):
 
 
 BAD_LOGS = {
-    "too short": ("time,command,speed", _good_rows(50), "at least 160 rows"),
+    "too short": ("time,command,speed", _good_rows(50), "at least 140 rows"),
     "constant command": ("time,command,speed", _good_rows(command=lambda k: 2.0), "a command that varies"),
     "nan": ("time,command,speed", _good_rows()[:10] + [(0.01, "nan", 0.0)] + _good_rows()[11:],
             "line 12"),
@@ -234,6 +296,18 @@ BAD_LOGS = {
                           "saturation"),
     "no measured signal": ("time,command", [r[:2] for r in _good_rows()], "at least one of position, speed"),
     "no contact": ("time,torque,position", [(k * 1e-3, 0.0, 0.01 * k) for k in range(100)], "rows in contact"),
+    "constant measured signal": ("time,command,speed", [r[:2] + (0.25,) for r in _good_rows()], "a speed that varies"),
+    "torque without position": ("time,torque,command", [(k * 1e-3, 0.1, 1.0) for k in range(100)],
+                                "torque and position columns"),
+    "a gap in the log": ("time,command,speed", _good_rows()[:200] + [(r[0] + 0.5,) + r[1:] for r in _good_rows()[200:]],
+                         "split the log at the gap"),
+    "never out of contact": ("time,torque,position", [(k * 1e-3, 0.5 + 0.01 * k, 0.01 * k) for k in range(100)],
+                             "rows out of contact"),
+    "torque falling with penetration": ("time,torque,position",
+                                        [(k * 1e-3, max(0.0, 0.9 - 0.01 * k) if k > 30 else 0.0, 0.01 * k)
+                                         for k in range(100)], "torque rising with penetration"),
+    "negative torque": ("time,torque,position", [(k * 1e-3, -0.1 if k > 30 else 0.0, 0.01 * k) for k in range(100)],
+                        "pressing must read positive torque"),
 }
 
 
@@ -246,6 +320,71 @@ def test_a_bad_log_exits_2_names_the_problem_and_writes_nothing(tmp_path, capsys
     err = capsys.readouterr().err
     assert expected in err and str(log) in err, err
     assert not out.exists()
+
+
+def test_a_speed_of_the_other_sign_is_refused_by_name(tmp_path, capsys):
+    """A drive that counts speed the other way: refused naming the column, before any fit (which
+    would otherwise end in negative parameters)."""
+    log = write_free_space_log(tmp_path / "s.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=800,
+                               amplitude=3.0, hold=40, noise=5e-4)
+    lines = log.read_text().splitlines()
+    k = lines[0].split(",").index("speed")
+    flipped = [lines[0]] + [",".join(repr(-float(c)) if j == k else c for j, c in enumerate(line.split(",")))
+                            for line in lines[1:]]
+    log.write_text("\n".join(flipped) + "\n")
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC)
+    err = capsys.readouterr().err
+    assert code == 2 and "column speed" in err and "negate the column" in err, err
+    assert not out.exists()
+
+
+def test_a_surface_column_that_is_off_is_refused(tmp_path, capsys):
+    """The logged surface 2 mrad above the real one: many rows press without being past it."""
+    log = write_contact_log(tmp_path / "c.csv", [50.0], 0.3, [0.1], surface_column=True)
+    lines = log.read_text().splitlines()
+    shifted = [lines[0]] + [",".join(parts[:3] + [repr(float(parts[3]) + 0.002)])
+                            for parts in (line.split(",") for line in lines[1:])]
+    log.write_text("\n".join(shifted) + "\n")
+    code, out = _identify(tmp_path, log)
+    err = capsys.readouterr().err
+    assert code == 2 and "not past the surface" in err and "columns torque, position, surface" in err, err
+    assert not out.exists()
+
+
+def test_noise_dips_do_not_split_a_press_and_short_touches_are_listed(tmp_path):
+    """Torque noise of 20 mN m (ten times the contact threshold) on a 50 N m/rad press, and a
+    15-row touch elsewhere: the noise does not make fragments that ruin the range (every press
+    used has an interval above 0, the range holds 50 and stays within a factor of 2 of it), and the
+    short touch is named as not used."""
+    log = write_contact_log(tmp_path / "c.csv", [50.0], 0.3, [0.1], noise=0.02, seed=11)
+    lines = log.read_text().splitlines()
+    t_end = float(lines[-1].split(",")[0])
+    touch = [f"{t_end + 0.1 + k * 1e-3!r},{0.5!r},{0.2 + 1e-4 * k!r}" for k in range(15)]
+    rest = [f"{t_end + 0.2 + k * 1e-3!r},0.0,0.0" for k in range(40)]
+    log.write_text("\n".join(lines + touch + rest) + "\n")
+    code, out = _identify(tmp_path, log)
+    assert code == 0
+    data = json.loads((out / "identify.json").read_text())["contact"]
+    low, high = data["suggested_stiffness_range"]
+    assert 25.0 < low < 50.0 < high < 100.0, (low, high)
+    assert all(p["stiffness_interval"][0] > 0 for p in data["presses"] if p["usable"])
+    assert {"start_time": pytest.approx(t_end + 0.1), "rows": 15} in data["dropped_presses"]
+
+
+def test_a_press_at_constant_speed_fits_the_stiffness_without_the_damping(tmp_path):
+    """Into the surface at a constant 10 mrad/s: D_e cannot be told from the surface position, so
+    it is left out, K_e comes back, and identified.toml keeps the spec's damping, saying why."""
+    t = np.arange(0.0, 2.0, 1e-3)
+    theta = 0.09 + 0.01 * t
+    torque = np.where(theta > 0.1, 50.0 * (theta - 0.1) + 0.3 * 0.01, 0.0)
+    log = _rows(tmp_path / "ramp.csv", "time,torque,position", zip(t, torque, theta))
+    code, out = _identify(tmp_path, log)
+    assert code == 0
+    data = json.loads((out / "identify.json").read_text())["contact"]
+    assert data["stiffness"]["value"] == pytest.approx(50.0, rel=1e-6)
+    assert data["damping"]["value"] is None and "constant speed" in data["damping"]["note"]
+    spec = spec_from_mapping(tomllib.loads((out / "identified.toml").read_text()))
+    assert spec.environment.damping == load_spec(None, []).environment.damping
 
 
 def test_an_unreadable_log_and_an_earlier_run_left_as_it_was(tmp_path, capsys):

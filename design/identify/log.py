@@ -11,15 +11,21 @@ input, :func:`fuzzimp.design.csv_input.read_columns`):
   motor side; else the speed is differentiated from position]. ``command`` and ``current`` may
   be present and are not used.
 
+A log with a torque column is a contact log unless the caller says otherwise (``kind``).
+
 What a fit cannot be trusted on is refused here (:class:`~fuzzimp.errors.SpecError`, naming the
-file, the line or column and what is allowed): too few rows, time not increasing, a constant
-command (nothing excited), a constant measured signal, a command at or beyond the driver's limit
-(the linear driver model of eq. 15 does not hold there), a contact log with too few samples in
-contact. A cell that is not a finite number (NaN, empty) is refused by the reader with its line.
+file, the line or column and what is allowed): too few rows, time not increasing, a gap in a
+free-space log (an interval over :data:`MAX_GAP` x the median), a constant command (nothing
+excited), a constant measured signal, a command at or beyond the driver's limit (the linear
+driver model of eq. 15 does not hold there), a contact log with too few rows in contact or out
+of it (a sensor that never reads zero has a bias), or with negative torque. A cell that is not a
+finite number (NaN, empty) is refused by the reader with its line. A signal of the other sign
+is refused by the fit (``motor._require_convention``), which has the model to compare it with.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 
@@ -29,8 +35,8 @@ from fuzzimp.design.csv_input import read_columns
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SpecError
 
-__all__ = ["LOG_COLUMNS", "MEASURED_SIGNALS", "Log", "read_log", "command_limit", "MIN_ROWS_PER_UNKNOWN",
-           "MIN_CONTACT_SAMPLES"]
+__all__ = ["LOG_COLUMNS", "MEASURED_SIGNALS", "KINDS", "Log", "read_log", "command_limit", "free_space_unknowns",
+           "theta0_free", "noise_level", "contact_threshold", "MIN_ROWS_PER_UNKNOWN", "MIN_CONTACT_SAMPLES", "MAX_GAP"]
 
 MEASURED_SIGNALS = ("position", "speed", "current")  # what a free-space fit compares
 LOG_COLUMNS = ("time", "command", *MEASURED_SIGNALS, "torque", "surface")
@@ -67,12 +73,17 @@ def _where(path: str, column: str) -> str:
     return f"{FIELD} {path} column {column}"
 
 
-def _require_columns(path: str, found: tuple[str, ...]) -> str:
+KINDS = ("auto", "free_space", "contact")  # --kind: auto = contact when the log has a torque column
+
+
+def _require_columns(path: str, found: tuple[str, ...], kind: str) -> str:
     if "time" not in found:
         raise SpecError(f"{FIELD} {path} header", list(found), "a time column [s]")
-    if "torque" in found:
-        if "position" not in found:
-            raise SpecError(f"{FIELD} {path} header", list(found), "a position column beside torque (a contact log)")
+    why = " (a contact log because it has a torque column; --kind free-space reads it as free space)" \
+        if kind == "auto" else ""
+    if kind == "contact" or (kind == "auto" and "torque" in found):
+        if "torque" not in found or "position" not in found:
+            raise SpecError(f"{FIELD} {path} header", list(found), "torque and position columns" + why)
         return "contact"
     if "surface" in found:
         raise SpecError(f"{FIELD} {path} header", list(found), "surface only in a contact log (with a torque column)")
@@ -83,13 +94,24 @@ def _require_columns(path: str, found: tuple[str, ...]) -> str:
     return "free_space"
 
 
-def _require_time(path: str, time: np.ndarray, lines: np.ndarray) -> None:
+MAX_GAP = 10.0  # a free-space log's interval may be at most this many times its median interval
+
+
+def _require_time(path: str, time: np.ndarray, lines: np.ndarray, kind: str) -> None:
     steps = np.diff(time)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         k = int(bad[0]) + 1
         raise SpecError(f"{FIELD} {path} line {lines[k]}", float(time[k]),
                         f"a time after the previous row's {time[k - 1]!r} s (time must increase strictly)")
+    median = float(np.median(steps))
+    gaps = np.flatnonzero(steps > MAX_GAP * median)
+    if kind == "free_space" and gaps.size:  # one rollout holds the command over every interval
+        k = int(gaps[0]) + 1
+        raise SpecError(f"{FIELD} {path} line {lines[k]}", float(time[k]),
+                        f"a time within {MAX_GAP:g} x the median interval ({median:.3g} s) of the previous row's "
+                        f"{time[k - 1]!r} s", f"a gap of {steps[k - 1]:.3g} s ({gaps.size} such gaps): the "
+                        "command held over it is not what the axis got; split the log at the gap")
 
 
 def _require_varies(path: str, name: str, values: np.ndarray, why: str) -> None:
@@ -116,8 +138,64 @@ def _require_unsaturated(path: str, command: np.ndarray, lines: np.ndarray, spec
                         "identify.command_limit to the driver's real limit")
 
 
-def read_log(path: str | os.PathLike[str], spec: Spec, unknowns: int = 0) -> Log:
-    """Read and check a log (module docstring); ``unknowns`` sets a free-space log's minimum rows.
+def free_space_unknowns(spec: Spec, columns) -> int:
+    """Quantities a free-space fit estimates: ``identify.parameters`` and the free initial states
+    (ω₀, i₀, and θ₀ where position is logged or cosine gravity makes the motion depend on it)."""
+    return len(spec.identify.parameters) + 2 + int(theta0_free(spec, columns))
+
+
+def theta0_free(spec: Spec, columns) -> bool:
+    """The initial position is estimated: logged, or seen through a cosine gravity term."""
+    return "position" in columns or (spec.loads.gravity_mode == "cosine" and spec.loads.gravity_torque != 0)
+
+
+def noise_level(values: np.ndarray) -> float:
+    """A signal's white-noise level from the log alone: the median absolute second difference
+    (robust to the clean signal's kinks), scaled so it equals σ for Gaussian noise on a smooth signal.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> t = np.linspace(0.0, 1.0, 20001)
+    >>> y = np.sin(2 * np.pi * t) + np.random.default_rng(0).normal(0.0, 1e-3, t.size)
+    >>> round(noise_level(y) / 1e-3, 1)
+    1.0
+    """
+    second = np.diff(values, 2)
+    return float(1.4826 * np.median(np.abs(second - np.median(second))) / math.sqrt(6.0))
+
+
+CONTACT_NOISE = 4.0  # contact rows: torque above the threshold and above this many times the torque's noise level
+
+
+def contact_threshold(spec: Spec, torque: np.ndarray) -> float:
+    """Torque above which a row is in contact: ``controller.contact_threshold``, or 4 x the torque's
+    noise level where the sensor is noisier than that (else noise alone would make presses)."""
+    return max(spec.controller.contact_threshold, CONTACT_NOISE * noise_level(torque))
+
+
+def _require_contact(path: str, spec: Spec, columns: dict[str, np.ndarray]) -> None:
+    torque, threshold = columns["torque"], contact_threshold(spec, columns["torque"])
+    touching = int(np.sum(torque > threshold))
+    named = f"the contact threshold {threshold:g} N m (controller.contact_threshold, or 4 x the torque's noise)"
+    if touching < MIN_CONTACT_SAMPLES:
+        hint = (f"; {int(np.sum(torque < -threshold))} rows are below -{threshold:g}: pressing must read positive "
+                "torque (negate the column if the sensor counts the other way)"
+                if np.sum(torque < -threshold) > touching else "")
+        raise SpecError(_where(path, "torque"), f"{touching} rows above {named}",
+                        f"at least {MIN_CONTACT_SAMPLES} rows in contact" + hint)
+    free = int(torque.size - touching)
+    if free < MIN_CONTACT_SAMPLES:
+        raise SpecError(_where(path, "torque"), f"{free} rows at or below {named} (median torque "
+                        f"{float(np.median(torque)):.3g})",
+                        f"at least {MIN_CONTACT_SAMPLES} rows out of contact, where the sensor reads its zero",
+                        "a log that never leaves contact, or a sensor bias above the threshold: remove the bias "
+                        "or raise controller.contact_threshold above it")
+
+
+def read_log(path: str | os.PathLike[str], spec: Spec, kind: str = "auto") -> Log:
+    """Read and check a log (module docstring); ``kind`` is ``"auto"`` (contact when the log has a
+    torque column), ``"free_space"`` or ``"contact"``.
 
     Raises
     ------
@@ -130,10 +208,10 @@ def read_log(path: str | os.PathLike[str], spec: Spec, unknowns: int = 0) -> Log
     >>> from fuzzimp.design.spec import Spec
     >>> path = pathlib.Path(tempfile.mkdtemp()) / "press.csv"
     >>> _ = path.write_text("time,torque,position\\n" + "".join(
-    ...     f"{k * 1e-3},{max(0.0, 50 * (k * 1e-4 - 1e-3))},{k * 1e-4}\\n" for k in range(60)))
+    ...     f"{k * 1e-3},{max(0.0, 50 * (k * 1e-4 - 4e-3))},{k * 1e-4}\\n" for k in range(100)))
     >>> log = read_log(path, Spec())
     >>> log.kind, len(log.time), sorted(log.columns)
-    ('contact', 60, ['position', 'time', 'torque'])
+    ('contact', 100, ['position', 'time', 'torque'])
     >>> _ = path.write_text("time,command,speed\\n" + "".join(f"{k * 1e-3},1.0,{k}\\n" for k in range(200)))
     >>> read_log(path, Spec())
     Traceback (most recent call last):
@@ -142,14 +220,16 @@ def read_log(path: str | os.PathLike[str], spec: Spec, unknowns: int = 0) -> Log
     """
     where = str(path)
     columns, lines = read_columns(path, LOG_COLUMNS, field=FIELD)
-    kind = _require_columns(where, tuple(columns))
+    kind = _require_columns(where, tuple(columns), kind)
     rows = len(lines)
-    needed = max(MIN_CONTACT_SAMPLES, MIN_ROWS_PER_UNKNOWN * unknowns) if kind == "free_space" else MIN_CONTACT_SAMPLES
+    unknowns = free_space_unknowns(spec, columns) if kind == "free_space" else 0
+    needed = max(MIN_CONTACT_SAMPLES, MIN_ROWS_PER_UNKNOWN * unknowns) if kind == "free_space" \
+        else 2 * MIN_CONTACT_SAMPLES
     if rows < needed:
         raise SpecError(f"{FIELD} {where}", f"{rows} rows", f"at least {needed} rows "
                         + (f"({MIN_ROWS_PER_UNKNOWN} per estimated quantity, {unknowns} estimated)"
-                           if kind == "free_space" else "in a contact log"))
-    _require_time(where, columns["time"], lines)
+                           if kind == "free_space" else "in a contact log (in and out of contact)"))
+    _require_time(where, columns["time"], lines, kind)
     if kind == "free_space":
         _require_varies(where, "command", columns["command"], "a constant command excites nothing to fit")
         _require_unsaturated(where, columns["command"], lines, spec)
@@ -158,9 +238,5 @@ def read_log(path: str | os.PathLike[str], spec: Spec, unknowns: int = 0) -> Log
                 _require_varies(where, name, columns[name], "the axis must move in the log")
     else:
         _require_varies(where, "position", columns["position"], "the axis must move into the surface")
-        touching = columns["torque"] > spec.controller.contact_threshold
-        if int(touching.sum()) < MIN_CONTACT_SAMPLES:
-            raise SpecError(_where(where, "torque"), f"{int(touching.sum())} rows above "
-                            f"controller.contact_threshold = {spec.controller.contact_threshold:g} N m",
-                            f"at least {MIN_CONTACT_SAMPLES} rows in contact")
+        _require_contact(where, spec, columns)
     return Log(path=where, kind=kind, columns=columns, lines=lines)

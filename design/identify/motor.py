@@ -2,15 +2,18 @@ r"""Motor parameters from a free-space log: least squares on the toolkit's own p
 
 The model is the one everything else simulates: :func:`~fuzzimp.design.model.plant.plant_ode`
 with the spec's transmission, loads and driver (free space, no contact torque), integrated by
-the loop's RK4 (:func:`~fuzzimp.design.model.loop.plant_step`'s integrator) over each logged
-interval with the logged command held (zero-order hold, as a digital drive applies it). The log
-may be sampled unevenly: each interval has its own step.
+the loop's RK4 (:func:`~fuzzimp.design.model.loop.rk4_plant_step`) over each logged interval
+with the logged command held (zero-order hold, as a digital drive applies it; shifted by
+``identify.command_delay_samples`` rows where the drive applies it later). The log may be
+sampled unevenly: each interval has its own step. A measured signal moving against the spec's
+model on the logged command is refused by name before the fit (a sign convention).
 
 Estimation (single shooting, well conditioned: the plant's speed and current are stable modes
 and position is their integral, so one rollout over the log stays bounded)
 ---------------------------------------------------------------------------------------------
 The unknowns are the ``identify.parameters`` scaled by the spec's values, x_k = p_k / p_k⁰, and
-the initial state (θ₀ where position is measured, ω₀ and i₀). The residual of each measured
+the initial state (θ₀ where position is measured or cosine gravity makes the motion depend on
+it, ω₀ and i₀). The residual of each measured
 signal s (position [rad, output side], speed [rad/s, motor side], current [A]) is divided by a
 noise level σ_s, and IPOPT minimises
 
@@ -40,6 +43,10 @@ Both are reported as named combinations (exponents per parameter, one basis vect
 parameter), never as numbers. A parameter is identified when it has no component along a
 structural direction and its standard error s √((H⁺)_jj) is within ``max_relative_error``; its
 standard error and correlations are then those of a linearised, Gaussian least-squares estimate.
+
+All of that assumes the model explains the log. Each signal's residual RMS is compared with its
+noise level estimated from the log alone (:func:`~fuzzimp.design.identify.log.noise_level`); at
+:data:`MISFIT` times it or more the fit is reported as not fitting and nothing as identified.
 """
 
 from __future__ import annotations
@@ -51,14 +58,15 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.identify.log import Log
+from fuzzimp.design.identify.log import Log, noise_level, theta0_free
 from fuzzimp.design.model.loop import RK4_ACCURACY_LIMIT, rk4_plant_step
 from fuzzimp.design.model.plant import plant_ode, plant_parameters, state_space
 from fuzzimp.design.spec import Spec
-from fuzzimp.errors import SolverFailure, SpecError
-from fuzzimp.limits import charge, require_substeps
+from fuzzimp.errors import CostLimitError, SolverFailure, SpecError
+from fuzzimp.limits import charge, current
 
-__all__ = ["PARAMETER_INFO", "Estimate", "Direction", "MotorFit", "identify_motor", "unknowns_of", "value_of"]
+__all__ = ["PARAMETER_INFO", "Estimate", "Direction", "MotorFit", "identify_motor", "unknowns_of", "value_of",
+           "applied_command"]
 
 PARAMETER_INFO = {  # name -> (symbol, unit)
     "motor.inertia": ("J_m", "kg m^2"),
@@ -78,7 +86,10 @@ START_SPREAD = math.log(2.0)  # multistart draws: log-uniform within ×/÷ 2 of 
 STATIONARY = 1e-8  # relative gradient norm accepted as a solution when IPOPT stops on a tiny step
 REWEIGHTS = 4  # re-weighted solves at most
 RESIDUAL_FLOOR = 1e-6  # σ_s never below this fraction of the signal's spread (a noise-free log)
-EXPONENT_ZERO = 0.02  # exponents below this (the largest being 1) are shown as 0
+EXPONENT_ZERO = 0.02  # exponents below this (the largest being 1) are left out of a direction's text
+BYTES_PER_ROW_SUBSTEP = 7_500  # the fit's peak memory per row and RK4 substep (300,000 rows: 2.0 GiB, measured)
+CONVENTION = 0.2  # a signal correlating below minus this with the spec's model on the log is of the other sign
+MISFIT = 3.0  # a residual RMS this many times the log's own noise level: the model does not explain the signal
 
 
 @dataclass(frozen=True)
@@ -108,11 +119,12 @@ class Direction:
     (``structural``) or changes them by less than the noise allows to resolve (``practical``)."""
 
     kind: str
-    exponents: dict[str, float]
-    spread: float | None  # one standard error along it, in log units (None when structural)
+    exponents: dict[str, float]  # every parameter's, unrounded (the text shows those of at least EXPONENT_ZERO)
+    spread: float | None  # one standard error of t along it (p_k ∝ exp(t exponent_k)); None when structural
 
     def text(self) -> str:
-        terms = " · ".join(f"{PARAMETER_INFO[name][0]}^{e:+.2f}" for name, e in self.exponents.items())
+        terms = " · ".join(f"{PARAMETER_INFO[name][0]}^{e:+.2f}" for name, e in self.exponents.items()
+                           if abs(e) >= EXPONENT_ZERO)
         if self.kind == "structural":
             return (f"{terms} is not resolved by the measured signals: moving the parameters together this way "
                     "changes them by nothing measurable (structural, or nearly)")
@@ -141,6 +153,12 @@ class MotorFit:
     substeps: int
     prior_shift: float  # the prior's largest pull on an identified parameter, in its standard errors
     emf_tied: bool
+    misfits: dict[str, float]  # signals the model does not explain: residual RMS / the log's noise level
+    noise_levels: dict[str, float]  # each signal's noise level estimated from the log alone
+
+    @property
+    def model_fits(self) -> bool:
+        return not self.misfits
 
     @property
     def identified(self) -> tuple[Estimate, ...]:
@@ -180,14 +198,36 @@ def _fitted_spec(spec: Spec, names: tuple[str, ...], values: np.ndarray) -> Spec
                                         for section, fields in changes.items()})
 
 
-def _substeps(spec: Spec, steps: np.ndarray) -> int:
-    """RK4 substeps per logged interval keeping h|λ| within the loop's accuracy limit."""
+def _substeps(spec: Spec, log: Log) -> int:
+    """RK4 substeps per logged interval keeping h|λ| within the loop's accuracy limit (the longest
+    interval sets them: one rollout holds them fixed), within the run's substep and memory limits."""
+    steps = np.diff(log.time)
     rate = float(np.max(np.abs(np.linalg.eigvals(state_space(spec).A))))
     n, J = spec.transmission.speed_ratio, float(plant_parameters(spec)[0])
     rate = max(rate, n * spec.loads.coulomb_friction / (spec.loads.friction_smoothing * J))
-    needed = math.ceil(rate * float(np.max(steps)) / RK4_ACCURACY_LIMIT)
-    require_substeps(needed, rate, "the plant at identify's current estimate", float(np.max(steps)))
-    return max(1, needed)
+    k = int(np.argmax(steps))
+    needed = max(1, math.ceil(rate * float(steps[k]) / RK4_ACCURACY_LIMIT))
+    limits = current()
+    if needed > limits.substeps:
+        raise CostLimitError(
+            f"identify: the log's longest interval, {steps[k]:.3g} s (line {log.lines[k + 1]} of {log.path}), needs "
+            f"{needed:,} RK4 substeps for the plant's fastest mode |λ| = {rate:.3g} rad/s; the limit is substeps = "
+            f"{limits.substeps}. Is time in seconds? Else raise the limit with --limit substeps=N")
+    gib = len(log.time) * needed * BYTES_PER_ROW_SUBSTEP / 2**30
+    if gib > limits.memory_gib:
+        raise CostLimitError(
+            f"identify: {len(log.time):,} rows at {needed} RK4 substeps need about {gib:.1f} GiB for the fit's "
+            f"derivatives; the limit is memory_gib = {limits.memory_gib:g}. "
+            + ("So many substeps: is time in seconds? " if needed > 20 else "")
+            + "Decimate or shorten the log, or raise the limit with --limit memory_gib=N")
+    return needed
+
+
+def applied_command(log: Log, spec: Spec) -> np.ndarray:
+    """The command the axis got at each row: the logged one ``identify.command_delay_samples``
+    rows earlier (the first row's before the log began)."""
+    command, d = log.columns["command"], spec.identify.command_delay_samples
+    return command if d == 0 else np.r_[np.full(d, command[0]), command[:-d]]
 
 
 @dataclass
@@ -213,7 +253,7 @@ def _initial_guess(log: Log, spec: Spec):
     scale = np.array([float(np.std(cols["position"])) if "position" in cols else 1.0,
                       n * float(np.std(cols["speed"])) if "speed" in cols else 1.0,
                       float(np.std(cols["current"])) if "current" in cols else 1.0])
-    free = np.array(["position" in cols, True, True])
+    free = np.array([theta0_free(spec, cols), True, True])
     return guess, np.where(scale > 0, scale, 1.0), free
 
 
@@ -235,7 +275,7 @@ def _build(log: Log, spec: Spec, names: tuple[str, ...], substeps: int, max_iter
     x0 = ca.vertcat(*x0)
     step = rk4_plant_step(plant_ode(spec.loads.gravity_mode), substeps)
     time = log.time
-    controls = ca.DM(np.vstack([log.columns["command"][:-1], np.diff(time)]))
+    controls = ca.DM(np.vstack([applied_command(log, spec)[:-1], np.diff(time)]))
     states = ca.horzcat(x0, step.mapaccum("identify_rollout", len(time) - 1)(x0, controls, p))
     rows = {"position": (0, 1.0), "speed": (1, 1.0 / spec.transmission.speed_ratio), "current": (2, 1.0)}
     r = ca.vertcat(*[weights[k] * (states[rows[s][0], :].T * rows[s][1] - log.columns[s])
@@ -336,6 +376,8 @@ def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int):
             status = f"{status}; a re-weighted solve ended {status_new}: the previous weights kept"
             break
         w, cost, status, weights = w_new, cost_new, status_new, 1.0 / rms
+    else:
+        status = f"{status}; weights not settled within 10 % after {REWEIGHTS} re-weighted solves"
     return problem, w, cost, status, weights, tuple(starts)
 
 
@@ -353,8 +395,7 @@ def _pivot_basis(vectors: np.ndarray) -> np.ndarray:
             if other != row:
                 basis[other] -= basis[other, col] * basis[row]
         pivots.append(col)
-    basis /= np.max(np.abs(basis), axis=1, keepdims=True)
-    return np.where(np.abs(basis) < EXPONENT_ZERO, 0.0, basis)
+    return basis / np.max(np.abs(basis), axis=1, keepdims=True)
 
 
 def _information(problem: _Problem, w: np.ndarray, weights: np.ndarray, p_count: int):
@@ -384,27 +425,34 @@ def _analyse(info: np.ndarray, s2: float, names: tuple[str, ...], limit: float):
     directions = []
     for kind, mask in (("structural", structural), ("practical", practical)):
         if mask.any():
-            for row, k in zip(_pivot_basis(vec[:, mask].T), np.flatnonzero(mask)):
-                directions.append(Direction(kind=kind, spread=None if kind == "structural" else float(spread[k]),
-                                            exponents={names[j]: round(float(e), 2) for j, e in enumerate(row) if e}))
+            for row in _pivot_basis(vec[:, mask].T):
+                # one standard error of t in p_k ∝ exp(t u_k), u the row as shown
+                along = float(np.sqrt(max(row @ cov @ row, 0.0)) / (row @ row))
+                directions.append(Direction(kind=kind, spread=None if kind == "structural" else along,
+                                            exponents={names[j]: float(e) for j, e in enumerate(row)}))
     return cov, relative, blind, identified, tuple(directions)
 
 
-def _reason(blind: float, relative: float, limit: float) -> str:
+def _reason(blind: float, relative: float, limit: float, misfits: dict[str, float]) -> str:
+    if misfits:
+        return ("the model does not explain the log (" + ", ".join(f"{s}: residual {r:.3g} x its noise level"
+                                                                  for s, r in misfits.items())
+                + "), so its standard errors do not hold")
     if blind >= 1e-6:
         return "not resolved by the measured signals: it moves along an unresolved combination"
     return f"standard error {100 * relative:.3g} % of the estimate, above identify.max_relative_error = {100 * limit:g} %"
 
 
-def identify_motor(log: Log, spec: Spec) -> MotorFit:
-    """Estimate ``identify.parameters`` from a free-space log (module docstring).
+def identify_motor(log: Log, spec: Spec, progress=None) -> MotorFit:
+    """Estimate ``identify.parameters`` from a free-space log (module docstring); ``progress``
+    (a callable taking a line of text) hears what is being solved.
 
     Raises
     ------
     SpecError
         A parameter to estimate whose spec value is not positive.
     SolverFailure
-        IPOPT converged from none of the starts.
+        IPOPT converged from none of the starts, or only to non-physical (non-positive) values.
     CostLimitError
         The log would need more RK4 substeps, or more rolled-out work, than the run's limits.
 
@@ -432,23 +480,65 @@ def identify_motor(log: Log, spec: Spec) -> MotorFit:
     >>> {e.symbol: (round(e.value, 4), e.identified) for e in fit.estimates if e.symbol in ("R", "L")}
     {'R': (1.0, True), 'L': (0.5, True)}
     """
-    names = unknowns_of(spec)
-    p_count, steps = len(names), np.diff(log.time)
-    substeps = _substeps(spec, steps)
-    for _ in range(3):  # rebuild while the estimate's fastest mode needs more substeps than the spec's
+    names, say = unknowns_of(spec), progress or (lambda text: None)
+    p_count = len(names)
+    start = np.array([value_of(spec, n) for n in names])
+    substeps = _substeps(spec, log)
+    for attempt in range(3):  # rebuild while the estimate's fastest mode needs more substeps than the spec's
         charge(runs=(spec.identify.multistart + 1) * 10, samples=len(log.time), substeps=substeps,
                outputs=3, spend=False)
+        say(f"{len(log.time)} rows, {p_count} parameters, {substeps} RK4 substep(s) per interval: "
+            f"{spec.identify.multistart} start(s), then re-weighted solves")
         first = _build(log, spec, names, substeps, spec.identify.max_iterations)
+        if attempt == 0:
+            _require_convention(first, log, spec)
         problem, w, cost, status, weights, starts = _fit(
             first, lambda cut: _build(log, spec, names, substeps, spec.identify.max_iterations, cut),
             log, spec, p_count)
-        start = np.array([value_of(spec, n) for n in names])
-        fitted = _fitted_spec(spec, names, start * w[:p_count])
-        needed = _substeps(fitted, steps)
+        values = start * w[:p_count]
+        if np.any(values <= 0):
+            k = int(np.argmin(values))
+            raise SolverFailure(f"identify: the best fit needs {names[k]} = {values[k]:.4g}, not a physical value; "
+                                "the log does not fit the model with positive parameters (check the columns' units "
+                                "and signs, identify.command_delay_samples and the spec's transmission and loads)")
+        fitted = _fitted_spec(spec, names, values)
+        needed = _substeps(fitted, log)
         if needed <= substeps:
-            break
+            return _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, substeps)
         substeps = needed
-    return _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, substeps)
+    raise SolverFailure(f"identify: the estimate's fastest mode kept needing more RK4 substeps ({substeps} after "
+                        f"{attempt + 1} rebuilds); check the spec's values against the log")
+
+
+def _require_convention(problem: _Problem, log: Log, spec: Spec) -> None:
+    """Each measured signal moves with the spec's model on the log's command, not against it: a
+    column of the opposite sign (a drive counting the other way, or wiring) is refused with its
+    name before a fit finds negative parameters for it. Position is compared through increments."""
+    states = np.asarray(problem.rollout(np.r_[np.ones(len(problem.names)), np.zeros(int(problem.state_free.sum()))]))
+    model = {"position": states[0], "speed": states[1] / spec.transmission.speed_ratio, "current": states[2]}
+    for name in log.signals:
+        a, b = model[name], log.columns[name]
+        if name == "position":
+            a, b = np.diff(a), np.diff(b)
+        a, b = a - np.mean(a), b - np.mean(b)
+        scale = float(np.linalg.norm(a) * np.linalg.norm(b))
+        value = float(a @ b) / scale if scale else 0.0
+        if value < -CONVENTION:
+            raise SpecError(f"--data {log.path} column {name}", "moves against the model",
+                            f"a {name} that moves as the spec's model does on the logged command (positive "
+                            "command, positive speed and current)", f"correlation {value:.2f} with the model's; "
+                            "negate the column if the drive counts the other way")
+
+
+def _misfits(log: Log, simulated: dict[str, np.ndarray]) -> dict[str, float]:
+    """Signals whose residual RMS is :data:`MISFIT` times their noise level or more: ratio per signal."""
+    out = {}
+    for s in log.signals:
+        rms = float(np.sqrt(np.mean((simulated[s] - log.columns[s]) ** 2)))
+        level = noise_level(log.columns[s])
+        if rms > MISFIT * level:
+            out[s] = rms / level if level > 0 else math.inf
+    return out
 
 
 def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, substeps) -> MotorFit:
@@ -456,13 +546,19 @@ def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, sub
     limit = spec.identify.max_relative_error
     info, s2 = _information(problem, w, weights, p_count)
     cov, relative, blind, identified, directions = _analyse(info, s2, names, limit)
+    states = np.asarray(problem.rollout(w))
+    n = spec.transmission.speed_ratio
+    simulated = {"position": states[0], "speed": states[1] / n, "current": states[2]}
+    misfits = _misfits(log, simulated)
+    if misfits:  # standard errors assume the model explains the log; here it does not
+        identified = np.zeros(p_count, dtype=bool)
     values = np.array([value_of(fitted, n) for n in names])
     starts_values = np.array([value_of(spec, n) for n in names])
     estimates = tuple(Estimate(name=n, start=float(starts_values[k]), value=float(values[k]),
                                identified=bool(identified[k]),
                                standard_error=float(relative[k] * values[k]) if identified[k] else None,
                                relative_error=None if blind[k] >= 1e-6 else float(relative[k]),
-                               reason="" if identified[k] else _reason(blind[k], relative[k], limit))
+                               reason="" if identified[k] else _reason(blind[k], relative[k], limit, misfits))
                       for k, n in enumerate(names))
     # The prior's pull: its gradient at the answer, mapped through the data's information.
     prior_gradient = (w[:p_count] - 1) / PRIOR_SPREAD**2 * w[:p_count]
@@ -471,9 +567,6 @@ def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, sub
     sel = np.flatnonzero(identified)
     sub = cov[np.ix_(sel, sel)]
     d = np.sqrt(np.diag(sub)) if sel.size else np.zeros(0)
-    states = np.asarray(problem.rollout(w))
-    n = spec.transmission.speed_ratio
-    simulated = {"position": states[0], "speed": states[1] / n, "current": states[2]}
     x0 = problem.state_guess.copy()
     x0[problem.state_free] += problem.state_scale[problem.state_free] * w[p_count:]
     rms = {s: float(np.sqrt(np.mean((simulated[s] - log.columns[s]) ** 2))) for s in log.signals}
@@ -482,5 +575,6 @@ def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, sub
                     initial_state={"position": float(x0[0]), "speed": float(x0[1] / n), "current": float(x0[2])},
                     time=log.time, measured={s: log.columns[s] for s in log.signals},
                     simulated={s: simulated[s] for s in log.signals}, starts=starts, status=status, cost=cost,
-                    samples=len(log.time), substeps=substeps, prior_shift=prior_shift,
+                    samples=len(log.time), substeps=substeps, prior_shift=prior_shift, misfits=misfits,
+                    noise_levels={s: noise_level(log.columns[s]) for s in log.signals},
                     emf_tied=spec.identify.emf_equals_torque_constant and "motor.torque_constant" in names)
