@@ -18,7 +18,6 @@ reader never sees a half-written identification.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -32,19 +31,12 @@ from fuzzimp.reports.design_file import finite_or_none
 from fuzzimp.reports.mpl import plt
 from fuzzimp.reports.plots import FAIL_COLOUR, WIDE, _layout, _png
 from fuzzimp.reports.provenance import TOOL_VERSION, environment
+from fuzzimp.reports.rundir import file_sha256
 
 __all__ = ["IDENTIFY_FILE", "IDENTIFIED_SPEC", "IDENTIFY_SCHEMA", "identification_to_dict", "write_identification"]
 
 IDENTIFY_FILE, IDENTIFIED_SPEC, IDENTIFY_SCHEMA = "identify.json", "identified.toml", "fuzzimp.identify/1"
 UNITS = {"position": "rad", "speed": "rad/s", "current": "A"}
-
-
-def _sha256(path: str) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _coefficients(tf) -> dict[str, list[float]]:
@@ -107,7 +99,7 @@ def identification_to_dict(fit: MotorFit | ContactFit, log: Log, spec: Spec, spe
         "schema": IDENTIFY_SCHEMA,
         "tool_version": TOOL_VERSION,
         "kind": log.kind,
-        "log": {"path": log.path, "sha256": _sha256(log.path), "rows": int(len(log.time)),
+        "log": {"path": log.path, "sha256": file_sha256(log.path), "rows": int(len(log.time)),
                 "columns": list(log.columns), "ignored_columns": list(log.ignored),
                 "duration": float(log.time[-1] - log.time[0])},
         "spec": {"source": spec_source, "hash": spec_hash(spec)},

@@ -36,7 +36,7 @@ from fuzzimp.interrupts import deferred
 from fuzzimp.textfile import read_text
 
 __all__ = ["MANIFEST", "MANIFEST_SCHEMA", "claim_run_folder", "run_transaction", "read_manifest",
-           "manifest_problems"]
+           "manifest_problems", "file_sha256"]
 
 MANIFEST = "manifest.json"
 MANIFEST_SCHEMA = "fimp.run/1"
@@ -225,7 +225,8 @@ def claim_run_folder(out: str | os.PathLike[str], *, replaces: bool = True) -> I
         _unlock(path, claim.lock)
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a file's bytes, read in blocks (manifests, and the log identify.json names)."""
     digest = hashlib.sha256()
     with open(path, "rb") as stream:
         for block in iter(lambda: stream.read(1 << 20), b""):
@@ -237,7 +238,7 @@ def _write_manifest(stage: Path, command: str, carried: Mapping[str, str]) -> No
     files = {}
     for item in sorted(stage.iterdir()):
         if item.is_file():
-            entry: dict[str, object] = {"sha256": _sha256(item), "bytes": item.stat().st_size}
+            entry: dict[str, object] = {"sha256": file_sha256(item), "bytes": item.stat().st_size}
             if item.name in carried:
                 entry["carried_from"] = carried[item.name]
             files[item.name] = entry
@@ -245,7 +246,7 @@ def _write_manifest(stage: Path, command: str, carried: Mapping[str, str]) -> No
             files[item.name] = {"folder": True}
             for inner in sorted(item.rglob("*")):  # a folder's files by their paths: checked like the rest
                 if inner.is_file():
-                    files[inner.relative_to(stage).as_posix()] = {"sha256": _sha256(inner), "bytes": inner.stat().st_size}
+                    files[inner.relative_to(stage).as_posix()] = {"sha256": file_sha256(inner), "bytes": inner.stat().st_size}
     manifest = {"schema": MANIFEST_SCHEMA, "command": command, "tool_version": __version__,
                 "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "files": files}
     (stage / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
@@ -365,7 +366,7 @@ def _fill(stage: Path, path: Path, carry: Mapping[str, str | os.PathLike[str]],
             else:
                 shutil.copy2(item, stage / item.name)  # a copy: a writer may change it in place
             entry = before.get(item.name)
-            if not isinstance(entry, dict) or (not item.is_dir() and entry.get("sha256") != _sha256(item)):
+            if not isinstance(entry, dict) or (not item.is_dir() and entry.get("sha256") != file_sha256(item)):
                 carried[item.name] = UNRECORDED  # no run recorded these bytes: the manifest says so
             elif entry.get("carried_from"):
                 carried[item.name] = entry["carried_from"]
@@ -401,7 +402,7 @@ def manifest_problems(folder: str | os.PathLike[str]) -> list[str]:
             continue
         if not item.is_file():
             problems.append(f"{name}: listed in manifest.json but missing")
-        elif _sha256(item) != entry.get("sha256"):
+        elif file_sha256(item) != entry.get("sha256"):
             problems.append(f"{name}: its contents are not the ones this run wrote (SHA-256 differs from manifest.json)")
     extra = sorted(p.name for p in folder.iterdir() if p.name not in manifest["files"] and p.name != MANIFEST)
     for name, entry in manifest["files"].items():  # inside a listed folder: only the files listed with it
