@@ -322,6 +322,21 @@ def test_a_bad_log_exits_2_names_the_problem_and_writes_nothing(tmp_path, capsys
     assert not out.exists()
 
 
+def test_a_free_space_log_with_a_torque_column_is_read_as_told(tmp_path, capsys):
+    """A torque column makes a log a contact log unless --kind free-space says otherwise; then the
+    torque is named as not used and the motor is fitted."""
+    log = write_free_space_log(tmp_path / "t.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=800,
+                               amplitude=3.0, hold=40, noise=5e-4, signals=("position", "speed", "current"))
+    lines = log.read_text().splitlines()
+    log.write_text("\n".join([lines[0] + ",torque"] + [line + ",0.0" for line in lines[1:]]) + "\n")
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC)
+    assert code == 2 and "--kind free-space" in capsys.readouterr().err and not out.exists()
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC, "--kind", "free-space", "--set", "identify.multistart=1")
+    assert code == 0
+    data = json.loads((out / "identify.json").read_text())
+    assert data["kind"] == "free_space" and data["log"]["ignored_columns"] == ["torque"]
+
+
 def test_a_speed_of_the_other_sign_is_refused_by_name(tmp_path, capsys):
     """A drive that counts speed the other way: refused naming the column, before any fit (which
     would otherwise end in negative parameters)."""

@@ -66,7 +66,8 @@ class Log:
     @property
     def ignored(self) -> tuple[str, ...]:
         """Columns present that this kind of log does not use."""
-        return tuple(name for name in ("command", "current") if self.kind == "contact" and name in self.columns)
+        unused = ("command", "current") if self.kind == "contact" else ("torque",)
+        return tuple(name for name in unused if name in self.columns)
 
 
 def _where(path: str, column: str) -> str:
@@ -174,7 +175,7 @@ def contact_threshold(spec: Spec, torque: np.ndarray) -> float:
     return max(spec.controller.contact_threshold, CONTACT_NOISE * noise_level(torque))
 
 
-def _require_contact(path: str, spec: Spec, columns: dict[str, np.ndarray]) -> None:
+def _require_contact(path: str, spec: Spec, columns: dict[str, np.ndarray], why: str = "") -> None:
     torque, threshold = columns["torque"], contact_threshold(spec, columns["torque"])
     touching = int(np.sum(torque > threshold))
     named = f"the contact threshold {threshold:g} N m (controller.contact_threshold, or 4 x the torque's noise)"
@@ -183,7 +184,7 @@ def _require_contact(path: str, spec: Spec, columns: dict[str, np.ndarray]) -> N
                 "torque (negate the column if the sensor counts the other way)"
                 if np.sum(torque < -threshold) > touching else "")
         raise SpecError(_where(path, "torque"), f"{touching} rows above {named}",
-                        f"at least {MIN_CONTACT_SAMPLES} rows in contact" + hint)
+                        f"at least {MIN_CONTACT_SAMPLES} rows in contact" + hint + why)
     free = int(torque.size - touching)
     if free < MIN_CONTACT_SAMPLES:
         raise SpecError(_where(path, "torque"), f"{free} rows at or below {named} (median torque "
@@ -220,7 +221,7 @@ def read_log(path: str | os.PathLike[str], spec: Spec, kind: str = "auto") -> Lo
     """
     where = str(path)
     columns, lines = read_columns(path, LOG_COLUMNS, field=FIELD)
-    kind = _require_columns(where, tuple(columns), kind)
+    asked, kind = kind, _require_columns(where, tuple(columns), kind)
     rows = len(lines)
     unknowns = free_space_unknowns(spec, columns) if kind == "free_space" else 0
     needed = max(MIN_CONTACT_SAMPLES, MIN_ROWS_PER_UNKNOWN * unknowns) if kind == "free_space" \
@@ -238,5 +239,6 @@ def read_log(path: str | os.PathLike[str], spec: Spec, kind: str = "auto") -> Lo
                 _require_varies(where, name, columns[name], "the axis must move in the log")
     else:
         _require_varies(where, "position", columns["position"], "the axis must move into the surface")
-        _require_contact(where, spec, columns)
+        _require_contact(where, spec, columns, " (read as a contact log because it has a torque column; --kind "
+                         "free-space reads it as free space)" if asked == "auto" else "")
     return Log(path=where, kind=kind, columns=columns, lines=lines)
