@@ -327,7 +327,9 @@ def _stationarity(problem: _Problem, w: np.ndarray, weights: np.ndarray, p_count
 
 
 def _accepted(status: str) -> bool:
-    return status in ("Solve_Succeeded", "Solved_To_Acceptable_Level") or status.endswith(")")
+    """A converged status (of :func:`_solve`), not one at a non-physical point."""
+    converged = status.startswith(("Solve_Succeeded", "Solved_To_Acceptable_Level")) or "(stationary to " in status
+    return converged and "non-physical" not in status
 
 
 def _residual_rms(problem: _Problem, w: np.ndarray, log: Log) -> np.ndarray:
@@ -345,6 +347,8 @@ def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int):
     for k in range(spec.identify.multistart):
         x = np.ones(p_count) if k == 0 else np.exp(rng.uniform(-START_SPREAD, START_SPREAD, p_count))
         w, cost, status = _solve(first, np.r_[x, nuisance], 1.0 / spread, p_count)
+        if _accepted(status) and np.any(w[:p_count] <= 0):  # the parameters are free to cross 0
+            status += " at a non-physical point (a parameter <= 0)"
         starts.append({"start": [float(v) for v in x], "status": status, "cost": cost})
         if _accepted(status) and (best is None or cost < best[1]):
             best = (w, cost)
