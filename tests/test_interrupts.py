@@ -122,6 +122,22 @@ def test_design_interrupted_inside_ipopt_stops_at_once_and_keeps_the_old_run(old
     assert MANIFEST in before
 
 
+@pytest.mark.slow
+def test_identify_interrupted_inside_ipopt_stops_at_once_and_keeps_the_old_run(old_run, tmp_path):
+    """The same for identify's least squares: Ctrl-C inside IPOPT ends the run (exit 130), the
+    folder it would have replaced is left as it was."""
+    from tests.log_oracles import write_free_space_log
+
+    log = write_free_space_log(tmp_path / "log.csv", (0.012, 0.085, 0.0105, 1.1, 0.45), rows=20000,
+                               signals=("position", "speed", "current"))
+    out, before = _fresh_copy(old_run, tmp_path)
+    code, seconds, err = _stop_after(_fimp("identify", "--data", str(log), "--out", str(out)), signal.SIGINT,
+                                     "start 1 of")
+    assert code == 130, err
+    assert seconds < EXIT_SECONDS and "wrote" not in err
+    assert _digest(out) == before and not (out / "identify.json").exists()
+
+
 SHIPPED_DESIGN = str(Path(__file__).resolve().parents[1] / "specs" / "default.design.json")
 
 

@@ -63,6 +63,7 @@ from fuzzimp.design.model.loop import RK4_ACCURACY_LIMIT, rk4_plant_step
 from fuzzimp.design.model.plant import plant_ode, plant_parameters, state_space
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import CostLimitError, SolverFailure, SpecError
+from fuzzimp.interrupts import reraise_swallowed
 from fuzzimp.limits import charge, current
 
 __all__ = ["PARAMETER_INFO", "Estimate", "Direction", "MotorFit", "identify_motor", "unknowns_of", "value_of",
@@ -306,7 +307,8 @@ def _solve(problem: _Problem, start: np.ndarray, weights: np.ndarray, p_count: i
     at most :data:`STATIONARY` of the largest column-residual product.
     """
     bound = np.zeros(0) if problem.cut is None else problem.cut @ start[:p_count]
-    sol = problem.solver(x0=start, p=weights, lbx=-np.inf, ubx=np.inf, lbg=bound, ubg=bound)
+    with reraise_swallowed():  # IPOPT turns Ctrl-C into a failed solve: make it an interrupt again
+        sol = problem.solver(x0=start, p=weights, lbx=-np.inf, ubx=np.inf, lbg=bound, ubg=bound)
     w, status = np.array(sol["x"]).ravel(), problem.solver.stats()["return_status"]
     if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
         level = _stationarity(problem, w, weights, p_count)
@@ -337,7 +339,7 @@ def _residual_rms(problem: _Problem, w: np.ndarray, log: Log) -> np.ndarray:
     return np.sqrt(np.mean(r.reshape(len(log.signals), -1) ** 2, axis=1))
 
 
-def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int):
+def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int, say):
     """Pass 1 from every start with spread weights, then from the best with residual weights
     (``rebuild(cut)`` makes the problem that keeps ``cut @ x`` fixed)."""
     spread = np.array([max(float(np.std(log.columns[s])), 1e-300) for s in log.signals])
@@ -346,6 +348,7 @@ def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int):
     starts, best = [], None
     for k in range(spec.identify.multistart):
         x = np.ones(p_count) if k == 0 else np.exp(rng.uniform(-START_SPREAD, START_SPREAD, p_count))
+        say(f"start {k + 1} of {spec.identify.multistart}: IPOPT")
         w, cost, status = _solve(first, np.r_[x, nuisance], 1.0 / spread, p_count)
         if _accepted(status) and np.any(w[:p_count] <= 0):  # the parameters are free to cross 0
             status += " at a non-physical point (a parameter <= 0)"
@@ -498,7 +501,7 @@ def identify_motor(log: Log, spec: Spec, progress=None) -> MotorFit:
             _require_convention(first, log, spec)
         problem, w, cost, status, weights, starts = _fit(
             first, lambda cut: _build(log, spec, names, substeps, spec.identify.max_iterations, cut),
-            log, spec, p_count)
+            log, spec, p_count, say)
         values = start * w[:p_count]
         if np.any(values <= 0):
             k = int(np.argmin(values))
