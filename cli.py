@@ -233,6 +233,10 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
     if not os.path.isdir(args.run_dir):
         raise RunFolderError(f"--run {args.run_dir}: not a folder; expected a run folder written by `fimp verify`")
+    if os.path.isfile(os.path.join(args.run_dir, "identify.json")):
+        raise RunFolderError(f"--run {args.run_dir}: an identification (fimp identify) has no report; its "
+                             "identify.json, identified.toml and fit.png or contact.png are the result "
+                             "(docs/identify.md)")
     html, pdf = render_report(args.run_dir)
     print(f"wrote {html} and {pdf}")
     return EXIT_OK

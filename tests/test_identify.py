@@ -85,6 +85,8 @@ def test_identified_toml_is_the_spec_with_the_estimates(harmonic_fit):
     assert (harmonic_fit / "fit.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in harmonic_fit.iterdir()) == ["fit.png", "identified.toml", "identify.json",
                                                              "manifest.json"]
+    assert main(["report", "--run", str(harmonic_fit)]) == 2  # no report of an identification, said so
+    assert sorted(p.name for p in harmonic_fit.iterdir())[0] == "fit.png" and len(list(harmonic_fit.iterdir())) == 4
 
 
 def test_coulomb_friction_is_estimated_beside_the_motor(tmp_path):
