@@ -361,8 +361,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     _print_identification(fit)
     print(f"wrote {args.out}/" + ", ".join(files))
     if not getattr(fit, "model_fits", True):
-        print("MODEL DOES NOT FIT: " + ", ".join(f"{s} residual {r:.3g} x its noise level" for s, r in
-                                                 fit.misfits.items())
+        print("MODEL DOES NOT FIT: " + ", ".join(f"{s}'s residual carries the command ({r:.3g} standard "
+                                                 "deviations)" for s, r in fit.misfits.items())
               + "; no parameter is reported as identified (docs/identify.md)", file=sys.stderr)
         return EXIT_CHECK_FAILED
     return EXIT_OK
@@ -390,8 +390,10 @@ def _print_identification(fit) -> None:
         print(f"    press {k} (t = {p.start_time:.4g}-{p.end_time:.4g} s, {p.samples} rows): K_e = {p.stiffness:.6g} "
               f"[{p.stiffness_interval[0]:.6g}, {p.stiffness_interval[1]:.6g}]"
               + ("" if p.usable else " (interval reaches 0: not used for the range)"))
-    for start, rows in fit.dropped:
-        print(f"    a contact of {rows} rows at t = {start:.4g} s: too short to fit, not used")
+    if fit.dropped:
+        first = fit.dropped[0]
+        print(f"    {len(fit.dropped)} contact(s) too short to fit, not used (the first: {first[1]} rows at t = "
+              f"{first[0]:.4g} s; identify.json lists them)")
     if fit.excluded[0]:
         print(f"    {fit.excluded[0]} rows with torque above the threshold are not past the surface (first: line "
               f"{fit.excluded[1]}): not used")

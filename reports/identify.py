@@ -57,8 +57,9 @@ def _motor_section(fit: MotorFit) -> dict:
         "residual_rms": {s: {"value": v, "unit": UNITS[s]} for s, v in fit.residual_rms.items()},
         "model_fits": fit.model_fits,
         "fit_quality": {s: {"residual_rms": fit.residual_rms[s], "noise_level": fit.noise_levels[s],
-                            "ratio": finite_or_none(fit.residual_rms[s] / fit.noise_levels[s])
-                            if fit.noise_levels[s] > 0 else None, "explained": s not in fit.misfits}
+                            "residual_to_noise": finite_or_none(fit.residual_rms[s] / fit.noise_levels[s])
+                            if fit.noise_levels[s] > 0 else None,
+                            "input_correlation": fit.input_correlations[s], "explained": s not in fit.misfits}
                         for s in fit.residual_rms},
         "initial_state": fit.initial_state,
         "prior_shift_in_standard_errors": fit.prior_shift,

@@ -61,7 +61,7 @@ def test_a_harmonic_drive_motor_is_recovered_within_3_percent_and_its_errors_cov
     assert data["free_space"]["unidentified"] == []
     assert data["free_space"]["prior_shift_in_standard_errors"] < 0.01
     assert data["free_space"]["model_fits"] is True
-    assert all(q["explained"] and q["ratio"] < 1.5 for q in data["free_space"]["fit_quality"].values())
+    assert all(q["explained"] and q["input_correlation"] < 5 for q in data["free_space"]["fit_quality"].values())
     # The fitted speed transfer function is the physical formula evaluated at the truth (within the errors).
     num, den = speed_tf_coefficients(HD_TRUTH, n=0.01, link=HD_LINK)
     tf = data["free_space"]["fitted_speed_tf"]
@@ -129,12 +129,64 @@ def test_a_delayed_command_is_caught_as_a_misfit_and_fitted_when_the_delay_is_gi
         assert params[name]["identified"] and abs(params[name]["value"] / truth - 1) < 0.03, name
 
 
+def _rewrite(log, column, change):
+    """The log with one column replaced by ``change(values)`` (full precision)."""
+    header = log.read_text().splitlines()[0].split(",")
+    data = np.loadtxt(log, delimiter=",", skiprows=1)
+    k = header.index(column)
+    data[:, k] = change(data[:, k])
+    log.write_text(",".join(header) + "\n" + "\n".join(",".join(repr(float(v)) for v in row) for row in data) + "\n")
+    return log
+
+
+def test_quantised_and_filtered_signals_are_not_taken_for_a_misfit(tmp_path):
+    """A 14-bit encoder (position in whole counts, no other noise) and a drive's filtered speed
+    estimate (first-order, a = 0.9 at 10 kHz): the model is exact, so neither may be reported as
+    not fitting, and the motor comes back within 3 %."""
+    from scipy.signal import lfilter
+
+    count = 2 * np.pi / 2**14
+    log = write_free_space_log(tmp_path / "q.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=2500,
+                               amplitude=3.0, hold=40, noise=0.0, seed=12, signals=("position",))
+    _rewrite(log, "position", lambda x: np.round(x / count) * count)
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC, "--set", "identify.multistart=1")
+    assert code == 0 and _parameters(out)[0]["free_space"]["model_fits"] is True
+    rng = np.random.default_rng(13)
+    log = write_free_space_log(tmp_path / "f.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=2500,
+                               amplitude=3.0, hold=40, noise=0.0, seed=13)
+    _rewrite(log, "speed", lambda x: x + lfilter([0.1], [1.0, -0.9], rng.normal(0.0, 0.01 * np.std(x), x.size)))
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC, "--set", "identify.multistart=1")
+    data, params = _parameters(out)
+    assert code == 0 and data["free_space"]["model_fits"] is True
+    for name, truth in zip(NAMES, HD_TRUTH):
+        if params[name]["identified"]:
+            assert abs(params[name]["value"] / truth - 1) < 0.03, name
+
+
+def test_a_log_that_starts_in_motion_passes_the_sign_check(tmp_path):
+    """The seed's motor logged from the middle of a move (position only, 0.5 rad/s and 5 A at the
+    first row, not logged): its start is fitted, not taken for a column of the other sign."""
+    log = write_free_space_log(tmp_path / "m.csv", TEXTBOOK_TRUTH, rows=2000, seed=14, signals=("position",),
+                               noise=1e-3)
+    text = log.read_text().splitlines()
+    header, rows = text[0], [line.split(",") for line in text[1:]]
+    t = np.array([float(r[0]) for r in rows])
+    command = np.array([float(r[1]) for r in rows])
+    moving = simulate_free_space(TEXTBOOK_TRUTH, t, command, initial=(0.0, -0.5, -5.0))["position"]
+    noisy = moving + np.random.default_rng(15).normal(0.0, 1e-3 * np.std(moving), moving.size)
+    log.write_text(header + "\n" + "\n".join(f"{float(a)!r},{float(u)!r},{float(p)!r}"
+                                             for a, u, p in zip(t, command, noisy)) + "\n")
+    code, out = _identify(tmp_path, log, "--set", "identify.multistart=1")
+    assert code == 0, out
+    assert _parameters(out)[0]["free_space"]["initial_state"]["speed"] == pytest.approx(-0.5, rel=0.05)
+
+
 def test_cosine_gravity_makes_the_start_position_an_unknown(tmp_path):
-    """5 N m of cosine gravity at the output, the axis starting at 0.15 rad, position not logged:
+    """5 N m of cosine gravity at the output, the axis starting at 2 rad, position not logged:
     the start position is estimated (gravity makes the motion depend on it) and the motor comes
     back within 3 %, its errors covering the truth."""
     log = write_free_space_log(tmp_path / "g.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=2500,
-                               amplitude=3.0, hold=40, noise=5e-4, seed=9, gravity=5.0, start_position=0.15)
+                               amplitude=3.0, hold=40, noise=5e-4, seed=9, gravity=5.0, start_position=2.0)
     code, out = _identify(tmp_path, log, "--spec", HARMONIC, "--set", "identify.multistart=1",
                           "--set", 'loads.gravity_mode="cosine"', "--set", "loads.gravity_torque=5.0")
     assert code == 0
@@ -142,7 +194,8 @@ def test_cosine_gravity_makes_the_start_position_an_unknown(tmp_path):
     for name, truth in zip(NAMES, HD_TRUTH):
         assert params[name]["identified"] and abs(params[name]["value"] / truth - 1) < 0.03, name
         assert abs(params[name]["value"] - truth) <= 3 * params[name]["standard_error"], name
-    assert data["free_space"]["initial_state"]["position"] == pytest.approx(0.15, abs=0.01)
+    # 2 rad, not its mirror -2 (cos agrees there; a fit from one start settled at it)
+    assert data["free_space"]["initial_state"]["position"] == pytest.approx(2.0, abs=0.01)
 
 
 def test_the_textbook_motor_names_the_combination_its_weak_back_emf_hides(tmp_path):
@@ -385,7 +438,9 @@ def test_noise_dips_do_not_split_a_press_and_short_touches_are_listed(tmp_path):
     low, high = data["suggested_stiffness_range"]
     assert 25.0 < low < 50.0 < high < 100.0, (low, high)
     assert all(p["stiffness_interval"][0] > 0 for p in data["presses"] if p["usable"])
-    assert {"start_time": pytest.approx(t_end + 0.1), "rows": 15} in data["dropped_presses"]
+    # the touch (with any noise rows just before it that exceed the lower hysteresis level)
+    assert any(15 <= d["rows"] < 20 and t_end - 0.01 <= d["start_time"] <= t_end + 0.1 + 1e-9
+               for d in data["dropped_presses"]), data["dropped_presses"]
 
 
 def test_a_press_at_constant_speed_fits_the_stiffness_without_the_damping(tmp_path):

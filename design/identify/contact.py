@@ -2,9 +2,10 @@ r"""Environment stiffness K_e (and damping D_e) from a contact log, and the stif
 
 The contact model is eq. (21) with damping, as the loop simulates it
 (:func:`~fuzzimp.design.model.plant.contact_torque`): T = K_e (θ − θ_e) + D_e ω while the tool
-presses (θ > θ_e). Its samples are the rows whose torque exceeds ``controller.contact_threshold``,
-or 4 x the torque's noise level where the sensor is noisier (and, with a ``surface`` column, whose
-position is past the surface); runs of them at most two rows apart are one press. The output-side speed ω is
+presses (θ > θ_e). Its samples are, with a ``surface`` column, the rows past the surface; without
+one, the runs whose torque exceeds ``controller.contact_threshold`` (or 4 x the torque's noise
+level where the sensor is noisier), each lasting while the torque stays above a quarter of that;
+runs at most two rows apart are one press. The output-side speed ω is
 n × the ``speed`` column where the log has one, else the derivative of position
 (:func:`numpy.gradient`, second order, uneven steps allowed).
 
@@ -92,11 +93,22 @@ class ContactFit:
 
 
 def contact_rows(log: Log, spec: Spec) -> np.ndarray:
-    """Mask of the rows in contact: torque above the threshold (and past the surface where known)."""
-    touching = log.columns["torque"] > contact_threshold(spec, log.columns["torque"])
+    """Mask of the rows in contact. With a ``surface`` column, the rows past it: selecting by the
+    torque, the fitted variable itself, would bias K_e upward where the torque is near its noise.
+    Without one, by the torque, with hysteresis: a press starts where the torque exceeds the
+    contact threshold (:func:`~fuzzimp.design.identify.log.contact_threshold`) and lasts while
+    it stays above a quarter of that (noise near the threshold does not split a press)."""
     if "surface" in log.columns:
-        touching &= log.columns["position"] > log.columns["surface"]
-    return touching
+        return log.columns["position"] > log.columns["surface"]
+    torque = log.columns["torque"]
+    high = contact_threshold(spec, torque)
+    low = max(spec.controller.contact_threshold, high / 4)
+    above = torque > low
+    keep = np.zeros(torque.size, dtype=bool)
+    for run in _runs(above):
+        if np.any(torque[run] > high):
+            keep[run] = True
+    return keep
 
 
 def _runs(mask: np.ndarray) -> list[np.ndarray]:
@@ -226,8 +238,8 @@ def identify_contact(log: Log, spec: Spec) -> ContactFit:
     >>> _ = path.write_text("time,torque,position,surface\\n" + "".join(
     ...     f"{t},{max(0.0, 50 * (x - 0.1))},{x},0.1\\n" for t, x in rows))
     >>> fit = identify_contact(read_log(path, Spec()), Spec())
-    >>> round(fit.stiffness, 6), fit.stiffness_interval[0] <= 50 <= fit.stiffness_interval[1]
-    (50.0, True)
+    >>> round(fit.stiffness, 6), tuple(round(v, 6) for v in fit.stiffness_interval)  # noise-free: no width
+    (50.0, (50.0, 50.0))
     """
     n, conf = spec.transmission.speed_ratio, spec.identify.confidence
     excluded = _excluded(log, spec)

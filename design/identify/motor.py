@@ -44,9 +44,12 @@ parameter), never as numbers. A parameter is identified when it has no component
 structural direction and its standard error s √((H⁺)_jj) is within ``max_relative_error``; its
 standard error and correlations are then those of a linearised, Gaussian least-squares estimate.
 
-All of that assumes the model explains the log. Each signal's residual RMS is compared with its
-noise level estimated from the log alone (:func:`~fuzzimp.design.identify.log.noise_level`); at
-:data:`MISFIT` times it or more the fit is reported as not fitting and nothing as identified.
+All of that assumes the model explains the log. A model that does leaves each signal a residual
+of noise, independent of the command; one that does not (a delay left out, friction or dynamics
+it lacks) leaves the command's trace in it. :func:`input_correlation` measures that trace (the
+residual's cross-correlation with the command, in standard deviations under independence,
+allowing both to be coloured); above :data:`MISFIT` the fit is reported as not fitting and
+nothing as identified.
 """
 
 from __future__ import annotations
@@ -90,7 +93,9 @@ RESIDUAL_FLOOR = 1e-6  # σ_s never below this fraction of the signal's spread (
 EXPONENT_ZERO = 0.02  # exponents below this (the largest being 1) are left out of a direction's text
 BYTES_PER_ROW_SUBSTEP = 7_500  # the fit's peak memory per row and RK4 substep (300,000 rows: 2.0 GiB, measured)
 CONVENTION = 0.2  # a signal correlating below minus this with the spec's model on the log is of the other sign
-MISFIT = 3.0  # a residual RMS this many times the log's own noise level: the model does not explain the signal
+MISFIT = 5.0  # residual-command correlation, in standard deviations, above which the model does not explain a signal
+RESOLVED = 1e-4  # a residual below this fraction of its signal's spread is the RK4's own error, not judged
+INPUT_LAGS = 100  # rows after a command over which its trace in the residual is looked for
 
 
 @dataclass(frozen=True)
@@ -154,8 +159,9 @@ class MotorFit:
     substeps: int
     prior_shift: float  # the prior's largest pull on an identified parameter, in its standard errors
     emf_tied: bool
-    misfits: dict[str, float]  # signals the model does not explain: residual RMS / the log's noise level
-    noise_levels: dict[str, float]  # each signal's noise level estimated from the log alone
+    misfits: dict[str, float]  # signals the model does not explain: their residual's input_correlation
+    noise_levels: dict[str, float]  # each signal's noise level estimated from the log alone (information)
+    input_correlations: dict[str, float]  # every signal's input_correlation (standard deviations)
 
     @property
     def model_fits(self) -> bool:
@@ -339,12 +345,35 @@ def _residual_rms(problem: _Problem, w: np.ndarray, log: Log) -> np.ndarray:
     return np.sqrt(np.mean(r.reshape(len(log.signals), -1) ** 2, axis=1))
 
 
+GRAVITY_ANGLES = 8  # start angles tried, over a turn, when only cosine gravity sees the position
+
+
+def _start_state(problem: _Problem, log: Log, weights: np.ndarray, p_count: int) -> np.ndarray:
+    """The initial-state unknowns' start: the log's first values, and where the position is not
+    logged but cosine gravity sees it, the best of :data:`GRAVITY_ANGLES` angles over a turn (a
+    fit from one start can settle at the mirror angle, where cos agrees and sin does not)."""
+    nuisance = np.zeros(int(problem.state_free.sum()))
+    if "position" in log.columns or not problem.state_free[0]:
+        return nuisance
+    base = np.ones(p_count)
+
+    def cost(angle: float) -> float:
+        trial = nuisance.copy()
+        trial[0] = angle - problem.state_guess[0]
+        r = np.asarray(problem.residual(np.r_[base, trial], weights)).ravel()
+        return float(r @ r)
+
+    angles = [-math.pi + 2 * math.pi * k / GRAVITY_ANGLES for k in range(GRAVITY_ANGLES)]
+    nuisance[0] = min(angles, key=cost) - problem.state_guess[0]
+    return nuisance
+
+
 def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int, say):
     """Pass 1 from every start with spread weights, then from the best with residual weights
     (``rebuild(cut)`` makes the problem that keeps ``cut @ x`` fixed)."""
     spread = np.array([max(float(np.std(log.columns[s])), 1e-300) for s in log.signals])
     rng = np.random.default_rng(spec.identify.seed)
-    nuisance = np.zeros(len(first.state_guess[first.state_free]))
+    nuisance = _start_state(first, log, 1.0 / spread, p_count)
     starts, best = [], None
     for k in range(spec.identify.multistart):
         x = np.ones(p_count) if k == 0 else np.exp(rng.uniform(-START_SPREAD, START_SPREAD, p_count))
@@ -354,6 +383,17 @@ def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int, say):
             status += " at a non-physical point (a parameter <= 0)"
         starts.append({"start": [float(v) for v in x], "status": status, "cost": cost})
         if _accepted(status) and (best is None or cost < best[1]):
+            best = (w, cost)
+    if best is not None and "position" not in log.columns and first.state_free[0]:
+        # cos θ is even: the mirror start angle fits nearly as well and is a local optimum of its
+        # own; the fit from there is kept when better
+        mirror = best[0].copy()
+        theta = first.state_guess[0] + first.state_scale[0] * mirror[p_count]
+        mirror[p_count] = (-theta - first.state_guess[0]) / first.state_scale[0]
+        say("the mirror start angle (cos θ is even): IPOPT")
+        w, cost, status = _solve(first, mirror, 1.0 / spread, p_count)
+        starts.append({"start": "mirror angle of the best", "status": status, "cost": cost})
+        if _accepted(status) and np.all(w[:p_count] > 0) and cost < best[1]:
             best = (w, cost)
     if best is None:
         raise SolverFailure(f"identify: IPOPT converged from none of the {len(starts)} starts ("
@@ -442,7 +482,8 @@ def _analyse(info: np.ndarray, s2: float, names: tuple[str, ...], limit: float):
 
 def _reason(blind: float, relative: float, limit: float, misfits: dict[str, float]) -> str:
     if misfits:
-        return ("the model does not explain the log (" + ", ".join(f"{s}: residual {r:.3g} x its noise level"
+        return ("the model does not explain the log (" + ", ".join(f"{s}: the residual carries the command, "
+                                                                  f"{r:.3g} standard deviations"
                                                                   for s, r in misfits.items())
                 + "), so its standard errors do not hold")
     if blind >= 1e-6:
@@ -520,32 +561,84 @@ def identify_motor(log: Log, spec: Spec, progress=None) -> MotorFit:
 def _require_convention(problem: _Problem, log: Log, spec: Spec) -> None:
     """Each measured signal moves with the spec's model on the log's command, not against it: a
     column of the opposite sign (a drive counting the other way, or wiring) is refused with its
-    name before a fit finds negative parameters for it. Position is compared through increments."""
-    states = np.asarray(problem.rollout(np.r_[np.ones(len(problem.names)), np.zeros(int(problem.state_free.sum()))]))
-    model = {"position": states[0], "speed": states[1] / spec.transmission.speed_ratio, "current": states[2]}
+    name before a fit finds negative parameters for it. The measured signal is regressed on the
+    model's response and on its free responses to the unknown initial state (a log may start in
+    motion); the model's coefficient must not be negative. Position is compared through increments."""
+    p_count, free = len(problem.names), int(problem.state_free.sum())
+    base = np.r_[np.ones(p_count), np.zeros(free)]
+    states = np.asarray(problem.rollout(base))
+    kicks = [np.asarray(problem.rollout(base + np.eye(p_count + free)[p_count + j])) - states for j in range(free)]
+    n = spec.transmission.speed_ratio
+    rows = {"position": (0, 1.0), "speed": (1, 1.0 / n), "current": (2, 1.0)}
     for name in log.signals:
-        a, b = model[name], log.columns[name]
+        row, factor = rows[name]
+        series = [states[row] * factor] + [k[row] * factor for k in kicks] + [np.ones(states.shape[1])]
+        target = log.columns[name]
         if name == "position":
-            a, b = np.diff(a), np.diff(b)
-        a, b = a - np.mean(a), b - np.mean(b)
-        scale = float(np.linalg.norm(a) * np.linalg.norm(b))
-        value = float(a @ b) / scale if scale else 0.0
-        if value < -CONVENTION:
+            series, target = [np.diff(x) for x in series[:-1]] + [np.ones(target.size - 1)], np.diff(target)
+        X = np.column_stack(series)
+        coef, *_ = np.linalg.lstsq(X, target, rcond=None)
+        forced, rest = X[:, 0], target - X[:, 1:] @ coef[1:]
+        forced, rest = forced - np.mean(forced), rest - np.mean(rest)
+        scale = float(np.linalg.norm(forced) * np.linalg.norm(rest))
+        value = float(forced @ rest) / scale if scale else 0.0
+        if coef[0] < 0 and value < -CONVENTION:
             raise SpecError(f"--data {log.path} column {name}", "moves against the model",
                             f"a {name} that moves as the spec's model does on the logged command (positive "
-                            "command, positive speed and current)", f"correlation {value:.2f} with the model's; "
-                            "negate the column if the drive counts the other way")
+                            "command, positive speed and current)", f"correlation {value:.2f} with the model's "
+                            "response, its start state fitted; negate the column if the drive counts the other way")
 
 
-def _misfits(log: Log, simulated: dict[str, np.ndarray]) -> dict[str, float]:
-    """Signals whose residual RMS is :data:`MISFIT` times their noise level or more: ratio per signal."""
-    out = {}
+def _autocorrelation(x: np.ndarray, lags: int) -> np.ndarray:
+    spectrum = np.fft.rfft(x, 2 * x.size)
+    full = np.fft.irfft(spectrum * np.conj(spectrum))[:lags + 1]
+    return full / full[0] if full[0] > 0 else np.zeros(lags + 1)
+
+
+def input_correlation(residual: np.ndarray, command: np.ndarray, lags: int = INPUT_LAGS) -> float:
+    """How far the residual is from independent of the command: the largest |cross-correlation|
+    of residual and command over lags 0..``lags`` (the residual after the command), in units of
+    its standard deviation under independence (Bartlett's formula, which allows both to be
+    coloured: a drive's filtered speed estimate, a PRBS with long holds).
+
+    A model that explains the log leaves a residual of noise, independent of the command: about
+    2-3 standard deviations at most over the lags. A delay left out, friction or dynamics the
+    model does not have leave the command's trace in the residual (Ljung's residual analysis).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> u = np.repeat(rng.choice([-1.0, 1.0], 100), 40)
+    >>> noise = np.convolve(rng.normal(size=u.size), np.ones(10) / 10, "same")  # coloured, independent
+    >>> round(input_correlation(noise, u), 1), round(input_correlation(noise + 0.2 * np.roll(u, 3), u), 1)
+    (1.1, 7.9)
+    """
+    e, u = residual - np.mean(residual), command - np.mean(command)
+    n = e.size
+    lags = min(lags, n // 4)
+    scale = float(np.linalg.norm(e) * np.linalg.norm(u))
+    if scale == 0.0:
+        return 0.0
+    cross = np.array([float(e[k:] @ u[:n - k]) for k in range(lags + 1)]) / scale
+    window = min(n // 4, 4 * lags)
+    ree, ruu = _autocorrelation(e, window), _autocorrelation(u, window)
+    variance = (1.0 + 2.0 * float(ree[1:] @ ruu[1:])) / n
+    return float(np.max(np.abs(cross)) / math.sqrt(max(variance, 1.0 / n)))
+
+
+def _misfits(log: Log, spec: Spec, simulated: dict[str, np.ndarray]) -> tuple[dict[str, float], dict[str, float]]:
+    """:func:`input_correlation` per signal, and the signals whose residual still carries the
+    command (above :data:`MISFIT`; a residual at the integrator's own accuracy, a noise-free log,
+    is not judged)."""
+    command = applied_command(log, spec)
+    stats, out = {}, {}
     for s in log.signals:
-        rms = float(np.sqrt(np.mean((simulated[s] - log.columns[s]) ** 2)))
-        level = noise_level(log.columns[s])
-        if rms > MISFIT * level:
-            out[s] = rms / level if level > 0 else math.inf
-    return out
+        residual = log.columns[s] - simulated[s]
+        stats[s] = input_correlation(residual, command)
+        if stats[s] > MISFIT and float(np.std(residual)) > RESOLVED * float(np.std(log.columns[s])):
+            out[s] = stats[s]
+    return stats, out
 
 
 def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, substeps) -> MotorFit:
@@ -556,7 +649,7 @@ def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, sub
     states = np.asarray(problem.rollout(w))
     n = spec.transmission.speed_ratio
     simulated = {"position": states[0], "speed": states[1] / n, "current": states[2]}
-    misfits = _misfits(log, simulated)
+    correlations, misfits = _misfits(log, spec, simulated)
     if misfits:  # standard errors assume the model explains the log; here it does not
         identified = np.zeros(p_count, dtype=bool)
     values = np.array([value_of(fitted, n) for n in names])
@@ -579,9 +672,12 @@ def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, sub
     rms = {s: float(np.sqrt(np.mean((simulated[s] - log.columns[s]) ** 2))) for s in log.signals}
     return MotorFit(spec=fitted, estimates=estimates, correlations=sub / np.outer(d, d) if sel.size else sub,
                     directions=directions, residual_rms=rms,
-                    initial_state={"position": float(x0[0]), "speed": float(x0[1] / n), "current": float(x0[2])},
+                    initial_state={"position": float(x0[0] if "position" in log.columns
+                                                     else math.remainder(x0[0], 2 * math.pi)),
+                                   "speed": float(x0[1] / n), "current": float(x0[2])},
                     time=log.time, measured={s: log.columns[s] for s in log.signals},
                     simulated={s: simulated[s] for s in log.signals}, starts=starts, status=status, cost=cost,
                     samples=len(log.time), substeps=substeps, prior_shift=prior_shift, misfits=misfits,
+                    input_correlations=correlations,
                     noise_levels={s: noise_level(log.columns[s]) for s in log.signals},
                     emf_tied=spec.identify.emf_equals_torque_constant and "motor.torque_constant" in names)
