@@ -58,6 +58,7 @@ def simulate_free_space(truth: Sequence[float], time: np.ndarray, command: np.nd
     x = np.array([start_position / n, 0.0, 0.0]) if initial is None else np.array(
         [initial[0] / n, initial[1], initial[2]], dtype=float)
     states = np.empty((rows, 3))
+    exact: dict[float, np.ndarray] = {}
 
     def rhs(_, state, u):
         load = friction * np.tanh(n * state[1] / smoothing) + gravity * np.cos(n * state[0])
@@ -69,7 +70,9 @@ def simulate_free_space(truth: Sequence[float], time: np.ndarray, command: np.nd
             x = solve_ivp(rhs, (0.0, steps[k]), x, method="DOP853", rtol=1e-11, atol=1e-14,
                           args=(command[k],)).y[:, -1]
         elif k < rows - 1:
-            M = expm(augmented * steps[k])
+            M = exact.get(steps[k])
+            if M is None:  # one matrix exponential per distinct interval
+                M = exact[steps[k]] = expm(augmented * steps[k])
             x = M[:3, :3] @ x + M[:3, 3] * command[k]
     return {"position": n * states[:, 0], "speed": states[:, 1], "current": states[:, 2]}
 
