@@ -392,6 +392,23 @@ def test_a_free_space_log_with_a_torque_column_is_read_as_told(tmp_path, capsys)
     assert data["kind"] == "free_space" and data["log"]["ignored_columns"] == ["torque"]
 
 
+def test_a_log_in_milliseconds_is_refused_by_the_cost_limits_before_any_fit(tmp_path, capsys):
+    """Time logged in ms makes every interval a thousand times too long: the RK4 would need about
+    700 substeps per interval, whose derivatives exceed memory_gib; refused with the hint, exit 2,
+    nothing written. With the substep limit lowered, the substep refusal names the log's line."""
+    log = write_free_space_log(tmp_path / "ms.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=3000,
+                               amplitude=3.0, hold=40, noise=5e-4)
+    _rewrite(log, "time", lambda t: t * 1000.0)
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC)
+    err = capsys.readouterr().err
+    assert code == 2 and "memory_gib = 4" in err and "is time in seconds?" in err, err
+    assert not out.exists()
+    code, out = _identify(tmp_path, log, "--spec", HARMONIC, "--limit", "substeps=100")
+    err = capsys.readouterr().err
+    assert code == 2 and "the limit is substeps = 100" in err and f"of {log}" in err, err
+    assert not out.exists()
+
+
 def test_a_speed_of_the_other_sign_is_refused_by_name(tmp_path, capsys):
     """A drive that counts speed the other way: refused naming the column, before any fit (which
     would otherwise end in negative parameters)."""
