@@ -87,6 +87,7 @@ PARAMETER_INFO = {  # name -> (symbol, unit)
 PRIOR_SPREAD = 1.0  # P: the spec's values as a ±100 % prior on every parameter
 STRUCTURAL = 1e-11  # eigenvalue of the information, relative to the largest, below which a direction is unseen
 START_SPREAD = math.log(2.0)  # multistart draws: log-uniform within ×/÷ 2 of the spec's values
+CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")  # IPOPT's statuses of a converged solve
 STATIONARY = 1e-8  # relative gradient norm accepted as a solution when IPOPT stops on a tiny step
 REWEIGHTS = 4  # re-weighted solves at most
 RESIDUAL_FLOOR = 1e-6  # σ_s never below this fraction of the signal's spread (a noise-free log)
@@ -237,6 +238,13 @@ def applied_command(log: Log, spec: Spec) -> np.ndarray:
     return command if d == 0 else np.r_[np.full(d, command[0]), command[:-d]]
 
 
+def _measured(states, spec: Spec) -> dict:
+    """The measured signals of the rollout's states (rows θ, ω, i in output coordinates): position
+    [rad, output], speed [rad/s, motor side] = ω / n, current [A]. numpy arrays or CasADi rows."""
+    return {"position": states[0, :], "speed": states[1, :] / spec.transmission.speed_ratio,
+            "current": states[2, :]}
+
+
 @dataclass
 class _Problem:
     """The scaled least-squares problem of one log at one substep count."""
@@ -284,9 +292,8 @@ def _build(log: Log, spec: Spec, names: tuple[str, ...], substeps: int, max_iter
     time = log.time
     controls = ca.DM(np.vstack([applied_command(log, spec)[:-1], np.diff(time)]))
     states = ca.horzcat(x0, step.mapaccum("identify_rollout", len(time) - 1)(x0, controls, p))
-    rows = {"position": (0, 1.0), "speed": (1, 1.0 / spec.transmission.speed_ratio), "current": (2, 1.0)}
-    r = ca.vertcat(*[weights[k] * (states[rows[s][0], :].T * rows[s][1] - log.columns[s])
-                     for k, s in enumerate(log.signals)])
+    model = _measured(states, spec)
+    r = ca.vertcat(*[weights[k] * (model[s].T - log.columns[s]) for k, s in enumerate(log.signals)])
     jac = ca.jacobian(r, w)
     prior = np.r_[np.full(p_count, 1.0 / PRIOR_SPREAD**2), np.zeros(w.numel() - p_count)]
     objective = 0.5 * ca.sumsqr(r) + 0.5 * ca.sumsqr((w[:p_count] - 1) / PRIOR_SPREAD)
@@ -316,10 +323,21 @@ def _solve(problem: _Problem, start: np.ndarray, weights: np.ndarray, p_count: i
     with reraise_swallowed():  # IPOPT turns Ctrl-C into a failed solve: make it an interrupt again
         sol = problem.solver(x0=start, p=weights, lbx=-np.inf, ubx=np.inf, lbg=bound, ubg=bound)
     w, status = np.array(sol["x"]).ravel(), problem.solver.stats()["return_status"]
-    if status not in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+    converged = status in CONVERGED
+    if not converged:
         level = _stationarity(problem, w, weights, p_count)
-        status = f"{status} (stationary to {level:.1e})" if level <= STATIONARY else status
-    return w, float(sol["f"]), status
+        converged = level <= STATIONARY
+        status = f"{status} (stationary to {level:.1e})" if converged else status
+    return w, float(sol["f"]), status, converged
+
+
+def _solve_physical(problem: _Problem, start: np.ndarray, weights: np.ndarray, p_count: int):
+    """:func:`_solve`, where an answer with a parameter <= 0 (they are free to cross 0, for
+    IPOPT's sake) does not count as converged, and says so."""
+    w, cost, status, converged = _solve(problem, start, weights, p_count)
+    if converged and np.any(w[:p_count] <= 0):
+        status, converged = status + " at a non-physical point (a parameter <= 0)", False
+    return w, cost, status, converged
 
 
 def _stationarity(problem: _Problem, w: np.ndarray, weights: np.ndarray, p_count: int) -> float:
@@ -332,12 +350,6 @@ def _stationarity(problem: _Problem, w: np.ndarray, weights: np.ndarray, p_count
         g[:p_count] -= C.T @ np.linalg.solve(C @ C.T, C @ g[:p_count])
     scale = float(np.max(np.linalg.norm(J, axis=0)) * np.linalg.norm(r)) or 1.0
     return float(np.linalg.norm(g)) / scale
-
-
-def _accepted(status: str) -> bool:
-    """A converged status (of :func:`_solve`), not one at a non-physical point."""
-    converged = status.startswith(("Solve_Succeeded", "Solved_To_Acceptable_Level")) or "(stationary to " in status
-    return converged and "non-physical" not in status
 
 
 def _residual_rms(problem: _Problem, w: np.ndarray, log: Log) -> np.ndarray:
@@ -378,11 +390,9 @@ def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int, say):
     for k in range(spec.identify.multistart):
         x = np.ones(p_count) if k == 0 else np.exp(rng.uniform(-START_SPREAD, START_SPREAD, p_count))
         say(f"start {k + 1} of {spec.identify.multistart}: IPOPT")
-        w, cost, status = _solve(first, np.r_[x, nuisance], 1.0 / spread, p_count)
-        if _accepted(status) and np.any(w[:p_count] <= 0):  # the parameters are free to cross 0
-            status += " at a non-physical point (a parameter <= 0)"
+        w, cost, status, converged = _solve_physical(first, np.r_[x, nuisance], 1.0 / spread, p_count)
         starts.append({"start": [float(v) for v in x], "status": status, "cost": cost})
-        if _accepted(status) and (best is None or cost < best[1]):
+        if converged and (best is None or cost < best[1]):
             best = (w, cost)
     if best is not None and "position" not in log.columns and first.state_free[0]:
         # cos θ is even: the mirror start angle fits nearly as well and is a local optimum of its
@@ -391,9 +401,9 @@ def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int, say):
         theta = first.state_guess[0] + first.state_scale[0] * mirror[p_count]
         mirror[p_count] = (-theta - first.state_guess[0]) / first.state_scale[0]
         say("the mirror start angle (cos θ is even): IPOPT")
-        w, cost, status = _solve(first, mirror, 1.0 / spread, p_count)
+        w, cost, status, converged = _solve_physical(first, mirror, 1.0 / spread, p_count)
         starts.append({"start": "mirror angle of the best", "status": status, "cost": cost})
-        if _accepted(status) and np.all(w[:p_count] > 0) and cost < best[1]:
+        if converged and cost < best[1]:
             best = (w, cost)
     if best is None:
         raise SolverFailure(f"identify: IPOPT converged from none of the {len(starts)} starts ("
@@ -418,8 +428,8 @@ def _fit(first: _Problem, rebuild, log: Log, spec: Spec, p_count: int, say):
             lam, vec = np.linalg.eigh(_information(first, w, 1.0 / rms, p_count)[0])
             unresolved = vec[:, lam <= STRUCTURAL * max(float(lam[-1]), 1e-300)]
             problem = first if not unresolved.size else rebuild(unresolved.T / w[:p_count])
-        w_new, cost_new, status_new = _solve(problem, w, 1.0 / rms, p_count)
-        if not _accepted(status_new):
+        w_new, cost_new, status_new, converged = _solve(problem, w, 1.0 / rms, p_count)
+        if not converged:
             status = f"{status}; a re-weighted solve ended {status_new}: the previous weights kept"
             break
         w, cost, status, weights = w_new, cost_new, status_new, 1.0 / rms
@@ -568,11 +578,9 @@ def _require_convention(problem: _Problem, log: Log, spec: Spec) -> None:
     base = np.r_[np.ones(p_count), np.zeros(free)]
     states = np.asarray(problem.rollout(base))
     kicks = [np.asarray(problem.rollout(base + np.eye(p_count + free)[p_count + j])) - states for j in range(free)]
-    n = spec.transmission.speed_ratio
-    rows = {"position": (0, 1.0), "speed": (1, 1.0 / n), "current": (2, 1.0)}
+    model, free_responses = _measured(states, spec), [_measured(k, spec) for k in kicks]
     for name in log.signals:
-        row, factor = rows[name]
-        series = [states[row] * factor] + [k[row] * factor for k in kicks] + [np.ones(states.shape[1])]
+        series = [model[name]] + [k[name] for k in free_responses] + [np.ones(states.shape[1])]
         target = log.columns[name]
         if name == "position":
             series, target = [np.diff(x) for x in series[:-1]] + [np.ones(target.size - 1)], np.diff(target)
@@ -646,9 +654,8 @@ def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, sub
     limit = spec.identify.max_relative_error
     info, s2 = _information(problem, w, weights, p_count)
     cov, relative, blind, identified, directions = _analyse(info, s2, names, limit)
-    states = np.asarray(problem.rollout(w))
+    simulated = _measured(np.asarray(problem.rollout(w)), spec)
     n = spec.transmission.speed_ratio
-    simulated = {"position": states[0], "speed": states[1] / n, "current": states[2]}
     correlations, misfits = _misfits(log, spec, simulated)
     if misfits:  # standard errors assume the model explains the log; here it does not
         identified = np.zeros(p_count, dtype=bool)
