@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from fuzzimp.design.identify import identify_motor, read_log  # noqa: E402
 from fuzzimp.specs import load_spec  # noqa: E402
-from tests.log_oracles import simulate_free_space, write_free_space_log  # noqa: E402
+from tests.log_oracles import simulate_free_space, write_columns, write_free_space_log  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "identify_checks.json"
 HD = (1.81e-5 * 1.08, 1.86e-5 * 0.85, 0.0404 * 1.04, 0.573 * 0.93, 0.301e-3 * 1.07)
@@ -76,10 +76,7 @@ def _custom(path: Path, truth, time, command, *, signals=("speed", "current"), n
         columns[name] = clean[name] + rng.normal(0.0, noise * np.std(clean[name]), time.size)
         if change:
             columns[name] = change(name, columns[name], clean[name], rng)
-    names = list(columns)
-    rows = np.column_stack([columns[n] for n in names])
-    path.write_text(",".join(names) + "\n" + "\n".join(",".join(repr(float(v)) for v in r) for r in rows) + "\n")
-    return path
+    return write_columns(path, columns)
 
 
 def _custom_cases(folder: Path) -> dict[str, tuple[str, tuple, str | None, Path]]:

@@ -23,10 +23,19 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-__all__ = ["simulate_free_space", "write_free_space_log", "write_contact_log", "speed_tf_coefficients"]
+__all__ = ["simulate_free_space", "write_free_space_log", "write_contact_log", "speed_tf_coefficients",
+           "read_columns", "write_columns"]
 
 
-def _write(path: Path, columns: dict[str, np.ndarray], digits: int | None = None) -> Path:
+def read_columns(path: Path) -> dict[str, np.ndarray]:
+    """A log written here (or any CSV of numbers with a header) as its columns by name."""
+    header = path.read_text().splitlines()[0].split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {name: data[:, k] for k, name in enumerate(header)}
+
+
+def write_columns(path: Path, columns: dict[str, np.ndarray], digits: int | None = None) -> Path:
+    """A CSV with a header, the columns in the mapping's order; full precision unless ``digits``."""
     names = list(columns)
     rows = np.column_stack([columns[n] for n in names])
     cell = repr if digits is None else (lambda v: f"{v:.{digits}g}")
@@ -99,7 +108,7 @@ def write_free_space_log(path: Path, truth: Sequence[float], *, n: float = 1.0, 
     columns = {"time": time, "command": command}
     for name in signals:
         columns[name] = clean[name] + rng.normal(0.0, noise * np.std(clean[name]), rows)
-    return _write(path, columns, digits)
+    return write_columns(path, columns, digits)
 
 
 def speed_tf_coefficients(truth: Sequence[float], *, n: float = 1.0, pwm_gain: float = 1.0,
@@ -129,7 +138,7 @@ def write_contact_log(path: Path, stiffness: Sequence[float], damping: float, su
     columns = {name: np.concatenate(values) for name, values in parts.items()}
     if not surface_column:
         del columns["surface"]
-    return _write(path, columns, digits)
+    return write_columns(path, columns, digits)
 
 
 # The example logs of docs/identify.md and the README (``python -m tests.log_oracles`` rewrites them):

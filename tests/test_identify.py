@@ -18,7 +18,8 @@ import pytest
 from fuzzimp.cli import main
 from fuzzimp.design.spec import spec_from_mapping
 from fuzzimp.specs import load_spec
-from tests.log_oracles import simulate_free_space, speed_tf_coefficients, write_contact_log, write_free_space_log
+from tests.log_oracles import (read_columns, simulate_free_space, speed_tf_coefficients, write_columns,
+                               write_contact_log, write_free_space_log)
 
 HARMONIC = "specs/examples/harmonic_drive.toml"
 HD_LINK = (0.05, 0.2)  # the example's link_inertia, link_damping
@@ -131,12 +132,9 @@ def test_a_delayed_command_is_caught_as_a_misfit_and_fitted_when_the_delay_is_gi
 
 def _rewrite(log, column, change):
     """The log with one column replaced by ``change(values)`` (full precision)."""
-    header = log.read_text().splitlines()[0].split(",")
-    data = np.loadtxt(log, delimiter=",", skiprows=1)
-    k = header.index(column)
-    data[:, k] = change(data[:, k])
-    log.write_text(",".join(header) + "\n" + "\n".join(",".join(repr(float(v)) for v in row) for row in data) + "\n")
-    return log
+    columns = read_columns(log)
+    columns[column] = change(columns[column])
+    return write_columns(log, columns)
 
 
 def test_quantised_and_filtered_signals_are_not_taken_for_a_misfit(tmp_path):
@@ -168,14 +166,11 @@ def test_a_log_that_starts_in_motion_passes_the_sign_check(tmp_path):
     first row, not logged): its start is fitted, not taken for a column of the other sign."""
     log = write_free_space_log(tmp_path / "m.csv", TEXTBOOK_TRUTH, rows=2000, seed=14, signals=("position",),
                                noise=1e-3)
-    text = log.read_text().splitlines()
-    header, rows = text[0], [line.split(",") for line in text[1:]]
-    t = np.array([float(r[0]) for r in rows])
-    command = np.array([float(r[1]) for r in rows])
-    moving = simulate_free_space(TEXTBOOK_TRUTH, t, command, initial=(0.0, -0.5, -5.0))["position"]
-    noisy = moving + np.random.default_rng(15).normal(0.0, 1e-3 * np.std(moving), moving.size)
-    log.write_text(header + "\n" + "\n".join(f"{float(a)!r},{float(u)!r},{float(p)!r}"
-                                             for a, u, p in zip(t, command, noisy)) + "\n")
+    columns = read_columns(log)
+    moving = simulate_free_space(TEXTBOOK_TRUTH, columns["time"], columns["command"],
+                                 initial=(0.0, -0.5, -5.0))["position"]
+    _rewrite(log, "position", lambda _: moving + np.random.default_rng(15).normal(0.0, 1e-3 * np.std(moving),
+                                                                                   moving.size))
     code, out = _identify(tmp_path, log, "--set", "identify.multistart=1")
     assert code == 0, out
     assert _parameters(out)[0]["free_space"]["initial_state"]["speed"] == pytest.approx(-0.5, rel=0.05)
@@ -414,11 +409,7 @@ def test_a_speed_of_the_other_sign_is_refused_by_name(tmp_path, capsys):
     would otherwise end in negative parameters)."""
     log = write_free_space_log(tmp_path / "s.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=800,
                                amplitude=3.0, hold=40, noise=5e-4)
-    lines = log.read_text().splitlines()
-    k = lines[0].split(",").index("speed")
-    flipped = [lines[0]] + [",".join(repr(-float(c)) if j == k else c for j, c in enumerate(line.split(",")))
-                            for line in lines[1:]]
-    log.write_text("\n".join(flipped) + "\n")
+    _rewrite(log, "speed", lambda speed: -speed)
     code, out = _identify(tmp_path, log, "--spec", HARMONIC)
     err = capsys.readouterr().err
     assert code == 2 and "column speed" in err and "negate the column" in err, err
@@ -428,10 +419,7 @@ def test_a_speed_of_the_other_sign_is_refused_by_name(tmp_path, capsys):
 def test_a_surface_column_that_is_off_is_refused(tmp_path, capsys):
     """The logged surface 2 mrad above the real one: many rows press without being past it."""
     log = write_contact_log(tmp_path / "c.csv", [50.0], 0.3, [0.1], surface_column=True)
-    lines = log.read_text().splitlines()
-    shifted = [lines[0]] + [",".join(parts[:3] + [repr(float(parts[3]) + 0.002)])
-                            for parts in (line.split(",") for line in lines[1:])]
-    log.write_text("\n".join(shifted) + "\n")
+    _rewrite(log, "surface", lambda surface: surface + 0.002)
     code, out = _identify(tmp_path, log)
     err = capsys.readouterr().err
     assert code == 2 and "not past the surface" in err and "columns torque, position, surface" in err, err
