@@ -488,6 +488,20 @@ def test_bad_identify_settings_are_refused_by_name(tmp_path, capsys, setting, ex
     assert not (tmp_path / "o").exists()
 
 
+def test_a_log_only_a_negative_parameter_explains_is_a_failed_run(tmp_path, capsys):
+    """A joint whose motor damping would have to be negative (b_m = -3e-5, the link's damping
+    keeping the axis stable): the fit ends at b_m < 0, which is not an estimate: the run fails with
+    exit 2 naming the parameter and its value, and writes nothing."""
+    truth = (HD_TRUTH[0], -3e-5, *HD_TRUTH[2:])
+    log = write_free_space_log(tmp_path / "neg.csv", truth, n=0.01, link=HD_LINK, dt=1e-4, rows=1500,
+                               amplitude=3.0, hold=40, noise=5e-4, seed=16)
+    code = main(["identify", "--data", str(log), "--out", str(tmp_path / "o"), "--spec", HARMONIC,
+                 "--set", "identify.multistart=2"])
+    err = capsys.readouterr().err
+    assert code == 2 and "needs motor.damping = -3" in err and "not a physical value" in err, err
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_fit_that_converges_from_no_start_is_a_failed_run(tmp_path, capsys):
     log = write_free_space_log(tmp_path / "tb.csv", TEXTBOOK_TRUTH, rows=400)
     code = main(["identify", "--data", str(log), "--out", str(tmp_path / "o"), "--set", "identify.max_iterations=1",
