@@ -30,7 +30,7 @@ import numpy as np
 
 from fuzzimp.errors import CostLimitError, SpecError
 from fuzzimp.limits import current as current_limits, require_substeps
-from fuzzimp.design.model.plant import contact_torque, equation_inertia, plant_ode, plant_parameters, state_space
+from fuzzimp.design.model.plant import contact_torque, equation_inertia, plant_ode, plant_parameters, state_matrices
 from fuzzimp.design.spec import Spec
 
 __all__ = [
@@ -171,8 +171,7 @@ class LoopStructure:
 
 def _fastest_rate(spec: Spec, env_stiffness: float) -> float:
     """|λ|max of the plant linearised in contact at ``env_stiffness`` plus the friction rate."""
-    ss = state_space(spec)
-    A = np.array(ss.A, dtype=float)
+    A = state_matrices(spec)[0]
     J, n = equation_inertia(spec), spec.transmission.speed_ratio
     A_contact = A.copy()
     A_contact[1, 0] -= n * env_stiffness / J

@@ -84,6 +84,7 @@ __all__ = [
     "PLANT_STATES",
     "PlantModel",
     "transfer_functions",
+    "state_matrices",
     "state_space",
     "plant_ode",
     "load_torque",
@@ -176,13 +177,27 @@ def state_space(spec: Spec) -> control.StateSpace:
     >>> bool(np.allclose(np.sort(np.linalg.eigvals(ss.A).real)[-1], 0.0))  # the position integrator
     True
     """
+    import control
+
+    return control.ss(*state_matrices(spec), np.zeros((2, 2)))
+
+
+def state_matrices(spec: Spec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(A, B, C)`` of :func:`state_space` as numpy arrays, without python-control (whose import,
+    with scipy.signal's, is about a second: a command that only needs the matrices skips it).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> A, B, C = state_matrices(Spec())
+    >>> A.shape, B.shape, C.shape
+    ((3, 3), (3, 2), (2, 3))
+    """
     J, B, Kem, KT, R, L, n, C = _coefficients(spec.motor, spec.transmission, spec.loads)
     A = np.array([[0.0, 1.0, 0.0], [0.0, -B / J, KT / J], [0.0, -Kem / (n * L), -R / L]])
     Bm = np.array([[0.0, 0.0], [0.0, -n / J], [C / L, 0.0]])
     Cm = np.array([[1.0, 0.0, 0.0], [0.0, 1.0 / n, 0.0]])
-    import control
-
-    return control.ss(A, Bm, Cm, np.zeros((2, 2)))
+    return A, Bm, Cm
 
 
 def contact_torque(position, speed, surface_position, env_stiffness, env_damping):
