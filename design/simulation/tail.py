@@ -257,28 +257,39 @@ class Tail:
                                      f"{np.max(np.abs(np.linalg.eigvals(self.A))):.9g}): the loop does not settle",
                                      self.status)
         powers, stride = _block_powers(self.A, self.C)
+        torque_rows = np.ascontiguousarray(powers[_TORQUE::3])
         e = self.deviation.copy()
         blocks = max(1, math.ceil(HORIZON_LIMIT / (BLOCK_SAMPLES * h)))
         t0 = self.start_time
         tol = PEAK_TOLERANCE * max(abs(target), abs(eq[_TORQUE]), 1e-300)
+        # What the bound proved at the end of the previous block holds for every later sample: a
+        # block after the regime and the peak are proved needs its torque alone (its position and
+        # command cannot leave the regime, its torque cannot pass the peak), a third of the work.
+        regime_proved = peak_exceeded_never = False
         for b in range(blocks):
-            y = (powers @ e).reshape(BLOCK_SAMPLES, 3) + eq
             times = t0 + (b * BLOCK_SAMPLES + np.arange(BLOCK_SAMPLES)) * h
-            left = _regime_violation(y, self.surface_position, self.command_limit)
-            if left is not None:
-                k, what = left
-                return _invalid_analysis(f"the loop leaves the linear regime after the window ({what} predicted "
-                                         f"at t = {times[k]:.6g} s)", self.status)
-            out = np.flatnonzero(np.abs(y[:, _TORQUE] - target) > band)
+            if regime_proved:
+                torque = torque_rows @ e + eq[_TORQUE]
+            else:
+                y = (powers @ e).reshape(BLOCK_SAMPLES, 3) + eq
+                left = _regime_violation(y, self.surface_position, self.command_limit)
+                if left is not None:
+                    k, what = left
+                    return _invalid_analysis(f"the loop leaves the linear regime after the window ({what} "
+                                             f"predicted at t = {times[k]:.6g} s)", self.status)
+                torque = y[:, _TORQUE]
+            out = np.flatnonzero(np.abs(torque - target) > band)
             if out.size:
                 last_out = float(times[out[-1]])
-            peak = max(peak, float(y[:, _TORQUE].max()))
+            if not peak_exceeded_never:
+                peak = max(peak, float(torque.max()))
             e = stride @ e
             s = bound.sup(e)  # bound on |row deviation| for every later sample
             in_regime = (eq[_POSITION] - s[_POSITION] > self.surface_position and eq[_TORQUE] - s[_TORQUE] > 0.0
                          and abs(eq[_COMMAND]) + s[_COMMAND] < self.command_limit)
             band_proved = (not settles) or offset + s[_TORQUE] <= band
             peak_proved = eq[_TORQUE] + s[_TORQUE] <= peak or s[_TORQUE] <= tol
+            regime_proved, peak_exceeded_never = in_regime, eq[_TORQUE] + s[_TORQUE] <= peak
             if in_regime and band_proved and peak_proved:
                 peak = max(peak, eq[_TORQUE] + s[_TORQUE])  # = peak unless proved by the tolerance
                 certified = t0 + (b + 1) * BLOCK_SAMPLES * h
