@@ -34,8 +34,9 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from fuzzimp.errors import ClusterFailure, SpecError
+from fuzzimp.interrupts import reraise_swallowed
 
-__all__ = ["ENVIRONMENT", "DaskExecutor", "ForkExecutor", "SerialExecutor", "executor_for", "usable_cores"]
+__all__ = ["ENVIRONMENT", "Background", "DaskExecutor", "ForkExecutor", "SerialExecutor", "executor_for", "usable_cores"]
 
 ENVIRONMENT = "DASK_SCHEDULER_ADDRESS"
 
@@ -95,11 +96,79 @@ class ForkExecutor:
             context = multiprocessing.get_context("fork")
         except ValueError:
             return SerialExecutor().map(fn, tasks, progress)
-        with context.Pool(min(self.workers, max(1, len(tasks))), initializer=_quiet_worker) as pool:
-            out = pool.starmap(fn, tasks)  # in order; progress once the batch is back
-        if progress is not None:
-            progress(len(out))
+        out = []
+        # An interrupt that lands in the fork's own hooks (logging's after-fork lock release) is
+        # printed and dropped by Python: it is raised again once the pool is done.
+        with reraise_swallowed(), context.Pool(min(self.workers, max(1, len(tasks))),
+                                               initializer=_quiet_worker) as pool:
+            for result in pool.imap(_starred, [(fn, args) for args in tasks]):  # in order, as they finish
+                out.append(result)
+                if progress is not None:
+                    progress(len(out))
         return out
+
+
+def _starred(task: tuple) -> Any:
+    """A forked worker's body: ``fn(*args)`` of one ``(fn, args)`` task."""
+    fn, args = task
+    return fn(*args)
+
+
+class Background:
+    """One task computed in a forked process while this one goes on; :meth:`result` waits for it.
+
+    For work that needs a core, not this process's state: verification computes its inner-loop
+    margins this way during the LMI certificate (one core busy), python-control and
+    scipy.signal imported there, not here (about a second of imports). With ``fork=False``
+    (one core to use), where the platform cannot fork, or the task fails in the child (an exception that may not survive pickling),
+    :meth:`result` computes it here instead, so the answer and any error are the task's own.
+    :meth:`close` (also on leaving a ``with`` block) stops the child: an interrupted command
+    leaves no process behind.
+    """
+
+    def __init__(self, fn: Callable, *args: Any, fork: bool = True) -> None:
+        import multiprocessing
+
+        self.fn, self.args, self._pool, self._pending = fn, args, None, None
+        if not fork:  # computed by result(), here
+            return
+        try:
+            context = multiprocessing.get_context("fork")
+        except ValueError:
+            return
+        with reraise_swallowed():  # an interrupt dropped in the fork's hooks (see ForkExecutor.map)
+            self._pool = context.Pool(1, initializer=_quiet_worker)
+            self._pending = self._pool.apply_async(_guarded, (fn, args))
+
+    def result(self) -> Any:
+        try:
+            if self._pending is not None:
+                ok, value = self._pending.get()
+                if ok:
+                    return value
+            return self.fn(*self.args)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.terminate()
+            self._pool.join()
+            self._pool = self._pending = None
+
+    def __enter__(self) -> "Background":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _guarded(fn: Callable, args: tuple) -> tuple[bool, Any]:
+    """A background task's body: ``(True, result)``, or ``(False, None)`` when it raised."""
+    try:
+        return True, fn(*args)
+    except Exception:  # recomputed by the caller, which then raises the error itself
+        return False, None
 
 
 class DaskExecutor:

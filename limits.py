@@ -24,7 +24,8 @@ from dataclasses import dataclass
 
 from fuzzimp.errors import CostLimitError, SpecError
 
-__all__ = ["DEFAULT", "Limits", "applied", "charge", "current", "limits_from_options", "require_substeps", "spent"]
+__all__ = ["DEFAULT", "Limits", "applied", "charge", "count_spent", "current", "limits_from_options", "require_substeps",
+           "spent"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,6 +98,22 @@ def spent() -> float:
     """
     budget = _ACTIVE.get()
     return budget.spent if budget is not None and budget.cumulative else 0.0
+
+
+def count_spent(work: float) -> None:
+    """Count ``work`` sample-substeps rolled out by this command's forked processes (their own
+    charges, against their copies of the budget, checked each batch but are not seen here).
+
+    Examples
+    --------
+    >>> with applied():
+    ...     count_spent(5000.0)
+    ...     spent()
+    5000.0
+    """
+    budget = _ACTIVE.get()
+    if budget is not None and budget.cumulative:
+        budget.spent += float(work)
 
 
 @contextmanager

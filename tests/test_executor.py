@@ -181,3 +181,43 @@ def test_a_worker_started_with_a_fixed_trim_threshold_gets_its_allocator_back():
     assert run(not_restored, trim=True) == "[False, False] 8"  # as a nanny starts a worker: all mmapped
     assert run(ALLOCATIONS, trim=True) == "[True, False] 0"  # restored once: from the heap again
     assert run(ALLOCATIONS, trim=False) == "[False, False] 0"  # nothing to undo
+
+
+def _pid_after(seconds: float, pid_file: str | None = None) -> int:
+    if pid_file:
+        with open(pid_file, "w") as handle:
+            handle.write(str(os.getpid()))
+    import time
+
+    time.sleep(seconds)
+    return os.getpid()
+
+
+def _refuse(value: float) -> None:
+    raise SpecError("verify.grid_points", value, "an integer >= 2")
+
+
+def test_a_background_task_runs_in_another_process_and_its_errors_are_its_own(tmp_path):
+    from fuzzimp.executor import Background
+
+    assert Background(_pid_after, 0.0).result() != os.getpid()  # forked
+    assert Background(_pid_after, 0.0, fork=False).result() == os.getpid()  # one core: computed here
+    with pytest.raises(SpecError, match="verify.grid_points = 1.5 is invalid: expected an integer >= 2"):
+        Background(_refuse, 1.5).result()  # the child failed; the error is raised here, whole
+
+
+def test_closing_a_background_task_leaves_no_process(tmp_path):
+    """What an interrupted verification does with its margins' process on leaving the block."""
+    import time
+
+    from fuzzimp.executor import Background
+
+    pid_file = tmp_path / "pid"
+    with Background(_pid_after, 60.0, str(pid_file)):
+        deadline = time.monotonic() + 20
+        while not (pid_file.exists() and pid_file.read_text()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        child = int(pid_file.read_text())
+        os.kill(child, 0)  # alive
+    with pytest.raises(ProcessLookupError):
+        os.kill(child, 0)
