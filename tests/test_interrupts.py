@@ -30,8 +30,22 @@ def _digest(folder: Path) -> dict[str, str]:
 
 
 def _fimp(*args: str) -> subprocess.Popen:
+    # its own process group, so the test can see that no forked worker outlives it
     return subprocess.Popen([sys.executable, "-m", "fuzzimp.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                            start_new_session=True)
+
+
+def _group_gone(process: subprocess.Popen, seconds: float = EXIT_SECONDS) -> bool:
+    """No process of the command's group is left (its forked sweep, Monte Carlo or margins workers)."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(process.pid, 0)
+        except ProcessLookupError:
+            return True
+        time.sleep(0.05)
+    return False
 
 
 def _stop_after(process: subprocess.Popen, signum: int, marker: str) -> tuple[int, float, str]:
@@ -82,12 +96,14 @@ SLOW = ["--set", "verify.grid_points=81", "--set", "verify.monte_carlo_samples=1
 @pytest.mark.parametrize(("signum", "stage"), STOPS, ids=[f"{s.name}-{stage}" for s, stage in STOPS])
 def test_verify_stopped_at_any_stage_leaves_the_old_run_exactly(old_run, tmp_path, signum, stage):
     out, before = _fresh_copy(old_run, tmp_path)
-    code, seconds, err = _stop_after(_fimp("verify", "--out", str(out), *SLOW), signum, stage)
+    process = _fimp("verify", "--out", str(out), *SLOW)
+    code, seconds, err = _stop_after(process, signum, stage)
     assert code == 128 + signum, err
     assert seconds < EXIT_SECONDS
     assert f"interrupted ({signal.Signals(signum).name})" in err and f"{out}: left as it was" in err
     assert _old_or_complete_new(out, before) == "old"
     assert not [p.name for p in out.parent.iterdir() if p.name.startswith(".run")]  # no stage, no lock
+    assert _group_gone(process), "a worker process outlived the interrupted command"
 
 
 @pytest.mark.slow

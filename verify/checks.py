@@ -6,6 +6,7 @@ All checks read the controller from the same CasADi graph the simulator uses
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
@@ -28,11 +29,12 @@ from fuzzimp.design.requirements import (
     tolerance_vertices,
 )
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
-from fuzzimp.design.simulation.native import compiles
+from fuzzimp.design.simulation.native import batch_threads, compiles
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
-from fuzzimp.executor import executor_for, usable_cores
+from fuzzimp.executor import ForkExecutor, executor_for, usable_cores
+from fuzzimp.limits import count_spent, spent
 from fuzzimp.design.model.linear import (
     LINEAR_STATES,
     STIFFNESS_SEARCH_LIMIT,
@@ -73,6 +75,39 @@ def _workers(spec: Spec, fixed_damping: bool = False) -> int:
     if not heavy or compiles(spec.compute.backend):
         return 1
     return min(usable_cores(), 4)
+
+
+LOCAL_SPLIT_MIN_RUNS = 16  # runs per process below which a fork costs more than its share saves
+
+
+def _local_processes(spec: Spec, runs: int) -> int:
+    """Processes a local batch of ``runs`` compiled runs is split over, each rolling its share
+    with one thread and then modelling and measuring it: the whole-press tails and the metrics
+    are Python, one core per process, so on one process they left the second core idle (on the
+    200-point fuzzy sweep 1.5 s of its 4.6 s). ``compute.threads`` caps them (the cores the
+    command may use); 1 on the VM, whose heavy law forks inside ``simulate_batch`` instead."""
+    if not compiles(spec.compute.backend):
+        return 1
+    return max(1, min(batch_threads(spec.compute.threads), runs // LOCAL_SPLIT_MIN_RUNS))
+
+
+def _one_thread(spec: Spec) -> dict:
+    """The spec's mapping for a forked task: its compiled batch on one thread (the processes
+    are the parallelism)."""
+    return spec_to_mapping(dataclasses.replace(spec, compute=dataclasses.replace(spec.compute, threads=1)))
+
+
+def _counted(fn, *args):
+    """A forked task's body: ``fn(*args)`` and the rollout work it spent (the child's budget is a copy)."""
+    before = spent()
+    return fn(*args), spent() - before
+
+
+def _forked_map(processes: int, fn, tasks: list[tuple], progress=None) -> list:
+    """``fn`` over ``tasks`` in ``processes`` forked processes, in order, their work counted here."""
+    parts = ForkExecutor(processes).map(_counted, [(fn, *args) for args in tasks], progress)
+    count_spent(sum(work for _, work in parts))
+    return [out for out, _ in parts]
 
 
 def _decide(spec: Spec, name: str, title: str, value: float, worst_case: str = "", **kwargs) -> Check:
@@ -168,20 +203,42 @@ def _sweep_chunk(spec_mapping: dict, stiffness: np.ndarray, fixed_damping: bool,
     return metrics, _Sweep(batch.time, batch.torque, batch.position, batch.damping)
 
 
-def _sweep_table(spec: Spec, grid: np.ndarray, fixed_damping: bool, progress=None):
+SPLIT_CHUNKS = 4  # chunks per process of a forked sweep, handed out as processes free up (runs differ in cost)
+
+
+def _sweep_tables(spec: Spec, grid: np.ndarray, variants: Sequence[bool], progress=None) -> list[tuple]:
+    """The sweep over ``grid`` of each variant (``fixed_damping`` flags), in order.
+
+    Compiled and local, every variant's runs go to one pool of forked processes in chunks (the
+    fuzzy law's first, the heaviest), so a cheap variant fills the cores the heavy one leaves;
+    on a cluster each variant is chunked over the workers; otherwise each is one batch here.
+    """
     executor, mapping = executor_for(spec.compute), spec_to_mapping(spec)
+    processes = 1 if executor.remote else _local_processes(spec, grid.size)
+    if processes > 1:
+        chunks = [c for c in np.array_split(grid, SPLIT_CHUNKS * processes) if c.size]
+        single = _one_thread(spec)
+        parts = _forked_map(processes, _sweep_chunk, [(single, c, fixed, 1) for fixed in variants for c in chunks])
+        return [_assembled(parts[k * len(chunks):(k + 1) * len(chunks)]) for k in range(len(variants))]
     if not executor.remote:
-        tasks = [(mapping, grid, fixed_damping, _workers(spec, fixed_damping))]
-    else:  # a worker runs one process (a daemonic worker cannot fork a pool)
-        tasks = [(mapping, grid[a:a + SWEEP_CHUNK], fixed_damping, 1) for a in range(0, grid.size, SWEEP_CHUNK)]
+        return [_assembled(executor.map(_sweep_chunk, [(mapping, grid, fixed, _workers(spec, fixed))]))
+                for fixed in variants]
+    tables = []
+    for fixed in variants:  # a worker runs one process (a daemonic worker cannot fork a pool)
+        tasks = [(mapping, grid[a:a + SWEEP_CHUNK], fixed, 1) for a in range(0, grid.size, SWEEP_CHUNK)]
 
-    def done(count: int) -> None:
-        if progress is not None and len(tasks) > 1:
-            runs = min(grid.size, count * SWEEP_CHUNK) if count < len(tasks) else grid.size
-            progress(f"{'fixed-damping ' if fixed_damping else ''}sweep: {runs:,} of {grid.size:,} runs "
-                     f"on {executor.name}")
+        def done(count: int, fixed=fixed, tasks=tasks) -> None:
+            if progress is not None and len(tasks) > 1:
+                runs = min(grid.size, count * SWEEP_CHUNK) if count < len(tasks) else grid.size
+                progress(f"{'fixed-damping ' if fixed else ''}sweep: {runs:,} of {grid.size:,} runs "
+                         f"on {executor.name}")
 
-    parts = executor.map(_sweep_chunk, tasks, done)
+        tables.append(_assembled(executor.map(_sweep_chunk, tasks, done)))
+    return tables
+
+
+def _assembled(parts: list) -> tuple:
+    """One sweep from its chunks' (metrics, _Sweep), in grid order."""
     metrics = [m for part, _ in parts for m in part]
     batch = _Sweep(parts[0][1].time, *(np.concatenate([getattr(s, name) for _, s in parts])
                                        for name in ("torque", "position", "damping")))
@@ -219,9 +276,9 @@ def check_response_sweep(spec: Spec, grid: np.ndarray, progress=None) -> tuple[l
     The checks judge the controller the spec describes (fuzzy B(k) when enabled); with fuzzy
     damping the fixed-damping loop (B = B_t) is simulated too and shown beside it as evidence.
     """
-    batch, metrics, table, horizon = _sweep_table(spec, grid, False, progress)
-    fixed_batch, fixed_metrics, _, _ = (_sweep_table(spec, grid, True, progress) if spec.fuzzy.enabled
-                                        else (None, None, None, None))
+    tables = _sweep_tables(spec, grid, (False, True) if spec.fuzzy.enabled else (False,), progress)
+    batch, metrics, table, horizon = tables[0]
+    fixed_batch, fixed_metrics, _, _ = tables[1] if spec.fuzzy.enabled else (None, None, None, None)
     checks = []
     for g in GOALS:
         goal, title = g.name, g.title
@@ -356,10 +413,12 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
     # The one distribution of plant draws (design.requirements.plant_draws), as the design's search.
     draws = plant_draws(spec, np.random.default_rng(v.seed), n)
     P = np.column_stack([case.parameter_column(spec) for case in draws])
-    starts = range(0, n, MONTE_CARLO_CHUNK)
-    sizes = [min(MONTE_CARLO_CHUNK, n - a) for a in starts]
-    reported, started = [0.0], time.perf_counter()
     executor = executor_for(spec.compute)
+    processes = 1 if executor.remote else _local_processes(spec, n)
+    chunk = min(MONTE_CARLO_CHUNK, -(-n // processes))  # every process busy on a small Monte Carlo too
+    starts = range(0, n, chunk)
+    sizes = [min(chunk, n - a) for a in starts]
+    reported, started = [0.0], time.perf_counter()
 
     def chunk_done(tasks: int) -> None:
         done = sum(sizes[:tasks]) if tasks < len(sizes) else n  # draws, counting finished chunks as the first ones
@@ -369,10 +428,15 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
             where = f" on {executor.name}" if executor.remote else ""
             progress(f"Monte Carlo: {done:,} of {n:,} draws{where}" + (f", about {left:.0f} s left" if left >= 1 else ""))
 
-    workers = 1 if executor.remote else _workers(spec)  # a daemonic worker cannot fork a pool
-    mapping = spec_to_mapping(spec)
-    chunks = executor.map(_monte_carlo_chunk, [(mapping, P[:, a:a + MONTE_CARLO_CHUNK], workers) for a in starts],
-                          chunk_done)
+    if processes > 1:  # compiled, here: the chunks over forked processes, one thread each
+        single = _one_thread(spec)
+        chunks = _forked_map(processes, _monte_carlo_chunk, [(single, P[:, a:a + chunk], 1) for a in starts],
+                             chunk_done)
+    else:
+        workers = 1 if executor.remote else _workers(spec)  # a daemonic worker cannot fork a pool
+        mapping = spec_to_mapping(spec)
+        chunks = executor.map(_monte_carlo_chunk, [(mapping, P[:, a:a + chunk], workers) for a in starts],
+                              chunk_done)
     metrics = [m for chunk in chunks for m in chunk]
     horizon = _horizon(metrics)
     rates, values = {}, {}

@@ -31,6 +31,8 @@ from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.design.optimisation.adversarial import MAX_ROLLOUTS
 from fuzzimp.verify.verdict import Verdict
 from fuzzimp.limits import charge, spent
+from fuzzimp.executor import Background
+from fuzzimp.design.simulation.native import batch_threads
 
 __all__ = ["VerificationRun", "certify_design", "verify", "TOOL_VERSION"]
 
@@ -118,10 +120,16 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     eq22 = timed("eq. 22 bound", check_eq22, spec, grid)
     exact = timed("exact sampled-loop stability", check_exact_stability, spec, grid, eq22)
     sweep, traces = timed("nonlinear response sweep", check_response_sweep, spec, grid, say)
-    lmi = timed("LMI certificate", check_lmi, spec)
-    monte = timed("Monte Carlo", check_monte_carlo, spec, say)
-    search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)
-    margins, margin_data = timed("inner-loop margins", check_inner_margins, spec)
+    # The margins need one core and python-control: in a second process while the LMI (one
+    # core) runs here, when the command may use more than one core.
+    margins_started = time.perf_counter()
+    with Background(check_inner_margins, spec, fork=batch_threads(spec.compute.threads) > 1) as margin_task:
+        lmi = timed("LMI certificate", check_lmi, spec)
+        monte = timed("Monte Carlo", check_monte_carlo, spec, say)
+        search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)
+        say("inner-loop margins" + _remaining(plan, before, started))
+        margins, margin_data = margin_task.result()
+    timings["inner-loop margins"] = time.perf_counter() - margins_started  # overlapping the three before
     # eq. 22 as a check, or (design.stability = "exact") as information in the exact check's evidence
     checks = ((eq22,) if eq22_required(spec) else ()) + (*exact, *sweep, lmi, monte, *search, *margins)
     if design is not None:

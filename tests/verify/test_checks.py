@@ -421,3 +421,41 @@ def test_sweep_with_fuzzy_damping_shows_the_fixed_loop_beside_it(spec):
     assert fixed.shape == grid.shape and not np.allclose(fixed, over.evidence["values"])
     assert traces["torque_fixed"].shape == traces["torque"].shape
     assert np.ptp(traces["damping"]) > 0  # B(k) really varies
+
+
+def test_sweeps_and_monte_carlo_split_over_forked_processes_equal_the_one_process_answer(spec, monkeypatch):
+    """Compiled and local on two cores, both sweeps of a fuzzy law (its own and the fixed damping
+    beside it) go to two forked processes in chunks, and the Monte Carlo's draws too: every value,
+    trace and draw equals the one-process computation (compute.threads = 1) exactly, and the
+    rollouts the children did are counted in this process's budget."""
+    import fuzzimp.verify.checks as checks
+    from fuzzimp.design.simulation.native import compiles
+    from fuzzimp.limits import applied, spent
+
+    if not compiles("auto"):
+        pytest.skip("no C compiler: batches are not split over processes on the VM")
+    base = fast(spec, fuzzy={"enabled": True}, verify={"grid_points": 40, "monte_carlo_samples": 40})
+    one, two = replace(base, compute={"threads": 1}), replace(base, compute={"threads": 2})
+    assert checks._local_processes(one, 40) == 1 and checks._local_processes(two, 40) == 2
+    forked = []
+    real = checks._forked_map
+    monkeypatch.setattr(checks, "_forked_map", lambda n, fn, tasks, *a: forked.append((n, len(tasks))) or real(n, fn, tasks, *a))
+    grid = stiffness_grid(base, 40)
+    answers = {}
+    for name, s in (("one", one), ("two", two)):
+        with applied():
+            sweep, traces = check_response_sweep(s, grid)
+            monte = check_monte_carlo(s)
+            answers[name] = (sweep, traces, monte, spent())
+    assert forked == [(2, 2 * 2 * checks.SPLIT_CHUNKS), (2, 2)]  # both sweeps in one pool; 20 + 20 draws
+    (s1, t1, m1, w1), (s2, t2, m2, w2) = answers["one"], answers["two"]
+    assert w1 == w2 > 0
+    for a, b in zip(s1, s2):
+        assert a.name == b.name and a.value == b.value and a.worst_case == b.worst_case
+        np.testing.assert_array_equal(a.evidence["values"], b.evidence["values"])
+        np.testing.assert_array_equal(a.evidence["fixed_damping_values"], b.evidence["fixed_damping_values"])
+    for key in ("torque", "position", "damping", "torque_fixed"):
+        np.testing.assert_array_equal(t1[key], t2[key])
+    assert m1.value == m2.value
+    for goal, values in m1.evidence["values"].items():
+        np.testing.assert_array_equal(m2.evidence["values"][goal], values)
