@@ -7,7 +7,6 @@ All checks read the controller from the same CasADi graph the simulator uses
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import math
 import time
 from collections.abc import Sequence
@@ -45,7 +44,7 @@ from fuzzimp.design.model.linear import (
     transition_matrices,
 )
 from fuzzimp.verify.lmi import common_lyapunov
-from fuzzimp.design.optimisation.adversarial import SearchBox, worst_case_search
+from fuzzimp.design.optimisation.adversarial import SearchBox, starts_in_turn, worst_case_search
 from fuzzimp.design.requirements import requirement
 from fuzzimp.verify.verdict import Check
 
@@ -487,12 +486,7 @@ def _search_starts(spec: Spec, g, sweep: Check, monte: Check, by_vertex: Sequenc
     if draw_values is not None and spec.verify.monte_carlo_samples:
         draws = plant_draws(spec, np.random.default_rng(spec.verify.seed), spec.verify.monte_carlo_samples)
         by_draw = [draws[k] for k in np.argsort(-np.asarray(draw_values, float), kind="stable")]
-    out: list[PlantCase] = []
-    for group in itertools.zip_longest(by_grid, by_draw, by_vertex):
-        for case in group:
-            if case is not None and len(out) < n and case not in out:
-                out.append(case)
-    return out
+    return starts_in_turn([by_grid, by_draw, list(by_vertex)], n)
 
 
 SEARCH_TITLE = "Worst {title} found by gradient search over the stiffness range and the plant tolerance box"

@@ -35,6 +35,7 @@ checks are the proofs (of stability), and their coverage is stated in docs/verif
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -60,7 +61,25 @@ from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
 from fuzzimp.executor import executor_for
 from fuzzimp.limits import charge
 
-__all__ = ["SearchBox", "SearchResult", "worst_case_search"]
+__all__ = ["SearchBox", "SearchResult", "starts_in_turn", "worst_case_search"]
+
+def starts_in_turn(groups: Sequence[Sequence[PlantCase]], n: int) -> list[PlantCase]:
+    """The first ``n`` distinct cases taking each group's next in turn (each group worst first):
+    the search's starts spread over kinds of worst case, as a climb stays in its basin.
+
+    Examples
+    --------
+    >>> a, b, c = PlantCase(1.0), PlantCase(2.0), PlantCase(3.0)
+    >>> [s.env_stiffness for s in starts_in_turn([[a, b], [c], [a]], 3)]
+    [1.0, 3.0, 2.0]
+    """
+    out: list[PlantCase] = []
+    for group in itertools.zip_longest(*groups):
+        for case in group:
+            if case is not None and len(out) < n and case not in out:
+                out.append(case)
+    return out
+
 
 # Per start: at most this many L-BFGS iterations and rollouts (a MATLAB-mode fuzzy rollout with its
 # sensitivities costs ~0.1 s). Measured on the seed's parameters (5 grid points, 3 starts): up to

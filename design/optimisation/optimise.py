@@ -54,7 +54,7 @@ from fuzzimp.design.optimisation.objective import (
 )
 from fuzzimp.design.optimisation.space import DesignSpace, apply_design, design_space, design_values
 from fuzzimp.design.model.linear import inner_margins, loop_radii
-from fuzzimp.design.optimisation.adversarial import worst_case_search
+from fuzzimp.design.optimisation.adversarial import starts_in_turn, worst_case_search
 from fuzzimp.design.requirements import (
     COMPARISONS,
     GOALS,
@@ -501,12 +501,10 @@ class _Optimiser:
         """The cases the adversarial search finds violating a goal, each judged by simulation
         (empty when it finds none, or when ``settings.search.adversarial_starts`` is 0)."""
         n = self.settings.search.adversarial_starts
+        n = candidate.verify.search_starts if n is None else n
         if n == 0:
             return []
-        starts = {}
-        for g in GOALS:
-            ranked = sorted(results, key=lambda r: -r.goal(g.name).ratio)
-            starts[g.name] = [r.case for r in ranked[:n]]
+        starts = {g.name: adversarial_starts(results, g.name, n) for g in GOALS}
         self.report(f"searching every goal's worst case over K_e and the tolerance box ({n} start(s) each)")
         found = worst_case_search(candidate, starts)
         violating = [dataclasses.replace(r.worst, origin="adversarial search")
@@ -521,6 +519,16 @@ class _Optimiser:
             nlp_evaluations=c.evaluations, hessian=str(self.settings.nlp.ipopt.get("hessian_approximation", "")),
             horizon=horizon_samples(spec) * spec.controller.sample_time, round_log=tuple(self.records),
         )
+
+
+def adversarial_starts(results: Sequence[CaseResult], goal: str, n: int) -> list[PlantCase]:
+    """A goal's ``n`` search starts among judged cases: its worst at the nominal plant (the grid,
+    the samples), its worst draw and its worst point of the box (corners, cases added), in turn,
+    as verify takes its worst grid point, draw and vertex in turn."""
+    kinds: dict[str, list[PlantCase]] = {"nominal": [], "draw": [], "box": []}
+    for r in sorted(results, key=lambda r: -r.goal(goal).ratio):
+        kinds["nominal" if not r.case.plant_scale else "draw" if "draw" in r.case.origin else "box"].append(r.case)
+    return starts_in_turn(list(kinds.values()), n)
 
 
 def _start_task(spec_mapping: dict, settings: DesignSettings, samples: tuple[PlantCase, ...], u: np.ndarray,

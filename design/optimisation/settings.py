@@ -197,11 +197,15 @@ class SearchSettings:
         Log-spaced K_e (ends included) at which every vertex of the tolerance box is searched.
     eq22_tolerance : float
         Relative: B_low >= B_required (1 − tol) counts as meeting eq. 22.
-    adversarial_starts : int
+    adversarial_starts : int or None
         Once a round's design meets every goal on the samples, the grid, the draws and the
         vertices, each goal is searched for a worse case over K_e and the tolerance box
         (:mod:`fuzzimp.design.optimisation.adversarial`, the search ``verify`` runs) from this
-        many of its worst cases; a violation found becomes a sample of the next round. 0: off.
+        many of its worst cases, taken in turn from the grid, the draws and the box's corners
+        as verify takes its starts; a violation found becomes a sample of the next round.
+        None (the default): ``verify.search_starts``, so the design asks what verify will ask
+        (with one start a design met a 25 % overshoot goal at 24.48 % where verify's three
+        starts found 25.03 %). 0: off.
     """
 
     screen_candidates: int = 16
@@ -210,14 +214,17 @@ class SearchSettings:
     worst_case_draws: int = 16
     corner_stiffness_points: int = 5
     eq22_tolerance: float = 1e-6
-    adversarial_starts: int = 1
+    adversarial_starts: int | None = None
 
     def __post_init__(self) -> None:
         p = "settings.search."
-        for name in ("screen_candidates", "fallback_starts", "worst_case_draws", "corner_stiffness_points",
-                     "adversarial_starts"):
+        for name in ("screen_candidates", "fallback_starts", "worst_case_draws", "corner_stiffness_points"):
             value = getattr(self, name)
             _require(p + name, value, isinstance(value, int) and value >= 0, "an integer >= 0")
+        value = self.adversarial_starts
+        _require(p + "adversarial_starts", value,
+                 value is None or (isinstance(value, int) and not isinstance(value, bool) and value >= 0),
+                 "an integer >= 0, or None for verify.search_starts")
         for name in ("start_eq22_margin", "eq22_tolerance"):
             value = getattr(self, name)
             _require(p + name, value, value >= 0, "a number >= 0")

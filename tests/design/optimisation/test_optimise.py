@@ -468,7 +468,11 @@ def test_a_violation_the_adversarial_search_finds_becomes_a_sample_of_the_next_r
     monkeypatch.setattr(module, "worst_case_search", fake_search)
     design = optimise(fast_spec(max_rounds=4, stiffness_samples=2))  # goals met from round 3 (measured)
     assert calls, "the search ran once a round met every goal"
-    assert all(len(cases) == 1 for cases in calls[0].values())  # settings.search.adversarial_starts = 1
+    # as many starts as verify's search (settings.search.adversarial_starts = None), taken in turn
+    # from the worst nominal-plant case and the worst draw, as verify takes grid points and draws
+    assert all(len(cases) == Spec().verify.search_starts for cases in calls[0].values())
+    for cases in calls[0].values():
+        assert not cases[0].plant_scale and "draw" in cases[1].origin, [c.label for c in cases]
     added = [c for c in design.samples if c.plant_scale == (("inertia", 3.0),)]  # judged: it violates
     assert len(added) == 1 and added[0].env_stiffness == 30.0
     searched = [r for r in design.stats.round_log if r.added == added[0].label]
