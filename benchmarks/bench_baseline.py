@@ -42,6 +42,9 @@ COMMANDS = {  # name: command arguments (run from ROOT)
     "verify default, 200 points, 1000 Monte Carlo draws, without the search": [
         "verify", "--design", "specs/default.design.json", "--set", "verify.grid_points=200",
         "--set", "verify.monte_carlo_samples=1000", "--set", "verify.search_starts=0"],
+    # design, verification and report; this tree's design also searches from three starts per goal
+    # (one at d426bb5), so its design stage does more work for the same design
+    "signoff default": ["signoff"],
 }
 IGNORED = {"wall_time", "solve_time", "timings_s", "date"}
 # The commit before verification's Python work went to forked processes (the README's figures);

@@ -203,6 +203,7 @@ def _sweep_chunk(spec_mapping: dict, stiffness: np.ndarray, fixed_damping: bool,
 
 
 SPLIT_CHUNKS = 4  # chunks per process of a forked sweep, handed out as processes free up (runs differ in cost)
+SWEEP_PROGRESS_RUNS = 1000  # a forked sweep of this many runs or more reports its progress
 
 
 def _sweep_tables(spec: Spec, grid: np.ndarray, variants: Sequence[bool], progress=None) -> list[tuple]:
@@ -217,7 +218,17 @@ def _sweep_tables(spec: Spec, grid: np.ndarray, variants: Sequence[bool], progre
     if processes > 1:
         chunks = [c for c in np.array_split(grid, SPLIT_CHUNKS * processes) if c.size]
         single = _one_thread(spec)
-        parts = _forked_map(processes, _sweep_chunk, [(single, c, fixed, 1) for fixed in variants for c in chunks])
+        tasks = [(single, c, fixed, 1) for fixed in variants for c in chunks]
+        sizes, total, reported = [c.size for _, c, _, _ in tasks], len(variants) * grid.size, [0.0]
+
+        def done(count: int) -> None:  # a long sweep says how far it is, every tenth
+            runs = sum(sizes[:count])
+            if progress is not None and total >= SWEEP_PROGRESS_RUNS and (runs / total - reported[0] >= 0.1
+                                                                       or runs == total):
+                reported[0] = runs / total
+                progress(f"sweep: {runs:,} of {total:,} runs on {processes} local processes")
+
+        parts = _forked_map(processes, _sweep_chunk, tasks, done)
         return [_assembled(parts[k * len(chunks):(k + 1) * len(chunks)]) for k in range(len(variants))]
     if not executor.remote:
         return [_assembled(executor.map(_sweep_chunk, [(mapping, grid, fixed, _workers(spec, fixed))]))

@@ -440,14 +440,16 @@ def test_sweeps_and_monte_carlo_split_over_forked_processes_equal_the_one_proces
     forked = []
     real = checks._forked_map
     monkeypatch.setattr(checks, "_forked_map", lambda n, fn, tasks, *a: forked.append((n, len(tasks))) or real(n, fn, tasks, *a))
+    monkeypatch.setattr(checks, "SWEEP_PROGRESS_RUNS", 1)  # a long sweep's progress lines, on a short one
     grid = stiffness_grid(base, 40)
-    answers = {}
+    answers, heard = {}, []
     for name, s in (("one", one), ("two", two)):
         with applied():
-            sweep, traces = check_response_sweep(s, grid)
+            sweep, traces = check_response_sweep(s, grid, heard.append)
             monte = check_monte_carlo(s)
             answers[name] = (sweep, traces, monte, spent())
     assert forked == [(2, 2 * 2 * checks.SPLIT_CHUNKS), (2, 2)]  # both sweeps in one pool; 20 + 20 draws
+    assert heard[-1] == "sweep: 80 of 80 runs on 2 local processes" and len(heard) >= 5, heard  # every tenth
     (s1, t1, m1, w1), (s2, t2, m2, w2) = answers["one"], answers["two"]
     assert w1 == w2 > 0
     for a, b in zip(s1, s2):
