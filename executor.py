@@ -29,14 +29,14 @@ a verdict from a partial batch.
 from __future__ import annotations
 
 import os
+import signal
 import uuid
 from collections.abc import Callable, Sequence
 from typing import Any
 
 from fuzzimp.errors import ClusterFailure, SpecError
-from fuzzimp.interrupts import reraise_swallowed
 
-__all__ = ["ENVIRONMENT", "Background", "DaskExecutor", "ForkExecutor", "SerialExecutor", "executor_for", "usable_cores"]
+__all__ = ["ENVIRONMENT", "Background", "DaskExecutor", "can_fork", "ForkExecutor", "SerialExecutor", "executor_for", "usable_cores"]
 
 ENVIRONMENT = "DASK_SCHEDULER_ADDRESS"
 
@@ -70,18 +70,105 @@ class SerialExecutor:
         return out
 
 
-def _quiet_worker() -> None:
-    """A forked worker leaves Ctrl-C to its parent (which stops the pool) and dies at once on SIGTERM."""
-    import signal
+_HELD = (signal.SIGINT, signal.SIGTERM)
 
+
+def _quiet_worker(parent: int | None = None) -> None:
+    """A forked worker leaves Ctrl-C to its parent (which stops the pool) and dies at once on SIGTERM;
+    it takes the signals its parent held back over the fork (:meth:`_ForkPool.submit_all`). Given
+    its ``parent``'s pid, it also dies with it on Linux (``PR_SET_PDEATHSIG``): a parent killed
+    with SIGKILL runs no clean-up, and a worker waiting on its task queue would wait for ever,
+    holding the command's output pipes open."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _HELD)
+    if parent is None:
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: the pool's own clean-up only
+        return
+    if os.getppid() != parent:  # the parent died before the request was in place
+        os._exit(1)
+
+
+def can_fork() -> bool:
+    """Whether this process may fork workers: the platform forks and this is not itself a daemonic
+    worker (of a multiprocessing pool or a Dask nanny), which may not have children.
+
+    Examples
+    --------
+    >>> isinstance(can_fork(), bool)
+    True
+    """
+    import multiprocessing
+
+    return "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon
+
+
+class _ForkPool:
+    """Forked worker processes for one batch, with what a command needs of them.
+
+    ``concurrent.futures`` rather than ``multiprocessing.Pool``: a worker that dies (the OOM
+    killer, a crash in C) fails its tasks (``BrokenProcessPool``) where a Pool waits for ever.
+    SIGINT and SIGTERM are held back while the workers are forked (an interrupt landing inside
+    Python's own at-fork hooks is printed and dropped there) and delivered as soon as the fork is
+    done. :meth:`close` with ``kill`` stops the workers at once: an interrupted command leaves no
+    process behind.
+    """
+
+    def __init__(self, workers: int) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                                        initializer=_quiet_worker, initargs=(os.getpid(),))
+
+    def submit_all(self, fn: Callable, tasks: Sequence[tuple]) -> list:
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+        try:  # the workers are forked by the first submit
+            return [self.pool.submit(_guarded, fn, args) for args in tasks]
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)  # a held interrupt is raised here
+
+    def close(self, kill: bool) -> None:
+        if kill:
+            for process in list((getattr(self.pool, "_processes", None) or {}).values()):
+                if process.is_alive():
+                    process.terminate()
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _guarded(fn: Callable, args: tuple) -> tuple[bool, Any]:
+    """A forked task's body: ``(True, result)``, or ``(False, None)`` when it raised anything
+    (its exception may not survive pickling: the caller computes the task again itself)."""
+    try:
+        return True, fn(*args)
+    except BaseException:
+        return False, None
+
+
+def _outcome(future: Any, fn: Callable, args: tuple) -> Any:
+    """A forked task's result; one that failed or could not come back is computed here, so the
+    answer and any error are the task's own; a worker that died is a :class:`ClusterFailure`."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        ok, value = future.result()
+    except BrokenProcessPool:
+        raise ClusterFailure(f"a worker process of this command died while computing {fn.__name__} (killed, "
+                             "out of memory?); nothing was written") from None
+    except Exception:  # the result did not survive pickling
+        ok, value = False, None
+    return value if ok else fn(*args)
 
 
 class ForkExecutor:
     """The tasks run in ``workers`` forked processes of this one, which inherit its built graphs
-    (a ``ca.Function`` cannot be pickled; the parent's caches make a rebuild free). Where the
-    platform cannot fork, the tasks run serially: the same answer."""
+    (a ``ca.Function`` cannot be pickled; the parent's caches make a rebuild free). Where this
+    process cannot fork (:func:`can_fork`), the tasks run serially: the same answer."""
 
     remote = False
 
@@ -90,28 +177,20 @@ class ForkExecutor:
         self.name = f"{self.workers} local processes"
 
     def map(self, fn: Callable, tasks: Sequence[tuple], progress: Callable[[int], None] | None = None) -> list:
-        import multiprocessing
-
-        try:
-            context = multiprocessing.get_context("fork")
-        except ValueError:
+        if not can_fork():
             return SerialExecutor().map(fn, tasks, progress)
-        out = []
-        # An interrupt that lands in the fork's own hooks (logging's after-fork lock release) is
-        # printed and dropped by Python: it is raised again once the pool is done.
-        with reraise_swallowed(), context.Pool(min(self.workers, max(1, len(tasks))),
-                                               initializer=_quiet_worker) as pool:
-            for result in pool.imap(_starred, [(fn, args) for args in tasks]):  # in order, as they finish
-                out.append(result)
+        pool, out = _ForkPool(min(self.workers, max(1, len(tasks)))), []
+        try:
+            futures = pool.submit_all(fn, tasks)
+            for future, args in zip(futures, tasks):  # in order, as they finish
+                out.append(_outcome(future, fn, args))
                 if progress is not None:
                     progress(len(out))
+        except BaseException:
+            pool.close(kill=True)
+            raise
+        pool.close(kill=False)
         return out
-
-
-def _starred(task: tuple) -> Any:
-    """A forked worker's body: ``fn(*args)`` of one ``(fn, args)`` task."""
-    fn, args = task
-    return fn(*args)
 
 
 class Background:
@@ -120,55 +199,41 @@ class Background:
     For work that needs a core, not this process's state: verification computes its inner-loop
     margins this way during the LMI certificate (one core busy), python-control and
     scipy.signal imported there, not here (about a second of imports). With ``fork=False``
-    (one core to use), where the platform cannot fork, or the task fails in the child (an exception that may not survive pickling),
-    :meth:`result` computes it here instead, so the answer and any error are the task's own.
-    :meth:`close` (also on leaving a ``with`` block) stops the child: an interrupted command
-    leaves no process behind.
+    (one core to use) or where this process cannot fork (:func:`can_fork`), :meth:`result`
+    computes it here; a task that fails in the child is computed again here, so the answer and
+    any error are the task's own. :meth:`close` (also on leaving a ``with`` block) stops the
+    child: an interrupted command leaves no process behind.
     """
 
     def __init__(self, fn: Callable, *args: Any, fork: bool = True) -> None:
-        import multiprocessing
-
-        self.fn, self.args, self._pool, self._pending = fn, args, None, None
-        if not fork:  # computed by result(), here
+        self.fn, self.args, self._pool, self._future = fn, args, None, None
+        if not (fork and can_fork()):  # computed by result(), here
             return
+        self._pool = _ForkPool(1)
         try:
-            context = multiprocessing.get_context("fork")
-        except ValueError:
-            return
-        with reraise_swallowed():  # an interrupt dropped in the fork's hooks (see ForkExecutor.map)
-            self._pool = context.Pool(1, initializer=_quiet_worker)
-            self._pending = self._pool.apply_async(_guarded, (fn, args))
+            self._future = self._pool.submit_all(fn, [args])[0]
+        except BaseException:
+            self.close()
+            raise
 
     def result(self) -> Any:
         try:
-            if self._pending is not None:
-                ok, value = self._pending.get()
-                if ok:
-                    return value
+            if self._future is not None:
+                return _outcome(self._future, self.fn, self.args)
             return self.fn(*self.args)
         finally:
             self.close()
 
     def close(self) -> None:
         if self._pool is not None:
-            self._pool.terminate()
-            self._pool.join()
-            self._pool = self._pending = None
+            self._pool.close(kill=True)
+            self._pool = self._future = None
 
     def __enter__(self) -> "Background":
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _guarded(fn: Callable, args: tuple) -> tuple[bool, Any]:
-    """A background task's body: ``(True, result)``, or ``(False, None)`` when it raised."""
-    try:
-        return True, fn(*args)
-    except Exception:  # recomputed by the caller, which then raises the error itself
-        return False, None
 
 
 class DaskExecutor:

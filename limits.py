@@ -114,6 +114,10 @@ def count_spent(work: float) -> None:
     budget = _ACTIVE.get()
     if budget is not None and budget.cumulative:
         budget.spent += float(work)
+        if budget.spent > budget.limits.work:  # each child checked its share only
+            raise CostLimitError(
+                f"this run rolled out {budget.spent:.3g} sample-substeps, more than the limit work = "
+                f"{budget.limits.work:.3g}: run fewer or shorter simulations, or raise the limit with --limit work=N")
 
 
 @contextmanager

@@ -221,3 +221,23 @@ def test_closing_a_background_task_leaves_no_process(tmp_path):
         os.kill(child, 0)  # alive
     with pytest.raises(ProcessLookupError):
         os.kill(child, 0)
+
+
+def _die_in_a_child(parent: int) -> int:
+    if os.getpid() != parent:
+        os.kill(os.getpid(), signal.SIGKILL)  # what the OOM killer does
+    return 0
+
+
+def test_a_forked_worker_that_dies_is_an_error_not_a_wait_for_ever():
+    """A pool whose worker is killed fails its batch with ClusterFailure (exit 2 in the CLI); a
+    task raising an error whose exception does not pickle (SpecError's arguments) raises it here."""
+    from fuzzimp.errors import ClusterFailure
+    from fuzzimp.executor import Background, ForkExecutor
+
+    with pytest.raises(ClusterFailure, match="worker process of this command died while computing _die_in_a_child"):
+        ForkExecutor(2).map(_die_in_a_child, [(os.getpid(),)] * 3)
+    with pytest.raises(ClusterFailure, match="died"):
+        Background(_die_in_a_child, os.getpid()).result()
+    with pytest.raises(SpecError, match="verify.grid_points = 1.5 is invalid"):
+        ForkExecutor(2).map(_refuse, [(1.5,), (1.5,)])

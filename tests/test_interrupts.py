@@ -128,6 +128,19 @@ def test_sigkill_at_many_moments_never_leaves_a_mixture(old_run, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("stage", ["nonlinear response sweep", "Monte Carlo", "LMI certificate"])
+def test_a_command_killed_with_sigkill_takes_its_forked_workers_with_it(old_run, tmp_path, stage):
+    """SIGKILL runs no clean-up in the command, so its sweep, Monte Carlo and margins workers must
+    die with it by themselves (else they wait on their task queue for ever, holding its pipes)."""
+    out, before = _fresh_copy(old_run, tmp_path)
+    process = _fimp("verify", "--out", str(out), *SLOW)
+    code, _, err = _stop_after(process, signal.SIGKILL, stage)
+    assert code == -signal.SIGKILL, err
+    assert _group_gone(process), "a worker process outlived the killed command"
+    assert _old_or_complete_new(out, before) == "old"
+
+
+@pytest.mark.slow
 def test_design_interrupted_inside_ipopt_stops_at_once_and_keeps_the_old_run(old_run, tmp_path):
     """IPOPT catches Ctrl-C itself and reports a failed start; the run must stop, not go on."""
     out, before = _fresh_copy(old_run, tmp_path)

@@ -87,3 +87,12 @@ def test_work_is_counted_across_the_batches_of_one_command_only():
     assert limits_from_options([]) == DEFAULT
     with pytest.raises(SpecError, match="--limit substeps"):
         Limits(substeps=0)
+
+
+def test_work_counted_from_forked_processes_is_held_to_the_limit():
+    from fuzzimp.limits import count_spent
+
+    with applied(Limits(work=1e4)):
+        count_spent(6e3)
+        with pytest.raises(CostLimitError, match="rolled out 1.2e\\+04 sample-substeps, more than the limit work = 1e\\+04"):
+            count_spent(6e3)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -32,7 +33,7 @@ from fuzzimp.design.simulation.native import batch_threads, compiles
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
-from fuzzimp.executor import ForkExecutor, executor_for, usable_cores
+from fuzzimp.executor import ForkExecutor, can_fork, executor_for, usable_cores
 from fuzzimp.limits import count_spent, spent
 from fuzzimp.design.model.linear import (
     LINEAR_STATES,
@@ -85,7 +86,7 @@ def _local_processes(spec: Spec, runs: int) -> int:
     are Python, one core per process, so on one process they left the second core idle (on the
     200-point fuzzy sweep 1.5 s of its 4.6 s). ``compute.threads`` caps them (the cores the
     command may use); 1 on the VM, whose heavy law forks inside ``simulate_batch`` instead."""
-    if not compiles(spec.compute.backend):
+    if not compiles(spec.compute.backend) or not can_fork():  # no fork: one process, its threads
         return 1
     return max(1, min(batch_threads(spec.compute.threads), runs // LOCAL_SPLIT_MIN_RUNS))
 
@@ -97,16 +98,17 @@ def _one_thread(spec: Spec) -> dict:
 
 
 def _counted(fn, *args):
-    """A forked task's body: ``fn(*args)`` and the rollout work it spent (the child's budget is a copy)."""
+    """A forked task's body: ``fn(*args)``, the rollout work it spent (the child's budget is a
+    copy) and where it ran (a task computed here again has charged this budget itself)."""
     before = spent()
-    return fn(*args), spent() - before
+    return fn(*args), spent() - before, os.getpid()
 
 
 def _forked_map(processes: int, fn, tasks: list[tuple], progress=None) -> list:
     """``fn`` over ``tasks`` in ``processes`` forked processes, in order, their work counted here."""
     parts = ForkExecutor(processes).map(_counted, [(fn, *args) for args in tasks], progress)
-    count_spent(sum(work for _, work in parts))
-    return [out for out, _ in parts]
+    count_spent(sum(work for _, work, pid in parts if pid != os.getpid()))
+    return [out for out, _, _ in parts]
 
 
 def _decide(spec: Spec, name: str, title: str, value: float, worst_case: str = "", **kwargs) -> Check:

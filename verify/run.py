@@ -31,7 +31,7 @@ from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.design.optimisation.adversarial import MAX_ROLLOUTS
 from fuzzimp.verify.verdict import Verdict
 from fuzzimp.limits import charge, spent
-from fuzzimp.executor import Background
+from fuzzimp.executor import Background, executor_for
 from fuzzimp.design.simulation.native import batch_threads
 
 __all__ = ["VerificationRun", "certify_design", "verify", "TOOL_VERSION"]
@@ -123,7 +123,9 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     # The margins need one core and python-control: in a second process while the LMI (one
     # core) runs here, when the command may use more than one core.
     margins_started = time.perf_counter()
-    with Background(check_inner_margins, spec, fork=batch_threads(spec.compute.threads) > 1) as margin_task:
+    # (not beside a Dask client's threads: a fork copies their locks mid-use)
+    beside = batch_threads(spec.compute.threads) > 1 and not executor_for(spec.compute).remote
+    with Background(check_inner_margins, spec, fork=beside) as margin_task:
         lmi = timed("LMI certificate", check_lmi, spec)
         monte = timed("Monte Carlo", check_monte_carlo, spec, say)
         search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)

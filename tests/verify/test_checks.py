@@ -461,3 +461,27 @@ def test_sweeps_and_monte_carlo_split_over_forked_processes_equal_the_one_proces
     assert m1.value == m2.value
     for goal, values in m1.evidence["values"].items():
         np.testing.assert_array_equal(m2.evidence["values"][goal], values)
+
+
+def _charging(runs: int) -> int:
+    from fuzzimp.limits import charge
+
+    charge(runs=runs, samples=1000, substeps=1, outputs=1)
+    return runs
+
+
+@pytest.mark.parametrize("forks", [True, False], ids=["forked", "no fork"])
+def test_forked_work_is_counted_once_whether_or_not_the_platform_forks(monkeypatch, forks):
+    """Children charge copies of the budget, so their work is added here; where this process cannot
+    fork the tasks run here, have charged this budget already, and must not be added again."""
+    import fuzzimp.executor as executor
+    import fuzzimp.verify.checks as checks
+    from fuzzimp.limits import applied, spent
+
+    monkeypatch.setattr(executor, "can_fork", lambda: forks)
+    with applied():
+        assert checks._forked_map(2, _charging, [(3,), (5,)]) == [3, 5]
+        assert spent() == 8 * 1000
+    monkeypatch.setattr(checks, "can_fork", lambda: forks)
+    spec = replace(Spec(), compute={"threads": 2})
+    assert checks._local_processes(spec, 40) == (2 if forks and checks.compiles("auto") else 1)
