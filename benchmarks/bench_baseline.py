@@ -103,12 +103,12 @@ def main() -> None:
                "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "repeats": args.repeats, "commands": {}}
     with tempfile.TemporaryDirectory() as tmp:
         trees = _trees(baseline, Path(tmp))
-        for name, arguments in COMMANDS.items():
+        for c, (name, arguments) in enumerate(COMMANDS.items()):
             times = {label: [] for label in trees}
             answers = {}
             for k in range(args.repeats + 1):  # the first of each is a warm-up (it may compile)
                 for label, tree in trees.items():
-                    out = Path(tmp) / f"run-{len(times[label])}-{label.replace(' ', '-')}"
+                    out = Path(tmp) / f"command{c}-run{k}-{label.replace(' ', '-')}"
                     elapsed = _run(tree, arguments, out)
                     if k:
                         times[label].append(elapsed)

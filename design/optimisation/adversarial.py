@@ -64,8 +64,9 @@ from fuzzimp.limits import charge
 __all__ = ["SearchBox", "SearchResult", "starts_in_turn", "worst_case_search"]
 
 def starts_in_turn(groups: Sequence[Sequence[PlantCase]], n: int) -> list[PlantCase]:
-    """The first ``n`` distinct cases taking each group's next in turn (each group worst first):
-    the search's starts spread over kinds of worst case, as a climb stays in its basin.
+    """The first ``n`` distinct points taking each group's next in turn (each group worst first):
+    the search's starts spread over kinds of worst case, as a climb stays in its basin. One
+    point found under two origins (a grid point added as a round's worst case) is one start.
 
     Examples
     --------
@@ -74,10 +75,13 @@ def starts_in_turn(groups: Sequence[Sequence[PlantCase]], n: int) -> list[PlantC
     [1.0, 3.0, 2.0]
     """
     out: list[PlantCase] = []
+    seen = set()
     for group in itertools.zip_longest(*groups):
         for case in group:
-            if case is not None and len(out) < n and case not in out:
+            point = None if case is None else (case.env_stiffness, case.plant_scale)  # not its origin
+            if point is not None and len(out) < n and point not in seen:
                 out.append(case)
+                seen.add(point)
     return out
 
 

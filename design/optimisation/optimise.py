@@ -499,7 +499,8 @@ class _Optimiser:
 
     def adversarial(self, candidate: Spec, results: Sequence[CaseResult]) -> list[CaseResult]:
         """The cases the adversarial search finds violating a goal, each judged by simulation
-        (empty when it finds none, or when ``settings.search.adversarial_starts`` is 0)."""
+        (empty when it finds none, or when ``settings.search.adversarial_starts`` is 0, or it is
+        None and ``verify.search_starts`` is 0: the design searches as verify will)."""
         n = self.settings.search.adversarial_starts
         n = candidate.verify.search_starts if n is None else n
         if n == 0:
