@@ -89,7 +89,8 @@ def _fresh_copy(old_run: Path, tmp_path: Path) -> tuple[Path, dict[str, str]]:
 # SMALL size finishes faster than a pipe is read on a busy machine).
 STOPS = [(signal.SIGINT, "nonlinear response sweep"), (signal.SIGINT, "LMI certificate"),
          (signal.SIGTERM, "Monte Carlo")]
-SLOW = ["--set", "verify.grid_points=81", "--set", "verify.monte_carlo_samples=160"]
+SLOW = ["--set", "verify.grid_points=81", "--set", "verify.monte_carlo_samples=160",
+        "--set", "compute.threads=2"]  # the sweeps, Monte Carlo and margins in forked processes, pinned or not
 
 
 @pytest.mark.slow
