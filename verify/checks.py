@@ -77,7 +77,8 @@ def _workers(spec: Spec, fixed_damping: bool = False) -> int:
     return min(usable_cores(), 4)
 
 
-LOCAL_SPLIT_MIN_RUNS = 16  # runs per process below which a fork costs more than its share saves
+LOCAL_SPLIT_MIN_RUNS = 32  # runs per process below which a fork costs more than its share saves (the suite, two
+# workers already on two cores, ran 30 s longer with 16: a default 41-point verify split in two)
 
 
 def _local_processes(spec: Spec, runs: int) -> int:

@@ -434,6 +434,7 @@ def test_sweeps_and_monte_carlo_split_over_forked_processes_equal_the_one_proces
 
     if not compiles("auto"):
         pytest.skip("no C compiler: batches are not split over processes on the VM")
+    monkeypatch.setattr(checks, "LOCAL_SPLIT_MIN_RUNS", 16)  # the mechanics on a short sweep
     base = fast(spec, fuzzy={"enabled": True}, verify={"grid_points": 40, "monte_carlo_samples": 40})
     one, two = replace(base, compute={"threads": 1}), replace(base, compute={"threads": 2})
     assert checks._local_processes(one, 40) == 1 and checks._local_processes(two, 40) == 2
@@ -484,4 +485,5 @@ def test_forked_work_is_counted_once_whether_or_not_the_platform_forks(monkeypat
         assert spent() == 8 * 1000
     monkeypatch.setattr(checks, "can_fork", lambda: forks)
     spec = replace(Spec(), compute={"threads": 2})
-    assert checks._local_processes(spec, 40) == (2 if forks and checks.compiles("auto") else 1)
+    assert checks._local_processes(spec, 2 * checks.LOCAL_SPLIT_MIN_RUNS) == (2 if forks and checks.compiles("auto") else 1)
+    assert checks._local_processes(spec, 2 * checks.LOCAL_SPLIT_MIN_RUNS - 1) == 1  # too short to pay for a fork
