@@ -36,7 +36,8 @@ from typing import Any
 
 from fuzzimp.errors import ClusterFailure, SpecError
 
-__all__ = ["ENVIRONMENT", "Background", "DaskExecutor", "can_fork", "ForkExecutor", "SerialExecutor", "executor_for", "usable_cores"]
+__all__ = ["ENVIRONMENT", "Background", "DaskExecutor", "ForkExecutor", "SerialExecutor", "can_fork", "executor_for",
+           "usable_cores"]
 
 ENVIRONMENT = "DASK_SCHEDULER_ADDRESS"
 
@@ -73,17 +74,15 @@ class SerialExecutor:
 _HELD = (signal.SIGINT, signal.SIGTERM)
 
 
-def _quiet_worker(parent: int | None = None) -> None:
+def _quiet_worker(parent: int) -> None:
     """A forked worker leaves Ctrl-C to its parent (which stops the pool) and dies at once on SIGTERM;
-    it takes the signals its parent held back over the fork (:meth:`_ForkPool.submit_all`). Given
-    its ``parent``'s pid, it also dies with it on Linux (``PR_SET_PDEATHSIG``): a parent killed
+    it takes the signals its parent held back over the fork (:meth:`_ForkPool.submit_all`). It
+    also dies with its ``parent`` on Linux (``PR_SET_PDEATHSIG``): a parent killed
     with SIGKILL runs no clean-up, and a worker waiting on its task queue would wait for ever,
     holding the command's output pipes open."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, _HELD)
-    if parent is None:
-        return
     try:
         import ctypes
 

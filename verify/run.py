@@ -121,9 +121,9 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     exact = timed("exact sampled-loop stability", check_exact_stability, spec, grid, eq22)
     sweep, traces = timed("nonlinear response sweep", check_response_sweep, spec, grid, say)
     # The margins need one core and python-control: in a second process while the LMI (one
-    # core) runs here, when the command may use more than one core.
+    # core) runs here, when the command may use more than one core (and not beside a Dask
+    # client's threads: a fork copies their locks mid-use).
     margins_started = time.perf_counter()
-    # (not beside a Dask client's threads: a fork copies their locks mid-use)
     beside = batch_threads(spec.compute.threads) > 1 and not executor_for(spec.compute).remote
     with Background(check_inner_margins, spec, fork=beside) as margin_task:
         lmi = timed("LMI certificate", check_lmi, spec)

@@ -63,6 +63,7 @@ from fuzzimp.limits import charge
 
 __all__ = ["SearchBox", "SearchResult", "starts_in_turn", "worst_case_search"]
 
+
 def starts_in_turn(groups: Sequence[Sequence[PlantCase]], n: int) -> list[PlantCase]:
     """The first ``n`` distinct points taking each group's next in turn (each group worst first):
     the search's starts spread over kinds of worst case, as a climb stays in its basin. One

@@ -265,7 +265,7 @@ class Tail:
         # What the bound proved at the end of the previous block holds for every later sample: a
         # block after the regime and the peak are proved needs its torque alone (its position and
         # command cannot leave the regime, its torque cannot pass the peak), a third of the work.
-        regime_proved = peak_exceeded_never = False
+        regime_proved = below_peak = False
         for b in range(blocks):
             times = t0 + (b * BLOCK_SAMPLES + np.arange(BLOCK_SAMPLES)) * h
             if regime_proved:
@@ -281,16 +281,16 @@ class Tail:
             out = np.flatnonzero(np.abs(torque - target) > band)
             if out.size:
                 last_out = float(times[out[-1]])
-            if not peak_exceeded_never:
+            if not below_peak:
                 peak = max(peak, float(torque.max()))
             e = stride @ e
             s = bound.sup(e)  # bound on |row deviation| for every later sample
-            in_regime = (eq[_POSITION] - s[_POSITION] > self.surface_position and eq[_TORQUE] - s[_TORQUE] > 0.0
-                         and abs(eq[_COMMAND]) + s[_COMMAND] < self.command_limit)
+            regime_proved = (eq[_POSITION] - s[_POSITION] > self.surface_position and eq[_TORQUE] - s[_TORQUE] > 0.0
+                             and abs(eq[_COMMAND]) + s[_COMMAND] < self.command_limit)
+            below_peak = eq[_TORQUE] + s[_TORQUE] <= peak
             band_proved = (not settles) or offset + s[_TORQUE] <= band
-            peak_proved = eq[_TORQUE] + s[_TORQUE] <= peak or s[_TORQUE] <= tol
-            regime_proved, peak_exceeded_never = in_regime, eq[_TORQUE] + s[_TORQUE] <= peak
-            if in_regime and band_proved and peak_proved:
+            peak_proved = below_peak or s[_TORQUE] <= tol
+            if regime_proved and band_proved and peak_proved:
                 peak = max(peak, eq[_TORQUE] + s[_TORQUE])  # = peak unless proved by the tolerance
                 certified = t0 + (b + 1) * BLOCK_SAMPLES * h
                 return TailAnalysis(True, "", self.status, float(eq[_TORQUE]), bool(settles),
