@@ -520,3 +520,13 @@ def test_a_solvers_crossed_damping_pair_is_put_back_in_order():
     np.testing.assert_array_equal(np.delete(fixed, [k, m]), np.delete(values, [k, m]))
     in_order = design_values(spec, space.names)
     np.testing.assert_array_equal(ordered(spec, space, in_order), in_order)
+
+
+@pytest.mark.parametrize("bad", [-1, True, 1.5, "3"])
+def test_adversarial_starts_is_a_count_or_none(bad):
+    from fuzzimp.design.optimisation.settings import SearchSettings
+
+    assert SearchSettings().adversarial_starts is None  # verify.search_starts, as verify searches
+    assert SearchSettings(adversarial_starts=0).adversarial_starts == 0
+    with pytest.raises(SpecError, match="settings.search.adversarial_starts .* expected an integer >= 0, or None"):
+        SearchSettings(adversarial_starts=bad)
