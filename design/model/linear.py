@@ -44,6 +44,7 @@ __all__ = [
     "LINEAR_STATES",
     "transition_matrices",
     "transition_matrix",
+    "stiffness_cell",
     "spectral_radii",
     "loop_radii",
     "stiffness_margin",
@@ -125,6 +126,47 @@ def transition_matrix(spec: Spec, structure: LoopStructure, env_stiffness: float
     x, r = operating_point(spec, env_stiffness)
     A = jac(x, r, parameters, np.zeros(jac.size1_in(3)))
     return A[_KEEP.tolist(), _KEEP.tolist()]
+
+
+def stiffness_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: float,
+                   high: float) -> np.ndarray:
+    """A(K_e) of :func:`transition_matrix` on ``[low, high]`` as the exact polynomial it is there.
+
+    Returns ``C`` of shape (degree + 1, n, n) with ``A(c + h σ) = Σ_j C[j] σ^j`` for every σ in
+    [-1, 1] (c, h the interval's centre and half-width): the step graph's Jacobian evaluated on
+    polynomials (:mod:`fuzzimp.design.model.polynomial`) at the centre's operating point, every
+    other parameter at its value in ``parameters``. K_e enters the loop through the contact torque
+    K_e (θ − θ_e), which the plant integrates (one RK4 substep raises the power by two) and the
+    sensor measures.
+
+    Raises
+    ------
+    NotPolynomial
+        If A is not one polynomial on the interval: a branch of the graph (contact, saturation)
+        switches inside it, or K_e reaches a tanh or a cosine (Coulomb friction, cosine gravity).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> from fuzzimp.design.model.loop import loop_structure
+    >>> spec = Spec()
+    >>> C = stiffness_cell(spec, loop_structure(spec), loop_parameters(spec), 8.0, 12.0)
+    >>> C.shape[0] - 1  # one RK4 substep: K_e and K_e² terms
+    2
+    >>> A = transition_matrices(spec, [11.0])[0]  # σ = 0.5
+    >>> bool(np.allclose(C[0] + 0.5 * C[1] + 0.25 * C[2], A, rtol=0, atol=1e-12 * abs(A).max()))
+    True
+    """
+    from fuzzimp.design.model.polynomial import polynomial_outputs
+
+    jac = _jacobian_function(structure)
+    centre, half = 0.5 * (low + high), 0.5 * (high - low)
+    x, r = operating_point(spec, centre)
+    p = np.asarray(parameters, float).copy()
+    p[PARAMETERS["env_stiffness"]] = centre
+    (C,) = polynomial_outputs(jac, [x, r, p, np.zeros(jac.size1_in(3))], (2, PARAMETERS["env_stiffness"]),
+                              centre, half)
+    return C[:, _KEEP][:, :, _KEEP]
 
 
 def loop_radii(spec: Spec, env_stiffness: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
