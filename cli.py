@@ -258,8 +258,10 @@ def _cmd_certificate_check(args: argparse.Namespace) -> int:
     if failed:
         print(f"CERTIFICATE CHECK FAILED: {len(failed)} of {len(findings)} claims do not hold")
         return EXIT_CHECK_FAILED
-    print(f"CERTIFICATE RE-VERIFIED: {len(findings)} claims hold (numpy only; the recorded points, "
-          "not the intervals between them)")
+    ranged = any(f.where.startswith("cell ") for f in findings)
+    print(f"CERTIFICATE RE-VERIFIED: {len(findings)} claims hold (numpy only; "
+          + ("the stiffness points and every cell of the stiffness range, nominal plant)" if ranged else
+             "the recorded points, not the intervals between them)"))
     return EXIT_OK
 
 
@@ -435,7 +437,7 @@ The result is CSV with a header of the output names, on stdout or in --out FILE.
 def _add_certificate_parser(sub) -> None:
     p = sub.add_parser("certificate", help="re-check a verdict's Lyapunov certificate with numpy alone")
     cert_sub = p.add_subparsers(dest="certificate_command", required=True, metavar="ACTION")
-    q = cert_sub.add_parser("check", help="re-verify every inequality of verdict.json's LMI certificate "
+    q = cert_sub.add_parser("check", help="re-verify every inequality of verdict.json's LMI certificates (points and range cells) "
                                           "(exit 0 all hold, 1 one fails, 2 unreadable)")
     q.add_argument("run_dir", metavar="RUN_DIR", help="run folder holding verdict.json (fimp verify or signoff)")
     q.set_defaults(run=_cmd_certificate_check)

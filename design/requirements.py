@@ -45,6 +45,7 @@ from fuzzimp.design.spec import Spec
 __all__ = [
     "COMPARISONS",
     "GOAL_CHECKS",
+    "RANGE_CHECK",
     "SEARCH_CHECKS",
     "Requirement",
     "requirement",
@@ -357,6 +358,7 @@ class Requirement:
 
 
 EQ22_CHECK = "eq22_stability_bound"
+RANGE_CHECK = "lmi_range_certificate"
 _DESIGN = Requirement("design_feasible", "<=", "problems", lambda s: 0.0, "design record matches the spec")
 _TABLE: tuple[Requirement, ...] = (
     Requirement(EQ22_CHECK, ">=", "× required", lambda s: 1.0, "eq. (22) damping bound"),
@@ -365,6 +367,8 @@ _TABLE: tuple[Requirement, ...] = (
                 "stiffness margin k_e,max"),
     *(Requirement(f"sweep_{g.name}", "<=", g.unit, g.limit_for_spec, f"{g.title} goal") for g in GOALS),
     Requirement("lmi_common_lyapunov", "<", "per sample", lambda s: 1.0, "LMI stability certificate"),
+    Requirement(RANGE_CHECK, "<=", "of the range", lambda s: 0.0,
+                "stability proved over the whole stiffness and damping ranges"),
     Requirement("monte_carlo", ">=", "fraction", lambda s: s.verify.monte_carlo_pass_rate,
                 "Monte Carlo pass rate"),
     *(Requirement(f"search_{g.name}", "<=", g.unit, g.limit_for_spec, f"{g.title} goal, searched worst case")

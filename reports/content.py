@@ -35,7 +35,7 @@ __all__ = ["build_document", "SIGNED_OFF", "NOT_SIGNED_OFF", "KNOWN_CHECKS", "EQ
 
 SIGNED_OFF, NOT_SIGNED_OFF = "SIGNED OFF", "NOT SIGNED OFF"
 KNOWN_CHECKS = ("eq22_stability_bound", "exact_spectral_radius", "stiffness_margin", "lmi_common_lyapunov",
-                "monte_carlo", "inner_gain_margin", "inner_phase_margin")
+                "lmi_range_certificate", "monte_carlo", "inner_gain_margin", "inner_phase_margin")
 _RENDERERS = ("matplotlib", "fpdf2")
 # spec.goals also holds the optimiser's objective weights ("iae_weight", ...): not requirements to trace.
 WEIGHT_SUFFIX = "_weight"
@@ -277,7 +277,42 @@ def _lmi_blocks(run: RunInputs) -> list[Any]:
     table = Table("lmi_stats", ("quantity", "value"),
                   tuple((Cell(k), Cell(format_value(v) if v is not None else NOT_COMPUTABLE)) for k, v in stats),
                   (2.0, 6.0))
-    return [Paragraph(summary, PASS if feasible else FAIL), table, _figure_or_note(plot_lmi(run), "LMI vertices")]
+    return [Paragraph(summary, PASS if feasible else FAIL), table, _figure_or_note(plot_lmi(run), "LMI vertices"),
+            *_range_blocks(run)]
+
+
+def _range_blocks(run: RunInputs) -> list[Any]:
+    """The range certificate: what it proved, over how many cells, or where it stopped."""
+    check = run.check("lmi_range_certificate")
+    if check is None:
+        return [Paragraph("No lmi_range_certificate check in verdict.json: stability between the LMI's stiffness "
+                          "points is not proved.", WARN)]
+    ev = check.evidence
+    cells = ev.get("cells") or []
+    failed = ev.get("failed_cells") or []
+    span = ev.get("stiffness_range") or [None, None]
+    dampings = ev.get("dampings") or []
+    if check.passed:
+        summary = (f"Proved for the whole stiffness range [{format_number(span[0])}, {format_number(span[1])}] N m/rad"
+                   + (f" and every damping B(k) in [{format_number(min(dampings))}, {format_number(max(dampings))}], "
+                      "switching arbitrarily from sample to sample" if len(dampings) > 1 else " with the fixed damping")
+                   + f" (nominal plant): {len(cells)} stiffness cells, each with one quadratic Lyapunov function "
+                     f"valid for every matrix the loop can have in it (A(K_e) is a polynomial of degree "
+                     f"{format_value(ev.get('degree'))} in K_e, enclosed by its Bernstein control points). Every "
+                     "inequality can be re-checked from verdict.json with `fimp certificate check`.")
+    else:
+        summary = f"Not proved over the whole range: {check.reason or 'no reason recorded'}"
+    counter = ev.get("counterexample") or {}
+    stats = (("certified cells", len(cells)), ("cells not certified", len(failed)),
+             ("uncertified share of the range (log K_e)", check.value), ("degree in K_e", ev.get("degree")),
+             ("SDP solves", ev.get("solves")), ("damping segment residual", ev.get("damping_segment_residual")),
+             ("counterexample K_e [N m/rad]", counter.get("env_stiffness")),
+             ("counterexample spectral radius", counter.get("spectral_radius")),
+             ("wall time [s]", ev.get("wall_time")))
+    table = Table("lmi_range_stats", ("quantity", "value"),
+                  tuple((Cell(k), Cell(format_value(v) if v is not None else NOT_COMPUTABLE)) for k, v in stats),
+                  (3.0, 5.0))
+    return [Paragraph(summary, PASS if check.passed else FAIL), table]
 
 
 def _stability_summary(run: RunInputs) -> list[Any]:

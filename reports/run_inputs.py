@@ -171,6 +171,11 @@ _EVIDENCE_SHAPES: dict[tuple[str, str], tuple[str, Callable[[Any], bool]]] = {
     ("lmi_common_lyapunov", "joint"): ("an object", lambda v: isinstance(v, dict)),
     ("lmi_common_lyapunov", "points"): ("a list of objects",
                                         lambda v: isinstance(v, list) and all(isinstance(p, dict) for p in v)),
+    ("lmi_range_certificate", "cells"): ("a list of objects",
+                                         lambda v: isinstance(v, list) and all(isinstance(c, dict) for c in v)),
+    ("lmi_range_certificate", "failed_cells"): ("a list of objects",
+                                                lambda v: isinstance(v, list) and all(isinstance(c, dict) for c in v)),
+    ("lmi_range_certificate", "counterexample"): ("an object", lambda v: isinstance(v, dict)),
     ("monte_carlo", "values"): ("an object of lists of numbers or nulls", lambda v: isinstance(v, dict) and all(
         isinstance(draws, list) and all(_is_number_or_null(d) for d in draws) for draws in v.values())),
 }

@@ -18,6 +18,7 @@ import numpy as np
 from fuzzimp.design.model.loop import PARAMETERS
 from fuzzimp.design.requirements import (
     GOALS,
+    RANGE_CHECK,
     PlantCase,
     damping_extremes,
     eq22_required,
@@ -45,6 +46,7 @@ from fuzzimp.design.model.linear import (
     transition_matrices,
 )
 from fuzzimp.verify.lmi import common_lyapunov
+from fuzzimp.verify.range_certificate import certify_range
 from fuzzimp.design.optimisation.adversarial import SearchBox, starts_in_turn, worst_case_search
 from fuzzimp.design.requirements import requirement
 from fuzzimp.verify.verdict import Check
@@ -56,6 +58,7 @@ __all__ = [
     "check_exact_stability",
     "check_response_sweep",
     "check_lmi",
+    "check_range_certificate",
     "check_monte_carlo",
     "check_inner_margins",
 ]
@@ -395,6 +398,31 @@ def check_lmi(spec: Spec) -> Check:
         spec, "lmi_common_lyapunov", LMI_TITLE, entry["decay_rate"],
         f"K_e = {entry['env_stiffness']:.4g} N m/rad", evidence=evidence, require=not failing, reason=reason,
     )
+
+
+RANGE_TITLE = ("Stability proved for every K_e in the range and arbitrary B(k) in [B_min, B_max]: one quadratic "
+               "Lyapunov function per stiffness cell (nominal plant)")
+
+
+def check_range_certificate(spec: Spec) -> Check:
+    """The LMI over the whole stiffness range, cell by cell (:mod:`fuzzimp.verify.range_certificate`).
+
+    The value is the share of the range (in log K_e) no certified cell covers: 0 passes. A
+    counterexample (a matrix of the loop with spectral radius >= 1, or a damping cycle that
+    grows) is named in ``worst_case``.
+    """
+    cert = certify_range(spec)
+    ce = cert.counterexample
+    if ce is not None:
+        where = f"K_e = {ce['env_stiffness']:.6g} N m/rad" + (
+            f", B = {ce['damping']:.6g}" if ce.get("damping") is not None else "")
+    elif cert.failed:
+        first = cert.failed[0]["stiffness"]
+        where = f"K_e in [{first[0]:.6g}, {first[1]:.6g}] N m/rad"
+    else:
+        where = f"{len(cert.cells)} cells, degree {cert.degree} in K_e"
+    return _decide(spec, RANGE_CHECK, RANGE_TITLE, cert.uncertified_share, where, evidence=cert.evidence(),
+                   reason=cert.reason)
 
 
 MONTE_CARLO_CHUNK = 64  # draws simulated at once: their traces are dropped once measured (10,000+ draws fit)

@@ -23,6 +23,7 @@ from fuzzimp.verify.checks import (
     check_inner_margins,
     check_lmi,
     check_monte_carlo,
+    check_range_certificate,
     check_response_sweep,
     check_worst_case_search,
     range_end_vertices,
@@ -127,13 +128,14 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     beside = batch_threads(spec.compute.threads) > 1 and not executor_for(spec.compute).remote
     with Background(check_inner_margins, spec, fork=beside) as margin_task:
         lmi = timed("LMI certificate", check_lmi, spec)
+        cells = timed("LMI over the whole stiffness range", check_range_certificate, spec)
         monte = timed("Monte Carlo", check_monte_carlo, spec, say)
         search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)
         say("inner-loop margins" + _remaining(plan, before, started))
         margins, margin_data = margin_task.result()
     timings["inner-loop margins"] = time.perf_counter() - margins_started  # overlapping the three before
     # eq. 22 as a check, or (design.stability = "exact") as information in the exact check's evidence
-    checks = ((eq22,) if eq22_required(spec) else ()) + (*exact, *sweep, lmi, monte, *search, *margins)
+    checks = ((eq22,) if eq22_required(spec) else ()) + (*exact, *sweep, lmi, cells, monte, *search, *margins)
     if design is not None:
         checks = (check_design_record(spec, design), *checks)
     provenance = {
@@ -152,16 +154,19 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
 
 
 def certify_design(design: Design) -> Design:
-    """The design with the LMI certificate among its post-checks when ``design.stability =
+    """The design with the LMI certificates among its post-checks when ``design.stability =
     "exact"``: eq. (22) no longer stands behind its stability, the NLP's decay rows hold on the
-    stiffness grid at frozen dampings, and the certificate covers each stiffness's whole damping
-    range (a fuzzy law switching B every sample). A failing certificate makes the design infeasible,
-    named in ``violated``. Other designs come back unchanged (their verification checks it)."""
+    stiffness grid at frozen dampings, and the certificates cover each stiffness's whole damping
+    range (a fuzzy law switching B every sample) at the LMI's points and over the whole stiffness
+    range (``lmi_range_certificate``). A failing certificate makes the design infeasible, named in
+    ``violated``. Other designs come back unchanged (their verification checks them)."""
     if eq22_required(design.spec):
         return design
-    lmi = check_lmi(design.spec)
-    # a stiffness without a certificate fails the post-check whatever the others' worst rate
-    post = PostCheck(lmi.name, lmi.value if lmi.passed else math.inf, lmi.limit, lmi.comparison,
-                     lmi.worst_case if lmi.passed else lmi.reason)
-    return dataclasses.replace(design, postchecks=(*design.postchecks, post), feasible=design.feasible and post.passed,
-                               violated=design.violated + (() if post.passed else (lmi.name,)))
+    for check in (check_lmi(design.spec), check_range_certificate(design.spec)):
+        # a stiffness without a certificate fails the post-check whatever the others' values
+        post = PostCheck(check.name, check.value if check.passed else math.inf, check.limit, check.comparison,
+                         check.worst_case if check.passed else check.reason)
+        design = dataclasses.replace(design, postchecks=(*design.postchecks, post),
+                                     feasible=design.feasible and post.passed,
+                                     violated=design.violated + (() if post.passed else (check.name,)))
+    return design

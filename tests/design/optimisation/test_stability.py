@@ -173,11 +173,12 @@ def test_eq22_refuses_what_the_exact_loop_certifies_and_exact_signs_it_off():
     exact = certify_design(optimise(load_spec(path, [*IMPEDANCE_ONLY, 'design.stability="exact"'])))
     assert exact.feasible, exact.violated
     assert exact.eq22_ratio < 0.5 and exact.objective < by_eq22.objective
-    assert [c.name for c in exact.postchecks][-1] == "lmi_common_lyapunov" and exact.postchecks[-1].passed
+    assert [c.name for c in exact.postchecks][-2:] == ["lmi_common_lyapunov", "lmi_range_certificate"]
+    assert exact.postchecks[-1].passed and exact.postchecks[-2].passed
     run = verify(exact.spec)
     names = [c.name for c in run.verdict.checks]
     assert run.verdict.passed and "eq22_stability_bound" not in names
-    assert {"exact_spectral_radius", "stiffness_margin", "lmi_common_lyapunov"} <= set(names)
+    assert {"exact_spectral_radius", "stiffness_margin", "lmi_common_lyapunov", "lmi_range_certificate"} <= set(names)
     evidence = run.verdict.check("exact_spectral_radius").evidence
     assert evidence["eq22_required"] is False and evidence["eq22_min_ratio"] == pytest.approx(exact.eq22_ratio, rel=0.05)
     assert len(evidence["eq22_conservative"]) == len(evidence["env_stiffness"])  # relied on at every grid point
@@ -187,7 +188,8 @@ def test_eq22_refuses_what_the_exact_loop_certifies_and_exact_signs_it_off():
 
 def test_a_certificate_that_fails_makes_an_exact_design_infeasible():
     """certify_design on the direct-drive axis at its own parameters (unstable above ~1,100 N m/rad):
-    the LMI post-check fails and names itself; an "eq22" design is left to its verification."""
+    both LMI post-checks (the points and the range) fail and name themselves; an "eq22" design is
+    left to its verification."""
     from importlib import resources
 
     from fuzzimp.design.optimisation.optimise import optimise
@@ -198,5 +200,6 @@ def test_a_certificate_that_fails_makes_an_exact_design_infeasible():
     direct = load_spec(resources.files("fuzzimp.specs") / "examples" / "direct_drive.toml", ['design.stability="exact"'])
     assert certify_design(quick) is quick  # stability "eq22": unchanged
     refused = certify_design(dataclasses.replace(quick, spec=direct))
-    assert not refused.feasible and refused.violated[-1] == "lmi_common_lyapunov"
-    assert not refused.postchecks[-1].passed and refused.postchecks[-1].value == math.inf
+    assert not refused.feasible and refused.violated[-2:] == ("lmi_common_lyapunov", "lmi_range_certificate")
+    assert all(not p.passed and p.value == math.inf for p in refused.postchecks[-2:])
+    assert "counterexample" in refused.postchecks[-1].where  # the range check names the unstable stiffness
