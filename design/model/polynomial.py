@@ -21,6 +21,7 @@ it takes there (all of them proved constant over the interval).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import casadi as ca
@@ -58,13 +59,13 @@ def bernstein_coefficients(coefficients: np.ndarray) -> np.ndarray:
     return bernstein_vertices(c.reshape(c.shape[0], 1, 1)).reshape(c.shape) if c.ndim == 1 else bernstein_vertices(c)
 
 
-def _sign(poly: np.ndarray) -> int | None:
-    """+1 / -1 when ``poly`` has that strict sign on all of [-1, 1], 0 when it is identically 0, else None."""
-    if poly.size == 1:
-        return int(np.sign(poly[0]))
-    if not np.any(poly):
+def _sign(value) -> int | None:
+    """+1 / -1 when ``value`` has that strict sign on all of [-1, 1], 0 when it is identically 0, else None."""
+    if not isinstance(value, np.ndarray):
+        return (value > 0) - (value < 0)
+    if not np.any(value):
         return 0
-    b = bernstein_coefficients(poly)
+    b = bernstein_coefficients(value)
     tol = DECIDE_RTOL * float(np.max(np.abs(b)))
     if np.all(b > tol):
         return 1
@@ -73,12 +74,31 @@ def _sign(poly: np.ndarray) -> int | None:
     return None
 
 
-def _add(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+# A value is a float (a constant on the interval) or an array of at least two coefficients.
+def _add(a, b):
+    if not isinstance(a, np.ndarray):
+        if not isinstance(b, np.ndarray):
+            return a + b
+        a, b = b, a
+    if not isinstance(b, np.ndarray):
+        out = a.copy()
+        out[0] += b
+        return out
     if a.size < b.size:
         a, b = b, a
     out = a.copy()
     out[: b.size] += b
     return out
+
+
+def _neg(a):
+    return -a
+
+
+def _mul(a, b):
+    if isinstance(a, np.ndarray) and isinstance(b, np.ndarray):
+        return np.convolve(a, b)
+    return a * b
 
 
 _UNARY = {
@@ -89,71 +109,79 @@ _UNARY = {
     ca.OP_ASINH: math.asinh, ca.OP_ACOSH: math.acosh, ca.OP_ATANH: math.atanh,
 }
 _NAMES = {getattr(ca, name): name[3:].lower() for name in dir(ca) if name.startswith("OP_")}
+_FAST = {ca.OP_ADD: _add, ca.OP_SUB: lambda a, b: _add(a, -b), ca.OP_MUL: _mul}
 
 
-def _apply(op: int, x, y, refuse, where: str):
-    """One instruction on polynomials (``refuse(why, kind)`` builds the error naming it)."""
-    one, zero = np.ones(1), np.zeros(1)
+def _refused(op: int, k: int, why: str, kind: type[NotPolynomial] = NotPolynomial) -> NotPolynomial:
+    return kind(f"{_NAMES.get(op, op)} {why} (instruction {k})")
+
+
+def _apply(op: int, x, y, k: int):
+    """One instruction on values (floats or coefficient arrays); ``k`` names it in an error."""
+    poly_x, poly_y = isinstance(x, np.ndarray), isinstance(y, np.ndarray)
     if op == ca.OP_ASSIGN:
         return x
-    if op == ca.OP_ADD:
-        return _add(x, y)
-    if op == ca.OP_SUB:
-        return _add(x, -y)
     if op == ca.OP_NEG:
         return -x
     if op == ca.OP_TWICE:
         return 2.0 * x
-    if op == ca.OP_MUL:
-        return np.convolve(x, y)
     if op == ca.OP_SQ:
-        return np.convolve(x, x)
+        return np.convolve(x, x) if poly_x else x * x
     if op in (ca.OP_DIV, ca.OP_INV):
         denominator = y if op == ca.OP_DIV else x
-        if denominator.size > 1:
-            raise refuse("by an expression of the variable")
-        return (x if op == ca.OP_DIV else one) / denominator[0]
+        if isinstance(denominator, np.ndarray):
+            raise _refused(op, k, "by an expression of the variable")
+        return (x if op == ca.OP_DIV else 1.0) / denominator
     if op in (ca.OP_CONSTPOW, ca.OP_POW):
-        if y.size > 1:
-            raise refuse("with an exponent that depends on the variable")
-        if x.size == 1:
-            return np.array([x[0] ** y[0]])
-        if not (float(y[0]).is_integer() and y[0] >= 0):
-            raise refuse("of the variable with a non-integer exponent")
-        out = one
-        for _ in range(int(y[0])):
-            out = np.convolve(out, x)
+        if poly_y:
+            raise _refused(op, k, "with an exponent that depends on the variable")
+        if not poly_x:
+            return x ** y
+        if not (float(y).is_integer() and y >= 0):
+            raise _refused(op, k, "of the variable with a non-integer exponent")
+        out = 1.0
+        for _ in range(int(y)):
+            out = _mul(out, x)
         return out
     if op in (ca.OP_LT, ca.OP_LE, ca.OP_EQ, ca.OP_NE):
         sign = _sign(_add(y, -x))  # sign of y - x
         if sign is None:
-            raise refuse("of operands whose order changes inside the interval", BranchSwitch)
-        return one if {ca.OP_LT: sign > 0, ca.OP_LE: sign >= 0, ca.OP_EQ: sign == 0,
-                      ca.OP_NE: sign != 0}[op] else zero
+            raise _refused(op, k, "of operands whose order changes inside the interval", BranchSwitch)
+        return 1.0 if {ca.OP_LT: sign > 0, ca.OP_LE: sign >= 0, ca.OP_EQ: sign == 0,
+                       ca.OP_NE: sign != 0}[op] else 0.0
     if op in (ca.OP_FMIN, ca.OP_FMAX):
         sign = _sign(_add(y, -x))
         if sign is None:
-            raise refuse("of operands whose order changes inside the interval", BranchSwitch)
+            raise _refused(op, k, "of operands whose order changes inside the interval", BranchSwitch)
         return (x if sign >= 0 else y) if op == ca.OP_FMIN else (y if sign >= 0 else x)
     if op in (ca.OP_FABS, ca.OP_SIGN):
         sign = _sign(x)
         if sign is None:
-            raise refuse("of an expression whose sign changes inside the interval", BranchSwitch)
-        return (x if sign >= 0 else -x) if op == ca.OP_FABS else np.array([float(sign)])
+            raise _refused(op, k, "of an expression whose sign changes inside the interval", BranchSwitch)
+        return (x if sign >= 0 else -x) if op == ca.OP_FABS else float(sign)
     if op in (ca.OP_NOT, ca.OP_AND, ca.OP_OR, ca.OP_IF_ELSE_ZERO):
-        if x.size > 1 or (op in (ca.OP_AND, ca.OP_OR) and y.size > 1):
-            raise refuse("of a condition that depends on the variable")
+        if poly_x or (op in (ca.OP_AND, ca.OP_OR) and poly_y):
+            raise _refused(op, k, "of a condition that depends on the variable")
         if op == ca.OP_NOT:
-            return one if x[0] == 0 else zero
+            return 1.0 if x == 0 else 0.0
         if op == ca.OP_AND:
-            return one if (x[0] != 0 and y[0] != 0) else zero
+            return 1.0 if (x != 0 and y != 0) else 0.0
         if op == ca.OP_OR:
-            return one if (x[0] != 0 or y[0] != 0) else zero
-        return y if x[0] != 0 else zero
+            return 1.0 if (x != 0 or y != 0) else 0.0
+        return y if x != 0 else 0.0
     if op in _UNARY:
-        return (np.array([_UNARY[op](x[0])]) if x.size == 1 else
-                _Opaque(f"{_NAMES.get(op, op)} of an expression of the variable ({where})"))
-    raise refuse("is not supported by the polynomial evaluation")
+        return (float(_UNARY[op](x)) if not poly_x else
+                _Opaque(f"{_NAMES.get(op, op)} of an expression of the variable (instruction {k})"))
+    raise _refused(op, k, "is not supported by the polynomial evaluation")
+
+
+@functools.lru_cache(maxsize=32)
+def _program(function: ca.Function) -> tuple:
+    """The function's instructions as (op, inputs, outputs, constant) tuples, read from CasADi once."""
+    return tuple((function.instruction_id(k), tuple(function.instruction_input(k)),
+                  tuple(function.instruction_output(k)),
+                  function.instruction_constant(k) if function.instruction_id(k) == ca.OP_CONST else 0.0)
+                 for k in range(function.n_instructions()))
 
 
 def polynomial_outputs(function: ca.Function, inputs: list, variable: tuple[int, int], centre: float,
@@ -185,45 +213,44 @@ def polynomial_outputs(function: ca.Function, inputs: list, variable: tuple[int,
     if not function.is_a("SXFunction"):
         raise TypeError("polynomial_outputs needs an SX function")
     values = [np.asarray(v, float).ravel(order="F") for v in inputs]
-    work: list[np.ndarray] = [np.zeros(1)] * function.sz_w()
+    work: list = [0.0] * function.sz_w()
     outputs = [np.zeros((1, function.nnz_out(i))) for i in range(function.n_out())]
-    var_in, var_nz = variable
-    zero = np.zeros(1)
-    for k in range(function.n_instructions()):
-        op = function.instruction_id(k)
-        args = function.instruction_input(k)
-        res = function.instruction_output(k)
+    variable = (int(variable[0]), int(variable[1]))
+    for k, (op, args, res, constant) in enumerate(_program(function)):
+        fast = _FAST.get(op)
+        if fast is not None:
+            x, y = work[args[0]], work[args[1]]
+            if not (isinstance(x, _Opaque) or isinstance(y, _Opaque)):
+                work[res[0]] = fast(x, y)
+                continue
+        if op == ca.OP_CONST:
+            work[res[0]] = constant
+            continue
         if op == ca.OP_INPUT:
-            i, nz = args
-            work[res[0]] = np.array([centre, half]) if (i, nz) == (var_in, var_nz) else np.array([values[i][nz]])
+            work[res[0]] = np.array([centre, half]) if args == variable else float(values[args[0]][args[1]])
             continue
         if op == ca.OP_OUTPUT:
             i, nz = res
-            poly = work[args[0]]
-            if isinstance(poly, _Opaque):
-                raise NotPolynomial(f"output {i} entry {nz} depends on a {poly.why}: not a polynomial")
-            if poly.size > outputs[i].shape[0]:
-                outputs[i] = np.vstack([outputs[i], np.zeros((poly.size - outputs[i].shape[0], outputs[i].shape[1]))])
-            outputs[i][: poly.size, nz] = poly
-            continue
-        if op == ca.OP_CONST:
-            work[res[0]] = np.array([function.instruction_constant(k)])
+            value = work[args[0]]
+            if isinstance(value, _Opaque):
+                raise NotPolynomial(f"output {i} entry {nz} depends on a {value.why}: not a polynomial")
+            value = np.atleast_1d(value)
+            if value.size > outputs[i].shape[0]:
+                grow = np.zeros((value.size - outputs[i].shape[0], outputs[i].shape[1]))
+                outputs[i] = np.vstack([outputs[i], grow])
+            outputs[i][: value.size, nz] = value
             continue
         x = work[args[0]]
         y = work[args[1]] if len(args) > 1 else None
-
-        def refuse(why: str, kind: type[NotPolynomial] = NotPolynomial) -> NotPolynomial:
-            return kind(f"{_NAMES.get(op, op)} {why} (instruction {k})")
-
         opaque = next((v for v in (x, y) if isinstance(v, _Opaque)), None)
         if opaque is not None:
             other = y if x is opaque else x
-            exact_zero = isinstance(other, np.ndarray) and other.size == 1 and other[0] == 0.0
+            exact_zero = not isinstance(other, (np.ndarray, _Opaque)) and other == 0.0
             # 0 * v and "if 0 then v" are 0 whatever v is (v finite: a real evaluation has a number)
             kills = exact_zero and (op == ca.OP_MUL or (op == ca.OP_IF_ELSE_ZERO and other is x))
-            work[res[0]] = zero if kills else opaque
+            work[res[0]] = 0.0 if kills else opaque
             continue
-        work[res[0]] = _apply(op, x, y, refuse, f"instruction {k}")
+        work[res[0]] = _apply(op, x, y, k)
     shaped = []
     for i, table in enumerate(outputs):
         sparsity = function.sparsity_out(i)
