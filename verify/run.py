@@ -121,19 +121,19 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     eq22 = timed("eq. 22 bound", check_eq22, spec, grid)
     exact = timed("exact sampled-loop stability", check_exact_stability, spec, grid, eq22)
     sweep, traces = timed("nonlinear response sweep", check_response_sweep, spec, grid, say)
-    # The margins need one core and python-control: in a second process while the LMI (one
-    # core) runs here, when the command may use more than one core (and not beside a Dask
-    # client's threads: a fork copies their locks mid-use).
+    # The margins (python-control) and the range certificate (one core each): in a second process
+    # while the LMI, Monte Carlo and search run here, when the command may use more than one core
+    # (and not beside a Dask client's threads: a fork copies their locks mid-use).
     margins_started = time.perf_counter()
     beside = batch_threads(spec.compute.threads) > 1 and not executor_for(spec.compute).remote
-    with Background(check_inner_margins, spec, fork=beside) as margin_task:
+    with Background(_second_process_checks, spec, fork=beside) as second:
         lmi = timed("LMI certificate", check_lmi, spec)
-        cells = timed("LMI over the whole stiffness range", check_range_certificate, spec)
         monte = timed("Monte Carlo", check_monte_carlo, spec, say)
         search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)
-        say("inner-loop margins" + _remaining(plan, before, started))
-        margins, margin_data = margin_task.result()
-    timings["inner-loop margins"] = time.perf_counter() - margins_started  # overlapping the three before
+        say("LMI over the whole stiffness range, inner-loop margins" + _remaining(plan, before, started))
+        cells, margins, margin_data = second.result()
+    # overlapping the three before
+    timings["LMI over the whole stiffness range, inner-loop margins"] = time.perf_counter() - margins_started
     # eq. 22 as a check, or (design.stability = "exact") as information in the exact check's evidence
     checks = ((eq22,) if eq22_required(spec) else ()) + (*exact, *sweep, lmi, cells, monte, *search, *margins)
     if design is not None:
@@ -151,6 +151,13 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     traces = {**traces, "grid": grid, "margins": margin_data}
     fuzzy = timed("fuzzy controller record", fuzzy_record, spec.fuzzy) if spec.fuzzy.enabled else None
     return VerificationRun(verdict, traces, fuzzy)
+
+
+def _second_process_checks(spec: Spec) -> tuple:
+    """The checks that need no rollout: the range certificate, then the inner-loop margins."""
+    cells = check_range_certificate(spec)
+    margins, margin_data = check_inner_margins(spec)
+    return cells, margins, margin_data
 
 
 def certify_design(design: Design) -> Design:
