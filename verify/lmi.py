@@ -73,6 +73,7 @@ __all__ = [
     "STABILITY_RHO_GAP",
     "LyapunovCertificate",
     "common_lyapunov",
+    "stability_certificate",
 ]
 
 # Required strictness of both inequalities, measured on P normalised to largest eigenvalue 1:
@@ -302,6 +303,111 @@ def common_lyapunov(
         P=best.P, decay_rate=best.rho, min_eig_P=best.min_eig, max_eig_decrease=decrease,
         max_eig_decrease_at_rate=best.max_decrease,
     )
+
+
+def stability_certificate(vertex_matrices: Iterable[np.ndarray], *,
+                          margin: float = DEFAULT_MARGIN) -> LyapunovCertificate:
+    """:func:`common_lyapunov` at the stability rate alone (``rho = 1 - STABILITY_RHO_GAP``, no
+    bisection), posed for Clarabel directly: the same SDP (module docstring) and the same
+    acceptance (only a solved status whose P passes the numpy re-check), without cvxpy's
+    canonicalisation, which is most of the time of a small SDP solved many times (the range
+    certificate's cells).
+
+    The SDP's variables are the upper triangle of P and t; each matrix inequality is a
+    ``PSDTriangleConeT`` over the scaled upper triangle (off-diagonal entries times √2) of
+    ``I - P``, ``P - t I`` and ``rho² P - A_iᵀ P A_i - t I``, all linear in (P, t).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> A1, A2 = np.array([[0.5, 0.2], [0.0, 0.6]]), np.array([[0.6, 0.0], [-0.2, 0.5]])
+    >>> stability_certificate([A1, A2]).feasible
+    True
+    >>> A1, A2 = np.array([[0.5, 2.0], [0.0, 0.5]]), np.array([[0.5, 0.0], [2.0, 0.5]])
+    >>> stability_certificate([A1, A2]).feasible  # switching between them diverges
+    False
+    """
+    start = time.perf_counter()
+    vertices = _validated_vertices(vertex_matrices)
+    _require_in_open_interval("margin", margin, 0.0, 1.0)
+    radii = tuple(float(np.max(np.abs(np.linalg.eigvals(matrix)))) for matrix in vertices)
+    rho = 1.0 - STABILITY_RHO_GAP
+    worst = int(np.argmax(radii))
+    if not radii[worst] < rho:
+        return _certificate(vertices, radii, "CLARABEL", margin, start, 0, "not_solved",
+                            reason=f"vertex_matrices[{worst}] has spectral radius {radii[worst]:.9g}, not below "
+                                   f"rho = {rho!r}: no certificate at this rate")
+    trial = _attempt(_ClarabelFamily(vertices), vertices, rho, margin, "CLARABEL")
+    if not trial.accepted:
+        return _certificate(vertices, radii, "CLARABEL", margin, start, 0, trial.status,
+                            reason=f"no common quadratic Lyapunov function found at rho = {rho!r}: {trial.note}")
+    decrease = max(float(np.max(np.linalg.eigvalsh(_sym(m.T @ trial.P @ m - trial.P)))) for m in vertices)
+    return _certificate(vertices, radii, "CLARABEL", margin, start, 0, trial.status, P=trial.P, decay_rate=rho,
+                        min_eig_P=trial.min_eig, max_eig_decrease=decrease,
+                        max_eig_decrease_at_rate=trial.max_decrease)
+
+
+class _ClarabelFamily:
+    """The SDP of the module docstring for ``clarabel.DefaultSolver`` (``stability_certificate``)."""
+
+    def __init__(self, vertices: tuple[np.ndarray, ...]) -> None:
+        self.vertices = vertices
+        m = vertices[0].shape[0]
+        self.size = m
+        self.rows, self.cols = np.triu_indices(m)  # row-major upper triangle: P's variables
+        self.scale = np.where(self.rows == self.cols, 1.0, math.sqrt(2.0))
+        # Clarabel's triangle is the upper triangle column by column: (i, j), i <= j, ordered by j
+        order = np.lexsort((self.rows, self.cols))
+        self.tri_rows, self.tri_cols = self.rows[order], self.cols[order]
+        self.tri_scale = self.scale[order]
+        basis = np.zeros((self.rows.size, m, m))  # E_k: the symmetric matrix of variable k
+        basis[np.arange(self.rows.size), self.rows, self.cols] = 1.0
+        basis[np.arange(self.rows.size), self.cols, self.rows] = 1.0
+        self.basis = basis
+        self.images = [np.einsum("ji,kjl,lm->kim", A, basis, A) for A in vertices]  # A^T E_k A
+
+    def _tri(self, matrices: np.ndarray) -> np.ndarray:
+        """Scaled upper triangles (Clarabel's order) of a stack (k, m, m) -> (n_tri, k)."""
+        return (matrices[:, self.tri_rows, self.tri_cols] * self.tri_scale).T
+
+    def solve(self, rho: float, solver: str) -> tuple[str, float, np.ndarray | None]:
+        import clarabel
+        from scipy import sparse
+
+        n_p = self.rows.size
+        identity_tri = self._tri(np.eye(self.size)[None])[:, 0]
+        P_tri = self._tri(self.basis)  # linear map vars -> tri(P)
+        blocks_A, blocks_b = [], []
+        # s = b - A z in the cone; z = (P's variables, t)
+        blocks_A.append(np.hstack([P_tri, np.zeros((n_p, 1))]))  # I - P
+        blocks_b.append(identity_tri)
+        blocks_A.append(np.hstack([-P_tri, identity_tri[:, None]]))  # P - t I
+        blocks_b.append(np.zeros(n_p))
+        for image in self.images:  # rho² P - Aᵀ P A - t I
+            blocks_A.append(np.hstack([-(rho * rho * P_tri - self._tri(image)), identity_tri[:, None]]))
+            blocks_b.append(np.zeros(n_p))
+        A = sparse.csc_matrix(np.vstack(blocks_A))
+        b = np.concatenate(blocks_b)
+        q = np.zeros(n_p + 1)
+        q[-1] = -1.0  # maximise t
+        cones = [clarabel.PSDTriangleConeT(self.size)] * len(blocks_A)
+        status, slack, P = "not_solved", math.nan, None
+        for options in _CLARABEL_ATTEMPTS:
+            settings = clarabel.DefaultSettings()
+            settings.verbose = False
+            for key, value in options.items():
+                setattr(settings, key, value)
+            solution = clarabel.DefaultSolver(sparse.csc_matrix((n_p + 1, n_p + 1)), q, A, b, cones,
+                                              settings).solve()
+            status = str(solution.status)
+            if solution.status == clarabel.SolverStatus.Solved:
+                z = np.array(solution.x)
+                P = np.zeros((self.size, self.size))
+                P[self.rows, self.cols] = z[:n_p]
+                P[self.cols, self.rows] = z[:n_p]
+                slack = float(z[-1])
+                return _SOLVER_OK, slack, P
+        return status, slack, P
 
 
 @dataclass(frozen=True, slots=True, eq=False)

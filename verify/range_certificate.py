@@ -65,7 +65,7 @@ from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_parameters
 from fuzzimp.design.requirements import damping_extremes
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SolverFailure
-from fuzzimp.verify.lmi import common_lyapunov
+from fuzzimp.verify.lmi import stability_certificate
 
 __all__ = ["RangeCertificate", "certify_range", "FIRST_CELLS", "MAX_SOLVES", "MIN_CELL_WIDTH"]
 
@@ -201,7 +201,7 @@ def _attempt(out: RangeCertificate, parameters: list, a: float, b: float) -> lis
         return []
     out.solves += 1
     try:
-        cert = common_lyapunov(list(cell["vertices"]), max_bisection=0)
+        cert = stability_certificate(list(cell["vertices"]))
     except SolverFailure as exc:
         cert, note = None, f"the SDP solver failed: {exc}"
     else:
@@ -258,7 +258,7 @@ def _point_fails(spec: Spec, structure, parameters, dampings, a: float, b: float
             try:
                 cell = _cell(spec, structure, parameters, dampings, k, k)
                 out.solves += 1
-                out.point_results[k] = common_lyapunov(list(cell["vertices"]), max_bisection=0).feasible
+                out.point_results[k] = stability_certificate(list(cell["vertices"])).feasible
             except (NotPolynomial, SolverFailure):
                 out.point_results[k] = False
         if not out.point_results[k]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import itertools
 import json
 import math
+from pathlib import Path
 
 import cvxpy as cp
 import numpy as np
@@ -379,3 +380,51 @@ def test_certificate_arrays_are_read_only_copies() -> None:
         certificate.P[0, 0] = 2.0  # type: ignore[index]
     with pytest.raises(ValueError):
         certificate.vertex_matrices[0][0, 0] = 2.0
+
+
+# --- the direct Clarabel formulation (the range certificate's many small SDPs) --------------
+
+
+def _random_family(seed: int, feasible_hint: float) -> list[np.ndarray]:
+    """Vertices A_i = r S R(θ_i) S⁻¹ (common P when r < 1) perturbed by a non-normal term."""
+    rng = np.random.default_rng(seed)
+    similarity = np.eye(3) + 0.5 * rng.standard_normal((3, 3))
+    inverse = np.linalg.inv(similarity)
+    out = []
+    for angle in rng.uniform(0, math.pi, 3):
+        block = np.zeros((3, 3))
+        block[:2, :2] = rotation(angle)
+        block[2, 2] = 0.5
+        out.append(feasible_hint * similarity @ block @ inverse + 0.05 * rng.standard_normal((3, 3)))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_the_direct_clarabel_sdp_agrees_with_the_cvxpy_one(seed: int) -> None:
+    """Peer oracle: the cvxpy formulation of the same SDP (common_lyapunov at the stability rate).
+    A P it returns is checked independently; where the two disagree the case must lie within the
+    solvers' tolerance of the feasibility boundary (never seen on these seeds)."""
+    vertices = _random_family(seed, feasible_hint=[0.8, 0.95, 1.0, 1.05][seed % 4])
+    direct = lmi.stability_certificate(vertices)
+    peer = common_lyapunov(vertices, max_bisection=0)
+    assert direct.feasible == peer.feasible, (direct.reason, peer.reason)
+    if direct.feasible:
+        P = np.asarray(direct.P)
+        assert np.min(np.linalg.eigvalsh(P)) > CHECK_MARGIN
+        rho = 1.0 - STABILITY_RHO_GAP
+        for matrix in vertices:
+            assert np.max(np.linalg.eigvalsh(matrix.T @ P @ matrix - rho**2 * P)) < -CHECK_MARGIN
+    else:
+        assert direct.P is None and direct.reason
+
+
+def test_the_direct_sdp_on_the_loops_own_vertices_agrees_with_cvxpy() -> None:
+    from fuzzimp.design.model.linear import minimal_coordinates, transition_matrices
+    from fuzzimp.specs import load_spec
+
+    spec = load_spec(Path(__file__).resolve().parents[2] / "specs" / "fuzzy.toml", [])  # the seed, fuzzy
+    b = np.array([spec.fuzzy.damping_min, spec.fuzzy.damping_max])
+    for k, expected in ((31.6, True), (1.0, False)):  # README: certified at 31.6, not at 1 N m/rad
+        vertices, _, _ = minimal_coordinates(transition_matrices(spec, [k, k], b))
+        direct = lmi.stability_certificate(list(vertices)).feasible
+        assert direct == common_lyapunov(list(vertices), max_bisection=0).feasible == expected
