@@ -290,10 +290,16 @@ def _range_blocks(run: RunInputs) -> list[Any]:
     ev = check.evidence
     cells = ev.get("cells") or []
     failed = ev.get("failed_cells") or []
-    span = ev.get("stiffness_range") or [None, None]
-    dampings = ev.get("dampings") or []
+
+    def numbers(key: str) -> list[float]:  # read tolerantly: a hand-edited entry shows as "-"
+        raw = ev.get(key)
+        values = [as_float(v) for v in raw] if isinstance(raw, list) else []
+        return [v for v in values if v is not None]
+
+    span, dampings = numbers("stiffness_range"), numbers("dampings")
+    low, high = (span[0], span[-1]) if span else (None, None)
     if check.passed:
-        summary = (f"Proved for the whole stiffness range [{format_number(span[0])}, {format_number(span[1])}] N m/rad"
+        summary = (f"Proved for the whole stiffness range [{format_number(low)}, {format_number(high)}] N m/rad"
                    + (f" and every damping B(k) in [{format_number(min(dampings))}, {format_number(max(dampings))}], "
                       "switching arbitrarily from sample to sample" if len(dampings) > 1 else " with the fixed damping")
                    + f" (nominal plant): {len(cells)} stiffness cells, each with one quadratic Lyapunov function "
@@ -319,7 +325,8 @@ def _stability_summary(run: RunInputs) -> list[Any]:
     items = []
     exact = run.check("exact_spectral_radius")
     if exact is not None:
-        grid = exact.evidence.get("env_stiffness") or []
+        grid = exact.evidence.get("env_stiffness")
+        grid = grid if isinstance(grid, list) else []  # read tolerantly: a hand-edited entry counts nothing
         for key, meaning in (("eq22_optimistic", "eq. 22 says stable but the exact loop is not"),
                              ("eq22_conservative", "eq. 22 says unstable but the exact loop is stable")):
             points = exact.evidence.get(key)

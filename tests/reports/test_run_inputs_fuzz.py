@@ -12,6 +12,7 @@ import re
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -70,20 +71,23 @@ def _report_or_run_folder_error(folder: Path, document: dict) -> None:
 
 
 WRONG = ("text", {"an": "object"}, [1, "mixed", None], -1.5, None)
+SWEPT_PATHS = 154
 
 
 @pytest.mark.slow
 def test_every_field_and_evidence_entry_replaced_by_a_wrong_type(verdict_folder, tmp_path, monkeypatch):
     """The verdict's top level, every check's fields and evidence entries (paths of depth <= 4):
-    every third path, replaced by a value of another type (rotating through :data:`WRONG`).
-    The full sweep (all 462 paths x 3 wrong types, 1,386 variants) ran clean as well; it takes
-    minutes, so the suite holds a deterministic third of the top of it."""
+    154 paths spread evenly over them, each replaced by a value of another type (rotating through
+    :data:`WRONG`). The full sweep (all 462 paths x 3 wrong types, 1,386 variants, when it was
+    written) ran clean as well; it takes minutes, so the suite holds a fixed-size deterministic
+    spread (a third of the paths then), which does not grow as checks add evidence."""
     monkeypatch.setattr(plots, "_png", lambda fig: (plots.plt.close(fig), b"")[1])
     folder = shutil.copytree(verdict_folder, tmp_path / "run")
     original = (verdict_folder / "verdict.json").read_text(encoding="utf-8")
     paths = [p for p, _ in _paths(json.loads(original), first_only=True) if p and "spec" not in p and len(p) <= 4]
     assert len(paths) > 200
-    for number, path in enumerate(paths[::3]):
+    chosen = [paths[i] for i in np.linspace(0, len(paths) - 1, SWEPT_PATHS).round().astype(int)]
+    for number, path in enumerate(chosen):
         _report_or_run_folder_error(folder, _replaced(json.loads(original), path, WRONG[number % len(WRONG)]))
 
 
