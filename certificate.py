@@ -64,6 +64,9 @@ RANGE_CHECK = "lmi_range_certificate"
 JOIN_RTOL = 1e-8  # neighbouring cells' polynomials must agree at their common end to this (relative)
 SYMMETRY_TOL = 1e-12  # relative; P is written symmetric, so any asymmetry is an edit
 RANGE_TOL = 1e-12  # relative agreement of recorded end points with the spec's
+# The least margin a certificate may claim (the toolkit's own, verify.lmi.DEFAULT_MARGIN): below it
+# the strict inequalities would stand on rounding (~ m eps |A|² |P| for the re-check's products).
+MIN_MARGIN = 1e-9
 
 
 def bernstein_vertices(coefficients) -> np.ndarray:
@@ -161,8 +164,9 @@ def _lyapunov(where: str, P: np.ndarray, rho: float, margin: float, vertices: li
     """P > 0 and AᵀPA - ρ²P < 0 with the margin, at every (label, A) of ``vertices``: one finding
     per vertex (``each``) or one for them all, naming the worst."""
     out = []
-    if not (margin > 0 and math.isfinite(margin)):
-        out.append(Finding(where, False, f"margin = {margin!r}: a certificate needs a positive finite margin"))
+    if not (MIN_MARGIN <= margin < 1.0):
+        out.append(Finding(where, False, f"margin = {margin!r}: a certificate needs a margin in [{MIN_MARGIN:g}, 1) "
+                                         "(a smaller one would stand on rounding)"))
     scale = float(np.max(np.abs(P)))
     asymmetry = float(np.max(np.abs(P - P.T)))
     if not asymmetry <= SYMMETRY_TOL * scale:
@@ -175,7 +179,8 @@ def _lyapunov(where: str, P: np.ndarray, rho: float, margin: float, vertices: li
     low = float(np.min(np.linalg.eigvalsh(P)))
     out.append(Finding(where, low > margin, f"min eig P = {low:.4g} {'>' if low > margin else 'is not >'} "
                                              f"margin {margin:g} (P normalised to largest eigenvalue 1)"))
-    out.append(Finding(where, rho < 1.0, f"rate rho = {rho!r} {'<' if rho < 1.0 else 'is not <'} 1"))
+    rate_ok = 0.0 <= rho < 1.0  # a negative rate would turn rho² P into a weaker bound than P
+    out.append(Finding(where, rate_ok, f"rate rho = {rho!r} {'in [0, 1)' if rate_ok else 'is not in [0, 1)'}"))
     tops = []
     for name, A in vertices:
         M = A.T @ P @ A - rho * rho * P
@@ -234,7 +239,10 @@ def check_verdict(verdict: dict) -> list[Finding]:
 
 def _cell(k: int, cell: dict, expected_damping: tuple[float, float]) -> tuple[list[Finding], dict | None]:
     """Findings for one certified cell, and its end matrices in original coordinates (None if malformed)."""
-    lo, hi = (float(v) for v in cell.get("stiffness", (math.nan, math.nan)))
+    try:
+        lo, hi = (float(v) for v in cell["stiffness"])
+    except (KeyError, TypeError, ValueError) as exc:
+        return [Finding(f"cell {k}", False, f"malformed cell: stiffness bounds {exc!r}")], None
     where = f"cell {k} (K_e in [{lo:.6g}, {hi:.6g}])"
     try:
         states = list(cell["states"])
@@ -311,7 +319,8 @@ def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping
     except (KeyError, TypeError, ValueError, IndexError):
         bounds = []
     gaps = [k for k in range(1, len(bounds)) if bounds[k][0] != bounds[k - 1][1]]
-    covers = bool(bounds) and _close(bounds[0][0], lo) and _close(bounds[-1][1], hi) and not gaps
+    # the certifier writes the range's own end values, bit for bit: nothing less is a cover
+    covers = bool(bounds) and bounds[0][0] == lo and bounds[-1][1] == hi and not gaps
     findings.append(Finding(f"{RANGE_CHECK} cover", covers or not check.get("passed"),
                             f"{len(bounds)} certified cells" + (
                                 f" from K_e = {bounds[0][0]:.6g} to {bounds[-1][1]:.6g}" if bounds else "")
@@ -339,7 +348,10 @@ def check_run(run_dir: str | Path) -> list[Finding]:
         raise ValueError(f"{path}: cannot read a verdict ({exc})") from None
     findings = []
     manifest = folder / "manifest.json"
-    if manifest.is_file():
+    if not manifest.is_file():
+        findings.append(Finding("manifest.json", True, "not in the folder: whether verdict.json is the one its run "
+                                                       "wrote is not checked"))
+    else:
         try:
             recorded = json.loads(manifest.read_text("utf-8"))["files"]["verdict.json"]["sha256"]
         except (OSError, ValueError, KeyError, TypeError) as exc:

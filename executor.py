@@ -35,6 +35,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from fuzzimp.errors import ClusterFailure, SpecError
+from fuzzimp.interrupts import deferred
 
 __all__ = ["ENVIRONMENT", "Background", "DaskExecutor", "ForkExecutor", "SerialExecutor", "can_fork", "executor_for",
            "usable_cores"]
@@ -126,11 +127,15 @@ class _ForkPool:
                                         initializer=_quiet_worker, initargs=(os.getpid(),))
 
     def submit_all(self, fn: Callable, tasks: Sequence[tuple]) -> list:
-        held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
-        try:  # the workers are forked by the first submit
-            return [self.pool.submit(_guarded, fn, args) for args in tasks]
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, held)  # a held interrupt is raised here
+        # Blocking the signals in this thread is not enough: the kernel then hands a process-directed
+        # signal to another thread (a BLAS thread), whose C handler has Python's run the handler here
+        # at the next bytecode, inside the fork. So the Python handlers only record it meanwhile too.
+        with deferred():  # a recorded interrupt is raised on leaving
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+            try:  # the workers are forked by the first submit
+                return [self.pool.submit(_guarded, fn, args) for args in tasks]
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)  # a held interrupt is raised here
 
     def close(self, kill: bool) -> None:
         if kill:

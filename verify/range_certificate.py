@@ -80,7 +80,7 @@ SCAN_DAMPINGS = 3  # dampings strictly between the ends in that scan
 INTERIOR_DAMPINGS = 31  # dampings strictly inside the range searched for an unstable matrix
 SWITCHING_WORD = 6  # damping sequences up to this length tried for an unstable switching cycle
 SEGMENT_RTOL = 1e-9  # interior dampings must lie on the damping ends' segment to this
-END_RTOL = 1e-9  # the polynomial must reproduce the loop's own A at the cell's ends to this
+END_RTOL = 1e-9  # the polynomial must reproduce the loop's own A at 5 points of the cell to this
 
 
 @dataclass
@@ -292,12 +292,16 @@ def _cell(spec: Spec, structure, parameters, dampings, a: float, b: float) -> di
     coefficients = []
     for p, damping in zip(parameters, dampings):
         C = stiffness_cell(spec, structure, p, a, b)
-        ends = transition_matrices(spec, [a, b], [damping, damping], structure=structure)
-        for sigma, A in zip((-1.0, 1.0), ends):
+        # The branches are decided at the centre's operating point: the loop's own matrices, each at
+        # its own operating point, must agree at the ends and inside (else they differ: split)
+        sigmas = np.array([-1.0, -0.5, 0.0, 0.5, 1.0]) if b > a else np.array([0.0])
+        own = transition_matrices(spec, 0.5 * (a + b) + 0.5 * (b - a) * sigmas, np.full(sigmas.size, damping),
+                                  structure=structure)
+        for sigma, A in zip(sigmas, own):
             error = float(np.max(np.abs(polynomial_at(C, sigma) - A)))
             if not error <= END_RTOL * max(float(np.max(np.abs(A))), 1e-300):
-                raise RuntimeError(f"the K_e polynomial does not reproduce A at K_e = {a if sigma < 0 else b!r} "
-                                   f"(error {error:.3g}): a bug in the certificate, never a verdict")
+                raise BranchSwitch(f"the loop's own A at K_e = {0.5 * (a + b) + 0.5 * (b - a) * sigma:.6g} differs from "
+                                   f"the cell's polynomial by {error:.3g} (its linearisation takes other branches there)")
         coefficients.append(C)
     degree = max(C.shape[0] for C in coefficients) - 1
     coefficients = [np.concatenate([C, np.zeros((degree + 1 - C.shape[0], *C.shape[1:]))]) for C in coefficients]

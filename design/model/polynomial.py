@@ -61,6 +61,8 @@ def bernstein_coefficients(coefficients: np.ndarray) -> np.ndarray:
 
 def _sign(value) -> int | None:
     """+1 / -1 when ``value`` has that strict sign on all of [-1, 1], 0 when it is identically 0, else None."""
+    if not (np.all(np.isfinite(value)) if isinstance(value, np.ndarray) else math.isfinite(value)):
+        raise NotPolynomial(f"a comparison with a value that is not finite ({value!r})")
     if not isinstance(value, np.ndarray):
         return (value > 0) - (value < 0)
     if not np.any(value):
@@ -212,6 +214,8 @@ def polynomial_outputs(function: ca.Function, inputs: list, variable: tuple[int,
     """
     if not function.is_a("SXFunction"):
         raise TypeError("polynomial_outputs needs an SX function")
+    if not all(function.sparsity_in(i).is_dense() for i in range(function.n_in())):
+        raise TypeError("polynomial_outputs needs dense inputs (an input's nonzero index is its entry index)")
     values = [np.asarray(v, float).ravel(order="F") for v in inputs]
     work: list = [0.0] * function.sz_w()
     outputs = [np.zeros((1, function.nnz_out(i))) for i in range(function.n_out())]
@@ -235,6 +239,8 @@ def polynomial_outputs(function: ca.Function, inputs: list, variable: tuple[int,
             if isinstance(value, _Opaque):
                 raise NotPolynomial(f"output {i} entry {nz} depends on a {value.why}: not a polynomial")
             value = np.atleast_1d(value)
+            if not np.all(np.isfinite(value)):
+                raise NotPolynomial(f"output {i} entry {nz} is not finite")
             if value.size > outputs[i].shape[0]:
                 grow = np.zeros((value.size - outputs[i].shape[0], outputs[i].shape[1]))
                 outputs[i] = np.vstack([outputs[i], grow])
@@ -250,7 +256,17 @@ def polynomial_outputs(function: ca.Function, inputs: list, variable: tuple[int,
             kills = exact_zero and (op == ca.OP_MUL or (op == ca.OP_IF_ELSE_ZERO and other is x))
             work[res[0]] = 0.0 if kills else opaque
             continue
-        work[res[0]] = _apply(op, x, y, k)
+        try:
+            with np.errstate(all="raise"):
+                value = _apply(op, x, y, k)
+        except (ArithmeticError, ValueError) as exc:  # 1/0, a log of a negative number, an overflow
+            if isinstance(exc, NotPolynomial):
+                raise
+            raise _refused(op, k, f"cannot be evaluated here ({exc})") from None
+        if isinstance(value, complex) or (isinstance(value, float) and not math.isfinite(value)) or (
+                isinstance(value, np.ndarray) and not np.all(np.isfinite(value))):
+            raise _refused(op, k, f"gives {value!r}, not finite real numbers")
+        work[res[0]] = value
     shaped = []
     for i, table in enumerate(outputs):
         sparsity = function.sparsity_out(i)

@@ -147,6 +147,14 @@ def test_a_loop_not_polynomial_in_the_stiffness_is_not_proved():
     assert "not proved" in check.reason and "tanh" in check.reason
 
 
+def test_a_linearisation_whose_branches_change_inside_a_cell_is_not_proved_rather_than_a_crash():
+    # 100 N m of gravity: in the stiffer half of the range the RK4 stages of the operating point
+    # leave contact within the sample, so the loop's own A is another polynomial there
+    check = check_range_certificate(load_spec(None, ["loads.gravity_torque=100"]))
+    assert not check.passed and 0 < check.value <= 1
+    assert "takes other branches" in check.reason
+
+
 def test_a_spent_budget_fails_the_check_and_names_the_cells_left(monkeypatch):
     monkeypatch.setattr(range_certificate, "MAX_SOLVES", 3)
     check = check_range_certificate(load_spec(None, []))
@@ -204,6 +212,22 @@ def _edit_coefficient(v):
     _cells(v)[2]["coefficients"] = C.tolist()
 
 
+def _edit_negative_rate(v):
+    _cells(v)[1]["decay_rate"] = -2.0  # rho² = 4: A^T P A < 4 P holds for an unstable A
+
+
+def _edit_tiny_margin(v):
+    _cells(v)[1]["margin"] = 1e-300  # a strictness that stands on rounding
+
+
+def _edit_range_sliver(v):
+    _cells(v)[0]["stiffness"][0] = 1.0 + 1e-13  # leaves [1, 1 + 1e-13] uncovered
+
+
+def _edit_malformed_bounds(v):
+    _cells(v)[2]["stiffness"] = [1.0, 2.0, 3.0]
+
+
 def _drop_cell(v):
     del _cells(v)[4]
 
@@ -219,6 +243,10 @@ def _edit_value(v):
     (_edit_margin, "is not > margin 0.001"),
     (_edit_coefficient, "they are not pieces of one A(K_e)"),
     (_drop_cell, "a gap before cell 4"),
+    (_edit_negative_rate, "is not in [0, 1)"),
+    (_edit_tiny_margin, "a certificate needs a margin in [1e-09, 1)"),
+    (_edit_range_sliver, "the range is [1, 100]"),
+    (_edit_malformed_bounds, "malformed cell: stiffness bounds"),
     (_edit_value, "the recorded verdict does not follow from its cells"),
 ], ids=lambda f: f.__name__ if callable(f) else "")
 def test_each_kind_of_edit_to_a_cell_fails_the_re_check(verdict, edit, reason):

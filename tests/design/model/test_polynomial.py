@@ -59,3 +59,15 @@ def test_a_transcendental_of_the_variable_is_refused_unless_multiplied_by_an_exa
     g = ca.Function("g", [k], [k / (k + 1)])
     with pytest.raises(NotPolynomial, match="div"):
         polynomial_outputs(g, [0.0], (0, 0), 1.0, 0.5)
+
+
+def test_an_expression_that_cannot_be_evaluated_is_refused_not_raised_as_a_float_error():
+    k, c = ca.SX.sym("k"), ca.SX.sym("c")
+    cases = [ca.Function("f", [k, c], [k * ca.log(c)]), ca.Function("g", [k, c], [k / c]),
+             ca.Function("h", [k, c], [ca.if_else(c < ca.sqrt(c), k, 2 * k)])]
+    for f, value in zip(cases, (-1.0, 0.0, float("nan"))):
+        with pytest.raises(NotPolynomial):
+            polynomial_outputs(f, [0.0, value], (0, 0), 1.0, 0.5)
+    sparse = ca.Function("s", [ca.SX.sym("v", ca.Sparsity.lower(2))], [ca.SX(1.0)])
+    with pytest.raises(TypeError, match="dense"):
+        polynomial_outputs(sparse, [np.eye(2)], (0, 0), 1.0, 0.5)
