@@ -213,7 +213,11 @@ def _attempt(out: RangeCertificate, parameters: list, a: float, b: float) -> lis
     if splittable and out.solves < MAX_SOLVES and not (
             narrow and _point_fails(spec, structure, parameters, out.dampings, a, b, out)):
         return _halves(a, b)
-    out.failed.append(_diagnosed(cell, note, out))
+    if out.failed:  # the check has failed already: the first failure was searched for a counterexample
+        out.failed.append({"stiffness": [a, b], "reason": f"no common quadratic Lyapunov function on the cell "
+                                                          f"(not refined after the first failure): {note}"})
+    else:
+        out.failed.append(_diagnosed(cell, note, out))
     return []
 
 

@@ -108,14 +108,23 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
     damp = np.full(stiffness.shape, spec.impedance.damping) if damping is None else np.asarray(damping, float)
     if structure is None:
         structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=float(stiffness.max()))
-    base = loop_parameters(spec)
-    k_e, k_b = PARAMETERS["env_stiffness"], PARAMETERS["impedance_damping"]
-    out = np.empty((stiffness.size, _KEEP.size, _KEEP.size))
-    for i, (ke, b) in enumerate(zip(stiffness, damp)):
-        p = base.copy()
-        p[k_e], p[k_b] = ke, b
-        out[i] = np.array(transition_matrix(spec, structure, ke, p))
-    return out
+    n = stiffness.size
+    if n == 0:
+        return np.empty((0, _KEEP.size, _KEEP.size))
+    p = np.repeat(loop_parameters(spec)[:, None], n, axis=1)
+    p[PARAMETERS["env_stiffness"]], p[PARAMETERS["impedance_damping"]] = stiffness, damp
+    points = [operating_point(spec, float(k)) for k in stiffness]
+    x = np.stack([point[0] for point in points], axis=1)
+    r = np.stack([point[1] for point in points], axis=1)
+    jac = _mapped_jacobian(structure, n)  # one call for all the points (each column as transition_matrix's)
+    full = np.array(jac(x, r, p, np.zeros((jac.size1_in(3), n))))  # (m, m n): the matrices side by side
+    m = full.shape[0]
+    return full.reshape(m, n, m).transpose(1, 0, 2)[:, _KEEP][:, :, _KEEP]
+
+
+@functools.lru_cache(maxsize=64)
+def _mapped_jacobian(structure: LoopStructure, n: int) -> ca.Function:
+    return _jacobian_function(structure).map(n)
 
 
 def transition_matrix(spec: Spec, structure: LoopStructure, env_stiffness: float, parameters):
