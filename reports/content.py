@@ -312,12 +312,15 @@ def _range_blocks(run: RunInputs) -> list[Any]:
     stats = (("certified cells", len(cells)), ("cells not certified", len(failed)),
              ("uncertified share of the range (log K_e)", check.value), ("degree in K_e", ev.get("degree")),
              ("SDP solves", ev.get("solves")), ("damping segment residual", ev.get("damping_segment_residual")),
-             ("counterexample K_e [N m/rad]", counter.get("env_stiffness")),
-             ("counterexample spectral radius", counter.get("spectral_radius")),
              ("wall time [s]", ev.get("wall_time")))
-    table = Table("lmi_range_stats", ("quantity", "value"),
-                  tuple((Cell(k), Cell(format_value(v) if v is not None else NOT_COMPUTABLE)) for k, v in stats),
-                  (3.0, 5.0))
+    rows = [(Cell(k), Cell(format_value(v) if v is not None else NOT_COMPUTABLE)) for k, v in stats]
+    if counter:
+        rows += [(Cell("counterexample K_e [N m/rad]"), Cell(format_value(counter.get("env_stiffness")))),
+                 (Cell("counterexample damping [N m s/rad]"), Cell(format_value(counter.get("damping")))),
+                 (Cell("counterexample spectral radius"), Cell(format_value(counter.get("spectral_radius"))))]
+    else:
+        rows.append((Cell("counterexample"), Cell("none found")))
+    table = Table("lmi_range_stats", ("quantity", "value"), tuple(rows), (3.0, 5.0))
     return [Paragraph(summary, PASS if check.passed else FAIL), table]
 
 
