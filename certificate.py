@@ -10,8 +10,8 @@ vertex matrices A_i (the loop's one-sample transition matrices at that stiffness
 damping, in the recorded balanced coordinates):
 
 1. P is a finite, symmetric m x m matrix, m the number of recorded states, as are the A_i;
-2. normalised to largest eigenvalue 1, ``min eig P > margin``;
-3. ``max eig (A_iᵀ P A_i - ρ² P) < -margin`` for every vertex, and ``ρ < 1``: then
+2. normalised to largest eigenvalue 1, ``min eig P > margin``, the margin at least ``MIN_MARGIN``;
+3. ``max eig (A_iᵀ P A_i - ρ² P) < -margin`` for every vertex, and ``0 <= ρ < 1``: then
    ``V(x) = xᵀ P x`` falls by at least ρ² per sample for every A_i, and (``A -> Aᵀ P A`` is
    convex) for every matrix in their convex hull, whatever the sequence;
 4. the points cover what the check's title claims: the stiffnesses run from the spec's
