@@ -254,3 +254,19 @@ def test_each_kind_of_edit_to_a_cell_fails_the_re_check(verdict, edit, reason):
     edit(edited)
     failures = _failures(edited)
     assert any(reason in line for line in failures), failures
+
+
+def test_the_cells_are_re_checked_with_casadi_cvxpy_and_scipy_unimportable(verdict, tmp_path):
+    import subprocess
+    import sys
+
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "verdict.json").write_text(json.dumps(verdict))
+    code = ("import sys; sys.modules['casadi'] = None; sys.modules['cvxpy'] = None; sys.modules['scipy'] = None\n"
+            "from fuzzimp.cli import main\n"
+            "print('CODE', main(['certificate', 'check', sys.argv[1]]))")
+    result = subprocess.run([sys.executable, "-c", code, str(folder)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "CODE 0" in result.stdout and "every cell of the stiffness range" in result.stdout
+    assert result.stdout.count("ok   cell ") >= len(_cells(verdict))
