@@ -137,7 +137,6 @@ def _close(a: float, b: float) -> bool:
 
 def _point(k: int, point: dict, expected_damping: tuple[float, float]) -> list[Finding]:
     where = f"point {k} (K_e = {point.get('env_stiffness')})"
-    out = []
     try:
         states = point["states"]
         P = _matrix(point["P"], "P", len(states))

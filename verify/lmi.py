@@ -237,7 +237,7 @@ def common_lyapunov(
             hint="CLARABEL is the tested default",
         )
 
-    radii = tuple(float(np.max(np.abs(np.linalg.eigvals(matrix)))) for matrix in vertices)
+    radii = _radii(vertices)
 
     def failed(reason: str, status: str = "", steps: int = 0) -> LyapunovCertificate:
         return _certificate(
@@ -294,10 +294,7 @@ def common_lyapunov(
         else:
             rho_low = rho_mid
 
-    decrease = max(
-        float(np.max(np.linalg.eigvalsh(_sym(matrix.T @ best.P @ matrix - best.P))))
-        for matrix in vertices
-    )
+    decrease = _decrease(vertices, best.P)
     return _certificate(
         vertices, radii, solver, margin, start, steps, best.status,
         P=best.P, decay_rate=best.rho, min_eig_P=best.min_eig, max_eig_decrease=decrease,
@@ -330,7 +327,7 @@ def stability_certificate(vertex_matrices: Iterable[np.ndarray], *,
     start = time.perf_counter()
     vertices = _validated_vertices(vertex_matrices)
     _require_in_open_interval("margin", margin, 0.0, 1.0)
-    radii = tuple(float(np.max(np.abs(np.linalg.eigvals(matrix)))) for matrix in vertices)
+    radii = _radii(vertices)
     rho = 1.0 - STABILITY_RHO_GAP
     worst = int(np.argmax(radii))
     if not radii[worst] < rho:
@@ -341,7 +338,7 @@ def stability_certificate(vertex_matrices: Iterable[np.ndarray], *,
     if not trial.accepted:
         return _certificate(vertices, radii, "CLARABEL", margin, start, 0, trial.status,
                             reason=f"no common quadratic Lyapunov function found at rho = {rho!r}: {trial.note}")
-    decrease = max(float(np.max(np.linalg.eigvalsh(_sym(m.T @ trial.P @ m - trial.P)))) for m in vertices)
+    decrease = _decrease(vertices, trial.P)
     return _certificate(vertices, radii, "CLARABEL", margin, start, 0, trial.status, P=trial.P, decay_rate=rho,
                         min_eig_P=trial.min_eig, max_eig_decrease=decrease,
                         max_eig_decrease_at_rate=trial.max_decrease)
@@ -351,15 +348,13 @@ class _ClarabelFamily:
     """The SDP of the module docstring for ``clarabel.DefaultSolver`` (``stability_certificate``)."""
 
     def __init__(self, vertices: tuple[np.ndarray, ...]) -> None:
-        self.vertices = vertices
         m = vertices[0].shape[0]
         self.size = m
         self.rows, self.cols = np.triu_indices(m)  # row-major upper triangle: P's variables
-        self.scale = np.where(self.rows == self.cols, 1.0, math.sqrt(2.0))
         # Clarabel's triangle is the upper triangle column by column: (i, j), i <= j, ordered by j
         order = np.lexsort((self.rows, self.cols))
         self.tri_rows, self.tri_cols = self.rows[order], self.cols[order]
-        self.tri_scale = self.scale[order]
+        self.tri_scale = np.where(self.tri_rows == self.tri_cols, 1.0, math.sqrt(2.0))
         basis = np.zeros((self.rows.size, m, m))  # E_k: the symmetric matrix of variable k
         basis[np.arange(self.rows.size), self.rows, self.cols] = 1.0
         basis[np.arange(self.rows.size), self.cols, self.rows] = 1.0
@@ -589,6 +584,16 @@ def _require_in_open_interval(name: str, value: object, low: float, high: float)
         or not low < float(value) < high
     ):
         raise SpecError(name, value, f"a number in ({low:g}, {high:g})")
+
+
+def _radii(vertices: tuple[np.ndarray, ...]) -> tuple[float, ...]:
+    """Spectral radius of each vertex (their maximum is a lower bound on any certificate's rate)."""
+    return tuple(float(np.max(np.abs(np.linalg.eigvals(matrix)))) for matrix in vertices)
+
+
+def _decrease(vertices: tuple[np.ndarray, ...], P: np.ndarray) -> float:
+    """``max_i lambda_max(A_iᵀ P A_i - P)``: the certificate's decrease per sample at rate 1."""
+    return max(float(np.max(np.linalg.eigvalsh(_sym(m.T @ P @ m - P)))) for m in vertices)
 
 
 def _sym(matrix: np.ndarray) -> np.ndarray:

@@ -211,7 +211,7 @@ def _attempt(out: RangeCertificate, parameters: list, a: float, b: float) -> lis
         return []
     narrow = b / a - 1.0 < POINT_TEST_WIDTH  # only then ask whether an end fails as a point
     if splittable and out.solves < MAX_SOLVES and not (
-            narrow and _point_fails(spec, structure, parameters, out.dampings, a, b, out)):
+            narrow and _point_fails(out, parameters, a, b)):
         return _halves(a, b)
     if out.failed:  # the check has failed already: the first failure was searched for a counterexample
         out.failed.append({"stiffness": [a, b], "reason": f"no common quadratic Lyapunov function on the cell "
@@ -255,12 +255,13 @@ def _halves(a: float, b: float) -> list[tuple[float, float]]:
     return [(a, middle), (middle, b)]
 
 
-def _point_fails(spec: Spec, structure, parameters, dampings, a: float, b: float, out: RangeCertificate) -> bool:
+def _point_fails(out: RangeCertificate, parameters, a: float, b: float) -> bool:
     """Whether an end of the cell has no certificate even as a point (then no split can help)."""
+    spec, structure = out.context
     for k in (a, b):
         if k not in out.point_results:
             try:
-                cell = _cell(spec, structure, parameters, dampings, k, k)
+                cell = _cell(spec, structure, parameters, out.dampings, k, k)
                 out.solves += 1
                 out.point_results[k] = stability_certificate(list(cell["vertices"])).feasible
             except (NotPolynomial, SolverFailure):
@@ -274,12 +275,11 @@ def _damping_segment_residual(spec: Spec, structure, dampings, lo: float, hi: fl
     """Largest relative distance of A at interior dampings from the ends' segment (0 with one damping)."""
     if len(dampings) < 2:
         return 0.0
-    b_lo, b_hi = dampings
-    interior = np.linspace(b_lo, b_hi, 5)[1:-1]
+    b = np.linspace(*dampings, 5)  # the ends and three between
     worst = 0.0
     for k in sorted({lo, math.sqrt(lo * hi), hi}):
-        ends = transition_matrices(spec, [k, k], [b_lo, b_hi], structure=structure)
-        inner = transition_matrices(spec, [k] * interior.size, interior, structure=structure)
+        matrices = transition_matrices(spec, [k] * b.size, b, structure=structure)
+        ends, inner = matrices[[0, -1]], matrices[1:-1]
         step = ends[1] - ends[0]
         scale = max(float(np.max(np.abs(ends))), 1e-300)
         for A in inner:
@@ -316,26 +316,32 @@ def _cell(spec: Spec, structure, parameters, dampings, a: float, b: float) -> di
             "kept": kept, "scale": scale, "degree": degree}
 
 
-def _unstable_point(cell: dict, sigmas) -> dict | None:
-    """A matrix of the loop itself (not a hull vertex) in this cell with spectral radius >= 1, if any."""
-    (a, b), worst = cell["stiffness"], None
-    for C, damping in zip(cell["coefficients"], cell["dampings"]):
-        for sigma in sigmas:
-            radius = float(np.max(np.abs(np.linalg.eigvals(polynomial_at(C, sigma)))))
-            if radius >= 1.0 and (worst is None or radius > worst["spectral_radius"]):
-                k = 0.5 * (a + b) + sigma * 0.5 * (b - a)
-                worst = {"env_stiffness": k, "damping": damping, "spectral_radius": radius}
-    return worst
+def _cell_radii(cell: dict, sigmas) -> np.ndarray:
+    """ρ of the loop's own matrices (not hull vertices) in the cell, shape (dampings, sigmas)."""
+    return np.array([spectral_radii(np.array([polynomial_at(C, sigma) for sigma in sigmas]))
+                     for C in cell["coefficients"]])
+
+
+def _unstable_point(cell: dict, sigmas, radii: np.ndarray | None = None) -> dict | None:
+    """The least stable matrix of the loop itself in this cell at ``sigmas``, if its spectral radius
+    is >= 1 (``radii``: :func:`_cell_radii` of those sigmas, when already computed)."""
+    radii = _cell_radii(cell, sigmas) if radii is None else radii
+    i, j = np.unravel_index(int(np.argmax(radii)), radii.shape)
+    if not radii[i, j] >= 1.0:
+        return None
+    a, b = cell["stiffness"]
+    return {"env_stiffness": 0.5 * (a + b) + float(sigmas[j]) * 0.5 * (b - a), "damping": cell["dampings"][i],
+            "spectral_radius": float(radii[i, j])}
 
 
 def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
     """An uncertified cell, searched for a counterexample: a dense scan, then switching cycles."""
     a, b = cell["stiffness"]
     scan = np.linspace(-1.0, 1.0, SCAN_POINTS)
-    unstable = _unstable_point(cell, scan)
-    record = {"stiffness": [a, b], "reason": f"no common quadratic Lyapunov function on the cell: {note}"}
-    radii = [float(np.max(np.abs(np.linalg.eigvals(polynomial_at(C, s))))) for C in cell["coefficients"] for s in scan]
-    record["max_spectral_radius_scanned"] = max(radii)
+    radii = _cell_radii(cell, scan)
+    unstable = _unstable_point(cell, scan, radii)
+    record = {"stiffness": [a, b], "reason": f"no common quadratic Lyapunov function on the cell: {note}",
+              "max_spectral_radius_scanned": float(np.max(radii))}
     if unstable is None and len(cell["dampings"]) == 2:  # dampings inside the range, the loop's own matrices
         unstable = _unstable_inside(out, cell)
     if unstable is not None:

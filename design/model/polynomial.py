@@ -93,10 +93,6 @@ def _add(a, b):
     return out
 
 
-def _neg(a):
-    return -a
-
-
 def _mul(a, b):
     if isinstance(a, np.ndarray) and isinstance(b, np.ndarray):
         return np.convolve(a, b)
