@@ -270,3 +270,23 @@ def test_the_cells_are_re_checked_with_casadi_cvxpy_and_scipy_unimportable(verdi
     assert result.returncode == 0, result.stderr
     assert "CODE 0" in result.stdout and "every cell of the stiffness range" in result.stdout
     assert result.stdout.count("ok   cell ") >= len(_cells(verdict))
+
+
+def test_dampings_off_the_segment_of_the_ends_fail_the_check(monkeypatch):
+    # the witness of the damping segment (2e-16 on real loops) judged against a tolerance nothing meets
+    monkeypatch.setattr(range_certificate, "SEGMENT_RTOL", -1.0)
+    check = check_range_certificate(load_spec(None, ["fuzzy.enabled=true"]))
+    assert not check.passed and check.value == 1.0
+    assert "off the segment between B_min and B_max" in check.reason
+
+
+def test_an_sdp_solver_that_fails_certifies_nothing(monkeypatch):
+    from fuzzimp.errors import SolverFailure
+
+    def broken(vertices):
+        raise SolverFailure("the solver crashed", status="solver_error")
+
+    monkeypatch.setattr(range_certificate, "stability_certificate", broken)
+    check = check_range_certificate(load_spec(None, []))
+    assert not check.passed and check.value > 0
+    assert "the SDP solver failed" in check.reason
