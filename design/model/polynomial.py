@@ -1,18 +1,22 @@
-"""A CasADi SX function of one scalar variable on an interval, evaluated as the exact polynomial it is.
+"""A CasADi SX function of scalar variables on a box, evaluated as the exact polynomial it is.
 
 :func:`polynomial_outputs` runs a function's instruction list on polynomials instead of numbers:
 one input entry is the variable ``v = centre + half σ`` (σ in [-1, 1]), every other input a
-number, and each instruction's result is the coefficient vector of a polynomial in σ. Sums and
+number, and each instruction's result is the coefficient vector of a polynomial in σ.
+:func:`polynomial_tensor` does the same with several variables σ_1 … σ_m on [-1, 1]^m, an
+input entry being any polynomial of them (two entries may share a variable) or the reciprocal
+``1 / q(σ)`` of one (a parameter that the graph only divides by, such as an inertia: x / J is
+then the polynomial x q); each result is a coefficient tensor, axis i holding the powers of σ_i. Sums and
 products are exact polynomial operations (in floating point), so the outputs are the function's
 polynomials on the interval, coefficients and degree together, with no derivatives taken and no
 fitting. Anything that would not be a polynomial stops the evaluation with :class:`NotPolynomial`:
 
 * a division by, or a transcendental function (tanh, cos, exp, sqrt, ...) of, an expression that
-  depends on the variable;
+  depends on the variable (other than a division by a reciprocal input, which is its product);
 * a comparison (``<``, ``<=``, ``==``, ``fmin``, ``fmax``, ``fabs``, ``if_else``) whose outcome
   changes inside the interval. A comparison is decided for the whole interval when the difference
   of its operands has Bernstein coefficients of one strict sign (then the difference has that sign
-  at every σ in [-1, 1]), or is identically zero; otherwise the branch of the graph may switch
+  at every point of the box), or is identically zero; otherwise the branch of the graph may switch
   inside the interval, which a single polynomial cannot represent. Narrower intervals may decide it.
 
 So a returned polynomial is the function itself at every point of the interval, on the branches
@@ -27,7 +31,8 @@ import math
 import casadi as ca
 import numpy as np
 
-__all__ = ["BranchSwitch", "NotPolynomial", "polynomial_outputs", "bernstein_coefficients"]
+__all__ = ["BranchSwitch", "NotPolynomial", "Reciprocal", "polynomial_outputs", "polynomial_tensor",
+           "bernstein_coefficients"]
 
 DECIDE_RTOL = 1e-12  # a Bernstein coefficient within this (relative) of zero decides no sign
 
@@ -51,12 +56,25 @@ class _Opaque:
         self.why = why
 
 
+class Reciprocal:
+    """An input entry that is ``1 / q`` for a polynomial ``q`` of the variables (a coefficient
+    tensor of :func:`polynomial_tensor`'s shape): the box of a positive parameter J in
+    [J_lo, J_hi] is the box of its reciprocal, so ``q = 1/J`` runs over [1/J_hi, 1/J_lo] and
+    every ``x / J`` of the graph is the polynomial ``x q``. Used any other way than as a divisor,
+    scaled by a number or added to an exact 0, it is not a polynomial (the evaluation refuses it)."""
+
+    __slots__ = ("of",)
+
+    def __init__(self, of: np.ndarray) -> None:
+        self.of = np.asarray(of, float)
+
+
 def bernstein_coefficients(coefficients: np.ndarray) -> np.ndarray:
-    """Bernstein coefficients on σ ∈ [-1, 1] of ``Σ_j c_j σ^j`` (``coefficients`` along axis 0)."""
-    from fuzzimp.certificate import bernstein_vertices
+    """Bernstein coefficients on [-1, 1]^m of a scalar polynomial's coefficient tensor (m = ndim)."""
+    from fuzzimp.certificate import bernstein_tensor
 
     c = np.asarray(coefficients, float)
-    return bernstein_vertices(c.reshape(c.shape[0], 1, 1)).reshape(c.shape) if c.ndim == 1 else bernstein_vertices(c)
+    return bernstein_tensor(c, c.ndim)
 
 
 def _sign(value) -> int | None:
@@ -76,7 +94,7 @@ def _sign(value) -> int | None:
     return None
 
 
-# A value is a float (a constant on the interval) or an array of at least two coefficients.
+# A value is a float (a constant on the box) or a coefficient array with one axis per variable.
 def _add(a, b):
     if not isinstance(a, np.ndarray):
         if not isinstance(b, np.ndarray):
@@ -84,18 +102,27 @@ def _add(a, b):
         a, b = b, a
     if not isinstance(b, np.ndarray):
         out = a.copy()
-        out[0] += b
+        out[(0,) * out.ndim] += b
         return out
-    if a.size < b.size:
-        a, b = b, a
-    out = a.copy()
-    out[: b.size] += b
+    if a.ndim == 1:
+        if a.size < b.size:
+            a, b = b, a
+        out = a.copy()
+        out[: b.size] += b
+        return out
+    out = np.zeros(np.maximum(a.shape, b.shape))
+    out[tuple(slice(0, n) for n in a.shape)] += a
+    out[tuple(slice(0, n) for n in b.shape)] += b
     return out
 
 
 def _mul(a, b):
     if isinstance(a, np.ndarray) and isinstance(b, np.ndarray):
-        return np.convolve(a, b)
+        if a.ndim == 1:
+            return np.convolve(a, b)
+        from scipy.signal import convolve
+
+        return convolve(a, b, method="direct")  # the product's coefficients (the exact sums, rounded)
     return a * b
 
 
@@ -107,6 +134,7 @@ _UNARY = {
     ca.OP_ASINH: math.asinh, ca.OP_ACOSH: math.acosh, ca.OP_ATANH: math.atanh,
 }
 _NAMES = {getattr(ca, name): name[3:].lower() for name in dir(ca) if name.startswith("OP_")}
+_SPECIAL = (_Opaque, Reciprocal)
 _FAST = {ca.OP_ADD: _add, ca.OP_SUB: lambda a, b: _add(a, -b), ca.OP_MUL: _mul}
 
 
@@ -124,7 +152,7 @@ def _apply(op: int, x, y, k: int):
     if op == ca.OP_TWICE:
         return 2.0 * x
     if op == ca.OP_SQ:
-        return np.convolve(x, x) if poly_x else x * x
+        return _mul(x, x)
     if op in (ca.OP_DIV, ca.OP_INV):
         denominator = y if op == ca.OP_DIV else x
         if isinstance(denominator, np.ndarray):
@@ -208,42 +236,71 @@ def polynomial_outputs(function: ca.Function, inputs: list, variable: tuple[int,
     ...     print(exc)
     fmax of operands whose order changes inside the interval (instruction 6)
     """
+    variable = (int(variable[0]), int(variable[1]))
+    return polynomial_tensor(function, inputs, {variable: np.array([float(centre), float(half)])}, 1)
+
+
+def polynomial_tensor(function: ca.Function, inputs: list, substitutions: dict, variables: int) -> list[np.ndarray]:
+    """Each output of an SX ``function`` as a polynomial of ``variables`` variables σ_i ∈ [-1, 1].
+
+    ``substitutions`` maps ``(input index, entry index)`` to what that entry is: a coefficient
+    array with ``variables`` axes (``c[j_1, ..., j_m]`` multiplies ``σ_1^j_1 ... σ_m^j_m``) or a
+    :class:`Reciprocal` of one; every other entry is the number in ``inputs``. Returns, per
+    output, an array of shape (d_1 + 1, ..., d_m + 1, rows, columns), d_i its degree in σ_i.
+
+    Examples
+    --------
+    >>> a, j = ca.SX.sym("a"), ca.SX.sym("j")
+    >>> f = ca.Function("f", [a, j], [(a * a + 1) / j])
+    >>> q = np.array([[0.5, 0.25]])  # 1/j = 0.5 + 0.25 σ_2: j in [4/3, 4]
+    >>> (out,) = polynomial_tensor(f, [0.0, 0.0], {(0, 0): np.array([[2.0], [1.0]]),
+    ...                                              (1, 0): Reciprocal(q)}, 2)  # a = 2 + σ_1
+    >>> out[:, :, 0, 0].tolist()  # ((2 + σ_1)² + 1)(0.5 + 0.25 σ_2)
+    [[2.5, 1.25], [2.0, 1.0], [0.5, 0.25]]
+    """
     if not function.is_a("SXFunction"):
         raise TypeError("polynomial_outputs needs an SX function")
     if not all(function.sparsity_in(i).is_dense() for i in range(function.n_in())):
         raise TypeError("polynomial_outputs needs dense inputs (an input's nonzero index is its entry index)")
     values = [np.asarray(v, float).ravel(order="F") for v in inputs]
+    substituted = {(int(i), int(nz)): v if isinstance(v, Reciprocal) else np.asarray(v, float)
+                   for (i, nz), v in substitutions.items()}
+    for key, v in substituted.items():
+        if (v.of if isinstance(v, Reciprocal) else v).ndim != variables:
+            raise ValueError(f"substitution {key} needs {variables} axes (one per variable)")
     work: list = [0.0] * function.sz_w()
-    outputs = [np.zeros((1, function.nnz_out(i))) for i in range(function.n_out())]
-    variable = (int(variable[0]), int(variable[1]))
+    entries: list[list] = [[] for _ in range(function.n_out())]  # (nonzero, coefficients) per output
     for k, (op, args, res, constant) in enumerate(_program(function)):
         fast = _FAST.get(op)
         if fast is not None:
             x, y = work[args[0]], work[args[1]]
-            if not (isinstance(x, _Opaque) or isinstance(y, _Opaque)):
+            if not (isinstance(x, _SPECIAL) or isinstance(y, _SPECIAL)):
                 work[res[0]] = fast(x, y)
                 continue
         if op == ca.OP_CONST:
             work[res[0]] = constant
             continue
         if op == ca.OP_INPUT:
-            work[res[0]] = np.array([centre, half]) if args == variable else float(values[args[0]][args[1]])
+            v = substituted.get(args)
+            work[res[0]] = float(values[args[0]][args[1]]) if v is None else v
             continue
         if op == ca.OP_OUTPUT:
             i, nz = res
             value = work[args[0]]
             if isinstance(value, _Opaque):
                 raise NotPolynomial(f"output {i} entry {nz} depends on a {value.why}: not a polynomial")
-            value = np.atleast_1d(value)
+            if isinstance(value, Reciprocal):
+                raise NotPolynomial(f"output {i} entry {nz} is the reciprocal of a polynomial: not a polynomial")
+            value = np.asarray(value, float).reshape((1,) * variables) if not isinstance(value, np.ndarray) else value
             if not np.all(np.isfinite(value)):
                 raise NotPolynomial(f"output {i} entry {nz} is not finite")
-            if value.size > outputs[i].shape[0]:
-                grow = np.zeros((value.size - outputs[i].shape[0], outputs[i].shape[1]))
-                outputs[i] = np.vstack([outputs[i], grow])
-            outputs[i][: value.size, nz] = value
+            entries[i].append((nz, value))
             continue
         x = work[args[0]]
         y = work[args[1]] if len(args) > 1 else None
+        if isinstance(x, Reciprocal) or isinstance(y, Reciprocal):
+            work[res[0]] = _reciprocal(op, x, y, k)
+            continue
         opaque = next((v for v in (x, y) if isinstance(v, _Opaque)), None)
         if opaque is not None:
             other = y if x is opaque else x
@@ -264,10 +321,41 @@ def polynomial_outputs(function: ca.Function, inputs: list, variable: tuple[int,
             raise _refused(op, k, f"gives {value!r}, not finite real numbers")
         work[res[0]] = value
     shaped = []
-    for i, table in enumerate(outputs):
+    for i, found in enumerate(entries):
         sparsity = function.sparsity_out(i)
         rows, cols = sparsity.get_triplet()
-        dense = np.zeros((table.shape[0], sparsity.size1(), sparsity.size2()))
-        dense[:, rows, cols] = table
+        dims = np.max([v.shape for _, v in found], axis=0) if found else np.ones(variables, int)
+        table = np.zeros((*dims, sparsity.nnz()))
+        for nz, v in found:
+            table[tuple(slice(0, n) for n in v.shape) + (nz,)] = v
+        dense = np.zeros((*dims, sparsity.size1(), sparsity.size2()))
+        dense[..., rows, cols] = table
         shaped.append(dense)
     return shaped
+
+
+def _reciprocal(op: int, x, y, k: int):
+    """An instruction with a :class:`Reciprocal` operand: a polynomial where it is one (x / (1/q)
+    = x q), another reciprocal (c / q, a sign change, + 0), else a value that is not a polynomial."""
+    def plain(v) -> bool:
+        return not isinstance(v, _SPECIAL)
+
+    if op == ca.OP_DIV and isinstance(y, Reciprocal) and plain(x):
+        return _mul(x, y.of)
+    if op == ca.OP_INV or op == ca.OP_ASSIGN:
+        return x.of if op == ca.OP_INV else x
+    if op == ca.OP_NEG:
+        return Reciprocal(-x.of)
+    if op == ca.OP_TWICE:
+        return Reciprocal(0.5 * x.of)
+    number = y if isinstance(x, Reciprocal) else x
+    recip = x if isinstance(x, Reciprocal) else y
+    if isinstance(number, float) and math.isfinite(number):
+        if op == ca.OP_MUL:
+            return 0.0 if number == 0.0 else Reciprocal(recip.of / number)  # c / q = 1 / (q / c)
+        if op == ca.OP_DIV and recip is x and number != 0.0:
+            return Reciprocal(recip.of * number)
+        if op in (ca.OP_ADD, ca.OP_SUB) and number == 0.0:
+            return recip if (op == ca.OP_ADD or recip is x) else Reciprocal(-recip.of)
+    return _Opaque(f"{_NAMES.get(op, op)} of a reciprocal parameter, which the graph must only divide by "
+                   f"(instruction {k})")

@@ -71,3 +71,35 @@ def test_an_expression_that_cannot_be_evaluated_is_refused_not_raised_as_a_float
     sparse = ca.Function("s", [ca.SX.sym("v", ca.Sparsity.lower(2))], [ca.SX(1.0)])
     with pytest.raises(TypeError, match="dense"):
         polynomial_outputs(sparse, [np.eye(2)], (0, 0), 1.0, 0.5)
+
+
+# ----------------------------------------------------------------------------- several variables
+
+from fuzzimp.design.model.polynomial import Reciprocal, polynomial_tensor  # noqa: E402
+
+
+def test_several_variables_and_a_reciprocal_give_the_polynomial_numpy_evaluates():
+    # f = (k x + 3) (x - j²) / J with k = 2 + σ_0, j = 1 - 0.5 σ_1 and 1/J = 0.5 + 0.25 σ_2
+    k, x, j, J = (ca.SX.sym(n) for n in "kxjJ")
+    f = ca.Function("f", [k, x, j, J], [(k * x + 3) * (x - j * j) / J])
+    x_value = 0.7
+    subs = {(0, 0): np.array([2.0, 1.0]).reshape(2, 1, 1), (2, 0): np.array([1.0, -0.5]).reshape(1, 2, 1),
+            (3, 0): Reciprocal(np.array([0.5, 0.25]).reshape(1, 1, 2))}
+    (out,) = polynomial_tensor(f, [0.0, x_value, 0.0, 0.0], subs, 3)
+    rng = np.random.default_rng(0)
+    for s in rng.uniform(-1.0, 1.0, (20, 3)):
+        kk, jj, inv_J = 2.0 + s[0], 1.0 - 0.5 * s[1], 0.5 + 0.25 * s[2]
+        numeric = float(f(kk, x_value, jj, 1.0 / inv_J))
+        value = np.polynomial.polynomial.polyval3d(s[0], s[1], s[2], out[..., 0, 0])
+        assert abs(value - numeric) <= 1e-13 * max(1.0, abs(numeric))
+    assert out.shape[:3] == (2, 3, 2)  # degree 1 in k, 2 in j, 1 in 1/J
+
+
+def test_a_reciprocal_used_other_than_as_a_divisor_is_refused():
+    x, J = ca.SX.sym("x"), ca.SX.sym("J")
+    subs = {(1, 0): Reciprocal(np.array([0.5, 0.25]))}
+    for expr in (x * J, x + J, ca.sqrt(J)):
+        with pytest.raises(NotPolynomial, match="reciprocal"):
+            polynomial_tensor(ca.Function("f", [x, J], [expr]), [1.0, 0.0], subs, 1)
+    (out,) = polynomial_tensor(ca.Function("g", [x, J], [x / (2 * J) + 0 * J]), [1.0, 0.0], subs, 1)
+    np.testing.assert_allclose(out[:, 0, 0], [0.25, 0.125], rtol=1e-15)  # x q / 2
