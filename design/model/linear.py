@@ -45,6 +45,11 @@ __all__ = [
     "transition_matrices",
     "transition_matrix",
     "stiffness_cell",
+    "BOX_PARAMETERS",
+    "box_cell",
+    "box_point",
+    "box_column",
+    "box_value",
     "spectral_radii",
     "loop_radii",
     "stiffness_margin",
@@ -91,11 +96,13 @@ def operating_point(spec: Spec, env_stiffness: float) -> tuple[np.ndarray, np.nd
 
 
 def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Sequence[float] | None = None,
-                        *, structure: LoopStructure | None = None) -> np.ndarray:
+                        *, structure: LoopStructure | None = None, parameters: np.ndarray | None = None) -> np.ndarray:
     """One-sample transition matrices A(K_e, B), shape (n_points, n, n).
 
     ``damping`` (same length as ``env_stiffness``) freezes the admittance damping at each point;
-    default: the spec's B_t.
+    default: the spec's B_t. ``parameters`` (n_parameters, n_points), if given, are the loop
+    parameter columns of the points (a plant of the tolerance box, say) in place of the spec's;
+    their stiffness and damping entries are set from ``env_stiffness`` and ``damping``.
 
     Examples
     --------
@@ -111,7 +118,8 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
     n = stiffness.size
     if n == 0:
         return np.empty((0, _KEEP.size, _KEEP.size))
-    p = np.repeat(loop_parameters(spec)[:, None], n, axis=1)
+    p = np.repeat(loop_parameters(spec)[:, None], n, axis=1) if parameters is None else \
+        np.array(parameters, float).reshape(len(PARAMETER_NAMES), n)
     p[PARAMETERS["env_stiffness"]], p[PARAMETERS["impedance_damping"]] = stiffness, damp
     points = [operating_point(spec, float(k)) for k in stiffness]
     x = np.stack([point[0] for point in points], axis=1)
@@ -166,16 +174,121 @@ def stiffness_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray,
     >>> bool(np.allclose(C[0] + 0.5 * C[1] + 0.25 * C[2], A, rtol=0, atol=1e-12 * abs(A).max()))
     True
     """
-    from fuzzimp.design.model.polynomial import polynomial_outputs
+    return box_cell(spec, structure, parameters, low, high, ())  # no plant factor: K_e alone
+
+
+# loop parameters each [uncertainty] factor scales, and whether the graph only divides by them
+# (then the factor's box is the box of the parameter's reciprocal, and A is polynomial in that)
+BOX_PARAMETERS = {
+    "inertia": (("motor_inertia",), True),
+    "damping": (("motor_damping",), False),
+    "torque_constant": (("torque_constant", "emf_constant"), False),  # K_em moves with K_T
+    "resistance": (("resistance",), False),
+    "inductance": (("inductance",), True),
+}
+
+
+def box_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: float, high: float,
+             factors: Sequence[tuple[str, float, float]]) -> np.ndarray:
+    """A over a stiffness interval × a box of plant factors, as the exact polynomial it is there.
+
+    ``factors`` lists ``(field, lo, hi)``: the ``[uncertainty]`` field (:data:`BOX_PARAMETERS`)
+    whose loop parameters are the nominal ones in ``parameters`` times a factor in [lo, hi].
+    Returns ``C`` of shape (d_0 + 1, d_1 + 1, ..., n, n): ``A = Σ C[j_0, j_1, ...] σ_0^j_0 σ_1^j_1 …``
+    with ``K_e = c + h σ_0`` as in :func:`stiffness_cell` and, for factor i, σ_i in [-1, 1] running
+    over its interval: linearly for a parameter the graph multiplies (b, K_T, R), and through its
+    reciprocal for one it only divides by (J, L: ``1/(J f)`` is linear in σ_i from
+    ``1/(J hi)`` at σ_i = -1 to ``1/(J lo)`` at +1, so σ_i = +1 is the *lightest* inertia).
+    :func:`box_point` gives the factors of a point σ.
+
+    Raises
+    ------
+    NotPolynomial
+        As :func:`stiffness_cell`, or if a reciprocal parameter is used other than as a divisor.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> from fuzzimp.design.model.loop import loop_structure
+    >>> spec = Spec()
+    >>> C = box_cell(spec, loop_structure(spec), loop_parameters(spec), 8.0, 12.0, [("inertia", 0.9, 1.1)])
+    >>> C.ndim - 2, C.shape[0] - 1  # two variables; degree 2 in K_e
+    (2, 2)
+    >>> sigma = (0.5, -1.0)  # K_e = 11, J x 1.1
+    >>> k, f = 11.0, box_point(sigma, [("inertia", 0.9, 1.1)])
+    >>> p = loop_parameters(spec); p[PARAMETERS["motor_inertia"]] *= f["inertia"]
+    >>> p[PARAMETERS["env_stiffness"]] = k
+    >>> A = transition_matrix(spec, loop_structure(spec), k, p).full()
+    >>> bool(np.allclose(box_value(C, sigma), A, rtol=0, atol=1e-12 * abs(A).max()))
+    True
+    """
+    from fuzzimp.design.model.polynomial import Reciprocal, polynomial_tensor
 
     jac = _jacobian_function(structure)
+    m = 1 + len(factors)
     centre, half = 0.5 * (low + high), 0.5 * (high - low)
     x, r = operating_point(spec, centre)
     p = np.asarray(parameters, float).copy()
     p[PARAMETERS["env_stiffness"]] = centre
-    (C,) = polynomial_outputs(jac, [x, r, p, np.zeros(jac.size1_in(3))], (2, PARAMETERS["env_stiffness"]),
-                              centre, half)
-    return C[:, _KEEP][:, :, _KEEP]
+
+    def linear(axis: int, c: float, h: float) -> np.ndarray:
+        out = np.zeros([2 if i == axis else 1 for i in range(m)])
+        out[(0,) * m] = c
+        out[tuple(1 if i == axis else 0 for i in range(m))] = h
+        return out
+
+    substitutions: dict = {(2, PARAMETERS["env_stiffness"]): linear(0, centre, half)}
+    for axis, (name, lo, hi) in enumerate(factors, start=1):
+        names, reciprocal = BOX_PARAMETERS[name]
+        for parameter in names:
+            nominal = float(p[PARAMETERS[parameter]])
+            key = (2, PARAMETERS[parameter])
+            if reciprocal:
+                a, b = 1.0 / (nominal * hi), 1.0 / (nominal * lo)
+                substitutions[key] = Reciprocal(linear(axis, 0.5 * (a + b), 0.5 * (b - a)))
+            else:
+                substitutions[key] = linear(axis, nominal * 0.5 * (lo + hi), nominal * 0.5 * (hi - lo))
+    (C,) = polynomial_tensor(jac, [x, r, p, np.zeros(jac.size1_in(3))], substitutions, m)
+    return C[..., _KEEP, :][..., _KEEP]
+
+
+def box_point(sigma: Sequence[float], factors: Sequence[tuple[str, float, float]]) -> dict[str, float]:
+    """The plant factors at ``sigma`` (its entries 1, 2, … as in :func:`box_cell`; entry 0 is K_e's)."""
+    out = {}
+    for s, (name, lo, hi) in zip(sigma[1:], factors):
+        if BOX_PARAMETERS[name][1]:
+            a, b = 1.0 / hi, 1.0 / lo
+            out[name] = 1.0 / (0.5 * (a + b) + 0.5 * (b - a) * float(s))
+        else:
+            out[name] = 0.5 * (lo + hi) + 0.5 * (hi - lo) * float(s)
+    return out
+
+
+def box_column(parameters: np.ndarray, sigma: Sequence[float], factors: Sequence[tuple[str, float, float]],
+               env_stiffness: float) -> np.ndarray:
+    """The loop parameter column at the point ``sigma`` of a :func:`box_cell` box (stiffness
+    ``env_stiffness``, the plant parameters of ``parameters`` times the point's factors)."""
+    p = np.asarray(parameters, float).copy()
+    p[PARAMETERS["env_stiffness"]] = env_stiffness
+    for name, factor in box_point(sigma, factors).items():
+        for parameter in BOX_PARAMETERS[name][0]:
+            p[PARAMETERS[parameter]] *= factor
+    return p
+
+
+def box_value(coefficients: np.ndarray, sigma: Sequence[float]) -> np.ndarray:
+    """``Σ C[j] σ^j`` of a :func:`box_cell` polynomial at the point ``sigma``."""
+    C = np.asarray(coefficients, float)
+    for axis in range(len(sigma) - 1, -1, -1):  # Horner along the last variable's axis first
+        C = _horner_last(C, axis, float(sigma[axis]))
+    return C
+
+
+def _horner_last(C: np.ndarray, axis: int, s: float) -> np.ndarray:
+    out = np.zeros(C.shape[:axis] + C.shape[axis + 1:])
+    for j in range(C.shape[axis] - 1, -1, -1):
+        out = out * s + np.take(C, j, axis=axis)
+    return out
 
 
 def loop_radii(spec: Spec, env_stiffness: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
