@@ -21,26 +21,31 @@ damping, in the recorded balanced coordinates):
 5. the check's verdict follows: it passed only if every point is certified, and its value is the
    largest rate.
 
-The range certificate (``lmi_range_certificate``) is re-verified the same way, cell by cell. Each
-certified cell records, for each damping end, the polynomial ``A(σ) = Σ_j C_j σ^j`` that A is on
-the cell's stiffness interval (σ = -1 at its low end, +1 at its high end), with its P, rate and
-margin. The checker computes the polynomial's Bernstein control points itself
-(:func:`bernstein_vertices`: their convex hull holds every A(σ), σ in [-1, 1]) and checks:
+The range certificate (``lmi_range_certificate``) is re-verified the same way, cell by cell, over
+the box of the stiffness range × the ``[uncertainty]`` tolerance box. The verdict records the
+loop's matrix A, per damping end, as a few exact polynomials (``pieces``, usually one for the
+whole box): each in the coordinates σ ∈ [-1, 1]^m of its home box, axis 0 K_e, then each plant
+factor (linear in the factor, or in its reciprocal for J and L: ``axes``), kept sparse as
+``[flat index, value]`` terms. Each certified cell names its piece, its box, the states it keeps
+(the others must feed nothing: their columns are zero in the piece) with their balancing, and its
+P, rate and margin. The checker re-expresses the piece on the cell itself (:func:`substituted`,
+the affine change of coordinates), computes the tensor Bernstein control points
+(:func:`bernstein_tensor`: their convex hull holds A at every point of the cell) and checks:
 
 6. every cell as in 1-3, at every control point of every damping end, and the cell's dampings
    span the law's range as in 4;
-7. the cells cover the spec's stiffness range: the first starts at its low end, the last ends at
-   its high end, each starts where the one before ends;
-8. neighbouring cells' polynomials meet: A at the end of one equals A at the start of the next
-   (to ``JOIN_RTOL``, in the original state coordinates), so the pieces are one function;
-9. the check passed only if the cells cover the whole range, every one re-verified, and its value
-   (the uncovered share of the range in log K_e) follows.
+7. the cells cover the spec's box: the axes are K_e and every factor with a tolerance, each
+   cell lies in [K_lo, K_hi] × [1 - t, 1 + t]..., and the union of the certified cells is the
+   whole box (every elementary box of the grid their bounds make is inside one of them, the
+   outer bounds being the spec's values exactly);
+8. the check passed only if the cells cover the whole box, every one re-verified, nothing is
+   recorded as uncertified, and its value (the uncovered share) is 0.
 
 Also reported, not re-derived: the matrices and polynomials come from the toolkit's
 linearisation of the loop (re-deriving them needs the CasADi graph), and that A at any damping
 in [B_min, B_max] lies on the segment between the two ends (a property of the admittance's
 discretisation, docs/verify.md). What the point certificate proves is the recorded points; the
-range certificate, the whole stiffness range (docs/verify.md says what is proved where). A
+range certificate, the whole box (docs/verify.md says what is proved where). A
 changed verdict.json that no longer matches the run's manifest.json is reported as such.
 
 Exit codes: 0 every inequality re-verified; 1 one failed (each failure printed); 2 the folder or
@@ -49,7 +54,9 @@ the verdict cannot be read.
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import itertools
 import json
 import math
 from dataclasses import dataclass
@@ -57,11 +64,11 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Finding", "bernstein_vertices", "check_run", "check_verdict", "polynomial_at"]
+__all__ = ["Finding", "axis_map", "bernstein_tensor", "bernstein_vertices", "check_run", "check_verdict", "covered",
+           "polynomial_at", "polynomial_values", "reduced", "substituted"]
 
 CHECK = "lmi_common_lyapunov"
 RANGE_CHECK = "lmi_range_certificate"
-JOIN_RTOL = 1e-8  # neighbouring cells' polynomials must agree at their common end to this (relative)
 SYMMETRY_TOL = 1e-12  # relative; P is written symmetric, so any asymmetry is an edit
 RANGE_TOL = 1e-12  # relative agreement of recorded end points with the spec's
 # The least margin a certificate may claim (the toolkit's own, verify.lmi.DEFAULT_MARGIN): below it
@@ -72,8 +79,8 @@ MIN_MARGIN = 1e-9
 def bernstein_vertices(coefficients) -> np.ndarray:
     """Matrices whose convex hull holds ``A(σ) = Σ_j C_j σ^j`` for every σ in [-1, 1].
 
-    ``coefficients`` is ``(C_0, ..., C_d)``, shape (d + 1, m, m). The result is the polynomial's
-    Bernstein control points on [-1, 1], shape (d + 1, m, m): with σ = 2s - 1,
+    ``coefficients`` is ``(C_0, ..., C_d)``, shape (d + 1, ...). The result is the polynomial's
+    Bernstein control points on [-1, 1], shape (d + 1, ...): with σ = 2s - 1,
     ``A = Σ_k b_k B_k,d(s)`` where the Bernstein basis ``B_k,d(s) = C(d, k) s^k (1 - s)^(d-k)`` is
     non-negative and sums to 1, so every A(σ) is a convex combination of the b_k. The first and
     last are A(-1) and A(1) themselves; the others approach the curve as the interval shrinks.
@@ -85,18 +92,107 @@ def bernstein_vertices(coefficients) -> np.ndarray:
     [1.0, -1.0, 1.0]
     """
     C = np.asarray(coefficients, dtype=float)
-    d = C.shape[0] - 1
+    return np.tensordot(_bernstein_matrix(C.shape[0] - 1), C, axes=(1, 0))
+
+
+@functools.lru_cache(maxsize=64)
+def _bernstein_matrix(d: int) -> np.ndarray:
+    """T with ``b_k = Σ_j T[k, j] C_j`` (:func:`bernstein_vertices`)."""
     # σ^j = (2s - 1)^j = Σ_i C(j, i) 2^i (-1)^(j-i) s^i: power coefficients in s
-    power = np.zeros_like(C)
+    to_s = np.zeros((d + 1, d + 1))
     for j in range(d + 1):
         for i in range(j + 1):
-            power[i] += math.comb(j, i) * 2.0 ** i * (-1.0) ** (j - i) * C[j]
+            to_s[i, j] = math.comb(j, i) * 2.0 ** i * (-1.0) ** (j - i)
     # s^i = Σ_{k>=i} C(k, i) / C(d, i) B_k,d(s)
-    out = np.zeros_like(C)
+    to_b = np.zeros((d + 1, d + 1))
     for k in range(d + 1):
         for i in range(k + 1):
-            out[k] += math.comb(k, i) / math.comb(d, i) * power[i]
+            to_b[k, i] = math.comb(k, i) / math.comb(d, i)
+    out = to_b @ to_s
+    out.setflags(write=False)
     return out
+
+
+def bernstein_tensor(coefficients, variables: int) -> np.ndarray:
+    """:func:`bernstein_vertices` of a polynomial in several σ_i ∈ [-1, 1] (tensor product).
+
+    ``coefficients[j_1, ..., j_v]`` multiplies ``σ_1^j_1 ... σ_v^j_v`` (the first ``variables``
+    axes; the rest are the matrix's). The result has the same shape: its entries along those axes
+    are control points whose convex hull holds the polynomial at every point of the box, the
+    tensor-product Bernstein basis being non-negative and summing to 1 there. The corners are
+    the polynomial's values at the box's corners.
+
+    Examples
+    --------
+    >>> b = bernstein_tensor(np.array([[0.0, 0.0], [0.0, 1.0]]), 2)  # σ_1 σ_2: its four corners
+    >>> b.tolist()
+    [[1.0, -1.0], [-1.0, 1.0]]
+    """
+    C = np.asarray(coefficients, dtype=float)
+    for axis in range(variables):
+        C = np.moveaxis(np.tensordot(_bernstein_matrix(C.shape[axis] - 1), C, axes=(1, axis)), 0, axis)
+    return C
+
+
+def substituted(coefficients, maps: list[tuple[float, float]]) -> np.ndarray:
+    """The polynomial ``p(σ)`` in new coordinates τ, ``σ_i = α_i + β_i τ_i`` (``maps[i] = (α_i, β_i)``,
+    one per leading axis): the coefficients of ``q(τ) = p(α + β τ)``, exact up to rounding.
+
+    Examples
+    --------
+    >>> substituted(np.array([0.0, 0.0, 1.0]), [(0.5, 0.5)]).tolist()  # σ² with σ = (1 + τ)/2
+    [0.25, 0.5, 0.25]
+    """
+    C = np.asarray(coefficients, dtype=float)
+    for axis, (alpha, beta) in enumerate(maps):
+        d = C.shape[axis] - 1
+        T = np.zeros((d + 1, d + 1))  # q_j = Σ_i C(i, j) α^(i-j) β^j p_i
+        for i in range(d + 1):
+            for j in range(i + 1):
+                T[j, i] = math.comb(i, j) * alpha ** (i - j) * beta ** j
+        C = np.moveaxis(np.tensordot(T, C, axes=(1, axis)), 0, axis)
+    return C
+
+
+def axis_map(kind: str, whole: tuple[float, float], part: tuple[float, float]) -> tuple[float, float]:
+    """(α, β) taking the coordinate τ ∈ [-1, 1] of the interval ``part`` to the coordinate σ of
+    ``whole`` (``σ = α + β τ``): linear in the value for ``kind = "linear"``, in its reciprocal
+    for ``"reciprocal"`` (a parameter the loop only divides by: 1/J is what A is polynomial in)."""
+    (a, b), (c, d) = whole, part
+    if kind == "reciprocal":
+        a, b, c, d = 1.0 / b, 1.0 / a, 1.0 / d, 1.0 / c
+    elif kind != "linear":
+        raise ValueError(f"axis map {kind!r} is not 'linear' or 'reciprocal'")
+    half = 0.5 * (b - a)
+    if half == 0.0:  # a point: the polynomial does not vary along it
+        return 0.0, 0.0
+    return (0.5 * (c + d) - 0.5 * (a + b)) / half, 0.5 * (d - c) / half
+
+
+def polynomial_values(coefficients, sigmas) -> np.ndarray:
+    """``Σ C[j] σ^j`` at each point of ``sigmas`` (n_points, m), the polynomial's first m axes the
+    variables': shape (n_points, ...) (one monomial table and one product)."""
+    C = np.asarray(coefficients, dtype=float)
+    S = np.atleast_2d(np.asarray(sigmas, dtype=float))
+    m = S.shape[1]
+    flat = C.reshape(int(np.prod(C.shape[:m])), -1)
+    out = np.empty((S.shape[0], flat.shape[1]))
+    for start in range(0, S.shape[0], 256):  # the monomial table in pieces: (points, monomials) stays small
+        part = S[start:start + 256]
+        table = np.ones((part.shape[0], 1))
+        for axis in range(m):
+            powers = part[:, axis:axis + 1] ** np.arange(C.shape[axis])[None, :]
+            table = (table[:, :, None] * powers[:, None, :]).reshape(part.shape[0], -1)
+        out[start:start + part.shape[0]] = table @ flat
+    return out.reshape(S.shape[0], *C.shape[m:])
+
+
+def reduced(coefficients, kept, scaling) -> np.ndarray:
+    """The recorded states ``kept`` (indices) of a polynomial matrix, balanced: ``T⁻¹ A T`` with
+    ``T = diag(scaling)`` (the coordinates a certificate's P is in)."""
+    C = np.asarray(coefficients, dtype=float)
+    s = np.asarray(scaling, dtype=float)
+    return C[..., kept, :][..., kept] * ((1.0 / s)[:, None] * s[None, :])
 
 
 def polynomial_at(coefficients, sigma: float) -> np.ndarray:
@@ -180,10 +276,10 @@ def _lyapunov(where: str, P: np.ndarray, rho: float, margin: float, vertices: li
                                              f"margin {margin:g} (P normalised to largest eigenvalue 1)"))
     rate_ok = 0.0 <= rho < 1.0  # a negative rate would turn rho² P into a weaker bound than P
     out.append(Finding(where, rate_ok, f"rate rho = {rho!r} {'in [0, 1)' if rate_ok else 'is not in [0, 1)'}"))
-    tops = []
-    for name, A in vertices:
-        M = A.T @ P @ A - rho * rho * P
-        tops.append((float(np.max(np.linalg.eigvalsh(0.5 * (M + M.T)))), name))
+    stack = np.array([A for _, A in vertices])
+    M = stack.transpose(0, 2, 1) @ (P @ stack) - rho * rho * P  # AᵀPA - ρ²P for all at once
+    top = np.linalg.eigvalsh(0.5 * (M + M.transpose(0, 2, 1)))[:, -1]
+    tops = [(float(t), name) for t, (name, _) in zip(top, vertices)]
     shown = tops if each else [max(tops)]
     for top, name in shown:
         ok = top < -margin
@@ -236,61 +332,115 @@ def check_verdict(verdict: dict) -> list[Finding]:
     return findings + _range_findings(verdict, (k_lo, k_hi), damping)
 
 
-def _cell(k: int, cell: dict, expected_damping: tuple[float, float]) -> tuple[list[Finding], dict | None]:
-    """Findings for one certified cell, and its end matrices in original coordinates (None if malformed)."""
+MAX_ELEMENTARY = 2_000_000  # elementary boxes x cells the cover check may test (beyond: reported, not checked)
+
+
+def _pieces(evidence: dict, n_axes: int, n_states: int) -> list:
+    """Each piece's dense polynomial per damping, shape (d_0 + 1, …, n, n); a malformed piece: None."""
+    out = []
+    for piece in evidence.get("pieces") or []:
+        try:
+            polys = []
+            for poly in piece["polynomials"]:
+                shape = tuple(int(v) for v in poly["shape"])
+                if len(shape) != n_axes + 2 or shape[-2:] != (n_states, n_states) or min(shape) < 1:
+                    raise ValueError(f"shape {shape} is not {n_axes} degrees + 1 and {n_states} x {n_states}")
+                terms = np.asarray(poly["terms"], dtype=float).reshape(-1, 2)
+                flat = np.zeros(int(np.prod(shape)))
+                index = terms[:, 0]
+                if not np.all(np.isfinite(terms)) or np.any(index != np.round(index)) or np.any(index < 0) or \
+                        np.any(index >= flat.size) or np.unique(index).size != index.size:
+                    raise ValueError("a term's index is not a distinct entry of the shape, or a value is not finite")
+                flat[index.astype(int)] = terms[:, 1]
+                polys.append(flat.reshape(shape))
+            home = (float(piece["stiffness"][0]), float(piece["stiffness"][1]),
+                    {k: (float(v[0]), float(v[1])) for k, v in piece["plant_box"].items()})
+            out.append((home, polys))
+        except (KeyError, TypeError, ValueError, IndexError):
+            out.append(None)
+    return out
+
+
+def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: list, axes: list,
+          all_states: list) -> tuple[list[Finding], tuple | None]:
+    """Findings for one certified cell and its box as ((lo, hi) per axis) (None if malformed)."""
     try:
         lo, hi = (float(v) for v in cell["stiffness"])
     except (KeyError, TypeError, ValueError) as exc:
         return [Finding(f"cell {k}", False, f"malformed cell: stiffness bounds {exc!r}")], None
-    where = f"cell {k} (K_e in [{lo:.6g}, {hi:.6g}])"
+    where = f"cell {k} (K_e in [{lo:.6g}, {hi:.6g}]"
     try:
+        factors = {str(n): (float(v[0]), float(v[1])) for n, v in dict(cell.get("plant_box") or {}).items()}
+        where += "".join(f", {n} x [{a:.6g}, {b:.6g}]" for n, (a, b) in factors.items()) + ")"
+        names = [a["name"] for a in axes[1:]]
+        if sorted(factors) != sorted(names):
+            raise ValueError(f"plant box {sorted(factors)} is not the factors {names}")
         states = list(cell["states"])
         m = len(states)
         P = _matrix(cell["P"], "P", m)
         rho, margin = float(cell["decay_rate"]), float(cell["margin"])
         damping = [float(b) for b in cell["dampings"]]
         scaling = np.asarray(cell["state_scaling"], dtype=float)
-        polys = [np.asarray(C, dtype=float) for C in cell["coefficients"]]
         if scaling.shape != (m,) or not np.all(np.isfinite(scaling)) or not np.all(scaling > 0):
             raise ValueError(f"state_scaling is not {m} positive finite numbers")
-        for i, C in enumerate(polys):
-            if C.ndim != 3 or C.shape[1:] != (m, m) or C.shape[0] < 1 or not np.all(np.isfinite(C)):
-                raise ValueError(f"coefficients[{i}] is not finite of shape (degree + 1, {m}, {m})")
-        if not lo < hi and not lo == hi:
-            raise ValueError(f"stiffness bounds [{lo!r}, {hi!r}] are not an interval")
+        kept = [all_states.index(name) for name in states]
+        if len(set(kept)) != m:
+            raise ValueError("a state is recorded twice")
+        index = int(cell["piece"])
+        if not 0 <= index < len(pieces) or pieces[index] is None:
+            raise ValueError(f"piece {cell['piece']!r} is not a readable piece of the evidence")
+        (h_lo, h_hi, h_box), polys = pieces[index]
+        box = [(lo, hi)] + [factors[n] for n in names]
+        home = [(h_lo, h_hi)] + [h_box[n] for n in names]
+        if not all(a <= b for a, b in box):
+            raise ValueError(f"bounds {box} are not intervals")
     except (KeyError, TypeError, ValueError) as exc:
         return [Finding(where, False, f"malformed cell: {exc}")], None
     if not polys or len(polys) != len(damping):
         return [Finding(where, False, f"{len(polys)} polynomials for {len(damping)} dampings")], None
-    vertices = [(f"control point {j} at B = {b:.6g}", V) for b, C in zip(damping, polys)
-                for j, V in enumerate(bernstein_vertices(C))]
+    dropped = [i for i in range(len(all_states)) if i not in kept]
+    feeding = [all_states[i] for i in dropped if any(np.any(C[..., :, i]) for C in polys)]
+    if feeding:
+        return [Finding(where, False, f"states {feeding} are left out of P but feed the loop (non-zero columns "
+                                      "in the piece): the kept states' certificate says nothing then")], None
+    maps = [axis_map(a["map"], w, c) for a, w, c in zip(axes, home, box)]
+    vertices = []
+    for b, C in zip(damping, polys):
+        control = bernstein_tensor(substituted(reduced(C, kept, scaling), maps), len(axes))
+        vertices += [(f"control point {j} at B = {b:.6g}", V) for j, V in enumerate(control.reshape(-1, m, m))]
     out = _lyapunov(where, P, rho, margin, vertices, each=False) + [_damping_cover(where, damping, expected_damping)]
-    # the end matrices in the original coordinates (A = T A' T^-1), for the join with the neighbours
-    unscale = scaling[:, None] / scaling[None, :]
-    ends = {"states": states, "low": [polynomial_at(C, -1.0) * unscale for C in polys],
-            "high": [polynomial_at(C, 1.0) * unscale for C in polys], "dampings": damping}
-    return out, ends
+    return out, tuple(box)
 
 
-def _joined(k: int, before: dict, after: dict) -> Finding:
-    """Cell k - 1's polynomials at its high end equal cell k's at its low end, on their common states."""
-    where = f"cells {k - 1}-{k}"
-    common = [s for s in before["states"] if s in after["states"]]
-    if before["dampings"] != after["dampings"] or not common:
-        return Finding(where, False, "the neighbouring cells have different dampings or no state in common")
-    i = [before["states"].index(s) for s in common]
-    j = [after["states"].index(s) for s in common]
-    worst = 0.0
-    for A, B in zip(before["high"], after["low"]):
-        a, b = A[np.ix_(i, i)], B[np.ix_(j, j)]
-        worst = max(worst, float(np.max(np.abs(a - b))) / max(float(np.max(np.abs(a))), 1e-300))
-    ok = worst <= JOIN_RTOL
-    return Finding(where, ok, f"the polynomials meet at the common end to {worst:.2g} (relative)"
-                              + ("" if ok else f", more than {JOIN_RTOL:g}: they are not pieces of one A(K_e)"))
+def covered(boxes: list, whole: list[tuple[float, float]]) -> tuple[bool, str]:
+    """Whether the union of ``boxes`` (each (lo, hi) per axis) is the box ``whole``: they lie in
+    it, their outer bounds are its own, and every elementary box of their bounds' grid is inside
+    one of them (the cells' faces are grid lines, so a cell holding an elementary box's centre
+    holds all of it)."""
+    if not boxes:
+        return False, "no certified cell"
+    B = np.array(boxes, dtype=float)  # (cells, axes, 2)
+    W = np.array(whole, dtype=float)
+    if np.any(B[:, :, 0] < W[:, 0]) or np.any(B[:, :, 1] > W[:, 1]):
+        return False, "a cell reaches outside the box"
+    grids = [np.unique(B[:, i, :]) for i in range(W.shape[0])]
+    for i, g in enumerate(grids):
+        if g[0] != W[i, 0] or g[-1] != W[i, 1]:
+            return False, (f"the cells' bounds along axis {i} run from {float(g[0])!r} to {float(g[-1])!r}, not "
+                           f"{float(W[i, 0])!r} to {float(W[i, 1])!r}")
+    counts = [max(g.size - 1, 1) for g in grids]
+    if int(np.prod(counts)) * B.shape[0] > MAX_ELEMENTARY:
+        return False, f"the cells make {int(np.prod(counts))} elementary boxes: too many to check the cover"
+    centres = [0.5 * (g[:-1] + g[1:]) if g.size > 1 else g for g in grids]
+    for point in itertools.product(*centres):
+        c = np.array(point)
+        if not np.any(np.all((B[:, :, 0] <= c) & (c <= B[:, :, 1]), axis=1)):
+            return False, f"the point {tuple(float(v) for v in c)} is in no certified cell"
+    return True, ""
 
 
 def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping: tuple[float, float]) -> list[Finding]:
-    """Every claim of the range certificate (module docstring, 6-9)."""
+    """Every claim of the range certificate (module docstring, 6-8)."""
     check = next((c for c in verdict["checks"] if c.get("name") == RANGE_CHECK), None)
     if check is None:
         return [Finding(RANGE_CHECK, True, "not in this verdict (written before the range certificate): only "
@@ -299,32 +449,31 @@ def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping
         evidence = check["evidence"]
         cells = list(evidence["cells"])
         failed = list(evidence.get("failed_cells") or [])
-    except (KeyError, TypeError) as exc:
+        axes = [{"name": str(a["name"]), "map": str(a["map"])} for a in evidence["axes"]]
+        all_states = [str(s) for s in evidence["states"]]
+        tolerances = verdict["provenance"]["spec"]["uncertainty"]
+        boxed = verdict["provenance"]["spec"]["verify"].get("box_certificate", True) is not False
+        spec_box = {str(f): (1.0 - float(t), 1.0 + float(t)) for f, t in tolerances.items()
+                    if boxed and isinstance(t, (int, float)) and float(t) > 0}
+    except (KeyError, TypeError, ValueError) as exc:
         return [Finding(RANGE_CHECK, False, f"malformed evidence: {exc!r}")]
-    findings, ends, certified = [], [], True
+    names = [a["name"] for a in axes[1:]]
+    axes_ok = bool(axes) and axes[0]["name"] == "env_stiffness" and sorted(names) == sorted(spec_box)
+    findings = [Finding(f"{RANGE_CHECK} axes", axes_ok,
+                        f"coordinates K_e and {names or 'no plant factor'}" + (
+                            "" if axes_ok else f"; the spec's tolerance box has {sorted(spec_box)}"))]
+    pieces = _pieces(evidence, len(axes), len(all_states))
+    boxes, certified = [], axes_ok
     for k, cell in enumerate(cells):
-        cell_findings, cell_ends = _cell(k, cell if isinstance(cell, dict) else {}, damping)
+        cell_findings, box = _cell(k, cell if isinstance(cell, dict) else {}, damping, pieces, axes, all_states)
         findings += cell_findings
         certified = certified and all(f.ok for f in cell_findings)
-        if k and cell_ends is not None and ends[-1] is not None and \
-                float(cells[k - 1]["stiffness"][1]) == float(cell["stiffness"][0]):
-            joined = _joined(k, ends[-1], cell_ends)
-            findings.append(joined)
-            certified = certified and joined.ok
-        ends.append(cell_ends)
-    lo, hi = stiffness_range
-    try:
-        bounds = [(float(c["stiffness"][0]), float(c["stiffness"][1])) for c in cells]
-    except (KeyError, TypeError, ValueError, IndexError):
-        bounds = []
-    gaps = [k for k in range(1, len(bounds)) if bounds[k][0] != bounds[k - 1][1]]
-    # the certifier writes the range's own end values, bit for bit: nothing less is a cover
-    covers = bool(bounds) and bounds[0][0] == lo and bounds[-1][1] == hi and not gaps
+        if box is not None:
+            boxes.append(box)
+    whole = [tuple(stiffness_range)] + [spec_box.get(n, (math.nan, math.nan)) for n in names]
+    covers, why = covered(boxes, whole) if axes_ok else (False, "the axes are not the spec's")
     findings.append(Finding(f"{RANGE_CHECK} cover", covers or not check.get("passed"),
-                            f"{len(bounds)} certified cells" + (
-                                f" from K_e = {bounds[0][0]:.6g} to {bounds[-1][1]:.6g}" if bounds else "")
-                            + (f", a gap before cell {gaps[0]}" if gaps else "")
-                            + ("" if covers else f"; the range is [{lo:.6g}, {hi:.6g}]")))
+                            f"{len(boxes)} certified cells" + (" cover the box" if covers else f": {why}")))
     value = check.get("value")
     value = math.inf if value is None else float(value)
     passed = bool(check.get("passed"))

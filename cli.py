@@ -260,7 +260,7 @@ def _cmd_certificate_check(args: argparse.Namespace) -> int:
         return EXIT_CHECK_FAILED
     ranged = any(f.where.startswith("cell ") for f in findings)
     print(f"CERTIFICATE RE-VERIFIED: {len(findings)} claims hold (numpy only; "
-          + ("the stiffness points and every cell of the stiffness range, nominal plant)" if ranged else
+          + ("the stiffness points and every cell of the range certificate's box)" if ranged else
              "the recorded points, not the intervals between them)"))
     return EXIT_OK
 

@@ -1,13 +1,14 @@
 """The range certificate (``lmi_range_certificate``) on the shipped designs, the seed and the examples.
 
-For each case: what it proves (cells, degree in K_e, SDP solves, pass or the counterexample), its
-cost as a ratio to the point LMI check (``lmi_common_lyapunov``, 5 stiffnesses) timed side by side
-in the same process (each timed ``REPEATS`` times alternately, medians compared), and a sampled
-witness that cannot prove anything but can contradict the proof: the largest spectral radius of
-the loop's own matrices at 2,000 log-spaced stiffnesses of the range, at the damping ends and 3
-dampings between them.
+For each case: what it proves (cells, the plant box it covers, degrees, SDP solves, pass or the
+counterexample), its cost as a ratio to the point LMI check (``lmi_common_lyapunov``, 5
+stiffnesses) timed side by side in the same process (each timed ``REPEATS`` times alternately,
+medians compared; the cases over the whole tolerance box once, marked), and a sampled witness that
+cannot prove anything but can contradict the proof: the largest spectral radius of the loop's own
+matrices at 2,000 log-spaced stiffnesses of the range, at the damping ends and 3 dampings between
+them, for the nominal plant and, where the box is certified, at 32 random plants of the box too.
 
-Run: ``.venv/bin/python benchmarks/bench_range_certificate.py`` (about 3 minutes)
+Run: ``.venv/bin/python benchmarks/bench_range_certificate.py`` (about 10 minutes)
 -> ``benchmarks/results/range_certificate.json``.
 """
 
@@ -27,7 +28,7 @@ sys.path.insert(0, str(ROOT))
 from fuzzimp.design.model.linear import spectral_radii, transition_matrices  # noqa: E402
 from fuzzimp.design.model.loop import FIXED_DAMPING, loop_structure  # noqa: E402
 from fuzzimp.design.optimisation.space import apply_design  # noqa: E402
-from fuzzimp.design.requirements import damping_extremes  # noqa: E402
+from fuzzimp.design.requirements import PlantCase, damping_extremes  # noqa: E402
 from fuzzimp.specs import load_spec  # noqa: E402
 from fuzzimp.verify.checks import check_lmi, check_range_certificate  # noqa: E402
 
@@ -37,41 +38,58 @@ WITNESS_POINTS = 2000
 SPECS = ROOT / "specs"
 
 
-def _designed(toml: str, design: str):
-    spec = load_spec(SPECS / toml, [])
+def _designed(toml: str, design: str, overrides=()):
+    spec = load_spec(SPECS / toml, list(overrides))
     return apply_design(spec, json.loads((SPECS / design).read_text())["parameters"])
 
 
-CASES = {
-    "default design (fixed damping)": lambda: _designed("default.toml", "default.design.json"),
-    "fuzzy design": lambda: _designed("fuzzy.toml", "fuzzy.design.json"),
-    "fuzzy design, designed widths": lambda: _designed("fuzzy_widths.toml", "fuzzy_widths.design.json"),
-    "seed parameters (fixed)": lambda: load_spec(None, []),
-    "seed parameters, fuzzy law": lambda: load_spec(SPECS / "fuzzy.toml", []),
-    "seed, range [1, 3000]": lambda: load_spec(None, ["environment.stiffness_range=[1, 3000]"]),
-    "harmonic-drive example": lambda: load_spec(SPECS / "examples" / "harmonic_drive.toml", []),
-    "direct-drive example": lambda: load_spec(SPECS / "examples" / "direct_drive.toml", []),
-    "direct-drive, kd = 0.7 (unstable window)": lambda: load_spec(SPECS / "examples" / "direct_drive.toml",
-                                                                  ["pid.kd=0.7"]),
+BOX = ["verify.box_certificate=true"]
+CASES = {  # name: (spec builder, timed repeats)
+    "default design (fixed damping), tolerance box": (lambda: _designed("default.toml", "default.design.json"), 1),
+    "default design, nominal plant": (lambda: _designed("default.toml", "default.design.json",
+                                                       ["verify.box_certificate=false"]), REPEATS),
+    "fuzzy design, nominal plant (as shipped)": (lambda: _designed("fuzzy.toml", "fuzzy.design.json"), REPEATS),
+    "fuzzy design, tolerance box": (lambda: _designed("fuzzy.toml", "fuzzy.design.json", BOX), 1),
+    "fuzzy design, designed widths (nominal plant)": (lambda: _designed("fuzzy_widths.toml",
+                                                                        "fuzzy_widths.design.json"), REPEATS),
+    "seed parameters (fixed), tolerance box": (lambda: load_spec(None, []), 1),
+    "seed parameters, fuzzy law, tolerance box": (lambda: load_spec(SPECS / "fuzzy.toml", BOX), 1),
+    "seed, range [1, 3000] (3 substeps), nominal plant": (lambda: load_spec(None, [
+        "environment.stiffness_range=[1, 3000]", "verify.box_certificate=false"]), REPEATS),
+    "harmonic-drive example (nominal plant)": (lambda: load_spec(SPECS / "examples" / "harmonic_drive.toml", []),
+                                               REPEATS),
+    "direct-drive example (nominal plant)": (lambda: load_spec(SPECS / "examples" / "direct_drive.toml", []), 1),
+    "direct-drive, kd = 0.7 (unstable window)": (lambda: load_spec(SPECS / "examples" / "direct_drive.toml",
+                                                                   ["pid.kd=0.7"]), 1),
 }
 
 
-def _witness(spec) -> float:
+def _witness(spec, plants: int = 0) -> float:
     lo, hi = spec.environment.stiffness_range
     ends = damping_extremes(spec)
     dampings = np.linspace(min(ends), max(ends), 5) if len(ends) == 2 else np.array(ends)
     k = np.geomspace(lo, hi, WITNESS_POINTS)
     structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=hi)
-    return max(float(np.max(spectral_radii(transition_matrices(spec, k, np.full(k.size, b), structure=structure))))
-               for b in dampings)
+    worst = max(float(np.max(spectral_radii(transition_matrices(spec, k, np.full(k.size, b), structure=structure))))
+                for b in dampings)
+    rng = np.random.default_rng(7)
+    u = spec.uncertainty
+    fields = [f for f in ("inertia", "damping", "torque_constant", "resistance", "inductance") if getattr(u, f) > 0]
+    for _ in range(plants if fields else 0):
+        scale = tuple((f, 1.0 + getattr(u, f) * rng.uniform(-1.0, 1.0)) for f in fields)
+        columns = np.array([PlantCase(float(kk), scale).parameter_column(spec) for kk in k[::10]]).T
+        for b in (min(ends), max(ends)):
+            worst = max(worst, float(np.max(spectral_radii(transition_matrices(
+                spec, k[::10], np.full(columns.shape[1], b), structure=structure, parameters=columns)))))
+    return worst
 
 
 def main() -> dict:
     results = {"repeats": REPEATS, "witness_points": WITNESS_POINTS, "cases": {}}
-    for name, build in CASES.items():
+    for name, (build, repeats) in CASES.items():
         spec = build()
         point_times, range_times, check = [], [], None
-        for _ in range(REPEATS):
+        for _ in range(repeats):
             t0 = time.perf_counter()
             check_lmi(spec)
             point_times.append(time.perf_counter() - t0)
@@ -79,20 +97,23 @@ def main() -> dict:
             check = check_range_certificate(spec)
             range_times.append(time.perf_counter() - t0)
         ev = check.evidence
-        witness = _witness(spec)
+        boxed = bool(ev["plant_box"])
+        witness = _witness(spec, 32 if boxed else 0)
         row = {
             "passed": check.passed, "uncertified_share": check.value, "cells": len(ev["cells"]),
-            "failed_cells": len(ev["failed_cells"]), "degree": ev["degree"], "solves": ev["solves"],
-            "counterexample": ev["counterexample"], "reason": check.reason,
-            "range_time_s": statistics.median(range_times), "point_lmi_time_s": statistics.median(point_times),
+            "failed_cells": len(ev["failed_cells"]), "plant_box": ev["plant_box"], "degree": ev["degree"],
+            "pieces": len(ev["pieces"]), "solves": ev["solves"], "counterexample": ev["counterexample"],
+            "reason": check.reason, "repeats": repeats, "range_time_s": statistics.median(range_times),
+            "point_lmi_time_s": statistics.median(point_times),
             "cost_ratio_to_point_lmi": statistics.median(range_times) / statistics.median(point_times),
+            "evidence_json_bytes": len(json.dumps(ev, default=lambda o: o.tolist())),
             "witness_max_spectral_radius": witness,
             "witness_agrees": (witness < 1.0) if check.passed else None,
         }
         results["cases"][name] = row
-        print(f"{name:42s} {'PROVED' if check.passed else 'not proved':10s} cells {row['cells']:4d} "
-              f"degree {row['degree']} solves {row['solves']:4d}  x{row['cost_ratio_to_point_lmi']:.2f} of the "
-              f"point LMI  witness max rho {witness:.9f}", flush=True)
+        print(f"{name:50s} {'PROVED' if check.passed else 'not proved':10s} cells {row['cells']:4d} "
+              f"solves {row['solves']:4d} {'box' if boxed else 'nominal'}  x{row['cost_ratio_to_point_lmi']:.1f} of "
+              f"the point LMI  witness max rho {witness:.9f}  {check.reason[:90]}", flush=True)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=2) + "\n")
     return results

@@ -367,8 +367,8 @@ _TABLE: tuple[Requirement, ...] = (
                 "stiffness margin k_e,max"),
     *(Requirement(f"sweep_{g.name}", "<=", g.unit, g.limit_for_spec, f"{g.title} goal") for g in GOALS),
     Requirement("lmi_common_lyapunov", "<", "per sample", lambda s: 1.0, "LMI stability certificate"),
-    Requirement(RANGE_CHECK, "<=", "of the range", lambda s: 0.0,
-                "stability proved over the whole stiffness and damping ranges"),
+    Requirement(RANGE_CHECK, "<=", "of the box", lambda s: 0.0,
+                "stability proved over the whole stiffness and damping ranges and tolerance box"),
     Requirement("monte_carlo", ">=", "fraction", lambda s: s.verify.monte_carlo_pass_rate,
                 "Monte Carlo pass rate"),
     *(Requirement(f"search_{g.name}", "<=", g.unit, g.limit_for_spec, f"{g.title} goal, searched worst case")

@@ -311,8 +311,11 @@ class Verification:
     min_gain_margin_db: float = 6.0
     min_phase_margin_deg: float = 30.0
     search_starts: int = 3  # starts per goal of the adversarial worst-case search; 0 = not run
+    box_certificate: bool = True  # lmi_range_certificate proves the tolerance box too (false: nominal plant only)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.box_certificate, bool):
+            raise SpecError(field_name(self, "box_certificate"), self.box_certificate, "true or false")
         require_int_range(self, "grid_points", 2, 100_000)
         require_int_range(self, "search_starts", 0, 100)
         require_int_range(self, "monte_carlo_samples", 0, 1_000_000)

@@ -273,7 +273,8 @@ def _lmi_blocks(run: RunInputs) -> list[Any]:
              ("status", ev.get("status")), ("solve time [s]", ev.get("solve_time")),
              ("bisection steps", ev.get("bisection_steps")), ("min eig P", ev.get("min_eig_P")),
              ("max eig decrease", ev.get("max_eig_decrease")), ("required margin", ev.get("margin")),
-             ("vertices", len(ev.get("spectral_radii") or [])), ("states", ev.get("states")))
+             ("vertices", len(ev["spectral_radii"]) if isinstance(ev.get("spectral_radii"), list) else None),
+             ("states", ev.get("states")))
     table = Table("lmi_stats", ("quantity", "value"),
                   tuple((Cell(k), Cell(format_value(v) if v is not None else NOT_COMPUTABLE)) for k, v in stats),
                   (2.0, 6.0))
@@ -288,8 +289,8 @@ def _range_blocks(run: RunInputs) -> list[Any]:
         return [Paragraph("No lmi_range_certificate check in verdict.json: stability between the LMI's stiffness "
                           "points is not proved.", WARN)]
     ev = check.evidence
-    cells = ev.get("cells") or []
-    failed = ev.get("failed_cells") or []
+    cells = ev.get("cells") if isinstance(ev.get("cells"), list) else []
+    failed = ev.get("failed_cells") if isinstance(ev.get("failed_cells"), list) else []
 
     def numbers(key: str) -> list[float]:  # read tolerantly: a hand-edited entry shows as "-"
         raw = ev.get(key)
@@ -298,19 +299,25 @@ def _range_blocks(run: RunInputs) -> list[Any]:
 
     span, dampings = numbers("stiffness_range"), numbers("dampings")
     low, high = (span[0], span[-1]) if span else (None, None)
+    box = ev.get("plant_box") if isinstance(ev.get("plant_box"), dict) else {}
+    factors = ", ".join(f"{name} x [{format_number(as_float(r[0]))}, {format_number(as_float(r[1]))}]"
+                        for name, r in box.items() if isinstance(r, list) and len(r) == 2)
     if check.passed:
         summary = (f"Proved for the whole stiffness range [{format_number(low)}, {format_number(high)}] N m/rad"
+                   + (f", every plant of the tolerance box ({factors})" if factors else " for the nominal plant "
+                      "(the tolerance box is sampled and searched, not proved: verify.box_certificate = false or "
+                      "no tolerances)")
                    + (f" and every damping B(k) in [{format_number(min(dampings))}, {format_number(max(dampings))}], "
                       "switching arbitrarily from sample to sample" if len(dampings) > 1 else " with the fixed damping")
-                   + f" (nominal plant): {len(cells)} stiffness cells, each with one quadratic Lyapunov function "
-                     f"valid for every matrix the loop can have in it (A(K_e) is a polynomial of degree "
-                     f"{format_value(ev.get('degree'))} in K_e, enclosed by its Bernstein control points). Every "
-                     "inequality can be re-checked from verdict.json with `fimp certificate check`.")
+                   + f": {len(cells)} cells, each with one quadratic Lyapunov function valid for every matrix the "
+                     f"loop can have in it (A is an exact polynomial there, of degrees {format_value(ev.get('degree'))} "
+                     "in K_e and each factor, enclosed by its Bernstein control points). Every inequality can be "
+                     "re-checked from verdict.json with `fimp certificate check`.")
     else:
-        summary = f"Not proved over the whole range: {check.reason or 'no reason recorded'}"
+        summary = f"Not proved over the whole box: {check.reason or 'no reason recorded'}"
     counter = ev.get("counterexample") or {}
     stats = (("certified cells", len(cells)), ("cells not certified", len(failed)),
-             ("uncertified share of the range (log K_e)", check.value), ("degree in K_e", ev.get("degree")),
+             ("uncertified share of the box", check.value), ("degrees (K_e, factors)", ev.get("degree")),
              ("SDP solves", ev.get("solves")), ("damping segment residual", ev.get("damping_segment_residual")),
              ("wall time [s]", ev.get("wall_time")))
     rows = [(Cell(k), Cell(format_value(v) if v is not None else NOT_COMPUTABLE)) for k, v in stats]
@@ -318,6 +325,10 @@ def _range_blocks(run: RunInputs) -> list[Any]:
         rows += [(Cell("counterexample K_e [N m/rad]"), Cell(format_value(counter.get("env_stiffness")))),
                  (Cell("counterexample damping [N m s/rad]"), Cell(format_value(counter.get("damping")))),
                  (Cell("counterexample spectral radius"), Cell(format_value(counter.get("spectral_radius"))))]
+        plant = counter.get("plant_scale")
+        if isinstance(plant, dict) and plant:
+            rows.append((Cell("counterexample plant"), Cell(", ".join(
+                f"{name} x {format_value(v)}" for name, v in plant.items()))))
     else:
         rows.append((Cell("counterexample"), Cell("none found")))
     table = Table("lmi_range_stats", ("quantity", "value"), tuple(rows), (3.0, 5.0))

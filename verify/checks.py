@@ -400,28 +400,35 @@ def check_lmi(spec: Spec) -> Check:
     )
 
 
-RANGE_TITLE = ("Stability proved for every K_e in the range and arbitrary B(k) in [B_min, B_max]: one quadratic "
-               "Lyapunov function per stiffness cell (nominal plant)")
+RANGE_TITLE = ("Stability proved for every K_e in the range, every plant in the tolerance box and arbitrary B(k) "
+               "in [B_min, B_max]: one quadratic Lyapunov function per cell of the box")
+RANGE_TITLE_NOMINAL = ("Stability proved for every K_e in the range and arbitrary B(k) in [B_min, B_max]: one "
+                       "quadratic Lyapunov function per stiffness cell (nominal plant: verify.box_certificate = false "
+                       "or no tolerance box)")
 
 
 def check_range_certificate(spec: Spec) -> Check:
-    """The LMI over the whole stiffness range, cell by cell (:mod:`fuzzimp.verify.range_certificate`).
+    """The LMI over the whole stiffness range and tolerance box, cell by cell
+    (:mod:`fuzzimp.verify.range_certificate`).
 
-    The value is the share of the range (in log K_e) no certified cell covers: 0 passes. A
-    counterexample (a matrix of the loop with spectral radius >= 1, or a damping cycle that
-    grows) is named in ``worst_case``.
+    The value is the share of the box (log K_e × the plant factors) no certified cell covers: 0
+    passes. A counterexample (a matrix of the loop with spectral radius >= 1, or a damping cycle
+    that grows) is named in ``worst_case`` with its plant.
     """
     cert = certify_range(spec)
     ce = cert.counterexample
     if ce is not None:
         where = f"K_e = {ce['env_stiffness']:.6g} N m/rad" + (
-            f", B = {ce['damping']:.6g}" if ce.get("damping") is not None else "")
+            f", B = {ce['damping']:.6g}" if ce.get("damping") is not None else "") + "".join(
+            f", {name} x {factor:.6g}" for name, factor in (ce.get("plant_scale") or {}).items())
     elif cert.failed:
         first = cert.failed[0]["stiffness"]
         where = f"K_e in [{first[0]:.6g}, {first[1]:.6g}] N m/rad"
     else:
-        where = f"{len(cert.cells)} cells, degree {cert.degree} in K_e"
-    return _decide(spec, RANGE_CHECK, RANGE_TITLE, cert.uncertified_share, where, evidence=cert.evidence(),
+        where = f"{len(cert.cells)} cells, degrees {cert.degree} in K_e" + "".join(
+            f", {name}" for name, _, _ in cert.plant_box)
+    title = RANGE_TITLE if cert.plant_box else RANGE_TITLE_NOMINAL
+    return _decide(spec, RANGE_CHECK, title, cert.uncertified_share, where, evidence=cert.evidence(),
                    reason=cert.reason)
 
 

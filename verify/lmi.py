@@ -359,7 +359,7 @@ class _ClarabelFamily:
         basis[np.arange(self.rows.size), self.rows, self.cols] = 1.0
         basis[np.arange(self.rows.size), self.cols, self.rows] = 1.0
         self.basis = basis
-        self.images = [np.einsum("ji,kjl,lm->kim", A, basis, A) for A in vertices]  # A^T E_k A
+        self.images = [A.T @ basis @ A for A in vertices]  # A^T E_k A
 
     def _tri(self, matrices: np.ndarray) -> np.ndarray:
         """Scaled upper triangles (Clarabel's order) of a stack (k, m, m) -> (n_tri, k)."""

@@ -1,20 +1,23 @@
-"""Stability proved for every stiffness of the range and every damping the law can reach.
+"""Stability proved for every stiffness of the range, every damping the law can reach and every
+plant of the tolerance box.
 
 The LMI check (:func:`fuzzimp.verify.checks.check_lmi`) certifies the loop at a few stiffness
-points. This module proves the whole interval ``[K_lo, K_hi]`` of ``environment.stiffness_range``
-together with the whole damping range, B(k) switching arbitrarily inside [B_min, B_max] (B_t
-with fixed damping), for the nominal plant, by cutting the stiffness range into cells and
-finding one quadratic Lyapunov function per cell. Two exact facts about the loop make the cells
-few and their certificates free of any approximation margin:
+points. This module proves the whole box: ``[K_lo, K_hi]`` of ``environment.stiffness_range``
+× every plant factor of ``[uncertainty]`` in [1 - t, 1 + t] (J, b, K_T with K_em, R, L), with
+B(k) switching arbitrarily inside [B_min, B_max] (B_t with fixed damping), by cutting the box
+into cells and finding one quadratic Lyapunov function per cell. Two exact facts about the loop
+make the cells few and their certificates free of any approximation margin:
 
-1. **A is a polynomial in K_e.** K_e enters the contact step only through the contact torque
-   ``K_e (θ − θ_e)`` that the plant's RK4 integrates and the sensor measures, so each entry of
-   ``A(K_e)`` is a polynomial of low degree (2 for one RK4 substep). The degree is proved, not
-   fitted (:func:`fuzzimp.design.model.linear.stiffness_polynomial`: the next derivative of the
-   step graph is structurally zero), and the Taylor coefficients about the cell's centre give
-   the polynomial exactly. On a cell, written in σ ∈ [-1, 1], its **Bernstein control points**
-   (:func:`fuzzimp.certificate.bernstein_vertices`) are d + 1 matrices whose convex hull holds
-   A(K_e) for every K_e in the cell; the first and last are the end matrices themselves.
+1. **A is a polynomial on a cell.** K_e enters the contact step only through the contact torque
+   ``K_e (θ − θ_e)`` that the plant's RK4 integrates and the sensor measures; b, K_T, K_em and
+   R multiply states; J and L only divide (``(K_T i − b ω − T)/J``, ``(U − R i − K_em ω)/L``),
+   so in 1/J and 1/L, whose boxes are the boxes of J and L, the step is polynomial too. Each
+   entry of A is then an exact polynomial in the cell's coordinates σ ∈ [-1, 1]^m (degree 2 in
+   K_e and 4 in each plant factor for one RK4 substep), computed by running the step graph's
+   instructions on polynomials (:func:`fuzzimp.design.model.linear.box_cell`), nothing fitted,
+   and checked against the loop's own A at 20 points of the cell. Its tensor-product
+   **Bernstein control points** (:func:`fuzzimp.certificate.bernstein_tensor`) are matrices whose
+   convex hull holds A at every point of the cell; the corners are A at the cell's corners.
 2. **A lies on the segment between its two damping ends.** B enters only through the discrete
    admittance of eq. (20), whose entries are all (affine in B) / det(B) with one common
    det(B) = 1 + αhB/M + α²h²K/M; the step is affine in those entries (no two of them multiply),
@@ -23,64 +26,82 @@ few and their certificates free of any approximation margin:
    dampings (``damping_segment_residual``, to rounding); a structure that broke it would fail
    the check instead of being certified.
 
-So every matrix the loop can have on a cell, at any stiffness in it and any damping, is in the
-convex hull of the 2 (d + 1) vertices ``b_k(B_min), b_k(B_max)``. One P with
-``b_kᵀ P b_k − ρ² P < 0`` at every vertex (the Schur form of that inequality is linear in the
-matrix, hence it holds on the hull: :mod:`fuzzimp.verify.lmi`) proves ``V(x) = xᵀ P x`` falls at
-every sample, whatever sequence of dampings the law produces and even if K_e wanders inside the
-cell. A cell without a certificate is split in two (geometric middle) until every cell is
-certified, a matrix with spectral radius >= 1 is found (the counterexample: the check fails with
-it), or the solve budget is spent (the check fails, naming the uncovered cells). After the first
-cell that fails for good, the remaining ones are tried once each without splitting (the check has
-failed; its uncertified share is then an upper bound).
+So every matrix the loop can have on a cell is in the convex hull of the control points of both
+damping ends. One P with ``b_kᵀ P b_k − ρ² P < 0`` at every control point (the Schur form of that
+inequality is linear in the matrix, hence it holds on the hull: :mod:`fuzzimp.verify.lmi`) proves
+``V(x) = xᵀ P x`` falls at every sample, whatever sequence of dampings the law produces and even if
+K_e wanders inside the cell. The SDP is solved on the cell's corners and the P it returns is
+checked at every control point (thousands with five plant factors); the worst violators join the
+SDP until all pass. A cell without a certificate is split in two across the coordinate along which
+A changes most (the stiffness at its geometric middle, a plant factor at its middle) until every
+cell is certified, a matrix with spectral radius >= 1 is found (the counterexample: the check
+fails with it), or the solve budget is spent (the check fails, naming the uncovered cells).
+After the first cell that fails for good, the remaining ones are tried once each without
+splitting (the check has failed; its uncertified share is then an upper bound).
 
-What it does not prove: the plant's tolerance box (the nominal plant only; the Monte Carlo and
-the searched worst cases sample and search the box); loops whose A is not polynomial in K_e
-(Coulomb friction or cosine gravity linearised: the check then fails as not proved); stiffness
-changing between cells (one P per cell: a contact's surface keeps its stiffness); anything the
-linearisation leaves out (saturation, loss of contact: the whole-press analysis of each run
-covers those). The Lyapunov inequalities themselves are re-verified with numpy at the margin of
-:mod:`fuzzimp.verify.lmi` and again, from verdict.json alone, by ``fimp certificate check``.
+What it does not prove: loops whose A is not polynomial on a cell (Coulomb friction or cosine
+gravity linearised: the check then fails as not proved); plant parameters changing while the axis
+runs (each cell has its own P; the plant is one point of the box) or stiffness changing between
+cells; anything the linearisation leaves out (saturation, loss of contact: the whole-press
+analysis of each run covers those). The Lyapunov inequalities themselves are re-verified with
+numpy at the margin of :mod:`fuzzimp.verify.lmi` and again, from verdict.json alone, by ``fimp
+certificate check``.
 """
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import json
 import math
+import os
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from fuzzimp.certificate import bernstein_vertices, polynomial_at
+from fuzzimp.certificate import axis_map, bernstein_tensor, covered, polynomial_values, reduced, substituted
 from fuzzimp.design.model.linear import (
+    BOX_PARAMETERS,
     LINEAR_STATES,
+    box_cell,
+    box_column,
+    box_point,
     minimal_coordinates,
+    operating_point,
     spectral_radii,
-    stiffness_cell,
     transition_matrices,
 )
 from fuzzimp.design.model.polynomial import BranchSwitch, NotPolynomial
 from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_parameters, loop_structure
-from fuzzimp.design.requirements import damping_extremes
+from fuzzimp.design.requirements import PLANT_TOLERANCES, damping_extremes
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SolverFailure
 from fuzzimp.verify.lmi import stability_certificate
 
-__all__ = ["RangeCertificate", "certify_range", "FIRST_CELLS", "MAX_SOLVES", "MIN_CELL_WIDTH"]
+__all__ = ["RangeCertificate", "certificate_key", "certify_range", "FIRST_CELLS", "MAX_SOLVES", "MIN_CELL_WIDTH"]
 
-FIRST_CELLS = 8  # the range is first cut into this many log-equal cells
-MAX_SOLVES = 400  # SDP solves before the check stops and fails (about 0.05 s each)
+FIRST_CELLS = 8  # the stiffness range is first cut into this many log-equal cells (each the whole plant box)
+MAX_SOLVES = 800  # SDP solves before the check stops and fails (0.05-0.5 s each: the fuzzy design's box needs ~450)
 MAX_CELLS = 2000  # cells evaluated (each one polynomial evaluation of the step graph per damping)
-POINT_TEST_WIDTH = 0.05  # a failed cell narrower than this has its ends tried as points before a split
-MIN_CELL_WIDTH = 1e-6  # a cell narrower than this (K_hi / K_lo - 1) is not split again
+MAX_ROUNDS = 6  # SDP solves per cell: its corners, then the worst control points that P fails joining
+ADDED_PER_ROUND = 64  # control points added to the SDP after a round whose P fails some
+POINT_TEST_WIDTH = 0.05  # a failed cell narrower than this (in K_e) has its ends tried as points before a split
+BOX_POINT_WIDTH = 0.1  # and narrower than this, its ends with the cell's plant box (else it is cut along K_e)
+MIN_CELL_WIDTH = 1e-6  # a cell narrower than this (K_hi / K_lo - 1) is not split again along K_e
+MIN_FACTOR_WIDTH = 1e-4  # nor a plant factor's interval narrower than this
 SCAN_POINTS = 65  # stiffnesses per uncertified cell searched for a spectral radius >= 1
-SCAN_STIFFNESSES = 257  # stiffnesses of the range scanned for an unstable matrix before any cell
+SCAN_STIFFNESSES = 257  # stiffnesses of the range scanned (nominal plant) for an unstable matrix before any cell
+SCAN_CORNER_STIFFNESSES = 33  # stiffnesses scanned at every corner of the tolerance box
 SCAN_DAMPINGS = 3  # dampings strictly between the ends in that scan
 INTERIOR_DAMPINGS = 31  # dampings strictly inside the range searched for an unstable matrix
 SWITCHING_WORD = 6  # damping sequences up to this length tried for an unstable switching cycle
 SEGMENT_RTOL = 1e-9  # interior dampings must lie on the damping ends' segment to this
-END_RTOL = 1e-9  # the polynomial must reproduce the loop's own A at 5 points of the cell to this
+SOLVER_FAILED = "the SDP solver failed"  # a cell's reason when Clarabel itself failed (not refined)
+END_RTOL = 1e-9  # the polynomial must reproduce the loop's own A at 20 points of the cell to this
+MAX_MONOMIALS = 60_000  # monomials of A's polynomial over a cell the box certificate takes on (one substep,
+# five factors: 3 x 5^5 = 9,375; two substeps would be 5 x 9^5 = 295,245, a third of a GB per damping)
 
 
 @dataclass
@@ -89,42 +110,82 @@ class RangeCertificate:
 
     stiffness_range: tuple[float, float]
     dampings: tuple[float, ...]
-    degree: int | None
-    cells: list[dict] = field(default_factory=list)  # certified, in stiffness order
+    degree: list[int] | None  # per coordinate (K_e, then each plant factor), the largest of the cells
+    plant_box: tuple[tuple[str, float, float], ...] = ()  # (field, 1 - t, 1 + t) of each factor with a tolerance
+    cells: list[dict] = field(default_factory=list)  # certified
     failed: list[dict] = field(default_factory=list)  # not certified, with why
     counterexample: dict | None = None
     segment_residual: float = 0.0
     solves: int = 0
     reason: str = ""
     wall_time: float = 0.0
-    point_results: dict = field(default_factory=dict, repr=False)  # K_e -> certified as a point
+    hints_reused: bool = False  # the cells and P's of an earlier run of the spec, every inequality re-verified
+    pieces: list[dict] = field(default_factory=list, repr=False)  # {"home": _Box, "coefficients": [C per damping]}
+    point_results: dict = field(default_factory=dict, repr=False)  # K_e -> certified as a point (nominal plant)
     context: tuple = field(default=(), repr=False)  # (spec, structure) the cells are of
+
+    def share(self, cell: dict) -> float:
+        """A cell's share of the whole box: of log K_e times each plant factor's interval."""
+        lo, hi = self.stiffness_range
+        a, b = cell["stiffness"]
+        out = math.log(b / a) / math.log(hi / lo) if hi > lo else 1.0
+        for name, f_lo, f_hi in self.plant_box:
+            c_lo, c_hi = cell["plant_box"][name]
+            out *= (c_hi - c_lo) / (f_hi - f_lo)
+        return out
 
     @property
     def uncertified_share(self) -> float:
-        """Share of the stiffness range (in log K_e) not covered by a certified cell."""
-        lo, hi = self.stiffness_range
-        if self.reason and not self.failed and not self.cells:
+        """Share of the box (log K_e × the tolerance box) not covered by a certified cell."""
+        if not self.failed:
+            return 0.0 if self.cells else 1.0
+        if not self.cells:
             return 1.0
-        if hi <= lo:
-            return 0.0 if self.cells and not self.failed else 1.0
-        missing = sum(math.log(c["stiffness"][1] / c["stiffness"][0]) for c in self.failed)
-        return min(1.0, missing / math.log(hi / lo))
+        return min(1.0, math.fsum(self.share(c) for c in self.failed))
 
     def evidence(self) -> dict:
         return {
-            "method": "one common quadratic Lyapunov function per stiffness cell over the Bernstein control "
-                      "points of A(K_e) (exact polynomial) at both damping ends (A is on their segment)",
-            "proves": "every K_e in the range and every B(k) in [B_min, B_max], switching arbitrarily; nominal plant",
+            "method": "one common quadratic Lyapunov function per cell of the stiffness range x tolerance box, "
+                      "over the Bernstein control points of A (exact polynomial in K_e, b, K_T, R, 1/J, 1/L) at "
+                      "both damping ends (A is on their segment)",
+            "proves": "every K_e in the range, every plant in the tolerance box and every B(k) in [B_min, B_max], "
+                      "switching arbitrarily" if self.plant_box else
+                      "every K_e in the range and every B(k) in [B_min, B_max], switching arbitrarily; nominal "
+                      "plant (no tolerance box)",
             "stiffness_range": list(self.stiffness_range), "dampings": list(self.dampings),
-            "degree": self.degree, "cells": self.cells, "failed_cells": self.failed,
+            "plant_box": {name: [lo, hi] for name, lo, hi in self.plant_box},
+            "degree": self.degree, "axes": _axes(self.plant_box), "states": list(LINEAR_STATES),
+            "pieces": [_piece_record(piece) for piece in self.pieces],
+            "cells": self.cells, "failed_cells": self.failed,
             "counterexample": self.counterexample, "damping_segment_residual": self.segment_residual,
-            "solves": self.solves, "uncertified_share": self.uncertified_share, "wall_time": self.wall_time,
+            "solves": self.solves, "hints_reused": self.hints_reused,
+            "uncertified_share": self.uncertified_share, "wall_time": self.wall_time,
         }
 
 
+@dataclass(frozen=True)
+class _Box:
+    """A cell: a stiffness interval and a plant sub-box ((field, lo, hi) per factor)."""
+
+    a: float
+    b: float
+    factors: tuple[tuple[str, float, float], ...]
+
+    def record(self) -> dict:
+        return {"stiffness": [self.a, self.b], "plant_box": {n: [lo, hi] for n, lo, hi in self.factors}}
+
+
+def plant_box(spec: Spec) -> tuple[tuple[str, float, float], ...]:
+    """(field, 1 - t, 1 + t) of every ``[uncertainty]`` factor with a tolerance t > 0, in
+    :data:`~fuzzimp.design.requirements.PLANT_TOLERANCES` order."""
+    u = spec.uncertainty
+    return tuple((f, 1.0 - float(getattr(u, f)), 1.0 + float(getattr(u, f)))
+                 for f in PLANT_TOLERANCES if getattr(u, f) > 0)
+
+
 def certify_range(spec: Spec) -> RangeCertificate:
-    """Certify ``environment.stiffness_range`` × the law's damping range cell by cell (module docstring)."""
+    """Certify the stiffness range × the tolerance box × the law's damping range cell by cell
+    (module docstring)."""
     start = time.perf_counter()
     lo, hi = (float(v) for v in spec.environment.stiffness_range)
     dampings = tuple(sorted(set(damping_extremes(spec))))
@@ -134,91 +195,328 @@ def certify_range(spec: Spec) -> RangeCertificate:
         p = loop_parameters(spec)
         p[PARAMETERS["impedance_damping"]] = b
         parameters.append(p)
-    out = RangeCertificate((lo, hi), dampings, None)
+    box = plant_box(spec) if spec.verify.box_certificate else ()
+    out = RangeCertificate((lo, hi), dampings, None, box)
     out.context = (spec, structure)
     out.segment_residual = _damping_segment_residual(spec, structure, dampings, lo, hi)
     if not out.segment_residual <= SEGMENT_RTOL:
         out.reason = (f"not proved: A(K_e, B) at interior dampings is off the segment between B_min and B_max by "
                       f"{out.segment_residual:.3g} (relative), so the damping ends do not enclose the law's range")
-        out.failed = [{"stiffness": [lo, hi], "reason": "damping range not enclosed"}]
+        out.failed = [{**_Box(lo, hi, box).record(), "reason": "damping range not enclosed"}]
         out.wall_time = time.perf_counter() - start
         return out
 
-    out.counterexample = _scanned_counterexample(spec, structure, dampings, lo, hi)
+    monomials = (2 * structure.substeps + 1) * (4 * structure.substeps + 1) ** len(box)
+    if box and monomials > MAX_MONOMIALS:  # each RK4 substep raises A's degree by 4 in each plant factor
+        out.reason = (f"not proved: with {structure.substeps} RK4 substeps A is a polynomial of degree up to "
+                      f"{4 * structure.substeps} in each of the {len(box)} plant factors ({monomials:,} monomials, more "
+                      f"than the {MAX_MONOMIALS:,} the box certificate takes on); set verify.box_certificate = false "
+                      "to prove the nominal plant (the box is then sampled and searched)")
+        out.failed = [{**_Box(lo, hi, box).record(), "reason": "the tolerance box's polynomial is too large"}]
+        out.wall_time = time.perf_counter() - start
+        return out
+    out.counterexample = _scanned_counterexample(spec, structure, dampings, lo, hi, box)
     if out.counterexample is not None:  # an unstable matrix of the loop: no certificate can exist
-        out.failed = [{"stiffness": [lo, hi], "reason": "not attempted: the loop is unstable in the range"}]
+        out.failed = [{**_Box(lo, hi, box).record(), "reason": "not attempted: the loop is unstable in the box"}]
+    if out.counterexample is None:
+        try:  # A on the whole box, one polynomial if no branch switches there (each cell re-expresses it)
+            out.pieces.append(_piece(spec, structure, parameters, _Box(lo, hi, box)))
+        except BranchSwitch:
+            pass  # the cells make their own pieces
+        except NotPolynomial as exc:
+            out.failed = [{**_Box(lo, hi, box).record(), "reason": f"A is not a polynomial on the box: {exc}"}]
+            out.reason = _not_polynomial(exc)
+            out.wall_time = time.perf_counter() - start
+            return out
     edges = np.geomspace(lo, hi, FIRST_CELLS + 1) if hi > lo else np.array([lo, hi])
-    todo = list(zip(edges[:-1].tolist(), edges[1:].tolist())) if out.counterexample is None else []
-    if todo:
-        todo[0], todo[-1] = (lo, todo[0][1]), (todo[-1][0], hi)  # the range's own end values, bit for bit
-    _refine(out, parameters, todo)
+    todo = [_Box(a, b, box) for a, b in zip(edges[:-1].tolist(), edges[1:].tolist())] \
+        if out.counterexample is None else []
+    if todo:  # the range's own end values, bit for bit
+        todo[0], todo[-1] = _Box(lo, todo[0].b, box), _Box(todo[-1].a, hi, box)
+        if len(todo) == 1:
+            todo = [_Box(lo, hi, box)]
+    hint = _load_hint(spec) if todo else None
+    if hint is None or not _replayed(out, parameters, hint, box):
+        _refine(out, parameters, todo)
+        if not out.failed:
+            _store_hint(spec, out)
     out.reason = out.reason or _conclusion(out)
     out.wall_time = time.perf_counter() - start
     return out
 
 
-def _refine(out: RangeCertificate, parameters: list, todo: list[tuple[float, float]]) -> None:
-    """Certify, split or give up on each cell in stiffness order (splits go to the front)."""
+# ----------------------------------------------------------------------------- hints of an earlier run
+#
+# The SDPs only search for P; the proof is the numpy check of each P at every control point. So the
+# cells and P's of an earlier run of the same spec (its hash) are kept on disk as hints: a later run
+# recomputes the polynomial, every cell's control points and every inequality, and only if all of
+# them hold on cells covering the box (they did when stored) takes them without solving an SDP;
+# otherwise it refines from scratch. The evidence says which ("hints_reused").
+
+HINT_VERSION = 1
+
+
+def _hint_path(spec: Spec) -> Path:
+    from fuzzimp.design.simulation.native import cache_dir
+
+    return cache_dir() / "range-certificates" / f"{certificate_key(spec)}.json"
+
+
+def certificate_key(spec: Spec) -> str:
+    """A key of everything the certificate depends on: the loop's parameters and structure,
+    its operating point, the ranges and the box (not the grid, the goals or the scenario's length:
+    runs that differ only there share their hints). A key too coarse would only cost time: a hint
+    is re-verified, never trusted."""
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=float(spec.environment.stiffness_range[1]))
+    x, r = operating_point(spec, 1.0)
+    what = json.dumps({"version": HINT_VERSION, "parameters": loop_parameters(spec).tolist(),
+                       "structure": repr(structure), "operating_point": [x.tolist(), r.tolist()],
+                       "dampings": sorted(set(damping_extremes(spec))),
+                       "range": list(spec.environment.stiffness_range),
+                       "box": plant_box(spec) if spec.verify.box_certificate else []}, sort_keys=True)
+    return hashlib.sha256(what.encode()).hexdigest()[:32]
+
+
+def _load_hint(spec: Spec) -> list | None:
+    try:
+        hint = json.loads(_hint_path(spec).read_text("utf-8"))
+        return hint["cells"] if hint.get("version") == HINT_VERSION else None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
+def _store_hint(spec: Spec, out: RangeCertificate) -> None:
+    """Keep the certified cells' bounds and P's (written whole or not at all; a failure is ignored:
+    a hint only saves time)."""
+    cells = [{"stiffness": c["stiffness"], "plant_box": c["plant_box"], "states": c["states"],
+              "P": np.asarray(c["P"]).tolist(), "decay_rate": c["decay_rate"], "margin": c["margin"]}
+             for c in out.cells]
+    try:
+        path = _hint_path(spec)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"version": HINT_VERSION, "cells": cells}), "utf-8")
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+@dataclass(frozen=True)
+class _Hinted:
+    """A P of an earlier run, re-verified here (what :func:`_record` reads of a certificate)."""
+
+    P: np.ndarray
+    decay_rate: float
+    margin: float
+
+
+def _replayed(out: RangeCertificate, parameters, hint: list, box) -> bool:
+    """Whether every hinted cell is certified here by its hinted P (then they are ``out.cells``)."""
+    lo, hi = out.stiffness_range
+    try:
+        cells = [_Box(float(c["stiffness"][0]), float(c["stiffness"][1]),
+                      tuple((n, float(c["plant_box"][n][0]), float(c["plant_box"][n][1])) for n, _, _ in box))
+                 for c in hint]
+        whole = [(lo, hi)] + [(f_lo, f_hi) for _, f_lo, f_hi in box]
+        if not covered([[(c.a, c.b)] + [(f_lo, f_hi) for _, f_lo, f_hi in c.factors] for c in cells], whole)[0]:
+            return False  # (a hint is a file in a cache: it must still cover the box)
+        certified = []
+        for record, cell_box in zip(hint, cells):
+            cell = _cell(out, parameters, cell_box)
+            if [LINEAR_STATES[i] for i in cell["kept"]] != list(record["states"]):
+                return False
+            P = np.array(record["P"], float)
+            rho, margin = float(record["decay_rate"]), float(record["margin"])
+            if P.shape != (cell["kept"].size,) * 2 or not np.all(np.isfinite(P)) or not 0.0 <= rho < 1.0:
+                return False
+            P = 0.5 * (P + P.T)
+            eigs = np.linalg.eigvalsh(P)
+            if not (eigs[-1] > 0 and eigs[0] / eigs[-1] > margin):
+                return False
+            P = P / eigs[-1]
+            if not _all_hold(cell["vertices"], P, rho, margin):
+                return False
+            certified.append(_record(cell, _Hinted(P, rho, margin)))
+    except (NotPolynomial, KeyError, TypeError, ValueError, IndexError):
+        return False
+    out.cells = certified
+    out.hints_reused = True
+    out.degree = [int(d) for d in np.max([c["degree"] for c in certified], axis=0)]
+    return True
+
+
+def _refine(out: RangeCertificate, parameters: list, todo: list[_Box]) -> None:
+    """Certify, split or give up on each cell in turn (splits go to the front)."""
     evaluated = 0
     while todo:
-        a, b = todo.pop(0)
+        cell = todo.pop(0)
         if out.counterexample is not None or out.solves >= MAX_SOLVES or evaluated >= MAX_CELLS:
             why = "not attempted: a counterexample was found" if out.counterexample else (
                 f"not attempted: the budget of {MAX_SOLVES} SDP solves or {MAX_CELLS} cells was spent")
-            out.failed.append({"stiffness": [a, b], "reason": why})
+            out.failed.append({**cell.record(), "reason": why})
             continue
         evaluated += 1
         try:
-            halves = _attempt(out, parameters, a, b)
+            halves = _attempt(out, parameters, cell)
         except NotPolynomial as exc:
-            out.failed += [{"stiffness": [a, b], "reason": f"A is not a polynomial in K_e: {exc}"}] + [
-                {"stiffness": [c, d], "reason": "not attempted: A is not a polynomial in K_e"} for c, d in todo]
-            out.reason = (f"not proved: the contact loop's A is not a polynomial in K_e ({exc}; Coulomb friction "
-                          "or cosine gravity, linearised, put K_e inside a tanh or a cosine), so no cell can "
-                          "enclose it; exact_spectral_radius and lmi_common_lyapunov still judge the grid's points")
+            out.failed += [{**cell.record(), "reason": f"A is not a polynomial on the cell: {exc}"}] + [
+                {**c.record(), "reason": "not attempted: A is not a polynomial on the cells"} for c in todo]
+            out.reason = _not_polynomial(exc)
             return
         todo[:0] = halves
 
 
-def _attempt(out: RangeCertificate, parameters: list, a: float, b: float) -> list[tuple[float, float]]:
+def _not_polynomial(exc: Exception) -> str:
+    return (f"not proved: the contact loop's A is not a polynomial on the cells ({exc}; Coulomb friction or "
+            "cosine gravity, linearised, put K_e inside a tanh or a cosine), so no cell can enclose it; "
+            "exact_spectral_radius and lmi_common_lyapunov still judge the grid's points")
+
+
+def _attempt(out: RangeCertificate, parameters: list, box: _Box) -> list[_Box]:
     """One cell: certified (recorded), failed (recorded, diagnosed) or split (its halves returned)."""
     spec, structure = out.context
     # once one cell has failed for good the check fails: the rest are tried without refinement, so
     # the uncertified share reported is then an upper bound and a failing design fails fast
-    splittable = b / a - 1.0 > MIN_CELL_WIDTH and not out.failed
+    axes = _splittable(box) if not out.failed else []
     try:
-        cell = _cell(spec, structure, parameters, out.dampings, a, b)
+        cell = _cell(out, parameters, box)
     except BranchSwitch as exc:  # a branch of the graph switches inside: narrower cells may decide it
-        if splittable:
-            return _halves(a, b)
-        out.failed.append({"stiffness": [a, b], "reason": f"a branch of the loop switches here: {exc}"})
+        if axes and axes[0] == 0:  # (the branches depend on the stiffness: the contact, the operating point)
+            return _split(box, 0)
+        out.failed.append({**box.record(), "reason": f"a branch of the loop switches here: {exc}"})
         return []
-    out.degree = max(out.degree or 0, cell["degree"])
-    unstable = _unstable_point(cell, (-1.0, 0.0, 1.0))
+    out.degree = list(np.maximum(out.degree, cell["degree"])) if out.degree else list(cell["degree"])
+    out.degree = [int(d) for d in out.degree]
+    unstable = _unstable_point(cell, _corner_sigmas(cell))
     if unstable is not None:
         out.counterexample = unstable
-        out.failed.append({"stiffness": [a, b], "reason": "a matrix of the loop in this cell is unstable"})
+        out.failed.append({**box.record(), "reason": "a matrix of the loop in this cell is unstable"})
         return []
-    out.solves += 1
-    try:
-        cert = stability_certificate(list(cell["vertices"]))
-    except SolverFailure as exc:
-        cert, note = None, f"the SDP solver failed: {exc}"
-    else:
-        note = cert.reason
-    if cert is not None and cert.feasible:
+    cert, note = _certify_cell(out, cell)
+    if cert is not None:
         out.cells.append(_record(cell, cert))
         return []
-    narrow = b / a - 1.0 < POINT_TEST_WIDTH  # only then ask whether an end fails as a point
-    if splittable and out.solves < MAX_SOLVES and not (
-            narrow and _point_fails(out, parameters, a, b)):
-        return _halves(a, b)
+    if note.startswith(SOLVER_FAILED):  # not a matter of the cell's size: no split can help
+        out.failed.append({**box.record(), "reason": note})
+        return []
+    narrow = box.b / box.a - 1.0 < POINT_TEST_WIDTH  # only then ask whether an end fails as a point
+    if axes and out.solves < MAX_SOLVES and not (narrow and _point_fails(out, parameters, box.a, box.b)):
+        return _split(box, _split_axis(out, parameters, cell, axes))
     if out.failed:  # the check has failed already: the first failure was searched for a counterexample
-        out.failed.append({"stiffness": [a, b], "reason": f"no common quadratic Lyapunov function on the cell "
-                                                          f"(not refined after the first failure): {note}"})
+        out.failed.append({**box.record(), "reason": f"no common quadratic Lyapunov function on the cell "
+                                                     f"(not refined after the first failure): {note}"})
     else:
         out.failed.append(_diagnosed(cell, note, out))
     return []
+
+
+def _certify_cell(out: RangeCertificate, cell: dict):
+    """A P verified at every control point of the cell (the SDP on its corners, then on the worst
+    points P fails too), or (None, why not)."""
+    points, active = cell["vertices"], cell["corners"]
+    note = "no solve"
+    for _ in range(MAX_ROUNDS):
+        if out.solves >= MAX_SOLVES:
+            return None, f"the budget of {MAX_SOLVES} SDP solves was spent"
+        out.solves += 1
+        try:  # (a point cell's control points repeat along K_e: each distinct matrix once)
+            cert = stability_certificate(list(np.unique(points[active], axis=0)))
+        except SolverFailure as exc:
+            return None, f"{SOLVER_FAILED}: {exc}"
+        if not cert.feasible:
+            return None, cert.reason
+        if _all_hold(points, cert.P, cert.decay_rate, cert.margin):
+            return cert, ""
+        tops = _tops(points, cert.P, cert.decay_rate)
+        bad = np.flatnonzero(~(tops < -cert.margin))
+        if bad.size == 0:
+            return cert, ""
+        new = bad[np.argsort(-tops[bad])]
+        new = new[~np.isin(new, active)][:ADDED_PER_ROUND]
+        note = (f"P of the SDP on {active.size} control points fails at {bad.size} of the cell's {points.shape[0]} "
+                f"(largest max eig(AᵀPA - rho² P) {float(np.max(tops)):.3g})")
+        if new.size == 0:
+            return None, note
+        active = np.union1d(active, new)
+    return None, note
+
+
+def _all_hold(points: np.ndarray, P: np.ndarray, rho: float, margin: float) -> bool:
+    """``max eig(VᵀPV - ρ²P) < -margin`` at every control point V, by a Cholesky factorisation of
+    each ``ρ²P - VᵀPV - margin I`` (a few times faster than their eigenvalues; the certificate
+    checker computes those)."""
+    M = rho * rho * P - points.transpose(0, 2, 1) @ (P @ points)
+    M = 0.5 * (M + M.transpose(0, 2, 1)) - margin * np.eye(P.shape[0])
+    try:
+        np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def _tops(points: np.ndarray, P: np.ndarray, rho: float) -> np.ndarray:
+    """``max eig(VᵀPV - ρ²P)`` at every control point V."""
+    M = points.transpose(0, 2, 1) @ (P @ points) - rho * rho * P
+    return np.linalg.eigvalsh(0.5 * (M + M.transpose(0, 2, 1)))[:, -1]
+
+
+def _splittable(box: _Box) -> list[int]:
+    """Coordinates the cell may still be split along: 0 for K_e, i for the i-th plant factor."""
+    axes = [0] if box.b / box.a - 1.0 > MIN_CELL_WIDTH else []
+    return axes + [i for i, (_, lo, hi) in enumerate(box.factors, start=1) if hi - lo > MIN_FACTOR_WIDTH]
+
+
+def _split_axis(out: RangeCertificate, parameters, cell: dict, axes: list[int]) -> int:
+    """Where to cut a cell that has no certificate: along K_e, unless the cell is already narrow
+    in K_e and the plant box at one of its end stiffnesses has no certificate even there (then no
+    cut along K_e can help: the box is too wide for one P, as on the shipped fuzzy design at
+    K_e = 100); then along the plant factor across which A changes most."""
+    box = cell["box"]
+    plant_axes = [a for a in axes if a > 0]
+    if not plant_axes:
+        return 0
+    if 0 not in axes or (box.b / box.a - 1.0 < BOX_POINT_WIDTH and any(
+            _box_point_fails(out, parameters, k, box.factors) for k in (box.a, box.b))):
+        return _widest(cell, plant_axes)
+    return 0
+
+
+def _box_point_fails(out: RangeCertificate, parameters, k: float, factors) -> bool:
+    """Whether the plant box ``factors`` at the one stiffness ``k`` has no certificate."""
+    key = (k, factors)
+    if key not in out.point_results:
+        try:
+            cell = _cell(out, parameters, _Box(k, k, factors))
+            out.point_results[key] = _certify_cell(out, cell)[0] is not None
+        except NotPolynomial:
+            out.point_results[key] = False
+    return not out.point_results[key]
+
+
+def _widest(cell: dict, axes: list[int]) -> int:
+    """The coordinate (of ``axes``) along which A changes most across the cell: the largest
+    difference between its control points at that coordinate's two ends."""
+    change = []
+    for axis in axes:
+        worst = 0.0
+        for B in cell["control"]:
+            worst = max(worst, float(np.max(np.abs(np.take(B, -1, axis=axis) - np.take(B, 0, axis=axis)))))
+        change.append(worst)
+    return axes[int(np.argmax(change))]
+
+
+def _split(box: _Box, axis: int) -> list[_Box]:
+    if axis == 0:
+        middle = math.sqrt(box.a * box.b)
+        return [_Box(box.a, middle, box.factors), _Box(middle, box.b, box.factors)]
+    name, lo, hi = box.factors[axis - 1]
+    middle = 0.5 * (lo + hi)
+    halves = []
+    for part in ((lo, middle), (middle, hi)):
+        factors = list(box.factors)
+        factors[axis - 1] = (name, *part)
+        halves.append(_Box(box.a, box.b, tuple(factors)))
+    return halves
 
 
 def _conclusion(out: RangeCertificate) -> str:
@@ -228,40 +526,73 @@ def _conclusion(out: RangeCertificate) -> str:
     ce = out.counterexample
     if ce is not None:
         return (f"counterexample: spectral radius {ce['spectral_radius']:.9g} >= 1 at K_e = "
-                f"{ce['env_stiffness']:.6g} N m/rad" + (f", {ce['where']}" if ce.get("where") else
-                                                        f", B = {ce['damping']:.6g}"))
+                f"{ce['env_stiffness']:.6g} N m/rad" + _plant_text(ce.get("plant_scale"))
+                + (f", {ce['where']}" if ce.get("where") else f", B = {ce['damping']:.6g}"))
     first = out.failed[0]
     return (f"{len(out.failed)} cell(s) not certified, first K_e in [{first['stiffness'][0]:.6g}, "
-            f"{first['stiffness'][1]:.6g}]: {first['reason']}")
+            f"{first['stiffness'][1]:.6g}]{_box_text(first.get('plant_box'), out.plant_box)}: {first['reason']}")
 
 
-def _scanned_counterexample(spec: Spec, structure, dampings, lo: float, hi: float) -> dict | None:
+def _plant_text(scale: dict | None) -> str:
+    return "".join(f", {name} x {factor:.6g}" for name, factor in (scale or {}).items())
+
+
+def _box_text(cell_box: dict | None, whole) -> str:
+    """The plant factors on which the cell is narrower than the tolerance box."""
+    full = {name: [lo, hi] for name, lo, hi in whole}
+    return "".join(f", {name} x [{lo:.6g}, {hi:.6g}]" for name, (lo, hi) in (cell_box or {}).items()
+                   if [lo, hi] != full.get(name))
+
+
+def _corner_columns(spec: Spec, dampings, k: np.ndarray, box) -> tuple[np.ndarray, np.ndarray, np.ndarray, list]:
+    """Stiffness, damping and parameter columns of every corner of the tolerance box at each K of
+    ``k`` and each damping end, and the corners' factors."""
+    corners = list(itertools.product((-1.0, 1.0), repeat=len(box)))
+    base = loop_parameters(spec)
+    K, B, columns, factors = [], [], [], []
+    for b in dampings:
+        for sigma in corners:
+            for kk in k:
+                K.append(kk)
+                B.append(b)
+                columns.append(box_column(base, (0.0, *sigma), box, float(kk)))
+                factors.append(box_point((0.0, *sigma), box))
+    return np.array(K), np.array(B), np.array(columns).T, factors
+
+
+def _scanned_counterexample(spec: Spec, structure, dampings, lo: float, hi: float, box) -> dict | None:
     """First, a cheap search for an unstable matrix of the loop: ``SCAN_STIFFNESSES`` log-spaced
-    stiffnesses at the damping ends and ``SCAN_DAMPINGS`` dampings between them. The worst one
-    with spectral radius >= 1, if any (then no cell can be certified)."""
+    stiffnesses of the nominal plant at the damping ends and ``SCAN_DAMPINGS`` dampings between,
+    and ``SCAN_CORNER_STIFFNESSES`` at every corner of the tolerance box at the damping ends. The
+    worst one with spectral radius >= 1, if any (then no cell can be certified)."""
     k = np.geomspace(lo, hi, SCAN_STIFFNESSES) if hi > lo else np.array([lo])
     b = np.linspace(dampings[0], dampings[-1], SCAN_DAMPINGS + 2) if len(dampings) == 2 else np.array(dampings)
     K, B = np.meshgrid(k, b, indexing="ij")
-    radii = spectral_radii(transition_matrices(spec, K.ravel(), B.ravel(), structure=structure))
+    K, B = K.ravel(), B.ravel()
+    radii = spectral_radii(transition_matrices(spec, K, B, structure=structure))
+    factors = [{}] * K.size
+    if box:
+        k_corner = np.geomspace(lo, hi, SCAN_CORNER_STIFFNESSES) if hi > lo else np.array([lo])
+        Kc, Bc, columns, corner_factors = _corner_columns(spec, dampings, k_corner, box)
+        corner_radii = spectral_radii(transition_matrices(spec, Kc, Bc, structure=structure, parameters=columns))
+        K, B = np.concatenate([K, Kc]), np.concatenate([B, Bc])
+        radii, factors = np.concatenate([radii, corner_radii]), factors + corner_factors
     i = int(np.argmax(radii))
     if not radii[i] >= 1.0:
         return None
-    return {"env_stiffness": float(K.ravel()[i]), "damping": float(B.ravel()[i]), "spectral_radius": float(radii[i]),
-            "where": f"B = {B.ravel()[i]:.6g}, found by the scan of {radii.size} points before the cells"}
-
-
-def _halves(a: float, b: float) -> list[tuple[float, float]]:
-    middle = math.sqrt(a * b)
-    return [(a, middle), (middle, b)]
+    return {"env_stiffness": float(K[i]), "damping": float(B[i]), "spectral_radius": float(radii[i]),
+            "plant_scale": factors[i],
+            "where": f"B = {B[i]:.6g}, found by the scan of {radii.size} points before the cells"}
 
 
 def _point_fails(out: RangeCertificate, parameters, a: float, b: float) -> bool:
-    """Whether an end of the cell has no certificate even as a point (then no split can help)."""
+    """Whether an end of the cell has no certificate even as a point with the nominal plant (then
+    no split can help)."""
     spec, structure = out.context
     for k in (a, b):
         if k not in out.point_results:
             try:
-                cell = _cell(spec, structure, parameters, out.dampings, k, k)
+                cell = _cell(out, parameters, _Box(k, k, ()), own_piece=True)
                 out.solves += 1
                 out.point_results[k] = stability_certificate(list(cell["vertices"])).feasible
             except (NotPolynomial, SolverFailure):
@@ -291,35 +622,132 @@ def _damping_segment_residual(spec: Spec, structure, dampings, lo: float, hi: fl
     return worst
 
 
-def _cell(spec: Spec, structure, parameters, dampings, a: float, b: float) -> dict:
-    """The cell's polynomial in σ ∈ [-1, 1] per damping, its Bernstein vertices, in balanced coordinates."""
-    coefficients = []
-    for p, damping in zip(parameters, dampings):
-        C = stiffness_cell(spec, structure, p, a, b)
-        # The branches are decided at the centre's operating point: the loop's own matrices, each at
-        # its own operating point, must agree at the ends and inside (else they differ: split)
-        sigmas = np.array([-1.0, -0.5, 0.0, 0.5, 1.0]) if b > a else np.array([0.0])
-        own = transition_matrices(spec, 0.5 * (a + b) + 0.5 * (b - a) * sigmas, np.full(sigmas.size, damping),
-                                  structure=structure)
-        for sigma, A in zip(sigmas, own):
-            error = float(np.max(np.abs(polynomial_at(C, sigma) - A)))
+def _check_sigmas(m: int, degenerate: bool) -> np.ndarray:
+    """Points of the cell where the polynomial must equal the loop's own A: 5 stiffnesses (1 on a
+    point cell) × the plant box's centre, its two extreme corners and an alternating corner."""
+    ks = (0.0,) if degenerate else (-1.0, -0.5, 0.0, 0.5, 1.0)
+    plants = [(0.0,) * (m - 1)]
+    if m > 1:
+        plants += [(-1.0,) * (m - 1), (1.0,) * (m - 1), tuple((-1.0) ** i for i in range(m - 1))]
+    return np.array([(k, *pl) for k in ks for pl in plants])
+
+
+def _axes(factors) -> list[dict]:
+    """The box's coordinates as verdict.json names them: K_e, then each factor (and how A is
+    polynomial in it: in the value, or in its reciprocal)."""
+    return [{"name": "env_stiffness", "map": "linear"}] + [
+        {"name": n, "map": "reciprocal" if BOX_PARAMETERS[n][1] else "linear"} for n, _, _ in factors]
+
+
+def _maps(home: _Box, box: _Box) -> list[tuple[float, float]]:
+    """(α, β) per coordinate taking the cell ``box``'s σ to the piece's ``home`` σ."""
+    out = [axis_map("linear", (home.a, home.b), (box.a, box.b))]
+    for (name, lo, hi), (_, c, d) in zip(home.factors, box.factors):
+        out.append(axis_map("reciprocal" if BOX_PARAMETERS[name][1] else "linear", (lo, hi), (c, d)))
+    return out
+
+
+def _piece(spec: Spec, structure, parameters, box: _Box) -> dict:
+    """A on ``box`` per damping, straight from the step graph (its home), checked against the
+    loop's own matrices at :func:`_check_sigmas`."""
+    coefficients = [box_cell(spec, structure, p, box.a, box.b, box.factors) for p in parameters]
+    _agrees(spec, structure, parameters, box, coefficients)
+    return {"home": box, "coefficients": coefficients}
+
+
+def _agrees(spec: Spec, structure, parameters, box: _Box, coefficients, coordinates=None) -> None:
+    """BranchSwitch unless each polynomial is the loop's own A (each stiffness at its own
+    operating point, CasADi's numbers) at the cell's check points, to ``END_RTOL``; the
+    polynomials in the ``coordinates`` (kept states, balancing) if given."""
+    sigmas = _check_sigmas(1 + len(box.factors), box.b == box.a)
+    centre, half = 0.5 * (box.a + box.b), 0.5 * (box.b - box.a)
+    k = centre + half * sigmas[:, 0]
+    for p, C in zip(parameters, coefficients):
+        columns = np.array([box_column(p, sg, box.factors, float(kk)) for sg, kk in zip(sigmas, k)]).T
+        own = transition_matrices(spec, k, np.full(k.size, p[PARAMETERS["impedance_damping"]]),
+                                  structure=structure, parameters=columns)
+        if coordinates is not None:
+            dropped = np.setdiff1d(np.arange(own.shape[-1]), coordinates[0])
+            if np.any(own[:, :, dropped]):
+                raise BranchSwitch("a state the piece's coordinates drop (it feeds nothing there) feeds the loop "
+                                   "in this cell")
+            own = reduced(own, *coordinates)
+        values = polynomial_values(C, sigmas)
+        for sigma, A, V in zip(sigmas, own, values):
+            error = float(np.max(np.abs(V - A)))
             if not error <= END_RTOL * max(float(np.max(np.abs(A))), 1e-300):
-                raise BranchSwitch(f"the loop's own A at K_e = {0.5 * (a + b) + 0.5 * (b - a) * sigma:.6g} differs from "
-                                   f"the cell's polynomial by {error:.3g} (its linearisation takes other branches there)")
-        coefficients.append(C)
-    degree = max(C.shape[0] for C in coefficients) - 1
-    coefficients = [np.concatenate([C, np.zeros((degree + 1 - C.shape[0], *C.shape[1:]))]) for C in coefficients]
-    stacked = np.concatenate([bernstein_vertices(C) for C in coefficients])
-    vertices, kept, scale = minimal_coordinates(stacked)
-    reduced = [C[:, kept][:, :, kept] * (1.0 / scale)[None, :, None] * scale[None, None, :] for C in coefficients]
-    return {"stiffness": [a, b], "dampings": list(dampings), "coefficients": reduced, "vertices": vertices,
-            "kept": kept, "scale": scale, "degree": degree}
+                raise BranchSwitch(f"the loop's own A at K_e = {centre + half * sigma[0]:.6g}"
+                                   f"{_plant_text(box_point(sigma, box.factors))} differs from the cell's "
+                                   f"polynomial by {error:.3g} (its linearisation takes other branches there)")
+
+
+def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False) -> dict:
+    """The cell's polynomial per damping (a piece re-expressed on it, or a new piece), its
+    Bernstein control points, in balanced coordinates: exactly what ``fimp certificate check``
+    computes from the record (:mod:`fuzzimp.certificate`)."""
+    spec, structure = out.context
+    m = 1 + len(box.factors)
+    index = None
+    for i, piece in enumerate(out.pieces if not own_piece else []):
+        kept, scale = _coordinates(piece, m)
+        maps = _maps(piece["home"], box)
+        candidate = [substituted(reduced(C, kept, scale), maps) for C in piece["coefficients"]]
+        try:
+            _agrees(spec, structure, parameters, box, candidate, (kept, scale))
+        except BranchSwitch:
+            continue
+        index, small = i, candidate
+        break
+    if index is None:
+        piece = _piece(spec, structure, parameters, box)
+        kept, scale = _coordinates(piece, m)
+        small = [reduced(C, kept, scale) for C in piece["coefficients"]]
+        if not own_piece:
+            out.pieces.append(piece)
+            index = len(out.pieces) - 1
+    control = [bernstein_tensor(C, m) for C in small]
+    k = kept.size
+    grid = np.array(small[0].shape[:m])
+    flat_index = np.indices(grid).reshape(m, -1).T
+    corner = np.flatnonzero(np.all((flat_index == 0) | (flat_index == grid - 1), axis=1))
+    corners = np.concatenate([corner + j * flat_index.shape[0] for j in range(len(small))])
+    return {"box": box, "dampings": list(out.dampings), "piece": index, "coefficients": small, "control": control,
+            "vertices": np.concatenate([B.reshape(-1, k, k) for B in control]), "corners": corners,
+            "kept": kept, "scale": scale, "degree": [int(d) - 1 for d in grid]}
+
+
+def _coordinates(piece: dict, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """The states kept and their balancing for every cell of a piece, from the control points on
+    its home box (computed once)."""
+    if "coordinates" not in piece:
+        n = piece["coefficients"][0].shape[-1]
+        full = [bernstein_tensor(C, m).reshape(-1, n, n) for C in piece["coefficients"]]
+        _, kept, scale = minimal_coordinates(np.concatenate(full))
+        piece["coordinates"] = (kept, scale)
+    return piece["coordinates"]
+
+
+def _piece_record(piece: dict) -> dict:
+    """A piece as verdict.json keeps it: its home box and, per damping, its polynomial sparse, as
+    ``shape`` and ``terms`` ``[flat index, value]`` for every non-zero coefficient (most of the
+    tensor is zero: few entries of A depend on each factor)."""
+    polynomials = []
+    for C in piece["coefficients"]:
+        flat = C.ravel()
+        nz = np.flatnonzero(flat)
+        polynomials.append({"shape": list(C.shape), "terms": [[int(i), float(flat[i])] for i in nz]})
+    return {**piece["home"].record(), "polynomials": polynomials}
+
+
+def _corner_sigmas(cell: dict) -> list[tuple[float, ...]]:
+    """The cell's corners and its centre, in σ."""
+    m = 1 + len(cell["box"].factors)
+    return [(0.0,) * m] + list(itertools.product((-1.0, 1.0), repeat=m))
 
 
 def _cell_radii(cell: dict, sigmas) -> np.ndarray:
     """ρ of the loop's own matrices (not hull vertices) in the cell, shape (dampings, sigmas)."""
-    return np.array([spectral_radii(np.array([polynomial_at(C, sigma) for sigma in sigmas]))
-                     for C in cell["coefficients"]])
+    return np.array([spectral_radii(polynomial_values(C, np.array(sigmas))) for C in cell["coefficients"]])
 
 
 def _unstable_point(cell: dict, sigmas, radii: np.ndarray | None = None) -> dict | None:
@@ -329,18 +757,22 @@ def _unstable_point(cell: dict, sigmas, radii: np.ndarray | None = None) -> dict
     i, j = np.unravel_index(int(np.argmax(radii)), radii.shape)
     if not radii[i, j] >= 1.0:
         return None
-    a, b = cell["stiffness"]
-    return {"env_stiffness": 0.5 * (a + b) + float(sigmas[j]) * 0.5 * (b - a), "damping": cell["dampings"][i],
-            "spectral_radius": float(radii[i, j])}
+    box = cell["box"]
+    return {"env_stiffness": 0.5 * (box.a + box.b) + float(sigmas[j][0]) * 0.5 * (box.b - box.a),
+            "damping": cell["dampings"][i], "spectral_radius": float(radii[i, j]),
+            "plant_scale": box_point(sigmas[j], box.factors)}
 
 
 def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
-    """An uncertified cell, searched for a counterexample: a dense scan, then switching cycles."""
-    a, b = cell["stiffness"]
-    scan = np.linspace(-1.0, 1.0, SCAN_POINTS)
+    """An uncertified cell, searched for a counterexample: a dense scan (each stiffness at the box's
+    corners and centre), dampings inside the range, then switching cycles."""
+    box = cell["box"]
+    m = 1 + len(box.factors)
+    plants = [(0.0,) * (m - 1)] + list(itertools.product((-1.0, 1.0), repeat=m - 1)) if m > 1 else [()]
+    scan = [(k, *pl) for k in np.linspace(-1.0, 1.0, SCAN_POINTS) for pl in plants]
     radii = _cell_radii(cell, scan)
     unstable = _unstable_point(cell, scan, radii)
-    record = {"stiffness": [a, b], "reason": f"no common quadratic Lyapunov function on the cell: {note}",
+    record = {**box.record(), "reason": f"no common quadratic Lyapunov function on the cell: {note}",
               "max_spectral_radius_scanned": float(np.max(radii))}
     if unstable is None and len(cell["dampings"]) == 2:  # dampings inside the range, the loop's own matrices
         unstable = _unstable_inside(out, cell)
@@ -348,8 +780,9 @@ def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
         out.counterexample = unstable
         return record
     if len(cell["coefficients"]) == 2:  # a damping sequence that diverges: a switching counterexample
-        ends = [polynomial_at(C, 0.0) for C in cell["coefficients"]]
-        k = 0.5 * (a + b)
+        centre = (0.0,) * m
+        ends = [polynomial_values(C, np.array([centre]))[0] for C in cell["coefficients"]]
+        k = 0.5 * (box.a + box.b)
         for length in range(2, SWITCHING_WORD + 1):
             for word in itertools.product((0, 1), repeat=length):
                 if len(set(word)) < 2:
@@ -361,10 +794,11 @@ def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
                 if growth >= 1.0:
                     sequence = ", ".join(f"{cell['dampings'][i]:.4g}" for i in word)
                     out.counterexample = {"env_stiffness": k, "damping": None, "spectral_radius": growth,
+                                          "plant_scale": box_point(centre, box.factors),
                                           "where": f"damping repeated in the cycle ({sequence}) grows by "
                                                    f"{growth:.9g} per sample"}
                     return record
-    record["reason"] += (f"; no counterexample found (largest spectral radius at {SCAN_POINTS} stiffnesses of the "
+    record["reason"] += (f"; no counterexample found (largest spectral radius at {len(scan)} points of the "
                          f"cell {record['max_spectral_radius_scanned']:.9g}, no unstable damping cycle up to "
                          f"{SWITCHING_WORD} samples)")
     return record
@@ -372,23 +806,31 @@ def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
 
 def _unstable_inside(out: RangeCertificate, cell: dict) -> dict | None:
     """The least stable of the loop's matrices at dampings between the ends (ρ is not convex along
-    the segment), at the cell's ends and middle; a counterexample if one has ρ >= 1."""
-    a, b = cell["stiffness"]
+    the segment), at the cell's stiffness ends and middle and its plant box's centre; a
+    counterexample if one has ρ >= 1."""
+    box = cell["box"]
     dampings = np.linspace(*cell["dampings"], INTERIOR_DAMPINGS + 2)[1:-1]
     spec, structure = out.context
+    base = loop_parameters(spec)
+    centre = (0.0,) * (1 + len(box.factors))
     worst = None
-    for k in sorted({a, math.sqrt(a * b), b}):
-        radii = spectral_radii(transition_matrices(spec, [k] * dampings.size, dampings, structure=structure))
+    for k in sorted({box.a, math.sqrt(box.a * box.b), box.b}):
+        column = box_column(base, centre, box.factors, k)
+        columns = np.repeat(column[:, None], dampings.size, axis=1)
+        radii = spectral_radii(transition_matrices(spec, [k] * dampings.size, dampings, structure=structure,
+                                                   parameters=columns))
         i = int(np.argmax(radii))
         if radii[i] >= 1.0 and (worst is None or radii[i] > worst["spectral_radius"]):
-            worst = {"env_stiffness": k, "damping": float(dampings[i]), "spectral_radius": float(radii[i])}
+            worst = {"env_stiffness": k, "damping": float(dampings[i]), "spectral_radius": float(radii[i]),
+                     "plant_scale": box_point(centre, box.factors)}
     return worst
 
 
 def _record(cell: dict, cert) -> dict:
-    """What verdict.json keeps of a certified cell: enough for ``fimp certificate check`` to re-verify it."""
+    """What verdict.json keeps of a certified cell: enough for ``fimp certificate check`` to
+    re-verify it with the piece it names (the polynomial, re-expressed on the cell)."""
     return {
-        "stiffness": cell["stiffness"], "dampings": cell["dampings"], "coefficients": cell["coefficients"],
+        **cell["box"].record(), "piece": cell["piece"], "dampings": cell["dampings"], "degree": cell["degree"],
         "states": [LINEAR_STATES[i] for i in cell["kept"]], "state_scaling": cell["scale"],
         "P": cert.P, "decay_rate": cert.decay_rate, "margin": cert.margin,
     }

@@ -132,6 +132,7 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
         search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)
         say("LMI over the whole stiffness range, inner-loop margins" + _remaining(plan, before, started))
         cells, margins, margin_data = second.result()
+    _remember_range_check(spec, cells)
     # overlapping the three before
     timings["LMI over the whole stiffness range, inner-loop margins"] = time.perf_counter() - margins_started
     # eq. 22 as a check, or (design.stability = "exact") as information in the exact check's evidence
@@ -153,11 +154,29 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     return VerificationRun(verdict, traces, fuzzy)
 
 
+# The range certificates this process has made, by what they depend on (the loop, its ranges
+# and box: verify.range_certificate.certificate_key), so a second verify of the same loop with
+# another grid, Monte Carlo or scenario does not repeat it; filled in this process (the second
+# process's answer is brought back), a few kept.
+_RANGE_CHECKS: dict[str, Any] = {}
+_RANGE_CHECKS_KEPT = 8
+
+
 def _second_process_checks(spec: Spec) -> tuple:
     """The checks that need no rollout: the range certificate, then the inner-loop margins."""
-    cells = check_range_certificate(spec)
+    from fuzzimp.verify.range_certificate import certificate_key
+
+    cells = _RANGE_CHECKS.get(certificate_key(spec)) or check_range_certificate(spec)
     margins, margin_data = check_inner_margins(spec)
     return cells, margins, margin_data
+
+
+def _remember_range_check(spec: Spec, check) -> None:
+    from fuzzimp.verify.range_certificate import certificate_key
+
+    _RANGE_CHECKS[certificate_key(spec)] = check
+    while len(_RANGE_CHECKS) > _RANGE_CHECKS_KEPT:
+        del _RANGE_CHECKS[next(iter(_RANGE_CHECKS))]
 
 
 def certify_design(design: Design) -> Design:

@@ -82,8 +82,9 @@ def rendered(run_folder, tmp_path_factory) -> tuple[Path, Path, dict, dict]:
 
 
 # Loose goals and a damping range above eq. 22's requirement: every check of a real verification
-# passes (fuzzy B(k), so the B(k) and fixed-vs-fuzzy plots are drawn).
-PASSING_ARGS = ["--set", "verify.grid_points=9", "--set", "verify.monte_carlo_samples=8",
+# passes (fuzzy B(k), so the B(k) and fixed-vs-fuzzy plots are drawn). The range certificate proves
+# the nominal plant: over the tolerance box a fuzzy law takes minutes (docs/verify.md).
+PASSING_ARGS = ["--set", "verify.box_certificate=false", "--set", "verify.grid_points=9", "--set", "verify.monte_carlo_samples=8",
                 "--set", "scenario.duration=5", "--set", "fuzzy.enabled=true", "--set", "fuzzy.operators=smooth",
                 "--set", "fuzzy.damping_min=1.5", "--set", "fuzzy.damping_max=2.0", "--set", "impedance.damping=1.6",
                 "--set", "goals.max_overshoot_pct=1000", "--set", "goals.peak_torque=1",

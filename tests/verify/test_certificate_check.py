@@ -149,3 +149,33 @@ def test_a_verdict_changed_after_its_run_is_reported(tmp_path, capsys):
     (folder / "verdict.json").write_text(text.replace('"schema"', ' "schema"', 1))
     assert cli.main(["certificate", "check", str(folder)]) == 1
     assert "FAIL manifest.json: verdict.json has changed" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------------------- the checker's algebra
+
+def test_substitution_bernstein_and_values_agree_with_numpy_on_a_random_box_polynomial():
+    from fuzzimp.certificate import axis_map, bernstein_tensor, polynomial_values, substituted
+
+    rng = np.random.default_rng(1)
+    C = rng.normal(size=(3, 4, 2, 2, 2))  # degrees (2, 3, 1) of a 2 x 2 matrix
+    sigmas = rng.uniform(-1.0, 1.0, (30, 3))
+    want = np.array([[[np.polynomial.polynomial.polyval3d(*s, C[..., r, c]) for c in range(2)] for r in range(2)]
+                     for s in sigmas])
+    np.testing.assert_allclose(polynomial_values(C, sigmas), want, rtol=1e-12, atol=1e-12)
+    # a sub-box: K in [2, 3] of [1, 4], a reciprocal factor [1.0, 1.05] of [0.95, 1.05], a linear one
+    maps = [axis_map("linear", (1.0, 4.0), (2.0, 3.0)), axis_map("reciprocal", (0.95, 1.05), (1.0, 1.05)),
+            axis_map("linear", (0.9, 1.1), (0.9, 1.0))]
+    sub = substituted(C, maps)
+    tau = rng.uniform(-1.0, 1.0, (30, 3))
+    sigma = np.array([[a + b * t for (a, b), t in zip(maps, row)] for row in tau])
+    np.testing.assert_allclose(polynomial_values(sub, tau), polynomial_values(C, sigma), rtol=1e-11, atol=1e-11)
+    # the reciprocal map: τ = ±1 are the sub-box's ends in 1/factor, i.e. σ at 1/1.0 and 1/1.05
+    u_lo, u_hi = 1.0 / 1.05, 1.0 / 0.95
+    for t, factor in ((-1.0, 1.05), (1.0, 1.0)):
+        assert abs(maps[1][0] + maps[1][1] * t - (1.0 / factor - 0.5 * (u_lo + u_hi)) / (0.5 * (u_hi - u_lo))) < 1e-12
+    # the Bernstein hull holds every value: each entry lies between its control points' min and max
+    control = bernstein_tensor(C, 3).reshape(-1, 2, 2)
+    values = polynomial_values(C, rng.uniform(-1.0, 1.0, (500, 3)))
+    assert np.all(values >= control.min(axis=0) - 1e-12) and np.all(values <= control.max(axis=0) + 1e-12)
+    corners = polynomial_values(C, np.array([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]))
+    np.testing.assert_allclose(corners, bernstein_tensor(C, 3)[[0, -1], [0, -1], [0, -1]], rtol=1e-12, atol=1e-12)

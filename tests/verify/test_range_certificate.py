@@ -1,9 +1,10 @@
-"""The range certificate: stability proved for every stiffness of the range and every damping.
+"""The range certificate: stability proved for every stiffness of the range, every plant of the
+tolerance box and every damping.
 
-Oracles: the loop's own transition matrices (the simulation graph's Jacobian, each stiffness at its
-own operating point, evaluated numerically by CasADi), independent of the polynomial evaluation
-and of the Bernstein hull; numpy eigenvalues; and, for the failing cases, an instability or a
-missing certificate shown by those matrices themselves.
+Oracles: the loop's own transition matrices (the simulation graph's Jacobian, each stiffness and
+plant at its own operating point, evaluated numerically by CasADi), independent of the polynomial
+evaluation and of the Bernstein hull; numpy eigenvalues; and, for the failing cases, an instability
+or a missing certificate shown by those matrices themselves.
 """
 
 from __future__ import annotations
@@ -19,13 +20,15 @@ import pytest
 from fuzzimp.certificate import check_verdict
 from fuzzimp.design.model.linear import (
     LINEAR_STATES,
+    box_cell,
+    box_value,
     spectral_radii,
     stiffness_cell,
     transition_matrices,
 )
 from fuzzimp.design.model.loop import FIXED_DAMPING, loop_parameters, loop_structure
 from fuzzimp.design.optimisation.space import apply_design
-from fuzzimp.design.requirements import stiffness_grid
+from fuzzimp.design.requirements import PlantCase, stiffness_grid
 from fuzzimp.design.spec import spec_to_mapping
 from fuzzimp.specs import load_spec
 from fuzzimp.verify import range_certificate
@@ -35,14 +38,34 @@ from fuzzimp.verify.verdict import Verdict
 ROOT = Path(__file__).resolve().parents[2]
 
 
+SHARES_HINTS = {"test_the_fixed_damping_design_is_proved_over_its_whole_tolerance_box"}  # the shipped design's
+
+
+@pytest.fixture(autouse=True)
+def _fresh_hints(request, monkeypatch, tmp_path):
+    """Each test starts with no hints of earlier runs (their reuse is tested on its own, below):
+    the SDP's own behaviour, budgets and failures are what the others exercise. The shipped
+    design's proof leaves its hints where the verify tests of that design find them."""
+    if request.node.originalname not in SHARES_HINTS:
+        monkeypatch.setenv("FIMP_CACHE_DIR", str(tmp_path / "cache"))
+
+
 def _design(toml: str, design: str, overrides=()):
     spec = load_spec(ROOT / "specs" / toml, list(overrides))
     return apply_design(spec, json.loads((ROOT / "specs" / design).read_text())["parameters"])
 
 
+# The shipped fuzzy design over a small box of its two reciprocal factors (J, L ±2 %): the whole
+# box takes minutes (it must be cut at high stiffness; benchmarks/bench_range_certificate.py
+# measures it) and the re-check tests below read its verdict many times. The fixed-damping
+# design's test proves the whole five-factor box.
+SMALL_BOX = ["verify.box_certificate=true", "uncertainty.inertia=0.02", "uncertainty.damping=0.0",
+             "uncertainty.torque_constant=0.0", "uncertainty.resistance=0.0", "uncertainty.inductance=0.02"]
+
+
 @pytest.fixture(scope="module")
 def fuzzy_design():
-    return _design("fuzzy.toml", "fuzzy.design.json")
+    return _design("fuzzy.toml", "fuzzy.design.json", SMALL_BOX)
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +92,37 @@ def test_the_cell_polynomial_is_the_loops_own_matrix_everywhere_in_the_cell(over
         assert np.max(np.abs(poly - A)) <= 1e-11 * np.max(np.abs(A))
 
 
+@pytest.mark.parametrize("overrides", [
+    [], ["controller.delay_samples=1", "controller.force_filter_cutoff=50"], ['impedance.flow="speed"'],
+    ["transmission.speed_ratio=0.1", "transmission.link_inertia=0.02"],
+], ids=["default", "delay_filter", "speed_flow", "gearing"])
+def test_the_box_polynomial_is_the_loops_own_matrix_at_random_plants_of_the_box(overrides):
+    # J and L enter through their reciprocals; b, K_T with K_em and R as themselves: the oracle is
+    # the graph's own Jacobian at the plant of PlantCase (the Monte Carlo's parameter columns)
+    spec = load_spec(None, overrides)
+    lo, hi = spec.environment.stiffness_range
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=hi)
+    factors = [("inertia", 0.9, 1.1), ("damping", 0.8, 1.2), ("torque_constant", 0.95, 1.05),
+               ("resistance", 0.9, 1.1), ("inductance", 0.85, 1.1)]
+    a, b = lo * 2.0, lo * 3.0
+    C = box_cell(spec, structure, loop_parameters(spec), a, b, factors)
+    assert C.ndim == 2 + 1 + len(factors)
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        k = rng.uniform(a, b)
+        scale = {name: rng.uniform(f_lo, f_hi) for name, f_lo, f_hi in factors}
+        sigma = [(k - 0.5 * (a + b)) / (0.5 * (b - a))]
+        for name, f_lo, f_hi in factors:  # the box coordinate of the factor (J, L: linear in 1/factor)
+            if name in ("inertia", "inductance"):
+                u, u_lo, u_hi = 1.0 / scale[name], 1.0 / f_hi, 1.0 / f_lo
+                sigma.append((u - 0.5 * (u_lo + u_hi)) / (0.5 * (u_hi - u_lo)))
+            else:
+                sigma.append((scale[name] - 0.5 * (f_lo + f_hi)) / (0.5 * (f_hi - f_lo)))
+        column = PlantCase(k, tuple(scale.items())).parameter_column(spec)
+        own = transition_matrices(spec, [k], structure=structure, parameters=column[:, None])[0]
+        assert np.max(np.abs(box_value(C, sigma) - own)) <= 1e-10 * np.max(np.abs(own))
+
+
 def test_a_damping_inside_the_range_is_on_the_segment_between_its_ends(fuzzy_design):
     s = fuzzy_design
     b_lo, b_hi = s.fuzzy.damping_min, s.fuzzy.damping_max
@@ -82,39 +136,77 @@ def test_a_damping_inside_the_range_is_on_the_segment_between_its_ends(fuzzy_des
         assert off <= 1e-12 * np.max(np.abs(A))
 
 
-def test_the_shipped_fuzzy_design_is_proved_over_the_whole_range(fuzzy_design, fuzzy_check):
-    check = fuzzy_check
-    assert check.passed and check.value == 0.0, check.reason
-    cells = check.evidence["cells"]
-    lo, hi = fuzzy_design.environment.stiffness_range
-    assert cells[0]["stiffness"][0] == lo and cells[-1]["stiffness"][1] == hi
-    assert all(c["stiffness"][1] == d["stiffness"][0] for c, d in zip(cells, cells[1:]))
-    # Witness of the enclosure, independent of the hull: the loop's own A at random stiffnesses and
-    # dampings (each from the graph at its own operating point) decreases each cell's recorded V.
-    rng = np.random.default_rng(3)
-    k_points = np.exp(rng.uniform(math.log(lo), math.log(hi), 240))
-    b_points = rng.uniform(fuzzy_design.fuzzy.damping_min, fuzzy_design.fuzzy.damping_max, k_points.size)
-    structure = loop_structure(fuzzy_design, FIXED_DAMPING, max_env_stiffness=hi)
-    own = transition_matrices(fuzzy_design, k_points, b_points, structure=structure)
+def _cell_of(cells, k, scale):
+    return next(c for c in cells if c["stiffness"][0] <= k <= c["stiffness"][1] and all(
+        c["plant_box"][name][0] <= f <= c["plant_box"][name][1] for name, f in scale.items()))
+
+
+def _witness(spec, cells, n, seed):
+    """The largest max eig(AᵀPA - ρ²P) of the recorded P of the cell holding each of ``n`` random
+    (K_e, B, plant) points, A the loop's own matrix there, and the largest spectral radius."""
+    lo, hi = spec.environment.stiffness_range
+    rng = np.random.default_rng(seed)
+    k_points = np.exp(rng.uniform(math.log(lo), math.log(hi), n))
+    ends = sorted({spec.fuzzy.damping_min, spec.fuzzy.damping_max}) if spec.fuzzy.enabled else [spec.impedance.damping]
+    b_points = rng.uniform(ends[0], ends[-1], n)
+    u = spec.uncertainty
+    fields = [f for f in ("inertia", "damping", "torque_constant", "resistance", "inductance") if getattr(u, f) > 0]
+    scales = [{f: 1.0 + getattr(u, f) * rng.uniform(-1.0, 1.0) for f in fields} for _ in range(n)]
+    columns = np.array([PlantCase(k, tuple(sc.items())).parameter_column(spec) for k, sc in zip(k_points, scales)]).T
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=hi)
+    own = transition_matrices(spec, k_points, b_points, structure=structure, parameters=columns)
     worst = -math.inf
-    for k, A in zip(k_points, own):
-        cell = next(c for c in cells if c["stiffness"][0] <= k <= c["stiffness"][1])
+    for k, sc, A in zip(k_points, scales, own):
+        cell = _cell_of(cells, k, sc)
         kept = [LINEAR_STATES.index(name) for name in cell["states"]]
         scale = np.array(cell["state_scaling"])
         Ar = A[np.ix_(kept, kept)] / scale[:, None] * scale[None, :]
         P, rho = np.array(cell["P"]), cell["decay_rate"]
         worst = max(worst, float(np.max(np.linalg.eigvalsh(Ar.T @ P @ Ar - rho * rho * P))))
+    return worst, float(np.max(spectral_radii(own)))
+
+
+def test_the_shipped_fuzzy_design_is_proved_over_the_whole_range(fuzzy_design, fuzzy_check):
+    check = fuzzy_check
+    assert check.passed and check.value == 0.0, check.reason
+    ev = check.evidence
+    assert set(ev["plant_box"]) == {"inertia", "inductance"}
+    # Witness of the enclosure, independent of the hull: the loop's own A at random stiffnesses,
+    # dampings and plants of the box (each from the graph) decreases its cell's recorded V.
+    worst, radius = _witness(fuzzy_design, ev["cells"], 240, 3)
     assert worst < 0.0
-    # and the loop is stable there (a necessary condition the certificate implies)
-    assert np.max(spectral_radii(own)) < 1.0
+    assert radius < 1.0  # and the loop is stable there (a necessary condition the certificate implies)
 
 
-def test_the_fixed_damping_design_is_proved_and_its_point_check_agrees():
+@pytest.mark.slow
+def test_the_fixed_damping_design_is_proved_over_its_whole_tolerance_box():
     spec = _design("default.toml", "default.design.json")
     check = check_range_certificate(spec)
     assert check.passed, check.reason
     assert check.evidence["dampings"] == [spec.impedance.damping]
+    assert check.evidence["plant_box"]["inertia"] == [0.95, 1.05]
+    worst, _ = _witness(spec, check.evidence["cells"], 120, 4)
+    assert worst < 0.0
     assert check_lmi(spec).passed  # the points the range covers are certified as points too
+
+
+def test_an_unstable_plant_of_the_box_fails_the_check_with_that_plant():
+    # The seed's loop is stable at every stiffness with its nominal motor; with a fifth of its
+    # viscous damping b it is not (ρ about 1.0009 near K_e = 2). A tolerance box of ±80 % on b holds
+    # that motor: the certificate must find it, not certify the box.
+    spec = load_spec(None, ["uncertainty.damping=0.8"])
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=spec.environment.stiffness_range[1])
+    grid = stiffness_grid(spec, 33)
+    assert np.max(spectral_radii(transition_matrices(spec, grid, structure=structure))) < 1.0  # nominal: stable
+    check = check_range_certificate(spec)
+    assert not check.passed and check.value > 0
+    found = check.evidence["counterexample"]
+    assert found and found["plant_scale"]["damping"] < 0.5, check.reason
+    column = PlantCase(found["env_stiffness"], tuple(found["plant_scale"].items())).parameter_column(spec)
+    own = transition_matrices(spec, [found["env_stiffness"]], [found["damping"]], structure=structure,
+                              parameters=column[:, None])
+    assert spectral_radii(own)[0] >= 1.0  # the counterexample is the loop's own, re-derived
+    assert "damping x 0.2" in check.worst_case
 
 
 def test_an_instability_between_the_grid_points_is_found_with_its_stiffness():
@@ -127,17 +219,33 @@ def test_an_instability_between_the_grid_points_is_found_with_its_stiffness():
     assert not check.passed and check.value > 0
     found = check.evidence["counterexample"]
     assert 4000 < found["env_stiffness"] < 6000, found
-    own = transition_matrices(spec, [found["env_stiffness"]], [found["damping"]])
+    column = PlantCase(found["env_stiffness"], tuple(found["plant_scale"].items())).parameter_column(spec)
+    own = transition_matrices(spec, [found["env_stiffness"]], [found["damping"]], parameters=column[:, None])
     assert spectral_radii(own)[0] >= 1.0  # the counterexample is the loop's own, re-derived
     assert "counterexample" in check.reason and f"{found['env_stiffness']:.6g}" in check.worst_case
 
 
 def test_a_range_with_no_common_lyapunov_function_fails_without_claiming_instability():
-    spec = load_spec(ROOT / "specs" / "fuzzy.toml", [])  # the seed's parameters under the fuzzy law
+    # the seed's parameters under the fuzzy law, nominal plant (specs/fuzzy.toml: no box certificate)
+    spec = load_spec(ROOT / "specs" / "fuzzy.toml", [])
     check = check_range_certificate(spec)
     assert not check.passed and check.value > 0
     assert "no common quadratic Lyapunov function" in check.reason
-    assert check.evidence["failed_cells"]
+    assert check.evidence["failed_cells"] and check.evidence["plant_box"] == {}
+    assert "nominal plant" in check.title
+
+
+def test_the_seeds_fuzzy_law_is_unstable_at_a_corner_of_the_tolerance_box():
+    # With the box certified, the same loop has a counterexample: frozen at B_min = 0.05 with the
+    # heavy, lightly resisted motor the loop itself is unstable (so no certificate could exist)
+    spec = load_spec(ROOT / "specs" / "fuzzy.toml", ["verify.box_certificate=true"])
+    check = check_range_certificate(spec)
+    assert not check.passed
+    found = check.evidence["counterexample"]
+    assert found["damping"] == spec.fuzzy.damping_min and found["plant_scale"]
+    column = PlantCase(found["env_stiffness"], tuple(found["plant_scale"].items())).parameter_column(spec)
+    own = transition_matrices(spec, [found["env_stiffness"]], [found["damping"]], parameters=column[:, None])
+    assert spectral_radii(own)[0] >= 1.0
 
 
 def test_a_loop_not_polynomial_in_the_stiffness_is_not_proved():
@@ -150,9 +258,9 @@ def test_a_loop_not_polynomial_in_the_stiffness_is_not_proved():
 def test_a_linearisation_whose_branches_change_inside_a_cell_is_not_proved_rather_than_a_crash():
     # 100 N m of gravity: in the stiffer half of the range the RK4 stages of the operating point
     # leave contact within the sample, so the loop's own A is another polynomial there
-    check = check_range_certificate(load_spec(None, ["loads.gravity_torque=100"]))
+    check = check_range_certificate(load_spec(None, ["loads.gravity_torque=100", "verify.box_certificate=false"]))
     assert not check.passed and 0 < check.value <= 1
-    assert "takes other branches" in check.reason
+    assert "branch" in check.reason
 
 
 def test_a_spent_budget_fails_the_check_and_names_the_cells_left(monkeypatch):
@@ -166,14 +274,18 @@ def test_a_spent_budget_fails_the_check_and_names_the_cells_left(monkeypatch):
 
 @pytest.fixture(scope="module")
 def verdict(fuzzy_design, fuzzy_check) -> dict:
-    spec = load_spec(ROOT / "specs" / "fuzzy.toml", ["verify.lmi_stiffness_points=2"])
+    spec = load_spec(ROOT / "specs" / "fuzzy.toml", ["verify.lmi_stiffness_points=2", *SMALL_BOX])
     spec = apply_design(spec, json.loads((ROOT / "specs" / "fuzzy.design.json").read_text())["parameters"])
     checks = (check_lmi(spec), fuzzy_check)
     return json.loads(json.dumps(Verdict(checks=checks, provenance={"spec": spec_to_mapping(spec)}).to_dict()))
 
 
+def _evidence(v: dict) -> dict:
+    return next(c for c in v["checks"] if c["name"] == "lmi_range_certificate")["evidence"]
+
+
 def _cells(v: dict) -> list[dict]:
-    return next(c for c in v["checks"] if c["name"] == "lmi_range_certificate")["evidence"]["cells"]
+    return _evidence(v)["cells"]
 
 
 def _failures(v: dict) -> list[str]:
@@ -185,7 +297,7 @@ def test_every_cell_is_re_verified_from_the_verdict_alone(verdict):
     assert all(f.ok for f in findings), [f.line() for f in findings if not f.ok]
     cells = _cells(verdict)
     assert sum(f.where.startswith("cell ") and "max eig" in f.text for f in findings) == len(cells)
-    assert sum(f.where.startswith("cells ") for f in findings) == len(cells) - 1  # every join
+    assert any("cover the box" in f.text for f in findings)
 
 
 def _edit_P(v):
@@ -195,11 +307,17 @@ def _edit_P(v):
 
 
 def _edit_bound(v):
-    _cells(v)[5]["stiffness"][1] *= 1.01  # overlaps its neighbour: not where the next one starts
+    cell = _cells(v)[5]
+    cell["stiffness"][1] = 0.5 * (cell["stiffness"][0] + cell["stiffness"][1])  # leaves a gap to the next
 
 
 def _edit_range_end(v):
-    _cells(v)[-1]["stiffness"][1] = 90.0  # claims to reach the range's end without doing so
+    cell = _cells(v)[-1]  # stops short of the range's end
+    cell["stiffness"][1] = 0.5 * (cell["stiffness"][0] + cell["stiffness"][1])
+
+
+def _edit_plant_box(v):
+    _cells(v)[2]["plant_box"]["inertia"][1] = 1.0  # its plants above the nominal inertia: in no cell
 
 
 def _edit_margin(v):
@@ -207,9 +325,21 @@ def _edit_margin(v):
 
 
 def _edit_coefficient(v):
-    C = np.array(_cells(v)[2]["coefficients"])
-    C[1, 1, 0, 0] += 1e-4  # the linear term at B_max: the polynomial no longer meets its neighbours
-    _cells(v)[2]["coefficients"] = C.tolist()
+    terms = _evidence(v)["pieces"][_cells(v)[2]["piece"]]["polynomials"][1]["terms"]
+    terms[0][1] += 0.05  # the constant term of A's first non-zero entry at B_max: no longer the loop's
+    # (a P of the cell cannot absorb it: the matrices move by far more than its decrease)
+
+
+def _edit_states(v):
+    cell = _cells(v)[1]  # a state that feeds the loop dropped from P: its certificate says nothing
+    i = 0
+    del cell["states"][i]
+    del cell["state_scaling"][i]
+    cell["P"] = [row[1:] for row in cell["P"][1:]]
+
+
+def _edit_axes(v):
+    del _evidence(v)["axes"][-1]  # a factor of the tolerance box missing from the coordinates
 
 
 def _edit_negative_rate(v):
@@ -238,14 +368,17 @@ def _edit_value(v):
 
 @pytest.mark.parametrize("edit, reason", [
     (_edit_P, "cell 3 ("),
-    (_edit_bound, "a gap before cell 6"),
-    (_edit_range_end, "the range is [1, 100]"),
-    (_edit_margin, "is not > margin 0.001"),
-    (_edit_coefficient, "they are not pieces of one A(K_e)"),
-    (_drop_cell, "a gap before cell 4"),
+    (_edit_bound, "is in no certified cell"),
+    (_edit_range_end, "not 1.0 to 100.0"),
+    (_edit_plant_box, "is in no certified cell"),
+    (_edit_margin, "-margin -0.001"),
+    (_edit_coefficient, "cell 2 ("),
+    (_edit_states, "feed the loop"),
+    (_edit_axes, "the spec's tolerance box has"),
+    (_drop_cell, "is in no certified cell"),
     (_edit_negative_rate, "is not in [0, 1)"),
     (_edit_tiny_margin, "a certificate needs a margin in [1e-09, 1)"),
-    (_edit_range_sliver, "the range is [1, 100]"),
+    (_edit_range_sliver, "not 1.0 to 100.0"),
     (_edit_malformed_bounds, "malformed cell: stiffness bounds"),
     (_edit_value, "the recorded verdict does not follow from its cells"),
 ], ids=lambda f: f.__name__ if callable(f) else "")
@@ -268,7 +401,7 @@ def test_the_cells_are_re_checked_with_casadi_cvxpy_and_scipy_unimportable(verdi
             "print('CODE', main(['certificate', 'check', sys.argv[1]]))")
     result = subprocess.run([sys.executable, "-c", code, str(folder)], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
-    assert "CODE 0" in result.stdout and "every cell of the stiffness range" in result.stdout
+    assert "CODE 0" in result.stdout and "every cell of the range certificate's box" in result.stdout
     assert result.stdout.count("ok   cell ") >= len(_cells(verdict))
 
 
@@ -290,3 +423,33 @@ def test_an_sdp_solver_that_fails_certifies_nothing(monkeypatch):
     check = check_range_certificate(load_spec(None, []))
     assert not check.passed and check.value > 0
     assert "the SDP solver failed" in check.reason
+
+
+# ----------------------------------------------------------------------------- hints of an earlier run
+
+HINT_SPEC = ["uncertainty.inertia=0.02", "uncertainty.damping=0.0", "uncertainty.torque_constant=0.0",
+             "uncertainty.resistance=0.0", "uncertainty.inductance=0.02"]
+
+
+def test_an_earlier_runs_cells_are_re_verified_not_trusted(monkeypatch, tmp_path):
+    monkeypatch.setenv("FIMP_CACHE_DIR", str(tmp_path))
+    spec = load_spec(None, HINT_SPEC)
+    first = range_certificate.certify_range(spec)
+    assert not first.failed and first.solves > 0 and not first.hints_reused
+    again = range_certificate.certify_range(spec)
+    assert again.hints_reused and again.solves == 0 and not again.failed
+    assert [c["stiffness"] for c in again.cells] == [c["stiffness"] for c in first.cells]
+    # a hint whose P no longer holds (an edited cache file) is refused: the cells are found again
+    path = range_certificate._hint_path(spec)
+    hint = json.loads(path.read_text())
+    P = np.array(hint["cells"][2]["P"])
+    P[0, 0] *= 0.01
+    hint["cells"][2]["P"] = P.tolist()
+    path.write_text(json.dumps(hint))
+    refused = range_certificate.certify_range(spec)
+    assert not refused.hints_reused and refused.solves > 0 and not refused.failed
+    # nor are cells that no longer cover the box
+    hint = json.loads(path.read_text())
+    del hint["cells"][1]
+    path.write_text(json.dumps(hint))
+    assert not range_certificate.certify_range(spec).hints_reused
