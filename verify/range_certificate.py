@@ -85,6 +85,7 @@ __all__ = ["RangeCertificate", "certificate_key", "certify_range", "FIRST_CELLS"
 FIRST_CELLS = 8  # the stiffness range is first cut into this many log-equal cells (each the whole plant box)
 MAX_SOLVES = 800  # SDP solves before the check stops and fails (0.05-0.5 s each: the fuzzy design's box needs ~450)
 MAX_CELLS = 2000  # cells evaluated (each one polynomial evaluation of the step graph per damping)
+GROWTH = 1.3  # a cell after a certified one is first tried this much wider (in log K_e) than it
 MAX_ROUNDS = 6  # SDP solves per cell: its corners, then the worst control points that P fails joining
 ADDED_PER_ROUND = 64  # control points added to the SDP after a round whose P fails some
 POINT_TEST_WIDTH = 0.05  # a failed cell narrower than this (in K_e) has its ends tried as points before a split
@@ -237,6 +238,9 @@ def certify_range(spec: Spec) -> RangeCertificate:
             todo = [_Box(lo, hi, box)]
     hint = _load_hint(spec) if todo else None
     if hint is None or not _replayed(out, parameters, hint, box):
+        # another loop's certified cells over the same range and box are a better first cut than
+        # log-equal cells (fewer cells fail and split); each is certified here from scratch
+        todo = _partition_of_another(out) or todo
         _refine(out, parameters, todo)
         if not out.failed:
             _store_hint(spec, out)
@@ -285,6 +289,27 @@ def _load_hint(spec: Spec) -> list | None:
         return None
 
 
+def _partition_of_another(out: RangeCertificate) -> list[_Box] | None:
+    """The cells of the newest hint (any loop) over exactly this range and box, as boxes."""
+    try:
+        from fuzzimp.design.simulation.native import cache_dir
+
+        files = sorted((cache_dir() / "range-certificates").glob("*.json"), key=lambda f: f.stat().st_mtime)
+        for path in reversed(files[-32:]):
+            hint = json.loads(path.read_text("utf-8"))
+            if hint.get("range") != list(out.stiffness_range) or hint.get("box") != [list(b) for b in out.plant_box]:
+                continue
+            cells = [_Box(float(c["stiffness"][0]), float(c["stiffness"][1]),
+                          tuple((n, float(c["plant_box"][n][0]), float(c["plant_box"][n][1]))
+                                for n, _, _ in out.plant_box)) for c in hint["cells"]]
+            whole = [out.stiffness_range] + [(lo, hi) for _, lo, hi in out.plant_box]
+            if covered([[(c.a, c.b)] + [(lo, hi) for _, lo, hi in c.factors] for c in cells], whole)[0]:
+                return cells
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        pass
+    return None
+
+
 def _store_hint(spec: Spec, out: RangeCertificate) -> None:
     """Keep the certified cells' bounds and P's (written whole or not at all; a failure is ignored:
     a hint only saves time)."""
@@ -295,7 +320,8 @@ def _store_hint(spec: Spec, out: RangeCertificate) -> None:
         path = _hint_path(spec)
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(json.dumps({"version": HINT_VERSION, "cells": cells}), "utf-8")
+        tmp.write_text(json.dumps({"version": HINT_VERSION, "range": list(out.stiffness_range),
+                                   "box": [list(b) for b in out.plant_box], "cells": cells}), "utf-8")
         os.replace(tmp, path)
     except OSError:
         pass
@@ -355,6 +381,15 @@ def _refine(out: RangeCertificate, parameters: list, todo: list[_Box]) -> None:
                 f"not attempted: the budget of {MAX_SOLVES} SDP solves or {MAX_CELLS} cells was spent")
             out.failed.append({**cell.record(), "reason": why})
             continue
+        last = out.cells[-1] if out.cells else None
+        if last is not None and last["stiffness"][1] == cell.a and last["plant_box"] == cell.record()["plant_box"]:
+            # the certified neighbour's width (log K_e) says how wide a cell here can be: march on at
+            # GROWTH times it instead of trying the whole remainder and halving down again
+            width = GROWTH * math.log(last["stiffness"][1] / last["stiffness"][0])
+            if math.log(cell.b / cell.a) > 1.5 * width:
+                middle = cell.a * math.exp(width)
+                todo[:0] = [_Box(cell.a, middle, cell.factors), _Box(middle, cell.b, cell.factors)]
+                continue
         evaluated += 1
         try:
             halves = _attempt(out, parameters, cell)
