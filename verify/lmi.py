@@ -96,6 +96,12 @@ _CLARABEL_ATTEMPTS: tuple[dict[str, object], ...] = (
     {"equilibrate_enable": False},
     {"equilibrate_enable": False, "max_step_fraction": 0.9},
 )
+# stability_certificate's solves stop at looser tolerances than Clarabel's defaults (1e-8): its
+# answer must pass the numpy re-check at the margin anyway, which is the proof, and the solver's
+# last digits do not make it stronger. Measured on the shipped design's range certificate: the same
+# 29 cells and 44 solves, 19 % less time.
+_CERTIFICATE_TOLERANCES: dict[str, object] = {"tol_gap_rel": 1e-6, "tol_gap_abs": 1e-9, "tol_feas": 1e-7,
+                                              "tol_ktratio": 1e-5}
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -390,7 +396,7 @@ class _ClarabelFamily:
         for options in _CLARABEL_ATTEMPTS:
             settings = clarabel.DefaultSettings()
             settings.verbose = False
-            for key, value in options.items():
+            for key, value in {**options, **_CERTIFICATE_TOLERANCES}.items():
                 setattr(settings, key, value)
             solution = clarabel.DefaultSolver(sparse.csc_matrix((n_p + 1, n_p + 1)), q, A, b, cones,
                                               settings).solve()

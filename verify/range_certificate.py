@@ -32,9 +32,9 @@ inequality is linear in the matrix, hence it holds on the hull: :mod:`fuzzimp.ve
 ``V(x) = xᵀ P x`` falls at every sample, whatever sequence of dampings the law produces and even if
 K_e wanders inside the cell. The SDP is solved on the cell's corners and the P it returns is
 checked at every control point (thousands with five plant factors); the worst violators join the
-SDP until all pass. A cell without a certificate is split in two across the coordinate along which
-A changes most (the stiffness at its geometric middle, a plant factor at its middle) until every
-cell is certified, a matrix with spectral radius >= 1 is found (the counterexample: the check
+SDP until all pass. A cell without a certificate is split in two: at its geometric middle in K_e,
+or, when it is already narrow and the box fails even at one of its end stiffnesses, at the middle
+of the plant factor along which A changes most; until every cell is certified, a matrix with spectral radius >= 1 is found (the counterexample: the check
 fails with it), or the solve budget is spent (the check fails, naming the uncovered cells).
 After the first cell that fails for good, the remaining ones are tried once each without
 splitting (the check has failed; its uncertified share is then an upper bound).
