@@ -3,7 +3,8 @@
 For each case: what it proves (cells, the plant box it covers, degrees, SDP solves, pass or the
 counterexample), its cost as a ratio to the point LMI check (``lmi_common_lyapunov``, 5
 stiffnesses) timed side by side in the same process (each timed ``REPEATS`` times alternately,
-medians compared; the cases over the whole tolerance box once, marked), and a sampled witness that
+medians compared; the cases over the whole tolerance box once, marked), from scratch (an empty
+hint cache each time) and then once more with the hints that run left (its ratio to scratch), and a sampled witness that
 cannot prove anything but can contradict the proof: the largest spectral radius of the loop's own
 matrices at 2,000 log-spaced stiffnesses of the range, at the damping ends and 3 dampings between
 them, for the nominal plant and, where the box is certified, at 32 random plants of the box too.
@@ -15,8 +16,10 @@ Run: ``.venv/bin/python benchmarks/bench_range_certificate.py`` (about 10 minute
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -93,9 +96,13 @@ def main() -> dict:
             t0 = time.perf_counter()
             check_lmi(spec)
             point_times.append(time.perf_counter() - t0)
+            os.environ["FIMP_CACHE_DIR"] = tempfile.mkdtemp(prefix="range-bench-")  # from scratch: no hints
             t0 = time.perf_counter()
             check = check_range_certificate(spec)
             range_times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        hinted = check_range_certificate(spec)  # again, with the hints the run before left
+        hinted_time = time.perf_counter() - t0
         ev = check.evidence
         boxed = bool(ev["plant_box"])
         witness = _witness(spec, 32 if boxed else 0)
@@ -107,13 +114,16 @@ def main() -> dict:
             "point_lmi_time_s": statistics.median(point_times),
             "cost_ratio_to_point_lmi": statistics.median(range_times) / statistics.median(point_times),
             "evidence_json_bytes": len(json.dumps(ev, default=lambda o: o.tolist())),
+            "with_hints_time_s": hinted_time, "hints_reused": hinted.evidence["hints_reused"],
+            "with_hints_ratio_to_scratch": hinted_time / statistics.median(range_times),
             "witness_max_spectral_radius": witness,
             "witness_agrees": (witness < 1.0) if check.passed else None,
         }
         results["cases"][name] = row
         print(f"{name:50s} {'PROVED' if check.passed else 'not proved':10s} cells {row['cells']:4d} "
               f"solves {row['solves']:4d} {'box' if boxed else 'nominal'}  x{row['cost_ratio_to_point_lmi']:.1f} of "
-              f"the point LMI  witness max rho {witness:.9f}  {check.reason[:90]}", flush=True)
+              f"the point LMI, hints x{row['with_hints_ratio_to_scratch']:.2f}  witness max rho {witness:.9f}  "
+              f"{check.reason[:90]}", flush=True)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(results, indent=2) + "\n")
     return results
