@@ -34,10 +34,11 @@ K_e wanders inside the cell. The SDP is solved on the cell's corners and the P i
 checked at every control point (thousands with five plant factors); the worst violators join the
 SDP until all pass. A cell without a certificate is split in two: at its geometric middle in K_e,
 or, when it is already narrow and the box fails even at one of its end stiffnesses, at the middle
-of the plant factor along which A changes most; until every cell is certified, a matrix with spectral radius >= 1 is found (the counterexample: the check
-fails with it), or the solve budget is spent (the check fails, naming the uncovered cells).
-After the first cell that fails for good, the remaining ones are tried once each without
-splitting (the check has failed; its uncertified share is then an upper bound).
+of the plant factor along which A changes most; until every cell is certified, a matrix with
+spectral radius >= 1 is found (the counterexample: the check fails with it), or the solve budget is
+spent (the check fails, naming the uncovered cells). After the first cell that fails for good, the
+remaining ones are tried once each without splitting (the check has failed; its uncertified share
+is then an upper bound).
 
 What it does not prove: loops whose A is not polynomial on a cell (Coulomb friction or cosine
 gravity linearised: the check then fails as not proved); plant parameters changing while the axis
@@ -122,7 +123,7 @@ class RangeCertificate:
     wall_time: float = 0.0
     hints_reused: bool = False  # the cells and P's of an earlier run of the spec, every inequality re-verified
     pieces: list[dict] = field(default_factory=list, repr=False)  # {"home": _Box, "coefficients": [C per damping]}
-    point_results: dict = field(default_factory=dict, repr=False)  # K_e -> certified as a point (nominal plant)
+    point_results: dict = field(default_factory=dict, repr=False)  # (K_e, plant box) -> certified at that K_e
     context: tuple = field(default=(), repr=False)  # (spec, structure) the cells are of
 
     def share(self, cell: dict) -> float:
@@ -210,7 +211,8 @@ def certify_range(spec: Spec) -> RangeCertificate:
     monomials = (2 * structure.substeps + 1) * (4 * structure.substeps + 1) ** len(box)
     if box and monomials > MAX_MONOMIALS:  # each RK4 substep raises A's degree by 4 in each plant factor
         out.reason = (f"not proved: with {structure.substeps} RK4 substeps A is a polynomial of degree up to "
-                      f"{4 * structure.substeps} in each of the {len(box)} plant factors ({monomials:,} monomials, more "
+                      f"{4 * structure.substeps} in each of the {len(box)} plant factors ({monomials:,} monomials, "
+                      "more "
                       f"than the {MAX_MONOMIALS:,} the box certificate takes on); set verify.box_certificate = false "
                       "to prove the nominal plant (the box is then sampled and searched)")
         out.failed = [{**_Box(lo, hi, box).record(), "reason": "the tolerance box's polynomial is too large"}]
@@ -237,7 +239,7 @@ def certify_range(spec: Spec) -> RangeCertificate:
         if len(todo) == 1:
             todo = [_Box(lo, hi, box)]
     hint = _load_hint(spec) if todo else None
-    if hint is None or not _replayed(out, parameters, hint, box):
+    if hint is None or not _replayed(out, parameters, hint):
         # another loop's certified cells over the same range and box are a better first cut than
         # log-equal cells (fewer cells fail and split); each is certified here from scratch
         todo = _partition_of_another(out) or todo
@@ -252,7 +254,7 @@ def certify_range(spec: Spec) -> RangeCertificate:
 # ----------------------------------------------------------------------------- hints of an earlier run
 #
 # The SDPs only search for P; the proof is the numpy check of each P at every control point. So the
-# cells and P's of an earlier run of the same spec (its hash) are kept on disk as hints: a later run
+# cells and P's of an earlier run of the same loop (certificate_key) are kept on disk as hints: a later run
 # recomputes the polynomial, every cell's control points and every inequality, and only if all of
 # them hold on cells covering the box (they did when stored) takes them without solving an SDP;
 # otherwise it refines from scratch. The evidence says which ("hints_reused").
@@ -260,10 +262,14 @@ def certify_range(spec: Spec) -> RangeCertificate:
 HINT_VERSION = 1
 
 
-def _hint_path(spec: Spec) -> Path:
+def _hint_dir() -> Path:
     from fuzzimp.design.simulation.native import cache_dir
 
-    return cache_dir() / "range-certificates" / f"{certificate_key(spec)}.json"
+    return cache_dir() / "range-certificates"
+
+
+def _hint_path(spec: Spec) -> Path:
+    return _hint_dir() / f"{certificate_key(spec)}.json"
 
 
 def certificate_key(spec: Spec) -> str:
@@ -289,23 +295,27 @@ def _load_hint(spec: Spec) -> list | None:
         return None
 
 
+def _hinted_boxes(out: RangeCertificate, cells: list) -> list[_Box] | None:
+    """A hint's cells as boxes of this certificate's plant factors, if they cover its whole box (a
+    hint is a file in a cache: it must still cover the box); else None."""
+    boxes = [_Box(float(c["stiffness"][0]), float(c["stiffness"][1]),
+                  tuple((n, float(c["plant_box"][n][0]), float(c["plant_box"][n][1])) for n, _, _ in out.plant_box))
+             for c in cells]
+    whole = [out.stiffness_range] + [(lo, hi) for _, lo, hi in out.plant_box]
+    return boxes if covered([[(c.a, c.b)] + [(lo, hi) for _, lo, hi in c.factors] for c in boxes], whole)[0] else None
+
+
 def _partition_of_another(out: RangeCertificate) -> list[_Box] | None:
     """The cells of the newest hint (any loop) over exactly this range and box, as boxes."""
     try:
-        from fuzzimp.design.simulation.native import cache_dir
-
-        files = sorted((cache_dir() / "range-certificates").glob("*.json"), key=lambda f: f.stat().st_mtime)
+        files = sorted(_hint_dir().glob("*.json"), key=lambda f: f.stat().st_mtime)
         for path in reversed(files[-32:]):
             hint = json.loads(path.read_text("utf-8"))
-            if hint.get("range") != list(out.stiffness_range) or hint.get("box") != [list(b) for b in out.plant_box]:
-                continue
-            cells = [_Box(float(c["stiffness"][0]), float(c["stiffness"][1]),
-                          tuple((n, float(c["plant_box"][n][0]), float(c["plant_box"][n][1]))
-                                for n, _, _ in out.plant_box)) for c in hint["cells"]]
-            whole = [out.stiffness_range] + [(lo, hi) for _, lo, hi in out.plant_box]
-            if covered([[(c.a, c.b)] + [(lo, hi) for _, lo, hi in c.factors] for c in cells], whole)[0]:
-                return cells
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            if hint.get("range") == list(out.stiffness_range) and hint.get("box") == [list(b) for b in out.plant_box]:
+                boxes = _hinted_boxes(out, hint["cells"])
+                if boxes is not None:
+                    return boxes
+    except (OSError, ValueError, KeyError, TypeError, AttributeError, IndexError):
         pass
     return None
 
@@ -336,16 +346,12 @@ class _Hinted:
     margin: float
 
 
-def _replayed(out: RangeCertificate, parameters, hint: list, box) -> bool:
+def _replayed(out: RangeCertificate, parameters, hint: list) -> bool:
     """Whether every hinted cell is certified here by its hinted P (then they are ``out.cells``)."""
-    lo, hi = out.stiffness_range
     try:
-        cells = [_Box(float(c["stiffness"][0]), float(c["stiffness"][1]),
-                      tuple((n, float(c["plant_box"][n][0]), float(c["plant_box"][n][1])) for n, _, _ in box))
-                 for c in hint]
-        whole = [(lo, hi)] + [(f_lo, f_hi) for _, f_lo, f_hi in box]
-        if not covered([[(c.a, c.b)] + [(f_lo, f_hi) for _, f_lo, f_hi in c.factors] for c in cells], whole)[0]:
-            return False  # (a hint is a file in a cache: it must still cover the box)
+        cells = _hinted_boxes(out, hint)
+        if cells is None:
+            return False
         certified = []
         for record, cell_box in zip(hint, cells):
             cell = _cell(out, parameters, cell_box)
@@ -435,7 +441,8 @@ def _attempt(out: RangeCertificate, parameters: list, box: _Box) -> list[_Box]:
         out.failed.append({**box.record(), "reason": note})
         return []
     narrow = box.b / box.a - 1.0 < POINT_TEST_WIDTH  # only then ask whether an end fails as a point
-    if axes and out.solves < MAX_SOLVES and not (narrow and _point_fails(out, parameters, box.a, box.b)):
+    if axes and out.solves < MAX_SOLVES and not (
+            narrow and any(_point_fails(out, parameters, k) for k in (box.a, box.b))):
         return _split(box, _split_axis(out, parameters, cell, axes))
     if out.failed:  # the check has failed already: the first failure was searched for a counterexample
         out.failed.append({**box.record(), "reason": f"no common quadratic Lyapunov function on the cell "
@@ -511,17 +518,19 @@ def _split_axis(out: RangeCertificate, parameters, cell: dict, axes: list[int]) 
     if not plant_axes:
         return 0
     if 0 not in axes or (box.b / box.a - 1.0 < BOX_POINT_WIDTH and any(
-            _box_point_fails(out, parameters, k, box.factors) for k in (box.a, box.b))):
+            _point_fails(out, parameters, k, box.factors) for k in (box.a, box.b))):
         return _widest(cell, plant_axes)
     return 0
 
 
-def _box_point_fails(out: RangeCertificate, parameters, k: float, factors) -> bool:
-    """Whether the plant box ``factors`` at the one stiffness ``k`` has no certificate."""
+def _point_fails(out: RangeCertificate, parameters, k: float, factors=()) -> bool:
+    """Whether the plant box ``factors`` (the nominal plant: ``()``) has no certificate even at
+    the one stiffness ``k`` (then no cut along K_e can help). A nominal point is its own piece (the
+    box's piece has the plant's coordinates) and is not kept in the evidence."""
     key = (k, factors)
     if key not in out.point_results:
         try:
-            cell = _cell(out, parameters, _Box(k, k, factors))
+            cell = _cell(out, parameters, _Box(k, k, factors), own_piece=not factors)
             out.point_results[key] = _certify_cell(out, cell)[0] is not None
         except NotPolynomial:
             out.point_results[key] = False
@@ -620,23 +629,6 @@ def _scanned_counterexample(spec: Spec, structure, dampings, lo: float, hi: floa
             "where": f"B = {B[i]:.6g}, found by the scan of {radii.size} points before the cells"}
 
 
-def _point_fails(out: RangeCertificate, parameters, a: float, b: float) -> bool:
-    """Whether an end of the cell has no certificate even as a point with the nominal plant (then
-    no split can help)."""
-    spec, structure = out.context
-    for k in (a, b):
-        if k not in out.point_results:
-            try:
-                cell = _cell(out, parameters, _Box(k, k, ()), own_piece=True)
-                out.solves += 1
-                out.point_results[k] = stability_certificate(list(cell["vertices"])).feasible
-            except (NotPolynomial, SolverFailure):
-                out.point_results[k] = False
-        if not out.point_results[k]:
-            return True
-    return False
-
-
 def _damping_segment_residual(spec: Spec, structure, dampings, lo: float, hi: float) -> float:
     """Largest relative distance of A at interior dampings from the ends' segment (0 with one damping)."""
     if len(dampings) < 2:
@@ -724,6 +716,8 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
     m = 1 + len(box.factors)
     index = None
     for i, piece in enumerate(out.pieces if not own_piece else []):
+        if [n for n, _, _ in piece["home"].factors] != [n for n, _, _ in box.factors]:
+            continue  # a piece of other coordinates (the box's, for a nominal cell) cannot be re-expressed
         kept, scale = _coordinates(piece, m)
         maps = _maps(piece["home"], box)
         candidate = [substituted(reduced(C, kept, scale), maps) for C in piece["coefficients"]]
