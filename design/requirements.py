@@ -180,6 +180,21 @@ PLANT_TOLERANCES = {
     "resistance": "resistance",
     "inductance": "inductance",
 }
+def factor_parameters(field: str) -> tuple[str, ...]:
+    """The loop parameters an ``[uncertainty]`` factor multiplies: its own, and K_em with K_T
+    (one constant of the motor in SI units)."""
+    return (PLANT_TOLERANCES[field],) + (("emf_constant",) if field == "torque_constant" else ())
+
+
+def scaled_plant(parameters: np.ndarray, plant_scale) -> np.ndarray:
+    """A copy of a loop parameter column with each ``(field, factor)`` of ``plant_scale`` applied."""
+    p = np.array(parameters, dtype=float)
+    for field, factor in plant_scale:
+        for name in factor_parameters(field):
+            p[PARAMETERS[name]] *= factor
+    return p
+
+
 PLANT_SYMBOLS = {"inertia": "J", "damping": "b", "torque_constant": "K_T", "resistance": "R", "inductance": "L"}
 
 
@@ -213,11 +228,7 @@ class PlantCase:
         """Loop parameter vector (:data:`~fuzzimp.design.model.loop.PARAMETER_NAMES` order) of this run."""
         p = loop_parameters(spec).copy()
         p[PARAMETERS["env_stiffness"]] = self.env_stiffness
-        for field, factor in self.plant_scale:
-            p[PARAMETERS[PLANT_TOLERANCES[field]]] *= factor
-            if field == "torque_constant":
-                p[PARAMETERS["emf_constant"]] *= factor
-        return p
+        return scaled_plant(p, self.plant_scale)
 
     def to_dict(self) -> dict[str, object]:
         return {"env_stiffness": self.env_stiffness, "plant_scale": dict(self.plant_scale), "origin": self.origin}

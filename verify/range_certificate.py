@@ -64,11 +64,11 @@ import numpy as np
 
 from fuzzimp.certificate import axis_map, bernstein_tensor, covered, polynomial_values, reduced, substituted
 from fuzzimp.design.model.linear import (
-    BOX_PARAMETERS,
     LINEAR_STATES,
     box_cell,
     box_column,
     box_point,
+    RECIPROCAL_FACTORS,
     minimal_coordinates,
     operating_point,
     spectral_radii,
@@ -663,14 +663,14 @@ def _axes(factors) -> list[dict]:
     """The box's coordinates as verdict.json names them: K_e, then each factor (and how A is
     polynomial in it: in the value, or in its reciprocal)."""
     return [{"name": "env_stiffness", "map": "linear"}] + [
-        {"name": n, "map": "reciprocal" if BOX_PARAMETERS[n][1] else "linear"} for n, _, _ in factors]
+        {"name": n, "map": "reciprocal" if n in RECIPROCAL_FACTORS else "linear"} for n, _, _ in factors]
 
 
 def _maps(home: _Box, box: _Box) -> list[tuple[float, float]]:
     """(α, β) per coordinate taking the cell ``box``'s σ to the piece's ``home`` σ."""
     out = [axis_map("linear", (home.a, home.b), (box.a, box.b))]
     for (name, lo, hi), (_, c, d) in zip(home.factors, box.factors):
-        out.append(axis_map("reciprocal" if BOX_PARAMETERS[name][1] else "linear", (lo, hi), (c, d)))
+        out.append(axis_map("reciprocal" if name in RECIPROCAL_FACTORS else "linear", (lo, hi), (c, d)))
     return out
 
 

@@ -38,6 +38,7 @@ from fuzzimp.design.model.loop import (
     loop_structure,
     plant_step,
 )
+from fuzzimp.design.requirements import factor_parameters, scaled_plant
 from fuzzimp.design.spec import Spec
 
 __all__ = [
@@ -45,7 +46,7 @@ __all__ = [
     "transition_matrices",
     "transition_matrix",
     "stiffness_cell",
-    "BOX_PARAMETERS",
+    "RECIPROCAL_FACTORS",
     "box_cell",
     "box_point",
     "box_column",
@@ -177,23 +178,17 @@ def stiffness_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray,
     return box_cell(spec, structure, parameters, low, high, ())  # no plant factor: K_e alone
 
 
-# loop parameters each [uncertainty] factor scales, and whether the graph only divides by them
-# (then the factor's box is the box of the parameter's reciprocal, and A is polynomial in that)
-BOX_PARAMETERS = {
-    "inertia": (("motor_inertia",), True),
-    "damping": (("motor_damping",), False),
-    "torque_constant": (("torque_constant", "emf_constant"), False),  # K_em moves with K_T
-    "resistance": (("resistance",), False),
-    "inductance": (("inductance",), True),
-}
+# [uncertainty] factors whose parameters the step graph only divides by (J and L): the factor's box
+# is then the box of the parameter's reciprocal, and A is polynomial in that
+RECIPROCAL_FACTORS = frozenset({"inertia", "inductance"})
 
 
 def box_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: float, high: float,
              factors: Sequence[tuple[str, float, float]]) -> np.ndarray:
     """A over a stiffness interval × a box of plant factors, as the exact polynomial it is there.
 
-    ``factors`` lists ``(field, lo, hi)``: the ``[uncertainty]`` field (:data:`BOX_PARAMETERS`)
-    whose loop parameters are the nominal ones in ``parameters`` times a factor in [lo, hi].
+    ``factors`` lists ``(field, lo, hi)``: the ``[uncertainty]`` field whose loop parameters
+    (:func:`~fuzzimp.design.requirements.factor_parameters`) are the nominal ones in ``parameters`` times a factor in [lo, hi].
     Returns ``C`` of shape (d_0 + 1, d_1 + 1, ..., n, n): ``A = Σ C[j_0, j_1, ...] σ_0^j_0 σ_1^j_1 …``
     with ``K_e = c + h σ_0`` as in :func:`stiffness_cell` and, for factor i, σ_i in [-1, 1] running
     over its interval: linearly for a parameter the graph multiplies (b, K_T, R), and through its
@@ -239,8 +234,8 @@ def box_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: 
 
     substitutions: dict = {(2, PARAMETERS["env_stiffness"]): linear(0, centre, half)}
     for axis, (name, lo, hi) in enumerate(factors, start=1):
-        names, reciprocal = BOX_PARAMETERS[name]
-        for parameter in names:
+        reciprocal = name in RECIPROCAL_FACTORS
+        for parameter in factor_parameters(name):
             nominal = float(p[PARAMETERS[parameter]])
             key = (2, PARAMETERS[parameter])
             if reciprocal:
@@ -256,7 +251,7 @@ def box_point(sigma: Sequence[float], factors: Sequence[tuple[str, float, float]
     """The plant factors at ``sigma`` (its entries 1, 2, … as in :func:`box_cell`; entry 0 is K_e's)."""
     out = {}
     for s, (name, lo, hi) in zip(sigma[1:], factors):
-        if BOX_PARAMETERS[name][1]:
+        if name in RECIPROCAL_FACTORS:
             a, b = 1.0 / hi, 1.0 / lo
             out[name] = 1.0 / (0.5 * (a + b) + 0.5 * (b - a) * float(s))
         else:
@@ -270,10 +265,7 @@ def box_column(parameters: np.ndarray, sigma: Sequence[float], factors: Sequence
     ``env_stiffness``, the plant parameters of ``parameters`` times the point's factors)."""
     p = np.asarray(parameters, float).copy()
     p[PARAMETERS["env_stiffness"]] = env_stiffness
-    for name, factor in box_point(sigma, factors).items():
-        for parameter in BOX_PARAMETERS[name][0]:
-            p[PARAMETERS[parameter]] *= factor
-    return p
+    return scaled_plant(p, box_point(sigma, factors).items())
 
 
 def box_value(coefficients: np.ndarray, sigma: Sequence[float]) -> np.ndarray:

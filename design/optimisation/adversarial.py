@@ -47,7 +47,7 @@ from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
 from fuzzimp.design.model.loop import FIXED_DAMPING, OUTPUTS, PARAMETERS, loop_structure
 from fuzzimp.design.model.reference import reference
 from fuzzimp.design.optimisation.sensitivity import native_sensitivity, sensitivity_rollout
-from fuzzimp.design.requirements import GOALS, PLANT_TOLERANCES, Goal, PlantCase, goal_value
+from fuzzimp.design.requirements import GOALS, PLANT_TOLERANCES, Goal, PlantCase, factor_parameters, goal_value
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
 from fuzzimp.design.simulation.simulate import (
     ROLLOUT_BLOCK,
@@ -135,8 +135,7 @@ class SearchBox:
         D[0, 0] = case.env_stiffness * math.log(hi / lo) if hi > lo else 0.0
         scale = dict(case.plant_scale)
         for j, (f, t) in enumerate(zip(self.fields, self.tolerances), start=1):
-            names = [PLANT_TOLERANCES[f]] + (["emf_constant"] if f == "torque_constant" else [])  # K_em moves with K_T
-            for name in names:  # p = nominal x factor, factor = 1 - t + 2 t z
+            for name in factor_parameters(f):  # p = nominal x factor, factor = 1 - t + 2 t z
                 D[_SEEDED.index(name), j] = 2.0 * t * p[PARAMETERS[name]] / scale.get(f, 1.0)
         return D
 
