@@ -98,8 +98,8 @@ _CLARABEL_ATTEMPTS: tuple[dict[str, object], ...] = (
 )
 # stability_certificate's solves stop at looser tolerances than Clarabel's defaults (1e-8): its
 # answer must pass the numpy re-check at the margin anyway, which is the proof, and the solver's
-# last digits do not make it stronger. Measured on the shipped design's range certificate: the same
-# 29 cells and 44 solves, 19 % less time.
+# last digits do not make it stronger (on the shipped design's range certificate: the same 29 cells
+# and 44 solves as at the defaults).
 _CERTIFICATE_TOLERANCES: dict[str, object] = {"tol_gap_rel": 1e-6, "tol_gap_abs": 1e-9, "tol_feas": 1e-7,
                                               "tol_ktratio": 1e-5}
 
