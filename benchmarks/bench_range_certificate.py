@@ -8,8 +8,10 @@ hint cache each time) and then once more with the hints that run left (its ratio
 cannot prove anything but can contradict the proof: the largest spectral radius of the loop's own
 matrices at 2,000 log-spaced stiffnesses of the range, at the damping ends and 3 dampings between
 them, for the nominal plant and, where the box is certified, at 32 random plants of the box too.
+First (``strategy``), today's cell strategy against the named baseline :data:`BASELINE`, the one
+before it (every cell's SDP on all its corners), timed alternately on three boxes.
 
-Run: ``.venv/bin/python benchmarks/bench_range_certificate.py`` (about 10 minutes)
+Run: ``.venv/bin/python benchmarks/bench_range_certificate.py`` (about 8 minutes)
 -> ``benchmarks/results/range_certificate.json``.
 """
 
@@ -87,8 +89,50 @@ def _witness(spec, plants: int = 0) -> float:
     return worst
 
 
+# The cell strategy before stop 29 (named baseline): each cell's SDP on all of its corners, 64
+# violators added per round for up to 6 rounds, no P or points carried from cell to cell.
+BASELINE = {"FIRST_POINTS": 10**9, "CARRIED_POINTS": 0, "RECENT_PS": 0, "MAX_ROUNDS": 6, "ADDED_PER_ROUND": 64}
+STRATEGY_CASES = ("default design (fixed damping), tolerance box", "seed parameters (fixed), tolerance box",
+                  "fuzzy design, tolerance box, K_e in [90, 100]")
+
+
+def _strategy(builds) -> dict:
+    """Today's cell strategy against :data:`BASELINE`, timed alternately in this process from an
+    empty hint cache: cells, solves, time and the ratio baseline / today."""
+    import fuzzimp.verify.range_certificate as rc
+
+    today = {name: getattr(rc, name) for name in BASELINE}
+    rows = {}
+    for name in STRATEGY_CASES:
+        spec, row = builds[name](), {}
+        for label, constants in (("today", today), ("baseline", BASELINE), ("today", today), ("baseline", BASELINE)):
+            for key, value in constants.items():
+                setattr(rc, key, value)
+            os.environ["FIMP_CACHE_DIR"] = tempfile.mkdtemp(prefix="range-bench-")
+            t0 = time.perf_counter()
+            check = check_range_certificate(spec)
+            entry = row.setdefault(label, {"times_s": []})
+            entry["times_s"].append(time.perf_counter() - t0)
+            entry.update(passed=check.passed, cells=len(check.evidence["cells"]), solves=check.evidence["solves"])
+        for key, value in today.items():
+            setattr(rc, key, value)
+        row["speedup"] = statistics.median(row["baseline"]["times_s"]) / statistics.median(row["today"]["times_s"])
+        rows[name] = row
+        print(f"strategy: {name:50s} today {row['today']['cells']} cells / {row['today']['solves']} solves, baseline "
+              f"{row['baseline']['cells']} / {row['baseline']['solves']}: baseline / today x{row['speedup']:.2f}",
+              flush=True)
+    return rows
+
+
 def main() -> dict:
     results = {"repeats": REPEATS, "witness_points": WITNESS_POINTS, "cases": {}}
+    warm = CASES["default design, nominal plant"][0]()  # one untimed run: the first one pays one-time costs
+    check_range_certificate(warm)
+    check_lmi(warm)
+    builds = {name: build for name, (build, _) in CASES.items()}
+    builds[STRATEGY_CASES[2]] = lambda: _designed("fuzzy.toml", "fuzzy.design.json", [
+        "verify.box_certificate=true", "environment.stiffness_range=[90.0, 100.0]"])
+    results["strategy"] = _strategy(builds)
     for name, (build, repeats) in CASES.items():
         spec = build()
         point_times, range_times, check = [], [], None

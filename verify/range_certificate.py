@@ -30,9 +30,10 @@ So every matrix the loop can have on a cell is in the convex hull of the control
 damping ends. One P with ``b_kᵀ P b_k − ρ² P < 0`` at every control point (the Schur form of that
 inequality is linear in the matrix, hence it holds on the hull: :mod:`fuzzimp.verify.lmi`) proves
 ``V(x) = xᵀ P x`` falls at every sample, whatever sequence of dampings the law produces and even if
-K_e wanders inside the cell. The SDP is solved on the cell's corners and the P it returns is
-checked at every control point (thousands with five plant factors); the worst violators join the
-SDP until all pass. A cell without a certificate is split in two: at its geometric middle in K_e,
+K_e wanders inside the cell. The P's of the last SDPs are tried first; then the SDP is solved on
+the cell's 16 corners of largest spectral radius with the 16 control points that bound the last
+certified cell's P most (an SDP's cost grows with its number of matrices), and the P it returns is checked at every control point (thousands with five plant factors); the
+worst violators join the SDP until all pass. A cell without a certificate is split in two: at its geometric middle in K_e,
 or, when it is already narrow and the box fails even at one of its end stiffnesses, at the middle
 of the plant factor along which A changes most; until every cell is certified, a matrix with
 spectral radius >= 1 is found (the counterexample: the check fails with it), or the solve budget is
@@ -84,11 +85,14 @@ from fuzzimp.verify.lmi import stability_certificate
 __all__ = ["RangeCertificate", "certificate_key", "certify_range", "FIRST_CELLS", "MAX_SOLVES", "MIN_CELL_WIDTH"]
 
 FIRST_CELLS = 8  # the stiffness range is first cut into this many log-equal cells (each the whole plant box)
-MAX_SOLVES = 800  # SDP solves before the check stops and fails (0.05-0.5 s each: the fuzzy design's box needs ~450)
+MAX_SOLVES = 800  # SDP solves before the check stops and fails (the shipped fuzzy design's box needs ~600)
 MAX_CELLS = 2000  # cells evaluated (each one polynomial evaluation of the step graph per damping)
 GROWTH = 1.3  # a cell after a certified one is first tried this much wider (in log K_e) than it
-MAX_ROUNDS = 6  # SDP solves per cell: its corners, then the worst control points that P fails joining
-ADDED_PER_ROUND = 64  # control points added to the SDP after a round whose P fails some
+RECENT_PS = 4  # P's of the last SDPs tried on a cell before its own SDP (each a check at every control point)
+FIRST_POINTS = 16  # a cell's first SDP is on this many of its corners, those of the largest spectral radius,
+CARRIED_POINTS = 16  # and the control points that bound the last certified cell's P most (same piece)
+MAX_ROUNDS = 12  # SDP solves per cell: those corners, then the worst control points that P fails joining
+ADDED_PER_ROUND = 16  # control points added to the SDP after a round whose P fails some
 POINT_TEST_WIDTH = 0.05  # a failed cell narrower than this (in K_e) has its ends tried as points before a split
 BOX_POINT_WIDTH = 0.1  # and narrower than this, its ends with the cell's plant box (else it is cut along K_e)
 MIN_CELL_WIDTH = 1e-6  # a cell narrower than this (K_hi / K_lo - 1) is not split again along K_e
@@ -124,6 +128,9 @@ class RangeCertificate:
     hints_reused: bool = False  # the cells and P's of an earlier run of the spec, every inequality re-verified
     pieces: list[dict] = field(default_factory=list, repr=False)  # {"home": _Box, "coefficients": [C per damping]}
     point_results: dict = field(default_factory=dict, repr=False)  # (K_e, plant box) -> certified at that K_e
+    recent: dict = field(default_factory=dict, repr=False)  # piece index -> the last SDPs' P's (tried first)
+    active: dict = field(default_factory=dict, repr=False)  # piece index -> control points of its last certified SDP
+    inherited: int = 0  # cells certified by a P of a neighbour or parent cell, without an SDP
     context: tuple = field(default=(), repr=False)  # (spec, structure) the cells are of
 
     def share(self, cell: dict) -> float:
@@ -160,7 +167,7 @@ class RangeCertificate:
             "pieces": [_piece_record(piece) for piece in self.pieces],
             "cells": self.cells, "failed_cells": self.failed,
             "counterexample": self.counterexample, "damping_segment_residual": self.segment_residual,
-            "solves": self.solves, "hints_reused": self.hints_reused,
+            "solves": self.solves, "inherited": self.inherited, "hints_reused": self.hints_reused,
             "uncertified_share": self.uncertified_share, "wall_time": self.wall_time,
         }
 
@@ -454,8 +461,24 @@ def _attempt(out: RangeCertificate, parameters: list, box: _Box) -> list[_Box]:
 
 def _certify_cell(out: RangeCertificate, cell: dict):
     """A P verified at every control point of the cell (the SDP on its corners, then on the worst
-    points P fails too), or (None, why not)."""
-    points, active = cell["vertices"], cell["corners"]
+    points P fails too), or (None, why not).
+
+    The P's of the last SDPs on cells of the same piece (same states and balancing) are tried
+    first: a cell's P often holds on the next cell of a march, and the P of a cell that failed on
+    a few control points on either of its halves. Each is checked at every control point like an
+    SDP's; only the search for P is skipped (``inherited`` counts them)."""
+    points = cell["vertices"]
+    recent = out.recent.setdefault(cell["piece"], []) if cell["piece"] is not None else []
+    for earlier in reversed(recent):
+        if earlier.P.shape == points.shape[1:] and _all_hold(points, earlier.P, earlier.decay_rate, earlier.margin):
+            out.inherited += 1
+            return _Hinted(earlier.P, earlier.decay_rate, earlier.margin), ""
+    corners = cell["corners"]  # the SDP starts on the corners nearest instability (its cost grows with its matrices)
+    radii = np.max(np.abs(np.linalg.eigvals(points[corners])), axis=1)
+    active = np.sort(corners[np.argsort(-radii, kind="stable")[:FIRST_POINTS]])
+    before = out.active.get(cell["piece"]) if CARRIED_POINTS else None
+    if before is not None and before.max(initial=-1) < points.shape[0]:
+        active = np.union1d(active, before)
     note = "no solve"
     for _ in range(MAX_ROUNDS):
         if out.solves >= MAX_SOLVES:
@@ -467,7 +490,11 @@ def _certify_cell(out: RangeCertificate, cell: dict):
             return None, f"{SOLVER_FAILED}: {exc}"
         if not cert.feasible:
             return None, cert.reason
+        recent[:] = [*recent, _Hinted(cert.P, cert.decay_rate, cert.margin)][-RECENT_PS:] if RECENT_PS else []
         if _all_hold(points, cert.P, cert.decay_rate, cert.margin):
+            if cell["piece"] is not None:  # the points that bound P most start the next cell's SDP
+                tight = _tops(points[active], cert.P, cert.decay_rate)
+                out.active[cell["piece"]] = np.sort(active[np.argsort(-tight, kind="stable")[:CARRIED_POINTS]])
             return cert, ""
         tops = _tops(points, cert.P, cert.decay_rate)
         bad = np.flatnonzero(~(tops < -cert.margin))

@@ -286,6 +286,37 @@ def test_a_spent_budget_fails_the_check_and_names_the_cells_left(monkeypatch):
     assert any("budget" in c["reason"] for c in check.evidence["failed_cells"])
 
 
+def test_a_p_carried_from_another_cell_is_taken_only_where_it_holds(monkeypatch):
+    """Before its own SDP a cell tries the last SDPs' P's. Each cell here is first offered a P
+    that fails it (the last P scaled towards the identity until it fails at a control point, tried
+    first): the cell must not take it (a later cell may, where it holds), and every cell recorded
+    must pass the numpy re-check."""
+    original = range_certificate._certify_cell
+    offered, taken = [], []
+
+    def offering(out, cell):
+        points, recent = cell["vertices"], out.recent.setdefault(cell["piece"], [])
+        base = recent[-1].P if recent else np.eye(points.shape[1])
+        for weight in (0.0, 0.5, 0.9, 1.0):
+            P = (1 - weight) * base + weight * np.eye(points.shape[1])
+            if not range_certificate._all_hold(points, P, 1 - 1e-6, 1e-9):
+                offered.append(P)
+                recent.append(range_certificate._Hinted(P, 1 - 1e-6, 1e-9))
+                break
+        cert, note = original(out, cell)
+        if cert is not None and offered and np.array_equal(cert.P, offered[-1]):
+            taken.append(cell["box"])
+        return cert, note
+
+    monkeypatch.setattr(range_certificate, "_certify_cell", offering)
+    spec = load_spec(None, [*HINT_SPEC, "verify.lmi_stiffness_points=2"])
+    check = check_range_certificate(spec)
+    assert check.passed and len(offered) >= len(check.evidence["cells"])
+    assert not taken, taken
+    verdict = json.loads(json.dumps(Verdict(checks=(check_lmi(spec), check), provenance={"spec": spec_to_mapping(spec)}).to_dict()))
+    assert not [f.line() for f in check_verdict(verdict) if not f.ok and f.where.startswith("cell ")]
+
+
 # ----------------------------------------------------------------------------- the numpy re-check
 
 @pytest.fixture(scope="module")
