@@ -33,9 +33,7 @@ the affine change of coordinates), computes the tensor Bernstein control points
 (:func:`bernstein_tensor`: their convex hull holds A at every point of the cell) and checks:
 
 6. every cell as in 1-3, at every control point of every damping end, and the cell's dampings
-   span the law's range as in 4; its rate is at most the check's, and the check's rate is at most
-   the spec's decay requirement ``exp(-verify.min_decay_rate T_s)`` (or ``1 - 1e-6`` where that
-   is looser): so the cells prove the decay requirement, not only stability;
+   span the law's range as in 4;
 7. the cells cover the spec's box: the axes are K_e and every factor with a tolerance, each
    cell lies in [K_lo, K_hi] × [1 - t, 1 + t]..., and the union of the certified cells is the
    whole box (every elementary box of the grid their bounds make is inside one of them, the
@@ -76,7 +74,6 @@ RANGE_TOL = 1e-12  # relative agreement of recorded end points with the spec's
 # The least margin a certificate may claim (the toolkit's own, verify.lmi.DEFAULT_MARGIN): below it
 # the strict inequalities would stand on rounding (~ m eps |A|² |P| for the re-check's products).
 MIN_MARGIN = 1e-9
-STABILITY_RHO_GAP = 1e-6  # the range certificate's rate where the spec's decay requirement is looser: 1 - this
 
 
 def bernstein_vertices(coefficients) -> np.ndarray:
@@ -365,7 +362,7 @@ def _pieces(evidence: dict, n_axes: int, n_states: int) -> list:
 
 
 def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: list, axes: list,
-          all_states: list, rate: float) -> tuple[list[Finding], tuple | None]:
+          all_states: list) -> tuple[list[Finding], tuple | None]:
     """Findings for one certified cell and its box as ((lo, hi) per axis) (None if malformed)."""
     try:
         lo, hi = (float(v) for v in cell["stiffness"])
@@ -382,8 +379,6 @@ def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: lis
         m = len(states)
         P = _matrix(cell["P"], "P", m)
         rho, margin = float(cell["decay_rate"]), float(cell["margin"])
-        if not rho <= rate:
-            return [Finding(where + ")", False, f"its rate {rho!r} is above the rate {rate!r} the check proves")], None
         damping = [float(b) for b in cell["dampings"]]
         scaling = np.asarray(cell["state_scaling"], dtype=float)
         if scaling.shape != (m,) or not np.all(np.isfinite(scaling)) or not np.all(scaling > 0):
@@ -458,27 +453,19 @@ def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping
         all_states = [str(s) for s in evidence["states"]]
         tolerances = verdict["provenance"]["spec"]["uncertainty"]
         boxed = verdict["provenance"]["spec"]["verify"].get("box_certificate", True) is not False
-        required = min(math.exp(-float(verdict["provenance"]["spec"]["verify"]["min_decay_rate"])
-                                * float(verdict["provenance"]["spec"]["controller"]["sample_time"])),
-                       1.0 - STABILITY_RHO_GAP)
-        rate = float(evidence["rate"])
         spec_box = {str(f): (1.0 - float(t), 1.0 + float(t)) for f, t in tolerances.items()
                     if boxed and isinstance(t, (int, float)) and float(t) > 0}
     except (KeyError, TypeError, ValueError) as exc:
         return [Finding(RANGE_CHECK, False, f"malformed evidence: {exc!r}")]
     names = [a["name"] for a in axes[1:]]
     axes_ok = bool(axes) and axes[0]["name"] == "env_stiffness" and sorted(names) == sorted(spec_box)
-    findings = [Finding(f"{RANGE_CHECK} rate", rate <= required,
-                        f"every cell proves rho(A) < {rate!r}" + (
-                            "" if rate <= required else
-                            f", not the spec's decay requirement exp(-min_decay_rate T_s) = {required!r}")),
-                Finding(f"{RANGE_CHECK} axes", axes_ok,
+    findings = [Finding(f"{RANGE_CHECK} axes", axes_ok,
                         f"coordinates K_e and {names or 'no plant factor'}" + (
                             "" if axes_ok else f"; the spec's tolerance box has {sorted(spec_box)}"))]
     pieces = _pieces(evidence, len(axes), len(all_states))
     boxes, certified = [], axes_ok
     for k, cell in enumerate(cells):
-        cell_findings, box = _cell(k, cell if isinstance(cell, dict) else {}, damping, pieces, axes, all_states, rate)
+        cell_findings, box = _cell(k, cell if isinstance(cell, dict) else {}, damping, pieces, axes, all_states)
         findings += cell_findings
         certified = certified and all(f.ok for f in cell_findings)
         if box is not None:
@@ -490,7 +477,7 @@ def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping
     value = check.get("value")
     value = math.inf if value is None else float(value)
     passed = bool(check.get("passed"))
-    consistent = passed == (covers and certified and not failed and rate <= required) and (not passed or value == 0.0)
+    consistent = passed == (covers and certified and not failed) and (not passed or value == 0.0)
     findings.append(Finding(f"{RANGE_CHECK} verdict", consistent,
                             f"check {'passed' if passed else 'failed'} with value {value!r}; {len(cells)} cells, "
                             f"{len(failed)} recorded as not certified"

@@ -400,22 +400,20 @@ def check_lmi(spec: Spec) -> Check:
     )
 
 
-RANGE_TITLE = ("Stability at the required decay rate proved for every K_e in the range, every plant in the tolerance "
-               "box and arbitrary B(k) in [B_min, B_max]: one quadratic Lyapunov function per cell of the box")
-RANGE_TITLE_NOMINAL = ("Stability at the required decay rate proved for every K_e in the range and arbitrary B(k) in "
-                       "[B_min, B_max]: one quadratic Lyapunov function per stiffness cell (nominal plant: "
-                       "verify.box_certificate = false or no tolerance box)")
+RANGE_TITLE = ("Stability proved for every K_e in the range, every plant in the tolerance box and arbitrary B(k) "
+               "in [B_min, B_max]: one quadratic Lyapunov function per cell of the box")
+RANGE_TITLE_NOMINAL = ("Stability proved for every K_e in the range and arbitrary B(k) in [B_min, B_max]: one "
+                       "quadratic Lyapunov function per stiffness cell (nominal plant: verify.box_certificate = false "
+                       "or no tolerance box)")
 
 
 def check_range_certificate(spec: Spec) -> Check:
     """The LMI over the whole stiffness range and tolerance box, cell by cell
     (:mod:`fuzzimp.verify.range_certificate`).
 
-    Every cell proves ρ(A) < exp(-verify.min_decay_rate T_s) (the decay requirement of
-    ``exact_spectral_radius``, there judged at the grid's points; 1 - 1e-6 where it is looser). The
-    value is the share of the box (log K_e × the plant factors) no certified cell covers: 0
-    passes. A counterexample (a matrix of the loop with spectral radius at or above that rate, or a
-    damping cycle that grows as fast) is named in ``worst_case`` with its plant.
+    The value is the share of the box (log K_e × the plant factors) no certified cell covers: 0
+    passes. A counterexample (a matrix of the loop with spectral radius >= 1, or a damping cycle
+    that grows) is named in ``worst_case`` with its plant.
     """
     cert = certify_range(spec)
     ce = cert.counterexample

@@ -77,10 +77,10 @@ from fuzzimp.design.model.linear import (
 )
 from fuzzimp.design.model.polynomial import BranchSwitch, NotPolynomial
 from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_parameters, loop_structure
-from fuzzimp.design.requirements import PLANT_TOLERANCES, damping_extremes, decay_limit
+from fuzzimp.design.requirements import PLANT_TOLERANCES, damping_extremes
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SolverFailure
-from fuzzimp.verify.lmi import STABILITY_RHO_GAP, stability_certificate
+from fuzzimp.verify.lmi import stability_certificate
 
 __all__ = ["RangeCertificate", "certificate_key", "certify_range", "FIRST_CELLS", "MAX_SOLVES", "MIN_CELL_WIDTH"]
 
@@ -118,7 +118,6 @@ class RangeCertificate:
     dampings: tuple[float, ...]
     degree: list[int] | None  # per coordinate (K_e, then each plant factor), the largest of the cells
     plant_box: tuple[tuple[str, float, float], ...] = ()  # (field, 1 - t, 1 + t) of each factor with a tolerance
-    rate: float = 1.0 - STABILITY_RHO_GAP  # the ρ every cell proves: ρ(A) < rate (certificate_rate)
     cells: list[dict] = field(default_factory=list)  # certified
     failed: list[dict] = field(default_factory=list)  # not certified, with why
     counterexample: dict | None = None
@@ -158,13 +157,11 @@ class RangeCertificate:
             "method": "one common quadratic Lyapunov function per cell of the stiffness range x tolerance box, "
                       "over the Bernstein control points of A (exact polynomial in K_e, b, K_T, R, 1/J, 1/L) at "
                       "both damping ends (A is on their segment)",
-            "proves": (f"V(x) = x'Px falls by rho^2 = {self.rate:.12g}^2 or more per sample (so the decay "
-                       "requirement, or stability where it is looser) for " + (
-                           "every K_e in the range, every plant in the tolerance box and every B(k) in [B_min, "
-                           "B_max], switching arbitrarily" if self.plant_box else
-                           "every K_e in the range and every B(k) in [B_min, B_max], switching arbitrarily; "
-                           "nominal plant (no tolerance box)")),
-            "rate": self.rate, "stiffness_range": list(self.stiffness_range), "dampings": list(self.dampings),
+            "proves": "every K_e in the range, every plant in the tolerance box and every B(k) in [B_min, B_max], "
+                      "switching arbitrarily" if self.plant_box else
+                      "every K_e in the range and every B(k) in [B_min, B_max], switching arbitrarily; nominal "
+                      "plant (no tolerance box)",
+            "stiffness_range": list(self.stiffness_range), "dampings": list(self.dampings),
             "plant_box": {name: [lo, hi] for name, lo, hi in self.plant_box},
             "degree": self.degree, "axes": _axes(self.plant_box), "states": list(LINEAR_STATES),
             "pieces": [_piece_record(piece) for piece in self.pieces],
@@ -195,13 +192,6 @@ def plant_box(spec: Spec) -> tuple[tuple[str, float, float], ...]:
                  for f in PLANT_TOLERANCES if getattr(u, f) > 0)
 
 
-def certificate_rate(spec: Spec) -> float:
-    """The ρ the range certificate proves in every cell: the spec's decay requirement
-    ``exp(-verify.min_decay_rate T_s)`` (:func:`~fuzzimp.design.requirements.decay_limit`), or the
-    stability rate ``1 - STABILITY_RHO_GAP`` where that requirement is looser."""
-    return min(decay_limit(spec), 1.0 - STABILITY_RHO_GAP)
-
-
 def certify_range(spec: Spec) -> RangeCertificate:
     """Certify the stiffness range × the tolerance box × the law's damping range cell by cell
     (module docstring)."""
@@ -215,7 +205,7 @@ def certify_range(spec: Spec) -> RangeCertificate:
         p[PARAMETERS["impedance_damping"]] = b
         parameters.append(p)
     box = plant_box(spec) if spec.verify.box_certificate else ()
-    out = RangeCertificate((lo, hi), dampings, None, box, rate=certificate_rate(spec))
+    out = RangeCertificate((lo, hi), dampings, None, box)
     out.context = (spec, structure)
     out.segment_residual = _damping_segment_residual(spec, structure, dampings, lo, hi)
     if not out.segment_residual <= SEGMENT_RTOL:
@@ -235,7 +225,7 @@ def certify_range(spec: Spec) -> RangeCertificate:
         out.failed = [{**_Box(lo, hi, box).record(), "reason": "the tolerance box's polynomial is too large"}]
         out.wall_time = time.perf_counter() - start
         return out
-    out.counterexample = _scanned_counterexample(spec, structure, dampings, lo, hi, box, out.rate)
+    out.counterexample = _scanned_counterexample(spec, structure, dampings, lo, hi, box)
     if out.counterexample is not None:  # an unstable matrix of the loop: no certificate can exist
         out.failed = [{**_Box(lo, hi, box).record(), "reason": "not attempted: the loop is unstable in the box"}]
     if out.counterexample is None:
@@ -299,7 +289,7 @@ def certificate_key(spec: Spec) -> str:
     what = json.dumps({"version": HINT_VERSION, "parameters": loop_parameters(spec).tolist(),
                        "structure": repr(structure), "operating_point": [x.tolist(), r.tolist()],
                        "dampings": sorted(set(damping_extremes(spec))),
-                       "range": list(spec.environment.stiffness_range), "rate": certificate_rate(spec),
+                       "range": list(spec.environment.stiffness_range),
                        "box": plant_box(spec) if spec.verify.box_certificate else []}, sort_keys=True)
     return hashlib.sha256(what.encode()).hexdigest()[:32]
 
@@ -376,7 +366,7 @@ def _replayed(out: RangeCertificate, parameters, hint: list) -> bool:
                 return False
             P = np.array(record["P"], float)
             rho, margin = float(record["decay_rate"]), float(record["margin"])
-            if P.shape != (cell["kept"].size,) * 2 or not np.all(np.isfinite(P)) or not 0.0 <= rho <= out.rate:
+            if P.shape != (cell["kept"].size,) * 2 or not np.all(np.isfinite(P)) or not 0.0 <= rho < 1.0:
                 return False
             P = 0.5 * (P + P.T)
             eigs = np.linalg.eigvalsh(P)
@@ -480,8 +470,7 @@ def _certify_cell(out: RangeCertificate, cell: dict):
     points = cell["vertices"]
     recent = out.recent.setdefault(cell["piece"], []) if cell["piece"] is not None else []
     for earlier in reversed(recent):
-        if earlier.P.shape == points.shape[1:] and earlier.decay_rate <= out.rate and _all_hold(
-                points, earlier.P, earlier.decay_rate, earlier.margin):
+        if earlier.P.shape == points.shape[1:] and _all_hold(points, earlier.P, earlier.decay_rate, earlier.margin):
             out.inherited += 1
             return _Hinted(earlier.P, earlier.decay_rate, earlier.margin), ""
     corners = cell["corners"]  # the SDP starts on the corners nearest instability (its cost grows with its matrices)
@@ -496,7 +485,7 @@ def _certify_cell(out: RangeCertificate, cell: dict):
             return None, f"the budget of {MAX_SOLVES} SDP solves was spent"
         out.solves += 1
         try:  # (a point cell's control points repeat along K_e: each distinct matrix once)
-            cert = stability_certificate(list(np.unique(points[active], axis=0)), rho=out.rate)
+            cert = stability_certificate(list(np.unique(points[active], axis=0)))
         except SolverFailure as exc:
             return None, f"{SOLVER_FAILED}: {exc}"
         if not cert.feasible:
@@ -607,9 +596,7 @@ def _conclusion(out: RangeCertificate) -> str:
         return ""
     ce = out.counterexample
     if ce is not None:
-        what = (">= 1" if ce["spectral_radius"] >= 1.0 else
-                f">= {out.rate:.9g}, slower than the decay verify.min_decay_rate requires,")
-        return (f"counterexample: spectral radius {ce['spectral_radius']:.9g} {what} at K_e = "
+        return (f"counterexample: spectral radius {ce['spectral_radius']:.9g} >= 1 at K_e = "
                 f"{ce['env_stiffness']:.6g} N m/rad" + _plant_text(ce.get("plant_scale"))
                 + (f", {ce['where']}" if ce.get("where") else f", B = {ce['damping']:.6g}"))
     first = out.failed[0]
@@ -644,12 +631,11 @@ def _corner_columns(spec: Spec, dampings, k: np.ndarray, box) -> tuple[np.ndarra
     return np.array(K), np.array(B), np.array(columns).T, factors
 
 
-def _scanned_counterexample(spec: Spec, structure, dampings, lo: float, hi: float, box,
-                            rate: float) -> dict | None:
+def _scanned_counterexample(spec: Spec, structure, dampings, lo: float, hi: float, box) -> dict | None:
     """First, a cheap search for an unstable matrix of the loop: ``SCAN_STIFFNESSES`` log-spaced
     stiffnesses of the nominal plant at the damping ends and ``SCAN_DAMPINGS`` dampings between,
     and ``SCAN_CORNER_STIFFNESSES`` at every corner of the tolerance box at the damping ends. The
-    worst one with spectral radius >= ``rate``, if any (then no cell can be certified)."""
+    worst one with spectral radius >= 1, if any (then no cell can be certified)."""
     k = np.geomspace(lo, hi, SCAN_STIFFNESSES) if hi > lo else np.array([lo])
     b = np.linspace(dampings[0], dampings[-1], SCAN_DAMPINGS + 2) if len(dampings) == 2 else np.array(dampings)
     K, B = np.meshgrid(k, b, indexing="ij")
@@ -663,7 +649,7 @@ def _scanned_counterexample(spec: Spec, structure, dampings, lo: float, hi: floa
         K, B = np.concatenate([K, Kc]), np.concatenate([B, Bc])
         radii, factors = np.concatenate([radii, corner_radii]), factors + corner_factors
     i = int(np.argmax(radii))
-    if not radii[i] >= rate:
+    if not radii[i] >= 1.0:
         return None
     return {"env_stiffness": float(K[i]), "damping": float(B[i]), "spectral_radius": float(radii[i]),
             "plant_scale": factors[i],
@@ -781,7 +767,7 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
     flat_index = np.indices(grid).reshape(m, -1).T
     corner = np.flatnonzero(np.all((flat_index == 0) | (flat_index == grid - 1), axis=1))
     corners = np.concatenate([corner + j * flat_index.shape[0] for j in range(len(small))])
-    return {"box": box, "rate": out.rate, "dampings": list(out.dampings), "piece": index, "coefficients": small, "control": control,
+    return {"box": box, "dampings": list(out.dampings), "piece": index, "coefficients": small, "control": control,
             "vertices": np.concatenate([B.reshape(-1, k, k) for B in control]), "corners": corners,
             "kept": kept, "scale": scale, "degree": [int(d) - 1 for d in grid]}
 
@@ -822,10 +808,10 @@ def _cell_radii(cell: dict, sigmas) -> np.ndarray:
 
 def _unstable_point(cell: dict, sigmas, radii: np.ndarray | None = None) -> dict | None:
     """The least stable matrix of the loop itself in this cell at ``sigmas``, if its spectral radius
-    is >= the certificate's rate (``radii``: :func:`_cell_radii` of those sigmas, when already computed)."""
+    is >= 1 (``radii``: :func:`_cell_radii` of those sigmas, when already computed)."""
     radii = _cell_radii(cell, sigmas) if radii is None else radii
     i, j = np.unravel_index(int(np.argmax(radii)), radii.shape)
-    if not radii[i, j] >= cell["rate"]:
+    if not radii[i, j] >= 1.0:
         return None
     box = cell["box"]
     return {"env_stiffness": 0.5 * (box.a + box.b) + float(sigmas[j][0]) * 0.5 * (box.b - box.a),
@@ -861,7 +847,7 @@ def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
                 for index in word:
                     product = ends[index] @ product
                 growth = float(np.max(np.abs(np.linalg.eigvals(product)))) ** (1.0 / length)
-                if growth >= out.rate:
+                if growth >= 1.0:
                     sequence = ", ".join(f"{cell['dampings'][i]:.4g}" for i in word)
                     out.counterexample = {"env_stiffness": k, "damping": None, "spectral_radius": growth,
                                           "plant_scale": box_point(centre, box.factors),
@@ -877,7 +863,7 @@ def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
 def _unstable_inside(out: RangeCertificate, cell: dict) -> dict | None:
     """The least stable of the loop's matrices at dampings between the ends (ρ is not convex along
     the segment), at the cell's stiffness ends and middle and its plant box's centre; a
-    counterexample if one has ρ >= the certificate's rate."""
+    counterexample if one has ρ >= 1."""
     box = cell["box"]
     dampings = np.linspace(*cell["dampings"], INTERIOR_DAMPINGS + 2)[1:-1]
     spec, structure = out.context
@@ -890,7 +876,7 @@ def _unstable_inside(out: RangeCertificate, cell: dict) -> dict | None:
         radii = spectral_radii(transition_matrices(spec, [k] * dampings.size, dampings, structure=structure,
                                                    parameters=columns))
         i = int(np.argmax(radii))
-        if radii[i] >= out.rate and (worst is None or radii[i] > worst["spectral_radius"]):
+        if radii[i] >= 1.0 and (worst is None or radii[i] > worst["spectral_radius"]):
             worst = {"env_stiffness": k, "damping": float(dampings[i]), "spectral_radius": float(radii[i]),
                      "plant_scale": box_point(centre, box.factors)}
     return worst

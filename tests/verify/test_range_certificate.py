@@ -209,28 +209,6 @@ def test_an_unstable_plant_of_the_box_fails_the_check_with_that_plant():
     assert "damping x 0.2" in check.worst_case
 
 
-def test_a_plant_of_the_box_decaying_slower_than_required_fails_the_check_though_the_grid_passes():
-    # The certificate proves the spec's decay requirement rho <= exp(-min_decay_rate T_s), not only
-    # rho < 1. The seed's slowest mode: rho 0.99955162 at K_e = 1 for the nominal plant, 0.99955324
-    # at a corner of the box there (J x 0.95, b x 1.1, ...). A requirement between the two passes
-    # every grid point of the nominal plant; the certificate must find the corner.
-    nominal, corner = 0.99955162, 0.99955324
-    rate = -math.log(0.5 * (nominal + corner)) / 0.001
-    spec = load_spec(None, [f"verify.min_decay_rate={rate!r}"])
-    limit = math.exp(-rate * spec.controller.sample_time)
-    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=spec.environment.stiffness_range[1])
-    grid = stiffness_grid(spec, spec.verify.grid_points)
-    assert np.max(spectral_radii(transition_matrices(spec, grid, structure=structure))) < limit  # the grid passes
-    check = check_range_certificate(spec)
-    assert not check.passed and check.evidence["rate"] == limit
-    found = check.evidence["counterexample"]
-    assert found and "slower than the decay verify.min_decay_rate requires" in check.reason
-    column = PlantCase(found["env_stiffness"], tuple(found["plant_scale"].items())).parameter_column(spec)
-    own = transition_matrices(spec, [found["env_stiffness"]], [found["damping"]], structure=structure,
-                              parameters=column[:, None])
-    assert limit <= spectral_radii(own)[0] < 1.0  # stable, too slow: the loop's own matrix, re-derived
-
-
 def test_an_instability_between_the_grid_points_is_found_with_its_stiffness():
     # The direct-drive example with a smaller derivative gain is unstable only for K_e in about
     # [4,400, 5,700] N m/rad, which falls between two points of a 9-point grid.
@@ -415,14 +393,6 @@ def _edit_negative_rate(v):
     _cells(v)[1]["decay_rate"] = -2.0  # rho² = 4: A^T P A < 4 P holds for an unstable A
 
 
-def _edit_slower_rate(v):
-    _cells(v)[1]["decay_rate"] = 0.9999999  # still stable, but slower than the decay the check claims
-
-
-def _edit_check_rate(v):
-    _evidence(v)["rate"] = 0.9999999  # every cell within it, but it is not the spec's decay requirement
-
-
 def _edit_tiny_margin(v):
     _cells(v)[1]["margin"] = 1e-300  # a strictness that stands on rounding
 
@@ -454,8 +424,6 @@ def _edit_value(v):
     (_edit_axes, "the spec's tolerance box has"),
     (_drop_cell, "is in no certified cell"),
     (_edit_negative_rate, "is not in [0, 1)"),
-    (_edit_slower_rate, "is above the rate 0.99990000"),
-    (_edit_check_rate, "not the spec's decay requirement"),
     (_edit_tiny_margin, "a certificate needs a margin in [1e-09, 1)"),
     (_edit_range_sliver, "not 1.0 to 100.0"),
     (_edit_malformed_bounds, "malformed cell: stiffness bounds"),
@@ -495,7 +463,7 @@ def test_dampings_off_the_segment_of_the_ends_fail_the_check(monkeypatch):
 def test_an_sdp_solver_that_fails_certifies_nothing(monkeypatch):
     from fuzzimp.errors import SolverFailure
 
-    def broken(vertices, rho):
+    def broken(vertices):
         raise SolverFailure("the solver crashed", status="solver_error")
 
     monkeypatch.setattr(range_certificate, "stability_certificate", broken)
