@@ -33,7 +33,10 @@ the affine change of coordinates), computes the tensor Bernstein control points
 (:func:`bernstein_tensor`: their convex hull holds A at every point of the cell) and checks:
 
 6. every cell as in 1-3, at every control point of every damping end, and the cell's dampings
-   span the law's range as in 4;
+   span the law's range as in 4; the check's rate is at most the spec's decay requirement
+   ``exp(-verify.min_decay_rate T_s)`` (or ``1 - 1e-6`` where that is looser), and the share of
+   the box in cells whose own rate is within it (they prove the decay, the others stability) is
+   the recorded ``decay_share``;
 7. the cells cover the spec's box: the axes are K_e and every factor with a tolerance, each
    cell lies in [K_lo, K_hi] × [1 - t, 1 + t]..., and the union of the certified cells is the
    whole box (every elementary box of the grid their bounds make is inside one of them, the
@@ -74,6 +77,7 @@ RANGE_TOL = 1e-12  # relative agreement of recorded end points with the spec's
 # The least margin a certificate may claim (the toolkit's own, verify.lmi.DEFAULT_MARGIN): below it
 # the strict inequalities would stand on rounding (~ m eps |A|² |P| for the re-check's products).
 MIN_MARGIN = 1e-9
+STABILITY_RHO_GAP = 1e-6  # the range certificate's rate where the spec's decay requirement is looser: 1 - this
 
 
 def bernstein_vertices(coefficients) -> np.ndarray:
@@ -453,31 +457,51 @@ def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping
         all_states = [str(s) for s in evidence["states"]]
         tolerances = verdict["provenance"]["spec"]["uncertainty"]
         boxed = verdict["provenance"]["spec"]["verify"].get("box_certificate", True) is not False
+        required = min(math.exp(-float(verdict["provenance"]["spec"]["verify"]["min_decay_rate"])
+                                * float(verdict["provenance"]["spec"]["controller"]["sample_time"])),
+                       1.0 - STABILITY_RHO_GAP)
+        rate = float(evidence["rate"])
+        recorded_share = float(evidence["decay_share"])
         spec_box = {str(f): (1.0 - float(t), 1.0 + float(t)) for f, t in tolerances.items()
                     if boxed and isinstance(t, (int, float)) and float(t) > 0}
     except (KeyError, TypeError, ValueError) as exc:
         return [Finding(RANGE_CHECK, False, f"malformed evidence: {exc!r}")]
     names = [a["name"] for a in axes[1:]]
     axes_ok = bool(axes) and axes[0]["name"] == "env_stiffness" and sorted(names) == sorted(spec_box)
-    findings = [Finding(f"{RANGE_CHECK} axes", axes_ok,
+    findings = [Finding(f"{RANGE_CHECK} rate", rate <= required,
+                        f"every cell proves rho(A) < {rate!r}" + (
+                            "" if rate <= required else
+                            f", not the spec's decay requirement exp(-min_decay_rate T_s) = {required!r}")),
+                Finding(f"{RANGE_CHECK} axes", axes_ok,
                         f"coordinates K_e and {names or 'no plant factor'}" + (
                             "" if axes_ok else f"; the spec's tolerance box has {sorted(spec_box)}"))]
     pieces = _pieces(evidence, len(axes), len(all_states))
-    boxes, certified = [], axes_ok
+    boxes, decayed, certified = [], [], axes_ok
     for k, cell in enumerate(cells):
         cell_findings, box = _cell(k, cell if isinstance(cell, dict) else {}, damping, pieces, axes, all_states)
         findings += cell_findings
         certified = certified and all(f.ok for f in cell_findings)
         if box is not None:
             boxes.append(box)
+            if all(f.ok for f in cell_findings) and float(cell["decay_rate"]) <= rate:
+                decayed.append(box)
     whole = [tuple(stiffness_range)] + [spec_box.get(n, (math.nan, math.nan)) for n in names]
     covers, why = covered(boxes, whole) if axes_ok else (False, "the axes are not the spec's")
     findings.append(Finding(f"{RANGE_CHECK} cover", covers or not check.get("passed"),
                             f"{len(boxes)} certified cells" + (" cover the box" if covers else f": {why}")))
+    whole_widths = [math.log(whole[0][1] / whole[0][0]) if whole[0][1] > whole[0][0] else 1.0] + [
+        hi - lo for lo, hi in whole[1:]]
+    share = math.fsum(math.prod((math.log(b[0][1] / b[0][0]) if whole[0][1] > whole[0][0] else 1.0,
+                                 *(hi - lo for lo, hi in b[1:]))) / math.prod(whole_widths) for b in decayed)
+    share = min(1.0, share) if axes_ok else 0.0
+    shares_ok = recorded_share is not None and abs(share - recorded_share) <= 1e-9
+    findings.append(Finding(f"{RANGE_CHECK} decay share", shares_ok,
+                            f"cells proving rho < {rate!r} (the decay requirement) cover {share:.6g} of the box"
+                            + ("" if shares_ok else f", not the recorded decay_share {recorded_share!r}")))
     value = check.get("value")
     value = math.inf if value is None else float(value)
     passed = bool(check.get("passed"))
-    consistent = passed == (covers and certified and not failed) and (not passed or value == 0.0)
+    consistent = passed == (covers and certified and not failed and rate <= required) and (not passed or value == 0.0)
     findings.append(Finding(f"{RANGE_CHECK} verdict", consistent,
                             f"check {'passed' if passed else 'failed'} with value {value!r}; {len(cells)} cells, "
                             f"{len(failed)} recorded as not certified"

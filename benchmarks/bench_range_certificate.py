@@ -154,6 +154,7 @@ def main() -> dict:
             "passed": check.passed, "uncertified_share": check.value, "cells": len(ev["cells"]),
             "failed_cells": len(ev["failed_cells"]), "plant_box": ev["plant_box"], "degree": ev["degree"],
             "pieces": len(ev["pieces"]), "solves": ev["solves"], "counterexample": ev["counterexample"],
+            "rate": ev["rate"], "decay_share": ev["decay_share"],
             "reason": check.reason, "repeats": repeats, "range_time_s": statistics.median(range_times),
             "point_lmi_time_s": statistics.median(point_times),
             "cost_ratio_to_point_lmi": statistics.median(range_times) / statistics.median(point_times),
@@ -165,7 +166,8 @@ def main() -> dict:
         }
         results["cases"][name] = row
         print(f"{name:50s} {'PROVED' if check.passed else 'not proved':10s} cells {row['cells']:4d} "
-              f"solves {row['solves']:4d} {'box' if boxed else 'nominal'}  x{row['cost_ratio_to_point_lmi']:.1f} of "
+              f"solves {row['solves']:4d} decay on {row['decay_share']:.3g} {'box' if boxed else 'nominal'}  "
+              f"x{row['cost_ratio_to_point_lmi']:.1f} of "
               f"the point LMI, hints x{row['with_hints_ratio_to_scratch']:.2f}  witness max rho {witness:.9f}  "
               f"{check.reason[:90]}", flush=True)
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

@@ -282,6 +282,16 @@ def _lmi_blocks(run: RunInputs) -> list[Any]:
             *_range_blocks(run)]
 
 
+def _rate_text(value: Any) -> str:
+    rate = as_float(value)
+    return f"{rate:.9g}" if rate is not None else NOT_COMPUTABLE
+
+
+def _share_text(value: Any) -> str:
+    share = as_float(value)
+    return f"{100.0 * share:.4g} %" if share is not None else NOT_COMPUTABLE
+
+
 def _range_blocks(run: RunInputs) -> list[Any]:
     """The range certificate: what it proved, over how many cells, or where it stopped."""
     check = run.check("lmi_range_certificate")
@@ -309,14 +319,17 @@ def _range_blocks(run: RunInputs) -> list[Any]:
                       "no tolerances)")
                    + (f" and every damping B(k) in [{format_number(min(dampings))}, {format_number(max(dampings))}], "
                       "switching arbitrarily from sample to sample" if len(dampings) > 1 else " with the fixed damping")
-                   + f": {len(cells)} cells, each with one quadratic Lyapunov function valid for every matrix the "
-                     f"loop can have in it (A is an exact polynomial there, of degrees {format_value(ev.get('degree'))} "
+                   + f": {len(cells)} cells, each with one quadratic Lyapunov function that falls for every matrix "
+                     f"the loop can have in it, by the required decay (rho = {_rate_text(ev.get('rate'))} per sample) "
+                     f"on {_share_text(ev.get('decay_share'))} of the box (A is an exact polynomial there, of degrees {format_value(ev.get('degree'))} "
                      "in K_e and each factor, enclosed by its Bernstein control points). Every inequality can be "
                      "re-checked from verdict.json with `fimp certificate check`.")
     else:
         summary = f"Not proved over the whole box: {check.reason or 'no reason recorded'}"
     counter = ev.get("counterexample") or {}
-    stats = (("certified cells", len(cells)), ("cells not certified", len(failed)),
+    stats = (("required rate (rho per sample)", as_float(ev.get("rate"))),
+             ("share of the box proved at that rate", as_float(ev.get("decay_share"))), ("certified cells", len(cells)),
+             ("cells not certified", len(failed)),
              ("uncertified share of the box", check.value), ("degrees (K_e, factors)", ev.get("degree")),
              ("SDP solves", ev.get("solves")), ("damping segment residual", ev.get("damping_segment_residual")),
              ("wall time [s]", ev.get("wall_time")))

@@ -401,19 +401,24 @@ def check_lmi(spec: Spec) -> Check:
 
 
 RANGE_TITLE = ("Stability proved for every K_e in the range, every plant in the tolerance box and arbitrary B(k) "
-               "in [B_min, B_max]: one quadratic Lyapunov function per cell of the box")
-RANGE_TITLE_NOMINAL = ("Stability proved for every K_e in the range and arbitrary B(k) in [B_min, B_max]: one "
-                       "quadratic Lyapunov function per stiffness cell (nominal plant: verify.box_certificate = false "
-                       "or no tolerance box)")
+               "in [B_min, B_max], and the required decay rate where the evidence's decay_share says: one "
+               "quadratic Lyapunov function per cell of the box")
+RANGE_TITLE_NOMINAL = ("Stability proved for every K_e in the range and arbitrary B(k) in [B_min, B_max], and the "
+                       "required decay rate where the evidence's decay_share says: one quadratic Lyapunov function "
+                       "per stiffness cell (nominal plant: verify.box_certificate = false or no tolerance box)")
 
 
 def check_range_certificate(spec: Spec) -> Check:
     """The LMI over the whole stiffness range and tolerance box, cell by cell
     (:mod:`fuzzimp.verify.range_certificate`).
 
-    The value is the share of the box (log K_e × the plant factors) no certified cell covers: 0
-    passes. A counterexample (a matrix of the loop with spectral radius >= 1, or a damping cycle
-    that grows) is named in ``worst_case`` with its plant.
+    Each cell proves ρ(A) < exp(-verify.min_decay_rate T_s) (the decay requirement of
+    ``exact_spectral_radius``, there judged at the grid's points; 1 - 1e-6 where it is looser) or,
+    where no certificate at that rate exists and no matrix decays slower, stability alone
+    (``decay_share`` is the share proved at the rate). The value is the share of the box (log K_e
+    × the plant factors) no certified cell covers: 0 passes. A counterexample (a matrix of the loop
+    with spectral radius at or above the required rate, or a damping cycle that grows as fast) is
+    named in ``worst_case`` with its plant and fails the check.
     """
     cert = certify_range(spec)
     ce = cert.counterexample
@@ -426,7 +431,7 @@ def check_range_certificate(spec: Spec) -> Check:
         where = f"K_e in [{first[0]:.6g}, {first[1]:.6g}] N m/rad"
     else:
         where = f"{len(cert.cells)} cells, degrees {cert.degree} in K_e" + "".join(
-            f", {name}" for name, _, _ in cert.plant_box)
+            f", {name}" for name, _, _ in cert.plant_box) + f"; the decay rate proved on {cert.decay_share:.4g} of it"
     title = RANGE_TITLE if cert.plant_box else RANGE_TITLE_NOMINAL
     return _decide(spec, RANGE_CHECK, title, cert.uncertified_share, where, evidence=cert.evidence(),
                    reason=cert.reason)

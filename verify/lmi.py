@@ -308,10 +308,10 @@ def common_lyapunov(
     )
 
 
-def stability_certificate(vertex_matrices: Iterable[np.ndarray], *,
-                          margin: float = DEFAULT_MARGIN) -> LyapunovCertificate:
-    """:func:`common_lyapunov` at the stability rate alone (``rho = 1 - STABILITY_RHO_GAP``, no
-    bisection), posed for Clarabel directly: the same SDP (module docstring) and the same
+def stability_certificate(vertex_matrices: Iterable[np.ndarray], *, margin: float = DEFAULT_MARGIN,
+                          rho: float | None = None) -> LyapunovCertificate:
+    """:func:`common_lyapunov` at one rate, no bisection: ``rho`` (in (0, 1); default the
+    stability rate ``1 - STABILITY_RHO_GAP``), posed for Clarabel directly: the same SDP (module docstring) and the same
     acceptance (only a solved status whose P passes the numpy re-check), without cvxpy's
     canonicalisation, which is most of the time of a small SDP solved many times (the range
     certificate's cells).
@@ -334,7 +334,8 @@ def stability_certificate(vertex_matrices: Iterable[np.ndarray], *,
     vertices = _validated_vertices(vertex_matrices)
     _require_in_open_interval("margin", margin, 0.0, 1.0)
     radii = _radii(vertices)
-    rho = 1.0 - STABILITY_RHO_GAP
+    rho = 1.0 - STABILITY_RHO_GAP if rho is None else float(rho)
+    _require_in_open_interval("rho", rho, 0.0, 1.0)
     worst = int(np.argmax(radii))
     if not radii[worst] < rho:
         return _certificate(vertices, radii, "CLARABEL", margin, start, 0, "not_solved",

@@ -77,10 +77,10 @@ from fuzzimp.design.model.linear import (
 )
 from fuzzimp.design.model.polynomial import BranchSwitch, NotPolynomial
 from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_parameters, loop_structure
-from fuzzimp.design.requirements import PLANT_TOLERANCES, damping_extremes
+from fuzzimp.design.requirements import PLANT_TOLERANCES, damping_extremes, decay_limit
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SolverFailure
-from fuzzimp.verify.lmi import stability_certificate
+from fuzzimp.verify.lmi import STABILITY_RHO_GAP, stability_certificate
 
 __all__ = ["RangeCertificate", "certificate_key", "certify_range", "FIRST_CELLS", "MAX_SOLVES", "MIN_CELL_WIDTH"]
 
@@ -118,6 +118,7 @@ class RangeCertificate:
     dampings: tuple[float, ...]
     degree: list[int] | None  # per coordinate (K_e, then each plant factor), the largest of the cells
     plant_box: tuple[tuple[str, float, float], ...] = ()  # (field, 1 - t, 1 + t) of each factor with a tolerance
+    rate: float = 1.0 - STABILITY_RHO_GAP  # the ρ every cell proves: ρ(A) < rate (certificate_rate)
     cells: list[dict] = field(default_factory=list)  # certified
     failed: list[dict] = field(default_factory=list)  # not certified, with why
     counterexample: dict | None = None
@@ -144,6 +145,12 @@ class RangeCertificate:
         return out
 
     @property
+    def decay_share(self) -> float:
+        """Share of the box covered by cells that prove the decay requirement (``rate``), not only
+        stability."""
+        return min(1.0, math.fsum(self.share(c) for c in self.cells if c["decay_rate"] <= self.rate))
+
+    @property
     def uncertified_share(self) -> float:
         """Share of the box (log K_e × the tolerance box) not covered by a certified cell."""
         if not self.failed:
@@ -157,10 +164,13 @@ class RangeCertificate:
             "method": "one common quadratic Lyapunov function per cell of the stiffness range x tolerance box, "
                       "over the Bernstein control points of A (exact polynomial in K_e, b, K_T, R, 1/J, 1/L) at "
                       "both damping ends (A is on their segment)",
-            "proves": "every K_e in the range, every plant in the tolerance box and every B(k) in [B_min, B_max], "
-                      "switching arbitrarily" if self.plant_box else
-                      "every K_e in the range and every B(k) in [B_min, B_max], switching arbitrarily; nominal "
-                      "plant (no tolerance box)",
+            "proves": ("stability (V(x) = x'Px falls at every sample) for " + (
+                "every K_e in the range, every plant in the tolerance box and every B(k) in [B_min, B_max], "
+                "switching arbitrarily" if self.plant_box else
+                "every K_e in the range and every B(k) in [B_min, B_max], switching arbitrarily; nominal plant "
+                "(no tolerance box)") + f"; on the share decay_share of it, by rho = {self.rate:.12g} or more per "
+                "sample (the decay requirement; each cell's decay_rate says which)"),
+            "rate": self.rate, "decay_share": self.decay_share,
             "stiffness_range": list(self.stiffness_range), "dampings": list(self.dampings),
             "plant_box": {name: [lo, hi] for name, lo, hi in self.plant_box},
             "degree": self.degree, "axes": _axes(self.plant_box), "states": list(LINEAR_STATES),
@@ -179,6 +189,7 @@ class _Box:
     a: float
     b: float
     factors: tuple[tuple[str, float, float], ...]
+    rate: float | None = None  # the ρ to prove on it: None, the certificate's; 1 - STABILITY_RHO_GAP after a fallback
 
     def record(self) -> dict:
         return {"stiffness": [self.a, self.b], "plant_box": {n: [lo, hi] for n, lo, hi in self.factors}}
@@ -190,6 +201,13 @@ def plant_box(spec: Spec) -> tuple[tuple[str, float, float], ...]:
     u = spec.uncertainty
     return tuple((f, 1.0 - float(getattr(u, f)), 1.0 + float(getattr(u, f)))
                  for f in PLANT_TOLERANCES if getattr(u, f) > 0)
+
+
+def certificate_rate(spec: Spec) -> float:
+    """The ρ the range certificate proves in every cell: the spec's decay requirement
+    ``exp(-verify.min_decay_rate T_s)`` (:func:`~fuzzimp.design.requirements.decay_limit`), or the
+    stability rate ``1 - STABILITY_RHO_GAP`` where that requirement is looser."""
+    return min(decay_limit(spec), 1.0 - STABILITY_RHO_GAP)
 
 
 def certify_range(spec: Spec) -> RangeCertificate:
@@ -205,7 +223,7 @@ def certify_range(spec: Spec) -> RangeCertificate:
         p[PARAMETERS["impedance_damping"]] = b
         parameters.append(p)
     box = plant_box(spec) if spec.verify.box_certificate else ()
-    out = RangeCertificate((lo, hi), dampings, None, box)
+    out = RangeCertificate((lo, hi), dampings, None, box, rate=certificate_rate(spec))
     out.context = (spec, structure)
     out.segment_residual = _damping_segment_residual(spec, structure, dampings, lo, hi)
     if not out.segment_residual <= SEGMENT_RTOL:
@@ -225,7 +243,7 @@ def certify_range(spec: Spec) -> RangeCertificate:
         out.failed = [{**_Box(lo, hi, box).record(), "reason": "the tolerance box's polynomial is too large"}]
         out.wall_time = time.perf_counter() - start
         return out
-    out.counterexample = _scanned_counterexample(spec, structure, dampings, lo, hi, box)
+    out.counterexample = _scanned_counterexample(spec, structure, dampings, lo, hi, box, out.rate)
     if out.counterexample is not None:  # an unstable matrix of the loop: no certificate can exist
         out.failed = [{**_Box(lo, hi, box).record(), "reason": "not attempted: the loop is unstable in the box"}]
     if out.counterexample is None:
@@ -289,7 +307,7 @@ def certificate_key(spec: Spec) -> str:
     what = json.dumps({"version": HINT_VERSION, "parameters": loop_parameters(spec).tolist(),
                        "structure": repr(structure), "operating_point": [x.tolist(), r.tolist()],
                        "dampings": sorted(set(damping_extremes(spec))),
-                       "range": list(spec.environment.stiffness_range),
+                       "range": list(spec.environment.stiffness_range), "rate": certificate_rate(spec),
                        "box": plant_box(spec) if spec.verify.box_certificate else []}, sort_keys=True)
     return hashlib.sha256(what.encode()).hexdigest()[:32]
 
@@ -401,7 +419,7 @@ def _refine(out: RangeCertificate, parameters: list, todo: list[_Box]) -> None:
             width = GROWTH * math.log(last["stiffness"][1] / last["stiffness"][0])
             if math.log(cell.b / cell.a) > 1.5 * width:
                 middle = cell.a * math.exp(width)
-                todo[:0] = [_Box(cell.a, middle, cell.factors), _Box(middle, cell.b, cell.factors)]
+                todo[:0] = [_Box(cell.a, middle, cell.factors, cell.rate), _Box(middle, cell.b, cell.factors, cell.rate)]
                 continue
         evaluated += 1
         try:
@@ -448,9 +466,22 @@ def _attempt(out: RangeCertificate, parameters: list, box: _Box) -> list[_Box]:
         out.failed.append({**box.record(), "reason": note})
         return []
     narrow = box.b / box.a - 1.0 < POINT_TEST_WIDTH  # only then ask whether an end fails as a point
+    stability = 1.0 - STABILITY_RHO_GAP
+    decay = cell["rate"] < stability
     if axes and out.solves < MAX_SOLVES and not (
-            narrow and any(_point_fails(out, parameters, k) for k in (box.a, box.b))):
-        return _split(box, _split_axis(out, parameters, cell, axes))
+            narrow and any(_point_fails(out, parameters, k, (), cell["rate"]) for k in (box.a, box.b))):
+        axis = _split_axis(out, parameters, cell, axes)
+        if axis == 0 or not decay:  # (the decay is not pursued into the plant box: it falls back here)
+            return _split(box, axis)
+    if decay and not out.failed and out.solves < MAX_SOLVES:
+        # the decay requirement cannot be proved on this cell (nor on a narrower one in K_e): search it
+        # for a matrix that decays slower (a counterexample: the check fails), else prove stability
+        # alone on it
+        record = _diagnosed(cell, note, out)
+        if out.counterexample is not None:
+            out.failed.append(record)
+            return []
+        return [_Box(box.a, box.b, box.factors, stability)]
     if out.failed:  # the check has failed already: the first failure was searched for a counterexample
         out.failed.append({**box.record(), "reason": f"no common quadratic Lyapunov function on the cell "
                                                      f"(not refined after the first failure): {note}"})
@@ -470,7 +501,8 @@ def _certify_cell(out: RangeCertificate, cell: dict):
     points = cell["vertices"]
     recent = out.recent.setdefault(cell["piece"], []) if cell["piece"] is not None else []
     for earlier in reversed(recent):
-        if earlier.P.shape == points.shape[1:] and _all_hold(points, earlier.P, earlier.decay_rate, earlier.margin):
+        if earlier.P.shape == points.shape[1:] and earlier.decay_rate <= cell["rate"] and _all_hold(
+                points, earlier.P, earlier.decay_rate, earlier.margin):
             out.inherited += 1
             return _Hinted(earlier.P, earlier.decay_rate, earlier.margin), ""
     corners = cell["corners"]  # the SDP starts on the corners nearest instability (its cost grows with its matrices)
@@ -485,7 +517,7 @@ def _certify_cell(out: RangeCertificate, cell: dict):
             return None, f"the budget of {MAX_SOLVES} SDP solves was spent"
         out.solves += 1
         try:  # (a point cell's control points repeat along K_e: each distinct matrix once)
-            cert = stability_certificate(list(np.unique(points[active], axis=0)))
+            cert = stability_certificate(list(np.unique(points[active], axis=0)), rho=cell["rate"])
         except SolverFailure as exc:
             return None, f"{SOLVER_FAILED}: {exc}"
         if not cert.feasible:
@@ -545,19 +577,19 @@ def _split_axis(out: RangeCertificate, parameters, cell: dict, axes: list[int]) 
     if not plant_axes:
         return 0
     if 0 not in axes or (box.b / box.a - 1.0 < BOX_POINT_WIDTH and any(
-            _point_fails(out, parameters, k, box.factors) for k in (box.a, box.b))):
+            _point_fails(out, parameters, k, box.factors, cell["rate"]) for k in (box.a, box.b))):
         return _widest(cell, plant_axes)
     return 0
 
 
-def _point_fails(out: RangeCertificate, parameters, k: float, factors=()) -> bool:
+def _point_fails(out: RangeCertificate, parameters, k: float, factors=(), rate: float | None = None) -> bool:
     """Whether the plant box ``factors`` (the nominal plant: ``()``) has no certificate even at
     the one stiffness ``k`` (then no cut along K_e can help). A nominal point is its own piece (the
     box's piece has the plant's coordinates) and is not kept in the evidence."""
-    key = (k, factors)
+    key = (k, factors, rate)
     if key not in out.point_results:
         try:
-            cell = _cell(out, parameters, _Box(k, k, factors), own_piece=not factors)
+            cell = _cell(out, parameters, _Box(k, k, factors, rate), own_piece=not factors)
             out.point_results[key] = _certify_cell(out, cell)[0] is not None
         except NotPolynomial:
             out.point_results[key] = False
@@ -579,14 +611,14 @@ def _widest(cell: dict, axes: list[int]) -> int:
 def _split(box: _Box, axis: int) -> list[_Box]:
     if axis == 0:
         middle = math.sqrt(box.a * box.b)
-        return [_Box(box.a, middle, box.factors), _Box(middle, box.b, box.factors)]
+        return [_Box(box.a, middle, box.factors, box.rate), _Box(middle, box.b, box.factors, box.rate)]
     name, lo, hi = box.factors[axis - 1]
     middle = 0.5 * (lo + hi)
     halves = []
     for part in ((lo, middle), (middle, hi)):
         factors = list(box.factors)
         factors[axis - 1] = (name, *part)
-        halves.append(_Box(box.a, box.b, tuple(factors)))
+        halves.append(_Box(box.a, box.b, tuple(factors), box.rate))
     return halves
 
 
@@ -596,7 +628,9 @@ def _conclusion(out: RangeCertificate) -> str:
         return ""
     ce = out.counterexample
     if ce is not None:
-        return (f"counterexample: spectral radius {ce['spectral_radius']:.9g} >= 1 at K_e = "
+        what = (">= 1" if ce["spectral_radius"] >= 1.0 else
+                f">= {out.rate:.9g}, slower than the decay verify.min_decay_rate requires,")
+        return (f"counterexample: spectral radius {ce['spectral_radius']:.9g} {what} at K_e = "
                 f"{ce['env_stiffness']:.6g} N m/rad" + _plant_text(ce.get("plant_scale"))
                 + (f", {ce['where']}" if ce.get("where") else f", B = {ce['damping']:.6g}"))
     first = out.failed[0]
@@ -631,11 +665,12 @@ def _corner_columns(spec: Spec, dampings, k: np.ndarray, box) -> tuple[np.ndarra
     return np.array(K), np.array(B), np.array(columns).T, factors
 
 
-def _scanned_counterexample(spec: Spec, structure, dampings, lo: float, hi: float, box) -> dict | None:
+def _scanned_counterexample(spec: Spec, structure, dampings, lo: float, hi: float, box,
+                            rate: float) -> dict | None:
     """First, a cheap search for an unstable matrix of the loop: ``SCAN_STIFFNESSES`` log-spaced
     stiffnesses of the nominal plant at the damping ends and ``SCAN_DAMPINGS`` dampings between,
     and ``SCAN_CORNER_STIFFNESSES`` at every corner of the tolerance box at the damping ends. The
-    worst one with spectral radius >= 1, if any (then no cell can be certified)."""
+    worst one with spectral radius >= ``rate``, if any (then no cell can be certified)."""
     k = np.geomspace(lo, hi, SCAN_STIFFNESSES) if hi > lo else np.array([lo])
     b = np.linspace(dampings[0], dampings[-1], SCAN_DAMPINGS + 2) if len(dampings) == 2 else np.array(dampings)
     K, B = np.meshgrid(k, b, indexing="ij")
@@ -649,7 +684,7 @@ def _scanned_counterexample(spec: Spec, structure, dampings, lo: float, hi: floa
         K, B = np.concatenate([K, Kc]), np.concatenate([B, Bc])
         radii, factors = np.concatenate([radii, corner_radii]), factors + corner_factors
     i = int(np.argmax(radii))
-    if not radii[i] >= 1.0:
+    if not radii[i] >= rate:
         return None
     return {"env_stiffness": float(K[i]), "damping": float(B[i]), "spectral_radius": float(radii[i]),
             "plant_scale": factors[i],
@@ -767,7 +802,7 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
     flat_index = np.indices(grid).reshape(m, -1).T
     corner = np.flatnonzero(np.all((flat_index == 0) | (flat_index == grid - 1), axis=1))
     corners = np.concatenate([corner + j * flat_index.shape[0] for j in range(len(small))])
-    return {"box": box, "dampings": list(out.dampings), "piece": index, "coefficients": small, "control": control,
+    return {"box": box, "rate": out.rate if box.rate is None else box.rate, "limit": out.rate, "dampings": list(out.dampings), "piece": index, "coefficients": small, "control": control,
             "vertices": np.concatenate([B.reshape(-1, k, k) for B in control]), "corners": corners,
             "kept": kept, "scale": scale, "degree": [int(d) - 1 for d in grid]}
 
@@ -808,10 +843,10 @@ def _cell_radii(cell: dict, sigmas) -> np.ndarray:
 
 def _unstable_point(cell: dict, sigmas, radii: np.ndarray | None = None) -> dict | None:
     """The least stable matrix of the loop itself in this cell at ``sigmas``, if its spectral radius
-    is >= 1 (``radii``: :func:`_cell_radii` of those sigmas, when already computed)."""
+    is >= the certificate's rate (``radii``: :func:`_cell_radii` of those sigmas, when already computed)."""
     radii = _cell_radii(cell, sigmas) if radii is None else radii
     i, j = np.unravel_index(int(np.argmax(radii)), radii.shape)
-    if not radii[i, j] >= 1.0:
+    if not radii[i, j] >= cell["limit"]:
         return None
     box = cell["box"]
     return {"env_stiffness": 0.5 * (box.a + box.b) + float(sigmas[j][0]) * 0.5 * (box.b - box.a),
@@ -847,7 +882,7 @@ def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
                 for index in word:
                     product = ends[index] @ product
                 growth = float(np.max(np.abs(np.linalg.eigvals(product)))) ** (1.0 / length)
-                if growth >= 1.0:
+                if growth >= out.rate:
                     sequence = ", ".join(f"{cell['dampings'][i]:.4g}" for i in word)
                     out.counterexample = {"env_stiffness": k, "damping": None, "spectral_radius": growth,
                                           "plant_scale": box_point(centre, box.factors),
@@ -863,7 +898,7 @@ def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
 def _unstable_inside(out: RangeCertificate, cell: dict) -> dict | None:
     """The least stable of the loop's matrices at dampings between the ends (ρ is not convex along
     the segment), at the cell's stiffness ends and middle and its plant box's centre; a
-    counterexample if one has ρ >= 1."""
+    counterexample if one has ρ >= the certificate's rate."""
     box = cell["box"]
     dampings = np.linspace(*cell["dampings"], INTERIOR_DAMPINGS + 2)[1:-1]
     spec, structure = out.context
@@ -876,7 +911,7 @@ def _unstable_inside(out: RangeCertificate, cell: dict) -> dict | None:
         radii = spectral_radii(transition_matrices(spec, [k] * dampings.size, dampings, structure=structure,
                                                    parameters=columns))
         i = int(np.argmax(radii))
-        if radii[i] >= 1.0 and (worst is None or radii[i] > worst["spectral_radius"]):
+        if radii[i] >= out.rate and (worst is None or radii[i] > worst["spectral_radius"]):
             worst = {"env_stiffness": k, "damping": float(dampings[i]), "spectral_radius": float(radii[i]),
                      "plant_scale": box_point(centre, box.factors)}
     return worst

@@ -209,6 +209,51 @@ def test_an_unstable_plant_of_the_box_fails_the_check_with_that_plant():
     assert "damping x 0.2" in check.worst_case
 
 
+def test_a_plant_of_the_box_decaying_slower_than_required_fails_the_check_though_the_grid_passes():
+    # The certificate proves the spec's decay requirement rho <= exp(-min_decay_rate T_s), not only
+    # rho < 1. The seed's slowest mode: rho 0.99955162 at K_e = 1 for the nominal plant, 0.99955324
+    # at a corner of the box there (J x 0.95, b x 1.1, ...). A requirement between the two passes
+    # every grid point of the nominal plant; the certificate must find the corner.
+    nominal, corner = 0.99955162, 0.99955324
+    rate = -math.log(0.5 * (nominal + corner)) / 0.001
+    spec = load_spec(None, [f"verify.min_decay_rate={rate!r}"])
+    limit = math.exp(-rate * spec.controller.sample_time)
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=spec.environment.stiffness_range[1])
+    grid = stiffness_grid(spec, spec.verify.grid_points)
+    assert np.max(spectral_radii(transition_matrices(spec, grid, structure=structure))) < limit  # the grid passes
+    check = check_range_certificate(spec)
+    assert not check.passed and check.evidence["rate"] == limit
+    found = check.evidence["counterexample"]
+    assert found and "slower than the decay verify.min_decay_rate requires" in check.reason
+    column = PlantCase(found["env_stiffness"], tuple(found["plant_scale"].items())).parameter_column(spec)
+    own = transition_matrices(spec, [found["env_stiffness"]], [found["damping"]], structure=structure,
+                              parameters=column[:, None])
+    assert limit <= spectral_radii(own)[0] < 1.0  # stable, too slow: the loop's own matrix, re-derived
+
+
+def test_where_the_decay_cannot_be_proved_and_nothing_decays_slower_stability_alone_is_proved():
+    # The shipped fuzzy design near K_e = 100 with a requirement of 0.1045 1/s: every matrix of the
+    # loop there decays faster (the loop's own, below), but no common P falls that fast at both
+    # damping ends, so the cells prove stability alone and say so (decay_share 0); not a failure.
+    spec = _design("fuzzy.toml", "fuzzy.design.json", ["environment.stiffness_range=[90.0, 100.0]",
+                                                       "verify.min_decay_rate=0.1045", "verify.lmi_stiffness_points=2"])
+    limit = math.exp(-0.1045 * spec.controller.sample_time)
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=100.0)
+    k = np.repeat(np.geomspace(90.0, 100.0, 200), 5)
+    b = np.tile(np.linspace(spec.fuzzy.damping_min, spec.fuzzy.damping_max, 5), 200)
+    assert np.max(spectral_radii(transition_matrices(spec, k, b, structure=structure))) < limit  # nothing slower
+    check = check_range_certificate(spec)
+    assert check.passed and check.evidence["counterexample"] is None
+    assert check.evidence["decay_share"] == 0.0 and check.evidence["rate"] == limit
+    assert {c["decay_rate"] for c in check.evidence["cells"]} == {1.0 - 1e-6}
+    assert "the decay rate proved on 0 of it" in check.worst_case
+    verdict = json.loads(json.dumps(Verdict(checks=(check_lmi(spec), check),
+                                            provenance={"spec": spec_to_mapping(spec)}).to_dict()))
+    findings = check_verdict(verdict)
+    assert all(f.ok for f in findings if f.where.startswith(("cell ", "lmi_range"))), [
+        f.line() for f in findings if not f.ok]
+
+
 def test_an_instability_between_the_grid_points_is_found_with_its_stiffness():
     # The direct-drive example with a smaller derivative gain is unstable only for K_e in about
     # [4,400, 5,700] N m/rad, which falls between two points of a 9-point grid.
@@ -393,6 +438,14 @@ def _edit_negative_rate(v):
     _cells(v)[1]["decay_rate"] = -2.0  # rho² = 4: A^T P A < 4 P holds for an unstable A
 
 
+def _edit_slower_rate(v):
+    _cells(v)[1]["decay_rate"] = 0.9999999  # still stable, but no longer in the share proved at the rate
+
+
+def _edit_check_rate(v):
+    _evidence(v)["rate"] = 0.9999999  # every cell within it, but it is not the spec's decay requirement
+
+
 def _edit_tiny_margin(v):
     _cells(v)[1]["margin"] = 1e-300  # a strictness that stands on rounding
 
@@ -424,6 +477,8 @@ def _edit_value(v):
     (_edit_axes, "the spec's tolerance box has"),
     (_drop_cell, "is in no certified cell"),
     (_edit_negative_rate, "is not in [0, 1)"),
+    (_edit_slower_rate, "not the recorded decay_share"),
+    (_edit_check_rate, "not the spec's decay requirement"),
     (_edit_tiny_margin, "a certificate needs a margin in [1e-09, 1)"),
     (_edit_range_sliver, "not 1.0 to 100.0"),
     (_edit_malformed_bounds, "malformed cell: stiffness bounds"),
@@ -463,7 +518,7 @@ def test_dampings_off_the_segment_of_the_ends_fail_the_check(monkeypatch):
 def test_an_sdp_solver_that_fails_certifies_nothing(monkeypatch):
     from fuzzimp.errors import SolverFailure
 
-    def broken(vertices):
+    def broken(vertices, rho):
         raise SolverFailure("the solver crashed", status="solver_error")
 
     monkeypatch.setattr(range_certificate, "stability_certificate", broken)
