@@ -85,7 +85,8 @@ from fuzzimp.verify.lmi import STABILITY_RHO_GAP, stability_certificate
 __all__ = ["RangeCertificate", "certificate_key", "certify_range", "FIRST_CELLS", "MAX_SOLVES", "MIN_CELL_WIDTH"]
 
 FIRST_CELLS = 8  # the stiffness range is first cut into this many log-equal cells (each the whole plant box)
-MAX_SOLVES = 800  # SDP solves before the check stops and fails (the shipped fuzzy design's box needs ~600)
+MAX_SOLVES = 1200  # SDP solves before the check stops and fails (the shipped fuzzy design's box needs ~1,000)
+DECAY_SOLVES = 400  # after this many solves new cells seek stability alone (the rest is left for it)
 MAX_CELLS = 2000  # cells evaluated (each one polynomial evaluation of the step graph per damping)
 GROWTH = 1.3  # a cell after a certified one is first tried this much wider (in log K_e) than it
 RECENT_PS = 4  # P's of the last SDPs tried on a cell before its own SDP (each a check at every control point)
@@ -468,7 +469,11 @@ def _attempt(out: RangeCertificate, parameters: list, box: _Box) -> list[_Box]:
     narrow = box.b / box.a - 1.0 < POINT_TEST_WIDTH  # only then ask whether an end fails as a point
     stability = 1.0 - STABILITY_RHO_GAP
     decay = cell["rate"] < stability
-    if axes and out.solves < MAX_SOLVES and not (
+    # at the decay rate, a cell whose plant box has no certificate even at one of its end stiffnesses
+    # falls back at once (no cut along K_e can help there, and the decay is not pursued into the box)
+    hopeless = decay and not out.failed and any(
+        _point_fails(out, parameters, k, box.factors, cell["rate"]) for k in (box.a, box.b))
+    if axes and out.solves < MAX_SOLVES and not hopeless and not (
             narrow and any(_point_fails(out, parameters, k, (), cell["rate"]) for k in (box.a, box.b))):
         axis = _split_axis(out, parameters, cell, axes)
         if axis == 0 or not decay:  # (the decay is not pursued into the plant box: it falls back here)
@@ -802,7 +807,8 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
     flat_index = np.indices(grid).reshape(m, -1).T
     corner = np.flatnonzero(np.all((flat_index == 0) | (flat_index == grid - 1), axis=1))
     corners = np.concatenate([corner + j * flat_index.shape[0] for j in range(len(small))])
-    return {"box": box, "rate": out.rate if box.rate is None else box.rate, "limit": out.rate, "dampings": list(out.dampings), "piece": index, "coefficients": small, "control": control,
+    rate = box.rate if box.rate is not None else out.rate if out.solves < DECAY_SOLVES else 1.0 - STABILITY_RHO_GAP
+    return {"box": box, "rate": rate, "limit": out.rate, "dampings": list(out.dampings), "piece": index, "coefficients": small, "control": control,
             "vertices": np.concatenate([B.reshape(-1, k, k) for B in control]), "corners": corners,
             "kept": kept, "scale": scale, "degree": [int(d) - 1 for d in grid]}
 

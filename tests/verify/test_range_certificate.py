@@ -254,6 +254,15 @@ def test_where_the_decay_cannot_be_proved_and_nothing_decays_slower_stability_al
         f.line() for f in findings if not f.ok]
 
 
+def test_once_half_the_solve_budget_is_spent_new_cells_seek_stability_alone_and_say_so(monkeypatch):
+    # The decay attempts may not eat the budget stability needs (the shipped fuzzy design's whole
+    # box needs most of it): past DECAY_SOLVES, cells are tried at the stability rate only.
+    monkeypatch.setattr(range_certificate, "DECAY_SOLVES", 0)
+    check = check_range_certificate(load_spec(None, ["verify.box_certificate=false"]))
+    assert check.passed and check.evidence["decay_share"] == 0.0
+    assert {c["decay_rate"] for c in check.evidence["cells"]} == {1.0 - 1e-6}
+
+
 def test_an_instability_between_the_grid_points_is_found_with_its_stiffness():
     # The direct-drive example with a smaller derivative gain is unstable only for K_e in about
     # [4,400, 5,700] N m/rad, which falls between two points of a 9-point grid.
