@@ -470,8 +470,9 @@ def _attempt(out: RangeCertificate, parameters: list, box: _Box) -> list[_Box]:
     stability = 1.0 - STABILITY_RHO_GAP
     decay = cell["rate"] < stability
     # at the decay rate, a cell whose plant box has no certificate even at one of its end stiffnesses
-    # falls back at once (no cut along K_e can help there, and the decay is not pursued into the box)
-    hopeless = decay and not out.failed and any(
+    # falls back at once (no cut along K_e can help there, and the decay is not pursued into the box;
+    # a nominal cell is cut as before: its point tests are the narrow ones below)
+    hopeless = decay and bool(box.factors) and not out.failed and any(
         _point_fails(out, parameters, k, box.factors, cell["rate"]) for k in (box.a, box.b))
     if axes and out.solves < MAX_SOLVES and not hopeless and not (
             narrow and any(_point_fails(out, parameters, k, (), cell["rate"]) for k in (box.a, box.b))):
