@@ -443,6 +443,15 @@ def covered(boxes: list, whole: list[tuple[float, float]]) -> tuple[bool, str]:
     return True, ""
 
 
+def _share(box: tuple, whole: list[tuple[float, float]]) -> float:
+    """A cell's share of the whole box: of log K_e (the first axis) times each plant factor's interval."""
+    (a, b), (lo, hi) = box[0], whole[0]
+    out = math.log(b / a) / math.log(hi / lo) if hi > lo else 1.0
+    for (c_lo, c_hi), (w_lo, w_hi) in zip(box[1:], whole[1:]):
+        out *= (c_hi - c_lo) / (w_hi - w_lo)
+    return out
+
+
 def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping: tuple[float, float]) -> list[Finding]:
     """Every claim of the range certificate (module docstring, 6-8)."""
     check = next((c for c in verdict["checks"] if c.get("name") == RANGE_CHECK), None)
@@ -489,12 +498,8 @@ def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping
     covers, why = covered(boxes, whole) if axes_ok else (False, "the axes are not the spec's")
     findings.append(Finding(f"{RANGE_CHECK} cover", covers or not check.get("passed"),
                             f"{len(boxes)} certified cells" + (" cover the box" if covers else f": {why}")))
-    whole_widths = [math.log(whole[0][1] / whole[0][0]) if whole[0][1] > whole[0][0] else 1.0] + [
-        hi - lo for lo, hi in whole[1:]]
-    share = math.fsum(math.prod((math.log(b[0][1] / b[0][0]) if whole[0][1] > whole[0][0] else 1.0,
-                                 *(hi - lo for lo, hi in b[1:]))) / math.prod(whole_widths) for b in decayed)
-    share = min(1.0, share) if axes_ok else 0.0
-    shares_ok = recorded_share is not None and abs(share - recorded_share) <= 1e-9
+    share = min(1.0, math.fsum(_share(b, whole) for b in decayed)) if axes_ok else 0.0
+    shares_ok = abs(share - recorded_share) <= 1e-9
     findings.append(Finding(f"{RANGE_CHECK} decay share", shares_ok,
                             f"cells proving rho < {rate!r} (the decay requirement) cover {share:.6g} of the box"
                             + ("" if shares_ok else f", not the recorded decay_share {recorded_share!r}")))

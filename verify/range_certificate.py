@@ -84,6 +84,7 @@ from fuzzimp.verify.lmi import STABILITY_RHO_GAP, stability_certificate
 
 __all__ = ["RangeCertificate", "certificate_key", "certify_range", "FIRST_CELLS", "MAX_SOLVES", "MIN_CELL_WIDTH"]
 
+STABILITY_RATE = 1.0 - STABILITY_RHO_GAP  # the ρ a cell proves where the decay requirement is looser or unprovable
 FIRST_CELLS = 8  # the stiffness range is first cut into this many log-equal cells (each the whole plant box)
 MAX_SOLVES = 1200  # SDP solves before the check stops and fails (the shipped fuzzy design's box needs ~1,000)
 DECAY_SOLVES = 400  # after this many solves new cells seek stability alone (the rest is left for it)
@@ -119,7 +120,7 @@ class RangeCertificate:
     dampings: tuple[float, ...]
     degree: list[int] | None  # per coordinate (K_e, then each plant factor), the largest of the cells
     plant_box: tuple[tuple[str, float, float], ...] = ()  # (field, 1 - t, 1 + t) of each factor with a tolerance
-    rate: float = 1.0 - STABILITY_RHO_GAP  # the ρ every cell proves: ρ(A) < rate (certificate_rate)
+    rate: float = STABILITY_RATE  # the ρ a cell proves where it can: ρ(A) < rate (certificate_rate)
     cells: list[dict] = field(default_factory=list)  # certified
     failed: list[dict] = field(default_factory=list)  # not certified, with why
     counterexample: dict | None = None
@@ -190,7 +191,7 @@ class _Box:
     a: float
     b: float
     factors: tuple[tuple[str, float, float], ...]
-    rate: float | None = None  # the ρ to prove on it: None, the certificate's; 1 - STABILITY_RHO_GAP after a fallback
+    rate: float | None = None  # the ρ to prove on it: STABILITY_RATE after a fallback; None, decided by _cell
 
     def record(self) -> dict:
         return {"stiffness": [self.a, self.b], "plant_box": {n: [lo, hi] for n, lo, hi in self.factors}}
@@ -207,8 +208,8 @@ def plant_box(spec: Spec) -> tuple[tuple[str, float, float], ...]:
 def certificate_rate(spec: Spec) -> float:
     """The ρ the range certificate proves in every cell: the spec's decay requirement
     ``exp(-verify.min_decay_rate T_s)`` (:func:`~fuzzimp.design.requirements.decay_limit`), or the
-    stability rate ``1 - STABILITY_RHO_GAP`` where that requirement is looser."""
-    return min(decay_limit(spec), 1.0 - STABILITY_RHO_GAP)
+    stability rate :data:`STABILITY_RATE` where that requirement is looser."""
+    return min(decay_limit(spec), STABILITY_RATE)
 
 
 def certify_range(spec: Spec) -> RangeCertificate:
@@ -454,7 +455,7 @@ def _attempt(out: RangeCertificate, parameters: list, box: _Box) -> list[_Box]:
         return []
     out.degree = list(np.maximum(out.degree, cell["degree"])) if out.degree else list(cell["degree"])
     out.degree = [int(d) for d in out.degree]
-    unstable = _unstable_point(cell, _corner_sigmas(cell))
+    unstable = _unstable_point(cell, _corner_sigmas(cell), out.rate)
     if unstable is not None:
         out.counterexample = unstable
         out.failed.append({**box.record(), "reason": "a matrix of the loop in this cell is unstable"})
@@ -467,8 +468,7 @@ def _attempt(out: RangeCertificate, parameters: list, box: _Box) -> list[_Box]:
         out.failed.append({**box.record(), "reason": note})
         return []
     narrow = box.b / box.a - 1.0 < POINT_TEST_WIDTH  # only then ask whether an end fails as a point
-    stability = 1.0 - STABILITY_RHO_GAP
-    decay = cell["rate"] < stability
+    decay = cell["rate"] < STABILITY_RATE
     # at the decay rate, a cell whose plant box has no certificate even at one of its end stiffnesses
     # falls back at once (no cut along K_e can help there, and the decay is not pursued into the box;
     # a nominal cell is cut as before: its point tests are the narrow ones below)
@@ -487,7 +487,7 @@ def _attempt(out: RangeCertificate, parameters: list, box: _Box) -> list[_Box]:
         if out.counterexample is not None:
             out.failed.append(record)
             return []
-        return [_Box(box.a, box.b, box.factors, stability)]
+        return [_Box(box.a, box.b, box.factors, STABILITY_RATE)]
     if out.failed:  # the check has failed already: the first failure was searched for a counterexample
         out.failed.append({**box.record(), "reason": f"no common quadratic Lyapunov function on the cell "
                                                      f"(not refined after the first failure): {note}"})
@@ -808,8 +808,8 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
     flat_index = np.indices(grid).reshape(m, -1).T
     corner = np.flatnonzero(np.all((flat_index == 0) | (flat_index == grid - 1), axis=1))
     corners = np.concatenate([corner + j * flat_index.shape[0] for j in range(len(small))])
-    rate = box.rate if box.rate is not None else out.rate if out.solves < DECAY_SOLVES else 1.0 - STABILITY_RHO_GAP
-    return {"box": box, "rate": rate, "limit": out.rate, "dampings": list(out.dampings), "piece": index, "coefficients": small, "control": control,
+    rate = box.rate if box.rate is not None else out.rate if out.solves < DECAY_SOLVES else STABILITY_RATE
+    return {"box": box, "rate": rate, "dampings": list(out.dampings), "piece": index, "coefficients": small, "control": control,
             "vertices": np.concatenate([B.reshape(-1, k, k) for B in control]), "corners": corners,
             "kept": kept, "scale": scale, "degree": [int(d) - 1 for d in grid]}
 
@@ -848,12 +848,13 @@ def _cell_radii(cell: dict, sigmas) -> np.ndarray:
     return np.array([spectral_radii(polynomial_values(C, np.array(sigmas))) for C in cell["coefficients"]])
 
 
-def _unstable_point(cell: dict, sigmas, radii: np.ndarray | None = None) -> dict | None:
+def _unstable_point(cell: dict, sigmas, limit: float, radii: np.ndarray | None = None) -> dict | None:
     """The least stable matrix of the loop itself in this cell at ``sigmas``, if its spectral radius
-    is >= the certificate's rate (``radii``: :func:`_cell_radii` of those sigmas, when already computed)."""
+    is >= ``limit`` (the certificate's rate; ``radii``: :func:`_cell_radii` of those sigmas, when
+    already computed)."""
     radii = _cell_radii(cell, sigmas) if radii is None else radii
     i, j = np.unravel_index(int(np.argmax(radii)), radii.shape)
-    if not radii[i, j] >= cell["limit"]:
+    if not radii[i, j] >= limit:
         return None
     box = cell["box"]
     return {"env_stiffness": 0.5 * (box.a + box.b) + float(sigmas[j][0]) * 0.5 * (box.b - box.a),
@@ -869,7 +870,7 @@ def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
     plants = [(0.0,) * (m - 1)] + list(itertools.product((-1.0, 1.0), repeat=m - 1)) if m > 1 else [()]
     scan = [(k, *pl) for k in np.linspace(-1.0, 1.0, SCAN_POINTS) for pl in plants]
     radii = _cell_radii(cell, scan)
-    unstable = _unstable_point(cell, scan, radii)
+    unstable = _unstable_point(cell, scan, out.rate, radii)
     record = {**box.record(), "reason": f"no common quadratic Lyapunov function on the cell: {note}",
               "max_spectral_radius_scanned": float(np.max(radii))}
     if unstable is None and len(cell["dampings"]) == 2:  # dampings inside the range, the loop's own matrices

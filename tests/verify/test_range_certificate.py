@@ -254,7 +254,17 @@ def test_where_the_decay_cannot_be_proved_and_nothing_decays_slower_stability_al
         f.line() for f in findings if not f.ok]
 
 
-def test_once_half_the_solve_budget_is_spent_new_cells_seek_stability_alone_and_say_so(monkeypatch):
+def test_the_checker_and_the_certificate_share_their_stability_rate():
+    # certificate.py keeps its own copy (it must import without the toolkit's solvers); a drift
+    # would make it demand a rate the certificate does not seek
+    from fuzzimp import certificate
+    from fuzzimp.verify import lmi
+
+    assert certificate.STABILITY_RHO_GAP == lmi.STABILITY_RHO_GAP
+    assert range_certificate.STABILITY_RATE == 1.0 - lmi.STABILITY_RHO_GAP
+
+
+def test_once_the_decay_solves_are_spent_new_cells_seek_stability_alone_and_say_so(monkeypatch):
     # The decay attempts may not eat the budget stability needs (the shipped fuzzy design's whole
     # box needs most of it): past DECAY_SOLVES, cells are tried at the stability rate only.
     monkeypatch.setattr(range_certificate, "DECAY_SOLVES", 0)
