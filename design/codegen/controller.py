@@ -161,24 +161,26 @@ double fimp_step(fimp_state *state, double position, double speed, double torque
 """
 
 
-# C99 fmin/fmax semantics written out: NaN in one argument returns the other (both NaN:
-# NaN), else the smaller/larger. CasADi's helpers call libm's fmin/fmax, which GCC does not
-# inline without -ffinite-math-only; the MATLAB-mode fuzzy law runs ~1,400 of them per step.
-# Two selects, not one with `||`: GCC turns `x < y ? x : y` into minsd and `y != y ? x : t` into
-# a cmov, where `(x < y || y != y) ? x : y` became a conditional jump per call, mispredicted on
-# the fuzzy law's data (3.1 against 1.5 us per loop step, benchmarks/bench_compiled_probe.py).
-_MIN_MAX = {"  return fmin(x, y);": "  double t = x < y ? x : y;\n  return y != y ? x : t;",
-            "  return fmax(x, y);": "  double t = x > y ? x : y;\n  return y != y ? x : t;"}
+# fmin/fmax as CasADi's VM evaluates them: NaN in one argument returns the other (both NaN:
+# NaN), else the smaller/larger, and x itself on a tie (fmin(0.0, -0.0) is 0.0, fmin(-0.0, 0.0)
+# is -0.0; tests/design/simulation/test_lanes.py holds every pair of special values to the VM).
+# CasADi's helpers call libm's fmin/fmax, which GCC does not inline without -ffinite-math-only;
+# the MATLAB-mode fuzzy law runs ~1,400 of them per step. Two selects, not one with `||`: GCC
+# turns `y < x ? y : x` into minsd and `x != x ? y : t` into a cmov, where one select with `||`
+# became a conditional jump per call, mispredicted on the fuzzy law's data (3.1 against 1.5 us
+# per loop step, benchmarks/bench_compiled_probe.py).
+_MIN_MAX = {"  return fmin(x, y);": "  double t = y < x ? y : x;\n  return x != x ? y : t;",
+            "  return fmax(x, y);": "  double t = y > x ? y : x;\n  return x != x ? y : t;"}
 
 
 def inline_min_max(source: str) -> str:
-    """CasADi's C with fmin/fmax as branch-free selects (same results, NaN included).
+    """CasADi's C with fmin/fmax as branch-free selects (the VM's results, NaN and signed zeros included).
 
     Examples
     --------
     >>> print(inline_min_max("  return fmin(x, y);"))
-      double t = x < y ? x : y;
-      return y != y ? x : t;
+      double t = y < x ? y : x;
+      return x != x ? y : t;
     """
     for call, select in _MIN_MAX.items():
         source = source.replace(call, select)

@@ -37,6 +37,7 @@ import numpy as np
 
 from fuzzimp.design.codegen.controller import inline_min_max
 from fuzzimp.design.model.loop import LoopStructure, closed_loop_step
+from fuzzimp.design.simulation.lanes import LANE_CFLAGS, UnsupportedStep, lane_source
 from fuzzimp.errors import SpecError
 
 __all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_loop", "compiles", "native_rollout"]
@@ -71,10 +72,24 @@ _DRIVER = """
    c, w) gives the next x and the NY outputs. z0 and z_end are NZ x runs; Y is (NY, runs, n)
    row-major: each output's trajectory of each run is contiguous, the layout the callers keep.
    Threads may roll disjoint run ranges of one call at once: nothing here is shared. */
+#ifdef FIMP_NO_LANES
+CASADI_SYMBOL_EXPORT int fimp_lane_count(void) { return 0; }
+static int fimp_lane_group(const casadi_real* z0, const casadi_real* R, casadi_int n, casadi_int first,
+                           casadi_int count, casadi_int runs, casadi_real* Y, casadi_real* z_end) {
+  (void) z0; (void) R; (void) n; (void) first; (void) count; (void) runs; (void) Y; (void) z_end;
+  return 1;
+}
+#else
+int fimp_lane_count(void);
+int fimp_lane_group(const casadi_real* z0, const casadi_real* R, casadi_int n, casadi_int first,
+                    casadi_int count, casadi_int runs, casadi_real* Y, casadi_real* z_end);
+#endif
+
 CASADI_SYMBOL_EXPORT int fimp_rollout(const casadi_real* z0, const casadi_real* R, casadi_int n,
                                       casadi_int r0, casadi_int r1, casadi_int runs,
-                                      casadi_real* Y, casadi_real* z_end) {
-  casadi_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2, run, k;
+                                      casadi_real* Y, casadi_real* z_end, int use_lanes) {
+  casadi_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2, run, k, count;
+  int lanes = use_lanes ? fimp_lane_count() : 0;
   const casadi_real** arg;
   casadi_real** res;
   casadi_int* iw;
@@ -93,7 +108,14 @@ CASADI_SYMBOL_EXPORT int fimp_rollout(const casadi_real* z0, const casadi_real* 
   w = (casadi_real*) malloc(sizeof(casadi_real) * (size_t) (sz_w > 0 ? sz_w : 1));
   buf = (casadi_real*) malloc(sizeof(casadi_real) * (2 * FIMP_NX + FIMP_NW + 1));
   failed = !arg || !res || !iw || !w || !buf;
-  for (run = r0; run < r1 && !failed; ++run) {
+  /* Whole groups of runs in lockstep on the lane step (lanes.py), and a last group of at least
+     half the lanes padded; what is left, and everything where there are no lanes, one by one. */
+  for (run = r0; lanes > 0 && run < r1 && !failed; run += count) {
+    count = r1 - run < lanes ? r1 - run : lanes;
+    if (2 * count < lanes) break;
+    failed = fimp_lane_group(z0, R, n, run, count, runs, Y, z_end);
+  }
+  for (; run < r1 && !failed; ++run) {
     x = buf;
     next = buf + FIMP_NX;
     hoisted = buf + 2 * FIMP_NX;
@@ -167,12 +189,15 @@ def _compiler(name: str | None) -> tuple[str, str] | None:
     return None
 
 
-def _source(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX) -> tuple[str, tuple[int, int, int, int, int]]:
-    """C of the step ``(x, r, c) -> (x_next, y)`` with its c-only parts hoisted, and the driver.
+def _source(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX) -> tuple[str, str | None, tuple[int, ...]]:
+    """C of the step ``(x, r, c) -> (x_next, y)`` with its c-only parts hoisted and the driver,
+    the lanes' translation unit (None where the lane emitter does not apply), and the sizes.
 
     ``casadi.extract_parametric`` splits the step into ``PRE(c) -> w``, evaluated once per run,
     and ``STEP(x, r, c, w)``: the operations are the same, only where they run changes (the
     MATLAB-mode law's 101-point output terms depend on its widths alone and leave the loop).
+    Both translation units evaluate that one STEP: CasADi's C for one run at a time, the lanes'
+    (:mod:`design.simulation.lanes`) for several runs at once.
     """
     stacked, symbols, parametric = ca.extract_parametric(ca.vertcat(x_next, y), c)
     w = ca.vertcat(*symbols) if symbols else ca.SX(0, 1)
@@ -187,7 +212,12 @@ def _source(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX) -> tuple[str,
     defines = "".join(f"#define FIMP_{k} {v}\n" for k, v in sizes.items())
     defines += ("#define FIMP_PRE fimp_native_pre\n#define FIMP_PRE_work fimp_native_pre_work\n"
                 "#define FIMP_STEP fimp_native_step\n#define FIMP_STEP_work fimp_native_step_work\n")
-    return inline_min_max(generator.dump()) + defines + _DRIVER, (nx + nc, nr, ny, nx, nw)
+    scalar = inline_min_max(generator.dump()) + defines + _DRIVER
+    try:
+        lane = None if scalar.count("\n") > LARGE_SOURCE_LINES else defines + lane_source(step)
+    except UnsupportedStep:
+        lane = None
+    return scalar, lane, (nx + nc, nr, ny, nx, nw)
 
 
 class NativeRollout:
@@ -206,11 +236,15 @@ class NativeRollout:
         self._fn.restype = ctypes.c_int
         double_p = ctypes.POINTER(ctypes.c_double)
         self._fn.argtypes = [double_p, double_p, ctypes.c_longlong, ctypes.c_longlong, ctypes.c_longlong,
-                             ctypes.c_longlong, double_p, double_p]
+                             ctypes.c_longlong, double_p, double_p, ctypes.c_int]
+        self.lanes = int(self._lib.fimp_lane_count())  # runs stepped at once; 0: one run at a time
 
-    def __call__(self, z0: np.ndarray, signals: np.ndarray, threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(self, z0: np.ndarray, signals: np.ndarray, threads: int = 1,
+                 lanes: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Roll every column of ``z0``; ``threads`` > 1 splits the runs over that many threads
-        (ctypes releases the GIL for the call; each run is computed exactly as serially)."""
+        (ctypes releases the GIL for the call; each run is computed exactly as serially).
+        ``lanes = False`` rolls every run on the scalar step (the same bits, for tests and
+        benchmarks)."""
         z0 = np.asfortranarray(z0, dtype=float).reshape(self.nz, -1, order="F")
         signals = np.asfortranarray(signals, dtype=float)
         runs, n = z0.shape[1], signals.shape[1]
@@ -223,11 +257,10 @@ class NativeRollout:
         outputs = (Y.ctypes.data_as(double_p), z_end.ctypes.data_as(double_p))
 
         def roll(bounds: tuple[int, int]) -> int:
-            return self._fn(*pointers, n, bounds[0], bounds[1], runs, *outputs)
+            return self._fn(*pointers, n, bounds[0], bounds[1], runs, *outputs, int(lanes))
 
-        parts = max(1, min(int(threads), runs))
-        edges = np.linspace(0, runs, parts + 1).astype(int)
-        ranges = list(zip(edges[:-1].tolist(), edges[1:].tolist()))
+        ranges = _thread_ranges(runs, int(threads), self.lanes if lanes else 0)
+        parts = len(ranges)
         if parts == 1:
             failed = [roll(ranges[0])]
         else:
@@ -236,6 +269,21 @@ class NativeRollout:
         if any(failed):
             raise MemoryError("the compiled rollout could not allocate its work arrays")
         return Y, z_end
+
+
+def _thread_ranges(runs: int, threads: int, lanes: int) -> list[tuple[int, int]]:
+    """``runs`` split into at most ``threads`` contiguous ranges, their edges on whole lane groups.
+
+    Examples
+    --------
+    >>> _thread_ranges(20, 2, 8), _thread_ranges(20, 2, 0), _thread_ranges(3, 4, 8)
+    ([(0, 8), (8, 20)], [(0, 10), (10, 20)], [(0, 3)])
+    """
+    unit = max(lanes, 1)
+    groups = -(-runs // unit)
+    parts = max(1, min(threads, groups))
+    edges = [min(runs, unit * (groups * k // parts)) for k in range(parts + 1)]
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a] or [(0, runs)]
 
 
 _POOLS: dict[int, ThreadPoolExecutor] = {}
@@ -252,14 +300,16 @@ def _pool(workers: int) -> ThreadPoolExecutor:
     return pool
 
 
-def _build(source: str, key: str, compiler: str, folder: Path, what: str) -> Path:
-    """The entry ``key``, compiled here unless another process compiled it meanwhile.
+def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, folder: Path, what: str) -> Path:
+    """The entry ``key`` (translation units ``(source, flags)`` linked into one shared library),
+    compiled here unless another process compiled it meanwhile.
 
     Builders of one entry take turns on a lock file (``native/.locks/<key>``, where ``fcntl``
     exists): the first compiles, the others wait and find the library made (one compile per
     machine and structure, not one per process started at once). The library itself is still
     compiled to a private temporary file and renamed into place, so a reader that does not lock
-    (or a platform without ``fcntl``) never loads a half-written file.
+    (or a platform without ``fcntl``) never loads a half-written file. The units compile at once
+    (one compiler process each), then link.
     """
     library = folder / f"{key}.so"
     if library.is_file():
@@ -271,12 +321,31 @@ def _build(source: str, key: str, compiler: str, folder: Path, what: str) -> Pat
         print(f"  ... compiling {what} to C (first use; cached in {folder})", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
-            c_file, so_file = Path(tmp) / "fimp_native.c", Path(tmp) / "fimp_native.so"
-            c_file.write_text(source, encoding="utf-8")
-            result = subprocess.run([compiler, *cflags(source), str(c_file), "-o", str(so_file), "-lm"],
+            objects, jobs = [], []
+            for k, (source, flags) in enumerate(units):
+                c_file, o_file = Path(tmp) / f"fimp_native_{k}.c", Path(tmp) / f"fimp_native_{k}.o"
+                c_file.write_text(source, encoding="utf-8")
+                objects.append(str(o_file))
+                jobs.append(subprocess.Popen([compiler, *(f for f in flags if f != "-shared"), "-c", str(c_file),
+                                              "-o", str(o_file)], stdout=subprocess.DEVNULL,
+                                             stderr=subprocess.PIPE, text=True))
+            errors = []
+            for job in jobs:
+                try:
+                    _, stderr = job.communicate(timeout=600)
+                except subprocess.TimeoutExpired:
+                    job.kill()
+                    job.communicate()
+                    stderr, job.returncode = "timed out after 600 s", -1
+                if job.returncode != 0:
+                    errors.append((stderr.strip().splitlines() or ["?"])[-1])
+            if errors:
+                raise OSError(f"{compiler} failed: {errors[0]}")
+            so_file = Path(tmp) / "fimp_native.so"
+            result = subprocess.run([compiler, "-shared", *objects, "-o", str(so_file), "-lm"],
                                     capture_output=True, text=True, timeout=600)
             if result.returncode != 0:
-                raise OSError(f"{compiler} failed: {(result.stderr.strip().splitlines() or ['?'])[-1]}")
+                raise OSError(f"{compiler} failed to link: {(result.stderr.strip().splitlines() or ['?'])[-1]}")
             os.replace(so_file, library)  # atomic: never half a file
         print(f"  ... compiled in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     return library
@@ -302,8 +371,8 @@ def _build_lock(folder: Path, key: str):
 _FALLBACK_SAID: list[str] = []
 
 
-def _library(source: str, backend: str, what: str) -> Path | None:
-    """The cached shared library of ``source`` (built on first use), or None for the VM."""
+def _library(units: list[tuple[str, tuple[str, ...]]], backend: str, what: str) -> Path | None:
+    """The cached shared library of ``units`` (built on first use), or None for the VM."""
     if backend == "vm":
         return None
     if backend not in BACKENDS:
@@ -313,9 +382,13 @@ def _library(source: str, backend: str, what: str) -> Path | None:
         if found is None:
             raise OSError("no C compiler found ($CC, cc or gcc)")
         compiler, version = found
-        key = hashlib.sha256("\0".join([source, compiler, version, " ".join(cflags(source)), ca.__version__])
-                             .encode()).hexdigest()[:32]
-        return _build(source, key, compiler, cache_dir() / "native", what)
+        parts = [compiler, version, ca.__version__]
+        for source, flags in units:
+            parts += [source, " ".join(flags)]
+            if "-march=native" in flags:  # what "native" means on this machine decides the code
+                parts.append(_target_identity(compiler) or "")
+        key = hashlib.sha256("\0".join(parts).encode()).hexdigest()[:32]
+        return _build(units, key, compiler, cache_dir() / "native", what)
     except OSError as exc:
         if backend == "compiled":
             raise SpecError("compute.backend", backend, "a working C compiler ($CC, cc or gcc)", str(exc)) from None
@@ -324,6 +397,48 @@ def _library(source: str, backend: str, what: str) -> Path | None:
             print(f"note: using CasADi's virtual machine for rollouts ({exc}); set compute.backend = \"vm\" "
                   "to choose it explicitly", file=sys.stderr, flush=True)
         return None
+
+
+@functools.lru_cache(maxsize=8)
+def _target_identity(compiler: str) -> str | None:
+    """A digest of the macros ``compiler -march=native`` predefines (the instruction sets it will
+    use here), or None where it does not take ``-march=native``: then no lanes are built."""
+    try:
+        result = subprocess.run([compiler, "-march=native", "-dM", "-E", "-x", "c", os.devnull],
+                                capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if result.returncode != 0:
+        return None
+    return hashlib.sha256("".join(sorted(result.stdout.splitlines(keepends=True))).encode()).hexdigest()
+
+
+_LANES_SAID: list[str] = []
+
+
+def _units(scalar: str, lane: str | None) -> list[list[tuple[str, tuple[str, ...]]]]:
+    """The builds to try in turn: the scalar unit with the lanes' (where they apply and the
+    compiler targets this machine), then the scalar unit alone."""
+    alone = [("#define FIMP_NO_LANES\n" + scalar, cflags(scalar))]
+    found = _compiler(os.environ.get("CC"))
+    if lane is None or found is None or _target_identity(found[0]) is None:
+        return [alone]
+    return [[(scalar, cflags(scalar)), (lane, LANE_CFLAGS)], alone]
+
+
+def _loop_library(scalar: str, lane: str | None, backend: str, what: str) -> Path | None:
+    """The library of the loop: with lanes where they build, else scalar (said once), else None
+    for the VM (as :func:`_library` decides)."""
+    builds = _units(scalar, lane)
+    for units in builds[:-1]:
+        try:
+            return _library(units, "compiled", what)
+        except SpecError as exc:
+            if not _LANES_SAID:
+                _LANES_SAID.append(str(exc))
+                print(f"note: the lockstep (vector) step did not build ({exc}); "
+                      "runs are rolled one at a time", file=sys.stderr, flush=True)
+    return _library(builds[-1], backend, what)
 
 
 def compile_loop(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX, backend: str,
@@ -335,8 +450,8 @@ def compile_loop(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX, backend:
     """
     if backend == "vm":
         return None
-    source, (nz, nr, ny, nx, nw) = _source(x, r, c, x_next, y)
-    library = _library(source, backend, what)
+    scalar, lane, (nz, nr, ny, nx, nw) = _source(x, r, c, x_next, y)
+    library = _loop_library(scalar, lane, backend, what)
     return None if library is None else NativeRollout(library, nz, nr, ny, nx, nw)
 
 
