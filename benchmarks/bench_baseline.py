@@ -95,7 +95,12 @@ def main() -> None:
     parser.add_argument("--baseline", default=DEFAULT_BASELINE,
                         help=f"the commit to compare against (default {DEFAULT_BASELINE})")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--only", default="", help="run the commands whose name contains this text")
+    parser.add_argument("--results", type=Path, default=RESULTS, help=f"where to write (default {RESULTS})")
     args = parser.parse_args()
+    commands = {name: arguments for name, arguments in COMMANDS.items() if args.only in name}
+    if not commands:
+        parser.error(f"--only {args.only!r} matches none of: " + "; ".join(COMMANDS))
     baseline = _git("rev-parse", args.baseline)
     results = {"baseline": baseline, "this_tree": _git("rev-parse", "HEAD"),
                "this_tree_has_uncommitted_changes": bool(_git("status", "--porcelain", "--untracked-files=no")),
@@ -103,7 +108,7 @@ def main() -> None:
                "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "repeats": args.repeats, "commands": {}}
     with tempfile.TemporaryDirectory() as tmp:
         trees = _trees(baseline, Path(tmp))
-        for c, (name, arguments) in enumerate(COMMANDS.items()):
+        for c, (name, arguments) in enumerate(commands.items()):
             times = {label: [] for label in trees}
             answers = {}
             for k in range(args.repeats + 1):  # the first of each is a warm-up (it may compile)
@@ -121,8 +126,8 @@ def main() -> None:
             print(f"{name}: baseline {median['baseline']:.2f} s, this tree {median['this tree']:.2f} s, "
                   f"ratio {entry['ratio_baseline_over_this_tree']:.2f}, same verdict {entry['same_verdict']}",
                   flush=True)
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(results, indent=2) + "\n")
+    args.results.parent.mkdir(parents=True, exist_ok=True)
+    args.results.write_text(json.dumps(results, indent=2) + "\n")
 
 
 if __name__ == "__main__":
