@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import io
 import json
-import zipfile
+import os
+import struct
+import time
 import xml.etree.ElementTree as ET
+import zlib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +19,7 @@ from fuzzimp.verify.run import VerificationRun
 from fuzzimp.verify.verdict import to_jsonable
 
 __all__ = ["write_verdict", "write_junit", "write_traces", "VERDICT_FILE", "JUNIT_FILE", "TRACES_FILE",
-           "FUZZY_FILE"]
+           "FUZZY_FILE", "write_npz"]
 
 VERDICT_FILE, JUNIT_FILE, TRACES_FILE, FUZZY_FILE = "verdict.json", "junit.xml", "traces.npz", "fuzzy.json"
 
@@ -75,11 +80,65 @@ def write_traces(folder: Path, run: VerificationRun) -> Path:
         arrays["torque_fixed"] = t["torque_fixed"]
     arrays.update({f"metric_{k}": v for k, v in t.get("metrics", {}).items()})
     path = folder / TRACES_FILE
-    # np.savez_compressed's zip at deflate level 1: the same format and (measured on a 200-point
-    # fuzzy sweep) the same size as its default level 6, in half the time: float trajectories
-    # compress by their zero bytes, not by the search a higher level buys.
-    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as archive:
-        for name, value in arrays.items():
-            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
-                np.lib.format.write_array(member, np.asarray(value, dtype=float), allow_pickle=False)
+    write_npz(path, arrays)
     return path
+
+
+def write_npz(path: Path, arrays: dict[str, np.ndarray], level: int = 1) -> None:
+    """``arrays`` as an ``.npz`` (np.load reads it; float64, no pickles), each member deflated at
+    ``level`` on its own thread.
+
+    The format is np.savez_compressed's: a zip64 archive of ``<name>.npy`` members, deflated. Level 1
+    (not savez_compressed's 6): measured on a 200-point fuzzy sweep, the same size in half the
+    time (float trajectories compress by their zero bytes, not by the search a higher level buys).
+    zlib's compressor and crc32 release the GIL, so the members (four 17 MB trajectories on a
+    200-point sweep) deflate on every core at once; ``zipfile`` writes one member at a time, so the
+    archive is laid out here (local headers, the central directory, the zip64 end records of
+    APPNOTE 6.3) around the deflated bytes. tests/reports/test_verdict_files.py reads it back with
+    np.load and ``zipfile.testzip`` and compares it with a ``zipfile``-written archive.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> path = Path(tempfile.mkdtemp()) / "t.npz"
+    >>> write_npz(path, {"a": np.arange(3.0), "b": np.eye(2)})
+    >>> with np.load(path) as data:
+    ...     sorted(data.files), data["a"].tolist(), data["b"].tolist()
+    (['a', 'b'], [0.0, 1.0, 2.0], [[1.0, 0.0], [0.0, 1.0]])
+    """
+    def deflated(item: tuple[str, np.ndarray]) -> tuple[bytes, int, int, int, bytes]:
+        name, value = item
+        buffer = io.BytesIO()
+        np.lib.format.write_array(buffer, np.asarray(value, dtype=float), allow_pickle=False)
+        raw = buffer.getbuffer()
+        compressor = zlib.compressobj(level, zlib.DEFLATED, -15)
+        data = compressor.compress(raw) + compressor.flush()
+        return f"{name}.npy".encode(), zlib.crc32(raw), raw.nbytes, len(data), data
+
+    items = list(arrays.items())
+    with ThreadPoolExecutor(max(1, min(len(items), os.cpu_count() or 1))) as pool:
+        members = list(pool.map(deflated, items))
+    when = time.localtime()
+    dos_time = (when.tm_hour << 11) | (when.tm_min << 5) | (when.tm_sec // 2)
+    dos_date = ((when.tm_year - 1980) << 9) | (when.tm_mon << 5) | when.tm_mday
+    directory, offset = [], 0
+    with open(path, "wb") as out:
+        for name, crc, size, packed, data in members:
+            extra = struct.pack("<HHQQ", 1, 16, size, packed)  # zip64: sizes
+            out.write(struct.pack("<IHHHHHIIIHH", 0x04034B50, 45, 0, 8, dos_time, dos_date, crc,
+                                  0xFFFFFFFF, 0xFFFFFFFF, len(name), len(extra)) + name + extra)
+            out.write(data)
+            central_extra = struct.pack("<HHQQQ", 1, 24, size, packed, offset)  # zip64: sizes, offset
+            directory.append(struct.pack("<IHHHHHHIIIHHHHHII", 0x02014B50, 45 | (3 << 8), 45, 0, 8, dos_time,
+                                         dos_date, crc, 0xFFFFFFFF, 0xFFFFFFFF, len(name), len(central_extra),
+                                         0, 0, 0, 0o644 << 16, 0xFFFFFFFF) + name + central_extra)
+            offset += 30 + len(name) + len(extra) + packed
+        central = b"".join(directory)
+        out.write(central)
+        count = len(members)
+        end64 = offset + len(central)
+        out.write(struct.pack("<IQHHIIQQQQ", 0x06064B50, 44, 45 | (3 << 8), 45, 0, 0, count, count,
+                              len(central), offset))
+        out.write(struct.pack("<IIQI", 0x07064B50, 0, end64, 1))
+        out.write(struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, min(count, 0xFFFF), min(count, 0xFFFF),
+                              min(len(central), 0xFFFFFFFF), 0xFFFFFFFF, 0))
