@@ -208,6 +208,24 @@ def _sweep_chunk(spec_mapping: dict, stiffness: np.ndarray, fixed_damping: bool,
     return metrics, _Sweep(batch.time, batch.torque, batch.position, batch.damping)
 
 
+LANE_GROUP = 8  # runs a compiled batch steps at once (design.simulation.lanes: 8 with AVX-512, 4 with AVX2)
+
+
+def lane_chunks(grid: np.ndarray, count: int) -> list[np.ndarray]:
+    """``grid`` in at most ``count`` contiguous chunks of whole lane groups (the last one holds
+    the remainder), so no chunk leaves a short group to the scalar step that a split made.
+
+    Examples
+    --------
+    >>> [c.size for c in lane_chunks(np.arange(200), 8)], [c.size for c in lane_chunks(np.arange(41), 4)]
+    ([24, 24, 24, 24, 24, 24, 24, 32], [8, 16, 8, 9])
+    """
+    groups = -(-grid.size // LANE_GROUP)
+    parts = max(1, min(count, groups))
+    edges = [min(grid.size, LANE_GROUP * (groups * k // parts)) for k in range(parts + 1)]
+    return [grid[a:b] for a, b in zip(edges[:-1], edges[1:]) if b > a]
+
+
 SPLIT_CHUNKS = 4  # chunks per process of a forked sweep, handed out as processes free up (runs differ in cost)
 SWEEP_PROGRESS_RUNS = 1000  # a forked sweep of this many runs or more reports its progress
 
@@ -222,7 +240,9 @@ def _sweep_tables(spec: Spec, grid: np.ndarray, variants: Sequence[bool], progre
     executor, mapping = executor_for(spec.compute), spec_to_mapping(spec)
     processes = 1 if executor.remote else _local_processes(spec, grid.size)
     if processes > 1:
-        chunks = [c for c in np.array_split(grid, SPLIT_CHUNKS * processes) if c.size]
+        # stiffest first: those runs cost the most (longer tails; measured up to 3x a soft chunk's
+        # time), so the cheap soft chunks are the ones left to even out the processes' ends
+        chunks = lane_chunks(grid, SPLIT_CHUNKS * processes)[::-1]
         single = _one_thread(spec)
         tasks = [(single, c, fixed, 1) for fixed in variants for c in chunks]
         sizes, total, reported = [c.size for _, c, _, _ in tasks], len(variants) * grid.size, [0.0]
@@ -235,7 +255,7 @@ def _sweep_tables(spec: Spec, grid: np.ndarray, variants: Sequence[bool], progre
                 progress(f"sweep: {runs:,} of {total:,} runs on {processes} local processes")
 
         parts = _forked_map(processes, _sweep_chunk, tasks, done)
-        return [_assembled(parts[k * len(chunks):(k + 1) * len(chunks)]) for k in range(len(variants))]
+        return [_assembled(parts[k * len(chunks):(k + 1) * len(chunks)][::-1]) for k in range(len(variants))]
     if not executor.remote:
         return [_assembled(executor.map(_sweep_chunk, [(mapping, grid, fixed, _workers(spec, fixed))]))
                 for fixed in variants]
