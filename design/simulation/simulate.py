@@ -186,38 +186,66 @@ def tail_applicability(ref: Reference, sample_time: float) -> str:
     return ""
 
 
-def _run_tail(structure: LoopStructure, Y: np.ndarray, x_end: np.ndarray, signals: np.ndarray, p: np.ndarray,
-              q: np.ndarray, backend: str = "vm") -> Tail:
-    """The whole-press tail of one run from its padded rollout (``Y`` (n_out, N + pad), ``x_end``)."""
+def _run_tails(structure: LoopStructure, Y_all: np.ndarray, x_end: np.ndarray, signals: np.ndarray,
+               parameters: np.ndarray, q: np.ndarray, backend: str = "vm") -> list[Tail]:
+    """The whole-press tail of every run from its padded rollout (``Y_all`` (n_out, runs, N + pad),
+    ``x_end`` (n_x, runs)).
+
+    A linearised future is checked against the nonlinear loop itself, continued with the
+    reference held; while they disagree (second-order terms still large) the simulation goes on.
+    The runs still being checked are continued together, one compiled call a continuation (their
+    lanes step at once; each run's numbers are what it alone would give), or one by one on the VM.
+    """
     h = structure.sample_time
     n_steps = signals.shape[1]
     r_end = signals[:, -1]
-    start = Y.shape[1] * h
-    tail = whole_press_tail(structure, x_end, r_end, p, q, start)
-    if not tail.valid:
-        return tail
-    padded = np.arange(n_steps, Y.shape[1]) * h
-    tail = tail.advanced(x_end, start, padded, Y[_TORQUE, n_steps:])
-    if tail.status == "exact":
-        return tail
-    # A linearised future is checked against the nonlinear loop itself, continued with the
-    # reference held; while they disagree (second-order terms still large) the simulation goes on.
+    start = Y_all.shape[2] * h
+    padded = np.arange(n_steps, Y_all.shape[2]) * h
+    tails: list[Tail] = []
+    for k in range(parameters.shape[1]):
+        tail = whole_press_tail(structure, x_end[:, k], r_end, parameters[:, k], q[:, k], start)
+        if tail.valid:
+            tail = tail.advanced(x_end[:, k], start, padded, Y_all[_TORQUE, k, n_steps:])
+        tails.append(tail)
     witness = max(1, int(round(WITNESS_TIME / h)))
     tolerance = WITNESS_TOLERANCE * max(abs(float(r_end[3])), 1e-12)
     chunk = np.repeat(r_end[:, None], witness, axis=1)
-    state, time = x_end, start
-    while True:
-        Yw, x_w = rollout_with_state(structure, state, chunk, p, q, backend=backend)
-        error = float(np.max(np.abs(Yw[_TORQUE] - tail.predict(Yw.shape[1])[:, 0])))
-        times = time + np.arange(Yw.shape[1]) * h
-        time += Yw.shape[1] * h
-        tail = tail.advanced(x_w, time, times, Yw[_TORQUE], witness_error=error)
-        if error <= tolerance:
-            return tail
-        if time - start >= WITNESS_EXTENSION_LIMIT:
-            return invalid_tail(f"the linearised tail still differs from the nonlinear loop by {error:.3g} N m "
-                                f"(> {tolerance:.3g}) after continuing it {time - start:.3g} s past the window")
-        state = x_w
+    pending = [k for k, tail in enumerate(tails) if tail.valid and tail.status != "exact"]
+    states = {k: x_end[:, k] for k in pending}
+    time = start
+    while pending:
+        Yw, x_w = _continued(structure, np.column_stack([states[k] for k in pending]), chunk,
+                             parameters[:, pending], q[:, pending], backend)
+        times = time + np.arange(Yw.shape[2]) * h
+        time += Yw.shape[2] * h
+        still = []
+        for j, k in enumerate(pending):
+            error = float(np.max(np.abs(Yw[_TORQUE, j] - tails[k].predict(Yw.shape[2])[:, 0])))
+            tails[k] = tails[k].advanced(x_w[:, j], time, times, Yw[_TORQUE, j], witness_error=error)
+            if error <= tolerance:
+                continue
+            if time - start >= WITNESS_EXTENSION_LIMIT:
+                tails[k] = invalid_tail(f"the linearised tail still differs from the nonlinear loop by {error:.3g} "
+                                        f"N m (> {tolerance:.3g}) after continuing it {time - start:.3g} s past "
+                                        "the window")
+                continue
+            states[k] = x_w[:, j]
+            still.append(k)
+        pending = still
+    return tails
+
+
+def _continued(structure: LoopStructure, states: np.ndarray, chunk: np.ndarray, parameters: np.ndarray,
+               q: np.ndarray, backend: str) -> tuple[np.ndarray, np.ndarray]:
+    """Runs continued from ``states`` (n_x, runs) over ``chunk``, padded as every rollout is:
+    (n_out, runs, n + pad) and the end states (n_x, runs)."""
+    native = native_rollout(structure, backend)
+    if native is not None:
+        Y, z_end = native(np.vstack([states, parameters, q]), _padded(chunk))
+        return Y, z_end[: states.shape[0]]
+    runs = [rollout_with_state(structure, states[:, j], chunk, parameters[:, j], q[:, j], backend=backend)
+            for j in range(states.shape[1])]
+    return np.stack([Y for Y, _ in runs], axis=1), np.column_stack([x for _, x in runs])
 
 
 def _law(spec: Spec, fixed_damping: bool) -> tuple[DampingLaw, np.ndarray]:
@@ -259,13 +287,10 @@ def _rollout_chunk(args) -> tuple[np.ndarray, tuple[Tail, ...]]:
     """
     structure, x0, signals, parameters, q, tail_mode, backend, threads = args
     Y_all, x_end = _roll_runs(structure, x0, signals, parameters, q, backend, threads)
-    tails = []
-    for k in range(parameters.shape[1]):
-        if tail_mode == "":
-            tails.append(_run_tail(structure, Y_all[:, k, :], x_end[:, k], signals, parameters[:, k], q[:, k],
-                                   backend))
-        elif tail_mode is not None:
-            tails.append(invalid_tail(tail_mode))
+    if tail_mode == "":
+        tails = _run_tails(structure, Y_all, x_end, signals, parameters, q, backend)
+    else:
+        tails = [invalid_tail(tail_mode) for _ in range(parameters.shape[1])] if tail_mode is not None else []
     return Y_all[:, :, : signals.shape[1]], tuple(tails)
 
 
