@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import integrate, special
 
 from fuzzimp.design.fuzzy.plan import OutputPlan, ratio_or_middle
 from fuzzimp.design.fuzzy.system import FuzzySystem, MembershipFunction
@@ -80,6 +79,8 @@ def group_moments(out: OutputPlan) -> np.ndarray:
         if term.shape == "gaussmf":
             m0, m1 = gaussian_moments(term.params[0], term.params[1], low, high)
         else:
+            from scipy import integrate  # here: scipy.integrate (with scipy.optimize) costs 0.3 s to import
+
             points = [v for v in _breakpoints(term) if low < v < high] or None
             m0 = integrate.quad(lambda t: float(term(t)), low, high, points=points, epsabs=0.0, epsrel=1e-13, limit=400)[0]
             m1 = integrate.quad(lambda t: t * float(term(t)), low, high, points=points, epsabs=0.0, epsrel=1e-13, limit=400)[0]
@@ -93,6 +94,8 @@ def _erf_diff(z_low: np.ndarray, z_high: np.ndarray) -> np.ndarray:
     """erf(z_high) - erf(z_low) for z_low <= z_high, without cancellation in either tail."""
     # Work with erfc of magnitudes (each <= 1): the difference of two tails is formed
     # from two small numbers instead of two numbers near +-1.
+    from scipy import special
+
     a = special.erfc(np.abs(z_low))
     b = special.erfc(np.abs(z_high))
     return np.where(z_low >= 0.0, a - b, np.where(z_high <= 0.0, b - a, 2.0 - a - b))
@@ -192,6 +195,8 @@ def envelope_exact(group: np.ndarray, out: OutputPlan, implication: str, method:
 
     remainder = np.maximum(half - (pick(cumulative) - pick(area)), 0.0)
     p_lo, p_hi, p_s, p_c, p_scale, p_strength = (pick(a) for a in (lo, hi, s, c, scale, strength))
+    from scipy import special
+
     with np.errstate(divide="ignore", invalid="ignore"):
         flat = np.clip(p_lo + remainder / p_strength, p_lo, p_hi)
         target = special.erf((p_lo - p_c) / (p_s * _SQRT2)) + remainder / (p_scale * p_s * _SQRT_HALF_PI)
