@@ -364,7 +364,7 @@ def _certify(spec: Spec, stiffness: np.ndarray, damping: np.ndarray):
 
 
 def check_lmi(spec: Spec) -> Check:
-    """Common quadratic Lyapunov functions over the damping range, one per stiffness (cvxpy + Clarabel).
+    """Common quadratic Lyapunov functions over the damping range, one per stiffness (Clarabel; verify.lmi.common_lyapunov).
 
     The fuzzy law may move B(k) anywhere in [B_min, B_max] from one sample to the next; at each
     stiffness K_e of the LMI grid a single P must satisfy A(K_e, B)ᵀ P A(K_e, B) < ρ² P at every

@@ -37,8 +37,13 @@ t* is the margin of both strict inequalities at once, i.e. exactly the quantity 
 below, so the solver reports the size of the decrease instead of having to prove
 infeasibility, and cond(P) <= 1/t* is bounded implicitly. (A diagonal balancing of the
 vertices was tried and dropped: it changes which P is optimal without improving solver
-accuracy on sampled systems with A close to I.) rho^2 is a cvxpy Parameter, so the problem is
-canonicalised once and re-solved along the bisection.
+accuracy on sampled systems with A close to I.) With Clarabel (the default) the SDP is posed for
+``clarabel.DefaultSolver`` directly (P's upper triangle and t as the variables, each matrix
+inequality a ``PSDTriangleConeT``), rebuilt for each trial rate: cvxpy's canonicalisation was
+most of the time of these small SDPs (the point LMI of a 200-point fuzzy verify: 0.58 against
+0.36 s, the same decay rates). Through cvxpy (``modelling="cvxpy"``, any installed cvxpy
+solver) rho^2 is a Parameter, so the problem is canonicalised once and re-solved along the
+bisection.
 
 The answer is never trusted: only the status ``"optimal"`` is considered, and the returned P
 is re-checked with numpy eigenvalues after symmetrising it and normalising its largest
@@ -185,6 +190,7 @@ def common_lyapunov(
     rho_tol: float = DEFAULT_RHO_TOL,
     max_bisection: int = DEFAULT_MAX_BISECTION,
     solver: str = "CLARABEL",
+    modelling: str | None = None,
 ) -> LyapunovCertificate:
     """Search a common P > 0 with ``A_i^T P A_i < rho^2 P`` for all vertices, minimising rho.
 
@@ -199,7 +205,14 @@ def common_lyapunov(
     max_bisection : int, optional
         Largest number of bisection solves after the stability check.
     solver : str, optional
-        An installed cvxpy SDP solver; Clarabel by default.
+        ``"CLARABEL"`` (the default), or with ``modelling="cvxpy"`` any installed cvxpy SDP solver.
+    modelling : {"direct", "cvxpy"}, optional
+        How the SDP reaches the solver: ``"direct"`` (Clarabel only; the default for it) poses it
+        for ``clarabel.DefaultSolver`` as :func:`stability_certificate` does, without cvxpy's
+        canonicalisation (most of a small SDP's time) or its import (0.4 s); ``"cvxpy"`` (the
+        default for any other solver) builds it once in cvxpy with rho² as a Parameter. Both
+        accept only a P that passes the same numpy re-check; tests/verify/test_lmi.py holds them to
+        the same decay rates.
 
     Returns
     -------
@@ -229,19 +242,13 @@ def common_lyapunov(
     >>> bool(max(abs(np.linalg.eigvals(A1 @ A2))) > 1), common_lyapunov([A1, A2]).feasible
     (True, False)
     """
-    import cvxpy as cp  # here, not at import: cvxpy costs 0.6 s to import, and most commands never solve an LMI
-
     start = time.perf_counter()
     vertices = _validated_vertices(vertex_matrices)
     _require_in_open_interval("margin", margin, 0.0, 1.0)
     _require_in_open_interval("rho_tol", rho_tol, 0.0, 1.0)
     if isinstance(max_bisection, bool) or not isinstance(max_bisection, int) or max_bisection < 0:
         raise SpecError("max_bisection", max_bisection, "an integer >= 0")
-    if solver not in cp.installed_solvers():
-        raise SpecError(
-            "solver", solver, f"one of the installed cvxpy solvers {cp.installed_solvers()}",
-            hint="CLARABEL is the tested default",
-        )
+    modelling, solver_errors = _posing(solver, modelling)
 
     radii = _radii(vertices)
 
@@ -268,11 +275,11 @@ def common_lyapunov(
             status="not_solved",
         )
 
-    family = _LmiFamily(vertices)
+    family = _ClarabelFamily(vertices) if modelling == "direct" else _LmiFamily(vertices)
 
     try:
         best = _attempt(family, vertices, rho_high, margin, solver)
-    except cp.error.SolverError as error:
+    except solver_errors as error:
         raise SolverFailure(
             f"{solver} failed on the stability LMI at rho = {rho_high!r}: {error}; "
             "try another solver or rescale the states", status="solver_error",
@@ -293,7 +300,7 @@ def common_lyapunov(
         steps += 1
         try:
             trial = _attempt(family, vertices, rho_mid, margin, solver)
-        except cp.error.SolverError:
+        except solver_errors:
             trial = None
         if trial is not None and trial.accepted:
             best, rho_high = trial, rho_mid
@@ -306,6 +313,26 @@ def common_lyapunov(
         P=best.P, decay_rate=best.rho, min_eig_P=best.min_eig, max_eig_decrease=decrease,
         max_eig_decrease_at_rate=best.max_decrease,
     )
+
+
+def _posing(solver: str, modelling: str | None) -> tuple[str, tuple[type[BaseException], ...]]:
+    """The modelling ``common_lyapunov`` uses and the errors its solver raises; SpecError for an
+    unknown one, or a solver it cannot take."""
+    if modelling is None:
+        modelling = "direct" if solver == "CLARABEL" else "cvxpy"
+    if modelling not in ("direct", "cvxpy"):
+        raise SpecError("modelling", modelling, "'direct' (Clarabel) or 'cvxpy'")
+    if modelling == "direct":
+        if solver != "CLARABEL":
+            raise SpecError("solver", solver, "'CLARABEL' with modelling = 'direct'",
+                            hint="modelling = 'cvxpy' takes any installed cvxpy solver")
+        return modelling, (RuntimeError, ValueError, ArithmeticError)
+    import cvxpy as cp  # here, not at import: cvxpy costs 0.6 s to import, and most commands never solve an LMI
+
+    if solver not in cp.installed_solvers():
+        raise SpecError("solver", solver, f"one of the installed cvxpy solvers {cp.installed_solvers()}",
+                        hint="CLARABEL is the tested default")
+    return modelling, (cp.error.SolverError,)
 
 
 def stability_certificate(vertex_matrices: Iterable[np.ndarray], *, margin: float = DEFAULT_MARGIN,

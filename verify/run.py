@@ -126,8 +126,6 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     # (and not beside a Dask client's threads: a fork copies their locks mid-use).
     margins_started = time.perf_counter()
     beside = batch_threads(spec.compute.threads) > 1 and not executor_for(spec.compute).remote
-    if beside:  # both processes solve SDPs: imported once, before the fork, not once in each (0.4 s)
-        import cvxpy  # noqa: F401
     with Background(_second_process_checks, spec, fork=beside) as second:
         lmi = timed("LMI certificate", check_lmi, spec)
         monte = timed("Monte Carlo", check_monte_carlo, spec, say)

@@ -80,8 +80,9 @@ def _edit_rate(v):
 
 
 def _edit_vertex_matrix(v):
-    A = np.array(_points(v)[0]["vertex_matrices"][1])
-    A[0, 0] += 1e-3
+    # the vertex scaled by 1.001: spectral radius above 1, so no P certifies it (a one-entry edit of
+    # 1e-3 may stay inside the recorded P's slack: the LMI is re-checked, not the matrix's origin)
+    A = 1.001 * np.array(_points(v)[0]["vertex_matrices"][1])
     _points(v)[0]["vertex_matrices"][1] = A.tolist()
 
 

@@ -237,6 +237,7 @@ def test_bad_vertex_matrices_raise_spec_error(vertices: object, field: str) -> N
         ("max_bisection", -1),
         ("max_bisection", 2.5),
         ("solver", "NO_SUCH_SOLVER"),
+        ("modelling", "sdpa"),
     ],
 )
 def test_bad_options_raise_spec_error(option: str, value: object) -> None:
@@ -255,6 +256,17 @@ def fake_solve(status: str, slack: float, solver_P: np.ndarray):
     return solve
 
 
+# Both postings of the SDP (verify.lmi, "Numerical formulation"): the family whose solve the fakes
+# replace, the modelling that selects it, and the error its solver raises.
+POSINGS = {"direct": (lmi._ClarabelFamily, RuntimeError), "cvxpy": (lmi._LmiFamily, cp.error.SolverError)}
+
+
+@pytest.fixture(params=list(POSINGS))
+def posing(request):
+    family, error = POSINGS[request.param]
+    return request.param, family, error
+
+
 @pytest.mark.parametrize(
     ("status", "solver_P", "expected"),
     [
@@ -269,15 +281,16 @@ def fake_solve(status: str, slack: float, solver_P: np.ndarray):
     ],
 )
 def test_solver_answer_failing_reverification_is_rejected(
-    monkeypatch: pytest.MonkeyPatch, status: str, solver_P: np.ndarray | None, expected: str
+    monkeypatch: pytest.MonkeyPatch, status: str, solver_P: np.ndarray | None, expected: str, posing
 ) -> None:
+    modelling, family, _ = posing
     vertices = [np.array([[0.5, 1.5], [0.0, 0.5]]), np.array([[0.4, 0.0], [0.0, 0.6]])]
-    genuine = common_lyapunov(vertices)
+    genuine = common_lyapunov(vertices, modelling=modelling)
     assert_certifies(genuine, vertices)  # a certificate exists: failures below are the fakes'
     if solver_P is None:
         solver_P = np.asarray(genuine.P)
-    monkeypatch.setattr(lmi._LmiFamily, "solve", fake_solve(status, 0.1, solver_P))
-    certificate = common_lyapunov(vertices)
+    monkeypatch.setattr(family, "solve", fake_solve(status, 0.1, solver_P))
+    certificate = common_lyapunov(vertices, modelling=modelling)
     assert not certificate.feasible
     assert certificate.P is None
     assert math.isnan(certificate.decay_rate)
@@ -285,19 +298,17 @@ def test_solver_answer_failing_reverification_is_rejected(
     assert certificate.status == status
 
 
-def test_non_positive_slack_is_reported_as_lmi_infeasibility(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    monkeypatch.setattr(lmi._LmiFamily, "solve", fake_solve("optimal", -1e-3, np.eye(2)))
-    certificate = common_lyapunov([np.array([[0.5, 1.5], [0.0, 0.5]])])
+def test_non_positive_slack_is_reported_as_lmi_infeasibility(monkeypatch: pytest.MonkeyPatch, posing) -> None:
+    modelling, family, _ = posing
+    monkeypatch.setattr(family, "solve", fake_solve("optimal", -1e-3, np.eye(2)))
+    certificate = common_lyapunov([np.array([[0.5, 1.5], [0.0, 0.5]])], modelling=modelling)
     assert not certificate.feasible
     assert "no strictly feasible point" in certificate.reason
 
 
-def test_inaccurate_answers_during_bisection_are_not_accepted(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    genuine_solve = lmi._LmiFamily.solve
+def test_inaccurate_answers_during_bisection_are_not_accepted(monkeypatch: pytest.MonkeyPatch, posing) -> None:
+    modelling, family, _ = posing
+    genuine_solve = family.solve
 
     def solve(self, rho: float, solver: str):
         status, slack, solver_P = genuine_solve(self, rho, solver)
@@ -305,41 +316,74 @@ def test_inaccurate_answers_during_bisection_are_not_accepted(
             return "optimal_inaccurate", slack, solver_P
         return status, slack, solver_P
 
-    monkeypatch.setattr(lmi._LmiFamily, "solve", solve)
+    monkeypatch.setattr(family, "solve", solve)
     vertices = [0.5 * rotation(angle) for angle in (0.2, 1.1)]
-    certificate = common_lyapunov(vertices)
+    certificate = common_lyapunov(vertices, modelling=modelling)
     assert_certifies(certificate, vertices)
     # Only the stability solve was accepted, so the rate could not be improved from it.
     assert certificate.decay_rate == 1.0 - STABILITY_RHO_GAP
     assert certificate.bisection_steps > 0
 
 
-def test_solver_error_in_stability_check_raises(monkeypatch: pytest.MonkeyPatch) -> None:
-    def solve(self, rho: float, solver: str):
-        raise cp.error.SolverError("simulated crash")
+def test_solver_error_in_stability_check_raises(monkeypatch: pytest.MonkeyPatch, posing) -> None:
+    modelling, family, error = posing
 
-    monkeypatch.setattr(lmi._LmiFamily, "solve", solve)
+    def solve(self, rho: float, solver: str):
+        raise error("simulated crash")
+
+    monkeypatch.setattr(family, "solve", solve)
     with pytest.raises(SolverFailure) as caught:
-        common_lyapunov([0.5 * np.eye(2)])
+        common_lyapunov([0.5 * np.eye(2)], modelling=modelling)
     assert caught.value.status == "solver_error"
     assert "simulated crash" in str(caught.value)
 
 
-def test_solver_error_during_bisection_keeps_verified_certificate(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
-    genuine_solve = lmi._LmiFamily.solve
+def test_solver_error_during_bisection_keeps_verified_certificate(monkeypatch: pytest.MonkeyPatch, posing) -> None:
+    modelling, family, error = posing
+    genuine_solve = family.solve
 
     def solve(self, rho: float, solver: str):
         if rho < 0.9:
-            raise cp.error.SolverError("simulated crash")
+            raise error("simulated crash")
         return genuine_solve(self, rho, solver)
 
-    monkeypatch.setattr(lmi._LmiFamily, "solve", solve)
+    monkeypatch.setattr(family, "solve", solve)
     vertices = [0.5 * np.eye(2)]
-    certificate = common_lyapunov(vertices)
+    certificate = common_lyapunov(vertices, modelling=modelling)
     assert_certifies(certificate, vertices)
     assert 0.9 <= certificate.decay_rate < 0.9 + 1e-5
+
+
+def test_the_direct_posing_gives_cvxpys_decay_rates_on_the_shipped_designs_vertex_sets(monkeypatch) -> None:
+    """cvxpy as the oracle of the Clarabel posing: every vertex set the LMI check solves on the
+    shipped fixed and fuzzy designs is certified by both or by neither, at the same rate to the
+    bisection's width (measured: the same bits), each P passing its own re-check."""
+    from fuzzimp.design.optimisation.space import apply_design
+    from fuzzimp.specs import load_spec
+    from fuzzimp.verify import checks
+
+    captured = []
+    monkeypatch.setattr(checks, "common_lyapunov", lambda vertices: captured.append(vertices) or
+                        common_lyapunov(vertices))
+    for spec_file, design in (("default", "default"), ("fuzzy", "fuzzy")):
+        spec = load_spec(f"specs/{spec_file}.toml")
+        record = json.loads(open(f"specs/{design}.design.json", encoding="utf-8").read())
+        checks.check_lmi(apply_design(spec, record["parameters"]))
+    assert len(captured) >= 10
+    answers = [(common_lyapunov(vertices), common_lyapunov(vertices, modelling="cvxpy")) for vertices in captured]
+    assert sum(direct.feasible for direct, _ in answers) >= 8  # (the check also tries sets with no CQLF)
+    for vertices, (direct, via_cvxpy) in zip(captured, answers):
+        assert direct.feasible == via_cvxpy.feasible, (direct.reason, via_cvxpy.reason)
+        if direct.feasible:
+            assert abs(direct.decay_rate - via_cvxpy.decay_rate) <= lmi.DEFAULT_RHO_TOL
+            assert_certifies(direct, vertices)
+            assert_certifies(via_cvxpy, vertices)
+
+
+def test_direct_modelling_takes_clarabel_alone() -> None:
+    with pytest.raises(SpecError) as caught:
+        common_lyapunov([0.5 * np.eye(2)], solver="SCS", modelling="direct")
+    assert caught.value.field == "solver" and "modelling = 'cvxpy'" in str(caught.value)
 
 
 def test_max_bisection_limits_the_solves() -> None:
