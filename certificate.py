@@ -498,7 +498,10 @@ def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping
     covers, why = covered(boxes, whole) if axes_ok else (False, "the axes are not the spec's")
     findings.append(Finding(f"{RANGE_CHECK} cover", covers or not check.get("passed"),
                             f"{len(boxes)} certified cells" + (" cover the box" if covers else f": {why}")))
-    share = min(1.0, math.fsum(_share(b, whole) for b in decayed)) if axes_ok else 0.0
+    if covers and decayed and len(decayed) == len(cells) and not failed:  # every cell, the whole box: exactly 1
+        share = 1.0
+    else:
+        share = min(1.0, math.fsum(_share(b, whole) for b in decayed)) if axes_ok else 0.0
     shares_ok = abs(share - recorded_share) <= 1e-9
     findings.append(Finding(f"{RANGE_CHECK} decay share", shares_ok,
                             f"cells proving rho < {rate!r} (the decay requirement) cover {share:.6g} of the box"

@@ -149,8 +149,12 @@ class RangeCertificate:
     @property
     def decay_share(self) -> float:
         """Share of the box covered by cells that prove the decay requirement (``rate``), not only
-        stability."""
-        return min(1.0, math.fsum(self.share(c) for c in self.cells if c["decay_rate"] <= self.rate))
+        stability: exactly 1 when the cells cover the box and every one proves it (a sum of their
+        shares would round to 0.9999999999999999)."""
+        decayed = [c for c in self.cells if c["decay_rate"] <= self.rate]
+        if decayed and len(decayed) == len(self.cells) and not self.failed:
+            return 1.0
+        return min(1.0, math.fsum(self.share(c) for c in decayed))
 
     @property
     def uncertified_share(self) -> float:

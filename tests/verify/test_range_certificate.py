@@ -185,6 +185,9 @@ def test_the_fixed_damping_design_is_proved_over_its_whole_tolerance_box():
     assert check.passed, check.reason
     assert check.evidence["dampings"] == [spec.impedance.damping]
     assert check.evidence["plant_box"]["inertia"] == [0.95, 1.05]
+    # every cell proves the decay requirement, so the share is exactly 1 (not a sum rounding below it)
+    assert all(c["decay_rate"] <= check.evidence["rate"] for c in check.evidence["cells"])
+    assert check.evidence["decay_share"] == 1.0
     worst, _ = _witness(spec, check.evidence["cells"], 120, 4)
     assert worst < 0.0
     assert check_lmi(spec).passed  # the points the range covers are certified as points too
