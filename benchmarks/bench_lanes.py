@@ -23,6 +23,7 @@ import platform
 import sys
 import tempfile
 import time
+import timeit
 from pathlib import Path
 
 import numpy as np
@@ -58,12 +59,7 @@ def _problem(law: str, runs: int):
 
 
 def _best(fn) -> float:
-    times = []
-    for _ in range(REPEATS):
-        started = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - started)
-    return min(times)
+    return min(timeit.repeat(fn, number=1, repeat=REPEATS))
 
 
 def _cold_build(law: str, lanes: bool) -> float:
