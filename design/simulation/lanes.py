@@ -16,11 +16,11 @@ rounds twice.
 The lane count is the compiler's: 8 with AVX-512, 4 with AVX2 (the translation unit is built with
 ``-march=native``); otherwise 0 and the driver rolls every run on the scalar step, as it does for
 a remainder of fewer than half the lanes. Side by side with the scalar step of the same library
-(benchmarks/bench_lanes.py, one thread, 10.5 s window): the MATLAB-mode fuzzy loop 4.2-4.4x at
-8-64 runs (3.2x at 200, where the outputs alone are 200 MB), fixed damping 1.5-1.75x, the smooth
-law 1.3-1.4x (its 14 exp and 4 tanh a sample stay scalar libm calls: a vector exp would not
-round as libm's does). A two-lane (SSE2) prototype ran the MATLAB-mode loop at 0.75x the scalar
-step, so machines without AVX2 get none.
+(benchmarks/bench_lanes.py, one thread, 10.5 s window, two runs): the MATLAB-mode fuzzy loop
+4.2-4.5x at 8-64 runs (3.2x and 4.4x at 200), fixed damping 1.5-1.8x, the smooth law 1.3-1.4x
+(its 14 exp and 4 tanh a sample stay scalar libm calls: a vector exp would not round as libm's
+does). A two-lane (SSE2) prototype ran the MATLAB-mode loop at 0.75x the scalar step, so
+machines without AVX2 get none.
 """
 
 from __future__ import annotations
