@@ -214,7 +214,7 @@ def _run_tails(structure: LoopStructure, Y_all: np.ndarray, x_end: np.ndarray, s
     states = {k: x_end[:, k] for k in pending}
     time = start
     while pending:
-        Yw, x_w = _continued(structure, np.column_stack([states[k] for k in pending]), chunk,
+        Yw, x_w = _roll_runs(structure, np.column_stack([states[k] for k in pending]), chunk,
                              parameters[:, pending], q[:, pending], backend)
         times = time + np.arange(Yw.shape[2]) * h
         time += Yw.shape[2] * h
@@ -233,19 +233,6 @@ def _run_tails(structure: LoopStructure, Y_all: np.ndarray, x_end: np.ndarray, s
             still.append(k)
         pending = still
     return tails
-
-
-def _continued(structure: LoopStructure, states: np.ndarray, chunk: np.ndarray, parameters: np.ndarray,
-               q: np.ndarray, backend: str) -> tuple[np.ndarray, np.ndarray]:
-    """Runs continued from ``states`` (n_x, runs) over ``chunk``, padded as every rollout is:
-    (n_out, runs, n + pad) and the end states (n_x, runs)."""
-    native = native_rollout(structure, backend)
-    if native is not None:
-        Y, z_end = native(np.vstack([states, parameters, q]), _padded(chunk))
-        return Y, z_end[: states.shape[0]]
-    runs = [rollout_with_state(structure, states[:, j], chunk, parameters[:, j], q[:, j], backend=backend)
-            for j in range(states.shape[1])]
-    return np.stack([Y for Y, _ in runs], axis=1), np.column_stack([x for _, x in runs])
 
 
 def _law(spec: Spec, fixed_damping: bool) -> tuple[DampingLaw, np.ndarray]:
@@ -287,10 +274,12 @@ def _rollout_chunk(args) -> tuple[np.ndarray, tuple[Tail, ...]]:
     """
     structure, x0, signals, parameters, q, tail_mode, backend, threads = args
     Y_all, x_end = _roll_runs(structure, x0, signals, parameters, q, backend, threads)
-    if tail_mode == "":
+    if tail_mode is None:
+        tails = []
+    elif tail_mode == "":
         tails = _run_tails(structure, Y_all, x_end, signals, parameters, q, backend)
     else:
-        tails = [invalid_tail(tail_mode) for _ in range(parameters.shape[1])] if tail_mode is not None else []
+        tails = [invalid_tail(tail_mode) for _ in range(parameters.shape[1])]
     return Y_all[:, :, : signals.shape[1]], tuple(tails)
 
 
