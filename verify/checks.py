@@ -30,6 +30,7 @@ from fuzzimp.design.requirements import (
     tolerance_vertices,
 )
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
+from fuzzimp.design.simulation.lanes import MAX_LANES
 from fuzzimp.design.simulation.native import batch_threads, compiles
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.errors import SolverFailure, SpecError
@@ -208,9 +209,6 @@ def _sweep_chunk(spec_mapping: dict, stiffness: np.ndarray, fixed_damping: bool,
     return metrics, _Sweep(batch.time, batch.torque, batch.position, batch.damping)
 
 
-LANE_GROUP = 8  # runs a compiled batch steps at once (design.simulation.lanes: 8 with AVX-512, 4 with AVX2)
-
-
 def lane_chunks(grid: np.ndarray, count: int) -> list[np.ndarray]:
     """``grid`` in at most ``count`` contiguous chunks of whole lane groups (the last one holds
     the remainder), so no chunk leaves a short group to the scalar step that a split made.
@@ -220,9 +218,9 @@ def lane_chunks(grid: np.ndarray, count: int) -> list[np.ndarray]:
     >>> [c.size for c in lane_chunks(np.arange(200), 8)], [c.size for c in lane_chunks(np.arange(41), 4)]
     ([24, 24, 24, 24, 24, 24, 24, 32], [8, 16, 8, 9])
     """
-    groups = -(-grid.size // LANE_GROUP)
+    groups = -(-grid.size // MAX_LANES)
     parts = max(1, min(count, groups))
-    edges = [min(grid.size, LANE_GROUP * (groups * k // parts)) for k in range(parts + 1)]
+    edges = [min(grid.size, MAX_LANES * (groups * k // parts)) for k in range(parts + 1)]
     return [grid[a:b] for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 

@@ -27,7 +27,13 @@ from __future__ import annotations
 
 import casadi as ca
 
-__all__ = ["LANE_CFLAGS", "UnsupportedStep", "lane_source"]
+__all__ = ["LANE_CFLAGS", "LANES", "MAX_LANES", "UnsupportedStep", "lane_source"]
+
+# Doubles a vector holds, by the instruction set the compiler targets (its predefined macro), first
+# match wins; none of these: no lanes. Callers that split batches keep groups whole with MAX_LANES
+# (every count here divides it).
+LANES = (("__AVX512F__", 8), ("__AVX2__", 4))
+MAX_LANES = max(count for _, count in LANES)
 
 # -O2, not -O3: at -O3 the same lane code measured 2-4x slower (0.6 against 0.26 s on the
 # MATLAB-mode loop) and no faster to build. -march=native picks the vector width; the cache key
@@ -56,10 +62,7 @@ _HEAD = """
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
-#if defined(__AVX512F__)
-#define FIMP_L 8
-#elif defined(__AVX2__)
-#define FIMP_L 4
+""" + "".join(f"#{'elif' if k else 'if'} defined({macro})\n#define FIMP_L {count}\n" for k, (macro, count) in enumerate(LANES)) + """\
 #else
 #define FIMP_L 0
 #endif

@@ -451,7 +451,7 @@ def test_sweeps_and_monte_carlo_split_over_forked_processes_equal_the_one_proces
             answers[name] = (sweep, traces, monte, spent())
     # both sweeps in one pool, each in chunks of whole lane groups: 40 runs are five groups of 8, so five
     # chunks (of the 2 x SPLIT_CHUNKS asked for) a sweep; the Monte Carlo's 20 + 20 draws
-    assert checks.LANE_GROUP == 8 and 2 * checks.SPLIT_CHUNKS >= 5
+    assert checks.MAX_LANES == 8 and 2 * checks.SPLIT_CHUNKS >= 5
     assert forked == [(2, 2 * 5), (2, 2)]
     assert heard[-1] == "sweep: 80 of 80 runs on 2 local processes" and len(heard) >= 5, heard  # every tenth
     (s1, t1, m1, w1), (s2, t2, m2, w2) = answers["one"], answers["two"]

@@ -140,3 +140,12 @@ def test_the_cache_key_holds_what_native_means_on_this_machine(monkeypatch, tmp_
     second = native.compile_loop(a, ca.SX.sym("r", 1), c, a * 0.5, a, "compiled", "a probe")
     assert second.library != first.library
     assert len(list((tmp_path / "cache" / "native").glob("*.so"))) == 2
+
+
+def test_every_lane_count_divides_the_group_batches_are_split_on():
+    # verify.checks.lane_chunks cuts batches on MAX_LANES: whole groups for every lane count
+    assert lanes.LANES and all(lanes.MAX_LANES % count == 0 for _, count in lanes.LANES)
+    x = ca.SX.sym("x")
+    head = lanes.lane_source(ca.Function("f", [x], [2 * x]), shared=())
+    for k, (macro, count) in enumerate(lanes.LANES):
+        assert f"#{'elif' if k else 'if'} defined({macro})\n#define FIMP_L {count}\n" in head
