@@ -416,29 +416,20 @@ def _target_identity(compiler: str) -> str | None:
 _LANES_SAID: list[str] = []
 
 
-def _units(scalar: str, lane: str | None) -> list[list[tuple[str, tuple[str, ...]]]]:
-    """The builds to try in turn: the scalar unit with the lanes' (where they apply and the
-    compiler targets this machine), then the scalar unit alone."""
-    alone = [("#define FIMP_NO_LANES\n" + scalar, cflags(scalar))]
-    found = _compiler(os.environ.get("CC"))
-    if lane is None or found is None or _target_identity(found[0]) is None:
-        return [alone]
-    return [[(scalar, cflags(scalar)), (lane, LANE_CFLAGS)], alone]
-
-
 def _loop_library(scalar: str, lane: str | None, backend: str, what: str) -> Path | None:
-    """The library of the loop: with lanes where they build, else scalar (said once), else None
-    for the VM (as :func:`_library` decides)."""
-    builds = _units(scalar, lane)
-    for units in builds[:-1]:
+    """The library of the loop: the scalar unit with the lanes' where they apply, the compiler
+    targets this machine and the build succeeds; else the scalar unit alone (a failed lane build
+    said once); else None for the VM (as :func:`_library` decides)."""
+    found = _compiler(os.environ.get("CC"))
+    if lane is not None and found is not None and _target_identity(found[0]) is not None:
         try:
-            return _library(units, "compiled", what)
+            return _library([(scalar, cflags(scalar)), (lane, LANE_CFLAGS)], "compiled", what)
         except SpecError as exc:
             if not _LANES_SAID:
                 _LANES_SAID.append(str(exc))
                 print(f"note: the lockstep (vector) step did not build ({exc}); "
                       "runs are rolled one at a time", file=sys.stderr, flush=True)
-    return _library(builds[-1], backend, what)
+    return _library([("#define FIMP_NO_LANES\n" + scalar, cflags(scalar))], backend, what)
 
 
 def compile_loop(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX, backend: str,
