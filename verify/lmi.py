@@ -392,8 +392,10 @@ class _ClarabelFamily:
         basis = np.zeros((self.rows.size, m, m))  # E_k: the symmetric matrix of variable k
         basis[np.arange(self.rows.size), self.rows, self.cols] = 1.0
         basis[np.arange(self.rows.size), self.cols, self.rows] = 1.0
-        self.basis = basis
-        self.images = [A.T @ basis @ A for A in vertices]  # A^T E_k A
+        # what the constraint matrix is made of, the same at every rate (a bisection re-solves it)
+        self.identity_tri = self._tri(np.eye(m)[None])[:, 0]
+        self.P_tri = self._tri(basis)  # linear map vars -> tri(P)
+        self.image_tris = [self._tri(A.T @ basis @ A) for A in vertices]  # tri(A^T E_k A)
 
     def _tri(self, matrices: np.ndarray) -> np.ndarray:
         """Scaled upper triangles (Clarabel's order) of a stack (k, m, m) -> (n_tri, k)."""
@@ -404,16 +406,15 @@ class _ClarabelFamily:
         from scipy import sparse
 
         n_p = self.rows.size
-        identity_tri = self._tri(np.eye(self.size)[None])[:, 0]
-        P_tri = self._tri(self.basis)  # linear map vars -> tri(P)
+        identity_tri, P_tri = self.identity_tri, self.P_tri
         blocks_A, blocks_b = [], []
         # s = b - A z in the cone; z = (P's variables, t)
         blocks_A.append(np.hstack([P_tri, np.zeros((n_p, 1))]))  # I - P
         blocks_b.append(identity_tri)
         blocks_A.append(np.hstack([-P_tri, identity_tri[:, None]]))  # P - t I
         blocks_b.append(np.zeros(n_p))
-        for image in self.images:  # rho² P - Aᵀ P A - t I
-            blocks_A.append(np.hstack([-(rho * rho * P_tri - self._tri(image)), identity_tri[:, None]]))
+        for image_tri in self.image_tris:  # rho² P - Aᵀ P A - t I
+            blocks_A.append(np.hstack([-(rho * rho * P_tri - image_tri), identity_tri[:, None]]))
             blocks_b.append(np.zeros(n_p))
         A = sparse.csc_matrix(np.vstack(blocks_A))
         b = np.concatenate(blocks_b)
