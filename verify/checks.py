@@ -31,7 +31,7 @@ from fuzzimp.design.requirements import (
 )
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
 from fuzzimp.design.simulation.lanes import MAX_LANES
-from fuzzimp.design.simulation.native import batch_threads, compiles
+from fuzzimp.design.simulation.native import batch_threads, compiles, group_ranges
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
@@ -218,10 +218,7 @@ def lane_chunks(grid: np.ndarray, count: int) -> list[np.ndarray]:
     >>> [c.size for c in lane_chunks(np.arange(200), 8)], [c.size for c in lane_chunks(np.arange(41), 4)]
     ([24, 24, 24, 24, 24, 24, 24, 32], [8, 16, 8, 9])
     """
-    groups = -(-grid.size // MAX_LANES)
-    parts = max(1, min(count, groups))
-    edges = [min(grid.size, MAX_LANES * (groups * k // parts)) for k in range(parts + 1)]
-    return [grid[a:b] for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    return [grid[a:b] for a, b in group_ranges(grid.size, count, MAX_LANES) if b > a]
 
 
 SPLIT_CHUNKS = 4  # chunks per process of a forked sweep, handed out as processes free up (runs differ in cost)

@@ -40,7 +40,8 @@ from fuzzimp.design.model.loop import LoopStructure, closed_loop_step
 from fuzzimp.design.simulation.lanes import LANE_CFLAGS, UnsupportedStep, lane_source
 from fuzzimp.errors import SpecError
 
-__all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_loop", "compiles", "native_rollout"]
+__all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_loop", "compiles", "group_ranges",
+           "native_rollout"]
 
 BACKENDS = ("auto", "compiled", "vm")
 CFLAGS = ("-std=c99", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared")
@@ -259,7 +260,7 @@ class NativeRollout:
         def roll(bounds: tuple[int, int]) -> int:
             return self._fn(*pointers, n, bounds[0], bounds[1], runs, *outputs, int(lanes))
 
-        ranges = _thread_ranges(runs, int(threads), self.lanes if lanes else 0)
+        ranges = group_ranges(runs, int(threads), self.lanes if lanes else 0)
         parts = len(ranges)
         if parts == 1:
             failed = [roll(ranges[0])]
@@ -271,17 +272,18 @@ class NativeRollout:
         return Y, z_end
 
 
-def _thread_ranges(runs: int, threads: int, lanes: int) -> list[tuple[int, int]]:
-    """``runs`` split into at most ``threads`` contiguous ranges, their edges on whole lane groups.
+def group_ranges(runs: int, parts: int, group: int) -> list[tuple[int, int]]:
+    """``runs`` split into at most ``parts`` contiguous ranges, their edges on whole groups of
+    ``group`` runs (0 or 1: any edge): a batch's threads here, a sweep's chunks in verify.checks.
 
     Examples
     --------
-    >>> _thread_ranges(20, 2, 8), _thread_ranges(20, 2, 0), _thread_ranges(3, 4, 8)
+    >>> group_ranges(20, 2, 8), group_ranges(20, 2, 0), group_ranges(3, 4, 8)
     ([(0, 8), (8, 20)], [(0, 10), (10, 20)], [(0, 3)])
     """
-    unit = max(lanes, 1)
+    unit = max(group, 1)
     groups = -(-runs // unit)
-    parts = max(1, min(threads, groups))
+    parts = max(1, min(parts, groups))
     edges = [min(runs, unit * (groups * k // parts)) for k in range(parts + 1)]
     return [(a, b) for a, b in zip(edges[:-1], edges[1:]) if b > a] or [(0, runs)]
 
