@@ -134,8 +134,18 @@ def bernstein_tensor(coefficients, variables: int) -> np.ndarray:
     """
     C = np.asarray(coefficients, dtype=float)
     for axis in range(variables):
-        C = np.moveaxis(np.tensordot(_bernstein_matrix(C.shape[axis] - 1), C, axes=(1, axis)), 0, axis)
+        C = _along(_bernstein_matrix(C.shape[axis] - 1), C, axis)
     return C
+
+
+def _along(T: np.ndarray, C: np.ndarray, axis: int) -> np.ndarray:
+    """``T`` applied along ``axis`` of ``C`` (``out[..., k, ...] = Σ_j T[k, j] C[..., j, ...]``),
+    as one broadcast matrix product on C's own layout: a contiguous result, no axis moved and
+    copied back (the range certificate's tensors are ~10 MB, and each cell takes a dozen of these)."""
+    C = np.ascontiguousarray(C)
+    shape = C.shape
+    pre, post = math.prod(shape[:axis]), math.prod(shape[axis + 1:])
+    return np.matmul(T, C.reshape(pre, shape[axis], post)).reshape(shape[:axis] + (T.shape[0],) + shape[axis + 1:])
 
 
 def substituted(coefficients, maps: list[tuple[float, float]]) -> np.ndarray:
@@ -154,7 +164,7 @@ def substituted(coefficients, maps: list[tuple[float, float]]) -> np.ndarray:
         for i in range(d + 1):
             for j in range(i + 1):
                 T[j, i] = math.comb(i, j) * alpha ** (i - j) * beta ** j
-        C = np.moveaxis(np.tensordot(T, C, axes=(1, axis)), 0, axis)
+        C = _along(T, C, axis)
     return C
 
 
@@ -196,7 +206,8 @@ def reduced(coefficients, kept, scaling) -> np.ndarray:
     ``T = diag(scaling)`` (the coordinates a certificate's P is in)."""
     C = np.asarray(coefficients, dtype=float)
     s = np.asarray(scaling, dtype=float)
-    return C[..., kept, :][..., kept] * ((1.0 / s)[:, None] * s[None, :])
+    k = np.asarray(kept, dtype=int)
+    return C[..., k[:, None], k[None, :]] * ((1.0 / s)[:, None] * s[None, :])
 
 
 def polynomial_at(coefficients, sigma: float) -> np.ndarray:
