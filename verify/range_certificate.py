@@ -34,8 +34,9 @@ K_e wanders inside the cell. The P's of the last SDPs are tried first; then the 
 the cell's 16 corners of largest spectral radius with the 16 control points that bound the last
 certified cell's P most (an SDP's cost grows with its number of matrices), and the P it returns is checked at every control point (thousands with five plant factors); the
 worst violators join the SDP until all pass. A cell without a certificate is split in two: at its geometric middle in K_e,
-or, when it is already narrow and the box fails even at one of its end stiffnesses, at the middle
-of the plant factor along which A changes most; until every cell is certified, a matrix with
+or, when it is already narrow and the box fails even at one of its end stiffnesses (or, proving
+stability alone, when it is narrower than ``PLANT_SPLIT_WIDTH``), at the middle of the plant factor
+along which A changes most; until every cell is certified, a matrix with
 spectral radius >= 1 is found (the counterexample: the check fails with it), or the solve budget is
 spent (the check fails, naming the uncovered cells). After the first cell that fails for good, the
 remaining ones are tried once each without splitting (the check has failed; its uncertified share
@@ -97,8 +98,15 @@ MAX_ROUNDS = 12  # SDP solves per cell: those corners, then the worst control po
 ADDED_PER_ROUND = 16  # control points added to the SDP after a round whose P fails some
 POINT_TEST_WIDTH = 0.05  # a failed cell narrower than this (in K_e) has its ends tried as points before a split
 BOX_POINT_WIDTH = 0.1  # and narrower than this, its ends with the cell's plant box (else it is cut along K_e)
+# a cell proving stability alone narrower than this is cut along the plant box without that test: on
+# the shipped fuzzy design's box (K_e up to 100) cuts along K_e alone went on down to 0.06 % wide
+# cells of the whole box (418 cells, 1,035 solves), cuts of the box below 1-3 % take 201-216 cells
+# and 590-631 solves (the same decay share); cut at 10 % the box is cut where K_e is what matters and
+# the budget is spent (benchmarks/bench_range_certificate.py, "plant_split")
+PLANT_SPLIT_WIDTH = 0.02
 MIN_CELL_WIDTH = 1e-6  # a cell narrower than this (K_hi / K_lo - 1) is not split again along K_e
 MIN_FACTOR_WIDTH = 1e-4  # nor a plant factor's interval narrower than this
+HOLD_CHUNK = 1024  # control points per Cholesky batch when a P is checked on a cell (it stops at a failing batch)
 SCAN_POINTS = 65  # stiffnesses per uncertified cell searched for a spectral radius >= 1
 SCAN_STIFFNESSES = 257  # stiffnesses of the range scanned (nominal plant) for an unstable matrix before any cell
 SCAN_CORNER_STIFFNESSES = 33  # stiffnesses scanned at every corner of the tolerance box
@@ -133,6 +141,7 @@ class RangeCertificate:
     point_results: dict = field(default_factory=dict, repr=False)  # (K_e, plant box) -> certified at that K_e
     recent: dict = field(default_factory=dict, repr=False)  # piece index -> the last SDPs' P's (tried first)
     active: dict = field(default_factory=dict, repr=False)  # piece index -> control points of its last certified SDP
+    failing: dict = field(default_factory=dict, repr=False)  # piece index -> where its last SDP's P failed most
     inherited: int = 0  # cells certified by a P of a neighbour or parent cell, without an SDP
     context: tuple = field(default=(), repr=False)  # (spec, structure) the cells are of
 
@@ -509,18 +518,21 @@ def _certify_cell(out: RangeCertificate, cell: dict):
     a few control points on either of its halves. Each is checked at every control point like an
     SDP's; only the search for P is skipped (``inherited`` counts them)."""
     points = cell["vertices"]
-    recent = out.recent.setdefault(cell["piece"], []) if cell["piece"] is not None else []
-    for earlier in reversed(recent):
-        if earlier.P.shape == points.shape[1:] and earlier.decay_rate <= cell["rate"] and _all_hold(
-                points, earlier.P, earlier.decay_rate, earlier.margin):
-            out.inherited += 1
-            return _Hinted(earlier.P, earlier.decay_rate, earlier.margin), ""
     corners = cell["corners"]  # the SDP starts on the corners nearest instability (its cost grows with its matrices)
     radii = np.max(np.abs(np.linalg.eigvals(points[corners])), axis=1)
     active = np.sort(corners[np.argsort(-radii, kind="stable")[:FIRST_POINTS]])
     before = out.active.get(cell["piece"]) if CARRIED_POINTS else None
     if before is not None and before.max(initial=-1) < points.shape[0]:
         active = np.union1d(active, before)
+    # where a P is checked first: those points and where the last P on this piece failed
+    failed_before = out.failing.get(cell["piece"], np.zeros(0, dtype=int))
+    likely = np.union1d(active, failed_before[failed_before < points.shape[0]])
+    recent = out.recent.setdefault(cell["piece"], []) if cell["piece"] is not None else []
+    for earlier in reversed(recent):
+        if earlier.P.shape == points.shape[1:] and earlier.decay_rate <= cell["rate"] and _all_hold(
+                points, earlier.P, earlier.decay_rate, earlier.margin, likely):
+            out.inherited += 1
+            return _Hinted(earlier.P, earlier.decay_rate, earlier.margin), ""
     note = "no solve"
     for _ in range(MAX_ROUNDS):
         if out.solves >= MAX_SOLVES:
@@ -533,16 +545,15 @@ def _certify_cell(out: RangeCertificate, cell: dict):
         if not cert.feasible:
             return None, cert.reason
         recent[:] = [*recent, _Hinted(cert.P, cert.decay_rate, cert.margin)][-RECENT_PS:] if RECENT_PS else []
-        if _all_hold(points, cert.P, cert.decay_rate, cert.margin):
+        bad, tops = _violations(points, cert.P, cert.decay_rate, cert.margin)
+        if bad.size == 0:
             if cell["piece"] is not None:  # the points that bound P most start the next cell's SDP
                 tight = _tops(points[active], cert.P, cert.decay_rate)
                 out.active[cell["piece"]] = np.sort(active[np.argsort(-tight, kind="stable")[:CARRIED_POINTS]])
             return cert, ""
-        tops = _tops(points, cert.P, cert.decay_rate)
-        bad = np.flatnonzero(~(tops < -cert.margin))
-        if bad.size == 0:
-            return cert, ""
-        new = bad[np.argsort(-tops[bad])]
+        new = bad[np.argsort(-tops, kind="stable")]
+        if cell["piece"] is not None:
+            out.failing[cell["piece"]] = new[:ADDED_PER_ROUND]
         new = new[~np.isin(new, active)][:ADDED_PER_ROUND]
         note = (f"P of the SDP on {active.size} control points fails at {bad.size} of the cell's {points.shape[0]} "
                 f"(largest max eig(AᵀPA - rho² P) {float(np.max(tops)):.3g})")
@@ -552,17 +563,50 @@ def _certify_cell(out: RangeCertificate, cell: dict):
     return None, note
 
 
-def _all_hold(points: np.ndarray, P: np.ndarray, rho: float, margin: float) -> bool:
+def _all_hold(points: np.ndarray, P: np.ndarray, rho: float, margin: float, first=None) -> bool:
     """``max eig(VᵀPV - ρ²P) < -margin`` at every control point V, by a Cholesky factorisation of
     each ``ρ²P - VᵀPV - margin I`` (a few times faster than their eigenvalues; the certificate
-    checker computes those)."""
-    M = rho * rho * P - points.transpose(0, 2, 1) @ (P @ points)
-    M = 0.5 * (M + M.transpose(0, 2, 1)) - margin * np.eye(P.shape[0])
-    try:
-        np.linalg.cholesky(M)
-    except np.linalg.LinAlgError:
-        return False
-    return True
+    checker computes those).
+
+    Most P's tried on a cell fail (the earlier cells' P's, an SDP's on a few of its points), and
+    usually at a few points: the points ``first`` (indices: those likeliest to fail, see
+    :func:`_certify_cell`) are checked first, then all of them ``HOLD_CHUNK`` at a time, so a P that
+    fails is rejected after a fraction of the work. The answer is the same as one factorisation of
+    them all (each matrix's is its own)."""
+    return next(_failing(points, P, rho, margin, first), None) is None
+
+
+def _violations(points: np.ndarray, P: np.ndarray, rho: float, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """The control points where :func:`_all_hold`'s inequality fails (indices, ascending) and their
+    ``max eig(VᵀPV - ρ²P)``: the eigenvalues only of the batches whose factorisation fails (a P
+    of an SDP on a few points usually fails at a few)."""
+    bad, tops = [np.zeros(0, dtype=int)], [np.zeros(0)]
+    for index, V in _failing(points, P, rho, margin):
+        top = _tops(V, P, rho)
+        where = np.flatnonzero(~(top < -margin))
+        if where.size == 0:  # (the factorisation failed by a hair where the eigenvalues pass: still a failure)
+            where = np.array([int(np.argmax(top))])
+        bad.append(index[where])
+        tops.append(top[where])
+    return np.concatenate(bad), np.concatenate(tops)
+
+
+def _failing(points: np.ndarray, P: np.ndarray, rho: float, margin: float, first=None):
+    """(indices, matrices) of each batch of control points whose factorisation of
+    ``ρ²P - VᵀPV - margin I`` fails: the points ``first``, then all of them ``HOLD_CHUNK`` at a
+    time (a generator: :func:`_all_hold` stops at the first)."""
+    batches = [np.asarray(first)] if first is not None and len(first) else []
+    batches += [np.arange(start, min(start + HOLD_CHUNK, points.shape[0]))
+                for start in range(0, points.shape[0], HOLD_CHUNK)]
+    identity = margin * np.eye(P.shape[0])
+    for index in batches:
+        V = points[index[0]:index[-1] + 1] if index[-1] - index[0] + 1 == index.size else points[index]
+        M = rho * rho * P - V.transpose(0, 2, 1) @ (P @ V)
+        M = 0.5 * (M + M.transpose(0, 2, 1)) - identity
+        try:
+            np.linalg.cholesky(M)
+        except np.linalg.LinAlgError:
+            yield index, V
 
 
 def _tops(points: np.ndarray, P: np.ndarray, rho: float) -> np.ndarray:
@@ -581,13 +625,17 @@ def _split_axis(out: RangeCertificate, parameters, cell: dict, axes: list[int]) 
     """Where to cut a cell that has no certificate: along K_e, unless the cell is already narrow
     in K_e and the plant box at one of its end stiffnesses has no certificate even there (then no
     cut along K_e can help: the box is too wide for one P, as on the shipped fuzzy design at
-    K_e = 100); then along the plant factor across which A changes most."""
+    K_e = 100), or the cell proves stability alone and is narrower than ``PLANT_SPLIT_WIDTH`` (cuts
+    along K_e would help, but only down to cells a fraction of a per cent wide); then along the
+    plant factor across which A changes most."""
     box = cell["box"]
     plant_axes = [a for a in axes if a > 0]
     if not plant_axes:
         return 0
-    if 0 not in axes or (box.b / box.a - 1.0 < BOX_POINT_WIDTH and any(
-            _point_fails(out, parameters, k, box.factors, cell["rate"]) for k in (box.a, box.b))):
+    narrow = box.b / box.a - 1.0
+    if 0 not in axes or (cell["rate"] >= STABILITY_RATE and narrow < PLANT_SPLIT_WIDTH) or (
+            narrow < BOX_POINT_WIDTH and any(_point_fails(out, parameters, k, box.factors, cell["rate"])
+                                             for k in (box.a, box.b))):
         return _widest(cell, plant_axes)
     return 0
 

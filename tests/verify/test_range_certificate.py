@@ -577,3 +577,81 @@ def test_an_earlier_runs_cells_are_re_verified_not_trusted(monkeypatch, tmp_path
     del hint["cells"][1]
     path.write_text(json.dumps(hint))
     assert not range_certificate.certify_range(spec).hints_reused
+
+
+# ----------------------------------------------------------------------------- checking a P on a cell
+
+def _stack_with_failures(rng, n: int, size: int, failing: list[int]):
+    """A stable P (the identity) and n matrices of norm 0.5, except ``failing``, scaled to spectral
+    norm 1.2 (max eig(VᵀV - ρ²I) > 0 there)."""
+    V = rng.normal(size=(n, size, size))
+    V *= 0.5 / np.linalg.norm(V, ord=2, axis=(1, 2))[:, None, None]
+    V[failing] *= 1.2 / 0.5
+    return V, np.eye(size)
+
+
+@pytest.mark.parametrize("failing", [[], [0], [2500], [1023, 1024], [17, 2999], list(range(40, 3000, 97))])
+def test_a_p_is_checked_at_every_control_point_in_batches_and_its_failures_found(failing):
+    # the oracle: every matrix's own largest eigenvalue of VᵀPV - ρ²P against -margin
+    rng = np.random.default_rng(len(failing))
+    V, P = _stack_with_failures(rng, 3000, 6, failing)
+    rho, margin = 1 - 1e-6, 1e-9
+    M = V.transpose(0, 2, 1) @ P @ V - rho * rho * P
+    tops = np.linalg.eigvalsh(M)[:, -1]
+    want = np.flatnonzero(~(tops < -margin))
+    assert want.tolist() == sorted(failing)
+    assert range_certificate._all_hold(V, P, rho, margin) == (want.size == 0)
+    for first in (None, np.array([5, 6, 7]), np.array([3, 900, 2500])):  # where to look first changes nothing
+        assert range_certificate._all_hold(V, P, rho, margin, first) == (want.size == 0)
+    bad, found = range_certificate._violations(V, P, rho, margin)
+    assert bad.tolist() == want.tolist()
+    np.testing.assert_allclose(found, tops[want], rtol=1e-12, atol=1e-15)
+
+
+def test_a_p_that_fails_is_rejected_after_the_batch_where_it_fails(monkeypatch):
+    # fail-fast: a failure among the points looked at first ends the check there
+    rng = np.random.default_rng(3)
+    V, P = _stack_with_failures(rng, 5 * range_certificate.HOLD_CHUNK, 6, [4000])
+    factorised = []
+    real = np.linalg.cholesky
+    monkeypatch.setattr(np.linalg, "cholesky", lambda M: factorised.append(len(M)) or real(M))
+    assert not range_certificate._all_hold(V, P, 1 - 1e-6, 1e-9, np.array([10, 4000]))
+    assert factorised == [2]
+    factorised.clear()
+    assert not range_certificate._all_hold(V, P, 1 - 1e-6, 1e-9)  # no hint: the batches in turn, to the 4th
+    assert factorised == [range_certificate.HOLD_CHUNK] * 4
+
+
+# ----------------------------------------------------------------------------- where a cell is cut
+
+def _cut_cell(width: float, rate: float, k_change: float, inertia_change: float) -> dict:
+    """A cell [100, 100 (1 + width)] x J x L whose control points change by ``k_change`` across
+    K_e and by ``inertia_change`` across J (by a tenth of that across L)."""
+    box = range_certificate._Box(100.0, 100.0 * (1.0 + width), (("inertia", 0.95, 1.05), ("inductance", 0.95, 1.05)))
+    grid = np.zeros((3, 5, 5, 2, 2))
+    grid += k_change * np.linspace(0.0, 1.0, 3)[:, None, None, None, None]
+    grid += inertia_change * np.linspace(0.0, 1.0, 5)[None, :, None, None, None]
+    grid += 0.1 * inertia_change * np.linspace(0.0, 1.0, 5)[None, None, :, None, None]
+    return {"box": box, "rate": rate, "control": [grid]}
+
+
+def test_a_narrow_cell_proving_stability_alone_is_cut_along_the_plant_box(monkeypatch):
+    asked = []
+    monkeypatch.setattr(range_certificate, "_point_fails", lambda *a, **k: asked.append(a[2]) or False)
+    stability, decay = range_certificate.STABILITY_RATE, 0.9999
+    narrow = 0.5 * range_certificate.PLANT_SPLIT_WIDTH
+    wide = 0.5 * (range_certificate.PLANT_SPLIT_WIDTH + range_certificate.BOX_POINT_WIDTH)
+    axes = [0, 1, 2]
+    # narrow, stability alone: along the factor across which A changes most (J), with no point test
+    assert range_certificate._split_axis(None, None, _cut_cell(narrow, stability, 10.0, 1.0), axes) == 1
+    assert asked == []
+    # wider, or at the decay rate: along K_e while the box at its ends has a certificate as a point ...
+    assert range_certificate._split_axis(None, None, _cut_cell(wide, stability, 0.0, 1.0), axes) == 0
+    assert range_certificate._split_axis(None, None, _cut_cell(narrow, decay, 0.0, 1.0), axes) == 0
+    assert asked == [100.0, 100.0 * (1.0 + wide), 100.0, 100.0 * (1.0 + narrow)]  # both ends, each time
+    # ... and along the plant box where it has none
+    monkeypatch.setattr(range_certificate, "_point_fails", lambda *a, **k: True)
+    assert range_certificate._split_axis(None, None, _cut_cell(wide, stability, 10.0, 1.0), axes) == 1
+    # a cell that can no longer be cut along K_e is cut along the plant box; one with no plant box along K_e
+    assert range_certificate._split_axis(None, None, _cut_cell(wide, decay, 10.0, 1.0), [1, 2]) == 1
+    assert range_certificate._split_axis(None, None, _cut_cell(narrow, stability, 0.0, 1.0), [0]) == 0
