@@ -11,7 +11,7 @@ them, for the nominal plant and, where the box is certified, at 32 random plants
 First (``strategy``), today's cell strategy against the named baseline :data:`BASELINE`, the one
 before it (every cell's SDP on all its corners), timed alternately on three boxes.
 
-Run: ``.venv/bin/python benchmarks/bench_range_certificate.py`` (about 14 minutes)
+Run: ``.venv/bin/python benchmarks/bench_range_certificate.py`` (about 6 minutes)
 -> ``benchmarks/results/range_certificate.json``.
 """
 
