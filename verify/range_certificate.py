@@ -101,8 +101,8 @@ BOX_POINT_WIDTH = 0.1  # and narrower than this, its ends with the cell's plant 
 # a cell proving stability alone narrower than this is cut along the plant box without that test: on
 # the shipped fuzzy design's box (K_e up to 100) cuts along K_e alone went on down to 0.06 % wide
 # cells of the whole box (418 cells, 1,035 solves), cuts of the box below 1-3 % take 201-216 cells
-# and 590-631 solves (the same decay share); cut at 10 % the box is cut where K_e is what matters and
-# the budget is spent (benchmarks/bench_range_certificate.py, "plant_split")
+# and 579-631 solves (the same decay share), below 5 % 245 and 669; below 10 % the box is cut where
+# K_e is what matters and the budget is spent (docs/verify.md; measured once each, not a benchmark)
 PLANT_SPLIT_WIDTH = 0.02
 MIN_CELL_WIDTH = 1e-6  # a cell narrower than this (K_hi / K_lo - 1) is not split again along K_e
 MIN_FACTOR_WIDTH = 1e-4  # nor a plant factor's interval narrower than this
