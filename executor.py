@@ -220,9 +220,16 @@ class Background:
             self.close()
             raise
 
-    def result(self) -> Any:
+    def result(self, while_waiting: Callable[[], None] | None = None, every: float = 1.0) -> Any:
+        """The task's result; ``while_waiting`` is called every ``every`` seconds until the
+        forked child has it (not when it is computed here)."""
         try:
             if self._future is not None:
+                if while_waiting is not None:
+                    from concurrent.futures import wait
+
+                    while not wait([self._future], timeout=every).done:
+                        while_waiting()
                 return _outcome(self._future, self.fn, self.args)
             return self.fn(*self.args)
         finally:

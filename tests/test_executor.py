@@ -206,6 +206,18 @@ def test_a_background_task_runs_in_another_process_and_its_errors_are_its_own(tm
         Background(_refuse, 1.5).result()  # the child failed; the error is raised here, whole
 
 
+def test_a_background_task_is_waited_for_with_a_call_every_so_often(tmp_path):
+    """What verification does while its second process proves the range certificate: says its progress."""
+    from fuzzimp.executor import Background
+
+    calls = []
+    assert Background(_pid_after, 0.6).result(lambda: calls.append(1), 0.1) != os.getpid()
+    assert 3 <= len(calls) <= 7  # every 0.1 s of the child's 0.6 s (and not after it is done)
+    calls.clear()
+    assert Background(_pid_after, 0.3, fork=False).result(lambda: calls.append(1), 0.1) == os.getpid()
+    assert calls == []  # computed here: nothing to wait for
+
+
 def test_closing_a_background_task_leaves_no_process(tmp_path):
     """What an interrupted verification does with its margins' process on leaving the block."""
     import time

@@ -423,7 +423,7 @@ RANGE_TITLE_NOMINAL = ("Stability proved for every K_e in the range and arbitrar
                        "per stiffness cell (nominal plant: verify.box_certificate = false or no tolerance box)")
 
 
-def check_range_certificate(spec: Spec) -> Check:
+def check_range_certificate(spec: Spec, progress=None) -> Check:
     """The LMI over the whole stiffness range and tolerance box, cell by cell
     (:mod:`fuzzimp.verify.range_certificate`).
 
@@ -433,9 +433,10 @@ def check_range_certificate(spec: Spec) -> Check:
     (``decay_share`` is the share proved at the rate). The value is the share of the box (log K_e
     × the plant factors) no certified cell covers: 0 passes. A counterexample (a matrix of the loop
     with spectral radius at or above the required rate, or a damping cycle that grows as fast) is
-    named in ``worst_case`` with its plant and fails the check.
+    named in ``worst_case`` with its plant and fails the check. ``progress``: see
+    :func:`~fuzzimp.verify.range_certificate.certify_range`.
     """
-    cert = certify_range(spec)
+    cert = certify_range(spec, progress)
     ce = cert.counterexample
     if ce is not None:
         where = f"K_e = {ce['env_stiffness']:.6g} N m/rad" + (

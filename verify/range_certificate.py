@@ -61,6 +61,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -106,6 +107,7 @@ BOX_POINT_WIDTH = 0.1  # and narrower than this, its ends with the cell's plant 
 PLANT_SPLIT_WIDTH = 0.02
 MIN_CELL_WIDTH = 1e-6  # a cell narrower than this (K_hi / K_lo - 1) is not split again along K_e
 MIN_FACTOR_WIDTH = 1e-4  # nor a plant factor's interval narrower than this
+PROGRESS_EVERY = 2.0  # seconds between certify_range's progress texts
 HOLD_CHUNK = 1024  # control points per Cholesky batch when a P is checked on a cell (it stops at a failing batch)
 SCAN_POINTS = 65  # stiffnesses per uncertified cell searched for a spectral radius >= 1
 SCAN_STIFFNESSES = 257  # stiffnesses of the range scanned (nominal plant) for an unstable matrix before any cell
@@ -144,6 +146,22 @@ class RangeCertificate:
     failing: dict = field(default_factory=dict, repr=False)  # piece index -> where its last SDP's P failed most
     inherited: int = 0  # cells certified by a P of a neighbour or parent cell, without an SDP
     context: tuple = field(default=(), repr=False)  # (spec, structure) the cells are of
+    progress: Any = field(default=None, repr=False)  # certify_range's progress callable
+    said: float = field(default=0.0, repr=False)  # when it was last called (perf_counter)
+
+    def tell(self, text: str | None = None) -> None:
+        """``text`` (by default the cells so far and the share of the box they cover) to
+        ``progress``, at most every ``PROGRESS_EVERY`` seconds."""
+        now = time.perf_counter()
+        if self.progress is None or now - self.said < PROGRESS_EVERY:
+            return
+        self.said = now
+        if text is None:
+            covered = min(1.0, math.fsum(self.share(c) for c in self.cells))
+            text = (f"range certificate: {len(self.cells)} cells certified, {covered:.0%} of the "
+                    f"{'stiffness range x tolerance box' if self.plant_box else 'stiffness range'}, "
+                    f"{self.solves} SDP solves")
+        self.progress(text)
 
     def share(self, cell: dict) -> float:
         """A cell's share of the whole box: of log K_e times each plant factor's interval."""
@@ -225,9 +243,11 @@ def certificate_rate(spec: Spec) -> float:
     return min(decay_limit(spec), STABILITY_RATE)
 
 
-def certify_range(spec: Spec) -> RangeCertificate:
+def certify_range(spec: Spec, progress=None) -> RangeCertificate:
     """Certify the stiffness range × the tolerance box × the law's damping range cell by cell
-    (module docstring)."""
+    (module docstring). ``progress``, if given, receives a short text at most every
+    ``PROGRESS_EVERY`` seconds while cells are certified (a five-factor box takes about a minute):
+    the cells certified so far and the share of the box they cover."""
     start = time.perf_counter()
     lo, hi = (float(v) for v in spec.environment.stiffness_range)
     dampings = tuple(sorted(set(damping_extremes(spec))))
@@ -240,6 +260,7 @@ def certify_range(spec: Spec) -> RangeCertificate:
     box = plant_box(spec) if spec.verify.box_certificate else ()
     out = RangeCertificate((lo, hi), dampings, None, box, rate=certificate_rate(spec))
     out.context = (spec, structure)
+    out.progress, out.said = progress, start  # (the first text after PROGRESS_EVERY seconds of work)
     out.segment_residual = _damping_segment_residual(spec, structure, dampings, lo, hi)
     if not out.segment_residual <= SEGMENT_RTOL:
         out.reason = (f"not proved: A(K_e, B) at interior dampings is off the segment between B_min and B_max by "
@@ -394,6 +415,7 @@ def _replayed(out: RangeCertificate, parameters, hint: list) -> bool:
             return False
         certified = []
         for record, cell_box in zip(hint, cells):
+            out.tell(f"range certificate: re-verifying an earlier run's cells, {len(certified)} of {len(cells)}")
             cell = _cell(out, parameters, cell_box)
             if [LINEAR_STATES[i] for i in cell["kept"]] != list(record["states"]):
                 return False
@@ -437,6 +459,7 @@ def _refine(out: RangeCertificate, parameters: list, todo: list[_Box]) -> None:
                 todo[:0] = [_Box(cell.a, middle, cell.factors, cell.rate), _Box(middle, cell.b, cell.factors, cell.rate)]
                 continue
         evaluated += 1
+        out.tell()
         try:
             halves = _attempt(out, parameters, cell)
         except NotPolynomial as exc:

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import tempfile
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from fuzzimp import __version__ as TOOL_VERSION
@@ -126,12 +129,14 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     # (and not beside a Dask client's threads: a fork copies their locks mid-use).
     margins_started = time.perf_counter()
     beside = batch_threads(spec.compute.threads) > 1 and not executor_for(spec.compute).remote
-    with Background(_second_process_checks, spec, fork=beside) as second:
-        lmi = timed("LMI certificate", check_lmi, spec)
-        monte = timed("Monte Carlo", check_monte_carlo, spec, say)
-        search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)
-        say("LMI over the whole stiffness range, inner-loop margins" + _remaining(plan, before, started))
-        cells, margins, margin_data = second.result()
+    with tempfile.TemporaryDirectory(prefix="fimp-progress-") as folder:
+        relay = _Relay(Path(folder) / "progress", say)  # the range certificate's progress, from either process
+        with Background(_second_process_checks, spec, relay, fork=beside) as second:
+            lmi = timed("LMI certificate", check_lmi, spec)
+            monte = timed("Monte Carlo", check_monte_carlo, spec, say)
+            search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)
+            say("LMI over the whole stiffness range, inner-loop margins" + _remaining(plan, before, started))
+            cells, margins, margin_data = second.result(relay.poll, WAIT_POLL)
     _remember_range_check(spec, cells)
     # overlapping the three before
     timings["LMI over the whole stiffness range, inner-loop margins"] = time.perf_counter() - margins_started
@@ -162,13 +167,51 @@ _RANGE_CHECKS: dict[str, Any] = {}
 _RANGE_CHECKS_KEPT = 8
 
 
-def _second_process_checks(spec: Spec) -> tuple:
+def _second_process_checks(spec: Spec, progress=None) -> tuple:
     """The checks that need no rollout: the range certificate, then the inner-loop margins."""
     from fuzzimp.verify.range_certificate import certificate_key
 
-    cells = _RANGE_CHECKS.get(certificate_key(spec)) or check_range_certificate(spec)
+    cells = _RANGE_CHECKS.get(certificate_key(spec)) or check_range_certificate(spec, progress)
     margins, margin_data = check_inner_margins(spec)
     return cells, margins, margin_data
+
+
+WAIT_POLL = 1.0  # seconds between looks at the second process's progress while waiting for it
+
+
+class _Relay:
+    """The range certificate's progress texts, from the second process to this one's ``say``.
+
+    In the forked process (what it was made in is another process) a text is written to a small
+    file, which :meth:`poll` (this process, waiting for the result) reads and says when it is new;
+    where the checks run here (one core, no fork) the text is said at once. Only the file's path
+    and this process's id travel to the child (``say`` may be a closure of the CLI)."""
+
+    def __init__(self, path: Path, say) -> None:
+        self.path, self.say, self.pid, self.last = path, say, os.getpid(), ""
+
+    def __getstate__(self) -> dict:
+        return {"path": self.path, "pid": self.pid}
+
+    def __setstate__(self, state: dict) -> None:
+        self.path, self.pid, self.say, self.last = state["path"], state["pid"], None, ""
+
+    def __call__(self, text: str) -> None:
+        if os.getpid() == self.pid and self.say is not None:
+            self.say(text)
+            return
+        part = self.path.with_suffix(".part")
+        part.write_text(text, encoding="utf-8")
+        os.replace(part, self.path)  # read whole or not at all
+
+    def poll(self) -> None:
+        try:
+            text = self.path.read_text(encoding="utf-8")
+        except OSError:
+            return
+        if text and text != self.last:
+            self.last = text
+            self.say(text)
 
 
 def _remember_range_check(spec: Spec, check) -> None:

@@ -12,6 +12,8 @@ from __future__ import annotations
 import copy
 import json
 import math
+import re
+import time
 from pathlib import Path
 
 import numpy as np
@@ -655,3 +657,34 @@ def test_a_narrow_cell_proving_stability_alone_is_cut_along_the_plant_box(monkey
     # a cell that can no longer be cut along K_e is cut along the plant box; one with no plant box along K_e
     assert range_certificate._split_axis(None, None, _cut_cell(wide, decay, 10.0, 1.0), [1, 2]) == 1
     assert range_certificate._split_axis(None, None, _cut_cell(narrow, stability, 0.0, 1.0), [0]) == 0
+
+
+# ----------------------------------------------------------------------------- progress while it runs
+
+@pytest.mark.parametrize("threads", [2, 1])
+def test_verify_says_how_far_the_range_certificate_has_got_while_it_waits_for_it(monkeypatch, threads):
+    """With two cores the certificate runs in a second process and its progress comes back through a
+    file the waiting process reads; with one it is said at once. Either way: texts of the cells
+    certified so far, counting up, before the result."""
+    from fuzzimp.verify import run
+
+    slow = range_certificate._attempt
+
+    def attempt(*args):
+        time.sleep(0.1)  # (each cell a little slower, so that the waiting process sees several texts)
+        return slow(*args)
+
+    monkeypatch.setattr(range_certificate, "_attempt", attempt)
+    monkeypatch.setattr(range_certificate, "PROGRESS_EVERY", 0.0)
+    monkeypatch.setattr(run, "WAIT_POLL", 0.01)
+    monkeypatch.setattr(run, "_RANGE_CHECKS", {})  # (not the certificate an earlier verify here made)
+    spec = load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2", "verify.search_starts=0",
+                            "verify.box_certificate=false", f"compute.threads={threads}"])
+    said = []
+    verdict = run.verify(spec, progress=said.append).verdict
+    assert verdict.check("lmi_range_certificate").passed
+    counts = [int(re.match(r"range certificate: (\d+) cells certified, \d+% of the stiffness range, \d+ SDP solves$",
+                           text).group(1)) for text in said if text.startswith("range certificate")]
+    assert len(counts) >= 3 and counts == sorted(counts), said
+    cells = len(verdict.check("lmi_range_certificate").evidence["cells"])
+    assert counts[-1] < cells  # said before each cell: the last text comes before the last cell
