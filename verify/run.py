@@ -201,8 +201,11 @@ class _Relay:
             self.say(text)
             return
         part = self.path.with_suffix(".part")
-        part.write_text(text, encoding="utf-8")
-        os.replace(part, self.path)  # read whole or not at all
+        try:  # (a progress text that cannot be written is not said; it never stops the certificate)
+            part.write_text(text, encoding="utf-8")
+            os.replace(part, self.path)  # read whole or not at all
+        except OSError:
+            pass
 
     def poll(self) -> None:
         try:
