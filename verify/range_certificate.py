@@ -618,12 +618,11 @@ def _failing(points: np.ndarray, P: np.ndarray, rho: float, margin: float, first
     """(indices, matrices) of each batch of control points whose factorisation of
     ``ρ²P - VᵀPV - margin I`` fails: the points ``first``, then all of them ``HOLD_CHUNK`` at a
     time (a generator: :func:`_all_hold` stops at the first)."""
-    batches = [np.asarray(first)] if first is not None and len(first) else []
-    batches += [np.arange(start, min(start + HOLD_CHUNK, points.shape[0]))
-                for start in range(0, points.shape[0], HOLD_CHUNK)]
+    n = points.shape[0]
+    batches = [(np.asarray(first), points[first])] if first is not None and len(first) else []
+    batches += [(np.arange(a, min(a + HOLD_CHUNK, n)), points[a:a + HOLD_CHUNK]) for a in range(0, n, HOLD_CHUNK)]
     identity = margin * np.eye(P.shape[0])
-    for index in batches:
-        V = points[index[0]:index[-1] + 1] if index[-1] - index[0] + 1 == index.size else points[index]
+    for index, V in batches:
         M = rho * rho * P - V.transpose(0, 2, 1) @ (P @ V)
         M = 0.5 * (M + M.transpose(0, 2, 1)) - identity
         try:
