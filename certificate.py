@@ -44,6 +44,14 @@ the affine change of coordinates), computes the tensor Bernstein control points
 8. the check passed only if the cells cover the whole box, every one re-verified, nothing is
    recorded as uncertified, and its value (the uncovered share) is 0.
 
+A loop with several RK4 substeps over a box is certified through the sample's stages (a
+*lifted* cell, docs/verify.md): its piece holds the controller's stage G per damping end, one
+substep's plant block and the number of substeps n, and the cell P and n - 1 forms Q. The checker
+builds the first stage H = S G (:func:`polynomial_product`), the whole substep and the map E back
+to the loop's states itself (:func:`lifted_reduced`), and checks 6 with ``HᵀQ_1H - ρ²P`` at every
+control point of H and ``SᵀQ_jS - Q_{j-1}`` (``Q_n = EᵀPE``) at every control point of S, every
+Q symmetric and positive definite.
+
 Also reported, not re-derived: the matrices and polynomials come from the toolkit's
 linearisation of the loop (re-deriving them needs the CasADi graph), and that A at any damping
 in [B_min, B_max] lies on the segment between the two ends (a property of the admittance's
@@ -68,7 +76,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["Finding", "axis_map", "bernstein_tensor", "bernstein_vertices", "check_run", "check_verdict", "covered",
-           "polynomial_at", "polynomial_values", "reduced", "substituted"]
+           "lifted_coordinates", "lifted_reduced", "lifted_selection", "lifted_values", "polynomial_at",
+           "polynomial_product", "polynomial_values", "reduced", "substituted"]
 
 CHECK = "lmi_common_lyapunov"
 RANGE_CHECK = "lmi_range_certificate"
@@ -208,6 +217,68 @@ def reduced(coefficients, kept, scaling) -> np.ndarray:
     s = np.asarray(scaling, dtype=float)
     k = np.asarray(kept, dtype=int)
     return C[..., k[:, None], k[None, :]] * ((1.0 / s)[:, None] * s[None, :])
+
+
+LIFTED_INPUT = 3  # where the substeps' state w holds the command: after the plant's three states
+
+
+def lifted_coordinates(kept) -> np.ndarray:
+    """The substeps' states (indices into w = (plant states, command, memory)) of the loop's states
+    ``kept`` (indices into the loop's states, the plant's three first and all kept)."""
+    k = np.asarray(kept, dtype=int)
+    return np.concatenate([np.arange(LIFTED_INPUT + 1), 1 + k[k >= LIFTED_INPUT]])
+
+
+def lifted_reduced(stage, substep, kept, scaling, input_scaling: float) -> tuple[np.ndarray, np.ndarray]:
+    """A lifted piece's two stages in a cell's coordinates: the controller's stage ``G`` (…, w, z)
+    restricted to the states ``kept`` and their substeps' states, ``T_w⁻¹ G T_z``, and the whole
+    substep ``T_w⁻¹ S T_w`` from its plant block ``substep`` (…, 4, 4) with the identity on the
+    memory. ``T_z = diag(scaling)``; ``T_w`` the same on the plant and memory and
+    ``input_scaling`` on the command."""
+    G = np.asarray(stage, dtype=float)
+    S4 = np.asarray(substep, dtype=float)
+    k = np.asarray(kept, dtype=int)
+    s_z = np.asarray(scaling, dtype=float)
+    rows = lifted_coordinates(k)
+    s_w = np.concatenate([s_z[:LIFTED_INPUT], [float(input_scaling)], s_z[LIFTED_INPUT:]])
+    G = G[..., rows[:, None], k[None, :]] * ((1.0 / s_w)[:, None] * s_z[None, :])
+    m = S4.ndim - 2
+    S = np.zeros(S4.shape[:m] + (rows.size, rows.size))
+    S[..., :LIFTED_INPUT + 1, :LIFTED_INPUT + 1] = S4
+    origin = (0,) * m
+    for i in range(LIFTED_INPUT + 1, rows.size):
+        S[origin + (i, i)] = 1.0
+    S = S * ((1.0 / s_w)[:, None] * s_w[None, :])
+    return G, S
+
+
+def lifted_selection(kept) -> np.ndarray:
+    """E: the loop's kept states from the substeps' states (the command dropped), in cell
+    coordinates (the scalings of a state and its substep state are the same)."""
+    n = np.asarray(kept).size
+    return np.delete(np.eye(n + 1), LIFTED_INPUT, axis=0)
+
+
+def polynomial_product(left, right, variables: int) -> np.ndarray:
+    """The matrix polynomial ``left(σ) @ right(σ)`` (coefficients on the first ``variables``
+    axes, as :func:`polynomial_values` reads them): one product per non-zero coefficient of
+    ``right`` (the controller's stage has a handful), added at its monomial's offset."""
+    L, R = np.asarray(left, dtype=float), np.asarray(right, dtype=float)
+    grid = tuple(a + b - 1 for a, b in zip(L.shape[:variables], R.shape[:variables]))
+    out = np.zeros(grid + (L.shape[-2], R.shape[-1]))
+    for index in np.ndindex(*R.shape[:variables]):
+        if np.any(R[index]):
+            out[tuple(slice(i, i + d) for i, d in zip(index, L.shape[:variables]))] += L @ R[index]
+    return out
+
+
+def lifted_values(stage, substep, substeps: int, sigmas) -> np.ndarray:
+    """A = E S^n G at each point of ``sigmas`` from a lifted piece's stages in cell coordinates
+    (:func:`lifted_reduced`)."""
+    g = polynomial_values(stage, sigmas)
+    s = polynomial_values(substep, sigmas)
+    w = np.linalg.matrix_power(s, int(substeps)) @ g
+    return np.delete(w, LIFTED_INPUT, axis=1)
 
 
 def polynomial_at(coefficients, sigma: float) -> np.ndarray:
@@ -355,25 +426,36 @@ def _pieces(evidence: dict, n_axes: int, n_states: int) -> list:
     out = []
     for piece in evidence.get("pieces") or []:
         try:
-            polys = []
-            for poly in piece["polynomials"]:
-                shape = tuple(int(v) for v in poly["shape"])
-                if len(shape) != n_axes + 2 or shape[-2:] != (n_states, n_states) or min(shape) < 1:
-                    raise ValueError(f"shape {shape} is not {n_axes} degrees + 1 and {n_states} x {n_states}")
-                terms = np.asarray(poly["terms"], dtype=float).reshape(-1, 2)
-                flat = np.zeros(int(np.prod(shape)))
-                index = terms[:, 0]
-                if not np.all(np.isfinite(terms)) or np.any(index != np.round(index)) or np.any(index < 0) or \
-                        np.any(index >= flat.size) or np.unique(index).size != index.size:
-                    raise ValueError("a term's index is not a distinct entry of the shape, or a value is not finite")
-                flat[index.astype(int)] = terms[:, 1]
-                polys.append(flat.reshape(shape))
+            lifted = "substep" in piece
+            rows = n_states + 1 if lifted else n_states  # a lifted piece's G: substep states x loop states
+            polys = [_dense(poly, n_axes, (rows, n_states)) for poly in piece["polynomials"]]
+            stages = None
+            if lifted:
+                substeps = piece["substeps"]
+                if not isinstance(substeps, int) or isinstance(substeps, bool) or substeps < 1:
+                    raise ValueError(f"substeps {substeps!r} is not a positive whole number")
+                stages = (_dense(piece["substep"], n_axes, (LIFTED_INPUT + 1,) * 2), substeps)
             home = (float(piece["stiffness"][0]), float(piece["stiffness"][1]),
                     {k: (float(v[0]), float(v[1])) for k, v in piece["plant_box"].items()})
-            out.append((home, polys))
-        except (KeyError, TypeError, ValueError, IndexError):
+            out.append((home, polys, stages))
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError):
             out.append(None)
     return out
+
+
+def _dense(poly: dict, n_axes: int, matrix: tuple[int, int]) -> np.ndarray:
+    """A sparse polynomial of the evidence (``shape``, ``terms``) as its dense coefficient tensor."""
+    shape = tuple(int(v) for v in poly["shape"])
+    if len(shape) != n_axes + 2 or shape[-2:] != matrix or min(shape) < 1:
+        raise ValueError(f"shape {shape} is not {n_axes} degrees + 1 and {matrix[0]} x {matrix[1]}")
+    terms = np.asarray(poly["terms"], dtype=float).reshape(-1, 2)
+    flat = np.zeros(int(np.prod(shape)))
+    index = terms[:, 0]
+    if not np.all(np.isfinite(terms)) or np.any(index != np.round(index)) or np.any(index < 0) or \
+            np.any(index >= flat.size) or np.unique(index).size != index.size:
+        raise ValueError("a term's index is not a distinct entry of the shape, or a value is not finite")
+    flat[index.astype(int)] = terms[:, 1]
+    return flat.reshape(shape)
 
 
 def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: list, axes: list,
@@ -404,7 +486,10 @@ def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: lis
         index = int(cell["piece"])
         if not 0 <= index < len(pieces) or pieces[index] is None:
             raise ValueError(f"piece {cell['piece']!r} is not a readable piece of the evidence")
-        (h_lo, h_hi, h_box), polys = pieces[index]
+        (h_lo, h_hi, h_box), polys, stages = pieces[index]
+        if bool(cell.get("lifted")) != (stages is not None):
+            raise ValueError(f"the cell is {'' if cell.get('lifted') else 'not '}lifted but piece {index} is "
+                             f"{'' if stages is not None else 'not '}(the sample's stages)")
         box = [(lo, hi)] + [factors[n] for n in names]
         home = [(h_lo, h_hi)] + [h_box[n] for n in names]
         if not all(a <= b for a, b in box):
@@ -413,18 +498,101 @@ def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: lis
         return [Finding(where, False, f"malformed cell: {exc}")], None
     if not polys or len(polys) != len(damping):
         return [Finding(where, False, f"{len(polys)} polynomials for {len(damping)} dampings")], None
+    maps = [axis_map(a["map"], w, c) for a, w, c in zip(axes, home, box)]
+    if stages is not None:
+        return _lifted_cell(where, cell, P, rho, margin, damping, expected_damping, polys, stages, kept, scaling,
+                            maps, all_states), tuple(box)
     dropped = [i for i in range(len(all_states)) if i not in kept]
     feeding = [all_states[i] for i in dropped if any(np.any(C[..., :, i]) for C in polys)]
     if feeding:
         return [Finding(where, False, f"states {feeding} are left out of P but feed the loop (non-zero columns "
                                       "in the piece): the kept states' certificate says nothing then")], None
-    maps = [axis_map(a["map"], w, c) for a, w, c in zip(axes, home, box)]
     vertices = []
     for b, C in zip(damping, polys):
         control = bernstein_tensor(substituted(reduced(C, kept, scaling), maps), len(axes))
         vertices += [(f"control point {j} at B = {b:.6g}", V) for j, V in enumerate(control.reshape(-1, m, m))]
     out = _lyapunov(where, P, rho, margin, vertices, each=False) + [_damping_cover(where, damping, expected_damping)]
     return out, tuple(box)
+
+
+def _lifted_cell(where: str, cell: dict, P: np.ndarray, rho: float, margin: float, damping: list,
+                 expected_damping: tuple[float, float], polys: list, stages: tuple, kept: list, scaling: np.ndarray,
+                 maps: list, all_states: list) -> list[Finding]:
+    """A cell certified through the sample's stages (docs/verify.md): ``A = E S^n G`` with G the
+    controller's stage per damping and S one RK4 substep, the first stage ``H = S G`` (their
+    polynomial product); P on the loop's kept states, Q_1 .. Q_{n-1} on the substeps' states,
+    ``Q_n = Eᵀ P E``. Checked: P as in 1-2; every Q_j symmetric and positive definite (so each
+    stage's inequality, convex in its matrix, holds on the hull of its control points);
+    ``max eig(Hᵀ Q_1 H - ρ² P) < -margin`` at every control point of H at every damping end and
+    ``max eig(Sᵀ Q_j S - Q_{j-1}) < -margin`` at every control point of S for j = 2 .. n. Then
+    ``V(z) = zᵀ P z`` falls by ρ² per sample through the n substeps."""
+    substep, substeps = stages
+    m = P.shape[0]
+    try:
+        Q = [_matrix(q, f"Q[{j}]", m + 1) for j, q in enumerate(cell["Q"])]
+        input_scaling = float(cell["input_scaling"])
+        if len(Q) != substeps - 1:
+            raise ValueError(f"{len(Q)} stage forms Q for {substeps} substeps (one fewer: Q_n = EᵀPE)")
+        if not (math.isfinite(input_scaling) and input_scaling > 0):
+            raise ValueError(f"input_scaling {input_scaling!r} is not a positive finite number")
+        if sorted(kept[:LIFTED_INPUT]) != list(range(LIFTED_INPUT)):
+            raise ValueError(f"the plant's states {all_states[:LIFTED_INPUT]} are not all kept (a lifted cell "
+                             "keeps them: the substep acts on them)")
+    except (KeyError, TypeError, ValueError) as exc:
+        return [Finding(where, False, f"malformed lifted cell: {exc}")]
+    rows = lifted_coordinates(kept)
+    dropped = [i for i in range(len(all_states)) if i not in kept]
+    feeding = [all_states[i] for i in dropped if any(np.any(G[..., rows, i]) for G in polys)]
+    if feeding:
+        return [Finding(where, False, f"states {feeding} are left out of P but the kept states read them (non-zero "
+                                      "columns of the controller's stage): the kept states' certificate says "
+                                      "nothing then")]
+    out = [_damping_cover(where, damping, expected_damping)]
+    if not (MIN_MARGIN <= margin < 1.0):
+        out.append(Finding(where, False, f"margin = {margin!r}: a certificate needs a margin in [{MIN_MARGIN:g}, 1) "
+                                         "(a smaller one would stand on rounding)"))
+    for name, X in [("P", P)] + [(f"Q[{j}]", q) for j, q in enumerate(Q)]:
+        asymmetry = float(np.max(np.abs(X - X.T)))
+        if not asymmetry <= SYMMETRY_TOL * max(float(np.max(np.abs(X))), 1e-300):
+            out.append(Finding(where, False, f"{name} is not symmetric (max |{name} - {name}ᵀ| = {asymmetry:.3g})"))
+    P = 0.5 * (P + P.T)
+    top = float(np.linalg.eigvalsh(P)[-1])
+    if not top > 0:
+        return out + [Finding(where, False, f"P has no positive eigenvalue (largest {top:.3g})")]
+    P = P / top
+    Q = [0.5 * (q + q.T) / top for q in Q]
+    low = float(np.linalg.eigvalsh(P)[0])
+    out.append(Finding(where, low > margin, f"min eig P = {low:.4g} {'>' if low > margin else 'is not >'} "
+                                             f"margin {margin:g} (P normalised to largest eigenvalue 1)"))
+    q_low = min((float(np.linalg.eigvalsh(q)[0]) for q in Q), default=math.inf)
+    out.append(Finding(where, q_low > 0, f"the {len(Q)} stage forms Q are positive definite (smallest eigenvalue "
+                                         f"{q_low:.4g})" if q_low > 0 else
+                       f"a stage form Q is not positive definite (smallest eigenvalue {q_low:.4g})"))
+    rate_ok = 0.0 <= rho < 1.0
+    out.append(Finding(where, rate_ok, f"rate rho = {rho!r} {'in [0, 1)' if rate_ok else 'is not in [0, 1)'}"))
+    E = lifted_selection(kept)
+    h_top, s_top = -math.inf, -math.inf
+    S = None
+    forms = [*Q, E.T @ P @ E]  # Q_1 .. Q_n
+    for G in polys:
+        g, st = lifted_reduced(G, substep, kept, scaling, input_scaling)
+        g, st = substituted(g, maps), substituted(st, maps)
+        H = bernstein_tensor(polynomial_product(st, g, len(maps)), len(maps)).reshape(-1, m + 1, m)
+        if S is None:
+            S = bernstein_tensor(st, len(maps)).reshape(-1, m + 1, m + 1)
+        M = H.transpose(0, 2, 1) @ (forms[0] @ H) - rho * rho * P
+        h_top = max(h_top, float(np.max(np.linalg.eigvalsh(0.5 * (M + M.transpose(0, 2, 1)))[:, -1])))
+    for j in range(1, len(forms)):
+        M = S.transpose(0, 2, 1) @ (forms[j] @ S) - forms[j - 1]
+        s_top = max(s_top, float(np.max(np.linalg.eigvalsh(0.5 * (M + M.transpose(0, 2, 1)))[:, -1])))
+    out.append(Finding(where, h_top < -margin, f"controller sample and first substep, {len(damping)} damping(s): "
+                                               f"max eig(HᵀQ_1H - rho² P) = {h_top:.4g} "
+                                               f"{'<' if h_top < -margin else 'is not <'} -margin"))
+    if substeps > 1:
+        out.append(Finding(where, s_top < -margin, f"{substeps - 1} later substeps at {S.shape[0]} control points: "
+                                                   f"max eig(SᵀQ_jS - Q_j-1) = {s_top:.4g} "
+                                                   f"{'<' if s_top < -margin else 'is not <'} -margin"))
+    return out
 
 
 def covered(boxes: list, whole: list[tuple[float, float]]) -> tuple[bool, str]:

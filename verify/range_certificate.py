@@ -42,6 +42,11 @@ spent (the check fails, naming the uncovered cells). After the first cell that f
 remaining ones are tried once each without splitting (the check has failed; its uncertified share
 is then an upper bound).
 
+With several RK4 substeps A's degree grows by 4 per substep in every plant factor; past
+``MAX_MONOMIALS`` a box's cells are certified through the sample's stages instead
+(:mod:`fuzzimp.verify.lifted`: the controller's sample with the first substep, then each later
+substep, one quadratic form per stage), whose polynomials are of one substep's degree.
+
 What it does not prove: loops whose A is not polynomial on a cell (Coulomb friction or cosine
 gravity linearised: the check then fails as not proved); plant parameters changing while the axis
 runs (each cell has its own P; the plant is one point of the box) or stiffness changing between
@@ -65,12 +70,15 @@ from typing import Any
 
 import numpy as np
 
-from fuzzimp.certificate import axis_map, bernstein_tensor, covered, polynomial_values, reduced, substituted
+from fuzzimp.certificate import (axis_map, bernstein_tensor, covered, lifted_coordinates, lifted_reduced, lifted_selection,
+                                 lifted_values,
+                                 polynomial_product, polynomial_values, reduced, substituted)
 from fuzzimp.design.model.linear import (
     LINEAR_STATES,
     box_cell,
     box_column,
     box_point,
+    lifted_cell,
     RECIPROCAL_FACTORS,
     minimal_coordinates,
     operating_point,
@@ -82,6 +90,7 @@ from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_parameters
 from fuzzimp.design.requirements import PLANT_TOLERANCES, damping_extremes, decay_limit
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SolverFailure
+from fuzzimp.verify.lifted import lifted_certificate, lifted_tops
 from fuzzimp.verify.lmi import STABILITY_RHO_GAP, stability_certificate
 
 __all__ = ["RangeCertificate", "certificate_key", "certify_range", "FIRST_CELLS", "MAX_SOLVES", "MIN_CELL_WIDTH"]
@@ -119,7 +128,8 @@ SEGMENT_RTOL = 1e-9  # interior dampings must lie on the damping ends' segment t
 SOLVER_FAILED = "the SDP solver failed"  # a cell's reason when Clarabel itself failed (not refined)
 END_RTOL = 1e-9  # the polynomial must reproduce the loop's own A at 20 points of the cell to this
 MAX_MONOMIALS = 60_000  # monomials of A's polynomial over a cell the box certificate takes on (one substep,
-# five factors: 3 x 5^5 = 9,375; two substeps would be 5 x 9^5 = 295,245, a third of a GB per damping)
+# five factors: 3 x 5^5 = 9,375; two substeps would be 5 x 9^5 = 295,245, a third of a GB per damping);
+# beyond, the cells are certified through the sample's stages (verify.lifted), of one substep's degree
 
 
 @dataclass
@@ -148,6 +158,8 @@ class RangeCertificate:
     context: tuple = field(default=(), repr=False)  # (spec, structure) the cells are of
     progress: Any = field(default=None, repr=False)  # certify_range's progress callable
     said: float = field(default=0.0, repr=False)  # when it was last called (perf_counter)
+    substeps: int = 1  # RK4 substeps per sample
+    lifted: bool = False  # the box's cells are certified through the substeps (verify.lifted): A's polynomial is too big
 
     def tell(self, text: str | None = None) -> None:
         """``text`` (by default the cells so far and the share of the box they cover) to
@@ -196,14 +208,18 @@ class RangeCertificate:
         return {
             "method": "one common quadratic Lyapunov function per cell of the stiffness range x tolerance box, "
                       "over the Bernstein control points of A (exact polynomial in K_e, b, K_T, R, 1/J, 1/L) at "
-                      "both damping ends (A is on their segment)",
+                      "both damping ends (A is on their segment)" + (
+                          f"; through the sample's stages (A = E S^{self.substeps} G: the controller's stage G and "
+                          "one RK4 substep S, each over its own control points, with one quadratic form per "
+                          "stage) where A's polynomial over the box is too large" if self.lifted else ""),
             "proves": ("stability (V(x) = x'Px falls at every sample) for " + (
                 "every K_e in the range, every plant in the tolerance box and every B(k) in [B_min, B_max], "
                 "switching arbitrarily" if self.plant_box else
                 "every K_e in the range and every B(k) in [B_min, B_max], switching arbitrarily; nominal plant "
                 "(no tolerance box)") + f"; on the share decay_share of it, by rho = {self.rate:.12g} or more per "
                 "sample (the decay requirement; each cell's decay_rate says which)"),
-            "rate": self.rate, "decay_share": self.decay_share,
+            "rate": self.rate, "decay_share": self.decay_share, "substeps": self.substeps,
+            "lifted": self.lifted,
             "stiffness_range": list(self.stiffness_range), "dampings": list(self.dampings),
             "plant_box": {name: [lo, hi] for name, lo, hi in self.plant_box},
             "degree": self.degree, "axes": _axes(self.plant_box), "states": list(LINEAR_STATES),
@@ -269,22 +285,17 @@ def certify_range(spec: Spec, progress=None) -> RangeCertificate:
         out.wall_time = time.perf_counter() - start
         return out
 
+    out.substeps = structure.substeps
     monomials = (2 * structure.substeps + 1) * (4 * structure.substeps + 1) ** len(box)
-    if box and monomials > MAX_MONOMIALS:  # each RK4 substep raises A's degree by 4 in each plant factor
-        out.reason = (f"not proved: with {structure.substeps} RK4 substeps A is a polynomial of degree up to "
-                      f"{4 * structure.substeps} in each of the {len(box)} plant factors ({monomials:,} monomials, "
-                      "more "
-                      f"than the {MAX_MONOMIALS:,} the box certificate takes on); set verify.box_certificate = false "
-                      "to prove the nominal plant (the box is then sampled and searched)")
-        out.failed = [{**_Box(lo, hi, box).record(), "reason": "the tolerance box's polynomial is too large"}]
-        out.wall_time = time.perf_counter() - start
-        return out
+    # each RK4 substep raises A's degree by 4 in each plant factor: past MAX_MONOMIALS the box's cells
+    # are certified through the substeps (verify.lifted), whose stages are of one substep's degree
+    out.lifted = bool(box) and monomials > MAX_MONOMIALS
     out.counterexample = _scanned_counterexample(spec, structure, dampings, lo, hi, box, out.rate)
     if out.counterexample is not None:  # an unstable matrix of the loop: no certificate can exist
         out.failed = [{**_Box(lo, hi, box).record(), "reason": "not attempted: the loop is unstable in the box"}]
     if out.counterexample is None:
         try:  # A on the whole box, one polynomial if no branch switches there (each cell re-expresses it)
-            out.pieces.append(_piece(spec, structure, parameters, _Box(lo, hi, box)))
+            out.pieces.append(_piece(spec, structure, parameters, _Box(lo, hi, box), out.lifted))
         except BranchSwitch:
             pass  # the cells make their own pieces
         except NotPolynomial as exc:
@@ -385,7 +396,8 @@ def _store_hint(spec: Spec, out: RangeCertificate) -> None:
     """Keep the certified cells' bounds and P's (written whole or not at all; a failure is ignored:
     a hint only saves time)."""
     cells = [{"stiffness": c["stiffness"], "plant_box": c["plant_box"], "states": c["states"],
-              "P": np.asarray(c["P"]).tolist(), "decay_rate": c["decay_rate"], "margin": c["margin"]}
+              "P": np.asarray(c["P"]).tolist(), "decay_rate": c["decay_rate"], "margin": c["margin"],
+              **({"Q": [np.asarray(q).tolist() for q in c["Q"]]} if c.get("lifted") else {})}
              for c in out.cells]
     try:
         path = _hint_path(spec)
@@ -405,6 +417,7 @@ class _Hinted:
     P: np.ndarray
     decay_rate: float
     margin: float
+    Q: tuple | None = None  # a lifted cell's stage forms
 
 
 def _replayed(out: RangeCertificate, parameters, hint: list) -> bool:
@@ -428,9 +441,19 @@ def _replayed(out: RangeCertificate, parameters, hint: list) -> bool:
             if not (eigs[-1] > 0 and eigs[0] / eigs[-1] > margin):
                 return False
             P = P / eigs[-1]
-            if not _all_hold(cell["vertices"], P, rho, margin):
+            if cell.get("lifted"):
+                Q = [np.array(q, float) / eigs[-1] for q in record["Q"]]
+                if len(Q) != cell["substeps"] - 1 or any(q.shape != (P.shape[0] + 1,) * 2 or not np.all(np.isfinite(q))
+                                                     for q in Q):
+                    return False
+                hinted = _Hinted(P, rho, margin, tuple(0.5 * (q + q.T) for q in Q))
+                if not _lifted_holds(cell, hinted):
+                    return False
+            elif not _all_hold(cell["vertices"], P, rho, margin):
                 return False
-            certified.append(_record(cell, _Hinted(P, rho, margin)))
+            else:
+                hinted = _Hinted(P, rho, margin)
+            certified.append(_record(cell, hinted))
     except (NotPolynomial, KeyError, TypeError, ValueError, IndexError):
         return False
     out.cells = certified
@@ -540,6 +563,8 @@ def _certify_cell(out: RangeCertificate, cell: dict):
     first: a cell's P often holds on the next cell of a march, and the P of a cell that failed on
     a few control points on either of its halves. Each is checked at every control point like an
     SDP's; only the search for P is skipped (``inherited`` counts them)."""
+    if cell.get("lifted"):
+        return _certify_lifted(out, cell)
     points = cell["vertices"]
     corners = cell["corners"]  # the SDP starts on the corners nearest instability (its cost grows with its matrices)
     radii = np.max(np.abs(np.linalg.eigvals(points[corners])), axis=1)
@@ -584,6 +609,60 @@ def _certify_cell(out: RangeCertificate, cell: dict):
             return None, note
         active = np.union1d(active, new)
     return None, note
+
+
+def _certify_lifted(out: RangeCertificate, cell: dict):
+    """:func:`_certify_cell` for a lifted cell (:mod:`fuzzimp.verify.lifted`): P and the stages'
+    Q's, from an SDP on the cell's corners of largest spectral radius, then on the control points
+    of either stage the answer fails most, until it holds at every one."""
+    h_points, s_points, E = cell["h_vertices"], cell["s_vertices"], cell["E"]
+    recent = out.recent.setdefault(cell["piece"], []) if cell["piece"] is not None else []
+    for earlier in reversed(recent):
+        if isinstance(getattr(earlier, "Q", None), tuple) and earlier.P.shape == (E.shape[0],) * 2 and len(earlier.Q) == cell[
+                "substeps"] - 1 and earlier.decay_rate <= cell["rate"] and _lifted_holds(cell, earlier):
+            out.inherited += 1
+            return earlier, ""
+    m = 1 + len(cell["box"].factors)
+    sigmas = list(itertools.product((-1.0, 1.0), repeat=m))  # the corners, in _corner_indices' order
+    radii = _cell_radii(cell, sigmas)  # (dampings, corners)
+    worst = np.sort(np.argsort(-radii.max(axis=0), kind="stable")[:FIRST_POINTS])
+    s_active = cell["s_corners"][worst] if cell["substeps"] > 1 else np.zeros(0, dtype=int)
+    h_active = np.concatenate([cell["h_corners"][worst + j * len(sigmas)] for j in range(radii.shape[0])])
+    note = "no solve"
+    for _ in range(MAX_ROUNDS):
+        if out.solves >= MAX_SOLVES:
+            return None, f"the budget of {MAX_SOLVES} SDP solves was spent"
+        out.solves += 1
+        try:
+            cert = lifted_certificate(h_points[h_active], s_points[s_active], E, cell["substeps"], cell["rate"])
+        except Exception as exc:  # noqa: BLE001 - Clarabel's own errors (panics) are not its status
+            return None, f"{SOLVER_FAILED}: {exc}"
+        if not cert.feasible:
+            return None, cert.reason
+        recent[:] = [*recent, cert][-RECENT_PS:] if RECENT_PS else []
+        h_tops, s_tops = lifted_tops(cert.P, cert.Q, E, h_points, s_points, cert.decay_rate)
+        h_bad, s_bad = np.flatnonzero(~(h_tops < -cert.margin)), np.flatnonzero(~(s_tops < -cert.margin))
+        if cell["substeps"] == 1:
+            s_bad = np.zeros(0, dtype=int)
+        if h_bad.size == 0 and s_bad.size == 0:
+            return cert, ""
+        note = (f"P and Q of the SDP on {h_active.size} + {s_active.size} control points fail at {h_bad.size} + "
+                f"{s_bad.size} of the cell's {h_points.shape[0]} + {s_points.shape[0]} (largest max eig "
+                f"{max(float(np.max(h_tops)), float(np.max(s_tops))):.3g})")
+        h_new = h_bad[np.argsort(-h_tops[h_bad], kind="stable")]
+        s_new = s_bad[np.argsort(-s_tops[s_bad], kind="stable")]
+        h_new = h_new[~np.isin(h_new, h_active)][:ADDED_PER_ROUND]
+        s_new = s_new[~np.isin(s_new, s_active)][:ADDED_PER_ROUND]
+        if h_new.size == 0 and s_new.size == 0:
+            return None, note
+        h_active, s_active = np.union1d(h_active, h_new), np.union1d(s_active, s_new)
+    return None, note
+
+
+def _lifted_holds(cell: dict, cert) -> bool:
+    """Whether a lifted cell's inequalities hold at every control point for ``cert``'s P and Q's."""
+    h, s = lifted_tops(cert.P, cert.Q, cell["E"], cell["h_vertices"], cell["s_vertices"], cert.decay_rate)
+    return bool(np.all(h < -cert.margin) and (cell["substeps"] == 1 or np.all(s < -cert.margin)))
 
 
 def _all_hold(points: np.ndarray, P: np.ndarray, rho: float, margin: float, first=None) -> bool:
@@ -816,12 +895,41 @@ def _maps(home: _Box, box: _Box) -> list[tuple[float, float]]:
     return out
 
 
-def _piece(spec: Spec, structure, parameters, box: _Box) -> dict:
+def _piece(spec: Spec, structure, parameters, box: _Box, lifted: bool = False) -> dict:
     """A on ``box`` per damping, straight from the step graph (its home), checked against the
-    loop's own matrices at :func:`_check_sigmas`."""
+    loop's own matrices at :func:`_check_sigmas`; with ``lifted`` (a box with several substeps),
+    the sample's two stages instead (:func:`~fuzzimp.design.model.linear.lifted_cell`: the
+    controller's per damping, one substep's for all: the plant does not see the damping)."""
+    if lifted and box.factors:
+        stages = [lifted_cell(spec, structure, p, box.a, box.b, box.factors) for p in parameters]
+        piece = {"home": box, "coefficients": [G for G, _ in stages], "substep": stages[0][1],
+                 "substeps": structure.substeps}
+        kept, scale, input_scale = _lifted_coordinates(piece, 1 + len(box.factors))
+        _agrees(spec, structure, parameters, box, _lifted_reduced(piece, kept, scale, input_scale, piece["substep"]),
+                (kept, scale))
+        return piece
     coefficients = [box_cell(spec, structure, p, box.a, box.b, box.factors) for p in parameters]
     _agrees(spec, structure, parameters, box, coefficients)
     return {"home": box, "coefficients": coefficients}
+
+
+def _lifted_reduced(piece: dict, kept, scale, input_scale, substep, maps=None) -> list:
+    """A lifted piece in a cell's coordinates, per damping: (G, S, substeps), each re-expressed by
+    ``maps`` if given."""
+    out = []
+    for G in piece["coefficients"]:
+        g, st = lifted_reduced(G, substep, kept, scale, input_scale)
+        if maps is not None:
+            g, st = substituted(g, maps), substituted(st, maps)
+        out.append((g, st, piece["substeps"]))
+    return out
+
+
+def _values(polynomial, sigmas) -> np.ndarray:
+    """A at ``sigmas`` of one damping's polynomial (an A polynomial, or a lifted (G, S, n))."""
+    if isinstance(polynomial, tuple):
+        return lifted_values(*polynomial[:2], polynomial[2], sigmas)
+    return polynomial_values(polynomial, sigmas)
 
 
 def _agrees(spec: Spec, structure, parameters, box: _Box, coefficients, coordinates=None) -> None:
@@ -841,7 +949,7 @@ def _agrees(spec: Spec, structure, parameters, box: _Box, coefficients, coordina
                 raise BranchSwitch("a state the piece's coordinates drop (it feeds nothing there) feeds the loop "
                                    "in this cell")
             own = reduced(own, *coordinates)
-        values = polynomial_values(C, sigmas)
+        values = _values(C, sigmas)
         for sigma, A, V in zip(sigmas, own, values):
             error = float(np.max(np.abs(V - A)))
             if not error <= END_RTOL * max(float(np.max(np.abs(A))), 1e-300):
@@ -856,13 +964,18 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
     computes from the record (:mod:`fuzzimp.certificate`)."""
     spec, structure = out.context
     m = 1 + len(box.factors)
+    lifted = out.lifted and bool(box.factors)
     index = None
     for i, piece in enumerate(out.pieces if not own_piece else []):
-        if [n for n, _, _ in piece["home"].factors] != [n for n, _, _ in box.factors]:
+        if [n for n, _, _ in piece["home"].factors] != [n for n, _, _ in box.factors] or ("substep" in piece) != lifted:
             continue  # a piece of other coordinates (the box's, for a nominal cell) cannot be re-expressed
-        kept, scale = _coordinates(piece, m)
         maps = _maps(piece["home"], box)
-        candidate = [substituted(reduced(C, kept, scale), maps) for C in piece["coefficients"]]
+        if lifted:
+            kept, scale, input_scale = _lifted_coordinates(piece, m)
+            candidate = _lifted_reduced(piece, kept, scale, input_scale, piece["substep"], maps)
+        else:
+            kept, scale = _coordinates(piece, m)
+            candidate = [substituted(reduced(C, kept, scale), maps) for C in piece["coefficients"]]
         try:
             _agrees(spec, structure, parameters, box, candidate, (kept, scale))
         except BranchSwitch:
@@ -870,22 +983,44 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
         index, small = i, candidate
         break
     if index is None:
-        piece = _piece(spec, structure, parameters, box)
-        kept, scale = _coordinates(piece, m)
-        small = [reduced(C, kept, scale) for C in piece["coefficients"]]
+        piece = _piece(spec, structure, parameters, box, lifted)
+        if lifted:
+            kept, scale, input_scale = _lifted_coordinates(piece, m)
+            small = _lifted_reduced(piece, kept, scale, input_scale, piece["substep"])
+        else:
+            kept, scale = _coordinates(piece, m)
+            small = [reduced(C, kept, scale) for C in piece["coefficients"]]
         if not own_piece:
             out.pieces.append(piece)
             index = len(out.pieces) - 1
-    control = [bernstein_tensor(C, m) for C in small]
-    k = kept.size
-    grid = np.array(small[0].shape[:m])
-    flat_index = np.indices(grid).reshape(m, -1).T
-    corner = np.flatnonzero(np.all((flat_index == 0) | (flat_index == grid - 1), axis=1))
-    corners = np.concatenate([corner + j * flat_index.shape[0] for j in range(len(small))])
     rate = box.rate if box.rate is not None else out.rate if out.solves < DECAY_SOLVES else STABILITY_RATE
-    return {"box": box, "rate": rate, "dampings": list(out.dampings), "piece": index, "coefficients": small, "control": control,
-            "vertices": np.concatenate([B.reshape(-1, k, k) for B in control]), "corners": corners,
-            "kept": kept, "scale": scale, "degree": [int(d) - 1 for d in grid]}
+    k = kept.size
+    common = {"box": box, "rate": rate, "dampings": list(out.dampings), "piece": index, "coefficients": small,
+              "kept": kept, "scale": scale}
+    if lifted:  # the first stage H = S G per damping, the later substeps' S
+        control = [bernstein_tensor(polynomial_product(st, g, m), m) for g, st, _ in small]
+        substep = bernstein_tensor(small[0][1], m)
+        grid = np.maximum(np.array(control[0].shape[:m]), np.array(substep.shape[:m]))
+        return {**common, "lifted": True, "input_scale": input_scale, "substeps": small[0][2],
+                "control": control + [substep], "E": lifted_selection(kept),
+                "h_vertices": np.concatenate([B.reshape(-1, k + 1, k) for B in control]),
+                "s_vertices": substep.reshape(-1, k + 1, k + 1),
+                "h_corners": np.concatenate([_corner_indices(B.shape[:m]) + j * math.prod(B.shape[:m])
+                                             for j, B in enumerate(control)]),
+                "s_corners": _corner_indices(substep.shape[:m]), "degree": [int(d) - 1 for d in grid]}
+    control = [bernstein_tensor(C, m) for C in small]
+    grid = np.array(small[0].shape[:m])
+    corner = _corner_indices(tuple(grid))
+    corners = np.concatenate([corner + j * math.prod(grid) for j in range(len(small))])
+    return {**common, "control": control, "vertices": np.concatenate([B.reshape(-1, k, k) for B in control]),
+            "corners": corners, "degree": [int(d) - 1 for d in grid]}
+
+
+def _corner_indices(grid) -> np.ndarray:
+    """Flat indices of the corners of a control-point grid (its first and last along every axis)."""
+    grid = np.array(grid)
+    flat_index = np.indices(grid).reshape(grid.size, -1).T
+    return np.flatnonzero(np.all((flat_index == 0) | (flat_index == grid - 1), axis=1))
 
 
 def _coordinates(piece: dict, m: int) -> tuple[np.ndarray, np.ndarray]:
@@ -899,16 +1034,51 @@ def _coordinates(piece: dict, m: int) -> tuple[np.ndarray, np.ndarray]:
     return piece["coordinates"]
 
 
+def _lifted_coordinates(piece: dict, m: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """A lifted piece's kept states, their balancing and the command's scale (computed once):
+    a memory state is dropped when no kept substep state reads it (zero columns of G there, every
+    coefficient: the checker tests exactly that); the plant's states are always kept. The
+    balancing is that of A at the home box's corners and centre; the command's scale the largest
+    entry of its row of G on those states."""
+    if "coordinates" not in piece:
+        n = piece["coefficients"][0].shape[-1]
+        keep = np.arange(n)
+        while True:
+            rows = lifted_coordinates(keep)
+            alive = np.array([i < 3 or any(np.any(G[..., rows, i]) for G in piece["coefficients"]) for i in keep])
+            if alive.all():
+                break
+            keep = keep[alive]
+        sigmas = np.array([(0.0,) * m] + list(itertools.product((-1.0, 1.0), repeat=m)))
+        ones = np.ones(keep.size)
+        matrices = np.concatenate([lifted_values(*lifted_reduced(G, piece["substep"], keep, ones, 1.0),
+                                                 piece["substeps"], sigmas) for G in piece["coefficients"]])
+        _, kept, scale = minimal_coordinates(matrices)
+        if kept.size != keep.size:  # (a state A does not read although G does: kept, balancing over all of them)
+            from scipy.linalg import matrix_balance
+
+            _, (scale, _) = matrix_balance(np.sum(np.abs(matrices), axis=0) + 1e-300, permute=False, separate=True)
+        g = np.concatenate([polynomial_values(G, sigmas)[:, 3, keep] for G in piece["coefficients"]])
+        input_scale = float(np.max(np.abs(g * scale[None, :])))
+        piece["coordinates"] = (keep, np.asarray(scale, float), input_scale if input_scale > 0 else 1.0)
+    return piece["coordinates"]
+
+
 def _piece_record(piece: dict) -> dict:
     """A piece as verdict.json keeps it: its home box and, per damping, its polynomial sparse, as
     ``shape`` and ``terms`` ``[flat index, value]`` for every non-zero coefficient (most of the
     tensor is zero: few entries of A depend on each factor)."""
-    polynomials = []
-    for C in piece["coefficients"]:
-        flat = C.ravel()
-        nz = np.flatnonzero(flat)
-        polynomials.append({"shape": list(C.shape), "terms": [[int(i), float(flat[i])] for i in nz]})
+    polynomials = [_sparse(C) for C in piece["coefficients"]]
+    if "substep" in piece:  # lifted: the controller's stage per damping, one substep's plant block, n
+        return {**piece["home"].record(), "polynomials": polynomials, "substep": _sparse(piece["substep"]),
+                "substeps": piece["substeps"]}
     return {**piece["home"].record(), "polynomials": polynomials}
+
+
+def _sparse(C: np.ndarray) -> dict:
+    flat = C.ravel()
+    nz = np.flatnonzero(flat)
+    return {"shape": list(C.shape), "terms": [[int(i), float(flat[i])] for i in nz]}
 
 
 def _corner_sigmas(cell: dict) -> list[tuple[float, ...]]:
@@ -919,7 +1089,7 @@ def _corner_sigmas(cell: dict) -> list[tuple[float, ...]]:
 
 def _cell_radii(cell: dict, sigmas) -> np.ndarray:
     """ρ of the loop's own matrices (not hull vertices) in the cell, shape (dampings, sigmas)."""
-    return np.array([spectral_radii(polynomial_values(C, np.array(sigmas))) for C in cell["coefficients"]])
+    return np.array([spectral_radii(_values(C, np.array(sigmas))) for C in cell["coefficients"]])
 
 
 def _unstable_point(cell: dict, sigmas, limit: float, radii: np.ndarray | None = None) -> dict | None:
@@ -954,7 +1124,7 @@ def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
         return record
     if len(cell["coefficients"]) == 2:  # a damping sequence that diverges: a switching counterexample
         centre = (0.0,) * m
-        ends = [polynomial_values(C, np.array([centre]))[0] for C in cell["coefficients"]]
+        ends = [_values(C, np.array([centre]))[0] for C in cell["coefficients"]]
         k = 0.5 * (box.a + box.b)
         for length in range(2, SWITCHING_WORD + 1):
             for word in itertools.product((0, 1), repeat=length):
@@ -1002,8 +1172,11 @@ def _unstable_inside(out: RangeCertificate, cell: dict) -> dict | None:
 def _record(cell: dict, cert) -> dict:
     """What verdict.json keeps of a certified cell: enough for ``fimp certificate check`` to
     re-verify it with the piece it names (the polynomial, re-expressed on the cell)."""
-    return {
+    out = {
         **cell["box"].record(), "piece": cell["piece"], "dampings": cell["dampings"], "degree": cell["degree"],
         "states": [LINEAR_STATES[i] for i in cell["kept"]], "state_scaling": cell["scale"],
         "P": cert.P, "decay_rate": cert.decay_rate, "margin": cert.margin,
     }
+    if cell.get("lifted"):
+        out.update(lifted=True, Q=list(cert.Q), input_scaling=cell["input_scale"])
+    return out

@@ -37,7 +37,9 @@ from fuzzimp.design.model.loop import (
     loop_parameters,
     loop_structure,
     plant_step,
+    rk4_substep,
 )
+from fuzzimp.design.model.plant import contact_torque
 from fuzzimp.design.requirements import factor_parameters, scaled_plant
 from fuzzimp.design.spec import Spec
 
@@ -48,6 +50,9 @@ __all__ = [
     "stiffness_cell",
     "RECIPROCAL_FACTORS",
     "box_cell",
+    "lifted_cell",
+    "LIFTED_STATES",
+    "PLANT_STATE_COUNT",
     "box_point",
     "box_column",
     "box_value",
@@ -217,9 +222,21 @@ def box_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: 
     >>> bool(np.allclose(box_value(C, sigma), A, rtol=0, atol=1e-12 * abs(A).max()))
     True
     """
-    from fuzzimp.design.model.polynomial import Reciprocal, polynomial_tensor
+    from fuzzimp.design.model.polynomial import polynomial_tensor
 
     jac = _jacobian_function(structure)
+    x, r, p, substitutions = _cell_inputs(spec, parameters, low, high, factors, 2)
+    (C,) = polynomial_tensor(jac, [x, r, p, np.zeros(jac.size1_in(3))], substitutions, 1 + len(factors))
+    return C[..., _KEEP, :][..., _KEEP]
+
+
+def _cell_inputs(spec: Spec, parameters: np.ndarray, low: float, high: float,
+                 factors: Sequence[tuple[str, float, float]], index: int):
+    """The centre's operating point (x, r), the parameter column at the centre and the
+    substitutions making K_e and the factors' parameters (input ``index`` of the graph) the
+    polynomials of :func:`box_cell`'s coordinates."""
+    from fuzzimp.design.model.polynomial import Reciprocal
+
     m = 1 + len(factors)
     centre, half = 0.5 * (low + high), 0.5 * (high - low)
     x, r = operating_point(spec, centre)
@@ -232,19 +249,88 @@ def box_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: 
         out[tuple(1 if i == axis else 0 for i in range(m))] = h
         return out
 
-    substitutions: dict = {(2, PARAMETERS["env_stiffness"]): linear(0, centre, half)}
+    substitutions: dict = {(index, PARAMETERS["env_stiffness"]): linear(0, centre, half)}
     for axis, (name, lo, hi) in enumerate(factors, start=1):
         reciprocal = name in RECIPROCAL_FACTORS
         for parameter in factor_parameters(name):
             nominal = float(p[PARAMETERS[parameter]])
-            key = (2, PARAMETERS[parameter])
+            key = (index, PARAMETERS[parameter])
             if reciprocal:
                 a, b = 1.0 / (nominal * hi), 1.0 / (nominal * lo)
                 substitutions[key] = Reciprocal(linear(axis, 0.5 * (a + b), 0.5 * (b - a)))
             else:
                 substitutions[key] = linear(axis, nominal * 0.5 * (lo + hi), nominal * 0.5 * (hi - lo))
-    (C,) = polynomial_tensor(jac, [x, r, p, np.zeros(jac.size1_in(3))], substitutions, m)
-    return C[..., _KEEP, :][..., _KEEP]
+    return x, r, p, substitutions
+
+
+# the substeps' state w of lifted_cell: the plant's states, the command they hold, the controller's memory
+PLANT_STATE_COUNT = 3
+LIFTED_STATES = (*LINEAR_STATES[:PLANT_STATE_COUNT], "held_command", *LINEAR_STATES[PLANT_STATE_COUNT:])
+
+
+@functools.lru_cache(maxsize=16)
+def _lifted_functions(structure: LoopStructure) -> tuple[ca.Function, ca.Function]:
+    """The Jacobians of the sample's two stages (:func:`lifted_cell`)."""
+    x = ca.SX.sym("x", len(STATE_NAMES))
+    r = ca.SX.sym("r", len(REFERENCE_NAMES))
+    p = ca.SX.sym("p", len(PARAMETER_NAMES))
+    q = ca.SX.sym("q", structure.damping_law.n_parameters)
+    torque = contact_torque(x[0], x[1], r[2], p[PARAMETERS["env_stiffness"]], p[PARAMETERS["env_damping"]])
+    c_next, applied, _ = controller_step(structure)(x[PLANT_STATE_COUNT:], ca.vertcat(x[0], x[1], torque),
+                                                    ca.vertcat(r[0], r[1], r[3]), p, q)
+    w = ca.vertcat(x[:PLANT_STATE_COUNT], applied, c_next)
+    stage = ca.Function("controller_stage", [x, r, p, q], [ca.jacobian(w, x)], ["x", "r", "p", "q"], ["G"])
+    xp, u = ca.SX.sym("xp", PLANT_STATE_COUNT), ca.SX.sym("u")
+    surface = ca.SX.sym("surface")
+    pp = ca.SX.sym("pp", len(PARAMETER_NAMES))
+    after = rk4_substep(structure)(xp, u, surface, pp)
+    v = ca.vertcat(xp, u)
+    substep = ca.Function("substep", [xp, u, surface, pp], [ca.jacobian(ca.vertcat(after, u), v)],
+                          ["x", "u", "surface", "p"], ["S"])
+    return stage, substep
+
+
+def lifted_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: float, high: float,
+                factors: Sequence[tuple[str, float, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """The sample's two stages over a cell, as exact polynomials (coordinates of :func:`box_cell`).
+
+    ``A = E S^n G`` with n the structure's RK4 substeps: ``G`` (shape (…, 13, 12) over
+    :data:`LIFTED_STATES` x :data:`LINEAR_STATES`) is the controller's sample, which copies the
+    plant's states, computes the command the substeps hold and the controller's next memory;
+    ``S`` (shape (…, 4, 4)) is one RK4 substep of the plant with the command held, over (the
+    plant's states, the command); the substep is the identity on the memory, and ``E`` drops the
+    command. Each is of low degree where A is of degree 4n in every plant factor. Both are
+    evaluated at the centre's operating point (the substep's Jacobian is the same at every state
+    of its branches, which the caller checks by comparing the product with the loop's own A).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> from fuzzimp.design.model.loop import loop_structure
+    >>> spec = Spec()
+    >>> s = loop_structure(spec)
+    >>> G, S = lifted_cell(spec, s, loop_parameters(spec), 8.0, 12.0, [("inertia", 0.9, 1.1)])
+    >>> G.shape[-2:], S.shape[-2:], S.shape[1] - 1  # one substep: degree 4 in 1/J
+    ((13, 12), (4, 4), 4)
+    >>> from fuzzimp.certificate import polynomial_values
+    >>> g, st = polynomial_values(G, [(0.5, -1.0)])[0], polynomial_values(S, [(0.5, -1.0)])[0]
+    >>> big = np.eye(13); big[:4, :4] = st
+    >>> product = np.delete(np.linalg.matrix_power(big, s.substeps) @ g, 3, axis=0)
+    >>> bool(np.allclose(product, box_value(box_cell(spec, s, loop_parameters(spec), 8.0, 12.0,
+    ...                                              [("inertia", 0.9, 1.1)]), (0.5, -1.0)), rtol=0, atol=1e-9))
+    True
+    """
+    from fuzzimp.design.model.polynomial import polynomial_tensor
+
+    stage, substep = _lifted_functions(structure)
+    x, r, p, substitutions = _cell_inputs(spec, parameters, low, high, factors, 2)
+    m = 1 + len(factors)
+    (G,) = polynomial_tensor(stage, [x, r, p, np.zeros(stage.size1_in(3))], substitutions, m)
+    moved = {(3, entry): value for (_, entry), value in substitutions.items()}
+    (S,) = polynomial_tensor(substep, [x[:PLANT_STATE_COUNT], 0.0, r[2], p], moved, m)
+    rows = np.concatenate([np.arange(PLANT_STATE_COUNT + 1), PLANT_STATE_COUNT + 1 + _KEEP[PLANT_STATE_COUNT:]
+                           - PLANT_STATE_COUNT])
+    return G[..., rows, :][..., _KEEP], S
 
 
 def box_point(sigma: Sequence[float], factors: Sequence[tuple[str, float, float]]) -> dict[str, float]:

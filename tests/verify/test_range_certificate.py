@@ -332,15 +332,6 @@ def test_a_linearisation_whose_branches_change_inside_a_cell_is_not_proved_rathe
     assert "branch" in check.reason
 
 
-def test_a_box_whose_polynomial_is_too_large_is_refused_not_attempted():
-    # the direct-drive axis needs 6 RK4 substeps: degree 24 in each of the 5 plant factors
-    spec = load_spec(ROOT / "specs" / "examples" / "direct_drive.toml", ["verify.box_certificate=true"])
-    check = check_range_certificate(spec)
-    assert not check.passed and check.value == 1.0
-    assert "6 RK4 substeps" in check.reason and "verify.box_certificate = false" in check.reason
-    assert check.evidence["solves"] == 0 and not check.evidence["cells"]
-
-
 def test_box_certificate_must_be_true_or_false():
     from fuzzimp.errors import SpecError
 
