@@ -9,9 +9,11 @@ cannot prove anything but can contradict the proof: the largest spectral radius 
 matrices at 2,000 log-spaced stiffnesses of the range, at the damping ends and 3 dampings between
 them, for the nominal plant and, where the box is certified, at 32 random plants of the box too.
 First (``strategy``), today's cell strategy against the named baseline :data:`BASELINE`, the one
-before it (every cell's SDP on all its corners), timed alternately on three boxes.
+before it (every cell's SDP on all its corners), timed alternately on three boxes; then
+(``methods``) two boxes proved both ways, by A's polynomial and through the sample's stages
+(the way a box with several substeps is proved, :mod:`fuzzimp.verify.lifted`), once each.
 
-Run: ``.venv/bin/python benchmarks/bench_range_certificate.py`` (about 6 minutes)
+Run: ``.venv/bin/python benchmarks/bench_range_certificate.py`` (about 9 minutes)
 -> ``benchmarks/results/range_certificate.json``.
 """
 
@@ -61,12 +63,57 @@ CASES = {  # name: (spec builder, timed repeats)
     "seed parameters, fuzzy law, tolerance box": (lambda: load_spec(SPECS / "fuzzy.toml", BOX), 1),
     "seed, range [1, 3000] (3 substeps), nominal plant": (lambda: load_spec(None, [
         "environment.stiffness_range=[1, 3000]", "verify.box_certificate=false"]), REPEATS),
-    "harmonic-drive example (nominal plant)": (lambda: load_spec(SPECS / "examples" / "harmonic_drive.toml", []),
-                                               REPEATS),
+    "harmonic-drive example (nominal plant)": (lambda: load_spec(SPECS / "examples" / "harmonic_drive.toml", [
+        "verify.box_certificate=false"]), REPEATS),
+    "harmonic-drive example, tolerance box (8 substeps: through the stages)": (
+        lambda: load_spec(SPECS / "examples" / "harmonic_drive.toml", BOX), 1),
     "direct-drive example (nominal plant)": (lambda: load_spec(SPECS / "examples" / "direct_drive.toml", []), 1),
+    "direct-drive example, tolerance box (6 substeps)": (
+        lambda: load_spec(SPECS / "examples" / "direct_drive.toml", BOX), 1),
     "direct-drive, kd = 0.7 (unstable window)": (lambda: load_spec(SPECS / "examples" / "direct_drive.toml",
                                                                    ["pid.kd=0.7"]), 1),
 }
+
+
+# the same small box proved both ways: A's polynomial (as taken up to MAX_MONOMIALS) and through the
+# sample's stages (what a box beyond it gets), for the cost and strength of the second
+METHOD_CASES = {
+    "harmonic-drive, K_e in [200, 2000], J and L +-5 %": (
+        SPECS / "examples" / "harmonic_drive.toml",
+        BOX + ["environment.stiffness_range=[200, 2000]", "uncertainty.damping=0", "uncertainty.torque_constant=0",
+               "uncertainty.resistance=0"]),
+    "default design, whole tolerance box (1 substep)": (SPECS / "default.toml", BOX),
+}
+
+
+def _methods() -> dict:
+    from fuzzimp.verify import range_certificate
+
+    out = {}
+    for name, (path, overrides) in METHOD_CASES.items():
+        spec = load_spec(path, overrides)
+        if path.name == "default.toml":
+            spec = _designed("default.toml", "default.design.json", overrides)
+        row = {}
+        for label, limit in (("polynomial", range_certificate.MAX_MONOMIALS), ("stages", 0)):
+            saved = range_certificate.MAX_MONOMIALS
+            range_certificate.MAX_MONOMIALS = limit
+            try:
+                os.environ["FIMP_CACHE_DIR"] = tempfile.mkdtemp(prefix="range-bench-")
+                t0 = time.perf_counter()
+                check = check_range_certificate(spec)
+                elapsed = time.perf_counter() - t0
+            finally:
+                range_certificate.MAX_MONOMIALS = saved
+            ev = check.evidence
+            row[label] = {"passed": check.passed, "lifted": ev["lifted"], "cells": len(ev["cells"]),
+                          "solves": ev["solves"], "decay_share": ev["decay_share"], "time_s": elapsed}
+        row["stages_time_ratio"] = row["stages"]["time_s"] / row["polynomial"]["time_s"]
+        out[name] = row
+        print(f"{name:50s} " + "  ".join(f"{k}: {'PROVED' if v['passed'] else 'not proved'} {v['cells']} cells "
+                                          f"{v['solves']} solves {v['time_s']:.1f} s" for k, v in row.items()
+                                          if isinstance(v, dict)), flush=True)
+    return out
 
 
 def _witness(spec, plants: int = 0) -> float:
@@ -133,6 +180,7 @@ def main() -> dict:
     builds[STRATEGY_CASES[2]] = lambda: _designed("fuzzy.toml", "fuzzy.design.json", [
         "verify.box_certificate=true", "environment.stiffness_range=[90.0, 100.0]"])
     results["strategy"] = _strategy(builds)
+    results["methods"] = _methods()
     for name, (build, repeats) in CASES.items():
         spec = build()
         point_times, range_times, check = [], [], None

@@ -447,7 +447,9 @@ def check_range_certificate(spec: Spec, progress=None) -> Check:
         where = f"K_e in [{first[0]:.6g}, {first[1]:.6g}] N m/rad"
     else:
         where = f"{len(cert.cells)} cells, degrees {cert.degree} in K_e" + "".join(
-            f", {name}" for name, _, _ in cert.plant_box) + f"; the decay rate proved on {cert.decay_share:.4g} of it"
+            f", {name}" for name, _, _ in cert.plant_box) + (
+            f", through the sample's stages ({cert.substeps} RK4 substeps)" if cert.lifted else "") + (
+            f"; the decay rate proved on {cert.decay_share:.4g} of it")
     title = RANGE_TITLE if cert.plant_box else RANGE_TITLE_NOMINAL
     return _decide(spec, RANGE_CHECK, title, cert.uncertified_share, where, evidence=cert.evidence(),
                    reason=cert.reason)

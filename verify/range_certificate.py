@@ -106,6 +106,12 @@ FIRST_POINTS = 16  # a cell's first SDP is on this many of its corners, those of
 CARRIED_POINTS = 16  # and the control points that bound the last certified cell's P most (same piece)
 MAX_ROUNDS = 12  # SDP solves per cell: those corners, then the worst control points that P fails joining
 ADDED_PER_ROUND = 16  # control points added to the SDP after a round whose P fails some
+# through the stages, each substep point is one inequality per later substep (10 x 10 cones: the SDP's
+# cost): a cell's first SDP is on the substep's 4 corners of largest spectral radius (with 16 of H's),
+# 8 of its worst points join after a round. Measured once each on the designed harmonic-drive box:
+# 16 / 16 264 s (18 cells, 78 solves), 4 / 4 138 s, 2 / 2 120 s, 1 / 4 156 s, 4 / 8 104 s (11, 43)
+SUBSTEP_FIRST_POINTS = 4
+SUBSTEP_ADDED_PER_ROUND = 8
 POINT_TEST_WIDTH = 0.05  # a failed cell narrower than this (in K_e) has its ends tried as points before a split
 BOX_POINT_WIDTH = 0.1  # and narrower than this, its ends with the cell's plant box (else it is cut along K_e)
 # a cell proving stability alone narrower than this is cut along the plant box without that test: on
@@ -626,7 +632,8 @@ def _certify_lifted(out: RangeCertificate, cell: dict):
     sigmas = list(itertools.product((-1.0, 1.0), repeat=m))  # the corners, in _corner_indices' order
     radii = _cell_radii(cell, sigmas)  # (dampings, corners)
     worst = np.sort(np.argsort(-radii.max(axis=0), kind="stable")[:FIRST_POINTS])
-    s_active = cell["s_corners"][worst] if cell["substeps"] > 1 else np.zeros(0, dtype=int)
+    s_active = cell["s_corners"][worst[np.argsort(-radii.max(axis=0)[worst], kind="stable")][:SUBSTEP_FIRST_POINTS]] \
+        if cell["substeps"] > 1 else np.zeros(0, dtype=int)
     h_active = np.concatenate([cell["h_corners"][worst + j * len(sigmas)] for j in range(radii.shape[0])])
     note = "no solve"
     for _ in range(MAX_ROUNDS):
@@ -652,7 +659,7 @@ def _certify_lifted(out: RangeCertificate, cell: dict):
         h_new = h_bad[np.argsort(-h_tops[h_bad], kind="stable")]
         s_new = s_bad[np.argsort(-s_tops[s_bad], kind="stable")]
         h_new = h_new[~np.isin(h_new, h_active)][:ADDED_PER_ROUND]
-        s_new = s_new[~np.isin(s_new, s_active)][:ADDED_PER_ROUND]
+        s_new = s_new[~np.isin(s_new, s_active)][:SUBSTEP_ADDED_PER_ROUND]
         if h_new.size == 0 and s_new.size == 0:
             return None, note
         h_active, s_active = np.union1d(h_active, h_new), np.union1d(s_active, s_new)

@@ -459,30 +459,25 @@ def plant_step(structure: LoopStructure) -> ca.Function:
     integrates its plant with this function, and the inner-loop linearisation
     (:func:`fuzzimp.design.model.linear.inner_loop`) differentiates it.
     """
-    s = structure
-    x = ca.SX.sym("x", 3)
-    u = ca.SX.sym("u")
-    surface = ca.SX.sym("surface")
-    p = ca.SX.sym("p", len(PARAMETER_NAMES))
-    P = {name: p[k] for k, name in enumerate(PARAMETER_NAMES)}
-    x_next = _rk4(plant_ode(s.gravity_mode), x, u, surface, p[: len(PLANT_PARAMETER_NAMES)],
-                  P["env_stiffness"], P["env_damping"], s.sample_time, s.substeps)
-    return ca.Function("plant_step", [x, u, surface, p], [x_next], ["x", "u", "surface", "p"], ["x_next"])
+    return _plant_interval("plant_step", structure, structure.sample_time, structure.substeps)
 
 
 @functools.lru_cache(maxsize=64)
 def rk4_substep(structure: LoopStructure) -> ca.Function:
     """One of :func:`plant_step`'s RK4 substeps (step h / substeps), arguments as its own: the
     range certificate's lifted stages (:func:`fuzzimp.design.model.linear.lifted_cell`)."""
-    s = structure
+    return _plant_interval("rk4_substep", structure, structure.sample_time / structure.substeps, 1)
+
+
+def _plant_interval(label: str, s: LoopStructure, h: float, substeps: int) -> ca.Function:
     x = ca.SX.sym("x", 3)
     u = ca.SX.sym("u")
     surface = ca.SX.sym("surface")
     p = ca.SX.sym("p", len(PARAMETER_NAMES))
     P = {name: p[k] for k, name in enumerate(PARAMETER_NAMES)}
     x_next = _rk4(plant_ode(s.gravity_mode), x, u, surface, p[: len(PLANT_PARAMETER_NAMES)],
-                  P["env_stiffness"], P["env_damping"], s.sample_time / s.substeps, 1)
-    return ca.Function("rk4_substep", [x, u, surface, p], [x_next], ["x", "u", "surface", "p"], ["x_next"])
+                  P["env_stiffness"], P["env_damping"], h, substeps)
+    return ca.Function(label, [x, u, surface, p], [x_next], ["x", "u", "surface", "p"], ["x_next"])
 
 
 @functools.lru_cache(maxsize=64)

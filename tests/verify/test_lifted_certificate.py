@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,6 @@ import pytest
 
 from fuzzimp.certificate import check_verdict
 from fuzzimp.design.model.linear import (
-    LINEAR_STATES,
     box_cell,
     box_value,
     lifted_cell,
@@ -35,6 +33,7 @@ from fuzzimp.verify import range_certificate
 from fuzzimp.verify.checks import check_lmi, check_range_certificate
 from fuzzimp.verify.lifted import lifted_certificate
 from fuzzimp.verify.verdict import Verdict
+from tests.verify.witness import lyapunov_witness
 
 ROOT = Path(__file__).resolve().parents[2]
 HARMONIC = ROOT / "specs" / "examples" / "harmonic_drive.toml"
@@ -154,36 +153,14 @@ def small_box(tmp_path_factory):
     return spec, check, json.loads(json.dumps(verdict.to_dict())), cache
 
 
-def _witness(spec, cells, n, seed):
-    """The largest max eig(AᵀPA - ρ²P) of the recorded P of the cell holding each of ``n`` random
-    (K_e, plant) points, A the loop's own matrix there, and the largest spectral radius."""
-    lo, hi = spec.environment.stiffness_range
-    rng = np.random.default_rng(seed)
-    k_points = np.exp(rng.uniform(math.log(lo), math.log(hi), n))
-    scales = [{"inertia": rng.uniform(0.95, 1.05)} for _ in range(n)]
-    columns = np.array([PlantCase(k, tuple(sc.items())).parameter_column(spec) for k, sc in zip(k_points, scales)]).T
-    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=hi)
-    own = transition_matrices(spec, k_points, structure=structure, parameters=columns)
-    worst = -math.inf
-    for k, sc, A in zip(k_points, scales, own):
-        cell = next(c for c in cells if c["stiffness"][0] <= k <= c["stiffness"][1]
-                    and c["plant_box"]["inertia"][0] <= sc["inertia"] <= c["plant_box"]["inertia"][1])
-        kept = [LINEAR_STATES.index(name) for name in cell["states"]]
-        scale = np.array(cell["state_scaling"])
-        Ar = A[np.ix_(kept, kept)] / scale[:, None] * scale[None, :]
-        P, rho = np.array(cell["P"]), cell["decay_rate"]
-        worst = max(worst, float(np.max(np.linalg.eigvalsh(Ar.T @ P @ Ar - rho * rho * P))))
-    return worst, float(np.max(spectral_radii(own)))
-
-
 def test_a_box_with_eight_substeps_is_proved_through_its_stages(small_box):
     spec, check, _, _ = small_box
     e = check.evidence
     assert check.passed, check.reason
     assert e["lifted"] and e["substeps"] == 8 and e["decay_share"] == 1.0
     assert all(c["lifted"] and len(c["Q"]) == 7 for c in e["cells"])
-    assert "through the sample's stages" in e["method"]
-    worst, radius = _witness(spec, e["cells"], 60, 3)
+    assert "through the sample's stages" in e["method"] and "through the sample's stages (8 RK4 substeps)" in check.worst_case
+    worst, radius = lyapunov_witness(spec, e["cells"], 60, 3)
     assert worst < 0.0 and radius < e["rate"]  # each cell's own P falls along the loop's own matrices
 
 

@@ -21,7 +21,6 @@ import pytest
 
 from fuzzimp.certificate import check_verdict
 from fuzzimp.design.model.linear import (
-    LINEAR_STATES,
     box_cell,
     box_value,
     spectral_radii,
@@ -36,6 +35,7 @@ from fuzzimp.specs import load_spec
 from fuzzimp.verify import range_certificate
 from fuzzimp.verify.checks import check_lmi, check_range_certificate
 from fuzzimp.verify.verdict import Verdict
+from tests.verify.witness import lyapunov_witness
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -138,36 +138,6 @@ def test_a_damping_inside_the_range_is_on_the_segment_between_its_ends(fuzzy_des
         assert off <= 1e-12 * np.max(np.abs(A))
 
 
-def _cell_of(cells, k, scale):
-    return next(c for c in cells if c["stiffness"][0] <= k <= c["stiffness"][1] and all(
-        c["plant_box"][name][0] <= f <= c["plant_box"][name][1] for name, f in scale.items()))
-
-
-def _witness(spec, cells, n, seed):
-    """The largest max eig(AᵀPA - ρ²P) of the recorded P of the cell holding each of ``n`` random
-    (K_e, B, plant) points, A the loop's own matrix there, and the largest spectral radius."""
-    lo, hi = spec.environment.stiffness_range
-    rng = np.random.default_rng(seed)
-    k_points = np.exp(rng.uniform(math.log(lo), math.log(hi), n))
-    ends = sorted({spec.fuzzy.damping_min, spec.fuzzy.damping_max}) if spec.fuzzy.enabled else [spec.impedance.damping]
-    b_points = rng.uniform(ends[0], ends[-1], n)
-    u = spec.uncertainty
-    fields = [f for f in ("inertia", "damping", "torque_constant", "resistance", "inductance") if getattr(u, f) > 0]
-    scales = [{f: 1.0 + getattr(u, f) * rng.uniform(-1.0, 1.0) for f in fields} for _ in range(n)]
-    columns = np.array([PlantCase(k, tuple(sc.items())).parameter_column(spec) for k, sc in zip(k_points, scales)]).T
-    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=hi)
-    own = transition_matrices(spec, k_points, b_points, structure=structure, parameters=columns)
-    worst = -math.inf
-    for k, sc, A in zip(k_points, scales, own):
-        cell = _cell_of(cells, k, sc)
-        kept = [LINEAR_STATES.index(name) for name in cell["states"]]
-        scale = np.array(cell["state_scaling"])
-        Ar = A[np.ix_(kept, kept)] / scale[:, None] * scale[None, :]
-        P, rho = np.array(cell["P"]), cell["decay_rate"]
-        worst = max(worst, float(np.max(np.linalg.eigvalsh(Ar.T @ P @ Ar - rho * rho * P))))
-    return worst, float(np.max(spectral_radii(own)))
-
-
 def test_the_shipped_fuzzy_design_is_proved_over_the_whole_range(fuzzy_design, fuzzy_check):
     check = fuzzy_check
     assert check.passed and check.value == 0.0, check.reason
@@ -175,7 +145,7 @@ def test_the_shipped_fuzzy_design_is_proved_over_the_whole_range(fuzzy_design, f
     assert set(ev["plant_box"]) == {"inertia", "inductance"}
     # Witness of the enclosure, independent of the hull: the loop's own A at random stiffnesses,
     # dampings and plants of the box (each from the graph) decreases its cell's recorded V.
-    worst, radius = _witness(fuzzy_design, ev["cells"], 240, 3)
+    worst, radius = lyapunov_witness(fuzzy_design, ev["cells"], 240, 3)
     assert worst < 0.0
     assert radius < 1.0  # and the loop is stable there (a necessary condition the certificate implies)
 
@@ -190,7 +160,7 @@ def test_the_fixed_damping_design_is_proved_over_its_whole_tolerance_box():
     # every cell proves the decay requirement, so the share is exactly 1 (not a sum rounding below it)
     assert all(c["decay_rate"] <= check.evidence["rate"] for c in check.evidence["cells"])
     assert check.evidence["decay_share"] == 1.0
-    worst, _ = _witness(spec, check.evidence["cells"], 120, 4)
+    worst, _ = lyapunov_witness(spec, check.evidence["cells"], 120, 4)
     assert worst < 0.0
     assert check_lmi(spec).passed  # the points the range covers are certified as points too
 
