@@ -184,6 +184,22 @@ def test_every_lifted_cell_is_re_verified_from_the_verdict_alone(small_box):
     assert sum("controller sample and first substep" in f.text for f in findings) == len(check.evidence["cells"])
 
 
+def test_lifted_cells_are_re_checked_with_casadi_cvxpy_and_scipy_unimportable(small_box, tmp_path):
+    import subprocess
+    import sys
+
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "verdict.json").write_text(json.dumps(small_box[2]))
+    code = ("import sys; sys.modules['casadi'] = None; sys.modules['cvxpy'] = None; sys.modules['scipy'] = None\n"
+            "from fuzzimp.cli import main\n"
+            "print('CODE', main(['certificate', 'check', sys.argv[1]]))")
+    result = subprocess.run([sys.executable, "-c", code, str(folder)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert "CODE 0" in result.stdout
+    assert result.stdout.count("7 later substeps at") == len(_cells(small_box[2]))
+
+
 def _edit_Q(v):
     Q = np.array(_cells(v)[2]["Q"][3])
     Q *= 0.9  # symmetric still: one stage's form no longer bounds the next
