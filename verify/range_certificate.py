@@ -135,7 +135,8 @@ SOLVER_FAILED = "the SDP solver failed"  # a cell's reason when Clarabel itself 
 END_RTOL = 1e-9  # the polynomial must reproduce the loop's own A at 20 points of the cell to this
 MAX_MONOMIALS = 60_000  # monomials of A's polynomial over a cell the box certificate takes on (one substep,
 # five factors: 3 x 5^5 = 9,375; two substeps would be 5 x 9^5 = 295,245, a third of a GB per damping);
-# beyond, the cells are certified through the sample's stages (verify.lifted), of one substep's degree
+# beyond, the cells are certified through the sample's stages (verify.lifted), of one substep's degree,
+MAX_LIFTED_SUBSTEPS = 16  # up to this many substeps (each SDP holds one form per substep: 8 take ~2 min)
 
 
 @dataclass
@@ -299,6 +300,15 @@ def certify_range(spec: Spec, progress=None) -> RangeCertificate:
     out.counterexample = _scanned_counterexample(spec, structure, dampings, lo, hi, box, out.rate)
     if out.counterexample is not None:  # an unstable matrix of the loop: no certificate can exist
         out.failed = [{**_Box(lo, hi, box).record(), "reason": "not attempted: the loop is unstable in the box"}]
+    elif out.lifted and structure.substeps > MAX_LIFTED_SUBSTEPS:  # each SDP would hold n - 1 forms
+        out.reason = (f"not proved: with {structure.substeps} RK4 substeps the box is proved through the sample's "
+                      f"stages, whose SDPs hold one 10 x 10 form per substep and grow with them (at most "
+                      f"{MAX_LIFTED_SUBSTEPS} are taken on: 8 take about 2 minutes here); lower controller.substeps, "
+                      "or set verify.box_certificate = false to prove the nominal plant (the box is then sampled "
+                      "and searched)")
+        out.failed = [{**_Box(lo, hi, box).record(), "reason": "too many substeps for the stages' SDPs"}]
+        out.wall_time = time.perf_counter() - start
+        return out
     if out.counterexample is None:
         try:  # A on the whole box, one polynomial if no branch switches there (each cell re-expresses it)
             out.pieces.append(_piece(spec, structure, parameters, _Box(lo, hi, box), out.lifted))

@@ -320,3 +320,11 @@ def test_the_direct_drive_box_fails_with_an_unstable_plant_of_its_box():
                               parameters=column[:, None])
     assert float(spectral_radii(own)[0]) >= 1.0
     assert "counterexample" in check.reason
+
+
+def test_a_box_with_more_substeps_than_the_stages_take_on_is_refused_saying_what_to_do():
+    spec = load_spec(HARMONIC, ["controller.substeps=17"])
+    check = check_range_certificate(spec)
+    assert not check.passed and check.value == 1.0
+    assert "17 RK4 substeps" in check.reason and "verify.box_certificate = false" in check.reason
+    assert check.evidence["solves"] == 0 and not check.evidence["cells"]
