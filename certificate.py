@@ -535,9 +535,9 @@ def _lifted_cell(where: str, cell: dict, P: np.ndarray, rho: float, margin: floa
             raise ValueError(f"{len(Q)} stage forms Q for {substeps} substeps (one fewer: Q_n = EᵀPE)")
         if not (math.isfinite(input_scaling) and input_scaling > 0):
             raise ValueError(f"input_scaling {input_scaling!r} is not a positive finite number")
-        if sorted(kept[:LIFTED_INPUT]) != list(range(LIFTED_INPUT)):
-            raise ValueError(f"the plant's states {all_states[:LIFTED_INPUT]} are not all kept (a lifted cell "
-                             "keeps them: the substep acts on them)")
+        if list(kept[:LIFTED_INPUT]) != list(range(LIFTED_INPUT)):  # in order: the substep's block is theirs
+            raise ValueError(f"the plant's states {all_states[:LIFTED_INPUT]} are not all kept first, in order (a "
+                             "lifted cell keeps them: the substep acts on them)")
     except (KeyError, TypeError, ValueError) as exc:
         return [Finding(where, False, f"malformed lifted cell: {exc}")]
     rows = lifted_coordinates(kept)

@@ -242,6 +242,14 @@ def _edit_plant_state(v):
     cell["Q"] = [[row[1:] for row in Q[1:]] for Q in cell["Q"]]
 
 
+def _swap_plant_states(v):
+    cell = _cells(v)[6]  # θ and ω recorded the other way round (P permuted to match)
+    cell["states"][0], cell["states"][1] = cell["states"][1], cell["states"][0]
+    P = np.array(cell["P"])
+    order = [1, 0] + list(range(2, P.shape[0]))
+    cell["P"] = P[np.ix_(order, order)].tolist()
+
+
 def _edit_asymmetric_Q(v):
     Q = np.array(_cells(v)[7]["Q"][1])
     Q[0, 1] += 1e-3
@@ -256,7 +264,8 @@ def _edit_asymmetric_Q(v):
     (_edit_substep, "cell 4 ("),
     (_edit_substeps, "stage forms Q for 7 substeps"),
     (_edit_not_lifted, "the cell is not lifted but piece"),
-    (_edit_plant_state, "are not all kept"),
+    (_edit_plant_state, "are not all kept first"),
+    (_swap_plant_states, "are not all kept first"),
     (_edit_asymmetric_Q, "Q[1] is not symmetric"),
 ], ids=lambda f: f.__name__ if callable(f) else "")
 def test_each_kind_of_edit_to_a_lifted_cell_fails_the_re_check(small_box, edit, reason):
