@@ -96,11 +96,17 @@ class _Triangles:
 
 
 def lifted_certificate(h_points, s_points, E: np.ndarray, substeps: int, rho: float,
-                       margin: float = DEFAULT_MARGIN) -> LiftedCertificate:
+                       margin: float = DEFAULT_MARGIN, affine: bool = False) -> LiftedCertificate:
     """P, Q_1 .. Q_{n-1} with the module's inequalities at ``h_points`` (matrices (k_w, k_z) of
     the first stage H = S G) and ``s_points`` (matrices (k_w, k_w) of S, every later stage), each
     by more than ``margin`` on P normalised to largest eigenvalue 1; ``E`` (k_z, k_w) takes w
     back to z.
+
+    With ``affine`` the forms are sought as ``Q_j = Eᵀ P E + (n - j) D``: then
+    ``Q_{j-1} - Sᵀ Q_j S`` is affine in j, so the inequalities at j = 2 and j = n hold it at every
+    stage between (two cones per substep point instead of n - 1, one free matrix instead of n - 1).
+    A restriction: where it finds nothing the free forms may. The answer is re-checked at every
+    stage either way, and its Q's are returned explicitly.
 
     Examples
     --------
@@ -121,13 +127,17 @@ def lifted_certificate(h_points, s_points, E: np.ndarray, substeps: int, rho: fl
     n = int(substeps)
     kz, kw = E.shape
     tz, tw = _Triangles(kz), _Triangles(kw)
-    offsets = [0] + [tz.size + j * tw.size for j in range(n)]  # P, Q_1 .. Q_{n-1}, then t
+    free = 1 if affine else n - 1  # D, or Q_1 .. Q_{n-1}
+    offsets = [0] + [tz.size + j * tw.size for j in range(free + 1)]  # P, the free forms, then t
     n_var = offsets[-1] + 1
     t_col = n_var - 1
+    lifted = E.T @ tz.basis @ E  # Q_n = Eᵀ P E, linear in P's variables
 
-    def form(j: int) -> tuple[int, np.ndarray]:
-        """Q_j as (its first variable, the matrices its variables multiply); Q_n = Eᵀ P E."""
-        return (offsets[j], tw.basis) if j < n else (offsets[0], E.T @ tz.basis @ E)
+    def form(j: int) -> list[tuple[int, np.ndarray]]:
+        """Q_j as (first variable, the matrices its variables multiply) terms."""
+        if affine:  # Q_j = Eᵀ P E + (n - j) D
+            return [(offsets[0], lifted)] + ([(offsets[1], (n - j) * tw.basis)] if j < n else [])
+        return [(offsets[j], tw.basis)] if j < n else [(offsets[0], lifted)]
 
     blocks, rhs, cones = [], [], []
 
@@ -151,15 +161,17 @@ def lifted_certificate(h_points, s_points, E: np.ndarray, substeps: int, rho: fl
     zero_z, zero_w = np.zeros((kz, kz)), np.zeros((kw, kw))
     add([(offsets[0], -tz.of(tz.basis))], np.eye(kz), False)  # I - P
     add([(offsets[0], tz.of(tz.basis))], zero_z, True)  # P - t I
-    for j in range(1, n):  # Q_BOUND I - Q_j
+    for j in range(1, free + 1):  # Q_BOUND I - Q_j (or D)
         add([(offsets[j], -tw.of(tw.basis))], Q_BOUND * np.eye(kw), False)
-    start, basis = form(1)
-    for V in h_points:  # ρ² P - Hᵀ Q_1 H - t I (the two P terms of n = 1 add up in the sparse matrix)
-        add([(offsets[0], rho * rho * tz.of(tz.basis)), (start, -tz.of(V.T @ basis @ V))], zero_z, True)
+    for V in h_points:  # ρ² P - Hᵀ Q_1 H - t I (P's terms add up in the sparse matrix)
+        add([(offsets[0], rho * rho * tz.of(tz.basis))] + [(start, -tz.of(V.T @ basis @ V)) for start, basis in form(1)],
+            zero_z, True)
+    # Q_{j-1} - Sᵀ Q_j S is affine in j when the forms are: its two ends hold it for every stage between
+    stages = sorted({2, n}) if affine else range(2, n + 1)
     for V in s_points if n > 1 else ():
-        for j in range(2, n + 1):  # Q_{j-1} - Sᵀ Q_j S - t I
-            start, basis = form(j)
-            add([(offsets[j - 1], tw.of(tw.basis)), (start, -tw.of(V.T @ basis @ V))], zero_w, True)
+        for j in stages:  # Q_{j-1} - Sᵀ Q_j S - t I
+            add([(start, tw.of(basis)) for start, basis in form(j - 1)]
+                + [(start, -tw.of(V.T @ basis @ V)) for start, basis in form(j)], zero_w, True)
     A = sparse.vstack(blocks).tocsc()
     b = np.concatenate(rhs)
     q = np.zeros(n_var)
@@ -176,7 +188,11 @@ def lifted_certificate(h_points, s_points, E: np.ndarray, substeps: int, rho: fl
         if solution.status in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):
             z = np.array(solution.x)
             P = tz.matrix(z[:tz.size])
-            Q = [tw.matrix(z[offsets[j]:offsets[j + 1]]) for j in range(1, n)]
+            if affine:
+                D = tw.matrix(z[offsets[1]:offsets[2]])
+                Q = [E.T @ P @ E + (n - j) * D for j in range(1, n)]
+            else:
+                Q = [tw.matrix(z[offsets[j]:offsets[j + 1]]) for j in range(1, n)]
             return _rechecked(P, Q, h_points, s_points, E, rho, margin, float(z[t_col]))
     return LiftedCertificate(False, None, (), rho, margin, f"solver status {status!r} is not optimal")
 

@@ -111,6 +111,10 @@ ADDED_PER_ROUND = 16  # control points added to the SDP after a round whose P fa
 # 8 of its worst points join after a round. Measured once each on the designed harmonic-drive box:
 # 16 / 16 264 s (18 cells, 78 solves), 4 / 4 138 s, 2 / 2 120 s, 1 / 4 156 s, 4 / 8 104 s (11, 43)
 SUBSTEP_FIRST_POINTS = 4
+# a lifted cell's SDP first asks for forms affine in the stage (Q_j = E'PE + (n - j) D: two inequalities per
+# substep point, not n - 1), then, if they have none, for free ones (measured once each: the example's own box
+# 85 s -> 40 s, 10 cells either way; the designed one 104 -> 102 s; affine alone left 0.4 % of it unproved)
+AFFINE_FIRST = True
 SUBSTEP_ADDED_PER_ROUND = 8
 POINT_TEST_WIDTH = 0.05  # a failed cell narrower than this (in K_e) has its ends tried as points before a split
 BOX_POINT_WIDTH = 0.1  # and narrower than this, its ends with the cell's plant box (else it is cut along K_e)
@@ -646,14 +650,19 @@ def _certify_lifted(out: RangeCertificate, cell: dict):
         if cell["substeps"] > 1 else np.zeros(0, dtype=int)
     h_active = np.concatenate([cell["h_corners"][worst + j * len(sigmas)] for j in range(radii.shape[0])])
     note = "no solve"
+    affine = AFFINE_FIRST and cell["substeps"] > 2  # (with two substeps the forms are the same)
     for _ in range(MAX_ROUNDS):
         if out.solves >= MAX_SOLVES:
             return None, f"the budget of {MAX_SOLVES} SDP solves was spent"
         out.solves += 1
         try:
-            cert = lifted_certificate(h_points[h_active], s_points[s_active], E, cell["substeps"], cell["rate"])
+            cert = lifted_certificate(h_points[h_active], s_points[s_active], E, cell["substeps"], cell["rate"],
+                                      affine=affine)
         except Exception as exc:  # noqa: BLE001 - Clarabel's own errors (panics) are not its status
             return None, f"{SOLVER_FAILED}: {exc}"
+        if not cert.feasible and affine:  # the forms affine in the stage are a restriction: free them
+            affine = False
+            continue
         if not cert.feasible:
             return None, cert.reason
         recent[:] = [*recent, cert][-RECENT_PS:] if RECENT_PS else []

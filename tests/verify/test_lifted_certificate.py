@@ -136,6 +136,51 @@ def test_one_loop_is_certified_just_above_its_spectral_radius_and_never_below(se
     assert not below.feasible
 
 
+def test_forms_affine_in_the_stage_hold_at_every_stage_when_found():
+    # posed at the two end stages only: each answer must still hold at all of them (checked one by
+    # one), and its forms step by one D; a restriction, so not every loop has them (the free forms do)
+    found = 0
+    for seed in range(100, 112):
+        rng = np.random.default_rng(seed)
+        substeps = 6
+        G, S, E, A = _random_stages(rng, 4, substeps, 0.8)
+        radius = float(np.max(np.abs(np.linalg.eigvals(A))))
+        if not radius < 0.95:
+            continue
+        rho = 1.05 * radius
+        cert = lifted_certificate([S @ G], [S], E, substeps, rho=rho, affine=True)
+        assert lifted_certificate([S @ G], [S], E, substeps, rho=rho).feasible  # the free forms always
+        if not cert.feasible:
+            continue
+        found += 1
+        forms = [*cert.Q, E.T @ cert.P @ E]
+        steps = [forms[j] - forms[j + 1] for j in range(len(forms) - 1)]
+        assert all(np.allclose(d, steps[0], rtol=0, atol=1e-9 * np.max(np.abs(steps[0]))) for d in steps)
+        for j in range(1, len(forms)):
+            assert np.max(np.linalg.eigvalsh(S.T @ forms[j] @ S - forms[j - 1])) < -cert.margin, (seed, j)
+        assert np.max(np.linalg.eigvalsh((S @ G).T @ forms[0] @ (S @ G) - rho * rho * cert.P)) < -cert.margin
+        assert not lifted_certificate([S @ G], [S], E, substeps, rho=0.99 * radius, affine=True).feasible
+    assert found >= 2
+
+
+def test_where_the_affine_forms_find_nothing_the_free_ones_are_tried(monkeypatch):
+    from fuzzimp.verify import lifted
+
+    monkeypatch.setattr(range_certificate, "MAX_MONOMIALS", 0)
+    calls = []
+
+    def affine_never(*args, affine=False, **kwargs):
+        calls.append(affine)
+        if affine:
+            return lifted.LiftedCertificate(False, None, (), 0.5, 1e-9, "no affine forms here")
+        return lifted.lifted_certificate(*args, affine=False, **kwargs)
+
+    monkeypatch.setattr(range_certificate, "lifted_certificate", affine_never)
+    check = check_range_certificate(load_spec(HARMONIC, SMALL))
+    assert check.passed, check.reason
+    assert True in calls and False in calls and calls.index(False) > calls.index(True)
+
+
 @pytest.fixture(scope="module")
 def small_box(tmp_path_factory):
     """The small harmonic-drive box through its stages, a verdict holding it, and the cache
