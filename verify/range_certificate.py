@@ -301,6 +301,16 @@ def certify_range(spec: Spec, progress=None) -> RangeCertificate:
     # each RK4 substep raises A's degree by 4 in each plant factor: past MAX_MONOMIALS the box's cells
     # are certified through the substeps (verify.lifted), whose stages are of one substep's degree
     out.lifted = bool(box) and monomials > MAX_MONOMIALS
+    if out.lifted:  # its cells take G's control points at the damping ends: G must be on their segment too
+        out.segment_residual = max(out.segment_residual,
+                                   _damping_segment_residual(spec, structure, dampings, lo, hi, stage=True))
+        if not out.segment_residual <= SEGMENT_RTOL:
+            out.reason = (f"not proved: the controller's stage G(K_e, B) at interior dampings is off the segment "
+                          f"between B_min and B_max by {out.segment_residual:.3g} (relative), so the damping ends do "
+                          "not enclose the law's range")
+            out.failed = [{**_Box(lo, hi, box).record(), "reason": "damping range not enclosed"}]
+            out.wall_time = time.perf_counter() - start
+            return out
     out.counterexample = _scanned_counterexample(spec, structure, dampings, lo, hi, box, out.rate)
     if out.counterexample is not None:  # an unstable matrix of the loop: no certificate can exist
         out.failed = [{**_Box(lo, hi, box).record(), "reason": "not attempted: the loop is unstable in the box"}]
@@ -876,14 +886,25 @@ def _scanned_counterexample(spec: Spec, structure, dampings, lo: float, hi: floa
             "where": f"B = {B[i]:.6g}, found by the scan of {radii.size} points before the cells"}
 
 
-def _damping_segment_residual(spec: Spec, structure, dampings, lo: float, hi: float) -> float:
-    """Largest relative distance of A at interior dampings from the ends' segment (0 with one damping)."""
+def _damping_segment_residual(spec: Spec, structure, dampings, lo: float, hi: float, stage: bool = False) -> float:
+    """Largest relative distance of A at interior dampings from the ends' segment (0 with one
+    damping); with ``stage``, of the controller's stage G (:func:`lifted_cell`), which a lifted
+    cell's control points take at the damping ends."""
     if len(dampings) < 2:
         return 0.0
     b = np.linspace(*dampings, 5)  # the ends and three between
     worst = 0.0
     for k in sorted({lo, math.sqrt(lo * hi), hi}):
-        matrices = transition_matrices(spec, [k] * b.size, b, structure=structure)
+        if stage:
+            matrices = []
+            for damping in b:
+                p = loop_parameters(spec)
+                p[PARAMETERS["impedance_damping"]] = damping
+                G, _ = lifted_cell(spec, structure, p, k, k, ())
+                matrices.append(polynomial_values(G, [[0.0]])[0])
+            matrices = np.array(matrices)
+        else:
+            matrices = transition_matrices(spec, [k] * b.size, b, structure=structure)
         ends, inner = matrices[[0, -1]], matrices[1:-1]
         step = ends[1] - ends[0]
         scale = max(float(np.max(np.abs(ends))), 1e-300)

@@ -382,3 +382,21 @@ def test_a_box_with_more_substeps_than_the_stages_take_on_is_refused_saying_what
     assert not check.passed and check.value == 1.0
     assert "17 RK4 substeps" in check.reason and "verify.box_certificate = false" in check.reason
     assert check.evidence["solves"] == 0 and not check.evidence["cells"]
+
+
+def test_with_a_fuzzy_law_the_controller_stage_must_lie_on_its_damping_segment(monkeypatch):
+    # a lifted cell takes G's control points at B_min and B_max: G itself (not only A) must be affine
+    # in 1/det(B); on the real loop it is to rounding, judged here against a tolerance nothing meets
+    monkeypatch.setattr(range_certificate, "MAX_MONOMIALS", 0)
+    spec = load_spec(None, ["fuzzy.enabled=true", "controller.substeps=2", "verify.box_certificate=true"])
+    lo, hi = spec.environment.stiffness_range
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=hi)
+    dampings = (spec.fuzzy.damping_min, spec.fuzzy.damping_max)
+    residual = range_certificate._damping_segment_residual(spec, structure, dampings, lo, hi, stage=True)
+    assert residual < 1e-12
+    real = range_certificate._damping_segment_residual  # A on its segment as it is; G as if it were not
+    monkeypatch.setattr(range_certificate, "_damping_segment_residual",
+                        lambda *args, stage=False: 1e-3 if stage else real(*args))
+    check = check_range_certificate(spec)
+    assert not check.passed and check.value == 1.0
+    assert "the controller's stage G(K_e, B) at interior dampings is off the segment" in check.reason
