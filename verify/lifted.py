@@ -34,20 +34,17 @@ every control point and ``fimp certificate check`` once more from verdict.json.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from fuzzimp.verify.lmi import DEFAULT_MARGIN
+from fuzzimp.verify.lmi import DEFAULT_MARGIN, Triangles, clarabel_solutions
 
 __all__ = ["LiftedCertificate", "lifted_certificate", "Q_BOUND", "lifted_tops"]
 
 # Q_j <= Q_BOUND I: Q is only bounded on G's range by the first inequality, and the solver then
 # wanders along the rest; any bound makes the problem compact (the check does not use it)
 Q_BOUND = 1e4
-_ATTEMPTS = ({"equilibrate_enable": False}, {"equilibrate_enable": False, "max_step_fraction": 0.9})
-_TOLERANCES = {"tol_gap_rel": 1e-6, "tol_gap_abs": 1e-9, "tol_feas": 1e-7, "tol_ktratio": 1e-5}
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,38 +58,6 @@ class LiftedCertificate:
     decay_rate: float
     margin: float
     reason: str = ""
-
-
-class _Triangles:
-    """Clarabel's scaled upper triangle (column by column, off-diagonal times √2) of k x k matrices."""
-
-    def __init__(self, k: int) -> None:
-        self.k = k
-        self.rows, self.cols = np.triu_indices(k)  # a symmetric variable's entries
-        order = np.lexsort((self.rows, self.cols))
-        self.tri_rows, self.tri_cols = self.rows[order], self.cols[order]
-        self.scale = np.where(self.tri_rows == self.tri_cols, 1.0, math.sqrt(2.0))
-        basis = np.zeros((self.rows.size, k, k))
-        basis[np.arange(self.rows.size), self.rows, self.cols] = 1.0
-        basis[np.arange(self.rows.size), self.cols, self.rows] = 1.0
-        self.basis = basis
-        self.size = self.rows.size
-
-    @staticmethod
-    def of(matrices: np.ndarray) -> np.ndarray:
-        """(n_tri of the result's size, n matrices) of a stack (n, s, s)."""
-        matrices = np.asarray(matrices)
-        s = matrices.shape[-1]
-        rows, cols = np.triu_indices(s)
-        order = np.lexsort((rows, cols))
-        r, c = rows[order], cols[order]
-        return (matrices[:, r, c] * np.where(r == c, 1.0, math.sqrt(2.0))).T
-
-    def matrix(self, values: np.ndarray) -> np.ndarray:
-        out = np.zeros((self.k, self.k))
-        out[self.rows, self.cols] = values
-        out[self.cols, self.rows] = values
-        return out
 
 
 def lifted_certificate(h_points, s_points, E: np.ndarray, substeps: int, rho: float,
@@ -126,7 +91,7 @@ def lifted_certificate(h_points, s_points, E: np.ndarray, substeps: int, rho: fl
     s_points = np.asarray(s_points, dtype=float)
     n = int(substeps)
     kz, kw = E.shape
-    tz, tw = _Triangles(kz), _Triangles(kw)
+    tz, tw = Triangles(kz), Triangles(kw)
     free = 1 if affine else n - 1  # D, or Q_1 .. Q_{n-1}
     offsets = [0] + [tz.size + j * tw.size for j in range(free + 1)]  # P, the free forms, then t
     n_var = offsets[-1] + 1
@@ -149,13 +114,13 @@ def lifted_certificate(h_points, s_points, E: np.ndarray, substeps: int, rho: fl
             r, c = np.nonzero(images)
             parts_r.append(r), parts_c.append(c + start), parts_v.append(-images[r, c])
         if with_t:
-            identity = _Triangles.of(np.eye(size)[None])[:, 0]
+            identity = Triangles.of(np.eye(size)[None])[:, 0]
             r = np.flatnonzero(identity)
             parts_r.append(r), parts_c.append(np.full(r.size, t_col)), parts_v.append(identity[r])
         rows = size * (size + 1) // 2
         blocks.append(sparse.coo_matrix((np.concatenate(parts_v), (np.concatenate(parts_r), np.concatenate(parts_c))),
                                         shape=(rows, n_var)))
-        rhs.append(_Triangles.of(constant[None])[:, 0])
+        rhs.append(Triangles.of(constant[None])[:, 0])
         cones.append(clarabel.PSDTriangleConeT(size))
 
     zero_z, zero_w = np.zeros((kz, kz)), np.zeros((kw, kw))
@@ -177,12 +142,7 @@ def lifted_certificate(h_points, s_points, E: np.ndarray, substeps: int, rho: fl
     q = np.zeros(n_var)
     q[t_col] = -1.0
     status = "not solved"
-    for options in _ATTEMPTS:
-        settings = clarabel.DefaultSettings()
-        settings.verbose = False
-        for key, value in {**options, **_TOLERANCES}.items():
-            setattr(settings, key, value)
-        solution = clarabel.DefaultSolver(sparse.csc_matrix((n_var, n_var)), q, A, b, cones, settings).solve()
+    for solution in clarabel_solutions(n_var, q, A, b, cones):
         status = str(solution.status)
         # an almost-solved answer is taken to the re-check too: the re-check is the proof
         if solution.status in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved):

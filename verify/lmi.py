@@ -378,34 +378,69 @@ def stability_certificate(vertex_matrices: Iterable[np.ndarray], *, margin: floa
                         max_eig_decrease_at_rate=trial.max_decrease)
 
 
+class Triangles:
+    """Clarabel's scaled upper triangle of symmetric k x k matrices: ``of`` takes a stack to the
+    cone's vector (the upper triangle column by column, off-diagonal entries times √2);
+    ``basis`` is the symmetric matrix of each variable of a k x k symmetric unknown (its upper
+    triangle row by row), ``matrix`` the unknown from its variables' values."""
+
+    def __init__(self, k: int) -> None:
+        self.k = k
+        self.rows, self.cols = np.triu_indices(k)  # row-major upper triangle: the unknown's variables
+        self.size = self.rows.size
+        basis = np.zeros((self.size, k, k))  # E_i: the symmetric matrix of variable i
+        basis[np.arange(self.size), self.rows, self.cols] = 1.0
+        basis[np.arange(self.size), self.cols, self.rows] = 1.0
+        self.basis = basis
+
+    @staticmethod
+    def of(matrices: np.ndarray) -> np.ndarray:
+        """Scaled upper triangles (Clarabel's order) of a stack (n, s, s) -> (n_tri, n)."""
+        matrices = np.asarray(matrices)
+        rows, cols = np.triu_indices(matrices.shape[-1])
+        order = np.lexsort((rows, cols))  # (i, j), i <= j, ordered by j
+        r, c = rows[order], cols[order]
+        return (matrices[:, r, c] * np.where(r == c, 1.0, math.sqrt(2.0))).T
+
+    def matrix(self, values: np.ndarray) -> np.ndarray:
+        out = np.zeros((self.k, self.k))
+        out[self.rows, self.cols] = values
+        out[self.cols, self.rows] = values
+        return out
+
+
+def clarabel_solutions(n_var: int, q: np.ndarray, A, b: np.ndarray, cones: list):
+    """Clarabel's solutions of ``min qᵀz, b - A z in cones`` (no quadratic term) under each of
+    :data:`_CLARABEL_ATTEMPTS` in turn, at the certificates' tolerances (a generator: the caller
+    stops at the first it takes)."""
+    import clarabel
+    from scipy import sparse
+
+    for options in _CLARABEL_ATTEMPTS:
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        for key, value in {**options, **_CERTIFICATE_TOLERANCES}.items():
+            setattr(settings, key, value)
+        yield clarabel.DefaultSolver(sparse.csc_matrix((n_var, n_var)), q, A, b, cones, settings).solve()
+
+
 class _ClarabelFamily:
     """The SDP of the module docstring for ``clarabel.DefaultSolver`` (``stability_certificate``)."""
 
     def __init__(self, vertices: tuple[np.ndarray, ...]) -> None:
-        m = vertices[0].shape[0]
-        self.size = m
-        self.rows, self.cols = np.triu_indices(m)  # row-major upper triangle: P's variables
-        # Clarabel's triangle is the upper triangle column by column: (i, j), i <= j, ordered by j
-        order = np.lexsort((self.rows, self.cols))
-        self.tri_rows, self.tri_cols = self.rows[order], self.cols[order]
-        self.tri_scale = np.where(self.tri_rows == self.tri_cols, 1.0, math.sqrt(2.0))
-        basis = np.zeros((self.rows.size, m, m))  # E_k: the symmetric matrix of variable k
-        basis[np.arange(self.rows.size), self.rows, self.cols] = 1.0
-        basis[np.arange(self.rows.size), self.cols, self.rows] = 1.0
+        self.size = vertices[0].shape[0]
+        self.triangles = Triangles(self.size)
+        basis = self.triangles.basis
         # what the constraint matrix is made of, the same at every rate (a bisection re-solves it)
-        self.identity_tri = self._tri(np.eye(m)[None])[:, 0]
-        self.P_tri = self._tri(basis)  # linear map vars -> tri(P)
-        self.image_tris = [self._tri(A.T @ basis @ A) for A in vertices]  # tri(A^T E_k A)
-
-    def _tri(self, matrices: np.ndarray) -> np.ndarray:
-        """Scaled upper triangles (Clarabel's order) of a stack (k, m, m) -> (n_tri, k)."""
-        return (matrices[:, self.tri_rows, self.tri_cols] * self.tri_scale).T
+        self.identity_tri = Triangles.of(np.eye(self.size)[None])[:, 0]
+        self.P_tri = Triangles.of(basis)  # linear map vars -> tri(P)
+        self.image_tris = [Triangles.of(A.T @ basis @ A) for A in vertices]  # tri(A^T E_k A)
 
     def solve(self, rho: float, solver: str) -> tuple[str, float, np.ndarray | None]:
         import clarabel
         from scipy import sparse
 
-        n_p = self.rows.size
+        n_p = self.triangles.size
         identity_tri, P_tri = self.identity_tri, self.P_tri
         blocks_A, blocks_b = [], []
         # s = b - A z in the cone; z = (P's variables, t)
@@ -422,21 +457,11 @@ class _ClarabelFamily:
         q[-1] = -1.0  # maximise t
         cones = [clarabel.PSDTriangleConeT(self.size)] * len(blocks_A)
         status, slack, P = "not_solved", math.nan, None
-        for options in _CLARABEL_ATTEMPTS:
-            settings = clarabel.DefaultSettings()
-            settings.verbose = False
-            for key, value in {**options, **_CERTIFICATE_TOLERANCES}.items():
-                setattr(settings, key, value)
-            solution = clarabel.DefaultSolver(sparse.csc_matrix((n_p + 1, n_p + 1)), q, A, b, cones,
-                                              settings).solve()
+        for solution in clarabel_solutions(n_p + 1, q, A, b, cones):
             status = str(solution.status)
             if solution.status == clarabel.SolverStatus.Solved:
                 z = np.array(solution.x)
-                P = np.zeros((self.size, self.size))
-                P[self.rows, self.cols] = z[:n_p]
-                P[self.cols, self.rows] = z[:n_p]
-                slack = float(z[-1])
-                return _SOLVER_OK, slack, P
+                return _SOLVER_OK, float(z[-1]), self.triangles.matrix(z[:n_p])
         return status, slack, P
 
 
