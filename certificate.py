@@ -340,28 +340,42 @@ def _damping_cover(where: str, damping: list[float], expected: tuple[float, floa
                                   + ("" if covers else f", the law's range is [{lo:.6g}, {hi:.6g}]"))
 
 
-def _lyapunov(where: str, P: np.ndarray, rho: float, margin: float, vertices: list[tuple[str, np.ndarray]],
-              each: bool = True) -> list[Finding]:
-    """P > 0 and AᵀPA - ρ²P < 0 with the margin, at every (label, A) of ``vertices``: one finding
-    per vertex (``each``) or one for them all, naming the worst."""
+def _normalised(where: str, P: np.ndarray, rho: float, margin: float, others=()) -> tuple[list[Finding], np.ndarray | None,
+                                                                                      float]:
+    """The claims every certificate's P makes before its inequalities: a margin in
+    [MIN_MARGIN, 1), P (and each named matrix of ``others``, the same scale) symmetric, P with a
+    positive eigenvalue and, normalised to largest eigenvalue 1, ``min eig P > margin``, and
+    ``0 <= ρ < 1``. Returns the findings, the normalised P (None when it has no positive
+    eigenvalue) and the largest eigenvalue it was divided by."""
     out = []
     if not (MIN_MARGIN <= margin < 1.0):
         out.append(Finding(where, False, f"margin = {margin!r}: a certificate needs a margin in [{MIN_MARGIN:g}, 1) "
                                          "(a smaller one would stand on rounding)"))
-    scale = float(np.max(np.abs(P)))
-    asymmetry = float(np.max(np.abs(P - P.T)))
-    if not asymmetry <= SYMMETRY_TOL * scale:
-        out.append(Finding(where, False, f"P is not symmetric (max |P - Pᵀ| = {asymmetry:.3g})"))
+    for name, X in [("P", P), *others]:
+        asymmetry = float(np.max(np.abs(X - X.T)))
+        if not asymmetry <= SYMMETRY_TOL * float(np.max(np.abs(X))):
+            out.append(Finding(where, False, f"{name} is not symmetric (max |{name} - {name}ᵀ| = {asymmetry:.3g})"))
     P = 0.5 * (P + P.T)
     eigs = np.linalg.eigvalsh(P)
     if not eigs[-1] > 0:
-        return out + [Finding(where, False, f"P has no positive eigenvalue (largest {eigs[-1]:.3g})")]
-    P = P / eigs[-1]
+        return out + [Finding(where, False, f"P has no positive eigenvalue (largest {eigs[-1]:.3g})")], None, math.nan
+    top = float(eigs[-1])
+    P = P / top
     low = float(np.min(np.linalg.eigvalsh(P)))
     out.append(Finding(where, low > margin, f"min eig P = {low:.4g} {'>' if low > margin else 'is not >'} "
                                              f"margin {margin:g} (P normalised to largest eigenvalue 1)"))
     rate_ok = 0.0 <= rho < 1.0  # a negative rate would turn rho² P into a weaker bound than P
     out.append(Finding(where, rate_ok, f"rate rho = {rho!r} {'in [0, 1)' if rate_ok else 'is not in [0, 1)'}"))
+    return out, P, top
+
+
+def _lyapunov(where: str, P: np.ndarray, rho: float, margin: float, vertices: list[tuple[str, np.ndarray]],
+              each: bool = True) -> list[Finding]:
+    """P > 0 and AᵀPA - ρ²P < 0 with the margin, at every (label, A) of ``vertices``: one finding
+    per vertex (``each``) or one for them all, naming the worst."""
+    out, P, _ = _normalised(where, P, rho, margin)
+    if P is None:
+        return out
     stack = np.array([A for _, A in vertices])
     M = stack.transpose(0, 2, 1) @ (P @ stack) - rho * rho * P  # AᵀPA - ρ²P for all at once
     top = np.linalg.eigvalsh(0.5 * (M + M.transpose(0, 2, 1)))[:, -1]
@@ -547,29 +561,15 @@ def _lifted_cell(where: str, cell: dict, P: np.ndarray, rho: float, margin: floa
         return [Finding(where, False, f"states {feeding} are left out of P but the kept states read them (non-zero "
                                       "columns of the controller's stage): the kept states' certificate says "
                                       "nothing then")]
-    out = [_damping_cover(where, damping, expected_damping)]
-    if not (MIN_MARGIN <= margin < 1.0):
-        out.append(Finding(where, False, f"margin = {margin!r}: a certificate needs a margin in [{MIN_MARGIN:g}, 1) "
-                                         "(a smaller one would stand on rounding)"))
-    for name, X in [("P", P)] + [(f"Q[{j}]", q) for j, q in enumerate(Q)]:
-        asymmetry = float(np.max(np.abs(X - X.T)))
-        if not asymmetry <= SYMMETRY_TOL * max(float(np.max(np.abs(X))), 1e-300):
-            out.append(Finding(where, False, f"{name} is not symmetric (max |{name} - {name}ᵀ| = {asymmetry:.3g})"))
-    P = 0.5 * (P + P.T)
-    top = float(np.linalg.eigvalsh(P)[-1])
-    if not top > 0:
-        return out + [Finding(where, False, f"P has no positive eigenvalue (largest {top:.3g})")]
-    P = P / top
+    found, P, top = _normalised(where, P, rho, margin, [(f"Q[{j}]", q) for j, q in enumerate(Q)])
+    out = [_damping_cover(where, damping, expected_damping)] + found
+    if P is None:
+        return out
     Q = [0.5 * (q + q.T) / top for q in Q]
-    low = float(np.linalg.eigvalsh(P)[0])
-    out.append(Finding(where, low > margin, f"min eig P = {low:.4g} {'>' if low > margin else 'is not >'} "
-                                             f"margin {margin:g} (P normalised to largest eigenvalue 1)"))
     q_low = min((float(np.linalg.eigvalsh(q)[0]) for q in Q), default=math.inf)
     out.append(Finding(where, q_low > 0, f"the {len(Q)} stage forms Q are positive definite (smallest eigenvalue "
                                          f"{q_low:.4g})" if q_low > 0 else
                        f"a stage form Q is not positive definite (smallest eigenvalue {q_low:.4g})"))
-    rate_ok = 0.0 <= rho < 1.0
-    out.append(Finding(where, rate_ok, f"rate rho = {rho!r} {'in [0, 1)' if rate_ok else 'is not in [0, 1)'}"))
     E = lifted_selection(kept)
     h_top, s_top = -math.inf, -math.inf
     S = None
