@@ -70,7 +70,8 @@ from typing import Any
 
 import numpy as np
 
-from fuzzimp.certificate import (axis_map, bernstein_tensor, covered, lifted_coordinates, lifted_reduced, lifted_selection,
+from fuzzimp.certificate import (LIFTED_INPUT, axis_map, bernstein_tensor, covered, lifted_coordinates, lifted_reduced,
+                                 lifted_selection,
                                  lifted_values,
                                  polynomial_product, polynomial_values, reduced, substituted)
 from fuzzimp.design.model.linear import (
@@ -655,9 +656,9 @@ def _certify_lifted(out: RangeCertificate, cell: dict):
     m = 1 + len(cell["box"].factors)
     sigmas = list(itertools.product((-1.0, 1.0), repeat=m))  # the corners, in _corner_indices' order
     radii = _cell_radii(cell, sigmas)  # (dampings, corners)
-    worst = np.sort(np.argsort(-radii.max(axis=0), kind="stable")[:FIRST_POINTS])
-    s_active = cell["s_corners"][worst[np.argsort(-radii.max(axis=0)[worst], kind="stable")][:SUBSTEP_FIRST_POINTS]] \
-        if cell["substeps"] > 1 else np.zeros(0, dtype=int)
+    order = np.argsort(-radii.max(axis=0), kind="stable")  # corners, least stable first
+    worst = np.sort(order[:FIRST_POINTS])
+    s_active = cell["s_corners"][order[:SUBSTEP_FIRST_POINTS]] if cell["substeps"] > 1 else np.zeros(0, dtype=int)
     h_active = np.concatenate([cell["h_corners"][worst + j * len(sigmas)] for j in range(radii.shape[0])])
     note = "no solve"
     affine = AFFINE_FIRST and cell["substeps"] > 2  # (with two substeps the forms are the same)
@@ -952,20 +953,20 @@ def _piece(spec: Spec, structure, parameters, box: _Box, lifted: bool = False) -
         piece = {"home": box, "coefficients": [G for G, _ in stages], "substep": stages[0][1],
                  "substeps": structure.substeps}
         kept, scale, input_scale = _lifted_coordinates(piece, 1 + len(box.factors))
-        _agrees(spec, structure, parameters, box, _lifted_reduced(piece, kept, scale, input_scale, piece["substep"]),
-                (kept, scale))
+        piece["home_stages"] = _lifted_reduced(piece, kept, scale, input_scale)  # (the new cell's own, if it is one)
+        _agrees(spec, structure, parameters, box, piece["home_stages"], (kept, scale))
         return piece
     coefficients = [box_cell(spec, structure, p, box.a, box.b, box.factors) for p in parameters]
     _agrees(spec, structure, parameters, box, coefficients)
     return {"home": box, "coefficients": coefficients}
 
 
-def _lifted_reduced(piece: dict, kept, scale, input_scale, substep, maps=None) -> list:
+def _lifted_reduced(piece: dict, kept, scale, input_scale, maps=None) -> list:
     """A lifted piece in a cell's coordinates, per damping: (G, S, substeps), each re-expressed by
     ``maps`` if given."""
     out = []
     for G in piece["coefficients"]:
-        g, st = lifted_reduced(G, substep, kept, scale, input_scale)
+        g, st = lifted_reduced(G, piece["substep"], kept, scale, input_scale)
         if maps is not None:
             g, st = substituted(g, maps), substituted(st, maps)
         out.append((g, st, piece["substeps"]))
@@ -1019,7 +1020,7 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
         maps = _maps(piece["home"], box)
         if lifted:
             kept, scale, input_scale = _lifted_coordinates(piece, m)
-            candidate = _lifted_reduced(piece, kept, scale, input_scale, piece["substep"], maps)
+            candidate = _lifted_reduced(piece, kept, scale, input_scale, maps)
         else:
             kept, scale = _coordinates(piece, m)
             candidate = [substituted(reduced(C, kept, scale), maps) for C in piece["coefficients"]]
@@ -1033,7 +1034,7 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
         piece = _piece(spec, structure, parameters, box, lifted)
         if lifted:
             kept, scale, input_scale = _lifted_coordinates(piece, m)
-            small = _lifted_reduced(piece, kept, scale, input_scale, piece["substep"])
+            small = piece["home_stages"]
         else:
             kept, scale = _coordinates(piece, m)
             small = [reduced(C, kept, scale) for C in piece["coefficients"]]
@@ -1092,7 +1093,8 @@ def _lifted_coordinates(piece: dict, m: int) -> tuple[np.ndarray, np.ndarray, fl
         keep = np.arange(n)
         while True:
             rows = lifted_coordinates(keep)
-            alive = np.array([i < 3 or any(np.any(G[..., rows, i]) for G in piece["coefficients"]) for i in keep])
+            alive = np.array([i < LIFTED_INPUT or any(np.any(G[..., rows, i]) for G in piece["coefficients"])
+                              for i in keep])
             if alive.all():
                 break
             keep = keep[alive]
@@ -1105,7 +1107,7 @@ def _lifted_coordinates(piece: dict, m: int) -> tuple[np.ndarray, np.ndarray, fl
             from scipy.linalg import matrix_balance
 
             _, (scale, _) = matrix_balance(np.sum(np.abs(matrices), axis=0) + 1e-300, permute=False, separate=True)
-        g = np.concatenate([polynomial_values(G, sigmas)[:, 3, keep] for G in piece["coefficients"]])
+        g = np.concatenate([polynomial_values(G, sigmas)[:, LIFTED_INPUT, keep] for G in piece["coefficients"]])
         input_scale = float(np.max(np.abs(g * scale[None, :])))
         piece["coordinates"] = (keep, np.asarray(scale, float), input_scale if input_scale > 0 else 1.0)
     return piece["coordinates"]

@@ -328,8 +328,8 @@ def lifted_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, lo
     (G,) = polynomial_tensor(stage, [x, r, p, np.zeros(stage.size1_in(3))], substitutions, m)
     moved = {(3, entry): value for (_, entry), value in substitutions.items()}
     (S,) = polynomial_tensor(substep, [x[:PLANT_STATE_COUNT], 0.0, r[2], p], moved, m)
-    rows = np.concatenate([np.arange(PLANT_STATE_COUNT + 1), PLANT_STATE_COUNT + 1 + _KEEP[PLANT_STATE_COUNT:]
-                           - PLANT_STATE_COUNT])
+    # rows: the plant's states and the command, then the memory's kept states (each one further down in w)
+    rows = np.concatenate([np.arange(PLANT_STATE_COUNT + 1), 1 + _KEEP[PLANT_STATE_COUNT:]])
     return G[..., rows, :][..., _KEEP], S
 
 
