@@ -38,8 +38,8 @@ from fuzzimp.design.model.loop import (
     loop_structure,
     plant_step,
     rk4_substep,
+    sampled_controller,
 )
-from fuzzimp.design.model.plant import contact_torque
 from fuzzimp.design.requirements import factor_parameters, scaled_plant
 from fuzzimp.design.spec import Spec
 
@@ -275,9 +275,7 @@ def _lifted_functions(structure: LoopStructure) -> tuple[ca.Function, ca.Functio
     r = ca.SX.sym("r", len(REFERENCE_NAMES))
     p = ca.SX.sym("p", len(PARAMETER_NAMES))
     q = ca.SX.sym("q", structure.damping_law.n_parameters)
-    torque = contact_torque(x[0], x[1], r[2], p[PARAMETERS["env_stiffness"]], p[PARAMETERS["env_damping"]])
-    c_next, applied, _ = controller_step(structure)(x[PLANT_STATE_COUNT:], ca.vertcat(x[0], x[1], torque),
-                                                    ca.vertcat(r[0], r[1], r[3]), p, q)
+    _, (c_next, applied, _) = sampled_controller(structure, x, r, p, q)
     w = ca.vertcat(x[:PLANT_STATE_COUNT], applied, c_next)
     stage = ca.Function("controller_stage", [x, r, p, q], [ca.jacobian(w, x)], ["x", "r", "p", "q"], ["G"])
     xp, u = ca.SX.sym("xp", PLANT_STATE_COUNT), ca.SX.sym("u")

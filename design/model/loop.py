@@ -37,6 +37,7 @@ __all__ = [
     "Layout",
     "rk4_plant_step",
     "rk4_substep",
+    "sampled_controller",
     "STATES",
     "REFERENCES",
     "PARAMETERS",
@@ -480,6 +481,20 @@ def _plant_interval(label: str, s: LoopStructure, h: float, substeps: int) -> ca
     return ca.Function(label, [x, u, surface, p], [x_next], ["x", "u", "surface", "p"], ["x_next"])
 
 
+def sampled_controller(structure: LoopStructure, x, r, p, q, b=None):
+    """The contact torque of eq. (21) at the state ``x`` and the controller's sample on it
+    (:func:`controller_step`'s outputs, held law if ``b`` is given): what the sample does before
+    the plant integrates; :func:`closed_loop_step` and the range certificate's controller stage
+    (:func:`fuzzimp.design.model.linear.lifted_cell`) both build it here."""
+    P = {name: p[k] for k, name in enumerate(PARAMETER_NAMES)}
+    theta_r, omega_r, theta_e, torque_d = (r[k] for k in range(4))
+    theta, omega = x[0], x[1]
+    torque = contact_torque(theta, omega, theta_e, P["env_stiffness"], P["env_damping"])  # eq. (21)
+    controller = controller_step(structure, b is not None)(
+        x[3:], ca.vertcat(theta, omega, torque), ca.vertcat(theta_r, omega_r, torque_d), p, q, *([b] if b is not None else []))
+    return torque, controller
+
+
 @functools.lru_cache(maxsize=64)
 def closed_loop_step(structure: LoopStructure, law_held: bool = False) -> ca.Function:
     """One controller sample plus plant integration: ``step(x, r, p, q) -> (x_next, y)``.
@@ -493,14 +508,10 @@ def closed_loop_step(structure: LoopStructure, law_held: bool = False) -> ca.Fun
     r = ca.SX.sym("r", len(REFERENCE_NAMES))
     p = ca.SX.sym("p", len(PARAMETER_NAMES))
     q = ca.SX.sym("q", s.damping_law.n_parameters)
-    P = {name: p[k] for k, name in enumerate(PARAMETER_NAMES)}
-    theta_r, omega_r, theta_e, torque_d = (r[k] for k in range(4))
-    theta, omega = x[0], x[1]
-    torque = contact_torque(theta, omega, theta_e, P["env_stiffness"], P["env_damping"])  # eq. (21)
+    theta, omega, theta_e = x[0], x[1], r[2]
     held = law_held and s.damping_law.function is not None
     b = ca.SX.sym("b", 1 if held else 0)
-    controller = controller_step(s, held)(
-        x[3:], ca.vertcat(theta, omega, torque), ca.vertcat(theta_r, omega_r, torque_d), p, q, *([b] if held else []))
+    torque, controller = sampled_controller(s, x, r, p, q, b if held else None)
     c_next, applied, info = controller[:3]
     I = {name: info[k] for k, name in enumerate(CONTROLLER_INFO_NAMES)}
     plant_x = plant_step(s)(x[:3], applied, theta_e, p)
