@@ -77,12 +77,12 @@ CASES = {  # name: (spec builder, timed repeats)
 
 # the same small box proved both ways: A's polynomial (as taken up to MAX_MONOMIALS) and through the
 # sample's stages (what a box beyond it gets), for the cost and strength of the second
-METHOD_CASES = {
-    "harmonic-drive, K_e in [200, 2000], J and L +-5 %": (
+METHOD_CASES = {  # name: spec builder
+    "harmonic-drive, K_e in [200, 2000], J and L +-5 %": lambda: load_spec(
         SPECS / "examples" / "harmonic_drive.toml",
         BOX + ["environment.stiffness_range=[200, 2000]", "uncertainty.damping=0", "uncertainty.torque_constant=0",
                "uncertainty.resistance=0"]),
-    "default design, whole tolerance box (1 substep)": (SPECS / "default.toml", BOX),
+    "default design, whole tolerance box (1 substep)": lambda: _designed("default.toml", "default.design.json", BOX),
 }
 
 
@@ -90,10 +90,8 @@ def _methods() -> dict:
     from fuzzimp.verify import range_certificate
 
     out = {}
-    for name, (path, overrides) in METHOD_CASES.items():
-        spec = load_spec(path, overrides)
-        if path.name == "default.toml":
-            spec = _designed("default.toml", "default.design.json", overrides)
+    for name, build in METHOD_CASES.items():
+        spec = build()
         row = {}
         for label, limit in (("polynomial", range_certificate.MAX_MONOMIALS), ("stages", 0)):
             saved = range_certificate.MAX_MONOMIALS

@@ -33,7 +33,7 @@ from fuzzimp.verify import range_certificate
 from fuzzimp.verify.checks import check_lmi, check_range_certificate
 from fuzzimp.verify.lifted import lifted_certificate
 from fuzzimp.verify.verdict import Verdict
-from tests.verify.witness import lyapunov_witness
+from tests.verify.witness import check_without_the_toolkit, lyapunov_witness
 
 ROOT = Path(__file__).resolve().parents[2]
 HARMONIC = ROOT / "specs" / "examples" / "harmonic_drive.toml"
@@ -230,16 +230,7 @@ def test_every_lifted_cell_is_re_verified_from_the_verdict_alone(small_box):
 
 
 def test_lifted_cells_are_re_checked_with_casadi_cvxpy_and_scipy_unimportable(small_box, tmp_path):
-    import subprocess
-    import sys
-
-    folder = tmp_path / "run"
-    folder.mkdir()
-    (folder / "verdict.json").write_text(json.dumps(small_box[2]))
-    code = ("import sys; sys.modules['casadi'] = None; sys.modules['cvxpy'] = None; sys.modules['scipy'] = None\n"
-            "from fuzzimp.cli import main\n"
-            "print('CODE', main(['certificate', 'check', sys.argv[1]]))")
-    result = subprocess.run([sys.executable, "-c", code, str(folder)], capture_output=True, text=True, timeout=120)
+    result = check_without_the_toolkit(small_box[2], tmp_path / "run")
     assert result.returncode == 0, result.stderr
     assert "CODE 0" in result.stdout
     assert result.stdout.count("7 later substeps at") == len(_cells(small_box[2]))

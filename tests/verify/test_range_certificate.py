@@ -35,7 +35,7 @@ from fuzzimp.specs import load_spec
 from fuzzimp.verify import range_certificate
 from fuzzimp.verify.checks import check_lmi, check_range_certificate
 from fuzzimp.verify.verdict import Verdict
-from tests.verify.witness import lyapunov_witness
+from tests.verify.witness import check_without_the_toolkit, lyapunov_witness
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -477,16 +477,7 @@ def test_each_kind_of_edit_to_a_cell_fails_the_re_check(verdict, edit, reason):
 
 
 def test_the_cells_are_re_checked_with_casadi_cvxpy_and_scipy_unimportable(verdict, tmp_path):
-    import subprocess
-    import sys
-
-    folder = tmp_path / "run"
-    folder.mkdir()
-    (folder / "verdict.json").write_text(json.dumps(verdict))
-    code = ("import sys; sys.modules['casadi'] = None; sys.modules['cvxpy'] = None; sys.modules['scipy'] = None\n"
-            "from fuzzimp.cli import main\n"
-            "print('CODE', main(['certificate', 'check', sys.argv[1]]))")
-    result = subprocess.run([sys.executable, "-c", code, str(folder)], capture_output=True, text=True, timeout=120)
+    result = check_without_the_toolkit(verdict, tmp_path / "run")
     assert result.returncode == 0, result.stderr
     assert "CODE 0" in result.stdout and "every cell of the range certificate's box" in result.stdout
     assert result.stdout.count("ok   cell ") >= len(_cells(verdict))

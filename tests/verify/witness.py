@@ -1,13 +1,17 @@
-"""A witness of a range certificate: the recorded P's judged on the loop's own matrices.
+"""What the range certificate's tests judge a certificate with, beside the checker itself.
 
-It cannot prove anything, but it can contradict a proof: at random (K_e, B, plant) points of the
-certified box, the loop's own transition matrix (the simulation graph's Jacobian at that plant,
-CasADi's numbers) must make the recorded P of the cell holding the point fall at the recorded rate.
+A witness cannot prove anything, but it can contradict a proof: at random (K_e, B, plant) points
+of the certified box, the loop's own transition matrix (the simulation graph's Jacobian at that
+plant, CasADi's numbers) must make the recorded P of the cell holding the point fall at the
+recorded rate. And ``fimp certificate check`` must run with the toolkit's solvers unimportable.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 
@@ -44,3 +48,14 @@ def lyapunov_witness(spec, cells, n, seed):
         P, rho = np.array(cell["P"]), cell["decay_rate"]
         worst = max(worst, float(np.max(np.linalg.eigvalsh(Ar.T @ P @ Ar - rho * rho * P))))
     return worst, float(np.max(spectral_radii(own)))
+
+
+def check_without_the_toolkit(verdict: dict, folder) -> subprocess.CompletedProcess:
+    """``fimp certificate check`` of ``verdict`` (written to ``folder``/verdict.json) in a fresh
+    Python with casadi, cvxpy and scipy unimportable; its stdout ends with ``CODE <exit code>``."""
+    folder.mkdir()
+    (folder / "verdict.json").write_text(json.dumps(verdict))
+    code = ("import sys; sys.modules['casadi'] = None; sys.modules['cvxpy'] = None; sys.modules['scipy'] = None\n"
+            "from fuzzimp.cli import main\n"
+            "print('CODE', main(['certificate', 'check', sys.argv[1]]))")
+    return subprocess.run([sys.executable, "-c", code, str(folder)], capture_output=True, text=True, timeout=120)
