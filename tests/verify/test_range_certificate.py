@@ -265,8 +265,8 @@ def test_an_instability_between_the_grid_points_is_found_with_its_stiffness():
 
 
 def test_a_range_with_no_common_lyapunov_function_fails_without_claiming_instability():
-    # the seed's parameters under the fuzzy law, nominal plant (specs/fuzzy.toml: no box certificate)
-    spec = load_spec(ROOT / "specs" / "fuzzy.toml", [])
+    # the seed's parameters under the fuzzy law, nominal plant (the box has a counterexample, below)
+    spec = load_spec(ROOT / "specs" / "fuzzy.toml", ["verify.box_certificate=false"])
     check = check_range_certificate(spec)
     assert not check.passed and check.value > 0
     assert "no common quadratic Lyapunov function" in check.reason
@@ -277,7 +277,8 @@ def test_a_range_with_no_common_lyapunov_function_fails_without_claiming_instabi
 def test_the_seeds_fuzzy_law_is_unstable_at_a_corner_of_the_tolerance_box():
     # With the box certified, the same loop has a counterexample: frozen at B_min = 0.05 with the
     # heavy, lightly resisted motor the loop itself is unstable (so no certificate could exist)
-    spec = load_spec(ROOT / "specs" / "fuzzy.toml", ["verify.box_certificate=true"])
+    spec = load_spec(ROOT / "specs" / "fuzzy.toml", [])  # the spec proves the box
+    assert spec.verify.box_certificate
     check = check_range_certificate(spec)
     assert not check.passed
     found = check.evidence["counterexample"]
