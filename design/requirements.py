@@ -58,6 +58,11 @@ __all__ = [
     "LOWEST_DAMPING_PARAMETER",
     "PLANT_SYMBOLS",
     "PLANT_TOLERANCES",
+    "LAW_TOLERANCES",
+    "TOLERANCES",
+    "scaled_law",
+    "case_columns",
+    "tolerance_fields",
     "PlantCase",
     "EQ22_CHECK",
     "eq22_required",
@@ -180,14 +185,23 @@ PLANT_TOLERANCES = {
     "resistance": "resistance",
     "inductance": "inductance",
 }
+# [uncertainty] field -> the entry of the fuzzy law's q it scales (T_E, T_EC: LAW_PARAMETERS order).
+# Not the plant's: the linearised loop's A does not read them (B(k) stays in [B_min, B_max]), so the
+# range certificate has no axis for them; the Monte Carlo, the vertices and the search do.
+LAW_TOLERANCES = {"fuzzy_error_range": 0, "fuzzy_change_range": 1}
+TOLERANCES = (*PLANT_TOLERANCES, *LAW_TOLERANCES)  # every factor a PlantCase may carry, in this order
+
+
 def factor_parameters(field: str) -> tuple[str, ...]:
-    """The loop parameters an ``[uncertainty]`` factor multiplies: its own, and K_em with K_T
-    (one constant of the motor in SI units)."""
+    """The loop parameters an ``[uncertainty]`` plant factor multiplies: its own, and K_em with
+    K_T (one constant of the motor in SI units); none for a factor of the law's q."""
+    if field in LAW_TOLERANCES:
+        return ()
     return (PLANT_TOLERANCES[field],) + (("emf_constant",) if field == "torque_constant" else ())
 
 
 def scaled_plant(parameters: np.ndarray, plant_scale) -> np.ndarray:
-    """A copy of a loop parameter column with each ``(field, factor)`` of ``plant_scale`` applied."""
+    """A copy of a loop parameter column with each plant ``(field, factor)`` of ``plant_scale`` applied."""
     p = np.array(parameters, dtype=float)
     for field, factor in plant_scale:
         for name in factor_parameters(field):
@@ -195,7 +209,22 @@ def scaled_plant(parameters: np.ndarray, plant_scale) -> np.ndarray:
     return p
 
 
-PLANT_SYMBOLS = {"inertia": "J", "damping": "b", "torque_constant": "K_T", "resistance": "R", "inductance": "L"}
+def scaled_law(law_parameters: np.ndarray, plant_scale) -> np.ndarray:
+    """A copy of the law's ``q`` with each law ``(field, factor)`` of ``plant_scale`` applied."""
+    q = np.array(law_parameters, dtype=float)
+    for field, factor in plant_scale:
+        if field in LAW_TOLERANCES:
+            q[LAW_TOLERANCES[field]] *= factor
+    return q
+
+
+def tolerance_fields(spec: Spec) -> tuple[str, ...]:
+    """The ``[uncertainty]`` fields with a non-zero tolerance, :data:`TOLERANCES` order."""
+    return tuple(f for f in TOLERANCES if getattr(spec.uncertainty, f) > 0)
+
+
+PLANT_SYMBOLS = {"inertia": "J", "damping": "b", "torque_constant": "K_T", "resistance": "R", "inductance": "L",
+                 "fuzzy_error_range": "T_E", "fuzzy_change_range": "T_EC"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,8 +259,23 @@ class PlantCase:
         p[PARAMETERS["env_stiffness"]] = self.env_stiffness
         return scaled_plant(p, self.plant_scale)
 
+    def law_column(self, spec: Spec) -> np.ndarray:
+        """The damping law's ``q`` of this run: the spec's, with its law factors applied (empty
+        for fixed damping)."""
+        from fuzzimp.design.model.damping import law_parameters_for
+
+        return scaled_law(law_parameters_for(spec), self.plant_scale) if spec.fuzzy.enabled else np.zeros(0)
+
     def to_dict(self) -> dict[str, object]:
         return {"env_stiffness": self.env_stiffness, "plant_scale": dict(self.plant_scale), "origin": self.origin}
+
+
+def case_columns(spec: Spec, cases: Sequence[PlantCase]) -> tuple[np.ndarray, np.ndarray]:
+    """The loop parameters (n_p, n) and the damping law's ``q`` (n_q, n; n_q = 0 for fixed damping)
+    of each case, for ``simulate_batch(spec, parameters=P, law_parameters=Q)``."""
+    P = np.column_stack([case.parameter_column(spec) for case in cases])
+    Q = np.column_stack([case.law_column(spec) for case in cases]) if spec.fuzzy.enabled else np.zeros((0, len(cases)))
+    return P, Q
 
 
 def plant_draws(spec: Spec, rng: np.random.Generator, n: int, origin: str = "draw") -> list[PlantCase]:
@@ -249,12 +293,18 @@ def plant_draws(spec: Spec, rng: np.random.Generator, n: int, origin: str = "dra
     u = spec.uncertainty
     factors = {field: rng.uniform(1 - getattr(u, field), 1 + getattr(u, field), n) for field in PLANT_TOLERANCES}
     stiffness = np.exp(rng.uniform(math.log(lo), math.log(hi), n))
-    return [PlantCase(float(stiffness[k]), tuple((f, float(factors[f][k])) for f in PLANT_TOLERANCES), origin)
+    # The law's factors after the stiffness, and only where they are free: without them the draws
+    # are the ones they always were
+    law = [f for f in LAW_TOLERANCES if getattr(u, f) > 0]
+    factors |= {field: rng.uniform(1 - getattr(u, field), 1 + getattr(u, field), n) for field in law}
+    fields = (*PLANT_TOLERANCES, *law)
+    return [PlantCase(float(stiffness[k]), tuple((f, float(factors[f][k])) for f in fields), origin)
             for k in range(n)]
 
 
 def tolerance_vertices(spec: Spec, env_stiffness: Sequence[float], origin: str = "corner") -> list[PlantCase]:
-    """Every vertex of the ``[uncertainty]`` box (2^5 plant corners) at each stiffness.
+    """Every vertex of the ``[uncertainty]`` box (2^5 plant corners; 2^7 with the fuzzy law's two
+    quantization ranges free) at each stiffness.
 
     Seeded draws rarely land near a vertex in five dimensions (within 10 % of the half-width
     of a vertex in every coordinate with probability 0.1^5), and the worst plant usually sits
@@ -263,7 +313,7 @@ def tolerance_vertices(spec: Spec, env_stiffness: Sequence[float], origin: str =
     search; the verification's 64-draw Monte Carlo had found 34 %).
     """
     u = spec.uncertainty
-    fields = [f for f in PLANT_TOLERANCES if getattr(u, f) > 0]
+    fields = tolerance_fields(spec)
     if not fields:  # no tolerances: the nominal plant, which the caller already has
         return []
     out = []

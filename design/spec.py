@@ -280,7 +280,9 @@ class Goals:
 
 @dataclass(frozen=True, slots=True)
 class Uncertainty:
-    """Relative plant tolerances (±fraction of nominal) for robust checks and Monte Carlo."""
+    """Relative tolerances (±fraction of nominal) for robust checks and Monte Carlo: the plant's,
+    and the fuzzy law's quantization ranges T_E, T_EC where they are free on the axis (retuned at
+    commissioning, or an A/D scale that is not known exactly), each constant over a press."""
 
     SECTION: ClassVar[str] = "uncertainty"
     inertia: float = 0.05
@@ -288,9 +290,12 @@ class Uncertainty:
     torque_constant: float = 0.025
     resistance: float = 0.05
     inductance: float = 0.05
+    fuzzy_error_range: float = 0.0  # of fuzzy.error_range (T_E); needs fuzzy.enabled
+    fuzzy_change_range: float = 0.0  # of fuzzy.change_range (T_EC); needs fuzzy.enabled
 
     def __post_init__(self) -> None:
-        for name in ("inertia", "damping", "torque_constant", "resistance", "inductance"):
+        for name in ("inertia", "damping", "torque_constant", "resistance", "inductance", "fuzzy_error_range",
+                     "fuzzy_change_range"):
             require_nonnegative(self, name)
             if getattr(self, name) >= 1.0:
                 raise SpecError(field_name(self, name), getattr(self, name), "a fraction in [0, 1)")
@@ -561,6 +566,11 @@ class Spec:
             if name.startswith("fuzzy.") and not self.fuzzy.enabled:
                 raise SpecError(f"design.variables[{k}]", name, "a non-fuzzy variable while fuzzy.enabled = false",
                                 "enable [fuzzy] or drop the variable")
+        for name in ("fuzzy_error_range", "fuzzy_change_range"):
+            if getattr(self.uncertainty, name) > 0 and not self.fuzzy.enabled:
+                raise SpecError(f"uncertainty.{name}", getattr(self.uncertainty, name),
+                                "0 while fuzzy.enabled = false (it is a tolerance of the fuzzy law's quantization range)",
+                                "enable [fuzzy] or set it to 0")
         if self.scenario.kind in ("retract", "moving_surface") and (
             self.scenario.retract_time >= self.scenario.duration
         ):
@@ -569,6 +579,14 @@ class Spec:
                 f"< scenario.duration = {self.scenario.duration}",
             )
         _require_whole_samples(self.controller.sample_time, self.scenario.duration)
+
+    def with_fixed_damping(self, design: "DesignProblem | None" = None) -> "Spec":
+        """Copy with the fuzzy law off (B(k) = B_t), without the law's tolerances, and with
+        ``design`` as its [design] section (default: the default one, as the fuzzy variables
+        are invalid with the law off)."""
+        u = dataclasses.replace(self.uncertainty, fuzzy_error_range=0.0, fuzzy_change_range=0.0)
+        return dataclasses.replace(self, fuzzy=dataclasses.replace(self.fuzzy, enabled=False), uncertainty=u,
+                                   design=DesignProblem() if design is None else design)
 
     def with_stiffness(self, env_stiffness: float) -> "Spec":
         """Copy with a different nominal environment stiffness K_e [N m/rad]."""

@@ -404,8 +404,12 @@ def plot_monte_carlo(run: RunInputs) -> Plot | None:
         ax.tick_params(labelsize=7)
         ax.grid(alpha=0.3)
     samples = monte.evidence.get("samples", "?")
+    drawn = monte.evidence.get("parameters")
+    law = [s for f, s in (("fuzzy_error_range", "T_E"), ("fuzzy_change_range", "T_EC"))
+           if isinstance(drawn, dict) and f in drawn]
     return Plot("monte_carlo", "Monte Carlo over plant uncertainty",
-                f"{samples} seeded draws of J, b, K_T/K_em, R, L and log-uniform K_e "
+                f"{samples} seeded draws of J, b, K_T/K_em, R, L" + "".join(f", {s}" for s in law)
+                + " and log-uniform K_e "
                 f"(seed {monte.evidence.get('seed', '?')}); dashed line = goal limit.", _png(fig))
 
 

@@ -19,7 +19,9 @@ from fuzzimp.design.model.loop import PARAMETERS
 from fuzzimp.design.requirements import (
     GOALS,
     RANGE_CHECK,
+    LAW_TOLERANCES,
     PlantCase,
+    case_columns,
     damping_extremes,
     eq22_required,
     eq22_required_damping,
@@ -458,11 +460,11 @@ def check_range_certificate(spec: Spec, progress=None) -> Check:
 MONTE_CARLO_CHUNK = 64  # draws simulated at once: their traces are dropped once measured (10,000+ draws fit)
 
 
-def _monte_carlo_chunk(spec_mapping: dict, parameters: np.ndarray, workers: int) -> list:
+def _monte_carlo_chunk(spec_mapping: dict, parameters: np.ndarray, law_parameters: np.ndarray, workers: int) -> list:
     """One task of the Monte Carlo (here or on a cluster worker): the spec rebuilt from its mapping
     (graphs come from the worker's own caches), the draws simulated with their tails, measured."""
     spec = spec_from_mapping(spec_mapping)
-    batch = simulate_batch(spec, parameters=parameters, workers=workers)
+    batch = simulate_batch(spec, parameters=parameters, law_parameters=law_parameters, workers=workers)
     return [force_metrics(batch.run(k)) for k in range(parameters.shape[1])]
 
 
@@ -483,7 +485,7 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
                        require=False, reason="monte_carlo_samples = 0: not run")
     # The one distribution of plant draws (design.requirements.plant_draws), as the design's search.
     draws = plant_draws(spec, np.random.default_rng(v.seed), n)
-    P = np.column_stack([case.parameter_column(spec) for case in draws])
+    P, Q = case_columns(spec, draws)
     executor = executor_for(spec.compute)
     processes = 1 if executor.remote else _local_processes(spec, n)
     chunk = min(MONTE_CARLO_CHUNK, -(-n // processes))  # every process busy on a small Monte Carlo too
@@ -501,12 +503,12 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
 
     if processes > 1:  # compiled, here: the chunks over forked processes, one thread each
         single = _one_thread(spec)
-        chunks = _forked_map(processes, _monte_carlo_chunk, [(single, P[:, a:a + chunk], 1) for a in starts],
+        chunks = _forked_map(processes, _monte_carlo_chunk, [(single, P[:, a:a + chunk], Q[:, a:a + chunk], 1) for a in starts],
                              chunk_done)
     else:
         workers = 1 if executor.remote else _workers(spec)  # a daemonic worker cannot fork a pool
         mapping = spec_to_mapping(spec)
-        chunks = executor.map(_monte_carlo_chunk, [(mapping, P[:, a:a + chunk], workers) for a in starts],
+        chunks = executor.map(_monte_carlo_chunk, [(mapping, P[:, a:a + chunk], Q[:, a:a + chunk], workers) for a in starts],
                               chunk_done)
     metrics = [m for chunk in chunks for m in chunk]
     horizon = _horizon(metrics)
@@ -524,7 +526,8 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
         evidence={"pass_rates": rates, "values": values, "seed": v.seed, "samples": n, "horizon": horizon,
                   "parameters": {name: P[PARAMETERS[name]] for name in
                                  ("motor_inertia", "motor_damping", "torque_constant", "resistance",
-                                  "inductance", "env_stiffness")}},
+                                  "inductance", "env_stiffness")}
+                  | {field: Q[k] for field, k in LAW_TOLERANCES.items() if getattr(spec.uncertainty, field) > 0}},
     )
 
 

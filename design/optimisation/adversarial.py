@@ -43,11 +43,20 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
+from fuzzimp.design.model.damping import fuzzy_damping_law
 from fuzzimp.design.model.loop import FIXED_DAMPING, OUTPUTS, PARAMETERS, loop_structure
 from fuzzimp.design.model.reference import reference
 from fuzzimp.design.optimisation.sensitivity import native_sensitivity, sensitivity_rollout
-from fuzzimp.design.requirements import GOALS, PLANT_TOLERANCES, Goal, PlantCase, factor_parameters, goal_value
+from fuzzimp.design.requirements import (
+    GOALS,
+    LAW_TOLERANCES,
+    Goal,
+    PlantCase,
+    case_columns,
+    factor_parameters,
+    goal_value,
+    tolerance_fields,
+)
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
 from fuzzimp.design.simulation.simulate import (
     ROLLOUT_BLOCK,
@@ -93,13 +102,14 @@ def starts_in_turn(groups: Sequence[Sequence[PlantCase]], n: int) -> list[PlantC
 MAX_ITERATIONS = 8
 MAX_ROLLOUTS = 12
 _SEEDED = ("env_stiffness", "motor_inertia", "motor_damping", "torque_constant", "emf_constant", "resistance",
-           "inductance")  # the loop parameters the sensitivities are taken with respect to
+           "inductance")  # the loop parameters the sensitivities are taken with respect to (then the law's free q)
 _TORQUE = OUTPUTS["torque"]
 
 
 @dataclass(frozen=True)
 class SearchBox:
-    """The searched region: K_e over the range (log-scaled) and every plant factor with a tolerance."""
+    """The searched region: K_e over the range (log-scaled) and every factor with a tolerance (the
+    plant's, and the fuzzy law's quantization ranges where they are free)."""
 
     k_range: tuple[float, float]
     fields: tuple[str, ...]  # [uncertainty] fields with a non-zero tolerance
@@ -107,9 +117,14 @@ class SearchBox:
 
     @classmethod
     def of(cls, spec: Spec) -> "SearchBox":
-        fields = tuple(f for f in PLANT_TOLERANCES if getattr(spec.uncertainty, f) > 0)
+        fields = tolerance_fields(spec)
         return cls(tuple(spec.environment.stiffness_range), fields,
                    tuple(float(getattr(spec.uncertainty, f)) for f in fields))
+
+    @property
+    def law_fields(self) -> tuple[str, ...]:
+        """The law's free factors, in the order their q directions follow :data:`_SEEDED`'s."""
+        return tuple(f for f in self.fields if f in LAW_TOLERANCES)
 
     @property
     def size(self) -> int:
@@ -128,14 +143,18 @@ class SearchBox:
         z += [(factors.get(f, 1.0) - (1.0 - t)) / (2.0 * t) for f, t in zip(self.fields, self.tolerances)]
         return np.clip(np.array(z), 0.0, 1.0)
 
-    def chain(self, case: PlantCase, p: np.ndarray) -> np.ndarray:
-        """∂p_seeded/∂z: (len(_SEEDED), size), the scaling of the seeded loop parameters."""
-        D = np.zeros((len(_SEEDED), self.size))
+    def chain(self, case: PlantCase, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """∂v/∂z: (len(_SEEDED) + len(law_fields), size), the scaling of the seeded loop
+        parameters and then of the law's free q entries."""
+        D = np.zeros((len(_SEEDED) + len(self.law_fields), self.size))
         lo, hi = self.k_range
         D[0, 0] = case.env_stiffness * math.log(hi / lo) if hi > lo else 0.0
         scale = dict(case.plant_scale)
         for j, (f, t) in enumerate(zip(self.fields, self.tolerances), start=1):
-            for name in factor_parameters(f):  # p = nominal x factor, factor = 1 - t + 2 t z
+            # v = nominal x factor, factor = 1 - t + 2 t z
+            if f in LAW_TOLERANCES:
+                D[len(_SEEDED) + self.law_fields.index(f), j] = 2.0 * t * q[LAW_TOLERANCES[f]] / scale.get(f, 1.0)
+            for name in factor_parameters(f):
                 D[_SEEDED.index(name), j] = 2.0 * t * p[PARAMETERS[name]] / scale.get(f, 1.0)
         return D
 
@@ -163,12 +182,15 @@ class _Loop:
         law = fuzzy_damping_law(spec.fuzzy) if spec.fuzzy.enabled else FIXED_DAMPING
         self.structure = loop_structure(spec, law, max_env_stiffness=spec.environment.stiffness_range[1])
         self.ref = reference(spec)
-        self.q = law_parameters_for(spec) if spec.fuzzy.enabled else np.zeros(0)
         self.x0 = initial_state(self.ref)[:, 0]
         self.h = self.structure.sample_time
         seeds = tuple(PARAMETERS[name] for name in _SEEDED)
-        # The law held out of the 7 directions (sensitivity._sample): the MATLAB-mode step 2.3x smaller
-        self.native = native_sensitivity(self.structure, seeds, (-1,) * len(seeds), spec.compute.backend, True)
+        # Then one direction per free law factor (a q seed, no p seed): none unless the spec frees one
+        law_seeds = tuple(LAW_TOLERANCES[f] for f in SearchBox.of(spec).law_fields)
+        self.p_seeds = seeds + (-1,) * len(law_seeds)
+        self.q_seeds = (-1,) * len(seeds) + law_seeds
+        # The law held out of the directions (sensitivity._sample): the MATLAB-mode step 2.3x smaller
+        self.native = native_sensitivity(self.structure, self.p_seeds, self.q_seeds, spec.compute.backend, True)
         self.seeds = seeds
         final = equilibrium_torque_function(self.structure)
         P = ca.MX.sym("p", final.size1_in(2))
@@ -178,24 +200,28 @@ class _Loop:
         self.whole_press = not tail_applicability(self.ref, self.h)
         self.target = float(self.ref.signals[3, -1])
 
-    def torque(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Contact torque (N,) and its derivatives to the seeded parameters (N, len(_SEEDED))."""
-        charge(runs=1, samples=self.ref.time.size, substeps=self.structure.substeps, outputs=1 + len(self.seeds))
+    def torque(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Contact torque (N,) and its derivatives to the seeded parameters, then to the law's free
+        q entries (N, len(_SEEDED) + free law factors)."""
+        directions = len(self.p_seeds)
+        charge(runs=1, samples=self.ref.time.size, substeps=self.structure.substeps, outputs=1 + directions)
+        z0 = np.concatenate([self.x0, np.zeros(self.x0.size * directions), p, q])
         if self.native is not None:
-            z0 = np.concatenate([self.x0, np.zeros(self.x0.size * len(self.seeds)), p, self.q])
             Y, _ = self.native(z0[:, None], self.ref.signals)
             return Y[0, 0], Y[1:, 0].T
         n = self.ref.time.size
         signals = _padded(self.ref.signals)
         blocks = signals.shape[1] // ROLLOUT_BLOCK
-        roll = sensitivity_rollout(self.structure, self.seeds, (-1,) * len(self.seeds), blocks, True)
-        z0 = np.concatenate([self.x0, np.zeros(self.x0.size * len(self.seeds)), p, self.q])
+        roll = sensitivity_rollout(self.structure, self.p_seeds, self.q_seeds, blocks, True)
         _, T, dT = roll(z0, signals)
         return np.asarray(T.full()).ravel()[:n], np.asarray(dT.full())[:, :n].T
 
     def final_value(self, p: np.ndarray) -> tuple[float, np.ndarray]:
+        """T* and its derivatives in :meth:`torque`'s directions (the law does not move T*: at rest
+        the damping multiplies a zero rate)."""
         value, jacobian = self.final(p)
-        return float(value), np.asarray(jacobian.full()).ravel()[list(self.seeds)]
+        grad = np.asarray(jacobian.full()).ravel()[list(self.seeds)]
+        return float(value), np.concatenate([grad, np.zeros(len(self.p_seeds) - len(self.seeds))])
 
 
 def _phase(loop: _Loop, T: np.ndarray) -> np.ndarray:
@@ -261,10 +287,10 @@ def _climb(goal: Goal, loop: _Loop, box: SearchBox, start: np.ndarray, budget: l
     def negative(z):
         budget[0] += 1
         case = box.case(z, "search")
-        p = case.parameter_column(loop.spec)
-        T, dT = loop.torque(p)
-        value, grad_p = _surrogate(goal, loop, p, T, dT)
-        grad_z = grad_p @ box.chain(case, p)
+        p, q = case.parameter_column(loop.spec), case.law_column(loop.spec)
+        T, dT = loop.torque(p, q)
+        value, grad_v = _surrogate(goal, loop, p, T, dT)
+        grad_z = grad_v @ box.chain(case, p, q)
         return -value / scale, -grad_z / scale
 
     result = minimize(negative, start, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * box.size,
@@ -319,7 +345,8 @@ def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]], progre
     cases = [c for entries in found.values() for start, end, _ in entries for c in (start, end)]
     judged = {}
     if cases:
-        batch = simulate_batch(spec, parameters=np.column_stack([c.parameter_column(spec) for c in cases]))
+        P, Q = case_columns(spec, cases)
+        batch = simulate_batch(spec, parameters=P, law_parameters=Q)
         metrics = [force_metrics(batch.run(k)) for k in range(len(cases))]
         judged = {id(c): m for c, m in zip(cases, metrics)}
     results = {}

@@ -16,9 +16,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
-from fuzzimp.design.requirements import GOALS, PlantCase, goal_value
+from fuzzimp.design.requirements import GOALS, PlantCase, case_columns, goal_value
 from fuzzimp.design.simulation.metrics import force_metrics
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.design.spec import Goals, Spec
@@ -107,8 +105,8 @@ def evaluate_cases(spec: Spec, cases: Sequence[PlantCase]) -> tuple[CaseResult, 
     """
     if not cases:
         return ()
-    P = np.column_stack([case.parameter_column(spec) for case in cases])
-    batch = simulate_batch(spec, parameters=P)
+    P, Q = case_columns(spec, cases)
+    batch = simulate_batch(spec, parameters=P, law_parameters=Q)
     results = []
     for k, case in enumerate(cases):
         metrics = force_metrics(batch.run(k))

@@ -173,7 +173,7 @@ def fixed_counterpart(spec: Spec) -> Spec:
     design = dataclasses.replace(d, variables=tuple(d.variables[k] for k in keep),
                                  lower=tuple(d.lower[k] for k in keep), upper=tuple(d.upper[k] for k in keep),
                                  initial=tuple(d.initial[k] for k in keep) if d.initial else d.initial)
-    return dataclasses.replace(spec, fuzzy=dataclasses.replace(spec.fuzzy, enabled=False), design=design)
+    return spec.with_fixed_damping(design)
 
 
 def _below(a: float, b: float) -> bool:

@@ -121,6 +121,12 @@ def native_sensitivity(structure: LoopStructure, p_seeds: tuple[int, ...], q_see
                         f"the closed loop's sensitivities to {nd} parameters ({structure.damping_law.name})")
 
 
+def _target_factors(space: DesignSpace, scale: np.ndarray) -> np.ndarray:
+    """(n_u, n_scenarios): each design variable's factor in each scenario (its q entry's factor, 1
+    for a p entry)."""
+    return np.array([scale[idx] if kind == "q" else np.ones(scale.shape[1]) for kind, idx in space.targets])
+
+
 @functools.lru_cache(maxsize=32)
 def _sensitivity_block(structure: LoopStructure, p_seeds: tuple[int, ...], q_seeds: tuple[int, ...],
                        hold_law: bool) -> ca.Function:
@@ -174,7 +180,7 @@ class NativeTrajectories(ca.Callback):
 
     def __init__(self, nominal: NativeRollout, sensitivities: NativeRollout, space: DesignSpace,
                  x0: np.ndarray, columns: Sequence[np.ndarray], q0: np.ndarray, signals: np.ndarray,
-                 threads: int) -> None:
+                 threads: int, law_scale: np.ndarray) -> None:
         ca.Callback.__init__(self)
         self._nominal, self._sens, self._space = nominal, sensitivities, space
         self._signals = np.asfortranarray(signals, dtype=float)
@@ -182,7 +188,10 @@ class NativeTrajectories(ca.Callback):
         n_s = len(columns)
         self._x0 = np.repeat(np.asarray(x0, float)[:, None], n_s, axis=1)
         self._P = np.column_stack([np.asarray(c, float) for c in columns])
-        self._Q = np.repeat(np.asarray(q0, float).reshape(-1, 1), n_s, axis=1)
+        self._scale = np.asarray(law_scale, float).reshape(-1, n_s)
+        self._Q = np.asarray(q0, float).reshape(-1, 1) * self._scale
+        factors = _target_factors(space, self._scale)  # (n_u, n_s), on every sample of its scenario
+        self._factors = None if np.all(factors == 1.0) else np.repeat(factors, self._signals.shape[1], axis=1)
         self._S0 = np.zeros((x0.size * space.size, n_s))
         self._rows = n_s * self._signals.shape[1]
         self._last: tuple[bytes, np.ndarray] | None = None
@@ -214,7 +223,10 @@ class NativeTrajectories(ca.Callback):
         values = np.asarray(space.from_unit([float(v) for v in u], exp=math.exp), float)
         P, Q = self._P.copy(), self._Q.copy()
         for (kind, idx), value in zip(space.targets, values):
-            (P if kind == "p" else Q)[idx, :] = value
+            if kind == "p":
+                P[idx, :] = value
+            else:
+                Q[idx, :] = value * self._scale[idx]
         span = np.array([v * math.log(hi / lo) if log else hi - lo  # the chain rule of the scaling v(u)
                          for v, lo, hi, log in zip(values, space.lower, space.upper, space.logarithmic)])
         return P, Q, span
@@ -239,6 +251,8 @@ class NativeTrajectories(ca.Callback):
         self._last = (u.tobytes(), Y[0].ravel())
         out = np.empty((span.size, self._rows)) if out is None else out
         np.multiply(Y[1:].reshape(span.size, self._rows), span[:, None], out=out)
+        if self._factors is not None:
+            out *= self._factors
         return out
 
     # eval_buffer: CasADi's copy-free interface (the nonzeros as memoryviews). Converting a
@@ -290,7 +304,7 @@ class _NativeJacobian(ca.Callback):
 
 def torque_trajectories(structure: LoopStructure, space: DesignSpace, x0: np.ndarray, columns: Sequence[np.ndarray],
                         q0: np.ndarray, signals: np.ndarray, jacobian: str = "sensitivity",
-                        threads: int = 2, backend: str = "vm") -> ca.Function:
+                        threads: int = 2, backend: str = "vm", law_scale: np.ndarray | None = None) -> ca.Function:
     """``trajectories(u) -> T``: contact torque of every scenario stacked, (n_scenarios·N, 1).
 
     Parameters
@@ -315,14 +329,18 @@ def torque_trajectories(structure: LoopStructure, space: DesignSpace, x0: np.nda
     backend : {"auto", "compiled", "vm"}
         ``compute.backend``: with a compiled loop (and ``jacobian = "sensitivity"``) the result
         is a :class:`NativeTrajectories`, which the caller must keep alive.
+    law_scale : ndarray (n_q, n_scenarios), optional
+        Each scenario's factor on each entry of ``q``, designed or not (a case with the fuzzy
+        law's quantization ranges off nominal, ``[uncertainty]``); default 1.
     """
+    scale = np.ones((q0.size, len(columns))) if law_scale is None else np.asarray(law_scale, float)
     if jacobian == "sensitivity" and backend != "vm":
         p_seeds = tuple(idx if kind == "p" else -1 for kind, idx in space.targets)
         q_seeds = tuple(idx if kind == "q" else -1 for kind, idx in space.targets)
         nominal = native_rollout(structure, backend)
         sensitivities = native_sensitivity(structure, p_seeds, q_seeds, backend) if nominal is not None else None
         if sensitivities is not None:
-            return NativeTrajectories(nominal, sensitivities, space, x0, columns, q0, signals, threads)
+            return NativeTrajectories(nominal, sensitivities, space, x0, columns, q0, signals, threads, scale)
     N = signals.shape[1]
     R = ca.DM(_padded(signals))
     n_blocks = R.shape[1] // ROLLOUT_BLOCK
@@ -331,15 +349,15 @@ def torque_trajectories(structure: LoopStructure, space: DesignSpace, x0: np.nda
     design_p = {idx: v for (kind, idx), v in zip(space.targets, values) if kind == "p"}
     design_q = {idx: v for (kind, idx), v in zip(space.targets, values) if kind == "q"}
 
-    def column(p: np.ndarray) -> tuple[ca.MX, ca.MX]:
+    def column(p: np.ndarray, s: np.ndarray) -> tuple[ca.MX, ca.MX]:
         return (ca.vertcat(*[design_p.get(k, p[k]) for k in range(p.size)]),
-                ca.vertcat(*[design_q.get(k, q0[k]) for k in range(q0.size)]) if q0.size else ca.MX(0, 1))
+                ca.vertcat(*[design_q.get(k, q0[k]) * s[k] for k in range(q0.size)]) if q0.size else ca.MX(0, 1))
 
     n_s = len(columns)
     R_all = ca.repmat(R, 1, n_s)
     padded = n_blocks * ROLLOUT_BLOCK
     roll = rollout_function(structure, n_blocks).map(n_s, "thread", threads)
-    Z0 = ca.horzcat(*[ca.vertcat(ca.DM(x0), *column(p)) for p in columns])
+    Z0 = ca.horzcat(*[ca.vertcat(ca.DM(x0), *column(p, scale[:, j])) for j, p in enumerate(columns)])
     _, Y = roll(Z0, R_all)
     T = ca.vertcat(*[Y[_TORQUE, j * padded:j * padded + N].T for j in range(n_s)])
     if jacobian == "mapaccum":
@@ -362,12 +380,14 @@ def torque_trajectories(structure: LoopStructure, space: DesignSpace, x0: np.nda
     jq = {idx: v for (kind, idx), v in zip(space.targets, vj) if kind == "q"}
     zeros = ca.DM.zeros(len(STATE_NAMES) * space.size)
     columns_j = []
-    for p in columns:
+    for j, p in enumerate(columns):
         pp = ca.vertcat(*[jp.get(k, p[k]) for k in range(p.size)])
-        qq = ca.vertcat(*[jq.get(k, q0[k]) for k in range(q0.size)]) if q0.size else ca.MX(0, 1)
+        qq = ca.vertcat(*[jq.get(k, q0[k]) * scale[k, j] for k in range(q0.size)]) if q0.size else ca.MX(0, 1)
         columns_j.append(ca.vertcat(ca.DM(x0), zeros, pp, qq))
     _, _, dT = sens(ca.horzcat(*columns_j), R_all)
-    blocks = [dT[:, j * padded:j * padded + N].T for j in range(n_s)]
+    # A scenario's designed q entry is the design value times its factor: dq/dv = the factor
+    factors = _target_factors(space, scale)
+    blocks = [ca.mtimes(dT[:, j * padded:j * padded + N].T, ca.diag(ca.DM(factors[:, j]))) for j in range(n_s)]
     J = ca.mtimes(ca.vertcat(*blocks), ca.diag(ca.vertcat(*dv_du)))
     jac = ca.Function("jac_trajectories", [Uj, Tj], [J], ["u", "out_T"], ["jac_T_u"])
     return ca.Function("trajectories", [U], [T], ["u"], ["T"],

@@ -38,7 +38,7 @@ import scipy.linalg
 
 from fuzzimp.design.model.linear import LINEAR_STATES, transition_matrix
 from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_structure
-from fuzzimp.design.requirements import PlantCase, damping_extreme_parameters, stiffness_grid
+from fuzzimp.design.requirements import LAW_TOLERANCES, PlantCase, damping_extreme_parameters, stiffness_grid
 from fuzzimp.design.spec import Spec
 
 __all__ = ["DECAY_SHARPNESS", "DecayRate", "decay_function", "decay_margins", "smooth_decay", "smooth_decay_gradient"]
@@ -168,7 +168,13 @@ def decay_margins(spec: Spec, cases: Sequence[PlantCase], design_p: Mapping[int,
     """
     grid = {float(k) for k in stiffness_grid(spec, spec.verify.grid_points)}
     points = [PlantCase(k, (), "grid") for k in sorted(grid)]
-    points += [case for case in cases if case.plant_scale or case.env_stiffness not in grid]
+    # A is the plant's and the stiffness's: a case off them only in the law's q is a point already there
+    seen = {(p.env_stiffness, ()) for p in points}
+    for case in cases:
+        key = (case.env_stiffness, tuple((f, v) for f, v in case.plant_scale if f not in LAW_TOLERANCES))
+        if key not in seen:
+            seen.add(key)
+            points.append(case)
     rate = spec.verify.min_decay_rate
     decay = decay_function(len(LINEAR_STATES), spec.controller.sample_time, DECAY_SHARPNESS / rate)
     structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=max(p.env_stiffness for p in points))

@@ -74,9 +74,11 @@ from fuzzimp.design.optimisation.space import DesignSpace
 from fuzzimp.design.requirements import (
     LOWEST_DAMPING_PARAMETER,
     PlantCase,
+    case_columns,
     eq22_required_damping_smooth,
     law_kind,
     min_integral_gain,
+    scaled_law,
 )
 from fuzzimp.design.model.reference import reference
 from fuzzimp.design.optimisation.sensitivity import torque_trajectories
@@ -151,8 +153,8 @@ def case_windows(spec: Spec, scenarios: Sequence[PlantCase], horizon_samples: in
     """Windows of every case from one simulation of ``spec`` (the round's start design)."""
     ref = reference(spec)
     h = spec.controller.sample_time
-    P = np.column_stack([s.parameter_column(spec) for s in scenarios])
-    batch = simulate_batch(spec, parameters=P, tails=False)  # the windows only
+    P, Q = case_columns(spec, scenarios)
+    batch = simulate_batch(spec, parameters=P, law_parameters=Q, tails=False)  # the windows only
     allowance = int(round(settings.contact_allowance / h))
     n_settle = int(round(spec.goals.settling_time / h))
     press_end = min(horizon_samples, int(np.searchsorted(ref.time, ref.press_end, side="left")))
@@ -512,8 +514,9 @@ def transcribe(spec: Spec, space: DesignSpace, cases: Sequence[PlantCase], windo
     columns = [case.parameter_column(spec) for case in cases]
     # settings.threads sizes the VM's thread map; a compiled loop uses compute.threads (one per core).
     threads = settings.threads if spec.compute.backend == "vm" else batch_threads(spec.compute.threads)
+    law_scale = np.column_stack([scaled_law(np.ones(q0.size), case.plant_scale) for case in cases])
     trajectories = torque_trajectories(structure, space, x0, columns, q0, ref.signals[:, :N], settings.jacobian,
-                                       threads, spec.compute.backend)
+                                       threads, spec.compute.backend, law_scale)
     T_all = trajectories(u)
     design_p = {idx: v for (kind, idx), v in zip(space.targets, values) if kind == "p"}
     columns_u = [ca.vertcat(*[design_p.get(k, column[k]) for k in range(column.size)]) for column in columns]

@@ -32,7 +32,7 @@ from fuzzimp.design.model.loop import (
 from fuzzimp.design.model.damping import fuzzy_damping_law, law_parameters_for
 from fuzzimp.design.model.reference import Reference, reference
 from fuzzimp.design.simulation.native import batch_threads, native_rollout
-from fuzzimp.design.spec import DesignProblem, Spec
+from fuzzimp.design.spec import Spec
 from fuzzimp.design.simulation.tail import (
     WITNESS_EXTENSION_LIMIT,
     WITNESS_TIME,
@@ -244,7 +244,7 @@ def _law(spec: Spec, fixed_damping: bool) -> tuple[DampingLaw, np.ndarray]:
 def _fixed(spec: Spec) -> Spec:
     """The spec with B(k) = B_t. Its [design] section (which may name fuzzy variables, invalid
     with the law off) is irrelevant to a simulation and is reset."""
-    return dataclasses.replace(spec, fuzzy=dataclasses.replace(spec.fuzzy, enabled=False), design=DesignProblem())
+    return spec.with_fixed_damping()
 
 
 def simulate(spec: Spec, *, fixed_damping: bool = False, tails: bool = True) -> TimeResponse:

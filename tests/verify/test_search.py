@@ -44,11 +44,11 @@ def test_surrogate_gradients_equal_central_differences(name):
     def value(zz):
         case = box.case(zz, "test")
         p = case.parameter_column(spec)
-        return _surrogate(g, loop, p, *loop.torque(p))
+        return _surrogate(g, loop, p, *loop.torque(p, case.law_column(spec)))
 
     v, grad_p = value(z)
     case = box.case(z, "test")
-    grad = grad_p @ box.chain(case, case.parameter_column(spec))
+    grad = grad_p @ box.chain(case, case.parameter_column(spec), case.law_column(spec))
     step = 1e-6
     fd = np.array([(value(z + step * e)[0] - value(z - step * e)[0]) / (2 * step) for e in np.eye(z.size)])
     assert np.abs(grad).max() > 0 or name == "steady_state_error"
@@ -104,7 +104,8 @@ def test_without_a_compiler_the_search_climbs_the_vms_sensitivities_the_same():
     compiled, vm = _Loop(_spec('compute.backend="compiled"')), _Loop(_spec('compute.backend="vm"'))
     assert compiled.native is not None and vm.native is None
     p = SearchBox.of(compiled.spec).case(np.full(6, 0.4), "test").parameter_column(compiled.spec)
-    (T_c, dT_c), (T_v, dT_v) = compiled.torque(p), vm.torque(p)
+    q = np.zeros(0)  # fixed damping
+    (T_c, dT_c), (T_v, dT_v) = compiled.torque(p, q), vm.torque(p, q)
     assert T_c.shape == T_v.shape and dT_c.shape == dT_v.shape
     np.testing.assert_allclose(T_v, T_c, rtol=0, atol=1e-12 * np.abs(T_c).max())
     np.testing.assert_allclose(dT_v, dT_c, rtol=0, atol=1e-12 * np.abs(dT_c).max())

@@ -118,3 +118,53 @@ def test_scenarios_split_over_threads_give_the_serial_answer_bit_for_bit():
     _, serial, _ = _trajectories(FIXED, "compiled", threads=1)
     assert np.array_equal(threaded.jacobian_at(u0), serial.jacobian_at(u0))
     assert np.array_equal(threaded.torque(u0), serial.torque(u0))
+
+
+def test_a_cases_quantization_factors_scale_its_law_in_the_values_and_the_jacobian():
+    """A case with the fuzzy law's T_E or T_EC off nominal ([uncertainty] fuzzy_*_range; here
+    both are design values too): its trajectory is the loop with q = design value x factor, on
+    both backends. Oracles: each case simulated alone by simulate_batch with its own law column
+    (the spec with the design applied, no NLP code), and central differences of the VM function
+    in every design value."""
+    from fuzzimp.design.optimisation.space import apply_design
+    from fuzzimp.design.requirements import case_columns, scaled_law
+    from fuzzimp.design.simulation.simulate import simulate_batch
+
+    cases = [PlantCase(1.0, (("fuzzy_error_range", 1.3),)),
+             PlantCase(40.0, (("inertia", 1.05), ("fuzzy_change_range", 0.7)))]
+    built = {}
+    for backend in ("vm", "compiled"):
+        spec = nlp_spec(load_spec(None, [*FUZZY, f'compute.backend="{backend}"']))
+        space = design_space(spec)
+        structure = loop_structure(spec, fuzzy_damping_law(spec.fuzzy), max_env_stiffness=40.0)
+        ref = reference(spec)
+        q0 = law_parameters_for(spec)
+        scale = np.column_stack([scaled_law(np.ones(q0.size), c.plant_scale) for c in cases])
+        assert scale[0, 0] == 1.3 and scale[1, 1] == 0.7 and np.count_nonzero(scale != 1.0) == 2
+        built[backend] = torque_trajectories(structure, space, initial_state(ref)[:, 0],
+                                             [c.parameter_column(spec) for c in cases], q0, ref.signals,
+                                             "sensitivity", 2, backend, scale)
+    u0 = np.clip(space.to_unit(design_values(spec, space.names)), 0.05, 0.95)
+    U = ca.MX.sym("u", space.size)
+    values = {b: np.array(ca.Function("f", [U], [f(U)])(u0)).ravel() for b, f in built.items()}
+    jacobians = {b: np.array(ca.Function("j", [U], [ca.jacobian(f(U), U)])(u0)) for b, f in built.items()}
+    # The witness: the design applied to the spec, each case's own P and Q, simulated.
+    designed = apply_design(spec, dict(zip(space.names, space.from_unit(list(u0)))))
+    P, Q = case_columns(designed, cases)
+    assert Q[0, 0] == pytest.approx(1.3 * designed.fuzzy.error_range, rel=1e-15)
+    batch = simulate_batch(designed, parameters=P, law_parameters=Q, tails=False)
+    N = ref.signals.shape[1]
+    witness = np.concatenate([batch.torque[j][:N] for j in range(len(cases))])
+    scale_T = np.abs(witness).max()
+    np.testing.assert_allclose(values["vm"], witness, rtol=0, atol=1e-10 * scale_T)
+    np.testing.assert_allclose(values["compiled"], values["vm"], rtol=0, atol=RTOL * scale_T)
+    # ... and unscaled, the trajectories differ: the factors are really applied.
+    plain = simulate_batch(designed, parameters=P, tails=False)
+    assert np.abs(plain.torque[0][:N] - witness[:N]).max() > 1e-4 * scale_T
+    J_scale = np.abs(jacobians["vm"]).max()
+    np.testing.assert_allclose(jacobians["compiled"], jacobians["vm"], rtol=0, atol=RTOL * J_scale)
+    f = ca.Function("f", [U], [built["vm"](U)])
+    step = 1e-6
+    fd = np.column_stack([(np.array(f(u0 + step * e)).ravel() - np.array(f(u0 - step * e)).ravel()) / (2 * step)
+                          for e in np.eye(space.size)])
+    np.testing.assert_allclose(jacobians["vm"], fd, rtol=0, atol=1e-5 * J_scale)
