@@ -161,6 +161,7 @@ class RangeCertificate:
     reason: str = ""
     wall_time: float = 0.0
     hints_reused: bool = False  # the cells and P's of an earlier run of the spec, every inequality re-verified
+    first_cells: str = "log-equal"  # or "another loop's": the first cut the refinement started from
     pieces: list[dict] = field(default_factory=list, repr=False)  # {"home": _Box, "coefficients": [C per damping]}
     point_results: dict = field(default_factory=dict, repr=False)  # (K_e, plant box) -> certified at that K_e
     recent: dict = field(default_factory=dict, repr=False)  # piece index -> the last SDPs' P's (tried first)
@@ -239,7 +240,7 @@ class RangeCertificate:
             "cells": self.cells, "failed_cells": self.failed,
             "counterexample": self.counterexample, "damping_segment_residual": self.segment_residual,
             "solves": self.solves, "inherited": self.inherited, "hints_reused": self.hints_reused,
-            "uncertified_share": self.uncertified_share, "wall_time": self.wall_time,
+            "first_cells": self.first_cells, "uncertified_share": self.uncertified_share, "wall_time": self.wall_time,
         }
 
 
@@ -343,9 +344,11 @@ def certify_range(spec: Spec, progress=None) -> RangeCertificate:
             todo = [_Box(lo, hi, box)]
     hint = _load_hint(spec) if todo else None
     if hint is None or not _replayed(out, parameters, hint):
-        # another loop's certified cells over the same range and box are a better first cut than
+        # a nearby loop's certified cells over the same range and box are a better first cut than
         # log-equal cells (fewer cells fail and split); each is certified here from scratch
-        todo = _partition_of_another(out) or todo
+        cut = _partition_of_another(out, _loop_signature(spec))
+        if cut is not None:
+            todo, out.first_cells = cut, "another loop's"
         _refine(out, parameters, todo)
         if not out.failed:
             _store_hint(spec, out)
@@ -408,12 +411,40 @@ def _hinted_boxes(out: RangeCertificate, cells: list) -> list[_Box] | None:
     return boxes if covered([[(c.a, c.b)] + [(lo, hi) for _, lo, hi in c.factors] for c in boxes], whole)[0] else None
 
 
-def _partition_of_another(out: RangeCertificate) -> list[_Box] | None:
-    """The cells of the newest hint (any loop) over exactly this range and box, as boxes."""
+# Another loop's cells are a first cut only if it is this one's near neighbour: every loop parameter
+# and damping end within this fraction of this loop's. Measured once each on the fuzzy box: the
+# shipped fuzzy design's cells cut a design 11 % off it in B_t from 604 solves to 483 (70 -> 53 s),
+# but took the designed-widths design (K_i 90 % off, M 23 times) from 371 solves to 542 (49 -> 75 s).
+NEARBY_LOOP = 0.25
+
+
+def _loop_signature(spec: Spec) -> list[float]:
+    """What a hint's loop is compared by: the loop parameters and the damping ends."""
+    return loop_parameters(spec).tolist() + sorted(set(damping_extremes(spec)))
+
+
+def nearby(a: list[float], b: list[float], fraction: float = NEARBY_LOOP) -> bool:
+    """Whether every entry of two loop signatures differs by at most ``fraction`` of the larger.
+
+    Examples
+    --------
+    >>> nearby([1.0, 0.0, 100.0], [1.2, 0.0, 90.0]), nearby([1.0, 0.0], [1.0, 0.01]), nearby([1.0], [1.0, 2.0])
+    (True, False, False)
+    """
+    if len(a) != len(b):
+        return False
+    return all(abs(x - y) <= fraction * max(abs(x), abs(y)) for x, y in zip(a, b))
+
+
+def _partition_of_another(out: RangeCertificate, signature: list[float]) -> list[_Box] | None:
+    """The cells of the newest hint over exactly this range and box, left by a nearby loop
+    (:func:`nearby`), as boxes."""
     try:
         files = sorted(_hint_dir().glob("*.json"), key=lambda f: f.stat().st_mtime)
         for path in reversed(files[-32:]):
             hint = json.loads(path.read_text("utf-8"))
+            if not nearby(hint.get("loop") or [], signature):
+                continue
             if hint.get("range") == list(out.stiffness_range) and hint.get("box") == [list(b) for b in out.plant_box]:
                 boxes = _hinted_boxes(out, hint["cells"])
                 if boxes is not None:
@@ -435,7 +466,8 @@ def _store_hint(spec: Spec, out: RangeCertificate) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(json.dumps({"version": HINT_VERSION, "range": list(out.stiffness_range),
-                                   "box": [list(b) for b in out.plant_box], "cells": cells}), "utf-8")
+                                   "box": [list(b) for b in out.plant_box], "loop": _loop_signature(spec),
+                                   "cells": cells}), "utf-8")
         os.replace(tmp, path)
     except OSError:
         pass

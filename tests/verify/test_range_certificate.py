@@ -534,6 +534,23 @@ def test_an_earlier_runs_cells_are_re_verified_not_trusted(monkeypatch, tmp_path
     assert not range_certificate.certify_range(spec).hints_reused
 
 
+def test_another_loops_cells_are_a_first_cut_only_for_a_near_neighbour(monkeypatch, tmp_path):
+    """A loop with no hint of its own starts from the newest hint's cells over the same range and
+    box only if that hint's loop is within NEARBY_LOOP of it in every loop parameter and damping
+    end (a far loop's cells cost more solves than log-equal ones: docs/verify.md); either way
+    every cell is certified here from scratch."""
+    monkeypatch.setenv("FIMP_CACHE_DIR", str(tmp_path))
+    first = range_certificate.certify_range(load_spec(None, HINT_SPEC))
+    assert first.first_cells == "log-equal" and not first.failed
+    near = range_certificate.certify_range(load_spec(None, [*HINT_SPEC, "pid.kp=165.0"]))  # K_p 10 % off
+    assert near.first_cells == "another loop's" and not near.hints_reused and near.solves > 0
+    assert near.evidence()["first_cells"] == "another loop's"
+    far = range_certificate.certify_range(load_spec(None, [*HINT_SPEC, "pid.ki=5.0"]))  # K_i 90 % off
+    assert far.first_cells == "log-equal"
+    assert range_certificate.nearby([150.0, 50.0], [165.0, 50.0]) and not range_certificate.nearby(
+        [150.0, 50.0], [150.0, 5.0])
+
+
 # ----------------------------------------------------------------------------- checking a P on a cell
 
 def _stack_with_failures(rng, n: int, size: int, failing: list[int]):
