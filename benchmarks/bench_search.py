@@ -3,7 +3,8 @@ starts from, a dense brute-force grid and the Monte Carlo, on the seed's paramet
 shipped designs.
 
 For each case and goal: the worst over the verification's 41-point grid (nominal plant), over a
-2,000-point log-spaced grid (nominal plant: between the grid points, not the box), over the 64
+2,000-point log-spaced grid (nominal plant: between the grid points, not the box; with the fuzzy
+law's quantization ranges free, 40 stiffnesses x 7 T_E x 7 T_EC, 1,960 points), over the 64
 Monte Carlo draws, and the searched worst (K_e and the tolerance box, 3 starts), each judged by
 the same simulation and whole-press metric; the search's wall time and rollouts beside the dense
 grid's. The claim checked: the searched worst is never better than the dense grid's.
@@ -14,6 +15,8 @@ Run: ``.venv/bin/python benchmarks/bench_search.py`` -> ``benchmarks/results/sea
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import json
 import platform
 import sys
@@ -27,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fuzzimp.design.optimisation.space import apply_design  # noqa: E402
-from fuzzimp.design.requirements import GOALS, goal_value, stiffness_grid  # noqa: E402
+from fuzzimp.design.requirements import GOALS, LAW_TOLERANCES, PlantCase, case_columns, goal_value, stiffness_grid  # noqa: E402,E501
 from fuzzimp.design.simulation.metrics import force_metrics  # noqa: E402
 from fuzzimp.design.simulation.simulate import simulate_batch  # noqa: E402
 from fuzzimp.design.spec import Spec, spec_from_mapping  # noqa: E402
@@ -45,7 +48,22 @@ def _cases() -> dict[str, Spec]:
             "parameters"]),
         "shipped fuzzy design (MATLAB mode)": apply_design(fuzzy, read_design(ROOT / "specs" / "fuzzy.design.json")[
             "parameters"]),
+        "shipped fuzzy design, T_E and T_EC free by ±20 %": apply_design(
+            dataclasses.replace(fuzzy, uncertainty=dataclasses.replace(
+                fuzzy.uncertainty, fuzzy_error_range=0.2, fuzzy_change_range=0.2)),
+            read_design(ROOT / "specs" / "fuzzy.design.json")["parameters"]),
     }
+
+
+def _dense_cases(spec: Spec, points: int) -> list[PlantCase]:
+    """The brute-force grid: K_e log-spaced, and with the law's ranges free 7 values of each."""
+    free = [(f, getattr(spec.uncertainty, f)) for f in LAW_TOLERANCES if getattr(spec.uncertainty, f) > 0]
+    if not free:
+        return [PlantCase(float(k)) for k in stiffness_grid(spec, points)]
+    per = 7 ** len(free)
+    axes = [[(f, float(v)) for v in np.linspace(1 - t, 1 + t, 7)] for f, t in free]
+    return [PlantCase(float(k), tuple(combo)) for k in stiffness_grid(spec, max(2, points // per))
+            for combo in itertools.product(*axes)]
 
 
 def measure(spec: Spec, dense_points: int) -> dict:
@@ -55,12 +73,13 @@ def measure(spec: Spec, dense_points: int) -> dict:
     t0 = time.perf_counter()
     search = check_worst_case_search(spec, sweep, monte)
     search_time = time.perf_counter() - t0
-    dense = stiffness_grid(spec, dense_points)
+    dense = _dense_cases(spec, dense_points)
     t0 = time.perf_counter()
-    batch = simulate_batch(spec, dense)
-    metrics = [force_metrics(batch.run(k)) for k in range(dense.size)]
+    P, Q = case_columns(spec, dense)
+    batch = simulate_batch(spec, parameters=P, law_parameters=Q)
+    metrics = [force_metrics(batch.run(k)) for k in range(len(dense))]
     dense_time = time.perf_counter() - t0
-    out = {"search_wall_time_s": search_time, "dense_grid_points": dense_points, "dense_wall_time_s": dense_time,
+    out = {"search_wall_time_s": search_time, "dense_grid_points": len(dense), "dense_wall_time_s": dense_time,
            "goals": {}}
     sweeps = {c.name: c for c in sweep}
     for g, check in zip(GOALS, search):
@@ -69,7 +88,7 @@ def measure(spec: Spec, dense_points: int) -> dict:
         mc = np.asarray(monte.evidence["values"][g.name], float)
         entry = {
             "limit": check.limit, "grid_worst": sweeps[f"sweep_{g.name}"].value,
-            "dense_worst": float(values[k]), "dense_worst_at_K_e": float(dense[k]),
+            "dense_worst": float(values[k]), "dense_worst_at": dense[k].label,
             "monte_carlo_worst": float(mc.max()), "searched_worst": check.value, "searched_at": check.worst_case,
             "search_rollouts": check.evidence["evaluations"],
             "searched_not_better_than_dense": bool(check.value >= values[k] * (1 - 1e-9)),

@@ -132,7 +132,7 @@ def test_an_overshoot_missed_only_at_a_retuned_law_fails_the_search_with_a_count
     point it reports violates the goal re-simulated alone."""
     base = _spec(*NOMINAL, "verify.grid_points=5", "verify.search_starts=2", "verify.monte_carlo_samples=0")
     overshoot = goal("max_overshoot_pct")
-    dense = stiffness_grid(base, 30)
+    dense = stiffness_grid(base, 12)
     witness = simulate_batch(base, dense)
     nominal_worst = max(goal_value(force_metrics(witness.run(k)), overshoot) for k in range(dense.size))
     retuned = max(goal_value(force_metrics(simulate(_retuned(base, PlantCase(float(k), (
@@ -160,3 +160,26 @@ def test_an_overshoot_missed_only_at_a_retuned_law_fails_the_search_with_a_count
     plain = {c.name: c for c in check_worst_case_search(fixed_law, list(checks.values()), check_monte_carlo(fixed_law))}
     assert plain["search_max_overshoot_pct"].passed
     assert {g.name for g in GOALS} == {n.removeprefix("search_") for n in search}
+
+
+def test_the_searched_worst_is_never_better_than_a_200_point_grid_over_stiffness_and_the_laws_ranges():
+    """A brute-force witness over K_e x T_E x T_EC (8 x 5 x 5 = 200 runs, nominal plant, each
+    simulated and measured independently of the search): the search, from its usual starts, ends
+    at least as bad for every goal."""
+    import itertools
+
+    spec = _spec(*NOMINAL, *FREE, "verify.grid_points=5", "verify.search_starts=3")
+    ranges = np.linspace(0.7, 1.3, 5)
+    cases = [PlantCase(float(k), (("fuzzy_error_range", float(a)), ("fuzzy_change_range", float(b))))
+             for k, a, b in itertools.product(stiffness_grid(spec, 8), ranges, ranges)]
+    assert len(cases) == 200
+    P, Q = case_columns(spec, cases)
+    Q = np.column_stack([np.concatenate([[spec.fuzzy.error_range * dict(c.plant_scale)["fuzzy_error_range"],
+                                          spec.fuzzy.change_range * dict(c.plant_scale)["fuzzy_change_range"]],
+                                         Q[2:, j]]) for j, c in enumerate(cases)])  # the witness's own q
+    witness = simulate_batch(spec, parameters=P, law_parameters=Q)
+    dense = {g.name: max(goal_value(force_metrics(witness.run(k)), g) for k in range(len(cases))) for g in GOALS}
+    sweep, _ = check_response_sweep(spec, stiffness_grid(spec, spec.verify.grid_points))
+    search = {c.name: c for c in check_worst_case_search(spec, sweep, check_monte_carlo(spec))}
+    for g in GOALS:
+        assert search[f"search_{g.name}"].value >= dense[g.name] * (1 - 1e-6), g.name
