@@ -39,9 +39,16 @@ test-tools:
 test: $(STAMP) test-tools
 	$(VENV)/bin/python -m pytest
 
-# CI stability check of the shipped default design: verdict.json + junit.xml, exit 1 on a failed check.
+# CI stability check of every shipped design, each verified on its own spec as shipped (the fuzzy
+# ones with their whole tolerance box proved, about a minute each) and its certificates re-checked
+# with numpy alone: verdict.json + junit.xml per design, exit 1 on a failed check.
 stability: $(STAMP)
 	$(VENV)/bin/fimp verify --design specs/default.design.json --out runs/stability
+	$(VENV)/bin/fimp verify --spec specs/fuzzy.toml --design specs/fuzzy.design.json --out runs/stability-fuzzy
+	$(VENV)/bin/fimp verify --spec specs/fuzzy_widths.toml --design specs/fuzzy_widths.design.json --out runs/stability-widths
+	$(VENV)/bin/fimp certificate check runs/stability
+	$(VENV)/bin/fimp certificate check runs/stability-fuzzy
+	$(VENV)/bin/fimp certificate check runs/stability-widths
 
 bench: $(STAMP)
 	$(VENV)/bin/python -m pip install --quiet -e '.[bench]'

@@ -157,13 +157,17 @@ def test_shipped_designs_meet_their_goals_over_a_100_s_press(path):
 
 @pytest.mark.slow
 def test_shipped_fuzzy_design_passes_every_check_including_the_lmi_over_its_damping_range():
-    """The seed's self-adjusting damping, designed (specs/fuzzy.toml) and signed off."""
+    """The seed's self-adjusting damping, designed (specs/fuzzy.toml) and signed off. The spec
+    proves the whole tolerance box (about a minute): `make stability`, which CI runs after the
+    suite, verifies the design as shipped; here the range certificate proves the nominal plant."""
     base = spec_from_mapping(tomllib.loads(FUZZY_SPEC.read_text()))
     record = read_design(FUZZY_DESIGN)
     assert record["spec_hash"] == spec_hash(base), f"specs/fuzzy.toml changed since the design; {REGENERATE_FUZZY}"
     spec = apply_design(base, record["parameters"])
     assert spec.fuzzy.enabled and spec.fuzzy.operators == "matlab"
     assert spec.fuzzy.damping_max > spec.fuzzy.damping_min  # B(k) really varies
+    assert spec.verify.box_certificate
+    spec = dataclasses.replace(spec, verify=dataclasses.replace(spec.verify, box_certificate=False))
     verdict = verify(spec, design=record).verdict
     failing = [(c.name, c.reason) for c in verdict.checks if not c.passed]
     assert verdict.passed, f"the shipped fuzzy design no longer verifies: {failing}; {REGENERATE_FUZZY}"
@@ -187,8 +191,9 @@ def test_shipped_widths_design_verifies_under_exact_stability_with_eq22_as_infor
     """specs/fuzzy_widths.toml: the output membership widths designed with the impedance, PID and
     fuzzy gains, under design.stability = "exact". Its verification passes with every goal
     re-checked with the target (MATLAB) operators over the grid, the draws and a searched worst
-    case (one start per goal here, to keep the suite short; docs/fuzzy_loop.md has the full run);
-    eq. 22 is information, and the design relies on it being conservative."""
+    case (one start per goal and the range certificate on the nominal plant here, to keep the
+    suite short; `make stability`, which CI runs after the suite, verifies it as shipped, the whole
+    tolerance box proved); eq. 22 is information, and the design relies on it being conservative."""
     base = spec_from_mapping(tomllib.loads(WIDTHS_SPEC.read_text()))
     record = read_design(WIDTHS_DESIGN)
     assert record["spec_hash"] == spec_hash(base), f"specs/fuzzy_widths.toml changed since the design; {REGENERATE_WIDTHS}"
@@ -197,7 +202,8 @@ def test_shipped_widths_design_verifies_under_exact_stability_with_eq22_as_infor
     names = [f"fuzzy.widths[{k}]" for k in range(14, 21)]
     designed, seed = np.array([record["parameters"][n] for n in names]), design_values(base, names)
     assert np.abs(designed - seed).max() > 0.01 * seed.max()  # the widths really moved from the seed's
-    quick = dataclasses.replace(spec, verify=dataclasses.replace(spec.verify, search_starts=1))
+    assert spec.verify.box_certificate
+    quick = dataclasses.replace(spec, verify=dataclasses.replace(spec.verify, search_starts=1, box_certificate=False))
     verdict = verify(quick, design=record).verdict
     failing = [(c.name, c.reason) for c in verdict.checks if not c.passed]
     assert verdict.passed, f"the shipped widths design no longer verifies: {failing}; {REGENERATE_WIDTHS}"
