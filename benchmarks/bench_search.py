@@ -10,7 +10,7 @@ the same simulation and whole-press metric; the search's wall time and rollouts 
 grid's. The claim checked: the searched worst is never better than the dense grid's.
 
 Run: ``.venv/bin/python benchmarks/bench_search.py`` -> ``benchmarks/results/search.json``
-(about 5 minutes; ``--quick`` uses a 400-point dense grid).
+(about a minute here once its loops are compiled; ``--quick`` uses a 400-point dense grid).
 """
 
 from __future__ import annotations
