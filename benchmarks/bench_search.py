@@ -30,7 +30,14 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fuzzimp.design.optimisation.space import apply_design  # noqa: E402
-from fuzzimp.design.requirements import GOALS, LAW_TOLERANCES, PlantCase, case_columns, goal_value, stiffness_grid  # noqa: E402,E501
+from fuzzimp.design.requirements import (  # noqa: E402
+    GOALS,
+    PlantCase,
+    case_columns,
+    free_law_fields,
+    goal_value,
+    stiffness_grid,
+)
 from fuzzimp.design.simulation.metrics import force_metrics  # noqa: E402
 from fuzzimp.design.simulation.simulate import simulate_batch  # noqa: E402
 from fuzzimp.design.spec import Spec, spec_from_mapping  # noqa: E402
@@ -57,7 +64,7 @@ def _cases() -> dict[str, Spec]:
 
 def _dense_cases(spec: Spec, points: int) -> list[PlantCase]:
     """The brute-force grid: K_e log-spaced, and with the law's ranges free 7 values of each."""
-    free = [(f, getattr(spec.uncertainty, f)) for f in LAW_TOLERANCES if getattr(spec.uncertainty, f) > 0]
+    free = [(f, getattr(spec.uncertainty, f)) for f in free_law_fields(spec)]
     if not free:
         return [PlantCase(float(k)) for k in stiffness_grid(spec, points)]
     per = 7 ** len(free)

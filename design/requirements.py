@@ -63,6 +63,7 @@ __all__ = [
     "scaled_law",
     "case_columns",
     "tolerance_fields",
+    "free_law_fields",
     "PlantCase",
     "EQ22_CHECK",
     "eq22_required",
@@ -223,6 +224,11 @@ def tolerance_fields(spec: Spec) -> tuple[str, ...]:
     return tuple(f for f in TOLERANCES if getattr(spec.uncertainty, f) > 0)
 
 
+def free_law_fields(spec: Spec) -> tuple[str, ...]:
+    """The fuzzy law's ``[uncertainty]`` fields with a non-zero tolerance (its free ranges)."""
+    return tuple(f for f in tolerance_fields(spec) if f in LAW_TOLERANCES)
+
+
 PLANT_SYMBOLS = {"inertia": "J", "damping": "b", "torque_constant": "K_T", "resistance": "R", "inductance": "L",
                  "fuzzy_error_range": "T_E", "fuzzy_change_range": "T_EC"}
 
@@ -295,7 +301,7 @@ def plant_draws(spec: Spec, rng: np.random.Generator, n: int, origin: str = "dra
     stiffness = np.exp(rng.uniform(math.log(lo), math.log(hi), n))
     # The law's factors after the stiffness, and only where they are free: without them the draws
     # are the ones they always were
-    law = [f for f in LAW_TOLERANCES if getattr(u, f) > 0]
+    law = free_law_fields(spec)
     factors |= {field: rng.uniform(1 - getattr(u, field), 1 + getattr(u, field), n) for field in law}
     fields = (*PLANT_TOLERANCES, *law)
     return [PlantCase(float(stiffness[k]), tuple((f, float(factors[f][k])) for f in fields), origin)

@@ -569,8 +569,8 @@ class Spec:
         for name in ("fuzzy_error_range", "fuzzy_change_range"):
             if getattr(self.uncertainty, name) > 0 and not self.fuzzy.enabled:
                 raise SpecError(f"uncertainty.{name}", getattr(self.uncertainty, name),
-                                "0 while fuzzy.enabled = false (it is a tolerance of the fuzzy law's quantization range)",
-                                "enable [fuzzy] or set it to 0")
+                                "0 while fuzzy.enabled = false (it is a tolerance of the fuzzy law's "
+                                "quantization range)", "enable [fuzzy] or set it to 0")
         if self.scenario.kind in ("retract", "moving_surface") and (
             self.scenario.retract_time >= self.scenario.duration
         ):

@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.colors import LogNorm, Normalize  # noqa: E402
 
+from fuzzimp.design.requirements import LAW_TOLERANCES, PLANT_SYMBOLS  # noqa: E402
 from fuzzimp.reports.formatting import as_float, format_number, format_stiffness  # noqa: E402
 from fuzzimp.reports.run_inputs import RunInputs  # noqa: E402
 
@@ -405,8 +406,7 @@ def plot_monte_carlo(run: RunInputs) -> Plot | None:
         ax.grid(alpha=0.3)
     samples = monte.evidence.get("samples", "?")
     drawn = monte.evidence.get("parameters")
-    law = [s for f, s in (("fuzzy_error_range", "T_E"), ("fuzzy_change_range", "T_EC"))
-           if isinstance(drawn, dict) and f in drawn]
+    law = [PLANT_SYMBOLS[f] for f in LAW_TOLERANCES if isinstance(drawn, dict) and f in drawn]
     return Plot("monte_carlo", "Monte Carlo over plant uncertainty",
                 f"{samples} seeded draws of J, b, K_T/K_em, R, L" + "".join(f", {s}" for s in law)
                 + " and log-uniform K_e "

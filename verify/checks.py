@@ -22,6 +22,7 @@ from fuzzimp.design.requirements import (
     LAW_TOLERANCES,
     PlantCase,
     case_columns,
+    free_law_fields,
     damping_extremes,
     eq22_required,
     eq22_required_damping,
@@ -503,13 +504,13 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
 
     if processes > 1:  # compiled, here: the chunks over forked processes, one thread each
         single = _one_thread(spec)
-        chunks = _forked_map(processes, _monte_carlo_chunk, [(single, P[:, a:a + chunk], Q[:, a:a + chunk], 1) for a in starts],
-                             chunk_done)
+        chunks = _forked_map(processes, _monte_carlo_chunk,
+                             [(single, P[:, a:a + chunk], Q[:, a:a + chunk], 1) for a in starts], chunk_done)
     else:
         workers = 1 if executor.remote else _workers(spec)  # a daemonic worker cannot fork a pool
         mapping = spec_to_mapping(spec)
-        chunks = executor.map(_monte_carlo_chunk, [(mapping, P[:, a:a + chunk], Q[:, a:a + chunk], workers) for a in starts],
-                              chunk_done)
+        chunks = executor.map(_monte_carlo_chunk,
+                              [(mapping, P[:, a:a + chunk], Q[:, a:a + chunk], workers) for a in starts], chunk_done)
     metrics = [m for chunk in chunks for m in chunk]
     horizon = _horizon(metrics)
     rates, values = {}, {}
@@ -527,7 +528,7 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
                   "parameters": {name: P[PARAMETERS[name]] for name in
                                  ("motor_inertia", "motor_damping", "torque_constant", "resistance",
                                   "inductance", "env_stiffness")}
-                  | {field: Q[k] for field, k in LAW_TOLERANCES.items() if getattr(spec.uncertainty, field) > 0}},
+                  | {field: Q[LAW_TOLERANCES[field]] for field in free_law_fields(spec)}},
     )
 
 
