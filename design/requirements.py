@@ -430,7 +430,8 @@ _DESIGN = Requirement("design_feasible", "<=", "problems", lambda s: 0.0, "desig
 _TABLE: tuple[Requirement, ...] = (
     Requirement(EQ22_CHECK, ">=", "× required", lambda s: 1.0, "eq. (22) damping bound"),
     Requirement("exact_spectral_radius", "<=", "", decay_limit, "exact sampled-loop stability"),
-    Requirement("stiffness_margin", ">", "N m/rad", lambda s: s.environment.stiffness_range[1],
+    Requirement("stiffness_margin", ">=", "N m/rad",
+                lambda s: s.verify.min_stiffness_margin * s.environment.stiffness_range[1],
                 "stiffness margin k_e,max"),
     *(Requirement(f"sweep_{g.name}", "<=", g.unit, g.limit_for_spec, f"{g.title} goal") for g in GOALS),
     Requirement("lmi_common_lyapunov", "<", "per sample", lambda s: 1.0, "LMI stability certificate"),

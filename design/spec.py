@@ -317,8 +317,13 @@ class Verification:
     min_phase_margin_deg: float = 30.0
     search_starts: int = 3  # starts per goal of the adversarial worst-case search; 0 = not run
     box_certificate: bool = True  # lmi_range_certificate proves the tolerance box too (false: nominal plant only)
+    min_stiffness_margin: float = 2.0  # stability must be proved up to this multiple of the range's upper end
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.min_stiffness_margin, (int, float)) and math.isfinite(self.min_stiffness_margin)
+                and 1.0 <= self.min_stiffness_margin <= 100.0):
+            raise SpecError(field_name(self, "min_stiffness_margin"), self.min_stiffness_margin,
+                            "a factor in [1, 100] (the stiffness margin proved above the range's upper end)")
         if not isinstance(self.box_certificate, bool):
             raise SpecError(field_name(self, "box_certificate"), self.box_certificate, "true or false")
         require_int_range(self, "grid_points", 2, 100_000)

@@ -369,10 +369,11 @@ def _stability_summary(run: RunInputs) -> list[Any]:
                              "grid points" if isinstance(relied, list) and relied else "")))
     margin = run.check("stiffness_margin")
     if margin is not None:
-        limit_hit = margin.evidence.get("unstable_found_below_limit") is False
-        items.append(("stiffness_margin", f"k_e,max {'≥' if limit_hit else '='} "
-                      f"{format_quantity(margin.value, margin.unit)}"
-                      + (" (no instability up to the search limit)" if limit_hit else "")))
+        first = margin.evidence.get("first_unstable")
+        items.append(("stiffness_margin", f"stability proved up to k_e,max = {format_quantity(margin.value, margin.unit)}"
+                      + (f"; first unstable K_e found: {format_quantity(first, margin.unit)}"
+                         if isinstance(first, (int, float)) else
+                         "; no instability found above it by the scan (sampled, not proved)")))
     return [BulletList(tuple(items))] if items else []
 
 

@@ -42,11 +42,12 @@ from fuzzimp.executor import ForkExecutor, can_fork, executor_for, usable_cores
 from fuzzimp.limits import count_spent, spent
 from fuzzimp.design.model.linear import (
     LINEAR_STATES,
+    MARGIN_SCAN_POINTS,
     STIFFNESS_SEARCH_LIMIT,
+    first_unstable_stiffness,
     inner_margins,
     loop_radii,
     minimal_coordinates,
-    stiffness_margin,
     transition_matrices,
 )
 from fuzzimp.verify.lmi import common_lyapunov
@@ -60,6 +61,7 @@ __all__ = [
     "check_design_record",
     "check_eq22",
     "check_exact_stability",
+    "check_stiffness_margin",
     "check_response_sweep",
     "check_lmi",
     "check_range_certificate",
@@ -173,22 +175,89 @@ def check_exact_stability(spec: Spec, grid: np.ndarray, eq22: Check) -> list[Che
         spec, "exact_spectral_radius", "Spectral radius of the linearised sampled closed loop (plant, PID, "
         "admittance, ZOH, delay, filter)", value, where, evidence=evidence,
     )
-    k_max = min(stiffness_margin(spec, damping=b) for b in dampings)
-    hi = spec.environment.stiffness_range[1]
-    searched = hi * STIFFNESS_SEARCH_LIMIT
-    found = bool(k_max < searched)
-    # Not found below the search limit: the margin is at least the limit, which is all that is
-    # known; the value is that lower bound, flagged as one, never shown as a measured margin.
-    value = k_max if found else searched
-    where = (f"unstable above K_e = {value:.6g} N m/rad" if found
-             else f"no instability found up to the search limit {searched:g} N m/rad")
-    margin = _decide(
-        spec, "stiffness_margin", "Largest environment stiffness k_e,max with a stable sampled loop",
-        value, where, lower_bound=not found,
-        evidence={"k_e_max": value if found else None, "k_e_max_at_least": value, "range_max": hi,
-                  "ratio": value / hi, "search_limit": searched, "unstable_found_below_limit": found},
+    return [spectral, check_stiffness_margin(spec)]
+
+
+MARGIN_PROOF_FACTOR = 4.0  # the stiffness margin is proved up to this multiple of K_max (at least the required one)
+MARGIN_GAP = 0.01  # the proof aims this fraction below the first unstable K_e the scan found
+MARGIN_DECAY_RATE = 1e-12  # [1/s] the margin's certificate proves stability alone (ρ < 1 - 1e-6 per sample)
+MARGIN_TITLE = ("Stiffness margin: stability proved for every K_e from the range's end up to k_e,max and every B(k) "
+                "in [B_min, B_max] (range certificate, nominal plant)")
+
+
+def _margin_spec(spec: Spec, top: float) -> Spec:
+    """The spec whose range certificate is the margin's proof: the stiffness range's end up to
+    ``top``, the nominal plant (the box is the range check's)."""
+    hi = float(spec.environment.stiffness_range[1])
+    return dataclasses.replace(
+        spec, environment=dataclasses.replace(spec.environment, stiffness_range=(hi, top),
+                                              stiffness=min(max(spec.environment.stiffness, hi), top)),
+        verify=dataclasses.replace(spec.verify, box_certificate=False, min_decay_rate=MARGIN_DECAY_RATE))
+
+
+def _proved_from(cells: list[dict], start: float) -> float:
+    """The end of the certified cells' union that runs without a gap from ``start``."""
+    reach = start
+    for lo, hi in sorted(tuple(c["stiffness"]) for c in cells):
+        if lo > reach * (1.0 + 1e-12):
+            break
+        reach = max(reach, hi)
+    return reach
+
+
+def check_stiffness_margin(spec: Spec) -> Check:
+    """How far above the range the loop is proved stable, and the first instability found above it.
+
+    The range certificate (:func:`~fuzzimp.verify.range_certificate.certify_range`) on
+    ``[K_max, f K_max]`` (f = max(:data:`MARGIN_PROOF_FACTOR`, ``verify.min_stiffness_margin``),
+    nominal plant, every B(k) of the law's range switching) proves stability on the cells it
+    certifies (up to :data:`MARGIN_GAP` below the first instability the scan found, if it is
+    nearer); the value is the end of those cells' gapless union from K_max, a lower bound on
+    the true margin, and passes when it reaches ``verify.min_stiffness_margin × K_max``. Beyond
+    the proof, a scan of :data:`~fuzzimp.design.model.linear.MARGIN_SCAN_POINTS` log-spaced stiffnesses up to
+    ``STIFFNESS_SEARCH_LIMIT × K_max`` reports the first unstable K_e it finds (sampled); an
+    unstable window between the proof's end and that limit is named in ``worst_case``.
+    """
+    hi = float(spec.environment.stiffness_range[1])
+    factor = max(MARGIN_PROOF_FACTOR, spec.verify.min_stiffness_margin)
+    scan_top = hi * max(STIFFNESS_SEARCH_LIMIT, factor)
+    found = first_unstable_stiffness(spec, hi, scan_top, sorted(set(damping_extremes(spec))))
+    first = None if found is None else found[1]
+    # the proof stops short of a found instability (its cells would only end at the witness)
+    top = factor * hi if first is None else min(factor * hi, first / (1.0 + MARGIN_GAP))
+    cert = certify_range(_margin_spec(spec, top)) if top > hi * (1.0 + MARGIN_GAP) else None
+    proved = hi if cert is None else _proved_from(cert.cells, hi)
+    ce = None if cert is None else cert.counterexample
+    unstable_ce = ce is not None and ce.get("spectral_radius", 0.0) >= 1.0
+    if unstable_ce and (first is None or ce["env_stiffness"] < first):
+        first = float(ce["env_stiffness"])  # the certificate's own counterexample (any damping of the range)
+    if first is not None and first < proved:  # a proof and a witness cannot both hold: a bug, never a verdict
+        raise RuntimeError(f"the stiffness margin's proof covers K_e = {first:.6g} N m/rad where A is unstable")
+    if first is not None:
+        where = (f"proved stable up to K_e = {proved:.6g} N m/rad ({proved / hi:.4g} x the range's end); "
+                 f"unstable at K_e = {first:.6g} N m/rad ({first / hi:.4g} x)")
+    else:
+        where = (f"proved stable up to K_e = {proved:.6g} N m/rad ({proved / hi:.4g} x the range's end); no "
+                 f"instability found by a scan of {MARGIN_SCAN_POINTS} stiffnesses up to {scan_top:.6g} N m/rad")
+    reason = ""
+    required = spec.verify.min_stiffness_margin * hi
+    if proved < required and cert is not None and (first is None or first >= required) and cert.reason:
+        reason = f"not proved above K_e = {proved:.6g} N m/rad: {cert.reason}"
+    proof = {"target": top, "cells": 0, "failed_cells": 0, "solves": 0, "reason": "not run: the range's end is "
+             "within MARGIN_GAP of the first unstable stiffness"} if cert is None else {
+        "target": top, "cells": len(cert.cells), "failed_cells": len(cert.failed), "solves": cert.solves,
+        "degree": cert.degree, "substeps": cert.substeps, "lifted": cert.lifted, "dampings": list(cert.dampings),
+        "reason": cert.reason, "counterexample": ce}
+    return _decide(
+        spec, "stiffness_margin", MARGIN_TITLE, proved, where, lower_bound=True, reason=reason,
+        evidence={"k_e_max_proved": proved, "range_max": hi, "ratio": proved / hi,
+                  "required_ratio": spec.verify.min_stiffness_margin, "proof": proof,
+                  "first_unstable": first, "first_unstable_ratio": None if first is None else first / hi,
+                  "scan": {"points": MARGIN_SCAN_POINTS, "up_to": scan_top, "dampings": "each end, fixed"},
+                  "proves": "stability (a quadratic Lyapunov function per cell) for every K_e in [K_max, "
+                            "k_e_max_proved] and every B(k) in [B_min, B_max], nominal plant; the scan above it "
+                            "is sampled (a witness if it finds one, no proof if it does not)"},
     )
-    return [spectral, margin]
 
 
 SWEEP_CHUNK = 16  # grid points per task when the sweep runs on a cluster (in this process: one batch)

@@ -59,6 +59,8 @@ __all__ = [
     "spectral_radii",
     "loop_radii",
     "stiffness_margin",
+    "first_unstable_stiffness",
+    "MARGIN_SCAN_POINTS",
     "operating_point",
     "STIFFNESS_SEARCH_LIMIT",
     "minimal_coordinates",
@@ -393,12 +395,55 @@ def spectral_radii(matrices: np.ndarray) -> np.ndarray:
     return np.max(np.abs(np.linalg.eigvals(stack)), axis=-1)  # by one, without a Python loop (2x on 5,000)
 
 
+MARGIN_SCAN_POINTS = 2000  # log-spaced stiffnesses a scan for the first unstable K_e evaluates (then bisects)
+
+
+def first_unstable_stiffness(spec: Spec, start: float, stop: float, dampings: Sequence[float], *,
+                             spectral_limit: float = 1.0, rel_tol: float = 1e-9,
+                             points: int = MARGIN_SCAN_POINTS) -> tuple[float, float] | None:
+    """The first K_e in [start, stop] where ρ(A) >= ``spectral_limit`` at any of ``dampings`` (each
+    fixed), bracketed: ``(k_ok, k_bad)`` with k_bad / k_ok <= 1 + ``rel_tol`` (k_ok = k_bad = start
+    if ``start`` itself is unstable), or None where a scan of ``points`` log-spaced stiffnesses finds
+    none. Sampled, not proved: an unstable window narrower than the scan's spacing can be missed
+    (the range certificate is the proof, :func:`fuzzimp.verify.checks.check_stiffness_margin`).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> first_unstable_stiffness(Spec(), 100.0, 10_000.0, [0.1]) is None  # the seed's loop
+    True
+    """
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=stop)
+
+    def unstable(k: np.ndarray) -> np.ndarray:
+        radii = [spectral_radii(transition_matrices(spec, k, np.full(k.size, b), structure=structure))
+                 for b in dampings]
+        return np.max(radii, axis=0) >= spectral_limit
+
+    grid = np.geomspace(start, stop, points)
+    bad = np.flatnonzero(unstable(grid))
+    if bad.size == 0:
+        return None
+    i = int(bad[0])
+    if i == 0:
+        return float(grid[0]), float(grid[0])
+    ok, no = float(grid[i - 1]), float(grid[i])
+    while no / ok > 1.0 + rel_tol:
+        mid = math.sqrt(ok * no)
+        if unstable(np.array([mid]))[0]:
+            no = mid
+        else:
+            ok = mid
+    return ok, no
+
+
 def stiffness_margin(spec: Spec, *, spectral_limit: float = 1.0, damping: float | None = None,
                      rel_tol: float = 1e-3) -> float:
-    """Largest K_e [N m/rad] keeping ρ(A) < ``spectral_limit``, searched upward from the range.
+    """Largest K_e [N m/rad] keeping ρ(A) < ``spectral_limit`` from the range's lower end, by a
+    dense scan upward (:func:`first_unstable_stiffness`; sampled, not proved).
 
-    Returns 0 if the loop is unstable already at the lower end of the range, and
-    ``STIFFNESS_SEARCH_LIMIT × K_e,max`` (``inf``) if no instability is found below it.
+    Returns 0 if the loop is unstable already at the lower end of the range, and ``inf`` if the
+    scan finds no instability below ``STIFFNESS_SEARCH_LIMIT × K_e,max``.
 
     Examples
     --------
@@ -408,30 +453,12 @@ def stiffness_margin(spec: Spec, *, spectral_limit: float = 1.0, damping: float 
     """
     lo_range, hi_range = spec.environment.stiffness_range
     b = spec.impedance.damping if damping is None else damping
-    limit_k = hi_range * STIFFNESS_SEARCH_LIMIT
-    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=limit_k)
-
-    def stable(k: float) -> bool:
-        return spectral_radii(transition_matrices(spec, [k], [b], structure=structure))[0] < spectral_limit
-
-    if not stable(lo_range):
-        return 0.0
-    k_ok, k = lo_range, lo_range
-    while True:
-        k = min(k * 4.0, limit_k)
-        if not stable(k):
-            break
-        k_ok = k
-        if k >= limit_k:
-            return math.inf
-    k_bad = k
-    while k_bad / k_ok > 1.0 + rel_tol:
-        mid = math.sqrt(k_ok * k_bad)
-        if stable(mid):
-            k_ok = mid
-        else:
-            k_bad = mid
-    return k_ok
+    found = first_unstable_stiffness(spec, lo_range, hi_range * STIFFNESS_SEARCH_LIMIT, [b],
+                                     spectral_limit=spectral_limit, rel_tol=rel_tol)
+    if found is None:
+        return math.inf
+    k_ok, k_bad = found
+    return 0.0 if k_bad <= lo_range else k_ok
 
 
 def minimal_coordinates(matrices: np.ndarray, tol: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

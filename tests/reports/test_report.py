@@ -352,10 +352,10 @@ def test_text_fields_are_escaped(passing):
 
 
 def test_a_lower_bound_is_shown_as_one(passing):
-    """stiffness_margin found no instability up to its search limit: "≥ 10000", not a margin of 10000."""
+    """stiffness_margin is proved up to the certificate's end: "≥ 400", not a margin of 400."""
     html_path, pdf_path, verdict = passing
     margin = next(c for c in verdict["checks"] if c["name"] == "stiffness_margin")
-    assert margin["value_is_lower_bound"] is True and margin["evidence"]["k_e_max"] is None
+    assert margin["value_is_lower_bound"] is True and margin["evidence"]["first_unstable"] is None
     cell = next(c for c in _parse(html_path).cells if c["data-check"] == "stiffness_margin" and c["data-field"] == "value")
     assert cell["text"].startswith("≥ ")
     row = next(ln for ln in _pdf_text(pdf_path).splitlines() if re.search(r"PASS\s+stiffness_margin\s", ln))

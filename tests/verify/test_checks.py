@@ -21,6 +21,7 @@ from fuzzimp.design.spec import Spec
 from tests.design.model.test_loop import replace
 from fuzzimp.design.requirements import eq22_required_damping, stiffness_grid
 from fuzzimp.verify.checks import (
+    check_stiffness_margin,
     check_eq22,
     check_exact_stability,
     check_inner_margins,
@@ -139,18 +140,70 @@ def test_exact_stability_fails_for_an_unstable_inner_loop_where_eq22_is_optimist
     assert unstable.size > 0
     np.testing.assert_array_equal(spectral.evidence["eq22_optimistic"], unstable)
     assert spectral.worst_case.startswith("K_e = 1 ")
-    assert not margin.passed and margin.value == 0.0 and not margin.lower_bound
+    # the margin is a claim above the range's end, where this loop is stable again (ρ 0.99997 from
+    # K_e = 3 on): proved there, while the range's own instability fails the checks of the range
+    hi = spec.environment.stiffness_range[1]
+    assert margin.passed and margin.value > hi and margin.evidence["first_unstable"] is None
+    assert spectral_radii(transition_matrices(spec, np.geomspace(hi, margin.value, 2001))).max() < 1.0
 
 
-def test_a_stiffness_margin_not_reached_is_a_lower_bound_not_a_value(spec):
+def test_a_stiffness_margin_is_a_proved_lower_bound_not_a_value(spec):
     grid = stiffness_grid(spec, 5)
     _, margin = check_exact_stability(spec, grid, check_eq22(spec, grid))
-    limit = spec.environment.stiffness_range[1] * 100.0
-    assert margin.passed and margin.lower_bound and margin.value == limit
-    assert margin.value_text == f"≥ {limit:.6g}" and margin.evidence["k_e_max"] is None
-    assert "no instability found up to the search limit" in margin.worst_case
+    hi = spec.environment.stiffness_range[1]
+    assert margin.passed and margin.lower_bound and margin.limit == spec.verify.min_stiffness_margin * hi
+    proved = margin.evidence["k_e_max_proved"]
+    assert margin.value == proved >= margin.limit and margin.value_text == f"≥ {proved:.6g}"
+    assert margin.evidence["first_unstable"] is None and "no instability found by a scan" in margin.worst_case
+    # the proof is a claim about every stiffness up to its end: a dense scan (4x the check's) agrees
+    k = np.geomspace(hi, proved, 8001)
+    assert spectral_radii(transition_matrices(spec, k)).max() < 1.0
     with pytest.raises(ValueError, match="lower bound"):  # a lower bound cannot prove an upper limit
         Check.decide("x", "x", 1.0, 2.0, "<=", lower_bound=True)
+
+
+# A direct-drive axis (specs/examples/direct_drive.toml) with a softer derivative gain: unstable on a
+# window [~3,900, ~9,300] N m/rad just above a range ending at 3,600, stable again above it up to
+# ~129,000. A margin stepped up by x4 (3,600 -> 14,400) jumped over the window and reported 129,000.
+WINDOW = ["pid.kd=1.0", "pid.kp=30.0", "environment.stiffness_range=[200.0, 3600.0]"]
+
+
+def _direct_drive(overrides):
+    from fuzzimp.specs import load_spec
+
+    return load_spec(str(__import__("pathlib").Path(__file__).parents[2] / "specs/examples/direct_drive.toml"),
+                     overrides=overrides)
+
+
+def test_an_unstable_window_just_above_the_range_fails_the_stiffness_margin():
+    spec = _direct_drive(WINDOW)
+    hi = spec.environment.stiffness_range[1]
+    # the witness, independently of the check: A at the window's middle, each fixed damping, ρ > 1
+    assert spectral_radii(transition_matrices(spec, [5000.0]))[0] > 1.0
+    assert spectral_radii(transition_matrices(spec, [hi * 4.0]))[0] < 1.0  # where a x4 step lands: stable
+    check = check_stiffness_margin(spec)
+    assert not check.passed
+    first = check.evidence["first_unstable"]
+    assert hi < first < 5000.0 and check.value <= first
+    # the reported point brackets the onset, in the scan's discretisation (the RK4 substeps of its
+    # 100 x range: at fewer substeps, the onset moves by 0.25 %)
+    from fuzzimp.design.model.loop import loop_structure
+
+    structure = loop_structure(spec, max_env_stiffness=100.0 * hi)
+    k = np.array([first * (1 - 1e-6), first * (1 + 1e-6)])
+    radii = spectral_radii(transition_matrices(spec, k, structure=structure))
+    assert radii[0] < 1.0 <= radii[1]
+    assert f"unstable at K_e = {first:.6g}" in check.worst_case
+
+
+def test_the_stiffness_margin_fails_when_its_required_factor_is_not_proved():
+    """The same loop with the range's end at 2,000: the window starts at 1.95 x, so a required
+    margin of 1.5 passes and one of 2 (the default) fails."""
+    ok = check_stiffness_margin(_direct_drive([*WINDOW[:2], "environment.stiffness_range=[200.0, 2000.0]",
+                                               "verify.min_stiffness_margin=1.5"]))
+    assert ok.passed and ok.value >= 3000.0 and ok.value < ok.evidence["first_unstable"]
+    short = check_stiffness_margin(_direct_drive([*WINDOW[:2], "environment.stiffness_range=[200.0, 2000.0]"]))
+    assert not short.passed and short.limit == 4000.0
 
 
 def test_linearisation_predicts_the_simulated_decay(spec):
