@@ -75,6 +75,9 @@ from pathlib import Path
 
 import numpy as np
 
+from fuzzimp.certificate_loop import (LOOP_STATES, PLANT, RECIPROCAL_FACTORS, STAGE_ROWS, SampledLoop, box_parameters,
+                                      degree_bound, interpolated, lobatto_nodes, sampled_loop)
+
 __all__ = ["Finding", "axis_map", "bernstein_tensor", "bernstein_vertices", "check_run", "check_verdict", "covered",
            "lifted_coordinates", "lifted_reduced", "lifted_selection", "lifted_values", "polynomial_at",
            "polynomial_product", "polynomial_values", "reduced", "substituted"]
@@ -87,6 +90,15 @@ RANGE_TOL = 1e-12  # relative agreement of recorded end points with the spec's
 # the strict inequalities would stand on rounding (~ m eps |A|² |P| for the re-check's products).
 MIN_MARGIN = 1e-9
 STABILITY_RHO_GAP = 1e-6  # the range certificate's rate where the spec's decay requirement is looser: 1 - this
+# A recorded matrix (a point's vertex, a piece's polynomial at a point of its box) is the spec's loop when it
+# differs from the checker's own by at most this, relative to the matrix's largest entry: the toolkit's own
+# demand of its polynomials against its loop (verify.range_certificate.END_RTOL). The two derivations agree
+# to ~1e-15 on the shipped designs and examples (measured: tests/verify/test_certificate_rederive.py); every
+# relabelling or scaling a reviewer tried moves a matrix by 1e-4 or more.
+TIE_RTOL = 1e-9
+TIE_RANDOM_POINTS = 16  # random points of a piece's box (seeded) beside its interpolation grid
+SEGMENT_RTOL = 1e-9  # A (and a lifted piece's G) at interior dampings on the ends' segment, relative
+SEGMENT_DAMPINGS = 5  # interior dampings the segment is checked at, at each of its points
 
 
 def bernstein_vertices(coefficients) -> np.ndarray:
@@ -317,20 +329,83 @@ def _close(a: float, b: float) -> bool:
     return abs(a - b) <= RANGE_TOL * max(abs(a), abs(b), 1e-300)
 
 
-def _point(k: int, point: dict, expected_damping: tuple[float, float]) -> list[Finding]:
+def _tie(recorded: np.ndarray, own: np.ndarray, rows=LOOP_STATES, columns=LOOP_STATES):
+    """How far recorded matrices (points, r, c) are from the checker's own: the worst point's largest
+    difference relative to its own largest entry, that point's index and its worst entry's (row,
+    column, recorded value, own value)."""
+    diff = np.abs(recorded - own)
+    scale = np.maximum(np.max(np.abs(own), axis=(1, 2)), 1e-300)
+    rel = np.max(diff, axis=(1, 2)) / scale
+    p = int(np.argmax(rel))
+    i, j = np.unravel_index(int(np.argmax(diff[p])), diff.shape[1:])
+    return float(rel[p]), p, (rows[i], columns[j], float(recorded[p, i, j]), float(own[p, i, j]))
+
+
+def _tie_text(deviation: float, entry: tuple) -> str:
+    row, column, found, own = entry
+    return (f"differs from the spec's loop by {deviation:.3g} relative to its largest entry (entry {row} <- {column}: "
+            f"recorded {found:.10g}, the spec's loop {own:.10g}), more than TIE_RTOL = {TIE_RTOL:g}")
+
+
+def _spec_points(spec: dict, loop: SampledLoop) -> tuple[np.ndarray, np.ndarray]:
+    """The point certificate's stiffnesses and vertex dampings as the spec sets them: verify.lmi_stiffness_points
+    log-spaced over the range (its ends included; one point: the geometric middle), verify.lmi_damping_points
+    evenly over [B_min, B_max] (B_t alone with fixed damping)."""
+    lo, hi = loop.stiffness_range
+    n = int(spec["verify"]["lmi_stiffness_points"])
+    if hi <= lo:
+        grid = np.array([lo])
+    elif n == 1:
+        grid = np.array([math.sqrt(lo * hi)])
+    else:
+        grid = np.logspace(math.log10(lo), math.log10(hi), n)
+    if len(loop.damping_ends) == 2:
+        dampings = np.linspace(*loop.damping_ends, int(spec["verify"]["lmi_damping_points"]))
+    else:
+        dampings = np.array(loop.damping_ends)
+    return grid, dampings
+
+
+def _point(k: int, point: dict, loop: SampledLoop, env_stiffness: float, dampings: np.ndarray) -> list[Finding]:
+    """A point's certificate, its inequalities at the checker's own matrices of the spec's loop at the
+    spec's stiffness ``env_stiffness`` and vertex ``dampings``, and its recorded matrices tied to them."""
     where = f"point {k} (K_e = {point.get('env_stiffness')})"
     try:
-        states = point["states"]
+        states = [str(s) for s in point["states"]]
         P = _matrix(point["P"], "P", len(states))
         vertices = [_matrix(A, f"vertex_matrices[{i}]", len(states)) for i, A in enumerate(point["vertex_matrices"])]
         rho, margin = float(point["decay_rate"]), float(point["margin"])
         damping = [float(b) for b in point["vertex_damping"]]
+        scaling = np.asarray(point["state_scaling"], dtype=float)
+        if scaling.shape != (len(states),) or not np.all(np.isfinite(scaling)) or not np.all(scaling > 0):
+            raise ValueError(f"state_scaling is not {len(states)} positive finite numbers")
+        unknown = [s for s in states if s not in LOOP_STATES]
+        if unknown or len(set(states)) != len(states):
+            raise ValueError(f"states {unknown or states} are not distinct states of the loop {list(LOOP_STATES)}")
     except (KeyError, TypeError, ValueError) as exc:
         return [Finding(where, False, f"malformed certificate: {exc}")]
     if not vertices or len(vertices) != len(damping):
         return [Finding(where, False, f"{len(vertices)} vertex matrices for {len(damping)} vertex dampings")]
-    out = _lyapunov(where, P, rho, margin, [(f"vertex B = {b:.6g}", A) for b, A in zip(damping, vertices)])
-    return out + [_damping_cover(where, damping, expected_damping)]
+    kept = [LOOP_STATES.index(s) for s in states]
+    full = loop.transition(np.full(dampings.size, env_stiffness), dampings)
+    out = [_damping_cover(where, damping, (loop.damping_ends[0], loop.damping_ends[-1]))]
+    labelled = len(damping) == dampings.size and all(_close(a, b) for a, b in zip(damping, dampings))
+    out.append(Finding(where, labelled, f"vertex dampings {[float(f'{b:.6g}') for b in damping]}" + (
+        " are the spec's" if labelled else
+        f", the spec's are {[float(f'{b:.6g}') for b in dampings]} (verify.lmi_damping_points over the law's range)")))
+    feeding = [LOOP_STATES[i] for i in range(len(LOOP_STATES)) if i not in kept and np.any(full[:, :, i])]
+    if feeding:
+        return out + [Finding(where, False, f"states {feeding} are left out of P but feed the spec's loop (non-zero "
+                                            "columns of its matrices): the kept states' certificate says nothing then")]
+    own = reduced(full, kept, scaling)
+    if labelled:
+        deviation, p, entry = _tie(np.array(vertices), own, states, states)
+        tied = deviation <= TIE_RTOL
+        out.append(Finding(where, tied, f"the {len(vertices)} recorded vertex matrices are the spec's loop at K_e = "
+                                        f"{env_stiffness:.6g} to {deviation:.2g} (<= TIE_RTOL = {TIE_RTOL:g})" if tied else
+                           f"vertex B = {dampings[p]:.6g}: the recorded matrix " + _tie_text(deviation, entry)))
+    # the inequalities at the checker's own matrices: what is proved is the spec's loop, whatever was recorded
+    return out + _lyapunov(where, P, rho, margin, [(f"vertex B = {b:.6g}", A) for b, A in zip(dampings, own)])
 
 
 def _damping_cover(where: str, damping: list[float], expected: tuple[float, float]) -> Finding:
@@ -398,12 +473,18 @@ def check_verdict(verdict: dict) -> list[Finding]:
         spec = verdict["provenance"]["spec"]
         k_lo, k_hi = (float(v) for v in spec["environment"]["stiffness_range"])
         n_points = int(spec["verify"]["lmi_stiffness_points"])
-        fuzzy = spec["fuzzy"]
-        damping = ((float(fuzzy["damping_min"]), float(fuzzy["damping_max"])) if fuzzy["enabled"]
-                   else (float(spec["impedance"]["damping"]),) * 2)
+        int(spec["verify"]["lmi_damping_points"])
     except (KeyError, TypeError, ValueError, StopIteration) as exc:
         raise ValueError(f"verdict.json has no readable {CHECK} check with its evidence and spec ({exc!r})") from None
-    findings: list[Finding] = []
+    try:
+        loop = sampled_loop(spec)
+    except (ValueError, TypeError) as exc:
+        return [Finding("spec", False, f"the checker cannot build the loop of the verdict's spec ({exc}): nothing "
+                                       "recorded can be tied to it")]
+    findings: list[Finding] = [Finding("spec", True, f"the checker's own loop of the verdict's spec: {loop.substeps} RK4 "
+                                                     f"substep(s) per sample, damping ends "
+                                                     f"{[float(f'{b:.6g}') for b in loop.damping_ends]}")]
+    grid, dampings = _spec_points(spec, loop)
     stiffness = [float(p.get("env_stiffness", math.nan)) for p in points]
     covers = (len(points) == n_points and stiffness == sorted(stiffness) and len(stiffness) > 0
               and _close(stiffness[0], k_lo) and _close(stiffness[-1], k_hi))
@@ -411,6 +492,13 @@ def check_verdict(verdict: dict) -> list[Finding]:
                             f"{len(points)} points from K_e = {min(stiffness, default=math.nan):.6g} to "
                             f"{max(stiffness, default=math.nan):.6g}" + ("" if covers else
                             f"; the spec asks for {n_points} from {k_lo:.6g} to {k_hi:.6g}")))
+    off_grid = [(k, s, float(g)) for k, (s, g) in enumerate(zip(stiffness, grid)) if not _close(s, float(g))]
+    on_grid = len(stiffness) == grid.size and not off_grid
+    findings.append(Finding("stiffness points", on_grid, "every point is at its K_e of the spec's grid" if on_grid else (
+        f"point {off_grid[0][0]} records K_e = {off_grid[0][1]!r}, the spec's grid (verify.lmi_stiffness_points "
+        f"log-spaced over the range) has {off_grid[0][2]!r} there" if off_grid else
+        f"{len(stiffness)} points, the spec's grid has {grid.size}")))
+    findings.append(_segment(loop, [(k_lo, k_hi)], [], "A", "damping segment (points)"))
     certified = []
     for k, point in enumerate(points):
         if not point.get("feasible"):
@@ -418,7 +506,8 @@ def check_verdict(verdict: dict) -> list[Finding]:
                                     f"recorded as not certified ({point.get('reason', '')}): nothing to re-check"))
             certified.append(False)
             continue
-        point_findings = _point(k, point, damping)
+        at = float(grid[k]) if k < grid.size else float(point.get("env_stiffness", math.nan))
+        point_findings = _point(k, point, loop, at, dampings)
         findings += point_findings
         certified.append(all(f.ok for f in point_findings))
     rates = [float(p["decay_rate"]) if p.get("feasible") else math.inf for p in points]
@@ -429,32 +518,197 @@ def check_verdict(verdict: dict) -> list[Finding]:
                             f"check {'passed' if passed else 'failed'} with value {value!r}; "
                             f"{sum(certified)} of {len(points)} points re-verified, largest rate {max(rates, default=math.nan)!r}"
                             + ("" if consistent else ": the recorded verdict does not follow from its points")))
-    return findings + _range_findings(verdict, (k_lo, k_hi), damping)
+    return findings + _range_findings(verdict, loop)
+
+
+def _segment(loop: SampledLoop, whole: list, names: list, stage: str, where: str) -> Finding:
+    """That A (``stage`` "A") or the controller's stage G ("G") at dampings strictly between the law's ends
+    lies on the segment between its values at the ends, at the centre and every corner of the box ``whole``
+    (K_e, then the factors ``names``): what lets a certificate at the ends hold for every damping between
+    (docs/verify.md). Measured on the checker's own loop, relative to the matrices' largest entry."""
+    if len(loop.damping_ends) < 2 or loop.damping_ends[0] == loop.damping_ends[1]:
+        return Finding(where, True, "one damping (fixed, or B_min = B_max): nothing between the ends to enclose")
+    m = len(whole)
+    sigmas = np.array([(0.0,) * m] + list(itertools.product((-1.0, 1.0), repeat=m)))
+    k, factors = box_parameters(names, whole, sigmas)
+    lo, hi = loop.damping_ends
+    inner = lo + (hi - lo) * np.arange(1, SEGMENT_DAMPINGS + 1) / (SEGMENT_DAMPINGS + 1)
+
+    def at(b):
+        return loop.transition(k, b, factors) if stage == "A" else loop.stages(k, b, factors)[0]
+
+    a_lo, a_hi = at(lo), at(hi)
+    d = (a_hi - a_lo).reshape(len(k), -1)
+    worst = 0.0
+    for b in inner:
+        v = (at(b) - a_lo).reshape(len(k), -1)
+        lam = np.einsum("ij,ij->i", v, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+        residual = np.max(np.abs(v - lam[:, None] * d), axis=1)
+        scale = np.maximum(np.max(np.abs(a_lo.reshape(len(k), -1)), axis=1), 1e-300)
+        worst = max(worst, float(np.max(residual / scale)))
+    ok = worst <= SEGMENT_RTOL
+    return Finding(where, ok, f"{'A' if stage == 'A' else 'the controller stage G'} at {SEGMENT_DAMPINGS} dampings "
+                              f"inside [{lo:.6g}, {hi:.6g}] lies on the ends' segment to {worst:.2g} at the centre "
+                              f"and {2 ** m} corners of the box" + (
+                                  f" (<= {SEGMENT_RTOL:g})" if ok else
+                                  f", more than {SEGMENT_RTOL:g}: certificates at the two ends do not cover the "
+                                  "dampings between"))
 
 
 MAX_ELEMENTARY = 2_000_000  # elementary boxes x cells the cover check may test (beyond: reported, not checked)
 
 
-def _pieces(evidence: dict, n_axes: int, n_states: int) -> list:
-    """Each piece's dense polynomial per damping, shape (d_0 + 1, …, n, n); a malformed piece: None."""
-    out = []
-    for piece in evidence.get("pieces") or []:
+def _pieces(evidence: dict, names: list, all_states: list, loop: SampledLoop, cells: list) -> tuple[list, list, list]:
+    """Each recorded piece re-derived: the checker's own polynomial of the spec's loop over the piece's box
+    (per damping end of the spec), which the cells are then checked with, and the recorded one tied to it.
+    Returns (per piece ``(home, own polynomials, own stages)`` or None when unreadable; per piece whether
+    the record is the spec's loop; the findings)."""
+    out, tied, findings = [], [], []
+    order = [LOOP_STATES.index(s) for s in all_states if s in LOOP_STATES]
+    if sorted(order) != list(range(len(LOOP_STATES))) or len(all_states) != len(LOOP_STATES):
+        findings.append(Finding(f"{RANGE_CHECK} states", False, f"the evidence's states {all_states} are not the loop's "
+                                                                f"{list(LOOP_STATES)} (in some order)"))
+        pieces = evidence.get("pieces") or []
+        return [None] * len(pieces), [False] * len(pieces), findings
+    n_states = len(all_states)
+    ends = tuple(sorted(set(loop.damping_ends)))
+    for i, piece in enumerate(evidence.get("pieces") or []):
         try:
             lifted = "substep" in piece
             rows = n_states + 1 if lifted else n_states  # a lifted piece's G: substep states x loop states
-            polys = [_dense(poly, n_axes, (rows, n_states)) for poly in piece["polynomials"]]
+            polys = [_dense(poly, 1 + len(names), (rows, n_states)) for poly in piece["polynomials"]]
             stages = None
             if lifted:
                 substeps = piece["substeps"]
                 if not isinstance(substeps, int) or isinstance(substeps, bool) or substeps < 1:
                     raise ValueError(f"substeps {substeps!r} is not a positive whole number")
-                stages = (_dense(piece["substep"], n_axes, (LIFTED_INPUT + 1,) * 2), substeps)
+                stages = (_dense(piece["substep"], 1 + len(names), (LIFTED_INPUT + 1,) * 2), substeps)
+                if list(all_states[:PLANT]) != list(LOOP_STATES[:PLANT]):
+                    raise ValueError(f"the evidence's first states {all_states[:PLANT]} are not the plant's "
+                                     f"{list(LOOP_STATES[:PLANT])} (the substep acts on them)")
             home = (float(piece["stiffness"][0]), float(piece["stiffness"][1]),
                     {k: (float(v[0]), float(v[1])) for k, v in piece["plant_box"].items()})
-            out.append((home, polys, stages))
-        except (KeyError, TypeError, ValueError, IndexError, AttributeError):
+            if sorted(home[2]) != sorted(names):
+                raise ValueError(f"plant box {sorted(home[2])} is not the factors {names}")
+            box = [(home[0], home[1])] + [home[2][n] for n in names]
+            if not all(0 < a <= b and math.isfinite(b) for a, b in box):
+                raise ValueError(f"bounds {box} are not positive intervals")
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+            findings.append(Finding(f"piece {i}", False, f"malformed piece: {exc}"))
             out.append(None)
-    return out
+            tied.append(False)
+            continue
+        where = f"piece {i} (K_e in [{home[0]:.6g}, {home[1]:.6g}]" + "".join(
+            f", {n} x [{a:.6g}, {b:.6g}]" for n, (a, b) in zip(names, box[1:])) + ")"
+        if len(polys) != len(ends):
+            findings.append(Finding(where, False, f"{len(polys)} polynomials, one per damping end, but the spec's law "
+                                                  f"has {len(ends)}: {[float(f'{b:.6g}') for b in ends]}"))
+            out.append(None)
+            tied.append(False)
+            continue
+        hull = [list(c) for c in box]  # the piece and every cell re-expressed from it (a polynomial extends)
+        for cell in cells:
+            try:
+                if int(cell["piece"]) == i:
+                    bounds = [cell["stiffness"]] + [cell["plant_box"][n] for n in names]
+                    for interval, (a, b) in zip(hull, bounds):
+                        if 0 < float(a) <= float(b) and math.isfinite(float(b)):
+                            interval[0], interval[1] = min(interval[0], float(a)), max(interval[1], float(b))
+            except (KeyError, TypeError, ValueError, AttributeError):
+                continue  # a malformed cell fails on its own
+        hull = [tuple(c) for c in hull]
+        own, piece_findings = _own_piece(where, loop, names, box, hull, ends, order, polys, stages)
+        home = (hull[0][0], hull[0][1], dict(zip(names, hull[1:])))  # the cells re-express the checker's own
+        findings += piece_findings
+        out.append((home, *own))
+        tied.append(all(f.ok for f in piece_findings))
+    return out, tied, findings
+
+
+def _own_piece(where: str, loop: SampledLoop, names: list, box: list, hull: list, ends: tuple, order: list,
+               polys: list, stages) -> tuple[tuple, list[Finding]]:
+    """The checker's own polynomials over ``hull`` (the piece's box ``box`` and its cells'; interpolated
+    from its loop at a tensor grid of Chebyshev-Lobatto points, more per axis than the larger of the
+    recorded degree and the loop's own bound, the corners among them) and the findings tying the recorded
+    ones to the loop: at the same grid over the piece's own box and at TIE_RANDOM_POINTS random points of
+    it; and the own polynomial against the loop at random points of the hull (that the loop is the
+    polynomial of those degrees there)."""
+    m = 1 + len(names)
+    rng = np.random.default_rng(20180)  # seeded: the same points on every check of the same record
+    random = rng.uniform(-1.0, 1.0, (TIE_RANDOM_POINTS, m))
+    stage_rows = [STAGE_ROWS.index(s) for s in (*[LOOP_STATES[j] for j in order[:PLANT]], "held_command",
+                                                 *[LOOP_STATES[j] for j in order[PLANT:]])]
+
+    def values(kind: str, damping: float, over: list):
+        def evaluate(sigmas):
+            k, factors = box_parameters(names, over, sigmas)
+            if kind == "A":
+                return loop.transition(k, damping, factors)[:, order][:, :, order]
+            G, S = loop.stages(k, damping, factors)
+            return G[:, stage_rows][:, :, order] if kind == "G" else S
+        return evaluate
+
+    findings = []
+    objects = [("A" if stages is None else "G", b, C) for b, C in zip(ends, polys)]
+    if stages is not None:
+        objects.append(("S", ends[0], stages[0]))  # one substep: the plant does not see the damping
+    own = []
+    labels = {"A": "A", "G": "the controller stage G", "S": "the RK4 substep S"}
+    for kind, b, recorded in objects:
+        bound = degree_bound(loop, kind, m - 1)
+        degrees = tuple(max(int(d) - 1, e) for d, e in zip(recorded.shape[:m], bound))
+        evaluate = values(kind, b, box)
+        home_own, grid_values = interpolated(evaluate, degrees)
+        if hull == box:
+            mine, whole = home_own, evaluate
+        else:
+            whole = values(kind, b, hull)
+            mine, _ = interpolated(whole, degrees)
+        own.append(mine)
+        rec_grid = recorded
+        for axis, d in enumerate(degrees):
+            x = lobatto_nodes(d)
+            rec_grid = _along(x[:, None] ** np.arange(recorded.shape[axis])[None, :], rec_grid, axis)
+        at_random = np.asarray(evaluate(random))
+        rows = STAGE_ROWS if kind == "G" else ("position", "speed", "current", "held_command") if kind == "S" \
+            else tuple(LOOP_STATES[j] for j in order)
+        columns = ("position", "speed", "current", "held_command") if kind == "S" else \
+            tuple(LOOP_STATES[j] for j in order)
+        n_grid = math.prod(d + 1 for d in degrees)
+        shape = grid_values.shape[m:]
+        grid_dev, p, entry = _tie(rec_grid.reshape((-1,) + shape), grid_values.reshape((-1,) + shape), rows, columns)
+        rand_dev, q, r_entry = _tie(polynomial_values(recorded, random), at_random, rows, columns)
+        own_dev, _, _ = _tie(polynomial_values(mine, random), np.asarray(whole(random)), rows, columns)
+        label = f"{labels[kind]}" + ("" if kind == "S" else f" at B = {b:.6g}")
+        if grid_dev > TIE_RTOL or rand_dev > TIE_RTOL:
+            worst, at, entry = (grid_dev, _grid_sigma(degrees, p), entry) if grid_dev >= rand_dev else \
+                (rand_dev, random[q], r_entry)
+            k, factors = box_parameters(names, box, np.atleast_2d(at))
+            place = f"K_e = {float(k[0]):.6g}" + "".join(f", {n} x {float(v[0]):.6g}" for n, v in factors.items())
+            findings.append(Finding(where, False, f"{label}: the recorded polynomial at {place} " + _tie_text(worst, entry)))
+        else:
+            findings.append(Finding(where, True, f"{label}: the recorded polynomial is the spec's loop at {n_grid} grid "
+                                                 f"points (degrees {list(degrees)}: one more point per axis, the corners "
+                                                 f"among them) and {TIE_RANDOM_POINTS} random points of the box, to "
+                                                 f"{max(grid_dev, rand_dev):.2g} (<= TIE_RTOL = {TIE_RTOL:g})"))
+        if own_dev > TIE_RTOL:
+            findings.append(Finding(where, False, f"{label}: the spec's loop is not one polynomial of degrees "
+                                                  f"{list(degrees)} over the box (the checker's interpolation misses it "
+                                                  f"by {own_dev:.3g} at random points): a branch or a non-polynomial "
+                                                  "term (Coulomb friction, cosine gravity) is in it"))
+    if stages is not None:
+        ok = stages[1] == loop.substeps
+        findings.append(Finding(where, ok, f"records {stages[1]} RK4 substeps per sample" + (
+            ", the spec's" if ok else f", the spec's loop takes {loop.substeps} (controller.substeps, or the fewest "
+                                      "keeping h |λ|max <= 0.25 on the stiffest surface)")))
+        return (own[:-1], (own[-1], stages[1], loop.substeps)), findings
+    return (own, None), findings
+
+
+def _grid_sigma(degrees, flat: int) -> np.ndarray:
+    """The σ of point ``flat`` of the interpolation grid of ``degrees``."""
+    index = np.unravel_index(flat, tuple(d + 1 for d in degrees))
+    return np.array([lobatto_nodes(d)[i] for d, i in zip(degrees, index)])
 
 
 def _dense(poly: dict, n_axes: int, matrix: tuple[int, int]) -> np.ndarray:
@@ -472,9 +726,11 @@ def _dense(poly: dict, n_axes: int, matrix: tuple[int, int]) -> np.ndarray:
     return flat.reshape(shape)
 
 
-def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: list, axes: list,
+def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: list, tied: list, axes: list,
           all_states: list) -> tuple[list[Finding], tuple | None]:
-    """Findings for one certified cell and its box as ((lo, hi) per axis) (None if malformed)."""
+    """Findings for one certified cell and its box as ((lo, hi) per axis) (None if malformed): its
+    inequalities at the control points of the checker's own polynomial of its piece's box, re-expressed
+    on the cell, at the spec's damping ends (``expected_damping``)."""
     try:
         lo, hi = (float(v) for v in cell["stiffness"])
     except (KeyError, TypeError, ValueError) as exc:
@@ -512,10 +768,16 @@ def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: lis
         return [Finding(where, False, f"malformed cell: {exc}")], None
     if not polys or len(polys) != len(damping):
         return [Finding(where, False, f"{len(polys)} polynomials for {len(damping)} dampings")], None
-    maps = [axis_map(a["map"], w, c) for a, w, c in zip(axes, home, box)]
+    piece_tie = Finding(where, tied[index], f"its piece {index} is the spec's loop" if tied[index] else
+                        f"its piece {index} is not the spec's loop (the piece's findings say where); the cell is "
+                        "checked with the checker's own polynomial")
+    ends = sorted(set(expected_damping))
+    damping = ends if len(ends) == len(polys) else damping  # the labels of the spec's ends the polynomials are at
+    maps = [axis_map("reciprocal" if a["name"] in RECIPROCAL_FACTORS else "linear", w, c)
+            for a, w, c in zip(axes, home, box)]
     if stages is not None:
-        return _lifted_cell(where, cell, P, rho, margin, damping, expected_damping, polys, stages, kept, scaling,
-                            maps, all_states), tuple(box)
+        return [piece_tie] + _lifted_cell(where, cell, P, rho, margin, damping, expected_damping, polys, stages, kept,
+                                          scaling, maps, all_states), tuple(box)
     dropped = [i for i in range(len(all_states)) if i not in kept]
     feeding = [all_states[i] for i in dropped if any(np.any(C[..., :, i]) for C in polys)]
     if feeding:
@@ -525,8 +787,9 @@ def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: lis
     for b, C in zip(damping, polys):
         control = bernstein_tensor(substituted(reduced(C, kept, scaling), maps), len(axes))
         vertices += [(f"control point {j} at B = {b:.6g}", V) for j, V in enumerate(control.reshape(-1, m, m))]
-    out = _lyapunov(where, P, rho, margin, vertices, each=False) + [_damping_cover(where, damping, expected_damping)]
-    return out, tuple(box)
+    out = _lyapunov(where, P, rho, margin, vertices, each=False) + [
+        _damping_cover(where, [float(b) for b in cell["dampings"]], expected_damping)]
+    return [piece_tie] + out, tuple(box)
 
 
 def _lifted_cell(where: str, cell: dict, P: np.ndarray, rho: float, margin: float, damping: list,
@@ -540,13 +803,15 @@ def _lifted_cell(where: str, cell: dict, P: np.ndarray, rho: float, margin: floa
     ``max eig(Hᵀ Q_1 H - ρ² P) < -margin`` at every control point of H at every damping end and
     ``max eig(Sᵀ Q_j S - Q_{j-1}) < -margin`` at every control point of S for j = 2 .. n. Then
     ``V(z) = zᵀ P z`` falls by ρ² per sample through the n substeps."""
-    substep, substeps = stages
+    substep, substeps, spec_substeps = stages
     m = P.shape[0]
     try:
         Q = [_matrix(q, f"Q[{j}]", m + 1) for j, q in enumerate(cell["Q"])]
         input_scaling = float(cell["input_scaling"])
         if len(Q) != substeps - 1:
             raise ValueError(f"{len(Q)} stage forms Q for {substeps} substeps (one fewer: Q_n = EᵀPE)")
+        if len(Q) != spec_substeps - 1:
+            raise ValueError(f"{len(Q)} stage forms Q, but the spec's loop takes {spec_substeps} substeps")
         if not (math.isfinite(input_scaling) and input_scaling > 0):
             raise ValueError(f"input_scaling {input_scaling!r} is not a positive finite number")
         if list(kept[:LIFTED_INPUT]) != list(range(LIFTED_INPUT)):  # in order: the substep's block is theirs
@@ -562,7 +827,7 @@ def _lifted_cell(where: str, cell: dict, P: np.ndarray, rho: float, margin: floa
                                       "columns of the controller's stage): the kept states' certificate says "
                                       "nothing then")]
     found, P, top = _normalised(where, P, rho, margin, [(f"Q[{j}]", q) for j, q in enumerate(Q)])
-    out = [_damping_cover(where, damping, expected_damping)] + found
+    out = [_damping_cover(where, [float(b) for b in cell["dampings"]], expected_damping)] + found
     if P is None:
         return out
     Q = [0.5 * (q + q.T) / top for q in Q]
@@ -631,8 +896,9 @@ def _share(box: tuple, whole: list[tuple[float, float]]) -> float:
     return out
 
 
-def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping: tuple[float, float]) -> list[Finding]:
-    """Every claim of the range certificate (module docstring, 6-8)."""
+def _range_findings(verdict: dict, loop: SampledLoop) -> list[Finding]:
+    """Every claim of the range certificate (module docstring, 6-8), on the checker's own loop."""
+    stiffness_range, damping = loop.stiffness_range, (loop.damping_ends[0], loop.damping_ends[-1])
     check = next((c for c in verdict["checks"] if c.get("name") == RANGE_CHECK), None)
     if check is None:
         return [Finding(RANGE_CHECK, True, "not in this verdict (written before the range certificate): only "
@@ -643,30 +909,44 @@ def _range_findings(verdict: dict, stiffness_range: tuple[float, float], damping
         failed = list(evidence.get("failed_cells") or [])
         axes = [{"name": str(a["name"]), "map": str(a["map"])} for a in evidence["axes"]]
         all_states = [str(s) for s in evidence["states"]]
-        tolerances = verdict["provenance"]["spec"]["uncertainty"]
         boxed = verdict["provenance"]["spec"]["verify"].get("box_certificate", True) is not False
         required = min(math.exp(-float(verdict["provenance"]["spec"]["verify"]["min_decay_rate"])
                                 * float(verdict["provenance"]["spec"]["controller"]["sample_time"])),
                        1.0 - STABILITY_RHO_GAP)
         rate = float(evidence["rate"])
         recorded_share = float(evidence["decay_share"])
-        spec_box = {str(f): (1.0 - float(t), 1.0 + float(t)) for f, t in tolerances.items()
-                    if boxed and isinstance(t, (int, float)) and float(t) > 0}
+        recorded_substeps = evidence.get("substeps")
+        lifted = bool(evidence.get("lifted"))
+        # the box is the plant factors with a tolerance (the law's tolerances do not move A: B is frozen)
+        spec_box = {f: (1.0 - t, 1.0 + t) for f, t in loop.tolerances.items()} if boxed else {}
     except (KeyError, TypeError, ValueError) as exc:
         return [Finding(RANGE_CHECK, False, f"malformed evidence: {exc!r}")]
     names = [a["name"] for a in axes[1:]]
-    axes_ok = bool(axes) and axes[0]["name"] == "env_stiffness" and sorted(names) == sorted(spec_box)
+    facts = [a["map"] == ("reciprocal" if a["name"] in RECIPROCAL_FACTORS else "linear") for a in axes]
+    axes_ok = bool(axes) and axes[0]["name"] == "env_stiffness" and sorted(names) == sorted(spec_box) and all(facts)
     findings = [Finding(f"{RANGE_CHECK} rate", rate <= required,
                         f"every cell proves rho(A) < {rate!r}" + (
                             "" if rate <= required else
                             f", not the spec's decay requirement exp(-min_decay_rate T_s) = {required!r}")),
                 Finding(f"{RANGE_CHECK} axes", axes_ok,
                         f"coordinates K_e and {names or 'no plant factor'}" + (
-                            "" if axes_ok else f"; the spec's tolerance box has {sorted(spec_box)}"))]
-    pieces = _pieces(evidence, len(axes), len(all_states))
+                            "" if axes_ok else f"; the spec's tolerance box has {sorted(spec_box)}" + (
+                                "" if all(facts) else ", and A is polynomial in the reciprocal of J and L, in the "
+                                                      "others' values")))]
+    substeps_ok = recorded_substeps == loop.substeps
+    findings.append(Finding(f"{RANGE_CHECK} substeps", substeps_ok,
+                            f"{recorded_substeps!r} RK4 substeps per sample recorded" + (
+                                ", the spec's loop's" if substeps_ok else f", the spec's loop takes {loop.substeps}")))
+    if axes_ok:
+        whole_box = [tuple(stiffness_range)] + [spec_box[n] for n in names]
+        findings.append(_segment(loop, whole_box, names, "A", f"{RANGE_CHECK} damping segment"))
+        if lifted:
+            findings.append(_segment(loop, whole_box, names, "G", f"{RANGE_CHECK} damping segment"))
+    pieces, tied, piece_findings = _pieces(evidence, names, all_states, loop, cells) if axes_ok else ([], [], [])
+    findings += piece_findings
     boxes, decayed, certified = [], [], axes_ok
     for k, cell in enumerate(cells):
-        cell_findings, box = _cell(k, cell if isinstance(cell, dict) else {}, damping, pieces, axes, all_states)
+        cell_findings, box = _cell(k, cell if isinstance(cell, dict) else {}, damping, pieces, tied, axes, all_states)
         findings += cell_findings
         certified = certified and all(f.ok for f in cell_findings)
         if box is not None:
