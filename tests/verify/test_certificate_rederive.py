@@ -1,0 +1,280 @@
+"""``fimp certificate check`` re-derives the loop from the verdict's spec and ties the record to it.
+
+The checker's own loop (:mod:`fuzzimp.certificate_loop`, numpy) is judged against the CasADi graph's
+Jacobian (design/model/linear.py), an independent derivation, on loop variants. Then a verdict of
+a fuzzy loop over a small tolerance box is written as a run folder with its manifest (the toolkit's
+own ``run_transaction``), and each kind of forgery a reviewer tried is applied *consistently*: spec,
+points, cells and pieces edited together and the folder re-written with a fresh manifest, so no
+label disagrees with another and the hashes hold. Each must be refused by the re-derivation, for
+its own reason; the honest verdict must pass.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fuzzimp import cli
+from fuzzimp.certificate import TIE_RTOL, check_run
+from fuzzimp.certificate_loop import LOOP_STATES, sampled_loop
+from fuzzimp.design.model.linear import LINEAR_STATES, box_point, lifted_cell, spectral_radii, transition_matrices
+from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_parameters, loop_structure
+from fuzzimp.design.optimisation.space import apply_design
+from fuzzimp.design.requirements import PlantCase
+from fuzzimp.design.spec import spec_from_mapping, spec_to_mapping
+from fuzzimp.reports.rundir import run_transaction
+from fuzzimp.specs import load_spec
+from fuzzimp.verify.checks import check_lmi, check_range_certificate
+from fuzzimp.verify.verdict import Verdict
+
+ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_DESIGN = json.loads((ROOT / "specs" / "default.design.json").read_text())["parameters"]
+
+# ----------------------------------------------------------------------------- the checker's own loop
+
+VARIANTS = {
+    "default": [],
+    "fuzzy_box": ["fuzzy.enabled=true"],
+    "delay_filter_speed_flow": ["controller.delay_samples=1", "controller.force_filter_cutoff=50",
+                                'impedance.flow="speed"', 'impedance.discretization="backward_euler"'],
+    "impedance_mode_seed_convention": ['impedance.mode="impedance"', 'transmission.convention="seed"',
+                                       "transmission.speed_ratio=0.5", "environment.damping=0.02",
+                                       'pid.antiwindup="none"'],
+    "nonlinear_loads": ["loads.coulomb_friction=0.01", 'loads.gravity_mode="cosine"', "loads.gravity_torque=0.3",
+                        "loads.viscous_friction=0.01"],
+    "three_substeps": ["environment.stiffness_range=[1, 3000]"],
+}
+
+
+@pytest.mark.parametrize("overrides", list(VARIANTS.values()), ids=list(VARIANTS))
+def test_the_checkers_loop_is_the_graphs_jacobian(overrides):
+    # the oracle: CasADi's Jacobian of the simulation's own step, at random plants of a ±5 % box
+    spec = apply_design(load_spec(None, overrides), DEFAULT_DESIGN)
+    loop = sampled_loop(json.loads(json.dumps(spec_to_mapping(spec))))
+    lo, hi = spec.environment.stiffness_range
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=hi)
+    assert loop.substeps == structure.substeps
+    rng = np.random.default_rng(7)
+    k = np.exp(rng.uniform(math.log(lo), math.log(hi), 6))
+    b = rng.uniform(0.05, 2.0, 6)
+    factors = {n: 1.0 + 0.05 * rng.uniform(-1.0, 1.0, 6)
+               for n in ("inertia", "damping", "torque_constant", "resistance", "inductance")}
+    columns = np.array([PlantCase(kk, tuple((n, float(f[i])) for n, f in factors.items())).parameter_column(spec)
+                        for i, kk in enumerate(k)]).T
+    graph = transition_matrices(spec, k, b, structure=structure, parameters=columns)
+    own = loop.transition(k, b, factors)
+    assert list(LOOP_STATES) == list(LINEAR_STATES)
+    scale = np.max(np.abs(graph), axis=(1, 2))
+    assert np.all(np.max(np.abs(own - graph), axis=(1, 2)) <= 1e-12 * scale)  # 1e-15 measured: 1,000 x below TIE_RTOL
+    assert np.array_equal(own == 0.0, graph == 0.0)  # the same states feed nothing
+
+
+def test_the_checkers_stages_are_the_graphs_lifted_stages():
+    spec = load_spec(ROOT / "specs" / "examples" / "harmonic_drive.toml", [])
+    loop = sampled_loop(json.loads(json.dumps(spec_to_mapping(spec))))
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=spec.environment.stiffness_range[1])
+    assert loop.substeps == structure.substeps == 8
+    box = [("inertia", 0.95, 1.05), ("inductance", 0.9, 1.1)]
+    p = loop_parameters(spec)
+    G, S = lifted_cell(spec, structure, p, 300.0, 900.0, box)
+    sigma = (0.3, -0.7, 0.4)
+    f = box_point(sigma, box)
+    k = 600.0 + 300.0 * sigma[0]
+    from fuzzimp.certificate import polynomial_values
+
+    own_G, own_S = loop.stages([k], p[PARAMETERS["impedance_damping"]], f)
+    for own, graph in ((own_G[0], polynomial_values(G, [sigma])[0]), (own_S[0], polynomial_values(S, [sigma])[0])):
+        np.testing.assert_allclose(own, graph, rtol=0, atol=1e-11 * np.abs(graph).max())
+
+
+# ----------------------------------------------------------------------------- a verdict and its forgeries
+
+SETTINGS = ["fuzzy.enabled=true", "fuzzy.damping_min=0.2", "fuzzy.damping_max=1.0", "verify.lmi_stiffness_points=2",
+            "verify.box_certificate=true", "uncertainty.inertia=0.02", "uncertainty.damping=0.0",
+            "uncertainty.torque_constant=0.0", "uncertainty.resistance=0.0", "uncertainty.inductance=0.02"]
+# what a consistent forgery keeps in agreement: none of these may be the reason it is refused
+LABEL_REASONS = ("manifest.json", "the law's range is", "the spec asks for", "is in no certified cell",
+                 "the spec's tolerance box has", "the spec's grid", "the spec's are", "malformed")
+
+
+@pytest.fixture(scope="module")
+def spec():
+    return apply_design(load_spec(ROOT / "specs" / "default.toml", SETTINGS), DEFAULT_DESIGN)
+
+
+@pytest.fixture(scope="module")
+def honest(spec) -> dict:
+    checks = (check_lmi(spec), check_range_certificate(spec))
+    assert all(c.passed for c in checks)  # the loop is certified on [0.2, 1.0]
+    return json.loads(json.dumps(Verdict(checks=checks, provenance={"spec": spec_to_mapping(spec)}).to_dict()))
+
+
+def _write(folder: Path, verdict: dict) -> Path:
+    """The folder as a run writes it: verdict.json and a manifest hashing it (a forger re-hashes)."""
+    with run_transaction(folder, command="verify") as stage:
+        (stage / "verdict.json").write_text(json.dumps(verdict))
+    return folder
+
+
+def _points(v: dict) -> list[dict]:
+    return next(c for c in v["checks"] if c["name"] == "lmi_common_lyapunov")["evidence"]["points"]
+
+
+def _range(v: dict) -> dict:
+    return next(c for c in v["checks"] if c["name"] == "lmi_range_certificate")["evidence"]
+
+
+def _refusals(tmp_path: Path, verdict: dict) -> list[str]:
+    findings = check_run(_write(tmp_path / "run", verdict))
+    assert any(f.where == "manifest.json" and f.ok for f in findings)  # the hashes hold: refused on the loop
+    failures = [f.line() for f in findings if not f.ok]
+    assert failures, "the forgery was accepted"
+    assert not [line for line in failures if any(r in line for r in LABEL_REASONS)], failures
+    return failures
+
+
+def test_an_honest_verdict_passes_with_every_record_tied_to_the_spec(honest, tmp_path, capsys):
+    folder = _write(tmp_path / "run", honest)
+    findings = check_run(folder)
+    assert all(f.ok for f in findings), [f.line() for f in findings if not f.ok]
+    texts = [f.text for f in findings]
+    assert sum("recorded vertex matrices are the spec's loop" in t for t in texts) == 2  # both points
+    assert sum("the recorded polynomial is the spec's loop" in t for t in texts) == 2 * len(_range(honest)["pieces"])
+    assert sum("its piece" in t and "is the spec's loop" in t for t in texts) == len(_range(honest)["cells"])
+    assert any("lies on the ends' segment" in t for t in texts)
+    assert cli.main(["certificate", "check", str(folder)]) == 0
+    assert "CERTIFICATE RE-VERIFIED" in capsys.readouterr().out
+
+
+def _relabel_dampings(v: dict, lo: float, hi: float) -> None:
+    """The law's damping range is [lo, hi] everywhere a label says it: the spec, the points' vertex
+    dampings (verify.lmi_damping_points evenly), the range certificate's and its cells' ends."""
+    v["provenance"]["spec"]["fuzzy"]["damping_min"], v["provenance"]["spec"]["fuzzy"]["damping_max"] = lo, hi
+    n = int(v["provenance"]["spec"]["verify"]["lmi_damping_points"])
+    for p in _points(v):
+        p["vertex_damping"] = np.linspace(lo, hi, n).tolist()
+    lmi = next(c for c in v["checks"] if c["name"] == "lmi_common_lyapunov")["evidence"]
+    lmi["vertex_damping"] = np.linspace(lo, hi, n).tolist()
+    _range(v)["dampings"] = [lo, hi]
+    for cell in _range(v)["cells"]:
+        cell["dampings"] = [lo, hi]
+
+
+def test_relabelled_damping_ends_are_refused(honest, tmp_path):
+    forged = copy.deepcopy(honest)
+    _relabel_dampings(forged, 0.2, 1.5)  # claims B_max = 1.5 with B_max = 1.0's matrices
+    failures = _refusals(tmp_path, forged)
+    assert any("vertex B = 1.5: the recorded matrix differs from the spec's loop" in line for line in failures), failures
+    assert any(line.startswith("FAIL piece 0") and "A at B = 1.5: the recorded polynomial" in line
+               for line in failures), failures
+
+
+def test_an_unstable_damping_range_relabelled_as_stable_is_refused(honest, tmp_path):
+    forged = copy.deepcopy(honest)
+    _relabel_dampings(forged, 0.02, 1.0)  # [0.2, 1.0]'s certificate claimed for [0.02, 1.0]
+    # the oracle, independent of the checker: the graph's own matrices of the forged spec at B = 0.02
+    claimed = spec_from_mapping(forged["provenance"]["spec"])
+    lo, hi = claimed.environment.stiffness_range
+    k = np.geomspace(lo, hi, 40)
+    radius = float(np.max(spectral_radii(transition_matrices(claimed, k, np.full(k.size, 0.02)))))
+    assert radius > 1.0  # the loop with B = 0.02 is unstable somewhere in the range
+    failures = _refusals(tmp_path, forged)
+    assert any("vertex B = 0.02: the recorded matrix differs from the spec's loop" in line for line in failures)
+    assert any("A at B = 0.02: the recorded polynomial" in line for line in failures), failures
+    # and what the checker proves is its own loop's: the recorded P does not make B = 0.02's matrix fall
+    assert any("vertex B = 0.02: max eig(AᵀPA - rho² P)" in line and "is not <" in line for line in failures)
+    assert any(line.startswith("FAIL cell ") and "max eig(AᵀPA" in line for line in failures), failures
+
+
+def _relabel_box(v: dict, name: str, new: float) -> None:
+    """The tolerance of factor ``name`` is ``new`` everywhere: each interval's ends mapped linearly from
+    [1 - t, 1 + t] onto [1 - new, 1 + new] (the box's own ends exactly), so the cells still cover it."""
+    t = float(v["provenance"]["spec"]["uncertainty"][name])
+    v["provenance"]["spec"]["uncertainty"][name] = new
+
+    def moved(x: float) -> float:
+        return 1.0 - new if x == 1.0 - t else 1.0 + new if x == 1.0 + t else 1.0 + (x - 1.0) * new / t
+
+    ev = _range(v)
+    ev["plant_box"][name] = [moved(x) for x in ev["plant_box"][name]]
+    for record in [*ev["cells"], *ev["pieces"]]:
+        record["plant_box"][name] = [moved(x) for x in record["plant_box"][name]]
+
+
+def test_relabelled_tolerance_bounds_are_refused(honest, tmp_path):
+    forged = copy.deepcopy(honest)
+    _relabel_box(forged, "inertia", 0.04)  # claims ±4 % of J with ±2 %'s polynomial
+    failures = _refusals(tmp_path, forged)
+    assert any(line.startswith("FAIL piece 0") and "the recorded polynomial at" in line
+               and ("inertia x 0.96" in line or "inertia x 1.04" in line) for line in failures), failures
+    assert not [line for line in failures if line.startswith("FAIL point")]  # the points are of the nominal plant
+
+
+def test_relabelled_stiffness_ranges_are_refused(honest, tmp_path):
+    forged = copy.deepcopy(honest)
+    power = math.log(200.0) / math.log(100.0)  # [1, 100] -> [1, 200], log-affinely: the cells still cover it
+
+    def moved(k: float) -> float:
+        return 200.0 if k == 100.0 else 1.0 if k == 1.0 else k ** power
+
+    forged["provenance"]["spec"]["environment"]["stiffness_range"] = [1.0, 200.0]
+    for p in _points(forged):
+        p["env_stiffness"] = moved(p["env_stiffness"])
+    ev = _range(forged)
+    ev["stiffness_range"] = [moved(k) for k in ev["stiffness_range"]]
+    for record in [*ev["cells"], *ev["pieces"]]:
+        record["stiffness"] = [moved(k) for k in record["stiffness"]]
+    failures = _refusals(tmp_path, forged)
+    assert any(line.startswith("FAIL point 1 (K_e = 200.0)") and "the recorded matrix differs" in line
+               for line in failures), failures
+    assert any(line.startswith("FAIL piece 0 (K_e in [1, ") and "the recorded polynomial at" in line
+               for line in failures), failures
+
+
+def test_a_scaled_polynomial_piece_is_refused(honest, tmp_path):
+    forged = copy.deepcopy(honest)
+    for poly in _range(forged)["pieces"][0]["polynomials"]:
+        for term in poly["terms"]:
+            term[1] *= 0.9999  # a slightly faster loop: the cells' P's still hold for it
+    failures = _refusals(tmp_path, forged)
+    assert any(line.startswith("FAIL piece 0") and "A at B = 0.2: the recorded polynomial" in line
+               and "relative to its largest entry" in line for line in failures), failures
+    # the cells are proved on the checker's own polynomial, and say their piece is not the loop
+    assert any(line.startswith("FAIL cell 0") and "its piece 0 is not the spec's loop" in line for line in failures)
+    assert not [line for line in failures if "max eig" in line]
+
+
+def test_a_scaled_vertex_matrix_is_refused(honest, tmp_path):
+    forged = copy.deepcopy(honest)
+    A = np.array(_points(forged)[0]["vertex_matrices"][1])
+    _points(forged)[0]["vertex_matrices"][1] = (0.999 * A).tolist()  # contracts faster: P still holds for it
+    failures = _refusals(tmp_path, forged)
+    assert failures == [line for line in failures if line.startswith(("FAIL point 0", "FAIL verdict"))], failures
+    assert any("vertex B = 0.6: the recorded matrix differs from the spec's loop by 0.001" in line
+               for line in failures), failures
+
+
+def test_a_spec_edited_to_another_plant_is_refused(honest, tmp_path):
+    forged = copy.deepcopy(honest)
+    forged["provenance"]["spec"]["motor"]["inertia"] *= 1.5  # the certificate left as it was
+    failures = _refusals(tmp_path, forged)
+    assert any(line.startswith("FAIL point 0") and "the recorded matrix differs from the spec's loop" in line
+               for line in failures), failures
+    assert any(line.startswith("FAIL piece 0") and "the recorded polynomial at" in line for line in failures)
+
+
+def test_the_refusal_names_the_entry_the_value_found_and_the_spec_s():
+    from fuzzimp.certificate import _tie, _tie_text
+
+    own = np.array([[[1.0, 2.0], [0.0, 4.0]]])
+    found = own.copy()
+    found[0, 1, 1] = 4.02
+    deviation, p, entry = _tie(found, own, ("a", "b"), ("a", "b"))
+    assert p == 0 and abs(deviation - 0.005) < 1e-15 and deviation > TIE_RTOL
+    assert _tie_text(deviation, entry) == ("differs from the spec's loop by 0.005 relative to its largest entry (entry "
+                                           "b <- b: recorded 4.02, the spec's loop 4), more than TIE_RTOL = 1e-09")
