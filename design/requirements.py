@@ -361,6 +361,8 @@ GOALS = (
          "steady-state force error |T_L − T_d|", absolute=True),
     Goal("peak_torque", "peak_torque", "peak_weight", "N m", "peak contact torque"),
     Goal("iae", "iae", "iae_weight", "N m s", "integral of absolute force error"),
+    Goal("max_contact_loss", "contact_loss_time", "contact_loss_weight", "s",
+         "time out of contact after first contact"),
 )
 _GOALS = {g.name: g for g in GOALS}
 

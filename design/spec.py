@@ -265,17 +265,25 @@ class Goals:
     steady_state_error: float = 0.001  # [N m] |T* − T_d|: the final value the press settles to (finite press: at its end)
     peak_torque: float = 0.075  # [N m]
     iae: float = 0.05  # [N m s] ∫|T_L − T_d| dt over the press phase
+    # [s] time without contact force (θ <= θ_e or T_L = 0) after first contact, over the whole press
+    # (the window and the future after it); 0: the tool must never leave the part (polishing, moulding)
+    max_contact_loss: float = 0.0
     # Objective weights of the design optimisation (each goal's value divided by its limit).
     overshoot_weight: float = 0.0
     settling_weight: float = 0.0
     steady_state_weight: float = 0.0
     peak_weight: float = 0.0
     iae_weight: float = 1.0
+    contact_loss_weight: float = 0.0  # needs max_contact_loss > 0 (the value is divided by the limit)
 
     def __post_init__(self) -> None:
         require_positive(self, "max_overshoot_pct", "settling_time", "steady_state_error", "peak_torque", "iae")
-        require_nonnegative(self, "overshoot_weight", "settling_weight", "steady_state_weight", "peak_weight",
-                            "iae_weight")
+        require_nonnegative(self, "max_contact_loss", "overshoot_weight", "settling_weight", "steady_state_weight",
+                            "peak_weight", "iae_weight", "contact_loss_weight")
+        if self.contact_loss_weight > 0 and self.max_contact_loss == 0:
+            raise SpecError(field_name(self, "contact_loss_weight"), self.contact_loss_weight,
+                            "0 while goals.max_contact_loss = 0 (the objective divides each goal by its limit; "
+                            "a zero limit is a constraint, not a term: set a limit > 0 to weigh it)")
 
 
 @dataclass(frozen=True, slots=True)

@@ -21,7 +21,14 @@ sensitivities give exactly (a.e.):
 * settling time: the last crossing of the ±2 % band, linearly interpolated between samples (its
   gradient by the implicit-function rule at the crossing);
 * steady-state error: |T* - T_d| with T* the loop's final value, algebraic in the parameters
-  (:func:`design.simulation.tail.equilibrium_torque_function`; its exact Jacobian from CasADi).
+  (:func:`design.simulation.tail.equilibrium_torque_function`; its exact Jacobian from CasADi);
+* time out of contact: the window's samples without contact force after first contact, times
+  T_s, plus T_s (1 - T_min/T_d) with T_min the force's minimum after the first impact's peak (the
+  gradient at the argmin): a press in contact climbs towards the bounce its dip is closest to.
+
+Each goal's surrogate is a record of :data:`_SURROGATES`; a goal of ``requirements.GOALS``
+without one is an import error, and asking for an unknown goal is a KeyError, never another
+goal's surrogate.
 
 Every point the search ends at is then **judged** like any other run: simulated with its
 whole-press tail and measured by :func:`design.simulation.metrics.force_metrics`, the metric the
@@ -37,7 +44,7 @@ from __future__ import annotations
 import functools
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -51,13 +58,14 @@ from fuzzimp.design.requirements import (
     GOALS,
     LAW_TOLERANCES,
     Goal,
+    goal as requirement_goal,
     PlantCase,
     case_columns,
     factor_parameters,
     goal_value,
     tolerance_fields,
 )
-from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
+from fuzzimp.design.simulation.metrics import SETTLING_BAND, first_impact_peak, force_metrics
 from fuzzimp.design.simulation.simulate import (
     ROLLOUT_BLOCK,
     _padded,
@@ -70,7 +78,7 @@ from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
 from fuzzimp.executor import executor_for
 from fuzzimp.limits import charge
 
-__all__ = ["SearchBox", "SearchResult", "starts_in_turn", "worst_case_search"]
+__all__ = ["SearchBox", "SearchResult", "starts_in_turn", "surrogate_of", "worst_case_search"]
 
 
 def starts_in_turn(groups: Sequence[Sequence[PlantCase]], n: int) -> list[PlantCase]:
@@ -237,34 +245,38 @@ def _phase(loop: _Loop, T: np.ndarray) -> np.ndarray:
     return np.flatnonzero((t >= start) & (t < loop.ref.press_end))
 
 
-def _surrogate(goal: Goal, loop: _Loop, p: np.ndarray, T: np.ndarray, dT: np.ndarray) -> tuple[float, np.ndarray]:
-    """The goal's smooth-enough value from the window and its gradient to the seeded parameters."""
-    target, h = loop.target, loop.h
-    phase = _phase(loop, T)
+def _peak_surrogate(loop: _Loop, p, T, dT, phase) -> tuple[float, np.ndarray]:
+    k = int(np.argmax(T))
+    return float(T[k]), dT[k]
+
+
+def _overshoot_surrogate(loop: _Loop, p, T, dT, phase) -> tuple[float, np.ndarray]:
+    k = phase[int(np.argmax(T[phase]))]
+    return 100.0 * (T[k] / loop.target - 1.0), 100.0 * dT[k] / loop.target
+
+
+def _iae_surrogate(loop: _Loop, p, T, dT, phase) -> tuple[float, np.ndarray]:
+    h = loop.h
+    e = T[phase] - loop.target
+    w = np.full(phase.size, h)
+    w[[0, -1]] = 0.5 * h
+    return float(np.sum(w * np.abs(e))), (w * np.sign(e)) @ dT[phase]
+
+
+def _steady_state_surrogate(loop: _Loop, p, T, dT, phase) -> tuple[float, np.ndarray]:
+    target = loop.target
+    if not loop.whole_press:
+        e = T[phase[-1]] - target
+        return abs(e), np.sign(e) * dT[phase[-1]]
+    value, grad = loop.final_value(p)
+    return abs(value - target), np.sign(value - target) * grad
+
+
+def _settling_surrogate(loop: _Loop, p, T, dT, phase) -> tuple[float, np.ndarray]:
+    h = loop.h
     zero = np.zeros(dT.shape[1])
-    if phase.size < 2:
-        return 0.0, zero
-    name = goal.name
-    if name in ("max_overshoot_pct", "peak_torque"):
-        idx = phase if name == "max_overshoot_pct" else np.arange(T.size)
-        k = idx[int(np.argmax(T[idx]))]
-        if name == "peak_torque":
-            return float(T[k]), dT[k]
-        return 100.0 * (T[k] / target - 1.0), 100.0 * dT[k] / target
-    if name == "iae":
-        e = T[phase] - target
-        w = np.full(phase.size, h)
-        w[[0, -1]] = 0.5 * h
-        return float(np.sum(w * np.abs(e))), (w * np.sign(e)) @ dT[phase]
-    if name == "steady_state_error":
-        if not loop.whole_press:
-            e = T[phase[-1]] - target
-            return abs(e), np.sign(e) * dT[phase[-1]]
-        value, grad = loop.final_value(p)
-        return abs(value - target), np.sign(value - target) * grad
-    # settling time: the last crossing of the band, between samples k and k + 1
-    band = SETTLING_BAND * abs(target)
-    e = T[phase] - target
+    band = SETTLING_BAND * abs(loop.target)
+    e = T[phase] - loop.target
     outside = np.flatnonzero(np.abs(e) > band)
     if outside.size == 0 or outside[-1] == phase.size - 1:
         value = 0.0 if outside.size == 0 else (phase.size - 1) * h
@@ -278,11 +290,81 @@ def _surrogate(goal: Goal, loop: _Loop, p: np.ndarray, T: np.ndarray, dT: np.nda
     return (k + frac) * h, h * dfrac
 
 
+def _contact_loss_surrogate(loop: _Loop, p, T, dT, phase) -> tuple[float, np.ndarray]:
+    """The window's samples without contact force after the first impact, times T_s, plus
+    T_s (1 − T_min/T_d) with T_min the force's minimum from the first impact's peak to the press
+    end (:func:`~fuzzimp.design.simulation.metrics.first_impact_peak`): where the tool stays in
+    contact the count is 0 and the climb descends the dip towards a bounce (gradient at the
+    argmin); once it bounces T_min = 0, the surrogate is flat in it and the judge measures the
+    bounce. Never below the window's time out of contact."""
+    h = loop.h
+    hold = phase[phase >= first_impact_peak(T, int(phase[0]))]
+    if hold.size == 0:  # still rising at the press end
+        hold = phase[-1:]
+    lost = float(np.count_nonzero(T[hold] <= 0.0)) * h
+    k = hold[int(np.argmin(T[hold]))]
+    dip = max(0.0, 1.0 - T[k] / loop.target)
+    grad = -h * dT[k] / loop.target if T[k] > 0.0 else np.zeros(dT.shape[1])
+    return lost + h * dip, grad
+
+
+@dataclass(frozen=True)
+class _Surrogate:
+    """A goal's surrogate ``(loop, p, T, dT, phase) -> (value, gradient)`` and the scale its climb
+    divides by when the goal's limit is 0 (``goals.max_contact_loss = 0``): else the limit."""
+
+    value: Callable[..., tuple[float, np.ndarray]]
+    zero_limit_scale: Callable[[_Loop], float] | None = None
+
+
+_SURROGATES = {
+    "max_overshoot_pct": _Surrogate(_overshoot_surrogate),
+    "peak_torque": _Surrogate(_peak_surrogate),
+    "iae": _Surrogate(_iae_surrogate),
+    "steady_state_error": _Surrogate(_steady_state_surrogate),
+    "settling_time": _Surrogate(_settling_surrogate),
+    "max_contact_loss": _Surrogate(_contact_loss_surrogate, lambda loop: loop.h),  # one sample out of contact
+}
+_UNCOVERED = [g.name for g in GOALS if g.name not in _SURROGATES]
+if _UNCOVERED:  # a goal added to requirements.GOALS without a surrogate is an error here, at import
+    raise ImportError(f"design.optimisation.adversarial has no surrogate for the goal(s) {_UNCOVERED}: add one to "
+                      "_SURROGATES (a goal the search climbs by another goal's surrogate is not searched)")
+
+
+def surrogate_of(goal: Goal) -> _Surrogate:
+    """The search's surrogate of ``goal``; KeyError naming the goal if it has none."""
+    try:
+        return _SURROGATES[goal.name]
+    except KeyError:
+        raise KeyError(f"the worst-case search has no surrogate for the goal {goal.name!r} (it has "
+                       f"{', '.join(_SURROGATES)})") from None
+
+
+def _surrogate(goal: Goal, loop: _Loop, p: np.ndarray, T: np.ndarray, dT: np.ndarray) -> tuple[float, np.ndarray]:
+    """The goal's smooth-enough value from the window and its gradient to the seeded parameters."""
+    surrogate = surrogate_of(goal)
+    phase = _phase(loop, T)
+    if phase.size < 2:
+        return 0.0, np.zeros(dT.shape[1])
+    return surrogate.value(loop, p, T, dT, phase)
+
+
+def _climb_scale(goal: Goal, loop: _Loop) -> float:
+    """What a climb divides the goal's value by: its limit, or its surrogate's own scale for a zero limit."""
+    limit = goal.limit(loop.spec.goals)
+    if limit > 0.0:
+        return limit
+    zero = surrogate_of(goal).zero_limit_scale
+    if zero is None:
+        raise ValueError(f"goal {goal.name!r} has limit 0 and its surrogate no scale for it")
+    return zero(loop)
+
+
 def _climb(goal: Goal, loop: _Loop, box: SearchBox, start: np.ndarray, budget: list[int]) -> tuple[np.ndarray, float]:
     """Bounded L-BFGS from ``start`` on the goal's surrogate (maximised); the point and its value."""
     from scipy.optimize import minimize
 
-    scale = max(goal.limit(loop.spec.goals), 1e-300)
+    scale = _climb_scale(goal, loop)
 
     def negative(z):
         budget[0] += 1
@@ -308,7 +390,7 @@ def _loop_for(spec: Spec) -> _Loop:
 def _climb_task(spec_mapping: dict, goal_name: str, start: PlantCase) -> tuple[np.ndarray, float, int]:
     """One climb (here or on a cluster worker): where it ended, its surrogate there, its rollouts."""
     spec = spec_from_mapping(spec_mapping)
-    goal = next(g for g in GOALS if g.name == goal_name)
+    goal = requirement_goal(goal_name)
     box, budget = SearchBox.of(spec), [0]
     z, surrogate = _climb(goal, _loop_for(spec), box, box.point(start), budget)
     return z, surrogate, budget[0]

@@ -41,7 +41,9 @@ class GoalValue:
     """A goal measured on one case.
 
     ``value`` is inf when the metric is undefined (no contact, never settles);
-    ``margin = 1 − value/limit`` (> 0: met with that fraction to spare; < 0: violated).
+    ``margin = 1 − value/limit`` (> 0: met with that fraction to spare; < 0: violated). A zero
+    limit (``goals.max_contact_loss = 0``: none allowed) has ratio 0 when the value is 0 and inf
+    otherwise.
     """
 
     goal: str
@@ -55,7 +57,14 @@ class GoalValue:
 
     @property
     def ratio(self) -> float:
-        return self.value / self.limit
+        return _ratio(self.value, self.limit)
+
+
+def _ratio(value: float, limit: float) -> float:
+    """value / limit; with a zero limit 0 if the value is 0 too, else inf (any violates it)."""
+    if limit == 0.0:
+        return 0.0 if value <= 0.0 else math.inf
+    return value / limit
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,7 +92,7 @@ def _goal_values(goals: Goals, metrics) -> tuple[GoalValue, ...]:
     out = []
     for g in GOALS:
         value, limit = goal_value(metrics, g), g.limit(goals)
-        out.append(GoalValue(g.name, value, limit, 1.0 - value / limit))
+        out.append(GoalValue(g.name, value, limit, 1.0 - _ratio(value, limit)))
     return tuple(out)
 
 

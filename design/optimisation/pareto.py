@@ -60,7 +60,7 @@ def parse_goal_pair(text: str, field: str = "--pareto") -> tuple[str, str]:
     >>> parse_goal_pair("iae")
     Traceback (most recent call last):
     ...
-    fuzzimp.errors.SpecError: --pareto = 'iae' is invalid: expected two different goals GOAL_A,GOAL_B from max_overshoot_pct, settling_time, steady_state_error, peak_torque, iae
+    fuzzimp.errors.SpecError: --pareto = 'iae' is invalid: expected two different goals GOAL_A,GOAL_B from max_overshoot_pct, settling_time, steady_state_error, peak_torque, iae, max_contact_loss
     """
     names = [part.strip() for part in str(text).split(",")]
     allowed = ", ".join(g.name for g in GOALS)

@@ -88,6 +88,17 @@ class NlpSettings:
         δ / T_d of sqrt(e² + δ²) ≈ |e|: adds at most δ · press time to the IAE.
     settling_surrogate_width : float
         Width of the sigmoid counting time outside the band (the objective's settling term only).
+    contact_floor : float
+        With ``goals.max_contact_loss = 0`` the NLP keeps the contact force at or above this
+        fraction of T_d from the first impact's peak to the press end (the re-check counts the
+        samples at 0): room for the smooth operators and the latch timing the NLP does not see.
+    contact_watch : float
+        A case gets those rows for a round only when its force at the round's start dips below
+        this fraction of T_d after the first impact: rows far from binding only perturb IPOPT's
+        path (measured on the test suite's fast problem: rows never active, its minimum force
+        0.58 T_d and more, moved its design from feasible to a settling violation). A case that
+        moves towards a bounce within a round is judged by the re-check, and the next round's
+        windows, from that design, give it its rows.
     eq22_margin : float
         The NLP asks B_low >= (1 + margin) B_required, so IPOPT's acceptable violation stays inside.
     decay_margin : float
@@ -112,6 +123,8 @@ class NlpSettings:
     contact_allowance: float = 0.05
     iae_smoothing: float = 1e-4
     settling_surrogate_width: float = 0.1
+    contact_floor: float = 0.1
+    contact_watch: float = 0.5
     eq22_margin: float = 0.005
     decay_margin: float = 0.01
     jacobian: str = "sensitivity"
@@ -123,6 +136,9 @@ class NlpSettings:
         _require(p + "goal_margin", self.goal_margin, 0.0 <= self.goal_margin < 0.2, "a fraction in [0, 0.2)")
         _require(p + "aggregate_chunk", self.aggregate_chunk,
                  isinstance(self.aggregate_chunk, int) and self.aggregate_chunk >= 0, "an integer >= 0")
+        _require(p + "contact_floor", self.contact_floor, 0.0 <= self.contact_floor < 1.0, "a fraction in [0, 1)")
+        _require(p + "contact_watch", self.contact_watch, self.contact_floor <= self.contact_watch,
+                 f"a fraction >= contact_floor ({self.contact_floor})")
         for name in ("ks_sharpness", "contact_allowance", "iae_smoothing", "settling_surrogate_width"):
             value = getattr(self, name)
             _require(p + name, value, value > 0, "a number > 0")

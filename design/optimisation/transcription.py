@@ -23,6 +23,12 @@ Rows (``g``), each divided by its limit so that it is O(1):
   window's last samples (which a slow mode can leave short of T*). A finite press (retract)
   uses its error when it ends;
 * IAE: ``h Σ_trapezoid sqrt((T_k − T_d)² + δ²) / IAE_max <= 1`` (δ = ``iae_smoothing`` T_d);
+* contact held (``goals.max_contact_loss = 0``): ``KS_c(−T_k / T_d) <= −contact_floor`` over the
+  chunks from the first impact's peak (:func:`design.simulation.metrics.first_impact_peak` of the
+  start simulation) to the press end: the force's soft minimum after the impact stays above a
+  floor, so no sample loses contact (before the peak the force is rising). Only for a case whose
+  force at the round's start dips below ``contact_watch`` T_d after the impact; a positive limit
+  is judged by the re-check only (a time out of contact is a count of samples, no gradient);
 * eq. (22) at every scenario stiffness: ``log(B_low / B_req(M_t, K_t, K_e)) >= log(1 + ``eq22_margin``)``
   (if ``design.stability = "eq22"``; B_req with the conservative smoothing of
   :func:`fuzzimp.design.requirements.eq22_required_damping_smooth`);
@@ -68,7 +74,7 @@ from fuzzimp.design.model.loop import (
     loop_parameters,
     loop_structure,
 )
-from fuzzimp.design.simulation.metrics import SETTLING_BAND, STEADY_FRACTION
+from fuzzimp.design.simulation.metrics import SETTLING_BAND, STEADY_FRACTION, first_impact_peak
 from fuzzimp.design.simulation.native import batch_threads
 from fuzzimp.design.optimisation.space import DesignSpace
 from fuzzimp.design.requirements import (
@@ -137,6 +143,7 @@ class CaseWindows:
     peak_start: int  # first sample of the peak rows
     settle_start: int  # first sample of the settling rows
     target: float  # T_d at the end of the press [N m]
+    hold_start: int = -1  # first sample of the contact rows: the first impact's peak (-1: none)
 
 
 def horizon_samples(spec: Spec) -> int:
@@ -177,10 +184,18 @@ def case_windows(spec: Spec, scenarios: Sequence[PlantCase], horizon_samples: in
         latest = press_end - max(1, int(math.ceil(STEADY_FRACTION * n_phase)))
         settle_start = min(latest, max(k_phase, k_phase + n_settle - allowance))
         target = float(ref.signals[3, press_end - 1])
+        # No contact at the start point: no impact to hold from (the other rows bring it about);
+        # a force that stays well above the floor gets no rows this round (settings.contact_watch)
+        hold_start = -1
+        if k_contact is not None:
+            peak = first_impact_peak(batch.torque[j], k_phase)
+            dip = float(np.min(batch.torque[j][peak:press_end], initial=math.inf))
+            if dip < settings.contact_watch * abs(target):
+                hold_start = peak
         out.append(CaseWindows(
             contact_time=float(ref.time[k_contact]) if k_contact is not None else math.nan,
             phase_start=k_phase, phase_end=press_end, peak_start=peak_start,
-            settle_start=settle_start, target=target))
+            settle_start=settle_start, target=target, hold_start=hold_start))
     return tuple(out)
 
 
@@ -338,6 +353,7 @@ class _Limits:
     tight: float
     h: float
     weights: dict[str, float]
+    contact_loss: float = 0.0  # [s] goals.max_contact_loss (0: the contact rows hold the force up)
 
     @classmethod
     def of(cls, spec: Spec, settings: NlpSettings) -> _Limits:
@@ -346,7 +362,7 @@ class _Limits:
             ("w_overshoot", "overshoot_weight"), ("w_settling", "settling_weight"), ("w_sse", "steady_state_weight"),
             ("w_peak", "peak_weight"), ("w_iae", "iae_weight"))}
         return cls(g.peak_torque * tight, g.max_overshoot_pct * tight, g.steady_state_error * tight, g.iae * tight,
-                   g.settling_time, tight, spec.controller.sample_time, weights)
+                   g.settling_time, tight, spec.controller.sample_time, weights, g.max_contact_loss)
 
 
 class _Rows:
@@ -429,6 +445,19 @@ def _iae_row(rows: _Rows, j: int, phase: ca.MX, win: CaseWindows, lim: _Limits, 
     return iae
 
 
+def _contact_rows(rows: _Rows, j: int, T: ca.MX, win: CaseWindows, lim: _Limits, settings: NlpSettings) -> None:
+    """Contact held after the first impact (``goals.max_contact_loss = 0``): the soft minimum of
+    T_k / T_d per chunk, from the first impact's peak to the press end, at least ``contact_floor``."""
+    if lim.contact_loss > 0.0 or not 0 <= win.hold_start < win.phase_end:
+        return
+    force = T[win.hold_start:win.phase_end] / abs(win.target)
+    chunk, rho = settings.aggregate_chunk, settings.ks_sharpness
+    if chunk:
+        rows.add("contact_hold", j, chunked_max(-force, chunk, rho), -ca.inf, -settings.contact_floor)
+    else:
+        rows.add("contact_hold", j, force, settings.contact_floor, ca.inf)
+
+
 def _eq22_rows(rows: _Rows, spec: Spec, stiffness: Sequence[float], parameter: Callable[[str], ca.MX],
                settings: NlpSettings) -> list[ca.MX]:
     """Eq. (22) at every case stiffness on the lowest damping the law can reach; returns the margins."""
@@ -476,8 +505,8 @@ def transcribe(spec: Spec, space: DesignSpace, cases: Sequence[PlantCase], windo
     """Build the NLP for ``cases`` with windows fixed from a start simulation.
 
     The rows per case come from one builder per goal (:func:`_peak_rows`,
-    :func:`_settling_rows`, :func:`_steady_state_rows`, :func:`_iae_row`) and the objective's
-    epigraph; then eq. (22) and the parameter rows; the module docstring lists them all.
+    :func:`_settling_rows`, :func:`_steady_state_rows`, :func:`_iae_row`, :func:`_contact_rows`)
+    and the objective's epigraph; then eq. (22) and the parameter rows; the module docstring lists them all.
 
     Parameters
     ----------
@@ -542,6 +571,7 @@ def transcribe(spec: Spec, space: DesignSpace, cases: Sequence[PlantCase], windo
             e = X[layout["sse"]][j]
             rows.add("sse_epigraph", j, ca.vertcat(sse / lim.sse - e, -sse / lim.sse - e), -ca.inf, 0.0)
         iae = _iae_row(rows, j, phase, win, lim, settings)
+        _contact_rows(rows, j, T, win, lim, settings)
         outside = 1.0 / (1.0 + ca.exp(-((phase / band) ** 2 - 1.0) / settings.settling_surrogate_width))
         settle_surrogate = lim.h * ca.sum1(outside) / lim.settling_time
         J = w["w_peak"] * sigma[j] + w["w_iae"] * iae / lim.iae + w["w_settling"] * settle_surrogate

@@ -10,6 +10,12 @@ window's samples are joined by the run's future in closed form (:mod:`design.sim
 * settling is the last instant the force is outside the band over the infinite future (nan if
   T* itself is outside: it never settles);
 * the peak torque and the overshoot include the future's largest torque;
+* the time out of contact after first contact (no contact force: θ <= θ_e, or T_L = 0 with a
+  damped surface the tool retreats from faster than it recovers) adds the future's, which the
+  tail gives exactly: its predicted samples are proved in contact for ever, or it is invalid
+  (then the whole-press time out of contact is undefined too). It is counted at the
+  controller's samples (T_s): a separation that begins and ends between two samples in contact
+  is not seen (the design NLP keeps the force above a floor, docs/design.md);
 * rise time, impact peak and IAE are transient measures of the simulated window (over an
   infinite press with a static error the IAE would diverge).
 
@@ -31,8 +37,8 @@ import numpy as np
 from fuzzimp.design.simulation.simulate import TimeResponse
 from fuzzimp.design.simulation.tail import invalid_tail
 
-__all__ = ["StepInfo", "ForceMetrics", "step_info", "force_metrics", "SETTLING_BAND", "IMPACT_WINDOW",
-           "FINITE_PRESS"]
+__all__ = ["StepInfo", "ForceMetrics", "step_info", "force_metrics", "window_contact_loss", "first_impact_peak",
+           "SETTLING_BAND", "IMPACT_WINDOW", "FINITE_PRESS"]
 
 SETTLING_BAND = 0.02  # ±2 % of the target
 RISE_LIMITS = (0.1, 0.9)
@@ -126,7 +132,7 @@ class ForceMetrics:
     steady_state_error: float  # T* − T_d: the final value (finite press: the error when it ends)
     iae: float  # over the simulated press
     ise: float
-    contact_loss_time: float  # time spent out of contact during the press phase after first contact
+    contact_loss_time: float  # [s] without contact force after first contact, whole press (nan: future unknown)
     release_time: float  # from the end of the press phase to loss of contact (retract), else nan
     final_torque: float = math.nan  # T*, the limit of the contact torque [N m]
     window_error: float = math.nan  # T − T_d at the last simulated press sample [N m]
@@ -150,6 +156,47 @@ def _settling(phase_time: np.ndarray, torque: np.ndarray, target: float, band: f
     if outside.size == 0:
         return 0.0
     return float(phase_time[outside[-1]]) + h - phase_start
+
+
+def first_impact_peak(torque: np.ndarray, contact_index: int) -> int:
+    """Index of the first impact's peak: the first sample from ``contact_index`` on after which the
+    contact torque stops rising (the last sample if it never does).
+
+    Before it the force is rising from first contact, so contact can only be lost after it: the
+    time out of contact is 0 exactly when the force stays above 0 from there to the press end.
+    The worst-case search's surrogate of the contact-loss goal and the design NLP's contact rows
+    measure the force's minimum from here.
+
+    Examples
+    --------
+    >>> first_impact_peak(np.array([0.0, 0.0, 0.01, 0.04, 0.05, 0.03, 0.0, 0.02]), 2)
+    4
+    """
+    T = np.asarray(torque, float)
+    falling = np.flatnonzero(np.diff(T[contact_index:]) < 0.0)
+    return contact_index + int(falling[0]) if falling.size else T.size - 1
+
+
+def window_contact_loss(time: np.ndarray, in_contact: np.ndarray, torque: np.ndarray, in_phase: np.ndarray,
+                        contact_time: float) -> float:
+    """Time [s] of the press phase's samples from first contact on without contact force
+    (θ <= θ_e or T_L <= 0), each sample counting until the next; nan if it never touched.
+
+    Examples
+    --------
+    Contact from 0.1 s, lost at 0.3 s and regained at 0.35 s (1 ms samples): 50 ms out of contact.
+
+    >>> t = np.arange(1000) * 1e-3
+    >>> touching = ((t >= 0.1) & ~((t >= 0.3) & (t < 0.35))).astype(float)
+    >>> round(window_contact_loss(t, touching, 0.05 * touching, t >= 0.0, 0.1), 12)
+    0.05
+    """
+    if not math.isfinite(contact_time):
+        return math.nan
+    h = float(time[1] - time[0]) if time.size > 1 else 0.0
+    dt = np.diff(time, append=time[-1] + h)
+    off = (in_contact < 0.5) | (torque <= 0.0)
+    return float(np.sum(dt[in_phase & (time >= contact_time) & off]))
 
 
 def force_metrics(response: TimeResponse) -> ForceMetrics:
@@ -191,6 +238,7 @@ def force_metrics(response: TimeResponse) -> ForceMetrics:
     if finite_press:
         settling, sse, peak, phase_peak = info.settling_time, window_error, float(torque.max()), info.peak
         final, certified, status, why = float(phase_T[-1]), nan, FINITE_PRESS, ""
+        future_loss = 0.0  # the press ends inside the window
     else:
         tail = response.tails[0] if response.tails else invalid_tail("simulated without its whole-press tail")
         future = tail.analyse(target, band)
@@ -201,8 +249,9 @@ def force_metrics(response: TimeResponse) -> ForceMetrics:
                         if future.settles else nan)
             peak = max(float(torque.max()), future.peak)
             phase_peak = max(info.peak, future.peak)
+            future_loss = future.contact_loss
         else:
-            final = certified = sse = settling = peak = phase_peak = nan
+            final = certified = sse = settling = peak = phase_peak = future_loss = nan
             status, why = future.status, future.reason
     overshoot = max(0.0, (phase_peak / target - 1.0) * 100.0) if math.isfinite(phase_peak) else nan
     if math.isfinite(contact_time):
@@ -210,9 +259,7 @@ def force_metrics(response: TimeResponse) -> ForceMetrics:
         impact = float(torque[window].max())
     else:
         impact = nan
-    after_contact = in_phase & (t >= (contact_time if math.isfinite(contact_time) else phase_start))
-    dt = np.diff(t, append=t[-1] + h)
-    loss = float(np.sum(dt[after_contact & (response.in_contact < 0.5)]))
+    loss = window_contact_loss(t, response.in_contact, torque, in_phase, contact_time) + future_loss
     release = nan
     if ref.press_end < t[-1]:
         after = np.flatnonzero((t >= ref.press_end) & (response.in_contact < 0.5))

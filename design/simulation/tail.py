@@ -13,7 +13,9 @@ equilibrium. :func:`whole_press_tail` builds that model at the end of a simulate
 * the **final value** T* (the steady-state force: a limit, not a window mean);
 * the **last instant outside the band** over the infinite future, and whether T* itself lies
   inside it (if not, the force never settles);
-* the **largest torque** of the future (an upper bound on it where the supremum is not reached).
+* the **largest torque** of the future (an upper bound on it where the supremum is not reached);
+* the **time out of contact** in the future: a valid answer keeps every predicted sample in
+  contact (with positive force), so only the samples simulated after the window can add to it.
 
 How the infinite future is covered
 ----------------------------------
@@ -143,6 +145,12 @@ class TailAnalysis:
         from below without being reached).
     certified_time : float
         Time [s] from which the Lyapunov bound, not enumeration, covers the future.
+    contact_loss : float
+        Time [s] of the future without contact force (T_L <= 0, which θ <= θ_e implies): the
+        samples the nonlinear loop simulated after the window (padding, witness continuation)
+        that had none, times T_s. A predicted sample is in contact by construction: one that
+        leaves it makes the analysis invalid, and the Lyapunov bound proves every later one in
+        contact before enumeration stops.
     """
 
     valid: bool
@@ -153,11 +161,12 @@ class TailAnalysis:
     last_outside: float
     peak: float
     certified_time: float
+    contact_loss: float = math.nan
 
 
 def _invalid_analysis(reason: str, status: str = "") -> TailAnalysis:
     nan = math.nan
-    return TailAnalysis(False, reason, status, nan, False, nan, nan, nan)
+    return TailAnalysis(False, reason, status, nan, False, nan, nan, nan, nan)
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -240,6 +249,11 @@ class Tail:
             observed_torque=np.concatenate([self.observed_torque, observed_torque]),
             witness_error=float(witness_error))
 
+    def observed_contact_loss(self) -> float:
+        """Time [s] without contact force over the samples simulated after the window (T_L <= 0;
+        the contact torque of eq. (21) is 0 whenever θ <= θ_e)."""
+        return float(np.count_nonzero(self.observed_torque <= 0.0)) * self.sample_time
+
     def analyse(self, target: float, band: float) -> TailAnalysis:
         """Final value, last band exit and peak of the infinite future for ``target`` ± ``band`` [N m]."""
         if not self.valid:
@@ -294,7 +308,8 @@ class Tail:
                 peak = max(peak, eq[_TORQUE] + s[_TORQUE])  # = peak unless proved by the tolerance
                 certified = t0 + (b + 1) * BLOCK_SAMPLES * h
                 return TailAnalysis(True, "", self.status, float(eq[_TORQUE]), bool(settles),
-                                    math.inf if not settles else last_out, peak, certified)
+                                    math.inf if not settles else last_out, peak, certified,
+                                    self.observed_contact_loss())
         horizon = t0 + blocks * BLOCK_SAMPLES * h
         return _invalid_analysis(f"the future is not bounded by t = {horizon:.6g} s (the force is still within "
                                  f"{s[_TORQUE]:.3g} N m of changing the answer)", self.status)
