@@ -97,6 +97,7 @@ STABILITY_RHO_GAP = 1e-6  # the range certificate's rate where the spec's decay 
 # relabelling or scaling a reviewer tried moves a matrix by 1e-4 or more.
 TIE_RTOL = 1e-9
 TIE_RANDOM_POINTS = 16  # random points of a piece's box (seeded) beside its interpolation grid
+BALANCE_SWEEPS = 50  # Osborne sweeps of a tie's balancing (it settles in a few on the loop's matrices)
 SEGMENT_RTOL = 1e-9  # A (and a lifted piece's G) at interior dampings on the ends' segment, relative
 SEGMENT_DAMPINGS = 5  # interior dampings the segment is checked at, at each of its points
 
@@ -329,12 +330,39 @@ def _close(a: float, b: float) -> bool:
     return abs(a - b) <= RANGE_TOL * max(abs(a), abs(b), 1e-300)
 
 
+def _balancing(matrices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Diagonal scalings (rows, columns) making the entries of a stack of matrices comparable: for a
+    square stack the similarity T⁻¹ A T of Osborne's balancing of Σ|A| (powers of 2, rows and columns
+    of equal norm), so a tie judges every entry near its own size, not only the largest state's
+    (otherwise ones only: a substep's or a stage's rectangular block is compared as it is)."""
+    n, m = matrices.shape[-2:]
+    if n != m:
+        return np.ones(n), np.ones(m)
+    M = np.sum(np.abs(matrices.reshape(-1, n, n)), axis=0)
+    s = np.ones(n)
+    for _ in range(BALANCE_SWEEPS):
+        done = True
+        for i in range(n):
+            B = M * (s[None, :] / s[:, None])
+            c, r = float(np.sum(B[:, i]) - B[i, i]), float(np.sum(B[i, :]) - B[i, i])
+            if c > 0 and r > 0:
+                f = 2.0 ** round(0.5 * math.log2(r / c))
+                if f != 1.0:
+                    s[i] *= f
+                    done = False
+        if done:
+            break
+    return 1.0 / s, s
+
+
 def _tie(recorded: np.ndarray, own: np.ndarray, rows=LOOP_STATES, columns=LOOP_STATES):
     """How far recorded matrices (points, r, c) are from the checker's own: the worst point's largest
-    difference relative to its own largest entry, that point's index and its worst entry's (row,
-    column, recorded value, own value)."""
-    diff = np.abs(recorded - own)
-    scale = np.maximum(np.max(np.abs(own), axis=(1, 2)), 1e-300)
+    difference relative to its own largest entry, both balanced (:func:`_balancing` of the checker's
+    own), that point's index and its worst entry's (row, column, recorded value, own value)."""
+    left, right = _balancing(own)
+    recorded_b, own_b = recorded * left[:, None] * right[None, :], own * left[:, None] * right[None, :]
+    diff = np.abs(recorded_b - own_b)
+    scale = np.maximum(np.max(np.abs(own_b), axis=(1, 2)), 1e-300)
     rel = np.max(diff, axis=(1, 2)) / scale
     p = int(np.argmax(rel))
     i, j = np.unravel_index(int(np.argmax(diff[p])), diff.shape[1:])
@@ -343,8 +371,8 @@ def _tie(recorded: np.ndarray, own: np.ndarray, rows=LOOP_STATES, columns=LOOP_S
 
 def _tie_text(deviation: float, entry: tuple) -> str:
     row, column, found, own = entry
-    return (f"differs from the spec's loop by {deviation:.3g} relative to its largest entry (entry {row} <- {column}: "
-            f"recorded {found:.10g}, the spec's loop {own:.10g}), more than TIE_RTOL = {TIE_RTOL:g}")
+    return (f"differs from the spec's loop by {deviation:.3g} relative to its largest entry, balanced (entry "
+            f"{row} <- {column}: recorded {found:.10g}, the spec's loop {own:.10g}), more than TIE_RTOL = {TIE_RTOL:g}")
 
 
 def _spec_points(spec: dict, loop: SampledLoop) -> tuple[np.ndarray, np.ndarray]:

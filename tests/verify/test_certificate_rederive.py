@@ -276,5 +276,6 @@ def test_the_refusal_names_the_entry_the_value_found_and_the_spec_s():
     found[0, 1, 1] = 4.02
     deviation, p, entry = _tie(found, own, ("a", "b"), ("a", "b"))
     assert p == 0 and abs(deviation - 0.005) < 1e-15 and deviation > TIE_RTOL
-    assert _tie_text(deviation, entry) == ("differs from the spec's loop by 0.005 relative to its largest entry (entry "
-                                           "b <- b: recorded 4.02, the spec's loop 4), more than TIE_RTOL = 1e-09")
+    assert _tie_text(deviation, entry) == ("differs from the spec's loop by 0.005 relative to its largest entry, "
+                                           "balanced (entry b <- b: recorded 4.02, the spec's loop 4), more than "
+                                           "TIE_RTOL = 1e-09")
