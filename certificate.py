@@ -5,9 +5,20 @@ and re-verifies every inequality the LMI check (``lmi_common_lyapunov``, docs/ve
 without CasADi, cvxpy or anything else of the toolkit: an auditor can run this file beside the
 verdict, or read it, and need not trust the solver or the code that called it.
 
+**Nothing recorded about the loop is taken from the record.** The checker builds its own model of
+the sampled contact loop from the spec the verdict records (:mod:`fuzzimp.certificate_loop`:
+plant, transmission convention, RK4 substeps, PID with its filter, admittance, contact, delay,
+force filter, in numpy, Jacobian by the complex step) and checks every inequality at its own
+matrices; the recorded ones are tied to them (agreement to ``TIE_RTOL`` of the largest entry,
+balanced), so a relabelled, scaled or foreign record is refused naming the object, the value found
+and what the spec's loop gives. The stiffness points, vertex dampings, damping ends, the box's
+factors and bounds and the number of substeps are the spec's, derived here, not labels read.
+
 For every stiffness point the verdict says is certified, with its recorded P, rate ρ, margin and
-vertex matrices A_i (the loop's one-sample transition matrices at that stiffness and each vertex
-damping, in the recorded balanced coordinates):
+states with their balancing, the checker's own A_i (the loop's one-sample transition matrices at
+the spec's grid stiffness and each of the spec's vertex dampings, in those balanced coordinates;
+the dropped states must have zero columns in its own full matrices), each recorded vertex matrix
+tied to its own:
 
 1. P is a finite, symmetric m x m matrix, m the number of recorded states, as are the A_i;
 2. normalised to largest eigenvalue 1, ``min eig P > margin``, the margin at least ``MIN_MARGIN``;
@@ -28,7 +39,10 @@ whole box): each in the coordinates σ ∈ [-1, 1]^m of its home box, axis 0 K_e
 factor (linear in the factor, or in its reciprocal for J and L: ``axes``), kept sparse as
 ``[flat index, value]`` terms. Each certified cell names its piece, its box, the states it keeps
 (the others must feed nothing: their columns are zero in the piece) with their balancing, and its
-P, rate and margin. The checker re-expresses the piece on the cell itself (:func:`substituted`,
+P, rate and margin. For each piece the checker interpolates its own loop over the piece's box and
+its cells' (a Chebyshev-Lobatto tensor grid, more points per axis than the larger of the recorded
+degree and the loop's own bound, checked at random points), ties the recorded polynomial to the
+loop on the piece's own box, re-expresses its *own* polynomial on each cell (:func:`substituted`,
 the affine change of coordinates), computes the tensor Bernstein control points
 (:func:`bernstein_tensor`: their convex hull holds A at every point of the cell) and checks:
 
@@ -46,17 +60,18 @@ the affine change of coordinates), computes the tensor Bernstein control points
 
 A loop with several RK4 substeps over a box is certified through the sample's stages (a
 *lifted* cell, docs/verify.md): its piece holds the controller's stage G per damping end, one
-substep's plant block and the number of substeps n, and the cell P and n - 1 forms Q. The checker
-builds the first stage H = S G (:func:`polynomial_product`), the whole substep and the map E back
+substep's plant block and the number of substeps n (each tied to the checker's own, n to the
+spec's), and the cell P and n - 1 forms Q. The checker builds, from its own G and S, the first stage H = S G (:func:`polynomial_product`), the whole substep and the map E back
 to the loop's states itself (:func:`lifted_reduced`), and checks 6 with ``HᵀQ_1H - ρ²P`` at every
 control point of H and ``SᵀQ_jS - Q_{j-1}`` (``Q_n = EᵀPE``) at every control point of S, every
 Q symmetric and positive definite.
 
-Also reported, not re-derived: the matrices and polynomials come from the toolkit's
-linearisation of the loop (re-deriving them needs the CasADi graph), and that A at any damping
-in [B_min, B_max] lies on the segment between the two ends (a property of the admittance's
-discretisation, docs/verify.md). What the point certificate proves is the recorded points; the
-range certificate, the whole box (docs/verify.md says what is proved where). A
+That A at any damping in [B_min, B_max] lies on the segment between the two ends (a property of
+the admittance's discretisation, docs/verify.md) is re-derived too, on the checker's own loop at
+the box's centre and corners. Still taken on trust: the linearisation itself (the toolkit's
+operating point, and what a linear loop leaves out: saturation, loss of contact) and the loop's
+degree bound (tested at random points, not proved). What the point certificate proves is the
+spec's points; the range certificate, the whole box (docs/verify.md says what is proved where). A
 changed verdict.json that no longer matches the run's manifest.json is reported as such.
 
 Exit codes: 0 every inequality re-verified; 1 one failed (each failure printed); 2 the folder or

@@ -39,7 +39,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LOOP_STATES", "PLANT_FACTORS", "RECIPROCAL_FACTORS", "STAGE_ROWS", "SampledLoop", "sampled_loop"]
+__all__ = ["LOOP_STATES", "PLANT_FACTORS", "RECIPROCAL_FACTORS", "STAGE_ROWS", "SampledLoop", "box_parameters",
+           "degree_bound", "interpolated", "lobatto_nodes", "sampled_loop"]
 
 LOOP_STATES = (
     "position", "speed", "current",
@@ -261,24 +262,32 @@ class SampledLoop:
         return float(max(rate, n * self.coulomb_friction / (self.friction_smoothing * J)))
 
 
+_EXAMPLE = {  # the default spec's loop (a doctest's input): the seed's motor and controller
+    "motor": {"inertia": 0.01, "damping": 0.1, "emf_constant": 0.01, "torque_constant": 0.01, "resistance": 1.0,
+              "inductance": 0.5},
+    "transmission": {"speed_ratio": 1.0, "pwm_gain": 1.0, "convention": "physical", "link_inertia": 0.0,
+                     "link_damping": 0.0},
+    "loads": {"gravity_torque": 0.0, "gravity_mode": "constant", "viscous_friction": 0.0, "coulomb_friction": 0.0,
+              "friction_smoothing": 0.01},
+    "impedance": {"mass": 0.01, "damping": 0.1, "stiffness": 0.01, "mode": "force_tracking", "flow": "position",
+                  "discretization": "tustin"},
+    "environment": {"stiffness_range": [1.0, 100.0], "stiffness": 10.0, "position": 0.1, "damping": 0.0},
+    "pid": {"kp": 150.0, "ki": 50.0, "kd": 80.0, "derivative_filter": 0.005, "output_limit": 24.0,
+            "antiwindup": "back_calculation", "tracking_time": 0.05},
+    "controller": {"sample_time": 0.001, "substeps": 0, "delay_samples": 0, "force_filter_cutoff": 0.0,
+                   "contact_threshold": 0.002},
+    "scenario": {"desired_torque": 0.05}, "fuzzy": {"enabled": False, "damping_min": 0.05, "damping_max": 1.0},
+    "uncertainty": {"inertia": 0.05},
+}
+
+
 def sampled_loop(spec: dict) -> SampledLoop:
     """The loop of a verdict's recorded spec (``provenance.spec``); ValueError naming a field the
     mapping lacks or holds out of range.
 
     Examples
     --------
-    >>> loop = sampled_loop({"motor": {"inertia": 0.01, "damping": 0.1, "emf_constant": 0.01,
-    ...     "torque_constant": 0.01, "resistance": 1.0, "inductance": 0.5}, "transmission": {"speed_ratio": 1.0,
-    ...     "pwm_gain": 1.0, "convention": "physical", "link_inertia": 0.0, "link_damping": 0.0},
-    ...     "loads": {"gravity_torque": 0.0, "gravity_mode": "constant", "viscous_friction": 0.0,
-    ...     "coulomb_friction": 0.0, "friction_smoothing": 0.01}, "impedance": {"mass": 0.01, "damping": 0.1,
-    ...     "stiffness": 0.01, "mode": "force_tracking", "flow": "position", "discretization": "tustin"},
-    ...     "environment": {"stiffness_range": [1.0, 100.0], "stiffness": 10.0, "position": 0.1, "damping": 0.0},
-    ...     "pid": {"kp": 150.0, "ki": 50.0, "kd": 80.0, "derivative_filter": 0.005, "output_limit": 24.0,
-    ...     "antiwindup": "back_calculation", "tracking_time": 0.05}, "controller": {"sample_time": 0.001,
-    ...     "substeps": 0, "delay_samples": 0, "force_filter_cutoff": 0.0, "contact_threshold": 0.002},
-    ...     "scenario": {"desired_torque": 0.05}, "fuzzy": {"enabled": False, "damping_min": 0.05,
-    ...     "damping_max": 1.0}, "uncertainty": {"inertia": 0.05}})
+    >>> loop = sampled_loop(_EXAMPLE)
     >>> loop.substeps, loop.transition([10.0], [0.1]).shape
     (1, (1, 12, 12))
     """
@@ -362,7 +371,14 @@ def sampled_loop(spec: dict) -> SampledLoop:
 def box_parameters(names, home, sigmas) -> tuple[np.ndarray, dict]:
     """K_e and the plant factors at points ``sigmas`` (n, m) of a box in the record's coordinates:
     axis 0 K_e over ``home[0]`` linearly, axis i the factor ``names[i - 1]`` over ``home[i]``,
-    linearly in the factor, or in its reciprocal for J and L (σ = -1 the heaviest)."""
+    linearly in the factor, or in its reciprocal for J and L (σ = -1 the heaviest).
+
+    Examples
+    --------
+    >>> k, f = box_parameters(["inertia"], [(1.0, 3.0), (0.8, 1.25)], [[0.0, -1.0], [1.0, 1.0]])
+    >>> k.tolist(), [round(float(v), 12) for v in f["inertia"]]
+    ([2.0, 3.0], [1.25, 0.8])
+    """
     S = np.atleast_2d(np.asarray(sigmas, dtype=float))
     (a, b) = home[0]
     k = 0.5 * (a + b) + 0.5 * (b - a) * S[:, 0]
@@ -383,14 +399,28 @@ def degree_bound(loop: SampledLoop, stage: str, factors: int) -> tuple[int, ...]
     (K_T/J, R/L, C/L, ...); K_e enters M once (the contact torque's -n K_e/J), and a walk of four
     steps through M meets it at most twice; the controller reads it once (the measured torque).
     So A (``"A"``) is of degree 2n in K_e and 4n in each factor, the controller's stage G (``"G"``)
-    of degree 1 and 0, one substep S (``"S"``) of degree 2 and 4."""
+    of degree 1 and 0, one substep S (``"S"``) of degree 2 and 4.
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> loop = replace(sampled_loop(_EXAMPLE), substeps=3)
+    >>> degree_bound(loop, "A", 2), degree_bound(loop, "S", 2)
+    ((6, 12, 12), (2, 4, 4))
+    """
     n = loop.substeps
     k, f = {"A": (2 * n, 4 * n), "G": (1, 0), "S": (2, 4)}[stage]
     return (k,) + (f,) * factors
 
 
 def lobatto_nodes(degree: int) -> np.ndarray:
-    """The degree + 1 Chebyshev-Lobatto points of [-1, 1] (its ends among them; 0 for degree 0)."""
+    """The degree + 1 Chebyshev-Lobatto points of [-1, 1] (its ends among them; 0 for degree 0).
+
+    Examples
+    --------
+    >>> [round(float(x), 12) for x in lobatto_nodes(2)], lobatto_nodes(0).tolist()
+    ([-1.0, 0.0, 1.0], [0.0])
+    """
     return np.array([0.0]) if degree == 0 else np.cos(np.pi * np.arange(degree + 1) / degree)[::-1].copy()
 
 
@@ -398,7 +428,14 @@ def interpolated(evaluate, degrees) -> tuple[np.ndarray, np.ndarray]:
     """The polynomial of degree ``degrees[i]`` along axis i through ``evaluate(sigmas)`` (values
     (points, ...)) at the tensor grid of :func:`lobatto_nodes`: its coefficients (the layout of
     :func:`fuzzimp.certificate.polynomial_values`) and the values on the grid. Exact for a
-    polynomial of at most those degrees, to the rounding of the grid's Vandermonde solves."""
+    polynomial of at most those degrees, to the rounding of the grid's Vandermonde solves.
+
+    Examples
+    --------
+    >>> C, _ = interpolated(lambda s: (1.0 + 2.0 * s[:, 0] * s[:, 1] ** 2)[:, None], (1, 2))
+    >>> np.round(C[..., 0], 12).tolist()  # 1 + 2 σ_0 σ_1²
+    [[1.0, 0.0, 0.0], [0.0, 0.0, 2.0]]
+    """
     nodes = [lobatto_nodes(d) for d in degrees]
     grid = np.array(list(itertools.product(*nodes))).reshape(-1, len(degrees))
     values = np.asarray(evaluate(grid))
