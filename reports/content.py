@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from fuzzimp.design.requirements import requirement
+from fuzzimp.verify.verdict import MARGINAL_FRACTION
 from fuzzimp.reports.design_section import fuzzy_section, optimisation_section, parameters_section
 from fuzzimp.reports.document import (
     FAIL, PASS, WARN, BulletList, Cell, Document, Equation, Figure, Paragraph, Section, Table,
@@ -75,6 +76,8 @@ def _num_cell(check: CheckRecord, field: str, value: float | None, unit: str = "
 
 
 def _result_cell(check: CheckRecord) -> Cell:
+    if check.passed and check.marginal:  # near its limit: a pass a small change can undo
+        return Cell("PASS (marginal)", WARN, (("check", check.name), ("field", "passed"), ("json", _json(True))))
     return Cell("PASS" if check.passed else "FAIL", PASS if check.passed else FAIL,
                 (("check", check.name), ("field", "passed"), ("json", _json(check.passed))))
 
@@ -99,11 +102,16 @@ def _verdict_section(run: RunInputs) -> Section:
         blocks.append(BulletList(tuple((c.name, _reason(c)) for c in failing)))
     else:
         blocks.append(Paragraph(f"All {len(run.checks)} checks pass.", PASS))
+    marginal = [c for c in run.checks if c.passed and c.marginal]
+    if marginal:
+        blocks.append(Paragraph(f"{len(marginal)} pass within {MARGINAL_FRACTION:.0%} of their limit (marginal: a small change of the "
+                                "axis or the search can undo them): " + ", ".join(c.name for c in marginal) + ".",
+                                WARN))
     rows = tuple((_result_cell(c), Cell(c.name), _num_cell(c, "value", c.value), Cell(c.comparison),
                   _num_cell(c, "limit", c.limit), Cell(c.unit), Cell(c.worst_case or NO_VALUE))
                  for c in _ordered(run))
     blocks.append(Table("checks", ("result", "check", "value", "", "limit", "unit", "worst case"), rows,
-                        (1.0, 3.6, 2.2, 0.5, 1.5, 1.6, 2.6),
+                        (1.9, 3.3, 2.0, 0.5, 1.4, 1.4, 2.5),
                         tuple(PASS if c.passed else FAIL for c in _ordered(run))))
     blocks.append(BulletList(tuple((c.name, c.title) for c in _ordered(run))))
     return Section("verdict", "Verdict and checks", tuple(blocks))

@@ -67,6 +67,7 @@ class CheckRecord:
     reason: str = ""
     evidence: dict[str, Any] = field(default_factory=dict)
     lower_bound: bool = False  # ``value`` is a lower bound (a search stopped at its limit)
+    marginal: bool = False  # a goal passed within verify.verdict.MARGINAL_FRACTION of its limit
 
 
 @dataclass(frozen=True, slots=True)
@@ -217,7 +218,7 @@ def _check_record(path: Path, index: int, raw: Any) -> CheckRecord:
         unit=_text(path, f"{where}.unit", raw.get("unit")), comparison=comparison,
         worst_case=_text(path, f"{where}.worst_case", raw.get("worst_case")),
         reason=_text(path, f"{where}.reason", raw.get("reason")), evidence=evidence,
-        lower_bound=raw.get("value_is_lower_bound") is True,
+        lower_bound=raw.get("value_is_lower_bound") is True, marginal=raw.get("marginal") is True,
     )
 
 

@@ -17,6 +17,7 @@ from typing import Any
 from fuzzimp.errors import SpecError
 from fuzzimp.design.requirements import COMPARISONS, Requirement, requirements
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_hash
+from fuzzimp.verify.verdict import MARGINAL_FRACTION, goal_check, is_marginal
 
 __all__ = ["audit_verdict", "LIMIT_RTOL"]
 
@@ -97,6 +98,14 @@ def _audit_check(r: Requirement, spec: Spec, check: Mapping[str, Any]) -> list[s
     except TypeError:
         return [f"{name}: value or limit is not a number or null"]
     problems = []
+    marginal = check.get("marginal", False)
+    if not isinstance(marginal, bool):
+        problems.append(f"{name}.marginal = {marginal!r} is not true/false")
+    else:
+        should = goal_check(name) and value is not None and limit is not None and is_marginal(passed, value, limit)
+        if marginal != should:
+            problems.append(f"{name}.marginal = {str(marginal).lower()}, but its value and limit make it "
+                            f"{str(should).lower()} (a goal met within {MARGINAL_FRACTION:.0%} of its limit)")
     if check.get("comparison") != r.comparison:
         problems.append(f"{name}.comparison = {check.get('comparison')!r}, the verification uses {r.comparison!r}")
     expected = r.limit_for(spec)

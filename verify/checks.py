@@ -54,7 +54,7 @@ from fuzzimp.verify.lmi import common_lyapunov
 from fuzzimp.verify.range_certificate import certify_range
 from fuzzimp.design.optimisation.adversarial import SearchBox, starts_in_turn, worst_case_search
 from fuzzimp.design.requirements import requirement
-from fuzzimp.verify.verdict import Check
+from fuzzimp.verify.verdict import Check, goal_check
 
 __all__ = [
     "check_worst_case_search",
@@ -67,6 +67,8 @@ __all__ = [
     "check_range_certificate",
     "check_monte_carlo",
     "check_inner_margins",
+    "search_corners",
+    "corner_stiffnesses",
 ]
 
 SWEEP_METRICS = ("overshoot_pct", "settling_time", "steady_state_error", "peak_torque", "iae", "impact_peak",
@@ -124,7 +126,8 @@ def _forked_map(processes: int, fn, tasks: list[tuple], progress=None) -> list:
 def _decide(spec: Spec, name: str, title: str, value: float, worst_case: str = "", **kwargs) -> Check:
     """A check decided against its requirement (design.requirements: comparison, limit, unit)."""
     r = requirement(name)
-    return Check.decide(name, title, value, r.limit_for(spec), r.comparison, r.unit, worst_case, **kwargs)
+    return Check.decide(name, title, value, r.limit_for(spec), r.comparison, r.unit, worst_case,
+                        marginal=goal_check(name), **kwargs)
 
 
 def _worst(grid: np.ndarray, values: np.ndarray, largest: bool) -> tuple[float, str]:
@@ -601,27 +604,37 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
     )
 
 
-def range_end_vertices(spec: Spec) -> list[PlantCase]:
-    """Every vertex of the tolerance box at both ends of the stiffness range (empty without
-    tolerances): where the worst cases of these axes sit. The design judges these corners; the
-    search starts from them too, so the verdict never reports a box better than the design knew
-    it to be (measured: a front point's design held a 10.3 % overshoot at K_e = 100 on a corner,
-    which a search started from the grid and the draws alone ended at 7.5 %)."""
-    lo, hi = spec.environment.stiffness_range
-    return tolerance_vertices(spec, sorted({lo, hi}), "corner")
+SEARCH_CORNER_STIFFNESSES = 17  # log-spaced stiffnesses (both ends included) whose box vertices seed the search
+
+
+def corner_stiffnesses(spec: Spec) -> list[float]:
+    """The stiffnesses at which every vertex of the tolerance box is ranked as a search start:
+    :data:`SEARCH_CORNER_STIFFNESSES` log-spaced over the range, its ends included."""
+    lo, hi = (float(v) for v in spec.environment.stiffness_range)
+    return [lo] if hi <= lo else [float(k) for k in np.geomspace(lo, hi, SEARCH_CORNER_STIFFNESSES)]
+
+
+def search_corners(spec: Spec) -> list[PlantCase]:
+    """Every vertex of the tolerance box at each of :func:`corner_stiffnesses` (empty without
+    tolerances). The worst plant of these axes usually sits at a vertex, but not always at a range
+    end: a design's goal tightened to just above its searched worst was missed at a vertex at an
+    interior stiffness while the starts were the ends' vertices (issue 35). The design judges the
+    ends' vertices (measured: a front point's design held a 10.3 % overshoot at K_e = 100 on a
+    corner, which a search started from the grid and the draws alone ended at 7.5 %)."""
+    return tolerance_vertices(spec, corner_stiffnesses(spec), "corner")
 
 
 def _vertex_ranking(spec: Spec) -> dict[str, list[PlantCase]]:
-    """Each goal's vertices of :func:`range_end_vertices`, worst first (one simulation batch)."""
+    """Each goal's vertices of :func:`search_corners`, worst first (one simulation batch)."""
     from fuzzimp.design.optimisation.objective import evaluate_cases
 
-    results = evaluate_cases(spec, range_end_vertices(spec))
+    results = evaluate_cases(spec, search_corners(spec))
     return {g.name: [r.case for r in sorted(results, key=lambda r: -r.goal(g.name).value)] for g in GOALS}
 
 
 def _search_starts(spec: Spec, g, sweep: Check, monte: Check, by_vertex: Sequence[PlantCase] = ()) -> list[PlantCase]:
     """A goal's search starts: its worst grid points, worst Monte Carlo draws and worst vertices
-    at the range's ends, in turn, distinct."""
+    at :func:`corner_stiffnesses`, in turn, distinct."""
     n = spec.verify.search_starts
     grid = np.asarray(sweep.evidence["env_stiffness"], float)
     values = np.asarray(sweep.evidence["values"], float)
@@ -634,12 +647,20 @@ def _search_starts(spec: Spec, g, sweep: Check, monte: Check, by_vertex: Sequenc
     return starts_in_turn([by_grid, by_draw, list(by_vertex)], n)
 
 
+def _start_kinds(starts: Sequence[PlantCase]) -> dict[str, int]:
+    """How many starts of each origin (grid, draw, corner, ...) a goal's search ran."""
+    kinds: dict[str, int] = {}
+    for case in starts:
+        kinds[case.origin] = kinds.get(case.origin, 0) + 1
+    return kinds
+
+
 SEARCH_TITLE = "Worst {title} found by gradient search over the stiffness range and the plant tolerance box"
 
 
 def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check, progress=None) -> list[Check]:
     """Each goal maximised over K_e and the tolerance box from its worst grid points, draws and
-    vertices at the range's ends (:mod:`fuzzimp.design.optimisation.adversarial`); every point
+    vertices at log-spaced stiffnesses across the range (:mod:`fuzzimp.design.optimisation.adversarial`); every point
     found judged by simulation with its whole-press tail."""
     if spec.verify.search_starts == 0:
         return [_decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), math.nan, require=False,
@@ -657,6 +678,9 @@ def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check, pr
         grid_worst = float(by_name[f"sweep_{g.name}"].value)
         ratio = r.value / grid_worst if grid_worst != 0.0 and math.isfinite(grid_worst) else math.nan
         evidence = {**r.to_dict(), "grid_worst": grid_worst, "ratio_to_grid_worst": ratio,
+                    "starts_by_kind": _start_kinds(starts[g.name]),
+                    "corners_ranked": {"stiffnesses": corner_stiffnesses(spec),
+                                       "vertices": len(search_corners(spec))},
                     "box": {"env_stiffness": list(box.k_range),
                             **{f: [1.0 - t, 1.0 + t] for f, t in zip(box.fields, box.tolerances)}},
                     "wall_time": elapsed,

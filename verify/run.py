@@ -29,7 +29,7 @@ from fuzzimp.verify.checks import (
     check_range_certificate,
     check_response_sweep,
     check_worst_case_search,
-    range_end_vertices,
+    search_corners,
 )
 from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.design.optimisation.adversarial import MAX_ROLLOUTS
@@ -55,8 +55,8 @@ def _forecast(spec: Spec, grid) -> float:
     """The sweeps' and Monte Carlo's rollouts, checked against the run's limits before any stage."""
     # the worst-case search: its rollouts with sensitivities, then every start and end point judged
     search = len(GOALS) * spec.verify.search_starts * (MAX_ROLLOUTS + 2)
-    if spec.verify.search_starts:  # its starts: the box's vertices at the range's ends, simulated once
-        search += len(range_end_vertices(spec))
+    if spec.verify.search_starts:  # its starts: the box's vertices across the range, simulated once
+        search += len(search_corners(spec))
     runs = grid.size * (2 if spec.fuzzy.enabled else 1) + spec.verify.monte_carlo_samples + search
     substeps = loop_structure(spec, max_env_stiffness=float(max(grid.max(), spec.environment.stiffness))).substeps
     samples = int(round(spec.scenario.duration / spec.controller.sample_time))

@@ -17,6 +17,7 @@
           "worst_case": str,          # where the worst case occurred, e.g. "K_e = 100 N m/rad"
           "reason": str,              # why it failed (or "" when passed)
           "value_is_lower_bound": bool,  # the true value is at least "value" (a search limit)
+          "marginal": bool,           # a goal passed within MARGINAL_FRACTION of its limit
           "evidence": {...}           # arrays and numbers that decided it (JSON: lists/floats)
         }, ...
       ],
@@ -39,10 +40,25 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Check", "Verdict", "SCHEMA", "to_jsonable"]
+__all__ = ["Check", "Verdict", "SCHEMA", "to_jsonable", "MARGINAL_FRACTION", "is_marginal", "goal_check"]
 
 SCHEMA = "fimp.verdict/2"
 _COMPARE = {"<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt}
+MARGINAL_FRACTION = 0.01  # a goal met within this fraction of its limit passes, marked marginal
+
+
+def is_marginal(passed: bool, value: float, limit: float, fraction: float = MARGINAL_FRACTION) -> bool:
+    """A pass whose value is within ``fraction`` of a nonzero limit (a zero limit has no margin to
+    speak of: the value is the limit or it fails)."""
+    return bool(passed and limit != 0.0 and math.isfinite(value) and math.isfinite(limit)
+                and abs(limit - value) <= fraction * abs(limit))
+
+
+def goal_check(name: str) -> bool:
+    """Whether a check judges a goal (``sweep_<goal>``, ``search_<goal>``): those can be marginal."""
+    from fuzzimp.design.requirements import GOALS
+
+    return any(name in (f"sweep_{g.name}", f"search_{g.name}") for g in GOALS)
 
 
 def to_jsonable(value: Any) -> Any:
@@ -75,6 +91,7 @@ class Check:
     reason: str = ""
     evidence: dict[str, Any] = field(default_factory=dict)
     lower_bound: bool = False  # the true value is at least ``value`` (a search stopped at its limit)
+    marginal: bool = False  # passed within MARGINAL_FRACTION of the limit (goals only: Check.decide(marginal=True))
 
     @property
     def value_text(self) -> str:
@@ -84,12 +101,14 @@ class Check:
     @classmethod
     def decide(cls, name: str, title: str, value: float, limit: float, comparison: str, unit: str = "",
                worst_case: str = "", evidence: dict[str, Any] | None = None, reason: str = "",
-               require: bool = True, lower_bound: bool = False) -> "Check":
+               require: bool = True, lower_bound: bool = False, marginal: bool = False) -> "Check":
         """Build a check whose ``passed`` follows from ``value <comparison> limit``.
 
         ``require=False`` forces a fail (e.g. a solver that did not converge) with ``reason``;
         a non-finite value always fails. ``lower_bound`` marks a value the true one is at least
-        (passing only with ``>``/``>=``, where a lower bound proves the claim).
+        (passing only with ``>``/``>=``, where a lower bound proves the claim). ``marginal=True``
+        (the goals' checks) marks a pass within :data:`MARGINAL_FRACTION` of the limit
+        (:func:`is_marginal`).
         """
         ok = bool(require and math.isfinite(value) and _COMPARE[comparison](value, limit))
         if not ok and not reason:
@@ -101,14 +120,15 @@ class Check:
             raise ValueError(f"{name}: a lower bound proves only a '>' or '>=' check")
         return cls(name=name, title=title, passed=ok, value=float(value), limit=float(limit), unit=unit,
                    comparison=comparison, worst_case=worst_case, reason="" if ok else reason,
-                   evidence=dict(evidence or {}), lower_bound=lower_bound)
+                   evidence=dict(evidence or {}), lower_bound=lower_bound,
+                   marginal=marginal and is_marginal(ok, float(value), float(limit)))
 
     def to_dict(self) -> dict[str, Any]:
         return to_jsonable({
             "name": self.name, "title": self.title, "passed": self.passed, "value": self.value,
             "limit": self.limit, "unit": self.unit, "comparison": self.comparison,
             "worst_case": self.worst_case, "reason": self.reason, "value_is_lower_bound": self.lower_bound,
-            "evidence": self.evidence,
+            "marginal": self.marginal, "evidence": self.evidence,
         })
 
 

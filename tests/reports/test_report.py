@@ -30,6 +30,7 @@ from fuzzimp.reports.formatting import NOT_COMPUTABLE, format_margin, format_mar
 from fuzzimp.reports.html import CONTENT_SECURITY_POLICY
 from fuzzimp.reports.report import REPORT_HTML, REPORT_PDF, render_report
 from fuzzimp.reports.rundir import MANIFEST, manifest_problems, read_manifest
+from fuzzimp.verify.verdict import Check
 
 # Fuzzy damping over a wide range: exercises the B(k) and fixed-vs-fuzzy plots, and the LMI check
 # fails at low stiffness, so the verdict holds a null (non-finite) value the report must render.
@@ -443,6 +444,13 @@ BAD_FOLDERS = {
                                  "sweep_peak_torque is marked passed with no finite value"),
     "limit loosened": (_edit_verdict(lambda d: _set(d, "sweep_peak_torque", limit=1.0, passed=True)),
                        "sweep_peak_torque.limit = 1.0, but the verified spec sets 0.075"),
+    "marginal mark forged": (_edit_verdict(lambda d: _set(d, "sweep_peak_torque", marginal=True)),
+                             "sweep_peak_torque.marginal = true, but its value and limit make it false"),
+    "marginal mark dropped": (_edit_verdict(lambda d: _set(d, "sweep_peak_torque", value=0.0745, passed=True,
+                                                           marginal=False)),
+                              "sweep_peak_torque.marginal = false, but its value and limit make it true"),
+    "marginal mark on a stability check": (_edit_verdict(lambda d: _set(d, "lmi_range_certificate", marginal=True)),
+                                           "lmi_range_certificate.marginal = true"),
     "extra check": (_edit_verdict(lambda d: d["checks"].append(dict(d["checks"][0], name="future_check"))),
                     "checks this verification does not define: future_check"),
     "spec edited": (_edit_verdict(lambda d: d["provenance"]["spec"]["goals"].update(peak_torque=1.0)),
@@ -453,6 +461,29 @@ BAD_FOLDERS = {
     "traces without torque": (_drop_trace("torque"), "lacks the arrays ['torque']"),
     "corrupt design.json": (_write("design.json", b"{oops"), "design.json: is not valid JSON"),
 }
+
+
+def test_a_goal_met_within_one_percent_of_its_limit_is_shown_marginal(run_folder, tmp_path):
+    """A goal at 99.3 % of its limit passes, and the report says it passes marginally (a verdict
+    the audit accepts: the value meets the spec's limit, the mark follows from the two)."""
+    folder = _copy(run_folder, tmp_path / "run")
+    _edit_verdict(lambda d: _set(d, "sweep_peak_torque", value=0.0745, passed=True, marginal=True, reason=""))(folder)
+    html_path, pdf_path = render_report(folder)
+    cell = next(c for c in _parse(html_path).cells if c["data-check"] == "sweep_peak_torque"
+                and c["data-field"] == "passed")
+    assert cell["text"] == "PASS (marginal)"
+    assert "pass within 1% of their limit" in html_path.read_text(encoding="utf-8")
+    assert "PASS (marginal)" in _pdf_text(pdf_path)
+
+
+def test_marginal_follows_from_value_and_limit_for_goals_only():
+    from fuzzimp.verify.verdict import is_marginal
+
+    assert Check.decide("sweep_iae", "t", 0.0496, 0.05, "<=", marginal=True).marginal  # 0.8 % inside
+    assert not Check.decide("sweep_iae", "t", 0.0490, 0.05, "<=", marginal=True).marginal  # 2 % inside
+    assert not Check.decide("sweep_iae", "t", 0.0501, 0.05, "<=", marginal=True).marginal  # failed, not marginal
+    assert not Check.decide("x", "t", 0.0496, 0.05, "<=").marginal  # a check that does not ask for the mark
+    assert not is_marginal(True, 0.0, 0.0)  # a zero limit has no margin
 
 
 @pytest.mark.parametrize("case", list(BAD_FOLDERS))

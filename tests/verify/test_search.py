@@ -111,12 +111,14 @@ def test_without_a_compiler_the_search_climbs_the_vms_sensitivities_the_same():
     np.testing.assert_allclose(dT_v, dT_c, rtol=0, atol=1e-12 * np.abs(dT_c).max())
 
 
-def test_the_search_is_never_better_than_the_box_corners_at_the_range_ends():
-    """The verification's search starts from the box's vertices at both ends of the stiffness
-    range too: its worst is never better than every corner's, each simulated here on its own
-    (simulate + force_metrics, one run per corner), and a corner is among every goal's starts.
-    (A front point's design held 10.3 % overshoot on a corner at K_e = 100; the search from the
-    grid and the draws alone had ended at 7.5 %.)"""
+def test_the_search_is_never_better_than_the_box_corners_across_the_range():
+    """The verification's search starts from the box's vertices at log-spaced stiffnesses across
+    the range: its worst is never better than every corner's at 9 log-spaced stiffnesses (not the
+    search's 7), each simulated here on its own (simulate + force_metrics, one run per corner), and
+    a corner is among every goal's starts. On this spec the worst overshoot and peak torque sit at
+    corners of an interior stiffness (K_e ~ 3 of [1, 30]), which starts at the range's ends alone
+    did not rank. (A front point's design held 10.3 % overshoot on a corner at K_e = 100; the
+    search from the grid and the draws alone had ended at 7.5 %.)"""
     import dataclasses
     import itertools
 
@@ -124,7 +126,8 @@ def test_the_search_is_never_better_than_the_box_corners_at_the_range_ends():
     verdict = verify(spec).verdict
     u, lo, hi = spec.uncertainty, *spec.environment.stiffness_range
     corner_worst = {g.name: -math.inf for g in GOALS}
-    for k_e, signs in itertools.product((lo, hi), itertools.product((-1, 1), repeat=5)):
+    where = {}
+    for k_e, signs in itertools.product(np.geomspace(lo, hi, 9), itertools.product((-1, 1), repeat=5)):
         f = dict(zip(("inertia", "damping", "torque_constant", "resistance", "inductance"),
                      (1 + s * getattr(u, name) for s, name in zip(signs, ("inertia", "damping", "torque_constant",
                                                                            "resistance", "inductance")))))
@@ -138,8 +141,13 @@ def test_the_search_is_never_better_than_the_box_corners_at_the_range_ends():
                                         inductance=m.inductance * f["inductance"]))
         metrics = force_metrics(simulate(alone))
         for g in GOALS:
-            corner_worst[g.name] = max(corner_worst[g.name], goal_value(metrics, g))
+            value = goal_value(metrics, g)
+            if value > corner_worst[g.name]:
+                corner_worst[g.name], where[g.name] = value, float(k_e)
+    assert lo < where["max_overshoot_pct"] < hi and lo < where["peak_torque"] < hi  # interior worst corners
     for g in GOALS:
         check = verdict.check(f"search_{g.name}")
         assert check.value >= corner_worst[g.name] * (1 - 1e-9), g.name
         assert any(s["start"]["origin"] == "corner" for s in check.evidence["starts"]), g.name
+        assert sum(check.evidence["starts_by_kind"].values()) == len(check.evidence["starts"]) == 3
+        assert check.evidence["corners_ranked"]["vertices"] == 17 * 32
