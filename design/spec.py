@@ -465,8 +465,13 @@ class Compute:
     threads: int = 0  # threads a compiled batch splits its runs over (0: one per core this process may use)
     scheduler: str = ""  # "tcp://host:8786", "local:N" (N local worker processes); "" = $DASK_SCHEDULER_ADDRESS or none
     task_timeout: float = 600.0  # [s] a cluster batch fails when no task finishes for this long
+    # true: the range certificate first tries an earlier run's cells (on disk; faster, every inequality
+    # re-verified), but the cells it then records can differ from a fresh run's: off, verdicts reproduce
+    certificate_hints: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.certificate_hints, bool):
+            raise SpecError(field_name(self, "certificate_hints"), self.certificate_hints, "true or false")
         require_choice(self, "backend", ("auto", "compiled", "vm"))
         require_int_range(self, "threads", 0, 1024)
         require_positive(self, "task_timeout")

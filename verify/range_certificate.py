@@ -342,11 +342,14 @@ def certify_range(spec: Spec, progress=None) -> RangeCertificate:
         todo[0], todo[-1] = _Box(lo, todo[0].b, box), _Box(todo[-1].a, hi, box)
         if len(todo) == 1:
             todo = [_Box(lo, hi, box)]
-    hint = _load_hint(spec) if todo else None
+    # hints (compute.certificate_hints) only with the user's leave: they change which cells a run
+    # records, so a verdict made with them is not the one a fresh run writes
+    hinted = spec.compute.certificate_hints
+    hint = _load_hint(spec) if todo and hinted else None
     if hint is None or not _replayed(out, parameters, hint):
         # a nearby loop's certified cells over the same range and box are a better first cut than
         # log-equal cells (fewer cells fail and split); each is certified here from scratch
-        cut = _partition_of_another(out, _loop_signature(spec))
+        cut = _partition_of_another(out, _loop_signature(spec)) if hinted else None
         if cut is not None:
             todo, out.first_cells = cut, "another loop's"
         _refine(out, parameters, todo)

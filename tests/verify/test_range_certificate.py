@@ -34,7 +34,7 @@ from fuzzimp.design.spec import spec_to_mapping
 from fuzzimp.specs import load_spec
 from fuzzimp.verify import range_certificate
 from fuzzimp.verify.checks import check_lmi, check_range_certificate
-from fuzzimp.verify.verdict import Verdict
+from fuzzimp.verify.verdict import Verdict, to_jsonable
 from tests.verify.witness import check_without_the_toolkit, lyapunov_witness
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -507,7 +507,24 @@ def test_an_sdp_solver_that_fails_certifies_nothing(monkeypatch):
 # ----------------------------------------------------------------------------- hints of an earlier run
 
 HINT_SPEC = ["uncertainty.inertia=0.02", "uncertainty.damping=0.0", "uncertainty.torque_constant=0.0",
-             "uncertainty.resistance=0.0", "uncertainty.inductance=0.02"]
+             "uncertainty.resistance=0.0", "uncertainty.inductance=0.02", "compute.certificate_hints=true"]
+
+
+def test_without_leave_the_cache_never_changes_what_a_run_records(monkeypatch, tmp_path):
+    """compute.certificate_hints = false (the default): a run beside an earlier run's cells of this
+    loop, and beside a near neighbour's, records exactly what a run on an empty cache records."""
+    monkeypatch.setenv("FIMP_CACHE_DIR", str(tmp_path))
+    plain = [o for o in HINT_SPEC if not o.startswith("compute.")]
+    empty = range_certificate.certify_range(load_spec(None, plain)).evidence()
+    range_certificate.certify_range(load_spec(None, HINT_SPEC))  # leaves its hint (stored either way)
+    range_certificate.certify_range(load_spec(None, [*HINT_SPEC, "pid.kp=165.0"]))  # and a near loop's
+    assert any(tmp_path.rglob("*.json"))
+    beside = range_certificate.certify_range(load_spec(None, plain)).evidence()
+    near = range_certificate.certify_range(load_spec(None, [*plain, "pid.kp=165.0"])).evidence()
+    for record in (empty, beside):
+        record.pop("wall_time")
+    assert json.dumps(to_jsonable(beside), sort_keys=True) == json.dumps(to_jsonable(empty), sort_keys=True)
+    assert not beside["hints_reused"] and near["first_cells"] == "log-equal"
 
 
 def test_an_earlier_runs_cells_are_re_verified_not_trusted(monkeypatch, tmp_path):
