@@ -15,7 +15,7 @@ NOMINAL = [arg for field in ("inertia", "damping", "torque_constant", "resistanc
            for arg in ("--set", f"uncertainty.{field}=0")]
 SMALL += NOMINAL
 LOOSE = ["--set", "goals.max_overshoot_pct=500", "--set", "goals.peak_torque=1", "--set", "goals.settling_time=50",
-         "--set", "goals.steady_state_error=1", "--set", "goals.iae=10"]
+         "--set", "goals.steady_state_error=1", "--set", "goals.iae=10", "--set", "goals.max_contact_loss=10"]
 
 
 def test_design_writes_a_design_that_verify_accepts(tmp_path, capsys):

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from fuzzimp import cli
+from fuzzimp.design.requirements import GOALS
 from fuzzimp.errors import SpecError
 from fuzzimp.executor import SerialExecutor, executor_for, scheduler_address
 from fuzzimp.specs import load_spec
@@ -61,7 +62,8 @@ def test_a_verdict_on_the_cluster_is_the_serial_one_even_when_a_worker_is_killed
                         progress=progress)
     assert killed and "on dask scheduler" in killed[0]
     assert any(h.startswith("sweep: 2 of 5 runs on dask scheduler") for h in heard), heard
-    assert any(h.startswith("worst-case search: 5 of 5 climbs on dask scheduler") for h in heard), heard
+    climbs = len(GOALS)  # one start per goal (verify.search_starts = 1)
+    assert any(h.startswith(f"worst-case search: {climbs} of {climbs} climbs on dask scheduler") for h in heard), heard
     assert _values(on_cluster) == _values(serial)
     for name in ("time", "torque", "position", "damping"):  # the sweep's traces, reassembled in grid order
         np.testing.assert_array_equal(on_cluster.traces[name], serial.traces[name])
