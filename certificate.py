@@ -515,8 +515,7 @@ def check_verdict(verdict: dict) -> list[Finding]:
         points = evidence["points"]
         spec = verdict["provenance"]["spec"]
         k_lo, k_hi = (float(v) for v in spec["environment"]["stiffness_range"])
-        n_points = int(spec["verify"]["lmi_stiffness_points"])
-        int(spec["verify"]["lmi_damping_points"])
+        int(spec["verify"]["lmi_stiffness_points"]), int(spec["verify"]["lmi_damping_points"])
     except (KeyError, TypeError, ValueError, StopIteration) as exc:
         raise ValueError(f"verdict.json has no readable {CHECK} check with its evidence and spec ({exc!r})") from None
     try:
@@ -529,6 +528,7 @@ def check_verdict(verdict: dict) -> list[Finding]:
                                                      f"{[float(f'{b:.6g}') for b in loop.damping_ends]}")]
     grid, dampings = _spec_points(spec, loop)
     stiffness = [float(p.get("env_stiffness", math.nan)) for p in points]
+    n_points = grid.size  # verify.lmi_stiffness_points, or the one value of a degenerate range
     covers = (len(points) == n_points and stiffness == sorted(stiffness) and len(stiffness) > 0
               and _close(stiffness[0], k_lo) and _close(stiffness[-1], k_hi))
     findings.append(Finding("stiffness points", covers,

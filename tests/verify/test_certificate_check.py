@@ -3,7 +3,8 @@
 The verdict is built from the real LMI check (cvxpy + Clarabel) on the shipped fuzzy design and
 written by the verdict's own serialiser, exactly as ``fimp verify`` writes it. The checker must
 accept it, run without CasADi or cvxpy importable, and fail on each kind of edit: a P entry, a
-recorded bound of what is covered, the margin, the rate, and the verdict's own conclusion.
+recorded bound of what is covered, the margin, the rate, a vertex matrix (no longer the spec's loop's)
+and the verdict's own conclusion.
 """
 
 from __future__ import annotations
@@ -80,8 +81,8 @@ def _edit_rate(v):
 
 
 def _edit_vertex_matrix(v):
-    # the vertex scaled by 1.001: spectral radius above 1, so no P certifies it (a one-entry edit of
-    # 1e-3 may stay inside the recorded P's slack: the LMI is re-checked, not the matrix's origin)
+    # the vertex scaled by 1.001: no longer the spec's loop's matrix there (the checker derives its own,
+    # and proves with those: tests/verify/test_certificate_rederive.py forges certifiable scalings too)
     A = 1.001 * np.array(_points(v)[0]["vertex_matrices"][1])
     _points(v)[0]["vertex_matrices"][1] = A.tolist()
 
@@ -97,7 +98,7 @@ def _edit_verdict_value(v):
     (_edit_stiffness_bound, "the spec asks for 3 from 1 to 100"),
     (_edit_margin, "is not > margin 0.001"),
     (_edit_rate, "point 2 (K_e = 100.0): vertex B"),
-    (_edit_vertex_matrix, "point 0 (K_e = 1.0): vertex B = 2.27765"),
+    (_edit_vertex_matrix, "point 0 (K_e = 1.0): vertex B = 2.27765: the recorded matrix differs from the spec's loop"),
     (_edit_verdict_value, "the recorded verdict does not follow from its points"),
 ], ids=lambda f: f.__name__[6:] if callable(f) else "")
 def test_each_kind_of_edit_fails_the_check_for_its_reason(verdict, edit, reason):
