@@ -163,3 +163,23 @@ def test_the_window_mean_passes_where_the_true_steady_state_fails():
     assert math.isnan(m.settling_time)  # T* is outside the band
     info = step_info(r.time[press], torque, spec.scenario.desired_torque)
     assert math.isfinite(info.settling_time)  # the window alone would call it settled
+
+
+def test_the_futures_time_out_of_contact_is_the_simulated_samples_without_force():
+    """A hand-built future: two states decaying at 0.5 per sample towards T* = 0.05 N m, in
+    contact and unsaturated, after three simulated samples of which two had no contact force
+    (the padding or a witness continuation): 2 T_s out of contact, and nothing predicted adds
+    to it. A predicted loss of contact makes the future, and with it the time, undefined."""
+    from fuzzimp.design.simulation.tail import Tail
+
+    h = 1e-3
+    tail = Tail(reason="", status="exact", start_time=1.0, sample_time=h,
+                observed_time=np.array([0.997, 0.998, 0.999]), observed_torque=np.array([0.0, 0.02, 0.0]),
+                A=0.5 * np.eye(2), deviation=np.array([0.01, 0.0]),
+                C=np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]), equilibrium=np.array([0.05, 0.12, 0.0]),
+                equilibrium_state=np.zeros(3), surface_position=0.1, command_limit=24.0)
+    future = tail.analyse(0.05, 0.001)
+    assert future.valid and future.contact_loss == pytest.approx(2 * h, abs=1e-15)
+    leaving = dataclasses.replace(tail, deviation=np.array([-0.06, 0.0]))  # T = 0.05 - 0.06 < 0: off the part
+    gone = leaving.analyse(0.05, 0.001)
+    assert not gone.valid and "loss of contact" in gone.reason and math.isnan(gone.contact_loss)
