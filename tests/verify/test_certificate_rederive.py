@@ -268,6 +268,20 @@ def test_a_spec_edited_to_another_plant_is_refused(honest, tmp_path):
     assert any(line.startswith("FAIL piece 0") and "the recorded polynomial at" in line for line in failures)
 
 
+def test_a_spec_edited_to_another_integration_is_refused(honest, tmp_path):
+    forged = copy.deepcopy(honest)
+    forged["provenance"]["spec"]["controller"]["substeps"] = 2  # two RK4 substeps claimed, one's matrices left
+    assert _range(forged)["substeps"] == 1
+    failures = _refusals(tmp_path, forged)
+    assert any("lmi_range_certificate substeps: 1 RK4 substeps per sample recorded, the spec's loop takes 2" in line
+               for line in failures), failures
+    assert any(line.startswith("FAIL point 1") and "the recorded matrix differs from the spec's loop" in line
+               for line in failures), failures
+    # at K_e = 1 one and two substeps give matrices within TIE_RTOL of each other (RK4's error on slow
+    # modes): the tie cannot tell them apart there, the substep count can; what is proved is the spec's
+    assert not [line for line in failures if line.startswith("FAIL point 0")]
+
+
 def test_the_refusal_names_the_entry_the_value_found_and_the_spec_s():
     from fuzzimp.certificate import _tie, _tie_text
 
