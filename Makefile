@@ -41,7 +41,8 @@ test: $(STAMP) test-tools
 
 # CI stability check of every shipped design, each verified on its own spec as shipped (the fuzzy
 # ones with their whole tolerance box proved, about a minute each) and its certificates re-checked
-# with numpy alone: verdict.json + junit.xml per design, exit 1 on a failed check.
+# with numpy alone, then each verification recomputed from its folder's own spec and design and compared
+# (fimp verify --reproduce): verdict.json + junit.xml per design, exit 1 on a failed check or a difference.
 stability: $(STAMP)
 	$(VENV)/bin/fimp verify --design specs/default.design.json --out runs/stability
 	$(VENV)/bin/fimp verify --spec specs/fuzzy.toml --design specs/fuzzy.design.json --out runs/stability-fuzzy
@@ -49,6 +50,9 @@ stability: $(STAMP)
 	$(VENV)/bin/fimp certificate check runs/stability
 	$(VENV)/bin/fimp certificate check runs/stability-fuzzy
 	$(VENV)/bin/fimp certificate check runs/stability-widths
+	$(VENV)/bin/fimp verify --reproduce runs/stability
+	$(VENV)/bin/fimp verify --reproduce runs/stability-fuzzy
+	$(VENV)/bin/fimp verify --reproduce runs/stability-widths
 
 bench: $(STAMP)
 	$(VENV)/bin/python -m pip install --quiet -e '.[bench]'

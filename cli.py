@@ -216,6 +216,8 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
     from fuzzimp.reports.signoff import design_source
 
+    if args.reproduce:
+        return _reproduce(args)
     spec = _spec_of(args)
     source = design_source(args.design) if args.design else None  # read once: verified and carried
     record = source[1] if source else None
@@ -225,6 +227,27 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     _print_verdict(run.verdict)
     print(f"wrote {args.out}/verdict.json, junit.xml, traces.npz" + (", design.json" if record else ""))
     return EXIT_OK if run.verdict.passed else EXIT_CHECK_FAILED
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from fuzzimp.errors import SpecError
+    from fuzzimp.reports.reproduce import reproduce
+
+    given = [flag for flag, on in (("--spec", args.spec), ("--set", args.overrides), ("--design", args.design))
+             if on]
+    if given:
+        raise SpecError("--reproduce", args.reproduce, f"alone: the folder's own spec and design are verified "
+                        f"again (drop {', '.join(given)})")
+    result = reproduce(args.reproduce, progress=_progress)
+    for line in result.differences:
+        print(f"  DIFFERS {line}")
+    if result.differences:
+        print(f"NOT REPRODUCED: {len(result.differences)} difference(s) between {args.reproduce}/verdict.json and "
+              "its recomputation")
+        return EXIT_CHECK_FAILED
+    print(f"REPRODUCED: {result.checks} checks recomputed from {args.reproduce}'s own spec and design, every pass, "
+          "value, witness and evidence as recorded (timings aside)")
+    return EXIT_OK
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
@@ -495,6 +518,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/verify", metavar="DIR", help="output folder (default: runs/verify)")
     p.add_argument("--design", metavar="FILE", help="verify the parameters of a design.json (or a folder holding "
                                                      "one) instead of the spec's")
+    p.add_argument("--reproduce", metavar="RUN_DIR",
+                   help="recompute RUN_DIR's verification from its own spec and design and compare every check "
+                        "(pass, value, witness, evidence; timings aside): exit 0 if identical, 1 naming each "
+                        "difference; writes nothing")
     _add_limit_arg(p)
     _add_scheduler_arg(p)
     p.set_defaults(run=_cmd_verify)
