@@ -661,9 +661,11 @@ def _pieces(evidence: dict, names: list, all_states: list, loop: SampledLoop, ce
                 continue  # a malformed cell fails on its own
         hull = [tuple(c) for c in hull]
         own, piece_findings = _own_piece(where, loop, names, box, hull, ends, order, polys, stages)
-        home = (hull[0][0], hull[0][1], dict(zip(names, hull[1:])))  # the cells re-express the checker's own
+        if own[2]:  # the record, tied on its own box, stands in for the checker's polynomial there only
+            hull = box
+        home = (hull[0][0], hull[0][1], dict(zip(names, hull[1:])), own[2])  # the cells re-express the checker's own
         findings += piece_findings
-        out.append((home, *own))
+        out.append((home, *own[:2]))
         tied.append(all(f.ok for f in piece_findings))
     return out, tied, findings
 
@@ -691,7 +693,7 @@ def _own_piece(where: str, loop: SampledLoop, names: list, box: list, hull: list
             return G[:, stage_rows][:, :, order] if kind == "G" else S
         return evaluate
 
-    findings = []
+    findings, confined, own_box = [], False, []  # own_box: on the piece's own box (what a confined piece holds)
     objects = [("A" if stages is None else "G", b, C) for b, C in zip(ends, polys)]
     if stages is not None:
         objects.append(("S", ends[0], stages[0]))  # one substep: the plant does not see the damping
@@ -708,6 +710,7 @@ def _own_piece(where: str, loop: SampledLoop, names: list, box: list, hull: list
             whole = values(kind, b, hull)
             mine, _ = interpolated(whole, degrees)
         own.append(mine)
+        own_box.append(home_own)
         rec_grid = recorded
         for axis, d in enumerate(degrees):
             x = lobatto_nodes(d)
@@ -734,18 +737,47 @@ def _own_piece(where: str, loop: SampledLoop, names: list, box: list, hull: list
                                                  f"points (degrees {list(degrees)}: one more point per axis, the corners "
                                                  f"among them) and {TIE_RANDOM_POINTS} random points of the box, to "
                                                  f"{max(grid_dev, rand_dev):.2g} (<= TIE_RTOL = {TIE_RTOL:g})"))
-        if own_dev > TIE_RTOL:
-            findings.append(Finding(where, False, f"{label}: the spec's loop is not one polynomial of degrees "
-                                                  f"{list(degrees)} over the box (the checker's interpolation misses it "
-                                                  f"by {own_dev:.3g} at random points): a branch or a non-polynomial "
-                                                  "term (Coulomb friction, cosine gravity) is in it"))
-    if stages is not None:
+        if own_dev > TIE_RTOL:  # the monomial basis of a high degree (8 substeps: 32) interpolates badly
+            spread = math.prod(_lebesgue(d) for d in degrees) * grid_dev
+            if grid_dev <= TIE_RTOL and rand_dev <= TIE_RTOL and spread <= TIE_RTOL:
+                own_box[-1], confined = recorded, True  # tied at every grid point: within `spread` of the loop
+                findings.append(Finding(where, True, f"{label}: the checker's own interpolation of degrees "
+                                                     f"{list(degrees)} misses its loop by {own_dev:.2g} (monomials of "
+                                                     "that degree); the recorded polynomial, tied at the grid, is within "
+                                                     f"{spread:.2g} of the loop everywhere on the piece's box (the "
+                                                     "grid's Lebesgue constant times the largest difference), and its "
+                                                     "cells, which must lie in that box, are checked with it"))
+            else:
+                findings.append(Finding(where, False, f"{label}: the spec's loop is not one polynomial of degrees "
+                                                      f"{list(degrees)} over the box (the checker's interpolation misses "
+                                                      f"it by {own_dev:.3g} at random points, and the record is no "
+                                                      "closer): a branch or a non-polynomial term (Coulomb friction, "
+                                                      "cosine gravity) is in it"))
+    if stages is not None:  # (the substeps' finding)
         ok = stages[1] == loop.substeps
         findings.append(Finding(where, ok, f"records {stages[1]} RK4 substeps per sample" + (
             ", the spec's" if ok else f", the spec's loop takes {loop.substeps} (controller.substeps, or the fewest "
                                       "keeping h |λ|max <= 0.25 on the stiffest surface)")))
-        return (own[:-1], (own[-1], stages[1], loop.substeps)), findings
-    return (own, None), findings
+    own = own_box if confined else own
+    if stages is not None:
+        return (own[:-1], (own[-1], stages[1], loop.substeps), confined), findings
+    return (own, None, confined), findings
+
+
+@functools.lru_cache(maxsize=64)
+def _lebesgue(degree: int) -> float:
+    """The Lebesgue constant of :func:`lobatto_nodes` (max of Σ_k |ℓ_k| over [-1, 1], on 64 points per
+    node interval, x 1.01 for what falls between them): how much a polynomial of that degree can exceed,
+    anywhere on the interval, its largest value at the nodes."""
+    if degree == 0:
+        return 1.0
+    x = lobatto_nodes(degree)
+    t = np.linspace(-1.0, 1.0, 64 * degree + 1)
+    total = np.zeros_like(t)
+    for k in range(x.size):
+        others = np.delete(x, k)
+        total += np.abs(np.prod((t[:, None] - others[None, :]) / (x[k] - others[None, :]), axis=1))
+    return 1.01 * float(np.max(total))
 
 
 def _grid_sigma(degrees, flat: int) -> np.ndarray:
@@ -799,7 +831,7 @@ def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: lis
         index = int(cell["piece"])
         if not 0 <= index < len(pieces) or pieces[index] is None:
             raise ValueError(f"piece {cell['piece']!r} is not a readable piece of the evidence")
-        (h_lo, h_hi, h_box), polys, stages = pieces[index]
+        (h_lo, h_hi, h_box, confined), polys, stages = pieces[index]
         if bool(cell.get("lifted")) != (stages is not None):
             raise ValueError(f"the cell is {'' if cell.get('lifted') else 'not '}lifted but piece {index} is "
                              f"{'' if stages is not None else 'not '}(the sample's stages)")
@@ -811,6 +843,13 @@ def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: lis
         return [Finding(where, False, f"malformed cell: {exc}")], None
     if not polys or len(polys) != len(damping):
         return [Finding(where, False, f"{len(polys)} polynomials for {len(damping)} dampings")], None
+    outside = [(i, c, w) for i, (c, w) in enumerate(zip(box, home))
+               if c[0] < w[0] * (1 - RANGE_TOL) or c[1] > w[1] * (1 + RANGE_TOL)]
+    if confined and outside:
+        i, c, w = outside[0]
+        return [Finding(where, False, f"reaches outside its piece {index}'s box along {axes[i]['name']} ([{c[0]!r}, "
+                                      f"{c[1]!r}] is not in [{w[0]!r}, {w[1]!r}]), where the piece stands for the "
+                                      "loop only inside it")], None
     piece_tie = Finding(where, tied[index], f"its piece {index} is the spec's loop" if tied[index] else
                         f"its piece {index} is not the spec's loop (the piece's findings say where); the cell is "
                         "checked with the checker's own polynomial")

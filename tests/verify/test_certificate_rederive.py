@@ -293,3 +293,53 @@ def test_the_refusal_names_the_entry_the_value_found_and_the_spec_s():
     assert _tie_text(deviation, entry) == ("differs from the spec's loop by 0.005 relative to its largest entry, "
                                            "balanced (entry b <- b: recorded 4.02, the spec's loop 4), more than "
                                            "TIE_RTOL = 1e-09")
+
+
+# ----------------------------------------------------------------------------- a piece of high degree
+
+HIGH_DEGREE = ["verify.box_certificate=true", "environment.stiffness_range=[200, 600]", "uncertainty.inertia=0",
+               "uncertainty.damping=0", "uncertainty.torque_constant=0", "uncertainty.resistance=0",
+               "uncertainty.inductance=0.05", "verify.lmi_stiffness_points=2"]
+
+
+@pytest.fixture(scope="module")
+def high_degree() -> dict:
+    # the harmonic drive's eight RK4 substeps over one factor: A of degree 16 in K_e and 32 in 1/L, not lifted
+    spec = load_spec(ROOT / "specs" / "examples" / "harmonic_drive.toml", HIGH_DEGREE)
+    checks = (check_lmi(spec), check_range_certificate(spec))
+    assert all(c.passed for c in checks) and not checks[1].evidence["lifted"]
+    return json.loads(json.dumps(Verdict(checks=checks, provenance={"spec": spec_to_mapping(spec)}).to_dict()))
+
+
+def test_a_high_degree_piece_is_tied_through_the_grids_lebesgue_bound(high_degree, tmp_path):
+    # monomials of degree 32 interpolate badly; the record, tied at every point of the Lobatto grid, is then
+    # within the grid's Lebesgue constant times its largest difference of the loop on its whole box
+    findings = check_run(_write(tmp_path / "run", high_degree))
+    assert all(f.ok for f in findings), [f.line() for f in findings if not f.ok]
+    stood_in = [f.text for f in findings if "the recorded polynomial, tied at the grid, is within" in f.text]
+    assert stood_in and all("degrees [16, 32]" in t for t in stood_in)
+    spread = float(stood_in[0].split("is within ")[1].split(" ")[0])
+    assert spread <= TIE_RTOL
+
+
+def test_a_scaled_high_degree_piece_is_refused(high_degree, tmp_path):
+    forged = copy.deepcopy(high_degree)
+    for poly in _range(forged)["pieces"][0]["polynomials"]:
+        for term in poly["terms"]:
+            term[1] *= 0.9999
+    failures = _refusals(tmp_path, forged)
+    assert any(line.startswith("FAIL piece 0") and "A at B = 20: the recorded polynomial at" in line
+               for line in failures), failures
+
+
+def test_a_cell_outside_the_box_its_record_stands_for_is_refused(high_degree, tmp_path):
+    forged = copy.deepcopy(high_degree)  # the range claimed to 700 N m/rad, the last cell stretched to it
+    forged["provenance"]["spec"]["environment"]["stiffness_range"] = [200.0, 700.0]
+    _points(forged)[-1]["env_stiffness"] = 700.0
+    top = max(_range(forged)["cells"], key=lambda c: c["stiffness"][1])
+    top["stiffness"][1] = 700.0
+    failures = _refusals(tmp_path, forged)
+    assert any("reaches outside its piece 0's box along env_stiffness" in line and "only inside it" in line
+               for line in failures), failures
+    assert any(line.startswith("FAIL point 1 (K_e = 700.0)") and "the recorded matrix differs" in line
+               for line in failures), failures
