@@ -304,7 +304,17 @@ def _cmd_signoff(args: argparse.Namespace) -> int:
     record = result.record
     print(f"{banner}: {args.out}/report.html, report.pdf, verdict.json, junit.xml"
           + ("" if record is None else ", design" + ("" if record["feasible"] else ".infeasible") + ".json"))
-    return EXIT_OK if result.passed else EXIT_CHECK_FAILED
+    reproduced = True
+    if args.reproduce:
+        from fuzzimp.reports.reproduce import reproduce
+
+        print("final step: the verification recomputed from the folder's own spec and design")
+        again = reproduce(args.out, progress=_progress)
+        for line in again.differences:
+            print(f"  DIFFERS {line}")
+        reproduced = again.reproduced
+        print("REPRODUCED" if reproduced else f"NOT REPRODUCED: {len(again.differences)} difference(s)")
+    return EXIT_OK if result.passed and reproduced else EXIT_CHECK_FAILED
 
 
 def _read_fis_file(path: str):
@@ -570,6 +580,9 @@ def build_parser() -> argparse.ArgumentParser:
     group.add_argument("--no-design", action="store_true",
                        help="skip the design stage: verify the spec's own parameters")
     p.add_argument("--quick", action="store_true", help="quick design stage (as design --quick)")
+    p.add_argument("--reproduce", action="store_true",
+                   help="a final step: recompute the written verification from the folder's own spec and design "
+                        "(as verify --reproduce); a difference makes the exit 1")
     _add_limit_arg(p)
     _add_scheduler_arg(p)
     p.set_defaults(run=_cmd_signoff)

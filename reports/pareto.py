@@ -127,7 +127,7 @@ def write_pareto_run(folder: str | os.PathLike[str], fronts: list[Front], spec: 
         record = pareto_to_dict(fronts, spec, designs)
         (stage / PARETO_FILE).write_text(json.dumps(record, indent=1, allow_nan=False) + "\n", encoding="utf-8")
         (stage / FRONT_CSV).write_text(_csv(record), encoding="utf-8")
-        write_report(stage)
+        write_report(stage, "design --pareto")
     return Path(folder) / PARETO_FILE
 
 

@@ -16,6 +16,7 @@ report no longer describes it.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -23,7 +24,7 @@ from fuzzimp.reports.content import build_document
 from fuzzimp.reports.html import render_html
 from fuzzimp.reports.pdf import render_pdf
 from fuzzimp.errors import RunFolderError
-from fuzzimp.reports.rundir import claim_run_folder, run_transaction
+from fuzzimp.reports.rundir import claim_run_folder, manifest_of, run_transaction
 from fuzzimp.reports.run_inputs import read_run_folder, require_as_written
 from fuzzimp.reports.pareto import PARETO_FILE, build_pareto_document, read_pareto
 
@@ -32,13 +33,15 @@ __all__ = ["render_report", "write_report", "REPORT_HTML", "REPORT_PDF"]
 REPORT_HTML, REPORT_PDF = "report.html", "report.pdf"
 
 
-def _render(folder: Path) -> tuple[str, bytes]:
+def _render(folder: Path, manifest: dict | None = None) -> tuple[str, bytes]:
     if (folder / PARETO_FILE).exists() and not (folder / "verdict.json").exists():  # a trade-off study
         require_as_written(folder, "fimp design --pareto A,B --out")
         record = read_pareto(folder)
         document = build_pareto_document(record)
         return render_html(document), render_pdf(document, created=str(record.get("date", "")))
     run = read_run_folder(folder)
+    if manifest is not None:  # drawn inside the transaction that will write this manifest
+        run = dataclasses.replace(run, manifest=manifest)
     document = build_document(run)
     return render_html(document), render_pdf(document, created=str(run.provenance.get("date", "")))
 
@@ -50,13 +53,15 @@ def _write(folder: Path, html_text: str, pdf_bytes: bytes) -> tuple[Path, Path]:
     return html_path, pdf_path
 
 
-def write_report(folder: str | os.PathLike[str]) -> tuple[Path, Path]:
-    """Render the report of a folder another transaction is writing (signoff's staging folder).
+def write_report(folder: str | os.PathLike[str], command: str, carried: dict | None = None) -> tuple[Path, Path]:
+    """Render the report of a folder another transaction is writing (signoff's staging folder):
+    its provenance shows the manifest that transaction (``command``, ``carried`` files) will write
+    for the files now in the folder.
 
     Use :func:`render_report` for a run folder on disk: it writes as a transaction of its own.
     """
     folder = Path(folder)
-    return _write(folder, *_render(folder))
+    return _write(folder, *_render(folder, manifest_of(folder, command, carried or {})))
 
 
 def render_report(run_dir: str | os.PathLike[str]) -> tuple[Path, Path]:

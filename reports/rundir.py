@@ -36,7 +36,7 @@ from fuzzimp.interrupts import deferred
 from fuzzimp.textfile import read_text
 
 __all__ = ["MANIFEST", "MANIFEST_SCHEMA", "claim_run_folder", "run_transaction", "read_manifest",
-           "manifest_problems", "file_sha256"]
+           "manifest_problems", "file_sha256", "manifest_of"]
 
 MANIFEST = "manifest.json"
 MANIFEST_SCHEMA = "fimp.run/1"
@@ -235,6 +235,14 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
 
 
 def _write_manifest(stage: Path, command: str, carried: Mapping[str, str]) -> None:
+    manifest = manifest_of(stage, command, carried)
+    (stage / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+
+
+def manifest_of(stage: str | os.PathLike[str], command: str, carried: Mapping[str, str] = {}) -> dict:
+    """The manifest a transaction writes for the files now in ``stage`` (a report drawn inside
+    the transaction shows it: the folder's record is written only when the transaction ends)."""
+    stage = Path(stage)
     files = {}
     for item in sorted(stage.iterdir()):
         if item.is_file():
@@ -247,9 +255,8 @@ def _write_manifest(stage: Path, command: str, carried: Mapping[str, str]) -> No
             for inner in sorted(item.rglob("*")):  # a folder's files by their paths: checked like the rest
                 if inner.is_file():
                     files[inner.relative_to(stage).as_posix()] = {"sha256": file_sha256(inner), "bytes": inner.stat().st_size}
-    manifest = {"schema": MANIFEST_SCHEMA, "command": command, "tool_version": __version__,
-                "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "files": files}
-    (stage / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
+    return {"schema": MANIFEST_SCHEMA, "command": command, "tool_version": __version__,
+            "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "files": files}
 
 
 def _fsync(path: Path) -> None:

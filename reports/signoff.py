@@ -175,5 +175,5 @@ def _verify_and_report(stage: Path, spec: Spec, record: dict | None, stages: int
     _write_run(stage, run)
     from fuzzimp.reports.report import write_report  # matplotlib and fpdf2: only when a report is drawn
 
-    write_report(stage)
+    write_report(stage, "signoff")
     return run

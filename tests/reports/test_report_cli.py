@@ -19,11 +19,17 @@ QUICK = ["--set", "verify.grid_points=5", "--set", "verify.monte_carlo_samples=4
 @pytest.mark.slow
 def test_signoff_writes_everything_and_report_rerenders(tmp_path, capsys):
     out = tmp_path / "so"
-    assert cli.main(["signoff", "--no-design", "--out", str(out), *QUICK]) == 1  # the seed's parameters fail
+    assert cli.main(["signoff", "--no-design", "--out", str(out), "--reproduce", *QUICK]) == 1  # the seed fails
     text = capsys.readouterr().out
-    assert "NOT SIGNED OFF" in text
+    assert "NOT SIGNED OFF" in text and "\nREPRODUCED\n" in text  # its recomputation: the same verdict
     for name in ("verdict.json", "junit.xml", "traces.npz", "report.html", "report.pdf"):
         assert (out / name).stat().st_size > 0
+    # the report drawn inside the signoff's transaction names the manifest that transaction wrote
+    html = (out / "report.html").read_text()
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert "none: this folder" not in html and "written by `fimp signoff`" in html
+    listed = ", ".join(sorted(n for n in manifest["files"] if not n.startswith("report.")))
+    assert f"{listed} match their recorded SHA-256" in html
     assert json.loads((out / "verdict.json").read_text())["passed"] is False
     (out / "report.html").unlink()
     assert cli.main(["report", "--run", str(out)]) == 0
