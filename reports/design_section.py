@@ -242,7 +242,7 @@ def fuzzy_section(run: RunInputs) -> Section:
 
 _GOAL_HEADERS = {"max_overshoot_pct": "overshoot [%]", "settling_time": "settling [s]",
                  "steady_state_error": "steady-state error [N m]", "peak_torque": "peak torque [N m]",
-                 "iae": "IAE [N m s]"}
+                 "iae": "IAE [N m s]", "max_contact_loss": "out of contact [s]"}
 
 
 def _short(label: Any) -> str:

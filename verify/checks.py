@@ -72,9 +72,9 @@ __all__ = [
 ]
 
 SWEEP_METRICS = ("overshoot_pct", "settling_time", "steady_state_error", "peak_torque", "iae", "impact_peak",
-                 "rise_time", "contact_time", "final_torque", "window_error", "certified_time")
+                 "rise_time", "contact_time", "final_torque", "window_error", "certified_time", "contact_loss_time")
 # goals judged on the run's whole-press future (design.simulation.tail), not only on the simulated window
-WHOLE_PRESS_GOALS = ("max_overshoot_pct", "settling_time", "steady_state_error", "peak_torque")
+WHOLE_PRESS_GOALS = ("max_overshoot_pct", "settling_time", "steady_state_error", "peak_torque", "max_contact_loss")
 
 def _workers(spec: Spec, fixed_damping: bool = False) -> int:
     """Processes for a sweep. On CasADi's VM: every core for the fuzzy law in MATLAB mode, whose
