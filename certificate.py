@@ -61,7 +61,8 @@ the affine change of coordinates), computes the tensor Bernstein control points
 A loop with several RK4 substeps over a box is certified through the sample's stages (a
 *lifted* cell, docs/verify.md): its piece holds the controller's stage G per damping end, one
 substep's plant block and the number of substeps n (each tied to the checker's own, n to the
-spec's), and the cell P and n - 1 forms Q. The checker builds, from its own G and S, the first stage H = S G (:func:`polynomial_product`), the whole substep and the map E back
+spec's), and the cell P and n - 1 forms Q. The checker builds, from its own G and S, the first
+stage H = S G (:func:`polynomial_product`), the whole substep and the map E back
 to the loop's states itself (:func:`lifted_reduced`), and checks 6 with ``HᵀQ_1H - ρ²P`` at every
 control point of H and ``SᵀQ_jS - Q_{j-1}`` (``Q_n = EᵀPE``) at every control point of S, every
 Q symmetric and positive definite.
@@ -444,9 +445,10 @@ def _point(k: int, point: dict, loop: SampledLoop, env_stiffness: float, damping
     if labelled:
         deviation, p, entry = _tie(np.array(vertices), own, states, states)
         tied = deviation <= TIE_RTOL
-        out.append(Finding(where, tied, f"the {len(vertices)} recorded vertex matrices are the spec's loop at K_e = "
-                                        f"{env_stiffness:.6g} to {deviation:.2g} (<= TIE_RTOL = {TIE_RTOL:g})" if tied else
-                           f"vertex B = {dampings[p]:.6g}: the recorded matrix " + _tie_text(deviation, entry)))
+        text = (f"the {len(vertices)} recorded vertex matrices are the spec's loop at K_e = {env_stiffness:.6g} to "
+                f"{deviation:.2g} (<= TIE_RTOL = {TIE_RTOL:g})" if tied else
+                f"vertex B = {dampings[p]:.6g}: the recorded matrix " + _tie_text(deviation, entry))
+        out.append(Finding(where, tied, text))
     # the inequalities at the checker's own matrices: what is proved is the spec's loop, whatever was recorded
     return out + _lyapunov(where, P, rho, margin, [(f"vertex B = {b:.6g}", A) for b, A in zip(dampings, own)])
 
@@ -523,9 +525,9 @@ def check_verdict(verdict: dict) -> list[Finding]:
     except (ValueError, TypeError) as exc:
         return [Finding("spec", False, f"the checker cannot build the loop of the verdict's spec ({exc}): nothing "
                                        "recorded can be tied to it")]
-    findings: list[Finding] = [Finding("spec", True, f"the checker's own loop of the verdict's spec: {loop.substeps} RK4 "
-                                                     f"substep(s) per sample, damping ends "
-                                                     f"{[float(f'{b:.6g}') for b in loop.damping_ends]}")]
+    ends = [float(f"{b:.6g}") for b in loop.damping_ends]
+    findings: list[Finding] = [Finding("spec", True, f"the checker's own loop of the verdict's spec: {loop.substeps} "
+                                                     f"RK4 substep(s) per sample, damping ends {ends}")]
     grid, dampings = _spec_points(spec, loop)
     stiffness = [float(p.get("env_stiffness", math.nan)) for p in points]
     n_points = grid.size  # verify.lmi_stiffness_points, or the one value of a degenerate range
@@ -537,10 +539,11 @@ def check_verdict(verdict: dict) -> list[Finding]:
                             f"; the spec asks for {n_points} from {k_lo:.6g} to {k_hi:.6g}")))
     off_grid = [(k, s, float(g)) for k, (s, g) in enumerate(zip(stiffness, grid)) if not _close(s, float(g))]
     on_grid = len(stiffness) == grid.size and not off_grid
-    findings.append(Finding("stiffness points", on_grid, "every point is at its K_e of the spec's grid" if on_grid else (
+    grid_text = "every point is at its K_e of the spec's grid" if on_grid else (
         f"point {off_grid[0][0]} records K_e = {off_grid[0][1]!r}, the spec's grid (verify.lmi_stiffness_points "
         f"log-spaced over the range) has {off_grid[0][2]!r} there" if off_grid else
-        f"{len(stiffness)} points, the spec's grid has {grid.size}")))
+        f"{len(stiffness)} points, the spec's grid has {grid.size}")
+    findings.append(Finding("stiffness points", on_grid, grid_text))
     findings.append(_segment(loop, [(k_lo, k_hi)], [], "A", "damping segment (points)"))
     certified = []
     for k, point in enumerate(points):
@@ -609,8 +612,9 @@ def _pieces(evidence: dict, names: list, all_states: list, loop: SampledLoop, ce
     out, tied, findings = [], [], []
     order = [LOOP_STATES.index(s) for s in all_states if s in LOOP_STATES]
     if sorted(order) != list(range(len(LOOP_STATES))) or len(all_states) != len(LOOP_STATES):
-        findings.append(Finding(f"{RANGE_CHECK} states", False, f"the evidence's states {all_states} are not the loop's "
-                                                                f"{list(LOOP_STATES)} (in some order)"))
+        findings.append(Finding(f"{RANGE_CHECK} states", False,
+                                f"the evidence's states {all_states} are not the loop's {list(LOOP_STATES)} "
+                                "(in some order)"))
         pieces = evidence.get("pieces") or []
         return [None] * len(pieces), [False] * len(pieces), findings
     n_states = len(all_states)
@@ -731,28 +735,29 @@ def _own_piece(where: str, loop: SampledLoop, names: list, box: list, hull: list
                 (rand_dev, random[q], r_entry)
             k, factors = box_parameters(names, box, np.atleast_2d(at))
             place = f"K_e = {float(k[0]):.6g}" + "".join(f", {n} x {float(v[0]):.6g}" for n, v in factors.items())
-            findings.append(Finding(where, False, f"{label}: the recorded polynomial at {place} " + _tie_text(worst, entry)))
+            findings.append(Finding(where, False, f"{label}: the recorded polynomial at {place} "
+                                    + _tie_text(worst, entry)))
         else:
-            findings.append(Finding(where, True, f"{label}: the recorded polynomial is the spec's loop at {n_grid} grid "
-                                                 f"points (degrees {list(degrees)}: one more point per axis, the corners "
-                                                 f"among them) and {TIE_RANDOM_POINTS} random points of the box, to "
-                                                 f"{max(grid_dev, rand_dev):.2g} (<= TIE_RTOL = {TIE_RTOL:g})"))
+            findings.append(Finding(where, True, f"{label}: the recorded polynomial is the spec's loop at {n_grid} "
+                                                 f"grid points (degrees {list(degrees)}: one more point per axis, the "
+                                                 f"corners among them) and {TIE_RANDOM_POINTS} random points of the "
+                                                 f"box, to {max(grid_dev, rand_dev):.2g} (<= TIE_RTOL = {TIE_RTOL:g})"))
         if own_dev > TIE_RTOL:  # the monomial basis of a high degree (8 substeps: 32) interpolates badly
             spread = math.prod(_lebesgue(d) for d in degrees) * grid_dev
             if grid_dev <= TIE_RTOL and rand_dev <= TIE_RTOL and spread <= TIE_RTOL:
                 own_box[-1], confined = recorded, True  # tied at every grid point: within `spread` of the loop
                 findings.append(Finding(where, True, f"{label}: the checker's own interpolation of degrees "
-                                                     f"{list(degrees)} misses its loop by {own_dev:.2g} (monomials of "
-                                                     "that degree); the recorded polynomial, tied at the grid, is within "
-                                                     f"{spread:.2g} of the loop everywhere on the piece's box (the "
-                                                     "grid's Lebesgue constant times the largest difference), and its "
-                                                     "cells, which must lie in that box, are checked with it"))
+                                                     f"{list(degrees)} misses its loop by {own_dev:.2g} (monomials "
+                                                     "of that degree); the recorded polynomial, tied at the grid, is "
+                                                     f"within {spread:.2g} of the loop everywhere on the piece's box "
+                                                     "(the grid's Lebesgue constant times the largest difference), "
+                                                     "and its cells, which must lie in that box, are checked with it"))
             else:
                 findings.append(Finding(where, False, f"{label}: the spec's loop is not one polynomial of degrees "
-                                                      f"{list(degrees)} over the box (the checker's interpolation misses "
-                                                      f"it by {own_dev:.3g} at random points, and the record is no "
-                                                      "closer): a branch or a non-polynomial term (Coulomb friction, "
-                                                      "cosine gravity) is in it"))
+                                                      f"{list(degrees)} over the box (the checker's interpolation "
+                                                      f"misses it by {own_dev:.3g} at random points, and the record "
+                                                      "is no closer): a branch or a non-polynomial term (Coulomb "
+                                                      "friction, cosine gravity) is in it"))
     if stages is not None:  # (the substeps' finding)
         ok = stages[1] == loop.substeps
         findings.append(Finding(where, ok, f"records {stages[1]} RK4 substeps per sample" + (

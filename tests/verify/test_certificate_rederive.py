@@ -169,7 +169,8 @@ def test_relabelled_damping_ends_are_refused(honest, tmp_path):
     forged = copy.deepcopy(honest)
     _relabel_dampings(forged, 0.2, 1.5)  # claims B_max = 1.5 with B_max = 1.0's matrices
     failures = _refusals(tmp_path, forged)
-    assert any("vertex B = 1.5: the recorded matrix differs from the spec's loop" in line for line in failures), failures
+    assert any("vertex B = 1.5: the recorded matrix differs from the spec's loop" in line
+               for line in failures), failures
     assert any(line.startswith("FAIL piece 0") and "A at B = 1.5: the recorded polynomial" in line
                for line in failures), failures
 
