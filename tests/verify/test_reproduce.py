@@ -84,3 +84,27 @@ def test_a_consistent_forgery_is_caught_by_recomputation(recorded, tmp_path, cap
 def test_reproduce_takes_the_folders_own_spec_only(recorded, capsys):
     assert cli.main(["verify", "--reproduce", str(recorded), "--set", "pid.kp=1"]) == 2
     assert "--reproduce" in capsys.readouterr().err
+
+
+def test_a_verdict_is_the_same_from_an_empty_cache_and_beside_another_designs(tmp_path, monkeypatch):
+    """The same spec verified with an empty cache (compiled loops and certificate cells), and again
+    after another design's verification has filled it with hints on (the cells of a near loop over
+    the same range and box): the two verdicts are the same, timings aside."""
+    from fuzzimp.reports.reproduce import verdict_differences
+    from fuzzimp.specs import load_spec
+    from fuzzimp.verify import run as run_module
+    from fuzzimp.verify import verify
+
+    overrides = [o.split("=", 1)[0] + "=" + o.split("=", 1)[1] for o in SMALL[1::2]]
+    monkeypatch.setenv("FIMP_CACHE_DIR", str(tmp_path / "cache"))
+
+    def verdict(*extra) -> dict:
+        run_module._RANGE_CHECKS.clear()  # this process's memo of certificates: not a cache under test
+        return json.loads(json.dumps(verify(load_spec(None, [*overrides, *extra])).verdict.to_dict()))
+
+    empty = verdict()
+    verdict("impedance.damping=0.11", "compute.certificate_hints=true")  # another design, leaving its cells
+    verdict("compute.certificate_hints=true")  # and this loop's own, as a hinted run leaves them
+    assert any((tmp_path / "cache").rglob("*.json"))
+    beside = verdict()
+    assert verdict_differences(empty, beside) == []
