@@ -1020,6 +1020,9 @@ def _range_findings(verdict: dict, loop: SampledLoop) -> list[Finding]:
                             "" if axes_ok else f"; the spec's tolerance box has {sorted(spec_box)}" + (
                                 "" if all(facts) else ", and A is polynomial in the reciprocal of J and L, in the "
                                                       "others' values")))]
+    labels = _evidence_labels(evidence, loop, spec_box)
+    findings.append(Finding(f"{RANGE_CHECK} labels", not labels, "the evidence's range, damping ends and box are the "
+                                                                 "spec's" if not labels else "; ".join(labels)))
     substeps_ok = recorded_substeps == loop.substeps
     findings.append(Finding(f"{RANGE_CHECK} substeps", substeps_ok,
                             f"{recorded_substeps!r} RK4 substeps per sample recorded" + (
@@ -1061,6 +1064,27 @@ def _range_findings(verdict: dict, loop: SampledLoop) -> list[Finding]:
                             f"{len(failed)} recorded as not certified"
                             + ("" if consistent else ": the recorded verdict does not follow from its cells")))
     return findings
+
+
+def _evidence_labels(evidence: dict, loop: SampledLoop, spec_box: dict) -> list[str]:
+    """What the range certificate's evidence says it covers (its stiffness range, damping ends and
+    tolerance box) where that is not the spec's: each as the recorded value and the spec's."""
+    out = []
+    try:
+        recorded = [float(v) for v in evidence.get("stiffness_range", [])]
+        if len(recorded) != 2 or not all(_close(a, b) for a, b in zip(recorded, loop.stiffness_range)):
+            out.append(f"stiffness_range {recorded}, the spec's {list(loop.stiffness_range)}")
+        ends = sorted(set(loop.damping_ends))
+        dampings = [float(b) for b in evidence.get("dampings", [])]
+        if len(dampings) != len(ends) or not all(_close(a, b) for a, b in zip(dampings, ends)):
+            out.append(f"dampings {dampings}, the spec's damping ends {ends}")
+        box = {str(k): [float(v[0]), float(v[1])] for k, v in (evidence.get("plant_box") or {}).items()}
+        want = {k: [lo, hi] for k, (lo, hi) in spec_box.items()}
+        if sorted(box) != sorted(want) or not all(_close(a, b) for k in box for a, b in zip(box[k], want[k])):
+            out.append(f"plant_box {box}, the spec's tolerance box {want}")
+    except (TypeError, ValueError, IndexError, AttributeError) as exc:
+        out.append(f"unreadable labels ({exc!r})")
+    return out
 
 
 def check_run(run_dir: str | Path) -> list[Finding]:

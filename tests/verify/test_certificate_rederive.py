@@ -99,7 +99,8 @@ SETTINGS = ["fuzzy.enabled=true", "fuzzy.damping_min=0.2", "fuzzy.damping_max=1.
             "uncertainty.torque_constant=0.0", "uncertainty.resistance=0.0", "uncertainty.inductance=0.02"]
 # what a consistent forgery keeps in agreement: none of these may be the reason it is refused
 LABEL_REASONS = ("manifest.json", "the law's range is", "the spec asks for", "is in no certified cell",
-                 "the spec's tolerance box has", "the spec's grid", "the spec's are", "malformed")
+                 "the spec's tolerance box has", "the spec's grid", "the spec's are", "malformed",
+                 "lmi_range_certificate labels")
 
 
 @pytest.fixture(scope="module")
@@ -269,6 +270,18 @@ def test_a_spec_edited_to_another_plant_is_refused(honest, tmp_path):
     assert any(line.startswith("FAIL piece 0") and "the recorded polynomial at" in line for line in failures)
 
 
+def test_the_evidence_s_own_labels_are_tied_to_the_spec(honest):
+    from fuzzimp.certificate import check_verdict
+
+    forged = copy.deepcopy(honest)
+    _range(forged)["dampings"] = [0.2, 1.5]  # what the evidence says it covers, beside the cells' labels
+    _range(forged)["plant_box"]["inertia"] = [0.9, 1.1]
+    failures = [f.line() for f in check_verdict(forged) if not f.ok]
+    assert failures == ["FAIL lmi_range_certificate labels: dampings [0.2, 1.5], the spec's damping ends [0.2, 1.0]; "
+                        "plant_box {'inertia': [0.9, 1.1], 'inductance': [0.98, 1.02]}, the spec's tolerance box "
+                        "{'inertia': [0.98, 1.02], 'inductance': [0.98, 1.02]}"], failures
+
+
 def test_a_spec_edited_to_another_integration_is_refused(honest, tmp_path):
     forged = copy.deepcopy(honest)
     forged["provenance"]["spec"]["controller"]["substeps"] = 2  # two RK4 substeps claimed, one's matrices left
@@ -336,6 +349,7 @@ def test_a_scaled_high_degree_piece_is_refused(high_degree, tmp_path):
 def test_a_cell_outside_the_box_its_record_stands_for_is_refused(high_degree, tmp_path):
     forged = copy.deepcopy(high_degree)  # the range claimed to 700 N m/rad, the last cell stretched to it
     forged["provenance"]["spec"]["environment"]["stiffness_range"] = [200.0, 700.0]
+    _range(forged)["stiffness_range"] = [200.0, 700.0]
     _points(forged)[-1]["env_stiffness"] = 700.0
     top = max(_range(forged)["cells"], key=lambda c: c["stiffness"][1])
     top["stiffness"][1] = 700.0
