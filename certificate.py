@@ -5,7 +5,7 @@ and re-verifies every inequality the LMI check (``lmi_common_lyapunov``, docs/ve
 without CasADi, cvxpy or anything else of the toolkit: an auditor can run this file beside the
 verdict, or read it, and need not trust the solver or the code that called it.
 
-**Nothing recorded about the loop is taken from the record.** The checker builds its own model of
+**Nothing recorded about the loop is taken on trust.** The checker builds its own model of
 the sampled contact loop from the spec the verdict records (:mod:`fuzzimp.certificate_loop`:
 plant, transmission convention, RK4 substeps, PID with its filter, admittance, contact, delay,
 force filter, in numpy, Jacobian by the complex step) and checks every inequality at its own
@@ -13,6 +13,9 @@ matrices; the recorded ones are tied to them (agreement to ``TIE_RTOL`` of the l
 balanced), so a relabelled, scaled or foreign record is refused naming the object, the value found
 and what the spec's loop gives. The stiffness points, vertex dampings, damping ends, the box's
 factors and bounds and the number of substeps are the spec's, derived here, not labels read.
+(A piece of too high a degree for the checker's own interpolation, eight substeps say, is stood in
+for by the record, if that is tied at every point of the interpolation grid within a bound that
+holds everywhere on its box: the grid's Lebesgue constant times the largest difference.)
 
 For every stiffness point the verdict says is certified, with its recorded P, rate ρ, margin and
 states with their balancing, the checker's own A_i (the loop's one-sample transition matrices at
