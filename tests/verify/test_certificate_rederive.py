@@ -358,3 +358,33 @@ def test_a_cell_outside_the_box_its_record_stands_for_is_refused(high_degree, tm
                for line in failures), failures
     assert any(line.startswith("FAIL point 1 (K_e = 700.0)") and "the recorded matrix differs" in line
                for line in failures), failures
+
+
+# ----------------------------------------------------------------------------- a lifted verdict
+
+@pytest.fixture(scope="module")
+def lifted() -> dict:
+    # the same axis through the sample's stages (the toolkit lifts a box whose A would be too large)
+    from fuzzimp.verify import range_certificate
+
+    spec = load_spec(ROOT / "specs" / "examples" / "harmonic_drive.toml", HIGH_DEGREE)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(range_certificate, "MAX_MONOMIALS", 0)
+        checks = (check_lmi(spec), check_range_certificate(spec))
+    assert all(c.passed for c in checks) and checks[1].evidence["lifted"]
+    return json.loads(json.dumps(Verdict(checks=checks, provenance={"spec": spec_to_mapping(spec)}).to_dict()))
+
+
+def test_a_lifted_verdict_ties_its_stages_and_a_foreign_admittance_is_refused(lifted, tmp_path):
+    findings = check_run(_write(tmp_path / "honest", lifted))
+    assert all(f.ok for f in findings), [f.line() for f in findings if not f.ok]
+    texts = [f.text for f in findings]
+    assert any("the controller stage G at B = 20: the recorded polynomial is the spec's loop" in t for t in texts)
+    assert any("the RK4 substep S: the recorded polynomial is the spec's loop" in t for t in texts)
+    assert any("records 8 RK4 substeps per sample, the spec's" in t for t in texts)
+    forged = copy.deepcopy(lifted)  # the admittance's mass edited in the spec, the stages left
+    forged["provenance"]["spec"]["impedance"]["mass"] *= 2.0
+    failures = _refusals(tmp_path, forged)
+    assert any(line.startswith("FAIL piece 0") and "the controller stage G at B = 20: the recorded polynomial at"
+               in line for line in failures), failures
+    assert not [line for line in failures if "the RK4 substep S:" in line]  # the plant is the spec's still
