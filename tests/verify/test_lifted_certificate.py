@@ -9,6 +9,8 @@ and, for the failing cases, an instability shown by the loop's own matrices.
 
 from __future__ import annotations
 
+import dataclasses
+
 import copy
 import json
 from pathlib import Path
@@ -316,6 +318,7 @@ def test_a_lifted_runs_cells_are_re_verified_not_trusted(small_box, monkeypatch)
     monkeypatch.setattr(range_certificate, "MAX_MONOMIALS", 0)
     monkeypatch.setenv("FIMP_CACHE_DIR", str(cache))  # where the fixture's run left its hints
     assert first.evidence["solves"] > 0 and not first.evidence["hints_reused"]
+    spec = dataclasses.replace(spec, compute=dataclasses.replace(spec.compute, certificate_hints=True))
     again = range_certificate.certify_range(spec)
     assert again.hints_reused and again.solves == 0 and not again.failed
     assert [c["stiffness"] for c in again.cells] == [c["stiffness"] for c in first.evidence["cells"]]
