@@ -254,7 +254,8 @@ def _lmi_blocks(run: RunInputs) -> list[Any]:
     rate = lmi.value
     points = ev.get("points") or []
     joint = ev.get("joint") or {}
-    dampings = ev.get("vertex_damping") or []
+    dampings = ev.get("vertex_damping")
+    dampings = dampings if isinstance(dampings, list) else []  # evidence is read tolerantly (a hand edit)
     fixed = len(dampings) <= 1
     if feasible and fixed:
         summary = (f"At each of the {len(points)} stiffness points a quadratic Lyapunov function of the loop with "

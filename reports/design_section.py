@@ -281,7 +281,8 @@ def optimisation_section(run: RunInputs) -> Section | None:
         "re-simulated with the target operators after the solve; the worst-case search covered the "
         "stiffness grid, seeded plant draws and every vertex of the tolerance box.",
         PASS if design.get("feasible") else FAIL)]
-    rounds = st.get("round_log") or []
+    rounds = st.get("round_log")
+    rounds = [r for r in rounds if isinstance(r, dict)] if isinstance(rounds, list) else []  # read tolerantly
     if rounds:
         rows = tuple((Cell(format_value(r.get("round"))), Cell(format_value(r.get("scenarios"))),
                       Cell(str(r.get("status", NO_VALUE))), Cell(format_value(r.get("iterations"))),

@@ -342,9 +342,7 @@ def certify_range(spec: Spec, progress=None) -> RangeCertificate:
         todo[0], todo[-1] = _Box(lo, todo[0].b, box), _Box(todo[-1].a, hi, box)
         if len(todo) == 1:
             todo = [_Box(lo, hi, box)]
-    # hints (compute.certificate_hints) only with the user's leave: they change which cells a run
-    # records, so a verdict made with them is not the one a fresh run writes
-    hinted = spec.compute.certificate_hints
+    hinted = spec.compute.certificate_hints  # hints change the cells recorded: only with leave
     hint = _load_hint(spec) if todo and hinted else None
     if hint is None or not _replayed(out, parameters, hint):
         # a nearby loop's certified cells over the same range and box are a better first cut than

@@ -30,9 +30,9 @@ GOAL = goal("max_contact_loss")
 
 def design_spec(stiffness_range: tuple[float, float], **verify) -> Spec:
     spec = apply_design(Spec(), BOUNCING_DESIGN)
-    return dataclasses.replace(
+    return dataclasses.replace(  # a polishing user's limit: the tool never leaves the part
         spec, environment=dataclasses.replace(spec.environment, stiffness_range=stiffness_range),
-        verify=dataclasses.replace(spec.verify, **verify))
+        verify=dataclasses.replace(spec.verify, **verify), goals=dataclasses.replace(spec.goals, max_contact_loss=0.0))
 
 
 def counted_loss(spec: Spec, cases: list[PlantCase]) -> np.ndarray:

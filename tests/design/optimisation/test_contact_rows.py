@@ -35,6 +35,7 @@ CASES = [PlantCase(6.0), PlantCase(10.0)]  # in contact throughout, the force di
 
 
 def _spec(**goals) -> Spec:
+    goals = {"max_contact_loss": 0.0, **goals}  # a polishing user's limit (the embedded default admits 0.15 s)
     spec = apply_design(Spec(), HELD_DESIGN)
     return dataclasses.replace(spec, design=dataclasses.replace(spec.design, horizon=HORIZON),
                                goals=dataclasses.replace(spec.goals, **goals))
@@ -117,9 +118,10 @@ def test_a_zero_limit_is_met_only_by_zero():
 
 
 def test_the_spec_refuses_a_negative_limit_and_a_weight_on_a_zero_limit():
-    assert Goals().max_contact_loss == 0.0  # the embedded default: the tool never leaves the part
+    # the embedded default admits the seed axis's rebound (docs/design.md); 0 is allowed and strict
+    assert Goals().max_contact_loss == 0.15 and Goals(max_contact_loss=0.0).max_contact_loss == 0.0
     with pytest.raises(SpecError, match="max_contact_loss"):
         Goals(max_contact_loss=-0.01)
     with pytest.raises(SpecError, match="contact_loss_weight"):
-        Goals(contact_loss_weight=1.0)
+        Goals(max_contact_loss=0.0, contact_loss_weight=1.0)
     assert Goals(max_contact_loss=0.01, contact_loss_weight=1.0).contact_loss_weight == 1.0
