@@ -182,7 +182,10 @@ def check_exact_stability(spec: Spec, grid: np.ndarray, eq22: Check) -> list[Che
 
 
 MARGIN_PROOF_FACTOR = 4.0  # the stiffness margin is proved up to this multiple of K_max (at least the required one)
-MARGIN_GAP = 0.01  # the proof aims this fraction below the first unstable K_e the scan found
+# the proof aims this fraction below the first unstable K_e the scan found: its cells shrink as ρ -> 1
+# there (measured on the direct-drive window of tests/verify/test_checks.py: 1 % short took 651 cells
+# and the whole 1,200-solve budget, 17 s; 5 % short a fraction of that)
+MARGIN_GAP = 0.05
 MARGIN_DECAY_RATE = 1e-12  # [1/s] the margin's certificate proves stability alone (ρ < 1 - 1e-6 per sample)
 MARGIN_TITLE = ("Stiffness margin: stability proved for every K_e from the range's end up to k_e,max and every B(k) "
                 "in [B_min, B_max] (range certificate, nominal plant)")
@@ -228,7 +231,7 @@ def check_stiffness_margin(spec: Spec) -> Check:
     first = None if found is None else found[1]
     # the proof stops short of a found instability (its cells would only end at the witness)
     top = factor * hi if first is None else min(factor * hi, first / (1.0 + MARGIN_GAP))
-    cert = certify_range(_margin_spec(spec, top)) if top > hi * (1.0 + MARGIN_GAP) else None
+    cert = certify_range(_margin_spec(spec, top)) if top > hi * (1.0 + 1e-9) else None
     proved = hi if cert is None else _proved_from(cert.cells, hi)
     ce = None if cert is None else cert.counterexample
     unstable_ce = ce is not None and ce.get("spectral_radius", 0.0) >= 1.0
@@ -246,8 +249,8 @@ def check_stiffness_margin(spec: Spec) -> Check:
     required = spec.verify.min_stiffness_margin * hi
     if proved < required and cert is not None and (first is None or first >= required) and cert.reason:
         reason = f"not proved above K_e = {proved:.6g} N m/rad: {cert.reason}"
-    proof = {"target": top, "cells": 0, "failed_cells": 0, "solves": 0, "reason": "not run: the range's end is "
-             "within MARGIN_GAP of the first unstable stiffness"} if cert is None else {
+    proof = {"target": top, "cells": 0, "failed_cells": 0, "solves": 0, "reason": "not run: the first unstable "
+             "stiffness is within MARGIN_GAP of the range's end"} if cert is None else {
         "target": top, "cells": len(cert.cells), "failed_cells": len(cert.failed), "solves": cert.solves,
         "degree": cert.degree, "substeps": cert.substeps, "lifted": cert.lifted, "dampings": list(cert.dampings),
         "reason": cert.reason, "counterexample": ce}

@@ -196,14 +196,12 @@ def test_an_unstable_window_just_above_the_range_fails_the_stiffness_margin():
     assert f"unstable at K_e = {first:.6g}" in check.worst_case
 
 
-def test_the_stiffness_margin_fails_when_its_required_factor_is_not_proved():
-    """The same loop with the range's end at 2,000: the window starts at 1.95 x, so a required
-    margin of 1.5 passes and one of 2 (the default) fails."""
-    ok = check_stiffness_margin(_direct_drive([*WINDOW[:2], "environment.stiffness_range=[200.0, 2000.0]",
-                                               "verify.min_stiffness_margin=1.5"]))
-    assert ok.passed and ok.value >= 3000.0 and ok.value < ok.evidence["first_unstable"]
-    short = check_stiffness_margin(_direct_drive([*WINDOW[:2], "environment.stiffness_range=[200.0, 2000.0]"]))
-    assert not short.passed and short.limit == 4000.0
+def test_the_stiffness_margin_passes_a_required_factor_it_proves():
+    """The same window with a required margin of 1.02 x the range's end: the proof (5 % short of
+    the onset at 1.086 x) reaches it, and the first unstable K_e is still named."""
+    ok = check_stiffness_margin(_direct_drive([*WINDOW, "verify.min_stiffness_margin=1.02"]))
+    assert ok.passed and 3600.0 * 1.02 <= ok.value < ok.evidence["first_unstable"] < 5000.0
+    assert f"unstable at K_e = {ok.evidence['first_unstable']:.6g}" in ok.worst_case
 
 
 def test_linearisation_predicts_the_simulated_decay(spec):
