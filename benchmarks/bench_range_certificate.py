@@ -205,7 +205,7 @@ def main() -> dict:
             "point_lmi_time_s": statistics.median(point_times),
             "cost_ratio_to_point_lmi": statistics.median(range_times) / statistics.median(point_times),
             "evidence_json_bytes": len(json.dumps(ev, default=lambda o: o.tolist())),
-            "with_hints_time_s": hinted_time, "hints_reused": hinted.evidence["hints_reused"],
+            "with_hints_time_s": hinted_time, "hinted_record_is_the_fresh_one": hinted.evidence["cells"] == ev["cells"],
             "with_hints_ratio_to_scratch": hinted_time / statistics.median(range_times),
             "witness_max_spectral_radius": witness,
             "witness_agrees": (witness < 1.0) if check.passed else None,

@@ -468,8 +468,9 @@ class Compute:
     threads: int = 0  # threads a compiled batch splits its runs over (0: one per core this process may use)
     scheduler: str = ""  # "tcp://host:8786", "local:N" (N local worker processes); "" = $DASK_SCHEDULER_ADDRESS or none
     task_timeout: float = 600.0  # [s] a cluster batch fails when no task finishes for this long
-    # true: the range certificate first tries an earlier run's cells (on disk; faster, every inequality
-    # re-verified), but the cells it then records can differ from a fresh run's: off, verdicts reproduce
+    # false: the range certificate replays only a fresh run's own cells from the cache (every inequality
+    # re-verified; the record is that run's to the bit). true: any earlier run's, and a near loop's
+    # cells as the first cut (faster for a new design), but the cells recorded then depend on the cache
     certificate_hints: bool = False
 
     def __post_init__(self) -> None:

@@ -239,7 +239,7 @@ class RangeCertificate:
             "pieces": [_piece_record(piece) for piece in self.pieces],
             "cells": self.cells, "failed_cells": self.failed,
             "counterexample": self.counterexample, "damping_segment_residual": self.segment_residual,
-            "solves": self.solves, "inherited": self.inherited, "hints_reused": self.hints_reused,
+            "solves": self.solves, "inherited": self.inherited,
             "first_cells": self.first_cells, "uncertified_share": self.uncertified_share, "wall_time": self.wall_time,
         }
 
@@ -342,17 +342,21 @@ def certify_range(spec: Spec, progress=None) -> RangeCertificate:
         todo[0], todo[-1] = _Box(lo, todo[0].b, box), _Box(todo[-1].a, hi, box)
         if len(todo) == 1:
             todo = [_Box(lo, hi, box)]
-    hinted = spec.compute.certificate_hints  # hints change the cells recorded: only with leave
-    hint = _load_hint(spec) if todo and hinted else None
+    # Without compute.certificate_hints only a fresh run's own record is replayed (every inequality
+    # re-verified, the record then the fresh run's to the bit); with them any hint of this loop, and a
+    # near loop's cells as the first cut, which change the cells recorded.
+    hinted = spec.compute.certificate_hints
+    hint = _load_hint(spec) if todo else None
+    if hint is not None and not (hinted or hint.get("fresh") is True):
+        hint = None
     if hint is None or not _replayed(out, parameters, hint):
-        # a nearby loop's certified cells over the same range and box are a better first cut than
-        # log-equal cells (fewer cells fail and split); each is certified here from scratch
+        _reset(out)  # a replay that failed part-way leaves no piece or cell behind
         cut = _partition_of_another(out, _loop_signature(spec)) if hinted else None
         if cut is not None:
             todo, out.first_cells = cut, "another loop's"
         _refine(out, parameters, todo)
         if not out.failed:
-            _store_hint(spec, out)
+            _store_hint(spec, out, fresh=out.first_cells == "log-equal")
     out.reason = out.reason or _conclusion(out)
     out.wall_time = time.perf_counter() - start
     return out
@@ -394,21 +398,30 @@ def certificate_key(spec: Spec) -> str:
     return hashlib.sha256(what.encode()).hexdigest()[:32]
 
 
-def _load_hint(spec: Spec) -> list | None:
+def _load_hint(spec: Spec) -> dict | None:
     try:
         hint = json.loads(_hint_path(spec).read_text("utf-8"))
-        return hint["cells"] if hint.get("version") == HINT_VERSION else None
+        return hint if hint.get("version") == HINT_VERSION and isinstance(hint.get("cells"), list) else None
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
 
 
-def _hinted_boxes(out: RangeCertificate, cells: list) -> list[_Box] | None:
+def _reset(out: RangeCertificate) -> None:
+    """The certificate's search state as a fresh run starts it."""
+    out.cells, out.failed, out.pieces, out.solves, out.inherited = [], [], [], 0, 0
+    out.point_results, out.recent, out.active, out.failing = {}, {}, {}, {}
+    out.hints_reused, out.degree = False, None
+
+
+def _hinted_boxes(out: RangeCertificate, cells: list, cover: bool = True) -> list[_Box] | None:
     """A hint's cells as boxes of this certificate's plant factors, if they cover its whole box (a
-    hint is a file in a cache: it must still cover the box); else None."""
+    hint is a file in a cache: it must still cover the box; ``cover=False``: any boxes); else None."""
     boxes = [_Box(float(c["stiffness"][0]), float(c["stiffness"][1]),
                   tuple((n, float(c["plant_box"][n][0]), float(c["plant_box"][n][1])) for n, _, _ in out.plant_box))
              for c in cells]
     whole = [out.stiffness_range] + [(lo, hi) for _, lo, hi in out.plant_box]
+    if not cover:
+        return boxes
     return boxes if covered([[(c.a, c.b)] + [(lo, hi) for _, lo, hi in c.factors] for c in boxes], whole)[0] else None
 
 
@@ -455,9 +468,10 @@ def _partition_of_another(out: RangeCertificate, signature: list[float]) -> list
     return None
 
 
-def _store_hint(spec: Spec, out: RangeCertificate) -> None:
-    """Keep the certified cells' bounds and P's (written whole or not at all; a failure is ignored:
-    a hint only saves time)."""
+def _store_hint(spec: Spec, out: RangeCertificate, fresh: bool) -> None:
+    """Keep the certified cells' bounds and P's, the homes of their pieces in order and what the run
+    counted (written whole or not at all; a failure is ignored: a hint only saves time). ``fresh``:
+    the run started from log-equal cells and no hint, so its record is the one any run writes."""
     cells = [{"stiffness": c["stiffness"], "plant_box": c["plant_box"], "states": c["states"],
               "P": np.asarray(c["P"]).tolist(), "decay_rate": c["decay_rate"], "margin": c["margin"],
               **({"Q": [np.asarray(q).tolist() for q in c["Q"]]} if c.get("lifted") else {})}
@@ -468,6 +482,8 @@ def _store_hint(spec: Spec, out: RangeCertificate) -> None:
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(json.dumps({"version": HINT_VERSION, "range": list(out.stiffness_range),
                                    "box": [list(b) for b in out.plant_box], "loop": _loop_signature(spec),
+                                   "fresh": fresh, "solves": out.solves, "inherited": out.inherited,
+                                   "homes": [p["home"].record() for p in out.pieces],
                                    "cells": cells}), "utf-8")
         os.replace(tmp, path)
     except OSError:
@@ -484,12 +500,21 @@ class _Hinted:
     Q: tuple | None = None  # a lifted cell's stage forms
 
 
-def _replayed(out: RangeCertificate, parameters, hint: list) -> bool:
-    """Whether every hinted cell is certified here by its hinted P (then they are ``out.cells``)."""
+def _replayed(out: RangeCertificate, parameters, whole: dict) -> bool:
+    """Whether every hinted cell is certified here by its hinted P (then they are ``out.cells``).
+    A fresh run's hint is replayed as that run: its pieces' homes first, in its order (so every
+    cell takes the piece it took), its P's recorded as it recorded them, its counts kept."""
+    hint = whole["cells"]
+    memo = whole.get("fresh") is True
     try:
         cells = _hinted_boxes(out, hint)
         if cells is None:
             return False
+        if memo:
+            spec, structure = out.context
+            homes = _hinted_boxes(out, whole["homes"], cover=False)
+            out.pieces = [_piece(spec, structure, parameters, home, out.lifted and bool(home.factors))
+                          for home in homes]
         certified = []
         for record, cell_box in zip(hint, cells):
             out.tell(f"range certificate: re-verifying an earlier run's cells, {len(certified)} of {len(cells)}")
@@ -500,6 +525,7 @@ def _replayed(out: RangeCertificate, parameters, hint: list) -> bool:
             rho, margin = float(record["decay_rate"]), float(record["margin"])
             if P.shape != (cell["kept"].size,) * 2 or not np.all(np.isfinite(P)) or not 0.0 <= rho < 1.0:
                 return False
+            as_recorded = P
             P = 0.5 * (P + P.T)
             eigs = np.linalg.eigvalsh(P)
             if not (eigs[-1] > 0 and eigs[0] / eigs[-1] > margin):
@@ -513,14 +539,18 @@ def _replayed(out: RangeCertificate, parameters, hint: list) -> bool:
                 hinted = _Hinted(P, rho, margin, tuple(0.5 * (q + q.T) for q in Q))
                 if not _lifted_holds(cell, hinted):
                     return False
+                if memo:
+                    hinted = _Hinted(as_recorded, rho, margin, tuple(np.array(q, float) for q in record["Q"]))
             elif not _all_hold(cell["vertices"], P, rho, margin):
                 return False
             else:
-                hinted = _Hinted(P, rho, margin)
+                hinted = _Hinted(as_recorded if memo else P, rho, margin)
             certified.append(_record(cell, hinted))
     except (NotPolynomial, KeyError, TypeError, ValueError, IndexError):
         return False
     out.cells = certified
+    if memo:
+        out.solves, out.inherited = int(whole["solves"]), int(whole["inherited"])
     out.hints_reused = True
     out.degree = [int(d) for d in np.max([c["degree"] for c in certified], axis=0)]
     return True

@@ -317,10 +317,10 @@ def test_a_lifted_runs_cells_are_re_verified_not_trusted(small_box, monkeypatch)
     spec, first, _, cache = small_box
     monkeypatch.setattr(range_certificate, "MAX_MONOMIALS", 0)
     monkeypatch.setenv("FIMP_CACHE_DIR", str(cache))  # where the fixture's run left its hints
-    assert first.evidence["solves"] > 0 and not first.evidence["hints_reused"]
+    assert first.evidence["solves"] > 0
     spec = dataclasses.replace(spec, compute=dataclasses.replace(spec.compute, certificate_hints=True))
     again = range_certificate.certify_range(spec)
-    assert again.hints_reused and again.solves == 0 and not again.failed
+    assert again.hints_reused and again.solves == first.evidence["solves"] and not again.failed
     assert [c["stiffness"] for c in again.cells] == [c["stiffness"] for c in first.evidence["cells"]]
     path = range_certificate._hint_path(spec)
     hint = json.loads(path.read_text())

@@ -512,19 +512,22 @@ HINT_SPEC = ["uncertainty.inertia=0.02", "uncertainty.damping=0.0", "uncertainty
 
 def test_without_leave_the_cache_never_changes_what_a_run_records(monkeypatch, tmp_path):
     """compute.certificate_hints = false (the default): a run beside an earlier run's cells of this
-    loop, and beside a near neighbour's, records exactly what a run on an empty cache records."""
+    loop (replayed: faster) and a near neighbour's (not taken) records exactly what a run on an empty
+    cache records."""
     monkeypatch.setenv("FIMP_CACHE_DIR", str(tmp_path))
     plain = [o for o in HINT_SPEC if not o.startswith("compute.")]
     empty = range_certificate.certify_range(load_spec(None, plain)).evidence()
     range_certificate.certify_range(load_spec(None, HINT_SPEC))  # leaves its hint (stored either way)
     range_certificate.certify_range(load_spec(None, [*HINT_SPEC, "pid.kp=165.0"]))  # and a near loop's
     assert any(tmp_path.rglob("*.json"))
-    beside = range_certificate.certify_range(load_spec(None, plain)).evidence()
+    replayed = range_certificate.certify_range(load_spec(None, plain))
+    assert replayed.hints_reused  # the fresh run's own record, every inequality re-verified: a speed-up only
+    beside = replayed.evidence()
     near = range_certificate.certify_range(load_spec(None, [*plain, "pid.kp=165.0"])).evidence()
     for record in (empty, beside):
         record.pop("wall_time")
     assert json.dumps(to_jsonable(beside), sort_keys=True) == json.dumps(to_jsonable(empty), sort_keys=True)
-    assert not beside["hints_reused"] and near["first_cells"] == "log-equal"
+    assert near["first_cells"] == "log-equal"
 
 
 def test_an_earlier_runs_cells_are_re_verified_not_trusted(monkeypatch, tmp_path):
@@ -533,7 +536,8 @@ def test_an_earlier_runs_cells_are_re_verified_not_trusted(monkeypatch, tmp_path
     first = range_certificate.certify_range(spec)
     assert not first.failed and first.solves > 0 and not first.hints_reused
     again = range_certificate.certify_range(spec)
-    assert again.hints_reused and again.solves == 0 and not again.failed
+    # the hint is a fresh run's: replayed as that run (its counts, cells and P's), every P re-verified
+    assert again.hints_reused and again.solves == first.solves and not again.failed
     assert [c["stiffness"] for c in again.cells] == [c["stiffness"] for c in first.cells]
     # a hint whose P no longer holds (an edited cache file) is refused: the cells are found again
     path = range_certificate._hint_path(spec)
