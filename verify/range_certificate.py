@@ -63,6 +63,7 @@ import itertools
 import json
 import math
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -342,21 +343,8 @@ def certify_range(spec: Spec, progress=None) -> RangeCertificate:
         todo[0], todo[-1] = _Box(lo, todo[0].b, box), _Box(todo[-1].a, hi, box)
         if len(todo) == 1:
             todo = [_Box(lo, hi, box)]
-    # Without compute.certificate_hints only a fresh run's own record is replayed (every inequality
-    # re-verified, the record then the fresh run's to the bit); with them any hint of this loop, and a
-    # near loop's cells as the first cut, which change the cells recorded.
-    hinted = spec.compute.certificate_hints
-    hint = _load_hint(spec) if todo else None
-    if hint is not None and not (hinted or hint.get("fresh") is True):
-        hint = None
-    if hint is None or not _replayed(out, parameters, hint):
-        _reset(out)  # a replay that failed part-way leaves no piece or cell behind
-        cut = _partition_of_another(out, _loop_signature(spec)) if hinted else None
-        if cut is not None:
-            todo, out.first_cells = cut, "another loop's"
-        _refine(out, parameters, todo)
-        if not out.failed:
-            _store_hint(spec, out, fresh=out.first_cells == "log-equal")
+    if todo:
+        _replayed_or_refined(spec, out, parameters, todo)
     out.reason = out.reason or _conclusion(out)
     out.wall_time = time.perf_counter() - start
     return out
@@ -398,6 +386,45 @@ def certificate_key(spec: Spec) -> str:
     return hashlib.sha256(what.encode()).hexdigest()[:32]
 
 
+def _replayed_or_refined(spec: Spec, out: RangeCertificate, parameters: list, todo: list) -> None:
+    """The cells from the cache or refined from ``todo``. By default only a fresh run's own record
+    is replayed (to the bit: :func:`_replayed`); with ``compute.certificate_hints`` any hint of the
+    loop, and a near loop's cells as the first cut (both change which cells are recorded)."""
+    hinted = spec.compute.certificate_hints
+    hint = _load_hint(spec)
+    if hint is not None and not (hinted or (hint.get("fresh") is True and hint.get("method") == _method())):
+        hint = None
+    if hint is not None and _replayed(out, parameters, hint):
+        return
+    if hint is not None:
+        _reset(out)  # a replay that failed part-way leaves no piece or cell behind
+    cut = _partition_of_another(out, _loop_signature(spec)) if hinted else None
+    if cut is not None:
+        todo, out.first_cells = cut, "another loop's"
+    _refine(out, parameters, todo)
+    if not out.failed:
+        _store_hint(spec, out, fresh=out.first_cells == "log-equal")
+
+
+def _method() -> str:
+    """What a fresh run's record depends on besides its spec: the code that finds and records the
+    cells and its tunables as they are now (a test may change one), so a hint of another version
+    or setting is never replayed as this one's fresh record."""
+    import inspect
+
+    from fuzzimp import __version__, certificate
+    from fuzzimp.design.model import linear, polynomial
+    from fuzzimp.verify import lifted, lmi
+
+    modules = [sys.modules[__name__], lifted, lmi, linear, polynomial, certificate]
+    digest = hashlib.sha256(__version__.encode())
+    for module in modules:
+        digest.update(inspect.getsource(module).encode())
+        digest.update(repr(sorted((k, v) for k, v in vars(module).items()
+                                  if k.isupper() and isinstance(v, (bool, int, float, str)))).encode())
+    return digest.hexdigest()[:32]
+
+
 def _load_hint(spec: Spec) -> dict | None:
     try:
         hint = json.loads(_hint_path(spec).read_text("utf-8"))
@@ -417,7 +444,8 @@ def _hinted_boxes(out: RangeCertificate, cells: list, cover: bool = True) -> lis
     """A hint's cells as boxes of this certificate's plant factors, if they cover its whole box (a
     hint is a file in a cache: it must still cover the box; ``cover=False``: any boxes); else None."""
     boxes = [_Box(float(c["stiffness"][0]), float(c["stiffness"][1]),
-                  tuple((n, float(c["plant_box"][n][0]), float(c["plant_box"][n][1])) for n, _, _ in out.plant_box))
+                  tuple((n, float(c["plant_box"][n][0]), float(c["plant_box"][n][1])) for n, _, _ in out.plant_box
+                        if cover or n in c["plant_box"]))  # (a piece's home may be a nominal point's)
              for c in cells]
     whole = [out.stiffness_range] + [(lo, hi) for _, lo, hi in out.plant_box]
     if not cover:
@@ -482,7 +510,8 @@ def _store_hint(spec: Spec, out: RangeCertificate, fresh: bool) -> None:
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(json.dumps({"version": HINT_VERSION, "range": list(out.stiffness_range),
                                    "box": [list(b) for b in out.plant_box], "loop": _loop_signature(spec),
-                                   "fresh": fresh, "solves": out.solves, "inherited": out.inherited,
+                                   "fresh": fresh, "method": _method(), "solves": out.solves,
+                                   "inherited": out.inherited,
                                    "homes": [p["home"].record() for p in out.pieces],
                                    "cells": cells}), "utf-8")
         os.replace(tmp, path)
