@@ -3,7 +3,7 @@ random interior points of the box), on every shipped design: is a goal tightened
 worst ever violated somewhere the search did not look?
 
 For each shipped design and goal: the searched worst (``check_worst_case_search``, the
-verification's 3 starts per goal) with the box's vertices ranked at 17 log-spaced stiffnesses
+verification's 3 starts per goal) with the box's vertices ranked at 9 log-spaced stiffnesses
 across the range (this release) and, side by side in the same run, at the range's two ends only
 (the previous starts, ``SEARCH_CORNER_STIFFNESSES = 2``); and the worst over a brute-force set:
 ``--stiffnesses`` (default 40) log-spaced K_e x every vertex of the box, plus ``--interior``

@@ -40,12 +40,12 @@ def test_a_tiny_inductance_is_refused_before_the_first_stage_and_the_limit_can_b
     assert "motor.inductance = 1e-06" in err and "needs 4,000 RK4 substeps" in err and "limit is substeps = 1000" in err
     assert "eq. 22 bound" not in err  # no stage started
     # Raised substeps: the whole plan (41 sweep runs + 64 Monte Carlo draws + the worst-case search's
-    # 544 corner starts (2^5 tolerance vertices at 17 stiffnesses across the range) and 6 goals x 3
-    # starts x (12 rollouts + 2 judged runs), 10,000 samples, 4,000 substeps = 3.6e10 sample-substeps)
+    # 288 corner starts (2^5 tolerance vertices at 9 stiffnesses across the range) and 6 goals x 3
+    # starts x (12 rollouts + 2 judged runs), 10,000 samples, 4,000 substeps = 2.6e10 sample-substeps)
     # is over the default work limit, and is refused as such.
     err = _refused(capsys, ["verify", "--out", str(tmp_path / "v"), "--set", "motor.inductance=1e-6",
                             "--limit", "substeps=5000"])
-    runs = 41 + 64 + 17 * 2**5 + 6 * 3 * (12 + 2)
+    runs = 41 + 64 + 9 * 2**5 + 6 * 3 * (12 + 2)
     assert f"would roll out {runs * 10_000 * 4000:.3g} sample-substeps" in err and f"{runs} runs" in err
     assert "--limit work=N" in err and not (tmp_path / "v").exists()
 

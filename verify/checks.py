@@ -607,7 +607,10 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
     )
 
 
-SEARCH_CORNER_STIFFNESSES = 17  # log-spaced stiffnesses (both ends included) whose box vertices seed the search
+# log-spaced stiffnesses (both ends included) whose box vertices seed the search: with 9 the search
+# meets every corner at 10 other stiffnesses on the seed's spec (tests/verify/test_search.py), with
+# the ends alone it missed one by 12 % (settling 1.540 s against 1.718 s); each is 2^5 runs per verify
+SEARCH_CORNER_STIFFNESSES = 9
 
 
 def corner_stiffnesses(spec: Spec) -> list[float]:

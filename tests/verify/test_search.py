@@ -20,6 +20,7 @@ from fuzzimp.design.requirements import GOALS, PlantCase, goal, goal_value, stif
 from fuzzimp.design.simulation.metrics import force_metrics
 from fuzzimp.design.simulation.simulate import simulate, simulate_batch
 from fuzzimp.specs import load_spec
+from fuzzimp.verify import checks
 from fuzzimp.verify.checks import check_worst_case_search
 from fuzzimp.verify.run import verify
 from fuzzimp.design.optimisation.adversarial import SearchBox, _Loop, _surrogate, worst_case_search
@@ -113,12 +114,13 @@ def test_without_a_compiler_the_search_climbs_the_vms_sensitivities_the_same():
 
 def test_the_search_is_never_better_than_the_box_corners_across_the_range():
     """The verification's search starts from the box's vertices at log-spaced stiffnesses across
-    the range: its worst is never better than every corner's at 9 log-spaced stiffnesses (not the
-    search's 7), each simulated here on its own (simulate + force_metrics, one run per corner), and
-    a corner is among every goal's starts. On this spec the worst overshoot and peak torque sit at
-    corners of an interior stiffness (K_e ~ 3 of [1, 30]), which starts at the range's ends alone
-    did not rank. (A front point's design held 10.3 % overshoot on a corner at K_e = 100; the
-    search from the grid and the draws alone had ended at 7.5 %.)"""
+    the range: its worst is never better than every corner's at 10 log-spaced stiffnesses (sharing
+    only the range's ends with the search's 9), each simulated here on its own (simulate +
+    force_metrics, one run per corner), and a corner is among every goal's starts. On this spec the
+    worst overshoot and peak torque sit at corners of an interior stiffness (K_e ~ 3 of [1, 30]),
+    and from the ends' corners alone the searched settling was 1.540 s against a corner's 1.718 s.
+    (A front point's design held 10.3 % overshoot on a corner at K_e = 100; the search from the
+    grid and the draws alone had ended at 7.5 %.)"""
     import dataclasses
     import itertools
 
@@ -127,7 +129,7 @@ def test_the_search_is_never_better_than_the_box_corners_across_the_range():
     u, lo, hi = spec.uncertainty, *spec.environment.stiffness_range
     corner_worst = {g.name: -math.inf for g in GOALS}
     where = {}
-    for k_e, signs in itertools.product(np.geomspace(lo, hi, 9), itertools.product((-1, 1), repeat=5)):
+    for k_e, signs in itertools.product(np.geomspace(lo, hi, 10), itertools.product((-1, 1), repeat=5)):
         f = dict(zip(("inertia", "damping", "torque_constant", "resistance", "inductance"),
                      (1 + s * getattr(u, name) for s, name in zip(signs, ("inertia", "damping", "torque_constant",
                                                                            "resistance", "inductance")))))
@@ -150,4 +152,4 @@ def test_the_search_is_never_better_than_the_box_corners_across_the_range():
         assert check.value >= corner_worst[g.name] * (1 - 1e-9), g.name
         assert any(s["start"]["origin"] == "corner" for s in check.evidence["starts"]), g.name
         assert sum(check.evidence["starts_by_kind"].values()) == len(check.evidence["starts"]) == 3
-        assert check.evidence["corners_ranked"]["vertices"] == 17 * 32
+        assert check.evidence["corners_ranked"]["vertices"] == checks.SEARCH_CORNER_STIFFNESSES * 32
