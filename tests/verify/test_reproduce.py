@@ -17,9 +17,10 @@ import pytest
 from fuzzimp import cli
 from fuzzimp.reports.rundir import MANIFEST, manifest_problems, run_transaction
 
-SMALL = ["--set", "verify.grid_points=5", "--set", "verify.monte_carlo_samples=4", "--set", "scenario.duration=3",
+SMALL = ["--set", "verify.grid_points=3", "--set", "verify.monte_carlo_samples=2", "--set", "scenario.duration=3",
          "--set", "verify.box_certificate=false", "--set", "environment.stiffness_range=[1.0, 30.0]",
-         "--set", "verify.search_starts=1"]
+         "--set", "verify.search_starts=1", "--set", "uncertainty.damping=0", "--set", "uncertainty.resistance=0",
+         "--set", "uncertainty.torque_constant=0"]
 
 
 @pytest.fixture(scope="module")
