@@ -231,23 +231,29 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 def _reproduce(args: argparse.Namespace) -> int:
     from fuzzimp.errors import SpecError
-    from fuzzimp.reports.reproduce import reproduce
 
     given = [flag for flag, on in (("--spec", args.spec), ("--set", args.overrides), ("--design", args.design))
              if on]
     if given:
         raise SpecError("--reproduce", args.reproduce, f"alone: the folder's own spec and design are verified "
                         f"again (drop {', '.join(given)})")
-    result = reproduce(args.reproduce, progress=_progress)
+    return EXIT_OK if _reproduced(args.reproduce) else EXIT_CHECK_FAILED
+
+
+def _reproduced(run_dir: str) -> bool:
+    """Recompute ``run_dir``'s verification (fimp verify --reproduce) and print each difference."""
+    from fuzzimp.reports.reproduce import reproduce
+
+    result = reproduce(run_dir, progress=_progress)
     for line in result.differences:
         print(f"  DIFFERS {line}")
     if result.differences:
-        print(f"NOT REPRODUCED: {len(result.differences)} difference(s) between {args.reproduce}/verdict.json and "
+        print(f"NOT REPRODUCED: {len(result.differences)} difference(s) between {run_dir}/verdict.json and "
               "its recomputation")
-        return EXIT_CHECK_FAILED
-    print(f"REPRODUCED: {result.checks} checks recomputed from {args.reproduce}'s own spec and design, every pass, "
-          "value, witness and evidence as recorded (timings aside)")
-    return EXIT_OK
+    else:
+        print(f"REPRODUCED: {result.checks} checks recomputed from {run_dir}'s own spec and design, every pass, "
+              "value, witness and evidence as recorded (timings aside)")
+    return result.reproduced
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
@@ -306,14 +312,8 @@ def _cmd_signoff(args: argparse.Namespace) -> int:
           + ("" if record is None else ", design" + ("" if record["feasible"] else ".infeasible") + ".json"))
     reproduced = True
     if args.reproduce:
-        from fuzzimp.reports.reproduce import reproduce
-
         print("final step: the verification recomputed from the folder's own spec and design")
-        again = reproduce(args.out, progress=_progress)
-        for line in again.differences:
-            print(f"  DIFFERS {line}")
-        reproduced = again.reproduced
-        print("REPRODUCED" if reproduced else f"NOT REPRODUCED: {len(again.differences)} difference(s)")
+        reproduced = _reproduced(args.out)
     return EXIT_OK if result.passed and reproduced else EXIT_CHECK_FAILED
 
 

@@ -53,15 +53,15 @@ def _write(folder: Path, html_text: str, pdf_bytes: bytes) -> tuple[Path, Path]:
     return html_path, pdf_path
 
 
-def write_report(folder: str | os.PathLike[str], command: str, carried: dict | None = None) -> tuple[Path, Path]:
+def write_report(folder: str | os.PathLike[str], command: str) -> tuple[Path, Path]:
     """Render the report of a folder another transaction is writing (signoff's staging folder):
-    its provenance shows the manifest that transaction (``command``, ``carried`` files) will write
-    for the files now in the folder.
+    its provenance shows the manifest that transaction (``command``) will write for the files now
+    in the folder.
 
     Use :func:`render_report` for a run folder on disk: it writes as a transaction of its own.
     """
     folder = Path(folder)
-    return _write(folder, *_render(folder, manifest_of(folder, command, carried or {})))
+    return _write(folder, *_render(folder, manifest_of(folder, command)))
 
 
 def render_report(run_dir: str | os.PathLike[str]) -> tuple[Path, Path]:

@@ -18,9 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from fuzzimp.errors import RunFolderError
 from fuzzimp.design.spec import spec_from_mapping
-from fuzzimp.errors import SpecError
+from fuzzimp.errors import RunFolderError, SpecError
 
 __all__ = ["Reproduction", "reproduce", "verdict_differences", "REPRODUCE_RTOL"]
 

@@ -10,6 +10,7 @@ import dataclasses
 import math
 import os
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -630,11 +631,11 @@ def search_corners(spec: Spec) -> list[PlantCase]:
     return tolerance_vertices(spec, corner_stiffnesses(spec), "corner")
 
 
-def _vertex_ranking(spec: Spec) -> dict[str, list[PlantCase]]:
-    """Each goal's vertices of :func:`search_corners`, worst first (one simulation batch)."""
+def _vertex_ranking(spec: Spec, corners: list[PlantCase]) -> dict[str, list[PlantCase]]:
+    """Each goal's ``corners`` (:func:`search_corners`), worst first (one simulation batch)."""
     from fuzzimp.design.optimisation.objective import evaluate_cases
 
-    results = evaluate_cases(spec, search_corners(spec))
+    results = evaluate_cases(spec, corners)
     return {g.name: [r.case for r in sorted(results, key=lambda r: -r.goal(g.name).value)] for g in GOALS}
 
 
@@ -653,14 +654,6 @@ def _search_starts(spec: Spec, g, sweep: Check, monte: Check, by_vertex: Sequenc
     return starts_in_turn([by_grid, by_draw, list(by_vertex)], n)
 
 
-def _start_kinds(starts: Sequence[PlantCase]) -> dict[str, int]:
-    """How many starts of each origin (grid, draw, corner, ...) a goal's search ran."""
-    kinds: dict[str, int] = {}
-    for case in starts:
-        kinds[case.origin] = kinds.get(case.origin, 0) + 1
-    return kinds
-
-
 SEARCH_TITLE = "Worst {title} found by gradient search over the stiffness range and the plant tolerance box"
 
 
@@ -672,7 +665,8 @@ def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check, pr
         return [_decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), math.nan, require=False,
                         reason="verify.search_starts = 0: not run") for g in GOALS]
     by_name = {c.name: c for c in sweep}
-    vertices = _vertex_ranking(spec)
+    corners = search_corners(spec)
+    vertices = _vertex_ranking(spec, corners)
     starts = {g.name: _search_starts(spec, g, by_name[f"sweep_{g.name}"], monte, vertices[g.name]) for g in GOALS}
     t0 = time.perf_counter()
     results = worst_case_search(spec, starts, progress)
@@ -684,9 +678,8 @@ def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check, pr
         grid_worst = float(by_name[f"sweep_{g.name}"].value)
         ratio = r.value / grid_worst if grid_worst != 0.0 and math.isfinite(grid_worst) else math.nan
         evidence = {**r.to_dict(), "grid_worst": grid_worst, "ratio_to_grid_worst": ratio,
-                    "starts_by_kind": _start_kinds(starts[g.name]),
-                    "corners_ranked": {"stiffnesses": corner_stiffnesses(spec),
-                                       "vertices": len(search_corners(spec))},
+                    "starts_by_kind": dict(Counter(case.origin for case in starts[g.name])),
+                    "corners_ranked": {"stiffnesses": corner_stiffnesses(spec), "vertices": len(corners)},
                     "box": {"env_stiffness": list(box.k_range),
                             **{f: [1.0 - t, 1.0 + t] for f, t in zip(box.fields, box.tolerances)}},
                     "wall_time": elapsed,

@@ -58,6 +58,7 @@ certificate check``.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -410,19 +411,33 @@ def _method() -> str:
     """What a fresh run's record depends on besides its spec: the code that finds and records the
     cells and its tunables as they are now (a test may change one), so a hint of another version
     or setting is never replayed as this one's fresh record."""
-    import inspect
-
-    from fuzzimp import __version__, certificate
-    from fuzzimp.design.model import linear, polynomial
-    from fuzzimp.verify import lifted, lmi
-
-    modules = [sys.modules[__name__], lifted, lmi, linear, polynomial, certificate]
-    digest = hashlib.sha256(__version__.encode())
-    for module in modules:
-        digest.update(inspect.getsource(module).encode())
+    digest = hashlib.sha256(_source_digest().encode())
+    for module in _method_modules():
         digest.update(repr(sorted((k, v) for k, v in vars(module).items()
                                   if k.isupper() and isinstance(v, (bool, int, float, str)))).encode())
     return digest.hexdigest()[:32]
+
+
+def _method_modules() -> list:
+    from fuzzimp import certificate
+    from fuzzimp.design.model import linear, polynomial
+    from fuzzimp.verify import lifted, lmi
+
+    return [sys.modules[__name__], lifted, lmi, linear, polynomial, certificate]
+
+
+@functools.cache
+def _source_digest() -> str:
+    """The version and the source of :func:`_method_modules` (read once: it does not change while
+    the process runs)."""
+    import inspect
+
+    from fuzzimp import __version__
+
+    digest = hashlib.sha256(__version__.encode())
+    for module in _method_modules():
+        digest.update(inspect.getsource(module).encode())
+    return digest.hexdigest()
 
 
 def _load_hint(spec: Spec) -> dict | None:

@@ -21,7 +21,7 @@ def test_signoff_writes_everything_and_report_rerenders(tmp_path, capsys):
     out = tmp_path / "so"
     assert cli.main(["signoff", "--no-design", "--out", str(out), "--reproduce", *QUICK]) == 1  # the seed fails
     text = capsys.readouterr().out
-    assert "NOT SIGNED OFF" in text and "\nREPRODUCED\n" in text  # its recomputation: the same verdict
+    assert "NOT SIGNED OFF" in text and "\nREPRODUCED: " in text  # its recomputation: the same verdict
     for name in ("verdict.json", "junit.xml", "traces.npz", "report.html", "report.pdf"):
         assert (out / name).stat().st_size > 0
     # the report drawn inside the signoff's transaction names the manifest that transaction wrote
