@@ -23,9 +23,11 @@ SETUP_HINT = ("run `make test` (or `make signoff`) once in the checkout: it crea
 
 def load_spec(path: str | None, overrides: Sequence[str]):
     """``--spec`` and ``--set``: :func:`fuzzimp.specs.load_spec`."""
+    from pathlib import Path
+
     from fuzzimp.specs import load_spec as load
 
-    return load(path, overrides)
+    return load(None if path is None else Path(path), overrides)  # --spec names a file, never TOML text
 
 
 def _add_spec_args(parser: argparse.ArgumentParser) -> None:

@@ -36,7 +36,8 @@ from fuzzimp.interrupts import deferred
 from fuzzimp.textfile import read_text
 
 __all__ = ["MANIFEST", "MANIFEST_SCHEMA", "claim_run_folder", "run_transaction", "read_manifest",
-           "manifest_problems", "file_sha256", "manifest_of"]
+           "manifest_problems", "file_sha256", "manifest_of", "entry_problem", "files_problems", "links_in",
+           "refuse_links"]
 
 MANIFEST = "manifest.json"
 MANIFEST_SCHEMA = "fimp.run/1"
@@ -92,13 +93,62 @@ def read_manifest(folder: str | os.PathLike[str]) -> dict | None:
     return data
 
 
+# Folders a run writes, and what they hold: the files of FIMP_FILES at any depth below them
+# (``points/<law>-<k>/design.json``), never a manifest (a folder holding one is a run of its own).
+FIMP_FOLDERS = frozenset({"points"})
+
+
+def _walk(path: Path) -> Iterator[Path]:
+    """Every entry below ``path``, links included and never followed (``lstat`` order)."""
+    for root, dirs, files in os.walk(path, followlinks=False):
+        for name in sorted(dirs) + sorted(files):
+            yield Path(root) / name
+
+
+def links_in(path: str | os.PathLike[str]) -> list[str]:
+    """The symbolic links inside ``path`` (relative, ``a -> target``): a run folder holds none."""
+    path = Path(path)
+    if path.is_symlink() or not path.is_dir():
+        return []
+    return [f"{item.relative_to(path).as_posix()} -> {os.readlink(item)}" for item in _walk(path) if item.is_symlink()]
+
+
+def refuse_links(path: Path, shown: Path | str) -> None:
+    """Raise RunFolderError naming the links inside ``path``: fimp never follows, hashes or copies
+    one (its target may be anywhere: another run, a secret, a 200 GiB file)."""
+    links = links_in(path)
+    if links:
+        raise RunFolderError(f"{shown}: holds symbolic links ({_some(links)}); a run folder holds only its own "
+                             "files and fimp never follows a link: replace each with the file itself or remove it")
+
+
+def _some(names: list[str], shown: int = 4) -> str:
+    return ", ".join(names[:shown]) + (f" and {len(names) - shown} more" if len(names) > shown else "")
+
+
 def _foreign(path: Path) -> list[str]:
-    """Entries of an existing folder that no fimp run wrote (a run would delete them)."""
+    """Entries of an existing folder that no fimp run wrote (a run would delete them), at any depth:
+    a top-level name a run writes, or the manifest lists; inside a folder, what its run wrote."""
     if not path.is_dir():
         return []
     manifest = read_manifest(path)
-    known = FIMP_FILES | {MANIFEST} | (set(manifest["files"]) if manifest is not None else set())
-    return sorted(p.name for p in path.iterdir() if p.name not in known and not _is_debris(p.name))
+    listed = set(manifest["files"]) if manifest is not None else set()
+    foreign = []
+    for item in sorted(path.iterdir()):
+        name = item.name
+        if _is_debris(name) or name == MANIFEST:
+            continue
+        if name not in FIMP_FILES and name not in listed:
+            foreign.append(name)
+        elif item.is_dir() and not item.is_symlink():
+            for inner in _walk(item):
+                relative = inner.relative_to(path).as_posix()
+                if inner.is_dir() and not inner.is_symlink():
+                    continue
+                ours = relative in listed or (name in FIMP_FOLDERS and inner.name in FIMP_FILES and not inner.is_symlink())
+                if not ours:
+                    foreign.append(relative)
+    return foreign
 
 
 def _is_debris(name: str) -> bool:
@@ -108,6 +158,9 @@ def _is_debris(name: str) -> bool:
 
 def _check_path(path: Path, *, replaces: bool, shown: Path) -> None:
     """``path`` (absolute) may become a run folder; messages name it as the user gave it, ``shown``."""
+    if path.is_symlink():
+        raise RunFolderError(f"{shown}: is a symbolic link (to {os.readlink(path)}); a run writes a real folder "
+                             "and never replaces a link: give the folder itself or another --out")
     if path.exists() and not path.is_dir():
         raise RunFolderError(f"{shown}: is a file, not a folder; a run writes a folder: remove the file or "
                              "choose another --out")
@@ -118,10 +171,10 @@ def _check_path(path: Path, *, replaces: bool, shown: Path) -> None:
         raise RunFolderError(f"{shown}: cannot create its parent folder {shown.parent}: {exc.strerror or exc}") from None
     if not os.access(parent, os.W_OK | os.X_OK):
         raise RunFolderError(f"{shown}: its parent folder {shown.parent} is not writable; choose another --out")
+    refuse_links(path, shown)
     foreign = _foreign(path) if replaces else []
     if foreign:
-        shown = ", ".join(foreign[:4]) + (f" and {len(foreign) - 4} more" if len(foreign) > 4 else "")
-        raise RunFolderError(f"{shown}: holds files no fimp run wrote ({shown}); a run replaces its whole "
+        raise RunFolderError(f"{shown}: holds files no fimp run wrote ({_some(foreign)}); a run replaces its whole "
                              "folder, so move them or choose another --out")
 
 
@@ -141,10 +194,27 @@ def _lock(path: Path, shown: Path) -> int:
         except FileNotFoundError:
             same = False
         if same:
-            os.ftruncate(fd, 0)
-            os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            try:
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+            except OSError as exc:  # a full disk: leave no lock file behind
+                _unlock(path, fd)
+                raise _write_failure(exc, shown, lock_path) from None
             return fd
         os.close(fd)
+
+
+_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS)
+
+
+def _write_failure(exc: OSError, shown: Path, where: Path | str | None = None) -> Exception:
+    """A failed write (disk full, quota, read-only file system) as a RunFolderError naming the
+    path that failed and saying the folder is unchanged; any other OSError as it is."""
+    if exc.errno not in _FULL:
+        return exc
+    where = where or exc.filename or f"the new run into {os.path.abspath(shown.parent)}"
+    return RunFolderError(f"{shown}: could not write {where}: {exc.strerror}; the folder is left as it was "
+                          "(free space, or choose another --out)")
 
 
 def _unlock(path: Path, fd: int) -> None:
@@ -156,7 +226,9 @@ def _unlock(path: Path, fd: int) -> None:
 def _recover(path: Path) -> None:
     """Under the lock: remove what a killed run left, restoring an old run caught between renames."""
     for entry in sorted(path.parent.iterdir()):
-        if entry.name.startswith(_hidden(path, _OLD)):
+        if entry.is_symlink() and entry.name.startswith((_hidden(path, _OLD), _hidden(path, _STAGE))):
+            entry.unlink()  # never ours: removed, not followed
+        elif entry.name.startswith(_hidden(path, _OLD)):
             if not path.exists() and (entry / "run").is_dir():
                 os.rename(entry / "run", path)
             shutil.rmtree(entry, ignore_errors=True)
@@ -335,7 +407,10 @@ def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping
     """
     with claim_run_folder(out, replaces=not keep) as path:
         claim = _CLAIMS[path]
-        stage = Path(tempfile.mkdtemp(prefix=_hidden(path, _STAGE), dir=path.parent))
+        try:
+            stage = Path(tempfile.mkdtemp(prefix=_hidden(path, _STAGE), dir=path.parent))
+        except OSError as exc:
+            raise _write_failure(exc, Path(out), path.parent) from None
         try:
             before = (read_manifest(path) or {}) if keep else {}
             carried = _fill(stage, path, carry, before.get("files", {}) if keep else None)
@@ -354,6 +429,8 @@ def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping
                 _swap_in(stage, path)
                 _fsync(path.parent)
                 claim.committed = True
+        except OSError as exc:
+            raise _write_failure(exc, Path(out)) from None
         finally:
             with deferred():
                 shutil.rmtree(stage, ignore_errors=True)
@@ -368,8 +445,10 @@ def _fill(stage: Path, path: Path, carry: Mapping[str, str | os.PathLike[str]],
         for item in path.iterdir():
             if item.name == MANIFEST:
                 continue
+            if item.is_symlink():  # refused when the folder was claimed; one made since is not copied
+                raise RunFolderError(f"{item}: is a symbolic link; a run folder holds only its own files")
             if item.is_dir():
-                shutil.copytree(item, stage / item.name)
+                shutil.copytree(item, stage / item.name, symlinks=True)
             else:
                 shutil.copy2(item, stage / item.name)  # a copy: a writer may change it in place
             entry = before.get(item.name)
@@ -384,7 +463,8 @@ def _fill(stage: Path, path: Path, carry: Mapping[str, str | os.PathLike[str]],
 
 
 def manifest_problems(folder: str | os.PathLike[str]) -> list[str]:
-    """How the folder's files differ from its manifest ([] for a folder without one: older runs).
+    """How the folder's files differ from its manifest (for a folder without one, older runs,
+    only the links it holds).
 
     Examples
     --------
@@ -401,20 +481,78 @@ def manifest_problems(folder: str | os.PathLike[str]) -> list[str]:
     folder = Path(folder)
     manifest = read_manifest(folder)
     if manifest is None:
-        return [f"{MANIFEST}: unreadable or not a {MANIFEST_SCHEMA} manifest"] if (folder / MANIFEST).exists() else []
+        if (folder / MANIFEST).exists():
+            return [f"{MANIFEST}: unreadable or not a {MANIFEST_SCHEMA} manifest"]
+        return [f"{link.split(' -> ')[0]}: a symbolic link (to {link.split(' -> ', 1)[1]}); a run folder holds none "
+                "and fimp never follows one" for link in links_in(folder)]
+    return files_problems(folder, manifest["files"], MANIFEST, frozenset({MANIFEST}))
+
+
+def entry_problem(name: object, entry: object) -> str | None:
+    """Why a manifest entry is not one a run writes (None when it is): a plain relative path
+    inside the folder (no ``..``, ``.``, empty part, leading ``/`` or backslash) and either
+    ``{"folder": true}`` or ``{"sha256": 64 hex digits, "bytes": n}`` (optionally ``carried_from``).
+
+    Examples
+    --------
+    >>> entry_problem("points/a/design.json", {"sha256": "0" * 64, "bytes": 3}) is None
+    True
+    >>> entry_problem("../x", {"folder": True})
+    'not a plain relative path inside the folder'
+    >>> entry_problem("verdict.json", {"folder": 1})
+    'an entry is {"folder": true} or {"sha256": <64 hex digits>, "bytes": <size>} (carried_from optional)'
+    """
+    if not isinstance(name, str) or not name or len(name) > 1024 or name.startswith("/") or "\\" in name \
+            or "\0" in name or any(part in ("", ".", "..") or len(part) > 255 for part in name.split("/")):
+        return "not a plain relative path inside the folder"
+    if isinstance(entry, dict) and entry == {"folder": True} and entry["folder"] is True:
+        return None
+    if (isinstance(entry, dict) and set(entry) - {"carried_from"} == {"sha256", "bytes"}
+            and isinstance(entry["sha256"], str) and len(entry["sha256"]) == 64
+            and all(c in "0123456789abcdef" for c in entry["sha256"])
+            and type(entry["bytes"]) is int and entry["bytes"] >= 0
+            and isinstance(entry.get("carried_from", ""), str)):
+        return None
+    return 'an entry is {"folder": true} or {"sha256": <64 hex digits>, "bytes": <size>} (carried_from optional)'
+
+
+def files_problems(folder: Path, files: Mapping[str, object], record: str,
+                   allowed_extra: frozenset[str] = frozenset()) -> list[str]:
+    """How ``folder``'s files differ from ``files`` (a manifest's entries; ``record`` names it in
+    the messages). Nothing outside the folder is read: an entry that is not a plain relative path
+    is a problem, never a path; a link is named, never followed; a size is compared before any
+    byte is hashed. Names in ``allowed_extra`` may be present unlisted (the record itself)."""
     problems = []
-    for name, entry in manifest["files"].items():
-        item = folder / name
-        if not isinstance(entry, dict) or entry.get("folder"):
+    for name, entry in files.items():
+        bad = entry_problem(name, entry)
+        if bad is not None:
+            problems.append(f"{name!r}: {record} lists it wrongly: {bad}")
             continue
-        if not item.is_file():
-            problems.append(f"{name}: listed in manifest.json but missing")
-        elif file_sha256(item) != entry.get("sha256"):
-            problems.append(f"{name}: its contents are not the ones this run wrote (SHA-256 differs from manifest.json)")
-    extra = sorted(p.name for p in folder.iterdir() if p.name not in manifest["files"] and p.name != MANIFEST)
-    for name, entry in manifest["files"].items():  # inside a listed folder: only the files listed with it
-        if isinstance(entry, dict) and entry.get("folder") and (folder / name).is_dir():
-            extra += sorted(p.relative_to(folder).as_posix() for p in (folder / name).rglob("*")
-                            if p.is_file() and p.relative_to(folder).as_posix() not in manifest["files"])
-    problems += [f"{name}: not written by this run (not in manifest.json)" for name in extra]
+        item = folder / name
+        parents = [folder.joinpath(*name.split("/")[:k]) for k in range(1, name.count("/") + 1)]
+        if any(p.is_symlink() for p in parents + [item]):
+            problems.append(f"{name}: a symbolic link (a run folder holds none; not followed)")
+        elif entry.get("folder"):
+            if not item.is_dir():
+                problems.append(f"{name}: listed in {record} as a folder but " + ("is a file" if item.exists() else "missing"))
+        elif not item.is_file():
+            problems.append(f"{name}: listed in {record} but " + ("is not a file" if item.exists() else "missing"))
+        elif item.stat().st_size != entry["bytes"] or file_sha256(item) != entry["sha256"]:
+            problems.append(f"{name}: its contents are not the ones this run wrote (SHA-256 differs from {record})")
+    listed_folders = {name for name, entry in files.items() if isinstance(entry, dict) and entry.get("folder")
+                      and entry_problem(name, entry) is None}
+    for item in sorted(folder.iterdir()):
+        if item.name in files or item.name in allowed_extra:
+            continue
+        kind = "a symbolic link, not followed; " if item.is_symlink() else ""
+        problems.append(f"{item.name}: {kind}not written by this run (not in {record})")
+    for name in sorted(listed_folders):  # inside a listed folder: only the files listed with it
+        top = folder / name
+        if top.is_dir() and not top.is_symlink():
+            for inner in _walk(top):
+                relative = inner.relative_to(folder).as_posix()
+                if inner.is_symlink():
+                    problems.append(f"{relative}: a symbolic link (a run folder holds none; not followed)")
+                elif inner.is_file() and relative not in files:
+                    problems.append(f"{relative}: not written by this run (not in {record})")
     return problems

@@ -73,7 +73,9 @@ def spec_from_toml(text: str, overrides: Sequence[str] = (), *, name: str = "<sp
 
 
 def _is_toml_text(source: str) -> bool:
-    return "\n" in source or "=" in source
+    """TOML text rather than a file's name: a newline, or an ``=`` in a string naming no file
+    (``k=1.toml`` may be a file)."""
+    return "\n" in source or ("=" in source and not os.path.isfile(source))
 
 
 def load_spec(source: str | os.PathLike[str] | None = None, overrides: Sequence[str] = ()):
@@ -83,7 +85,7 @@ def load_spec(source: str | os.PathLike[str] | None = None, overrides: Sequence[
     ----------
     source : None, path or str
         ``None`` for ``specs/default.toml``; a :class:`pathlib.Path` or a string naming a file;
-        or TOML text (a string containing a newline or ``=``). Sections and keys not given take
+        or TOML text (a string containing a newline, or an ``=`` and naming no file). Sections and keys not given take
         the default spec's values.
     overrides : sequence of str
         ``"section.key=value"`` in TOML syntax, applied in order (as ``--set``).

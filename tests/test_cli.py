@@ -81,6 +81,20 @@ def test_spec_file_is_used(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["speed_tf"]["num"] == pytest.approx([0.02])
 
 
+def test_a_spec_file_whose_name_holds_an_equals_sign_is_read_as_a_file(tmp_path, capsys, monkeypatch):
+    """`--spec k=1.toml` names a file; it was parsed as the TOML text `k=1.toml`."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "k=1.toml").write_text("[motor]\ntorque_constant = 0.02\nemf_constant = 0.02\n")
+    assert cli.main(["model", "--spec", "k=1.toml"]) == 0
+    assert json.loads(capsys.readouterr().out)["speed_tf"]["num"] == pytest.approx([0.02])
+    from fuzzimp.specs import load_spec
+
+    assert load_spec("k=1.toml").motor.torque_constant == 0.02  # the library: a str naming a file is a file
+    assert load_spec("[motor]\ntorque_constant = 0.03\nemf_constant = 0.03").motor.torque_constant == 0.03
+    assert cli.main(["model", "--spec", "pid.kp=1"]) == 2  # no such file: never TOML text on the command line
+    assert "--spec = 'pid.kp=1' is invalid: expected a readable UTF-8 TOML file" in capsys.readouterr().err
+
+
 def test_unknown_command_exits_2(capsys):
     assert cli.main(["frobnicate"]) == 2
 
