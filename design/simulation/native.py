@@ -15,16 +15,32 @@ building one entry at once take turns on a lock file: the first compiles, the ot
 load its library; it is compiled to a private temporary file and renamed into place (atomic), so
 a reader never loads a half-written library. The compiler is ``$CC``, else ``cc``, else ``gcc``; with none (or a failing build),
 ``backend = "auto"`` falls back to the VM with one line on stderr, and ``"compiled"`` is an error.
+
+A cached file is not trusted: beside each library, ``<key>.so.sha256`` holds its SHA-256 and
+its name (``sha256sum`` format), written only after the new library loaded cleanly in a child
+process (a probe: it opens the file and checks the library's ``fimp_cache_key()``, the key it
+was built as) and was renamed into place. Before a library is opened in this process its bytes
+must have the digest recorded for its key, and once open it must say it is that key. A
+truncated, altered, emptied or foreign file (another loop's library copied under this key, with
+or without its digest), or a missing or unreadable digest, is an entry to rebuild: rebuilt under
+the lock, probed, and the rebuilt file opened, said in one line. If the rebuild fails, ``"auto"``
+falls back to the VM with one line naming the file and both reasons, ``"compiled"`` is a
+SpecError naming them. A cache folder that cannot be written is said once, and the loops are
+built in a temporary folder of the process's own instead (still compiled). On a warm cache the
+checks cost a SHA-256 of each library opened (about 1 ms per 200 kB); the child probe (~0.1 s)
+runs only when a library is built.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import ctypes
 import functools
 import hashlib
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -302,55 +318,253 @@ def _pool(workers: int) -> ThreadPoolExecutor:
     return pool
 
 
-def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, folder: Path, what: str) -> Path:
+class _BuildFailed(OSError):
+    """The build of an entry failed: the compiler, the linker, or the new library's load probe."""
+
+
+class _LaneBuildFailed(_BuildFailed):
+    """The scalar unit compiled but the rest (the lanes' unit, or the link) did not: the scalar
+    unit alone may still build."""
+
+
+_DIGEST = ".sha256"
+_ABSENT = "absent"
+# Run by the builder on a new library in a child process (the same Python, no site): a file
+# that kills whoever loads it kills only that child. It opens the library, asks it which entry
+# it is and calls the driver's one argument-free function.
+_PROBE = (
+    "import ctypes, sys\n"
+    "lib = ctypes.CDLL(sys.argv[1])\n"
+    "lib.fimp_cache_key.restype = ctypes.c_char_p\n"
+    "key = lib.fimp_cache_key().decode('ascii', 'replace')\n"
+    "lib.fimp_lane_count()\n"
+    "sys.exit(0 if key == sys.argv[2] else 'it says it is the entry ' + key)\n"
+)
+
+
+def _key_function(key: str) -> str:
+    """C of ``fimp_cache_key``: the library says which entry it was built as (appended to the
+    first unit at build time; the key itself is taken over the units without it)."""
+    return f'\nCASADI_SYMBOL_EXPORT const char* fimp_cache_key(void) {{ return "{key}"; }}\n'
+
+
+def _sha256(path: Path) -> str:
+    with open(path, "rb") as handle:
+        return hashlib.file_digest(handle, "sha256").hexdigest()
+
+
+def _check(library: Path, key: str) -> str:
+    """Why ``library`` is not to be loaded as entry ``key``: "" when it may be, :data:`_ABSENT`
+    when there is no library, else the reason (no digest, another entry's digest, a digest the
+    file does not have, a file that cannot be read).
+
+    The digest file ``<key>.so.sha256`` holds ``<sha256>  <key>.so`` (the ``sha256sum`` format)
+    and is written only after the library passed its load probe (:func:`_probe`) and was renamed
+    into place: a library whose bytes have the recorded digest is one that loaded cleanly.
+    """
+    if not library.exists():
+        return _ABSENT
+    record = library.with_name(library.name + _DIGEST)
+    try:
+        fields = record.read_text(encoding="ascii").split()
+    except FileNotFoundError:
+        return f"it has no digest file {record.name}"
+    except (OSError, UnicodeDecodeError) as exc:
+        return f"its digest file {record.name} cannot be read ({exc})"
+    if len(fields) != 2 or len(fields[0]) != 64:
+        return f"its digest file {record.name} is not '<sha256>  {library.name}'"
+    if fields[1] != library.name:
+        return f"its digest file {record.name} is that of {fields[1]} (another loop's library)"
+    try:
+        actual = _sha256(library)
+    except OSError as exc:
+        return f"it cannot be read ({exc})"
+    if actual != fields[0]:
+        return f"its SHA-256 is {actual[:16]}..., {record.name} records {fields[0][:16]}..."
+    return ""
+
+
+def _probe(library: Path, key: str) -> str:
+    """"" when ``library`` loads in a child process and says it is entry ``key``, else why not
+    (a signal is reported by name: a bad file ends the child, never this process)."""
+    if not sys.executable:
+        return ""  # no interpreter to start (embedded): the digest check alone
+    try:
+        result = subprocess.run([sys.executable, "-I", "-S", "-c", _PROBE, str(library), key],
+                                capture_output=True, text=True, timeout=120)
+    except subprocess.TimeoutExpired:
+        return "loading it in the probe process did not end in 120 s"
+    except OSError:  # no child can be started here: that says nothing of the file (our own build)
+        return ""
+    if result.returncode < 0:
+        try:
+            name = signal.Signals(-result.returncode).name
+        except ValueError:
+            name = f"signal {-result.returncode}"
+        return f"loading it killed the probe process ({name})"
+    if result.returncode != 0:
+        return f"loading it failed: {(result.stderr.strip().splitlines() or ['?'])[-1]}"
+    return ""
+
+
+_LOADED: dict[str, ctypes.CDLL] = {}  # path -> handle: the libraries this process opened and found right
+_FOREIGN: set[str] = set()  # paths opened here that were another entry (dlopen would return it again)
+
+
+def _load(library: Path, key: str) -> Path:
+    """Open ``library`` in this process and check it says it is entry ``key``; the path opened
+    (a private copy where this path's name already stands for another library here).
+
+    Raises
+    ------
+    OSError
+        It does not open, or it is another entry (the caller names the file).
+    """
+    name = str(library)
+    if name in _LOADED:
+        return library
+    if name in _FOREIGN:  # dlopen matches loaded libraries by name: open the new file under another
+        copy = _private_folder() / f"{key}-{len(_FOREIGN)}.so"
+        shutil.copyfile(library, copy)
+        library, name = copy, str(copy)
+    try:
+        handle = ctypes.CDLL(name)
+    except OSError as exc:
+        raise OSError(f"it does not load ({exc})") from None
+    try:
+        function = handle.fimp_cache_key
+        function.restype = ctypes.c_char_p
+        found = function().decode("ascii", "replace")
+    except AttributeError:
+        found = None
+    if found != key:
+        _FOREIGN.add(name)
+        raise OSError("it has no fimp_cache_key" if found is None else f"it says it is the entry {found}")
+    _LOADED[name] = handle
+    return library
+
+
+_PRIVATE: list[Path] = []
+
+
+def _private_folder() -> Path:
+    """A folder of this process's own (removed at exit), for libraries that cannot be cached."""
+    if not _PRIVATE:
+        _PRIVATE.append(Path(tempfile.mkdtemp(prefix="fimp-native-")))
+        atexit.register(shutil.rmtree, _PRIVATE[0], True)
+    return _PRIVATE[0]
+
+
+_UNWRITABLE_SAID: list[str] = []
+
+
+def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, folder: Path, what: str,
+           private: bool = False) -> Path:
     """The entry ``key`` (translation units ``(source, flags)`` linked into one shared library),
-    compiled here unless another process compiled it meanwhile.
+    checked and opened in this process; compiled here when absent or bad, unless another process
+    compiled it meanwhile. Returns the path opened.
+
+    A cached library is opened only when its bytes have the SHA-256 its digest file records for
+    this key (:func:`_check`): a truncated, altered or replaced file, or a missing digest, is an
+    entry to rebuild, and a library that opens but names another entry (:func:`_load`) too. A
+    rebuild says one line (the file and what was wrong with it).
 
     Builders of one entry take turns on a lock file (``native/.locks/<key>``, where ``fcntl``
     exists): the first compiles, the others wait and find the library made (one compile per
-    machine and structure, not one per process started at once). The library itself is still
-    compiled to a private temporary file and renamed into place, so a reader that does not lock
-    (or a platform without ``fcntl``) never loads a half-written file. The units compile at once
-    (one compiler process each), then link.
+    machine and structure, not one per process started at once). The library is compiled to a
+    private temporary file, probed in a child process (:func:`_probe`), renamed into place, and
+    only then is its digest written (also renamed into place; the old digest is removed first):
+    a reader, locking or not, sees a library without a digest (it waits on the lock and checks
+    again) or one with its own. The units compile at once (one compiler process each), then link. Where the
+    cache folder cannot be written the entry is built in a folder of this process's own instead
+    (said once).
     """
     library = folder / f"{key}.so"
-    if library.is_file():
-        return library
-    folder.mkdir(parents=True, exist_ok=True)
-    with _build_lock(folder, key):
-        if library.is_file():  # made by the process that held the lock before us
-            return library
-        print(f"  ... compiling {what} to C (first use; cached in {folder})", file=sys.stderr, flush=True)
+    problem = _check(library, key)
+    if not problem:
+        try:
+            return _load(library, key)
+        except OSError as exc:
+            problem = str(exc)
+    with contextlib.ExitStack() as stack:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            stack.enter_context(_build_lock(folder, key))
+            tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(dir=folder, prefix=".build-")))
+        except OSError as exc:
+            if private:
+                raise
+            stack.close()
+            where = _private_folder()
+            if not _UNWRITABLE_SAID:
+                _UNWRITABLE_SAID.append(str(folder))
+                print(f"note: the cache folder {folder} is not writable ({exc.strerror or exc}); compiled loops "
+                      f"are built in {where} for this process only", file=sys.stderr, flush=True)
+            return _build(units, key, compiler, where, what, private=True)
+        problem = _check(library, key)  # again: another process may have built it meanwhile
+        if not problem:
+            try:
+                return _load(library, key)
+            except OSError as exc:
+                problem = str(exc)
         t0 = time.perf_counter()
-        with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
-            objects, jobs = [], []
-            for k, (source, flags) in enumerate(units):
-                c_file, o_file = Path(tmp) / f"fimp_native_{k}.c", Path(tmp) / f"fimp_native_{k}.o"
-                c_file.write_text(source, encoding="utf-8")
-                objects.append(str(o_file))
-                jobs.append(subprocess.Popen([compiler, *(f for f in flags if f != "-shared"), "-c", str(c_file),
-                                              "-o", str(o_file)], stdout=subprocess.DEVNULL,
-                                             stderr=subprocess.PIPE, text=True))
-            errors = []
-            for job in jobs:
-                try:
-                    _, stderr = job.communicate(timeout=600)
-                except subprocess.TimeoutExpired:
-                    job.kill()
-                    job.communicate()
-                    stderr, job.returncode = "timed out after 600 s", -1
-                if job.returncode != 0:
-                    errors.append((stderr.strip().splitlines() or ["?"])[-1])
-            if errors:
-                raise OSError(f"{compiler} failed: {errors[0]}")
-            so_file = Path(tmp) / "fimp_native.so"
-            result = subprocess.run([compiler, "-shared", *objects, "-o", str(so_file), "-lm"],
-                                    capture_output=True, text=True, timeout=600)
-            if result.returncode != 0:
-                raise OSError(f"{compiler} failed to link: {(result.stderr.strip().splitlines() or ['?'])[-1]}")
+        if problem == _ABSENT:
+            print(f"  ... compiling {what} to C (first use; cached in {folder})", file=sys.stderr, flush=True)
+        try:
+            so_file = _compile(units, key, compiler, tmp)
+            found = _probe(so_file, key)
+            if found:
+                raise _BuildFailed(f"the library built in {so_file} failed its load probe: {found}")
+            digest = _sha256(so_file)
+            record = library.with_name(library.name + _DIGEST)
+            record.unlink(missing_ok=True)  # no moment with the new library and the old digest
             os.replace(so_file, library)  # atomic: never half a file
-        print(f"  ... compiled in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
-    return library
+            (tmp / record.name).write_text(f"{digest}  {library.name}\n", encoding="ascii")
+            os.replace(tmp / record.name, record)
+            loaded = _load(library, key)
+        except OSError as exc:
+            if problem == _ABSENT:
+                raise
+            raise (type(exc) if isinstance(exc, _BuildFailed) else _BuildFailed)(
+                f"the cached library {library} is bad ({problem}) and rebuilding it failed: {exc}") from None
+        if problem == _ABSENT:
+            print(f"  ... compiled in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+        else:
+            print(f"  ... the cached library {library} was bad ({problem}): rebuilt {what} in "
+                  f"{time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    return loaded
+
+
+def _compile(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, tmp: Path) -> Path:
+    """``units`` compiled at once (the first with :func:`_key_function`) and linked in ``tmp``."""
+    objects, jobs = [], []
+    for k, (source, flags) in enumerate(units):
+        c_file, o_file = tmp / f"fimp_native_{k}.c", tmp / f"fimp_native_{k}.o"
+        c_file.write_text(source + (_key_function(key) if k == 0 else ""), encoding="utf-8")
+        objects.append(str(o_file))
+        jobs.append(subprocess.Popen([compiler, *(f for f in flags if f != "-shared"), "-c", str(c_file),
+                                      "-o", str(o_file)], stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE, text=True))
+    errors = []
+    for k, job in enumerate(jobs):
+        try:
+            _, stderr = job.communicate(timeout=600)
+        except subprocess.TimeoutExpired:
+            job.kill()
+            job.communicate()
+            stderr, job.returncode = "timed out after 600 s", -1
+        if job.returncode != 0:
+            errors.append((k, (stderr.strip().splitlines() or ["?"])[-1]))
+    if errors:
+        failed = _LaneBuildFailed if errors[0][0] > 0 else _BuildFailed
+        raise failed(f"{compiler} failed: {errors[0][1]}")
+    so_file = tmp / "fimp_native.so"
+    result = subprocess.run([compiler, "-shared", *objects, "-o", str(so_file), "-lm"],
+                            capture_output=True, text=True, timeout=600)
+    if result.returncode != 0:
+        failed = _LaneBuildFailed if len(units) > 1 else _BuildFailed
+        raise failed(f"{compiler} failed to link: {(result.stderr.strip().splitlines() or ['?'])[-1]}")
+    return so_file
 
 
 @contextlib.contextmanager
@@ -373,32 +587,46 @@ def _build_lock(folder: Path, key: str):
 _FALLBACK_SAID: list[str] = []
 
 
+def _key(units: list[tuple[str, tuple[str, ...]]], compiler: str, version: str) -> str:
+    parts = [compiler, version, ca.__version__]
+    for source, flags in units:
+        parts += [source, " ".join(flags)]
+        if "-march=native" in flags:  # what "native" means on this machine decides the code
+            parts.append(_target_identity(compiler) or "")
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:32]
+
+
+def _entry(units: list[tuple[str, tuple[str, ...]]], what: str) -> Path:
+    """The library of ``units``, cached, checked and opened (:func:`_build`); OSError when
+    there is no compiler or the build fails."""
+    found = _compiler(os.environ.get("CC"))
+    if found is None:
+        raise OSError("no C compiler found ($CC, cc or gcc)")
+    compiler, version = found
+    return _build(units, _key(units, compiler, version), compiler, cache_dir() / "native", what)
+
+
+def _fallback(backend: str, exc: OSError) -> None:
+    """No library: an error for ``"compiled"``; for ``"auto"`` the VM, said once."""
+    if backend == "compiled":
+        raise SpecError("compute.backend", backend, "a working C compiler ($CC, cc or gcc)", str(exc)) from None
+    if not _FALLBACK_SAID:
+        _FALLBACK_SAID.append(str(exc))
+        print(f"note: using CasADi's virtual machine for rollouts ({exc}); set compute.backend = \"vm\" "
+              "to choose it explicitly", file=sys.stderr, flush=True)
+    return None
+
+
 def _library(units: list[tuple[str, tuple[str, ...]]], backend: str, what: str) -> Path | None:
-    """The cached shared library of ``units`` (built on first use), or None for the VM."""
+    """The cached shared library of ``units`` (built on first use, opened), or None for the VM."""
     if backend == "vm":
         return None
     if backend not in BACKENDS:
         raise SpecError("compute.backend", backend, "one of " + ", ".join(BACKENDS))
-    found = _compiler(os.environ.get("CC"))
     try:
-        if found is None:
-            raise OSError("no C compiler found ($CC, cc or gcc)")
-        compiler, version = found
-        parts = [compiler, version, ca.__version__]
-        for source, flags in units:
-            parts += [source, " ".join(flags)]
-            if "-march=native" in flags:  # what "native" means on this machine decides the code
-                parts.append(_target_identity(compiler) or "")
-        key = hashlib.sha256("\0".join(parts).encode()).hexdigest()[:32]
-        return _build(units, key, compiler, cache_dir() / "native", what)
+        return _entry(units, what)
     except OSError as exc:
-        if backend == "compiled":
-            raise SpecError("compute.backend", backend, "a working C compiler ($CC, cc or gcc)", str(exc)) from None
-        if not _FALLBACK_SAID:
-            _FALLBACK_SAID.append(str(exc))
-            print(f"note: using CasADi's virtual machine for rollouts ({exc}); set compute.backend = \"vm\" "
-                  "to choose it explicitly", file=sys.stderr, flush=True)
-        return None
+        return _fallback(backend, exc)
 
 
 @functools.lru_cache(maxsize=8)
@@ -422,15 +650,19 @@ def _loop_library(scalar: str, lane: str | None, backend: str, what: str) -> Pat
     """The library of the loop: the scalar unit with the lanes' where they apply, the compiler
     targets this machine and the build succeeds; else the scalar unit alone (a failed lane build
     said once); else None for the VM (as :func:`_library` decides)."""
+    if backend not in BACKENDS:
+        raise SpecError("compute.backend", backend, "one of " + ", ".join(BACKENDS))
     found = _compiler(os.environ.get("CC"))
-    if lane is not None and found is not None and _target_identity(found[0]) is not None:
+    if backend != "vm" and lane is not None and found is not None and _target_identity(found[0]) is not None:
         try:
-            return _library([(scalar, cflags(scalar)), (lane, LANE_CFLAGS)], "compiled", what)
-        except SpecError as exc:
+            return _entry([(scalar, cflags(scalar)), (lane, LANE_CFLAGS)], what)
+        except _LaneBuildFailed as exc:  # the scalar unit compiled: it may build alone
             if not _LANES_SAID:
                 _LANES_SAID.append(str(exc))
                 print(f"note: the lockstep (vector) step did not build ({exc}); "
                       "runs are rolled one at a time", file=sys.stderr, flush=True)
+        except OSError as exc:  # nothing to gain from the scalar unit alone
+            return _fallback(backend, exc)
     return _library([("#define FIMP_NO_LANES\n" + scalar, cflags(scalar))], backend, what)
 
 

@@ -130,6 +130,7 @@ def test_the_cache_is_shared_by_processes_and_safe_when_two_build_at_once(tmp_pa
     # they took turns: one compiled, the other waited and loaded its library
     assert sorted("compiling" in err for _, _, err in first) == [False, True], [err for _, _, err in first]
     libraries = sorted(p for p in (cache / "native").iterdir() if p.name != ".locks")
-    assert [p.suffix for p in libraries] == [".so"]  # one entry, no half-built or temporary file left
+    # one entry and its digest, no half-built or temporary file left
+    assert [p.suffix for p in libraries] == [".so", ".sha256"] and libraries[1].name == libraries[0].name + ".sha256"
     [(code, out, err)] = _children(cache, 1)
     assert code == 0 and out == first[0][1] and "compiling" not in err  # a cache hit: nothing rebuilt
