@@ -369,6 +369,7 @@ def test_a_bad_log_exits_2_names_the_problem_and_writes_nothing(tmp_path, capsys
     assert main(["identify", "--data", str(log), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert expected in err and str(log) in err, err
+    assert "np.float64(" not in err and "np.int64(" not in err, err  # numbers as written, not numpy reprs
     assert not out.exists()
 
 

@@ -104,14 +104,14 @@ def _require_time(path: str, time: np.ndarray, lines: np.ndarray, kind: str) -> 
     if bad.size:
         k = int(bad[0]) + 1
         raise SpecError(f"{FIELD} {path} line {lines[k]}", float(time[k]),
-                        f"a time after the previous row's {time[k - 1]!r} s (time must increase strictly)")
+                        f"a time after the previous row's {float(time[k - 1])!r} s (time must increase strictly)")
     median = float(np.median(steps))
     gaps = np.flatnonzero(steps > MAX_GAP * median)
     if kind == "free_space" and gaps.size:  # one rollout holds the command over every interval
         k = int(gaps[0]) + 1
         raise SpecError(f"{FIELD} {path} line {lines[k]}", float(time[k]),
                         f"a time within {MAX_GAP:g} x the median interval ({median:.3g} s) of the previous row's "
-                        f"{time[k - 1]!r} s", f"a gap of {steps[k - 1]:.3g} s ({gaps.size} such gaps): the "
+                        f"{float(time[k - 1])!r} s", f"a gap of {steps[k - 1]:.3g} s ({gaps.size} such gaps): the "
                         "command held over it is not what the axis got; split the log at the gap")
 
 
