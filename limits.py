@@ -6,6 +6,12 @@ small ``controller.sample_time`` multiplies the samples of every run. Every roll
 here *before* it starts; a run that would exceed a limit stops with :class:`CostLimitError`
 naming the estimate, the limit, the spec keys that drive it, and ``--limit KEY=VALUE`` to raise it.
 
+Every array whose size comes from the user (the reference signal of ``scenario.duration /
+controller.sample_time`` samples, a batch's traces, the Monte Carlo draws, a CSV log's parsed
+rows, a quantized FIS table's grid) is charged here by :func:`charge_array` *before* it is
+allocated, against ``memory_gib``: an input of 10^12 samples stops with the limit's name, not with
+numpy's "Unable to allocate" or the kernel's out-of-memory kill.
+
 Limits are options of a run, not of the spec: they change whether a run is allowed, never its
 result, so raising one keeps the spec (and its hash) as it was. The CLI applies them per command
 (:func:`applied`); library callers get :data:`DEFAULT` and may wrap their calls the same way.
@@ -18,14 +24,14 @@ from __future__ import annotations
 import contextvars
 import dataclasses
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 from fuzzimp.errors import CostLimitError, SpecError
 
-__all__ = ["DEFAULT", "Limits", "applied", "charge", "count_spent", "current", "limits_from_options", "require_substeps",
-           "spent"]
+__all__ = ["DEFAULT", "Limits", "REFERENCE_ARRAYS", "applied", "charge", "charge_array", "count_spent", "current",
+           "limits_from_options", "require_samples", "require_substeps", "spent"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,7 +46,9 @@ class Limits:
         Sample-substeps one command may roll out (the default verify spends ~1e6; 2e9 is about
         half an hour of the CasADi VM on this project's benchmark machine).
     memory_gib : float
-        Traces of one rollout batch (outputs x runs x samples x 8 bytes), in GiB.
+        Any one allocation sized by the user's input, in GiB: the traces of one rollout batch
+        (outputs x runs x samples x 8 bytes), the reference signal, a log's parsed rows
+        (:func:`charge_array`).
     """
 
     substeps: int = 1000
@@ -222,16 +230,13 @@ def charge(*, runs: int, samples: int, substeps: int, outputs: int, spend: bool 
     """
     budget = _ACTIVE.get() or _Budget(DEFAULT)
     limits = budget.limits
-    memory = outputs * runs * samples * 8 / 2**30
     total_runs = runs if total_runs is None else total_runs
     shape = (f"{total_runs} runs x {samples} samples (scenario.duration / controller.sample_time) x {substeps} "
              "substeps (controller.substeps, automatic when 0)")
-    if memory > limits.memory_gib:
-        raise CostLimitError(
-            f"one rollout batch would hold {memory:.3g} GiB of traces ({outputs} outputs x {runs} runs x {samples} "
-            f"samples x 8 bytes), more than the limit memory_gib = {limits.memory_gib:g}: shorten scenario.duration, "
-            f"raise controller.sample_time, run fewer points (verify.grid_points, verify.monte_carlo_samples), "
-            f"or raise the limit with --limit memory_gib=N")
+    charge_array("one rollout batch", (outputs, runs, samples), holding="of traces",
+                 sizes=f"{outputs} outputs x {runs} runs x {samples} samples",
+                 advice="shorten scenario.duration, raise controller.sample_time, run fewer points "
+                        "(verify.grid_points, verify.monte_carlo_samples)")
     work = float(total_runs) * samples * substeps
     total = budget.spent + work if budget.cumulative else work
     if total > limits.work:
@@ -241,3 +246,81 @@ def charge(*, runs: int, samples: int, substeps: int, outputs: int, spend: bool 
             f"work = {limits.work:.3g}: run fewer or shorter simulations, or raise the limit with --limit work=N")
     if spend:
         budget.spent = total
+
+
+# float64 arrays of one value per sample that design.model.reference holds at once while it builds
+# a scenario (tracemalloc, 10^5 samples: 9 for step, ramp and moving_surface, 11 for retract)
+REFERENCE_ARRAYS = 11
+
+
+def _count(value: float) -> str:
+    """A size for a message: whole with separators while exact, else 3 significant digits."""
+    if not math.isfinite(value):
+        return "more than can be counted"
+    return f"{int(value):,}" if value < 1e15 and float(value).is_integer() else f"{value:.3g}"
+
+
+def charge_array(what: str, shape: Sequence[float], itemsize: float = 8, *, sizes: str = "", advice: str = "",
+                 holding: str = "", item: str = "") -> float:
+    """Refuse an allocation of ``prod(shape)`` items of ``itemsize`` bytes over ``memory_gib``, before it is made.
+
+    The one estimator of this module: every array sized by the user's input is charged here
+    first. ``what`` names the allocation, ``sizes`` says what each dimension is (the spec keys
+    behind it; default the shape), ``item`` what one item is (default ``itemsize`` bytes),
+    ``holding`` what it holds ("of traces"), ``advice`` how to make it smaller; the message adds the
+    estimate, the limit and ``--limit memory_gib=N``. The product is taken in floating point, so a
+    shape of 10^12 x 10^12 is refused, not overflowed. Returns the estimate in GiB.
+
+    Raises
+    ------
+    CostLimitError
+        The allocation would exceed the limit ``memory_gib`` in force (:func:`current`).
+
+    Examples
+    --------
+    >>> charge_array("the reference signal", (11, 1e12), sizes="11 arrays x 1e12 samples")
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.CostLimitError: the reference signal would hold 8.2e+04 GiB (11 arrays x 1e12 samples x 8 bytes), more than the limit memory_gib = 4: ...
+    >>> round(charge_array("a small table", (13, 13, 1)) * 2**30)
+    1352
+    """
+    items = math.prod(float(n) for n in shape)
+    gib = items * float(itemsize) / 2**30
+    limit = current().memory_gib
+    if gib <= limit:  # False for NaN as well
+        return gib
+    size = f"{gib:.3g} GiB" if math.isfinite(gib) else "more memory than can be counted"
+    dims = sizes or " x ".join(_count(float(n)) for n in shape)
+    item = item or (f"{itemsize:g} bytes" if itemsize != 1 else "1 byte")
+    raise CostLimitError(
+        f"{what} would hold {size}{' ' + holding if holding else ''} ({dims} x {item}), more than the limit "
+        f"memory_gib = {limit:g}: {advice + ', or ' if advice else ''}raise the limit with --limit memory_gib=N")
+
+
+def require_samples(duration: float, sample_time: float, *, arrays: int = REFERENCE_ARRAYS,
+                    what: str = "the reference signal") -> int:
+    """The samples of a window, ``round(duration / sample_time)``, once ``arrays`` float64 arrays of
+    that many samples are within ``memory_gib`` (:func:`charge_array`); call before allocating them.
+
+    Raises
+    ------
+    CostLimitError
+        Too many samples for the memory limit.
+
+    Examples
+    --------
+    >>> require_samples(10.0, 1e-3)
+    10000
+    >>> require_samples(1e9, 1e-3)
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.CostLimitError: the reference signal would hold 8.2e+04 GiB (11 arrays x 1,000,000,000,000 samples (scenario.duration = 1e+09 s / controller.sample_time = 0.001 s) x 8 bytes), ...
+    """
+    count = float(duration) / float(sample_time)
+    samples = float(round(count)) if math.isfinite(count) else count
+    charge_array(what, (arrays, samples),
+                 sizes=(f"{arrays} arrays x {_count(samples)} samples (scenario.duration = {duration:g} s / "
+                        f"controller.sample_time = {sample_time:g} s)"),
+                 advice="shorten scenario.duration or raise controller.sample_time")
+    return int(samples)

@@ -40,7 +40,7 @@ from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
 from fuzzimp.executor import ForkExecutor, can_fork, executor_for, usable_cores
-from fuzzimp.limits import count_spent, spent
+from fuzzimp.limits import charge_array, count_spent, spent
 from fuzzimp.design.model.linear import (
     LINEAR_STATES,
     MARGIN_SCAN_POINTS,
@@ -58,6 +58,7 @@ from fuzzimp.design.requirements import requirement
 from fuzzimp.verify.verdict import Check, goal_check
 
 __all__ = [
+    "charge_draws",
     "check_worst_case_search",
     "check_design_record",
     "check_eq22",
@@ -535,6 +536,25 @@ def check_range_certificate(spec: Spec, progress=None) -> Check:
 
 
 MONTE_CARLO_CHUNK = 64  # draws simulated at once: their traces are dropped once measured (10,000+ draws fit)
+# What one draw holds for the whole check (tracemalloc, 20,000 draws: 1.4 kB while drawn, its
+# PlantCase and parameter columns, 0.9 kB of kept metrics), rounded up
+MONTE_CARLO_BYTES_PER_DRAW = 4096
+
+
+def charge_draws(n: int) -> None:
+    """``n`` Monte Carlo draws are within the run's ``memory_gib``; before any is drawn.
+
+    Examples
+    --------
+    >>> charge_draws(64)
+    >>> charge_draws(10**7)
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.CostLimitError: the Monte Carlo draws would hold 38.1 GiB (10,000,000 draws ...
+    """
+    charge_array("the Monte Carlo draws", (n,), MONTE_CARLO_BYTES_PER_DRAW,
+                 sizes=f"{n:,} draws (verify.monte_carlo_samples)", item=f"{MONTE_CARLO_BYTES_PER_DRAW:,} bytes a draw",
+                 advice="draw fewer (verify.monte_carlo_samples)")
 
 
 def _monte_carlo_chunk(spec_mapping: dict, parameters: np.ndarray, law_parameters: np.ndarray, workers: int) -> list:
@@ -561,6 +581,7 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
         return _decide(spec, "monte_carlo", "Monte Carlo over plant uncertainty", math.nan,
                        require=False, reason="monte_carlo_samples = 0: not run")
     # The one distribution of plant draws (design.requirements.plant_draws), as the design's search.
+    charge_draws(n)
     draws = plant_draws(spec, np.random.default_rng(v.seed), n)
     P, Q = case_columns(spec, draws)
     executor = executor_for(spec.compute)

@@ -20,6 +20,7 @@ from fuzzimp.design.requirements import GOALS, eq22_required, stiffness_grid
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 from fuzzimp.verify.checks import (
     MONTE_CARLO_CHUNK,
+    charge_draws,
     check_design_record,
     check_eq22,
     check_exact_stability,
@@ -34,7 +35,7 @@ from fuzzimp.verify.checks import (
 from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.design.optimisation.adversarial import MAX_ROLLOUTS
 from fuzzimp.verify.verdict import Verdict
-from fuzzimp.limits import charge, spent
+from fuzzimp.limits import charge, require_samples, spent
 from fuzzimp.executor import Background, executor_for
 from fuzzimp.design.simulation.native import batch_threads
 
@@ -59,7 +60,8 @@ def _forecast(spec: Spec, grid) -> float:
         search += len(search_corners(spec))
     runs = grid.size * (2 if spec.fuzzy.enabled else 1) + spec.verify.monte_carlo_samples + search
     substeps = loop_structure(spec, max_env_stiffness=float(max(grid.max(), spec.environment.stiffness))).substeps
-    samples = int(round(spec.scenario.duration / spec.controller.sample_time))
+    samples = require_samples(spec.scenario.duration, spec.controller.sample_time)
+    charge_draws(spec.verify.monte_carlo_samples)
     largest = max(grid.size, min(spec.verify.monte_carlo_samples, MONTE_CARLO_CHUNK))  # the Monte Carlo in chunks
     charge(runs=largest, total_runs=runs, samples=samples, substeps=substeps, outputs=len(OUTPUT_NAMES), spend=False)
     return float(runs) * samples * substeps

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fuzzimp.errors import SpecError
+from fuzzimp.limits import charge_array
 from fuzzimp.design.fuzzy.exact import EXACT_FALLBACK_POINTS, envelope_exact, exact_kind, group_moments, linear_exact
 from fuzzimp.design.fuzzy.plan import MATLAB_POINTS, OutputPlan, output_grid, ratio_or_middle, rule_plan
 from fuzzimp.design.fuzzy.system import FuzzySystem, LinguisticVariable
@@ -41,6 +42,8 @@ EVALUATION_MODES = ("matlab", "exact")
 # Working-set target per chunk (float64 elements): keeps temporaries in cache-sized
 # blocks so a 10^6-point call neither allocates gigabytes nor thrashes memory.
 _CHUNK_ELEMENTS = 1 << 17
+
+AGGREGATE_ARRAYS = 3  # (N, points) arrays aggregated_membership holds at once: grades, implied sets, aggregate
 
 
 def _gaussian_terms(variable: LinguisticVariable) -> tuple[np.ndarray, np.ndarray] | None:
@@ -376,8 +379,12 @@ def aggregated_membership(fis: FuzzySystem, inputs: ArrayLike, output_index: int
     """
     evaluator = FisEvaluator(fis)
     out = evaluator.plan.outputs[output_index]
+    x = _as_inputs(fis, inputs)
+    # the grades, their implied sets and the aggregate: three (N, points) arrays, charged first
+    charge_array("the aggregated output sets", (AGGREGATE_ARRAYS, len(x), points),
+                 sizes=f"{AGGREGATE_ARRAYS} arrays x {len(x):,} inputs x {points:,} output points", advice="use fewer points")
     y = output_grid(fis.outputs[output_index], points)
-    strengths = evaluator.firing_strengths(inputs)
+    strengths = evaluator.firing_strengths(x)
     if out.rule_order.size == 0:
         return y, np.zeros((len(strengths), points))
     ordered = strengths[:, out.rule_order]

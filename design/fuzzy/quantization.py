@@ -50,6 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from fuzzimp.errors import SpecError
+from fuzzimp.limits import charge_array
 from fuzzimp.design.fuzzy.inference import EVALUATION_MODES, evaluate
 from fuzzimp.design.fuzzy.system import FuzzySystem
 
@@ -223,6 +224,11 @@ def build_table_controller(fis: FuzzySystem, spec: QuantizerSpec | None = None, 
     n, d = spec.levels, len(fis.inputs)
     if (2 * n + 1) ** d * len(fis.outputs) > _MAX_TABLE_ENTRIES:
         raise SpecError("quantizer.levels", n, f"(2n+1)^{d} table entries <= {_MAX_TABLE_ENTRIES}", "use fewer levels")
+    entries = (2 * n + 1) ** d
+    # the level grid (meshgrid's d arrays and their stack) and the outputs at it, charged first
+    charge_array("the quantized FIS table", (entries, 2 * d + len(fis.outputs)),
+                 sizes=f"{entries:,} entries ((2 x fuzzy.levels + 1)^{d} = (2 x {n} + 1)^{d}) x {2 * d + len(fis.outputs)} "
+                       f"values each (the level grid twice and the outputs)", advice="use fewer levels (fuzzy.levels)")
     centres = np.array([0.5 * (v.range[0] + v.range[1]) for v in fis.inputs])
     half_widths = np.array([0.5 * (v.range[1] - v.range[0]) for v in fis.inputs])
     fractions = _expand(spec.companding, np.arange(-n, n + 1) / n)
@@ -463,7 +469,11 @@ def approximation_error(controller: TableController, *, points_per_axis: int = 2
         raise SpecError("region", region, "a fraction in (0, 1]")
     if int(points_per_axis) != points_per_axis or points_per_axis < 2:
         raise SpecError("points_per_axis", points_per_axis, "an integer >= 2")
-    axes = [np.linspace(c - region * h, c + region * h, int(points_per_axis)) for c, h in zip(controller.centres, controller.half_widths)]
+    d, points = len(controller.centres), int(points_per_axis)
+    charge_array("the approximation error's grid", (float(points) ** d, 2 * d + 2 * len(controller.fis.outputs)),
+                 sizes=f"{points:,}^{d} points x {2 * d + 2 * len(controller.fis.outputs)} values each (the grid twice, "
+                       "the table's and the FIS's outputs)", advice="use fewer points_per_axis")
+    axes = [np.linspace(c - region * h, c + region * h, points) for c, h in zip(controller.centres, controller.half_widths)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
     difference = table_output(controller, grid) - evaluate(controller.fis, grid, controller.mode)
     return ApproximationError(float(np.abs(difference).max()), float(np.sqrt(np.mean(difference**2))), len(grid), float(region))

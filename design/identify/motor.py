@@ -67,7 +67,7 @@ from fuzzimp.design.model.plant import plant_ode, plant_parameters, state_space
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import CostLimitError, SolverFailure, SpecError
 from fuzzimp.interrupts import reraise_swallowed
-from fuzzimp.limits import charge, current
+from fuzzimp.limits import charge, charge_array, current
 
 __all__ = ["PARAMETER_INFO", "Estimate", "Direction", "MotorFit", "identify_motor", "unknowns_of", "value_of",
            "applied_command"]
@@ -221,13 +221,9 @@ def _substeps(spec: Spec, log: Log) -> int:
             f"identify: the log's longest interval, {steps[k]:.3g} s (line {log.lines[k + 1]} of {log.path}), needs "
             f"{needed:,} RK4 substeps for the plant's fastest mode |λ| = {rate:.3g} rad/s; the limit is substeps = "
             f"{limits.substeps}. Is time in seconds? Else raise the limit with --limit substeps=N")
-    gib = len(log.time) * needed * BYTES_PER_ROW_SUBSTEP / 2**30
-    if gib > limits.memory_gib:
-        raise CostLimitError(
-            f"identify: {len(log.time):,} rows at {needed} RK4 substeps need about {gib:.1f} GiB for the fit's "
-            f"derivatives; the limit is memory_gib = {limits.memory_gib:g}. "
-            + ("So many substeps: is time in seconds? " if needed > 20 else "")
-            + "Decimate or shorten the log, or raise the limit with --limit memory_gib=N")
+    charge_array("identify: the fit's derivatives", (len(log.time), needed), BYTES_PER_ROW_SUBSTEP,
+                 sizes=f"{len(log.time):,} rows x {needed} RK4 substeps", item=f"{BYTES_PER_ROW_SUBSTEP:,} bytes per row-substep",
+                 advice=("so many substeps: is time in seconds? Else " if needed > 20 else "") + "decimate or shorten the log")
     return needed
 
 

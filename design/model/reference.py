@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fuzzimp.design.spec import Spec
+from fuzzimp.limits import require_samples
 
 __all__ = ["Reference", "reference"]
 
@@ -54,6 +55,11 @@ def _approach(t: np.ndarray, start: float, speed: float, target: float) -> tuple
 def reference(spec: Spec) -> Reference:
     """Sample the scenario of ``spec`` at the controller rate.
 
+    Raises
+    ------
+    CostLimitError
+        The signal's arrays would exceed the run's ``memory_gib`` (:func:`fuzzimp.limits.require_samples`).
+
     Examples
     --------
     >>> from fuzzimp.design.spec import Spec
@@ -63,7 +69,7 @@ def reference(spec: Spec) -> Reference:
     """
     sc, env = spec.scenario, spec.environment
     h = spec.controller.sample_time
-    n = int(round(sc.duration / h))
+    n = require_samples(sc.duration, h)  # refused here, before any array of n samples
     t = np.arange(n) * h
     surface = np.full(n, env.position)
     desired = np.full(n, sc.desired_torque)

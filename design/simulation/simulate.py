@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fuzzimp.limits import charge
+from fuzzimp.limits import charge, require_samples
 from fuzzimp.design.model.loop import (
     DampingLaw,
     FIXED_DAMPING,
@@ -347,18 +347,23 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
     """
     if fixed_damping:
         spec = _fixed(spec)
-    ref = reference(spec)
     if parameters is None:
         stiffness = np.asarray(env_stiffness if env_stiffness is not None else [spec.environment.stiffness], float)
-        parameters = np.repeat(loop_parameters(spec)[:, None], stiffness.size, axis=1)
-        parameters[PARAMETERS["env_stiffness"]] = stiffness
-    parameters = np.asarray(parameters, dtype=float)
-    n_runs = parameters.shape[1]
-    stiffness = parameters[PARAMETERS["env_stiffness"]].copy()
+    else:
+        parameters = np.asarray(parameters, dtype=float)
+        stiffness = parameters[PARAMETERS["env_stiffness"]].copy()
+    n_runs = stiffness.size
     law, q0 = _law(spec, fixed_damping)
     structure = loop_structure(spec, law, max_env_stiffness=float(stiffness.max()))
+    # The whole batch is charged from the spec before its first array of runs or samples (the
+    # reference's own arrays are charged as they are built, by design.model.reference).
+    samples = require_samples(spec.scenario.duration, spec.controller.sample_time)
+    charge(runs=n_runs, samples=samples, substeps=structure.substeps, outputs=len(OUTPUT_NAMES))
+    if parameters is None:
+        parameters = np.repeat(loop_parameters(spec)[:, None], n_runs, axis=1)
+        parameters[PARAMETERS["env_stiffness"]] = stiffness
+    ref = reference(spec)
     q = np.repeat(q0[:, None], n_runs, axis=1) if law_parameters is None else np.asarray(law_parameters, float)
-    charge(runs=n_runs, samples=ref.time.size, substeps=structure.substeps, outputs=len(OUTPUT_NAMES))
     # One call per run, runs spread over processes: measured faster here than CasADi's serial or
     # threaded Function.map over runs (benchmarks/bench_simulation.py), whose threads share the GIL-
     # free VM poorly on this machine, and no per-batch-size graph has to be built.
