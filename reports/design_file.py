@@ -47,6 +47,7 @@ import json
 import math
 import os
 import re
+import sys
 import tempfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -54,7 +55,7 @@ from typing import Any
 
 from fuzzimp import __version__ as TOOL_VERSION
 from fuzzimp.errors import RunFolderError
-from fuzzimp.textfile import UnreadableFile, read_text
+from fuzzimp.textfile import UnreadableFile, read_json, shortened
 from fuzzimp.design.optimisation.objective import CaseResult
 from fuzzimp.design.optimisation.optimise import Design
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
@@ -173,15 +174,32 @@ def _number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _key(name: str, limit: int = 40) -> str:
+    """A key of the record for a field path, shortened."""
+    return name if len(name) <= limit else name[: limit - 1] + "…"
+
+
+def _finite(value: Any) -> bool:
+    """A number (not a bool) that is a finite float: an int of 400 digits (possible in a record built
+    in memory; :func:`read_design` refuses it on reading) is not."""
+    if not _number(value):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # int too large to convert to float
+        return False
+
+
 def _check_goal_entry(path: Path, where: str, entry: Any) -> None:
     if not isinstance(entry, dict) or not isinstance(entry.get("goals"), dict):
         raise _fail(path, f"{where} must be an object with a 'goals' object")
     for name, goal in entry["goals"].items():
         if not isinstance(goal, dict) or not all(k in goal for k in ("value", "limit", "margin")):
-            raise _fail(path, f"{where}.goals.{name} must hold value, limit and margin")
+            raise _fail(path, f"{where}.goals.{_key(name)} must hold value, limit and margin")
         for key in ("value", "limit", "margin"):
-            if goal[key] is not None and not _number(goal[key]):
-                raise _fail(path, f"{where}.goals.{name}.{key} = {goal[key]!r} is not a number or null")
+            if goal[key] is not None and not _finite(goal[key]):
+                raise _fail(path, f"{where}.goals.{_key(name)}.{key} = {shortened(goal[key])} is not a "
+                                  "finite number or null")
 
 
 def read_design(path: str | os.PathLike[str], *, require_feasible: bool = True) -> dict[str, Any]:
@@ -218,13 +236,9 @@ def read_design(path: str | os.PathLike[str], *, require_feasible: bool = True) 
     if not path.exists():
         raise RunFolderError(f"{path}: no such design file; run `fimp design --out {path.parent}` first")
     try:
-        text = read_text(path)
+        data = read_json(path)  # bounded: nesting, number sizes, NaN, the file's size
     except UnreadableFile as exc:
         raise _fail(path, exc.reason) from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise _fail(path, f"is not valid JSON (line {exc.lineno}: {exc.msg})") from None
     validate_design(path, data)
     if require_feasible and not data["feasible"]:
         raise _fail(path, "records an infeasible design (violated: " + ", ".join(data.get("violated") or ["?"])
@@ -238,21 +252,25 @@ def validate_design(path: str | os.PathLike[str], data: Any) -> None:
     if not isinstance(data, dict):
         raise _fail(path, f"holds a JSON {type(data).__name__}, expected an object")
     if data.get("schema") != DESIGN_SCHEMA:
-        raise _fail(path, f"schema = {data.get('schema')!r}, expected {DESIGN_SCHEMA!r}")
+        raise _fail(path, f"schema = {shortened(data.get('schema'))}, expected {DESIGN_SCHEMA!r}")
     if not isinstance(data.get("tool_version"), str):
         raise _fail(path, "'tool_version' must be a string")
     if not isinstance(data.get("spec_hash"), str) or not _HASH.match(data["spec_hash"]):
-        raise _fail(path, f"spec_hash = {data.get('spec_hash')!r} is not a SHA-256 hex digest")
+        raise _fail(path, f"spec_hash = {shortened(data.get('spec_hash'))} is not a SHA-256 hex digest")
     if not isinstance(data.get("feasible"), bool):
         raise _fail(path, "'feasible' must be true or false")
+    violated = data.get("violated", [])
+    if not isinstance(violated, list) or not all(isinstance(v, str) for v in violated):
+        raise _fail(path, f"violated = {shortened(violated)} is not a list of goal names (strings)")
     if not isinstance(data.get("spec"), dict):
         raise _fail(path, "'spec' must be an object: the spec the design was found for")
     params = data.get("parameters")
     if not isinstance(params, dict) or not params:
         raise _fail(path, "'parameters' must be a non-empty object of name -> number")
     for name, value in params.items():
-        if not _number(value) or not math.isfinite(value):
-            raise _fail(path, f"parameters.{name} = {value!r} is not a finite number")
+        if not _finite(value):
+            raise _fail(path, f"parameters.{_key(name)} = {shortened(value)} is not a finite number "
+                              f"(a design variable's value, at most {sys.float_info.max:.6g} in magnitude)")
     goals = data.get("goals")
     if not isinstance(goals, list) or not goals:
         raise _fail(path, "'goals' must be a non-empty list of scenarios")
@@ -264,4 +282,4 @@ def validate_design(path: str | os.PathLike[str], data: Any) -> None:
         raise _fail(path, "'solver' must be an object")
     for key, kind in _SOLVER_FIELDS.items():
         if not isinstance(solver.get(key), kind) or isinstance(solver.get(key), bool):
-            raise _fail(path, f"solver.{key} = {solver.get(key)!r} has the wrong type")
+            raise _fail(path, f"solver.{key} = {shortened(solver.get(key))} has the wrong type")

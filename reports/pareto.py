@@ -48,7 +48,7 @@ from fuzzimp.reports.document import FAIL, PASS, WARN, Cell, Document, Figure, P
 from fuzzimp.reports.formatting import format_number
 from fuzzimp.reports.provenance import environment
 from fuzzimp.reports.rundir import run_transaction
-from fuzzimp.textfile import UnreadableFile, read_text
+from fuzzimp.textfile import UnreadableFile, read_json
 
 __all__ = ["PARETO_FILE", "FRONT_CSV", "PARETO_SCHEMA", "pareto_to_dict", "read_pareto", "write_pareto_run",
            "build_pareto_document", "plot_fronts"]
@@ -146,11 +146,9 @@ def read_pareto(folder: str | os.PathLike[str]) -> dict[str, Any]:
     """pareto.json of a run folder, validated (RunFolderError naming the file and the problem)."""
     path = Path(folder) / PARETO_FILE
     try:
-        record = json.loads(read_text(path))
+        record = read_json(path)  # bounded: nesting, number sizes, NaN, the file's size
     except UnreadableFile as exc:
-        raise RunFolderError(str(exc)) from None
-    except json.JSONDecodeError as exc:
-        raise _bad(path, f"not JSON ({exc})") from None
+        raise _bad(path, exc.reason) from None
     if not isinstance(record, dict) or record.get("schema") != PARETO_SCHEMA:
         raise _bad(path, f"schema is {record.get('schema') if isinstance(record, dict) else None!r}, "
                          f"expected {PARETO_SCHEMA!r}")

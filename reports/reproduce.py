@@ -20,6 +20,7 @@ from typing import Any
 
 from fuzzimp.design.spec import spec_from_mapping
 from fuzzimp.errors import RunFolderError, SpecError
+from fuzzimp.textfile import read_json
 
 __all__ = ["Reproduction", "reproduce", "verdict_differences", "REPRODUCE_RTOL"]
 
@@ -136,7 +137,7 @@ def reproduce(run_dir: str | Path, progress=None) -> Reproduction:
         raise RunFolderError(f"--reproduce {folder}: not a folder; expected a run folder written by `fimp verify`")
     require_as_written(folder)
     read_run_folder(folder)  # parses and audits the verdict (a malformed or inconsistent one is refused here)
-    recorded = json.loads((folder / "verdict.json").read_text(encoding="utf-8"))
+    recorded = read_json(folder / "verdict.json")  # the bounded reader, as read_run_folder read it
     provenance = recorded["provenance"]
     try:
         spec = spec_from_mapping(provenance["spec"])

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from fuzzimp.errors import RunFolderError
-from fuzzimp.textfile import UnreadableFile, read_text
+from fuzzimp.textfile import MAX_JSON_BYTES, UnreadableFile, parse_json, read_text
 from fuzzimp.reports.design_file import DESIGN_FILE, validate_design
 from fuzzimp.reports.rundir import MANIFEST, manifest_problems, read_manifest
 from fuzzimp.reports.verdict_files import FUZZY_FILE, TRACES_FILE, VERDICT_FILE
@@ -131,17 +131,18 @@ def _read(path: Path, purpose: str) -> str:
     if not path.exists():
         raise _fail(path, f"missing; {purpose}")
     try:
-        return read_text(path)
+        return read_text(path, max_bytes=MAX_JSON_BYTES)
     except UnreadableFile as exc:
         raise _fail(path, exc.reason) from None
 
 
 def _parse_json(path: Path, text: str) -> Any:
+    """The JSON of a run file, through the toolkit's one bounded reader (:func:`fuzzimp.textfile.parse_json`:
+    nesting, number sizes, NaN refused before anything here looks at the value)."""
     try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise _fail(path, f"is not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}); "
-                          "re-run `fimp verify` to rewrite it") from None
+        return parse_json(text, str(path))
+    except UnreadableFile as exc:
+        raise _fail(path, f"{exc.reason}; re-run `fimp verify` to rewrite it") from None
 
 
 def _number(path: Path, where: str, raw: Any) -> float | None:
@@ -234,7 +235,9 @@ def _read_verdict(run_dir: Path) -> tuple[bool, tuple[CheckRecord, ...], dict[st
     if not isinstance(data.get("passed"), bool):
         raise _fail(path, f"'passed' = {_clipped(data.get('passed'))} is not true/false")
     checks_raw = data.get("checks")
-    if not isinstance(checks_raw, list) or not checks_raw:
+    if "checks" in data and not isinstance(checks_raw, list):
+        raise _fail(path, f"checks = {_clipped(checks_raw)} is not a list of checks (objects)")
+    if not checks_raw:
         raise _fail(path, "'checks' is missing or empty; a verdict needs at least one check")
     checks = tuple(_check_record(path, i, c) for i, c in enumerate(checks_raw))
     names = [c.name for c in checks]

@@ -93,6 +93,7 @@ from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_parameters
 from fuzzimp.design.requirements import PLANT_TOLERANCES, damping_extremes, decay_limit
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SolverFailure
+from fuzzimp.textfile import read_json
 from fuzzimp.verify.lifted import lifted_certificate, lifted_tops
 from fuzzimp.verify.lmi import STABILITY_RHO_GAP, stability_certificate
 
@@ -442,7 +443,7 @@ def _source_digest() -> str:
 
 def _load_hint(spec: Spec) -> dict | None:
     try:
-        hint = json.loads(_hint_path(spec).read_text("utf-8"))
+        hint = read_json(_hint_path(spec))  # bounded; any refusal (a ValueError) is a cache miss
         return hint if hint.get("version") == HINT_VERSION and isinstance(hint.get("cells"), list) else None
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         return None
@@ -499,7 +500,7 @@ def _partition_of_another(out: RangeCertificate, signature: list[float]) -> list
     try:
         files = sorted(_hint_dir().glob("*.json"), key=lambda f: f.stat().st_mtime)
         for path in reversed(files[-32:]):
-            hint = json.loads(path.read_text("utf-8"))
+            hint = read_json(path)
             if not nearby(hint.get("loop") or [], signature):
                 continue
             if hint.get("range") == list(out.stiffness_range) and hint.get("box") == [list(b) for b in out.plant_box]:

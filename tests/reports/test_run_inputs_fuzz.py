@@ -122,3 +122,54 @@ def test_a_verdict_with_any_value_replaced_reports_or_raises_run_folder_error(ve
     if not folder.exists():
         shutil.copytree(verdict_folder, folder)
     _report_or_run_folder_error(folder, edited)
+
+
+# ----------------------------------------------------------------------------- texts no JSON value makes
+#
+# Nesting 200,000 deep (json.loads recurses once per level), an integer literal of 401 digits, 1e400,
+# NaN: written as text into the real verdict (json.dumps cannot write them), at random paths.
+
+HOSTILE = {"deep": "[" * 200_000 + "]" * 200_000, "deep-objects": '{"a":' * 70 + "1" + "}" * 70,
+           "huge-integer": "1" + "0" * 400, "overflowing-float": "1e400", "nan": "NaN", "infinity": "-Infinity"}
+HOSTILE_REASON = {"deep": r": nested 2000\d\d deep; at most 64 levels", "deep-objects": r": nested 7\d deep",
+                  "huge-integer": r"\(401 digits\) is too large", "overflowing-float": "overflows to infinity",
+                  "nan": "NaN is not JSON", "infinity": "-Infinity is not JSON"}  # regular expressions
+
+
+def _with_text_at(document, path, text: str) -> str:
+    """``document`` as JSON with the raw ``text`` at ``path``."""
+    return json.dumps(_replaced(document, path, "\u0000HOSTILE\u0000")).replace('"\\u0000HOSTILE\\u0000"', text)
+
+
+@settings(derandomize=True, deadline=None, max_examples=12, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_a_verdict_with_unparseable_text_at_any_path_is_refused_naming_it(verdict_folder, tmp_path, data):
+    document = json.loads((verdict_folder / "verdict.json").read_text(encoding="utf-8"))
+    path = data.draw(st.sampled_from([p for p, _ in _paths(document, first_only=True)]), label="path")
+    kind = data.draw(st.sampled_from(sorted(HOSTILE)), label="kind")
+    folder = tmp_path / "hostile"
+    if not folder.exists():
+        shutil.copytree(verdict_folder, folder)
+    (folder / "verdict.json").write_text(_with_text_at(document, path, HOSTILE[kind]), encoding="utf-8")
+    with pytest.raises(RunFolderError, match=HOSTILE_REASON[kind]) as err:
+        read_run_folder(folder)
+    assert str(err.value).startswith(f"{folder / 'verdict.json'}: ") and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("name", ["verdict.json", "design.json", "fuzzy.json"])
+def test_fimp_report_refuses_a_file_nested_200000_deep_with_exit_2_naming_it(verdict_folder, tmp_path, capsys, name):
+    from fuzzimp import cli
+
+    folder = shutil.copytree(verdict_folder, tmp_path / "run")
+    (folder / name).write_text(HOSTILE["deep"], encoding="utf-8")
+    assert cli.main(["report", "--run", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {folder / name}: nested 200000 deep") and err.count("\n") == 1, err
+
+
+def test_checks_that_are_not_a_list_are_refused_as_such(verdict_folder, tmp_path):
+    document = json.loads((verdict_folder / "verdict.json").read_text(encoding="utf-8"))
+    folder = shutil.copytree(verdict_folder, tmp_path / "run")
+    (folder / "verdict.json").write_text(json.dumps({**document, "checks": {"a": 1}}), encoding="utf-8")
+    with pytest.raises(RunFolderError, match=re.escape('checks = {"a": 1} is not a list of checks (objects)')):
+        read_run_folder(folder)
