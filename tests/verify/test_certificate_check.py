@@ -11,20 +11,26 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from fuzzimp import cli
 from fuzzimp.certificate import check_verdict
 from fuzzimp.design.optimisation.space import apply_design
 from fuzzimp.design.spec import spec_to_mapping
+from fuzzimp.errors import RunFolderError
+from fuzzimp.textfile import shortened
 from fuzzimp.specs import load_spec
 from fuzzimp.verify.checks import check_lmi
 from fuzzimp.verify.verdict import Verdict
+from tests.reports.test_run_inputs_fuzz import JSON, WRONG, _paths, _replaced
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -151,6 +157,158 @@ def test_a_verdict_changed_after_its_run_is_reported(tmp_path, capsys):
     (folder / "verdict.json").write_text(text.replace('"schema"', ' "schema"', 1))
     assert cli.main(["certificate", "check", str(folder)]) == 1
     assert "FAIL manifest.json: verdict.json has changed" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------------------- a verdict of the wrong structure
+#
+# A value the checker reads as a number, a matrix, a list of objects... of another type: the verdict is
+# refused (RunFolderError, the CLI's exit 2) naming the field's path, the value and what is allowed;
+# never an AttributeError, TypeError or KeyError from deep inside the re-check.
+
+def _range_check() -> dict:
+    """A range certificate of the right types (and wrong content: it fails as findings)."""
+    cell = {"stiffness": [1.0, 100.0], "plant_box": {}, "states": ["x"], "P": [[1.0]], "decay_rate": 0.5,
+            "margin": 1e-9, "dampings": [0.2, 1.0], "state_scaling": [1.0], "piece": 0}
+    piece = {"polynomials": [{"shape": [1, 12, 12], "terms": [[0, 1.0]]}], "stiffness": [1.0, 100.0], "plant_box": {}}
+    return {"name": "lmi_range_certificate", "passed": False, "value": None, "evidence": {
+        "cells": [cell], "failed_cells": [], "axes": [{"name": "env_stiffness", "map": "linear"}], "states": ["x"],
+        "rate": 0.9, "decay_share": 1.0, "substeps": 1, "lifted": False, "pieces": [piece]}}
+
+
+def _with_range(v):
+    v["checks"].append(_range_check())
+    return v["checks"][-1]["evidence"]
+
+
+def _set(path: str, value):
+    """An edit setting the value at ``path`` (dotted keys, [i] indices; from the verdict's root)."""
+    import re as _re
+
+    keys = [int(k[1:-1]) if k.startswith("[") else k for k in _re.findall(r"\[\d+\]|[^.\[\]]+", path)]
+
+    def edit(v):
+        target = v
+        for key in keys[:-1]:
+            target = target[key]
+        if value is _DELETE:
+            del target[keys[-1]]
+        else:
+            target[keys[-1]] = value
+    return edit
+
+
+_DELETE = object()
+_E = "checks[0].evidence"
+
+
+WRONG_TYPES = [
+    ("checks", {"a": 1}, 'checks = {"a": 1} is not a list of checks (objects)'),
+    ("checks", ["text"], 'checks[0] = "text" is not a check (an object with a \'name\')'),
+    ("checks[0].name", 7, "checks[0].name = 7 is not a string"),
+    ("checks[0].evidence", _DELETE, "checks[0] has no 'evidence'; expected an object of the certificate's evidence"),
+    ("checks[0].passed", "yes", 'checks[0].passed = "yes" is not true or false'),
+    ("checks[0].value", "0.5", 'checks[0].value = "0.5" is not a number or null'),
+    (f"{_E}.points", "text", f'{_E}.points = "text" is not a list of points (objects)'),
+    (f"{_E}.points[1]", [1, 2], f"{_E}.points[1] = [1, 2] is not a point (an object)"),
+    (f"{_E}.points[1].P[2][3]", "x", f'{_E}.points[1].P[2][3] = "x" is not a number'),
+    (f"{_E}.points[1].P", [1.0, 2.0], f"{_E}.points[1].P[0] = 1.0 is not a list of numbers"),
+    (f"{_E}.points[0].vertex_matrices", {"a": 1}, f'{_E}.points[0].vertex_matrices = {{"a": 1}} is not a list of '
+                                                  "matrices"),
+    (f"{_E}.points[0].vertex_matrices[1][0][0]", 10 ** 400, f"{_E}.points[0].vertex_matrices[1][0][0] = 1000"),
+    (f"{_E}.points[2].decay_rate", "0.99", f'{_E}.points[2].decay_rate = "0.99" is not a number'),
+    (f"{_E}.points[2].margin", None, f"{_E}.points[2].margin = null is not a number"),
+    (f"{_E}.points[0].margin", _DELETE, f"{_E}.points[0] has no 'margin'"),
+    (f"{_E}.points[0].feasible", "yes", f'{_E}.points[0].feasible = "yes" is not true or false'),
+    (f"{_E}.points[0].states", "theta", f'{_E}.points[0].states = "theta" is not a list of strings'),
+    (f"{_E}.points[0].env_stiffness", [1], f"{_E}.points[0].env_stiffness = [1] is not a number"),
+    ("provenance", [], "provenance = [] is not an object"),
+    ("provenance.spec.verify.lmi_stiffness_points", 10 ** 9,
+     "provenance.spec.verify.lmi_stiffness_points = 1000000000 is not a whole number from 1 to 200"),
+    ("provenance.spec.verify.lmi_damping_points", -3, "lmi_damping_points = -3 is not a whole number from 1 to 50"),
+    ("provenance.spec.environment.stiffness_range", "1..100",
+     'provenance.spec.environment.stiffness_range = "1..100" is not a list of two numbers'),
+]
+
+
+@pytest.mark.parametrize("path, value, fragment", WRONG_TYPES,
+                         ids=[f"{p}={'deleted' if v is _DELETE else shortened(v, 12)}" for p, v, _ in WRONG_TYPES])
+def test_a_value_of_the_wrong_type_is_refused_naming_its_path(verdict, path, value, fragment):
+    edited = copy.deepcopy(verdict)
+    _set(path, value)(edited)
+    with pytest.raises(RunFolderError) as err:
+        check_verdict(edited, "run/verdict.json")
+    message = str(err.value)
+    assert message.startswith("run/verdict.json: ") and fragment in message and "\n" not in message, message
+    assert len(message) < 400  # the value is shortened (a 401-digit integer is not printed whole)
+
+
+_R = "checks[1].evidence"
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    (lambda e: e.update(cells="x"), f'{_R}.cells = "x" is not a list of cells (objects)'),
+    (lambda e: e["cells"][0].update(P=[[1, "a"]]), f'{_R}.cells[0].P[0][1] = "a" is not a number'),
+    (lambda e: e["cells"][0].update(piece=0.5), f"{_R}.cells[0].piece = 0.5 is not a whole number"),
+    (lambda e: e["cells"][0].update(plant_box={"inertia": "wide"}), f'{_R}.cells[0].plant_box.inertia = "wide" is not '
+                                                                     "a list of numbers"),
+    (lambda e: e["cells"][0].update(lifted=True), f"{_R}.cells[0] has no 'Q'"),
+    (lambda e: e["pieces"][0]["polynomials"][0].update(shape=[1.5, 12, 12]),
+     f"{_R}.pieces[0].polynomials[0].shape[0] = 1.5 is not a whole number"),
+    (lambda e: e["pieces"][0].update(substep={"shape": [1, 4, 4], "terms": []}), f"{_R}.pieces[0] has no 'substeps'"),
+    (lambda e: e["axes"].__setitem__(0, "env_stiffness"), f'{_R}.axes[0] = "env_stiffness" is not an axis'),
+    (lambda e: e.update(rate="0.9"), f'{_R}.rate = "0.9" is not a number'),
+    (lambda e: e.pop("decay_share"), f"{_R} has no 'decay_share'"),
+], ids=["cells", "cell-P", "cell-piece", "cell-plant_box", "lifted-cell-Q", "polynomial-shape", "piece-substeps",
+        "axes", "rate", "decay_share"])
+def test_a_range_certificate_value_of_the_wrong_type_is_refused_naming_its_path(verdict, edit, fragment):
+    edited = copy.deepcopy(verdict)
+    edit(_with_range(edited))
+    with pytest.raises(RunFolderError, match=re.escape(fragment)):
+        check_verdict(edited)
+
+
+def test_a_range_certificate_of_the_right_types_and_wrong_content_fails_as_findings(verdict):
+    edited = copy.deepcopy(verdict)
+    _with_range(edited)
+    failures = [f.line() for f in check_verdict(edited) if not f.ok]
+    assert any("FAIL lmi_range_certificate axes" in line for line in failures), failures  # the spec's box has 5
+    edited["checks"][1]["evidence"]["cells"][0]["plant_box"] = {"inertia": [0.9]}  # an interval of one number
+    edited["checks"][1]["evidence"]["axes"].append({"name": "inertia", "map": "reciprocal"})
+    assert [f for f in check_verdict(edited) if not f.ok]
+
+
+@settings(derandomize=True, deadline=None, max_examples=40, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_value_replaced_by_another_type_is_a_finding_or_a_refusal(verdict, data):
+    """A real verdict (the LMI check and a range certificate of the right types) with one value, at any
+    path, replaced: the re-check returns its findings or refuses the verdict naming the file."""
+    document = copy.deepcopy(verdict)
+    _with_range(document)
+    paths = [p for p, _ in _paths(document) if p]
+    path = data.draw(st.sampled_from(paths), label="path")
+    value = data.draw(st.one_of(st.sampled_from(WRONG + (10 ** 400, True, [], {})), JSON), label="value")
+    try:
+        findings = check_verdict(_replaced(document, path, value), "v/verdict.json")
+    except RunFolderError as exc:
+        assert str(exc).startswith("v/verdict.json: ") and "\n" not in str(exc)
+    else:
+        assert findings and all(isinstance(f.ok, bool) for f in findings)
+
+
+@pytest.mark.parametrize("text, fragment", [
+    ("[" * 200_000 + "]" * 200_000, "nested 200000 deep; at most 64 levels"),
+    (None, 'checks = {"a": 1} is not a list of checks'),
+    ('{"checks": [{"name": "lmi_common_lyapunov", "value": ' + "1" + "0" * 400 + "}]}", "(401 digits) is too large"),
+    ('{"checks": NaN}', "NaN is not JSON"),
+], ids=["deep", "checks-object", "huge-integer", "nan"])
+def test_the_cli_refuses_an_unreadable_verdict_with_exit_2_naming_it(verdict, tmp_path, capsys, text, fragment):
+    folder = _write_run(tmp_path / "run", verdict)
+    if text is None:
+        text = json.dumps({**verdict, "checks": {"a": 1}})
+    (folder / "verdict.json").write_text(text)
+    assert cli.main(["certificate", "check", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {folder / 'verdict.json'}: ") and fragment in err and err.count("\n") == 1, err
 
 
 # ----------------------------------------------------------------------------- the checker's algebra
