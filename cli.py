@@ -220,21 +220,24 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
     if args.reproduce:
         return _reproduce(args)
+    key = _signing_key(args)  # a bad key is refused before any work
     spec = _spec_of(args)
     source = design_source(args.design) if args.design else None  # read once: verified and carried
     record = source[1] if source else None
     with _claim(args.out):
         run = verify(spec, progress=_progress, design=record)
-        write_verification(args.out, run, design=source)
+        write_verification(args.out, run, design=source, sign=key)
     _print_verdict(run.verdict)
-    print(f"wrote {args.out}/verdict.json, junit.xml, traces.npz" + (", design.json" if record else ""))
+    print(f"wrote {args.out}/verdict.json, junit.xml, traces.npz" + (", design.json" if record else "")
+          + ("" if key is None else f", signature.json (key {key.fingerprint})"))
     return EXIT_OK if run.verdict.passed else EXIT_CHECK_FAILED
 
 
 def _reproduce(args: argparse.Namespace) -> int:
     from fuzzimp.errors import SpecError
 
-    given = [flag for flag, on in (("--spec", args.spec), ("--set", args.overrides), ("--design", args.design))
+    given = [flag for flag, on in (("--spec", args.spec), ("--set", args.overrides), ("--design", args.design),
+                                        ("--sign", args.sign))
              if on]
     if given:
         raise SpecError("--reproduce", args.reproduce, f"alone: the folder's own spec and design are verified "
@@ -268,9 +271,14 @@ def _cmd_report(args: argparse.Namespace) -> int:
         raise RunFolderError(f"--run {args.run_dir}: an identification (fimp identify) has no report; its "
                              "identify.json, identified.toml and fit.png or contact.png are the result "
                              "(docs/identify.md)")
-    html, pdf = render_report(args.run_dir)
+    trusted = _trusted_keys(args)
+    from fuzzimp.reports.signature import check_signature
+
+    signature = check_signature(args.run_dir, trusted).after_report()
+    html, pdf = render_report(args.run_dir, trusted=trusted, signature=signature)
+    print(signature.line())
     print(f"wrote {html} and {pdf}")
-    return EXIT_OK
+    return EXIT_OK if signature.meets(trusted is not None) else EXIT_CHECK_FAILED
 
 
 def _cmd_certificate_check(args: argparse.Namespace) -> int:
@@ -279,15 +287,28 @@ def _cmd_certificate_check(args: argparse.Namespace) -> int:
 
     if not os.path.isdir(args.run_dir):
         raise RunFolderError(f"{args.run_dir}: not a folder; expected a run folder written by `fimp verify`")
+    trusted = _trusted_keys(args)
+    from pathlib import Path
+
+    from fuzzimp.reports.rundir import refuse_links
+    from fuzzimp.reports.signature import check_signature
+
+    refuse_links(Path(args.run_dir), args.run_dir)  # never read through a link
+    signature = check_signature(args.run_dir, trusted)
     try:
         findings = check_run(args.run_dir)
     except ValueError as exc:
         raise RunFolderError(str(exc)) from None
     for finding in findings:
         print(finding.line())
+    print(signature.line())
     failed = [f for f in findings if not f.ok]
     if failed:
         print(f"CERTIFICATE CHECK FAILED: {len(failed)} of {len(findings)} claims do not hold")
+        return EXIT_CHECK_FAILED
+    if not signature.meets(trusted is not None):
+        print(f"NOT TRUSTED: the claims hold, but the record's signature does not meet the trust asked for "
+              f"({signature.state})")
         return EXIT_CHECK_FAILED
     ranged = any(f.where.startswith("cell ") for f in findings)
     print(f"CERTIFICATE RE-VERIFIED: {len(findings)} claims hold (numpy only; "
@@ -296,12 +317,53 @@ def _cmd_certificate_check(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _signing_key(args: argparse.Namespace):
+    """``--sign KEYFILE`` read and checked (None without it)."""
+    if not getattr(args, "sign", None):
+        return None
+    from fuzzimp.reports.signature import load_signing_key
+
+    return load_signing_key(args.sign)
+
+
+def _trusted_keys(args: argparse.Namespace):
+    """``--trust`` files read into {fingerprint: key} (None: no trust asked)."""
+    if not getattr(args, "trust", None):
+        return None
+    from fuzzimp.reports.signature import load_trusted_keys
+
+    return load_trusted_keys(args.trust)
+
+
+def _cmd_keygen(args: argparse.Namespace) -> int:
+    from fuzzimp.reports.signature import generate_key
+
+    key = generate_key(args.keyfile, args.comment)
+    print(f"wrote {args.keyfile} (the private key: keep it private; mode 0600) and {args.keyfile}.pub "
+          f"(give it to whoever checks your sign-offs: --trust {args.keyfile}.pub)")
+    print(f"fingerprint {key.fingerprint}")
+    return EXIT_OK
+
+
+def _add_sign_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--sign", metavar="KEYFILE", help="sign the folder: signature.json, an Ed25519 signature "
+                        "(key from fimp keygen or ssh-keygen -t ed25519) over the manifest, which hashes every file")
+
+
+def _add_trust_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--trust", action="append", default=[], metavar="PUBKEY",
+                        help="a public key file (KEYFILE.pub, or a keys file of such lines) whose signatures are "
+                             "trusted (repeatable): exit 1 unless the folder is signed by one and every signed "
+                             "file holds")
+
+
 def _cmd_signoff(args: argparse.Namespace) -> int:
     from fuzzimp.reports.signoff import OPTIMISE, signoff
 
+    key = _signing_key(args)  # a bad key is refused before any work
     spec = _spec_of(args)
     source = None if args.no_design else (args.design or OPTIMISE)
-    result = signoff(spec, args.out, design=source, quick=args.quick, progress=_progress)
+    result = signoff(spec, args.out, design=source, quick=args.quick, progress=_progress, sign=key)
     if result.design is not None:
         _print_design(result.design)
         if not result.design.feasible:
@@ -311,7 +373,8 @@ def _cmd_signoff(args: argparse.Namespace) -> int:
     banner = "SIGNED OFF" if result.passed else "NOT SIGNED OFF"
     record = result.record
     print(f"{banner}: {args.out}/report.html, report.pdf, verdict.json, junit.xml"
-          + ("" if record is None else ", design" + ("" if record["feasible"] else ".infeasible") + ".json"))
+          + ("" if record is None else ", design" + ("" if record["feasible"] else ".infeasible") + ".json")
+          + ("" if key is None else f", signature.json (key {key.fingerprint})"))
     reproduced = True
     if args.reproduce:
         print("final step: the verification recomputed from the folder's own spec and design")
@@ -475,6 +538,7 @@ def _add_certificate_parser(sub) -> None:
     q = cert_sub.add_parser("check", help="re-verify every inequality of verdict.json's LMI certificates (points and range cells) "
                                           "(exit 0 all hold, 1 one fails, 2 unreadable)")
     q.add_argument("run_dir", metavar="RUN_DIR", help="run folder holding verdict.json (fimp verify or signoff)")
+    _add_trust_arg(q)
     q.set_defaults(run=_cmd_certificate_check)
 
 
@@ -534,6 +598,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="recompute RUN_DIR's verification from its own spec and design and compare every check "
                         "(pass, value, witness, evidence; timings aside): exit 0 if identical, 1 naming each "
                         "difference; writes nothing")
+    _add_sign_arg(p)
     _add_limit_arg(p)
     _add_scheduler_arg(p)
     p.set_defaults(run=_cmd_verify)
@@ -570,9 +635,15 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("report", help="render report.html and report.pdf of a run folder (never recomputes)")
     p.add_argument("--run", dest="run_dir", required=True, metavar="DIR",
                    help="run folder holding verdict.json and traces.npz")
+    _add_trust_arg(p)
     p.set_defaults(run=_cmd_report)
 
     _add_certificate_parser(sub)
+    p = sub.add_parser("keygen", help="write a new Ed25519 signing key (KEYFILE, private) and KEYFILE.pub "
+                                      "for --sign and --trust")
+    p.add_argument("keyfile", metavar="KEYFILE", help="where the private key goes (never overwritten)")
+    p.add_argument("--comment", help="the comment on the public key line (default: fimp user@host date)")
+    p.set_defaults(run=_cmd_keygen)
     p = sub.add_parser("signoff", help="the main job: design, verify and write the sign-off report")
     _add_spec_args(p)
     p.add_argument("--out", default="runs/signoff", metavar="DIR", help="output folder (default: runs/signoff)")
@@ -585,6 +656,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--reproduce", action="store_true",
                    help="a final step: recompute the written verification from the folder's own spec and design "
                         "(as verify --reproduce); a difference makes the exit 1")
+    _add_sign_arg(p)
     _add_limit_arg(p)
     _add_scheduler_arg(p)
     p.set_defaults(run=_cmd_signoff)

@@ -31,10 +31,11 @@ from fuzzimp.reports.plots import (
 )
 from fuzzimp.reports.run_inputs import CheckRecord, RunInputs
 from fuzzimp.reports.rundir import UNRECORDED
+from fuzzimp.reports.signature import SignatureStatus
 
-__all__ = ["build_document", "SIGNED_OFF", "NOT_SIGNED_OFF", "KNOWN_CHECKS", "EQUATIONS", "WEIGHT_SUFFIX"]
+__all__ = ["build_document", "SIGNED_OFF", "NOT_SIGNED_OFF", "NOT_TRUSTED", "KNOWN_CHECKS", "EQUATIONS", "WEIGHT_SUFFIX"]
 
-SIGNED_OFF, NOT_SIGNED_OFF = "SIGNED OFF", "NOT SIGNED OFF"
+SIGNED_OFF, NOT_SIGNED_OFF, NOT_TRUSTED = "SIGNED OFF", "NOT SIGNED OFF", "NOT TRUSTED"
 KNOWN_CHECKS = ("eq22_stability_bound", "exact_spectral_radius", "stiffness_margin", "lmi_common_lyapunov",
                 "lmi_range_certificate", "monte_carlo", "inner_gain_margin", "inner_phase_margin")
 _RENDERERS = ("matplotlib", "fpdf2")
@@ -474,13 +475,19 @@ def _manifest_text(manifest: dict[str, Any] | None) -> str:
     return text
 
 
-def build_document(run: RunInputs) -> Document:
+def build_document(run: RunInputs, signature: SignatureStatus | None = None, trust_asked: bool = False) -> Document:
     """The complete report for the run folder read into ``run``.
 
     Parameters
     ----------
     run : RunInputs
         Validated files of the run folder (:func:`reports.run_inputs.read_run_folder`).
+    signature : SignatureStatus, optional
+        The folder's signature as found (:func:`reports.signature.check_signature`), a line
+        under the banner. One that does not hold, or trust asked and not met, turns the banner
+        into NOT TRUSTED whatever the checks say.
+    trust_asked : bool
+        The reader gave trusted keys (``--trust``).
 
     Returns
     -------
@@ -503,6 +510,12 @@ def build_document(run: RunInputs) -> Document:
     if other is not None:
         sections.append(other)
     sections.append(_provenance_section(run))
+    verdict_text = SIGNED_OFF if run.passed else NOT_SIGNED_OFF
+    trusted = signature is None or signature.meets(trust_asked)
+    if not trusted:
+        detail = f"the record cannot be trusted, whatever it says: recorded {verdict_text}, {detail}"
+        verdict_text = NOT_TRUSTED
     return Document(title="Sign-off report: fuzzy impedance controller", subtitle=subtitle,
-                    signed_off=run.passed, verdict_text=SIGNED_OFF if run.passed else NOT_SIGNED_OFF,
-                    verdict_detail=detail, sections=tuple(sections))
+                    signed_off=run.passed, verdict_text=verdict_text, verdict_detail=detail,
+                    sections=tuple(sections), signature="" if signature is None else signature.line(),
+                    trusted=trusted)

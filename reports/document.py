@@ -150,6 +150,12 @@ class Document:
     study : bool
         A document that decides nothing (a trade-off study): its banner is a notice, neither a
         pass nor a fail, and ``signed_off`` is False.
+    signature : str
+        The folder's signature, one line under the banner (:mod:`reports.signature`); empty for
+        a document of no folder.
+    trusted : bool
+        False when the record cannot be trusted (a signature that does not hold, or trust asked
+        and not met): the banner is then a failure whatever the checks say.
     """
 
     title: str
@@ -159,13 +165,20 @@ class Document:
     verdict_detail: str
     sections: tuple[Section, ...]
     study: bool = False
+    signature: str = ""
+    trusted: bool = True
 
     @property
     def banner_status(self) -> str:
         """The banner's colour: ``"warn"`` for a study, else ``"pass"`` or ``"fail"``."""
+        if not self.trusted:
+            return FAIL
         return WARN if self.study else PASS if self.signed_off else FAIL
 
     @property
     def banner_id(self) -> str:
-        """``data-verdict`` of the HTML banner: ``study``, ``signed-off`` or ``not-signed-off``."""
+        """``data-verdict`` of the HTML banner: ``study``, ``signed-off``, ``not-signed-off`` or
+        ``not-trusted``."""
+        if not self.trusted:
+            return "not-trusted"
         return "study" if self.study else "signed-off" if self.signed_off else "not-signed-off"

@@ -38,6 +38,7 @@ header.top .subtitle { color: var(--muted); font-size: .9rem; margin: 0 0 14px; 
 .banner.warn { background: var(--warn-bg); border-color: var(--warn); color: var(--warn); }
 .banner .verdict { font-size: 2.1rem; font-weight: 800; letter-spacing: .04em; }
 .banner .detail { color: var(--ink); margin-top: 2px; }
+.banner .signature { color: var(--ink); margin-top: 4px; font-size: .9rem; overflow-wrap: anywhere; }
 nav ol { columns: 2; margin: 6px 0 4px; padding-left: 22px; font-size: .92rem; }
 nav a { color: #174ea6; text-decoration: none; }
 h2 { font-size: 1.3rem; border-bottom: 2px solid var(--rule); padding-bottom: 4px; margin: 34px 0 10px; }
@@ -191,6 +192,7 @@ def render_html(document: Document) -> str:
         UTF-8 HTML text (no scripts, no external resources).
     """
     status, verdict_id = document.banner_status, document.banner_id
+    signature = f'<div class="signature" id="signature">{_e(document.signature)}</div>' if document.signature else ""
     body = "\n".join(_section(s) for s in document.sections)
     return f"""<!DOCTYPE html>
 <html lang="en">
@@ -208,6 +210,7 @@ def render_html(document: Document) -> str:
 <div class="banner {status}" id="banner" data-verdict="{verdict_id}">
 <div class="verdict">{_e(document.verdict_text)}</div>
 <div class="detail">{_e(document.verdict_detail)}</div>
+{signature}
 </div>
 </header>
 {_nav(document.sections)}

@@ -246,14 +246,19 @@ def _banner(pdf: FPDF, document: Document) -> None:
     pdf.set_fill_color(*_FILLS[status])
     pdf.set_draw_color(*_COLOURS[status])
     pdf.set_line_width(0.8)
-    pdf.rect(pdf.l_margin, top, pdf.epw, 21, style="DF")
+    _body(pdf, size=8.5)
+    lines = [text for text in (document.verdict_detail, document.signature) if text]
+    count = sum(len(pdf.multi_cell(pdf.epw - 10, 3.8, text, dry_run=True, output="LINES")) for text in lines)
+    height = max(21.0, 14.5 + 3.8 * count + 2.5)
+    pdf.rect(pdf.l_margin, top, pdf.epw, height, style="DF")
     pdf.set_xy(pdf.l_margin + 5, top + 2.5)
     _body(pdf, status, size=22, style="B")
     pdf.cell(pdf.epw - 10, 10, document.verdict_text, align="L", new_x=XPos.LMARGIN, new_y=YPos.NEXT)
-    pdf.set_x(pdf.l_margin + 5)
     _body(pdf, size=8.5)
-    pdf.multi_cell(pdf.epw - 10, 3.8, document.verdict_detail, align="L", new_x=XPos.LMARGIN, new_y=YPos.NEXT)
-    pdf.set_y(max(pdf.get_y() + 2, top + 24))
+    for text in lines:
+        pdf.set_x(pdf.l_margin + 5)
+        pdf.multi_cell(pdf.epw - 10, 3.8, text, align="L", new_x=XPos.LMARGIN, new_y=YPos.NEXT)
+    pdf.set_y(max(pdf.get_y() + 2, top + height + 3))
 
 
 def render_pdf(document: Document, *, created: str = "") -> bytes:

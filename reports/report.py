@@ -18,13 +18,15 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Mapping
 from pathlib import Path
 
 from fuzzimp.reports.content import build_document
 from fuzzimp.reports.html import render_html
 from fuzzimp.reports.pdf import render_pdf
 from fuzzimp.errors import RunFolderError
-from fuzzimp.reports.rundir import claim_run_folder, manifest_of, run_transaction
+from fuzzimp.reports.rundir import SIGNATURE, claim_run_folder, manifest_of, run_transaction
+from fuzzimp.reports.signature import SignatureStatus, SigningKey, check_signature
 from fuzzimp.reports.run_inputs import read_run_folder, require_as_written
 from fuzzimp.reports.pareto import PARETO_FILE, build_pareto_document, read_pareto
 
@@ -33,7 +35,8 @@ __all__ = ["render_report", "write_report", "REPORT_HTML", "REPORT_PDF"]
 REPORT_HTML, REPORT_PDF = "report.html", "report.pdf"
 
 
-def _render(folder: Path, manifest: dict | None = None) -> tuple[str, bytes]:
+def _render(folder: Path, manifest: dict | None = None, signature: SignatureStatus | None = None,
+            trust_asked: bool = False) -> tuple[str, bytes]:
     if (folder / PARETO_FILE).exists() and not (folder / "verdict.json").exists():  # a trade-off study
         require_as_written(folder, "fimp design --pareto A,B --out")
         record = read_pareto(folder)
@@ -42,7 +45,7 @@ def _render(folder: Path, manifest: dict | None = None) -> tuple[str, bytes]:
     run = read_run_folder(folder)
     if manifest is not None:  # drawn inside the transaction that will write this manifest
         run = dataclasses.replace(run, manifest=manifest)
-    document = build_document(run)
+    document = build_document(run, signature, trust_asked)
     return render_html(document), render_pdf(document, created=str(run.provenance.get("date", "")))
 
 
@@ -53,18 +56,21 @@ def _write(folder: Path, html_text: str, pdf_bytes: bytes) -> tuple[Path, Path]:
     return html_path, pdf_path
 
 
-def write_report(folder: str | os.PathLike[str], command: str) -> tuple[Path, Path]:
+def write_report(folder: str | os.PathLike[str], command: str, signing: SigningKey | None = None) -> tuple[Path, Path]:
     """Render the report of a folder another transaction is writing (signoff's staging folder):
     its provenance shows the manifest that transaction (``command``) will write for the files now
-    in the folder.
+    in the folder, and its banner the key that transaction signs with (``signing``), if any.
 
     Use :func:`render_report` for a run folder on disk: it writes as a transaction of its own.
     """
     folder = Path(folder)
-    return _write(folder, *_render(folder, manifest_of(folder, command)))
+    signature = (SignatureStatus("unsigned", f"no {SIGNATURE} (sign with --sign KEYFILE)") if signing is None else
+                 SignatureStatus("signing", fingerprint=signing.fingerprint))
+    return _write(folder, *_render(folder, manifest_of(folder, command), signature))
 
 
-def render_report(run_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
+def render_report(run_dir: str | os.PathLike[str], *, trusted: Mapping[str, str] | None = None,
+                  signature: SignatureStatus | None = None) -> tuple[Path, Path]:
     """Write the sign-off report of a run folder.
 
     Parameters
@@ -73,6 +79,12 @@ def render_report(run_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
         Folder written by ``fimp verify --out`` (``verdict.json``, ``traces.npz``, and
         optionally ``design.json``), or a trade-off study of ``fimp design --pareto``
         (``pareto.json``: :mod:`reports.pareto`).
+    trusted : mapping, optional
+        Trusted public keys (:func:`reports.signature.load_trusted_keys`): the banner says NOT
+        TRUSTED unless the folder is signed by one of them and every signed file holds.
+    signature : SignatureStatus, optional
+        The folder's signature already checked against ``trusted`` by the caller (the CLI prints
+        it); checked here when not given.
 
     Returns
     -------
@@ -101,8 +113,11 @@ def render_report(run_dir: str | os.PathLike[str]) -> tuple[Path, Path]:
     if not run_dir.is_dir():
         raise RunFolderError(f"{run_dir}: not a folder; expected a run folder written by `fimp verify`")
     with claim_run_folder(run_dir, replaces=False):
+        if signature is None:
+            signature = check_signature(run_dir, trusted)
+        signature = signature.after_report()  # the report drawn now is not covered by the signature
         try:
-            html_text, pdf_bytes = _render(run_dir)
+            html_text, pdf_bytes = _render(run_dir, None, signature, trusted is not None)
         except RunFolderError:
             _drop_report(run_dir)
             raise

@@ -26,14 +26,14 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from fuzzimp import __version__
 from fuzzimp.errors import RunFolderError
 from fuzzimp.interrupts import deferred
-from fuzzimp.textfile import read_text
+from fuzzimp.textfile import read_json
 
 __all__ = ["MANIFEST", "MANIFEST_SCHEMA", "claim_run_folder", "run_transaction", "read_manifest",
            "manifest_problems", "file_sha256", "manifest_of", "entry_problem", "files_problems", "links_in",
@@ -41,6 +41,7 @@ __all__ = ["MANIFEST", "MANIFEST_SCHEMA", "claim_run_folder", "run_transaction",
 
 MANIFEST = "manifest.json"
 MANIFEST_SCHEMA = "fimp.run/1"
+SIGNATURE = "signature.json"  # written after the manifest, over it (reports/signature.py)
 # Every name a fimp command writes into a run folder (tests/reports/test_rundir.py holds the
 # commands to it): a folder holding only these, or what its manifest lists, may be replaced.
 FIMP_FILES = frozenset({
@@ -48,7 +49,7 @@ FIMP_FILES = frozenset({
     "report.html", "report.pdf", "timeseries.csv", "metrics.json", "position.png", "speed.png", "torque.png",
     "damping.png", "memberships.png", "surface.png", "fimp_core.c", "fimp_core.h", "fimp_controller.c",
     "fimp_controller.h", "pareto.json", "front.csv", "points", "identify.json", "identified.toml", "fit.png",
-    "contact.png",
+    "contact.png", SIGNATURE,
 })
 _STAGE, _OLD, _LOCK = ".partial-", ".old-", ".lock"
 # ``carried_from`` of a file a run kept (``report``) that no manifest recorded: its bytes are not
@@ -85,8 +86,8 @@ def read_manifest(folder: str | os.PathLike[str]) -> dict | None:
     ('fimp.run/1', 'example', ['a.txt'])
     """
     try:
-        data = json.loads(read_text(Path(folder) / MANIFEST))
-    except ValueError:  # unreadable (UnreadableFile) or not JSON
+        data = read_json(Path(folder) / MANIFEST)
+    except ValueError:  # unreadable, not JSON, or beyond the reader's bounds (UnreadableJson)
         return None
     if not isinstance(data, dict) or data.get("schema") != MANIFEST_SCHEMA or not isinstance(data.get("files"), dict):
         return None
@@ -374,7 +375,8 @@ def _umask() -> int:
 
 @contextlib.contextmanager
 def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping[str, str | os.PathLike[str]] = {},
-                    keep: bool = False, record: bool = True) -> Iterator[Path]:
+                    keep: bool = False, record: bool = True,
+                    sign: Callable[[Path], object] | None = None) -> Iterator[Path]:
     """Yield a staging folder; when the block ends without error, it becomes ``out`` as a unit.
 
     Parameters
@@ -393,6 +395,9 @@ def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping
         Write a new manifest of the stage. ``False`` (with ``keep``) keeps the folder's manifest
         byte for byte: a block that only removes output (a stale report) must not make the
         manifest vouch for files it refused.
+    sign : callable, optional
+        Called with the stage once its manifest is written (``signature.json`` over it:
+        :func:`reports.signature.sign_folder`); the run is swapped in only after it returns.
 
     Examples
     --------
@@ -419,6 +424,8 @@ def run_transaction(out: str | os.PathLike[str], *, command: str, carry: Mapping
             yield stage
             if record:
                 _write_manifest(stage, command, carried)
+                if sign is not None:
+                    sign(stage)
             elif keep and (path / MANIFEST).is_file():
                 shutil.copy2(path / MANIFEST, stage / MANIFEST)
             os.chmod(stage, 0o777 & ~_umask())  # mkdtemp's 0700 would hide the run from a team
@@ -452,6 +459,8 @@ def _fill(stage: Path, path: Path, carry: Mapping[str, str | os.PathLike[str]],
             else:
                 shutil.copy2(item, stage / item.name)  # a copy: a writer may change it in place
             entry = before.get(item.name)
+            if item.name == SIGNATURE and entry is None:  # written after the manifest: it vouches for itself
+                continue
             if not isinstance(entry, dict) or (not item.is_dir() and entry.get("sha256") != file_sha256(item)):
                 carried[item.name] = UNRECORDED  # no run recorded these bytes: the manifest says so
             elif entry.get("carried_from"):
@@ -485,7 +494,7 @@ def manifest_problems(folder: str | os.PathLike[str]) -> list[str]:
             return [f"{MANIFEST}: unreadable or not a {MANIFEST_SCHEMA} manifest"]
         return [f"{link.split(' -> ')[0]}: a symbolic link (to {link.split(' -> ', 1)[1]}); a run folder holds none "
                 "and fimp never follows one" for link in links_in(folder)]
-    return files_problems(folder, manifest["files"], MANIFEST, frozenset({MANIFEST}))
+    return files_problems(folder, manifest["files"], MANIFEST, frozenset({MANIFEST, SIGNATURE}))
 
 
 def entry_problem(name: object, entry: object) -> str | None:

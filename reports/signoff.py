@@ -19,6 +19,7 @@ from fuzzimp.design.spec import Spec
 from fuzzimp.reports.design_file import DESIGN_FILE, INFEASIBLE_DESIGN_FILE, read_design, write_design
 from fuzzimp.reports.provenance import environment
 from fuzzimp.reports.rundir import claim_run_folder, run_transaction
+from fuzzimp.reports.signature import SigningKey, sign_folder
 from fuzzimp.reports.verdict_files import write_junit, write_traces, write_verdict
 from fuzzimp.verify.run import VerificationRun, certify_design, verify
 
@@ -69,12 +70,15 @@ def write_design_run(folder: str | os.PathLike[str], design: Design, spec: Spec)
 
 
 def write_verification(folder: str | os.PathLike[str], run: VerificationRun, *,
-                       design: str | os.PathLike[str] | tuple[Path, dict] | None = None) -> Path:
+                       design: str | os.PathLike[str] | tuple[Path, dict] | None = None,
+                       sign: SigningKey | None = None) -> Path:
     """Write verdict.json, junit.xml and traces.npz (and fuzzy.json) into ``folder`` as one step.
 
     ``design``: the design file (or folder) that was verified, or the ``(file, record)`` pair
     :func:`design_source` returned for it (the file is then not read a second time); it is
-    carried into the folder, so the run holds the design its verdict is about.
+    carried into the folder, so the run holds the design its verdict is about. ``sign``: a key
+    (:func:`reports.signature.load_signing_key`) that signs the folder's manifest
+    (``signature.json``).
 
     Examples
     --------
@@ -89,9 +93,13 @@ def write_verification(folder: str | os.PathLike[str], run: VerificationRun, *,
         source, record = design
     else:
         source, record = design_source(design) if design is not None else (None, None)
-    with run_transaction(folder, command="verify", carry=_carried_design(source, record)) as stage:
+    with run_transaction(folder, command="verify", carry=_carried_design(source, record), sign=_signer(sign)) as stage:
         _write_run(stage, run)
     return Path(folder)
+
+
+def _signer(key: SigningKey | None) -> Callable[[Path], object] | None:
+    return None if key is None else (lambda stage: sign_folder(stage, key))
 
 
 def _write_run(stage: Path, run: VerificationRun) -> None:
@@ -116,7 +124,7 @@ class SignoffResult:
 
 
 def signoff(spec: Spec, out: str | os.PathLike[str], *, design: str | os.PathLike[str] | None = OPTIMISE,
-            quick: bool = False, progress: Progress | None = None) -> SignoffResult:
+            quick: bool = False, progress: Progress | None = None, sign: SigningKey | None = None) -> SignoffResult:
     """Design, verify and write the sign-off report of ``spec`` into ``out``.
 
     Parameters
@@ -131,6 +139,9 @@ def signoff(spec: Spec, out: str | os.PathLike[str], *, design: str | os.PathLik
         A quick design stage (:func:`fuzzimp.design.optimisation.optimise.quick_design_problem`).
     progress : callable, optional
         One-line messages per stage.
+    sign : SigningKey, optional
+        Sign the folder (``signature.json`` over its manifest, which hashes every file, the
+        report included; :mod:`reports.signature`).
 
     Returns
     -------
@@ -155,7 +166,8 @@ def signoff(spec: Spec, out: str | os.PathLike[str], *, design: str | os.PathLik
     with claim_run_folder(out):  # checked and locked before the design is read or anything computed
         if design not in (None, OPTIMISE):
             source, record = design_source(design)
-        with run_transaction(out, command="signoff", carry=_carried_design(source, record)) as stage:
+        with run_transaction(out, command="signoff", carry=_carried_design(source, record),
+                             sign=_signer(sign)) as stage:
             if design == OPTIMISE:
                 say("stage 1/3: design optimisation")
                 problem = quick_design_problem(spec) if quick else spec
@@ -163,17 +175,17 @@ def signoff(spec: Spec, out: str | os.PathLike[str], *, design: str | os.PathLik
                 record = read_design(write_design(stage, found, problem), require_feasible=False)
             elif design is not None:
                 say(f"stage 1/3: design from {design} (no optimisation)")
-            run = _verify_and_report(stage, spec, record, stages, say, progress)
+            run = _verify_and_report(stage, spec, record, stages, say, progress, sign)
     return SignoffResult(Path(out), run, record, found)
 
 
 def _verify_and_report(stage: Path, spec: Spec, record: dict | None, stages: int, say: Progress,
-                       progress: Progress | None) -> VerificationRun:
+                       progress: Progress | None, sign: SigningKey | None = None) -> VerificationRun:
     say(f"stage {stages - 1}/{stages}: verification")
     run = verify(spec, progress=progress, design=record)
     say(f"stage {stages}/{stages}: sign-off report (HTML, PDF)")
     _write_run(stage, run)
     from fuzzimp.reports.report import write_report  # matplotlib and fpdf2: only when a report is drawn
 
-    write_report(stage, "signoff")
+    write_report(stage, "signoff", sign)
     return run
