@@ -21,7 +21,8 @@ signoff: $(STAMP)
 
 # The report tests open the HTML in headless Chromium and read the PDF with poppler's tools.
 # Missing ones are installed with apt-get when this user may (root, or password-less sudo);
-# otherwise the command to run is printed and make stops.
+# otherwise the command to run is printed and make stops. tools/apt-get-waiting waits (saying so)
+# while another apt-get or dpkg holds the package lock, instead of failing at once.
 test-tools:
 	@missing=""; \
 	command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || missing="chromium"; \
@@ -33,7 +34,7 @@ test-tools:
 	  else echo "error: cannot install$$missing as this user; run: sudo apt-get install -y$$missing" >&2; exit 1; fi; \
 	  if ! command -v apt-get >/dev/null 2>&1; then \
 	    echo "error: no apt-get here; install$$missing with this system's package manager" >&2; exit 1; fi; \
-	  $$sudo apt-get update && DEBIAN_FRONTEND=noninteractive $$sudo apt-get install -y $$missing; \
+	  $$sudo tools/apt-get-waiting update && $$sudo tools/apt-get-waiting install -y $$missing; \
 	fi
 
 test: $(STAMP) test-tools
