@@ -56,7 +56,9 @@ def _add_limit_arg(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--limit", dest="limits", action="append", default=[], metavar="KEY=VALUE",
                         help="raise (or lower) a cost limit of this run: substeps (RK4 substeps per sample, "
                              "default 1000), work (sample-substeps rolled out, default 2e9), memory_gib "
-                             "(traces of one batch, default 4); repeatable. Limits never change results")
+                             "(any one allocation sized by the input: a batch's traces, the reference signal, a "
+                             "log's rows, the Monte Carlo draws, a FIS table; default 4); repeatable. Limits never "
+                             "change results")
 
 
 _STARTED = [0.0]  # time.monotonic() when main() began: progress lines show the elapsed time
@@ -542,6 +544,31 @@ def _add_certificate_parser(sub) -> None:
     q.set_defaults(run=_cmd_certificate_check)
 
 
+def _add_verify_parser(sub) -> None:
+    p = sub.add_parser("verify", help="verify the spec's controller: eq. 22, exact stability, sweeps, LMI, "
+                                      "Monte Carlo, margins; write verdict.json and junit.xml")
+    _add_spec_args(p)
+    p.add_argument("--out", default="runs/verify", metavar="DIR", help="output folder (default: runs/verify)")
+    p.add_argument("--design", metavar="FILE", help="verify the parameters of a design.json (or a folder holding "
+                                                     "one) instead of the spec's")
+    p.add_argument("--reproduce", metavar="RUN_DIR",
+                   help="recompute RUN_DIR's verification from its own spec and design and compare every check "
+                        "(pass, value, witness, evidence; timings aside): exit 0 if identical, 1 naming each "
+                        "difference; writes nothing")
+    _add_sign_arg(p)
+    _add_limit_arg(p)
+    _add_scheduler_arg(p)
+    p.set_defaults(run=_cmd_verify)
+
+
+def _add_keygen_parser(sub) -> None:
+    p = sub.add_parser("keygen", help="write a new Ed25519 signing key (KEYFILE, private) and KEYFILE.pub "
+                                      "for --sign and --trust")
+    p.add_argument("keyfile", metavar="KEYFILE", help="where the private key goes (never overwritten)")
+    p.add_argument("--comment", help="the comment on the public key line (default: fimp user@host date)")
+    p.set_defaults(run=_cmd_keygen)
+
+
 def _add_design_parser(sub) -> None:
     p = sub.add_parser("design", help="optimise the [design] variables against [goals] over the stiffness range")
     _add_spec_args(p)
@@ -588,21 +615,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_limit_arg(p)
     p.set_defaults(run=_cmd_simulate)
 
-    p = sub.add_parser("verify", help="verify the spec's controller: eq. 22, exact stability, sweeps, LMI, "
-                                      "Monte Carlo, margins; write verdict.json and junit.xml")
-    _add_spec_args(p)
-    p.add_argument("--out", default="runs/verify", metavar="DIR", help="output folder (default: runs/verify)")
-    p.add_argument("--design", metavar="FILE", help="verify the parameters of a design.json (or a folder holding "
-                                                     "one) instead of the spec's")
-    p.add_argument("--reproduce", metavar="RUN_DIR",
-                   help="recompute RUN_DIR's verification from its own spec and design and compare every check "
-                        "(pass, value, witness, evidence; timings aside): exit 0 if identical, 1 naming each "
-                        "difference; writes nothing")
-    _add_sign_arg(p)
-    _add_limit_arg(p)
-    _add_scheduler_arg(p)
-    p.set_defaults(run=_cmd_verify)
-
+    _add_verify_parser(sub)
     _add_design_parser(sub)
 
     p = sub.add_parser("fis", help="MATLAB .fis files: export the spec's FIS, evaluate a file, show one")
@@ -639,11 +652,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_cmd_report)
 
     _add_certificate_parser(sub)
-    p = sub.add_parser("keygen", help="write a new Ed25519 signing key (KEYFILE, private) and KEYFILE.pub "
-                                      "for --sign and --trust")
-    p.add_argument("keyfile", metavar="KEYFILE", help="where the private key goes (never overwritten)")
-    p.add_argument("--comment", help="the comment on the public key line (default: fimp user@host date)")
-    p.set_defaults(run=_cmd_keygen)
+    _add_keygen_parser(sub)
     p = sub.add_parser("signoff", help="the main job: design, verify and write the sign-off report")
     _add_spec_args(p)
     p.add_argument("--out", default="runs/signoff", metavar="DIR", help="output folder (default: runs/signoff)")
