@@ -46,8 +46,8 @@ def test_a_held_lock_is_waited_for_with_a_message(tmp_path):
 
 
 def test_another_failure_comes_back_at_once_with_its_code(tmp_path):
-    result, seconds, calls = _run(tmp_path, locked=0, after='echo "E: Unable to locate package x" >&2; exit 100')
-    assert result.returncode == 100 and calls == 1 and seconds < 5
+    result, _, calls = _run(tmp_path, locked=0, after='echo "E: Unable to locate package x" >&2; exit 100')
+    assert result.returncode == 100 and calls == 1  # tried once: not waited on
     assert "Unable to locate package x" in result.stderr and "waiting" not in result.stdout
 
 

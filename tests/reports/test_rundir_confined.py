@@ -16,7 +16,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -99,7 +98,7 @@ def test_entries_naming_paths_outside_the_folder_are_refused_and_never_read(tmp_
     assert all(out in p.parents for p in opened), opened
 
 
-def test_a_huge_file_outside_is_not_hashed(tmp_path):
+def test_a_huge_file_outside_is_not_hashed(tmp_path, monkeypatch):
     """The fault hunt's 200 GiB sparse file hung `fimp report` for 12 minutes: now refused unread."""
     out = tmp_path / "run"
     _run(out, {"verdict.json": "{}"})
@@ -107,9 +106,10 @@ def test_a_huge_file_outside_is_not_hashed(tmp_path):
     with open(big, "wb") as stream:
         stream.truncate(1 << 40)  # 1 TiB, sparse
     _set_entry(out, "../big.bin", {"sha256": "0" * 64, "bytes": 1 << 40})
-    t0 = time.monotonic()
-    assert len(manifest_problems(out)) == 1
-    assert time.monotonic() - t0 < 5
+    real = rundir.file_sha256
+    monkeypatch.setattr(rundir, "file_sha256", lambda p: pytest.fail(f"hashed {p}") if Path(p) == big else real(p))
+    assert manifest_problems(out) == ["'../big.bin': manifest.json lists it wrongly: not a plain relative path "
+                                      "inside the folder"]
 
 
 def test_a_huge_file_inside_with_the_wrong_size_is_not_hashed(tmp_path, monkeypatch):
@@ -157,16 +157,18 @@ def test_a_link_deeper_in_the_folder_is_refused(tmp_path):
             pass
 
 
-def test_out_naming_a_link_is_refused_before_any_work_and_nothing_is_swapped(tmp_path, capsys):
+def test_out_naming_a_link_is_refused_before_any_work_and_nothing_is_swapped(tmp_path, capsys, monkeypatch):
     run, link = tmp_path / "run", tmp_path / "latest"
     _run(run, {"verdict.json": "{}"}, command="simulate")
     os.symlink(run, link)
     before = _tree(tmp_path)
-    t0 = time.monotonic()
+    import importlib
+
+    simulation = importlib.import_module("fuzzimp.design.simulation.simulate")  # (the module, not the function)
+    monkeypatch.setattr(simulation, "simulate", lambda *a, **k: pytest.fail("simulated before the claim"))
     assert cli.main(["simulate", "--out", str(link), "--set", "scenario.duration=0.5"]) == 2
     err = capsys.readouterr().err
     assert f"{link}: is a symbolic link (to {run})" in err, err
-    assert time.monotonic() - t0 < 10  # refused at the claim, before the simulation
     assert _tree(tmp_path) == before  # the link is still a link, the run untouched, nothing left beside them
 
 

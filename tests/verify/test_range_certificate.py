@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import re
 import time
 from pathlib import Path
@@ -653,21 +654,34 @@ def test_a_narrow_cell_proving_stability_alone_is_cut_along_the_plant_box(monkey
 # ----------------------------------------------------------------------------- progress while it runs
 
 @pytest.mark.parametrize("threads", [2, 1])
-def test_verify_says_how_far_the_range_certificate_has_got_while_it_waits_for_it(monkeypatch, threads):
+def test_verify_says_how_far_the_range_certificate_has_got_while_it_waits_for_it(monkeypatch, tmp_path, threads):
     """With two cores the certificate runs in a second process and its progress comes back through a
     file the waiting process reads; with one it is said at once. Either way: texts of the cells
-    certified so far, counting up, before the result."""
+    certified so far, counting up, before the result.
+
+    Nothing here depends on the machine's speed: the second process waits, after each text it
+    writes, until the waiting process has read it (an acknowledgement file), so every text is seen
+    however the two processes are scheduled; a busy machine only makes the test slower."""
     from fuzzimp.verify import run
 
-    slow = range_certificate._attempt
+    ack = tmp_path / "ack"
+    relay_text, relay_poll = run._Relay.__call__, run._Relay.poll
 
-    def attempt(*args):
-        time.sleep(0.1)  # (each cell a little slower, so that the waiting process sees several texts)
-        return slow(*args)
+    def poll(self):
+        relay_poll(self)
+        ack.write_text(self.last, encoding="utf-8")
 
-    monkeypatch.setattr(range_certificate, "_attempt", attempt)
+    def tell(self, text):
+        relay_text(self, text)
+        if os.getpid() != self.pid:  # the second process: hold on until the waiting one has read it
+            deadline = time.monotonic() + 120  # (a safety net against a hang, never what is judged)
+            while time.monotonic() < deadline and not (ack.exists() and ack.read_text(encoding="utf-8") == text):
+                time.sleep(0.002)
+
+    monkeypatch.setattr(run._Relay, "poll", poll)
+    monkeypatch.setattr(run._Relay, "__call__", tell)
     monkeypatch.setattr(range_certificate, "PROGRESS_EVERY", 0.0)
-    monkeypatch.setattr(run, "WAIT_POLL", 0.01)
+    monkeypatch.setattr(run, "WAIT_POLL", 0.005)
     monkeypatch.setattr(run, "_RANGE_CHECKS", {})  # (not the certificate an earlier verify here made)
     spec = load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2", "verify.search_starts=0",
                             "verify.box_certificate=false", f"compute.threads={threads}"])
@@ -676,6 +690,6 @@ def test_verify_says_how_far_the_range_certificate_has_got_while_it_waits_for_it
     assert verdict.check("lmi_range_certificate").passed
     counts = [int(re.match(r"range certificate: (\d+) cells certified, \d+% of the stiffness range, \d+ SDP solves$",
                            text).group(1)) for text in said if text.startswith("range certificate")]
-    assert len(counts) >= 3 and counts == sorted(counts), said
     cells = len(verdict.check("lmi_range_certificate").evidence["cells"])
+    assert len(counts) >= min(3, cells) and counts == sorted(counts), said
     assert counts[-1] < cells  # said before each cell: the last text comes before the last cell
