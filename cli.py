@@ -244,6 +244,12 @@ def _reproduce(args: argparse.Namespace) -> int:
     if given:
         raise SpecError("--reproduce", args.reproduce, f"alone: the folder's own spec and design are verified "
                         f"again (drop {', '.join(given)})")
+    from pathlib import Path
+
+    from fuzzimp.reports.rundir import refuse_links
+
+    if os.path.isdir(args.reproduce):
+        refuse_links(Path(args.reproduce), args.reproduce)  # never read through a link
     return EXIT_OK if _reproduced(args.reproduce) else EXIT_CHECK_FAILED
 
 

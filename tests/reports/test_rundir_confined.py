@@ -239,3 +239,14 @@ def test_entry_problem_accepts_only_what_a_run_writes():
     assert entry_problem("a.txt", {"sha256": "A" * 64, "bytes": 0}) is not None  # hexdigest is lower case
     assert entry_problem("a.txt", {"sha256": "a" * 64, "bytes": -1}) is not None
     assert entry_problem(3, {"folder": True}) is not None
+
+
+@pytest.mark.parametrize("command", [["certificate", "check", "{out}"], ["verify", "--reproduce", "{out}"]])
+def test_the_readers_of_a_run_folder_refuse_links_too(tmp_path, capsys, command):
+    out = tmp_path / "run"
+    _run(out, {"junit.xml": "<x/>"})
+    (tmp_path / "elsewhere.json").write_text('{"passed": true, "checks": []}')
+    os.symlink(tmp_path / "elsewhere.json", out / "verdict.json")
+    assert cli.main([part.format(out=out) for part in command]) == 2
+    err = capsys.readouterr().err
+    assert "verdict.json ->" in err and "symbolic link" in err, err
