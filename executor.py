@@ -23,7 +23,10 @@ Faults: a worker that dies mid-task is the scheduler's to handle (it reruns the 
 worker; ``distributed`` gives up on a task after its ``allowed-failures``); a task that raises,
 a task given up on, or no task finishing for ``compute.task_timeout`` seconds (every worker
 gone) raises :class:`~fuzzimp.errors.ClusterFailure`: the command exits 2 and writes nothing, never
-a verdict from a partial batch.
+a verdict from a partial batch. So do a scheduler not reached within ``compute.connect_timeout``
+seconds and workers not there within ``compute.worker_timeout``; ``local:N`` beyond
+:func:`local_worker_cap` is refused with the spec. Every wait on a cluster honours SIGINT and
+SIGTERM within a fraction of a second, and an interrupted command kills the workers it started.
 """
 
 from __future__ import annotations
@@ -247,29 +250,189 @@ class Background:
         self.close()
 
 
+LOCAL_WORKERS_PER_CORE = 4
+"""``local:N`` is refused above this many worker processes per usable core (:func:`local_worker_cap`)."""
+
+# [s] the longest a wait on a cluster goes without this process running its signal handlers: an
+# interrupt that the kernel hands to another thread (the event loop's, a BLAS thread) wakes no
+# one, so every wait is cut into slices this long, and SIGINT or SIGTERM is honoured within one
+_SLICE = 0.2
+# [s] what closing a cluster may take: a normal end, and an interrupted or failed start (then the
+# worker processes this command started are killed; a second Ctrl-C is not needed)
+_CLOSE_TIMEOUT, _ABORT_TIMEOUT = 5.0, 0.5
+_NANNY_CHILD = "Dask Worker process (from Nanny)"  # distributed's name for a nanny's worker process
+
+
+def local_worker_cap() -> int:
+    """The most worker processes ``local:N`` may start: 4 per core this process may use.
+
+    A one-thread worker per core is what computes fastest (the tasks are CPU-bound); up to four
+    leave room to try a cluster of two on a one-core machine or to overlap a worker's start and
+    its imports. Each local worker is two processes (a nanny and its worker, about 100 MB each),
+    so beyond that a command only spends memory and start-up time: ``local:100000`` started
+    processes until the machine gave out.
+
+    Examples
+    --------
+    >>> local_worker_cap() == LOCAL_WORKERS_PER_CORE * usable_cores()
+    True
+    """
+    return LOCAL_WORKERS_PER_CORE * usable_cores()
+
+
+def _sliced(wait: Callable[[float], Any], limit: float, timeout_error: Callable[[], BaseException]) -> Any:
+    """``wait(slice)`` again and again until it returns (not raising TimeoutError), for at most
+    ``limit`` seconds (then ``timeout_error()`` is raised); between the slices this process runs
+    its signal handlers, so an interrupt is raised here within :data:`_SLICE`."""
+    import time
+
+    deadline = time.monotonic() + limit
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise timeout_error()
+        try:
+            return wait(min(_SLICE, left))
+        except TimeoutError:
+            continue
+
+
+def _forget_client(client: Any) -> None:
+    """A client that failed, or is abandoned, closed at most :data:`_ABORT_TIMEOUT`; then marked
+    closed, so its ``__del__`` (run by the garbage collector in any thread, at exit too) does not
+    wait twice its connect timeout for a close that cannot finish (what kept an interrupted
+    command from exiting)."""
+    try:
+        client.close(timeout=_ABORT_TIMEOUT)
+    except Exception:  # noqa: BLE001 - unreachable, half made, timed out: nothing more to do
+        pass
+    finally:
+        client.status = "closed"
+
+
+def _connect(address: str, timeout: float) -> Any:
+    """A client of the scheduler at ``address``, connected within ``timeout`` seconds, else
+    :class:`ClusterFailure` naming both (``compute.connect_timeout``).
+
+    A refused connection is retried within the time (a scheduler just starting). The client is
+    made in a thread of its own and waited for here in slices: ``distributed`` waits for the
+    scheduler's first message with no time limit (a socket that accepts and never speaks held a
+    command for ever), and a wait inside its constructor sees this process's signals late. A
+    client given up on is closed as soon as its thread is done with it, if ever.
+    """
+    import threading
+
+    from distributed import Client
+
+    client = Client.__new__(Client)  # held here: a constructor that fails leaves the half-made client to close
+    outcome: dict[str, Any] = {}
+    done, lock = threading.Event(), threading.Lock()
+
+    def construct() -> None:
+        try:
+            client.__init__(address, timeout=timeout, set_as_default=False)
+        except BaseException as exc:  # noqa: BLE001 - reported by the waiting thread
+            outcome["error"] = f"{type(exc).__name__}: {exc}"
+        with lock:
+            done.set()
+            abandoned = outcome.get("abandoned", False)
+        if abandoned:
+            _forget_client(client)
+
+    def not_reached() -> ClusterFailure:
+        detail = f": {outcome['error']}" if "error" in outcome else " (no answer)"
+        return ClusterFailure(f"cannot reach the Dask scheduler at {address} within {timeout:g} s "
+                              f"(compute.connect_timeout){detail}; nothing was written")
+
+    def connected(limit: float) -> None:
+        if not done.wait(limit):
+            raise TimeoutError
+
+    threading.Thread(target=construct, name=f"fuzzimp: connecting to {address}", daemon=True).start()
+    try:
+        _sliced(connected, timeout, not_reached)
+        if "error" in outcome:
+            raise not_reached()
+    except BaseException:  # timed out, failed or interrupted: out at once, the client closed now or when made
+        with lock:
+            outcome["abandoned"] = True
+            finished = done.is_set()
+        if finished:
+            _forget_client(client)
+        raise
+    return client
+
+
+def _wait_for_workers(client: Any, count: int, timeout: float, address: str, asked: str) -> None:
+    """Until ``count`` workers are running on the scheduler, for at most ``timeout`` seconds
+    (``compute.worker_timeout``), else :class:`ClusterFailure` naming the address and the time.
+    Each question to the scheduler has its own deadline (a scheduler that stopped answering is a
+    timeout too, not a wait for ever)."""
+    import time
+
+    running = 0
+
+    def arrived(limit: float) -> None:
+        nonlocal running
+        started = time.monotonic()
+        try:
+            running = len(client.sync(client.scheduler.ncores_running, callback_timeout=max(limit, 0.5)))
+        except (OSError, TimeoutError):  # unanswered: asked again while the time lasts
+            pass
+        if running < count:
+            time.sleep(max(0.0, limit - (time.monotonic() - started)))
+            raise TimeoutError
+
+    def failure() -> ClusterFailure:
+        what = f"the {count} local workers of {asked} (scheduler {address}) were not" if asked != address else \
+            f"no worker of the Dask scheduler at {address} was"
+        return ClusterFailure(f"{what} running within {timeout:g} s (compute.worker_timeout; {running} of {count}); "
+                              "nothing was written")
+
+    _sliced(arrived, timeout, failure)
+
+
 class DaskExecutor:
-    """The tasks run on a ``dask.distributed`` scheduler's workers."""
+    """The tasks run on a ``dask.distributed`` scheduler's workers.
+
+    Every wait has a deadline and honours SIGINT and SIGTERM within :data:`_SLICE`: reaching
+    the scheduler (``connect_timeout``), its workers arriving (``worker_timeout``: all N of
+    ``local:N``, one of an address's) and the batch's results (``timeout``, per task). A start
+    that fails or is interrupted closes what it made (:meth:`abort`) before raising.
+    """
 
     remote = True  # in worker processes (daemonic: they cannot fork a pool of their own)
 
-    def __init__(self, address: str, timeout: float) -> None:
+    def __init__(self, address: str, timeout: float, connect_timeout: float = 10.0,
+                 worker_timeout: float = 60.0) -> None:
         try:
-            from distributed import Client, LocalCluster
+            import distributed  # noqa: F401
         except ModuleNotFoundError:  # a declared dependency; say what to do if it went missing
             raise SpecError("compute.scheduler", address, "a scheduler address with dask.distributed installed",
                             "pip install distributed") from None
-        self.cluster = None
+        import multiprocessing
+
+        self.cluster: Any = None
+        self.client: Any = None
+        self._closing: Any = None  # the thread closing the local cluster after an abort
+        self.timeout, self.asked, self.address = timeout, address, address
+        self._children_before = {p.pid for p in multiprocessing.active_children()}
         workers = local_workers(address)
-        if workers:  # "local:N": a cluster of N one-thread worker processes on this machine, for this command
-            self.cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                        dashboard_address=":0", silence_logs=40)
-            address = self.cluster.scheduler_address
         try:
-            self.client = Client(address, timeout=timeout, set_as_default=False)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise ClusterFailure(f"cannot reach the Dask scheduler at {address}: {exc}") from None
-        self.address, self.timeout = address, timeout
-        self.name = f"dask scheduler {address}" if not workers else f"{workers} local dask workers"
+            if workers:  # "local:N": N one-thread worker processes on this machine, for this command
+                from distributed import LocalCluster
+
+                # the scheduler alone (quick); the workers are started by scale, waited for below
+                self.cluster = LocalCluster(n_workers=0, threads_per_worker=1, processes=True,
+                                            dashboard_address=":0", silence_logs=40)
+                self.cluster.scale(workers)
+                self.address = self.cluster.scheduler_address
+            self.client = _connect(self.address, connect_timeout)
+            _wait_for_workers(self.client, workers or 1, worker_timeout, self.address, address)
+        except BaseException:
+            self.abort()
+            raise
+        self.name = f"dask scheduler {self.address}" if not workers else f"{workers} local dask workers"
 
     def map(self, fn: Callable, tasks: Sequence[tuple], progress: Callable[[int], None] | None = None) -> list:
         from distributed import wait
@@ -280,33 +443,98 @@ class DaskExecutor:
         index = {f.key: k for k, f in enumerate(futures)}
         out: list[Any] = [None] * len(futures)
         pending, done = set(futures), 0
+
+        def no_progress() -> ClusterFailure:
+            return ClusterFailure(
+                f"no task of {fn.__name__} finished for {self.timeout:g} s on the cluster at {self.address} "
+                f"({done} of {len(futures)} done; are its workers alive?); nothing was written "
+                "(compute.task_timeout sets the wait)")
+
+        def next_finished(limit: float) -> tuple[set, set]:
+            with self.client.as_current():
+                return wait(pending, timeout=limit, return_when="FIRST_COMPLETED")
+
         try:
-            while pending:
-                try:  # the wait is for the next task, not for the batch: a long batch is fine
-                    with self.client.as_current():
-                        finished, pending = wait(pending, timeout=self.timeout, return_when="FIRST_COMPLETED")
-                except TimeoutError:
-                    raise ClusterFailure(
-                        f"no task of {fn.__name__} finished for {self.timeout:g} s on the cluster at {self.address} "
-                        f"({done} of {len(futures)} done; are its workers alive?); nothing was written "
-                        "(compute.task_timeout sets the wait)") from None
+            while pending:  # the wait is for the next task, not for the batch: a long batch is fine
+                finished, pending = _sliced(next_finished, self.timeout, no_progress)
                 for future in finished:
-                    try:
-                        out[index[future.key]] = future.result()
+                    try:  # finished: the result is the worker's to send (a deadline all the same)
+                        out[index[future.key]] = future.result(timeout=self.timeout)
                     except Exception as exc:  # noqa: BLE001 - a task that raised, or one the scheduler gave up on
                         raise ClusterFailure(f"a task of {fn.__name__} failed on the cluster at {self.address}: "
                                              f"{type(exc).__name__}: {exc}; nothing was written") from None
                     done += 1
                     if progress is not None:
                         progress(done)
-        finally:
-            self.client.cancel(list(pending))
+        except KeyboardInterrupt:  # SIGINT or SIGTERM: this command's workers stop now, not after the batch
+            self.abort()
+            raise
+        except BaseException:
+            try:  # the batch's error is the one to raise, not a failure to cancel its rest
+                self.client.cancel(list(pending))
+            except Exception:  # noqa: BLE001
+                pass
+            raise
         return out
 
     def close(self) -> None:
-        self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
+        """Close the client and this command's cluster, each within a few seconds; then kill any
+        worker process of this command still alive."""
+        try:
+            if self.client is not None:
+                try:
+                    self.client.close(timeout=_CLOSE_TIMEOUT)
+                except Exception:  # noqa: BLE001 - timed out, the scheduler gone: given up on
+                    _forget_client(self.client)
+            if self.cluster is not None:
+                self._close_cluster(_CLOSE_TIMEOUT)
+        finally:
+            self._kill_own_workers()
+
+    def abort(self) -> None:
+        """Stop at once (an interrupt, a start that failed): the client given up on within
+        :data:`_ABORT_TIMEOUT`, this command's worker processes killed; the cluster is closed in
+        a thread of its own (a worker still being started is killed when it is done), which a
+        command that exits does not wait for."""
+        import threading
+
+        try:
+            if self.client is not None:
+                _forget_client(self.client)
+            if self.cluster is not None and self._closing is None:
+                self._forget_cluster()  # not again at exit
+                self._closing = threading.Thread(target=self._close_cluster, args=(_CLOSE_TIMEOUT,), daemon=True,
+                                                 name="fuzzimp: closing the local Dask cluster")
+                self._closing.start()
+        finally:
+            self._kill_own_workers()
+
+    def _close_cluster(self, timeout: float) -> None:
+        try:
+            self.cluster.close(timeout=timeout)
+        except Exception:  # noqa: BLE001 - timed out, or a worker still starting (an assertion of distributed's)
+            pass
+        finally:
+            self._forget_cluster()
+            self._kill_own_workers()
+
+    def _forget_cluster(self) -> None:
+        """Off distributed's list of clusters to close at exit (its atexit hook waits 10 s for
+        each one, and prints a traceback for one closed half started)."""
+        from distributed.deploy.spec import SpecCluster
+
+        SpecCluster._instances.discard(self.cluster)
+
+    def _kill_own_workers(self) -> None:
+        """The worker processes this executor's ``local:N`` cluster started, killed if still alive."""
+        if self.cluster is None:
+            return
+        import multiprocessing
+
+        for child in multiprocessing.active_children():
+            if child.name == _NANNY_CHILD and child.pid not in self._children_before:
+                child.kill()
+                child.join(1.0)
 
 
 # glibc's mallopt parameters (malloc.h) and the values its dynamic threshold tops out at on 64 bits
@@ -366,7 +594,7 @@ def scheduler_address(configured: str, given: str | None = None) -> str:
     return ""
 
 
-_OPEN: dict[tuple[str, float], DaskExecutor] = {}
+_OPEN: dict[tuple[str, float, float, float], DaskExecutor] = {}
 
 
 def executor_for(compute: Any) -> SerialExecutor | DaskExecutor:
@@ -378,12 +606,20 @@ def executor_for(compute: Any) -> SerialExecutor | DaskExecutor:
     address = scheduler_address(compute.scheduler)
     if not address:
         return SerialExecutor()
-    key = (address, float(compute.task_timeout))
+    timeouts = (float(compute.task_timeout), float(getattr(compute, "connect_timeout", 10.0)),
+                float(getattr(compute, "worker_timeout", 60.0)))
+    key = (address, *timeouts)
     if key not in _OPEN:
-        _OPEN[key] = DaskExecutor(address, float(compute.task_timeout))
+        _OPEN[key] = DaskExecutor(address, timeouts[0], connect_timeout=timeouts[1], worker_timeout=timeouts[2])
     return _OPEN[key]
 
 
 def close_all() -> None:
+    """Close every client :func:`executor_for` opened; at once when called while an interrupt
+    unwinds (the CLI's ``finally``): the workers are killed rather than waited for."""
+    import sys
+
+    interrupted = isinstance(sys.exc_info()[1], KeyboardInterrupt)
     while _OPEN:
-        _OPEN.popitem()[1].close()
+        executor = _OPEN.popitem()[1]
+        executor.abort() if interrupted else executor.close()

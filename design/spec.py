@@ -468,6 +468,8 @@ class Compute:
     threads: int = 0  # threads a compiled batch splits its runs over (0: one per core this process may use)
     scheduler: str = ""  # "tcp://host:8786", "local:N" (N local worker processes); "" = $DASK_SCHEDULER_ADDRESS or none
     task_timeout: float = 600.0  # [s] a cluster batch fails when no task finishes for this long
+    connect_timeout: float = 10.0  # [s] reaching the scheduler (and its answer) takes at most this long
+    worker_timeout: float = 60.0  # [s] waiting for its workers (local:N: all N; an address: one) at most this long
     # false: the range certificate replays only a fresh run's own cells from the cache (every inequality
     # re-verified; the record is that run's to the bit). true: any earlier run's, and a near loop's
     # cells as the first cut (faster for a new design), but the cells recorded then depend on the cache
@@ -478,12 +480,23 @@ class Compute:
             raise SpecError(field_name(self, "certificate_hints"), self.certificate_hints, "true or false")
         require_choice(self, "backend", ("auto", "compiled", "vm"))
         require_int_range(self, "threads", 0, 1024)
-        require_positive(self, "task_timeout")
+        require_positive(self, "task_timeout", "connect_timeout", "worker_timeout")
         if self.scheduler and "://" not in self.scheduler and not re.fullmatch(r"local(:[1-9][0-9]*)?",
                                                                               self.scheduler):
             raise SpecError(field_name(self, "scheduler"), self.scheduler,
                             "a scheduler address such as tcp://host:8786, local or local:N (N worker processes "
                             "on this machine), or \"\" for none")
+        asked = re.fullmatch(r"local:([0-9]+)", self.scheduler)
+        if asked:  # refused before any work: the machine's cap, not a wait for ever
+            from fuzzimp.executor import LOCAL_WORKERS_PER_CORE, local_worker_cap
+
+            cap = local_worker_cap()
+            if int(asked.group(1)) > cap:
+                raise SpecError(field_name(self, "scheduler"), self.scheduler,
+                                f"local:1 .. local:{cap} ({LOCAL_WORKERS_PER_CORE} worker processes per core this "
+                                "process may use), local (one per core) or a scheduler address such as "
+                                "tcp://host:8786", "each local worker is two processes; more than the cores "
+                                "compute nothing faster")
 
 
 IDENTIFIABLE = ("motor.inertia", "motor.damping", "motor.emf_constant", "motor.torque_constant",

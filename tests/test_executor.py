@@ -11,6 +11,7 @@ from __future__ import annotations
 import ctypes
 import os
 import signal
+import time
 
 import distributed
 import numpy as np
@@ -72,15 +73,36 @@ def test_a_verdict_on_the_cluster_is_the_serial_one_even_when_a_worker_is_killed
         np.testing.assert_array_equal(b[goal], a[goal])
 
 
-def test_no_worker_left_is_exit_2_and_no_verdict(tmp_path, capsys):
+def test_a_scheduler_with_no_worker_is_exit_2_and_no_verdict(tmp_path, capsys):
     with distributed.LocalCluster(n_workers=0, processes=True, dashboard_address=":0", silence_logs=40) as empty:
         out = tmp_path / "run"
         code = cli.main(["verify", "--out", str(out), *sum((["--set", o] for o in OVERRIDES), []),
-                         "--set", "compute.task_timeout=2", "--scheduler", empty.scheduler_address])
+                         "--set", "compute.worker_timeout=0.5", "--scheduler", empty.scheduler_address])
     assert code == 2
     err = capsys.readouterr().err
-    assert "no task of _sweep_chunk finished for 2 s" in err and "nothing was written" in err
+    assert (f"no worker of the Dask scheduler at {empty.scheduler_address} was running within 0.5 s "
+            "(compute.worker_timeout") in err and "nothing was written" in err
     assert not out.exists()
+
+
+def test_no_worker_left_mid_run_is_a_task_timeout():
+    """Workers there at the start and gone before the batch: no task finishes for
+    compute.task_timeout seconds, and the batch fails rather than waiting for ever."""
+    from fuzzimp.errors import ClusterFailure
+    from fuzzimp.executor import DaskExecutor
+
+    with distributed.LocalCluster(n_workers=1, processes=False, dashboard_address=":0", silence_logs=40) as one:
+        executor = DaskExecutor(one.scheduler_address, 0.5, connect_timeout=5.0, worker_timeout=5.0)
+        try:
+            one.scale(0)  # the worker retires
+            deadline = time.monotonic() + 10
+            while executor.client.nthreads() and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert not executor.client.nthreads()
+            with pytest.raises(ClusterFailure, match=r"no task of _pid_after finished for 0.5 s .*\(0 of 1 done"):
+                executor.map(_pid_after, [(0.0,)])
+        finally:
+            executor.close()
 
 
 def test_the_scheduler_comes_from_the_command_line_the_spec_or_the_environment(monkeypatch):
@@ -96,9 +118,9 @@ def test_the_scheduler_comes_from_the_command_line_the_spec_or_the_environment(m
 
 def test_an_unreachable_scheduler_is_exit_2(tmp_path, capsys):
     code = cli.main(["verify", "--out", str(tmp_path / "run"), *sum((["--set", o] for o in OVERRIDES), []),
-                     "--set", "compute.task_timeout=2", "--scheduler", "tcp://127.0.0.1:9"])
+                     "--set", "compute.connect_timeout=0.5", "--scheduler", "tcp://127.0.0.1:9"])
     assert code == 2
-    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9" in capsys.readouterr().err
+    assert "cannot reach the Dask scheduler at tcp://127.0.0.1:9 within 0.5 s" in capsys.readouterr().err
     assert not (tmp_path / "run").exists()
 
 
