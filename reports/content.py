@@ -423,7 +423,7 @@ def _version(package: str) -> str:
         return "not installed"
 
 
-def _provenance_section(run: RunInputs) -> Section:
+def _provenance_section(run: RunInputs, signature: SignatureStatus | None = None) -> Section:
     """Tool, commit, spec hash, packages, date, timings and solver statistics."""
     prov = run.provenance
     rows: list[tuple[str, str]] = [(k, format_value(prov.get(k, NO_VALUE))) for k in
@@ -431,6 +431,8 @@ def _provenance_section(run: RunInputs) -> Section:
                                     "grid_points")]
     rows.append(("verdict.json sha256", run.verdict_sha256))
     rows.append(("run manifest", _manifest_text(run.manifest)))
+    if signature is not None:
+        rows.append(("signature", signature.line()))
     packages = prov.get("packages")
     if isinstance(packages, dict):
         rows += [(f"package {name}", format_value(version)) for name, version in packages.items()]
@@ -509,7 +511,7 @@ def build_document(run: RunInputs, signature: SignatureStatus | None = None, tru
     other = _other_checks_section(run)
     if other is not None:
         sections.append(other)
-    sections.append(_provenance_section(run))
+    sections.append(_provenance_section(run, signature))
     verdict_text = SIGNED_OFF if run.passed else NOT_SIGNED_OFF
     trusted = signature is None or signature.meets(trust_asked)
     if not trusted:
