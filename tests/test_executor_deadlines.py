@@ -73,6 +73,15 @@ def _silent_scheduler() -> Iterator[tuple[str, threading.Event]]:
         server.close()
 
 
+def _clients(scheduler) -> set:
+    """The scheduler's clients, read from this thread while its event loop may change them."""
+    while True:
+        try:
+            return set(scheduler.clients)
+        except RuntimeError:  # changed size during the iteration: read again
+            continue
+
+
 def _own_workers() -> list:
     return [p for p in multiprocessing.active_children() if p.name == "Dask Worker process (from Nanny)"]
 
@@ -224,19 +233,19 @@ def test_sigint_while_connecting_exits_at_once(tmp_path):
 def test_sigterm_while_waiting_for_workers_exits_at_once(tmp_path):
     with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp", dashboard_address=":0",
                                   silence_logs=40) as empty:
-        clients = set(empty.scheduler.clients)
+        clients = _clients(empty.scheduler)
         arrived = threading.Event()
 
         def watch() -> None:
             deadline = time.monotonic() + WATCHDOG
-            while time.monotonic() < deadline and not set(empty.scheduler.clients) - clients:
+            while time.monotonic() < deadline and not _clients(empty.scheduler) - clients:
                 time.sleep(0.05)
             arrived.set()
 
         def waiting_for_workers() -> None:
             """Connected, and for a while nothing submitted to a scheduler with no worker (without
             the wait, the sweep's first task reached it 0.8 s after the client did)."""
-            assert set(empty.scheduler.clients) - clients
+            assert _clients(empty.scheduler) - clients
             quiet = time.monotonic() + 1.2
             while time.monotonic() < quiet:
                 assert not empty.scheduler.tasks
