@@ -40,8 +40,8 @@ from typing import Any
 from fuzzimp.errors import ClusterFailure, SpecError
 from fuzzimp.interrupts import deferred
 
-__all__ = ["ENVIRONMENT", "Background", "DaskExecutor", "ForkExecutor", "SerialExecutor", "can_fork", "executor_for",
-           "usable_cores"]
+__all__ = ["ENVIRONMENT", "Background", "DaskExecutor", "ForkExecutor", "SerialExecutor", "can_fork",
+           "check_local_workers", "executor_for", "local_worker_cap", "usable_cores"]
 
 ENVIRONMENT = "DASK_SCHEDULER_ADDRESS"
 
@@ -280,6 +280,30 @@ def local_worker_cap() -> int:
     return LOCAL_WORKERS_PER_CORE * usable_cores()
 
 
+def check_local_workers(scheduler: str, field: str = "compute.scheduler") -> None:
+    """Refuse ``local:N`` beyond :func:`local_worker_cap` (:class:`SpecError` naming ``field``,
+    the value and the range allowed); anything else passes.
+
+    Examples
+    --------
+    >>> check_local_workers("local:1"), check_local_workers("tcp://head:8786")
+    (None, None)
+    >>> check_local_workers("local:100000")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.SpecError: compute.scheduler = 'local:100000' is invalid: expected local:1 .. local:...
+    """
+    import re
+
+    asked = re.fullmatch(r"local:([0-9]+)", scheduler)
+    cap = local_worker_cap()
+    if asked and int(asked.group(1)) > cap:
+        raise SpecError(field, scheduler, f"local:1 .. local:{cap} ({LOCAL_WORKERS_PER_CORE} worker processes per "
+                        "core this process may use), local (one per core) or a scheduler address such as "
+                        "tcp://host:8786", "each local worker is two processes; more than the cores compute "
+                        "nothing faster")
+
+
 def _sliced(wait: Callable[[float], Any], limit: float, timeout_error: Callable[[], BaseException]) -> Any:
     """``wait(slice)`` again and again until it returns (not raising TimeoutError), for at most
     ``limit`` seconds (then ``timeout_error()`` is raised); between the slices this process runs
@@ -412,6 +436,7 @@ class DaskExecutor:
                             "pip install distributed") from None
         import multiprocessing
 
+        check_local_workers(address)  # the spec refused it already; not an address from elsewhere
         self.cluster: Any = None
         self.client: Any = None
         self._closing: Any = None  # the thread closing the local cluster after an abort
@@ -606,6 +631,8 @@ def executor_for(compute: Any) -> SerialExecutor | DaskExecutor:
     address = scheduler_address(compute.scheduler)
     if not address:
         return SerialExecutor()
+    if not compute.scheduler:  # the spec checked its own; the environment's is checked here
+        check_local_workers(address, f"${ENVIRONMENT}")
     timeouts = (float(compute.task_timeout), float(getattr(compute, "connect_timeout", 10.0)),
                 float(getattr(compute, "worker_timeout", 60.0)))
     key = (address, *timeouts)

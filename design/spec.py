@@ -486,17 +486,10 @@ class Compute:
             raise SpecError(field_name(self, "scheduler"), self.scheduler,
                             "a scheduler address such as tcp://host:8786, local or local:N (N worker processes "
                             "on this machine), or \"\" for none")
-        asked = re.fullmatch(r"local:([0-9]+)", self.scheduler)
-        if asked:  # refused before any work: the machine's cap, not a wait for ever
-            from fuzzimp.executor import LOCAL_WORKERS_PER_CORE, local_worker_cap
+        if self.scheduler.startswith("local:"):  # refused before any work: the machine's cap, not a wait for ever
+            from fuzzimp.executor import check_local_workers
 
-            cap = local_worker_cap()
-            if int(asked.group(1)) > cap:
-                raise SpecError(field_name(self, "scheduler"), self.scheduler,
-                                f"local:1 .. local:{cap} ({LOCAL_WORKERS_PER_CORE} worker processes per core this "
-                                "process may use), local (one per core) or a scheduler address such as "
-                                "tcp://host:8786", "each local worker is two processes; more than the cores "
-                                "compute nothing faster")
+            check_local_workers(self.scheduler, field_name(self, "scheduler"))
 
 
 IDENTIFIABLE = ("motor.inertia", "motor.damping", "motor.emf_constant", "motor.torque_constant",

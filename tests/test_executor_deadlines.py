@@ -108,6 +108,18 @@ def test_local_n_beyond_the_machine_is_refused_before_any_work(tmp_path, capsys,
     assert not out.exists()
 
 
+def test_local_n_beyond_the_machine_from_the_environment_is_refused_too(monkeypatch):
+    monkeypatch.setattr(distributed, "LocalCluster", None)  # never reached: a cluster started fails at once
+    too_many = f"local:{local_worker_cap() + 1}"
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", too_many)
+    with pytest.raises(SpecError) as info:
+        executor_for(load_spec(None).compute)
+    assert info.value.field == "$DASK_SCHEDULER_ADDRESS" and info.value.value == too_many
+    assert f"local:1 .. local:{local_worker_cap()}" in str(info.value)
+    with pytest.raises(SpecError, match="compute.scheduler"):
+        DaskExecutor(too_many, 600.0)
+
+
 @pytest.mark.parametrize("name", ["connect_timeout", "worker_timeout"])
 @pytest.mark.parametrize("value", ["0", "-1", "inf", "nan"])
 def test_the_waits_are_positive_finite_seconds(name, value):
