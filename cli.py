@@ -49,7 +49,12 @@ def _spec_of(args: argparse.Namespace):
     overrides = list(args.overrides)
     if getattr(args, "scheduler", None):
         overrides.append(f"compute.scheduler={json.dumps(args.scheduler)}")
-    return load_spec(args.spec, overrides)
+    spec = load_spec(args.spec, overrides)
+    if spec.compute.scheduler.startswith("local:"):  # this machine's cap, before any work
+        from fuzzimp.executor import check_local_workers
+
+        check_local_workers(spec.compute.scheduler)
+    return spec
 
 
 def _add_limit_arg(parser: argparse.ArgumentParser) -> None:

@@ -486,10 +486,8 @@ class Compute:
             raise SpecError(field_name(self, "scheduler"), self.scheduler,
                             "a scheduler address such as tcp://host:8786, local or local:N (N worker processes "
                             "on this machine), or \"\" for none")
-        if self.scheduler.startswith("local:"):  # refused before any work: the machine's cap, not a wait for ever
-            from fuzzimp.executor import check_local_workers
-
-            check_local_workers(self.scheduler, field_name(self, "scheduler"))
+        # local:N beyond this machine's cap is refused where the spec is used (the CLI, before any work;
+        # executor_for), not here: a recorded spec must load on any machine (fimp verify --reproduce)
 
 
 IDENTIFIABLE = ("motor.inertia", "motor.damping", "motor.emf_constant", "motor.torque_constant",

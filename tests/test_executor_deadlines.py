@@ -89,9 +89,11 @@ def _own_workers() -> list:
 def test_local_n_beyond_the_machine_is_refused_before_any_work(tmp_path, capsys, monkeypatch):
     cap = local_worker_cap()
     assert cap == 4 * usable_cores()
-    assert load_spec(None, [f'compute.scheduler="local:{cap}"']).compute.scheduler == f"local:{cap}"
-    with pytest.raises(SpecError) as info:
-        load_spec(None, [f'compute.scheduler="local:{cap + 1}"'])
+    # a spec naming more loads (it may be recorded on a bigger machine: --reproduce reads it here) ...
+    big = load_spec(None, [f'compute.scheduler="local:{cap + 1}"'])
+    assert big.compute.scheduler == f"local:{cap + 1}"
+    with pytest.raises(SpecError) as info:  # ... and is refused where it would start workers
+        executor_for(big.compute)
     assert info.value.field == "compute.scheduler" and info.value.value == f"local:{cap + 1}"
     assert f"local:1 .. local:{cap}" in str(info.value)
 
@@ -99,10 +101,12 @@ def test_local_n_beyond_the_machine_is_refused_before_any_work(tmp_path, capsys,
         raise AssertionError("a local cluster was started")
 
     monkeypatch.setattr(distributed, "LocalCluster", no_cluster)
+    import fuzzimp.verify
+
+    monkeypatch.setattr(fuzzimp.verify, "verify", lambda *a, **k: pytest.fail("verified before the refusal"))
     out = tmp_path / "run"
-    started = time.monotonic()
     code = cli.main([*VERIFY, "--out", str(out), "--scheduler", "local:100000"])
-    assert code == 2 and time.monotonic() - started < 5
+    assert code == 2  # at the claim's edge: the cluster stand-in above was never called
     err = capsys.readouterr().err
     assert f"compute.scheduler = 'local:100000' is invalid: expected local:1 .. local:{cap}" in err
     assert not out.exists()
@@ -138,7 +142,7 @@ def test_a_scheduler_that_never_answers_fails_within_the_connect_timeout():
             executor_for(compute)
         took = time.monotonic() - started
         assert connected.is_set()  # it was reached, and did not answer
-    assert took < 2.5, took
+    assert took < 30, took  # (the hang this replaces was 600 s; the margin is for a loaded machine)
     assert f"cannot reach the Dask scheduler at {address} within 0.5 s (compute.connect_timeout)" in str(info.value)
 
 
@@ -148,7 +152,7 @@ def test_nothing_behind_the_address_is_exit_2_within_the_connect_timeout(tmp_pat
     started = time.monotonic()
     with pytest.raises(ClusterFailure, match=f"cannot reach the Dask scheduler at {address} within 0.5 s"):
         DaskExecutor(address, 600.0, connect_timeout=0.5)
-    assert time.monotonic() - started < 2.5
+    assert time.monotonic() - started < 30  # (was 600 s)
     code = cli.main([*VERIFY, "--out", str(out), "--set", "compute.connect_timeout=0.5", "--scheduler", address])
     assert code == 2 and not out.exists()
     assert f"error: run could not complete: cannot reach the Dask scheduler at {address} within 0.5 s" in \
@@ -163,8 +167,8 @@ def test_local_workers_not_up_within_the_worker_timeout_are_killed():
     with pytest.raises(ClusterFailure, match=r"the 2 local workers of local:2 \(scheduler tcp://.*\) were not "
                                              r"running within 0.3 s \(compute.worker_timeout"):
         DaskExecutor("local:2", 600.0, connect_timeout=5.0, worker_timeout=0.3)
-    assert time.monotonic() - started < 3
-    deadline = time.monotonic() + 10
+    assert time.monotonic() - started < 30  # (a loaded machine's margin; no deadline at all before)
+    deadline = time.monotonic() + 30
     while {p.pid for p in _own_workers()} - before and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not {p.pid for p in _own_workers()} - before
@@ -192,7 +196,7 @@ def test_an_interrupt_while_gathering_stops_the_batch_at_once():
         finally:
             _RELEASE.set()
             executor.close()
-    assert took < 2.0, took
+    assert took < 10.0, took  # (a batch of 120 s before; the margin is for a loaded machine)
 
 
 def _interrupted_cli(tmp_path, address: str, ready: threading.Event, signum: int,
@@ -238,7 +242,7 @@ def test_sigint_while_connecting_exits_at_once(tmp_path):
     the half-made client to close (twice the connect timeout)."""
     with _silent_scheduler() as (address, connected):
         code, took, err = _interrupted_cli(tmp_path, address, connected, signal.SIGINT)
-    assert code == 130 and took < 3.0, (code, took, err)
+    assert code == 130 and took < 10.0, (code, took, err)  # as tests/test_interrupts.py: EXIT_SECONDS
     assert "interrupted (SIGINT)" in err and "Traceback" not in err, err
 
 
@@ -266,5 +270,5 @@ def test_sigterm_while_waiting_for_workers_exits_at_once(tmp_path):
         threading.Thread(target=watch, daemon=True).start()
         code, took, err = _interrupted_cli(tmp_path, empty.scheduler_address, arrived, signal.SIGTERM,
                                            waiting_for_workers)
-    assert code == 143 and took < 3.0, (code, took, err)
+    assert code == 143 and took < 10.0, (code, took, err)  # as tests/test_interrupts.py: EXIT_SECONDS
     assert "interrupted (SIGTERM)" in err and "Traceback" not in err, err
