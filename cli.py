@@ -723,6 +723,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run(args)
     except KeyboardInterrupt as exc:
         return _interrupted(exc)
+    except SystemError as exc:  # an interrupt inside a C extension's call comes back as this
+        interrupt = interrupts.interrupt_of(exc)
+        if interrupt is None:
+            raise
+        return _interrupted(interrupt)
 
 
 def _run(args: argparse.Namespace) -> int:

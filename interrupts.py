@@ -19,10 +19,34 @@ from collections.abc import Iterator
 
 from fuzzimp.errors import RunInterrupted
 
-__all__ = ["installed", "reraise_swallowed", "deferred", "SIGNALS"]
+__all__ = ["installed", "reraise_swallowed", "deferred", "interrupt_of", "SIGNALS"]
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _received: list[int] = []  # every interrupt signal seen by a handler of this module
+
+
+def interrupt_of(exc: BaseException) -> KeyboardInterrupt | None:
+    """The interrupt behind ``exc``: itself, or the one a C extension turned into another error.
+
+    A signal handler that raises while CasADi's C code runs (``DM.__array__``) makes that call
+    return "a result with an exception set": Python raises ``SystemError`` from the interrupt.
+
+    Examples
+    --------
+    >>> try:
+    ...     raise SystemError("returned a result with an exception set") from RunInterrupted(15)
+    ... except SystemError as exc:
+    ...     interrupt_of(exc).exit_code
+    143
+    >>> interrupt_of(ValueError("no")) is None
+    True
+    """
+    seen = 0
+    while exc is not None and seen < 16:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        exc, seen = exc.__cause__ or exc.__context__, seen + 1
+    return None
 
 
 def _raise(signum: int, _frame) -> None:

@@ -32,7 +32,7 @@ from pathlib import Path
 
 from fuzzimp import __version__
 from fuzzimp.errors import RunFolderError
-from fuzzimp.interrupts import deferred
+from fuzzimp.interrupts import deferred, interrupt_of
 from fuzzimp.textfile import read_json
 
 __all__ = ["MANIFEST", "MANIFEST_SCHEMA", "claim_run_folder", "run_transaction", "read_manifest",
@@ -289,9 +289,11 @@ def claim_run_folder(out: str | os.PathLike[str], *, replaces: bool = True) -> I
         _recover(path)
         _check_path(path, replaces=replaces, shown=shown)  # again, now that no one else can change it
         yield path
-    except KeyboardInterrupt as exc:
-        state = "holds the new run (complete before the interrupt)" if claim.committed else "left as it was"
-        exc.add_note(f"{shown}: {state}")
+    except (KeyboardInterrupt, SystemError) as exc:  # (SystemError: an interrupt inside a C call)
+        interrupt = interrupt_of(exc)
+        if interrupt is not None:
+            state = "holds the new run (complete before the interrupt)" if claim.committed else "left as it was"
+            interrupt.add_note(f"{shown}: {state}")
         raise
     finally:
         del _CLAIMS[path]

@@ -9,6 +9,7 @@ never a mixture; SIGINT and SIGTERM exit 130 and 143 within seconds and leave no
 from __future__ import annotations
 
 import hashlib
+import importlib
 import os
 import signal
 import subprocess
@@ -199,3 +200,27 @@ def test_signoff_killed_at_any_moment_is_old_or_complete_new(old_run, tmp_path):
             assert {"report.html", "report.pdf", "verdict.json", "design.json"} <= set(after)
         outcomes.append("old" if after == before else "new")
     assert "old" in outcomes
+
+
+def test_an_interrupt_a_c_extension_turned_into_a_system_error_is_still_an_interrupt(tmp_path, monkeypatch, capsys):
+    """SIGTERM landing inside CasADi's ``DM.__array__`` came back as ``SystemError`` (a traceback,
+    exit 1): it is the interrupt, exit 143, and the folder the run claimed is named as left as it was."""
+    from fuzzimp.errors import RunInterrupted
+    from fuzzimp.reports import rundir
+
+    out = tmp_path / "run"
+    with rundir.run_transaction(out, command="simulate") as stage:
+        (stage / "timeseries.csv").write_text("old")
+    simulation = importlib.import_module("fuzzimp.design.simulation.simulate")
+
+    def interrupted_inside_c(*args, **kwargs):
+        try:
+            raise RunInterrupted(signal.SIGTERM)
+        except RunInterrupted as exc:
+            raise SystemError("<built-in method __array__> returned a result with an exception set") from exc
+
+    monkeypatch.setattr(simulation, "simulate", interrupted_inside_c)
+    assert cli.main(["simulate", "--out", str(out), "--set", "scenario.duration=0.5"]) == 143
+    err = capsys.readouterr().err
+    assert f"interrupted (SIGTERM): {out}: left as it was" in err and "Traceback" not in err, err
+    assert (out / "timeseries.csv").read_text() == "old"
