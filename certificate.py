@@ -706,7 +706,7 @@ def check_verdict(verdict: dict, name: str = "verdict.json") -> list[Finding]:
         raise RunFolderError(f"{name}: has no readable {CHECK} check with its evidence and spec ({exc!r})") from None
     try:
         loop = sampled_loop(spec)
-    except (ValueError, TypeError) as exc:
+    except (ValueError, TypeError, OverflowError) as exc:  # OverflowError: an int float() cannot take (in memory)
         return [Finding("spec", False, f"the checker cannot build the loop of the verdict's spec ({exc}): nothing "
                                        "recorded can be tied to it")]
     ends = [float(f"{b:.6g}") for b in loop.damping_ends]
@@ -1031,8 +1031,8 @@ def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: lis
                              f"{'' if stages is not None else 'not '}(the sample's stages)")
         box = [(lo, hi)] + [factors[n] for n in names]
         home = [(h_lo, h_hi)] + [h_box[n] for n in names]
-        if not all(a <= b for a, b in box):
-            raise ValueError(f"bounds {box} are not intervals")
+        if not all(0 < a <= b and math.isfinite(b) for a, b in box):  # 1/J, 1/L and log K_e divide by them
+            raise ValueError(f"bounds {box} are not positive intervals")
     except (KeyError, TypeError, ValueError, IndexError) as exc:  # IndexError: an interval of one number
         return [Finding(where, False, f"malformed cell: {exc}")], None
     if not polys or len(polys) != len(damping):

@@ -277,6 +277,13 @@ def test_a_range_certificate_of_the_right_types_and_wrong_content_fails_as_findi
     assert [f for f in check_verdict(edited) if not f.ok]
 
 
+def test_a_spec_value_float_cannot_take_is_a_finding_not_an_overflow(verdict):
+    edited = copy.deepcopy(verdict)
+    edited["provenance"]["spec"]["pid"]["output_limit"] = 10 ** 400  # only in memory: a file's is refused on reading
+    (finding,) = check_verdict(edited)
+    assert not finding.ok and "the checker cannot build the loop" in finding.text
+
+
 @settings(derandomize=True, deadline=None, max_examples=40, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_any_value_replaced_by_another_type_is_a_finding_or_a_refusal(verdict, data):
