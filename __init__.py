@@ -14,6 +14,8 @@ does (the CLI only parses arguments, prints and maps exit codes).
 ``write_verification(out, run)``        verdict.json, junit.xml, traces.npz
 ``render_report(out)``                  report.html and report.pdf of a run folder
 ``signoff(spec, out)``                  design -> verify -> report, as ``fimp signoff``
+``load_signing_key``, ``check_signature``  ``--sign KEYFILE`` (``signoff(..., sign=key)``) and
+                                        ``--trust KEY.pub`` (:mod:`fuzzimp.reports.signature`)
 ``read_fis(path)``, ``evaluate_fis``    MATLAB .fis files and ``evalfis``-compatible evaluation
 ``export_c(spec)``                      the controller as C99 sources (:class:`GeneratedController`)
 =====================================  ===========================================================
@@ -67,6 +69,10 @@ _API = {
     "signoff": "fuzzimp.reports.signoff",
     "SignoffResult": "fuzzimp.reports.signoff",
     "render_report": "fuzzimp.reports.report",
+    "generate_key": "fuzzimp.reports.signature",
+    "load_signing_key": "fuzzimp.reports.signature",
+    "load_trusted_keys": "fuzzimp.reports.signature",
+    "check_signature": "fuzzimp.reports.signature",
     "read_design": "fuzzimp.reports.design_file",
     "write_design": "fuzzimp.reports.design_file",
     "FuzzySystem": "fuzzimp.design.fuzzy",

@@ -94,6 +94,15 @@ def generate_key(path: str | os.PathLike[str], comment: str | None = None) -> Si
     ------
     SpecError
         A file exists, or the folder cannot be written.
+
+    Examples
+    --------
+    >>> import stat, tempfile
+    >>> key = generate_key(Path(tempfile.mkdtemp()) / "signer.key", "press 4")
+    >>> oct(stat.S_IMODE(key.path.stat().st_mode)), key.fingerprint.startswith("SHA256:")
+    ('0o600', True)
+    >>> Path(f"{key.path}.pub").read_text().split()[0], Path(f"{key.path}.pub").read_text().split()[2:]
+    ('ssh-ed25519', ['press', '4'])
     """
     serialization, ed25519, _ = _crypto()
     path = Path(path)
@@ -138,6 +147,18 @@ def load_signing_key(path: str | os.PathLike[str]) -> SigningKey:
     SpecError
         Missing or unreadable, readable by group or others, not an Ed25519 private key, or
         protected by a passphrase that ``$FIMP_KEY_PASSPHRASE`` does not open.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> made = generate_key(Path(tempfile.mkdtemp()) / "signer.key")
+    >>> load_signing_key(made.path).fingerprint == made.fingerprint
+    True
+    >>> os.chmod(made.path, 0o644)
+    >>> load_signing_key(made.path)  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.SpecError: --sign = '...signer.key' is invalid: expected a private key only its owner can read (mode 0644: run `chmod 600 ...signer.key`)
     """
     from cryptography.exceptions import UnsupportedAlgorithm
 
@@ -196,6 +217,16 @@ def load_trusted_keys(paths: Iterable[str | os.PathLike[str]]) -> dict[str, str]
     SpecError
         A file is unreadable, holds no key, or a line is not an Ed25519 public key (named by its
         line number).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> a, b = generate_key(folder / "a"), generate_key(folder / "b")
+    >>> team = folder / "team.keys"
+    >>> _ = team.write_text("# who may sign\\n" + Path(f"{a.path}.pub").read_text() + Path(f"{b.path}.pub").read_text())
+    >>> sorted(load_trusted_keys([team])) == sorted([a.fingerprint, b.fingerprint])
+    True
     """
     serialization, ed25519, _ = _crypto()
     trusted: dict[str, str] = {}
@@ -290,7 +321,23 @@ class SignatureStatus:
 
 def check_signature(folder: str | os.PathLike[str], trusted: Mapping[str, str] | None = None) -> SignatureStatus:
     """Check ``folder``'s ``signature.json`` (see the module's description) against ``trusted``
-    (fingerprint -> public key line, :func:`load_trusted_keys`; None: trust not asked)."""
+    (fingerprint -> public key line, :func:`load_trusted_keys`; None: trust not asked).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from fuzzimp.reports.rundir import run_transaction
+    >>> base = Path(tempfile.mkdtemp())
+    >>> key = generate_key(base / "signer.key")
+    >>> with run_transaction(base / "run", command="verify", sign=lambda stage: sign_folder(stage, key)) as stage:
+    ...     _ = (stage / "verdict.json").write_text('{"passed": true}')
+    >>> trusted = load_trusted_keys([base / "signer.key.pub"])
+    >>> check_signature(base / "run", trusted).state
+    'trusted'
+    >>> _ = (base / "run" / "verdict.json").write_text('{"passed": false}')
+    >>> print(check_signature(base / "run", trusted).line())
+    SIGNATURE INVALID: verdict.json: its contents are not the ones this run wrote (SHA-256 differs from the signed manifest)
+    """
     serialization, ed25519, invalid_signature = _crypto()
     folder = Path(folder)
     path = folder / SIGNATURE
