@@ -90,7 +90,6 @@ from __future__ import annotations
 import functools
 import hashlib
 import itertools
-import json
 import math
 import sys
 from dataclasses import dataclass
@@ -101,7 +100,7 @@ import numpy as np
 from fuzzimp.certificate_loop import (LOOP_STATES, PLANT, RECIPROCAL_FACTORS, STAGE_ROWS, SampledLoop, box_parameters,
                                       degree_bound, interpolated, lobatto_nodes, sampled_loop)
 from fuzzimp.errors import RunFolderError
-from fuzzimp.textfile import MAX_JSON_BYTES, UnreadableFile, parse_json, read_text, shortened
+from fuzzimp.textfile import MAX_JSON_BYTES, UnreadableFile, parse_json, read_json, read_text, shortened
 
 __all__ = ["Finding", "axis_map", "bernstein_tensor", "bernstein_vertices", "check_run", "check_verdict", "covered",
            "lifted_coordinates", "lifted_reduced", "lifted_selection", "lifted_values", "polynomial_at",
@@ -1293,9 +1292,13 @@ def check_run(run_dir: str | Path) -> list[Finding]:
                                                        "wrote is not checked"))
     else:
         try:
-            recorded = json.loads(manifest.read_text("utf-8"))["files"]["verdict.json"]["sha256"]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            findings.append(Finding("manifest.json", False, f"unreadable ({exc!r})"))
+            recorded = read_json(manifest)["files"]["verdict.json"]["sha256"]
+            if not isinstance(recorded, str):
+                raise TypeError(f"files.verdict.json.sha256 is {shortened(recorded)}, not a hex digest")
+        except UnreadableFile as exc:
+            findings.append(Finding("manifest.json", False, f"unreadable: {exc.reason}"))
+        except (KeyError, TypeError) as exc:
+            findings.append(Finding("manifest.json", False, f"no SHA-256 of verdict.json in it ({exc})"))
         else:
             actual = hashlib.sha256(raw).hexdigest()
             findings.append(Finding("manifest.json", actual == recorded,

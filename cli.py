@@ -255,14 +255,18 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     if os.path.isdir(args.reproduce):
         refuse_links(Path(args.reproduce), args.reproduce)  # never read through a link
-    return EXIT_OK if _reproduced(args.reproduce) else EXIT_CHECK_FAILED
+    if args.scheduler:
+        from fuzzimp.executor import check_local_workers
+
+        check_local_workers(args.scheduler)
+    return EXIT_OK if _reproduced(args.reproduce, args.scheduler or "") else EXIT_CHECK_FAILED
 
 
-def _reproduced(run_dir: str) -> bool:
+def _reproduced(run_dir: str, scheduler: str = "") -> bool:
     """Recompute ``run_dir``'s verification (fimp verify --reproduce) and print each difference."""
     from fuzzimp.reports.reproduce import reproduce
 
-    result = reproduce(run_dir, progress=_progress)
+    result = reproduce(run_dir, progress=_progress, scheduler=scheduler)
     for line in result.differences:
         print(f"  DIFFERS {line}")
     if result.differences:

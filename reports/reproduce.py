@@ -12,6 +12,8 @@ unless ``compute.certificate_hints`` is set), so an honest folder gives no diffe
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import math
 from dataclasses import dataclass
@@ -117,12 +119,15 @@ def _recorded_design(folder: Path) -> dict:
                          "the folder holds no design.json: it cannot be recomputed")
 
 
-def reproduce(run_dir: str | Path, progress=None) -> Reproduction:
+def reproduce(run_dir: str | Path, progress=None, scheduler: str = "") -> Reproduction:
     """Recompute a run folder's verification from its own spec and design and compare.
 
     The folder must be as its run wrote it (its manifest, where it has one) and its verdict
     consistent (the audit); then :func:`fuzzimp.verify.verify` runs on ``provenance.spec`` with
-    the folder's design record, and :func:`verdict_differences` names what differs.
+    the folder's design record, and :func:`verdict_differences` names what differs. Where it
+    runs is this machine's choice, not the record's: ``compute.scheduler`` (a cluster address
+    or ``local:N`` of the machine that wrote the folder, never part of the result or the spec
+    hash) is replaced by ``scheduler`` ("" for this process).
 
     Raises
     ------
@@ -145,6 +150,7 @@ def reproduce(run_dir: str | Path, progress=None) -> Reproduction:
         raise RunFolderError(f"{folder / 'verdict.json'}: provenance.spec is not a spec this fimp reads ({exc})") \
             from None
     design = _recorded_design(folder) if provenance.get("design_verified") else None
+    spec = dataclasses.replace(spec, compute=dataclasses.replace(spec.compute, scheduler=scheduler))
     run = verify(spec, progress=progress, design=design)
     recomputed = json.loads(json.dumps(run.verdict.to_dict(), allow_nan=False))
     differences = verdict_differences(recorded, recomputed)

@@ -346,3 +346,17 @@ def test_substitution_bernstein_and_values_agree_with_numpy_on_a_random_box_poly
     assert np.all(values >= control.min(axis=0) - 1e-12) and np.all(values <= control.max(axis=0) + 1e-12)
     corners = polynomial_values(C, np.array([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]]))
     np.testing.assert_allclose(corners, bernstein_tensor(C, 3)[[0, -1], [0, -1], [0, -1]], rtol=1e-12, atol=1e-12)
+
+
+def test_a_manifest_nested_too_deep_is_a_failed_claim_not_a_crash(verdict, tmp_path, capsys):
+    """The verdict's reader was bounded; the manifest's, read for verdict.json's hash, was not."""
+    from fuzzimp.reports.rundir import run_transaction
+
+    out = tmp_path / "run"
+    with run_transaction(out, command="verify") as stage:
+        (stage / "verdict.json").write_text(json.dumps(verdict))
+    (out / "manifest.json").write_text("[" * 200_000 + "]" * 200_000)
+    code = cli.main(["certificate", "check", str(out)])
+    text = capsys.readouterr()
+    assert code == 1 and "Traceback" not in text.err
+    assert "manifest.json" in text.out and "nested 200000 deep" in text.out

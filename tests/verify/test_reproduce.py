@@ -82,6 +82,19 @@ def test_a_consistent_forgery_is_caught_by_recomputation(recorded, tmp_path, cap
         assert named in out, named
 
 
+def test_where_the_folder_was_computed_is_not_part_of_what_it_reproduces(recorded, tmp_path, capsys):
+    """A folder from a machine with a cluster (its spec names a scheduler this machine cannot use,
+    or more local workers than it has) reproduces here, in this process: compute.scheduler is
+    where a run goes, not what it computes (it is not in the spec hash)."""
+    def elsewhere(verdict: dict) -> None:
+        verdict["provenance"]["spec"]["compute"]["scheduler"] = "local:9999"
+
+    forged = _forged(recorded, tmp_path / "cluster", elsewhere)
+    capsys.readouterr()
+    assert cli.main(["verify", "--reproduce", str(forged)]) == 0
+    assert "REPRODUCED:" in capsys.readouterr().out
+
+
 def test_reproduce_takes_the_folders_own_spec_only(recorded, capsys):
     assert cli.main(["verify", "--reproduce", str(recorded), "--set", "pid.kp=1"]) == 2
     assert "--reproduce" in capsys.readouterr().err
