@@ -311,11 +311,17 @@ def _cmd_certificate_check(args: argparse.Namespace) -> int:
     from fuzzimp.reports.signature import check_signature
 
     refuse_links(Path(args.run_dir), args.run_dir)  # never read through a link
+    from fuzzimp.reports.rundir import evidence_problems
+
+    folder_problems = evidence_problems(args.run_dir)  # the whole folder against its manifest, as report reads it
     signature = check_signature(args.run_dir, trusted)
     try:
         findings = check_run(args.run_dir)
     except ValueError as exc:
         raise RunFolderError(str(exc)) from None
+    from fuzzimp.certificate import Finding
+
+    findings = [Finding("manifest.json", False, problem) for problem in folder_problems] + findings
     for finding in findings:
         print(finding.line())
     print(signature.line())

@@ -16,6 +16,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import stat
 import re
 import sys
 from pathlib import Path
@@ -75,13 +76,21 @@ def read_text(path: str | os.PathLike[str], *, encoding: str = "utf-8", max_byte
     if not isinstance(name, str):
         name = os.fsdecode(name)
     try:
-        if Path(name).is_dir():
-            raise UnreadableFile(name, "a folder, not a file")
-        if max_bytes is None:
-            raw = Path(name).read_bytes()
-        else:
-            with open(name, "rb") as stream:
-                raw = stream.read(max_bytes + 1)
+        # never blocks (a FIFO) and never reads a device (/dev/zero): only a regular file's bytes,
+        # at most its size (or max_bytes) and one more
+        fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+        try:
+            info = os.fstat(fd)
+            if stat.S_ISDIR(info.st_mode):
+                raise UnreadableFile(name, "a folder, not a file")
+            if not stat.S_ISREG(info.st_mode):
+                raise UnreadableFile(name, "not a regular file (a FIFO, socket or device is never read)")
+            with os.fdopen(os.dup(fd), "rb") as stream:
+                raw = stream.read((info.st_size if max_bytes is None else max_bytes) + 1)
+        finally:
+            os.close(fd)
+        if max_bytes is None and len(raw) > info.st_size:
+            raise UnreadableFile(name, "grew while it was read; read it again when it is complete")
     except UnreadableFile:
         raise
     except FileNotFoundError:

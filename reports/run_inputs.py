@@ -24,7 +24,7 @@ import numpy as np
 from fuzzimp.errors import RunFolderError
 from fuzzimp.textfile import MAX_JSON_BYTES, UnreadableFile, parse_json, read_text
 from fuzzimp.reports.design_file import DESIGN_FILE, validate_design
-from fuzzimp.reports.rundir import MANIFEST, manifest_problems, read_manifest
+from fuzzimp.reports.rundir import MANIFEST, evidence_problems, read_manifest
 from fuzzimp.reports.verdict_files import FUZZY_FILE, TRACES_FILE, VERDICT_FILE
 from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.verify.verdict import SCHEMA as VERDICT_SCHEMA
@@ -334,13 +334,10 @@ def read_run_folder(run_dir: Path) -> RunInputs:
                      manifest=read_manifest(run_dir))
 
 
-_OUTPUTS = ("report.html", "report.pdf")  # what reading a folder produces; never evidence of the run
-
-
 def require_as_written(run_dir: Path, command: str = "fimp verify --out") -> None:
     """A folder with a manifest holds exactly the files its run wrote (report files aside);
     ``command`` is the one the message suggests re-running."""
-    problems = [p for p in manifest_problems(run_dir) if not p.startswith(tuple(f"{n}:" for n in _OUTPUTS))]
+    problems = evidence_problems(run_dir)
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
         raise RunFolderError(

@@ -36,8 +36,8 @@ from fuzzimp.interrupts import deferred, interrupt_of
 from fuzzimp.textfile import read_json
 
 __all__ = ["MANIFEST", "MANIFEST_SCHEMA", "claim_run_folder", "run_transaction", "read_manifest",
-           "manifest_problems", "file_sha256", "manifest_of", "entry_problem", "files_problems", "links_in",
-           "refuse_links"]
+           "manifest_problems", "evidence_problems", "REPORT_OUTPUTS", "file_sha256", "manifest_of",
+           "entry_problem", "files_problems", "links_in", "refuse_links"]
 
 MANIFEST = "manifest.json"
 MANIFEST_SCHEMA = "fimp.run/1"
@@ -153,8 +153,10 @@ def _foreign(path: Path) -> list[str]:
 
 
 def _is_debris(name: str) -> bool:
-    """Staging left inside a folder by versions before run folders were swapped whole."""
-    return name.startswith(".report.partial-") or (name.startswith(".") and name.endswith(".partial"))
+    """Staging left inside a folder by versions before run folders were swapped whole: a report's
+    ``.report.partial-*`` or ``.<a file fimp writes>.partial`` (a user's ``.thesis.partial`` is theirs)."""
+    return name.startswith(".report.partial-") or (
+        name.startswith(".") and name.endswith(".partial") and name[1:-len(".partial")] in FIMP_FILES)
 
 
 def _check_path(path: Path, *, replaces: bool, shown: Path) -> None:
@@ -497,6 +499,15 @@ def manifest_problems(folder: str | os.PathLike[str]) -> list[str]:
         return [f"{link.split(' -> ')[0]}: a symbolic link (to {link.split(' -> ', 1)[1]}); a run folder holds none "
                 "and fimp never follows one" for link in links_in(folder)]
     return files_problems(folder, manifest["files"], MANIFEST, frozenset({MANIFEST, SIGNATURE}))
+
+
+REPORT_OUTPUTS = ("report.html", "report.pdf")  # what reading a folder produces; never evidence of the run
+
+
+def evidence_problems(folder: str | os.PathLike[str]) -> list[str]:
+    """:func:`manifest_problems` with the reports' aside: output, never evidence (an edited or stale
+    report does not make a folder's evidence unreadable)."""
+    return [p for p in manifest_problems(folder) if not p.startswith(tuple(f"{n}:" for n in REPORT_OUTPUTS))]
 
 
 def entry_problem(name: object, entry: object) -> str | None:

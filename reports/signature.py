@@ -28,6 +28,7 @@ import dataclasses
 import getpass
 import hashlib
 import os
+import re
 import socket
 import stat
 import time
@@ -35,8 +36,10 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from cryptography.exceptions import UnsupportedAlgorithm
+
 from fuzzimp.errors import RunFolderError, SpecError
-from fuzzimp.reports.rundir import MANIFEST, MANIFEST_SCHEMA, SIGNATURE, files_problems
+from fuzzimp.reports.rundir import MANIFEST, MANIFEST_SCHEMA, SIGNATURE, entry_problem, files_problems
 from fuzzimp.textfile import UnreadableFile, parse_json, read_json, read_text
 
 __all__ = ["SIGNATURE", "SIGNATURE_SCHEMA", "SigningKey", "SignatureStatus", "generate_key", "load_signing_key",
@@ -123,8 +126,13 @@ def generate_key(path: str | os.PathLike[str], comment: str | None = None) -> Si
             temporary = target.with_name(f".{target.name}.partial-{os.getpid()}")
             fd = os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
             try:
-                os.write(fd, data)
+                view = memoryview(data)
+                while view:  # a short write (a full disk, a file-size limit) is never taken for the key
+                    view = view[os.write(fd, view):]
                 os.fsync(fd)
+            except OSError:
+                os.unlink(temporary)
+                raise
             finally:
                 os.close(fd)
             try:
@@ -160,18 +168,17 @@ def load_signing_key(path: str | os.PathLike[str]) -> SigningKey:
     ...
     fuzzimp.errors.SpecError: --sign = '...signer.key' is invalid: expected a private key only its owner can read (mode 0644: run `chmod 600 ...signer.key`)
     """
-    from cryptography.exceptions import UnsupportedAlgorithm
-
     serialization, ed25519, _ = _crypto()
     path = Path(path)
     try:
+        data = read_text(path, max_bytes=64 << 10).encode("utf-8")  # a regular file only, never a FIFO or device
         info = path.stat()
-        data = path.read_bytes() if info.st_size <= 64 << 10 else None
+    except UnreadableFile as exc:
+        raise SpecError("--sign", str(path), "a readable Ed25519 private key file (fimp keygen KEYFILE)",
+                        exc.reason) from None
     except OSError as exc:
         raise SpecError("--sign", str(path), "a readable Ed25519 private key file (fimp keygen KEYFILE)",
                         exc.strerror or str(exc)) from None
-    if data is None:
-        raise SpecError("--sign", str(path), "an Ed25519 private key file", f"{info.st_size} bytes: too large")
     if stat.S_IMODE(info.st_mode) & 0o077:
         raise SpecError("--sign", str(path), "a private key only its owner can read",
                         f"mode {stat.S_IMODE(info.st_mode):04o}: run `chmod 600 {path}`")
@@ -182,8 +189,9 @@ def load_signing_key(path: str | os.PathLike[str]) -> SigningKey:
         try:
             key = loader(data, password=password)
             break
-        except UnsupportedAlgorithm:  # an OpenSSH key with a passphrase: its KDF is bcrypt's
-            problem = "protected by a passphrase in OpenSSH's format, which needs the bcrypt package (pip install bcrypt)"
+        except UnsupportedAlgorithm as exc:  # an OpenSSH key with a passphrase (its KDF is bcrypt's), or no key
+            problem = ("protected by a passphrase in OpenSSH's format, which needs the bcrypt package (pip install "
+                       "bcrypt)" if "bcrypt" in str(exc) else problem)
         except TypeError:  # encrypted and no passphrase, or a passphrase for a plain key
             problem = (f"protected by a passphrase: set ${PASSPHRASE}" if password is None else
                        f"not protected by a passphrase: unset ${PASSPHRASE}")
@@ -232,7 +240,7 @@ def load_trusted_keys(paths: Iterable[str | os.PathLike[str]]) -> dict[str, str]
     trusted: dict[str, str] = {}
     for path in paths:
         try:
-            text = read_text(Path(path))
+            text = read_text(Path(path), max_bytes=1 << 20)
         except UnreadableFile as exc:
             raise SpecError("--trust", str(path), "a readable file of Ed25519 public keys (KEYFILE.pub)",
                             exc.reason) from None
@@ -243,7 +251,7 @@ def load_trusted_keys(paths: Iterable[str | os.PathLike[str]]) -> dict[str, str]
                 continue
             try:
                 key = serialization.load_ssh_public_key(" ".join(line.split()[:2]).encode())
-            except (ValueError, binascii.Error, IndexError):
+            except (ValueError, binascii.Error, IndexError, UnsupportedAlgorithm):
                 key = None
             if not isinstance(key, ed25519.Ed25519PublicKey):
                 raise SpecError("--trust", f"{path}:{number}", "an OpenSSH Ed25519 public key line "
@@ -362,7 +370,7 @@ def check_signature(folder: str | os.PathLike[str], trusted: Mapping[str, str] |
     try:
         public = serialization.load_ssh_public_key(" ".join(line.split()[:2]).encode())
         fingerprint = fingerprint_of(line)
-    except (ValueError, binascii.Error, IndexError):
+    except (ValueError, binascii.Error, IndexError, UnsupportedAlgorithm):
         public, fingerprint = None, ""
     if not isinstance(public, ed25519.Ed25519PublicKey):
         return SignatureStatus("invalid", f"{SIGNATURE}: public_key is not an Ed25519 key")
@@ -428,10 +436,14 @@ def _later_report_problem(folder: Path, current: bytes | None, signed: dict) -> 
     if not isinstance(data, dict) or not isinstance(data.get("files"), dict) or data.get("schema") != MANIFEST_SCHEMA:
         return f"not a {MANIFEST_SCHEMA} manifest; {expected}"
     command, signed_command = data.get("command"), signed.get("command")
-    if not (isinstance(command, str) and isinstance(signed_command, str)
-            and command.startswith(signed_command + " + report")):
+    if not (isinstance(command, str) and isinstance(signed_command, str) and command.startswith(signed_command)
+            and re.fullmatch(r"( \+ report)+", command[len(signed_command):])):
         return f"written by `fimp {_short(str(command))}`; {expected}"
     files, signed_files = data["files"], signed["files"]
+    for name in sorted(_OUTPUTS):  # a report writes both, as files
+        entry = files.get(name)
+        if not (isinstance(entry, dict) and "sha256" in entry and entry_problem(name, entry) is None):
+            return f"it does not list {name} as a file, as the report it says it is would; {expected}"
     for name, entry in signed_files.items():
         if name not in _OUTPUTS and files.get(name) != entry:
             return f"its entry for {name} is not the signed one; {expected}"

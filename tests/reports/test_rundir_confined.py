@@ -250,3 +250,50 @@ def test_the_readers_of_a_run_folder_refuse_links_too(tmp_path, capsys, command)
     assert cli.main([part.format(out=out) for part in command]) == 2
     err = capsys.readouterr().err
     assert "verdict.json ->" in err and "symbolic link" in err, err
+
+
+def test_a_users_dot_partial_folder_is_not_debris(tmp_path, capsys):
+    """Only the staging names older versions wrote are debris (`.report.partial-*`, `.<a fimp
+    file>.partial`); a user's `.thesis.partial` is theirs: the run is refused and it stays."""
+    out = tmp_path / "run"
+    _run(out, {"timeseries.csv": "old"}, command="simulate")
+    (out / ".thesis.partial").mkdir()
+    (out / ".thesis.partial" / "chapter1.tex").write_text("important")
+    with pytest.raises(RunFolderError, match=r"\.thesis\.partial"):
+        with claim_run_folder(out):
+            pass
+    assert (out / ".thesis.partial" / "chapter1.tex").read_text() == "important"
+    (out / ".thesis.partial" / "chapter1.tex").unlink()
+    (out / ".thesis.partial").rmdir()
+    (out / ".timeseries.csv.partial").write_text("debris of an old version")
+    with claim_run_folder(out):
+        assert not (out / ".timeseries.csv.partial").exists()  # cleared
+
+
+@pytest.mark.parametrize("special", ["fifo", "device"])
+def test_inputs_are_read_only_from_regular_files(tmp_path, capsys, special):
+    """A FIFO blocked for ever, /dev/zero was read until memory ran out: both refused at once."""
+    path = tmp_path / "input"
+    if special == "fifo":
+        os.mkfifo(path)
+    else:
+        path = Path("/dev/zero")
+    for argv in (["simulate", "--spec", str(path), "--out", str(tmp_path / "s")],
+                 ["identify", "--data", str(path), "--out", str(tmp_path / "i")],
+                 ["fis", "show", str(path)],
+                 ["certificate", "check", str(tmp_path), "--trust", str(path)]):
+        assert cli.main(argv) == 2, argv
+        assert "not a regular file" in capsys.readouterr().err, argv
+
+
+def test_certificate_check_holds_the_whole_folder_to_its_manifest(tmp_path, capsys):
+    """It checked only verdict.json's hash: an entry that skips the hash, or an edited junit.xml, passed."""
+    out = tmp_path / "run"
+    _run(out, {"verdict.json": "{}", "junit.xml": "<x/>"})
+    (out / "junit.xml").write_text("<edited/>")
+    from fuzzimp.reports.rundir import evidence_problems
+
+    assert evidence_problems(out) == ["junit.xml: its contents are not the ones this run wrote "
+                                      "(SHA-256 differs from manifest.json)"]
+    (out / "report.html").write_text("a report drawn later is output, not evidence")
+    assert len(evidence_problems(out)) == 1

@@ -15,6 +15,7 @@ import json
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -305,3 +306,59 @@ def test_a_trust_file_with_a_bad_line_names_it(tmp_path):
         load_trusted_keys([keys])
     keys.write_text(Path(f"{good}.pub").read_text() * 2)
     assert len(load_trusted_keys([keys])) == 1
+
+
+def test_a_faked_later_report_must_look_like_one(signed, tmp_path):
+    """A later `fimp report` writes both reports as files and extends the command by ' + report'
+    only: a report.pdf removed, a report made a folder, or any other command is not one."""
+    out, key, _ = signed
+    trusted = load_trusted_keys([f"{key}.pub"])
+
+    def faked(edit, command_suffix=" + report") -> str:
+        folder = tmp_path / f"f{len(list(tmp_path.iterdir()))}"
+        shutil.copytree(out, folder)
+        edit(folder)
+        manifest = json.loads((folder / MANIFEST).read_text())
+        manifest["command"] += command_suffix
+        for name in ("report.html", "report.pdf"):
+            if (folder / name).is_file():
+                data = (folder / name).read_bytes()
+                manifest["files"][name] = {"sha256": hashlib.sha256(data).hexdigest(), "bytes": len(data)}
+            elif (folder / name).is_dir():
+                manifest["files"][name] = {"folder": True}
+            else:
+                manifest["files"].pop(name, None)
+        (folder / MANIFEST).write_text(json.dumps(manifest, indent=1))
+        return check_signature(folder, trusted).state
+
+    def forge_html(folder):
+        (folder / "report.html").write_text("<h1>SIGNED OFF - all checks passed</h1>")
+
+    def drop_pdf(folder):
+        (folder / "report.pdf").unlink()
+
+    def html_folder(folder):
+        (folder / "report.html").unlink()
+        (folder / "report.html").mkdir()
+
+    assert faked(forge_html) == "trusted"  # what a later report may do: said as not covered, never signed
+    assert faked(forge_html, " + report  (anything)") == "invalid"
+    assert faked(forge_html, " + design") == "invalid"
+    assert faked(drop_pdf) == "invalid"
+    assert faked(html_folder) == "invalid"
+
+
+def test_keys_of_no_known_kind_and_short_writes_are_clean_errors(signed, tmp_path, capsys):
+    out, key, _ = signed
+    assert cli.main(["certificate", "check", str(out), "--trust", str(key)]) == 2  # the private key as the trust file
+    assert "--trust" in capsys.readouterr().err
+    folder = _copy(out, tmp_path)
+    record = json.loads((folder / SIGNATURE).read_text())
+    (folder / SIGNATURE).write_text(json.dumps(dict(record, public_key="-----BEGIN x")))
+    assert check_signature(folder).state == "invalid"
+    code = ("import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
+            "resource.setrlimit(resource.RLIMIT_FSIZE, (100, 100)); from fuzzimp import cli; "
+            f"sys.exit(cli.main(['keygen', {str(tmp_path / 'short')!r}]))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "File too large" in result.stderr, result.stderr
+    assert not any(p.name.startswith(("short", ".short")) for p in tmp_path.iterdir())  # no truncated key left
