@@ -28,7 +28,12 @@ falls back to the VM with one line naming the file and both reasons, ``"compiled
 SpecError naming them. A cache folder that cannot be written is said once, and the loops are
 built in a temporary folder of the process's own instead (still compiled). On a warm cache the
 checks cost a SHA-256 of each library opened (about 1 ms per 200 kB); the child probe (~0.1 s)
-runs only when a library is built.
+runs only when a library is built. What is hashed is a private copy of the library, in a folder
+of this process's own, and that copy is what is opened: a cache file changed after the check,
+or truncated while a run has it mapped (a SIGBUS), is never the one loaded; a link, FIFO or
+device under the key's name is never read. The digest guards against damage and mix-ups, not
+against someone who can write the cache folder: they could put any code there (and a matching
+digest beside it), as they could in any compiler's or package manager's cache.
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ import hashlib
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import tempfile
@@ -55,6 +61,7 @@ from fuzzimp.design.codegen.controller import inline_min_max
 from fuzzimp.design.model.loop import LoopStructure, closed_loop_step
 from fuzzimp.design.simulation.lanes import LANE_CFLAGS, UnsupportedStep, lane_source
 from fuzzimp.errors import SpecError
+from fuzzimp.textfile import UnreadableFile, read_text
 
 __all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_loop", "compiles", "group_ranges",
            "native_rollout"]
@@ -362,26 +369,55 @@ def _check(library: Path, key: str) -> str:
     and is written only after the library passed its load probe (:func:`_probe`) and was renamed
     into place: a library whose bytes have the recorded digest is one that loaded cleanly.
     """
-    if not library.exists():
-        return _ABSENT
+    problem, _ = _verified_copy(library)
+    return problem
+
+
+def _verified_copy(library: Path) -> tuple[str, Path | None]:
+    """:func:`_check`'s reason, and the library's bytes copied into this process's own folder
+    when they are the recorded ones: the copy is what is hashed and what is opened, so a cache
+    file changed after the check (or while this process runs: a truncated mapped file is a
+    SIGBUS) is never the one loaded. A link, FIFO or device is never read."""
+    try:
+        info = os.lstat(library)
+    except FileNotFoundError:
+        return _ABSENT, None
+    except OSError as exc:
+        return f"it cannot be read ({exc})", None
+    if not stat.S_ISREG(info.st_mode):
+        return "it is not a regular file (a link, FIFO or device)", None
     record = library.with_name(library.name + _DIGEST)
     try:
-        fields = record.read_text(encoding="ascii").split()
-    except FileNotFoundError:
-        return f"it has no digest file {record.name}"
-    except (OSError, UnicodeDecodeError) as exc:
-        return f"its digest file {record.name} cannot be read ({exc})"
+        fields = read_text(record, encoding="ascii", max_bytes=4096).split()
+    except UnreadableFile as exc:
+        return (f"it has no digest file {record.name}" if exc.reason == "no such file" else
+                f"its digest file {record.name} cannot be read ({exc.reason})"), None
     if len(fields) != 2 or len(fields[0]) != 64:
-        return f"its digest file {record.name} is not '<sha256>  {library.name}'"
+        return f"its digest file {record.name} is not '<sha256>  {library.name}'", None
     if fields[1] != library.name:
-        return f"its digest file {record.name} is that of {fields[1]} (another loop's library)"
+        return f"its digest file {record.name} is that of {fields[1]} (another loop's library)", None
+    copy = _private_folder() / fields[0][:16] / library.name  # its own name, one folder per content
+    if copy.is_file():  # copied and verified earlier in this process
+        return "", copy
+    digest = hashlib.sha256()
+    partial = copy.with_suffix(".partial")
     try:
-        actual = _sha256(library)
+        copy.parent.mkdir(exist_ok=True)
+        fd = os.open(library, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0))
+        with os.fdopen(fd, "rb") as source, open(partial, "wb") as target:
+            if not stat.S_ISREG(os.fstat(source.fileno()).st_mode):
+                return "it is not a regular file (a link, FIFO or device)", None
+            for block in iter(lambda: source.read(1 << 20), b""):
+                digest.update(block)
+                target.write(block)
     except OSError as exc:
-        return f"it cannot be read ({exc})"
-    if actual != fields[0]:
-        return f"its SHA-256 is {actual[:16]}..., {record.name} records {fields[0][:16]}..."
-    return ""
+        partial.unlink(missing_ok=True)
+        return f"it cannot be read ({exc})", None
+    if digest.hexdigest() != fields[0]:
+        partial.unlink(missing_ok=True)
+        return f"its SHA-256 is {digest.hexdigest()[:16]}..., {record.name} records {fields[0][:16]}...", None
+    os.replace(partial, copy)
+    return "", copy
 
 
 def _probe(library: Path, key: str) -> str:
@@ -444,6 +480,17 @@ def _load(library: Path, key: str) -> Path:
     return library
 
 
+def _load_copy(copy: Path, library: Path, key: str) -> Path:
+    """:func:`_load` of the verified private copy; the cache's own file where a private copy cannot
+    be mapped (a temporary folder mounted noexec)."""
+    try:
+        return _load(copy, key)
+    except OSError as exc:
+        if "map" not in str(exc) and "not permitted" not in str(exc).lower():
+            raise
+        return _load(library, key)
+
+
 _PRIVATE: list[Path] = []
 
 
@@ -451,8 +498,13 @@ def _private_folder() -> Path:
     """A folder of this process's own (removed at exit), for libraries that cannot be cached."""
     if not _PRIVATE:
         _PRIVATE.append(Path(tempfile.mkdtemp(prefix="fimp-native-")))
-        atexit.register(shutil.rmtree, _PRIVATE[0], True)
+        atexit.register(_remove_private, _PRIVATE[0], os.getpid())
     return _PRIVATE[0]
+
+
+def _remove_private(folder: Path, owner: int) -> None:
+    if os.getpid() == owner:  # not a forked child's exit: its parent still uses the folder
+        shutil.rmtree(folder, True)
 
 
 _UNWRITABLE_SAID: list[str] = []
@@ -480,10 +532,10 @@ def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, fo
     (said once).
     """
     library = folder / f"{key}.so"
-    problem = _check(library, key)
+    problem, copy = _verified_copy(library)
     if not problem:
         try:
-            return _load(library, key)
+            return _load_copy(copy, library, key)
         except OSError as exc:
             problem = str(exc)
     with contextlib.ExitStack() as stack:
@@ -501,10 +553,10 @@ def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, fo
                 print(f"note: the cache folder {folder} is not writable ({exc.strerror or exc}); compiled loops "
                       f"are built in {where} for this process only", file=sys.stderr, flush=True)
             return _build(units, key, compiler, where, what, private=True)
-        problem = _check(library, key)  # again: another process may have built it meanwhile
+        problem, copy = _verified_copy(library)  # again: another process may have built it meanwhile
         if not problem:
             try:
-                return _load(library, key)
+                return _load_copy(copy, library, key)
             except OSError as exc:
                 problem = str(exc)
         t0 = time.perf_counter()
@@ -521,7 +573,10 @@ def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, fo
             os.replace(so_file, library)  # atomic: never half a file
             (tmp / record.name).write_text(f"{digest}  {library.name}\n", encoding="ascii")
             os.replace(tmp / record.name, record)
-            loaded = _load(library, key)
+            problem_now, copy = _verified_copy(library)
+            if problem_now:
+                raise _BuildFailed(f"the library just built in {library} does not check: {problem_now}")
+            loaded = _load_copy(copy, library, key)
         except OSError as exc:
             if problem == _ABSENT:
                 raise

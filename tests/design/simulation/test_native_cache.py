@@ -176,9 +176,26 @@ def _no_digest(a: Path, b: Path) -> None:
     a.with_name(a.name + ".sha256").unlink(missing_ok=True)  # (absent only before there were digests)
 
 
+def _fifo(a: Path, b: Path) -> None:  # a FIFO under the key's name: reading it would block for ever
+    a.unlink()
+    os.mkfifo(a)
+
+
+def _link_to_a_device(a: Path, b: Path) -> None:  # hashing it would never end
+    a.unlink()
+    os.symlink("/dev/zero", a)
+
+
+def _fifo_digest(a: Path, b: Path) -> None:
+    record = a.with_name(a.name + ".sha256")
+    record.unlink()
+    os.mkfifo(record)
+
+
 DAMAGE = {"truncated": _truncate, "flipped-bytes": _flip, "another-loops-library": _foreign,
           "another-loops-library-forged-digest": _forged, "empty": _empty, "random-bytes": _random,
-          "missing-digest": _no_digest}
+          "missing-digest": _no_digest, "a-fifo": _fifo, "a-link-to-a-device": _link_to_a_device,
+          "a-fifo-digest": _fifo_digest}
 # every damage under auto; under compiled one (the same path: the backends differ when the rebuild fails)
 CASES = [(damage, "auto") for damage in DAMAGE] + [("truncated", "compiled")]
 
@@ -262,3 +279,24 @@ def test_a_read_only_cache_folder_is_named_and_the_loop_still_compiled(built):
         for folder, _, _ in children.values():
             for path in [folder.parent, folder, folder / ".locks"]:
                 path.chmod(0o755)
+
+
+def test_the_cache_truncated_while_a_run_has_the_library_mapped_is_no_sigbus(built, tmp_path):
+    """The hostile re-check truncated the cached libraries 6 s into a verify: SIGBUS (135). What is
+    opened is a verified private copy, so the cache file changing under a run never reaches it."""
+    cache = _copy(built, "truncated-while-mapped")
+    script = tmp_path / "child.py"
+    run_twice = _CHILD.replace(
+        'else:\n    Y, _ = loop(z0, R)',
+        'else:\n    Y, _ = loop(z0, R)\n'
+        '    for f in (Path(sys.argv[3]) / "native").glob("*.so"):\n'
+        '        f.write_bytes(b"")  # the cache emptied under the mapped library\n'
+        '    Y, _ = loop(z0, R)').replace("import hashlib, sys", "import hashlib, sys\nfrom pathlib import Path")
+    assert run_twice.count("loop(z0, R)") == 2  # (the edit took)
+    script.write_text(run_twice)
+    env = {**os.environ, "FIMP_CACHE_DIR": str(cache), "CC": str(built.wrapper)}
+    child = subprocess.Popen([sys.executable, str(script), "a", "compiled", str(cache)], env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    code, out, err = _finish(child)
+    assert not _crash(code, err), _crash(code, err)
+    assert code == 0 and out == [built.a, built.clean], (code, out, err)
