@@ -470,6 +470,8 @@ def _cmd_fis_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from fuzzimp.design.identify import identify_contact, identify_motor, read_log
     from fuzzimp.reports.identify import write_identification
     from fuzzimp.reports.rundir import run_transaction
@@ -478,7 +480,13 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     log = read_log(args.data, spec, kind=args.kind.replace("-", "_"))
     with _claim(args.out):
         _progress(f"{log.kind.replace('_', '-')} log, {len(log.time)} rows: fitting")
-        fit = identify_motor(log, spec, _progress) if log.kind == "free_space" else identify_contact(log, spec)
+        try:
+            fit = identify_motor(log, spec, _progress) if log.kind == "free_space" else identify_contact(log, spec)
+        except np.linalg.LinAlgError as exc:  # values near overflow (1e300): the regressions cannot be solved
+            from fuzzimp.errors import SpecError
+
+            raise SpecError("--data", args.data, "a log whose values a least-squares fit can take (measured "
+                            "signals in their units, far from overflow)", f"the fit failed: {exc}") from None
         with run_transaction(args.out, command="identify") as stage:
             files = write_identification(stage, fit, log, spec, args.spec or "specs/default.toml (embedded)")
     _print_identification(fit)

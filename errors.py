@@ -11,6 +11,9 @@ import signal
 __all__ = ["SpecError", "FisFormatError", "SolverFailure", "RunFolderError", "CostLimitError", "RunInterrupted"]
 
 
+VALUE_SHOWN = 200  # characters of a rejected value a message shows
+
+
 class SpecError(ValueError):
     """A specification value (TOML key, dataclass field, CLI override) is invalid.
 
@@ -31,7 +34,12 @@ class SpecError(ValueError):
         self.value = value
         self.allowed = allowed
         self.hint = hint
-        message = f"{field} = {value!r} is invalid: expected {allowed}"
+        shown = repr(value)
+        if len(shown) > VALUE_SHOWN:  # a whole CSV row, a long text: the message stays one readable line
+            shown = f"{shown[:VALUE_SHOWN - 30]}... ({len(shown):,} characters)"
+        if len(hint) > 4 * VALUE_SHOWN:
+            hint = f"{hint[:4 * VALUE_SHOWN - 30]}... ({len(hint):,} characters)"
+        message = f"{field} = {shown} is invalid: expected {allowed}"
         if hint:
             message += f" ({hint})"
         super().__init__(message)

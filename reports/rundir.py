@@ -23,6 +23,7 @@ import fcntl
 import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
 import time
@@ -94,9 +95,10 @@ def read_manifest(folder: str | os.PathLike[str]) -> dict | None:
     return data
 
 
-# Folders a run writes, and what they hold: the files of FIMP_FILES at any depth below them
-# (``points/<law>-<k>/design.json``), never a manifest (a folder holding one is a run of its own).
+# Folders a run writes, and what they hold (a folder holding anything else, a manifest above all,
+# is not a run's: a run of its own or a user's): ``fimp design --pareto``'s point records.
 FIMP_FOLDERS = frozenset({"points"})
+FIMP_NESTED = re.compile(r"points/[a-z_]+-[0-9]+/design(\.infeasible)?\.json")
 
 
 def _walk(path: Path) -> Iterator[Path]:
@@ -146,7 +148,7 @@ def _foreign(path: Path) -> list[str]:
                 relative = inner.relative_to(path).as_posix()
                 if inner.is_dir() and not inner.is_symlink():
                     continue
-                ours = relative in listed or (name in FIMP_FOLDERS and inner.name in FIMP_FILES and not inner.is_symlink())
+                ours = relative in listed or (FIMP_NESTED.fullmatch(relative) is not None and not inner.is_symlink())
                 if not ours:
                     foreign.append(relative)
     return foreign

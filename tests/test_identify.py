@@ -510,3 +510,19 @@ def test_a_fit_that_converges_from_no_start_is_a_failed_run(tmp_path, capsys):
     assert code == 2
     assert "converged from none of the 2 starts" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_log_near_overflow_and_a_very_wide_row_are_clean_errors(tmp_path, capsys):
+    """From the hostile re-check: position = 1e300 x command was a LinAlgError traceback; a row of
+    10 million fields was echoed whole into the message (50 MB on stderr)."""
+    t = np.arange(0.0, 2.0, 0.001)
+    huge = tmp_path / "huge.csv"
+    huge.write_text("time,command,position\n" + "".join(f"{a},{np.sin(3 * a)},{1e300 * np.sin(3 * a)}\n" for a in t))
+    assert main(["identify", "--data", str(huge), "--out", str(tmp_path / "h")]) == 2
+    err = capsys.readouterr().err
+    assert "a log whose values a least-squares fit can take" in err and "Traceback" not in err
+    wide = tmp_path / "wide.csv"
+    wide.write_text("time,command,position\n" + ",".join(["1"] * 200_000) + "\n")
+    assert main(["identify", "--data", str(wide), "--out", str(tmp_path / "w")]) == 2
+    err = capsys.readouterr().err
+    assert "line 2" in err and "characters) is invalid" in err and len(err) < 2_000, len(err)

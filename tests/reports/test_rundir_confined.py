@@ -187,7 +187,7 @@ def test_a_users_run_nested_in_a_folder_is_never_deleted(tmp_path, capsys):
 def test_a_pareto_points_folder_a_run_wrote_is_replaced(tmp_path):
     """The nested rule still lets a run replace its own nested output, manifest or not."""
     out = tmp_path / "run"
-    _run(out, {"pareto.json": "{}", "points/pid-0/design.json": "{}", "points/pid-0/report.html": "x"})
+    _run(out, {"pareto.json": "{}", "points/pid-0/design.json": "{}", "points/fuzzy-3/design.infeasible.json": "x"})
     (out / MANIFEST).unlink()  # an older run: judged by the names alone
     _run(out, {"pareto.json": "[]"})
     assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "pareto.json"]
@@ -297,3 +297,14 @@ def test_certificate_check_holds_the_whole_folder_to_its_manifest(tmp_path, caps
                                       "(SHA-256 differs from manifest.json)"]
     (out / "report.html").write_text("a report drawn later is output, not evidence")
     assert len(evidence_problems(out)) == 1
+
+
+def test_without_a_manifest_a_points_folder_holds_only_design_records(tmp_path):
+    """The hostile re-check's `points/mine/verdict.json` (a fimp name, but not where a run writes it)."""
+    out = tmp_path / "run"
+    (out / "points" / "mine").mkdir(parents=True)
+    (out / "points" / "mine" / "verdict.json").write_text("precious")
+    with pytest.raises(RunFolderError, match="points/mine/verdict.json"):
+        with claim_run_folder(out):
+            pass
+    assert (out / "points" / "mine" / "verdict.json").read_text() == "precious"
