@@ -512,6 +512,7 @@ def test_a_fit_that_converges_from_no_start_is_a_failed_run(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")  # (the log's own squares: the point)
 def test_a_log_near_overflow_and_a_very_wide_row_are_clean_errors(tmp_path, capsys):
     """From the hostile re-check: position = 1e300 x command was a LinAlgError traceback; a row of
     10 million fields was echoed whole into the message (50 MB on stderr)."""
