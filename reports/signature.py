@@ -27,6 +27,7 @@ import binascii
 import dataclasses
 import getpass
 import hashlib
+import json
 import os
 import re
 import socket
@@ -36,27 +37,22 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from cryptography.exceptions import UnsupportedAlgorithm
+from cryptography.exceptions import InvalidSignature, UnsupportedAlgorithm
+from cryptography.hazmat.primitives import serialization
+from cryptography.hazmat.primitives.asymmetric import ed25519
 
-from fuzzimp.errors import RunFolderError, SpecError
-from fuzzimp.reports.rundir import MANIFEST, MANIFEST_SCHEMA, SIGNATURE, entry_problem, files_problems
-from fuzzimp.textfile import UnreadableFile, parse_json, read_json, read_text
+from fuzzimp.errors import SpecError
+from fuzzimp.reports.rundir import (MANIFEST, MANIFEST_SCHEMA, REPORT_OUTPUTS, SIGNATURE, entry_problem,
+                                    files_problems)
+from fuzzimp.textfile import MAX_JSON_BYTES, UnreadableFile, parse_json, read_json, read_text
 
 __all__ = ["SIGNATURE", "SIGNATURE_SCHEMA", "SigningKey", "SignatureStatus", "generate_key", "load_signing_key",
            "load_trusted_keys", "sign_folder", "check_signature", "fingerprint_of"]
 
 SIGNATURE_SCHEMA = "fimp.signature/1"
 _PREFIX = (SIGNATURE_SCHEMA + "\n").encode()
-_OUTPUTS = frozenset({"report.html", "report.pdf"})  # what a later `fimp report` may add or re-render
+_OUTPUTS = frozenset(REPORT_OUTPUTS)  # what a later `fimp report` may add or re-render
 PASSPHRASE = "FIMP_KEY_PASSPHRASE"
-
-
-def _crypto():
-    from cryptography.exceptions import InvalidSignature
-    from cryptography.hazmat.primitives import serialization
-    from cryptography.hazmat.primitives.asymmetric import ed25519
-
-    return serialization, ed25519, InvalidSignature
 
 
 def fingerprint_of(public_line: str) -> str:
@@ -67,7 +63,6 @@ def fingerprint_of(public_line: str) -> str:
 
 
 def _public_line(public_key, comment: str = "") -> str:
-    serialization, _, _ = _crypto()
     line = public_key.public_bytes(serialization.Encoding.OpenSSH, serialization.PublicFormat.OpenSSH).decode()
     return f"{line} {comment}".strip()
 
@@ -107,7 +102,6 @@ def generate_key(path: str | os.PathLike[str], comment: str | None = None) -> Si
     >>> Path(f"{key.path}.pub").read_text().split()[0], Path(f"{key.path}.pub").read_text().split()[2:]
     ('ssh-ed25519', ['press', '4'])
     """
-    serialization, ed25519, _ = _crypto()
     path = Path(path)
     public_path = Path(f"{path}.pub")
     for target in (path, public_path):
@@ -168,7 +162,6 @@ def load_signing_key(path: str | os.PathLike[str]) -> SigningKey:
     ...
     fuzzimp.errors.SpecError: --sign = '...signer.key' is invalid: expected a private key only its owner can read (mode 0644: run `chmod 600 ...signer.key`)
     """
-    serialization, ed25519, _ = _crypto()
     path = Path(path)
     try:
         data = read_text(path, max_bytes=64 << 10).encode("utf-8")  # a regular file only, never a FIFO or device
@@ -236,7 +229,6 @@ def load_trusted_keys(paths: Iterable[str | os.PathLike[str]]) -> dict[str, str]
     >>> sorted(load_trusted_keys([team])) == sorted([a.fingerprint, b.fingerprint])
     True
     """
-    serialization, ed25519, _ = _crypto()
     trusted: dict[str, str] = {}
     for path in paths:
         try:
@@ -269,8 +261,6 @@ def _short(text: str, limit: int = 48) -> str:
 
 def sign_folder(stage: str | os.PathLike[str], key: SigningKey) -> Path:
     """Sign the manifest just written into ``stage``: ``signature.json`` beside it."""
-    import json
-
     stage = Path(stage)
     manifest = (stage / MANIFEST).read_bytes()
     record = {"schema": SIGNATURE_SCHEMA, "algorithm": "ed25519", "public_key": key.public_line,
@@ -296,7 +286,6 @@ class SignatureStatus:
     fingerprint: str = ""
     signer: str = ""  # the public key line's comment
     added: tuple[str, ...] = ()  # reports added, re-rendered or removed after signing (not covered)
-    signed_command: str = ""
 
     def meets(self, trust_asked: bool) -> bool:
         """What a reader asking for trust (``--trust``) accepts: only ``trusted``; without trust
@@ -346,7 +335,6 @@ def check_signature(folder: str | os.PathLike[str], trusted: Mapping[str, str] |
     >>> print(check_signature(base / "run", trusted).line())
     SIGNATURE INVALID: verdict.json: its contents are not the ones this run wrote (SHA-256 differs from the signed manifest)
     """
-    serialization, ed25519, invalid_signature = _crypto()
     folder = Path(folder)
     path = folder / SIGNATURE
     if not path.exists() and not path.is_symlink():
@@ -381,7 +369,7 @@ def check_signature(folder: str | os.PathLike[str], trusted: Mapping[str, str] |
     manifest_bytes = record["manifest"].encode("utf-8")
     try:
         public.verify(base64.b64decode(record["signature"], validate=True), _PREFIX + manifest_bytes)
-    except (invalid_signature, binascii.Error, ValueError):
+    except (InvalidSignature, binascii.Error, ValueError):
         return SignatureStatus("invalid", f"the signature does not match the signed manifest for key {fingerprint}",
                                fingerprint, signer)
     try:
@@ -395,30 +383,32 @@ def check_signature(folder: str | os.PathLike[str], trusted: Mapping[str, str] |
     signed_files = manifest["files"]
     problems = files_problems(folder, signed_files, "the signed manifest", frozenset({MANIFEST, SIGNATURE}))
     held = [p for p in problems if p.split(":", 1)[0] not in _OUTPUTS or "symbolic link" in p]
-    command = str(manifest.get("command", ""))
     if held:
         more = f" (and {len(held) - 1} more)" if len(held) > 1 else ""
-        return SignatureStatus("invalid", held[0] + more, fingerprint, signer, (), command)
+        return SignatureStatus("invalid", held[0] + more, fingerprint, signer)
     added: tuple[str, ...] = ()
     outputs = sorted({p.split(":", 1)[0] for p in problems} & _OUTPUTS)
     current = _current_manifest(folder)
     if current != manifest_bytes:
         later = _later_report_problem(folder, current, manifest)
         if later:
-            return SignatureStatus("invalid", f"{MANIFEST}: {later}", fingerprint, signer, (), command)
+            return SignatureStatus("invalid", f"{MANIFEST}: {later}", fingerprint, signer)
         added = tuple(outputs)
     elif outputs:
-        return SignatureStatus("invalid", problems[0], fingerprint, signer, (), command)
+        return SignatureStatus("invalid", problems[0], fingerprint, signer)
     state = "valid" if trusted is None else "trusted" if fingerprint in trusted else "untrusted"
-    return SignatureStatus(state, "", fingerprint, signer, added, command)
+    return SignatureStatus(state, "", fingerprint, signer, added)
 
 
 def _current_manifest(folder: Path) -> bytes | None:
+    """The folder's manifest.json as bytes; None where it is not a readable regular UTF-8 file."""
     path = folder / MANIFEST
-    if path.is_symlink() or not path.is_file():
+    if path.is_symlink():
         return None
-    with open(path, "rb") as stream:
-        return stream.read(64 << 20)
+    try:
+        return read_text(path, max_bytes=MAX_JSON_BYTES).encode("utf-8")  # (UTF-8 round-trips byte for byte)
+    except UnreadableFile:
+        return None
 
 
 def _later_report_problem(folder: Path, current: bytes | None, signed: dict) -> str:
@@ -428,10 +418,10 @@ def _later_report_problem(folder: Path, current: bytes | None, signed: dict) -> 
     signature, and the folder's files match it."""
     expected = "neither the signed manifest nor one a later `fimp report` wrote over it"
     if current is None:
-        return f"missing; {expected}"
+        return f"missing, or not a readable UTF-8 file; {expected}"
     try:
         data = parse_json(current.decode("utf-8"), MANIFEST)
-    except (UnicodeDecodeError, UnreadableFile):
+    except UnreadableFile:
         return f"unreadable; {expected}"
     if not isinstance(data, dict) or not isinstance(data.get("files"), dict) or data.get("schema") != MANIFEST_SCHEMA:
         return f"not a {MANIFEST_SCHEMA} manifest; {expected}"
