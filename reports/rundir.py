@@ -95,9 +95,9 @@ def read_manifest(folder: str | os.PathLike[str]) -> dict | None:
     return data
 
 
-# Folders a run writes, and what they hold (a folder holding anything else, a manifest above all,
-# is not a run's: a run of its own or a user's): ``fimp design --pareto``'s point records.
-FIMP_FOLDERS = frozenset({"points"})
+# What a run writes below the top of its folder (anything else there, a manifest above all, is not
+# a run's: a run of its own or a user's): ``fimp design --pareto``'s point records
+# (reports.pareto.point_folder; tests/reports/test_rundir_confined.py holds the two together).
 FIMP_NESTED = re.compile(r"points/[a-z_]+-[0-9]+/design(\.infeasible)?\.json")
 
 
@@ -108,18 +108,19 @@ def _walk(path: Path) -> Iterator[Path]:
             yield Path(root) / name
 
 
-def links_in(path: str | os.PathLike[str]) -> list[str]:
-    """The symbolic links inside ``path`` (relative, ``a -> target``): a run folder holds none."""
+def links_in(path: str | os.PathLike[str]) -> list[tuple[str, str]]:
+    """The symbolic links inside ``path``, each (its path relative to ``path``, its target): a run
+    folder holds none."""
     path = Path(path)
     if path.is_symlink() or not path.is_dir():
         return []
-    return [f"{item.relative_to(path).as_posix()} -> {os.readlink(item)}" for item in _walk(path) if item.is_symlink()]
+    return [(item.relative_to(path).as_posix(), os.readlink(item)) for item in _walk(path) if item.is_symlink()]
 
 
 def refuse_links(path: Path, shown: Path | str) -> None:
     """Raise RunFolderError naming the links inside ``path``: fimp never follows, hashes or copies
     one (its target may be anywhere: another run, a secret, a 200 GiB file)."""
-    links = links_in(path)
+    links = [f"{name} -> {target}" for name, target in links_in(path)]
     if links:
         raise RunFolderError(f"{shown}: holds symbolic links ({_some(links)}); a run folder holds only its own "
                              "files and fimp never follows a link: replace each with the file itself or remove it")
@@ -498,8 +499,8 @@ def manifest_problems(folder: str | os.PathLike[str]) -> list[str]:
     if manifest is None:
         if (folder / MANIFEST).exists():
             return [f"{MANIFEST}: unreadable or not a {MANIFEST_SCHEMA} manifest"]
-        return [f"{link.split(' -> ')[0]}: a symbolic link (to {link.split(' -> ', 1)[1]}); a run folder holds none "
-                "and fimp never follows one" for link in links_in(folder)]
+        return [f"{name}: a symbolic link (to {target}); a run folder holds none and fimp never follows one"
+                for name, target in links_in(folder)]
     return files_problems(folder, manifest["files"], MANIFEST, frozenset({MANIFEST, SIGNATURE}))
 
 

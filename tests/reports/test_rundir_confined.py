@@ -186,6 +186,10 @@ def test_a_users_run_nested_in_a_folder_is_never_deleted(tmp_path, capsys):
 
 def test_a_pareto_points_folder_a_run_wrote_is_replaced(tmp_path):
     """The nested rule still lets a run replace its own nested output, manifest or not."""
+    from fuzzimp.reports.pareto import point_folder
+
+    for law, k, name in (("pid", 0, "design.json"), ("fuzzy", 12, "design.infeasible.json")):  # where pareto writes
+        assert rundir.FIMP_NESTED.fullmatch(f"{point_folder(law, k)}/{name}"), (law, k, name)
     out = tmp_path / "run"
     _run(out, {"pareto.json": "{}", "points/pid-0/design.json": "{}", "points/fuzzy-3/design.infeasible.json": "x"})
     (out / MANIFEST).unlink()  # an older run: judged by the names alone
