@@ -50,10 +50,9 @@ def _spec_of(args: argparse.Namespace):
     if getattr(args, "scheduler", None):
         overrides.append(f"compute.scheduler={json.dumps(args.scheduler)}")
     spec = load_spec(args.spec, overrides)
-    if spec.compute.scheduler.startswith("local:"):  # this machine's cap, before any work
-        from fuzzimp.executor import check_local_workers
+    from fuzzimp.executor import check_local_workers
 
-        check_local_workers(spec.compute.scheduler)
+    check_local_workers(spec.compute.scheduler)  # local:N beyond this machine's cap, before any work
     return spec
 
 
@@ -304,23 +303,20 @@ def _cmd_certificate_check(args: argparse.Namespace) -> int:
 
     if not os.path.isdir(args.run_dir):
         raise RunFolderError(f"{args.run_dir}: not a folder; expected a run folder written by `fimp verify`")
-    trusted = _trusted_keys(args)
     from pathlib import Path
 
-    from fuzzimp.reports.rundir import refuse_links
+    from fuzzimp.certificate import Finding
+    from fuzzimp.reports.rundir import evidence_problems, refuse_links
     from fuzzimp.reports.signature import check_signature
 
+    trusted = _trusted_keys(args)
     refuse_links(Path(args.run_dir), args.run_dir)  # never read through a link
-    from fuzzimp.reports.rundir import evidence_problems
-
     folder_problems = evidence_problems(args.run_dir)  # the whole folder against its manifest, as report reads it
     signature = check_signature(args.run_dir, trusted)
     try:
         findings = check_run(args.run_dir)
     except ValueError as exc:
         raise RunFolderError(str(exc)) from None
-    from fuzzimp.certificate import Finding
-
     findings = [Finding("manifest.json", False, problem) for problem in folder_problems] + findings
     for finding in findings:
         print(finding.line())

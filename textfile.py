@@ -72,15 +72,13 @@ def read_text(path: str | os.PathLike[str], *, encoding: str = "utf-8", max_byte
     ...
     fuzzimp.textfile.UnreadableFile: ...ok.txt: larger than 8 bytes, the most a file of this kind may hold
     """
-    name = os.fspath(path)
-    if not isinstance(name, str):
-        name = os.fsdecode(name)
+    name = os.fsdecode(os.fspath(path))
     try:
         # never blocks (a FIFO) and never reads a device (/dev/zero): only a regular file's bytes,
         # at most its size (or max_bytes) and one more
         fd = os.open(name, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
         try:
-            info = os.fstat(fd)
+            info = os.fstat(fd)  # (before a file object: io refuses a folder's descriptor with its own words)
             if stat.S_ISDIR(info.st_mode):
                 raise UnreadableFile(name, "a folder, not a file")
             if not stat.S_ISREG(info.st_mode):
@@ -280,11 +278,8 @@ def read_json(path: str | os.PathLike[str], *, max_depth: int = MAX_JSON_DEPTH, 
     ...
     fuzzimp.textfile.UnreadableJson: ...deep.json: larger than 10 bytes, the most a file of this kind may hold
     """
-    name = os.fspath(path)
-    if not isinstance(name, str):
-        name = os.fsdecode(name)
     try:
-        text = read_text(name, max_bytes=max_bytes)
+        text = read_text(path, max_bytes=max_bytes)
     except UnreadableFile as exc:
         raise UnreadableJson(exc.path, exc.reason) from None
-    return parse_json(text, name, max_depth=max_depth)
+    return parse_json(text, os.fsdecode(os.fspath(path)), max_depth=max_depth)
