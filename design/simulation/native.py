@@ -27,8 +27,8 @@ the lock, probed, and the rebuilt file opened, said in one line. If the rebuild 
 falls back to the VM with one line naming the file and both reasons, ``"compiled"`` is a
 SpecError naming them. A cache folder that cannot be written is said once, and the loops are
 built in a temporary folder of the process's own instead (still compiled). On a warm cache the
-checks cost a SHA-256 of each library opened (about 1 ms per 200 kB); the child probe (~0.1 s)
-runs only when a library is built. What is hashed is a private copy of the library, in a folder
+checks cost a SHA-256 and a copy of each library opened (1.4 ms for 1.1 MB); the child probe
+(~0.1 s) runs only when a library is built. What is hashed is a private copy of the library, in a folder
 of this process's own, and that copy is what is opened: a cache file changed after the check,
 or truncated while a run has it mapped (a SIGBUS), is never the one loaded; a link, FIFO or
 device under the key's name is never read. The digest guards against damage and mix-ups, not
@@ -360,24 +360,18 @@ def _sha256(path: Path) -> str:
         return hashlib.file_digest(handle, "sha256").hexdigest()
 
 
-def _check(library: Path, key: str) -> str:
-    """Why ``library`` is not to be loaded as entry ``key``: "" when it may be, :data:`_ABSENT`
-    when there is no library, else the reason (no digest, another entry's digest, a digest the
-    file does not have, a file that cannot be read).
+def _verified_copy(library: Path) -> tuple[str, Path | None]:
+    """Why ``library`` is not to be loaded ("" when it may be, :data:`_ABSENT` when there is none,
+    else the reason: no digest, another entry's digest, a digest the file does not have, a file
+    that cannot be read), and the library's bytes copied into this process's own folder when
+    they are the recorded ones: the copy is what is hashed and what is opened, so a cache file
+    changed after the check (or while this process runs: a truncated mapped file is a SIGBUS) is
+    never the one loaded. A link, FIFO or device is never read.
 
     The digest file ``<key>.so.sha256`` holds ``<sha256>  <key>.so`` (the ``sha256sum`` format)
     and is written only after the library passed its load probe (:func:`_probe`) and was renamed
     into place: a library whose bytes have the recorded digest is one that loaded cleanly.
     """
-    problem, _ = _verified_copy(library)
-    return problem
-
-
-def _verified_copy(library: Path) -> tuple[str, Path | None]:
-    """:func:`_check`'s reason, and the library's bytes copied into this process's own folder
-    when they are the recorded ones: the copy is what is hashed and what is opened, so a cache
-    file changed after the check (or while this process runs: a truncated mapped file is a
-    SIGBUS) is never the one loaded. A link, FIFO or device is never read."""
     try:
         info = os.lstat(library)
     except FileNotFoundError:
@@ -517,7 +511,7 @@ def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, fo
     compiled it meanwhile. Returns the path opened.
 
     A cached library is opened only when its bytes have the SHA-256 its digest file records for
-    this key (:func:`_check`): a truncated, altered or replaced file, or a missing digest, is an
+    this key (:func:`_verified_copy`): a truncated, altered or replaced file, or a missing digest, is an
     entry to rebuild, and a library that opens but names another entry (:func:`_load`) too. A
     rebuild says one line (the file and what was wrong with it).
 
