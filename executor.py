@@ -25,7 +25,8 @@ a task given up on, or no task finishing for ``compute.task_timeout`` seconds (e
 gone) raises :class:`~fuzzimp.errors.ClusterFailure`: the command exits 2 and writes nothing, never
 a verdict from a partial batch. So do a scheduler not reached within ``compute.connect_timeout``
 seconds and workers not there within ``compute.worker_timeout``; ``local:N`` beyond
-:func:`local_worker_cap` is refused with the spec. Every wait on a cluster honours SIGINT and
+:func:`local_worker_cap` is refused where the spec is used (the CLI, before any work, and
+:func:`executor_for`; a recorded spec naming more still loads). Every wait on a cluster honours SIGINT and
 SIGTERM within a fraction of a second, and an interrupted command kills the workers it started.
 """
 
@@ -436,7 +437,7 @@ class DaskExecutor:
                             "pip install distributed") from None
         import multiprocessing
 
-        check_local_workers(address)  # the spec refused it already; not an address from elsewhere
+        check_local_workers(address)  # (the CLI refused it already; a library caller or a DaskExecutor made directly not)
         self.cluster: Any = None
         self.client: Any = None
         self._closing: Any = None  # the thread closing the local cluster after an abort
