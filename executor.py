@@ -437,7 +437,7 @@ class DaskExecutor:
                             "pip install distributed") from None
         import multiprocessing
 
-        check_local_workers(address)  # (the CLI refused it already; a library caller or a DaskExecutor made directly not)
+        check_local_workers(address)  # (the CLI has; a library caller may not have)
         self.cluster: Any = None
         self.client: Any = None
         self._closing: Any = None  # the thread closing the local cluster after an abort
