@@ -40,12 +40,9 @@ Names are imported on first use, so ``import fuzzimp`` stays cheap.
 
 from __future__ import annotations
 
-from importlib import import_module, metadata
+from importlib import import_module
 
-try:
-    __version__ = metadata.version("fuzzimp")
-except metadata.PackageNotFoundError:  # a checkout used without installing it
-    __version__ = "0+unknown"
+from fuzzimp.version import __version__
 
 _API = {
     "load_spec": "fuzzimp.specs",

@@ -53,7 +53,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from fuzzimp import __version__ as TOOL_VERSION
+from fuzzimp.version import __version__ as TOOL_VERSION
 from fuzzimp.errors import RunFolderError
 from fuzzimp.textfile import UnreadableFile, read_json, shortened
 from fuzzimp.design.optimisation.objective import CaseResult

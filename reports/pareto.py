@@ -38,7 +38,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fuzzimp import __version__ as TOOL_VERSION
+from fuzzimp.version import __version__ as TOOL_VERSION
 from fuzzimp.design.optimisation.pareto import Front
 from fuzzimp.design.requirements import goal
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping

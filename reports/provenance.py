@@ -7,7 +7,7 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
-from fuzzimp import __version__ as TOOL_VERSION  # one source: the package metadata
+from fuzzimp.version import __version__ as TOOL_VERSION  # one source: the package metadata
 
 __all__ = ["TOOL_VERSION", "environment", "PACKAGES"]
 

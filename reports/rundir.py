@@ -31,7 +31,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from fuzzimp import __version__
+from fuzzimp.version import __version__
 from fuzzimp.errors import RunFolderError
 from fuzzimp.interrupts import deferred, interrupt_of
 from fuzzimp.textfile import read_json

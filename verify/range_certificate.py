@@ -433,7 +433,7 @@ def _source_digest() -> str:
     the process runs)."""
     import inspect
 
-    from fuzzimp import __version__
+    from fuzzimp.version import __version__
 
     digest = hashlib.sha256(__version__.encode())
     for module in _method_modules():

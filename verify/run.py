@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fuzzimp import __version__ as TOOL_VERSION
+from fuzzimp.version import __version__ as TOOL_VERSION
 from fuzzimp.design.model.damping import fuzzy_record
 from fuzzimp.design.model.loop import OUTPUT_NAMES, loop_structure
 from fuzzimp.design.optimisation.optimise import Design, PostCheck
