@@ -14,7 +14,9 @@ the driver, the compiler (path and ``--version``), the flags and the CasADi vers
 building one entry at once take turns on a lock file: the first compiles, the others wait and
 load its library; it is compiled to a private temporary file and renamed into place (atomic), so
 a reader never loads a half-written library. The compiler is ``$CC``, else ``cc``, else ``gcc``; with none (or a failing build),
-``backend = "auto"`` falls back to the VM with one line on stderr, and ``"compiled"`` is an error.
+``backend = "auto"`` falls back to the VM with one note (:func:`fuzzimp.notices.note`: the command's
+progress callback, else a logged warning), and ``"compiled"`` is an error. Compiling says so
+through :func:`fuzzimp.notices.progress`; nothing here prints.
 
 A cached file is not trusted: beside each library, ``<key>.so.sha256`` holds its SHA-256 and
 its name (``sha256sum`` format), written only after the new library loaded cleanly in a child
@@ -60,6 +62,7 @@ import numpy as np
 from fuzzimp.design.codegen.controller import inline_min_max
 from fuzzimp.design.model.loop import LoopStructure, closed_loop_step
 from fuzzimp.design.simulation.lanes import LANE_CFLAGS, UnsupportedStep, lane_source
+from fuzzimp import notices
 from fuzzimp.errors import SpecError
 from fuzzimp.textfile import UnreadableFile, read_text
 
@@ -544,8 +547,8 @@ def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, fo
             where = _private_folder()
             if not _UNWRITABLE_SAID:
                 _UNWRITABLE_SAID.append(str(folder))
-                print(f"note: the cache folder {folder} is not writable ({exc.strerror or exc}); compiled loops "
-                      f"are built in {where} for this process only", file=sys.stderr, flush=True)
+                notices.note(f"the cache folder {folder} is not writable ({exc.strerror or exc}); compiled loops "
+                             f"are built in {where} for this process only")
             return _build(units, key, compiler, where, what, private=True)
         problem, copy = _verified_copy(library)  # again: another process may have built it meanwhile
         if not problem:
@@ -555,7 +558,7 @@ def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, fo
                 problem = str(exc)
         t0 = time.perf_counter()
         if problem == _ABSENT:
-            print(f"  ... compiling {what} to C (first use; cached in {folder})", file=sys.stderr, flush=True)
+            notices.progress(f"compiling {what} to C (first use; cached in {folder})")
         try:
             so_file = _compile(units, key, compiler, tmp)
             found = _probe(so_file, key)
@@ -577,10 +580,10 @@ def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, fo
             raise (type(exc) if isinstance(exc, _BuildFailed) else _BuildFailed)(
                 f"the cached library {library} is bad ({problem}) and rebuilding it failed: {exc}") from None
         if problem == _ABSENT:
-            print(f"  ... compiled in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+            notices.progress(f"compiled {what} in {time.perf_counter() - t0:.1f} s")
         else:
-            print(f"  ... the cached library {library} was bad ({problem}): rebuilt {what} in "
-                  f"{time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+            notices.note(f"the cached library {library} was bad ({problem}): rebuilt {what} in "
+                         f"{time.perf_counter() - t0:.1f} s")
     return loaded
 
 
@@ -661,8 +664,8 @@ def _fallback(backend: str, exc: OSError) -> None:
         raise SpecError("compute.backend", backend, "a working C compiler ($CC, cc or gcc)", str(exc)) from None
     if not _FALLBACK_SAID:
         _FALLBACK_SAID.append(str(exc))
-        print(f"note: using CasADi's virtual machine for rollouts ({exc}); set compute.backend = \"vm\" "
-              "to choose it explicitly", file=sys.stderr, flush=True)
+        notices.note(f"using CasADi's virtual machine for rollouts ({exc}); set compute.backend = \"vm\" "
+                     "to choose it explicitly")
     return None
 
 
@@ -708,8 +711,7 @@ def _loop_library(scalar: str, lane: str | None, backend: str, what: str) -> Pat
         except _LaneBuildFailed as exc:  # the scalar unit compiled: it may build alone
             if not _LANES_SAID:
                 _LANES_SAID.append(str(exc))
-                print(f"note: the lockstep (vector) step did not build ({exc}); "
-                      "runs are rolled one at a time", file=sys.stderr, flush=True)
+                notices.note(f"the lockstep (vector) step did not build ({exc}); runs are rolled one at a time")
         except OSError as exc:  # nothing to gain from the scalar unit alone
             return _fallback(backend, exc)
     return _library([("#define FIMP_NO_LANES\n" + scalar, cflags(scalar))], backend, what)
