@@ -30,7 +30,7 @@ import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-__all__ = ["UNIT", "quantity", "unit_of", "number", "with_unit", "shorten", "fields_repr", "fields_html",
+__all__ = ["UNIT", "DIGITS", "quantity", "unit_of", "number", "with_unit", "shorten", "describe", "fields_repr", "fields_html",
            "table_html", "status_html", "PASS", "FAIL"]
 
 UNIT = "unit"  # the dataclass field metadata key of a field's unit
@@ -77,6 +77,18 @@ def shorten(text: str, limit: int) -> str:
     return text if len(text) <= limit else text[:limit - 1] + "…"
 
 
+def describe(value: Any) -> str:
+    """What a container holds, without its contents: ``array (3, 5000)``, ``12 entries: a, b, …``."""
+    shape = getattr(value, "shape", None)
+    if shape is not None:
+        return f"array {tuple(shape)}"
+    if isinstance(value, dict):
+        return f"{len(value)} entries: " + shorten(", ".join(map(str, value)), 80)
+    if isinstance(value, (list, tuple)):
+        return f"{type(value).__name__} of {len(value)}"
+    return type(value).__name__
+
+
 def _shown(obj: Any) -> Iterable[dataclasses.Field]:
     return (f for f in dataclasses.fields(obj) if f.repr)
 
@@ -111,10 +123,10 @@ class Markup:
         self.attributes = f' style="{html.escape(style)}"' if style else ""
 
 
-def status_html(passed: bool) -> Markup:
-    """A PASS (green) or FAIL (red) cell."""
+def status_html(passed: bool, note: str = "") -> Markup:
+    """A PASS (green) or FAIL (red) cell, with an optional note: ``PASS (marginal)``."""
     word = PASS if passed else FAIL
-    return Markup(word, _STATUS_STYLE[word])
+    return Markup(f"{word} ({note})" if note else word, _STATUS_STYLE[word])
 
 
 def table_html(rows: Iterable[Sequence[Any]], header: Sequence[str] = (), caption: str = "") -> str:

@@ -115,7 +115,8 @@ class Loads:
     SECTION: ClassVar[str] = "loads"
     gravity_torque: float = quantity(0.0, "N m")  # constant, or amplitude of m g l cos(θ)
     gravity_mode: str = "constant"  # "constant" | "cosine"
-    viscous_friction: float = quantity(0.0, "N m s/rad")  # at the output shaft: reflected by n^2 (physical), added to b (seed)
+    # at the output shaft: reflected by n^2 (physical), added to b (seed)
+    viscous_friction: float = quantity(0.0, "N m s/rad")
     coulomb_friction: float = quantity(0.0, "N m")  # T_c in T_c tanh(ω/ω_s)
     friction_smoothing: float = quantity(0.01, "rad/s")  # ω_s  velocity scale of the smooth Coulomb law
 
@@ -268,7 +269,8 @@ class Goals:
     SECTION: ClassVar[str] = "goals"
     max_overshoot_pct: float = quantity(20.0, "%")  # of T_d
     settling_time: float = quantity(3.0, "s")  # into ±2 % of T_d, from first contact
-    steady_state_error: float = quantity(0.001, "N m")  # |T* − T_d|: the final value the press settles to (finite press: at its end)
+    # |T* − T_d|: the final value the press settles to (finite press: at its end)
+    steady_state_error: float = quantity(0.001, "N m")
     peak_torque: float = quantity(0.075, "N m")
     iae: float = quantity(0.05, "N m s")  # ∫|T_L − T_d| dt over the press phase
     # time without contact force (θ <= θ_e or T_L = 0) after first contact, over the whole press
@@ -480,7 +482,8 @@ class Compute:
     scheduler: str = ""  # "tcp://host:8786", "local:N" (N local worker processes); "" = $DASK_SCHEDULER_ADDRESS or none
     task_timeout: float = quantity(600.0, "s")  # a cluster batch fails when no task finishes for this long
     connect_timeout: float = quantity(10.0, "s")  # reaching the scheduler (and its answer) takes at most this long
-    worker_timeout: float = quantity(60.0, "s")  # waiting for its workers (local:N: all N; an address: one) at most this long
+    # waiting for its workers (local:N: all N; an address: one) at most this long
+    worker_timeout: float = quantity(60.0, "s")
     # false: the range certificate replays only a fresh run's own cells from the cache (every inequality
     # re-verified; the record is that run's to the bit). true: any earlier run's, and a near loop's
     # cells as the first cut (faster for a new design), but the cells recorded then depend on the cache
@@ -522,7 +525,8 @@ class Identification:
     multistart: int = 3  # IPOPT starts: the spec's values, then log-uniform draws within x/÷ 2 of them
     seed: int = 0
     max_iterations: int = 200
-    max_relative_error: float = 0.01  # fraction; identified: standard error at most this fraction (so within 3 % at 3 errors)
+    # fraction; identified: standard error at most this fraction (so within 3 % at 3 errors)
+    max_relative_error: float = 0.01
     command_limit: float = quantity(0.0, "command units")  # |command| at or above it is saturated; 0 = pid.output_limit
     command_delay_samples: int = 0  # rows between a logged command and the axis receiving it
     confidence: float = 0.95  # of the contact stiffness and damping intervals

@@ -34,6 +34,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from fuzzimp.design.display import DIGITS, fields_html, fields_repr, quantity
 from fuzzimp.design.simulation.simulate import TimeResponse
 from fuzzimp.design.simulation.tail import invalid_tail
 
@@ -117,28 +118,46 @@ def step_info(time: np.ndarray, signal: np.ndarray, target: float, *, start_valu
     )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, repr=False)
 class ForceMetrics:
-    """Force-tracking metrics of one closed-loop run over the whole press (torques in N m, times in s)."""
+    """Force-tracking metrics of one closed-loop run over the whole press, each field with its unit.
 
-    env_stiffness: float
-    target_torque: float
-    contact_time: float  # first instant with θ > θ_e (nan: never touched)
-    overshoot_pct: float  # largest torque above T_d over the whole press, % of T_d
-    peak_torque: float  # largest torque of the run and of its future
-    impact_peak: float  # largest torque within IMPACT_WINDOW of first contact
-    rise_time: float
-    settling_time: float  # from the press start to the last instant outside ±2 % (future included)
-    steady_state_error: float  # T* − T_d: the final value (finite press: the error when it ends)
-    iae: float  # over the simulated press
-    ise: float
-    contact_loss_time: float  # [s] without contact force after first contact, whole press (nan: future unknown)
-    release_time: float  # from the end of the press phase to loss of contact (retract), else nan
-    final_torque: float = math.nan  # T*, the limit of the contact torque [N m]
-    window_error: float = math.nan  # T − T_d at the last simulated press sample [N m]
-    certified_time: float = math.nan  # [s] from which the Lyapunov bound covers the future
+    The repr and the notebook's table show each metric with its unit (6 significant digits; the
+    fields hold every digit).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.simulation.simulate import simulate
+    >>> from fuzzimp.specs import load_spec
+    >>> repr(force_metrics(simulate(load_spec(None))))[:72]
+    'ForceMetrics(env_stiffness=10 N m/rad, target_torque=0.05 N m, contact_t'
+    """
+
+    env_stiffness: float = quantity(unit="N m/rad")  # K_e of the run
+    target_torque: float = quantity(unit="N m")  # T_d
+    contact_time: float = quantity(unit="s")  # first instant with θ > θ_e (nan: never touched)
+    overshoot_pct: float = quantity(unit="%")  # largest torque above T_d over the whole press, % of T_d
+    peak_torque: float = quantity(unit="N m")  # largest torque of the run and of its future
+    impact_peak: float = quantity(unit="N m")  # largest torque within IMPACT_WINDOW of first contact
+    rise_time: float = quantity(unit="s")  # between the first crossings of 10 % and 90 % of T_d
+    settling_time: float = quantity(unit="s")  # from the press start to the last instant outside ±2 % (future included)
+    steady_state_error: float = quantity(unit="N m")  # T* − T_d: the final value (finite press: the error when it ends)
+    iae: float = quantity(unit="N m s")  # ∫|T_L − T_d| dt over the simulated press
+    ise: float = quantity(unit="N² m² s")  # ∫(T_L − T_d)² dt over the simulated press
+    # without contact force after first contact, whole press (nan: future unknown)
+    contact_loss_time: float = quantity(unit="s")
+    release_time: float = quantity(unit="s")  # from the end of the press phase to loss of contact (retract), else nan
+    final_torque: float = quantity(math.nan, "N m")  # T*, the limit of the contact torque
+    window_error: float = quantity(math.nan, "N m")  # T − T_d at the last simulated press sample
+    certified_time: float = quantity(math.nan, "s")  # from which the Lyapunov bound covers the future
     tail_status: str = ""  # "exact", "linearised", FINITE_PRESS, or "" when undefined
     tail_reason: str = ""  # why the whole-press metrics are undefined, else ""
+
+    def __repr__(self) -> str:
+        return fields_repr(self, DIGITS)
+
+    def _repr_html_(self) -> str:
+        return fields_html(self, f"ForceMetrics of a run at K_e = {self.env_stiffness:.4g} N m/rad")
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)

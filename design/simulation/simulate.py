@@ -47,9 +47,12 @@ __all__ = ["TimeResponse", "simulate", "simulate_batch", "initial_state", "rollo
            "ROLLOUT_BLOCK"]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, repr=False)
 class TimeResponse:
     """Sampled closed-loop signals. Arrays are (N,) for one run or (n_runs, N) for a batch.
+
+    Its repr and notebook table summarise it (runs, samples, sample time, stiffness, damping
+    law, tails) without the arrays; the table adds a single run's metrics (:func:`force_metrics`).
 
     Attributes
     ----------
@@ -91,6 +94,45 @@ class TimeResponse:
         fields = {name: getattr(self, name)[index] for name in OUTPUT_NAMES}
         return dataclasses.replace(self, env_stiffness=np.atleast_1d(self.env_stiffness)[index:index + 1],
                                    tails=self.tails[index:index + 1], **fields)
+
+    def summary(self) -> tuple[tuple[str, str], ...]:
+        """What the response holds, as (label, text) pairs: no array, nothing computed but ranges.
+
+        Examples
+        --------
+        >>> from fuzzimp.specs import load_spec
+        >>> dict(simulate(load_spec(None, ["scenario.duration=5"])).summary())["samples"]
+        '5000 at T_s = 0.001 s, t = 0 to 4.999 s'
+        """
+        time, stiffness, damping = self.time, np.atleast_1d(self.env_stiffness), np.atleast_2d(self.damping)
+        sample_time = f"T_s = {time[1] - time[0]:.6g} s, " if time.size > 1 else ""
+        statuses = [tail.status or "invalid" for tail in self.tails]
+        counted = (f"{statuses.count(s)} {s}" if len(statuses) > 1 else s for s in dict.fromkeys(statuses))
+        tails = ", ".join(counted) or "none (simulated with tails=False)"
+        constant = bool(np.all(np.ptp(damping, axis=1) == 0.0)) if damping.size else True
+        law = ("fixed B = " if constant else "B(k) varying within ") + _span(damping, "N m s/rad")
+        batch = " (of response.run(k))" if self.torque.ndim > 1 else ""
+        return (("runs", str(damping.shape[0])),
+                ("samples", f"{time.size} at {sample_time}t = {_span(time, 's', ' to ')}"),
+                ("K_e", _span(stiffness, "N m/rad")), ("damping law", law), ("whole-press tails", tails),
+                ("metrics", "fuzzimp.force_metrics(response)" + batch),
+                ("plot", "fuzzimp.reports.notebook.plot_response(response)"))
+
+    def __repr__(self) -> str:
+        return "TimeResponse(" + "; ".join(f"{label}: {text}" for label, text in self.summary()) + ")"
+
+    def _repr_html_(self) -> str:
+        from fuzzimp.design.display import table_html
+        from fuzzimp.design.simulation.metrics import force_metrics
+
+        table = table_html(self.summary(), caption="TimeResponse")
+        return table + (force_metrics(self)._repr_html_() if self.torque.ndim == 1 else "")
+
+
+def _span(values: np.ndarray, unit: str, between: str = "–") -> str:
+    """``"10 N m/rad"`` for one value, ``"1–100 N m/rad"`` for a range (finite values)."""
+    low, high = float(np.nanmin(values)), float(np.nanmax(values))
+    return f"{low:.6g} {unit}" if low == high else f"{low:.6g}{between}{high:.6g} {unit}"
 
 
 def initial_state(ref: Reference, n_runs: int = 1) -> np.ndarray:
