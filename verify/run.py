@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from fuzzimp.version import __version__ as TOOL_VERSION
+from fuzzimp.design.display import describe, shorten, table_html
 from fuzzimp.design.model.damping import fuzzy_record
 from fuzzimp.design.model.loop import OUTPUT_NAMES, loop_structure
 from fuzzimp.design.optimisation.optimise import Design, PostCheck
@@ -43,13 +44,31 @@ __all__ = ["VerificationRun", "certify_design", "verify", "TOOL_VERSION"]
 
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, repr=False)
 class VerificationRun:
-    """A verdict plus the time responses behind the sweep checks (for the report's plots)."""
+    """A verdict plus the time responses behind the sweep checks (for the report's plots).
+
+    Its repr is the verdict's summary and what the traces hold; its notebook table adds the
+    verdict's check table.
+    """
 
     verdict: Verdict
     traces: dict[str, Any] = field(default_factory=dict)
     fuzzy: dict[str, Any] | None = None  # design.model.damping.fuzzy_record of the verified spec
+
+    def summary(self) -> tuple[tuple[str, str], ...]:
+        """(label, text) pairs: the verdict's summary, each trace by shape, the fuzzy record, how to plot."""
+        failing = ", ".join(c.name for c in self.verdict.checks if not c.passed)
+        traces = tuple((f"traces[{name!r}]", describe(value)) for name, value in self.traces.items())
+        return (("verdict", self.verdict.summary() + (f" ({shorten(failing, 300)})" if failing else "")),
+                *traces, ("fuzzy record", "none" if self.fuzzy is None else describe(self.fuzzy)),
+                ("plot", "fuzzimp.reports.notebook.plot_sweep(run), plot_worst_cases(run)"))
+
+    def __repr__(self) -> str:
+        return "VerificationRun(" + ";\n  ".join(f"{label}: {text}" for label, text in self.summary()) + ")"
+
+    def _repr_html_(self) -> str:
+        return table_html(self.summary(), caption="VerificationRun") + self.verdict._repr_html_()
 
 
 def _forecast(spec: Spec, grid) -> float:

@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from fuzzimp.design.display import FAIL, PASS, shorten, status_html, table_html
+
 __all__ = ["Check", "Verdict", "SCHEMA", "to_jsonable", "MARGINAL_FRACTION", "is_marginal", "goal_check"]
 
 SCHEMA = "fimp.verdict/2"
@@ -76,9 +78,13 @@ def to_jsonable(value: Any) -> Any:
     return value
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, repr=False)
 class Check:
-    """One verification check and its evidence."""
+    """One verification check and its evidence.
+
+    Its repr and notebook table show the decision (value, comparison, limit, unit, margin, worst
+    case), never the evidence (``.evidence``, by key).
+    """
 
     name: str
     title: str
@@ -123,6 +129,36 @@ class Check:
                    evidence=dict(evidence or {}), lower_bound=lower_bound,
                    marginal=marginal and is_marginal(ok, float(value), float(limit)))
 
+    @property
+    def margin(self) -> float:
+        """Head-room between value and limit in the check's unit, positive inside the limit
+        (``limit − value`` for ``<=``/``<``, ``value − limit`` for ``>=``/``>``): presentation only."""
+        return self.limit - self.value if self.comparison in ("<=", "<") else self.value - self.limit
+
+    def margin_text(self) -> str:
+        """The margin with its unit, and as a share of a nonzero limit: ``+0.0323 N m s (+64.6 %)``."""
+        if not (math.isfinite(self.value) and math.isfinite(self.limit)):
+            return "—"
+        share = f" ({100.0 * self.margin / abs(self.limit):+.3g} %)" if self.limit else ""
+        return f"{self.margin:+.4g}" + (f" {self.unit}" if self.unit else "") + share
+
+    def row(self) -> tuple[Any, ...]:
+        """The check as a row of :data:`CHECK_COLUMNS` (what the notebook's tables show)."""
+        status = status_html(self.passed, "marginal" if self.passed and self.marginal else "")
+        return (self.name, status, self.value_text, self.comparison, f"{self.limit:.6g}", self.unit,
+                self.margin_text(), self.worst_case, self.reason)
+
+    def __repr__(self) -> str:
+        worst = f", worst case {shorten(self.worst_case, 80)}" if self.worst_case else ""
+        reason = f", reason: {shorten(self.reason, 200)}" if self.reason else ""
+        keys = shorten(", ".join(map(str, self.evidence)), 120) or "none"
+        return (f"Check({self.name}: {PASS if self.passed else FAIL}{' (marginal)' if self.marginal else ''}, "
+                f"{self.value_text} {self.comparison} {self.limit:.6g}{' ' + self.unit if self.unit else ''}, "
+                f"margin {self.margin_text()}{worst}{reason}; evidence: {keys})")
+
+    def _repr_html_(self) -> str:
+        return table_html([self.row()], header=CHECK_COLUMNS, caption=f"Check {self.name}: {self.title}")
+
     def to_dict(self) -> dict[str, Any]:
         return to_jsonable({
             "name": self.name, "title": self.title, "passed": self.passed, "value": self.value,
@@ -132,9 +168,18 @@ class Check:
         })
 
 
-@dataclass(frozen=True, slots=True)
+CHECK_COLUMNS = ("check", "result", "value", "comparison", "limit", "unit", "margin", "worst case", "reason")
+REPR_CHECKS = 8  # failing checks a Verdict's repr lists one per line; the rest by name
+REPR_NAMES = 600  # characters of the names of the other checks in a Verdict's repr
+
+
+@dataclass(frozen=True, slots=True, repr=False)
 class Verdict:
-    """All checks of a verification run, failing checks first in :meth:`ordered`."""
+    """All checks of a verification run, failing checks first in :meth:`ordered`.
+
+    Its repr is the overall verdict with the failing checks; its notebook table is every check
+    (:data:`CHECK_COLUMNS`), failing first.
+    """
 
     checks: tuple[Check, ...]
     provenance: dict[str, Any] = field(default_factory=dict)
@@ -151,6 +196,30 @@ class Verdict:
             if c.name == name:
                 return c
         raise KeyError(name)
+
+    def summary(self) -> str:
+        """``"FAIL: 6 of 21 checks fail"`` (``"PASS: all 21 checks pass"``)."""
+        failed = sum(not c.passed for c in self.checks)
+        if self.passed:
+            return f"{PASS}: all {len(self.checks)} checks pass"
+        return f"{FAIL}: {failed} of {len(self.checks)} checks fail" if self.checks else f"{FAIL}: no checks"
+
+    def __repr__(self) -> str:
+        failing = [c for c in self.checks if not c.passed]
+        lines = [f"  {FAIL} {c.name}: {c.value_text} {c.comparison} {c.limit:.6g} {c.unit}".rstrip()
+                 + (f" at {shorten(c.worst_case, 40)}" if c.worst_case else "") for c in failing[:REPR_CHECKS]]
+        if len(failing) > REPR_CHECKS:
+            lines.append(f"  and {len(failing) - REPR_CHECKS} more failing: "
+                         + shorten(", ".join(c.name for c in failing[REPR_CHECKS:]), REPR_NAMES))
+        passing = [c.name for c in self.checks if c.passed]
+        if passing:
+            lines.append(f"  {PASS} ({len(passing)}): " + shorten(", ".join(passing), REPR_NAMES))
+        spec = str(self.provenance.get("spec_hash", "not recorded"))[:12]
+        return f"Verdict({self.summary()}; spec hash {spec}\n" + "\n".join(lines) + ")"
+
+    def _repr_html_(self) -> str:
+        caption = f"Verdict {self.summary()}"
+        return table_html([c.row() for c in self.ordered()], header=CHECK_COLUMNS, caption=caption)
 
     def to_dict(self) -> dict[str, Any]:
         return {"schema": SCHEMA, "passed": self.passed, "checks": [c.to_dict() for c in self.checks],
