@@ -226,12 +226,14 @@ def quick_design_problem(spec: Spec) -> Spec:
         spec.design, max_rounds=1, multistart=1, stiffness_samples=min(3, spec.design.stiffness_samples)))
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, repr=False)
 class Design:
     """Result of :func:`optimise`.
 
     ``warm`` (not compared, not shown) restarts the final NLP exactly: pass the Design, or its
-    ``design.json`` record, as ``optimise(..., warm_start=...)``.
+    ``design.json`` record, as ``optimise(..., warm_start=...)``. Its repr and notebook tables
+    show the parameters with their units, feasibility, the post-checks and the solver's
+    statistics, not the per-case goal tables (``.goals``, ``.baseline``).
 
     Attributes
     ----------
@@ -277,6 +279,43 @@ class Design:
     postchecks: tuple[PostCheck, ...] = ()
     baseline: tuple[CaseResult, ...] = ()
     warm: WarmStart | None = field(default=None, compare=False, repr=False)
+
+    def _parameter_rows(self) -> list[tuple[str, str, str]]:
+        from fuzzimp.design.spec import field_unit
+
+        return [(name, f"{float(value):.6g}", field_unit(name)) for name, value in self.parameters.items()]
+
+    def _postcheck_rows(self) -> list[tuple[str, str, str, str, str]]:
+        return [(p.name, "PASS" if p.passed else "FAIL", f"{p.value:.6g} {p.comparison} {p.limit:.6g}", p.where)
+                for p in self.postchecks]
+
+    def _solver_text(self) -> str:
+        st = self.stats
+        return (f"{st.solver} {st.status}, {st.iterations} iterations, {st.rounds} rounds, "
+                f"{st.multistart_runs} solves, {st.simulations} simulations, {st.wall_time:.3g} s")
+
+    def _verdict_text(self) -> str:
+        return "feasible" if self.feasible else "INFEASIBLE, violated: " + ", ".join(self.violated)
+
+    def __repr__(self) -> str:
+        from fuzzimp.design.display import shorten, with_unit
+
+        parameters = shorten(", ".join(f"{n} = {with_unit(v, u)}" for n, v, u in self._parameter_rows()), 800)
+        checks = shorten(", ".join(f"{n} {r} ({c})" for n, r, c, _ in self._postcheck_rows()), 400)
+        return (f"Design({self._verdict_text()}; objective {self.objective:.6g}; eq. 22 ratio {self.eq22_ratio:.4g};"
+                f"\n  parameters: {parameters};\n  post-checks: {checks or 'none'};\n  {len(self.samples)} samples, "
+                f"worst case {self.worst_case.case.label};\n  solver: {self._solver_text()})")
+
+    def _repr_html_(self) -> str:
+        from fuzzimp.design.display import table_html
+
+        overview = [("result", self._verdict_text()), ("objective", f"{self.objective:.6g}"),
+                    ("eq. 22 ratio (>= 1 meets it)", f"{self.eq22_ratio:.4g}"), ("samples", str(len(self.samples))),
+                    ("worst case", self.worst_case.case.label), ("solver", self._solver_text())]
+        return (table_html(overview, caption="Design")
+                + table_html(self._parameter_rows(), header=("parameter", "value", "unit"), caption="parameters")
+                + table_html(self._postcheck_rows(), header=("post-check", "result", "value", "where"),
+                             caption="post-checks"))
 
 
 @dataclass
