@@ -4,9 +4,9 @@ In contact, below saturation and with the latch closed, :func:`design.model.loop
 is affine in its state, so its Jacobian with respect to the state is the exact one-sample
 transition matrix of the real loop (plant + RK4 substeps, inner PID, admittance, ZOH,
 optional delay and force filter). No second model is written: the matrices come from
-``ca.jacobian`` of the same graph the simulator rolls.
-
-The contact latch is dropped from the state (it is constant once closed).
+``ca.jacobian`` of the same graph the simulator rolls, built once per loop structure in
+:mod:`fuzzimp.design.model.linearisation`, which also holds the states kept
+(:data:`LINEAR_STATES`: the contact latch is dropped, it is constant once closed).
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from fuzzimp.design.model.loop import (
     REFERENCE_NAMES,
     STATES,
     STATE_NAMES,
-    closed_loop_step,
     controller_step,
     loop_parameters,
     loop_structure,
@@ -40,6 +39,7 @@ from fuzzimp.design.model.loop import (
     rk4_substep,
     sampled_controller,
 )
+from fuzzimp.design.model.linearisation import LINEAR_INDICES, LINEAR_STATES, linearisation_view
 from fuzzimp.design.requirements import factor_parameters, scaled_plant
 from fuzzimp.design.spec import Spec
 
@@ -70,21 +70,12 @@ __all__ = [
     "inner_margins",
 ]
 
-LINEAR_STATES = tuple(n for n in STATE_NAMES if n != "engaged")
-_KEEP = np.array(STATES.indices(LINEAR_STATES))
 STIFFNESS_SEARCH_LIMIT = 100.0  # k_e,max search stops at this multiple of the range's upper end
 
 
-@functools.lru_cache(maxsize=16)
-def _jacobian_function(structure: LoopStructure) -> ca.Function:
-    step = closed_loop_step(structure)
-    x = ca.SX.sym("x", len(STATE_NAMES))
-    r = ca.SX.sym("r", len(REFERENCE_NAMES))
-    p = ca.SX.sym("p", len(PARAMETER_NAMES))
-    q = ca.SX.sym("q", step.size1_in(3))
-    x_next, _ = step(x, r, p, q)
-    jac = ca.jacobian(x_next, x)
-    return ca.Function("transition", [x, r, p, q], [jac], ["x", "r", "p", "q"], ["A"])
+def _transition_function(structure: LoopStructure) -> ca.Function:
+    """``(x, r, p, q) -> A`` over the whole state (the callers keep ``LINEAR_INDICES``)."""
+    return linearisation_view(structure, ("A",), name="transition")
 
 
 def operating_point(spec: Spec, env_stiffness: float) -> tuple[np.ndarray, np.ndarray]:
@@ -125,7 +116,7 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
         structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=float(stiffness.max()))
     n = stiffness.size
     if n == 0:
-        return np.empty((0, _KEEP.size, _KEEP.size))
+        return np.empty((0, LINEAR_INDICES.size, LINEAR_INDICES.size))
     p = np.repeat(loop_parameters(spec)[:, None], n, axis=1) if parameters is None else \
         np.array(parameters, float).reshape(len(PARAMETER_NAMES), n)
     p[PARAMETERS["env_stiffness"]], p[PARAMETERS["impedance_damping"]] = stiffness, damp
@@ -135,22 +126,22 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
     jac = _mapped_jacobian(structure, n)  # one call for all the points (each column as transition_matrix's)
     full = np.array(jac(x, r, p, np.zeros((jac.size1_in(3), n))))  # (m, m n): the matrices side by side
     m = full.shape[0]
-    return full.reshape(m, n, m).transpose(1, 0, 2)[:, _KEEP][:, :, _KEEP]
+    return full.reshape(m, n, m).transpose(1, 0, 2)[:, LINEAR_INDICES][:, :, LINEAR_INDICES]
 
 
 @functools.lru_cache(maxsize=64)
 def _mapped_jacobian(structure: LoopStructure, n: int) -> ca.Function:
-    return _jacobian_function(structure).map(n)
+    return _transition_function(structure).map(n)
 
 
 def transition_matrix(spec: Spec, structure: LoopStructure, env_stiffness: float, parameters):
     """A(K_e, p) at one stiffness (the latch dropped), for a parameter column of numbers (a DM)
     or of CasADi expressions (an MX: the design NLP's exact-stability rows): the same graph and
     operating point either way."""
-    jac = _jacobian_function(structure)
+    jac = _transition_function(structure)
     x, r = operating_point(spec, env_stiffness)
     A = jac(x, r, parameters, np.zeros(jac.size1_in(3)))
-    return A[_KEEP.tolist(), _KEEP.tolist()]
+    return A[LINEAR_INDICES.tolist(), LINEAR_INDICES.tolist()]
 
 
 def stiffness_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: float,
@@ -226,10 +217,10 @@ def box_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: 
     """
     from fuzzimp.design.model.polynomial import polynomial_tensor
 
-    jac = _jacobian_function(structure)
+    jac = _transition_function(structure)
     x, r, p, substitutions = _cell_inputs(spec, parameters, low, high, factors, 2)
     (C,) = polynomial_tensor(jac, [x, r, p, np.zeros(jac.size1_in(3))], substitutions, 1 + len(factors))
-    return C[..., _KEEP, :][..., _KEEP]
+    return C[..., LINEAR_INDICES, :][..., LINEAR_INDICES]
 
 
 def _cell_inputs(spec: Spec, parameters: np.ndarray, low: float, high: float,
@@ -329,8 +320,8 @@ def lifted_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, lo
     moved = {(3, entry): value for (_, entry), value in substitutions.items()}
     (S,) = polynomial_tensor(substep, [x[:PLANT_STATE_COUNT], 0.0, r[2], p], moved, m)
     # rows: the plant's states and the command, then the memory's kept states (each one further down in w)
-    rows = np.concatenate([np.arange(PLANT_STATE_COUNT + 1), 1 + _KEEP[PLANT_STATE_COUNT:]])
-    return G[..., rows, :][..., _KEEP], S
+    rows = np.concatenate([np.arange(PLANT_STATE_COUNT + 1), 1 + LINEAR_INDICES[PLANT_STATE_COUNT:]])
+    return G[..., rows, :][..., LINEAR_INDICES], S
 
 
 def box_point(sigma: Sequence[float], factors: Sequence[tuple[str, float, float]]) -> dict[str, float]:

@@ -6,8 +6,9 @@ axis is in contact, latched and unsaturated and the references are constant, one
 
     x[k] − x* = A^(k − K) (x[K] − x*),     T[k] = T* + c_T (x[k] − x*)
 
-with A the Jacobian of the simulation's own step graph (nothing re-derived) and x* its
-equilibrium. :func:`whole_press_tail` builds that model at the end of a simulated window;
+with A the Jacobian of the simulation's own step graph (nothing re-derived: the loop's one
+linearisation, :func:`design.model.linearisation.loop_linearisation`, whose states it keeps) and x*
+its equilibrium. :func:`whole_press_tail` builds that model at the end of a simulated window;
 :meth:`Tail.analyse` answers, for a target torque and a settling band, what the window cannot:
 
 * the **final value** T* (the steady-state force: a limit, not a window mean);
@@ -57,15 +58,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.model.loop import (
-    FIXED_DAMPING,
-    LoopStructure,
-    OUTPUTS,
-    PARAMETER_NAMES,
-    STATES,
-    STATE_NAMES,
-    closed_loop_step,
+from fuzzimp.design.model.linearisation import (
+    LINEAR_INDICES,
+    LINEAR_OUTPUTS,
+    linearisation_view,
+    loop_linearisation,
 )
+from fuzzimp.design.model.loop import FIXED_DAMPING, LoopStructure, OUTPUTS, PARAMETER_NAMES, STATES
 
 __all__ = [
     "BLOCK_SAMPLES",
@@ -94,24 +93,9 @@ NEWTON_TOLERANCE = 1e-11  # relative change of the state per Newton step at conv
 LYAPUNOV_DECREASE = -0.5  # max eig(Aᵀ P A − P) must be below this (it is −1 when P is exact)
 
 _ENGAGED = STATES["engaged"]
-_KEEP = np.array([i for i in range(len(STATE_NAMES)) if i != _ENGAGED])  # the latch is constant once closed
-_ROWS = ("torque", "position", "command")  # outputs whose future is tracked
-_ROW_INDEX = OUTPUTS.indices(_ROWS)
-_TORQUE, _POSITION, _COMMAND = range(3)
-
-
-@functools.lru_cache(maxsize=32)
-def _model(structure: LoopStructure) -> ca.Function:
-    """``(x, r, p, q) -> (x_next, rows, A, C)``: the step, the tracked outputs and their Jacobians."""
-    step = closed_loop_step(structure)
-    x = ca.SX.sym("x", step.size1_in(0))
-    r = ca.SX.sym("r", step.size1_in(1))
-    p = ca.SX.sym("p", step.size1_in(2))
-    q = ca.SX.sym("q", step.size1_in(3))
-    x_next, y = step(x, r, p, q)
-    rows = y[_ROW_INDEX]
-    return ca.Function("tail_model", [x, r, p, q], [x_next, rows, ca.jacobian(x_next, x), ca.jacobian(rows, x)],
-                       ["x", "r", "p", "q"], ["x_next", "rows", "A", "C"])
+# The outputs whose future is tracked are the linearisation's (C is their Jacobian), in its order
+_ROW_INDEX = OUTPUTS.indices(LINEAR_OUTPUTS)
+_TORQUE, _POSITION, _COMMAND = (LINEAR_OUTPUTS.index(name) for name in ("torque", "position", "command"))
 
 
 def tail_is_exact(structure: LoopStructure, parameters: np.ndarray) -> bool:
@@ -242,7 +226,7 @@ class Tail:
                  observed_torque: np.ndarray, witness_error: float = 0.0) -> "Tail":
         """The same model restarted at ``state`` (full, at ``start_time``), after samples the
         nonlinear loop simulated (``observed_*``)."""
-        deviation = (np.asarray(state, float) - self.equilibrium_state)[_KEEP]
+        deviation = (np.asarray(state, float) - self.equilibrium_state)[LINEAR_INDICES]
         return dataclasses.replace(
             self, deviation=deviation, start_time=float(start_time),
             observed_time=np.concatenate([self.observed_time, observed_time]),
@@ -409,15 +393,15 @@ def whole_press_tail(structure: LoopStructure, state: np.ndarray, reference: np.
     >>> tail.status, round(tail.final_torque, 8)  # T* = the force the press settles at
     ('exact', 0.05014985)
     """
-    model = _model(structure)
+    model = loop_linearisation(structure)
     P = {name: parameters[k] for k, name in enumerate(PARAMETER_NAMES)}
     surface, limit = float(reference[2]), float(P["output_limit"])
     exact = tail_is_exact(structure, parameters)
     x = np.asarray(state, float).copy()
 
     def evaluate(point):
-        x_next, rows, A, C = model(point, reference, parameters, law_parameters)
-        return (np.asarray(x_next, float).ravel(), np.asarray(rows, float).ravel(), np.asarray(A, float),
+        x_next, y, A, C = model(point, reference, parameters, law_parameters)
+        return (np.asarray(x_next, float).ravel(), np.asarray(y, float).ravel()[_ROW_INDEX], np.asarray(A, float),
                 np.asarray(C, float))
 
     _, rows, _, _ = evaluate(x)
@@ -426,7 +410,7 @@ def whole_press_tail(structure: LoopStructure, state: np.ndarray, reference: np.
         return invalid_tail(f"not in the linear regime at the end of the window ({where}); lengthen "
                             "scenario.duration")
     x[_ENGAGED] = 1.0
-    keep = _KEEP
+    keep = LINEAR_INDICES
     for _ in range(NEWTON_ITERATIONS):
         x_next, rows, A, C = evaluate(x)
         residual = (x_next - x)[keep]
@@ -488,17 +472,13 @@ def equilibrium_torque_function(structure: LoopStructure) -> ca.Function:
     NLP evaluates it at :func:`equilibrium_operating_point` with ``p`` as an expression of the
     design variables, which makes the steady-state goal an exact, differentiable row.
     """
-    step = closed_loop_step(dataclasses.replace(structure, damping_law=FIXED_DAMPING))
-    xs = ca.SX.sym("x", step.size1_in(0))
-    rs = ca.SX.sym("r", step.size1_in(1))
-    ps = ca.SX.sym("p", step.size1_in(2))
-    x_next_s, y_s = step(xs, rs, ps, ca.SX(0, 1))
-    affine = ca.Function("affine_step", [xs, rs, ps], [x_next_s, ca.jacobian(x_next_s, xs), y_s])
-    x = ca.MX.sym("x", step.size1_in(0))
-    r = ca.MX.sym("r", step.size1_in(1))
-    p = ca.MX.sym("p", step.size1_in(2))
+    affine = linearisation_view(dataclasses.replace(structure, damping_law=FIXED_DAMPING), ("x_next", "A", "y"),
+                                ("x", "r", "p"), name="affine_step")  # no q: the fixed-damping graph has none
+    x = ca.MX.sym("x", affine.size1_in(0))
+    r = ca.MX.sym("r", affine.size1_in(1))
+    p = ca.MX.sym("p", affine.size1_in(2))
     x_next, A, _ = affine(x, r, p)
-    keep = [int(k) for k in _KEEP]
+    keep = [int(k) for k in LINEAR_INDICES]
     # LAPACK LU with pivoting (the states span rad, A, V: a symbolic QR loses ~8 digits here)
     change = ca.solve(ca.MX.eye(len(keep)) - A[keep, keep], (x_next - x)[keep], "lapacklu", {})
     x_star = ca.vertcat(*[x[k] + change[keep.index(k)] if k in keep else x[k] for k in range(x.numel())])
