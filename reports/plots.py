@@ -33,11 +33,13 @@ __all__ = [
     "plot_lmi",
     "plot_membership_functions",
     "FIGURE_DPI",
+    "stiffness_norm",
 ]
 
 FIGURE_DPI = 110  # ~1100 px wide figures: sharp on a laptop, ~140 dpi at A4 text width
 WIDE = 10.0  # [in] figure width
 PASS_COLOUR, FAIL_COLOUR, LIMIT_COLOUR = "#1e7d45", "#b3261e", "#222222"
+STIFFNESS_CMAP = "viridis"  # colour = K_e in every figure of a stiffness grid
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,6 +104,13 @@ def _damping_varies(damping: np.ndarray | None) -> bool:
     return damping is not None and bool(np.any(np.ptp(damping, axis=1) > 0))
 
 
+def stiffness_norm(grid: np.ndarray) -> Normalize:
+    """The colour scale of a stiffness grid's traces: logarithmic over positive K_e, else linear."""
+    positive = grid[grid > 0]
+    return (LogNorm(positive.min(), max(positive.max(), positive.min() * 1.0001)) if positive.size == grid.size
+            else Normalize(grid.min(), grid.max()))
+
+
 def plot_force_responses(run: RunInputs) -> Plot | None:
     """Contact torque (and position, and B(k) if it varies) of every stiffness-grid simulation, overlaid.
 
@@ -126,10 +135,7 @@ def plot_force_responses(run: RunInputs) -> Plot | None:
         panels.append((run.traces["damping"], "damping B(k) [N m s/rad]"))
     fig, axes = plt.subplots(len(panels), 1, figsize=(WIDE, 2.6 * len(panels) + 1.2), sharex=True, squeeze=False)
     _layout(fig, right=0.75, hspace=0.12)
-    positive = grid[grid > 0]
-    norm = (LogNorm(positive.min(), max(positive.max(), positive.min() * 1.0001)) if positive.size == grid.size
-            else Normalize(grid.min(), grid.max()))
-    cmap = plt.get_cmap("viridis")
+    norm, cmap = stiffness_norm(grid), plt.get_cmap(STIFFNESS_CMAP)
     for ax, (values, ylabel) in zip(axes[:, 0], panels, strict=True):
         lines = LineCollection([np.column_stack([t, row]) for row in values], cmap=cmap, norm=norm, lw=0.9)
         lines.set_array(grid)
