@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 from fuzzimp import cli
-from fuzzimp.certificate import TIE_RTOL, check_run
+from fuzzimp.certificate import check_run
+from fuzzimp.certificate_claims import TIE_RTOL
 from fuzzimp.certificate_loop import LOOP_STATES, sampled_loop
 from fuzzimp.design.model.linear import LINEAR_STATES, box_point, lifted_cell, spectral_radii, transition_matrices
 from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_parameters, loop_structure
@@ -297,7 +298,7 @@ def test_a_spec_edited_to_another_integration_is_refused(honest, tmp_path):
 
 
 def test_the_refusal_names_the_entry_the_value_found_and_the_spec_s():
-    from fuzzimp.certificate import _tie, _tie_text
+    from fuzzimp.certificate_claims import _tie, _tie_text
 
     own = np.array([[[1.0, 2.0], [0.0, 4.0]]])
     found = own.copy()

@@ -233,7 +233,7 @@ def test_where_the_decay_cannot_be_proved_and_nothing_decays_slower_stability_al
 def test_the_checker_and_the_certificate_share_their_stability_rate():
     # certificate.py keeps its own copy (it must import without the toolkit's solvers); a drift
     # would make it demand a rate the certificate does not seek
-    from fuzzimp import certificate
+    from fuzzimp import certificate_cells as certificate  # the checker's rate lives with its cells
     from fuzzimp.verify import lmi
 
     assert certificate.STABILITY_RHO_GAP == lmi.STABILITY_RHO_GAP
