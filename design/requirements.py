@@ -9,9 +9,12 @@
   :func:`plant_draws` (the one Monte Carlo distribution: the verification's Monte Carlo and the
   design's worst-case search both draw from it) and :func:`tolerance_vertices` (every corner of
   the tolerance box);
-* **goals** — :data:`GOALS`: each ``[goals]`` entry, the metric of
-  :class:`~fuzzimp.design.simulation.metrics.ForceMetrics` that measures it, whether it is judged
-  on the magnitude, its unit and title; :func:`goal_value`;
+* **goals** — :data:`GOALS`: each ``[goals]`` entry as one :class:`Goal` record, every piece a
+  consumer needs (the metric of :class:`~fuzzimp.design.simulation.metrics.ForceMetrics` that
+  measures it, whether it is judged on the magnitude or over the whole press, its unit, title,
+  console label and report header, the keys of its search surrogate and NLP rows, which
+  :func:`check_goal_table` checks against the consumers' tables at import); :func:`goal_value`;
+  :data:`METRICS`, the label and unit of each metric a console prints;
 * **the PID's slow zero** — :func:`min_integral_gain`, the decay-rate floor the design keeps;
 * **the checks** — :func:`requirements`: every verification check's name, comparison and limit
   as a function of the spec. The checks decide with it, the design's post-checks too, and
@@ -31,16 +34,17 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import operator
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from fuzzimp.design.model.loop import PARAMETERS, loop_parameters
-from fuzzimp.design.spec import Spec
+from fuzzimp.design.spec import Goals, Spec
 
 __all__ = [
     "COMPARISONS",
@@ -53,6 +57,9 @@ __all__ = [
     "EQ22_SMOOTHING",
     "GOALS",
     "Goal",
+    "METRICS",
+    "Metric",
+    "check_goal_table",
     "INTEGRAL_ZERO_MARGIN",
     "LOWEST_DAMPING_FIELD",
     "LOWEST_DAMPING_PARAMETER",
@@ -333,16 +340,74 @@ def tolerance_vertices(spec: Spec, env_stiffness: Sequence[float], origin: str =
 # ----------------------------------------------------------------------------- goals
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, kw_only=True)
 class Goal:
-    """One ``[goals]`` entry: its limit field, the metric that measures it, its objective weight field."""
+    """One ``[goals]`` entry and every piece a consumer needs of it, in one record.
 
-    name: str  # field of Goals holding the limit
-    metric: str  # field of ForceMetrics
-    weight: str  # field of Goals holding the objective weight
+    Each consumer reads its piece here; the pieces that name an entry of a consumer's table
+    (``surrogate``, ``nlp_rows``) are checked against that table when the consumer is imported
+    (:func:`check_goal_table`), so a goal with a piece missing or unknown stops the import.
+
+    Attributes
+    ----------
+    name : str
+        Field of :class:`~fuzzimp.design.spec.Goals` holding the limit.
+    metric : str
+        Field of :class:`~fuzzimp.design.simulation.metrics.ForceMetrics` that measures it.
+    weight : str
+        Field of :class:`~fuzzimp.design.spec.Goals` holding its objective weight.
+    unit : str
+        Unit of the metric and the limit (``"N m"``); the console prints it after the value.
+    title : str
+        The goal in words, for check titles and reasons (``"force settling time (2 %)"``).
+    label : str
+        Its short console label (``"settling time"``), printed before the value and :attr:`unit`.
+    column : str
+        Its column in the report's table of goals per sample, shown as :attr:`header`.
+    whole_press : bool
+        Judged over the run's whole press (the simulated window and its closed-form future,
+        :mod:`fuzzimp.design.simulation.tail`), not only the window: the sweep's evidence then
+        records how far each run's future reaches.
+    surrogate : str
+        Key of its smooth surrogate in the worst-case search
+        (``_SURROGATES`` of :mod:`fuzzimp.design.optimisation.adversarial`).
+    nlp_rows : str
+        Key of the row builder that constrains it in the design NLP
+        (``_GOAL_ROWS`` of :mod:`fuzzimp.design.optimisation.transcription`; goals may share one).
+    absolute : bool
+        Judged on the metric's magnitude.
+    """
+
+    name: str
+    metric: str
+    weight: str
     unit: str
     title: str
-    absolute: bool = False  # judged on |metric|
+    label: str
+    column: str
+    whole_press: bool
+    surrogate: str
+    nlp_rows: str
+    absolute: bool = False
+
+    def __post_init__(self) -> None:
+        for piece in ("name", "metric", "weight", "unit", "title", "label", "column", "surrogate", "nlp_rows"):
+            if not isinstance(getattr(self, piece), str) or not getattr(self, piece):
+                raise ValueError(f"goal {self.name!r}: {piece} = {getattr(self, piece)!r} is invalid: expected a "
+                                 f"non-empty string (every goal carries every piece of its record)")
+        for flag in ("whole_press", "absolute"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ValueError(f"goal {self.name!r}: {flag} = {getattr(self, flag)!r} is invalid: expected a bool")
+        fields = {f.name for f in dataclasses.fields(Goals)}
+        for piece in ("name", "weight"):
+            if getattr(self, piece) not in fields:
+                raise ValueError(f"goal {self.name!r}: {piece} = {getattr(self, piece)!r} is not a field of "
+                                 f"[goals] (it has {', '.join(sorted(fields))})")
+
+    @property
+    def header(self) -> str:
+        """The report's column header: :attr:`column` and :attr:`unit` (``"settling [s]"``)."""
+        return f"{self.column} [{self.unit}]"
 
     def limit(self, goals) -> float:
         return float(getattr(goals, self.name))
@@ -355,21 +420,102 @@ class Goal:
 
 
 GOALS = (
-    Goal("max_overshoot_pct", "overshoot_pct", "overshoot_weight", "%", "force overshoot"),
-    Goal("settling_time", "settling_time", "settling_weight", "s", "force settling time (2 %)"),
-    Goal("steady_state_error", "steady_state_error", "steady_state_weight", "N m",
-         "steady-state force error |T_L − T_d|", absolute=True),
-    Goal("peak_torque", "peak_torque", "peak_weight", "N m", "peak contact torque"),
-    Goal("iae", "iae", "iae_weight", "N m s", "integral of absolute force error"),
-    Goal("max_contact_loss", "contact_loss_time", "contact_loss_weight", "s",
-         "time out of contact after first contact"),
+    Goal(name="max_overshoot_pct", metric="overshoot_pct", weight="overshoot_weight", unit="%",
+         title="force overshoot", label="overshoot", column="overshoot", whole_press=True,
+         surrogate="overshoot", nlp_rows="peak"),
+    Goal(name="settling_time", metric="settling_time", weight="settling_weight", unit="s",
+         title="force settling time (2 %)", label="settling time", column="settling", whole_press=True,
+         surrogate="settling", nlp_rows="settling"),
+    Goal(name="steady_state_error", metric="steady_state_error", weight="steady_state_weight", unit="N m",
+         title="steady-state force error |T_L − T_d|", label="steady-state error", column="steady-state error",
+         whole_press=True, surrogate="steady_state", nlp_rows="steady_state", absolute=True),
+    Goal(name="peak_torque", metric="peak_torque", weight="peak_weight", unit="N m",
+         title="peak contact torque", label="peak torque", column="peak torque", whole_press=True,
+         surrogate="peak", nlp_rows="peak"),
+    Goal(name="iae", metric="iae", weight="iae_weight", unit="N m s",
+         title="integral of absolute force error", label="IAE", column="IAE", whole_press=False,
+         surrogate="iae", nlp_rows="iae"),
+    Goal(name="max_contact_loss", metric="contact_loss_time", weight="contact_loss_weight", unit="s",
+         title="time out of contact after first contact", label="time out of contact", column="out of contact",
+         whole_press=True, surrogate="contact_loss", nlp_rows="contact"),
 )
-_GOALS = {g.name: g for g in GOALS}
+
+
+def _by_name(goals: Sequence[Goal]) -> dict[str, Goal]:
+    out: dict[str, Goal] = {}
+    for g in goals:
+        if g.name in out:
+            raise ValueError(f"two goals are called {g.name!r}: each [goals] entry has one record")
+        out[g.name] = g
+    return out
+
+
+_GOALS = _by_name(GOALS)
 
 
 def goal(name: str) -> Goal:
-    """The goal called ``name`` (KeyError if there is none)."""
-    return _GOALS[name]
+    """The goal called ``name``; KeyError naming it and the goals there are if there is none."""
+    try:
+        return _GOALS[name]
+    except KeyError:
+        raise KeyError(f"no goal is called {name!r} (the goals are {', '.join(_GOALS)})") from None
+
+
+def check_goal_table(piece: str, table: Collection[str], owner: str, goals: Sequence[Goal] | None = None) -> None:
+    """Every goal's ``piece`` (a field of :class:`Goal` naming an entry of a consumer's table) is a
+    key of ``table``, and every key of ``table`` is some goal's (``goals``: :data:`GOALS`): else
+    ImportError naming the goals and keys. A consumer calls it on its own table when it is
+    imported, so a goal added without its entry (or an entry left without its goal) stops the
+    import instead of being dispatched to another goal's entry.
+
+    Examples
+    --------
+    >>> check_goal_table("nlp_rows", {"peak", "settling", "steady_state", "iae", "contact"}, "the NLP")
+    >>> check_goal_table("surrogate", {"overshoot"}, "a search", GOALS[:1])
+    >>> check_goal_table("surrogate", {"overshoot"}, "a search", GOALS[:2])
+    Traceback (most recent call last):
+    ...
+    ImportError: a search has no entry for the goal(s) settling_time (surrogate 'settling'): ...
+    """
+    goals = GOALS if goals is None else goals
+    missing = [g for g in goals if getattr(g, piece) not in table]
+    unused = sorted(set(table) - {getattr(g, piece) for g in goals})
+    if missing:
+        raise ImportError(f"{owner} has no entry for the goal(s) {', '.join(g.name for g in missing)} "
+                          f"({', '.join(f'{piece} {getattr(g, piece)!r}' for g in missing)}): add one, or correct "
+                          f"the goal's {piece} (the entries are {', '.join(map(repr, table))})")
+    if unused:
+        raise ImportError(f"{owner} has entries no goal names as its {piece}: {', '.join(map(repr, unused))} "
+                          "(remove them, or name them in a goal's record)")
+
+
+@dataclass(frozen=True, slots=True)
+class Metric:
+    """A measured quantity of :class:`~fuzzimp.design.simulation.metrics.ForceMetrics` as a console
+    prints it: ``label``, the value of field ``name``, ``unit``."""
+
+    name: str  # field of ForceMetrics
+    label: str
+    unit: str
+
+
+def _goal_metric(name: str) -> Metric:
+    g = goal(name)
+    return Metric(g.metric, g.label, g.unit)
+
+
+# What `fimp simulate` prints of one run, in order: the goals' metrics with their goals' labels and
+# units, and the run's other quantities.
+METRICS = (
+    Metric("contact_time", "contact at", "s"),
+    _goal_metric("peak_torque"),
+    Metric("impact_peak", "impact peak", "N m"),
+    _goal_metric("max_overshoot_pct"),
+    _goal_metric("settling_time"),
+    _goal_metric("steady_state_error"),
+    Metric("final_torque", "final torque", "N m"),
+    _goal_metric("iae"),
+)
 
 
 def goal_value(metrics, g: Goal) -> float:

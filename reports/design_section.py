@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from fuzzimp.design.requirements import goal
 from fuzzimp.reports.document import FAIL, PASS, WARN, BulletList, Cell, Figure, Paragraph, Section, Table
 from fuzzimp.reports.formatting import NO_VALUE, as_float, format_value
 from fuzzimp.reports.plots import plot_fuzzy_surface, plot_membership_functions
@@ -240,9 +241,13 @@ def fuzzy_section(run: RunInputs) -> Section:
     return Section("fuzzy", "Fuzzy controller", tuple(blocks))
 
 
-_GOAL_HEADERS = {"max_overshoot_pct": "overshoot [%]", "settling_time": "settling [s]",
-                 "steady_state_error": "steady-state error [N m]", "peak_torque": "peak torque [N m]",
-                 "iae": "IAE [N m s]", "max_contact_loss": "out of contact [s]"}
+def _goal_header(name: str) -> str:
+    """The column header of a design.json goal: its record's (design.requirements.Goal.header);
+    a name no goal of this version has is shown as it is, marked, not passed off as a goal."""
+    try:
+        return goal(name).header
+    except KeyError:
+        return f"{name} (unknown goal)"
 
 
 def _short(label: Any) -> str:
@@ -298,6 +303,6 @@ def optimisation_section(run: RunInputs) -> Section | None:
     if goals and names:
         rows = tuple(tuple([Cell(_short(g.get("label"))), Cell(str(g.get("origin", "")))]
                            + [_goal_cell(g.get("goals", {}).get(n)) for n in names]) for g in goals)
-        blocks.append(Table("design-goals", ("sample", "origin", *(_GOAL_HEADERS.get(n, n) for n in names)), rows,
+        blocks.append(Table("design-goals", ("sample", "origin", *(_goal_header(n) for n in names)), rows,
                             (2.6, 1.6, *([5.8 / len(names)] * len(names)))))
     return Section("optimisation", "Design optimisation", tuple(blocks))

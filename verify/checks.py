@@ -75,8 +75,7 @@ __all__ = [
 
 SWEEP_METRICS = ("overshoot_pct", "settling_time", "steady_state_error", "peak_torque", "iae", "impact_peak",
                  "rise_time", "contact_time", "final_torque", "window_error", "certified_time", "contact_loss_time")
-# goals judged on the run's whole-press future (design.simulation.tail), not only on the simulated window
-WHOLE_PRESS_GOALS = ("max_overshoot_pct", "settling_time", "steady_state_error", "peak_torque", "max_contact_loss")
+
 
 def _workers(spec: Spec, fixed_damping: bool = False) -> int:
     """Processes for a sweep. On CasADi's VM: every core for the fuzzy law in MATLAB mode, whose
@@ -405,7 +404,7 @@ def check_response_sweep(spec: Spec, grid: np.ndarray, progress=None) -> tuple[l
                           f"{error:+.4g} N m from T_d, outside the ±{SETTLING_BAND:.0%} band")
         evidence = {"env_stiffness": grid, "values": values, "goal": goal,
                     "damping": "fuzzy" if spec.fuzzy.enabled else "fixed"}
-        if goal in WHOLE_PRESS_GOALS:
+        if g.whole_press:  # judged on the run's whole-press future (design.simulation.tail)
             evidence["horizon"] = horizon
             evidence["certified_time"] = table["certified_time"]
         if goal == "steady_state_error":

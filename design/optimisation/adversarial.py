@@ -26,9 +26,10 @@ sensitivities give exactly (a.e.):
   T_s, plus T_s (1 - T_min/T_d) with T_min the force's minimum after the first impact's peak (the
   gradient at the argmin): a press in contact climbs towards the bounce its dip is closest to.
 
-Each goal's surrogate is a record of :data:`_SURROGATES`; a goal of ``requirements.GOALS``
-without one is an import error, and asking for an unknown goal is a KeyError, never another
-goal's surrogate.
+Each goal's record (:class:`~fuzzimp.design.requirements.Goal`) names its surrogate, an entry of
+``_SURROGATES``; a goal of ``requirements.GOALS`` naming none of them is an import error
+(:func:`~fuzzimp.design.requirements.check_goal_table`), and a goal whose surrogate is unknown is a
+KeyError, never another goal's surrogate.
 
 Every point the search ends at is then **judged** like any other run: simulated with its
 whole-press tail and measured by :func:`design.simulation.metrics.force_metrics`, the metric the
@@ -61,6 +62,7 @@ from fuzzimp.design.requirements import (
     goal as requirement_goal,
     PlantCase,
     case_columns,
+    check_goal_table,
     factor_parameters,
     goal_value,
     tolerance_fields,
@@ -317,27 +319,27 @@ class _Surrogate:
     zero_limit_scale: Callable[[_Loop], float] | None = None
 
 
-_SURROGATES = {
-    "max_overshoot_pct": _Surrogate(_overshoot_surrogate),
-    "peak_torque": _Surrogate(_peak_surrogate),
+_SURROGATES = {  # by each goal's Goal.surrogate
+    "overshoot": _Surrogate(_overshoot_surrogate),
+    "peak": _Surrogate(_peak_surrogate),
     "iae": _Surrogate(_iae_surrogate),
-    "steady_state_error": _Surrogate(_steady_state_surrogate),
-    "settling_time": _Surrogate(_settling_surrogate),
-    "max_contact_loss": _Surrogate(_contact_loss_surrogate, lambda loop: loop.h),  # one sample out of contact
+    "steady_state": _Surrogate(_steady_state_surrogate),
+    "settling": _Surrogate(_settling_surrogate),
+    "contact_loss": _Surrogate(_contact_loss_surrogate, lambda loop: loop.h),  # one sample out of contact
 }
-_UNCOVERED = [g.name for g in GOALS if g.name not in _SURROGATES]
-if _UNCOVERED:  # a goal added to requirements.GOALS without a surrogate is an error here, at import
-    raise ImportError(f"design.optimisation.adversarial has no surrogate for the goal(s) {_UNCOVERED}: add one to "
-                      "_SURROGATES (a goal the search climbs by another goal's surrogate is not searched)")
+# A goal whose record names no surrogate of this table (or an entry no goal names) is an import error:
+# a goal the search climbs by another goal's surrogate is not searched
+check_goal_table("surrogate", _SURROGATES, "the worst-case search (design.optimisation.adversarial._SURROGATES)")
 
 
 def surrogate_of(goal: Goal) -> _Surrogate:
-    """The search's surrogate of ``goal``; KeyError naming the goal if it has none."""
+    """The search's surrogate of ``goal``, the one its record names; KeyError naming the goal if
+    this table has none (a goal built outside :data:`~fuzzimp.design.requirements.GOALS`)."""
     try:
-        return _SURROGATES[goal.name]
+        return _SURROGATES[goal.surrogate]
     except KeyError:
-        raise KeyError(f"the worst-case search has no surrogate for the goal {goal.name!r} (it has "
-                       f"{', '.join(_SURROGATES)})") from None
+        raise KeyError(f"the worst-case search has no surrogate {goal.surrogate!r} for the goal {goal.name!r} "
+                       f"(it has {', '.join(_SURROGATES)})") from None
 
 
 def _surrogate(goal: Goal, loop: _Loop, p: np.ndarray, T: np.ndarray, dT: np.ndarray) -> tuple[float, np.ndarray]:

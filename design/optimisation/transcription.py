@@ -81,6 +81,7 @@ from fuzzimp.design.requirements import (
     LOWEST_DAMPING_PARAMETER,
     PlantCase,
     case_columns,
+    check_goal_table,
     eq22_required_damping_smooth,
     law_kind,
     min_integral_gain,
@@ -391,10 +392,34 @@ class _SteadyState:
     reference_end: np.ndarray
 
 
-def _peak_rows(rows: _Rows, j: int, T: ca.MX, win: CaseWindows, sigma: ca.MX, lim: _Limits, band: float, N: int,
-               settings: NlpSettings) -> list[int]:
-    """Peak-torque epigraph rows and the peak/overshoot goal row on the slack; returns the samples."""
-    peak_idx = list(range(win.peak_start, win.settle_start)) + list(range(win.phase_end, N))
+@dataclass(frozen=True)
+class _Case:
+    """One case as its goals' row builders read it: the rows they add to, its index ``j``, its torque
+    (N samples), windows, press-phase error T − T_d, peak slack σ_j and parameter column, the band,
+    the limits and settings; ``slacks``: the objective's epigraph slack of a weighted overshoot
+    (``"overshoot"``) or steady-state error (``"sse"``), present only when weighted."""
+
+    rows: _Rows
+    j: int
+    T: ca.MX
+    win: CaseWindows
+    phase: ca.MX
+    sigma: ca.MX
+    parameters: ca.MX
+    band: float
+    N: int
+    lim: _Limits
+    settings: NlpSettings
+    steady: _SteadyState
+    slacks: Mapping[str, ca.MX]
+
+
+def _peak_rows(case: _Case) -> dict[str, object]:
+    """Peak-torque epigraph rows, the peak/overshoot goal row on the slack and a weighted
+    overshoot's epigraph; returns the samples (``peak_idx``)."""
+    rows, j, T, win, sigma, lim, band, settings = (case.rows, case.j, case.T, case.win, case.sigma, case.lim,
+                                                   case.band, case.settings)
+    peak_idx = list(range(win.peak_start, win.settle_start)) + list(range(win.phase_end, case.N))
     overshoot_cap = win.target * (1 + lim.overshoot / 100.0)
     if win.target + band > min(lim.peak, overshoot_cap):  # the band does not imply the peak goals
         peak_idx += list(range(win.settle_start, win.phase_end))
@@ -405,57 +430,82 @@ def _peak_rows(rows: _Rows, j: int, T: ca.MX, win: CaseWindows, sigma: ca.MX, li
     # The goal as one row on the slack (as a bound on σ it would be projected onto at the
     # start, moving the violation into every peak row: measured to stall IPOPT).
     rows.add("peak_goals", j, sigma, -ca.inf, min(lim.peak, overshoot_cap) / lim.peak)
-    return peak_idx
+    if "overshoot" in case.slacks:
+        overshoot = (sigma * lim.peak / win.target - 1.0) * 100.0 / lim.overshoot
+        rows.add("overshoot_epigraph", j, overshoot - case.slacks["overshoot"], -ca.inf, 0.0)
+    return {"peak_idx": peak_idx}
 
 
-def _settling_rows(rows: _Rows, j: int, T: ca.MX, win: CaseWindows, band: float, settings: NlpSettings) -> ca.MX:
-    """The force inside the band from contact + settling time to the press end; returns max |ratio|."""
+def _settling_rows(case: _Case) -> dict[str, object]:
+    """The force inside the band from contact + settling time to the press end; returns max |ratio|
+    (``band_ratio``)."""
+    win = case.win
     if win.phase_end <= win.settle_start:
-        return ca.MX(0.0)
-    ratio = (T[win.settle_start:win.phase_end] - win.target) / band
-    chunk, rho = settings.aggregate_chunk, settings.ks_sharpness
+        return {"band_ratio": ca.MX(0.0)}
+    ratio = (case.T[win.settle_start:win.phase_end] - win.target) / case.band
+    chunk, rho = case.settings.aggregate_chunk, case.settings.ks_sharpness
     if chunk:
-        rows.add("settling_band", j, ca.vertcat(chunked_max(ratio, chunk, rho), chunked_max(-ratio, chunk, rho)),
-                 -ca.inf, 1.0)
+        case.rows.add("settling_band", case.j, ca.vertcat(chunked_max(ratio, chunk, rho),
+                                                          chunked_max(-ratio, chunk, rho)), -ca.inf, 1.0)
     else:
-        rows.add("settling_band", j, ratio, -1.0, 1.0)
-    return ca.mmax(ca.fabs(ratio))
+        case.rows.add("settling_band", case.j, ratio, -1.0, 1.0)
+    return {"band_ratio": ca.mmax(ca.fabs(ratio))}
 
 
-def _steady_state_rows(rows: _Rows, j: int, phase: ca.MX, win: CaseWindows, parameters: ca.MX, lim: _Limits,
-                       band: float, steady: _SteadyState) -> ca.MX:
-    """The steady-state goal on the true steady state; returns T* − T_d (or the press-end error)."""
+def _steady_state_rows(case: _Case) -> dict[str, object]:
+    """The steady-state goal on the true steady state and a weighted error's epigraph; returns
+    T* − T_d (or the press-end error) as ``sse``."""
+    rows, j, lim, steady = case.rows, case.j, case.lim, case.steady
     if steady.whole_press:
         # The final value T* − T_d of the loop with these parameters (algebraic,
         # design.simulation.tail.equilibrium_torque_function), not the window's last samples;
         # the force must also settle inside the band, so T* must lie in it.
-        sse = steady.final_torque(steady.operating_point, steady.reference_end, parameters) - win.target
+        sse = steady.final_torque(steady.operating_point, steady.reference_end, case.parameters) - case.win.target
         rows.add("steady_state_error", j, sse / lim.sse, -1.0, 1.0)
-        rows.add("final_value_in_band", j, sse / band, -1.0, 1.0)
+        rows.add("final_value_in_band", j, sse / case.band, -1.0, 1.0)
     else:  # a finite press (retract): the error when it ends
-        sse = phase[phase.numel() - 1]
+        sse = case.phase[case.phase.numel() - 1]
         rows.add("steady_state_error", j, sse / lim.sse, -1.0, 1.0)
-    return sse
+    if "sse" in case.slacks:
+        e = case.slacks["sse"]
+        rows.add("sse_epigraph", j, ca.vertcat(sse / lim.sse - e, -sse / lim.sse - e), -ca.inf, 0.0)
+    return {"sse": sse}
 
 
-def _iae_row(rows: _Rows, j: int, phase: ca.MX, win: CaseWindows, lim: _Limits, settings: NlpSettings) -> ca.MX:
-    delta = settings.iae_smoothing * abs(win.target)
-    iae = _trapezoid(ca.sqrt(phase**2 + delta**2), lim.h)
-    rows.add("iae", j, iae / lim.iae, -ca.inf, 1.0)
-    return iae
+def _iae_row(case: _Case) -> dict[str, object]:
+    """The IAE goal on the smoothed trapezoid of |T − T_d| over the press; returns it (``iae``)."""
+    delta = case.settings.iae_smoothing * abs(case.win.target)
+    iae = _trapezoid(ca.sqrt(case.phase**2 + delta**2), case.lim.h)
+    case.rows.add("iae", case.j, iae / case.lim.iae, -ca.inf, 1.0)
+    return {"iae": iae}
 
 
-def _contact_rows(rows: _Rows, j: int, T: ca.MX, win: CaseWindows, lim: _Limits, settings: NlpSettings) -> None:
+def _contact_rows(case: _Case) -> dict[str, object]:
     """Contact held after the first impact (``goals.max_contact_loss = 0``): the soft minimum of
     T_k / T_d per chunk, from the first impact's peak to the press end, at least ``contact_floor``."""
-    if lim.contact_loss > 0.0 or not 0 <= win.hold_start < win.phase_end:
-        return
-    force = T[win.hold_start:win.phase_end] / abs(win.target)
+    win, settings = case.win, case.settings
+    if case.lim.contact_loss > 0.0 or not 0 <= win.hold_start < win.phase_end:
+        return {}
+    force = case.T[win.hold_start:win.phase_end] / abs(win.target)
     chunk, rho = settings.aggregate_chunk, settings.ks_sharpness
     if chunk:
-        rows.add("contact_hold", j, chunked_max(-force, chunk, rho), -ca.inf, -settings.contact_floor)
+        case.rows.add("contact_hold", case.j, chunked_max(-force, chunk, rho), -ca.inf, -settings.contact_floor)
     else:
-        rows.add("contact_hold", j, force, settings.contact_floor, ca.inf)
+        case.rows.add("contact_hold", case.j, force, settings.contact_floor, ca.inf)
+    return {}
+
+
+# Each goal's rows, by its record's Goal.nlp_rows, in the order they enter g (the order the goals
+# are listed in does not move a row). A goal naming none of these, or one no goal names, is an
+# import error: a goal without rows would be met by the NLP only by chance.
+_GOAL_ROWS: dict[str, Callable[[_Case], dict[str, object]]] = {
+    "peak": _peak_rows,
+    "settling": _settling_rows,
+    "steady_state": _steady_state_rows,
+    "iae": _iae_row,
+    "contact": _contact_rows,
+}
+check_goal_table("nlp_rows", _GOAL_ROWS, "the design NLP (design.optimisation.transcription._GOAL_ROWS)")
 
 
 def _eq22_rows(rows: _Rows, spec: Spec, stiffness: Sequence[float], parameter: Callable[[str], ca.MX],
@@ -504,9 +554,10 @@ def transcribe(spec: Spec, space: DesignSpace, cases: Sequence[PlantCase], windo
                progress=None, progress_every: int = 10, progress_label: str = "") -> Transcription:
     """Build the NLP for ``cases`` with windows fixed from a start simulation.
 
-    The rows per case come from one builder per goal (:func:`_peak_rows`,
-    :func:`_settling_rows`, :func:`_steady_state_rows`, :func:`_iae_row`, :func:`_contact_rows`)
-    and the objective's epigraph; then eq. (22) and the parameter rows; the module docstring lists them all.
+    The rows per case come from the row builders the goals' records name (``Goal.nlp_rows``, an
+    entry of ``_GOAL_ROWS``: :func:`_peak_rows`, :func:`_settling_rows`,
+    :func:`_steady_state_rows`, :func:`_iae_row`, :func:`_contact_rows`) and the objective's
+    epigraph; then eq. (22) and the parameter rows; the module docstring lists them all.
 
     Parameters
     ----------
@@ -560,25 +611,20 @@ def transcribe(spec: Spec, space: DesignSpace, cases: Sequence[PlantCase], windo
     for j, win in enumerate(windows):
         T = T_all[j * N:(j + 1) * N]
         band = SETTLING_BAND * abs(win.target) * lim.tight
-        peak_idx = _peak_rows(rows, j, T, win, sigma[j], lim, band, N, settings)
-        if sizes["overshoot"]:
-            overshoot = (sigma[j] * lim.peak / win.target - 1.0) * 100.0 / lim.overshoot
-            rows.add("overshoot_epigraph", j, overshoot - X[layout["overshoot"]][j], -ca.inf, 0.0)
-        band_ratio = _settling_rows(rows, j, T, win, band, settings)
         phase = T[win.phase_start:win.phase_end] - win.target
-        sse = _steady_state_rows(rows, j, phase, win, columns_u[j], lim, band, steady)
-        if sizes["sse"]:
-            e = X[layout["sse"]][j]
-            rows.add("sse_epigraph", j, ca.vertcat(sse / lim.sse - e, -sse / lim.sse - e), -ca.inf, 0.0)
-        iae = _iae_row(rows, j, phase, win, lim, settings)
-        _contact_rows(rows, j, T, win, lim, settings)
+        slacks = {name: X[layout[name]][j] for name in ("overshoot", "sse") if sizes[name]}
+        case = _Case(rows, j, T, win, phase, sigma[j], columns_u[j], band, N, lim, settings, steady, slacks)
+        built: dict[str, object] = {}
+        for build in _GOAL_ROWS.values():
+            built.update(build(case))
+        peak_idx, band_ratio, sse, iae = (built[name] for name in ("peak_idx", "band_ratio", "sse", "iae"))
         outside = 1.0 / (1.0 + ca.exp(-((phase / band) ** 2 - 1.0) / settings.settling_surrogate_width))
         settle_surrogate = lim.h * ca.sum1(outside) / lim.settling_time
         J = w["w_peak"] * sigma[j] + w["w_iae"] * iae / lim.iae + w["w_settling"] * settle_surrogate
         if sizes["overshoot"]:
-            J = J + w["w_overshoot"] * X[layout["overshoot"]][j]
+            J = J + w["w_overshoot"] * slacks["overshoot"]
         if sizes["sse"]:
-            J = J + w["w_sse"] * X[layout["sse"]][j]
+            J = J + w["w_sse"] * slacks["sse"]
         rows.add("objective_epigraph", j, J - gamma, -ca.inf, 0.0)
         peak_value = ca.mmax(T[peak_idx]) / lim.peak if peak_idx else ca.MX(0.0)
         per_case.append(ca.vertcat(peak_value, band_ratio, sse, iae, settle_surrogate))

@@ -17,7 +17,7 @@ import pytest
 
 from fuzzimp.design.optimisation.adversarial import SearchBox, surrogate_of, worst_case_search
 from fuzzimp.design.optimisation.space import apply_design
-from fuzzimp.design.requirements import Goal, PlantCase, case_columns, goal, plant_draws, stiffness_grid
+from fuzzimp.design.requirements import PlantCase, case_columns, goal, plant_draws, stiffness_grid
 from fuzzimp.design.simulation.simulate import simulate_batch
 from fuzzimp.design.spec import Spec
 from fuzzimp.verify.checks import check_monte_carlo, check_response_sweep
@@ -92,8 +92,8 @@ def test_the_search_climbs_from_a_held_press_to_a_bounce():
 
 
 def test_an_unknown_goal_has_no_surrogate():
-    with pytest.raises(KeyError, match="no_such_goal"):
-        surrogate_of(Goal("no_such_goal", "iae", "iae_weight", "N m s", "not a goal"))
+    with pytest.raises(KeyError, match="no_such_surrogate"):
+        surrogate_of(dataclasses.replace(goal("iae"), surrogate="no_such_surrogate"))
 
 
 def test_a_goal_without_a_surrogate_is_an_import_error():
@@ -102,8 +102,9 @@ def test_a_goal_without_a_surrogate_is_an_import_error():
     import subprocess
     import sys
 
-    code = ("import fuzzimp.design.requirements as r\n"
-            "r.GOALS = r.GOALS + (r.Goal('unsearched', 'iae', 'iae_weight', 'N m s', 'x'),)\n"
+    code = ("import dataclasses\n"
+            "import fuzzimp.design.requirements as r\n"
+            "r.GOALS = r.GOALS[:-1] + (dataclasses.replace(r.GOALS[-1], surrogate='unsearched'),)\n"
             "import fuzzimp.design.optimisation.adversarial\n")
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert run.returncode != 0
