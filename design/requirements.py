@@ -3,7 +3,8 @@
 * **eq. (22)** — :func:`eq22_required_damping` (the K_t-safe form the verdict reports) and
   :func:`eq22_required_damping_smooth` (the NLP's differentiable, never less conservative form);
 * **the lowest damping of a law** — :func:`lowest_damping` (B_min of an enabled fuzzy law, else
-  B_t), which eq. (22) is judged on, with its spec field and loop parameter;
+  B_t), which eq. (22) is judged on, with its spec field and loop parameter; the dampings the
+  exact stability is judged at (:func:`damping_extremes`) and the LMI's (:func:`lmi_dampings`);
 * **the stiffness grid** — :func:`stiffness_grid`, log-spaced over ``environment.stiffness_range``;
 * **plant cases** — :class:`PlantCase` (a stiffness and plant factors within ``[uncertainty]``),
   :func:`plant_draws` (the one Monte Carlo distribution: the verification's Monte Carlo and the
@@ -79,6 +80,7 @@ __all__ = [
     "goal",
     "goal_value",
     "damping_extremes",
+    "lmi_dampings",
     "damping_extreme_parameters",
     "decay_limit",
     "law_kind",
@@ -144,6 +146,24 @@ def lowest_damping(spec: Spec) -> float:
 def damping_extremes(spec: Spec) -> tuple[float, ...]:
     """The dampings the exact stability is judged at: (B_t,) or (B_min, B_max) of a fuzzy law."""
     return (spec.fuzzy.damping_min, spec.fuzzy.damping_max) if spec.fuzzy.enabled else (spec.impedance.damping,)
+
+
+def lmi_dampings(spec: Spec) -> np.ndarray:
+    """The dampings of the LMI check's vertex set [N m s/rad]: ``verify.lmi_damping_points`` evenly
+    over the :func:`damping_extremes` [B_min, B_max] of a fuzzy law, both ends included; B_t alone
+    with fixed damping.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec, spec_from_mapping
+    >>> lmi_dampings(Spec()).tolist()
+    [0.1]
+    >>> fuzzy = spec_from_mapping({"fuzzy": {"enabled": True, "damping_min": 0.2, "damping_max": 0.6}})
+    >>> lmi_dampings(fuzzy).tolist()  # verify.lmi_damping_points = 3
+    [0.2, 0.4, 0.6]
+    """
+    ends = damping_extremes(spec)
+    return np.linspace(*ends, spec.verify.lmi_damping_points) if len(ends) == 2 else np.array(ends)
 
 
 def damping_extreme_parameters(spec: Spec) -> tuple[str, ...]:

@@ -28,6 +28,7 @@ from fuzzimp.design.requirements import (
     eq22_required,
     eq22_required_damping,
     goal_value,
+    lmi_dampings,
     lowest_damping,
     plant_draws,
     stiffness_grid,
@@ -451,10 +452,7 @@ def check_lmi(spec: Spec) -> Check:
     """
     v = spec.verify
     k_points = stiffness_grid(spec, v.lmi_stiffness_points)
-    if spec.fuzzy.enabled:
-        b_points = np.linspace(spec.fuzzy.damping_min, spec.fuzzy.damping_max, v.lmi_damping_points)
-    else:
-        b_points = np.array([spec.impedance.damping])
+    b_points = lmi_dampings(spec)
     start = time.perf_counter()
     points, worst = [], None
     for k in k_points:
