@@ -10,11 +10,13 @@ or a missing certificate shown by those matrices themselves.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import os
 import re
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -33,8 +35,9 @@ from fuzzimp.design.optimisation.space import apply_design
 from fuzzimp.design.requirements import PlantCase, stiffness_grid
 from fuzzimp.design.spec import spec_to_mapping
 from fuzzimp.specs import load_spec
-from fuzzimp.verify import range_certificate
+from fuzzimp.verify import range_certificate, range_hints, range_pieces
 from fuzzimp.verify.checks import check_lmi, check_range_certificate
+from fuzzimp.verify.range_settings import DEFAULT_RANGE_SETTINGS
 from fuzzimp.verify.verdict import Verdict, to_jsonable
 from tests.verify.witness import check_without_the_toolkit, lyapunov_witness
 
@@ -485,12 +488,13 @@ def test_the_cells_are_re_checked_with_casadi_cvxpy_and_scipy_unimportable(verdi
     assert result.stdout.count("ok   cell ") >= len(_cells(verdict))
 
 
-def test_dampings_off_the_segment_of_the_ends_fail_the_check(monkeypatch):
-    # the witness of the damping segment (2e-16 on real loops) judged against a tolerance nothing meets
-    monkeypatch.setattr(range_certificate, "SEGMENT_RTOL", -1.0)
-    check = check_range_certificate(load_spec(None, ["fuzzy.enabled=true"]))
-    assert not check.passed and check.value == 1.0
-    assert "off the segment between B_min and B_max" in check.reason
+def test_dampings_off_the_segment_of_the_ends_fail_the_check():
+    # the witness of the damping segment (2e-16 on real loops) judged against a tolerance it does not meet
+    exact = dataclasses.replace(DEFAULT_RANGE_SETTINGS, segment_rtol=0.0)
+    cert = range_certificate.certify_range(load_spec(None, ["fuzzy.enabled=true"]), settings=exact)
+    assert 0.0 < cert.segment_residual < 1e-12
+    assert cert.uncertified_share == 1.0 and not cert.cells and cert.solves == 0
+    assert "off the segment between B_min and B_max" in cert.reason
 
 
 def test_an_sdp_solver_that_fails_certifies_nothing(monkeypatch):
@@ -558,7 +562,7 @@ def test_an_earlier_runs_cells_are_re_verified_not_trusted(monkeypatch, tmp_path
 
 def test_another_loops_cells_are_a_first_cut_only_for_a_near_neighbour(monkeypatch, tmp_path):
     """A loop with no hint of its own starts from the newest hint's cells over the same range and
-    box only if that hint's loop is within NEARBY_LOOP of it in every loop parameter and damping
+    box only if that hint's loop is within nearby_loop of it in every loop parameter and damping
     end (a far loop's cells cost more solves than log-equal ones: docs/verify.md); either way
     every cell is certified here from scratch."""
     monkeypatch.setenv("FIMP_CACHE_DIR", str(tmp_path))
@@ -569,7 +573,7 @@ def test_another_loops_cells_are_a_first_cut_only_for_a_near_neighbour(monkeypat
     assert near.evidence()["first_cells"] == "another loop's"
     far = range_certificate.certify_range(load_spec(None, [*HINT_SPEC, "pid.ki=5.0"]))  # K_i 90 % off
     assert far.first_cells == "log-equal"
-    assert range_certificate.nearby([150.0, 50.0], [165.0, 50.0]) and not range_certificate.nearby(
+    assert range_hints.nearby([150.0, 50.0], [165.0, 50.0]) and not range_hints.nearby(
         [150.0, 50.0], [150.0, 5.0])
 
 
@@ -594,10 +598,10 @@ def test_a_p_is_checked_at_every_control_point_in_batches_and_its_failures_found
     tops = np.linalg.eigvalsh(M)[:, -1]
     want = np.flatnonzero(~(tops < -margin))
     assert want.tolist() == sorted(failing)
-    assert range_certificate._all_hold(V, P, rho, margin) == (want.size == 0)
+    assert range_pieces._all_hold(V, P, rho, margin) == (want.size == 0)
     for first in (None, np.array([5, 6, 7]), np.array([3, 900, 2500])):  # where to look first changes nothing
-        assert range_certificate._all_hold(V, P, rho, margin, first) == (want.size == 0)
-    bad, found = range_certificate._violations(V, P, rho, margin)
+        assert range_pieces._all_hold(V, P, rho, margin, first) == (want.size == 0)
+    bad, found = range_pieces._violations(V, P, rho, margin)
     assert bad.tolist() == want.tolist()
     np.testing.assert_allclose(found, tops[want], rtol=1e-12, atol=1e-15)
 
@@ -605,15 +609,19 @@ def test_a_p_is_checked_at_every_control_point_in_batches_and_its_failures_found
 def test_a_p_that_fails_is_rejected_after_the_batch_where_it_fails(monkeypatch):
     # fail-fast: a failure among the points looked at first ends the check there
     rng = np.random.default_rng(3)
-    V, P = _stack_with_failures(rng, 5 * range_certificate.HOLD_CHUNK, 6, [4000])
+    chunk = DEFAULT_RANGE_SETTINGS.hold_chunk
+    V, P = _stack_with_failures(rng, 5 * chunk, 6, [4000])
     factorised = []
     real = np.linalg.cholesky
     monkeypatch.setattr(np.linalg, "cholesky", lambda M: factorised.append(len(M)) or real(M))
-    assert not range_certificate._all_hold(V, P, 1 - 1e-6, 1e-9, np.array([10, 4000]))
+    assert not range_pieces._all_hold(V, P, 1 - 1e-6, 1e-9, np.array([10, 4000]))
     assert factorised == [2]
     factorised.clear()
-    assert not range_certificate._all_hold(V, P, 1 - 1e-6, 1e-9)  # no hint: the batches in turn, to the 4th
-    assert factorised == [range_certificate.HOLD_CHUNK] * 4
+    assert not range_pieces._all_hold(V, P, 1 - 1e-6, 1e-9)  # no hint: the batches in turn, to the 4th
+    assert factorised == [chunk] * 4
+    factorised.clear()
+    assert not range_pieces._all_hold(V, P, 1 - 1e-6, 1e-9, chunk=2048)  # the 4001st point: the 2nd of 2048
+    assert factorised == [2048] * 2
 
 
 # ----------------------------------------------------------------------------- where a cell is cut
@@ -621,7 +629,7 @@ def test_a_p_that_fails_is_rejected_after_the_batch_where_it_fails(monkeypatch):
 def _cut_cell(width: float, rate: float, k_change: float, inertia_change: float) -> dict:
     """A cell [100, 100 (1 + width)] x J x L whose control points change by ``k_change`` across
     K_e and by ``inertia_change`` across J (by a tenth of that across L)."""
-    box = range_certificate._Box(100.0, 100.0 * (1.0 + width), (("inertia", 0.95, 1.05), ("inductance", 0.95, 1.05)))
+    box = range_pieces._Box(100.0, 100.0 * (1.0 + width), (("inertia", 0.95, 1.05), ("inductance", 0.95, 1.05)))
     grid = np.zeros((3, 5, 5, 2, 2))
     grid += k_change * np.linspace(0.0, 1.0, 3)[:, None, None, None, None]
     grid += inertia_change * np.linspace(0.0, 1.0, 5)[None, :, None, None, None]
@@ -633,22 +641,24 @@ def test_a_narrow_cell_proving_stability_alone_is_cut_along_the_plant_box(monkey
     asked = []
     monkeypatch.setattr(range_certificate, "_point_fails", lambda *a, **k: asked.append(a[2]) or False)
     stability, decay = range_certificate.STABILITY_RATE, 0.9999
-    narrow = 0.5 * range_certificate.PLANT_SPLIT_WIDTH
-    wide = 0.5 * (range_certificate.PLANT_SPLIT_WIDTH + range_certificate.BOX_POINT_WIDTH)
+    settings = DEFAULT_RANGE_SETTINGS
+    narrow = 0.5 * settings.plant_split_width
+    wide = 0.5 * (settings.plant_split_width + settings.box_point_width)
+    out = types.SimpleNamespace(settings=settings)  # all _split_axis reads of the certificate (besides _point_fails)
     axes = [0, 1, 2]
     # narrow, stability alone: along the factor across which A changes most (J), with no point test
-    assert range_certificate._split_axis(None, None, _cut_cell(narrow, stability, 10.0, 1.0), axes) == 1
+    assert range_certificate._split_axis(out, None, _cut_cell(narrow, stability, 10.0, 1.0), axes) == 1
     assert asked == []
     # wider, or at the decay rate: along K_e while the box at its ends has a certificate as a point ...
-    assert range_certificate._split_axis(None, None, _cut_cell(wide, stability, 0.0, 1.0), axes) == 0
-    assert range_certificate._split_axis(None, None, _cut_cell(narrow, decay, 0.0, 1.0), axes) == 0
+    assert range_certificate._split_axis(out, None, _cut_cell(wide, stability, 0.0, 1.0), axes) == 0
+    assert range_certificate._split_axis(out, None, _cut_cell(narrow, decay, 0.0, 1.0), axes) == 0
     assert asked == [100.0, 100.0 * (1.0 + wide), 100.0, 100.0 * (1.0 + narrow)]  # both ends, each time
     # ... and along the plant box where it has none
     monkeypatch.setattr(range_certificate, "_point_fails", lambda *a, **k: True)
-    assert range_certificate._split_axis(None, None, _cut_cell(wide, stability, 10.0, 1.0), axes) == 1
+    assert range_certificate._split_axis(out, None, _cut_cell(wide, stability, 10.0, 1.0), axes) == 1
     # a cell that can no longer be cut along K_e is cut along the plant box; one with no plant box along K_e
-    assert range_certificate._split_axis(None, None, _cut_cell(wide, decay, 10.0, 1.0), [1, 2]) == 1
-    assert range_certificate._split_axis(None, None, _cut_cell(narrow, stability, 0.0, 1.0), [0]) == 0
+    assert range_certificate._split_axis(out, None, _cut_cell(wide, decay, 10.0, 1.0), [1, 2]) == 1
+    assert range_certificate._split_axis(out, None, _cut_cell(narrow, stability, 0.0, 1.0), [0]) == 0
 
 
 # ----------------------------------------------------------------------------- progress while it runs
