@@ -1,24 +1,32 @@
 """fuzzimp — design, verification and sign-off of fuzzy impedance controllers for robot-arm axes.
 
-The library behind ``fimp``: every command is a function here, doing exactly what the command
-does (the CLI only parses arguments, prints and maps exit codes).
+The library behind ``fimp``: every command is a function here, the very function the command
+calls (:mod:`fuzzimp.app`; the CLI only parses arguments, prints and maps exit codes). Specs are
+a :class:`Spec`, a TOML path or ``None`` (the embedded default); designs a :class:`Design`, a
+design.json record or path; a string is always a path. Nothing prints: pass ``progress=print``
+(or any callable taking one line) to follow a long command. Results are short in ``repr``, have
+an HTML summary in a notebook, and ``.plot()`` where there is something to draw.
 
-=====================================  ===========================================================
-``load_spec(source, overrides)``        the embedded default, a TOML file or TOML text, with overrides
-``simulate(spec)``                      one closed-loop run (:class:`TimeResponse`, whole-press tail)
-``force_metrics(response)``             the goals' metrics of a run, over the whole press
-``optimise(spec)``                      ``fimp design``: optimise ``[design]`` against ``[goals]``,
-                                        post-checked (:class:`Design`)
-``verify(spec, design=None)``           every check (:class:`VerificationRun`; ``.verdict``); the
-                                        package ``fuzzimp.verify`` is itself this function
-``write_verification(out, run)``        verdict.json, junit.xml, traces.npz
-``render_report(out)``                  report.html and report.pdf of a run folder
-``signoff(spec, out)``                  design -> verify -> report, as ``fimp signoff``
-``load_signing_key``, ``check_signature``  ``--sign KEYFILE`` (``signoff(..., sign=key)``) and
-                                        ``--trust KEY.pub`` (:mod:`fuzzimp.reports.signature`)
-``read_fis(path)``, ``evaluate_fis``    MATLAB .fis files and ``evalfis``-compatible evaluation
-``export_c(spec)``                      the controller as C99 sources (:class:`GeneratedController`)
-=====================================  ===========================================================
+=========================================  ===========================================================
+``load_spec(path, overrides)``              the embedded default or a TOML file, with overrides
+                                            (TOML text: ``load_spec(text=...)``)
+``simulate(spec, out=None)``                ``fimp simulate``: one run and its metrics (:class:`Simulation`)
+``simulate_batch(spec, stiffnesses)``       the bare signals of many runs (:class:`TimeResponse`)
+``optimise(spec, out=None)``                ``fimp design``: optimised and post-checked (:class:`Design`)
+``pareto(spec, "iae,max_overshoot_pct")``   ``fimp design --pareto``: the trade-off fronts
+``verify(spec, design=None, out=None)``     ``fimp verify``: every check (:class:`VerificationRun`;
+                                            ``.verdict``); ``fuzzimp.verify`` is also the package
+``signoff(spec, out, design="optimise")``   ``fimp signoff``: design -> verify -> report
+``report(run_dir)``, ``reproduce(run_dir)``  ``fimp report``, ``fimp verify --reproduce``
+``check_certificate(run_dir)``              ``fimp certificate check``: numpy re-checks every claim
+``identify(log, spec)``                     ``fimp identify``: motor or K_e from a log
+``export(spec, design=None, out=None)``     ``fimp export``: the controller as C99 sources
+``generate_key``, ``load_signing_key``,     ``fimp keygen``, ``--sign KEYFILE``, ``--trust KEY.pub``
+``load_trusted_keys``, ``check_signature``
+``read_fis(path)``, ``evaluate_fis``        MATLAB .fis files and ``evalfis``-compatible evaluation
+``plot_response``, ``plot_sweep``,          a response, a verification's sweep, each goal's worst case
+``plot_worst_cases``                        against its limit (matplotlib Axes; ``ax=`` to draw on yours)
+=========================================  ===========================================================
 
 Examples
 --------
@@ -26,13 +34,12 @@ Examples
 >>> spec = fuzzimp.load_spec(None, overrides=["impedance.damping=0.5"])
 >>> spec.impedance.damping
 0.5
->>> response = fuzzimp.simulate(spec)
->>> metrics = fuzzimp.force_metrics(response)
->>> round(metrics.final_torque, 6), metrics.tail_status
+>>> run = fuzzimp.simulate(spec)
+>>> round(run.metrics.final_torque, 6), run.metrics.tail_status
 (0.05015, 'exact')
 >>> quick = fuzzimp.load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2"])
->>> run = fuzzimp.verify(quick)
->>> run.verdict.passed, run.verdict.check("eq22_stability_bound").passed
+>>> verification = fuzzimp.verify(quick)
+>>> verification.verdict.passed, verification.verdict.check("eq22_stability_bound").passed
 (False, False)
 
 Names are imported on first use, so ``import fuzzimp`` stays cheap.
@@ -40,9 +47,54 @@ Names are imported on first use, so ``import fuzzimp`` stays cheap.
 
 from __future__ import annotations
 
+import sys
+import types
 from importlib import import_module
 
 from fuzzimp.version import __version__
+
+
+class _CommandPackage(types.ModuleType):
+    # The fuzzimp.verify package, callable as fimp verify's function (fuzzimp.app.verify):
+    # fuzzimp.verify(spec, design) reads as the command a notebook user expects; its signature
+    # (a notebook's completion) and its documentation (help(), inspect.getdoc) are the command's,
+    # the package's own following. Only the package root knows this: the verify layer does not
+    # import the app.
+
+    @property
+    def __doc__(self) -> str:  # a data descriptor: it wins over the module's own __doc__
+        import inspect
+
+        from fuzzimp.app import verify as command
+
+        package = inspect.cleandoc(self.__dict__.get("__doc__") or "")
+        return f"{inspect.cleandoc(command.__doc__)}\n\nThe package fuzzimp.verify\n--------------------------\n{package}"
+
+    def __call__(self, *args, **kwargs):
+        from fuzzimp.app import verify as command
+
+        return command(*args, **kwargs)
+
+    @property
+    def __signature__(self):
+        import inspect
+
+        from fuzzimp.app import verify as command
+
+        return inspect.signature(command)
+
+
+class _Package(types.ModuleType):
+    """The package root: as the import system binds the ``verify`` subpackage to it, that module
+    becomes a :class:`_CommandPackage` (module ``__class__`` assignment)."""
+
+    def __setattr__(self, name: str, value) -> None:
+        if name == "verify" and type(value) is types.ModuleType:
+            value.__class__ = _CommandPackage
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 _API = {
     "load_spec": "fuzzimp.specs",
@@ -53,18 +105,28 @@ _API = {
     "SolverFailure": "fuzzimp.errors",
     "RunFolderError": "fuzzimp.errors",
     "TimeResponse": "fuzzimp.design.simulation.simulate",
-    "simulate": "fuzzimp.design.simulation.simulate",
+    "simulate": "fuzzimp.app",
+    "Simulation": "fuzzimp.app",
     "simulate_batch": "fuzzimp.design.simulation.simulate",
     "ForceMetrics": "fuzzimp.design.simulation.metrics",
     "force_metrics": "fuzzimp.design.simulation.metrics",
     "Design": "fuzzimp.design.optimisation.optimise",
-    "optimise": "fuzzimp.design.optimisation.optimise",
+    "optimise": "fuzzimp.app",  # fimp design: fuzzimp.app.design
+    "pareto": "fuzzimp.app",
+    "ParetoStudy": "fuzzimp.app",
     "VerificationRun": "fuzzimp.verify.run",
     "Verdict": "fuzzimp.verify.verdict",
     "Check": "fuzzimp.verify.verdict",
-    "write_verification": "fuzzimp.reports.signoff",
-    "signoff": "fuzzimp.reports.signoff",
-    "SignoffResult": "fuzzimp.reports.signoff",
+    "write_verification": "fuzzimp.reports.verdict_files",
+    "signoff": "fuzzimp.app",
+    "SignoffResult": "fuzzimp.app",
+    "report": "fuzzimp.app",
+    "reproduce": "fuzzimp.app",
+    "check_certificate": "fuzzimp.app",
+    "identify": "fuzzimp.app",
+    "Identification": "fuzzimp.app",
+    "export": "fuzzimp.app",
+    "model": "fuzzimp.app",
     "render_report": "fuzzimp.reports.report",
     "generate_key": "fuzzimp.reports.signature",
     "load_signing_key": "fuzzimp.reports.signature",
@@ -76,8 +138,12 @@ _API = {
     "read_fis": "fuzzimp.design.fuzzy",
     "write_fis": "fuzzimp.design.fuzzy",
     "GeneratedController": "fuzzimp.design.codegen",
+    "plot_response": "fuzzimp.reports.notebook",
+    "plot_sweep": "fuzzimp.reports.notebook",
+    "plot_worst_cases": "fuzzimp.reports.notebook",
 }
-__all__ = ["__version__", "verify", "evaluate_fis", "export_c", *_API]
+_RENAMED = {"optimise": "design"}  # the library name where the command's reads oddly (fuzzimp.design is the package)
+__all__ = ["__version__", "verify", "evaluate_fis", *_API]
 
 
 def evaluate_fis(fis, inputs, mode: str = "matlab"):
@@ -95,28 +161,13 @@ def evaluate_fis(fis, inputs, mode: str = "matlab"):
     return evaluate(fis, inputs, mode=mode)
 
 
-def export_c(spec):
-    """The spec's controller as C99 sources (``fimp export``): a :class:`GeneratedController`.
-
-    Examples
-    --------
-    >>> import fuzzimp
-    >>> generated = fuzzimp.export_c(fuzzimp.load_spec(None))
-    >>> "double fimp_step(" in generated.files["fimp_controller.h"]
-    True
-    """
-    from fuzzimp.design.codegen import generate_controller
-
-    return generate_controller(spec)
-
-
 def __getattr__(name: str):
-    if name == "verify":  # the package, callable as its main function (fuzzimp.verify.verify)
+    if name == "verify":  # the package, callable as fimp verify's function (fuzzimp.app.verify)
         return import_module("fuzzimp.verify")
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module 'fuzzimp' has no attribute {name!r}")
-    value = getattr(import_module(module), name)
+    value = getattr(import_module(module), _RENAMED.get(name, name))
     globals()[name] = value
     return value
 

@@ -1,33 +1,53 @@
 """Command-line interface: ``fimp`` (or ``python cli.py`` from a set-up checkout).
 
-The only place that parses arguments, prints and chooses exit codes: 0 success / all checks
-pass, 1 a check failed, 2 bad input or a run that could not complete, 130 / 143 interrupted by
-SIGINT / SIGTERM (the output folder is left as it was). Every command is a call of the library
-(:mod:`fuzzimp`) followed by printing; nothing here computes or writes. A command that writes a
-folder claims it first (:func:`fuzzimp.reports.rundir.claim_run_folder`), so a bad ``--out``
-or a second writer is refused before any computation.
+The only place that parses arguments, prints and chooses exit codes (:data:`EXIT_CODES`). Every
+command is one call of the application layer (:mod:`fuzzimp.app`, the same functions as
+``fuzzimp.<command>``) followed by printing; nothing here computes or writes a file. A command
+that writes a folder has it claimed by that call before any computation, so a bad ``--out`` or a
+second writer is refused at once. Library errors name the library's arguments (``spec``,
+``overrides``, ``log``); :func:`_flagged` names the flags instead.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Sequence
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_CODES = """\
+exit codes:
+  0    success: every check passed, the claims hold, the file was written
+  1    a check failed (verify, signoff, design infeasible, certificate check, identify: model does not fit)
+  2    bad input or a run that could not complete (the message names the field, the value and what is allowed)
+  130  interrupted by SIGINT (Ctrl-C); 143 by SIGTERM: the output folder is left exactly as it was
+"""
 SETUP_HINT = ("run `make test` (or `make signoff`) once in the checkout: it creates .venv and installs "
               "fuzzimp with its dependencies; then use .venv/bin/fimp")
+
+# The library's argument names in its errors, and the flags that give them here.
+_FLAGS = {"spec": "--spec", "overrides": "--set", "limits": "--limit", "log": "--data", "goals": "--pareto",
+          "points": "--pareto-points", "csv": "--csv", "design": "--design", "scheduler": "--scheduler"}
+
+
+def _flagged(exc) -> str:
+    """A library SpecError's message with its argument named by the flag that gave it."""
+    from fuzzimp.errors import SpecError
+
+    head, sep, rest = str(exc.field).partition(" ")
+    if head not in _FLAGS:
+        return str(exc)
+    return str(SpecError(_FLAGS[head] + sep + rest, exc.value, exc.allowed, exc.hint))
 
 
 def load_spec(path: str | None, overrides: Sequence[str]):
     """``--spec`` and ``--set``: :func:`fuzzimp.specs.load_spec`."""
-    from pathlib import Path
-
     from fuzzimp.specs import load_spec as load
 
-    return load(None if path is None else Path(path), overrides)  # --spec names a file, never TOML text
+    return load(path, overrides)  # --spec names a file, never TOML text
 
 
 def _add_spec_args(parser: argparse.ArgumentParser) -> None:
@@ -49,11 +69,7 @@ def _spec_of(args: argparse.Namespace):
     overrides = list(args.overrides)
     if getattr(args, "scheduler", None):
         overrides.append(f"compute.scheduler={json.dumps(args.scheduler)}")
-    spec = load_spec(args.spec, overrides)
-    from fuzzimp.executor import check_local_workers
-
-    check_local_workers(spec.compute.scheduler)  # local:N beyond this machine's cap, before any work
-    return spec
+    return load_spec(args.spec, overrides)
 
 
 def _add_limit_arg(parser: argparse.ArgumentParser) -> None:
@@ -75,48 +91,34 @@ def _progress(text: str) -> None:
     print(f"  ... [{elapsed:6.1f} s] {text}", file=sys.stderr, flush=True)
 
 
+HUMAN_DIGITS = 10  # significant digits a printed number keeps (files keep full precision)
+
+
+def _for_humans(value):
+    """Numbers rounded to :data:`HUMAN_DIGITS` significant digits (0.060000000000000005 -> 0.06)."""
+    if isinstance(value, float) and math.isfinite(value):
+        return float(f"{value:.{HUMAN_DIGITS}g}")
+    if isinstance(value, dict):
+        return {k: _for_humans(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_for_humans(v) for v in value]
+    return value
+
+
 def _cmd_model(args: argparse.Namespace) -> int:
-    from fuzzimp.design.model.plant import transfer_functions
+    from fuzzimp.app import model
 
-    model = transfer_functions(load_spec(args.spec, args.overrides))
-
-    def coeffs(tf):
-        return {"num": [float(c) for c in tf.num[0][0]], "den": [float(c) for c in tf.den[0][0]]}
-
-    print(json.dumps({
-        "speed_tf": coeffs(model.speed_tf),
-        "position_tf": coeffs(model.position_tf),
-        "input": "PWM command U_c [command units]",
-        "speed_output": "motor-side speed ω_n [rad/s]",
-        "position_output": "output position θ [rad]",
-    }, indent=2))
+    print(json.dumps(_for_humans(model(load_spec(args.spec, args.overrides))), indent=2, ensure_ascii=False))
     return EXIT_OK
 
 
-def _claim(out: str):
-    from fuzzimp.reports.rundir import claim_run_folder
-
-    return claim_run_folder(out)
-
-
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from fuzzimp.design.simulation.metrics import force_metrics
-    from fuzzimp.design.simulation.simulate import simulate
-    from fuzzimp.reports.simulation import write_simulation
+    from fuzzimp.app import simulate
 
-    spec = load_spec(args.spec, args.overrides)
-    with _claim(args.out):
-        response = simulate(spec)
-        metrics = force_metrics(response)
-        write_simulation(args.out, spec, response, metrics)
-    m = metrics
-    print(f"{spec.scenario.kind}, K_e = {m.env_stiffness:g} N m/rad, T_d = {m.target_torque:g} N m")
-    for label, value, unit in (
-        ("contact at", m.contact_time, "s"), ("peak torque", m.peak_torque, "N m"),
-        ("impact peak", m.impact_peak, "N m"), ("overshoot", m.overshoot_pct, "%"),
-        ("settling time", m.settling_time, "s"), ("steady-state error", m.steady_state_error, "N m"),
-        ("final torque", m.final_torque, "N m"), ("IAE", m.iae, "N m s"),
-    ):
+    run = simulate(load_spec(args.spec, args.overrides), out=args.out, progress=_progress)
+    m = run.metrics
+    print(f"{run.spec.scenario.kind}, K_e = {m.env_stiffness:g} N m/rad, T_d = {m.target_torque:g} N m")
+    for label, value, unit in run.metric_rows():
         print(f"  {label:<20} {value:12.6g} {unit}")
     horizon = (f"whole press ({m.tail_status} future, bound from t = {m.certified_time:.4g} s)"
                if m.tail_status in ("exact", "linearised") else m.tail_status or f"undefined: {m.tail_reason}")
@@ -134,13 +136,6 @@ def _print_verdict(verdict) -> None:
         if not c.passed:
             print(f"  FAIL {c.name}: {c.reason}")
     print("VERDICT:", "PASS" if verdict.passed else "FAIL")
-
-
-def _read_design_record(design_path: str) -> dict:
-    """A design.json (or design.infeasible.json, or a folder holding design.json), validated."""
-    from fuzzimp.reports.signoff import design_source
-
-    return design_source(design_path)[1]
 
 
 def _print_design(result) -> None:
@@ -162,50 +157,35 @@ def _print_design(result) -> None:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    from fuzzimp.design.optimisation.optimise import optimise, quick_design_problem
-    from fuzzimp.reports.signoff import write_design_run
-    from fuzzimp.verify.run import certify_design
+    from fuzzimp.app import design
 
     spec = _spec_of(args)
-    spec = quick_design_problem(spec) if args.quick else spec
-    warm = _read_design_record(args.warm_start)["parameters"] if args.warm_start else None
     if args.pareto is not None:
-        return _design_fronts(args, spec, warm)
+        return _design_fronts(args, spec)
     if args.pareto_points is not None:
         from fuzzimp.errors import SpecError
 
         raise SpecError("--pareto-points", args.pareto_points, "only with --pareto GOAL_A,GOAL_B")
-    with _claim(args.out):
-        result = certify_design(optimise(spec, progress=_progress, warm_start=warm))
-        path = write_design_run(args.out, result, spec)
+    result = design(spec, out=args.out, draft=args.draft, warm_start=args.warm_start, progress=_progress)
     _print_design(result)
+    name = "design.json" if result.feasible else "design.infeasible.json"
     if not result.feasible:
-        print(f"INFEASIBLE: violated {', '.join(result.violated)}; wrote {path} (not a design.json)")
+        print(f"INFEASIBLE: violated {', '.join(result.violated)}; wrote {args.out}/{name} (not a design.json)")
         return EXIT_CHECK_FAILED
-    print(f"wrote {path}")
+    print(f"wrote {args.out}/{name}")
     return EXIT_OK
 
 
-def _design_fronts(args: argparse.Namespace, spec, warm) -> int:
+def _design_fronts(args: argparse.Namespace, spec) -> int:
     """``fimp design --pareto A,B``: the fronts of the spec's law (and, for a fuzzy law, of fixed
     damping on the same axis), written with their report; exit 0 when every front has a feasible point."""
-    from fuzzimp.design.optimisation.pareto import (
-        check_points, fixed_counterpart, parse_goal_pair, seed_from_fixed, trace_front)
-    from fuzzimp.reports.pareto import point_folder, write_pareto_run
-    from fuzzimp.verify.run import certify_design
+    from fuzzimp.app import pareto
+    from fuzzimp.reports.pareto import point_folder
 
-    objective, constrained = parse_goal_pair(args.pareto)
-    points = check_points(5 if args.pareto_points is None else args.pareto_points)
-    problems = [spec] + ([fixed_counterpart(spec)] if spec.fuzzy.enabled else [])
-    fronts = []
-    with _claim(args.out):
-        for problem in problems:
-            fronts.append(trace_front(problem, objective, constrained, points, progress=_progress,
-                                      finish=certify_design, warm_start=warm if problem is spec else None))
-        if len(fronts) == 2:  # the fuzzy front never left above the fixed one where a re-solve can help
-            fronts[0] = seed_from_fixed(fronts[0], fronts[1], progress=_progress, finish=certify_design)
-        path = write_pareto_run(args.out, fronts, spec)
-    for front in fronts:
+    study = pareto(spec, args.pareto, points=5 if args.pareto_points is None else args.pareto_points,
+                   out=args.out, draft=args.draft, warm_start=args.warm_start, progress=_progress)
+    objective, constrained = study.objective, study.constrained
+    for front in study.fronts:
         print(f"{front.law} damping: least worst {objective} against worst {constrained}"
               + (f" ({front.note})" if front.note else ""))
         print(f"  {'point':>5} {'role':<9} {'eps':>10} {'worst ' + objective:>20} {'worst ' + constrained:>24}  result")
@@ -214,27 +194,19 @@ def _design_fronts(args: argparse.Namespace, spec, warm) -> int:
             print(f"  {k:>5} {p.role:<9} {p.epsilon:>10.4g} {p.objective_value:>20.6g} {p.constrained_value:>24.6g}  "
                   + ("feasible" if p.feasible else "infeasible") + flags
                   + (f"  -> {point_folder(front.law, k)}" if p.design is not None else ""))
-    print(f"wrote {path}, front.csv, points/, report.html and report.pdf")
-    return EXIT_OK if all(any(p.feasible for p in f.points) for f in fronts) else EXIT_CHECK_FAILED
+    print(f"wrote {args.out}/pareto.json, front.csv, points/, report.html and report.pdf")
+    return EXIT_OK if study.feasible else EXIT_CHECK_FAILED
 
 
 def _cmd_verify(args: argparse.Namespace) -> int:
-    from fuzzimp.reports.signoff import write_verification
-    from fuzzimp.verify import verify
-
-    from fuzzimp.reports.signoff import design_source
+    from fuzzimp.app import verify
 
     if args.reproduce:
         return _reproduce(args)
     key = _signing_key(args)  # a bad key is refused before any work
-    spec = _spec_of(args)
-    source = design_source(args.design) if args.design else None  # read once: verified and carried
-    record = source[1] if source else None
-    with _claim(args.out):
-        run = verify(spec, progress=_progress, design=record)
-        write_verification(args.out, run, design=source, sign=key)
+    run = verify(_spec_of(args), args.design, out=args.out, sign=key, progress=_progress)
     _print_verdict(run.verdict)
-    print(f"wrote {args.out}/verdict.json, junit.xml, traces.npz" + (", design.json" if record else "")
+    print(f"wrote {args.out}/verdict.json, junit.xml, traces.npz" + (", design.json" if args.design else "")
           + ("" if key is None else f", signature.json (key {key.fingerprint})"))
     return EXIT_OK if run.verdict.passed else EXIT_CHECK_FAILED
 
@@ -243,29 +215,15 @@ def _reproduce(args: argparse.Namespace) -> int:
     from fuzzimp.errors import SpecError
 
     given = [flag for flag, on in (("--spec", args.spec), ("--set", args.overrides), ("--design", args.design),
-                                        ("--sign", args.sign))
+                                   ("--sign", args.sign))
              if on]
     if given:
         raise SpecError("--reproduce", args.reproduce, f"alone: the folder's own spec and design are verified "
                         f"again (drop {', '.join(given)})")
-    from pathlib import Path
-
-    from fuzzimp.reports.rundir import refuse_links
-
-    if os.path.isdir(args.reproduce):
-        refuse_links(Path(args.reproduce), args.reproduce)  # never read through a link
-    if args.scheduler:
-        from fuzzimp.executor import check_local_workers
-
-        check_local_workers(args.scheduler)
     return EXIT_OK if _reproduced(args.reproduce, args.scheduler or "") else EXIT_CHECK_FAILED
 
 
-def _reproduced(run_dir: str, scheduler: str = "") -> bool:
-    """Recompute ``run_dir``'s verification (fimp verify --reproduce) and print each difference."""
-    from fuzzimp.reports.reproduce import reproduce
-
-    result = reproduce(run_dir, progress=_progress, scheduler=scheduler)
+def _print_reproduction(run_dir: str, result) -> None:
     for line in result.differences:
         print(f"  DIFFERS {line}")
     if result.differences:
@@ -274,64 +232,42 @@ def _reproduced(run_dir: str, scheduler: str = "") -> bool:
     else:
         print(f"REPRODUCED: {result.checks} checks recomputed from {run_dir}'s own spec and design, every pass, "
               "value, witness and evidence as recorded (timings aside)")
+
+
+def _reproduced(run_dir: str, scheduler: str = "") -> bool:
+    """Recompute ``run_dir``'s verification (fimp verify --reproduce) and print each difference."""
+    from fuzzimp.app import reproduce
+
+    result = reproduce(run_dir, scheduler=scheduler, progress=_progress)
+    _print_reproduction(run_dir, result)
     return result.reproduced
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from fuzzimp.errors import RunFolderError
-    from fuzzimp.reports.report import render_report
+    from fuzzimp.app import report
 
-    if not os.path.isdir(args.run_dir):
-        raise RunFolderError(f"--run {args.run_dir}: not a folder; expected a run folder written by `fimp verify`")
-    if os.path.isfile(os.path.join(args.run_dir, "identify.json")):
-        raise RunFolderError(f"--run {args.run_dir}: an identification (fimp identify) has no report; its "
-                             "identify.json, identified.toml and fit.png or contact.png are the result "
-                             "(docs/identify.md)")
-    trusted = _trusted_keys(args)
-    from fuzzimp.reports.signature import check_signature
-
-    signature = check_signature(args.run_dir, trusted).after_report()
-    html, pdf = render_report(args.run_dir, trusted=trusted, signature=signature)
-    print(signature.line())
-    print(f"wrote {html} and {pdf}")
-    return EXIT_OK if signature.meets(trusted is not None) else EXIT_CHECK_FAILED
+    result = report(args.run_dir, trust=args.trust or None)
+    print(result.signature.line())
+    print(f"wrote {result.html} and {result.pdf}")
+    return EXIT_OK if result.passed else EXIT_CHECK_FAILED
 
 
 def _cmd_certificate_check(args: argparse.Namespace) -> int:
-    from fuzzimp.certificate import check_run
-    from fuzzimp.errors import RunFolderError
+    from fuzzimp.app import check_certificate
 
-    if not os.path.isdir(args.run_dir):
-        raise RunFolderError(f"{args.run_dir}: not a folder; expected a run folder written by `fimp verify`")
-    from pathlib import Path
-
-    from fuzzimp.certificate import Finding
-    from fuzzimp.reports.rundir import evidence_problems, refuse_links
-    from fuzzimp.reports.signature import check_signature
-
-    trusted = _trusted_keys(args)
-    refuse_links(Path(args.run_dir), args.run_dir)  # never read through a link
-    folder_problems = evidence_problems(args.run_dir)  # the whole folder against its manifest, as report reads it
-    signature = check_signature(args.run_dir, trusted)
-    try:
-        findings = check_run(args.run_dir)
-    except ValueError as exc:
-        raise RunFolderError(str(exc)) from None
-    findings = [Finding("manifest.json", False, problem) for problem in folder_problems] + findings
-    for finding in findings:
+    result = check_certificate(args.run_dir, trust=args.trust or None)
+    for finding in result.findings:
         print(finding.line())
-    print(signature.line())
-    failed = [f for f in findings if not f.ok]
-    if failed:
-        print(f"CERTIFICATE CHECK FAILED: {len(failed)} of {len(findings)} claims do not hold")
+    print(result.signature.line())
+    if result.failed:
+        print(f"CERTIFICATE CHECK FAILED: {len(result.failed)} of {len(result.findings)} claims do not hold")
         return EXIT_CHECK_FAILED
-    if not signature.meets(trusted is not None):
+    if not result.trusted:
         print(f"NOT TRUSTED: the claims hold, but the record's signature does not meet the trust asked for "
-              f"({signature.state})")
+              f"({result.signature.state})")
         return EXIT_CHECK_FAILED
-    ranged = any(f.where.startswith("cell ") for f in findings)
-    print(f"CERTIFICATE RE-VERIFIED: {len(findings)} claims hold (numpy only; "
-          + ("the stiffness points and every cell of the range certificate's box)" if ranged else
+    print(f"CERTIFICATE RE-VERIFIED: {len(result.findings)} claims hold (numpy only; "
+          + ("the stiffness points and every cell of the range certificate's box)" if result.ranged else
              "the recorded points, not the intervals between them)"))
     return EXIT_OK
 
@@ -343,15 +279,6 @@ def _signing_key(args: argparse.Namespace):
     from fuzzimp.reports.signature import load_signing_key
 
     return load_signing_key(args.sign)
-
-
-def _trusted_keys(args: argparse.Namespace):
-    """``--trust`` files read into {fingerprint: key} (None: no trust asked)."""
-    if not getattr(args, "trust", None):
-        return None
-    from fuzzimp.reports.signature import load_trusted_keys
-
-    return load_trusted_keys(args.trust)
 
 
 def _cmd_keygen(args: argparse.Namespace) -> int:
@@ -377,12 +304,11 @@ def _add_trust_arg(parser: argparse.ArgumentParser) -> None:
 
 
 def _cmd_signoff(args: argparse.Namespace) -> int:
-    from fuzzimp.reports.signoff import OPTIMISE, signoff
+    from fuzzimp.app import OPTIMISE, signoff
 
     key = _signing_key(args)  # a bad key is refused before any work
-    spec = _spec_of(args)
     source = None if args.no_design else (args.design or OPTIMISE)
-    result = signoff(spec, args.out, design=source, quick=args.quick, progress=_progress, sign=key)
+    result = signoff(_spec_of(args), args.out, design=source, draft=args.draft, sign=key, progress=_progress)
     if result.design is not None:
         _print_design(result.design)
         if not result.design.feasible:
@@ -401,95 +327,56 @@ def _cmd_signoff(args: argparse.Namespace) -> int:
     return EXIT_OK if result.passed and reproduced else EXIT_CHECK_FAILED
 
 
-def _read_fis_file(path: str):
-    from pathlib import Path
-
-    from fuzzimp.design.fuzzy import read_fis
-
-    return read_fis(Path(path))
-
-
 def _variables_text(variables) -> str:
     return ", ".join(f"{v.name} [{v.range[0]:g}, {v.range[1]:g}]" for v in variables)
 
 
 def _cmd_fis_export(args: argparse.Namespace) -> int:
-    from fuzzimp.design.model.damping import physical_fis
-    from fuzzimp.reports.exports import write_fis_file
+    from fuzzimp.app import fis_export
 
-    fis = physical_fis(load_spec(args.spec, args.overrides).fuzzy)
-    path = write_fis_file(args.output, fis)
-    print(f"wrote {path}: inputs {_variables_text(fis.inputs)} (force error E [N m], its change EC [N m/s]) "
+    fis = fis_export(load_spec(args.spec, args.overrides), args.output)
+    print(f"wrote {args.output}: inputs {_variables_text(fis.inputs)} (force error E [N m], its change EC [N m/s]) "
           f"-> output {_variables_text(fis.outputs)} (damping adjustment [N m s/rad])")
     return EXIT_OK
 
 
 def _cmd_fis_eval(args: argparse.Namespace) -> int:
-    import numpy as np
+    from fuzzimp.app import fis_eval
 
-    from fuzzimp.design.fuzzy import evaluate
-    from fuzzimp.design.csv_input import read_named_columns
-
-    fis = _read_fis_file(args.fis)
-    names = [v.name for v in fis.inputs]
-    x = read_named_columns(args.csv, names, header=not args.no_header)
-    for k, v in enumerate(fis.inputs):  # as evalfis: warn, then use the values as they are
-        outside = int(np.sum((x[:, k] < v.range[0]) | (x[:, k] > v.range[1])))
-        if outside:
-            print(f"warning: {outside} of {len(x)} rows have {v.name} outside its range "
+    result = fis_eval(args.fis, args.csv, mode=args.mode, header=not args.no_header, out=args.out)
+    rows = len(result.outputs)
+    for v in result.fis.inputs:  # as evalfis: warn, then use the values as they are
+        if v.name in result.outside:
+            print(f"warning: {result.outside[v.name]} of {rows} rows have {v.name} outside its range "
                   f"[{v.range[0]:g}, {v.range[1]:g}]; evaluated as given (evalfis does the same)", file=sys.stderr)
-    y = evaluate(fis, x, mode=args.mode) if len(x) else np.zeros((0, len(fis.outputs)))
-    lines = [",".join(v.name for v in fis.outputs)] + [",".join(repr(float(v)) for v in row) for row in y]
     if args.out:
-        from fuzzimp.reports.exports import write_text_file
-
-        write_text_file(args.out, "\n".join(lines) + "\n")
-        print(f"wrote {args.out}: {len(y)} rows of {', '.join(v.name for v in fis.outputs)}", file=sys.stderr)
+        print(f"wrote {args.out}: {rows} rows of {', '.join(v.name for v in result.fis.outputs)}", file=sys.stderr)
     else:
-        for line in lines:
+        for line in result.csv_lines():
             print(line)
     return EXIT_OK
 
 
 def _cmd_fis_show(args: argparse.Namespace) -> int:
-    from fuzzimp.reports.fis_plots import plot_memberships, plot_surface, summary_text
-    from fuzzimp.reports.rundir import run_transaction
+    from fuzzimp.app import fis_show
 
-    fis = _read_fis_file(args.fis)
-    print(summary_text(fis))
+    view = fis_show(args.fis, args.out)
+    print(view.text)
     if args.out:
-        with run_transaction(args.out, command="fis show") as stage:
-            plot_memberships(stage, fis)
-            plot_surface(stage, fis)
-        print(f"wrote {args.out}/memberships.png" + (", surface.png" if len(fis.inputs) == 2 else ""))
+        print(f"wrote {args.out}/" + ", ".join(view.files))
     return EXIT_OK
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
-    import numpy as np
+    from fuzzimp.app import identify
 
-    from fuzzimp.design.identify import identify_contact, identify_motor, read_log
-    from fuzzimp.reports.identify import write_identification
-    from fuzzimp.reports.rundir import run_transaction
-
-    spec = load_spec(args.spec, args.overrides)
-    log = read_log(args.data, spec, kind=args.kind.replace("-", "_"))
-    with _claim(args.out):
-        _progress(f"{log.kind.replace('_', '-')} log, {len(log.time)} rows: fitting")
-        try:
-            fit = identify_motor(log, spec, _progress) if log.kind == "free_space" else identify_contact(log, spec)
-        except np.linalg.LinAlgError as exc:  # values near overflow (1e300): the regressions cannot be solved
-            from fuzzimp.errors import SpecError
-
-            raise SpecError("--data", args.data, "a log whose values a least-squares fit can take (measured "
-                            "signals in their units, far from overflow)", f"the fit failed: {exc}") from None
-        with run_transaction(args.out, command="identify") as stage:
-            files = write_identification(stage, fit, log, spec, args.spec or "specs/default.toml (embedded)")
-    _print_identification(fit)
-    print(f"wrote {args.out}/" + ", ".join(files))
-    if not getattr(fit, "model_fits", True):
+    result = identify(args.data, args.spec, overrides=args.overrides, kind=args.kind, out=args.out,
+                      progress=_progress)
+    _print_identification(result.fit)
+    print(f"wrote {args.out}/" + ", ".join(result.files))
+    if not result.model_fits:
         print("MODEL DOES NOT FIT: " + ", ".join(f"{s}'s residual carries the command ({r:.3g} standard "
-                                                 "deviations)" for s, r in fit.misfits.items())
+                                                 "deviations)" for s, r in result.fit.misfits.items())
               + "; no parameter is reported as identified (docs/identify.md)", file=sys.stderr)
         return EXIT_CHECK_FAILED
     return EXIT_OK
@@ -530,17 +417,9 @@ def _print_identification(fit) -> None:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from fuzzimp.design.codegen import generate_controller
-    from fuzzimp.design.optimisation.space import apply_design
-    from fuzzimp.reports.exports import write_controller
+    from fuzzimp.app import export
 
-    spec = load_spec(args.spec, args.overrides)
-    if args.design:  # only a design the optimiser declared feasible goes to the robot
-        from fuzzimp.reports.design_file import read_design
-
-        spec = apply_design(spec, read_design(args.design, require_feasible=True)["parameters"])
-    gen = generate_controller(spec)
-    write_controller(args.out, gen)
+    gen = export(load_spec(args.spec, args.overrides), design=args.design, out=args.out)
     source = f"design {args.design}" if args.design else "the spec's own parameters"
     print(f"wrote {', '.join(gen.files)} to {args.out} ({source}; damping law {gen.law}, "
           f"T_s = {gen.sample_time:g} s, spec hash {gen.spec_hash[:12]})")
@@ -560,9 +439,9 @@ The result is CSV with a header of the output names, on stdout or in --out FILE.
 
 
 def _add_certificate_parser(sub) -> None:
-    p = sub.add_parser("certificate", help="re-check a verdict's Lyapunov certificate with numpy alone")
+    p = _command(sub, "certificate", help="re-check a verdict's Lyapunov certificate with numpy alone")
     cert_sub = p.add_subparsers(dest="certificate_command", required=True, metavar="ACTION")
-    q = cert_sub.add_parser("check", help="re-verify every inequality of verdict.json's LMI certificates (points and range cells) "
+    q = _command(cert_sub, "check", help="re-verify every inequality of verdict.json's LMI certificates (points and range cells) "
                                           "(exit 0 all hold, 1 one fails, 2 unreadable)")
     q.add_argument("run_dir", metavar="RUN_DIR", help="run folder holding verdict.json (fimp verify or signoff)")
     _add_trust_arg(q)
@@ -570,7 +449,7 @@ def _add_certificate_parser(sub) -> None:
 
 
 def _add_verify_parser(sub) -> None:
-    p = sub.add_parser("verify", help="verify the spec's controller: eq. 22, exact stability, sweeps, LMI, "
+    p = _command(sub, "verify", help="verify the spec's controller: eq. 22, exact stability, sweeps, LMI, "
                                       "Monte Carlo, margins; write verdict.json and junit.xml")
     _add_spec_args(p)
     p.add_argument("--out", default="runs/verify", metavar="DIR", help="output folder (default: runs/verify)")
@@ -587,7 +466,7 @@ def _add_verify_parser(sub) -> None:
 
 
 def _add_keygen_parser(sub) -> None:
-    p = sub.add_parser("keygen", help="write a new Ed25519 signing key (KEYFILE, private) and KEYFILE.pub "
+    p = _command(sub, "keygen", help="write a new Ed25519 signing key (KEYFILE, private) and KEYFILE.pub "
                                       "for --sign and --trust")
     p.add_argument("keyfile", metavar="KEYFILE", help="where the private key goes (never overwritten)")
     p.add_argument("--comment", help="the comment on the public key line (default: fimp user@host date)")
@@ -595,10 +474,11 @@ def _add_keygen_parser(sub) -> None:
 
 
 def _add_design_parser(sub) -> None:
-    p = sub.add_parser("design", help="optimise the [design] variables against [goals] over the stiffness range")
+    p = _command(sub, "design", help="optimise the [design] variables against [goals] over the stiffness range")
     _add_spec_args(p)
     p.add_argument("--out", default="runs/design", metavar="DIR", help="output folder (default: runs/design)")
-    p.add_argument("--quick", action="store_true", help="one round, one start, at most 3 stiffness samples")
+    p.add_argument("--draft", action="store_true", help="a draft design for a first look at a new spec: one "
+                   "worst-case round, one start, at most 3 stiffness samples (not expected to sign off)")
     p.add_argument("--warm-start", metavar="FILE", help="start from an earlier design.json")
     p.add_argument("--pareto", metavar="GOAL_A,GOAL_B",
                    help="trace the trade-off front instead of one design: least worst GOAL_A with worst GOAL_B "
@@ -612,7 +492,7 @@ def _add_design_parser(sub) -> None:
 
 
 def _add_identify_parser(sub) -> None:
-    p = sub.add_parser("identify", help="estimate motor parameters (free-space log) or K_e (contact log) from a CSV; "
+    p = _command(sub, "identify", help="estimate motor parameters (free-space log) or K_e (contact log) from a CSV; "
                                         "write identify.json, identified.toml and a plot")
     _add_spec_args(p)
     p.add_argument("--data", required=True, metavar="LOG.csv",
@@ -625,16 +505,48 @@ def _add_identify_parser(sub) -> None:
     p.set_defaults(run=_cmd_identify)
 
 
+DESCRIPTION = """\
+Design, verify and sign off fuzzy impedance controllers for robot-arm axes.
+
+The main job is `fimp signoff --out DIR`: design the controller, verify it over the stiffness
+range and the plant's tolerance box, and write the sign-off report. Every command is also a
+library function (import fuzzimp; fuzzimp.signoff, fuzzimp.verify, ...) doing exactly the same.
+`fimp COMMAND --help` describes one command. Documentation: README.md and docs/ in the checkout.
+"""
+
+
+def _command(sub, name: str, *, help: str, description: str | None = None) -> argparse.ArgumentParser:
+    """A subcommand whose --help gives its description and the exit codes."""
+    return sub.add_parser(name, help=help, description=description or help[0].upper() + help[1:] + ".",
+                          epilog=EXIT_CODES, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+
+class _Version(argparse.Action):
+    """``--version``: the installed package's version (imported only when asked)."""
+
+    def __init__(self, option_strings, dest, **kwargs) -> None:
+        super().__init__(option_strings, dest, nargs=0, help="print fimp's version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        try:
+            from fuzzimp.version import __version__
+        except ModuleNotFoundError as exc:
+            parser.exit(EXIT_BAD_INPUT, f"error: {exc.name} is not installed: {SETUP_HINT}\n")
+        print(f"fimp {__version__} (fuzzimp)")  # stdout, as argparse's own version action
+        parser.exit(EXIT_OK)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="fimp", description="Design, verify and sign off fuzzy impedance controllers for robot-arm axes.")
+    parser = argparse.ArgumentParser(prog="fimp", description=DESCRIPTION, epilog=EXIT_CODES,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("model", help="print the plant transfer functions (JSON)")
+    p = _command(sub, "model", help="print the plant transfer functions (JSON)")
     _add_spec_args(p)
     p.set_defaults(run=_cmd_model)
 
-    p = sub.add_parser("simulate", help="simulate the spec's scenario; write timeseries, metrics, plots")
+    p = _command(sub, "simulate", help="simulate the spec's scenario; write timeseries, metrics, plots")
     _add_spec_args(p)
     p.add_argument("--out", default="runs/simulate", metavar="DIR", help="output folder (default: runs/simulate)")
     _add_limit_arg(p)
@@ -643,14 +555,14 @@ def build_parser() -> argparse.ArgumentParser:
     _add_verify_parser(sub)
     _add_design_parser(sub)
 
-    p = sub.add_parser("fis", help="MATLAB .fis files: export the spec's FIS, evaluate a file, show one")
+    p = _command(sub, "fis", help="MATLAB .fis files: export the spec's FIS, evaluate a file, show one")
     fis_sub = p.add_subparsers(dest="fis_command", required=True, metavar="ACTION")
-    q = fis_sub.add_parser("export", help="write the spec's damping FIS (physical units) as a .fis file")
+    q = _command(fis_sub, "export", help="write the spec's damping FIS (physical units) as a .fis file")
     _add_spec_args(q)
     q.add_argument("output", metavar="OUT.fis")
     q.set_defaults(run=_cmd_fis_export)
-    q = fis_sub.add_parser("eval", help="evaluate a .fis file on the rows of a CSV (header = input names)",
-                           description=FIS_EVAL_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    q = _command(fis_sub, "eval", help="evaluate a .fis file on the rows of a CSV (header = input names)",
+                           description=FIS_EVAL_HELP)
     q.add_argument("fis", metavar="FILE.fis")
     q.add_argument("--csv", required=True, metavar="IN.csv", help="input rows; the header names the FIS inputs")
     q.add_argument("--no-header", action="store_true", help="the CSV has no header: columns in the FIS's input order")
@@ -658,19 +570,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="matlab (default): evalfis, 101-point output grid; exact: converged centroid")
     q.add_argument("--out", metavar="OUT.csv", help="write the results here instead of stdout")
     q.set_defaults(run=_cmd_fis_eval)
-    q = fis_sub.add_parser("show", help="summary of a .fis file; with --out, membership and surface plots")
+    q = _command(fis_sub, "show", help="summary of a .fis file; with --out, membership and surface plots")
     q.add_argument("fis", metavar="FILE.fis")
     q.add_argument("--out", metavar="DIR", help="write memberships.png and surface.png here")
     q.set_defaults(run=_cmd_fis_show)
 
     _add_identify_parser(sub)
-    p = sub.add_parser("export", help="generate the C99 controller (fimp_controller.h/.c + CasADi core)")
+    p = _command(sub, "export", help="generate the C99 controller (fimp_controller.h/.c + CasADi core)")
     _add_spec_args(p)
     p.add_argument("--design", metavar="FILE", help="export this design.json's parameters (a feasible design only)")
     p.add_argument("--out", default="runs/c", metavar="DIR", help="output folder (default: runs/c)")
     p.set_defaults(run=_cmd_export)
 
-    p = sub.add_parser("report", help="render report.html and report.pdf of a run folder (never recomputes)")
+    p = _command(sub, "report", help="render report.html and report.pdf of a run folder (never recomputes)")
     p.add_argument("--run", dest="run_dir", required=True, metavar="DIR",
                    help="run folder holding verdict.json and traces.npz")
     _add_trust_arg(p)
@@ -678,7 +590,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_certificate_parser(sub)
     _add_keygen_parser(sub)
-    p = sub.add_parser("signoff", help="the main job: design, verify and write the sign-off report")
+    p = _command(sub, "signoff", help="the main job: design, verify and write the sign-off report")
     _add_spec_args(p)
     p.add_argument("--out", default="runs/signoff", metavar="DIR", help="output folder (default: runs/signoff)")
     group = p.add_mutually_exclusive_group()
@@ -686,7 +598,8 @@ def build_parser() -> argparse.ArgumentParser:
                                                         "instead of optimising")
     group.add_argument("--no-design", action="store_true",
                        help="skip the design stage: verify the spec's own parameters")
-    p.add_argument("--quick", action="store_true", help="quick design stage (as design --quick)")
+    p.add_argument("--draft", action="store_true", help="a draft design stage (as design --draft): verified and "
+                   "reported like any design, signed off only if it meets every goal (the default's does not)")
     p.add_argument("--reproduce", action="store_true",
                    help="a final step: recompute the written verification from the folder's own spec and design "
                         "(as verify --reproduce); a difference makes the exit 1")
@@ -764,7 +677,10 @@ def _run(args: argparse.Namespace) -> int:
     except ModuleNotFoundError as exc:
         print(f"error: {exc.name} is not installed: {SETUP_HINT}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except (SpecError, FisFormatError, RunFolderError, CostLimitError) as exc:
+    except SpecError as exc:
+        print(f"error: {_flagged(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (FisFormatError, RunFolderError, CostLimitError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (SolverFailure, ClusterFailure) as exc:

@@ -59,9 +59,9 @@ class Limits:
         for key in ("substeps", "work", "memory_gib"):
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise SpecError(f"--limit {key}", value, "a finite number > 0")
+                raise SpecError(f"limits {key}", value, "a finite number > 0")
         if self.substeps != int(self.substeps):
-            raise SpecError("--limit substeps", self.substeps, "a whole number of substeps")
+            raise SpecError("limits substeps", self.substeps, "a whole number of substeps")
 
 
 DEFAULT = Limits()
@@ -163,18 +163,18 @@ def limits_from_options(options: Mapping[str, str] | list[str]) -> Limits:
     >>> limits_from_options(["speed=3"])
     Traceback (most recent call last):
     ...
-    fuzzimp.errors.SpecError: --limit = 'speed=3' is invalid: expected one of substeps, work, memory_gib
+    fuzzimp.errors.SpecError: limits = 'speed=3' is invalid: expected one of substeps, work, memory_gib
     """
     items = list(options.items()) if isinstance(options, Mapping) else [_split(text) for text in options]
     fields = {f.name: f.type for f in dataclasses.fields(Limits)}
     values: dict[str, float] = {}
     for key, text in items:
         if key not in fields:
-            raise SpecError("--limit", f"{key}={text}", f"one of {', '.join(fields)}")
+            raise SpecError("limits", f"{key}={text}", f"one of {', '.join(fields)}")
         try:
             number = float(text)
         except ValueError:
-            raise SpecError(f"--limit {key}", text, "a number") from None
+            raise SpecError(f"limits {key}", text, "a number") from None
         values[key] = int(number) if key == "substeps" and number.is_integer() else number
     return Limits(**values)
 
@@ -182,7 +182,7 @@ def limits_from_options(options: Mapping[str, str] | list[str]) -> Limits:
 def _split(text: str) -> tuple[str, str]:
     key, sep, value = text.partition("=")
     if not sep:
-        raise SpecError("--limit", text, "KEY=VALUE with KEY one of substeps, work, memory_gib")
+        raise SpecError("limits", text, "KEY=VALUE with KEY one of substeps, work, memory_gib")
     return key.strip(), value.strip()
 
 

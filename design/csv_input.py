@@ -35,7 +35,7 @@ def _number(text: str) -> float | None:
 
 
 def read_named_columns(path: str | os.PathLike[str], names: Sequence[str], *, header: bool = True,
-                       field: str = "--csv") -> np.ndarray:
+                       field: str = "csv") -> np.ndarray:
     """Rows of a CSV as an ``(n, len(names))`` array, columns in the order of ``names``.
 
     With ``header`` (the default) the first row must name every column of ``names``, each once,

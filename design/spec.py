@@ -416,13 +416,13 @@ def parse_override(text: str) -> tuple[str, str, Any]:
     fuzzimp.errors.SpecError: pid.kp = '1\\nki = 2' is invalid: expected one TOML value (number, string, [list], true/false)
     """
     if not isinstance(text, str):
-        raise SpecError("--set", _printable(text), "section.key=value (a string)")
+        raise SpecError("overrides", _printable(text), "section.key=value (a string)")
     if "=" not in text:
-        raise SpecError("--set", text, "section.key=value")
+        raise SpecError("overrides", text, "section.key=value")
     path, _, value_text = text.partition("=")
     parts = path.strip().split(".")
     if len(parts) != 2 or not all(parts):
-        raise SpecError("--set", text, "section.key=value with exactly one dot in the name")
+        raise SpecError("overrides", text, "section.key=value with exactly one dot in the name")
     value_text = value_text.strip()
     try:
         parsed = tomllib.loads(f"v = {value_text}")
@@ -448,11 +448,11 @@ def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[s
     if not isinstance(data, Mapping):
         raise SpecError("<spec>", _printable(data), "a TOML table")
     if isinstance(overrides, str):
-        raise SpecError("--set", overrides, "a sequence of section.key=value strings, not one string")
+        raise SpecError("overrides", overrides, "a sequence of section.key=value strings, not one string")
     out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in data.items()}
     for text in overrides:
         if not isinstance(text, str):
-            raise SpecError("--set", _printable(text), "section.key=value (a string)")
+            raise SpecError("overrides", _printable(text), "section.key=value (a string)")
         section, key, value = parse_override(text)
         table = out.setdefault(section, {})
         if not isinstance(table, dict):

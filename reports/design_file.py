@@ -59,6 +59,7 @@ from fuzzimp.textfile import UnreadableFile, read_json, shortened
 from fuzzimp.design.optimisation.objective import CaseResult
 from fuzzimp.design.optimisation.optimise import Design
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
+from fuzzimp.reports.rundir import run_transaction
 
 __all__ = [
     "DESIGN_FILE",
@@ -69,6 +70,9 @@ __all__ = [
     "read_design",
     "validate_design",
     "write_design",
+    "write_design_run",
+    "write_design_record",
+    "require_feasible_design",
 ]
 
 DESIGN_FILE = "design.json"
@@ -147,7 +151,7 @@ def write_design(folder: str | os.PathLike[str], design: Design, spec: Spec) -> 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / (DESIGN_FILE if design.feasible else INFEASIBLE_DESIGN_FILE)
-    text = json.dumps(design_to_dict(design, spec), indent=1, allow_nan=False) + "\n"
+    text = _design_text(design_to_dict(design, spec))
     handle, staging = tempfile.mkstemp(prefix=f".{path.name}.", dir=folder)
     umask = os.umask(0)
     os.umask(umask)
@@ -240,10 +244,16 @@ def read_design(path: str | os.PathLike[str], *, require_feasible: bool = True) 
     except UnreadableFile as exc:
         raise _fail(path, exc.reason) from None
     validate_design(path, data)
-    if require_feasible and not data["feasible"]:
-        raise _fail(path, "records an infeasible design (violated: " + ", ".join(data.get("violated") or ["?"])
-                    + "), not one to use")
+    if require_feasible:
+        require_feasible_design(path, data)
     return data
+
+
+def require_feasible_design(path: str | os.PathLike[str], data: dict[str, Any]) -> None:
+    """Raise RunFolderError (naming ``path``) unless the validated record ``data`` is feasible."""
+    if not data["feasible"]:
+        raise _fail(Path(path), "records an infeasible design (violated: " + ", ".join(data.get("violated") or ["?"])
+                    + "), not one to use")
 
 
 def validate_design(path: str | os.PathLike[str], data: Any) -> None:
@@ -283,3 +293,35 @@ def validate_design(path: str | os.PathLike[str], data: Any) -> None:
     for key, kind in _SOLVER_FIELDS.items():
         if not isinstance(solver.get(key), kind) or isinstance(solver.get(key), bool):
             raise _fail(path, f"solver.{key} = {shortened(solver.get(key))} has the wrong type")
+
+
+def _design_text(record: dict[str, Any]) -> str:
+    return json.dumps(record, indent=1, allow_nan=False) + "\n"
+
+
+def write_design_record(path: str | os.PathLike[str], record: dict[str, Any]) -> Path:
+    """A design record (as :func:`read_design` returns it) written byte for byte as
+    :func:`write_design` writes the design it came from."""
+    path = Path(path)
+    path.write_text(_design_text(record), encoding="utf-8")
+    return path
+
+
+def write_design_run(folder: str | os.PathLike[str], design: Design, spec: Spec) -> Path:
+    """``fimp design``'s folder as one step: design.json (or design.infeasible.json); returns its path.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from importlib import resources
+    >>> from fuzzimp.design.optimisation.optimise import optimise
+    >>> from fuzzimp.specs import load_spec
+    >>> spec = load_spec(resources.files("fuzzimp.specs") / "quick.toml")  # a 1 s design problem
+    >>> path = write_design_run(tempfile.mkdtemp(), optimise(spec), spec)
+    >>> sorted(p.name for p in path.parent.iterdir())
+    ['design.json', 'manifest.json']
+    """
+    with run_transaction(folder, command="design") as stage:
+        name = write_design(stage, design, spec).name
+    return Path(folder) / name
+

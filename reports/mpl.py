@@ -1,4 +1,9 @@
-"""matplotlib as every figure of the toolkit uses it: no display (Agg), and text drawn literally.
+"""matplotlib as every figure of the toolkit uses it: no display (Agg) unless the program chose
+one, and text drawn literally.
+
+A backend the program already chose is kept: ``MPLBACKEND`` (which Jupyter's kernel sets to its
+inline backend, so a notebook's plots show), or pyplot imported before the toolkit. Otherwise
+the toolkit draws to files only (Agg): no GUI toolkit is loaded by a report or a CLI run.
 
 Labels come from user files (membership-function names, variable names, check titles); with
 mathtext on, a name such as ``$x^{$`` is parsed as TeX and fails deep inside ``savefig``.
@@ -10,13 +15,16 @@ drawn as that literal string: log axes here label their ticks in plain text inst
 
 from __future__ import annotations
 
+import os
 import re
+import sys
 
 import matplotlib
 import matplotlib.scale
 import matplotlib.ticker
 
-matplotlib.use("Agg")
+if "matplotlib.pyplot" not in sys.modules and not os.environ.get("MPLBACKEND"):
+    matplotlib.use("Agg")
 matplotlib.rcParams["text.parse_math"] = False
 import matplotlib.pyplot as plt  # noqa: E402
 

@@ -1,6 +1,6 @@
 """``fimp design --pareto A,B``'s run folder: the fronts as data, a table and a plot.
 
-Layout of the folder (written as one transaction, :func:`write_pareto_run`)::
+Layout of the folder (written as one transaction, :func:`fuzzimp.app.optimising.write_pareto_run`)::
 
     pareto.json                  # schema fuzzimp.pareto/1, below
     front.csv                    # one row per point: law, point, role, ε, worst A, worst B, feasible, ...
@@ -43,15 +43,14 @@ from fuzzimp.design.optimisation.pareto import Front
 from fuzzimp.design.requirements import goal
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_mapping
 from fuzzimp.errors import RunFolderError
-from fuzzimp.reports.design_file import finite_or_none, write_design
+from fuzzimp.reports.design_file import finite_or_none
 from fuzzimp.reports.document import FAIL, PASS, WARN, Cell, Document, Figure, Paragraph, Section, Table
 from fuzzimp.reports.formatting import format_number
 from fuzzimp.reports.provenance import environment
-from fuzzimp.reports.rundir import run_transaction
 from fuzzimp.textfile import UnreadableFile, read_json
 
-__all__ = ["PARETO_FILE", "FRONT_CSV", "PARETO_SCHEMA", "pareto_to_dict", "read_pareto", "write_pareto_run",
-           "build_pareto_document", "plot_fronts"]
+__all__ = ["PARETO_FILE", "FRONT_CSV", "PARETO_SCHEMA", "pareto_to_dict", "read_pareto",
+           "build_pareto_document", "plot_fronts", "pareto_csv"]
 
 PARETO_FILE, FRONT_CSV, PARETO_SCHEMA = "pareto.json", "front.csv", "fuzzimp.pareto/1"
 LAW_COLOURS = {"fixed": "#1f5fa8", "fuzzy": "#c0561b"}
@@ -91,7 +90,7 @@ def pareto_to_dict(fronts: list[Front], spec: Spec, designs: dict[tuple[str, int
         "fronts": out, "environment": environment()})
 
 
-def _csv(record: dict[str, Any]) -> str:
+def pareto_csv(record: dict[str, Any]) -> str:
     buffer = io.StringIO()
     a, b = record["objective"]["name"], record["constrained"]["name"]
     writer = csv.writer(buffer, lineterminator="\n")
@@ -107,28 +106,6 @@ def _csv(record: dict[str, Any]) -> str:
 
 def _text(value: float | None) -> str:
     return "" if value is None else repr(float(value))
-
-
-def write_pareto_run(folder: str | os.PathLike[str], fronts: list[Front], spec: Spec) -> Path:
-    """Write the study into ``folder`` as one step (pareto.json, front.csv, every point's design
-    record, report.html and report.pdf); returns pareto.json's path. An interrupt or an error
-    leaves the folder's earlier contents as they were."""
-    from fuzzimp.reports.report import write_report
-
-    if not fronts:
-        raise ValueError("no front to write")
-    with run_transaction(folder, command="design --pareto") as stage:
-        designs = {}
-        for front in fronts:
-            for k, p in enumerate(front.points):
-                if p.design is not None:
-                    path = write_design(stage / point_folder(front.law, k), p.design, p.problem)
-                    designs[(front.law, k)] = path.relative_to(stage).as_posix()
-        record = pareto_to_dict(fronts, spec, designs)
-        (stage / PARETO_FILE).write_text(json.dumps(record, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-        (stage / FRONT_CSV).write_text(_csv(record), encoding="utf-8")
-        write_report(stage, "design --pareto")
-    return Path(folder) / PARETO_FILE
 
 
 # ----------------------------------------------------------------------------- reading

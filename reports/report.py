@@ -101,7 +101,7 @@ def render_report(run_dir: str | os.PathLike[str], *, trusted: Mapping[str, str]
     Examples
     --------
     >>> import tempfile
-    >>> from fuzzimp.reports.signoff import write_verification
+    >>> from fuzzimp.reports.verdict_files import write_verification
     >>> from fuzzimp.specs import load_spec
     >>> from fuzzimp.verify import verify
     >>> spec = load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2", "scenario.duration=5"])

@@ -1,4 +1,4 @@
-"""``verdict.json``, ``junit.xml`` and ``traces.npz`` of a verification run."""
+"""``verdict.json``, ``junit.xml`` and ``traces.npz`` of a verification run, and the folder that holds them."""
 
 from __future__ import annotations
 
@@ -14,11 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
+from fuzzimp.reports.design_file import write_design_record
+from fuzzimp.reports.provenance import environment
+from fuzzimp.reports.rundir import run_transaction
+from fuzzimp.reports.signature import SigningKey, sign_folder
 from fuzzimp.verify.audit import audit_verdict
 from fuzzimp.verify.run import VerificationRun
 from fuzzimp.verify.verdict import to_jsonable
 
-__all__ = ["write_verdict", "write_junit", "write_traces", "VERDICT_FILE", "JUNIT_FILE", "TRACES_FILE",
+__all__ = ["write_verification", "write_run_files", "write_verdict", "write_junit", "write_traces", "VERDICT_FILE", "JUNIT_FILE", "TRACES_FILE",
            "FUZZY_FILE", "write_npz"]
 
 VERDICT_FILE, JUNIT_FILE, TRACES_FILE, FUZZY_FILE = "verdict.json", "junit.xml", "traces.npz", "fuzzy.json"
@@ -142,3 +146,44 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray], level: int = 1) -> None
         out.write(struct.pack("<IIQI", 0x07064B50, 0, end64, 1))
         out.write(struct.pack("<IHHHHIIH", 0x06054B50, 0, 0, min(count, 0xFFFF), min(count, 0xFFFF),
                               min(len(central), 0xFFFFFFFF), 0xFFFFFFFF, 0))
+
+
+def write_run_files(stage: Path, run: VerificationRun) -> None:
+    """verdict.json (with this machine's provenance), junit.xml and traces.npz into ``stage``."""
+    write_verdict(stage, run, environment())
+    write_junit(stage, run)
+    write_traces(stage, run)
+
+
+def signer(key: SigningKey | None):
+    """The transaction's ``sign`` step for ``key`` (None: an unsigned folder)."""
+    return None if key is None else (lambda stage: sign_folder(stage, key))
+
+
+def write_verification(folder: str | os.PathLike[str], run: VerificationRun, *,
+                       carry: dict[str, Path] | None = None, records: dict[str, dict] | None = None,
+                       sign: SigningKey | None = None) -> Path:
+    """Write verdict.json, junit.xml and traces.npz (and fuzzy.json) into ``folder`` as one step.
+
+    ``carry``: files copied in as they are (the design.json that was verified, under the name
+    the folder gives it: the run holds the design its verdict is about); ``records``: JSON
+    design records written under their names, as design.json is written (a design given as a
+    record or a Design, not a file). ``sign``: a key
+    (:func:`reports.signature.load_signing_key`) that signs the folder's manifest
+    (``signature.json``).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from fuzzimp.specs import load_spec
+    >>> from fuzzimp.verify.run import verify
+    >>> spec = load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2", "scenario.duration=5"])
+    >>> folder = write_verification(tempfile.mkdtemp(), verify(spec))
+    >>> sorted(p.name for p in folder.iterdir())
+    ['junit.xml', 'manifest.json', 'traces.npz', 'verdict.json']
+    """
+    with run_transaction(folder, command="verify", carry=carry or {}, sign=signer(sign)) as stage:
+        for name, record in (records or {}).items():
+            write_design_record(stage / name, record)
+        write_run_files(stage, run)
+    return Path(folder)

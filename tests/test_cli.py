@@ -8,6 +8,7 @@ import json
 import pytest
 
 from fuzzimp import cli
+from fuzzimp.errors import SpecError
 
 
 def test_model_prints_transfer_functions(capsys):
@@ -90,7 +91,11 @@ def test_a_spec_file_whose_name_holds_an_equals_sign_is_read_as_a_file(tmp_path,
     from fuzzimp.specs import load_spec
 
     assert load_spec("k=1.toml").motor.torque_constant == 0.02  # the library: a str naming a file is a file
-    assert load_spec("[motor]\ntorque_constant = 0.03\nemf_constant = 0.03").motor.torque_constant == 0.03
+    assert load_spec(text="[motor]\ntorque_constant = 0.03\nemf_constant = 0.03").motor.torque_constant == 0.03
+    with pytest.raises(SpecError, match=r"spec = .*line breaks.*load_spec\(text=\.\.\.\)"):
+        load_spec("[motor]\ntorque_constant = 0.03")  # TOML text only by keyword: a str is a path
+    with pytest.raises(SpecError, match="spec = 'torque=3' .*no such file"):
+        load_spec("torque=3")
     assert cli.main(["model", "--spec", "pid.kp=1"]) == 2  # no such file: never TOML text on the command line
     assert "--spec = 'pid.kp=1' is invalid: expected a readable UTF-8 TOML file" in capsys.readouterr().err
 

@@ -6,7 +6,7 @@ import json
 
 from fuzzimp import cli
 
-SMALL = ["--quick", "--set", "scenario.duration=4", "--set", "design.stiffness_samples=2",
+SMALL = ["--draft", "--set", "scenario.duration=4", "--set", "design.stiffness_samples=2",
          "--set", 'design.variables=["impedance.damping"]', "--set", "design.lower=[0.05]",
          "--set", "design.upper=[3.0]", "--set", 'design.stability="none"',
          "--set", "verify.grid_points=5"]

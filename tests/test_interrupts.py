@@ -146,7 +146,7 @@ def test_a_command_killed_with_sigkill_takes_its_forked_workers_with_it(old_run,
 def test_design_interrupted_inside_ipopt_stops_at_once_and_keeps_the_old_run(old_run, tmp_path):
     """IPOPT catches Ctrl-C itself and reports a failed start; the run must stop, not go on."""
     out, before = _fresh_copy(old_run, tmp_path)
-    code, seconds, err = _stop_after(_fimp("design", "--quick", "--out", str(out)), signal.SIGINT, "objective")
+    code, seconds, err = _stop_after(_fimp("design", "--draft", "--out", str(out)), signal.SIGINT, "objective")
     assert code == 130, err
     assert seconds < EXIT_SECONDS and "NOT SIGNED OFF" not in err
     assert _digest(out) == before and not (out / "design.json").exists()

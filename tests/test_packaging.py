@@ -24,7 +24,7 @@ TIMEOUT = 300
 def test_pyproject_lists_every_package_of_the_tree():
     listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
     tree = {"fuzzimp"} | {"fuzzimp." + ".".join(p.parent.relative_to(ROOT).parts)
-                          for top in ("design", "verify", "reports", "specs") for p in (ROOT / top).rglob("__init__.py")}
+                          for top in ("design", "verify", "reports", "specs", "app") for p in (ROOT / top).rglob("__init__.py")}
     assert listed == tree
 
 
@@ -83,10 +83,10 @@ def test_cli_py_without_the_dependencies_says_which_setup_command_to_run(tmp_pat
 
 def test_the_api_is_what_the_commands_call():
     import fuzzimp
-    from fuzzimp.reports.signoff import signoff
+    from fuzzimp import app
     from fuzzimp.verify.run import verify
 
-    assert fuzzimp.signoff is signoff
+    assert fuzzimp.signoff is app.signoff and fuzzimp.optimise is app.design and fuzzimp.identify is app.identify
     assert fuzzimp.verify.verify is verify and callable(fuzzimp.verify)
     for name in fuzzimp.__all__:
         assert getattr(fuzzimp, name) is not None, name

@@ -104,7 +104,7 @@ def test_a_huge_log_is_refused_by_its_size_before_it_is_read(tmp_path, capsys):
         f.write("time,torque,position\n0.0,0.0,0.0\n")
         f.truncate(2**30)
     err = _refused(capsys, "identify", "--data", str(log), "--out", str(tmp_path / "i"))
-    assert f"reading --data {log} would hold {_gib(2**30, 6)}" in err and f"{2**30:,} bytes of text" in err, err
+    assert f"reading log {log} would hold {_gib(2**30, 6)}" in err and f"{2**30:,} bytes of text" in err, err
     assert not (tmp_path / "i").exists()
 
 
@@ -115,7 +115,7 @@ def test_the_rows_of_a_log_are_counted_before_their_array(tmp_path, capsys):
     log.write_text("time,torque,position\n" + "\n" * 300_000)  # line ends count as rows before they are parsed
     limit = 0.005  # 5.4 MB: above 6 x the 300 kB file, below 300,002 x 4 x 8 bytes
     err = _refused(capsys, "identify", "--data", str(log), "--out", str(tmp_path / "i"), "--limit", f"memory_gib={limit}")
-    assert f"the rows of --data {log} would hold {_gib(300_002 * 4)}" in err and "300,002 rows" in err, err
+    assert f"the rows of log {log} would hold {_gib(300_002 * 4)}" in err and "300,002 rows" in err, err
     assert f"memory_gib = {limit:g}" in err
 
 

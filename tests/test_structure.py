@@ -9,10 +9,11 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = ("design", "verify", "reports")  # then cli.py; each may import only the layers before it
+LAYERS = ("design", "verify", "reports", "app")  # then cli.py; each may import only the layers before it
 MAX_FUNCTION_LINES = 80  # of code, docstring excluded; a longer one says why ("long because")
-# Below every layer: exceptions, the process's signal handling, run cost limits, reading a text file.
-FOUNDATION = ("errors.py", "interrupts.py", "limits.py", "textfile.py")
+# Below every layer: exceptions, the process's signal handling, run cost limits, reading a text file,
+# where progress goes, the version.
+FOUNDATION = ("errors.py", "interrupts.py", "limits.py", "textfile.py", "notices.py", "version.py")
 SOURCES = (sorted(p for layer in LAYERS for p in (ROOT / layer).rglob("*.py"))
            + [ROOT / name for name in FOUNDATION] + [ROOT / "cli.py", ROOT / "__init__.py"])
 
@@ -29,7 +30,7 @@ def _imports(path: Path) -> set[str]:
 
 @pytest.mark.parametrize("layer", LAYERS)
 def test_imports_point_one_way(layer):
-    """design <- verify <- reports <- cli.py: no layer imports a later one (lazily either)."""
+    """design <- verify <- reports <- app <- cli.py: no layer imports a later one (lazily either)."""
     later = LAYERS[LAYERS.index(layer) + 1:] + ("cli",)
     offenders = {}
     for path in (ROOT / layer).rglob("*.py"):
@@ -42,7 +43,7 @@ def test_imports_point_one_way(layer):
 
 @pytest.mark.parametrize("name", FOUNDATION)
 def test_the_foundation_imports_no_layer(name):
-    """errors, interrupts, limits and textfile serve every layer, so they import none of them."""
+    """errors, interrupts, limits, textfile, notices and version serve every layer, so they import none of them."""
     bad = sorted(m for m in _imports(ROOT / name) if any(m == f"fuzzimp.{x}" or m.startswith(f"fuzzimp.{x}.")
                                                           for x in (*LAYERS, "cli", "specs")))
     assert not bad, bad

@@ -1,10 +1,10 @@
 """Verification of a controller against its spec: checks, certificates, verdicts.
 
-The package is also its main function: ``fuzzimp.verify(spec)`` is :func:`verify`.
+The package is also ``fimp verify``'s function: the package root makes ``fuzzimp.verify(spec,
+design=None, *, out=None, sign=None, progress=None)`` call the application layer's verify (its
+signature and documentation are that function's). Inside the library,
+:func:`fuzzimp.verify.run.verify` computes the checks of a spec and a design record.
 """
-
-import sys
-import types
 
 from fuzzimp.design.requirements import eq22_required_damping, stiffness_grid
 from fuzzimp.design.model.linear import spectral_radii, stiffness_margin, transition_matrices
@@ -25,14 +25,3 @@ __all__ = [
     "stiffness_grid",
     "eq22_required_damping",
 ]
-
-
-class _VerifyPackage(types.ModuleType):
-    """``fuzzimp.verify(spec, ...)`` calls :func:`verify` (module ``__class__`` assignment, supported
-    since Python 3.5), so the package reads as the function a notebook user expects."""
-
-    def __call__(self, spec, **kwargs):
-        return verify(spec, **kwargs)
-
-
-sys.modules[__name__].__class__ = _VerifyPackage

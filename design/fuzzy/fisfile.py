@@ -300,14 +300,16 @@ def parse_fis(text: str, *, path: str = "") -> FuzzySystem:
         raise fail(str(exc), system.line) from None
 
 
-def read_fis(source: str | os.PathLike[str]) -> FuzzySystem:
-    """Read a ``.fis`` system from text or from a file.
+def read_fis(source: str | os.PathLike[str] | None = None, *, text: str | None = None) -> FuzzySystem:
+    """Read a ``.fis`` system from a file, or from its text given as ``text=``.
 
     Parameters
     ----------
     source : str or os.PathLike
-        A ``str`` is always treated as file *contents*; a path object
-        (``pathlib.Path``) is read as UTF-8. The rule is by type, never by guessing.
+        The file's path (a ``str`` is always a path, never contents: the rule by type, as
+        :func:`fuzzimp.load_spec`'s), read as UTF-8.
+    text : str, optional
+        The file's contents instead (:func:`parse_fis`); not with ``source``.
 
     Returns
     -------
@@ -322,21 +324,33 @@ def read_fis(source: str | os.PathLike[str]) -> FuzzySystem:
     Examples
     --------
     >>> from fuzzimp.design.fuzzy import default_fis
-    >>> fis = read_fis(write_fis(default_fis()))
+    >>> fis = read_fis(text=write_fis(default_fis()))
     >>> fis == default_fis(), len(fis.rules), [v.name for v in fis.inputs]
     (True, 49, ['force_error', 'change_of_error'])
+    >>> read_fis("ctl.fis")
+    Traceback (most recent call last):
+    ...
+    fuzzimp.errors.FisFormatError: ctl.fis: no such file
     """
     from fuzzimp.textfile import UnreadableFile, read_text
 
-    if isinstance(source, os.PathLike):
-        try:
-            text = read_text(source)
-        except UnreadableFile as exc:
-            raise FisFormatError(exc.reason, path=exc.path) from None
-        return parse_fis(text, path=os.fspath(source))
-    if not isinstance(source, str):
-        raise FisFormatError(f"expected .fis text (a str) or a path, got {type(source).__name__}")
-    return parse_fis(source)
+    if text is not None:
+        if source is not None:
+            raise FisFormatError("give a .fis file's path or its text (text=), not both")
+        if not isinstance(text, str):
+            raise FisFormatError(f"text= takes the .fis contents as a str, got {type(text).__name__}")
+        return parse_fis(text)
+    if not isinstance(source, (str, os.PathLike)):
+        raise FisFormatError(f"expected the path of a .fis file (str or os.PathLike; its contents go in text=), "
+                             f"got {type(source).__name__}")
+    if isinstance(source, str) and "\n" in source:  # never guessed: said
+        raise FisFormatError("read_fis takes a file's path; this str has line breaks, as .fis contents do: "
+                             "pass them as read_fis(text=...)")
+    try:
+        contents = read_text(source)
+    except UnreadableFile as exc:
+        raise FisFormatError(exc.reason, path=exc.path) from None
+    return parse_fis(contents, path=os.fspath(source))
 
 
 def _format_number(value: float) -> str:

@@ -166,7 +166,7 @@ def _fit_rows(rows: list[np.ndarray], log: Log, omega: np.ndarray, confidence: f
         damping = False
         X = _design(theta, omega[flat], surface, rows, damping)
     if not _full_rank(X):
-        raise SpecError(f"--data {log.path} column position", "constant within every press",
+        raise SpecError(f"log {log.path} column position", "constant within every press",
                         "presses in which the position changes (the stiffness is the torque's slope over it)")
     beta, cov, residual, t = _regress(X, torque, confidence)
     return beta, cov, residual, t, damping, flat, theta, torque
@@ -195,7 +195,7 @@ def _excluded(log: Log, spec: Spec) -> tuple[int, int]:
     count = int(off.sum())
     first = int(log.lines[np.flatnonzero(off)[0]]) if count else 0
     if count > MAX_EXCLUDED * max(1, int(torque_rows.sum())):
-        raise SpecError(f"--data {log.path} line {first} columns torque, position, surface",
+        raise SpecError(f"log {log.path} line {first} columns torque, position, surface",
                         f"{count} of {int(torque_rows.sum())} rows with torque above the threshold are not past "
                         "the surface", f"at most {100 * MAX_EXCLUDED:g} % such rows (sensor noise)",
                         "the surface column is off, or the torque has a bias; drop the surface column to estimate it")
@@ -249,14 +249,14 @@ def identify_contact(log: Log, spec: Spec) -> ContactFit:
     presses = [r for r in runs if len(r) >= MIN_CONTACT_SAMPLES]
     dropped = tuple((float(log.time[r[0]]), len(r)) for r in runs if len(r) < MIN_CONTACT_SAMPLES)
     if not presses:
-        raise SpecError(f"--data {log.path} column torque", "no press of at least "
+        raise SpecError(f"log {log.path} column torque", "no press of at least "
                         f"{MIN_CONTACT_SAMPLES} consecutive rows in contact",
                         "a log that presses the surface for at least that long")
     beta, cov, residual, t, damped, flat, _, _ = _fit_rows(presses, log, omega, conf)
     k_e, k_err = float(beta[0]), float(np.sqrt(cov[0, 0]))
     k_int = (k_e - t * k_err, k_e + t * k_err)
     if not k_int[0] > 0:
-        raise SpecError(f"--data {log.path} columns torque, position", f"K_e = {k_e:.4g} ± {t * k_err:.3g} N m/rad",
+        raise SpecError(f"log {log.path} columns torque, position", f"K_e = {k_e:.4g} ± {t * k_err:.3g} N m/rad",
                         "torque rising with penetration (a stiffness whose interval is above 0)")
     fits = tuple(_press(rows, log, omega, conf) for rows in presses)
     usable = [p for p in fits if p.usable] or None

@@ -42,7 +42,7 @@ MEASURED_SIGNALS = ("position", "speed", "current")  # what a free-space fit com
 LOG_COLUMNS = ("time", "command", *MEASURED_SIGNALS, "torque", "surface")
 MIN_ROWS_PER_UNKNOWN = 20  # a free-space log needs this many rows per estimated quantity
 MIN_CONTACT_SAMPLES = 20  # contact samples (torque above controller.contact_threshold) a fit needs
-FIELD = "--data"
+FIELD = "log"
 
 
 @dataclass(frozen=True)
@@ -217,7 +217,7 @@ def read_log(path: str | os.PathLike[str], spec: Spec, kind: str = "auto") -> Lo
     >>> read_log(path, Spec())
     Traceback (most recent call last):
     ...
-    fuzzimp.errors.SpecError: --data ... column command = 'constant 1.0' is invalid: expected a command that varies ...
+    fuzzimp.errors.SpecError: log ... column command = 'constant 1.0' is invalid: expected a command that varies ...
     """
     where = str(path)
     columns, lines = read_columns(path, LOG_COLUMNS, field=FIELD)

@@ -587,7 +587,7 @@ def _require_convention(problem: _Problem, log: Log, spec: Spec) -> None:
         scale = float(np.linalg.norm(forced) * np.linalg.norm(rest))
         value = float(forced @ rest) / scale if scale else 0.0
         if coef[0] < 0 and value < -CONVENTION:
-            raise SpecError(f"--data {log.path} column {name}", "moves against the model",
+            raise SpecError(f"log {log.path} column {name}", "moves against the model",
                             f"a {name} that moves as the spec's model does on the logged command (positive "
                             "command, positive speed and current)", f"correlation {value:.2f} with the model's "
                             "response, its start state fitted; negate the column if the drive counts the other way")

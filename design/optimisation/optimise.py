@@ -90,7 +90,7 @@ __all__ = [
     "apply_design",
     "linear_postchecks",
     "optimise",
-    "quick_design_problem",
+    "draft_design_problem",
 ]
 
 CONVERGED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
@@ -220,8 +220,13 @@ def linear_postchecks(design_spec: Spec) -> tuple[PostCheck, ...]:
     return tuple(out)
 
 
-def quick_design_problem(spec: Spec) -> Spec:
-    """The ``--quick`` design problem: one worst-case round, one start, at most 3 stiffness samples."""
+def draft_design_problem(spec: Spec) -> Spec:
+    """The ``--draft`` design problem: one worst-case round, one start, at most 3 stiffness samples.
+
+    A first look at a new spec in a fraction of the design's time; it is verified like any design
+    and signs off only when it meets every goal over the range and the box (the embedded
+    default's draft does not: the verification's worst-case search finds overshoot over its
+    limit where the one round did not look)."""
     return dataclasses.replace(spec, design=dataclasses.replace(
         spec.design, max_rounds=1, multistart=1, stiffness_samples=min(3, spec.design.stiffness_samples)))
 
@@ -264,6 +269,8 @@ class Design:
         failing one makes the design infeasible, with its name in ``violated``.
     baseline : tuple of CaseResult
         The spec's own parameters (the start) on the final sample set, for comparison.
+    problem : Spec or None
+        The spec that was optimised (before the design was applied): design.json's ``spec_hash``.
     """
 
     parameters: Mapping[str, float]
@@ -279,6 +286,7 @@ class Design:
     postchecks: tuple[PostCheck, ...] = ()
     baseline: tuple[CaseResult, ...] = ()
     warm: WarmStart | None = field(default=None, compare=False, repr=False)
+    problem: Spec | None = field(default=None, compare=False, repr=False)
 
     def _parameter_rows(self) -> list[tuple[str, str, str]]:
         from fuzzimp.design.spec import field_unit
@@ -707,5 +715,5 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
         objective=weighted_objective(spec.goals, sample_results), goals=tuple(sample_results),
         worst_case=worst, feasible=not bad, violated=tuple(bad), samples=tuple(samples), spec=candidate,
         stats=run.stats(best.status, len(run.records)), eq22_ratio=eq22, postchecks=postchecks, baseline=baseline,
-        warm=WarmStart(tuple(samples), best.transcription.windows, best.x, best.lam_x, best.lam_g),
+        warm=WarmStart(tuple(samples), best.transcription.windows, best.x, best.lam_x, best.lam_g), problem=spec,
     )

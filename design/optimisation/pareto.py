@@ -50,7 +50,7 @@ REPAIR_PASSES = 2  # passes of re-solving points another point beats on their ow
 Progress = Callable[[str], None]
 
 
-def parse_goal_pair(text: str, field: str = "--pareto") -> tuple[str, str]:
+def parse_goal_pair(text: str, field: str = "goals") -> tuple[str, str]:
     """``"iae,max_overshoot_pct"`` -> ``("iae", "max_overshoot_pct")``: two different goal names.
 
     Examples
@@ -60,7 +60,7 @@ def parse_goal_pair(text: str, field: str = "--pareto") -> tuple[str, str]:
     >>> parse_goal_pair("iae")
     Traceback (most recent call last):
     ...
-    fuzzimp.errors.SpecError: --pareto = 'iae' is invalid: expected two different goals GOAL_A,GOAL_B from max_overshoot_pct, settling_time, steady_state_error, peak_torque, iae, max_contact_loss
+    fuzzimp.errors.SpecError: goals = 'iae' is invalid: expected two different goals GOAL_A,GOAL_B from max_overshoot_pct, settling_time, steady_state_error, peak_torque, iae, max_contact_loss
     """
     names = [part.strip() for part in str(text).split(",")]
     allowed = ", ".join(g.name for g in GOALS)
@@ -72,7 +72,7 @@ def parse_goal_pair(text: str, field: str = "--pareto") -> tuple[str, str]:
 def check_points(points: int) -> int:
     """``points`` when it is a whole number from 2 to :data:`MAX_POINTS`, else SpecError."""
     if isinstance(points, bool) or not isinstance(points, (int, np.integer)) or not 2 <= points <= MAX_POINTS:
-        raise SpecError("--pareto-points", points, f"a whole number from 2 to {MAX_POINTS} (each point is a design)")
+        raise SpecError("points", points, f"a whole number from 2 to {MAX_POINTS} (each point is a design)")
     return int(points)
 
 

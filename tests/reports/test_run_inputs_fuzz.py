@@ -22,7 +22,7 @@ from fuzzimp.errors import RunFolderError
 from fuzzimp.reports.content import build_document
 from fuzzimp.reports.rundir import MANIFEST
 from fuzzimp.reports.run_inputs import read_run_folder
-from fuzzimp.reports.signoff import write_verification
+from fuzzimp.reports.verdict_files import write_verification
 from fuzzimp.specs import load_spec
 from fuzzimp.verify import verify
 

@@ -52,11 +52,19 @@ def test_round_trip_preserves_every_double(widths: list[float], weights: list[fl
     np.testing.assert_array_equal(membership_widths(again), widths)
 
 
-def test_read_fis_takes_text_or_a_path(tmp_path: Path, tipper: FuzzySystem) -> None:
+def test_read_fis_takes_a_path_or_text_by_keyword(tmp_path: Path, tipper: FuzzySystem, monkeypatch) -> None:
     path = tmp_path / "tipper.fis"
     path.write_text(TIPPER_FIS, encoding="utf-8")
     assert read_fis(path) == tipper
-    assert read_fis(TIPPER_FIS) == tipper
+    monkeypatch.chdir(tmp_path)
+    assert read_fis("tipper.fis") == tipper  # a str is a path, as load_spec's
+    assert read_fis(text=TIPPER_FIS) == tipper
+    with pytest.raises(FisFormatError, match=r"takes a file's path.*read_fis\(text=\.\.\.\)"):
+        read_fis(TIPPER_FIS)  # contents are never guessed from a str: said
+    with pytest.raises(FisFormatError, match="no such file"):
+        read_fis("tipper=1.fis")
+    with pytest.raises(FisFormatError, match="not both"):
+        read_fis(path, text=TIPPER_FIS)
     path.write_text(TIPPER_FIS.replace("Type='mamdani'", "Type='sugeno'"), encoding="utf-8")
     with pytest.raises(FisFormatError, match=r"tipper\.fis:\d+: unsupported FIS type 'sugeno'"):
         read_fis(path)

@@ -129,5 +129,5 @@ def test_unreadable_files_are_fis_format_errors(tmp_path):
         with pytest.raises(FisFormatError) as info:
             read_fis(path)
         assert fragment in str(info.value) and str(path) in str(info.value)
-    with pytest.raises(FisFormatError, match="expected .fis text"):
+    with pytest.raises(FisFormatError, match="expected the path of a .fis file"):
         read_fis(b"[System]")

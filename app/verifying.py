@@ -1,0 +1,95 @@
+"""``fimp verify`` and ``fimp verify --reproduce`` as library calls: each does what its command
+does and returns what the command prints from."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from fuzzimp import notices
+from fuzzimp.app.inputs import DesignInput, PathLike, as_spec, design_input
+from fuzzimp.design.optimisation.optimise import Design
+from fuzzimp.design.spec import Spec
+from fuzzimp.notices import Progress
+from fuzzimp.reports.rundir import claim_run_folder, refuse_links
+from fuzzimp.reports.signature import SigningKey
+from fuzzimp.reports.verdict_files import write_verification
+from fuzzimp.verify.run import VerificationRun
+from fuzzimp.verify.run import verify as verify_spec
+
+__all__ = ["verify", "reproduce"]
+
+
+def _carried(given: DesignInput) -> tuple[dict[str, Path], dict[str, dict]]:
+    """The design as the folder keeps it: the file carried as it is, else the record written."""
+    if given.record is None:
+        return {}, {}
+    if given.file is not None:
+        return {given.file_name: given.file}, {}
+    return {}, {given.file_name: given.record}
+
+
+def verify(spec: Spec | PathLike | None = None, design: Design | dict | PathLike | None = None, *,
+           out: PathLike | None = None, sign: SigningKey | None = None,
+           progress: Progress | None = None) -> VerificationRun:
+    """Every check of the verification: ``fimp verify``.
+
+    Parameters
+    ----------
+    spec : Spec, path or None
+        The controller, plant, goals and the ranges to verify over (``None``: the embedded default).
+    design : Design, design.json record, path or None
+        Verify these parameters (applied to ``spec``) instead of the spec's own: what
+        :func:`fuzzimp.optimise` returned, a record as :func:`fuzzimp.read_design` reads it,
+        or the path of a design.json (or of a folder holding one).
+    out : path, optional
+        Write the run folder as one step: verdict.json, junit.xml, traces.npz (fuzzy.json for a
+        fuzzy law), the design verified, manifest.json; claimed before any work.
+    sign : SigningKey, optional
+        Sign the folder (``signature.json``; :func:`fuzzimp.load_signing_key`).
+    progress : callable, optional
+        One line of text per stage; nothing is printed.
+
+    Returns
+    -------
+    VerificationRun
+        ``.verdict`` (``passed``, ``checks``) and the traces behind the sweep checks.
+
+    Examples
+    --------
+    >>> import fuzzimp
+    >>> quick = fuzzimp.load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2"])
+    >>> run = fuzzimp.verify(quick)  # the seed's own parameters: eq. 22 does not hold
+    >>> run.verdict.passed, run.verdict.check("eq22_stability_bound").passed
+    (False, False)
+    """
+    spec = as_spec(spec)
+    given = design_input(design, spec)
+    with notices.reporting_to(progress):
+        if out is None:
+            return verify_spec(spec, progress=progress, design=given.record)
+        carry, records = _carried(given)
+        with claim_run_folder(out):
+            run = verify_spec(spec, progress=progress, design=given.record)
+            write_verification(out, run, carry=carry, records=records, sign=sign)
+    return run
+
+
+def reproduce(run_dir: PathLike, *, scheduler: str = "", progress: Progress | None = None):
+    """Recompute a run folder's verification from its own spec and design and compare:
+    ``fimp verify --reproduce`` (:func:`fuzzimp.reports.reproduce.reproduce`). Writes nothing.
+
+    Returns
+    -------
+    Reproduction
+        ``reproduced`` and each difference named (timings and dates aside).
+    """
+    from fuzzimp.executor import check_local_workers
+    from fuzzimp.reports.reproduce import reproduce as recompute
+
+    if os.path.isdir(run_dir):
+        refuse_links(Path(run_dir), str(run_dir))  # never read through a link
+    if scheduler:
+        check_local_workers(scheduler)
+    with notices.reporting_to(progress):
+        return recompute(run_dir, progress=progress, scheduler=scheduler)

@@ -1,0 +1,127 @@
+"""The library as a control engineer meets it: real signatures, one rule for paths, errors that
+name the library's arguments (the CLI names its flags), and nothing printed unless asked."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import json
+import os
+import subprocess
+import sys
+from importlib import resources
+from pathlib import Path
+
+import pytest
+
+import fuzzimp
+from fuzzimp import cli
+from fuzzimp.app.inputs import design_input
+from fuzzimp.errors import FisFormatError, RunFolderError, SpecError
+
+SPECS = resources.files("fuzzimp.specs")
+DEFAULT_DESIGN = SPECS / "default.design.json"
+
+
+COMMANDS = {"optimise": "fimp design", "pareto": "fimp design --pareto", "verify": "fimp verify",
+            "signoff": "fimp signoff", "simulate": "fimp simulate", "identify": "fimp identify",
+            "export": "fimp export", "report": "fimp report", "reproduce": "fimp verify --reproduce",
+            "check_certificate": "fimp certificate check", "model": "fimp model"}
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_every_command_has_its_real_signature_and_a_numpydoc(name):
+    function = getattr(fuzzimp, name)
+    parameters = inspect.signature(function).parameters
+    assert "kwargs" not in parameters and "args" not in parameters, (name, parameters)
+    summary = inspect.getdoc(function).split("\n\n")[0]
+    assert f"``{COMMANDS[name]}" in summary or f"{COMMANDS[name]}``" in summary, (name, summary)
+
+
+def test_fuzzimp_verify_is_the_command_with_its_signature():
+    assert list(inspect.signature(fuzzimp.verify).parameters) == ["spec", "design", "out", "sign", "progress"]
+    checks = importlib.import_module("fuzzimp.verify.checks")  # the package stays a package
+    assert callable(fuzzimp.verify) and fuzzimp.verify.checks is checks and checks.check_eq22
+    assert inspect.getdoc(fuzzimp.verify).startswith("Every check of the verification: ``fimp verify``.")
+
+
+def test_a_design_is_taken_as_a_design_a_record_or_a_path(tmp_path):
+    from_path = design_input(DEFAULT_DESIGN)
+    record = fuzzimp.read_design(DEFAULT_DESIGN)
+    assert from_path.record == record and from_path.file == Path(DEFAULT_DESIGN)
+    assert design_input(record).record == record and design_input(record).file is None
+    folder = tmp_path / "run"
+    folder.mkdir()
+    (folder / "design.json").write_bytes(Path(DEFAULT_DESIGN).read_bytes())
+    assert design_input(folder).record == record  # a folder holding one
+    with pytest.raises(SpecError, match="design = 3.0 is invalid: expected a Design"):
+        design_input(3.0)
+    with pytest.raises(RunFolderError, match="schema"):
+        design_input({"schema": "other"})
+
+
+def test_library_errors_name_arguments_and_the_cli_names_flags(tmp_path, capsys):
+    with pytest.raises(SpecError) as info:
+        fuzzimp.load_spec(str(tmp_path / "missing.toml"))
+    assert str(info.value).startswith("spec = ") and "--spec" not in str(info.value)
+    assert cli.main(["model", "--spec", str(tmp_path / "missing.toml")]) == 2
+    assert "error: --spec = " in capsys.readouterr().err
+    log = tmp_path / "flat.csv"
+    log.write_text("time,command,speed\n" + "".join(f"{k * 1e-3},1.0,{k}\n" for k in range(200)))
+    with pytest.raises(SpecError) as info:
+        fuzzimp.identify(log)
+    assert str(info.value).startswith(f"log {log} column command")
+    assert cli.main(["identify", "--data", str(log), "--out", str(tmp_path / "id")]) == 2
+    assert f"error: --data {log} column command" in capsys.readouterr().err
+    with pytest.raises(SpecError, match="^overrides = "):
+        fuzzimp.load_spec(None, ["no-dot-here"])
+    assert cli.main(["model", "--set", "no-dot-here"]) == 2
+    assert "error: --set = 'no-dot-here'" in capsys.readouterr().err
+
+
+def test_a_string_is_always_a_path(tmp_path):
+    with pytest.raises(SpecError, match="line breaks.*load_spec\\(text=\\.\\.\\.\\)"):
+        fuzzimp.load_spec("[motor]\ninertia = 0.02\n")
+    assert fuzzimp.load_spec(text="[motor]\ninertia = 0.02\n").motor.inertia == 0.02
+    from fuzzimp.design.fuzzy import default_fis
+
+    text = fuzzimp.write_fis(default_fis())
+    with pytest.raises(FisFormatError, match="read_fis\\(text=\\.\\.\\.\\)"):
+        fuzzimp.read_fis(text)
+    assert fuzzimp.read_fis(text=text) == default_fis()
+
+
+def test_cli_conventions(capsys):
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"fimp {fuzzimp.__version__} (fuzzimp)"
+    assert cli.main(["--help"]) == 0
+    text = capsys.readouterr().out
+    assert "exit codes:" in text and "130" in text and "Design, verify and sign off" in text
+    assert cli.main(["verify", "--help"]) == 0
+    assert "exit codes:" in capsys.readouterr().out
+    assert cli.main(["model"]) == 0
+    out = capsys.readouterr().out
+    assert "ω_n" in out and "\\u03c9" not in out  # real Unicode
+    assert "0.060000000000000005" not in out and json.loads(out)["speed_tf"]["den"] == [0.005, 0.06, 0.1001]
+
+
+_QUIET_CHILD = """
+import sys, fuzzimp
+said = []
+run = fuzzimp.simulate(fuzzimp.load_spec(None, ["scenario.duration=1"]), progress=said.append if sys.argv[1] else None)
+if sys.argv[1]:
+    assert any(line.startswith("compiling ") for line in said), said  # a cold cache: the loop was compiled
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("asked", ["", "progress"])
+def test_nothing_prints_unless_asked(tmp_path, asked):
+    """From an empty compile cache: the compile lines reach the progress callback when one is given,
+    and nothing is printed either way."""
+    env = {**os.environ, "FIMP_CACHE_DIR": str(tmp_path / "cache")}
+    proc = subprocess.run([sys.executable, "-c", _QUIET_CHILD, asked], env=env, capture_output=True, text=True,
+                          timeout=1800)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout == "" and proc.stderr == "", (proc.stdout[-2000:], proc.stderr[-2000:])
+    assert list((tmp_path / "cache" / "native").rglob("*.so")), "the test did not compile anything"
