@@ -1,4 +1,13 @@
-"""The verification checks. Each returns :class:`verify.verdict.Check` objects with evidence.
+"""The verification checks that simulate the loop or certify it point by point, and the one
+place every check is imported from. Each returns :class:`verify.verdict.Check` objects with evidence.
+
+Here: the nonlinear response sweep (:func:`check_response_sweep`), the Monte Carlo
+(:func:`check_monte_carlo`), the worst-case search (:func:`check_worst_case_search`), the LMI at
+the grid's stiffnesses (:func:`check_lmi`), and how their runs are split over processes and a
+cluster. Beside it, each re-exported here: :mod:`fuzzimp.verify.stability_checks` (eq. (22), the
+exact spectral radius, the stiffness margin, the range certificate, the inner-loop margins),
+:mod:`fuzzimp.verify.design_record` (the design record is the verified spec's) and
+:mod:`fuzzimp.verify.decision` (a check decided against its requirement).
 
 All checks read the controller from the same CasADi graph the simulator uses
 (:mod:`design.model.loop`): the eq. (22) bound is the only one computed from a formula.
@@ -16,47 +25,40 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fuzzimp.design.model.linear import LINEAR_STATES, minimal_coordinates, transition_matrices
 from fuzzimp.design.model.loop import PARAMETERS
+from fuzzimp.design.optimisation.adversarial import SearchBox, starts_in_turn, worst_case_search
 from fuzzimp.design.requirements import (
     GOALS,
-    RANGE_CHECK,
     LAW_TOLERANCES,
     PlantCase,
     case_columns,
     free_law_fields,
-    damping_extremes,
-    eq22_required,
-    eq22_required_damping,
     goal_value,
     lmi_dampings,
-    lowest_damping,
     plant_draws,
     stiffness_grid,
     tolerance_vertices,
 )
-from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
 from fuzzimp.design.simulation.lanes import MAX_LANES
+from fuzzimp.design.simulation.metrics import SETTLING_BAND, force_metrics
 from fuzzimp.design.simulation.native import batch_threads, compiles, group_ranges
 from fuzzimp.design.simulation.simulate import simulate_batch
-from fuzzimp.errors import SolverFailure, SpecError
 from fuzzimp.design.spec import Spec, spec_from_mapping, spec_to_mapping
+from fuzzimp.errors import SolverFailure
 from fuzzimp.executor import ForkExecutor, can_fork, executor_for, usable_cores
 from fuzzimp.limits import charge_array, count_spent, spent
-from fuzzimp.design.model.linear import (
-    LINEAR_STATES,
-    MARGIN_SCAN_POINTS,
-    STIFFNESS_SEARCH_LIMIT,
-    first_unstable_stiffness,
-    inner_margins,
-    loop_radii,
-    minimal_coordinates,
-    transition_matrices,
-)
+from fuzzimp.verify.decision import decide, worst_on_grid
+from fuzzimp.verify.design_record import check_design_record
 from fuzzimp.verify.lmi import common_lyapunov
-from fuzzimp.verify.range_certificate import certify_range
-from fuzzimp.design.optimisation.adversarial import SearchBox, starts_in_turn, worst_case_search
-from fuzzimp.design.requirements import requirement
-from fuzzimp.verify.verdict import Check, goal_check
+from fuzzimp.verify.stability_checks import (
+    check_eq22,
+    check_exact_stability,
+    check_inner_margins,
+    check_range_certificate,
+    check_stiffness_margin,
+)
+from fuzzimp.verify.verdict import Check
 
 __all__ = [
     "charge_draws",
@@ -123,149 +125,6 @@ def _forked_map(processes: int, fn, tasks: list[tuple], progress=None) -> list:
     parts = ForkExecutor(processes).map(_counted, [(fn, *args) for args in tasks], progress)
     count_spent(sum(work for _, work, pid in parts if pid != os.getpid()))
     return [out for out, _, _ in parts]
-
-
-def _decide(spec: Spec, name: str, title: str, value: float, worst_case: str = "", **kwargs) -> Check:
-    """A check decided against its requirement (design.requirements: comparison, limit, unit)."""
-    r = requirement(name)
-    return Check.decide(name, title, value, r.limit_for(spec), r.comparison, r.unit, worst_case,
-                        marginal=goal_check(name), **kwargs)
-
-
-def _worst(grid: np.ndarray, values: np.ndarray, largest: bool) -> tuple[float, str]:
-    finite = np.where(np.isfinite(values), values, np.inf if largest else -np.inf)
-    k = int(np.argmax(finite) if largest else np.argmin(finite))
-    return float(finite[k]), f"K_e = {grid[k]:.4g} N m/rad"
-
-
-def check_eq22(spec: Spec, grid: np.ndarray) -> Check:
-    """Eq. (22) at every grid point; value = min B/B_required (>= 1 passes)."""
-    imp = spec.impedance
-    damping = lowest_damping(spec)
-    required = eq22_required_damping(imp.mass, imp.stiffness, grid)
-    ratio = damping / required
-    value, where = _worst(grid, ratio, largest=False)
-    xi = damping / (2 * math.sqrt(imp.stiffness * imp.mass)) if imp.stiffness > 0 else math.inf
-    xi_min = 0.5 * (np.sqrt(1 + 2 * grid / imp.stiffness) - 1) if imp.stiffness > 0 else np.full(grid.size, math.inf)
-    return _decide(
-        spec, "eq22_stability_bound", "Eq. (22) damping bound ξ ≥ ½(√(1+2k) − 1) over the stiffness range",
-        value, where,
-        evidence={"env_stiffness": grid, "damping": damping, "required_damping": required, "ratio": ratio,
-                  "xi": xi, "xi_min": xi_min, "stable_by_eq22": ratio >= 1.0},
-    )
-
-
-def check_exact_stability(spec: Spec, grid: np.ndarray, eq22: Check) -> list[Check]:
-    """ρ(A) of the exact sampled loop at every grid point, and the stiffness margin k_e,max."""
-    dampings = list(damping_extremes(spec))
-    radii, matrices = loop_radii(spec, grid)
-    # Closed-loop poles (z-plane) at the ends and middle of the range, for the report's pole map.
-    pole_points = sorted({0, grid.size // 2, grid.size - 1})
-    poles = {f"{grid[i]:.4g}": np.linalg.eigvals(matrices[0][i]) for i in pole_points}
-    value, where = _worst(grid, radii, largest=True)
-    exact_ok = radii < 1.0
-    eq22_ok = np.asarray(eq22.evidence["stable_by_eq22"], bool)
-    evidence = {
-        "env_stiffness": grid, "spectral_radius": radii, "dampings": dampings,
-        "decay_rate": -np.log(np.maximum(radii, 1e-300)) / spec.controller.sample_time,
-        "eq22_optimistic": grid[eq22_ok & ~exact_ok],  # eq. 22 says stable, exact loop is not
-        "eq22_conservative": grid[~eq22_ok & exact_ok],  # eq. 22 says unstable, exact loop is stable
-        # eq. 22 itself: a check of the verdict, or only this information (design.stability = "exact",
-        # where a design may rely on eq. 22 being conservative: the eq22_conservative points)
-        "eq22_required": eq22_required(spec), "eq22_ratio": eq22.evidence["ratio"], "eq22_min_ratio": eq22.value,
-        "eq22_worst_case": eq22.worst_case,
-        "poles": {k: {"real": v.real, "imag": v.imag} for k, v in poles.items()},
-    }
-    spectral = _decide(
-        spec, "exact_spectral_radius", "Spectral radius of the linearised sampled closed loop (plant, PID, "
-        "admittance, ZOH, delay, filter)", value, where, evidence=evidence,
-    )
-    return [spectral, check_stiffness_margin(spec)]
-
-
-MARGIN_PROOF_FACTOR = 4.0  # the stiffness margin is proved up to this multiple of K_max (at least the required one)
-# the proof aims this fraction below the first unstable K_e the scan found: its cells shrink as ρ -> 1
-# there (measured on the direct-drive window of tests/verify/test_checks.py: 1 % short took 651 cells
-# and the whole 1,200-solve budget, 17 s; 5 % short a fraction of that)
-MARGIN_GAP = 0.05
-MARGIN_DECAY_RATE = 1e-12  # [1/s] the margin's certificate proves stability alone (ρ < 1 - 1e-6 per sample)
-MARGIN_TITLE = ("Stiffness margin: stability proved for every K_e from the range's end up to k_e,max and every B(k) "
-                "in [B_min, B_max] (range certificate, nominal plant)")
-
-
-def _margin_spec(spec: Spec, top: float) -> Spec:
-    """The spec whose range certificate is the margin's proof: the stiffness range's end up to
-    ``top``, the nominal plant (the box is the range check's)."""
-    hi = float(spec.environment.stiffness_range[1])
-    return dataclasses.replace(
-        spec, environment=dataclasses.replace(spec.environment, stiffness_range=(hi, top),
-                                              stiffness=min(max(spec.environment.stiffness, hi), top)),
-        verify=dataclasses.replace(spec.verify, box_certificate=False, min_decay_rate=MARGIN_DECAY_RATE))
-
-
-def _proved_from(cells: list[dict], start: float) -> float:
-    """The end of the certified cells' union that runs without a gap from ``start``."""
-    reach = start
-    for lo, hi in sorted(tuple(c["stiffness"]) for c in cells):
-        if lo > reach * (1.0 + 1e-12):
-            break
-        reach = max(reach, hi)
-    return reach
-
-
-def check_stiffness_margin(spec: Spec) -> Check:
-    """How far above the range the loop is proved stable, and the first instability found above it.
-
-    The range certificate (:func:`~fuzzimp.verify.range_certificate.certify_range`) on
-    ``[K_max, f K_max]`` (f = max(:data:`MARGIN_PROOF_FACTOR`, ``verify.min_stiffness_margin``),
-    nominal plant, every B(k) of the law's range switching) proves stability on the cells it
-    certifies (up to :data:`MARGIN_GAP` below the first instability the scan found, if it is
-    nearer); the value is the end of those cells' gapless union from K_max, a lower bound on
-    the true margin, and passes when it reaches ``verify.min_stiffness_margin × K_max``. Beyond
-    the proof, a scan of :data:`~fuzzimp.design.model.linear.MARGIN_SCAN_POINTS` log-spaced stiffnesses up to
-    ``STIFFNESS_SEARCH_LIMIT × K_max`` reports the first unstable K_e it finds (sampled); an
-    unstable window between the proof's end and that limit is named in ``worst_case``.
-    """
-    hi = float(spec.environment.stiffness_range[1])
-    factor = max(MARGIN_PROOF_FACTOR, spec.verify.min_stiffness_margin)
-    scan_top = hi * max(STIFFNESS_SEARCH_LIMIT, factor)
-    found = first_unstable_stiffness(spec, hi, scan_top, sorted(set(damping_extremes(spec))))
-    first = None if found is None else found[1]
-    # the proof stops short of a found instability (its cells would only end at the witness)
-    top = factor * hi if first is None else min(factor * hi, first / (1.0 + MARGIN_GAP))
-    cert = certify_range(_margin_spec(spec, top)) if top > hi * (1.0 + 1e-9) else None
-    proved = hi if cert is None else _proved_from(cert.cells, hi)
-    ce = None if cert is None else cert.counterexample
-    unstable_ce = ce is not None and ce.get("spectral_radius", 0.0) >= 1.0
-    if unstable_ce and (first is None or ce["env_stiffness"] < first):
-        first = float(ce["env_stiffness"])  # the certificate's own counterexample (any damping of the range)
-    if first is not None and first < proved:  # a proof and a witness cannot both hold: a bug, never a verdict
-        raise RuntimeError(f"the stiffness margin's proof covers K_e = {first:.6g} N m/rad where A is unstable")
-    if first is not None:
-        where = (f"proved stable up to K_e = {proved:.6g} N m/rad ({proved / hi:.4g} x the range's end); "
-                 f"unstable at K_e = {first:.6g} N m/rad ({first / hi:.4g} x)")
-    else:
-        where = (f"proved stable up to K_e = {proved:.6g} N m/rad ({proved / hi:.4g} x the range's end); no "
-                 f"instability found by a scan of {MARGIN_SCAN_POINTS} stiffnesses up to {scan_top:.6g} N m/rad")
-    reason = ""
-    required = spec.verify.min_stiffness_margin * hi
-    if proved < required and cert is not None and (first is None or first >= required) and cert.reason:
-        reason = f"not proved above K_e = {proved:.6g} N m/rad: {cert.reason}"
-    proof = {"target": top, "cells": 0, "failed_cells": 0, "solves": 0, "reason": "not run: the first unstable "
-             "stiffness is within MARGIN_GAP of the range's end"} if cert is None else {
-        "target": top, "cells": len(cert.cells), "failed_cells": len(cert.failed), "solves": cert.solves,
-        "degree": cert.degree, "substeps": cert.substeps, "lifted": cert.lifted, "dampings": list(cert.dampings),
-        "reason": cert.reason, "counterexample": ce}
-    return _decide(
-        spec, "stiffness_margin", MARGIN_TITLE, proved, where, lower_bound=True, reason=reason,
-        evidence={"k_e_max_proved": proved, "range_max": hi, "ratio": proved / hi,
-                  "required_ratio": spec.verify.min_stiffness_margin, "proof": proof,
-                  "first_unstable": first, "first_unstable_ratio": None if first is None else first / hi,
-                  "scan": {"points": MARGIN_SCAN_POINTS, "up_to": scan_top, "dampings": "each end, fixed"},
-                  "proves": "stability (a quadratic Lyapunov function per cell) for every K_e in [K_max, "
-                            "k_e_max_proved] and every B(k) in [B_min, B_max], nominal plant; the scan above it "
-                            "is sampled (a witness if it finds one, no proof if it does not)"},
-    )
 
 
 SWEEP_CHUNK = 16  # grid points per task when the sweep runs on a cluster (in this process: one batch)
@@ -394,7 +253,7 @@ def check_response_sweep(spec: Spec, grid: np.ndarray, progress=None) -> tuple[l
     for g in GOALS:
         goal, title = g.name, g.title
         values = _goal_values(metrics, g)
-        value, where = _worst(grid, values, largest=True)
+        value, where = worst_on_grid(grid, values, largest=True)
         reason = ""
         if not math.isfinite(value):
             k = int(np.argmax(~np.isfinite(values)))
@@ -413,7 +272,7 @@ def check_response_sweep(spec: Spec, grid: np.ndarray, progress=None) -> tuple[l
             evidence["window_end_error"] = table["window_error"]
         if fixed_metrics is not None:
             evidence["fixed_damping_values"] = _goal_values(fixed_metrics, g)
-        checks.append(_decide(
+        checks.append(decide(
             spec, f"sweep_{goal}", f"Worst {title} over the stiffness grid (nonlinear simulation)",
             value, where, reason=reason, evidence=evidence,
         ))
@@ -486,50 +345,10 @@ def check_lmi(spec: Spec) -> Check:
     if failing:
         reason = (f"no certificate at {len(failing)} of {len(points)} stiffness points, first at "
                   f"K_e = {failing[0]['env_stiffness']:.4g} N m/rad: {failing[0]['reason']}")
-    return _decide(
+    return decide(
         spec, "lmi_common_lyapunov", LMI_TITLE, entry["decay_rate"],
         f"K_e = {entry['env_stiffness']:.4g} N m/rad", evidence=evidence, require=not failing, reason=reason,
     )
-
-
-RANGE_TITLE = ("Stability proved for every K_e in the range, every plant in the tolerance box and arbitrary B(k) "
-               "in [B_min, B_max], and the required decay rate where the evidence's decay_share says: one "
-               "quadratic Lyapunov function per cell of the box")
-RANGE_TITLE_NOMINAL = ("Stability proved for every K_e in the range and arbitrary B(k) in [B_min, B_max], and the "
-                       "required decay rate where the evidence's decay_share says: one quadratic Lyapunov function "
-                       "per stiffness cell (nominal plant: verify.box_certificate = false or no tolerance box)")
-
-
-def check_range_certificate(spec: Spec, progress=None) -> Check:
-    """The LMI over the whole stiffness range and tolerance box, cell by cell
-    (:mod:`fuzzimp.verify.range_certificate`).
-
-    Each cell proves ρ(A) < exp(-verify.min_decay_rate T_s) (the decay requirement of
-    ``exact_spectral_radius``, there judged at the grid's points; 1 - 1e-6 where it is looser) or,
-    where no certificate at that rate exists and no matrix decays slower, stability alone
-    (``decay_share`` is the share proved at the rate). The value is the share of the box (log K_e
-    × the plant factors) no certified cell covers: 0 passes. A counterexample (a matrix of the loop
-    with spectral radius at or above the required rate, or a damping cycle that grows as fast) is
-    named in ``worst_case`` with its plant and fails the check. ``progress``: see
-    :func:`~fuzzimp.verify.range_certificate.certify_range`.
-    """
-    cert = certify_range(spec, progress)
-    ce = cert.counterexample
-    if ce is not None:
-        where = f"K_e = {ce['env_stiffness']:.6g} N m/rad" + (
-            f", B = {ce['damping']:.6g}" if ce.get("damping") is not None else "") + "".join(
-            f", {name} x {factor:.6g}" for name, factor in (ce.get("plant_scale") or {}).items())
-    elif cert.failed:
-        first = cert.failed[0]["stiffness"]
-        where = f"K_e in [{first[0]:.6g}, {first[1]:.6g}] N m/rad"
-    else:
-        where = f"{len(cert.cells)} cells, degrees {cert.degree} in K_e" + "".join(
-            f", {name}" for name, _, _ in cert.plant_box) + (
-            f", through the sample's stages ({cert.substeps} RK4 substeps)" if cert.lifted else "") + (
-            f"; the decay rate proved on {cert.decay_share:.4g} of it")
-    title = RANGE_TITLE if cert.plant_box else RANGE_TITLE_NOMINAL
-    return _decide(spec, RANGE_CHECK, title, cert.uncertified_share, where, evidence=cert.evidence(),
-                   reason=cert.reason)
 
 
 MONTE_CARLO_CHUNK = 64  # draws simulated at once: their traces are dropped once measured (10,000+ draws fit)
@@ -575,8 +394,8 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
     v = spec.verify
     n = v.monte_carlo_samples
     if n == 0:
-        return _decide(spec, "monte_carlo", "Monte Carlo over plant uncertainty", math.nan,
-                       require=False, reason="monte_carlo_samples = 0: not run")
+        return decide(spec, "monte_carlo", "Monte Carlo over plant uncertainty", math.nan,
+                      require=False, reason="monte_carlo_samples = 0: not run")
     # The one distribution of plant draws (design.requirements.plant_draws), as the design's search.
     charge_draws(n)
     draws = plant_draws(spec, np.random.default_rng(v.seed), n)
@@ -615,7 +434,7 @@ def check_monte_carlo(spec: Spec, progress=None) -> Check:
     worst_goal = min(rates, key=rates.get)
     worst = (f"goal {worst_goal}: {round((1 - rates[worst_goal]) * n)} of {n} draws fail" if rates[worst_goal] < 1.0
              else f"every goal met on all {n} draws")
-    return _decide(
+    return decide(
         spec, "monte_carlo", f"Lowest goal pass rate over {n} plant/stiffness draws (seed {v.seed})",
         rates[worst_goal], worst,
         evidence={"pass_rates": rates, "values": values, "seed": v.seed, "samples": n, "horizon": horizon,
@@ -680,8 +499,8 @@ def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check, pr
     vertices at log-spaced stiffnesses across the range (:mod:`fuzzimp.design.optimisation.adversarial`); every point
     found judged by simulation with its whole-press tail."""
     if spec.verify.search_starts == 0:
-        return [_decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), math.nan, require=False,
-                        reason="verify.search_starts = 0: not run") for g in GOALS]
+        return [decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), math.nan, require=False,
+                       reason="verify.search_starts = 0: not run") for g in GOALS]
     by_name = {c.name: c for c in sweep}
     corners = search_corners(spec)
     vertices = _vertex_ranking(spec, corners)
@@ -706,126 +525,8 @@ def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check, pr
         reason = ""
         if not math.isfinite(r.value):
             reason = f"{g.title} undefined at {r.worst.label} (no contact or never settles there)"
-        checks.append(_decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), r.value,
-                              r.worst.label, reason=reason, evidence=evidence))
+        checks.append(decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), r.value,
+                             r.worst.label, reason=reason, evidence=evidence))
     return checks
 
 
-def check_inner_margins(spec: Spec) -> tuple[list[Check], dict]:
-    """Gain and phase margins of the inner position loop, free and in contact.
-
-    The loop is the graph's own linearisation (:func:`fuzzimp.design.model.linear.inner_loop`:
-    the RK4 plant step and the controller step the simulation and the generated C run).
-    """
-    margins = inner_margins(spec)
-    g_case, gm = margins.worst_gain
-    p_case, pm = margins.worst_phase
-    checks = [
-        _decide(spec, "inner_gain_margin", "Inner-loop gain margin (discrete PID × sampled plant, from the graph)",
-                gm, g_case, evidence={"gain_margin_db": margins.gain_margin_db, "bode": margins.bode,
-                                      "contact": margins.contact}),
-        _decide(spec, "inner_phase_margin", "Inner-loop phase margin (discrete PID × sampled plant, from the graph)",
-                pm, p_case, evidence={"phase_margin_deg": margins.phase_margin_deg, "contact": margins.contact}),
-    ]
-    return checks, {"gain_margin_db": margins.gain_margin_db, "phase_margin_deg": margins.phase_margin_deg}
-
-
-# A design verified with other values of these is still the same design: they say over which
-# ranges it is verified (stiffness, tolerance box) and how the tools search (verify, design).
-DESIGN_ALLOWED_DIFFERENCES = ("environment.stiffness_range", "uncertainty.", "verify.", "design.", "compute.")
-
-
-def _law(spec: Spec) -> str:
-    f = spec.fuzzy
-    if not f.enabled:
-        return "fixed damping"
-    text = f"fuzzy damping ({f.controller}, {f.operators} operators"
-    if f.controller == "table":
-        text += f", {f.levels} levels, {f.stages} stage(s), companding {f.companding:g}"
-    return text + ")"
-
-
-def _goal_difference_allowed(key: str, design_spec: Spec, spec: Spec) -> bool:
-    """A ``[goals]`` difference that leaves the design the verified spec's: an objective weight
-    (it only steers the optimiser), or a limit the design was found under that is no looser than
-    the verified one (a point of a trade-off front, ``fimp design --pareto``, met a tighter ε)."""
-    section, _, name = key.partition(".")
-    if section != "goals":
-        return False
-    if name in {g.weight for g in GOALS}:
-        return True
-    return name in {g.name for g in GOALS} and getattr(design_spec.goals, name) <= getattr(spec.goals, name)
-
-
-def _spec_differences(mine: dict, theirs: dict) -> list[str]:
-    out = []
-    for section in sorted(set(mine) | set(theirs)):
-        a, b = mine.get(section, {}), theirs.get(section, {})
-        for key in sorted(set(a) | set(b)):
-            if a.get(key) != b.get(key):
-                out.append(f"{section}.{key}")
-    return out
-
-
-def check_design_record(spec: Spec, record: dict) -> Check:
-    """The design being verified is one the optimiser declared feasible, and it is this spec's.
-
-    Fails for a ``design.infeasible.json`` (the optimiser could not meet a goal: the verdict
-    must not sign such a design off even if the sampled checks here happen to pass); when a
-    design parameter differs from the verified spec's value (the verdict would be about other
-    numbers); when the design's damping law (fixed or fuzzy, its operators and controller)
-    is not the verified spec's; and when the spec the design was found for differs from the
-    verified one in anything but :data:`DESIGN_ALLOWED_DIFFERENCES` (the stiffness range and
-    tolerance box it is verified over, and the verification's and optimiser's settings), the
-    goals' objective weights, and goal limits no looser than the verified ones (a point of a
-    trade-off front was designed under a tighter ε). The
-    value counts the problems; the reason names each.
-    """
-    from fuzzimp.design.optimisation.space import design_values
-    from fuzzimp.design.spec import spec_from_mapping, spec_hash, spec_to_mapping
-
-    params = dict(record.get("parameters") or {})
-    mismatched = {}
-    for name, value in params.items():
-        try:
-            mine = float(design_values(spec, [name])[0])
-        except (AttributeError, IndexError, ValueError):  # a name this spec does not carry
-            mine = math.nan
-        if not math.isclose(float(value), mine, rel_tol=1e-12, abs_tol=0.0):
-            mismatched[name] = {"design": float(value), "spec": mine}
-    violated = list(record.get("violated") or [])
-    feasible = bool(record.get("feasible"))
-    problems = []
-    if mismatched:
-        problems.append("design parameters differ from the verified spec: " + ", ".join(sorted(mismatched)))
-    if not feasible:
-        problems.append("the optimiser reported the design infeasible: " + (", ".join(violated) or "no goal named"))
-    differences, law = [], ""
-    try:
-        design_spec = spec_from_mapping(record.get("spec"))
-    except (SpecError, TypeError, ValueError, AttributeError) as exc:
-        problems.append(f"the design record's spec cannot be read ({exc}); re-run `fimp design`")
-    else:
-        law = _law(design_spec)
-        if law != _law(spec):
-            problems.append(f"the design is for {law}, the verified spec has {_law(spec)}")
-        differences = _spec_differences(spec_to_mapping(design_spec), spec_to_mapping(spec))
-        forbidden = [d for d in differences if not d.startswith(DESIGN_ALLOWED_DIFFERENCES)
-                     and not _goal_difference_allowed(d, design_spec, spec)]
-        if forbidden:
-            problems.append("the verified spec differs from the design's in " + ", ".join(forbidden))
-        if eq22_required(design_spec) and not eq22_required(spec):  # never a verify-time switch
-            problems.append(f"the design was made with design.stability = \"{design_spec.design.stability}\"; "
-                            "verifying it with \"exact\" would drop eq. 22 from its checks (design it with "
-                            "\"exact\", which also certifies it)")
-    solver = record.get("solver") or {}
-    evidence = {"feasible": feasible, "violated": violated, "objective": record.get("objective"),
-                "solver_status": solver.get("status"), "rounds": solver.get("rounds"),
-                "design_spec_hash": record.get("design_spec_hash"), "verified_spec_hash": spec_hash(spec),
-                "design_spec_hash_matches": record.get("design_spec_hash") == spec_hash(spec),
-                "design_law": law, "verified_law": _law(spec), "spec_differences": differences,
-                "allowed_differences": list(DESIGN_ALLOWED_DIFFERENCES),
-                "parameters": params, "mismatched": mismatched, "problems": problems}
-    return _decide(spec, "design_feasible", "Design met its goals in the optimiser and is the verified one",
-                   float(len(problems)), worst_case="; ".join(problems), evidence=evidence,
-                   reason="; ".join(problems))
