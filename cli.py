@@ -30,7 +30,8 @@ SETUP_HINT = ("run `make test` (or `make signoff`) once in the checkout: it crea
 
 # The library's argument names in its errors, and the flags that give them here.
 _FLAGS = {"spec": "--spec", "overrides": "--set", "limits": "--limit", "log": "--data", "goals": "--pareto",
-          "points": "--pareto-points", "csv": "--csv", "design": "--design", "scheduler": "--scheduler"}
+          "points": "--pareto-points", "csv": "--csv", "design": "--design", "scheduler": "--scheduler",
+          "sign": "--sign", "trust": "--trust"}
 
 
 def _flagged(exc) -> str:

@@ -11,6 +11,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from fuzzimp.verify.verdict import LOWER_BOUNDS, UPPER_BOUNDS, head_room
+
 __all__ = ["NOT_COMPUTABLE", "NO_VALUE", "format_number", "format_quantity", "format_stiffness",
            "format_margin", "format_margin_percent", "signed_margin", "format_value", "as_float"]
 
@@ -73,13 +75,9 @@ def signed_margin(value: float | None, limit: float | None, comparison: str) -> 
         presentation only: pass/fail always comes from the verdict file.
     """
     v, lim = as_float(value), as_float(limit)
-    if v is None or lim is None:
+    if v is None or lim is None or comparison not in UPPER_BOUNDS + LOWER_BOUNDS:
         return None
-    if comparison in ("<=", "<"):
-        return lim - v
-    if comparison in (">=", ">"):
-        return v - lim
-    return None
+    return head_room(v, lim, comparison)
 
 
 def format_margin(value: float | None, limit: float | None, comparison: str, unit: str = "") -> str:

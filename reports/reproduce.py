@@ -139,7 +139,7 @@ def reproduce(run_dir: str | Path, progress=None, scheduler: str = "") -> Reprod
 
     folder = Path(run_dir)
     if not folder.is_dir():
-        raise RunFolderError(f"--reproduce {folder}: not a folder; expected a run folder written by `fimp verify`")
+        raise RunFolderError(f"{folder}: not a folder; expected a run folder written by `fimp verify`")
     require_as_written(folder)
     read_run_folder(folder)  # parses and audits the verdict (a malformed or inconsistent one is refused here)
     recorded = read_json(folder / "verdict.json")  # the bounded reader, as read_run_folder read it

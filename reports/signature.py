@@ -167,13 +167,13 @@ def load_signing_key(path: str | os.PathLike[str]) -> SigningKey:
         data = read_text(path, max_bytes=64 << 10).encode("utf-8")  # a regular file only, never a FIFO or device
         info = path.stat()
     except UnreadableFile as exc:
-        raise SpecError("--sign", str(path), "a readable Ed25519 private key file (fimp keygen KEYFILE)",
+        raise SpecError("sign", str(path), "a readable Ed25519 private key file (fimp keygen KEYFILE)",
                         exc.reason) from None
     except OSError as exc:
-        raise SpecError("--sign", str(path), "a readable Ed25519 private key file (fimp keygen KEYFILE)",
+        raise SpecError("sign", str(path), "a readable Ed25519 private key file (fimp keygen KEYFILE)",
                         exc.strerror or str(exc)) from None
     if stat.S_IMODE(info.st_mode) & 0o077:
-        raise SpecError("--sign", str(path), "a private key only its owner can read",
+        raise SpecError("sign", str(path), "a private key only its owner can read",
                         f"mode {stat.S_IMODE(info.st_mode):04o}: run `chmod 600 {path}`")
     passphrase = os.environ.get(PASSPHRASE)
     password = passphrase.encode() if passphrase else None
@@ -192,7 +192,7 @@ def load_signing_key(path: str | os.PathLike[str]) -> SigningKey:
             if "password" in str(exc).lower() or "decrypt" in str(exc).lower():
                 problem = f"${PASSPHRASE} does not open it"
     if not isinstance(key, ed25519.Ed25519PrivateKey):
-        raise SpecError("--sign", str(path), "an Ed25519 private key (fimp keygen KEYFILE, or ssh-keygen -t ed25519)",
+        raise SpecError("sign", str(path), "an Ed25519 private key (fimp keygen KEYFILE, or ssh-keygen -t ed25519)",
                         problem if key is None else f"{_kind(key)} key")
     return SigningKey(path, key, _public_line(key.public_key()))
 
@@ -234,7 +234,7 @@ def load_trusted_keys(paths: Iterable[str | os.PathLike[str]]) -> dict[str, str]
         try:
             text = read_text(Path(path), max_bytes=1 << 20)
         except UnreadableFile as exc:
-            raise SpecError("--trust", str(path), "a readable file of Ed25519 public keys (KEYFILE.pub)",
+            raise SpecError("trust", str(path), "a readable file of Ed25519 public keys (KEYFILE.pub)",
                             exc.reason) from None
         found = 0
         for number, line in enumerate(text.splitlines(), 1):
@@ -246,12 +246,12 @@ def load_trusted_keys(paths: Iterable[str | os.PathLike[str]]) -> dict[str, str]
             except (ValueError, binascii.Error, IndexError, UnsupportedAlgorithm):
                 key = None
             if not isinstance(key, ed25519.Ed25519PublicKey):
-                raise SpecError("--trust", f"{path}:{number}", "an OpenSSH Ed25519 public key line "
+                raise SpecError("trust", f"{path}:{number}", "an OpenSSH Ed25519 public key line "
                                 "(ssh-ed25519 AAAA... comment)", _short(line))
             trusted[fingerprint_of(line)] = line
             found += 1
         if not found:
-            raise SpecError("--trust", str(path), "a file of Ed25519 public keys (KEYFILE.pub)", "it holds none")
+            raise SpecError("trust", str(path), "a file of Ed25519 public keys (KEYFILE.pub)", "it holds none")
     return trusted
 
 

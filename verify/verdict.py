@@ -42,7 +42,8 @@ import numpy as np
 
 from fuzzimp.design.display import FAIL, PASS, shorten, status_html, table_html
 
-__all__ = ["Check", "Verdict", "SCHEMA", "to_jsonable", "MARGINAL_FRACTION", "is_marginal", "goal_check"]
+__all__ = ["Check", "Verdict", "SCHEMA", "to_jsonable", "MARGINAL_FRACTION", "is_marginal", "goal_check", "head_room",
+           "UPPER_BOUNDS", "LOWER_BOUNDS"]
 
 SCHEMA = "fimp.verdict/2"
 _COMPARE = {"<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt}
@@ -76,6 +77,24 @@ def to_jsonable(value: Any) -> Any:
     if isinstance(value, (list, tuple)):
         return [to_jsonable(v) for v in value]
     return value
+
+
+UPPER_BOUNDS, LOWER_BOUNDS = ("<=", "<"), (">=", ">")
+
+
+def head_room(value: float, limit: float, comparison: str) -> float:
+    """Head-room between a check's value and its limit, positive inside the limit: ``limit − value``
+    for an upper bound (``<=``, ``<``), ``value − limit`` for a lower one (``>=``, ``>``).
+    Presentation only: pass/fail is the check's own.
+
+    >>> head_room(0.8, 1.0, "<="), head_room(9.0, 6.0, ">=")
+    (0.19999999999999996, 3.0)
+    """
+    if comparison in UPPER_BOUNDS:
+        return limit - value
+    if comparison in LOWER_BOUNDS:
+        return value - limit
+    raise ValueError(f"comparison {comparison!r}: expected one of {', '.join(UPPER_BOUNDS + LOWER_BOUNDS)}")
 
 
 @dataclass(frozen=True, slots=True, repr=False)
@@ -131,9 +150,8 @@ class Check:
 
     @property
     def margin(self) -> float:
-        """Head-room between value and limit in the check's unit, positive inside the limit
-        (``limit − value`` for ``<=``/``<``, ``value − limit`` for ``>=``/``>``): presentation only."""
-        return self.limit - self.value if self.comparison in ("<=", "<") else self.value - self.limit
+        """Head-room between value and limit in the check's unit (:func:`head_room`): presentation only."""
+        return head_room(self.value, self.limit, self.comparison)
 
     def margin_text(self) -> str:
         """The margin with its unit, and as a share of a nonzero limit: ``+0.0323 N m s (+64.6 %)``."""

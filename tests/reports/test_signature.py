@@ -288,7 +288,7 @@ def test_bad_keys_are_refused_before_any_work_naming_the_file(tmp_path, capsys, 
     garbage = tmp_path / "garbage"
     garbage.write_text("not a key")
     os.chmod(garbage, 0o600)
-    with pytest.raises(SpecError, match="--sign = .*garbage"):
+    with pytest.raises(SpecError, match="sign = .*garbage"):
         load_signing_key(garbage)
     with pytest.raises(SpecError, match="no such file|No such file"):
         load_signing_key(tmp_path / "none")
@@ -299,7 +299,7 @@ def test_a_trust_file_with_a_bad_line_names_it(tmp_path):
     generate_key(good)
     keys = tmp_path / "team.keys"
     keys.write_text(f"# the press line's signers\n{Path(f'{good}.pub').read_text()}\nssh-rsa AAAAB3Nza bad\n")
-    with pytest.raises(SpecError, match=r"--trust = .*team.keys:4.*ssh-rsa"):
+    with pytest.raises(SpecError, match=r"trust = .*team.keys:4.*ssh-rsa"):
         load_trusted_keys([keys])
     keys.write_text("# nobody\n")
     with pytest.raises(SpecError, match="holds none"):
