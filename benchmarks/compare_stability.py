@@ -25,12 +25,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fuzzimp.design.optimisation.optimise import optimise  # noqa: E402
+import fuzzimp  # noqa: E402
 from fuzzimp.design.requirements import GOALS, lowest_damping  # noqa: E402
 from fuzzimp.errors import SolverFailure  # noqa: E402
 from fuzzimp.specs import load_spec  # noqa: E402
 from fuzzimp.verify import verify  # noqa: E402
-from fuzzimp.verify.run import certify_design  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "stability_comparison.json"
 LAWS = {"fixed damping": None, "fuzzy, seed widths": ROOT / "specs" / "fuzzy.toml",
@@ -51,7 +50,7 @@ def one(law: str, path: Path | None, stability: str) -> dict:
     spec = load_spec(path, [f'design.stability="{stability}"'])
     t0 = time.perf_counter()
     try:
-        design = certify_design(optimise(spec))
+        design = fuzzimp.optimise(spec)  # fimp design: with every post-check
     except SolverFailure as exc:
         return {"law": law, "stability": stability, "feasible": False, "violated": [f"solver: {exc.status}"],
                 "design_s": time.perf_counter() - t0}
