@@ -512,28 +512,35 @@ def check_goal_table(piece: str, table: Collection[str], owner: str, goals: Sequ
 @dataclass(frozen=True, slots=True)
 class Metric:
     """A measured quantity of :class:`~fuzzimp.design.simulation.metrics.ForceMetrics` as a console
-    prints it: ``label``, the value of field ``name``, ``unit``."""
+    prints it: ``label``, the value of field ``name``, and its unit (the field's own, written once
+    in ForceMetrics)."""
 
     name: str  # field of ForceMetrics
     label: str
-    unit: str
+
+    @property
+    def unit(self) -> str:
+        from fuzzimp.design.display import unit_of
+        from fuzzimp.design.simulation.metrics import ForceMetrics  # the rollouts: only when printed
+
+        return unit_of(ForceMetrics, self.name)
 
 
 def _goal_metric(name: str) -> Metric:
     g = goal(name)
-    return Metric(g.metric, g.label, g.unit)
+    return Metric(g.metric, g.label)
 
 
 # What `fimp simulate` prints of one run, in order: the goals' metrics with their goals' labels and
 # units, and the run's other quantities.
 METRICS = (
-    Metric("contact_time", "contact at", "s"),
+    Metric("contact_time", "contact at"),
     _goal_metric("peak_torque"),
-    Metric("impact_peak", "impact peak", "N m"),
+    Metric("impact_peak", "impact peak"),
     _goal_metric("max_overshoot_pct"),
     _goal_metric("settling_time"),
     _goal_metric("steady_state_error"),
-    Metric("final_torque", "final torque", "N m"),
+    Metric("final_torque", "final torque"),
     _goal_metric("iae"),
 )
 

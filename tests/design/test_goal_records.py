@@ -56,6 +56,11 @@ def test_the_console_metrics_are_the_labels_and_units_fimp_simulate_prints():
     for m in METRICS:
         if m.name in by_metric:
             assert (m.label, m.unit) == (by_metric[m.name].label, by_metric[m.name].unit)
+    from fuzzimp.design.display import unit_of
+    from fuzzimp.design.simulation.metrics import ForceMetrics
+
+    for g in GOALS:  # a goal's unit is its metric's, as ForceMetrics writes it once
+        assert g.unit == unit_of(ForceMetrics, g.metric), g.name
 
 
 def test_a_goal_missing_a_piece_cannot_be_built():
