@@ -40,7 +40,7 @@ from fuzzimp.design.model.loop import (
     sampled_controller,
 )
 from fuzzimp.design.model.linearisation import LINEAR_INDICES, LINEAR_STATES, linearisation_view
-from fuzzimp.design.requirements import factor_parameters, scaled_plant
+from fuzzimp.design.requirements import factor_parameters, scaled_plant, stiffness_grid
 from fuzzimp.design.spec import Spec
 
 __all__ = [
@@ -488,10 +488,6 @@ def minimal_coordinates(matrices: np.ndarray, tol: float = 0.0) -> tuple[np.ndar
 # ----------------------------------------------------------------------------- the inner loop
 
 INNER_LOOP_CASES = ("free space", "contact K_e,max")
-# Contact stiffnesses the margins are also read at, log-spaced over the range (its ends included):
-# the worst contact margin need not be at either end (a direct-drive axis's inner loop resonates
-# with the surface in between; docs/examples.md).
-INNER_LOOP_CONTACT_POINTS = 9
 _MEASURED = ("position", "speed")  # the inner loop feeds back the encoder; the force path stays open
 BODE_POINTS = 400  # frequencies of the recorded inner-loop response, log-spaced up to Nyquist
 
@@ -594,7 +590,7 @@ class InnerMargins:
     ``gain_margin_db`` and ``phase_margin_deg`` map each case of :data:`INNER_LOOP_CASES` to its
     margin (inf: the loop never crosses), plus ``"contact K_e = ..."`` where a stiffness inside
     the range is worse than both; ``bode`` holds those cases' frequency responses; ``contact``
-    the margins at every one of the :data:`INNER_LOOP_CONTACT_POINTS` stiffnesses.
+    the margins at every stiffness of the verification's grid (:func:`inner_margins`).
     """
 
     gain_margin_db: dict[str, float]
@@ -615,12 +611,15 @@ class InnerMargins:
 
 def inner_margins(spec: Spec) -> InnerMargins:
     """Gain and phase margins of :func:`inner_loop` (python-control): free, and pressing on every
-    one of :data:`INNER_LOOP_CONTACT_POINTS` stiffnesses over the range (its stiffest included)."""
+    stiffness of the grid every other check reads (:func:`~fuzzimp.design.requirements.stiffness_grid`
+    with ``verify.grid_points``; its last point is the case ``"contact K_e,max"``). The worst contact
+    margin need not be at either end of the range: a direct-drive axis's inner loop resonates with
+    surfaces in between (docs/examples.md)."""
     import warnings
 
     import control
 
-    lo, hi = (float(v) for v in spec.environment.stiffness_range)
+    grid = stiffness_grid(spec, spec.verify.grid_points)
     h = spec.controller.sample_time
     omega = np.logspace(-2, math.log10(math.pi / h * 0.999), BODE_POINTS)
 
@@ -640,10 +639,9 @@ def inner_margins(spec: Spec) -> InnerMargins:
                 "phase_deg": np.degrees(np.unwrap(np.angle(r)))}
 
     gm_db, pm, bode = {}, {}, {}
-    for label, k in zip(INNER_LOOP_CASES, (0.0, hi)):
+    for label, k in zip(INNER_LOOP_CASES, (0.0, float(grid[-1]))):
         loop, gm_db[label], pm[label] = margins(k)
         bode[label] = response(loop)
-    grid = np.geomspace(lo, hi, INNER_LOOP_CONTACT_POINTS) if hi > lo else np.array([hi])
     sweep = [margins(float(k)) for k in grid[:-1]]  # the last is K_e,max, done above
     gains = [g for _, g, _ in sweep] + [gm_db["contact K_e,max"]]
     phases = [p for _, _, p in sweep] + [pm["contact K_e,max"]]

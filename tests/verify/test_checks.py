@@ -390,7 +390,7 @@ def test_inner_margins_fail_inside_the_range_where_both_ends_pass(spec):
     and the check fails there. Oracle: the textbook loop at that stiffness."""
     import control
 
-    from fuzzimp.design.model.linear import INNER_LOOP_CONTACT_POINTS, inner_margins
+    from fuzzimp.design.model.linear import inner_margins
 
     axis = replace(spec, motor={"inertia": 1.8e-4 + 0.01, "damping": 1.0e-4 + 0.01, "emf_constant": 0.49,
                                 "torque_constant": 0.49, "resistance": 3.07, "inductance": 6.57e-3},
@@ -403,7 +403,8 @@ def test_inner_margins_fail_inside_the_range_where_both_ends_pass(spec):
     gain = next(c for c in checks if c.name == "inner_gain_margin")
     assert not gain.passed and gain.worst_case.startswith("contact K_e = ")
     contact = gain.evidence["contact"]
-    assert len(contact["env_stiffness"]) == INNER_LOOP_CONTACT_POINTS
+    # read on the grid every other check reads
+    np.testing.assert_array_equal(contact["env_stiffness"], stiffness_grid(axis, axis.verify.grid_points))
     worst = int(np.argmin(contact["gain_margin_db"]))
     k = contact["env_stiffness"][worst]
     assert 200.0 < k < 20000.0 and gain.value == contact["gain_margin_db"][worst] < 6.0
