@@ -161,6 +161,19 @@ def identify(log: PathLike, spec: Spec | PathLike | None = None, *, overrides: S
     out : path, optional
         Write identify.json, identified.toml and fit.png (or contact.png).
     progress : callable, optional
+
+    Examples
+    --------
+    A contact log of a 50 N m/rad surface met at θ = 4 mrad:
+
+    >>> import tempfile, pathlib
+    >>> import fuzzimp
+    >>> log = pathlib.Path(tempfile.mkdtemp()) / "press.csv"
+    >>> _ = log.write_text("time,torque,position\\n" + "".join(
+    ...     f"{k * 1e-3},{max(0.0, 50 * (k * 1e-4 - 4e-3))},{k * 1e-4}\\n" for k in range(100)))
+    >>> found = fuzzimp.identify(log)
+    >>> type(found.fit).__name__, round(found.fit.stiffness, 9), found.model_fits
+    ('ContactFit', 50.0, True)
     """
     from fuzzimp.design.identify import identify_contact, identify_motor, read_log
     from fuzzimp.reports.identify import write_identification
@@ -226,7 +239,15 @@ def export(spec: Spec | PathLike | None = None, *, design=None, out: PathLike | 
 
 
 def fis_export(spec: Spec | PathLike | None = None, out: PathLike | None = None):
-    """The spec's damping FIS in physical units (``fimp fis export``); written as a .fis file to ``out``."""
+    """The spec's damping FIS in physical units (``fimp fis export``); written as a .fis file to ``out``.
+
+    Examples
+    --------
+    >>> import fuzzimp
+    >>> fis = fuzzimp.app.fis_export(fuzzimp.load_spec(None, ["fuzzy.enabled=true"]))
+    >>> [v.name for v in fis.inputs], len(fis.rules)
+    (['force_error', 'change_of_error'], 49)
+    """
     from fuzzimp.design.model.damping import physical_fis
     from fuzzimp.reports.exports import write_fis_file
 
@@ -256,6 +277,17 @@ def fis_eval(fis: PathLike, rows: PathLike | np.ndarray, *, mode: str = "matlab"
 
     ``rows``: a CSV path (its header names the inputs, any order; ``header=False``: the FIS's
     input order) or an array; ``out``: write the CSV result there.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> import numpy as np
+    >>> import fuzzimp
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "damping.fis"
+    >>> _ = fuzzimp.app.fis_export(None, path)
+    >>> result = fuzzimp.app.fis_eval(path, np.array([[0.0, 0.0], [1e3, 0.0]]))
+    >>> result.csv_lines()[0], bool(abs(result.outputs[0, 0]) < 1e-12), result.outside  # ZO at the origin
+    ('damping', True, {'force_error': 1})
     """
     from fuzzimp.design.csv_input import read_named_columns
     from fuzzimp.design.fuzzy import evaluate, read_fis
@@ -288,7 +320,18 @@ class FisView:
 
 def fis_show(fis: PathLike, out: PathLike | None = None) -> FisView:
     """A .fis file's summary (``fimp fis show``); given ``out``, its membership plots there (and the
-    surface of a two-input system)."""
+    surface of a two-input system).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> import fuzzimp
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = fuzzimp.app.fis_export(None, folder / "damping.fis")
+    >>> view = fuzzimp.app.fis_show(folder / "damping.fis", folder / "plots")
+    >>> view.files
+    ('memberships.png', 'surface.png')
+    """
     from fuzzimp.design.fuzzy import read_fis
     from fuzzimp.reports.fis_plots import plot_memberships, plot_surface, summary_text
     from fuzzimp.reports.rundir import run_transaction

@@ -127,6 +127,14 @@ def pareto(spec: Spec | PathLike | None = None, goals: str | tuple[str, str] = (
     Returns
     -------
     ParetoStudy
+
+    Examples
+    --------
+    >>> from importlib import resources
+    >>> import fuzzimp
+    >>> study = fuzzimp.pareto(resources.files("fuzzimp.specs") / "quick.toml", "iae,settling_time", points=2)
+    >>> study.feasible, [(front.law, len(front.points)) for front in study.fronts]
+    (True, [('fixed', 2)])
     """
     objective, constrained = parse_goal_pair(goals if isinstance(goals, str) else ",".join(goals), field="goals")
     count = check_points(points)

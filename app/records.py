@@ -50,6 +50,18 @@ def report(run_dir: PathLike, *, trust: PathLike | list | dict | None = None) ->
 
     ``trust``: public key file(s) whose signatures are trusted (the banner says NOT TRUSTED
     unless the folder is signed by one of them and every signed file holds).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import fuzzimp
+    >>> spec = fuzzimp.load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2", "scenario.duration=5",
+    ...                                    "verify.search_starts=0"])
+    >>> folder = tempfile.mkdtemp()
+    >>> _ = fuzzimp.verify(spec, out=folder)
+    >>> drawn = fuzzimp.report(folder)
+    >>> drawn.html.name, drawn.pdf.name, drawn.signature.state, drawn.passed
+    ('report.html', 'report.pdf', 'unsigned', True)
     """
     from fuzzimp.reports.report import render_report
 
@@ -110,7 +122,28 @@ class CertificateCheck:
 
 def check_certificate(run_dir: PathLike, *, trust: PathLike | list | dict | None = None) -> CertificateCheck:
     """Re-verify every claim of a run folder's certificates with numpy alone: ``fimp certificate check``
-    (:func:`fuzzimp.certificate.check_run`), the folder against its manifest and its signature."""
+    (:func:`fuzzimp.certificate.check_run`), the folder against its manifest and its signature.
+
+    ``trust``: public key file(s); then the record must also be signed by one of them.
+
+    Examples
+    --------
+    >>> import json, tempfile
+    >>> from pathlib import Path
+    >>> import fuzzimp
+    >>> spec = fuzzimp.load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2", "scenario.duration=5",
+    ...                                    "verify.search_starts=0"])
+    >>> folder = Path(tempfile.mkdtemp())
+    >>> _ = fuzzimp.verify(spec, out=folder)
+    >>> fuzzimp.check_certificate(folder).passed
+    True
+    >>> verdict = json.loads((folder / "verdict.json").read_text())
+    >>> verdict["checks"][0]["value"] *= 0.5  # a claim edited after its run
+    >>> _ = (folder / "verdict.json").write_text(json.dumps(verdict))
+    >>> found = fuzzimp.check_certificate(folder)
+    >>> found.passed, found.failed[0].where
+    (False, 'manifest.json')
+    """
     from fuzzimp.certificate import Finding, check_run
 
     folder = _require_folder(run_dir)

@@ -83,6 +83,18 @@ def reproduce(run_dir: PathLike, *, scheduler: str = "", progress: Progress | No
     -------
     Reproduction
         ``reproduced`` and each difference named (timings and dates aside).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import fuzzimp
+    >>> spec = fuzzimp.load_spec(None, ["verify.grid_points=3", "verify.monte_carlo_samples=2", "scenario.duration=5",
+    ...                                    "verify.search_starts=0"])
+    >>> folder = tempfile.mkdtemp()
+    >>> _ = fuzzimp.verify(spec, out=folder)
+    >>> again = fuzzimp.reproduce(folder)
+    >>> again.reproduced, again.differences
+    (True, ())
     """
     from fuzzimp.executor import check_local_workers
     from fuzzimp.reports.reproduce import reproduce as recompute

@@ -160,7 +160,7 @@ def load_signing_key(path: str | os.PathLike[str]) -> SigningKey:
     >>> load_signing_key(made.path)  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    fuzzimp.errors.SpecError: --sign = '...signer.key' is invalid: expected a private key only its owner can read (mode 0644: run `chmod 600 ...signer.key`)
+    fuzzimp.errors.SpecError: sign = '...signer.key' is invalid: expected a private key only its owner can read (mode 0644: run `chmod 600 ...signer.key`)
     """
     path = Path(path)
     try:

@@ -11,8 +11,8 @@ import pkgutil
 import pytest
 
 # The installed packages (pyproject's list; tests/ and benchmarks/ are not part of fuzzimp).
-SUBPACKAGES = ("design", "verify", "reports", "specs")
-FOUNDATION = ("errors", "interrupts", "limits", "textfile")
+SUBPACKAGES = ("design", "verify", "reports", "specs", "app")
+FOUNDATION = ("errors", "interrupts", "limits", "textfile", "notices", "version")
 MODULES = sorted(["fuzzimp", "fuzzimp.cli"] + [f"fuzzimp.{m}" for m in FOUNDATION] + [
     m.name for sub in SUBPACKAGES for m in pkgutil.walk_packages(
         importlib.import_module(f"fuzzimp.{sub}").__path__, f"fuzzimp.{sub}.")] + [f"fuzzimp.{s}" for s in SUBPACKAGES])
