@@ -50,6 +50,18 @@ def test_every_cell_parses():
         ast.parse(source)
 
 
+def test_the_readme_snippet_is_the_notebook_s_code():
+    """The README's library snippet signs off what it designs: each of its statements is one of
+    the notebook's (which the slow test below runs), its closing expression aside."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    snippet = readme.split("## As a library", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    statements = [ast.dump(node) for node in ast.parse(snippet).body if not isinstance(node, ast.Expr)]
+    notebook = {ast.dump(node) for source in _code_cells() for node in ast.parse(source).body}
+    assert len(statements) >= 6
+    missing = [s for s in statements if s not in notebook]
+    assert not missing, missing
+
+
 @pytest.mark.slow
 def test_the_notebook_signs_off_what_it_designs(tmp_path):
     cells = _code_cells()
