@@ -80,6 +80,7 @@ __all__ = [
     "goal",
     "goal_value",
     "damping_extremes",
+    "damping_ends",
     "lmi_dampings",
     "damping_extreme_parameters",
     "decay_limit",
@@ -146,6 +147,17 @@ def lowest_damping(spec: Spec) -> float:
 def damping_extremes(spec: Spec) -> tuple[float, ...]:
     """The dampings the exact stability is judged at: (B_t,) or (B_min, B_max) of a fuzzy law."""
     return (spec.fuzzy.damping_min, spec.fuzzy.damping_max) if spec.fuzzy.enabled else (spec.impedance.damping,)
+
+
+def damping_ends(spec: Spec) -> tuple[float, ...]:
+    """The distinct ends of the damping range, ascending: what the stability scans and the range
+    certificate take (a fuzzy law with B_min = B_max has one).
+
+    >>> from fuzzimp.design.spec import spec_from_mapping
+    >>> damping_ends(spec_from_mapping({"fuzzy": {"enabled": True, "damping_min": 0.3, "damping_max": 0.3}}))
+    (0.3,)
+    """
+    return tuple(sorted(set(damping_extremes(spec))))
 
 
 def lmi_dampings(spec: Spec) -> np.ndarray:

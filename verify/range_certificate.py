@@ -79,7 +79,7 @@ import numpy as np
 
 from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_parameters, loop_structure
 from fuzzimp.design.model.polynomial import BranchSwitch, NotPolynomial
-from fuzzimp.design.requirements import damping_extremes
+from fuzzimp.design.requirements import damping_ends
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SolverFailure
 from fuzzimp.verify.lifted import lifted_certificate, lifted_tops
@@ -110,7 +110,7 @@ def certify_range(spec: Spec, progress=None, settings: RangeCertificateSettings 
     start = time.perf_counter()
     settings = _default_settings if settings is None else settings
     lo, hi = (float(v) for v in spec.environment.stiffness_range)
-    dampings = tuple(sorted(set(damping_extremes(spec))))
+    dampings = damping_ends(spec)
     structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=hi)
     parameters = []
     for b in dampings:

@@ -26,7 +26,7 @@ from fuzzimp.certificate import covered
 from fuzzimp.design.model.linear import LINEAR_STATES, operating_point
 from fuzzimp.design.model.loop import FIXED_DAMPING, loop_parameters, loop_structure
 from fuzzimp.design.model.polynomial import NotPolynomial
-from fuzzimp.design.requirements import damping_extremes
+from fuzzimp.design.requirements import damping_ends
 from fuzzimp.design.spec import Spec
 from fuzzimp.textfile import read_json
 from fuzzimp.verify.range_pieces import (_all_hold, _Box, _cell, _lifted_holds, _piece, _record, certificate_rate,
@@ -59,7 +59,7 @@ def certificate_key(spec: Spec) -> str:
     x, r = operating_point(spec, 1.0)
     what = json.dumps({"version": HINT_VERSION, "parameters": loop_parameters(spec).tolist(),
                        "structure": repr(structure), "operating_point": [x.tolist(), r.tolist()],
-                       "dampings": sorted(set(damping_extremes(spec))),
+                       "dampings": list(damping_ends(spec)),
                        "range": list(spec.environment.stiffness_range), "rate": certificate_rate(spec),
                        "box": plant_box(spec) if spec.verify.box_certificate else []}, sort_keys=True)
     return hashlib.sha256(what.encode()).hexdigest()[:32]
@@ -136,7 +136,7 @@ def _hinted_boxes(out: RangeCertificate, cells: list, cover: bool = True) -> lis
 
 def _loop_signature(spec: Spec) -> list[float]:
     """What a hint's loop is compared by: the loop parameters and the damping ends."""
-    return loop_parameters(spec).tolist() + sorted(set(damping_extremes(spec)))
+    return loop_parameters(spec).tolist() + list(damping_ends(spec))
 
 
 def nearby(a: list[float], b: list[float], fraction: float = DEFAULT_RANGE_SETTINGS.nearby_loop) -> bool:

@@ -28,6 +28,7 @@ from fuzzimp.design.model.linear import (
 )
 from fuzzimp.design.requirements import (
     RANGE_CHECK,
+    damping_ends,
     damping_extremes,
     eq22_required,
     eq22_required_damping,
@@ -140,7 +141,7 @@ def check_stiffness_margin(spec: Spec) -> Check:
     hi = float(spec.environment.stiffness_range[1])
     factor = max(MARGIN_PROOF_FACTOR, spec.verify.min_stiffness_margin)
     scan_top = hi * max(STIFFNESS_SEARCH_LIMIT, factor)
-    found = first_unstable_stiffness(spec, hi, scan_top, sorted(set(damping_extremes(spec))))
+    found = first_unstable_stiffness(spec, hi, scan_top, list(damping_ends(spec)))
     first = None if found is None else found[1]
     # the proof stops short of a found instability (its cells would only end at the witness)
     top = factor * hi if first is None else min(factor * hi, first / (1.0 + MARGIN_GAP))
