@@ -15,6 +15,8 @@ import xml.etree.ElementTree as ElementTree
 import numpy as np
 import pytest
 
+import fuzzimp
+import fuzzimp.app
 from fuzzimp.design.display import unit_of
 from fuzzimp.design.optimisation.optimise import optimise
 from fuzzimp.design.simulation.metrics import ForceMetrics, force_metrics
@@ -170,7 +172,10 @@ def test_time_response_and_design_reprs(response, design):
     text = repr(response)
     assert "samples: 5000 at T_s = 0.001 s" in text and "K_e: 10 N m/rad" in text
     assert "fixed B = 0.1 N m s/rad" in text and "force_metrics(response)" in text
-    assert "ForceMetrics" in response._repr_html_()  # a single run's table carries its metrics
+    html = response._repr_html_()
+    assert "<table" in html and "force_metrics(response)" in html  # how to get the metrics, not them
+    simulation = fuzzimp.app.Simulation(None, response, fuzzimp.force_metrics(response))
+    assert "ForceMetrics" in simulation._repr_html_()  # fuzzimp.simulate's result shows them
     text = repr(design)
     for name, value in design.parameters.items():
         assert f"{name} = {float(value):.6g}" in text

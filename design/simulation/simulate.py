@@ -52,7 +52,7 @@ class TimeResponse:
     """Sampled closed-loop signals. Arrays are (N,) for one run or (n_runs, N) for a batch.
 
     Its repr and notebook table summarise it (runs, samples, sample time, stiffness, damping
-    law, tails) without the arrays; the table adds a single run's metrics (:func:`force_metrics`).
+    law, tails) without the arrays, and how to get the metrics and the plot.
 
     Attributes
     ----------
@@ -116,17 +116,17 @@ class TimeResponse:
                 ("samples", f"{time.size} at {sample_time}t = {_span(time, 's', ' to ')}"),
                 ("K_e", _span(stiffness, "N m/rad")), ("damping law", law), ("whole-press tails", tails),
                 ("metrics", "fuzzimp.force_metrics(response)" + batch),
-                ("plot", "fuzzimp.reports.notebook.plot_response(response)"))
+                ("plot", "fuzzimp.plot_response(response)"))
 
     def __repr__(self) -> str:
         return "TimeResponse(" + "; ".join(f"{label}: {text}" for label, text in self.summary()) + ")"
 
     def _repr_html_(self) -> str:
         from fuzzimp.design.display import table_html
-        from fuzzimp.design.simulation.metrics import force_metrics
 
-        table = table_html(self.summary(), caption="TimeResponse")
-        return table + (force_metrics(self)._repr_html_() if self.torque.ndim == 1 else "")
+        # the metrics are fuzzimp.force_metrics's (fuzzimp.simulate's Simulation shows them): the
+        # signals do not compute their own judge (metrics.py imports this module, not the reverse)
+        return table_html(self.summary(), caption="TimeResponse")
 
 
 def _span(values: np.ndarray, unit: str, between: str = "–") -> str:
