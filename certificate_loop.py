@@ -54,6 +54,7 @@ STAGE_ROWS = (*LOOP_STATES[:PLANT], "held_command", *LOOP_STATES[PLANT:])
 PLANT_FACTORS = ("inertia", "damping", "torque_constant", "resistance", "inductance")
 RECIPROCAL_FACTORS = frozenset({"inertia", "inductance"})  # the loop only divides by J and L
 ACCURACY_LIMIT = 0.25  # h |λ|max of an automatic substep (the toolkit's RK4_ACCURACY_LIMIT)
+MAX_SUBSTEPS = 10_000  # substeps per sample: 10x the toolkit's own default limit (limits.Limits.substeps)
 COMPLEX_STEP = 1e-20  # its imaginary step: second-order terms (1e-40 relative) vanish in rounding
 
 
@@ -361,7 +362,11 @@ def sampled_loop(spec: dict) -> SampledLoop:
         needed = loop.fastest_rate(stiffest) * h / ACCURACY_LIMIT
         if not math.isfinite(needed):
             raise ValueError("the verdict's spec has a plant mode of infinite rate")
-        substeps = max(1, math.ceil(needed))
+        substeps = max(1, math.ceil(needed)) if needed <= MAX_SUBSTEPS else needed
+    if substeps > MAX_SUBSTEPS:  # a record that would keep the checker busy for hours is refused
+        raise ValueError(f"the verdict's spec needs {float(substeps):.3g} RK4 substeps per sample "
+                         f"(controller.substeps, or the stiffest surface's rate): more than {MAX_SUBSTEPS:,}, the "
+                         "most this checker re-derives a loop with")
     from dataclasses import replace
 
     return replace(loop, substeps=int(substeps))

@@ -78,18 +78,22 @@ def _method(settings: RangeCertificateSettings) -> str:
 
 
 def _method_modules() -> list:
-    """Every ``verify/range_*`` module (found, not listed: a new one is covered too), then the
-    stages' SDP, the LMI, the polynomial model and the checker."""
+    """Every ``verify/range_*`` module and every module of the checker (``certificate*.py``: the
+    cells call its polynomial code), found, not listed, so a new one is covered too; then the
+    stages' SDP, the LMI and the polynomial model."""
     import importlib
     import pkgutil
 
-    from fuzzimp import certificate, verify
+    import fuzzimp
+    from fuzzimp import verify
     from fuzzimp.design.model import linear, polynomial
     from fuzzimp.verify import lifted, lmi
 
     rooms = sorted(m.name for m in pkgutil.iter_modules(verify.__path__) if m.name.startswith("range_"))
-    return [importlib.import_module(f"fuzzimp.verify.{name}") for name in rooms] + [
-        lifted, lmi, linear, polynomial, certificate]
+    checker = sorted(m.name for m in pkgutil.iter_modules(fuzzimp.__path__) if m.name.startswith("certificate"))
+    return ([importlib.import_module(f"fuzzimp.verify.{name}") for name in rooms]
+            + [lifted, lmi, linear, polynomial]
+            + [importlib.import_module(f"fuzzimp.{name}") for name in checker])
 
 
 @functools.cache

@@ -360,3 +360,21 @@ def test_a_manifest_nested_too_deep_is_a_failed_claim_not_a_crash(verdict, tmp_p
     text = capsys.readouterr()
     assert code == 1 and "Traceback" not in text.err
     assert "manifest.json" in text.out and "nested 200000 deep" in text.out
+
+
+@pytest.mark.parametrize("key, value", [("controller.substeps", 10**9), ("environment.stiffness", 1e301)])
+def test_a_record_that_would_keep_the_checker_busy_for_hours_is_refused_at_once(verdict, key, value):
+    """A hostile or edited spec (a billion substeps, or a surface so stiff the automatic substeps
+    are astronomical) is refused with the reason, not re-derived for hours."""
+    import time
+
+    edited = copy.deepcopy(verdict)
+    section, name = key.split(".")
+    edited["provenance"]["spec"][section][name] = value
+    started = time.perf_counter()
+    try:
+        failed = [f.line() for f in check_verdict(edited) if not f.ok]
+    except ValueError as exc:  # refused as a malformed record
+        failed = [str(exc)]
+    assert any("RK4 substeps per sample" in line for line in failed), failed
+    assert time.perf_counter() - started < 30
