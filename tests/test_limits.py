@@ -85,7 +85,7 @@ def test_work_is_counted_across_the_batches_of_one_command_only():
     for _ in range(3):  # outside applied(): each batch on its own
         charge(runs=2, samples=10_000, substeps=1, outputs=1)
     assert limits_from_options([]) == DEFAULT
-    with pytest.raises(SpecError, match="--limit substeps"):
+    with pytest.raises(SpecError, match="limits substeps"):
         Limits(substeps=0)
 
 

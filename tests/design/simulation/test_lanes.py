@@ -12,6 +12,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from fuzzimp import notices
 from fuzzimp.design.model.loop import PARAMETERS, loop_parameters, loop_structure
 from fuzzimp.design.model.reference import reference
 from fuzzimp.design.simulation import lanes, native
@@ -112,18 +113,20 @@ def test_a_step_the_emitter_cannot_write_is_rolled_on_the_scalar_step():
     assert np.array_equal(Y[0, :, 0], expected[0], equal_nan=True)
 
 
-def test_a_lane_unit_that_does_not_build_falls_back_to_the_scalar_step_with_one_note(monkeypatch, tmp_path, capsys):
+def test_a_lane_unit_that_does_not_build_falls_back_to_the_scalar_step_with_one_note(monkeypatch, tmp_path):
     monkeypatch.setenv("FIMP_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setattr(native, "LANE_CFLAGS", (*lanes.LANE_CFLAGS, "-fno-such-flag-for-this-test"))
     monkeypatch.setattr(native, "_LANES_SAID", [])
     a, b = ca.SX.sym("a"), ca.SX.sym("b")
     c = ca.SX.sym("c", 0)
-    loop = native.compile_loop(ca.vertcat(a, b), ca.SX.sym("r", 1), c, ca.vertcat(b, a * b), a + b, "compiled",
-                               "a probe")
-    again = native.compile_loop(ca.vertcat(a, b), ca.SX.sym("r", 1), c, ca.vertcat(b, a * 2), a, "compiled",
-                                "another probe")
-    err = capsys.readouterr().err
-    assert err.count("lockstep (vector) step did not build") == 1 and "fno-such-flag" in err
+    said = []
+    with notices.reporting_to(said.append):  # the caller's progress gets the note, once
+        loop = native.compile_loop(ca.vertcat(a, b), ca.SX.sym("r", 1), c, ca.vertcat(b, a * b), a + b, "compiled",
+                                   "a probe")
+        again = native.compile_loop(ca.vertcat(a, b), ca.SX.sym("r", 1), c, ca.vertcat(b, a * 2), a, "compiled",
+                                    "another probe")
+    notes = [text for text in said if "lockstep (vector) step did not build" in text]
+    assert len(notes) == 1 and "fno-such-flag" in notes[0] and notes[0].startswith("note: ")
     assert loop.lanes == 0 and again.lanes == 0
     Y, end = loop(np.array([[1.0, 2.0], [3.0, 4.0]]), np.zeros((1, 2)))
     assert Y[0].tolist() == [[4.0, 6.0], [6.0, 12.0]] and end.tolist() == [[3.0, 8.0], [9.0, 32.0]]

@@ -15,6 +15,7 @@ import textwrap
 import numpy as np
 import pytest
 
+from fuzzimp import notices
 from fuzzimp.design.model.loop import loop_structure
 from fuzzimp.design.simulation import native
 from fuzzimp.design.simulation.simulate import _law, rollout_with_state, simulate_batch
@@ -72,17 +73,19 @@ def test_one_rollout_returns_the_same_state_and_outputs():
     np.testing.assert_allclose(x_c, x_vm, rtol=RTOL, atol=RTOL * np.max(np.abs(x_vm)))
 
 
-def test_without_a_compiler_auto_falls_back_with_one_line_and_compiled_is_an_error(monkeypatch, tmp_path, capsys):
+def test_without_a_compiler_auto_falls_back_with_one_note_and_compiled_is_an_error(monkeypatch, tmp_path):
     monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
     monkeypatch.setenv("FIMP_CACHE_DIR", str(tmp_path / "cache"))
     monkeypatch.setattr(native, "_FALLBACK_SAID", [])
     native.native_rollout.cache_clear()
+    said = []
     try:
         structure = loop_structure(_spec([], "auto"))
-        assert native.native_rollout(structure, "auto") is None
-        assert native.native_rollout(loop_structure(_spec(["controller.delay_samples=1"], "auto")), "auto") is None
-        err = capsys.readouterr().err
-        assert err.count("\n") == 1 and "using CasADi's virtual machine" in err and "no C compiler" in err
+        with notices.reporting_to(said.append):  # the note goes to the caller's progress, once
+            assert native.native_rollout(structure, "auto") is None
+            assert native.native_rollout(loop_structure(_spec(["controller.delay_samples=1"], "auto")),
+                                         "auto") is None
+        assert len(said) == 1 and "using CasADi's virtual machine" in said[0] and "no C compiler" in said[0]
         with pytest.raises(SpecError, match=r"compute.backend = 'compiled' is invalid: expected a working C compiler"):
             native.native_rollout(structure, "compiled")
         vm = simulate_batch(_spec([], "vm"), [2.0])
@@ -106,10 +109,13 @@ def test_out_of_range_threads_and_search_starts_are_named(override):
 
 
 _CHILD = textwrap.dedent("""
+    import sys
+    from fuzzimp import notices
     from fuzzimp.specs import load_spec
     from fuzzimp.design.simulation.simulate import simulate
-    r = simulate(load_spec(None, ["scenario.duration=2", "controller.delay_samples=1",
-                                  'compute.backend="compiled"']))
+    with notices.reporting_to(lambda text: print(text, file=sys.stderr)):  # as the CLI asks for them
+        r = simulate(load_spec(None, ["scenario.duration=2", "controller.delay_samples=1",
+                                      'compute.backend="compiled"']))
     print(float(r.torque.sum()).hex())
 """)
 
