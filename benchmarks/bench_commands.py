@@ -1,7 +1,8 @@
 """Whole commands timed side by side against a baseline commit, alternating, in one run.
 
-Run: ``.venv/bin/python benchmarks/bench_commands.py [--baseline REV] [--repeats N]`` (default:
-44e6877, the commit issue 37 started from; 3 repeats) -> ``benchmarks/results/commands.json``.
+Run: ``.venv/bin/python benchmarks/bench_commands.py [--baseline REV] [--repeats N] [--only NAME]``
+(default: 44e6877, the commit issue 37 started from; 3 repeats; every command) ->
+``benchmarks/results/commands.json``.
 
 The baseline is checked out with ``git worktree`` into a temporary folder and imported as
 ``fuzzimp`` through ``PYTHONPATH`` (the venv's dependencies serve both). Each command runs once in
@@ -60,7 +61,10 @@ def main(argv: list[str]) -> int:
         (package_root / "fuzzimp").symlink_to(checkout)
         try:
             results = {}
+            only = argv[argv.index("--only") + 1] if "--only" in argv else None
             for name, command in COMMANDS.items():
+                if only is not None and name != only:
+                    continue
                 for tree in (package_root, None):  # warm the compile cache of both
                     _run(tree, command, work / "warm")
                 runs = {"baseline": [], "this": []}

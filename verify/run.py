@@ -145,10 +145,11 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
     eq22 = timed("eq. 22 bound", check_eq22, spec, grid)
     exact = timed("exact sampled-loop stability", check_exact_stability, spec, grid, eq22)
     sweep, traces = timed("nonlinear response sweep", check_response_sweep, spec, grid, say)
-    # The margins (python-control) and the range certificate (one core each): in a second process
-    # while the LMI, Monte Carlo and search run here, when the command may use more than one core
-    # (and not beside a Dask client's threads: a fork copies their locks mid-use).
-    margins_started = time.perf_counter()
+    # The range certificate (one core): in a second process while the LMI, Monte Carlo, search and
+    # inner-loop margins run here, when the command may use more than one core (and not beside a
+    # Dask client's threads: a fork copies their locks mid-use). The certificate is the longer
+    # of the two paths, so the margins (python-control, on the whole stiffness grid) run here.
+    range_started = time.perf_counter()
     beside = batch_threads(spec.compute.threads) > 1 and not executor_for(spec.compute).remote
     with tempfile.TemporaryDirectory(prefix="fimp-progress-") as folder:
         relay = _Relay(Path(folder) / "progress", say)  # the range certificate's progress, from either process
@@ -156,11 +157,12 @@ def verify(spec: Spec, *, progress=None, design: dict | None = None) -> Verifica
             lmi = timed("LMI certificate", check_lmi, spec)
             monte = timed("Monte Carlo", check_monte_carlo, spec, say)
             search = timed("worst-case search", check_worst_case_search, spec, sweep, monte, say)
-            say("LMI over the whole stiffness range, inner-loop margins" + _remaining(plan, before, started))
-            cells, margins, margin_data = second.result(relay.poll, WAIT_POLL)
+            margins, margin_data = timed("inner-loop margins", check_inner_margins, spec)
+            say("LMI over the whole stiffness range" + _remaining(plan, before, started))
+            cells = second.result(relay.poll, WAIT_POLL)
     _remember_range_check(spec, cells)
-    # overlapping the three before
-    timings["LMI over the whole stiffness range, inner-loop margins"] = time.perf_counter() - margins_started
+    # overlapping the four before
+    timings["LMI over the whole stiffness range"] = time.perf_counter() - range_started
     # eq. 22 as a check, or (design.stability = "exact") as information in the exact check's evidence
     checks = ((eq22,) if eq22_required(spec) else ()) + (*exact, *sweep, lmi, cells, monte, *search, *margins)
     if design is not None:
@@ -188,13 +190,11 @@ _RANGE_CHECKS: dict[str, Any] = {}
 _RANGE_CHECKS_KEPT = 8
 
 
-def _second_process_checks(spec: Spec, progress=None) -> tuple:
-    """The checks that need no rollout: the range certificate, then the inner-loop margins."""
+def _second_process_checks(spec: Spec, progress=None):
+    """The check the second process runs: the range certificate (remembered for the same spec)."""
     from fuzzimp.verify.range_certificate import certificate_key
 
-    cells = _RANGE_CHECKS.get(certificate_key(spec)) or check_range_certificate(spec, progress)
-    margins, margin_data = check_inner_margins(spec)
-    return cells, margins, margin_data
+    return _RANGE_CHECKS.get(certificate_key(spec)) or check_range_certificate(spec, progress)
 
 
 WAIT_POLL = 1.0  # seconds between looks at the second process's progress while waiting for it
