@@ -75,6 +75,9 @@ class _CommandPackage(types.ModuleType):
 
         return command(*args, **kwargs)
 
+    def __reduce__(self):  # pickled by name (a process pool's task): unpickled as the package again
+        return import_module, (self.__name__,)
+
     @property
     def __signature__(self):
         import inspect
@@ -111,7 +114,7 @@ _API = {
     "ForceMetrics": "fuzzimp.design.simulation.metrics",
     "force_metrics": "fuzzimp.design.simulation.metrics",
     "Design": "fuzzimp.design.optimisation.optimise",
-    "optimise": "fuzzimp.app",  # fimp design: fuzzimp.app.design
+    "optimise": "fuzzimp.app",  # fimp design (fuzzimp.app.design; fuzzimp.design is the package)
     "pareto": "fuzzimp.app",
     "ParetoStudy": "fuzzimp.app",
     "VerificationRun": "fuzzimp.verify.run",
@@ -127,6 +130,9 @@ _API = {
     "Identification": "fuzzimp.app",
     "export": "fuzzimp.app",
     "model": "fuzzimp.app",
+    "fis_export": "fuzzimp.app",
+    "fis_eval": "fuzzimp.app",
+    "fis_show": "fuzzimp.app",
     "render_report": "fuzzimp.reports.report",
     "generate_key": "fuzzimp.reports.signature",
     "load_signing_key": "fuzzimp.reports.signature",
@@ -142,8 +148,8 @@ _API = {
     "plot_sweep": "fuzzimp.reports.notebook",
     "plot_worst_cases": "fuzzimp.reports.notebook",
 }
-_RENAMED = {"optimise": "design"}  # the library name where the command's reads oddly (fuzzimp.design is the package)
-__all__ = ["__version__", "verify", "evaluate_fis", *_API]
+_PACKAGES = ("app", "verify")  # subpackages a user reaches as fuzzimp.<name> (fuzzimp.verify is also callable)
+__all__ = ["__version__", *_PACKAGES, "evaluate_fis", *_API]
 
 
 def evaluate_fis(fis, inputs, mode: str = "matlab"):
@@ -162,15 +168,15 @@ def evaluate_fis(fis, inputs, mode: str = "matlab"):
 
 
 def __getattr__(name: str):
-    if name == "verify":  # the package, callable as fimp verify's function (fuzzimp.app.verify)
-        return import_module("fuzzimp.verify")
+    if name in _PACKAGES:  # fuzzimp.verify: the package, callable as fimp verify's function
+        return import_module(f"fuzzimp.{name}")
     module = _API.get(name)
     if module is None:
         raise AttributeError(f"module 'fuzzimp' has no attribute {name!r}")
-    value = getattr(import_module(module), _RENAMED.get(name, name))
+    value = getattr(import_module(module), name)
     globals()[name] = value
     return value
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_API))
+    return sorted(set(globals()) | set(_API) | set(_PACKAGES))

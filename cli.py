@@ -31,7 +31,8 @@ SETUP_HINT = ("run `make test` (or `make signoff`) once in the checkout: it crea
 # The library's argument names in its errors, and the flags that give them here.
 _FLAGS = {"spec": "--spec", "overrides": "--set", "limits": "--limit", "log": "--data", "goals": "--pareto",
           "points": "--pareto-points", "csv": "--csv", "design": "--design", "scheduler": "--scheduler",
-          "sign": "--sign", "trust": "--trust"}
+          "sign": "--sign", "trust": "--trust", "keyfile": "KEYFILE", "out": "--out", "warm_start": "--warm-start",
+          "run_dir": "RUN_DIR", "draft": "--draft"}
 
 
 def _flagged(exc) -> str:
@@ -207,7 +208,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     key = _signing_key(args)  # a bad key is refused before any work
     run = verify(_spec_of(args), args.design, out=args.out, sign=key, progress=_progress)
     _print_verdict(run.verdict)
-    print(f"wrote {args.out}/verdict.json, junit.xml, traces.npz" + (", design.json" if args.design else "")
+    carried = ""
+    if args.design:  # the record is kept under the name that says what it is
+        feasible = run.verdict.check("design_feasible").evidence["feasible"]
+        carried = ", design.json" if feasible else ", design.infeasible.json"
+    print(f"wrote {args.out}/verdict.json, junit.xml, traces.npz{carried}"
           + ("" if key is None else f", signature.json (key {key.fingerprint})"))
     return EXIT_OK if run.verdict.passed else EXIT_CHECK_FAILED
 
@@ -309,7 +314,8 @@ def _cmd_signoff(args: argparse.Namespace) -> int:
 
     key = _signing_key(args)  # a bad key is refused before any work
     source = None if args.no_design else (args.design or OPTIMISE)
-    result = signoff(_spec_of(args), args.out, design=source, draft=args.draft, sign=key, progress=_progress)
+    result = signoff(_spec_of(args), args.out, design=source, draft=args.draft, sign=key, reproduce=args.reproduce,
+                     progress=_progress)
     if result.design is not None:
         _print_design(result.design)
         if not result.design.feasible:
@@ -321,11 +327,10 @@ def _cmd_signoff(args: argparse.Namespace) -> int:
     print(f"{banner}: {args.out}/report.html, report.pdf, verdict.json, junit.xml"
           + ("" if record is None else ", design" + ("" if record["feasible"] else ".infeasible") + ".json")
           + ("" if key is None else f", signature.json (key {key.fingerprint})"))
-    reproduced = True
-    if args.reproduce:
+    if result.reproduction is not None:
         print("final step: the verification recomputed from the folder's own spec and design")
-        reproduced = _reproduced(args.out)
-    return EXIT_OK if result.passed and reproduced else EXIT_CHECK_FAILED
+        _print_reproduction(args.out, result.reproduction)
+    return EXIT_OK if result.passed else EXIT_CHECK_FAILED
 
 
 def _variables_text(variables) -> str:

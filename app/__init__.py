@@ -35,7 +35,7 @@ from importlib import import_module
 _HOMES = {  # imported on first use: the reviewer's commands (records) load no solver
     "model": "axis", "simulate": "axis", "Simulation": "axis", "identify": "axis", "Identification": "axis",
     "export": "axis", "fis_export": "axis", "fis_eval": "axis", "FisEvaluation": "axis", "fis_show": "axis",
-    "FisView": "axis", "design": "optimising", "pareto": "optimising", "ParetoStudy": "optimising",
+    "FisView": "axis", "design": "optimising", "optimise": "optimising", "pareto": "optimising", "ParetoStudy": "optimising",
     "verify": "verifying", "reproduce": "verifying", "signoff": "signing_off", "SignoffResult": "signing_off",
     "OPTIMISE": "signing_off", "report": "records", "ReportResult": "records", "check_certificate": "records",
     "CertificateCheck": "records",

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from fuzzimp import notices
-from fuzzimp.app.inputs import PathLike, as_spec, design_input
+from fuzzimp.app.inputs import PathLike, as_path, as_spec, design_input
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SpecError
 from fuzzimp.notices import Progress
@@ -109,6 +109,8 @@ def simulate(spec: Spec | PathLike | None = None, *, out: PathLike | None = None
     from fuzzimp.reports.rundir import claim_run_folder
     from fuzzimp.reports.simulation import write_simulation
 
+    if out is not None:
+        as_path(out, "out")
     spec = as_spec(spec)
     with notices.reporting_to(progress):
         if out is None:
@@ -179,6 +181,11 @@ def identify(log: PathLike, spec: Spec | PathLike | None = None, *, overrides: S
     from fuzzimp.reports.identify import write_identification
     from fuzzimp.reports.rundir import claim_run_folder, run_transaction
 
+    as_path(log, "log", "a CSV log's path")
+    if out is not None:
+        as_path(out, "out")
+    if kind not in ("auto", "free_space", "free-space", "contact"):
+        raise SpecError("kind", kind, "auto, free_space or contact")
     spec_given = spec
     if overrides:
         if isinstance(spec, Spec):
@@ -188,9 +195,8 @@ def identify(log: PathLike, spec: Spec | PathLike | None = None, *, overrides: S
 
         spec = load_spec(spec, overrides)
     spec = as_spec(spec)
-    data = read_log(log, spec, kind=kind.replace("-", "_"))
 
-    def fit():
+    def fit(data):
         say = progress or (lambda _text: None)
         say(f"{data.kind.replace('_', '-')} log, {len(data.time)} rows: fitting")
         try:
@@ -201,9 +207,11 @@ def identify(log: PathLike, spec: Spec | PathLike | None = None, *, overrides: S
 
     with notices.reporting_to(progress):
         if out is None:
-            return Identification(fit(), data)
-        with claim_run_folder(out):
-            found = fit()
+            data = read_log(log, spec, kind=kind.replace("-", "_"))
+            return Identification(fit(data), data)
+        with claim_run_folder(out):  # a bad --out is refused before the log is read
+            data = read_log(log, spec, kind=kind.replace("-", "_"))
+            found = fit(data)
             with run_transaction(out, command="identify") as stage:
                 files = write_identification(stage, found, data, spec, spec_source(spec_given))
     return Identification(found, data, Path(out), tuple(files))
@@ -213,7 +221,8 @@ def export(spec: Spec | PathLike | None = None, *, design=None, out: PathLike | 
     """The controller as C99 sources: ``fimp export`` (a :class:`GeneratedController`).
 
     ``design``: export these parameters (a Design, a design.json record or path); only a design
-    the optimiser declared feasible goes to the robot. Given ``out``, the sources are written there.
+    the optimiser declared feasible, and made for this spec (as the verification's
+    ``design_feasible`` judges it), goes to the robot. Given ``out``, the sources are written there.
 
     Examples
     --------
@@ -229,9 +238,17 @@ def export(spec: Spec | PathLike | None = None, *, design=None, out: PathLike | 
 
     spec = as_spec(spec)
     given = design_input(design, spec)
-    if given.record is not None:  # only a design the optimiser declared feasible goes to the robot
+    if out is not None:
+        as_path(out, "out")
+    if given.record is not None:  # only a feasible design made for this spec goes to the robot
+        from fuzzimp.verify.design_record import check_design_record
+
         require_feasible_design(given.file or "the design given", given.record)
         spec = apply_design(spec, given.record["parameters"])
+        made_for = check_design_record(spec, given.record)  # as verify judges it: this spec's design
+        if not made_for.passed:
+            raise SpecError("design", os.fspath(given.file) if given.file else "the design given",
+                            "a design made for this spec", made_for.reason)
     generated = generate_controller(spec)
     if out is not None:
         write_controller(out, generated)
@@ -265,6 +282,11 @@ class FisEvaluation:
     outputs: np.ndarray  # (n, n_outputs)
     outside: dict  # input name -> rows outside its range (evaluated as given, as evalfis)
 
+    def __repr__(self) -> str:
+        names = ", ".join(v.name for v in self.fis.outputs)
+        return (f"FisEvaluation({len(self.outputs)} rows of {names} from {self.fis.name!r}"
+                + (f"; outside their ranges: {self.outside}" if self.outside else "") + ")")
+
     def csv_lines(self) -> list[str]:
         """The result as CSV: a header of the output names, a row per input row (full precision)."""
         return [",".join(v.name for v in self.fis.outputs)] + [",".join(repr(float(v)) for v in row)
@@ -294,8 +316,13 @@ def fis_eval(fis: PathLike, rows: PathLike | np.ndarray, *, mode: str = "matlab"
 
     system = read_fis(fis)
     names = [v.name for v in system.inputs]
-    x = np.asarray(rows, float) if isinstance(rows, np.ndarray) else read_named_columns(rows, names, header=header,
-                                                                                           field="csv")
+    if isinstance(rows, (str, os.PathLike)):
+        x = read_named_columns(rows, names, header=header, field="csv")
+    else:
+        x = np.asarray(rows, float)
+        if x.ndim != 2 or x.shape[1] != len(names):
+            raise SpecError("rows", f"an array of shape {x.shape}", f"rows of {len(names)} inputs ({', '.join(names)}): "
+                            "shape (n, inputs)")
     outside = {v.name: int(np.sum((x[:, k] < v.range[0]) | (x[:, k] > v.range[1]))) for k, v in enumerate(system.inputs)}
     y = evaluate(system, x, mode=mode) if len(x) else np.zeros((0, len(system.outputs)))
     result = FisEvaluation(system, y, {name: n for name, n in outside.items() if n})

@@ -36,11 +36,31 @@ if TYPE_CHECKING:  # imported where used: a reviewer's commands (app.records) lo
     from fuzzimp.design.optimisation.optimise import Design
     from fuzzimp.design.spec import Spec
 
-__all__ = ["as_spec", "design_input", "DesignInput", "PathLike"]
+__all__ = ["as_spec", "design_input", "DesignInput", "PathLike", "as_path", "as_signing_key"]
 
 PathLike = str | os.PathLike[str]
 _DESIGN_ALLOWED = ("a Design, a design.json record (dict), the path of a design.json or of a folder holding one, "
                    "or None")
+
+
+def as_path(value, name: str, what: str = "a folder's path"):
+    """``value`` when it is a path (``str`` or :class:`os.PathLike`), else SpecError naming ``name``."""
+    if isinstance(value, (str, os.PathLike)) and os.fspath(value):
+        return value
+    raise SpecError(name, value, f"{what} (a str or os.PathLike)")
+
+
+def as_signing_key(sign):
+    """A command's ``sign``: None, a :class:`~fuzzimp.reports.signature.SigningKey`, or the path of
+    a private key file (read and checked now, before any work, as ``--sign KEYFILE`` is)."""
+    from fuzzimp.reports.signature import SigningKey, load_signing_key
+
+    if sign is None or isinstance(sign, SigningKey):
+        return sign
+    if isinstance(sign, (str, os.PathLike)):
+        return load_signing_key(sign)
+    raise SpecError("sign", sign, "a SigningKey (fuzzimp.load_signing_key, fuzzimp.generate_key), the path of a "
+                    "private key file, or None")
 
 
 def as_spec(spec: Spec | PathLike | None) -> Spec:

@@ -9,33 +9,38 @@ post-check the command adds, the LMI certificates under ``design.stability = "ex
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 from fuzzimp import notices
-from fuzzimp.app.inputs import PathLike, as_spec, design_input
-from fuzzimp.design.optimisation.optimise import Design, optimise, draft_design_problem
+from fuzzimp.app.inputs import PathLike, as_path, as_spec, design_input
+from fuzzimp.design.optimisation.optimise import Design, draft_design_problem
+from fuzzimp.design.optimisation.optimise import optimise as solve
 from fuzzimp.design.optimisation.pareto import (
     Front, check_points, fixed_counterpart, parse_goal_pair, seed_from_fixed, trace_front)
 from fuzzimp.design.spec import Spec
+from fuzzimp.errors import SpecError
 from fuzzimp.notices import Progress
 from fuzzimp.reports.design_file import write_design_run
 from fuzzimp.reports.pareto import FRONT_CSV, PARETO_FILE, pareto_csv, pareto_to_dict, point_folder
 from fuzzimp.reports.rundir import claim_run_folder, run_transaction
 from fuzzimp.verify.run import certify_design
 
-__all__ = ["design", "pareto", "ParetoStudy", "write_pareto_run"]
+__all__ = ["design", "optimise", "pareto", "ParetoStudy", "write_pareto_run"]
 
 
 def _warm(warm_start: Design | dict | PathLike | None) -> Design | dict | None:
-    """A warm start as the optimiser takes it: a Design, or a design.json record's parameters."""
+    """A warm start as the optimiser takes it: a Design, or a validated design.json record (its
+    restart block included: the optimiser restarts the final solve exactly from it)."""
     if warm_start is None or isinstance(warm_start, Design):
         return warm_start
-    given = design_input(warm_start)
-    return given.record["parameters"]
+    if not isinstance(warm_start, (dict, str, os.PathLike)):
+        raise SpecError("warm_start", warm_start, "an earlier Design, a design.json record or its path, or None")
+    return design_input(warm_start).record
 
 
-def design(spec: Spec | PathLike | None = None, *, out: PathLike | None = None, draft: bool = False,
+def optimise(spec: Spec | PathLike | None = None, *, out: PathLike | None = None, draft: bool = False,
            warm_start: Design | dict | PathLike | None = None, progress: Progress | None = None) -> Design:
     """Optimise the spec's ``[design]`` variables against its ``[goals]``: ``fimp design``.
 
@@ -46,11 +51,12 @@ def design(spec: Spec | PathLike | None = None, *, out: PathLike | None = None, 
     out : path, optional
         Write the run folder (``design.json``, or ``design.infeasible.json`` when no feasible
         design was found, and ``manifest.json``) as one step; claimed before any work.
-    quick : bool
-        A draft: one worst-case round, one start, at most 3 stiffness samples
-        (:func:`~fuzzimp.design.optimisation.optimise.draft_design_problem`).
+    draft : bool
+        A draft design: one worst-case round, one start, at most 3 stiffness samples
+        (:func:`~fuzzimp.design.optimisation.optimise.draft_design_problem`): a first look at a
+        new spec, not a design expected to sign off.
     warm_start : Design, design.json record or path, optional
-        Start from an earlier design.
+        Start from an earlier design (a record's restart block restarts its final solve exactly).
     progress : callable, optional
         Receives one line of text per stage (and the compile notes); nothing is printed.
 
@@ -71,16 +77,21 @@ def design(spec: Spec | PathLike | None = None, *, out: PathLike | None = None, 
     >>> found.feasible, sorted(p.name for p in Path(folder).iterdir())
     (True, ['design.json', 'manifest.json'])
     """
+    if out is not None:
+        as_path(out, "out")
     problem = as_spec(spec)
     problem = draft_design_problem(problem) if draft else problem
     warm = _warm(warm_start)
     with notices.reporting_to(progress):
         if out is None:
-            return certify_design(optimise(problem, progress=progress, warm_start=warm))
+            return certify_design(solve(problem, progress=progress, warm_start=warm))
         with claim_run_folder(out):
-            found = certify_design(optimise(problem, progress=progress, warm_start=warm))
+            found = certify_design(solve(problem, progress=progress, warm_start=warm))
             write_design_run(out, found, problem)
     return found
+
+
+design = optimise  # fimp design's name in app/ (fuzzimp.optimise at the top: fuzzimp.design is the package)
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,6 +149,8 @@ def pareto(spec: Spec | PathLike | None = None, goals: str | tuple[str, str] = (
     """
     objective, constrained = parse_goal_pair(goals if isinstance(goals, str) else ",".join(goals), field="goals")
     count = check_points(points)
+    if out is not None:
+        as_path(out, "out")
     problem = as_spec(spec)
     problem = draft_design_problem(problem) if draft else problem
     warm = _warm(warm_start)

@@ -8,26 +8,40 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from fuzzimp.app.inputs import PathLike
-from fuzzimp.errors import RunFolderError
+from fuzzimp.app.inputs import PathLike, as_path
+from fuzzimp.errors import RunFolderError, SpecError
 from fuzzimp.reports.rundir import evidence_problems, refuse_links
 from fuzzimp.reports.signature import SignatureStatus, check_signature, load_trusted_keys
 
-__all__ = ["report", "check_certificate", "CertificateCheck", "ReportResult", "trusted_keys"]
+__all__ = ["report", "check_certificate", "CertificateCheck", "ReportResult", "trusted_keys", "require_run_folder"]
 
 def trusted_keys(trust: PathLike | list | tuple | dict | None) -> dict[str, str] | None:
     """``trust`` as {fingerprint: key}: public key files (one or several) read, a mapping kept,
-    None (no trust asked) kept."""
+    None (no trust asked) kept. An empty list is refused: it would silently ask for no trust."""
     if trust is None or isinstance(trust, dict):
         return trust
-    files = [trust] if isinstance(trust, (str, os.PathLike)) else list(trust)
-    return load_trusted_keys(files) if files else None
+    if isinstance(trust, (str, os.PathLike)):
+        return load_trusted_keys([trust])
+    if not isinstance(trust, (list, tuple)) or not all(isinstance(t, (str, os.PathLike)) for t in trust):
+        raise SpecError("trust", trust, "public key file paths (a path or a list of them), a {fingerprint: key} "
+                        "mapping, or None")
+    if not trust:
+        raise SpecError("trust", trust, "at least one public key file (None asks for no trust)")
+    return load_trusted_keys(list(trust))
 
 
-def _require_folder(run_dir: PathLike) -> Path:
-    if not os.path.isdir(run_dir):
+def require_run_folder(run_dir: PathLike, name: str = "run_dir") -> Path:
+    """``run_dir`` as a Path: a folder itself, not a link to one, and holding no link (every
+    reader of a record refuses the same)."""
+    as_path(run_dir, name, "a run folder's path")
+    folder = Path(run_dir)
+    if folder.is_symlink():
+        raise RunFolderError(f"{run_dir}: a symbolic link; give the run folder itself (a record is never read "
+                             "through a link)")
+    if not folder.is_dir():
         raise RunFolderError(f"{run_dir}: not a folder; expected a run folder written by `fimp verify`")
-    return Path(run_dir)
+    refuse_links(folder, str(run_dir))
+    return folder
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,7 +79,7 @@ def report(run_dir: PathLike, *, trust: PathLike | list | dict | None = None) ->
     """
     from fuzzimp.reports.report import render_report
 
-    folder = _require_folder(run_dir)
+    folder = require_run_folder(run_dir)
     if (folder / "identify.json").is_file():
         raise RunFolderError(f"{run_dir}: an identification (fimp identify) has no report; its "
                              "identify.json, identified.toml and fit.png or contact.png are the result "
@@ -146,9 +160,8 @@ def check_certificate(run_dir: PathLike, *, trust: PathLike | list | dict | None
     """
     from fuzzimp.certificate import Finding, check_run
 
-    folder = _require_folder(run_dir)
+    folder = require_run_folder(run_dir)  # never read through a link
     trusted = trusted_keys(trust)
-    refuse_links(folder, str(run_dir))  # never read through a link
     folder_problems = evidence_problems(folder)  # the whole folder against its manifest, as report reads it
     signature = check_signature(folder, trusted)
     try:

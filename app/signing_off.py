@@ -11,10 +11,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fuzzimp import notices
-from fuzzimp.app.inputs import PathLike, as_spec, design_input
+from fuzzimp.app.inputs import PathLike, as_path, as_signing_key, as_spec, design_input
 from fuzzimp.app.verifying import _carried
 from fuzzimp.design.optimisation.optimise import Design, optimise, draft_design_problem
 from fuzzimp.design.spec import Spec
+from fuzzimp.errors import SpecError
 from fuzzimp.notices import Progress
 from fuzzimp.reports.design_file import read_design, write_design, write_design_record
 from fuzzimp.reports.rundir import claim_run_folder, run_transaction
@@ -78,9 +79,11 @@ def signoff(spec: Spec | PathLike | None = None, out: PathLike = "runs/signoff",
     design : "optimise", Design, design.json record, path or None
         ``"optimise"`` runs the design stage (:func:`fuzzimp.optimise`); a design (as
         :func:`fuzzimp.verify` takes it) signs off that design; ``None`` the spec's own parameters.
-    quick : bool
-        A draft design stage (:func:`fuzzimp.design.optimisation.optimise.draft_design_problem`).
-    sign : SigningKey, optional
+    draft : bool
+        A draft design stage (:func:`fuzzimp.design.optimisation.optimise.draft_design_problem`):
+        verified and reported like any design, it signs off only if it meets every goal. Only
+        with ``design="optimise"``.
+    sign : SigningKey or path, optional
         Sign the folder (``signature.json`` over its manifest, which hashes every file, the
         report included; :mod:`fuzzimp.reports.signature`).
     reproduce : bool
@@ -106,16 +109,21 @@ def signoff(spec: Spec | PathLike | None = None, out: PathLike = "runs/signoff",
     >>> result.passed, sorted(p.name for p in result.out.iterdir())
     (False, ['junit.xml', 'manifest.json', 'report.html', 'report.pdf', 'traces.npz', 'verdict.json'])
     """
+    key = as_signing_key(sign)  # a bad key is refused before any work
+    as_path(out, "out")
     spec = as_spec(spec)
     say = progress or (lambda _text: None)
     optimising = isinstance(design, str) and design == OPTIMISE
+    if draft and not optimising:
+        raise SpecError("draft", draft, "False when a design is given (a draft is a design stage's; "
+                        "there is none to draft)")
     stages = 2 if design is None else 3
     found = None
     with notices.reporting_to(progress), claim_run_folder(out):  # checked and locked before any work
         given = design_input(None if optimising else design, spec)
         carry, records = _carried(given)
         record = given.record
-        with run_transaction(out, command="signoff", carry=carry, sign=signer(sign)) as stage:
+        with run_transaction(out, command="signoff", carry=carry, sign=signer(key)) as stage:
             for name, data in records.items():
                 write_design_record(stage / name, data)
             if optimising:
@@ -126,7 +134,7 @@ def signoff(spec: Spec | PathLike | None = None, out: PathLike = "runs/signoff",
             elif design is not None:
                 say(f"stage 1/3: design from {design} (no optimisation)" if given.file else
                     "stage 1/3: the design given (no optimisation)")
-            run = _verify_and_report(stage, spec, record, stages, say, progress, sign)
+            run = _verify_and_report(stage, spec, record, stages, say, progress, key)
     reproduction = None
     if reproduce:
         from fuzzimp.app.verifying import reproduce as recompute

@@ -3,15 +3,14 @@ does and returns what the command prints from."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 from fuzzimp import notices
-from fuzzimp.app.inputs import DesignInput, PathLike, as_spec, design_input
+from fuzzimp.app.inputs import DesignInput, PathLike, as_path, as_signing_key, as_spec, design_input
 from fuzzimp.design.optimisation.optimise import Design
 from fuzzimp.design.spec import Spec
 from fuzzimp.notices import Progress
-from fuzzimp.reports.rundir import claim_run_folder, refuse_links
+from fuzzimp.reports.rundir import claim_run_folder
 from fuzzimp.reports.signature import SigningKey
 from fuzzimp.reports.verdict_files import write_verification
 from fuzzimp.verify.run import VerificationRun
@@ -45,8 +44,9 @@ def verify(spec: Spec | PathLike | None = None, design: Design | dict | PathLike
     out : path, optional
         Write the run folder as one step: verdict.json, junit.xml, traces.npz (fuzzy.json for a
         fuzzy law), the design verified, manifest.json; claimed before any work.
-    sign : SigningKey, optional
-        Sign the folder (``signature.json``; :func:`fuzzimp.load_signing_key`).
+    sign : SigningKey or path, optional
+        Sign the folder (``signature.json``): a key (:func:`fuzzimp.load_signing_key`) or its
+        file's path, read before any work.
     progress : callable, optional
         One line of text per stage; nothing is printed.
 
@@ -63,6 +63,9 @@ def verify(spec: Spec | PathLike | None = None, design: Design | dict | PathLike
     >>> run.verdict.passed, run.verdict.check("eq22_stability_bound").passed
     (False, False)
     """
+    key = as_signing_key(sign)  # a bad key is refused before any work
+    if out is not None:
+        as_path(out, "out")
     spec = as_spec(spec)
     given = design_input(design, spec)
     with notices.reporting_to(progress):
@@ -71,7 +74,7 @@ def verify(spec: Spec | PathLike | None = None, design: Design | dict | PathLike
         carry, records = _carried(given)
         with claim_run_folder(out):
             run = verify_spec(spec, progress=progress, design=given.record)
-            write_verification(out, run, carry=carry, records=records, sign=sign)
+            write_verification(out, run, carry=carry, records=records, sign=key)
     return run
 
 
@@ -96,11 +99,11 @@ def reproduce(run_dir: PathLike, *, scheduler: str = "", progress: Progress | No
     >>> again.reproduced, again.differences
     (True, ())
     """
+    from fuzzimp.app.records import require_run_folder
     from fuzzimp.executor import check_local_workers
     from fuzzimp.reports.reproduce import reproduce as recompute
 
-    if os.path.isdir(run_dir):
-        refuse_links(Path(run_dir), str(run_dir))  # never read through a link
+    require_run_folder(run_dir, "run_dir")  # a folder, not a link to one, nothing inside it a link
     if scheduler:
         check_local_workers(scheduler)
     with notices.reporting_to(progress):

@@ -106,7 +106,7 @@ def generate_key(path: str | os.PathLike[str], comment: str | None = None) -> Si
     public_path = Path(f"{path}.pub")
     for target in (path, public_path):
         if target.exists() or target.is_symlink():
-            raise SpecError("KEYFILE", str(target), "a path where no file is (fimp keygen never overwrites a key)",
+            raise SpecError("keyfile", str(target), "a path where no file is (fimp keygen never overwrites a key)",
                             "it exists")
     key = ed25519.Ed25519PrivateKey.generate()
     if comment is None:
@@ -137,7 +137,7 @@ def generate_key(path: str | os.PathLike[str], comment: str | None = None) -> Si
     except OSError as exc:
         for target in written:
             target.unlink(missing_ok=True)
-        raise SpecError("KEYFILE", str(path), "a writable path where no file is", exc.strerror or str(exc)) from None
+        raise SpecError("keyfile", str(path), "a writable path where no file is", exc.strerror or str(exc)) from None
     return SigningKey(path, key, _public_line(key.public_key()))
 
 

@@ -12,6 +12,7 @@ import sys
 from importlib import resources
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import fuzzimp
@@ -125,3 +126,76 @@ def test_nothing_prints_unless_asked(tmp_path, asked):
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout == "" and proc.stderr == "", (proc.stdout[-2000:], proc.stderr[-2000:])
     assert list((tmp_path / "cache" / "native").rglob("*.so")), "the test did not compile anything"
+
+
+QUICK = str(SPECS / "quick.toml")
+TINY = ["verify.grid_points=3", "verify.monte_carlo_samples=2", "scenario.duration=5", "verify.search_starts=0"]
+
+
+def test_bad_arguments_are_refused_by_name_before_any_work(tmp_path):
+    said = []
+    with pytest.raises(SpecError, match="^sign = 3 is invalid"):
+        fuzzimp.verify(None, out=tmp_path / "v", sign=3, progress=said.append)
+    with pytest.raises(SpecError, match="^sign = .*no such file"):
+        fuzzimp.signoff(None, tmp_path / "s", sign=tmp_path / "no-key", progress=said.append)
+    with pytest.raises(SpecError, match="^out = 3 is invalid"):
+        fuzzimp.optimise(QUICK, out=3, progress=said.append)
+    with pytest.raises(SpecError, match="^out = None is invalid"):
+        fuzzimp.signoff(None, None, design=None)
+    with pytest.raises(SpecError, match="^draft = True is invalid"):
+        fuzzimp.signoff(None, tmp_path / "s", design=DEFAULT_DESIGN, draft=True)
+    with pytest.raises(SpecError, match="^kind = 'foo' is invalid"):
+        fuzzimp.identify(tmp_path / "log.csv", kind="foo")
+    with pytest.raises(SpecError, match="^warm_start = 3 is invalid"):
+        fuzzimp.optimise(QUICK, warm_start=3)
+    assert said == [] and not list(tmp_path.iterdir())  # nothing said, nothing written
+    fis = tmp_path / "damping.fis"
+    fuzzimp.fis_export(None, fis)
+    with pytest.raises(SpecError, match="^rows = 'an array of shape \\(2,\\)' is invalid"):
+        fuzzimp.fis_eval(fis, np.zeros(2))
+
+
+def test_an_empty_trust_list_is_refused_not_read_as_no_trust(tmp_path):
+    folder = tmp_path / "run"
+    fuzzimp.verify(fuzzimp.load_spec(None, TINY), out=folder)
+    assert fuzzimp.check_certificate(folder).passed  # unsigned, no trust asked: the claims hold
+    with pytest.raises(SpecError, match="^trust = \\[\\] is invalid: expected at least one public key file"):
+        fuzzimp.check_certificate(folder, trust=[])
+    with pytest.raises(SpecError, match="^trust = \\[\\]"):
+        fuzzimp.report(folder, trust=[])
+    link = tmp_path / "link"
+    link.symlink_to(folder)
+    for reader in (fuzzimp.check_certificate, fuzzimp.report, fuzzimp.reproduce):
+        with pytest.raises(RunFolderError, match="symbolic link"):
+            reader(link)
+
+
+def test_a_warm_start_record_restarts_as_the_optimiser_does(tmp_path):
+    from fuzzimp.design.optimisation.optimise import optimise
+    from fuzzimp.verify.run import certify_design
+
+    fuzzimp.optimise(QUICK, out=tmp_path / "d")
+    record = fuzzimp.read_design(tmp_path / "d")
+    spec = fuzzimp.load_spec(QUICK)
+    by_command = fuzzimp.optimise(spec, warm_start=tmp_path / "d")
+    by_hand = certify_design(optimise(spec, warm_start=record))  # the record, restart block included
+    assert dict(by_command.parameters) == dict(by_hand.parameters)
+    assert by_command.stats.iterations == by_hand.stats.iterations
+
+
+def test_export_refuses_a_design_made_for_another_spec(tmp_path):
+    fuzzimp.optimise(QUICK, out=tmp_path / "d")
+    assert fuzzimp.export(QUICK, design=tmp_path / "d").files  # its own spec: exported
+    with pytest.raises(SpecError, match="^design = .* is invalid: expected a design made for this spec"):
+        fuzzimp.export(None, design=tmp_path / "d")  # the default spec: another axis and goals
+    assert cli.main(["export", "--design", str(tmp_path / "d"), "--out", str(tmp_path / "c")]) == 2
+    assert not (tmp_path / "c").exists()
+
+
+def test_results_that_hold_text_show_a_summary():
+    from fuzzimp.design.fuzzy import default_fis
+
+    generated = fuzzimp.export()
+    assert len(repr(generated)) < 500 and "fimp_controller.h" in repr(generated)
+    assert sum(len(t) for t in generated.files.values()) > 5000  # the sources are all still there
+    assert len(repr(default_fis())) < 500 and "49 rules" in repr(default_fis())

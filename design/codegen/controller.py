@@ -35,7 +35,7 @@ __all__ = ["GeneratedController", "generate_controller", "specialised_controller
 CORE = "fimp_core"
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, repr=False)
 class GeneratedController:
     """C sources of a controller, by file name, and what they were made from."""
 
@@ -43,6 +43,11 @@ class GeneratedController:
     spec_hash: str
     sample_time: float
     law: str
+
+    def __repr__(self) -> str:  # the sources themselves are in .files
+        sizes = ", ".join(f"{name} ({len(text):,} characters)" for name, text in self.files.items())
+        return (f"GeneratedController(damping law {self.law}, T_s = {self.sample_time:g} s, spec hash "
+                f"{self.spec_hash[:12]}; files: {sizes})")
 
 
 def specialised_controller(spec: Spec) -> ca.Function:

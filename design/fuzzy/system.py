@@ -201,7 +201,7 @@ class Rule:
         _require_choice("rule", "connective", self.connective, CONNECTIVES)
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, repr=False)
 class FuzzySystem:
     """A Mamdani fuzzy inference system.
 
@@ -234,6 +234,14 @@ class FuzzySystem:
     implication: str = "min"
     aggregation: str = "max"
     defuzzification: str = "centroid"
+
+    def __repr__(self) -> str:  # its variables and rule count; the terms and rules are its fields
+        def variables(group) -> str:
+            return ", ".join(f"{v.name} [{v.range[0]:g}, {v.range[1]:g}] ({len(v.terms)} terms)" for v in group)
+
+        return (f"FuzzySystem({self.name!r}: {variables(self.inputs)} -> {variables(self.outputs)}; "
+                f"{len(self.rules)} rules; {self.and_method}/{self.or_method}, implication {self.implication}, "
+                f"aggregation {self.aggregation}, {self.defuzzification})")
 
     def __post_init__(self) -> None:
         _require_name("fis", self.name)
