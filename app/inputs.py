@@ -14,8 +14,8 @@ Examples
 >>> as_spec(None).motor.inertia
 0.01
 >>> given = design_input(resources.files("fuzzimp.specs") / "default.design.json")
->>> given.file.name, given.record["feasible"], given.design is None
-('default.design.json', True, True)
+>>> given.file.name, given.record["feasible"], given.carried()[1]
+('default.design.json', True, {})
 >>> design_input(3.0)
 Traceback (most recent call last):
 ...
@@ -85,7 +85,6 @@ class DesignInput:
 
     record: dict | None  # the design.json object (None: the spec's own parameters)
     file: Path | None = None  # the design.json read, carried into the run folder as it is
-    design: Design | None = None  # the optimiser's answer, when one was given: written afresh
 
     @property
     def feasible(self) -> bool:
@@ -97,6 +96,16 @@ class DesignInput:
         from fuzzimp.reports.design_file import DESIGN_FILE, INFEASIBLE_DESIGN_FILE
 
         return DESIGN_FILE if self.feasible else INFEASIBLE_DESIGN_FILE
+
+    def carried(self) -> tuple[dict[str, Path], dict[str, dict]]:
+        """The design as a run folder keeps it, ``(carry, records)`` for
+        :func:`~fuzzimp.reports.rundir.run_transaction`: the file copied as it is, else the record
+        written (a Design or a record given in memory)."""
+        if self.record is None:
+            return {}, {}
+        if self.file is not None:
+            return {self.file_name: self.file}, {}
+        return {}, {self.file_name: self.record}
 
 
 def design_input(design: Design | dict | PathLike | None, problem: Spec | None = None) -> DesignInput:
@@ -113,7 +122,7 @@ def design_input(design: Design | dict | PathLike | None, problem: Spec | None =
     if isinstance(design, Design):
         # the record exactly as design.json holds it (a JSON round trip: lists, not tuples)
         record = design_to_dict(design, design.problem or problem or design.spec)
-        return DesignInput(json.loads(json.dumps(record, allow_nan=False)), design=design)
+        return DesignInput(json.loads(json.dumps(record, allow_nan=False)))
     if isinstance(design, dict):
         validate_design("design (a record)", design)
         return DesignInput(design)

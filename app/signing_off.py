@@ -12,7 +12,6 @@ from pathlib import Path
 
 from fuzzimp import notices
 from fuzzimp.app.inputs import PathLike, as_path, as_signing_key, as_spec, design_input
-from fuzzimp.app.verifying import _carried
 from fuzzimp.design.optimisation.optimise import Design, optimise, draft_design_problem
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SpecError
@@ -121,7 +120,7 @@ def signoff(spec: Spec | PathLike | None = None, out: PathLike = "runs/signoff",
     found = None
     with notices.reporting_to(progress), claim_run_folder(out):  # checked and locked before any work
         given = design_input(None if optimising else design, spec)
-        carry, records = _carried(given)
+        carry, records = given.carried()
         record = given.record
         with run_transaction(out, command="signoff", carry=carry, sign=signer(key)) as stage:
             for name, data in records.items():

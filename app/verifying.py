@@ -3,10 +3,9 @@ does and returns what the command prints from."""
 
 from __future__ import annotations
 
-from pathlib import Path
 
 from fuzzimp import notices
-from fuzzimp.app.inputs import DesignInput, PathLike, as_path, as_signing_key, as_spec, design_input
+from fuzzimp.app.inputs import PathLike, as_path, as_signing_key, as_spec, design_input
 from fuzzimp.design.optimisation.optimise import Design
 from fuzzimp.design.spec import Spec
 from fuzzimp.notices import Progress
@@ -17,15 +16,6 @@ from fuzzimp.verify.run import VerificationRun
 from fuzzimp.verify.run import verify as verify_spec
 
 __all__ = ["verify", "reproduce"]
-
-
-def _carried(given: DesignInput) -> tuple[dict[str, Path], dict[str, dict]]:
-    """The design as the folder keeps it: the file carried as it is, else the record written."""
-    if given.record is None:
-        return {}, {}
-    if given.file is not None:
-        return {given.file_name: given.file}, {}
-    return {}, {given.file_name: given.record}
 
 
 def verify(spec: Spec | PathLike | None = None, design: Design | dict | PathLike | None = None, *,
@@ -71,7 +61,7 @@ def verify(spec: Spec | PathLike | None = None, design: Design | dict | PathLike
     with notices.reporting_to(progress):
         if out is None:
             return verify_spec(spec, progress=progress, design=given.record)
-        carry, records = _carried(given)
+        carry, records = given.carried()
         with claim_run_folder(out):
             run = verify_spec(spec, progress=progress, design=given.record)
             write_verification(out, run, carry=carry, records=records, sign=key)
