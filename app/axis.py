@@ -109,8 +109,6 @@ def simulate(spec: Spec | PathLike | None = None, *, out: PathLike | None = None
     from fuzzimp.reports.rundir import claim_run_folder
     from fuzzimp.reports.simulation import write_simulation
 
-    if out is not None:
-        as_path(out, "out")
     spec = as_spec(spec)
     with notices.reporting_to(progress):
         if out is None:
@@ -182,8 +180,6 @@ def identify(log: PathLike, spec: Spec | PathLike | None = None, *, overrides: S
     from fuzzimp.reports.rundir import claim_run_folder, run_transaction
 
     as_path(log, "log", "a CSV log's path")
-    if out is not None:
-        as_path(out, "out")
     if kind not in ("auto", "free_space", "free-space", "contact"):
         raise SpecError("kind", kind, "auto, free_space or contact")
     spec_given = spec
@@ -235,11 +231,10 @@ def export(spec: Spec | PathLike | None = None, *, design=None, out: PathLike | 
     from fuzzimp.design.optimisation.space import apply_design
     from fuzzimp.reports.design_file import require_feasible_design
     from fuzzimp.reports.exports import write_controller
+    from fuzzimp.reports.rundir import claim_run_folder
 
     spec = as_spec(spec)
     given = design_input(design, spec)
-    if out is not None:
-        as_path(out, "out")
     if given.record is not None:  # only a feasible design made for this spec goes to the robot
         from fuzzimp.verify.design_record import check_design_record
 
@@ -249,8 +244,10 @@ def export(spec: Spec | PathLike | None = None, *, design=None, out: PathLike | 
         if not made_for.passed:
             raise SpecError("design", os.fspath(given.file) if given.file else "the design given",
                             "a design made for this spec", made_for.reason)
-    generated = generate_controller(spec)
-    if out is not None:
+    if out is None:
+        return generate_controller(spec)
+    with claim_run_folder(out):  # a bad --out is refused before the C is generated
+        generated = generate_controller(spec)
         write_controller(out, generated)
     return generated
 

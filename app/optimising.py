@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fuzzimp import notices
-from fuzzimp.app.inputs import PathLike, as_path, as_spec, design_input
+from fuzzimp.app.inputs import PathLike, as_spec, design_input
 from fuzzimp.design.optimisation.optimise import Design, draft_design_problem
 from fuzzimp.design.optimisation.optimise import optimise as solve
 from fuzzimp.design.optimisation.pareto import (
@@ -77,8 +77,6 @@ def optimise(spec: Spec | PathLike | None = None, *, out: PathLike | None = None
     >>> found.feasible, sorted(p.name for p in Path(folder).iterdir())
     (True, ['design.json', 'manifest.json'])
     """
-    if out is not None:
-        as_path(out, "out")
     problem = as_spec(spec)
     problem = draft_design_problem(problem) if draft else problem
     warm = _warm(warm_start)
@@ -149,8 +147,6 @@ def pareto(spec: Spec | PathLike | None = None, goals: str | tuple[str, str] = (
     """
     objective, constrained = parse_goal_pair(goals if isinstance(goals, str) else ",".join(goals), field="goals")
     count = check_points(points)
-    if out is not None:
-        as_path(out, "out")
     problem = as_spec(spec)
     problem = draft_design_problem(problem) if draft else problem
     warm = _warm(warm_start)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fuzzimp import notices
-from fuzzimp.app.inputs import PathLike, as_path, as_signing_key, as_spec, design_input
+from fuzzimp.app.inputs import PathLike, as_signing_key, as_spec, design_input
 from fuzzimp.design.optimisation.optimise import Design, optimise, draft_design_problem
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import SpecError
@@ -109,7 +109,6 @@ def signoff(spec: Spec | PathLike | None = None, out: PathLike = "runs/signoff",
     (False, ['junit.xml', 'manifest.json', 'report.html', 'report.pdf', 'traces.npz', 'verdict.json'])
     """
     key = as_signing_key(sign)  # a bad key is refused before any work
-    as_path(out, "out")
     spec = as_spec(spec)
     say = progress or (lambda _text: None)
     optimising = isinstance(design, str) and design == OPTIMISE

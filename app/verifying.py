@@ -5,7 +5,7 @@ from __future__ import annotations
 
 
 from fuzzimp import notices
-from fuzzimp.app.inputs import PathLike, as_path, as_signing_key, as_spec, design_input
+from fuzzimp.app.inputs import PathLike, as_signing_key, as_spec, design_input
 from fuzzimp.design.optimisation.optimise import Design
 from fuzzimp.design.spec import Spec
 from fuzzimp.notices import Progress
@@ -54,8 +54,6 @@ def verify(spec: Spec | PathLike | None = None, design: Design | dict | PathLike
     (False, False)
     """
     key = as_signing_key(sign)  # a bad key is refused before any work
-    if out is not None:
-        as_path(out, "out")
     spec = as_spec(spec)
     given = design_input(design, spec)
     with notices.reporting_to(progress):

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fuzzimp.version import __version__
-from fuzzimp.errors import RunFolderError
+from fuzzimp.errors import RunFolderError, SpecError
 from fuzzimp.interrupts import deferred, interrupt_of
 from fuzzimp.textfile import read_json
 
@@ -268,6 +268,8 @@ def claim_run_folder(out: str | os.PathLike[str], *, replaces: bool = True) -> I
     RunFolderError
         ``out`` is a file, its parent cannot be written, it holds foreign files, or another
         fimp process holds it.
+    SpecError
+        ``out`` is not a path (a str or os.PathLike, not empty).
 
     Examples
     --------
@@ -279,6 +281,8 @@ def claim_run_folder(out: str | os.PathLike[str], *, replaces: bool = True) -> I
     >>> (out.parent / ".run.lock").exists()
     False
     """
+    if not isinstance(out, (str, os.PathLike)) or not os.fspath(out):
+        raise SpecError("out", out, "a folder's path (a str or os.PathLike)")
     path, shown = Path(os.path.abspath(out)), Path(out)
     claim = _CLAIMS.get(path)
     if claim is not None:
