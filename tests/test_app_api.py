@@ -41,6 +41,10 @@ def test_every_command_has_its_real_signature_and_a_numpydoc(name):
 
 def test_fuzzimp_verify_is_the_command_with_its_signature():
     assert list(inspect.signature(fuzzimp.verify).parameters) == ["spec", "design", "out", "sign", "progress"]
+    import pickle
+
+    assert pickle.loads(pickle.dumps(fuzzimp.verify)) is fuzzimp.verify  # a process pool's task pickles
+    assert {"verify", "app", "optimise", "fis_eval"} <= set(dir(fuzzimp))
     checks = importlib.import_module("fuzzimp.verify.checks")  # the package stays a package
     assert callable(fuzzimp.verify) and fuzzimp.verify.checks is checks and checks.check_eq22
     assert inspect.getdoc(fuzzimp.verify).startswith("Every check of the verification: ``fimp verify``.")
@@ -81,6 +85,12 @@ def test_library_errors_name_arguments_and_the_cli_names_flags(tmp_path, capsys)
 
 
 def test_a_string_is_always_a_path(tmp_path):
+    with pytest.raises(SpecError, match="^text = .*not both"):
+        fuzzimp.load_spec("a.toml", text="[motor]\n")
+    with pytest.raises(SpecError, match="^spec = 3 is invalid: expected the path of a TOML file"):
+        fuzzimp.load_spec(3)
+    with pytest.raises(FisFormatError, match="text= takes the .fis contents as a str"):
+        fuzzimp.read_fis(text=b"[System]")
     with pytest.raises(SpecError, match="line breaks.*load_spec\\(text=\\.\\.\\.\\)"):
         fuzzimp.load_spec("[motor]\ninertia = 0.02\n")
     assert fuzzimp.load_spec(text="[motor]\ninertia = 0.02\n").motor.inertia == 0.02
@@ -163,6 +173,8 @@ def test_an_empty_trust_list_is_refused_not_read_as_no_trust(tmp_path):
         fuzzimp.check_certificate(folder, trust=[])
     with pytest.raises(SpecError, match="^trust = \\[\\]"):
         fuzzimp.report(folder, trust=[])
+    with pytest.raises(SpecError, match="^trust = 3 is invalid: expected public key file paths"):
+        fuzzimp.check_certificate(folder, trust=3)
     link = tmp_path / "link"
     link.symlink_to(folder)
     for reader in (fuzzimp.check_certificate, fuzzimp.report, fuzzimp.reproduce):
@@ -199,3 +211,17 @@ def test_results_that_hold_text_show_a_summary():
     assert len(repr(generated)) < 500 and "fimp_controller.h" in repr(generated)
     assert sum(len(t) for t in generated.files.values()) > 5000  # the sources are all still there
     assert len(repr(default_fis())) < 500 and "49 rules" in repr(default_fis())
+    rows = fuzzimp.app.FisEvaluation(default_fis(), np.zeros((10_000, 1)), {})
+    assert len(repr(rows)) < 200 and "10000 rows of damping from 'damping_adjustment'" in repr(rows)
+
+
+@pytest.mark.parametrize("chosen, expected", [("svg", "svg"), ("", "agg")])
+def test_the_figures_keep_a_backend_the_program_chose(chosen, expected):
+    """A notebook's kernel sets MPLBACKEND to its inline backend: the toolkit keeps it (Agg otherwise)."""
+    env = {k: v for k, v in os.environ.items() if k != "MPLBACKEND"}
+    if chosen:
+        env["MPLBACKEND"] = chosen
+    code = "import matplotlib; import fuzzimp.reports.mpl; print(matplotlib.get_backend().lower())"
+    proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == expected

@@ -89,6 +89,10 @@ def head_room(value: float, limit: float, comparison: str) -> float:
 
     >>> head_room(0.8, 1.0, "<="), head_room(9.0, 6.0, ">=")
     (0.19999999999999996, 3.0)
+    >>> head_room(1.0, 1.0, "==")
+    Traceback (most recent call last):
+    ...
+    ValueError: comparison '==': expected one of <=, <, >=, >
     """
     if comparison in UPPER_BOUNDS:
         return limit - value
