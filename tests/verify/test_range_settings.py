@@ -83,17 +83,19 @@ def test_the_hints_digest_changes_with_every_setting(name):
         range_hints._method(DEFAULT_RANGE_SETTINGS)
 
 
-def test_the_hints_digest_reads_every_range_module():
+_DIGESTED = ([f"fuzzimp.verify.{p.stem}" for p in sorted((ROOT / "verify").glob("range_*.py"))]
+             + [f"fuzzimp.{p.stem}" for p in sorted(ROOT.glob("certificate*.py"))])  # the cells call the checker
+
+
+def test_the_hints_digest_reads_every_range_and_checker_module():
     names = {m.__name__ for m in range_hints._method_modules()}
-    on_disk = {f"fuzzimp.verify.{p.stem}" for p in (ROOT / "verify").glob("range_*.py")}
-    assert len(on_disk) >= 6 and on_disk <= names
+    assert len(_DIGESTED) >= 13 and set(_DIGESTED) <= names
 
 
-@pytest.mark.parametrize("module", sorted(p.stem for p in (ROOT / "verify").glob("range_*.py")))
-def test_editing_a_range_modules_source_changes_the_hints_digest(module, monkeypatch):
+@pytest.mark.parametrize("edited", _DIGESTED)
+def test_editing_a_range_or_checker_modules_source_changes_the_hints_digest(edited, monkeypatch):
     before = range_hints._method(DEFAULT_RANGE_SETTINGS)
     real = inspect.getsource
-    edited = f"fuzzimp.verify.{module}"
     monkeypatch.setattr(inspect, "getsource", lambda m: real(m) + ("\n# edited" if m.__name__ == edited else ""))
     range_hints._source_digest.cache_clear()
     try:
