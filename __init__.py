@@ -54,6 +54,13 @@ from importlib import import_module
 from fuzzimp.version import __version__
 
 
+def _verify_command():
+    """fimp verify's function (imported on first use: ``import fuzzimp`` stays cheap)."""
+    from fuzzimp.app import verify
+
+    return verify
+
+
 class _CommandPackage(types.ModuleType):
     # The fuzzimp.verify package, callable as fimp verify's function (fuzzimp.app.verify):
     # fuzzimp.verify(spec, design) reads as the command a notebook user expects; its signature
@@ -65,26 +72,21 @@ class _CommandPackage(types.ModuleType):
     def __doc__(self) -> str:  # a data descriptor: it wins over the module's own __doc__
         import inspect
 
-        from fuzzimp.app import verify as command
-
         package = inspect.cleandoc(self.__dict__.get("__doc__") or "")
-        return f"{inspect.cleandoc(command.__doc__)}\n\nThe package fuzzimp.verify\n--------------------------\n{package}"
-
-    def __call__(self, *args, **kwargs):
-        from fuzzimp.app import verify as command
-
-        return command(*args, **kwargs)
-
-    def __reduce__(self):  # pickled by name (a process pool's task): unpickled as the package again
-        return import_module, (self.__name__,)
+        command = inspect.cleandoc(_verify_command().__doc__)
+        return f"{command}\n\nThe package fuzzimp.verify\n--------------------------\n{package}"
 
     @property
     def __signature__(self):
         import inspect
 
-        from fuzzimp.app import verify as command
+        return inspect.signature(_verify_command())
 
-        return inspect.signature(command)
+    def __call__(self, *args, **kwargs):
+        return _verify_command()(*args, **kwargs)
+
+    def __reduce__(self):  # pickled by name (a process pool's task): unpickled as the package again
+        return import_module, (self.__name__,)
 
 
 class _Package(types.ModuleType):
