@@ -42,9 +42,11 @@ checks are the proofs (of stability), and their coverage is stated in docs/verif
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -54,6 +56,7 @@ import numpy as np
 from fuzzimp.design.model.damping import fuzzy_damping_law
 from fuzzimp.design.model.loop import FIXED_DAMPING, OUTPUTS, PARAMETERS, loop_structure
 from fuzzimp.design.model.reference import reference
+from fuzzimp.design.optimisation.lockstep import run_in_lockstep
 from fuzzimp.design.optimisation.sensitivity import native_sensitivity, sensitivity_rollout
 from fuzzimp.design.requirements import (
     GOALS,
@@ -68,6 +71,7 @@ from fuzzimp.design.requirements import (
     tolerance_fields,
 )
 from fuzzimp.design.simulation.metrics import SETTLING_BAND, first_impact_peak, force_metrics
+from fuzzimp.design.simulation.native import batch_threads
 from fuzzimp.design.simulation.simulate import (
     ROLLOUT_BLOCK,
     _padded,
@@ -114,6 +118,9 @@ MAX_ROLLOUTS = 12
 _SEEDED = ("env_stiffness", "motor_inertia", "motor_damping", "torque_constant", "emf_constant", "resistance",
            "inductance")  # the loop parameters the sensitivities are taken with respect to (then the law's free q)
 _TORQUE = OUTPUTS["torque"]
+# Rollouts the lockstep search keeps for a later request of the same column (its climbs of different
+# goals from one start share the first; ~0.6 MB each on the default 10 s scenario)
+LOCKSTEP_MEMO = 64
 
 
 @dataclass(frozen=True)
@@ -177,11 +184,13 @@ class SearchResult:
     worst: PlantCase
     value: float  # judged (force_metrics) value of the goal at ``worst``
     starts: tuple[dict, ...]  # each start, where it ended, the surrogate there, judged values
-    evaluations: int
+    evaluations: int  # this goal's climbs' rollouts requested
+    cost: dict = dataclasses.field(default_factory=dict)  # the whole search's (every goal's): rollouts, batches, s
 
     def to_dict(self) -> dict:
         return {"goal": self.goal, "worst": self.worst.to_dict(), "worst_label": self.worst.label,
-                "value": self.value, "starts": list(self.starts), "evaluations": self.evaluations}
+                "value": self.value, "starts": list(self.starts), "evaluations": self.evaluations,
+                "search_cost": dict(self.cost)}
 
 
 class _Loop:
@@ -210,21 +219,34 @@ class _Loop:
         self.whole_press = not tail_applicability(self.ref, self.h)
         self.target = float(self.ref.signals[3, -1])
 
-    def torque(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Contact torque (N,) and its derivatives to the seeded parameters, then to the law's free
-        q entries (N, len(_SEEDED) + free law factors)."""
+    def column(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """The rollout's initial column: the state, zero sensitivities, ``p`` and ``q``. Two
+        requests roll the same run exactly when their columns are equal bit for bit."""
+        return np.concatenate([self.x0, np.zeros(self.x0.size * len(self.p_seeds)), p, q])
+
+    def torques(self, Z: np.ndarray, threads: int = 1) -> list[tuple[np.ndarray, np.ndarray]]:
+        """:meth:`torque` of every column of ``Z`` (:meth:`column`), in one compiled call (the lane
+        step, split over ``threads``); each run's values are those of its rollout alone."""
         directions = len(self.p_seeds)
-        charge(runs=1, samples=self.ref.time.size, substeps=self.structure.substeps, outputs=1 + directions)
-        z0 = np.concatenate([self.x0, np.zeros(self.x0.size * directions), p, q])
+        runs = Z.shape[1]
+        charge(runs=runs, samples=self.ref.time.size, substeps=self.structure.substeps, outputs=1 + directions)
         if self.native is not None:
-            Y, _ = self.native(z0[:, None], self.ref.signals)
-            return Y[0, 0], Y[1:, 0].T
+            Y, _ = self.native(Z, self.ref.signals, threads)
+            return [(Y[0, k], Y[1:, k].T) for k in range(runs)]
         n = self.ref.time.size
         signals = _padded(self.ref.signals)
         blocks = signals.shape[1] // ROLLOUT_BLOCK
         roll = sensitivity_rollout(self.structure, self.p_seeds, self.q_seeds, blocks, True)
-        _, T, dT = roll(z0, signals)
-        return np.asarray(T.full()).ravel()[:n], np.asarray(dT.full())[:, :n].T
+        out = []
+        for k in range(runs):
+            _, T, dT = roll(Z[:, k], signals)
+            out.append((np.asarray(T.full()).ravel()[:n], np.asarray(dT.full())[:, :n].T))
+        return out
+
+    def torque(self, p: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Contact torque (N,) and its derivatives to the seeded parameters, then to the law's free
+        q entries (N, len(_SEEDED) + free law factors)."""
+        return self.torques(self.column(p, q)[:, None])[0]
 
     def final_value(self, p: np.ndarray) -> tuple[float, np.ndarray]:
         """T* and its derivatives in :meth:`torque`'s directions (the law does not move T*: at rest
@@ -362,17 +384,23 @@ def _climb_scale(goal: Goal, loop: _Loop) -> float:
     return zero(loop)
 
 
-def _climb(goal: Goal, loop: _Loop, box: SearchBox, start: np.ndarray, budget: list[int]) -> tuple[np.ndarray, float]:
-    """Bounded L-BFGS from ``start`` on the goal's surrogate (maximised); the point and its value."""
+def _climb(goal: Goal, loop: _Loop, box: SearchBox, start: np.ndarray, budget: list[int],
+           torque: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None,
+           ) -> tuple[np.ndarray, float]:
+    """Bounded L-BFGS from ``start`` on the goal's surrogate (maximised); the point and its value.
+    ``torque(p, q)`` rolls a point out (default ``loop.torque``; the lockstep search's batcher):
+    the climb's iterates depend on its own values alone, so any that gives the same bits gives
+    the same climb."""
     from scipy.optimize import minimize
 
     scale = _climb_scale(goal, loop)
+    torque = loop.torque if torque is None else torque
 
     def negative(z):
         budget[0] += 1
         case = box.case(z, "search")
         p, q = case.parameter_column(loop.spec), case.law_column(loop.spec)
-        T, dT = loop.torque(p, q)
+        T, dT = torque(p, q)
         value, grad_v = _surrogate(goal, loop, p, T, dT)
         grad_z = grad_v @ box.chain(case, p, q)
         return -value / scale, -grad_z / scale
@@ -398,7 +426,37 @@ def _climb_task(spec_mapping: dict, goal_name: str, start: PlantCase) -> tuple[n
     return z, surrogate, budget[0]
 
 
-def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]], progress=None) -> dict[str, SearchResult]:
+def _lockstep_climbs(spec: Spec, tasks: list[tuple[str, PlantCase]]) -> tuple[list, dict]:
+    """Every climb in a thread of its own, their rollouts evaluated together (one compiled call
+    per round, :func:`~fuzzimp.design.optimisation.lockstep.run_in_lockstep`, memoised by the
+    exact column): each climb's iterates are those of :func:`_climb_task`, bit for bit."""
+    loop, box = _loop_for(spec), SearchBox.of(spec)
+    threads = batch_threads(spec.compute.threads)
+
+    def evaluate(Z: np.ndarray) -> list:
+        return loop.torques(Z, threads)
+
+    def climb(name: str, start: PlantCase):
+        def run(request):
+            budget = [0]
+            z, surrogate = _climb(requirement_goal(name), loop, box, box.point(start), budget,
+                                  lambda p, q: request(loop.column(p, q)))
+            return z, surrogate, budget[0]
+        return run
+
+    climbs, stats = run_in_lockstep([climb(name, case) for name, case in tasks], evaluate, LOCKSTEP_MEMO)
+    return climbs, stats.to_dict()
+
+
+def _judge_here(spec: Spec, cases: Sequence[PlantCase]) -> list:
+    """Each case simulated with its whole-press tail and measured, as the sweep judges a run."""
+    P, Q = case_columns(spec, cases)
+    batch = simulate_batch(spec, parameters=P, law_parameters=Q)
+    return [force_metrics(batch.run(k)) for k in range(len(cases))]
+
+
+def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]], progress=None,
+                      judge: Callable[[Sequence[PlantCase]], list] | None = None) -> dict[str, SearchResult]:
     """Search every goal from its ``starts`` and judge every start and end point (module docstring).
 
     Parameters
@@ -409,7 +467,16 @@ def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]], progre
     progress : callable, optional
         Hears "worst-case search: N of M climbs on ..." when the climbs run on a cluster
         (``compute.scheduler``; each climb is one task, the same climb wherever it runs).
+    judge : callable, optional
+        ``judge(cases)``: each case's :func:`~fuzzimp.design.simulation.metrics.force_metrics`
+        with its whole-press tail (default: one simulation batch here). The verification passes
+        one that forks the batch over the cores it may use and knows the runs it has measured.
+
+    Here the climbs run in lockstep (:func:`_lockstep_climbs`); on a cluster each is one task.
+    Either way every climb takes the same points, so the answers do not depend on where it ran;
+    each result's ``cost`` says what the search spent (shared by the goals).
     """
+    t0 = time.perf_counter()
     box = SearchBox.of(spec)
     tasks = [(g.name, case) for g in GOALS for case in starts.get(g.name, ())]
     executor = executor_for(spec.compute)
@@ -418,21 +485,32 @@ def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]], progre
         if progress is not None and executor.remote:
             progress(f"worst-case search: {count} of {len(tasks)} climbs on {executor.name}")
 
-    mapping = spec_to_mapping(spec)
-    climbs = executor.map(_climb_task, [(mapping, name, case) for name, case in tasks], done)
+    if executor.remote:
+        mapping = spec_to_mapping(spec)
+        climbs = executor.map(_climb_task, [(mapping, name, case) for name, case in tasks], done)
+        cost = {"climbs_on": executor.name, "rollouts": sum(c[2] for c in climbs)}
+    else:
+        climbs, cost = _lockstep_climbs(spec, tasks) if tasks else ([], {})
+        cost["climbs_on"] = "here, in lockstep"
+    cost["climbs"] = len(tasks)
+    cost["climb_wall_time"] = time.perf_counter() - t0
     found: dict[str, list[tuple[PlantCase, PlantCase, float]]] = {g.name: [] for g in GOALS}
     counts = {g.name: 0 for g in GOALS}
     for (name, case), (z, surrogate, rollouts) in zip(tasks, climbs):
         found[name].append((case, box.case(z, f"search of {name}"), surrogate))
         counts[name] += rollouts
-    # Judge every start and end point as the sweep judges a run: one batch, whole-press tails.
+    # Judge every start and end point as the sweep judges a run, each distinct run once.
     cases = [c for entries in found.values() for start, end, _ in entries for c in (start, end)]
     judged = {}
     if cases:
         P, Q = case_columns(spec, cases)
-        batch = simulate_batch(spec, parameters=P, law_parameters=Q)
-        metrics = [force_metrics(batch.run(k)) for k in range(len(cases))]
-        judged = {id(c): m for c, m in zip(cases, metrics)}
+        keys = [P[:, k].tobytes() + Q[:, k].tobytes() for k in range(len(cases))]
+        distinct = list({key: case for key, case in zip(keys, cases)}.items())
+        metrics = (judge or functools.partial(_judge_here, spec))([case for _, case in distinct])
+        by_key = {key: m for (key, _), m in zip(distinct, metrics)}
+        judged = {id(c): by_key[key] for c, key in zip(cases, keys)}
+        cost["judged_runs"] = len(distinct)
+    cost["wall_time"] = time.perf_counter() - t0
     results = {}
     for g in GOALS:
         records, best = [], None
@@ -445,6 +523,5 @@ def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]], progre
                 if best is None or value > best[1]:
                     best = (case, value)
         if best is not None:
-            results[g.name] = SearchResult(g.name, best[0], best[1], tuple(records), counts[g.name])
+            results[g.name] = SearchResult(g.name, best[0], best[1], tuple(records), counts[g.name], dict(cost))
     return results
-
