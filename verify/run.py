@@ -255,7 +255,11 @@ def certify_design(design: Design) -> Design:
     ``violated``. Other designs come back unchanged (their verification checks them)."""
     if eq22_required(design.spec):
         return design
-    for check in (check_lmi(design.spec), check_range_certificate(design.spec)):
+    from fuzzimp.verify.range_certificate import certificate_key
+
+    cells = _RANGE_CHECKS.get(certificate_key(design.spec)) or check_range_certificate(design.spec)
+    _remember_range_check(design.spec, cells)  # the verification of this design (signoff's next stage) reuses it
+    for check in (check_lmi(design.spec), cells):
         # a stiffness without a certificate fails the post-check whatever the others' values
         post = PostCheck(check.name, check.value if check.passed else math.inf, check.limit, check.comparison,
                          check.worst_case if check.passed else check.reason)
