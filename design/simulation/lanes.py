@@ -27,7 +27,9 @@ from __future__ import annotations
 
 import casadi as ca
 
-__all__ = ["LANE_CFLAGS", "LANES", "MAX_LANES", "UnsupportedStep", "lane_source"]
+from fuzzimp.design.simulation.emit import UnsupportedStep, step_source
+
+__all__ = ["LANE_CFLAGS", "LANES", "MAX_LANES", "UnsupportedStep", "lane_source", "lane_units"]
 
 # Doubles a vector holds, by the instruction set the compiler targets (its predefined macro), first
 # match wins; none of these: no lanes. Callers that split batches keep groups whole with MAX_LANES
@@ -41,24 +43,7 @@ MAX_LANES = max(count for _, count in LANES)
 LANE_CFLAGS = ("-std=c99", "-O2", "-march=native", "-fPIC", "-fno-semantic-interposition", "-Wno-psabi")
 
 
-class UnsupportedStep(ValueError):
-    """The step uses an operation or a sparsity the lane emitter does not write."""
-
-
-_ARITH = {ca.OP_ADD: "{a} + {b}", ca.OP_SUB: "{a} - {b}", ca.OP_MUL: "{a} * {b}", ca.OP_DIV: "{a} / {b}"}
-_TESTS = {ca.OP_LT: "{a} < {b}", ca.OP_LE: "{a} <= {b}", ca.OP_EQ: "{a} == {b}", ca.OP_NE: "{a} != {b}",
-          ca.OP_AND: "({a} != 0) & ({b} != 0)", ca.OP_OR: "({a} != 0) | ({b} != 0)"}
-_UNARY = {ca.OP_NEG: "-{a}", ca.OP_SQ: "{a} * {a}", ca.OP_TWICE: "{a} + {a}", ca.OP_INV: "1.0 / {a}",
-          ca.OP_ASSIGN: "{a}"}
-_LIBM = {ca.OP_EXP: "exp", ca.OP_LOG: "log", ca.OP_SQRT: "sqrt", ca.OP_FABS: "fabs", ca.OP_TANH: "tanh",
-         ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_TAN: "tan", ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil",
-         ca.OP_ATAN: "atan", ca.OP_SINH: "sinh", ca.OP_COSH: "cosh", ca.OP_ERF: "erf", ca.OP_LOG1P: "log1p",
-         ca.OP_EXPM1: "expm1"}
-_LIBM2 = {ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_ATAN2: "atan2", ca.OP_FMOD: "fmod",
-          ca.OP_COPYSIGN: "copysign", ca.OP_HYPOT: "hypot"}
-_NAMES = {getattr(ca, name): name for name in dir(ca) if name.startswith("OP_")}
-
-_HEAD = """
+_TYPES = """
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
@@ -66,7 +51,7 @@ _HEAD = """
 #else
 #define FIMP_L 0
 #endif
-int fimp_lane_count(void) { return FIMP_L; }
+#define FIMP_HIDDEN __attribute__((visibility("hidden")))
 #if FIMP_L
 typedef double fimp_v __attribute__((vector_size(8 * FIMP_L)));
 typedef long long fimp_m __attribute__((vector_size(8 * FIMP_L)));
@@ -75,6 +60,7 @@ typedef double fimp_vu __attribute__((vector_size(8 * FIMP_L), aligned(8)));  /*
 #define FIMP_ONE(m) ((fimp_v) ((m) & (fimp_m) ((fimp_v) {0} + 1.0)))
 static inline fimp_v fimp_vmin(fimp_v x, fimp_v y) { fimp_v t = FIMP_SEL(y < x, y, x); return FIMP_SEL(x != x, y, t); }
 static inline fimp_v fimp_vmax(fimp_v x, fimp_v y) { fimp_v t = FIMP_SEL(y > x, y, x); return FIMP_SEL(x != x, y, t); }
+#endif
 """
 
 _GROUP = """
@@ -131,52 +117,11 @@ int fimp_lane_group(const double* z0, const double* R, long long n, long long fi
 """
 
 
-def _literal(value: float) -> str:
-    """A C double literal that reads back as ``value`` exactly (hex float; inf and NaN by name)."""
-    if value != value:
-        return "NAN"
-    if value in (float("inf"), float("-inf")):
-        return "INFINITY" if value > 0 else "-INFINITY"
-    return value.hex()
-
-
-def _statement(step: ca.Function, k: int, shared: tuple[int, ...]) -> str:
-    op, ins, outs = step.instruction_id(k), step.instruction_input(k), step.instruction_output(k)
-    a = f"w[{ins[0]}]" if ins else ""
-    b = f"w[{ins[1]}]" if len(ins) > 1 else ""
-    if op == ca.OP_INPUT:
-        src = (f"(fimp_v) {{0}} + i{ins[0]}[{ins[1]}]" if ins[0] in shared
-               else f"*(const fimp_vu*) (i{ins[0]} + {ins[1]} * FIMP_L)")
-        return f"w[{outs[0]}] = {src};"
-    if op == ca.OP_OUTPUT:
-        return f"*(fimp_vu*) (o{outs[0]} + {outs[1]} * FIMP_L) = w[{ins[0]}];"
-    if op == ca.OP_CONST:
-        return f"w[{outs[0]}] = (fimp_v) {{0}} + {_literal(float(step.instruction_constant(k)))};"
-    target = f"w[{outs[0]}]"
-    if op in _ARITH:
-        return f"{target} = {_ARITH[op].format(a=a, b=b)};"
-    if op in _TESTS:
-        return f"{target} = FIMP_ONE({_TESTS[op].format(a=a, b=b)});"
-    if op == ca.OP_NOT:
-        return f"{target} = FIMP_ONE({a} == 0);"
-    if op == ca.OP_IF_ELSE_ZERO:  # CasADi's (a ? b : 0): b where a != 0 (NaN counts as true), else +0
-        return f"{target} = (fimp_v) ((fimp_m) {b} & ({a} != 0));"
-    if op == ca.OP_FMIN:
-        return f"{target} = fimp_vmin({a}, {b});"
-    if op == ca.OP_FMAX:
-        return f"{target} = fimp_vmax({a}, {b});"
-    if op in _UNARY:
-        return f"{target} = {_UNARY[op].format(a=a)};"
-    if op in _LIBM:
-        return f"for (l = 0; l < FIMP_L; ++l) {target}[l] = {_LIBM[op]}({a}[l]);"
-    if op in _LIBM2:
-        return f"for (l = 0; l < FIMP_L; ++l) {target}[l] = {_LIBM2[op]}({a}[l], {b}[l]);"
-    raise UnsupportedStep(f"the lane emitter does not write {_NAMES.get(op, op)}")
-
-
-def lane_source(step: ca.Function, shared: tuple[int, ...] = (1,)) -> str:
-    """The lanes' translation unit for ``step(x, r, c, w) -> (x_next, y)``: the lane step and
-    ``fimp_lane_group``, which needs ``FIMP_NX`` ... ``FIMP_NY`` and ``FIMP_PRE`` defined first.
+def lane_units(step: ca.Function, shared: tuple[int, ...] = (1,), **parts) -> tuple[str, tuple[str, ...]]:
+    """The lanes' translation units for ``step(x, r, c, w) -> (x_next, y)``: the main one (the lane
+    step calling its parts, ``fimp_lane_group`` and ``fimp_lane_count``; it needs ``FIMP_NX`` ...
+    ``FIMP_NY`` and ``FIMP_PRE`` defined first) and the parts' (:func:`emit.step_source`; keyword
+    arguments go to it).
 
     Inputs listed in ``shared`` (the reference column ``r``) are one column for every lane; the
     others hold nonzero ``i`` of lane ``l`` at ``[i * FIMP_L + l]``.
@@ -184,15 +129,21 @@ def lane_source(step: ca.Function, shared: tuple[int, ...] = (1,)) -> str:
     Raises
     ------
     UnsupportedStep
-        An operation outside the table above, or a sparse input or output.
+        An operation outside the emitter's table, or a sparse input or output.
 
     Examples
     --------
     >>> x = ca.SX.sym("x", 2)
     >>> f = ca.Function("f", [x], [ca.vertcat(ca.fmin(x[0], x[1]), ca.exp(-x[0]))])
-    >>> print(lane_source(f, shared=()).split("static void fimp_lane_step")[1].split("}")[0])
+    >>> main, units = lane_units(f, shared=())
+    >>> print(main.split("static void fimp_lane_step")[1].split("}")[0])
     (const double* restrict i0, double* restrict o0) {
-      fimp_v w[2]; int l; (void) l;
+      fimp_v w[2];
+      fimp_lane_part_0(i0, o0, w);
+    <BLANKLINE>
+    >>> print(units[0].split("void fimp_lane_part_0")[1].split("}")[0])
+    (const double* restrict i0, double* restrict o0, fimp_v* restrict w) {
+      int l; (void) l;
       w[0] = *(const fimp_vu*) (i0 + 0 * FIMP_L);
       w[1] = *(const fimp_vu*) (i0 + 1 * FIMP_L);
       w[1] = fimp_vmin(w[0], w[1]);
@@ -202,14 +153,22 @@ def lane_source(step: ca.Function, shared: tuple[int, ...] = (1,)) -> str:
       *(fimp_vu*) (o0 + 1 * FIMP_L) = w[0];
     <BLANKLINE>
     """
-    for k in range(step.n_in()):
-        if not step.sparsity_in(k).is_dense():
-            raise UnsupportedStep(f"input {k} of the step is sparse")
-    for k in range(step.n_out()):
-        if not step.sparsity_out(k).is_dense():
-            raise UnsupportedStep(f"output {k} of the step is sparse")
+    written = step_source(step, "fimp_lane", vector=True, shared=shared, **parts)
     args = ", ".join([f"const double* restrict i{k}" for k in range(step.n_in())]
                      + [f"double* restrict o{k}" for k in range(step.n_out())])
-    body = "\n".join(f"  {_statement(step, k, shared)}" for k in range(step.n_instructions()))
-    return (_HEAD + f"static void fimp_lane_step({args}) {{\n  fimp_v w[{max(step.sz_w(), 1)}]; int l; (void) l;\n"
-            + body + "\n}\n" + _GROUP)
+    main = (_TYPES + "int fimp_lane_count(void) { return FIMP_L; }\n#if FIMP_L\n" + written.declarations
+            + f"static void fimp_lane_step({args}) {{\n  fimp_v w[{written.work}];\n" + written.calls + "}\n"
+            + _GROUP)
+    return main, tuple(_TYPES + "#if FIMP_L\n" + unit + "#endif\n" for unit in written.units)
+
+
+def lane_source(step: ca.Function, shared: tuple[int, ...] = (1,)) -> str:
+    """The lanes' C in one translation unit (:func:`lane_units`, its parts appended to the main unit).
+
+    Raises
+    ------
+    UnsupportedStep
+        As :func:`lane_units`.
+    """
+    main, units = lane_units(step, shared)
+    return main + "".join(unit.replace(_TYPES, "", 1) for unit in units)

@@ -61,7 +61,8 @@ import numpy as np
 
 from fuzzimp.design.codegen.controller import inline_min_max
 from fuzzimp.design.model.loop import LoopStructure, closed_loop_step
-from fuzzimp.design.simulation.lanes import LANE_CFLAGS, UnsupportedStep, lane_source
+from fuzzimp.design.simulation.emit import SCALAR_HEAD, UnsupportedStep, step_source
+from fuzzimp.design.simulation.lanes import LANE_CFLAGS, lane_units
 from fuzzimp import notices
 from fuzzimp.errors import SpecError
 from fuzzimp.textfile import UnreadableFile, read_text
@@ -71,24 +72,6 @@ __all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_l
 
 BACKENDS = ("auto", "compiled", "vm")
 CFLAGS = ("-std=c99", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared")
-# A step of more lines than this is built at -O1: gcc's time grows faster than the function
-# (register allocation over thousands of live values). The MATLAB-mode fuzzy loop (5,900 lines)
-# builds at -O3 in ~5 s; its sensitivities to the 7 plant parameters (17,900 lines, the law's
-# gradient held out of the directions) take ~30 s at -O3 and ~8 s at -O1.
-LARGE_SOURCE_LINES = 10_000
-
-
-def cflags(source: str) -> tuple[str, ...]:
-    """The flags ``source`` is built with: CFLAGS, at -O1 for a source over LARGE_SOURCE_LINES.
-
-    Examples
-    --------
-    >>> cflags("int x;")[1], cflags("\\n" * 30_000)[1]
-    ('-O3', '-O1')
-    """
-    if source.count("\n") > LARGE_SOURCE_LINES:
-        return tuple("-O1" if flag == "-O3" else flag for flag in CFLAGS)
-    return CFLAGS
 _DRIVER = """
 #include <stdlib.h>
 #include <string.h>
@@ -216,15 +199,36 @@ def _compiler(name: str | None) -> tuple[str, str] | None:
     return None
 
 
-def _source(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX) -> tuple[str, str | None, tuple[int, ...]]:
-    """C of the step ``(x, r, c) -> (x_next, y)`` with its c-only parts hoisted and the driver,
-    the lanes' translation unit (None where the lane emitter does not apply), and the sizes.
+Unit = tuple[str, tuple[str, ...]]  # a translation unit: (C source, compiler flags)
+
+_STEP_WRAPPER = """
+/* The step in CasADi's calling convention (the driver calls it as it would CasADi's own), its
+   instructions in the part functions above (design/simulation/emit.py). */
+static int fimp_native_step(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+  const casadi_real *i0 = arg[0], *i1 = arg[1], *i2 = arg[2], *i3 = arg[3];
+  casadi_real *o0 = res[0], *o1 = res[1];
+  (void) iw; (void) mem;
+%s  return 0;
+}
+static int fimp_native_step_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w) {
+  *sz_arg = 4; *sz_res = 2; *sz_iw = 0; *sz_w = %d;
+  return 0;
+}
+"""
+
+
+def _source(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX) -> tuple[list[Unit], list[Unit] | None,
+                                                                            tuple[int, ...]]:
+    """The translation units of the step ``(x, r, c) -> (x_next, y)`` with its c-only parts
+    hoisted and the driver, the lanes' units (None where the emitter does not apply), and the sizes.
 
     ``casadi.extract_parametric`` splits the step into ``PRE(c) -> w``, evaluated once per run,
     and ``STEP(x, r, c, w)``: the operations are the same, only where they run changes (the
     MATLAB-mode law's 101-point output terms depend on its widths alone and leave the loop).
-    Both translation units evaluate that one STEP: CasADi's C for one run at a time, the lanes'
-    (:mod:`design.simulation.lanes`) for several runs at once.
+    PRE is CasADi's C; STEP is written from its instructions in parts (:mod:`design.simulation.emit`)
+    twice, for one run at a time and for several runs at once (:mod:`design.simulation.lanes`),
+    each part unit compiled at once with the others. A step the emitter cannot write is CasADi's
+    C in the main unit, without lanes.
     """
     stacked, symbols, parametric = ca.extract_parametric(ca.vertcat(x_next, y), c)
     w = ca.vertcat(*symbols) if symbols else ca.SX(0, 1)
@@ -234,17 +238,22 @@ def _source(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX) -> tuple[str,
     generator = ca.CodeGenerator("fimp_native.c", {"with_header": False, "casadi_real": "double",
                                                    "casadi_int": "long long int"})
     generator.add(pre)
-    generator.add(step)
     sizes = {"NX": nx, "NR": nr, "NC": nc, "NZ": nx + nc, "NW": nw, "NY": ny}
     defines = "".join(f"#define FIMP_{k} {v}\n" for k, v in sizes.items())
     defines += ("#define FIMP_PRE fimp_native_pre\n#define FIMP_PRE_work fimp_native_pre_work\n"
                 "#define FIMP_STEP fimp_native_step\n#define FIMP_STEP_work fimp_native_step_work\n")
-    scalar = inline_min_max(generator.dump()) + defines + _DRIVER
+    shape = (nx + nc, nr, ny, nx, nw)
     try:
-        lane = None if scalar.count("\n") > LARGE_SOURCE_LINES else defines + lane_source(step)
+        written = step_source(step, "fimp_native", vector=False)
+        lane_main, lane_parts = lane_units(step)
     except UnsupportedStep:
-        lane = None
-    return scalar, lane, (nx + nc, nr, ny, nx, nw)
+        generator.add(step)
+        return [(inline_min_max(generator.dump()) + defines + _DRIVER, CFLAGS)], None, shape
+    main = (inline_min_max(generator.dump()) + SCALAR_HEAD + written.declarations
+            + _STEP_WRAPPER % (written.calls, written.work) + defines + _DRIVER)
+    scalar_units = [(main, CFLAGS)] + [(SCALAR_HEAD + unit, CFLAGS) for unit in written.units]
+    lane_units_ = [(defines + lane_main, LANE_CFLAGS)] + [(unit, LANE_CFLAGS) for unit in lane_parts]
+    return scalar_units, lane_units_, shape
 
 
 class NativeRollout:
@@ -587,34 +596,52 @@ def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, fo
     return loaded
 
 
-def _compile(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, tmp: Path) -> Path:
-    """``units`` compiled at once (the first with :func:`_key_function`) and linked in ``tmp``."""
-    objects, jobs = [], []
+def _is_lane_unit(flags: tuple[str, ...]) -> bool:
+    return "-march=native" in flags
+
+
+def _compile(units: list[Unit], key: str, compiler: str, tmp: Path) -> Path:
+    """``units`` compiled (the first with :func:`_key_function`), as many at once as this process
+    has cores, and linked in ``tmp``."""
+    from fuzzimp.executor import usable_cores
+
+    objects, commands = [], []
     for k, (source, flags) in enumerate(units):
         c_file, o_file = tmp / f"fimp_native_{k}.c", tmp / f"fimp_native_{k}.o"
         c_file.write_text(source + (_key_function(key) if k == 0 else ""), encoding="utf-8")
         objects.append(str(o_file))
-        jobs.append(subprocess.Popen([compiler, *(f for f in flags if f != "-shared"), "-c", str(c_file),
-                                      "-o", str(o_file)], stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.PIPE, text=True))
+        commands.append([compiler, *(f for f in flags if f != "-shared"), "-c", str(c_file), "-o", str(o_file)])
+    order = sorted(range(len(units)), key=lambda k: -len(units[k][0]))  # the longest first: they end last
+    running: list[tuple[int, subprocess.Popen]] = []
     errors = []
-    for k, job in enumerate(jobs):
-        try:
-            _, stderr = job.communicate(timeout=600)
-        except subprocess.TimeoutExpired:
+    deadline = time.monotonic() + 600
+    try:
+        while order or running:
+            while order and len(running) < max(1, usable_cores()):
+                k = order.pop(0)
+                running.append((k, subprocess.Popen(commands[k], stdout=subprocess.DEVNULL,
+                                                    stderr=subprocess.PIPE, text=True)))
+            k, job = running.pop(0)
+            try:
+                _, stderr = job.communicate(timeout=max(1.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                job.kill()
+                job.communicate()
+                stderr, job.returncode = "timed out after 600 s", -1
+            if job.returncode != 0:
+                errors.append((k, (stderr.strip().splitlines() or ["?"])[-1]))
+    finally:
+        for _, job in running:  # an interrupt: no compiler left running
             job.kill()
             job.communicate()
-            stderr, job.returncode = "timed out after 600 s", -1
-        if job.returncode != 0:
-            errors.append((k, (stderr.strip().splitlines() or ["?"])[-1]))
     if errors:
-        failed = _LaneBuildFailed if errors[0][0] > 0 else _BuildFailed
-        raise failed(f"{compiler} failed: {errors[0][1]}")
+        lanes_only = all(_is_lane_unit(units[k][1]) for k, _ in errors)
+        raise (_LaneBuildFailed if lanes_only else _BuildFailed)(f"{compiler} failed: {min(errors)[1]}")
     so_file = tmp / "fimp_native.so"
     result = subprocess.run([compiler, "-shared", *objects, "-o", str(so_file), "-lm"],
                             capture_output=True, text=True, timeout=600)
     if result.returncode != 0:
-        failed = _LaneBuildFailed if len(units) > 1 else _BuildFailed
+        failed = _LaneBuildFailed if any(_is_lane_unit(flags) for _, flags in units) else _BuildFailed
         raise failed(f"{compiler} failed to link: {(result.stderr.strip().splitlines() or ['?'])[-1]}")
     return so_file
 
@@ -698,23 +725,24 @@ def _target_identity(compiler: str) -> str | None:
 _LANES_SAID: list[str] = []
 
 
-def _loop_library(scalar: str, lane: str | None, backend: str, what: str) -> Path | None:
-    """The library of the loop: the scalar unit with the lanes' where they apply, the compiler
-    targets this machine and the build succeeds; else the scalar unit alone (a failed lane build
+def _loop_library(scalar: list[Unit], lane: list[Unit] | None, backend: str, what: str) -> Path | None:
+    """The library of the loop: the scalar units with the lanes' where they apply, the compiler
+    targets this machine and the build succeeds; else the scalar units alone (a failed lane build
     said once); else None for the VM (as :func:`_library` decides)."""
     if backend not in BACKENDS:
         raise SpecError("compute.backend", backend, "one of " + ", ".join(BACKENDS))
     found = _compiler(os.environ.get("CC"))
     if backend != "vm" and lane is not None and found is not None and _target_identity(found[0]) is not None:
         try:
-            return _entry([(scalar, cflags(scalar)), (lane, LANE_CFLAGS)], what)
-        except _LaneBuildFailed as exc:  # the scalar unit compiled: it may build alone
+            return _entry(scalar + lane, what)
+        except _LaneBuildFailed as exc:  # the scalar units compiled: they may build alone
             if not _LANES_SAID:
                 _LANES_SAID.append(str(exc))
                 notices.note(f"the lockstep (vector) step did not build ({exc}); runs are rolled one at a time")
-        except OSError as exc:  # nothing to gain from the scalar unit alone
+        except OSError as exc:  # nothing to gain from the scalar units alone
             return _fallback(backend, exc)
-    return _library([("#define FIMP_NO_LANES\n" + scalar, cflags(scalar))], backend, what)
+    (main, flags), *parts = scalar
+    return _library([("#define FIMP_NO_LANES\n" + main, flags), *parts], backend, what)
 
 
 def compile_loop(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX, backend: str,

@@ -15,7 +15,7 @@ import pytest
 from fuzzimp import notices
 from fuzzimp.design.model.loop import PARAMETERS, loop_parameters, loop_structure
 from fuzzimp.design.model.reference import reference
-from fuzzimp.design.simulation import lanes, native
+from fuzzimp.design.simulation import emit, lanes, native
 from fuzzimp.design.simulation.simulate import _law, initial_state
 from fuzzimp.specs import load_spec
 
@@ -77,9 +77,9 @@ def test_every_operation_the_emitter_writes_matches_the_vm_bit_for_bit():
     c = ca.SX.sym("c", 0)
     step = ca.Function("probe", [x, r, c], [x_next, y])
     used = {step.instruction_id(k) for k in range(step.n_instructions())}
-    written = set(lanes._ARITH) | set(lanes._TESTS) | set(lanes._UNARY) | set(lanes._LIBM) | set(lanes._LIBM2) \
+    written = set(emit._ARITH) | set(emit._TESTS) | set(emit._UNARY) | set(emit._LIBM) | set(emit._LIBM2) \
         | {ca.OP_NOT, ca.OP_IF_ELSE_ZERO, ca.OP_FMIN, ca.OP_FMAX}
-    assert written - used <= {ca.OP_ASSIGN}, sorted(lanes._NAMES[op] for op in written - used)
+    assert written - used <= {ca.OP_ASSIGN}, sorted(emit._NAMES[op] for op in written - used)
     loop = native.compile_loop(x, ca.vertcat(r), c, x_next, y, "compiled", "a probe of every operation")
     if loop.lanes == 0:
         pytest.skip("no lanes built here")
