@@ -11,6 +11,17 @@ grid's. The claim checked: the searched worst is never better than the dense gri
 
 Run: ``.venv/bin/python benchmarks/bench_search.py`` -> ``benchmarks/results/search.json``
 (about a minute here once its loops are compiled; ``--quick`` uses a 400-point dense grid).
+
+Against a baseline commit: ``.venv/bin/python benchmarks/bench_search.py --baseline b106cff
+[--repeats 3] [--cases default,fuzzy,fuzzy_widths,direct_drive,harmonic_drive]`` ->
+``benchmarks/results/search_vs_baseline.json``: the verification's search
+(``check_worst_case_search``: the box's vertices ranked, the climbs, the judging) timed in this
+tree and in the baseline's (``git worktree``, imported through ``PYTHONPATH`` in a subprocess),
+alternately, ``repeats`` times after one warm-up run each (compile caches), on every shipped
+design and the examples (their seed parameters); the sweep and Monte Carlo it starts from are
+run first and not timed. Recorded: each run's seconds, the ratio of medians (baseline / this: > 1
+is a speed-up), and whether every goal's judged worst value and where it was found are the
+baseline's exactly (the same floats).
 """
 
 from __future__ import annotations
@@ -45,6 +56,12 @@ from fuzzimp.reports.design_file import read_design  # noqa: E402
 from fuzzimp.verify.checks import check_monte_carlo, check_response_sweep, check_worst_case_search  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "search.json"
+AGAINST = ROOT / "benchmarks" / "results" / "search_vs_baseline.json"
+SPECS = {"default": ("specs/default.toml", "specs/default.design.json"),
+         "fuzzy": ("specs/fuzzy.toml", "specs/fuzzy.design.json"),
+         "fuzzy_widths": ("specs/fuzzy_widths.toml", "specs/fuzzy_widths.design.json"),
+         "direct_drive": ("specs/examples/direct_drive.toml", None),
+         "harmonic_drive": ("specs/examples/harmonic_drive.toml", None)}
 
 
 def _cases() -> dict[str, Spec]:
@@ -109,7 +126,101 @@ def measure(spec: Spec, dense_points: int) -> dict:
     return out
 
 
+def worker(name: str) -> None:
+    """One timed search of ``SPECS[name]`` in whichever ``fuzzimp`` is imported; JSON on stdout."""
+    from fuzzimp.design.optimisation import adversarial
+    from fuzzimp.specs import load_spec
+
+    spec_path, design_path = SPECS[name]
+    spec = load_spec(str(ROOT / spec_path))
+    if design_path is not None:
+        spec = apply_design(spec, read_design(ROOT / design_path)["parameters"])
+    grid = stiffness_grid(spec, spec.verify.grid_points)
+    sweep, _ = check_response_sweep(spec, grid)
+    monte = check_monte_carlo(spec)
+    adversarial._loop_for(spec)  # its sensitivities compiled or loaded (the first run compiles them)
+    t0 = time.perf_counter()
+    search = check_worst_case_search(spec, sweep, monte)
+    seconds = time.perf_counter() - t0
+    print(json.dumps({"seconds": seconds, "goals": {c.name: {
+        "value": c.value, "worst_case": c.worst_case, "passed": c.passed,
+        "ends": [s["end"] for s in c.evidence["starts"]], "evaluations": c.evidence["evaluations"]}
+        for c in search}, "search_cost": search[0].evidence.get("search_cost")}))
+
+
+def _tree_run(package_root: Path, name: str) -> dict:
+    import os
+    import subprocess
+
+    env = dict(os.environ, PYTHONPATH=str(package_root))
+    proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", name], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=3600)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{name} failed in {package_root}: {proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def against(argv: list[str]) -> None:
+    """This tree's search against a baseline commit's, alternately (module docstring)."""
+    import statistics
+    import subprocess
+    import tempfile
+
+    baseline = argv[argv.index("--baseline") + 1]
+    repeats = int(argv[argv.index("--repeats") + 1]) if "--repeats" in argv else 3
+    names = argv[argv.index("--cases") + 1].split(",") if "--cases" in argv else list(SPECS)
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout
+    dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
+                           text=True).stdout.strip()
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="fimp-bench-search-") as scratch:
+        work = Path(scratch)
+        checkout = work / "baseline"
+        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(checkout), baseline], cwd=ROOT, check=True)
+        trees = {"baseline": work / "base-pkg", "this": work / "this-pkg"}
+        for label, target in (("baseline", checkout), ("this", ROOT)):
+            trees[label].mkdir()
+            (trees[label] / "fuzzimp").symlink_to(target)
+        try:
+            for name in names:
+                warm = {label: _tree_run(tree, name) for label, tree in trees.items()}
+                runs = {label: [] for label in trees}
+                for _ in range(repeats):
+                    for label, tree in trees.items():
+                        runs[label].append(_tree_run(tree, name))
+                medians = {label: statistics.median(r["seconds"] for r in rows) for label, rows in runs.items()}
+                ref = warm["baseline"]["goals"]
+                same = all(r["goals"][g]["value"] == ref[g]["value"] and r["goals"][g]["worst_case"] == ref[g][
+                    "worst_case"] for rows in runs.values() for r in [*rows, warm["this"]] for g in ref)
+                results[name] = {
+                    "seconds": {label: [r["seconds"] for r in rows] for label, rows in runs.items()},
+                    "median_s": medians, "speedup_baseline_over_this": medians["baseline"] / medians["this"],
+                    "same_worst_values": same,
+                    "same_end_points": all(warm["this"]["goals"][g]["ends"] == ref[g]["ends"] for g in ref),
+                    "values": {g: {"baseline": ref[g]["value"], "this": warm["this"]["goals"][g]["value"]}
+                               for g in ref},
+                    "search_cost_this": warm["this"]["search_cost"]}
+                print(f"{name}: baseline {medians['baseline']:.2f} s, this {medians['this']:.2f} s, speed-up "
+                      f"{results[name]['speedup_baseline_over_this']:.2f}x, same worst values: {same}", flush=True)
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(checkout)], cwd=ROOT, check=False)
+    AGAINST.parent.mkdir(parents=True, exist_ok=True)
+    AGAINST.write_text(json.dumps({
+        "command": "benchmarks/bench_search.py " + " ".join(argv), "baseline": baseline,
+        "this": head.strip() + (" + uncommitted changes" if dirty else ""),
+        "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "machine": platform.platform(),
+        "cores": __import__("os").cpu_count(), "load_average": __import__("os").getloadavg(),
+        "repeats": repeats, "cases": results}, indent=1) + "\n")
+    print(f"wrote {AGAINST}")
+
+
 def main() -> None:
+    if "--worker" in sys.argv:
+        worker(sys.argv[sys.argv.index("--worker") + 1])
+        return
+    if "--baseline" in sys.argv:
+        against(sys.argv[1:])
+        return
     dense_points = 400 if "--quick" in sys.argv else 2000
     results = {}
     for name, spec in _cases().items():

@@ -468,12 +468,51 @@ def search_corners(spec: Spec) -> list[PlantCase]:
     return tolerance_vertices(spec, corner_stiffnesses(spec), "corner")
 
 
-def _vertex_ranking(spec: Spec, corners: list[PlantCase]) -> dict[str, list[PlantCase]]:
-    """Each goal's ``corners`` (:func:`search_corners`), worst first (one simulation batch)."""
-    from fuzzimp.design.optimisation.objective import evaluate_cases
+class _Judged:
+    """Runs measured for the search, by their exact parameter columns: the box's vertices ranked,
+    then the search's start and end points (a corner start is not simulated twice). Each batch
+    simulated as the Monte Carlo's, over the processes the spec allows (:func:`_local_processes`)."""
 
-    results = evaluate_cases(spec, corners)
-    return {g.name: [r.case for r in sorted(results, key=lambda r: -r.goal(g.name).value)] for g in GOALS}
+    def __init__(self, spec: Spec) -> None:
+        self.spec = spec
+        self.known: dict[bytes, object] = {}
+        self.simulated = 0
+        self.wall_time = 0.0
+
+    def __call__(self, cases: Sequence[PlantCase]) -> list:
+        if not cases:  # no tolerances: no vertices
+            return []
+        t0 = time.perf_counter()
+        P, Q = case_columns(self.spec, cases)
+        keys = [P[:, k].tobytes() + Q[:, k].tobytes() for k in range(len(cases))]
+        fresh = [k for k, key in enumerate(keys) if key not in self.known]
+        if fresh:
+            for key, metrics in zip([keys[k] for k in fresh], _measure(self.spec, P[:, fresh], Q[:, fresh])):
+                self.known[key] = metrics
+            self.simulated += len(fresh)
+        self.wall_time += time.perf_counter() - t0
+        return [self.known[key] for key in keys]
+
+
+def _measure(spec: Spec, P: np.ndarray, Q: np.ndarray) -> list:
+    """Each column simulated with its whole-press tail and measured: in forked processes when the
+    spec allows several cores here (the tails and metrics are Python, a core each), else one batch."""
+    n = P.shape[1]
+    processes = 1 if executor_for(spec.compute).remote else _local_processes(spec, n)
+    if processes == 1:
+        return _monte_carlo_chunk(spec_to_mapping(spec), P, Q, 1)
+    chunk = -(-n // processes)
+    single = _one_thread(spec)
+    parts = _forked_map(processes, _monte_carlo_chunk,
+                        [(single, P[:, a:a + chunk], Q[:, a:a + chunk], 1) for a in range(0, n, chunk)])
+    return [m for part in parts for m in part]
+
+
+def _vertex_ranking(spec: Spec, corners: list[PlantCase], judged: _Judged | None = None) -> dict[str, list[PlantCase]]:
+    """Each goal's ``corners`` (:func:`search_corners`), worst first (stable: ties in their order)."""
+    metrics = (judged or _Judged(spec))(corners)
+    return {g.name: [corners[k] for k in sorted(range(len(corners)), key=lambda k: -goal_value(metrics[k], g))]
+            for g in GOALS}
 
 
 def _search_starts(spec: Spec, g, sweep: Check, monte: Check, by_vertex: Sequence[PlantCase] = ()) -> list[PlantCase]:
@@ -502,12 +541,16 @@ def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check, pr
         return [decide(spec, f"search_{g.name}", SEARCH_TITLE.format(title=g.title), math.nan, require=False,
                        reason="verify.search_starts = 0: not run") for g in GOALS]
     by_name = {c.name: c for c in sweep}
-    corners = search_corners(spec)
-    vertices = _vertex_ranking(spec, corners)
-    starts = {g.name: _search_starts(spec, g, by_name[f"sweep_{g.name}"], monte, vertices[g.name]) for g in GOALS}
     t0 = time.perf_counter()
-    results = worst_case_search(spec, starts, progress)
-    elapsed = time.perf_counter() - t0
+    corners = search_corners(spec)
+    judged = _Judged(spec)
+    vertices = _vertex_ranking(spec, corners, judged)
+    ranking = {"runs": judged.simulated, "wall_time": judged.wall_time}
+    starts = {g.name: _search_starts(spec, g, by_name[f"sweep_{g.name}"], monte, vertices[g.name]) for g in GOALS}
+    t1 = time.perf_counter()
+    results = worst_case_search(spec, starts, progress, judge=judged)
+    elapsed = time.perf_counter() - t1
+    total = time.perf_counter() - t0
     box = SearchBox.of(spec)
     checks = []
     for g in GOALS:
@@ -516,7 +559,10 @@ def check_worst_case_search(spec: Spec, sweep: Sequence[Check], monte: Check, pr
         ratio = r.value / grid_worst if grid_worst != 0.0 and math.isfinite(grid_worst) else math.nan
         evidence = {**r.to_dict(), "grid_worst": grid_worst, "ratio_to_grid_worst": ratio,
                     "starts_by_kind": dict(Counter(case.origin for case in starts[g.name])),
-                    "corners_ranked": {"stiffnesses": corner_stiffnesses(spec), "vertices": len(corners)},
+                    "corners_ranked": {"stiffnesses": corner_stiffnesses(spec), "vertices": len(corners),
+                                       "simulated": ranking["runs"], "wall_time": ranking["wall_time"]},
+                    "search_cost": r.cost | {"judged_runs_simulated": judged.simulated - ranking["runs"],
+                                             "ranking_and_search_wall_time": total},
                     "box": {"env_stiffness": list(box.k_range),
                             **{f: [1.0 - t, 1.0 + t] for f, t in zip(box.fields, box.tolerances)}},
                     "wall_time": elapsed,
