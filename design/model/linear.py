@@ -610,14 +610,13 @@ class InnerMargins:
 
 
 def inner_margins(spec: Spec) -> InnerMargins:
-    """Gain and phase margins of :func:`inner_loop` (python-control): free, and pressing on every
-    stiffness of the grid every other check reads (:func:`~fuzzimp.design.requirements.stiffness_grid`
-    with ``verify.grid_points``; its last point is the case ``"contact K_e,max"``). The worst contact
-    margin need not be at either end of the range: a direct-drive axis's inner loop resonates with
-    surfaces in between (docs/examples.md)."""
-    import warnings
-
-    import control
+    """Gain and phase margins of :func:`inner_loop` (:func:`~fuzzimp.design.model.margins.loop_margins`,
+    the realisation evaluated exactly at each crossing; the tests hold it to python-control): free,
+    and pressing on every stiffness of the grid every other check reads
+    (:func:`~fuzzimp.design.requirements.stiffness_grid` with ``verify.grid_points``; its last point
+    is the case ``"contact K_e,max"``). The worst contact margin need not be at either end of the
+    range: a direct-drive axis's inner loop resonates with surfaces in between (docs/examples.md)."""
+    from fuzzimp.design.model.margins import loop_margins
 
     grid = stiffness_grid(spec, spec.verify.grid_points)
     h = spec.controller.sample_time
@@ -625,11 +624,7 @@ def inner_margins(spec: Spec) -> InnerMargins:
 
     def margins(k: float):
         loop = inner_loop(spec, k)
-        with warnings.catch_warnings():
-            # python-control announces its switch to the frequency-response method; the
-            # margins are then computed on a dense grid, which is what we want.
-            warnings.simplefilter("ignore", UserWarning)
-            gm, phase, _, _ = control.margin(loop)
+        gm, phase = loop_margins(loop)
         gm = 20 * math.log10(gm) if np.isfinite(gm) and gm > 0 else math.inf
         return loop, gm, float(phase) if np.isfinite(phase) else math.inf
 

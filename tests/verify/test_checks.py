@@ -382,34 +382,40 @@ def test_inner_margins_pass_by_default_and_fail_for_high_gain(spec):
     assert not gm.passed and gm.value < 6.0
 
 
-@pytest.mark.filterwarnings("ignore:stability_margins:UserWarning")
-@pytest.mark.filterwarnings("ignore:Badly conditioned filter coefficients")
-def test_inner_margins_fail_inside_the_range_where_both_ends_pass(spec):
-    """A direct-drive axis (docs/examples.md): the inner loop resonates with surfaces inside the
-    range. Its margins at free space and at K_e,max pass; at a stiffness in between they do not,
-    and the check fails there. Oracle: the textbook loop at that stiffness."""
+def _closed_radius(loop, gain: float) -> float:
+    """Spectral radius of the inner loop closed with ``gain`` x L (negative feedback)."""
     import control
 
-    from fuzzimp.design.model.linear import inner_margins
+    return float(np.max(np.abs(np.linalg.eigvals(control.feedback(gain * loop, 1).A))))
+
+
+def test_inner_margins_fail_inside_the_range_and_at_its_end_as_the_closed_loop_says(spec):
+    """A direct-drive axis (docs/examples.md): the inner loop resonates with the surfaces it presses
+    on. The check fails there, and every margin it records is the gain at which the closed inner
+    loop loses stability. Oracle: the closed loop's spectral radius, with the loop's gain scaled 1 %
+    below and above the margin (stable below, unstable above). python-control's spline margin
+    (the method before) passed K_e,max at +35 dB here; the closed loop there is unstable."""
+    from fuzzimp.design.model.linear import inner_loop, inner_margins
 
     axis = replace(spec, motor={"inertia": 1.8e-4 + 0.01, "damping": 1.0e-4 + 0.01, "emf_constant": 0.49,
                                 "torque_constant": 0.49, "resistance": 3.07, "inductance": 6.57e-3},
                    environment={"stiffness_range": (200.0, 20000.0), "stiffness": 2000.0},
                    pid={"kp": 100.0, "kd": 8.0, "ki": 20.0, "output_limit": 310.0})
     margins = inner_margins(axis)
-    ends = [margins.gain_margin_db[c] for c in ("free space", "contact K_e,max")]
-    assert min(ends) > 6.0  # what the two-end check of before passed
+    assert margins.gain_margin_db["free space"] > 6.0
+    assert _closed_radius(inner_loop(axis, 20000.0), 1.0) > 1.0  # unstable pressing on K_e,max ...
+    assert margins.gain_margin_db["contact K_e,max"] < 0.0  # ... which the margin says
     checks, _ = check_inner_margins(axis)
     gain = next(c for c in checks if c.name == "inner_gain_margin")
-    assert not gain.passed and gain.worst_case.startswith("contact K_e = ")
     contact = gain.evidence["contact"]
     # read on the grid every other check reads
     np.testing.assert_array_equal(contact["env_stiffness"], stiffness_grid(axis, axis.verify.grid_points))
     worst = int(np.argmin(contact["gain_margin_db"]))
-    k = contact["env_stiffness"][worst]
-    assert 200.0 < k < 20000.0 and gain.value == contact["gain_margin_db"][worst] < 6.0
-    gm, _, _, _ = control.margin(_textbook_inner_loop(axis, k))  # the textbook loop fails there too
-    assert 20 * math.log10(gm) < 6.0
+    assert not gain.passed and gain.value == contact["gain_margin_db"][worst] < 6.0
+    assert 200.0 < contact["env_stiffness"][worst] < 20000.0  # the worst is inside the range
+    for k, db in zip(contact["env_stiffness"][::8], contact["gain_margin_db"][::8]):
+        loop, factor = inner_loop(axis, float(k)), 10.0 ** (db / 20.0)
+        assert _closed_radius(loop, 0.99 * factor) < 1.0 < _closed_radius(loop, 1.01 * factor), (k, db)
 
 
 def _textbook_inner_loop(spec, env_stiffness: float):
