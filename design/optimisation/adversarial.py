@@ -26,6 +26,13 @@ sensitivities give exactly (a.e.):
   T_s, plus T_s (1 - T_min/T_d) with T_min the force's minimum after the first impact's peak (the
   gradient at the argmin): a press in contact climbs towards the bounce its dip is closest to.
 
+Here (not on a cluster) the climbs run in lockstep (:mod:`~fuzzimp.design.optimisation.lockstep`):
+each climb in a thread of its own, a round's rollouts evaluated in one compiled call (the lane
+step, split over ``compute.threads``) and memoised by their exact column, so climbs of different
+goals from one start share its rollout. A climb's iterates depend on its own values alone and a
+batched run's values are its own run's bit for bit, so every climb takes the points it takes
+alone (on a cluster, one task each): the answers do not depend on how the rollouts were batched.
+
 Each goal's record (:class:`~fuzzimp.design.requirements.Goal`) names its surrogate, an entry of
 ``_SURROGATES``; a goal of ``requirements.GOALS`` naming none of them is an import error
 (:func:`~fuzzimp.design.requirements.check_goal_table`), and a goal whose surrogate is unknown is a
@@ -488,7 +495,8 @@ def worst_case_search(spec: Spec, starts: dict[str, Sequence[PlantCase]], progre
     if executor.remote:
         mapping = spec_to_mapping(spec)
         climbs = executor.map(_climb_task, [(mapping, name, case) for name, case in tasks], done)
-        cost = {"climbs_on": executor.name, "rollouts": sum(c[2] for c in climbs)}
+        rollouts = sum(c[2] for c in climbs)  # one task per climb: each request a rollout of its own
+        cost = {"climbs_on": executor.name, "requests": rollouts, "rollouts": rollouts, "batches": rollouts}
     else:
         climbs, cost = _lockstep_climbs(spec, tasks) if tasks else ([], {})
         cost["climbs_on"] = "here, in lockstep"

@@ -153,3 +153,21 @@ def test_the_search_is_never_better_than_the_box_corners_across_the_range():
         assert any(s["start"]["origin"] == "corner" for s in check.evidence["starts"]), g.name
         assert sum(check.evidence["starts_by_kind"].values()) == len(check.evidence["starts"]) == 3
         assert check.evidence["corners_ranked"]["vertices"] == checks.SEARCH_CORNER_STIFFNESSES * 32
+
+
+def test_a_run_judged_for_the_search_is_the_runs_own_whichever_batch_measured_it():
+    """The search's record of measured runs (the vertices ranked, then the start and end points):
+    a run measured in a forked share of a large batch, or served again from the record, has the
+    metrics of the run simulated alone; a case seen before is not simulated again."""
+    spec = _spec("compute.threads=2")
+    corners = checks.search_corners(spec)
+    judged = checks._Judged(spec)
+    first = judged(corners[:70])  # over two processes where the machine forks (>= 32 runs each)
+    again = judged([corners[69], corners[70], corners[3], corners[69]])
+    assert judged.simulated == 71
+    for case, metrics in [(corners[3], first[3]), (corners[69], again[0]), (corners[70], again[1]),
+                          (corners[3], again[2])]:
+        P, Q = case.parameter_column(spec)[:, None], case.law_column(spec)[:, None]
+        alone = force_metrics(simulate_batch(spec, parameters=P, law_parameters=Q).run(0))
+        assert [goal_value(metrics, g) for g in GOALS] == [goal_value(alone, g) for g in GOALS]
+    assert again[0] is again[3]
