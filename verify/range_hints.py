@@ -29,6 +29,7 @@ from fuzzimp.design.model.polynomial import NotPolynomial
 from fuzzimp.design.requirements import damping_ends
 from fuzzimp.design.spec import Spec
 from fuzzimp.textfile import read_json
+from fuzzimp.verify.range_control import ControlPoints
 from fuzzimp.verify.range_pieces import (_all_hold, _Box, _cell, _lifted_holds, _piece, _record, certificate_rate,
                                          plant_box)
 from fuzzimp.verify.range_result import RangeCertificate
@@ -122,6 +123,7 @@ def _reset(out: RangeCertificate) -> None:
     """The certificate's search state as a fresh run starts it."""
     out.cells, out.failed, out.pieces, out.solves, out.inherited = [], [], [], 0, 0
     out.point_results, out.recent, out.active, out.failing = {}, {}, {}, {}
+    out.control = ControlPoints()  # (its plant passes are of the pieces, by index)
     out.hints_reused, out.degree = False, None
 
 

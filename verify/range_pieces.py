@@ -38,6 +38,7 @@ from fuzzimp.design.requirements import PLANT_TOLERANCES, decay_limit
 from fuzzimp.design.spec import Spec
 from fuzzimp.verify.lifted import lifted_tops
 from fuzzimp.verify.lmi import STABILITY_RHO_GAP
+from fuzzimp.verify.range_control import ControlPoints, SparsePolynomial
 from fuzzimp.verify.range_settings import DEFAULT_RANGE_SETTINGS
 
 if TYPE_CHECKING:  # (the outcome's module reads this one's records)
@@ -101,12 +102,14 @@ def _maps(home: _Box, box: _Box) -> list[tuple[float, float]]:
     return out
 
 
-def _piece(spec: Spec, structure, parameters, box: _Box, lifted: bool = False, *, end_rtol: float) -> dict:
+def _piece(spec: Spec, structure, parameters, box: _Box, lifted: bool = False, *, end_rtol: float,
+           own=None) -> dict:
     """A on ``box`` per damping, straight from the step graph (its home), checked against the
     loop's own matrices at :func:`_check_sigmas`; with ``lifted`` (a box with several substeps),
     the sample's two stages instead (:func:`~fuzzimp.design.model.linear.lifted_cell`: the
     controller's per damping, one substep's for all: the plant does not see the damping); ``end_rtol``:
-    :attr:`~fuzzimp.verify.range_settings.RangeCertificateSettings.end_rtol`."""
+    :attr:`~fuzzimp.verify.range_settings.RangeCertificateSettings.end_rtol`; ``own``: the loop's
+    matrices at the check points (:func:`_own_matrices`), when already computed."""
     if lifted and box.factors:
         stages = [lifted_cell(spec, structure, p, box.a, box.b, box.factors) for p in parameters]
         piece = {"home": box, "coefficients": [G for G, _ in stages], "substep": stages[0][1],
@@ -116,7 +119,8 @@ def _piece(spec: Spec, structure, parameters, box: _Box, lifted: bool = False, *
         _agrees(spec, structure, parameters, box, piece["home_stages"], (kept, scale), end_rtol=end_rtol)
         return piece
     coefficients = [box_cell(spec, structure, p, box.a, box.b, box.factors) for p in parameters]
-    _agrees(spec, structure, parameters, box, coefficients, end_rtol=end_rtol)
+    _agrees(spec, structure, parameters, box, [SparsePolynomial(C, 1 + len(box.factors)) for C in coefficients],
+            end_rtol=end_rtol, own=own)
     return {"home": box, "coefficients": coefficients}
 
 
@@ -136,29 +140,46 @@ def _values(polynomial, sigmas) -> np.ndarray:
     """A at ``sigmas`` of one damping's polynomial (an A polynomial, or a lifted (G, S, n))."""
     if isinstance(polynomial, tuple):
         return lifted_values(*polynomial[:2], polynomial[2], sigmas)
+    if isinstance(polynomial, SparsePolynomial):
+        return polynomial.values(sigmas)
     return polynomial_values(polynomial, sigmas)
 
 
-def _agrees(spec: Spec, structure, parameters, box: _Box, coefficients, coordinates=None, *,
-            end_rtol: float) -> None:
-    """BranchSwitch unless each polynomial is the loop's own A (each stiffness at its own
-    operating point, CasADi's numbers) at the cell's check points, to ``end_rtol``; the
-    polynomials in the ``coordinates`` (kept states, balancing) if given."""
+def _own_matrices(spec: Spec, structure, parameters, box: _Box) -> list[np.ndarray]:
+    """The loop's own A at the cell's check points (:func:`_check_sigmas`), per damping: each
+    stiffness at its own operating point, CasADi's numbers (the same whichever piece is tried)."""
     sigmas = _check_sigmas(1 + len(box.factors), box.b == box.a)
     centre, half = 0.5 * (box.a + box.b), 0.5 * (box.b - box.a)
     k = centre + half * sigmas[:, 0]
-    for p, C in zip(parameters, coefficients):
+    out = []
+    for p in parameters:
         columns = np.array([box_column(p, sg, box.factors, float(kk)) for sg, kk in zip(sigmas, k)]).T
-        own = transition_matrices(spec, k, np.full(k.size, p[PARAMETERS["impedance_damping"]]),
-                                  structure=structure, parameters=columns)
+        out.append(transition_matrices(spec, k, np.full(k.size, p[PARAMETERS["impedance_damping"]]),
+                                       structure=structure, parameters=columns))
+    return out
+
+
+def _agrees(spec: Spec, structure, parameters, box: _Box, coefficients, coordinates=None, *,
+            end_rtol: float, maps=None, own=None) -> None:
+    """BranchSwitch unless each polynomial is the loop's own A (each stiffness at its own
+    operating point, CasADi's numbers) at the cell's check points, to ``end_rtol``; the
+    polynomials in the ``coordinates`` (kept states, balancing) if given. With ``maps`` (the
+    cell's σ to the polynomials' own, :func:`_maps`) the polynomials are a piece's, evaluated at
+    the check points' images (what the piece re-expressed on the cell is there); ``own``: the
+    loop's matrices there (:func:`_own_matrices`), when already computed."""
+    sigmas = _check_sigmas(1 + len(box.factors), box.b == box.a)
+    centre, half = 0.5 * (box.a + box.b), 0.5 * (box.b - box.a)
+    at = sigmas if maps is None else np.array([a for a, _ in maps]) + np.array([b for _, b in maps]) * sigmas
+    own = _own_matrices(spec, structure, parameters, box) if own is None else own
+    for A_own, C in zip(own, coefficients):
         if coordinates is not None:
-            dropped = np.setdiff1d(np.arange(own.shape[-1]), coordinates[0])
-            if np.any(own[:, :, dropped]):
+            dropped = np.setdiff1d(np.arange(A_own.shape[-1]), coordinates[0])
+            if np.any(A_own[:, :, dropped]):
                 raise BranchSwitch("a state the piece's coordinates drop (it feeds nothing there) feeds the loop "
                                    "in this cell")
-            own = reduced(own, *coordinates)
-        values = _values(C, sigmas)
-        for sigma, A, V in zip(sigmas, own, values):
+            A_own = reduced(A_own, *coordinates)
+        values = _values(C, at)
+        for sigma, A, V in zip(sigmas, A_own, values):
             error = float(np.max(np.abs(V - A)))
             if not error <= end_rtol * max(float(np.max(np.abs(A))), 1e-300):
                 raise BranchSwitch(f"the loop's own A at K_e = {centre + half * sigma[0]:.6g}"
@@ -175,33 +196,41 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
     m = 1 + len(box.factors)
     lifted = out.lifted and bool(box.factors)
     index = None
+    own = None
     for i, piece in enumerate(out.pieces if not own_piece else []):
         if [n for n, _, _ in piece["home"].factors] != [n for n, _, _ in box.factors] or ("substep" in piece) != lifted:
             continue  # a piece of other coordinates (the box's, for a nominal cell) cannot be re-expressed
         maps = _maps(piece["home"], box)
+        own = _own_matrices(spec, structure, parameters, box) if own is None else own
         if lifted:
             kept, scale, input_scale = _lifted_coordinates(piece, m)
             candidate = _lifted_reduced(piece, kept, scale, input_scale, maps)
-        else:
+            at = None
+        else:  # tried at the check points' images first: the piece is re-expressed only once it agrees
             kept, scale = _coordinates(piece, m)
-            candidate = [substituted(reduced(C, kept, scale), maps) for C in piece["coefficients"]]
+            candidate, at = _sparse_reduced(piece, kept, scale), maps
         try:
-            _agrees(spec, structure, parameters, box, candidate, (kept, scale), end_rtol=settings.end_rtol)
+            _agrees(spec, structure, parameters, box, candidate, (kept, scale), end_rtol=settings.end_rtol, maps=at,
+                    own=own)
         except BranchSwitch:
             continue
-        index, small = i, candidate
+        index, small = i, (candidate if lifted else _reduced(piece, kept, scale))
         break
     if index is None:
-        piece = _piece(spec, structure, parameters, box, lifted, end_rtol=settings.end_rtol)
+        piece = _piece(spec, structure, parameters, box, lifted, end_rtol=settings.end_rtol,
+                       own=None if lifted else own)
         if lifted:
             kept, scale, input_scale = _lifted_coordinates(piece, m)
             small = piece["home_stages"]
         else:
             kept, scale = _coordinates(piece, m)
-            small = [reduced(C, kept, scale) for C in piece["coefficients"]]
+            small = _reduced(piece, kept, scale)
         if not own_piece:
             out.pieces.append(piece)
             index = len(out.pieces) - 1
+    if not lifted:
+        home = piece if index is None else out.pieces[index]
+        home_maps, sparse = _maps(home["home"], box), _sparse_reduced(home, kept, scale)
     rate = box.rate if box.rate is not None else out.rate if out.solves < settings.decay_solves else STABILITY_RATE
     k = kept.size
     common = {"box": box, "rate": rate, "dampings": list(out.dampings), "piece": index, "coefficients": small,
@@ -217,12 +246,43 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
                 "h_corners": np.concatenate([_corner_indices(B.shape[:m]) + j * math.prod(B.shape[:m])
                                              for j, B in enumerate(control)]),
                 "s_corners": _corner_indices(substep.shape[:m]), "degree": [int(d) - 1 for d in grid]}
-    control = [bernstein_tensor(C, m) for C in small]
+    # the piece's polynomial re-expressed on the cell, its control points (verify.range_control: the
+    # plant factors' passes kept for a march along K_e); the polynomial itself is evaluated where it is
+    # needed at the images of the cell's points (_cell_values)
     grid = np.array(small[0].shape[:m])
+    vertices = np.concatenate([out.control.of(None if index is None else (index, j), C, home_maps)
+                               for j, C in enumerate(small)])
     corner = _corner_indices(tuple(grid))
     corners = np.concatenate([corner + j * math.prod(grid) for j in range(len(small))])
-    return {**common, "control": control, "vertices": np.concatenate([B.reshape(-1, k, k) for B in control]),
-            "corners": corners, "degree": [int(d) - 1 for d in grid]}
+    return {**common, "maps": home_maps, "sparse": sparse, "control": list(vertices.reshape(len(small), *grid, k, k)),
+            "vertices": vertices, "corners": corners, "degree": [int(d) - 1 for d in grid]}
+
+
+def _reduced(piece: dict, kept, scale) -> list[np.ndarray]:
+    """The piece's polynomial per damping on its kept states, balanced (computed once)."""
+    if "reduced" not in piece:
+        piece["reduced"] = [reduced(C, kept, scale) for C in piece["coefficients"]]
+    return piece["reduced"]
+
+
+def _sparse_reduced(piece: dict, kept, scale) -> list[SparsePolynomial]:
+    """:func:`_reduced`'s polynomials as their non-zero monomials (kept with the piece): what the
+    piece is at points, evaluated without the whole tensor."""
+    if "sparse" not in piece:
+        m = 1 + len(piece["home"].factors)
+        piece["sparse"] = [SparsePolynomial(C, m) for C in _reduced(piece, kept, scale)]
+    return piece["sparse"]
+
+
+def _cell_values(cell: dict, sigmas) -> list[np.ndarray]:
+    """The loop's A (in the cell's coordinates) at points ``sigmas`` of the cell, per damping: its
+    piece's polynomial at their images (a lifted cell's re-expressed stages at the points)."""
+    sigmas = np.atleast_2d(np.asarray(sigmas, dtype=float))
+    maps = cell.get("maps")
+    if maps is None:
+        return [_values(C, sigmas) for C in cell["coefficients"]]
+    at = np.array([a for a, _ in maps]) + np.array([b for _, b in maps]) * sigmas
+    return [polynomial.values(at) for polynomial in cell["sparse"]]
 
 
 def _corner_indices(grid) -> np.ndarray:

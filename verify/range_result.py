@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from fuzzimp.design.model.linear import LINEAR_STATES
+from fuzzimp.verify.range_control import ControlPoints
 from fuzzimp.verify.range_pieces import STABILITY_RATE, _axes, _piece_record, _plant_text
 from fuzzimp.verify.range_settings import DEFAULT_RANGE_SETTINGS, RangeCertificateSettings
 
@@ -41,6 +42,7 @@ class RangeCertificate:
     recent: dict = field(default_factory=dict, repr=False)  # piece index -> the last SDPs' P's (tried first)
     active: dict = field(default_factory=dict, repr=False)  # piece index -> control points of its last certified SDP
     failing: dict = field(default_factory=dict, repr=False)  # piece index -> where its last SDP's P failed most
+    control: ControlPoints = field(default_factory=ControlPoints, repr=False)  # the cells' control points, shared passes
     inherited: int = 0  # cells certified by a P of a neighbour or parent cell, without an SDP
     context: tuple = field(default=(), repr=False)  # (spec, structure) the cells are of
     progress: Any = field(default=None, repr=False)  # certify_range's progress callable

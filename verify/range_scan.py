@@ -23,7 +23,7 @@ from fuzzimp.certificate import polynomial_values
 from fuzzimp.design.model.linear import box_column, box_point, lifted_cell, spectral_radii, transition_matrices
 from fuzzimp.design.model.loop import PARAMETERS, loop_parameters
 from fuzzimp.design.spec import Spec
-from fuzzimp.verify.range_pieces import _values
+from fuzzimp.verify.range_pieces import _cell_values
 from fuzzimp.verify.range_result import RangeCertificate
 from fuzzimp.verify.range_settings import DEFAULT_RANGE_SETTINGS, RangeCertificateSettings
 
@@ -113,7 +113,7 @@ def _corner_sigmas(cell: dict) -> list[tuple[float, ...]]:
 
 def _cell_radii(cell: dict, sigmas) -> np.ndarray:
     """ρ of the loop's own matrices (not hull vertices) in the cell, shape (dampings, sigmas)."""
-    return np.array([spectral_radii(_values(C, np.array(sigmas))) for C in cell["coefficients"]])
+    return np.array([spectral_radii(values) for values in _cell_values(cell, sigmas)])
 
 
 def _unstable_point(cell: dict, sigmas, limit: float, radii: np.ndarray | None = None) -> dict | None:
@@ -150,7 +150,7 @@ def _diagnosed(cell: dict, note: str, out: RangeCertificate) -> dict:
         return record
     if len(cell["coefficients"]) == 2:  # a damping sequence that diverges: a switching counterexample
         centre = (0.0,) * m
-        ends = [_values(C, np.array([centre]))[0] for C in cell["coefficients"]]
+        ends = [values[0] for values in _cell_values(cell, [centre])]
         k = 0.5 * (box.a + box.b)
         for length in range(2, settings.switching_word + 1):
             for word in itertools.product((0, 1), repeat=length):

@@ -120,10 +120,25 @@ def _mul(a, b):
     if isinstance(a, np.ndarray) and isinstance(b, np.ndarray):
         if a.ndim == 1:
             return np.convolve(a, b)
-        from scipy.signal import convolve
-
-        return convolve(a, b, method="direct")  # the product's coefficients (the exact sums, rounded)
+        return _convolved(a, b)
     return a * b
+
+
+def _convolved(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The product of two coefficient tensors of the same number of axes: every product of a
+    non-zero coefficient of each added at the sum of their exponents (the exact sums, rounded),
+    one ``bincount`` (scipy.signal's ``convolve`` did the same at the cost of importing
+    scipy.signal, 1.5 s, into every process that proves a box)."""
+    shape = tuple(x + y - 1 for x, y in zip(a.shape, b.shape))
+    ia, ib = np.flatnonzero(a), np.flatnonzero(b)
+    if ia.size == 0 or ib.size == 0:
+        return np.zeros(shape)
+    # each non-zero's flat index in the product's layout: its exponents, strided as the product
+    flat_a = np.ravel_multi_index(np.unravel_index(ia, a.shape), shape)
+    flat_b = np.ravel_multi_index(np.unravel_index(ib, b.shape), shape)
+    where = (flat_a[:, None] + flat_b[None, :]).ravel()
+    terms = (a.ravel()[ia][:, None] * b.ravel()[ib][None, :]).ravel()
+    return np.bincount(where, weights=terms, minlength=math.prod(shape)).reshape(shape)
 
 
 _UNARY = {
