@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from fuzzimp.certificate_claims import (RANGE_TOL, Finding, _close, _damping_cover, _lyapunov, _matrix, _normalised,
-                                        _segment)
+from fuzzimp.certificate_claims import (RANGE_TOL, Finding, _close, _damping_cover, _lyapunov_stack, _matrix,
+                                        _normalised, _segment)
 from fuzzimp.certificate_loop import RECIPROCAL_FACTORS, SampledLoop
 from fuzzimp.certificate_pieces import _pieces
 from fuzzimp.certificate_polynomials import (LIFTED_INPUT, axis_map, bernstein_tensor, lifted_coordinates,
@@ -195,11 +195,15 @@ def _cell(k: int, cell: dict, expected_damping: tuple[float, float], pieces: lis
     if feeding:
         return [Finding(where, False, f"states {feeding} are left out of P but feed the loop (non-zero columns "
                                       "in the piece): the kept states' certificate says nothing then")], None
-    vertices = []
-    for b, C in zip(damping, polys):
-        control = bernstein_tensor(substituted(reduced(C, kept, scaling), maps), len(axes))
-        vertices += [(f"control point {j} at B = {b:.6g}", V) for j, V in enumerate(control.reshape(-1, m, m))]
-    out = _lyapunov(where, P, rho, margin, vertices, each=False) + [
+    stacks = [bernstein_tensor(substituted(reduced(C, kept, scaling), maps), len(axes)).reshape(-1, m, m)
+              for C in polys]
+    starts = np.cumsum([0] + [V.shape[0] for V in stacks])
+
+    def label(i: int) -> str:
+        j = int(np.searchsorted(starts, i, side="right")) - 1
+        return f"control point {i - int(starts[j])} at B = {damping[j]:.6g}"
+
+    out = _lyapunov_stack(where, P, rho, margin, np.concatenate(stacks), label) + [
         _damping_cover(where, [float(b) for b in cell["dampings"]], expected_damping)]
     return [piece_tie] + out, tuple(box)
 

@@ -147,20 +147,73 @@ def _lyapunov(where: str, P: np.ndarray, rho: float, margin: float, vertices: li
               each: bool = True) -> list[Finding]:
     """P > 0 and AᵀPA - ρ²P < 0 with the margin, at every (label, A) of ``vertices``: one finding
     per vertex (``each``) or one for them all, naming the worst."""
+    if not each:
+        stack = np.array([A for _, A in vertices])
+        return _lyapunov_stack(where, P, rho, margin, stack, lambda i: vertices[i][0])
     out, P, _ = _normalised(where, P, rho, margin)
     if P is None:
         return out
     stack = np.array([A for _, A in vertices])
     M = stack.transpose(0, 2, 1) @ (P @ stack) - rho * rho * P  # AᵀPA - ρ²P for all at once
     top = np.linalg.eigvalsh(0.5 * (M + M.transpose(0, 2, 1)))[:, -1]
-    tops = [(float(t), name) for t, (name, _) in zip(top, vertices)]
-    shown = tops if each else [max(tops)]
-    for top, name in shown:
-        ok = top < -margin
-        label = name if each else f"{len(tops)} vertices, the worst {name}"
-        out.append(Finding(where, ok, f"{label}: max eig(AᵀPA - rho² P) = {top:.4g} "
+    for t, (name, _) in zip(top.tolist(), vertices):
+        ok = t < -margin
+        out.append(Finding(where, ok, f"{name}: max eig(AᵀPA - rho² P) = {t:.4g} "
                                       f"{'<' if ok else 'is not <'} -margin {-margin:g}"))
     return out
+
+
+def _lyapunov_stack(where: str, P: np.ndarray, rho: float, margin: float, stack: np.ndarray, label) -> list[Finding]:
+    """:func:`_lyapunov` with one finding for a whole stack (n, m, m) of matrices, naming the worst
+    by ``label(index)``: its largest ``max eig(AᵀPA - ρ²P)`` (:func:`_largest_top`)."""
+    out, P, _ = _normalised(where, P, rho, margin)
+    if P is None:
+        return out
+    top, worst = _largest_top(stack, P, rho, margin)
+    ok = top < -margin
+    out.append(Finding(where, ok, f"{stack.shape[0]} vertices, the worst {label(worst)}: max eig(AᵀPA - rho² P) = "
+                                  f"{top:.4g} {'<' if ok else 'is not <'} -margin {-margin:g}"))
+    return out
+
+
+def _largest_top(stack: np.ndarray, P: np.ndarray, rho: float, margin: float) -> tuple[float, int]:
+    """The largest ``max eig(AᵀPA - ρ²P)`` over a stack of matrices and where it is: the
+    eigenvalues of the candidates only. A lower bound L comes from the eigenvalues of a sample of
+    the stack (every ``len // SAMPLE``-th matrix) and the largest diagonal entry of all (a lower
+    bound of each one's largest eigenvalue); every matrix whose ``(L - margin/1000) I - M`` has a
+    Cholesky factor has all its eigenvalues below L, hence below the largest, and is dropped (a
+    factorisation costs a seventh of the eigenvalues). The largest is then that of the rest
+    (the sample's best among them), exactly the maximum over the whole stack."""
+    n = stack.shape[0]
+    M = stack.transpose(0, 2, 1) @ (P @ stack) - rho * rho * P
+    M = 0.5 * (M + M.transpose(0, 2, 1))
+    sample = np.unique(np.concatenate([np.arange(0, n, max(1, n // SAMPLE)), [n - 1]]))
+    sampled = np.linalg.eigvalsh(M[sample])[:, -1]
+    low = max(float(np.max(sampled)), float(np.max(np.diagonal(M, axis1=1, axis2=2))))
+    shifted = (low - 1e-3 * margin) * np.eye(M.shape[-1]) - M
+    candidates = [int(sample[np.argmax(sampled)])] + np.flatnonzero(~_positive_definite(shifted)).tolist()
+    candidates = np.unique(np.array(candidates, dtype=int))
+    tops = np.linalg.eigvalsh(M[candidates])[:, -1]
+    k = int(np.argmax(tops))
+    return float(tops[k]), int(candidates[k])
+
+
+SAMPLE = 256  # matrices of a stack whose eigenvalues give _largest_top its first lower bound
+
+
+def _positive_definite(M: np.ndarray) -> np.ndarray:
+    """Whether each symmetric matrix of a stack (n, m, m) has a Cholesky factor (every pivot > 0),
+    column by column over the whole stack at once."""
+    n, m, _ = M.shape
+    L = np.zeros_like(M)
+    ok = np.ones(n, dtype=bool)
+    for j in range(m):
+        pivot = M[:, j, j] - np.einsum("ik,ik->i", L[:, j, :j], L[:, j, :j])
+        ok &= pivot > 0.0
+        L[:, j, j] = np.sqrt(np.where(pivot > 0.0, pivot, 1.0))
+        if j + 1 < m:
+            L[:, j + 1:, j] = (M[:, j + 1:, j] - np.einsum("irk,ik->ir", L[:, j + 1:, :j], L[:, j, :j])) / L[:, j, j, None]
+    return ok
 
 
 def _segment(loop: SampledLoop, whole: list, names: list, stage: str, where: str) -> Finding:

@@ -83,12 +83,17 @@ def bernstein_tensor(coefficients, variables: int) -> np.ndarray:
 
 def _along(T: np.ndarray, C: np.ndarray, axis: int) -> np.ndarray:
     """``T`` applied along ``axis`` of ``C`` (``out[..., k, ...] = Σ_j T[k, j] C[..., j, ...]``),
-    as one broadcast matrix product on C's own layout: a contiguous result, no axis moved and
-    copied back (the range certificate's tensors are ~10 MB, and each cell takes a dozen of these)."""
-    C = np.ascontiguousarray(C)
-    shape = C.shape
-    pre, post = math.prod(shape[:axis]), math.prod(shape[axis + 1:])
-    return np.matmul(T, C.reshape(pre, shape[axis], post)).reshape(shape[:axis] + (T.shape[0],) + shape[axis + 1:])
+    as whole-array scaled sums, one per non-zero of ``T``: no BLAS call, whose threads on a loaded
+    machine each wait for a core (a matrix product of the range certificate's ~10 MB tensors took
+    a hundred times its quiet time there)."""
+    C = np.asarray(C)
+    moved = np.moveaxis(C, axis, 0)
+    out = np.zeros((T.shape[0],) + moved.shape[1:])
+    for k in range(T.shape[0]):
+        for j in range(T.shape[1]):
+            if T[k, j] != 0.0:
+                out[k] += T[k, j] * moved[j]
+    return np.ascontiguousarray(np.moveaxis(out, 0, axis))
 
 
 def substituted(coefficients, maps: list[tuple[float, float]]) -> np.ndarray:
