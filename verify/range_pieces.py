@@ -392,17 +392,35 @@ def _all_hold(points: np.ndarray, P: np.ndarray, rho: float, margin: float, firs
 def _violations(points: np.ndarray, P: np.ndarray, rho: float, margin: float,
                 chunk: int = DEFAULT_RANGE_SETTINGS.hold_chunk) -> tuple[np.ndarray, np.ndarray]:
     """The control points where :func:`_all_hold`'s inequality fails (indices, ascending) and their
-    ``max eig(VᵀPV - ρ²P)``: the eigenvalues only of the batches whose factorisation fails (a P
-    of an SDP on a few points usually fails at a few)."""
+    ``max eig(VᵀPV - ρ²P)``: in each batch whose factorisation fails, the points whose own
+    factorisation fails (:func:`_factorable`, all of the batch's at once), and only their
+    eigenvalues (a P of an SDP on a few points usually fails at a few)."""
     bad, tops = [np.zeros(0, dtype=int)], [np.zeros(0)]
+    identity = margin * np.eye(P.shape[0])
     for index, V in _failing(points, P, rho, margin, chunk=chunk):
-        top = _tops(V, P, rho)
-        where = np.flatnonzero(~(top < -margin))
-        if where.size == 0:  # (the factorisation failed by a hair where the eigenvalues pass: still a failure)
-            where = np.array([int(np.argmax(top))])
+        M = rho * rho * P - V.transpose(0, 2, 1) @ (P @ V)
+        where = np.flatnonzero(~_factorable(0.5 * (M + M.transpose(0, 2, 1)) - identity))
+        if where.size == 0:  # (LAPACK's factorisation failed by a hair where this one passes: still a failure)
+            where = np.array([int(np.argmax(_tops(V, P, rho)))])
         bad.append(index[where])
-        tops.append(top[where])
+        tops.append(_tops(V[where], P, rho))
     return np.concatenate(bad), np.concatenate(tops)
+
+
+def _factorable(M: np.ndarray) -> np.ndarray:
+    """Whether each symmetric matrix of a stack (n, k, k) has a Cholesky factor (every pivot
+    positive): the factorisation column by column, over the whole stack at once."""
+    n, k, _ = M.shape
+    L = np.zeros_like(M)
+    ok = np.ones(n, dtype=bool)
+    for j in range(k):
+        row = L[:, j, :j]
+        pivot = M[:, j, j] - np.einsum("ik,ik->i", row, row)
+        ok &= pivot > 0.0
+        L[:, j, j] = np.sqrt(np.where(pivot > 0.0, pivot, 1.0))
+        if j + 1 < k:
+            L[:, j + 1:, j] = (M[:, j + 1:, j] - np.einsum("irk,ik->ir", L[:, j + 1:, :j], row)) / L[:, j, j, None]
+    return ok
 
 
 def _failing(points: np.ndarray, P: np.ndarray, rho: float, margin: float, first=None,
