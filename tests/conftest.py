@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import pytest
 
 from fuzzimp.design.spec import Spec
+
+# A first use builds each compiled loop once, optimised, in the run (design.simulation.native):
+# no background build outlives a test or races the next one's cache. The tiers' own tests
+# (tests/design/simulation/test_native_cache.py) turn them on in their children.
+os.environ["FIMP_BACKGROUND_BUILDS"] = "0"
 
 MODEL_RTOL = 1e-9  # model views (TF / state space / CasADi ODE) must agree to this
 CROSS_INTEGRATOR_RTOL = 1e-6  # RK4 at 1 ms against solve_ivp at rtol 1e-11

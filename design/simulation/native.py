@@ -45,6 +45,7 @@ import contextlib
 import ctypes
 import functools
 import hashlib
+import json
 import os
 import shutil
 import signal
@@ -72,6 +73,18 @@ __all__ = ["BACKENDS", "NativeRollout", "batch_threads", "cache_dir", "compile_l
 
 BACKENDS = ("auto", "compiled", "vm")
 CFLAGS = ("-std=c99", "-O3", "-fPIC", "-fno-semantic-interposition", "-shared")
+# A loop's first build: every unit at -O1 (the MATLAB-mode loop with its sensitivities, lanes
+# included, in ~8 s of CPU against ~14 s optimised; the same bits at any level, -std=c99 fusing
+# no multiply-add), while its optimised build (CFLAGS, LANE_CFLAGS) runs in the background for
+# the next run. False, or FIMP_BACKGROUND_BUILDS=0 in the environment (a CI job that must leave
+# no process behind; the test suite): every entry is built optimised, here, before it is used.
+QUICK_OPT = "-O1"
+BACKGROUND_BUILDS = True
+# Lines of lane units (about one an instruction) up to which the first build has lanes too. The
+# MATLAB-mode loop's 3,200 cost ~0.7 s of CPU at -O1 and make its 200-run sweep 4x faster; its
+# sensitivities' 14,800 cost ~5.6 s against ~3.8 s for their scalar units, and the search that
+# builds them rolls one run at a time: they come with the optimised build, for the next run.
+QUICK_LANE_LINES = 6_000
 _DRIVER = """
 #include <stdlib.h>
 #include <string.h>
@@ -517,7 +530,7 @@ _UNWRITABLE_SAID: list[str] = []
 
 
 def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, folder: Path, what: str,
-           private: bool = False) -> Path:
+           private: bool = False, reason: str = "first use") -> Path:
     """The entry ``key`` (translation units ``(source, flags)`` linked into one shared library),
     checked and opened in this process; compiled here when absent or bad, unless another process
     compiled it meanwhile. Returns the path opened.
@@ -558,7 +571,7 @@ def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, fo
                 _UNWRITABLE_SAID.append(str(folder))
                 notices.note(f"the cache folder {folder} is not writable ({exc.strerror or exc}); compiled loops "
                              f"are built in {where} for this process only")
-            return _build(units, key, compiler, where, what, private=True)
+            return _build(units, key, compiler, where, what, private=True, reason=reason)
         problem, copy = _verified_copy(library)  # again: another process may have built it meanwhile
         if not problem:
             try:
@@ -567,7 +580,7 @@ def _build(units: list[tuple[str, tuple[str, ...]]], key: str, compiler: str, fo
                 problem = str(exc)
         t0 = time.perf_counter()
         if problem == _ABSENT:
-            notices.progress(f"compiling {what} to C (first use; cached in {folder})")
+            notices.progress(f"compiling {what} to C ({reason}; cached in {folder})")
         try:
             so_file = _compile(units, key, compiler, tmp)
             found = _probe(so_file, key)
@@ -675,14 +688,168 @@ def _key(units: list[tuple[str, tuple[str, ...]]], compiler: str, version: str) 
     return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:32]
 
 
-def _entry(units: list[tuple[str, tuple[str, ...]]], what: str) -> Path:
+def _entry(units: list[tuple[str, tuple[str, ...]]], what: str, quick: list[Unit] | None = None) -> Path:
     """The library of ``units``, cached, checked and opened (:func:`_build`); OSError when
-    there is no compiler or the build fails."""
+    there is no compiler or the build fails.
+
+    On first use (no entry of ``units`` at all) the run does not wait for it: ``quick`` (default:
+    the same units at :data:`QUICK_OPT`; the same bits, built in a fraction of the time) is built
+    and opened instead, and ``units`` themselves are built in the background
+    (:func:`_start_background`), for the next run to open. An entry that is there but bad is
+    rebuilt here, as :func:`_build` says.
+    """
     found = _compiler(os.environ.get("CC"))
     if found is None:
         raise OSError("no C compiler found ($CC, cc or gcc)")
     compiler, version = found
-    return _build(units, _key(units, compiler, version), compiler, cache_dir() / "native", what)
+    folder = cache_dir() / "native"
+    key = _key(units, compiler, version)
+    quick = _quick(units) if quick is None else quick
+    if not _background_builds() or quick == units or _UNWRITABLE_SAID:
+        return _build(units, key, compiler, folder, what)
+    problem, _ = _verified_copy(folder / f"{key}.so")
+    if problem != _ABSENT and not (problem.startswith("it has no digest file") and _building(folder, key)):
+        return _build(units, key, compiler, folder, what)  # there (or bad: rebuilt here, said)
+    lanes = any(_is_lane_unit(flags) for _, flags in units)
+    first = ("" if not lanes or any(_is_lane_unit(flags) for _, flags in quick)
+             else ", one run at a time (its lockstep step comes with the optimised build)")
+    loaded = _build(quick, _key(quick, compiler, version), compiler, folder, what,
+                    reason=f"first use of this loop structure: at {QUICK_OPT} for this run{first}; the optimised "
+                           "build follows in the background, for the next run")
+    if not _UNWRITABLE_SAID:
+        _start_background(units, key, compiler, folder, what)
+    return loaded
+
+
+def _background_builds() -> bool:
+    """Whether a first use builds quick and leaves the optimised build to the background
+    (:data:`BACKGROUND_BUILDS`, and ``$FIMP_BACKGROUND_BUILDS`` is not ``0``)."""
+    return BACKGROUND_BUILDS and os.environ.get("FIMP_BACKGROUND_BUILDS", "1").strip() != "0"
+
+
+def _quick(units: list[Unit]) -> list[Unit]:
+    """``units`` at :data:`QUICK_OPT`."""
+    return [(source, tuple(QUICK_OPT if flag.startswith("-O") else flag for flag in flags)) for source, flags in units]
+
+
+def _building(folder: Path, key: str) -> bool:
+    """Whether a process holds the build lock of entry ``key`` now (it is being built)."""
+    try:
+        import fcntl
+    except ImportError:
+        return False
+    try:
+        with open(folder / ".locks" / key, "a") as handle:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                return True
+            fcntl.flock(handle, fcntl.LOCK_UN)
+    except OSError:
+        return False
+    return False
+
+
+_JOB = "job.json"
+
+
+def _start_background(units: list[Unit], key: str, compiler: str, folder: Path, what: str) -> None:
+    """Build entry ``key`` in a detached child process (at low priority; it outlives this one):
+    the units are written to a job folder in the cache and :func:`build_job` builds them there,
+    under the entry's lock, as :func:`_build` does (compiled privately, probed, renamed into place,
+    then its digest): killed or failed at any point, it leaves no library that loads. Nothing is
+    started where the entry is being built already, or where its last background build failed
+    (``<key>.failed`` says why; removing it allows another try)."""
+    _clear_dead_jobs(folder)
+    if not sys.executable or _building(folder, key) or (folder / f"{key}.failed").exists():
+        return
+    try:
+        job = Path(tempfile.mkdtemp(dir=folder, prefix=".job-"))
+        for k, (source, _) in enumerate(units):
+            (job / f"unit_{k}.c").write_text(source, encoding="utf-8")
+        (job / _JOB).write_text(json.dumps({"key": key, "compiler": compiler, "what": what,
+                                             "flags": [list(flags) for _, flags in units]}), encoding="utf-8")
+        builder = subprocess.Popen([sys.executable, "-c", _BACKGROUND, str(job)], stdin=subprocess.DEVNULL,
+                                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                                   close_fds=True)
+    except OSError as exc:  # the quick build serves this run; the next one tries again
+        notices.note(f"the optimised build of {what} could not be started in the background ({exc})")
+        return
+    _BACKGROUND_JOBS.append(job)
+    with contextlib.suppress(OSError):  # who builds it (the job may be done and gone already)
+        (job / "pid").write_text(f"{builder.pid}\n", encoding="ascii")
+
+
+def _clear_dead_jobs(folder: Path) -> None:
+    """Remove the job folders whose builder is gone (killed: a finished one removes its own), and
+    those that never got a builder (no pid after ten minutes)."""
+    for job in folder.glob(".job-*"):
+        try:
+            pid = int((job / "pid").read_text(encoding="ascii"))
+        except (OSError, ValueError):
+            with contextlib.suppress(OSError):
+                if time.time() - job.stat().st_mtime > 600:
+                    shutil.rmtree(job, True)
+            continue
+        if not _alive(pid):
+            shutil.rmtree(job, True)
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, killed and not yet reaped, does not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # alive (another user's): not ours to ask
+        return True
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text(encoding="ascii", errors="replace")
+    except OSError:
+        return True  # (no /proc here: taken as alive)
+    return stat.rsplit(")", 1)[-1].split()[:1] not in (["Z"], ["X"])
+
+
+_BACKGROUND_JOBS: list[Path] = []  # the job folders this process started (tests wait on them)
+_BACKGROUND = ("import os, sys\n"
+               "os.nice(19)\n"
+               "from fuzzimp.design.simulation.native import build_job\n"
+               "build_job(sys.argv[1])\n")
+
+
+def build_job(job: str | os.PathLike) -> None:
+    """Build the entry a background job folder (:func:`_start_background`) describes, then remove
+    the folder; a failure is written to ``<key>.failed`` beside the entry, never raised.
+
+    The key is computed again from the units: a job whose files do not make the entry it names
+    builds nothing.
+
+    Examples
+    --------
+    >>> build_job(tempfile.mkdtemp())  # no job there: nothing to build, the folder removed
+    """
+    job = Path(job)
+    try:
+        spec = json.loads((job / _JOB).read_text(encoding="utf-8"))
+        units = [((job / f"unit_{k}.c").read_text(encoding="utf-8"), tuple(flags))
+                 for k, flags in enumerate(spec["flags"])]
+    except (OSError, ValueError, KeyError, TypeError):
+        shutil.rmtree(job, True)
+        return
+    folder = job.parent
+    found = _compiler(spec["compiler"])
+    try:
+        if found is None or found[0] != spec["compiler"] or _key(units, *found) != spec["key"]:
+            raise OSError("the job's units do not make the entry it names")
+        with notices.reporting_to(lambda text: None):
+            _build(units, spec["key"], found[0], folder, spec["what"], private=True)
+    except OSError as exc:
+        try:
+            (folder / f"{spec['key']}.failed").write_text(f"{exc}\n", encoding="utf-8")
+        except OSError:
+            pass
+    finally:
+        shutil.rmtree(job, True)
 
 
 def _fallback(backend: str, exc: OSError) -> None:
@@ -733,8 +900,10 @@ def _loop_library(scalar: list[Unit], lane: list[Unit] | None, backend: str, wha
         raise SpecError("compute.backend", backend, "one of " + ", ".join(BACKENDS))
     found = _compiler(os.environ.get("CC"))
     if backend != "vm" and lane is not None and found is not None and _target_identity(found[0]) is not None:
+        lean = [("#define FIMP_NO_LANES\n" + scalar[0][0], scalar[0][1]), *scalar[1:]]
+        first = scalar + lane if sum(source.count("\n") for source, _ in lane) <= QUICK_LANE_LINES else lean
         try:
-            return _entry(scalar + lane, what)
+            return _entry(scalar + lane, what, _quick(first))
         except _LaneBuildFailed as exc:  # the scalar units compiled: they may build alone
             if not _LANES_SAID:
                 _LANES_SAID.append(str(exc))

@@ -21,12 +21,15 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
 
+from fuzzimp.design.simulation import native
+
 _CHILD = textwrap.dedent("""
-    import hashlib, sys
+    import hashlib, os, sys
     import casadi as ca
     import numpy as np
     from fuzzimp.design.simulation import native
@@ -68,6 +71,12 @@ if [ -n "$FIMP_TEST_CC_FAIL" ]; then
     if [ "$arg" = "-o" ]; then echo "the test made this compiler fail" >&2; exit 1; fi
   done
 fi
+for arg in "$@"; do  # the optimised (background) build's compiles only: fail, or hang until killed
+  if [ "$arg" = "-O3" ] || [ "$arg" = "-O2" ]; then
+    if [ -n "$FIMP_TEST_CC_FAIL_OPTIMISED" ]; then echo "the test made the optimised build fail" >&2; exit 1; fi
+    if [ -n "$FIMP_TEST_CC_HANG_OPTIMISED" ]; then exec sleep 600; fi
+  fi
+done
 exec {compiler} "$@"
 """
 
@@ -82,11 +91,14 @@ class Built:
 
 
 def _start(wrapper: Path, cache: Path, which: str = "a", backend: str = "auto", fail: bool = False,
-           drop_root: bool = False) -> subprocess.Popen:
+           drop_root: bool = False, **switches: str) -> subprocess.Popen:
     env = {**os.environ, "FIMP_CACHE_DIR": str(cache), "CC": str(wrapper)}
-    env.pop("FIMP_TEST_CC_FAIL", None)
+    for name in ("FIMP_TEST_CC_FAIL", "FIMP_TEST_CC_FAIL_OPTIMISED", "FIMP_TEST_CC_HANG_OPTIMISED"):
+        env.pop(name, None)
+    env["FIMP_BACKGROUND_BUILDS"] = switches.pop("background", "0")  # the tiers' own tests turn them on
     if fail:
         env["FIMP_TEST_CC_FAIL"] = "1"
+    env.update({f"FIMP_TEST_{name.upper()}": value for name, value in switches.items()})
     command = [sys.executable, "-c", _CHILD, which, backend]
     if drop_root:  # root writes through mode bits by CAP_DAC_OVERRIDE: without it, as its owner
         command = ["setpriv", "--bounding-set=-dac_override", *command]
@@ -291,7 +303,7 @@ def test_the_cache_truncated_while_a_run_has_the_library_mapped_is_no_sigbus(bui
         'else:\n    Y, _ = loop(z0, R)\n'
         '    for f in (Path(sys.argv[3]) / "native").glob("*.so"):\n'
         '        f.write_bytes(b"")  # the cache emptied under the mapped library\n'
-        '    Y, _ = loop(z0, R)').replace("import hashlib, sys", "import hashlib, sys\nfrom pathlib import Path")
+        '    Y, _ = loop(z0, R)').replace("import hashlib, os, sys", "import hashlib, os, sys\nfrom pathlib import Path")
     assert run_twice.count("loop(z0, R)") == 2  # (the edit took)
     script.write_text(run_twice)
     env = {**os.environ, "FIMP_CACHE_DIR": str(cache), "CC": str(built.wrapper)}
@@ -300,3 +312,84 @@ def test_the_cache_truncated_while_a_run_has_the_library_mapped_is_no_sigbus(bui
     code, out, err = _finish(child)
     assert not _crash(code, err), _crash(code, err)
     assert code == 0 and out == [built.a, built.clean], (code, out, err)
+
+
+# The tiers: a first use builds the loop at -O1 for the run and the optimised library in a
+# detached background process for the next run (native._entry). Their children run with
+# FIMP_BACKGROUND_BUILDS=1; every other test here builds the optimised entry alone, in the run.
+
+
+def _libraries(cache: Path) -> set[str]:
+    return {p.name for p in (cache / "native").glob("*.so")}
+
+
+def _jobs(cache: Path) -> list[Path]:
+    return list((cache / "native").glob(".job-*"))
+
+
+def _wait_for_jobs(cache: Path, timeout: float = 240.0) -> None:
+    deadline = time.monotonic() + timeout
+    while _jobs(cache) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _jobs(cache), f"the background build did not end in {timeout} s"
+
+
+def test_a_first_use_runs_on_a_quick_build_and_the_next_run_on_the_optimised_one_with_the_same_bits(built,
+                                                                                                   tmp_path):
+    cache = tmp_path / "cache"
+    code, out, err = _finish(_start(built.wrapper, cache, "a", "compiled", background="1"))
+    assert not _crash(code, err) and code == 0 and err == "", err
+    quick = out[0]
+    assert out[1] == built.clean and quick != built.a  # another entry (-O1), the optimised build's bits
+    _wait_for_jobs(cache)
+    assert _libraries(cache) == {quick, built.a}  # the optimised entry built in the background, as in the run
+    assert _digest_is_right(cache / "native" / built.a) and not list((cache / "native").glob("*.failed"))
+    code, out, err = _finish(_start(built.wrapper, cache, "a", "compiled", background="1"))
+    assert (code, out, err) == (0, [built.a, built.clean], ""), (code, out, err)
+    assert not _jobs(cache)  # nothing more to build
+
+
+def test_a_failed_background_build_leaves_no_library_that_loads_and_is_not_retried(built, tmp_path):
+    cache = tmp_path / "cache"
+    code, out, err = _finish(_start(built.wrapper, cache, "a", "compiled", background="1", cc_fail_optimised="1"))
+    assert not _crash(code, err) and code == 0 and out[1] == built.clean, err
+    quick = out[0]
+    _wait_for_jobs(cache)
+    assert _libraries(cache) == {quick}  # nothing under the optimised key
+    failed = (cache / "native" / f"{built.a[:-3]}.failed").read_text()
+    assert "the test made the optimised build fail" in failed
+    code, out, err = _finish(_start(built.wrapper, cache, "a", "compiled", background="1"))
+    assert (code, out, err) == (0, [quick, built.clean], ""), (code, out, err)
+    assert not _jobs(cache)  # not started again: the .failed record says why
+
+
+def test_an_interrupted_background_build_never_blocks_a_run_and_leaves_no_library_that_loads(built, tmp_path):
+    cache = tmp_path / "cache"
+    started = time.monotonic()
+    code, out, err = _finish(_start(built.wrapper, cache, "a", "compiled", background="1", cc_hang_optimised="1"))
+    assert not _crash(code, err) and code == 0 and out[1] == built.clean, err
+    quick = out[0]
+    (job,) = _jobs(cache)  # the background build, its compilers hanging
+    key = built.a[:-3]
+    deadline = time.monotonic() + 120
+    while not native._building(cache / "native", key) and time.monotonic() < deadline:
+        time.sleep(0.1)  # (until the builder holds the entry's lock)
+    assert native._building(cache / "native", key)
+    # a second run while it builds: the quick entry, nothing waits on the build's lock, nothing more started
+    code, out, err = _finish(_start(built.wrapper, cache, "a", "compiled", background="1"))
+    assert (code, out, err) == (0, [quick, built.clean], "") and _jobs(cache) == [job], (code, out, err)
+    assert time.monotonic() - started < 300  # far below the hanging compile's 600 s
+    builder = int((job / "pid").read_text())
+    os.killpg(builder, signal.SIGKILL)  # its session: the builder and the compilers it started
+    deadline = time.monotonic() + 30
+    while native._building(cache / "native", key) and time.monotonic() < deadline:
+        time.sleep(0.1)  # (a killed process's lock is released with its files)
+    assert _libraries(cache) == {quick}  # killed mid-build: no library under the optimised key
+    assert job.exists()  # the killed builder's job folder is left behind
+    # the next run clears it, starts the optimised build again and it completes: the same bits
+    code, out, err = _finish(_start(built.wrapper, cache, "a", "compiled", background="1"))
+    assert (code, out, err) == (0, [quick, built.clean], ""), (code, out, err)
+    assert job not in _jobs(cache)
+    _wait_for_jobs(cache)
+    code, out, err = _finish(_start(built.wrapper, cache, "a", "compiled", background="1"))
+    assert (code, out, err) == (0, [built.a, built.clean], ""), (code, out, err)
