@@ -26,6 +26,9 @@ ratio of median wall times (baseline / this: > 1 is a speed-up), each stage's ra
 and **whether every verdict value is unchanged** (each check's value, pass and the verdict's
 pass, baseline against this tree, with the largest relative difference of any value that moved).
 The machine (CPU model, cores, load average before and after) is written beside the results.
+A first use's optimised build, which this tree leaves to a background process
+(design.simulation.native), is waited for after each command, untimed (``background_build_s``):
+the next run starts on a quiet machine, and the warm cases time the optimised libraries.
 """
 
 from __future__ import annotations
@@ -102,7 +105,7 @@ def _run(tree: Path | None, argv: list[str], out: Path, cache: Path) -> dict:
     seconds = time.perf_counter() - t0
     if proc.returncode not in (0, 1):
         raise RuntimeError(f"{' '.join(argv)} failed ({proc.returncode}): {proc.stderr[-2000:]}")
-    row = {"seconds": seconds, "exit": proc.returncode}
+    row = {"seconds": seconds, "exit": proc.returncode, "background_build_s": _wait_for_background(cache)}
     verdict_file = out / "verdict.json"
     if verdict_file.is_file():
         verdict = json.loads(verdict_file.read_text())
@@ -110,6 +113,16 @@ def _run(tree: Path | None, argv: list[str], out: Path, cache: Path) -> dict:
         row["range_certificate"] = _range_evidence(verdict)
         row["values"] = _values(verdict)
     return row
+
+
+def _wait_for_background(cache: Path, timeout: float = 1800.0) -> float:
+    """Seconds (after the command ended) until the optimised builds a first use left to the
+    background are done (no job folder left in ``cache``): the next run starts on a machine as
+    quiet as this one did, and a warm cache is warm."""
+    t0 = time.perf_counter()
+    while list((cache / "native").glob(".job-*")) and time.perf_counter() - t0 < timeout:
+        time.sleep(0.5)
+    return time.perf_counter() - t0
 
 
 def _compare(a: dict, b: dict) -> dict:
