@@ -67,6 +67,7 @@ __all__ = [
     "INNER_LOOP_CASES",
     "InnerMargins",
     "inner_loop",
+    "inner_loop_realisation",
     "inner_margins",
 ]
 
@@ -516,6 +517,22 @@ def _inner_loop_functions(structure: LoopStructure) -> tuple[ca.Function, ca.Fun
 
 
 def inner_loop(spec: Spec, env_stiffness: float):
+    """:func:`inner_loop_realisation` as a ``control.StateSpace`` (python-control, for its tools).
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> loop = inner_loop(Spec(), 0.0)  # the seed's PID in free space
+    >>> loop.nstates, loop.dt
+    (6, 0.001)
+    """
+    import control
+
+    L = inner_loop_realisation(spec, env_stiffness)
+    return control.ss(L.A, L.B, L.C, L.D, L.dt)
+
+
+def inner_loop_realisation(spec: Spec, env_stiffness: float):
     """The inner position loop L(z) = −K(z) P(z), linearised from the graph itself.
 
     P(z) is :func:`~fuzzimp.design.model.loop.plant_step` (the RK4-integrated plant the
@@ -528,19 +545,21 @@ def inner_loop(spec: Spec, env_stiffness: float):
 
     Returns
     -------
-    control.StateSpace
+    design.model.margins.DiscreteLoop
         Discrete, sample time ``controller.sample_time``; the loop closes with negative feedback.
+        Its state is the plant's then the controller's kept states (the series connection
+        written out; tests/design/model/test_margins.py holds it to python-control's).
 
     Examples
     --------
     >>> from fuzzimp.design.spec import Spec
-    >>> loop = inner_loop(Spec(), 0.0)  # the seed's PID in free space
-    >>> loop.nstates, loop.dt
-    (6, 0.001)
+    >>> loop = inner_loop_realisation(Spec(), 0.0)  # the seed's PID in free space
+    >>> loop.A.shape, loop.dt
+    ((6, 6), 0.001)
     >>> round(inner_margins(Spec()).phase_margin_deg["free space"], 1)
     39.6
     """
-    import control
+    from fuzzimp.design.model.margins import DiscreteLoop
 
     structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=max(env_stiffness, 0.0))
     plant_jac, ctrl_jac = _inner_loop_functions(structure)
@@ -559,10 +578,13 @@ def inner_loop(spec: Spec, env_stiffness: float):
     rows = MEASUREMENTS.indices(_MEASURED)
     B_c, D_c = B_c[:, rows], D_c[:, rows]
     keep = _structural_minimal(A_c, B_c, C_c)
-    h = spec.controller.sample_time
-    plant = control.ss(A_p, B_p, np.eye(3)[STATES.indices(_MEASURED)], np.zeros((2, 1)), h)
-    controller = control.ss(A_c[np.ix_(keep, keep)], B_c[keep], C_c[:, keep], D_c, h)
-    return -controller * plant
+    C_p = np.eye(3)[STATES.indices(_MEASURED)]
+    A_k, B_k, C_k = A_c[np.ix_(keep, keep)], B_c[keep], C_c[:, keep]
+    n_p, n_k = A_p.shape[0], A_k.shape[0]
+    A = np.block([[A_p, np.zeros((n_p, n_k))], [B_k @ C_p, A_k]])  # the plant's measurements drive K
+    B = np.vstack([B_p, np.zeros((n_k, 1))])
+    C = -np.hstack([D_c @ C_p, C_k])  # L = -K P: the command K makes, fed back with negative sign
+    return DiscreteLoop(A, B, C, np.zeros((1, 1)), spec.controller.sample_time)
 
 
 def _structural_minimal(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -623,7 +645,7 @@ def inner_margins(spec: Spec) -> InnerMargins:
     omega = np.logspace(-2, math.log10(math.pi / h * 0.999), BODE_POINTS)
 
     def margins(k: float):
-        loop = inner_loop(spec, k)
+        loop = inner_loop_realisation(spec, k)
         gm, phase = loop_margins(loop)
         gm = 20 * math.log10(gm) if np.isfinite(gm) and gm > 0 else math.inf
         return loop, gm, float(phase) if np.isfinite(phase) else math.inf

@@ -36,10 +36,11 @@ Examples
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["GRID_POINTS", "LOWEST_FREQUENCY", "loop_crossings", "loop_margins"]
+__all__ = ["GRID_POINTS", "LOWEST_FREQUENCY", "DiscreteLoop", "loop_crossings", "loop_margins"]
 
 GRID_POINTS = 4000  # log-spaced frequencies from LOWEST_FREQUENCY to just below Nyquist
 LOWEST_FREQUENCY = 1e-4  # rad/s: far below any crossing of an axis loop sampled at ms
@@ -81,6 +82,44 @@ class _Realisation:
         return complex((self.C @ np.linalg.solve(z * np.eye(n) - self.A, self.B))[0, 0] + self.D)
 
 
+@dataclass(frozen=True, eq=False)
+class DiscreteLoop:
+    """A discrete SISO loop's realisation ``x+ = A x + B u, y = C x + D u`` with sample time
+    ``dt``: what :func:`loop_margins` reads of a ``control.StateSpace``, without python-control
+    (whose import costs a verification about 2 s). Called at ``z``, it is L(z).
+
+    Examples
+    --------
+    >>> loop = DiscreteLoop(np.array([[0.5]]), np.array([[1.0]]), np.array([[0.5]]), np.zeros((1, 1)), 0.001)
+    >>> complex(loop(np.array([1.0]))[0])  # 0.5 / (z - 0.5) at z = 1
+    (1+0j)
+    >>> loop_margins(loop)
+    (inf, inf)
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    dt: float
+
+    @property
+    def ninputs(self) -> int:
+        return int(np.shape(self.B)[1])
+
+    @property
+    def noutputs(self) -> int:
+        return int(np.shape(self.C)[0])
+
+    def isdtime(self, strict: bool = False) -> bool:
+        return bool(self.dt) and self.dt > 0
+
+    def __call__(self, z) -> np.ndarray:
+        D = float(np.asarray(self.D).ravel()[0])
+        return _Realisation(np.asarray(self.A, float), np.asarray(self.B, float), np.asarray(self.C, float),
+                            D).many(np.atleast_1d(np.asarray(z, dtype=complex)))
+
+
 def _crossings(f, omega: np.ndarray, values: np.ndarray, keep: np.ndarray | None = None) -> np.ndarray:
     """Roots of ``f`` bracketed by sign changes of ``values`` (f on ``omega``; only the brackets
     whose left end ``keep`` allows), refined by Brent's method."""
@@ -95,7 +134,7 @@ def _crossings(f, omega: np.ndarray, values: np.ndarray, keep: np.ndarray | None
 
 def loop_crossings(loop) -> tuple[np.ndarray, np.ndarray]:
     """(phase-crossing frequencies, gain-crossing frequencies) [rad/s] of a discrete SISO
-    ``control.StateSpace`` loop: where L crosses the negative real axis, and where |L| = 1."""
+    ``control.StateSpace`` loop (or :class:`DiscreteLoop`): where L crosses the negative real axis, and where |L| = 1."""
     if not loop.isdtime(strict=True):
         raise ValueError("loop_margins takes a discrete-time loop (its sample time is not set)")
     if loop.ninputs != 1 or loop.noutputs != 1:
@@ -120,7 +159,7 @@ def loop_crossings(loop) -> tuple[np.ndarray, np.ndarray]:
 
 def loop_margins(loop) -> tuple[float, float]:
     """(gain margin as a ratio, phase margin in degrees) of a discrete SISO ``control.StateSpace``
-    loop closed with negative feedback; ``inf`` where it never crosses (module docstring)."""
+    (or :class:`DiscreteLoop`) loop closed with negative feedback; ``inf`` where it never crosses (module docstring)."""
     w180, wc = loop_crossings(loop)
     A, B, C = (np.asarray(M, dtype=float) for M in (loop.A, loop.B, loop.C))
     realisation = _Realisation(A, B, C, float(np.asarray(loop.D).ravel()[0]))
