@@ -19,8 +19,9 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from baseline_tree import baseline_package, run_command
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "commands.json"
@@ -31,16 +32,8 @@ COMMANDS = {
 
 
 def _run(tree: Path | None, argv: list[str], out: Path) -> dict:
-    env = dict(os.environ)
-    if tree is not None:
-        env["PYTHONPATH"] = str(tree)
-    command = [sys.executable, "-m", "fuzzimp.cli", *argv, "--out", str(out)]
-    t0 = time.perf_counter()
-    proc = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=3600)
-    seconds = time.perf_counter() - t0
-    if proc.returncode not in (0, 1):
-        raise RuntimeError(f"{' '.join(argv)} failed ({proc.returncode}): {proc.stderr[-2000:]}")
-    row = {"seconds": seconds, "exit": proc.returncode}
+    seconds, code = run_command(tree, argv, out)
+    row = {"seconds": seconds, "exit": code}
     verdict = out / "verdict.json"
     if verdict.is_file():
         row["stages_s"] = json.loads(verdict.read_text())["provenance"].get("timings_s", {})
@@ -52,32 +45,24 @@ def main(argv: list[str]) -> int:
     repeats = int(argv[argv.index("--repeats") + 1]) if "--repeats" in argv else 3
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                           text=True).stdout.strip()
-    with tempfile.TemporaryDirectory() as scratch:
+    with tempfile.TemporaryDirectory() as scratch, baseline_package(baseline, Path(scratch)) as package_root:
         work = Path(scratch)
-        checkout = work / "baseline"
-        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(checkout), baseline], cwd=ROOT, check=True)
-        package_root = work / "pkg"
-        package_root.mkdir()
-        (package_root / "fuzzimp").symlink_to(checkout)
-        try:
-            results = {}
-            only = argv[argv.index("--only") + 1] if "--only" in argv else None
-            for name, command in COMMANDS.items():
-                if only is not None and name != only:
-                    continue
-                for tree in (package_root, None):  # warm the compile cache of both
-                    _run(tree, command, work / "warm")
-                runs = {"baseline": [], "this": []}
-                for k in range(repeats):
-                    for label, tree in (("baseline", package_root), ("this", None)):
-                        runs[label].append(_run(tree, command, work / f"{label}-{k}"))
-                medians = {label: statistics.median(r["seconds"] for r in rows) for label, rows in runs.items()}
-                results[name] = {"command": "fimp " + " ".join(command), "runs": runs, "median_s": medians,
-                                 "ratio_this_over_baseline": medians["this"] / medians["baseline"]}
-                print(f"{name}: baseline {medians['baseline']:.1f} s, this {medians['this']:.1f} s, "
-                      f"ratio {results[name]['ratio_this_over_baseline']:.2f}", flush=True)
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(checkout)], cwd=ROOT, check=False)
+        results = {}
+        only = argv[argv.index("--only") + 1] if "--only" in argv else None
+        for name, command in COMMANDS.items():
+            if only is not None and name != only:
+                continue
+            for tree in (package_root, None):  # warm the compile cache of both
+                _run(tree, command, work / "warm")
+            runs = {"baseline": [], "this": []}
+            for k in range(repeats):
+                for label, tree in (("baseline", package_root), ("this", None)):
+                    runs[label].append(_run(tree, command, work / f"{label}-{k}"))
+            medians = {label: statistics.median(r["seconds"] for r in rows) for label, rows in runs.items()}
+            results[name] = {"command": "fimp " + " ".join(command), "runs": runs, "median_s": medians,
+                             "ratio_this_over_baseline": medians["this"] / medians["baseline"]}
+            print(f"{name}: baseline {medians['baseline']:.1f} s, this {medians['this']:.1f} s, "
+                  f"ratio {results[name]['ratio_this_over_baseline']:.2f}", flush=True)
     record = {"command": "benchmarks/bench_commands.py " + " ".join(argv), "baseline": baseline, "this": head,
               "machine": f"{os.cpu_count()} cores", "repeats": repeats, "results": results}
     RESULTS.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")

@@ -25,8 +25,9 @@ import subprocess
 import sys
 import tempfile
 import textwrap
-import time
 from pathlib import Path
+
+from baseline_tree import baseline_package, wait_for_background
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "first_compile.json"
@@ -87,13 +88,6 @@ def _child(tree: Path | None, mode: str, cache: Path, spec: str, design: str) ->
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
-def _wait_for_background(cache: Path, timeout: float = 900.0) -> float:
-    """Seconds until no background job folder is left in ``cache`` (this tree's optimised build)."""
-    t0 = time.perf_counter()
-    while list((cache / "native").glob(".job-*")) and time.perf_counter() - t0 < timeout:
-        time.sleep(0.5)
-    return time.perf_counter() - t0
-
 
 def main(argv: list[str]) -> int:
     baseline = argv[argv.index("--baseline") + 1] if "--baseline" in argv else "b106cff"
@@ -102,29 +96,21 @@ def main(argv: list[str]) -> int:
     design = argv[argv.index("--design") + 1] if "--design" in argv else "specs/fuzzy.design.json"
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                           text=True).stdout.strip()
-    with tempfile.TemporaryDirectory() as scratch:
+    with tempfile.TemporaryDirectory() as scratch, baseline_package(baseline, Path(scratch)) as package_root:
         work = Path(scratch)
-        checkout = work / "baseline"
-        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(checkout), baseline], cwd=ROOT, check=True)
-        package_root = work / "pkg"
-        package_root.mkdir()
-        (package_root / "fuzzimp").symlink_to(checkout)
         trees = (("baseline", package_root), ("this", None))
-        try:
-            cold = {"baseline": [], "this": []}
-            caches = {}
-            for k in range(repeats):
-                for label, tree in trees if k % 2 == 0 else trees[::-1]:
-                    caches[label] = work / f"cache-{label}-{k}"
-                    row = _child(tree, "cold", caches[label], spec, design)
-                    if label == "this":  # the next cold run starts on a quiet machine, as this one did
-                        row["background_s"] = _wait_for_background(caches[label])
-                    cold[label].append(row)
-                    print(f"cold {label}: {row['seconds']:.1f} s, compilers {row['compiler_cpu_s']:.1f} s CPU, "
-                          f"load {row['load']:.1f}", flush=True)
-            warm = {label: _child(tree, "warm", caches[label], spec, design) for label, tree in trees}
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(checkout)], cwd=ROOT, check=False)
+        cold = {"baseline": [], "this": []}
+        caches = {}
+        for k in range(repeats):
+            for label, tree in trees if k % 2 == 0 else trees[::-1]:
+                caches[label] = work / f"cache-{label}-{k}"
+                row = _child(tree, "cold", caches[label], spec, design)
+                if label == "this":  # the next cold run starts on a quiet machine, as this one did
+                    row["background_s"] = wait_for_background(caches[label])
+                cold[label].append(row)
+                print(f"cold {label}: {row['seconds']:.1f} s, compilers {row['compiler_cpu_s']:.1f} s CPU, "
+                      f"load {row['load']:.1f}", flush=True)
+        warm = {label: _child(tree, "warm", caches[label], spec, design) for label, tree in trees}
     median = {label: {key: statistics.median(row[key] for row in rows) for key in ("seconds", "compiler_cpu_s")}
               for label, rows in cold.items()}
     ratios = {f"first compile {key}, baseline / this": median["baseline"][key] / median["this"][key]

@@ -45,6 +45,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from baseline_tree import baseline_package, run_command, wait_for_background
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results" / "verify.json"
 BASELINE = "b106cff"  # main when issue 38 ("Verification in seconds") started
@@ -94,18 +96,8 @@ def _range_evidence(verdict: dict) -> dict:
 
 
 def _run(tree: Path | None, argv: list[str], out: Path, cache: Path) -> dict:
-    env = dict(os.environ, FIMP_CACHE_DIR=str(cache))
-    if tree is not None:
-        env["PYTHONPATH"] = str(tree)
-    else:
-        env.pop("PYTHONPATH", None)
-    command = [sys.executable, "-m", "fuzzimp.cli", *argv, "--out", str(out)]
-    t0 = time.perf_counter()
-    proc = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=7200)
-    seconds = time.perf_counter() - t0
-    if proc.returncode not in (0, 1):
-        raise RuntimeError(f"{' '.join(argv)} failed ({proc.returncode}): {proc.stderr[-2000:]}")
-    row = {"seconds": seconds, "exit": proc.returncode, "background_build_s": _wait_for_background(cache)}
+    seconds, code = run_command(tree, argv, out, dict(os.environ, FIMP_CACHE_DIR=str(cache)))
+    row = {"seconds": seconds, "exit": code, "background_build_s": wait_for_background(cache)}
     verdict_file = out / "verdict.json"
     if verdict_file.is_file():
         verdict = json.loads(verdict_file.read_text())
@@ -114,15 +106,6 @@ def _run(tree: Path | None, argv: list[str], out: Path, cache: Path) -> dict:
         row["values"] = _values(verdict)
     return row
 
-
-def _wait_for_background(cache: Path, timeout: float = 1800.0) -> float:
-    """Seconds (after the command ended) until the optimised builds a first use left to the
-    background are done (no job folder left in ``cache``): the next run starts on a machine as
-    quiet as this one did, and a warm cache is warm."""
-    t0 = time.perf_counter()
-    while list((cache / "native").glob(".job-*")) and time.perf_counter() - t0 < timeout:
-        time.sleep(0.5)
-    return time.perf_counter() - t0
 
 
 def _compare(a: dict, b: dict) -> dict:
@@ -169,53 +152,46 @@ def compare(argv: list[str]) -> int:
                                 capture_output=True, text=True).stdout.strip())
     load_before = os.getloadavg()
     results = {}
-    with tempfile.TemporaryDirectory(prefix="fimp-bench-verify-") as scratch:
+    with tempfile.TemporaryDirectory(prefix="fimp-bench-verify-") as scratch, \
+            baseline_package(baseline, Path(scratch)) as package_root:
         work = Path(scratch)
-        checkout = work / "baseline"
-        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(checkout), baseline], cwd=ROOT, check=True)
-        package_root = work / "pkg"
-        package_root.mkdir()
-        (package_root / "fuzzimp").symlink_to(checkout)
         trees = {"baseline": package_root, "this": None}
         warm = {label: work / f"cache-{label}" for label in trees}
-        try:
-            for name, (command, cold) in CASES.items():
-                if only and name not in only:
-                    continue
-                if not cold:  # fill each tree's own cache once, untimed
-                    for label, tree in trees.items():
-                        _run(tree, command, work / f"warm-{label}", warm[label])
-                runs = {label: [] for label in trees}
-                for k in range(repeats):
-                    for label, tree in trees.items():
-                        cache = work / f"cold-{label}-{name.replace('/', '-').replace(' ', '-')}-{k}" if cold \
-                            else warm[label]
-                        runs[label].append(_run(tree, command, work / f"{label}-{k}", cache))
-                medians = {label: statistics.median(r["seconds"] for r in rows) for label, rows in runs.items()}
-                stages = {label: _median_stages(rows) for label, rows in runs.items()}
-                per_cell = {label: statistics.median(r["range_certificate"]["seconds_per_cell"] for r in rows)
-                            if all((r.get("range_certificate") or {}).get("seconds_per_cell") for r in rows) else None
-                            for label, rows in runs.items()}
-                values = [_compare(a.get("values", {}), b.get("values", {}))
-                          for a in runs["baseline"] for b in runs["this"]]
-                results[name] = {
-                    "command": "fimp " + " ".join(command) + (" (empty FIMP_CACHE_DIR)" if cold else " (warm cache)"),
-                    "runs": runs, "median_s": medians,
-                    "speedup_baseline_over_this": medians["baseline"] / medians["this"],
-                    "stage_median_s": stages,
-                    "stage_speedup": {n: _ratio(stages["baseline"].get(n), stages["this"].get(n))
-                                      for n in stages["this"]},
-                    "range_certificate_seconds_per_cell": per_cell,
-                    "range_certificate_per_cell_speedup": _ratio(per_cell["baseline"], per_cell["this"]),
-                    "values": values[0] if all(v == values[0] for v in values) else {"differ_between_runs": values},
-                }
-                v = results[name]["values"]
-                print(f"{name}: baseline {medians['baseline']:.1f} s, this {medians['this']:.1f} s, "
-                      f"speed-up {results[name]['speedup_baseline_over_this']:.2f}x; values "
-                      f"{'unchanged' if v.get('unchanged') else 'MOVED: ' + ', '.join(v.get('moved', {}) or ['(differ)'])}",
-                      flush=True)
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(checkout)], cwd=ROOT, check=False)
+        for name, (command, cold) in CASES.items():
+            if only and name not in only:
+                continue
+            if not cold:  # fill each tree's own cache once, untimed
+                for label, tree in trees.items():
+                    _run(tree, command, work / f"warm-{label}", warm[label])
+            runs = {label: [] for label in trees}
+            for k in range(repeats):
+                for label, tree in trees.items():
+                    cache = work / f"cold-{label}-{name.replace('/', '-').replace(' ', '-')}-{k}" if cold \
+                        else warm[label]
+                    runs[label].append(_run(tree, command, work / f"{label}-{k}", cache))
+            medians = {label: statistics.median(r["seconds"] for r in rows) for label, rows in runs.items()}
+            stages = {label: _median_stages(rows) for label, rows in runs.items()}
+            per_cell = {label: statistics.median(r["range_certificate"]["seconds_per_cell"] for r in rows)
+                        if all((r.get("range_certificate") or {}).get("seconds_per_cell") for r in rows) else None
+                        for label, rows in runs.items()}
+            values = [_compare(a.get("values", {}), b.get("values", {}))
+                      for a in runs["baseline"] for b in runs["this"]]
+            results[name] = {
+                "command": "fimp " + " ".join(command) + (" (empty FIMP_CACHE_DIR)" if cold else " (warm cache)"),
+                "runs": runs, "median_s": medians,
+                "speedup_baseline_over_this": medians["baseline"] / medians["this"],
+                "stage_median_s": stages,
+                "stage_speedup": {n: _ratio(stages["baseline"].get(n), stages["this"].get(n))
+                                  for n in stages["this"]},
+                "range_certificate_seconds_per_cell": per_cell,
+                "range_certificate_per_cell_speedup": _ratio(per_cell["baseline"], per_cell["this"]),
+                "values": values[0] if all(v == values[0] for v in values) else {"differ_between_runs": values},
+            }
+            v = results[name]["values"]
+            print(f"{name}: baseline {medians['baseline']:.1f} s, this {medians['this']:.1f} s, "
+                  f"speed-up {results[name]['speedup_baseline_over_this']:.2f}x; values "
+                  f"{'unchanged' if v.get('unchanged') else 'MOVED: ' + ', '.join(v.get('moved', {}) or ['(differ)'])}",
+                  flush=True)
     record = {"command": "benchmarks/bench_verify.py " + " ".join(argv), "baseline": baseline,
               "this": head + (" (with uncommitted changes)" if dirty else ""), "repeats": repeats,
               "machine": _machine(), "load_average_before": load_before, "load_average_after": os.getloadavg(),
