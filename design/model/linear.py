@@ -561,6 +561,18 @@ def inner_loop_realisation(spec: Spec, env_stiffness: float):
     """
     from fuzzimp.design.model.margins import DiscreteLoop
 
+    (A_p, B_p, C_p), (A_k, B_k, C_k, D_c) = _inner_loop_parts(spec, env_stiffness)
+    n_p, n_k = A_p.shape[0], A_k.shape[0]
+    A = np.block([[A_p, np.zeros((n_p, n_k))], [B_k @ C_p, A_k]])  # the plant's measurements drive K
+    B = np.vstack([B_p, np.zeros((n_k, 1))])
+    C = -np.hstack([D_c @ C_p, C_k])  # L = -K P: the command K makes, fed back with negative sign
+    return DiscreteLoop(A, B, C, np.zeros((1, 1)), spec.controller.sample_time)
+
+
+def _inner_loop_parts(spec: Spec, env_stiffness: float):
+    """((A_p, B_p, C_p), (A_k, B_k, C_k, D_k)): the plant step from the command to the encoder's
+    position and speed, and the controller's position path in its kept states
+    (:func:`_structural_minimal`), linearised at :func:`inner_loop_realisation`'s operating point."""
     structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=max(env_stiffness, 0.0))
     plant_jac, ctrl_jac = _inner_loop_functions(structure)
     p = loop_parameters(spec).copy()
@@ -579,12 +591,7 @@ def inner_loop_realisation(spec: Spec, env_stiffness: float):
     B_c, D_c = B_c[:, rows], D_c[:, rows]
     keep = _structural_minimal(A_c, B_c, C_c)
     C_p = np.eye(3)[STATES.indices(_MEASURED)]
-    A_k, B_k, C_k = A_c[np.ix_(keep, keep)], B_c[keep], C_c[:, keep]
-    n_p, n_k = A_p.shape[0], A_k.shape[0]
-    A = np.block([[A_p, np.zeros((n_p, n_k))], [B_k @ C_p, A_k]])  # the plant's measurements drive K
-    B = np.vstack([B_p, np.zeros((n_k, 1))])
-    C = -np.hstack([D_c @ C_p, C_k])  # L = -K P: the command K makes, fed back with negative sign
-    return DiscreteLoop(A, B, C, np.zeros((1, 1)), spec.controller.sample_time)
+    return (A_p, B_p, C_p), (A_c[np.ix_(keep, keep)], B_c[keep], C_c[:, keep], D_c)
 
 
 def _structural_minimal(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> np.ndarray:

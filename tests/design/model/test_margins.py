@@ -143,3 +143,23 @@ def test_every_shipped_inner_loop_has_python_controls_margins_where_its_spline_i
             assert not math.isfinite(b) or _exactly_off(loop, [frequency], on_axis), (a, b, frequency)
     if "direct" in str(spec_file):
         assert disagree  # the resonant loop is where the spline fails: else this test tests nothing
+
+
+@pytest.mark.parametrize("spec_file, design_file", SHIPPED)
+def test_the_written_out_series_connection_is_python_controls(spec_file, design_file):
+    """inner_loop_realisation writes L = -K P out as one realisation; python-control's own series
+    connection of the same two parts (``-K * P``) has the same frequency response, to rounding,
+    free and pressing across the range (a sign, a missing feedthrough or a swapped block would
+    show here by orders of magnitude)."""
+    from fuzzimp.design.model.linear import _inner_loop_parts, inner_loop_realisation
+
+    spec = load_spec(spec_file)
+    if design_file is not None:
+        spec = apply_design(spec, read_design(design_file)["parameters"])
+    h = spec.controller.sample_time
+    z = np.exp(1j * np.geomspace(1e-2, math.pi / h * 0.999, 400) * h)
+    for k in (0.0, *stiffness_grid(spec, 5).tolist()):
+        (A_p, B_p, C_p), (A_k, B_k, C_k, D_k) = _inner_loop_parts(spec, float(k))
+        peer = -control.ss(A_k, B_k, C_k, D_k, h) * control.ss(A_p, B_p, C_p, np.zeros((C_p.shape[0], 1)), h)
+        ours = inner_loop_realisation(spec, float(k))
+        np.testing.assert_allclose(ours(z), np.asarray(peer(z)).ravel(), rtol=1e-9, atol=1e-12)
