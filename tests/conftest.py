@@ -13,6 +13,11 @@ from fuzzimp.design.spec import Spec
 # no background build outlives a test or races the next one's cache. The tiers' own tests
 # (tests/design/simulation/test_native_cache.py) turn them on in their children.
 os.environ["FIMP_BACKGROUND_BUILDS"] = "0"
+# The suite's compiled loops and range-certificate hints live in a cache of its own, shared by
+# its workers and runs, never the user's: a hint left by a test under changed settings or constants
+# is not replayed by the user's next verify, which would then refine its certificate from scratch.
+os.environ["FIMP_CACHE_DIR"] = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"),
+                                            "fuzzimp-tests")
 
 MODEL_RTOL = 1e-9  # model views (TF / state space / CasADi ODE) must agree to this
 CROSS_INTEGRATOR_RTOL = 1e-6  # RK4 at 1 ms against solve_ivp at rtol 1e-11
