@@ -135,14 +135,22 @@ def _crossings(f, omega: np.ndarray, values: np.ndarray, keep: np.ndarray | None
 def loop_crossings(loop) -> tuple[np.ndarray, np.ndarray]:
     """(phase-crossing frequencies, gain-crossing frequencies) [rad/s] of a discrete SISO
     ``control.StateSpace`` loop (or :class:`DiscreteLoop`): where L crosses the negative real axis, and where |L| = 1."""
+    return _crossings_of(*_realised(loop))
+
+
+def _realised(loop) -> tuple[_Realisation, float]:
+    """``loop``'s :class:`_Realisation` and sample time, once it is checked discrete and SISO."""
     if not loop.isdtime(strict=True):
         raise ValueError("loop_margins takes a discrete-time loop (its sample time is not set)")
     if loop.ninputs != 1 or loop.noutputs != 1:
         raise ValueError(f"loop_margins takes a SISO loop, not {loop.noutputs} x {loop.ninputs}")
     A, B, C = (np.asarray(M, dtype=float) for M in (loop.A, loop.B, loop.C))
-    D, h = float(np.asarray(loop.D).ravel()[0]), float(loop.dt)
+    return _Realisation(A, B, C, float(np.asarray(loop.D).ravel()[0])), float(loop.dt)
+
+
+def _crossings_of(realisation: _Realisation, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`loop_crossings` of a realisation sampled at ``h``."""
     omega = np.geomspace(LOWEST_FREQUENCY, math.pi / h * _NYQUIST_FRACTION, GRID_POINTS)
-    realisation = _Realisation(A, B, C, D)
     L = realisation.many(np.exp(1j * omega * h))
 
     def at(w: float) -> complex:
@@ -160,10 +168,8 @@ def loop_crossings(loop) -> tuple[np.ndarray, np.ndarray]:
 def loop_margins(loop) -> tuple[float, float]:
     """(gain margin as a ratio, phase margin in degrees) of a discrete SISO ``control.StateSpace``
     (or :class:`DiscreteLoop`) loop closed with negative feedback; ``inf`` where it never crosses (module docstring)."""
-    w180, wc = loop_crossings(loop)
-    A, B, C = (np.asarray(M, dtype=float) for M in (loop.A, loop.B, loop.C))
-    realisation = _Realisation(A, B, C, float(np.asarray(loop.D).ravel()[0]))
-    h = float(loop.dt)
+    realisation, h = _realised(loop)  # (one eigendecomposition for the crossings and the margins)
+    w180, wc = _crossings_of(realisation, h)
     with np.errstate(divide="ignore"):
         gains = np.array([1.0 / abs(realisation.one(np.exp(1j * w * h))) for w in w180])
     finite = gains[np.isfinite(gains)]
