@@ -900,8 +900,8 @@ def _loop_library(scalar: list[Unit], lane: list[Unit] | None, backend: str, wha
         raise SpecError("compute.backend", backend, "one of " + ", ".join(BACKENDS))
     found = _compiler(os.environ.get("CC"))
     if backend != "vm" and lane is not None and found is not None and _target_identity(found[0]) is not None:
-        lean = [("#define FIMP_NO_LANES\n" + scalar[0][0], scalar[0][1]), *scalar[1:]]
-        first = scalar + lane if sum(source.count("\n") for source, _ in lane) <= QUICK_LANE_LINES else lean
+        first = scalar + lane if sum(source.count("\n") for source, _ in lane) <= QUICK_LANE_LINES else \
+            _without_lanes(scalar)
         try:
             return _entry(scalar + lane, what, _quick(first))
         except _LaneBuildFailed as exc:  # the scalar units compiled: they may build alone
@@ -910,8 +910,13 @@ def _loop_library(scalar: list[Unit], lane: list[Unit] | None, backend: str, wha
                 notices.note(f"the lockstep (vector) step did not build ({exc}); runs are rolled one at a time")
         except OSError as exc:  # nothing to gain from the scalar units alone
             return _fallback(backend, exc)
+    return _library(_without_lanes(scalar), backend, what)
+
+
+def _without_lanes(scalar: list[Unit]) -> list[Unit]:
+    """The scalar units built alone: the driver's lane dispatch compiled out."""
     (main, flags), *parts = scalar
-    return _library([("#define FIMP_NO_LANES\n" + main, flags), *parts], backend, what)
+    return [("#define FIMP_NO_LANES\n" + main, flags), *parts]
 
 
 def compile_loop(x: ca.SX, r: ca.SX, c: ca.SX, x_next: ca.SX, y: ca.SX, backend: str,
