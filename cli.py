@@ -651,16 +651,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ModuleNotFoundError as exc:
         print(f"error: {exc.name} is not installed: {SETUP_HINT}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    try:
-        with interrupts.installed():
+    with interrupts.installed():
+        try:
             return _run(args)
-    except KeyboardInterrupt as exc:
-        return _interrupted(exc)
-    except SystemError as exc:  # an interrupt inside a C extension's call comes back as this
-        interrupt = interrupts.interrupt_of(exc)
-        if interrupt is None:
-            raise
-        return _interrupted(interrupt)
+        except KeyboardInterrupt as exc:
+            return _interrupted(exc)
+        except Exception as exc:  # an interrupt inside a C extension's call may come back as another error
+            interrupt = interrupts.interrupt_of(exc)
+            if interrupt is None:
+                raise
+            return _interrupted(interrupt)
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -23,6 +23,9 @@ __all__ = ["installed", "reraise_swallowed", "deferred", "interrupt_of", "SIGNAL
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _received: list[int] = []  # every interrupt signal seen by a handler of this module
+# the interrupts _raise raised since the latest installed() began: a C extension may replace one by
+# an error of its own, and interrupt_of still finds it here
+_raised: list[RunInterrupted] = []
 
 
 def interrupt_of(exc: BaseException) -> KeyboardInterrupt | None:
@@ -30,6 +33,12 @@ def interrupt_of(exc: BaseException) -> KeyboardInterrupt | None:
 
     A signal handler that raises while CasADi's C code runs (``DM.__array__``) makes that call
     return "a result with an exception set": Python raises ``SystemError`` from the interrupt.
+    SWIG's overload dispatch (``Function.__call__``) goes further: an interrupt raised while it
+    converts an argument is dropped and the call fails with ``NotImplementedError("Wrong number
+    or type of arguments ...")``, whose chain holds no interrupt. So, inside :func:`installed`
+    (the CLI's block), any error raised after one of its handlers has raised is that interrupt's
+    doing: the interrupt the handler raised is returned (the same object each time, so the notes
+    added to it on the way out reach the CLI's message).
 
     Examples
     --------
@@ -41,15 +50,24 @@ def interrupt_of(exc: BaseException) -> KeyboardInterrupt | None:
     >>> interrupt_of(ValueError("no")) is None
     True
     """
-    seen = 0
+    seen, first = 0, exc
     while exc is not None and seen < 16:
         if isinstance(exc, KeyboardInterrupt):
             return exc
         exc, seen = exc.__cause__ or exc.__context__, seen + 1
-    return None
+    return _raised[-1] if _raised and isinstance(first, Exception) else None
 
 
 def _raise(signum: int, _frame) -> None:
+    """:func:`installed`'s handler."""
+    _received.append(signum)
+    interrupt = RunInterrupted(signum)
+    _raised.append(interrupt)
+    raise interrupt
+
+
+def _raise_unrecorded(signum: int, _frame) -> None:
+    """:func:`reraise_swallowed`'s SIGINT handler outside :func:`installed` (a library user's run)."""
     _received.append(signum)
     raise RunInterrupted(signum)
 
@@ -77,11 +95,13 @@ def installed() -> Iterator[None]:
     if not _in_main_thread():
         yield
         return
+    _raised.clear()  # (an interrupt of an earlier in-process run is not this run's)
     previous = {signum: signal.signal(signum, _raise) for signum in SIGNALS}
     try:
         yield
     finally:
         _restore(previous)
+        _raised.clear()
 
 
 def _restore(previous: dict) -> None:
@@ -122,7 +142,7 @@ def reraise_swallowed() -> Iterator[None]:
     before = len(_received)
     installed = False
     if _in_main_thread() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
-        signal.signal(signal.SIGINT, _raise)
+        signal.signal(signal.SIGINT, _raise_unrecorded)
         installed = True
     try:
         yield

@@ -298,7 +298,7 @@ def claim_run_folder(out: str | os.PathLike[str], *, replaces: bool = True) -> I
         _recover(path)
         _check_path(path, replaces=replaces, shown=shown)  # again, now that no one else can change it
         yield path
-    except (KeyboardInterrupt, SystemError) as exc:  # (SystemError: an interrupt inside a C call)
+    except BaseException as exc:  # (an interrupt inside a C call may come back as another error)
         interrupt = interrupt_of(exc)
         if interrupt is not None:
             state = "holds the new run (complete before the interrupt)" if claim.committed else "left as it was"

@@ -224,3 +224,38 @@ def test_an_interrupt_a_c_extension_turned_into_a_system_error_is_still_an_inter
     err = capsys.readouterr().err
     assert f"interrupted (SIGTERM): {out}: left as it was" in err and "Traceback" not in err, err
     assert (out / "timeseries.csv").read_text() == "old"
+
+
+def test_an_interrupt_swig_replaced_by_a_wrong_arguments_error_is_still_an_interrupt(tmp_path, monkeypatch, capsys):
+    """SIGINT landing while SWIG's overload dispatch converts an argument (CasADi's
+    ``Function.__call__``) is dropped, and the call fails with ``NotImplementedError("Wrong number
+    or type of arguments ...")``, no interrupt in its chain (seen as a traceback and exit 1 in
+    the stopped-verify test): it is the interrupt the CLI's handler raised, exit 130, the folder
+    named as left as it was. An error without a signal stays an error."""
+    from fuzzimp.reports import rundir
+
+    out = tmp_path / "run"
+    with rundir.run_transaction(out, command="simulate") as stage:
+        (stage / "timeseries.csv").write_text("old")
+    simulation = importlib.import_module("fuzzimp.design.simulation.simulate")
+
+    def interrupted_inside_dispatch(*args, **kwargs):
+        try:
+            signal.raise_signal(signal.SIGINT)  # the CLI's handler raises here
+        except KeyboardInterrupt:
+            pass  # what the dispatch does with it
+        raise NotImplementedError("Wrong number or type of arguments for function 'Function_call'.")
+
+    monkeypatch.setattr(simulation, "simulate", interrupted_inside_dispatch)
+    assert cli.main(["simulate", "--out", str(out), "--set", "scenario.duration=0.5"]) == 130
+    err = capsys.readouterr().err
+    assert f"interrupted (SIGINT): {out}: left as it was" in err and "Traceback" not in err, err
+    assert (out / "timeseries.csv").read_text() == "old"
+
+    def plain_failure(*args, **kwargs):
+        raise NotImplementedError("a real error")
+
+    monkeypatch.setattr(simulation, "simulate", plain_failure)  # the next run's: no signal came
+    with pytest.raises(NotImplementedError, match="a real error"):
+        cli.main(["simulate", "--out", str(out), "--set", "scenario.duration=0.5"])
+    assert (out / "timeseries.csv").read_text() == "old"
