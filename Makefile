@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/python -m pip install --disable-pip-version-check --progress-bar on -e '.[test]'
 	touch $(STAMP)
 
-.PHONY: signoff test stability bench install test-tools
+.PHONY: signoff test acceptance stability bench install test-tools
 install: $(STAMP)
 
 signoff: $(STAMP)
@@ -39,6 +39,13 @@ test-tools:
 
 test: $(STAMP) test-tools
 	$(VENV)/bin/python -m pytest
+
+# The acceptance runs: whole workflows as a user meets them (the README's tour command by command,
+# the notebook, every field of a run folder replaced by a wrong type, a signoff and a verify killed at
+# many moments), each several times the cost of a test that checks the same property once; CI runs
+# them after `make test`.
+acceptance: $(STAMP) test-tools
+	$(VENV)/bin/python -m pytest -m acceptance
 
 # CI stability check of every shipped design, each verified on its own spec as shipped (the fuzzy
 # ones with their whole tolerance box proved, about a minute each) and its certificates re-checked

@@ -109,6 +109,7 @@ def test_verify_stopped_at_any_stage_leaves_the_old_run_exactly(old_run, tmp_pat
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance
 def test_sigkill_at_many_moments_never_leaves_a_mixture(old_run, tmp_path):
     """SIGKILL runs no handler: at every delay the folder is old or complete-new, and the next
     claim clears the debris (a staging folder, a lock file) the killed process left."""
@@ -184,6 +185,7 @@ def test_signoff_stopped_inside_its_verification_leaves_the_old_run_exactly(old_
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance
 def test_signoff_killed_at_any_moment_is_old_or_complete_new(old_run, tmp_path):
     outcomes = []
     for number, delay in enumerate((2.5, 4.5, 12.0)):

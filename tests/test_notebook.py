@@ -63,6 +63,7 @@ def test_the_readme_snippet_is_the_notebook_s_code():
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance
 def test_the_notebook_signs_off_what_it_designs(tmp_path):
     cells = _code_cells()
     proc = subprocess.run([sys.executable, "-c", _RUNNER, json.dumps(cells)], cwd=tmp_path, capture_output=True,

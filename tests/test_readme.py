@@ -35,6 +35,7 @@ def _argv(command: str) -> list[str]:
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance
 def test_every_tour_command_runs_as_written(tmp_path):
     """In a folder that holds what a fresh clone holds (specs/, docs/), in the README's order."""
     for name in ("specs", "docs"):

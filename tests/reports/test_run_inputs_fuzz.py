@@ -75,6 +75,7 @@ SWEPT_PATHS = 154
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance
 def test_every_field_and_evidence_entry_replaced_by_a_wrong_type(verdict_folder, tmp_path, monkeypatch):
     """The verdict's top level, every check's fields and evidence entries (paths of depth <= 4):
     154 paths spread evenly over them, each replaced by a value of another type (rotating through
