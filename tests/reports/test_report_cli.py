@@ -17,6 +17,7 @@ QUICK = ["--set", "verify.grid_points=5", "--set", "verify.monte_carlo_samples=4
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance
 def test_signoff_writes_everything_and_report_rerenders(tmp_path, capsys):
     out = tmp_path / "so"
     assert cli.main(["signoff", "--no-design", "--out", str(out), "--reproduce", *QUICK]) == 1  # the seed fails

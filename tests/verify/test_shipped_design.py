@@ -54,8 +54,11 @@ def test_shipped_design_passes_every_check_on_the_default_spec(record):
     names = {c.name for c in verdict.checks}
     assert {"design_feasible", "eq22_stability_bound", "exact_spectral_radius", "lmi_common_lyapunov",
             "monte_carlo", "sweep_max_overshoot_pct", "inner_phase_margin"} <= names
-    # ... and the same checks fail the seed's own parameters on the same spec.
-    assert not verify(Spec()).verdict.passed
+    # ... and the same checks fail the seed's own parameters on the same spec (a coarser grid and
+    # fewer draws than the spec's: its eq. 22 and its overshoot fail at any)
+    seed = dataclasses.replace(Spec(), verify=dataclasses.replace(Spec().verify, grid_points=5, monte_carlo_samples=4))
+    failing = {c.name for c in verify(seed).verdict.checks if not c.passed}
+    assert {"eq22_stability_bound", "sweep_max_overshoot_pct"} <= failing, failing
 
 
 def test_design_feasible_check_fails_an_infeasible_or_foreign_design(record):
@@ -156,6 +159,7 @@ def test_shipped_designs_meet_their_goals_over_a_100_s_press(path):
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance
 def test_shipped_fuzzy_design_passes_every_check_including_the_lmi_over_its_damping_range():
     """The seed's self-adjusting damping, designed (specs/fuzzy.toml) and signed off. The spec
     proves the whole tolerance box (about a minute): `make stability`, which CI runs after the
@@ -187,6 +191,7 @@ def test_shipped_fuzzy_design_passes_every_check_including_the_lmi_over_its_damp
 
 
 @pytest.mark.slow
+@pytest.mark.acceptance
 def test_shipped_widths_design_verifies_under_exact_stability_with_eq22_as_information():
     """specs/fuzzy_widths.toml: the output membership widths designed with the impedance, PID and
     fuzzy gains, under design.stability = "exact". Its verification passes with every goal
