@@ -204,16 +204,23 @@ def test_signoff_killed_at_any_moment_is_old_or_complete_new(old_run, tmp_path):
     assert "old" in outcomes
 
 
-def test_an_interrupt_a_c_extension_turned_into_a_system_error_is_still_an_interrupt(tmp_path, monkeypatch, capsys):
-    """SIGTERM landing inside CasADi's ``DM.__array__`` came back as ``SystemError`` (a traceback,
-    exit 1): it is the interrupt, exit 143, and the folder the run claimed is named as left as it was."""
-    from fuzzimp.errors import RunInterrupted
+def _old_simulate_folder(tmp_path):
+    """A run folder an earlier ``fimp simulate`` wrote (its timeseries.csv reads "old"), and the
+    simulation module whose ``simulate`` a test replaces."""
     from fuzzimp.reports import rundir
 
     out = tmp_path / "run"
     with rundir.run_transaction(out, command="simulate") as stage:
         (stage / "timeseries.csv").write_text("old")
-    simulation = importlib.import_module("fuzzimp.design.simulation.simulate")
+    return out, importlib.import_module("fuzzimp.design.simulation.simulate")
+
+
+def test_an_interrupt_a_c_extension_turned_into_a_system_error_is_still_an_interrupt(tmp_path, monkeypatch, capsys):
+    """SIGTERM landing inside CasADi's ``DM.__array__`` came back as ``SystemError`` (a traceback,
+    exit 1): it is the interrupt, exit 143, and the folder the run claimed is named as left as it was."""
+    from fuzzimp.errors import RunInterrupted
+
+    out, simulation = _old_simulate_folder(tmp_path)
 
     def interrupted_inside_c(*args, **kwargs):
         try:
@@ -234,12 +241,7 @@ def test_an_interrupt_swig_replaced_by_a_wrong_arguments_error_is_still_an_inter
     or type of arguments ...")``, no interrupt in its chain (seen as a traceback and exit 1 in
     the stopped-verify test): it is the interrupt the CLI's handler raised, exit 130, the folder
     named as left as it was. An error without a signal stays an error."""
-    from fuzzimp.reports import rundir
-
-    out = tmp_path / "run"
-    with rundir.run_transaction(out, command="simulate") as stage:
-        (stage / "timeseries.csv").write_text("old")
-    simulation = importlib.import_module("fuzzimp.design.simulation.simulate")
+    out, simulation = _old_simulate_folder(tmp_path)
 
     def interrupted_inside_dispatch(*args, **kwargs):
         try:
