@@ -41,3 +41,10 @@ def pytest_collection_modifyitems(items):
     """The tests marked slow run first, so that the two workers start them early and the many
     short tests fill in behind them, instead of one slow test running alone at the end."""
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: file order otherwise
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """Say, when the acceptance runs were left out (``make test``), where they run."""
+    if "not acceptance" in (config.getoption("markexpr", "") or ""):
+        terminalreporter.write_line("the acceptance runs (the README's tour, the notebook, the whole sweeps) were not "
+                                    "run here: `make acceptance` runs them, and CI runs both")
