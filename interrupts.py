@@ -23,8 +23,8 @@ __all__ = ["installed", "reraise_swallowed", "deferred", "interrupt_of", "SIGNAL
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 _received: list[int] = []  # every interrupt signal seen by a handler of this module
-# the interrupts _raise raised since the latest installed() began: a C extension may replace one by
-# an error of its own, and interrupt_of still finds it here
+# the interrupts installed()'s handler has raised inside the current block (emptied when the block
+# ends): a C extension may replace one by an error of its own, and interrupt_of still finds it here
 _raised: list[RunInterrupted] = []
 
 
@@ -95,13 +95,12 @@ def installed() -> Iterator[None]:
     if not _in_main_thread():
         yield
         return
-    _raised.clear()  # (an interrupt of an earlier in-process run is not this run's)
     previous = {signum: signal.signal(signum, _raise) for signum in SIGNALS}
     try:
         yield
     finally:
         _restore(previous)
-        _raised.clear()
+        _raised.clear()  # (an interrupt of this run is not the next in-process run's)
 
 
 def _restore(previous: dict) -> None:
