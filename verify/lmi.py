@@ -105,6 +105,14 @@ _CLARABEL_ATTEMPTS: tuple[dict[str, object], ...] = (
 # answer must pass the numpy re-check at the margin anyway, which is the proof, and the solver's
 # last digits do not make it stronger (on the shipped design's range certificate: the same 29 cells
 # and 44 solves as at the defaults).
+# Clarabel's LDL factorisation: QDLDL, single-threaded, not faer (Clarabel 0.11's "auto" choice). faer
+# runs on rayon's global thread pool; once a process has used it, a process forked from it (the
+# verification's second process, the range certificate) waits forever on pool threads the fork did
+# not copy — a commission run hung so after its design stage's certificate. On these SDPs (8-32
+# matrices of 8 states) QDLDL takes about as long (measured side by side: 0.66-0.77 s against
+# 0.64-1.07 s for 15 families), and one method everywhere keeps a verdict the same whether or not
+# the certificate ran in a forked process.
+_CLARABEL_METHOD: dict[str, object] = {"direct_solve_method": "qdldl"}
 _CERTIFICATE_TOLERANCES: dict[str, object] = {"tol_gap_rel": 1e-6, "tol_gap_abs": 1e-9, "tol_feas": 1e-7,
                                               "tol_ktratio": 1e-5}
 
@@ -419,7 +427,7 @@ def clarabel_solutions(n_var: int, q: np.ndarray, A, b: np.ndarray, cones: list)
     for options in _CLARABEL_ATTEMPTS:
         settings = clarabel.DefaultSettings()
         settings.verbose = False
-        for key, value in {**options, **_CERTIFICATE_TOLERANCES}.items():
+        for key, value in {**options, **_CERTIFICATE_TOLERANCES, **_CLARABEL_METHOD}.items():
             setattr(settings, key, value)
         yield clarabel.DefaultSolver(sparse.csc_matrix((n_var, n_var)), q, A, b, cones, settings).solve()
 
@@ -500,7 +508,7 @@ class _LmiFamily:
         import cvxpy as cp
 
         self.rho_squared.value = rho * rho
-        attempts = _CLARABEL_ATTEMPTS if solver == cp.CLARABEL else ({},)
+        attempts = tuple({**a, **_CLARABEL_METHOD} for a in _CLARABEL_ATTEMPTS) if solver == cp.CLARABEL else ({},)
         for settings in attempts:
             with warnings.catch_warnings():
                 # The status carries the same news as cvxpy's "may be inaccurate" warning.

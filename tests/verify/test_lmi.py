@@ -472,3 +472,48 @@ def test_the_direct_sdp_on_the_loops_own_vertices_agrees_with_cvxpy() -> None:
         vertices, _, _ = minimal_coordinates(transition_matrices(spec, [k, k], b))
         direct = lmi.stability_certificate(list(vertices)).feasible
         assert direct == common_lyapunov(list(vertices), max_bisection=0).feasible == expected
+
+
+def _certificate_in_child(conn) -> None:
+    import numpy as np
+
+    from fuzzimp.verify.lmi import stability_certificate
+
+    rng = np.random.default_rng(1)
+    base = rng.normal(size=(10, 10))  # 25 matrices of 10 states: faer factorises it in parallel
+    base *= 0.9 / max(abs(np.linalg.eigvals(base)))
+    cert = stability_certificate([base + 0.01 * rng.normal(size=(10, 10)) for _ in range(25)], rho=0.999)
+    conn.send(bool(cert.feasible))
+
+
+def test_a_certificate_in_a_process_forked_after_the_parent_used_clarabels_threads_finishes(monkeypatch):
+    """The verification forks its second process (the range certificate) after its first has
+    solved SDPs; Clarabel's faer factorisation runs on rayon's thread pool, whose threads a fork
+    does not copy, so a child's faer solve waited forever (a commission run hung). The
+    certificates factorise with QDLDL: the child finishes. The parent here solves with faer on
+    purpose (a 30-state SDP: large enough for faer to start rayon's pool), as any library in the
+    process might."""
+    import multiprocessing
+
+    import numpy as np
+
+    import fuzzimp.verify.lmi as lmi
+
+    rng = np.random.default_rng(0)
+    family = []
+    for _ in range(4):
+        A = rng.normal(size=(30, 30))
+        family.append(A * 0.9 / max(abs(np.linalg.eigvals(A))))
+    with monkeypatch.context() as patch:
+        patch.setattr(lmi, "_CLARABEL_METHOD", {"direct_solve_method": "faer"})
+        lmi.stability_certificate(family, rho=0.999)
+    parent, child = multiprocessing.get_context("fork").Pipe()
+    process = multiprocessing.get_context("fork").Process(target=_certificate_in_child, args=(child,))
+    process.start()
+    process.join(60)
+    hung = process.is_alive()
+    if hung:
+        process.kill()
+        process.join()
+    assert not hung, "the forked certificate did not finish in 60 s"
+    assert parent.recv() is True
