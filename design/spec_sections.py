@@ -531,6 +531,13 @@ class Identification:
     command_delay_samples: int = 0  # rows between a logged command and the axis receiving it
     confidence: float = 0.95  # of the contact stiffness and damping intervals
     stiffness_margin: float = 1.25  # suggested stiffness_range = [low / margin, high * margin] of the measured
+    # identified.toml's [uncertainty]: the box holding the estimate's confidence ellipsoid at this many standard errors
+    confidence_sigma: float = 3.0
+    # "auto": on a joint with a reduction (speed_ratio != 1 or link terms) loads.coulomb_friction is tested
+    # too unless listed; "fixed": the spec's friction is kept
+    friction: str = "auto"
+    # a motor.damping estimate above this multiple of the spec's (the datasheet's) is flagged as implausible
+    max_damping_ratio: float = 3.0
     LIST_FIELDS: ClassVar[dict[str, type]] = {"parameters": str}
 
     def __post_init__(self) -> None:
@@ -555,3 +562,10 @@ class Identification:
             raise SpecError(field_name(self, "confidence"), self.confidence, "a fraction in (0, 1)")
         if not self.stiffness_margin >= 1.0:
             raise SpecError(field_name(self, "stiffness_margin"), self.stiffness_margin, "a factor >= 1")
+        if not (isinstance(self.confidence_sigma, (int, float)) and 0.5 <= self.confidence_sigma <= 10.0):
+            raise SpecError(field_name(self, "confidence_sigma"), self.confidence_sigma,
+                            "a number of standard errors in [0.5, 10]")
+        require_choice(self, "friction", ("auto", "fixed"))
+        if not (isinstance(self.max_damping_ratio, (int, float)) and self.max_damping_ratio > 1.0
+                and math.isfinite(self.max_damping_ratio)):
+            raise SpecError(field_name(self, "max_damping_ratio"), self.max_damping_ratio, "a finite factor > 1")

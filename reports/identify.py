@@ -33,9 +33,11 @@ from fuzzimp.reports.plots import FAIL_COLOUR, WIDE, _layout, _png
 from fuzzimp.reports.provenance import TOOL_VERSION, environment
 from fuzzimp.reports.rundir import file_sha256
 
-__all__ = ["IDENTIFY_FILE", "IDENTIFIED_SPEC", "IDENTIFY_SCHEMA", "identification_to_dict", "write_identification"]
+__all__ = ["IDENTIFY_FILE", "IDENTIFIED_SPEC", "IDENTIFY_SCHEMA", "COMMISSION_IDENTIFY_SCHEMA", "identification_to_dict",
+           "write_identification", "write_identify_figures", "commission_identification"]
 
 IDENTIFY_FILE, IDENTIFIED_SPEC, IDENTIFY_SCHEMA = "identify.json", "identified.toml", "fuzzimp.identify/1"
+COMMISSION_IDENTIFY_SCHEMA = "fuzzimp.commission-identify/1"  # fimp commission's identify.json: both logs
 UNITS = {"position": "rad", "speed": "rad/s", "current": "A"}
 
 
@@ -62,6 +64,9 @@ def _motor_section(fit: MotorFit) -> dict:
                             "input_correlation": fit.input_correlations[s], "explained": s not in fit.misfits}
                         for s in fit.residual_rms},
         "initial_state": fit.initial_state,
+        "uncertainty_box": None if fit.box is None else fit.box.record(),
+        "friction_test": fit.friction_test or {"tested": False},
+        "flags": list(fit.flags),
         "prior_shift_in_standard_errors": fit.prior_shift,
         "fitted_speed_tf": _coefficients(transfer_functions(fit.spec).speed_tf),
         "solver": {"method": "single shooting, IPOPT with the Gauss-Newton Hessian", "status": fit.status,
@@ -126,6 +131,7 @@ def _header(fit: MotorFit | ContactFit, log: Log, spec_source: str) -> list[str]
             lines.append("# motor.emf_constant = motor.torque_constant (identify.emf_equals_torque_constant)")
         for d in fit.directions:
             lines.append(f"# unidentified ({d.kind}): {d.text()}")
+        lines += _friction_lines(fit) + [f"# FLAGGED: {flag}" for flag in fit.flags] + _box_lines(fit)
     else:
         lines.append(f"# environment.stiffness = {fit.stiffness:.6g} N m/rad, {100 * fit.confidence:g} % interval "
                      f"[{fit.stiffness_interval[0]:.6g}, {fit.stiffness_interval[1]:.6g}]")
@@ -137,6 +143,31 @@ def _header(fit: MotorFit | ContactFit, log: Log, spec_source: str) -> list[str]
                          "(identify.json lists each press)")
         lines.append(f"# environment.damping: {fit.damping_note}")
     return lines + [""]
+
+
+def _friction_lines(fit: MotorFit) -> list[str]:
+    test = fit.friction_test
+    if not test:
+        return []
+    return [f"# loads.coulomb_friction tested (identify.friction = \"auto\"): {test.get('reason', '')}"]
+
+
+def _box_lines(fit: MotorFit) -> list[str]:
+    """Where every [uncertainty] number came from (:mod:`fuzzimp.design.identify.box`)."""
+    box = fit.box
+    if box is None:
+        return []
+    if not box.built:
+        return [f"# [uncertainty] is the input spec's, NOT from the fit: no box was built ({box.refused})"]
+    lines = [f"# [uncertainty]: the smallest box holding the estimate's confidence ellipsoid at "
+             f"identify.confidence_sigma = {box.sigma:g} standard errors (marginal errors, correlations included;"
+             + (f" the linearised estimate puts the truth in it with probability at least {box.coverage:.3g})"
+                if box.coverage is not None else ")")]
+    lines += [f"#   {row.text(box.sigma)}" for row in box.rows]
+    if box.estimated_outside:
+        lines.append("#   estimated but outside the box (it has no field for them; verified at the estimate): "
+                     + ", ".join(box.estimated_outside))
+    return lines
 
 
 def _plot_motor(fit: MotorFit) -> bytes:
@@ -187,7 +218,36 @@ def write_identification(stage: str | os.PathLike[str], fit: MotorFit | ContactF
     (stage / IDENTIFY_FILE).write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
     (stage / IDENTIFIED_SPEC).write_text("\n".join(_header(fit, log, spec_source)) + spec_to_toml(fit.spec),
                                          encoding="utf-8")
-    figure = "fit.png" if isinstance(fit, MotorFit) else "contact.png"
-    (stage / figure).write_bytes(_plot_motor(fit) if isinstance(fit, MotorFit) else _plot_contact(fit))
-    return [IDENTIFY_FILE, IDENTIFIED_SPEC, figure]
+    return [IDENTIFY_FILE, IDENTIFIED_SPEC, *write_identify_figures(stage, fit)]
 
+
+
+def write_identify_figures(stage: str | os.PathLike[str], fit: MotorFit | ContactFit) -> list[str]:
+    """The fit's figure (fit.png or contact.png) into ``stage``; returns its name."""
+    name = "fit.png" if isinstance(fit, MotorFit) else "contact.png"
+    (Path(stage) / name).write_bytes(_plot_motor(fit) if isinstance(fit, MotorFit) else _plot_contact(fit))
+    return [name]
+
+
+def commission_identification(motor: MotorFit, free_log: Log, surface: ContactFit | None, contact_log: Log | None,
+                              start: Spec, source: str, rounds: int, spec: Spec | None = None
+                              ) -> tuple[dict, list[str]]:
+    """``fimp commission``'s identify.json (schema :data:`COMMISSION_IDENTIFY_SCHEMA`: each log's
+    identification as ``fimp identify`` records it, the box's derivation, the spec they make) and
+    identified.toml's header lines."""
+    data = {"schema": COMMISSION_IDENTIFY_SCHEMA, "tool_version": TOOL_VERSION,
+            "start_spec": {"source": source, "hash": spec_hash(start)},
+            "free_space": identification_to_dict(motor, free_log, start, source),
+            "contact": None if surface is None else identification_to_dict(surface, contact_log, motor.spec,
+                                                                           "the free-space fit's spec"),
+            "identified_spec": None if spec is None else {"file": IDENTIFIED_SPEC, "hash": spec_hash(spec)},
+            "design_rounds_budget": rounds}
+    for part in ("free_space", "contact"):
+        if data[part] is not None:
+            del data[part]["identified_spec"]  # each part's own spec is a step; the commission's is above
+    lines = _header(motor, free_log, source)[:-1]
+    if surface is not None:
+        lines += ["#"] + _header(surface, contact_log, "the free-space fit's spec")[:-1]
+    lines += ["#", f"# design.max_rounds = {rounds}: fimp commission's budget of worst-case rounds (the design "
+                   "stops as soon as nothing is violated); verify.box_certificate = true", ""]
+    return data, lines

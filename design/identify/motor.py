@@ -61,6 +61,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from fuzzimp.design.identify.box import IdentifiedBox, identified_box, with_box
 from fuzzimp.design.identify.log import Log, noise_level, theta0_free
 from fuzzimp.design.model.loop import RK4_ACCURACY_LIMIT, rk4_plant_step
 from fuzzimp.design.model.plant import plant_ode, plant_parameters, state_space
@@ -163,6 +164,13 @@ class MotorFit:
     misfits: dict[str, float]  # signals the model does not explain: their residual's input_correlation
     noise_levels: dict[str, float]  # each signal's noise level estimated from the log alone (information)
     input_correlations: dict[str, float]  # every signal's input_correlation (standard deviations)
+    # Σ of the estimated parameters' log values (the data's information inverted where it sees), and
+    # each parameter's component along the directions it does not see at all
+    covariance: np.ndarray | None = None
+    blind: np.ndarray | None = None
+    box: IdentifiedBox | None = None  # the [uncertainty] box the fit supports (fuzzimp.design.identify.box)
+    friction_test: dict | None = None  # identify.friction = "auto": the fit with Coulomb friction, and its outcome
+    flags: tuple[str, ...] = ()  # implausible answers the log cannot rule out (a damping many times the datasheet's)
 
     @property
     def model_fits(self) -> bool:
@@ -535,6 +543,81 @@ def identify_motor(log: Log, spec: Spec, progress=None) -> MotorFit:
     {'R': (1.0, True), 'L': (0.5, True)}
     """
     names, say = unknowns_of(spec), progress or (lambda text: None)
+    if not _friction_suspect(spec, names):
+        return _flagged(_identify(log, spec, names, say), spec)
+    say("the fit without Coulomb friction")
+    base = _identify(log, spec, names, say)
+    start = _friction_start(log, spec)
+    trial_spec = dataclasses.replace(spec, loads=dataclasses.replace(spec.loads, coulomb_friction=start))
+    say(f"the fit with Coulomb friction (identify.friction = \"auto\": a joint with a reduction), from "
+        f"{start:.3g} N m at the output")
+    record = {"tested": True, "start": start, "estimate": None, "standard_error": None, "detected": False}
+    try:
+        trial = _identify(log, trial_spec, (*names, FRICTION), say)
+    except SolverFailure as exc:
+        record["reason"] = ("not detected: the fit with it needs T_c <= 0 (no friction the log can see); the fit "
+                            "without it is kept" if FRICTION in str(exc) else
+                            f"the fit with friction found no answer ({exc}); the fit without it is kept")
+        return _flagged(dataclasses.replace(base, friction_test=record), spec)
+    friction = next(e for e in trial.estimates if e.name == FRICTION)
+    sigma = spec.identify.confidence_sigma
+    record["estimate"] = friction.value
+    record["standard_error"] = (None if friction.relative_error is None
+                                else float(friction.relative_error * friction.value))
+    record["detected"] = bool(trial.model_fits and friction.relative_error is not None
+                              and friction.relative_error * sigma < 1.0)
+    record["reason"] = (f"T_c = {friction.value:.4g} N m at the output, {_in_errors(friction)} standard errors from 0 "
+                        f"(detected: more than identify.confidence_sigma = {sigma:g})" if record["detected"] else
+                        f"not detected: T_c = {friction.value:.4g} N m, {_in_errors(friction)} standard errors from 0 "
+                        f"(at most identify.confidence_sigma = {sigma:g}, or the model with it does not fit); "
+                        "the fit without it is kept")
+    chosen = trial if record["detected"] else base
+    return _flagged(dataclasses.replace(chosen, friction_test=record), spec)
+
+
+FRICTION = "loads.coulomb_friction"
+FRICTION_START = 0.02  # the friction test's start: this fraction of the logged peak motor torque, at the output
+
+
+def _friction_suspect(spec: Spec, names: tuple[str, ...]) -> bool:
+    """identify.friction = "auto" tests Coulomb friction on a joint with a reduction (not listed already)."""
+    t = spec.transmission
+    joint = t.speed_ratio != 1.0 or t.link_inertia > 0 or t.link_damping > 0
+    return spec.identify.friction == "auto" and joint and FRICTION not in names
+
+
+def _friction_start(log: Log, spec: Spec) -> float:
+    """A positive start for T_c (the fit is scaled by it): the spec's, else :data:`FRICTION_START` of
+    the peak motor torque the log shows (its current, else the command's stall current), at the output."""
+    if spec.loads.coulomb_friction > 0:
+        return float(spec.loads.coulomb_friction)
+    m, cols = spec.motor, log.columns
+    current = (float(np.max(np.abs(cols["current"]))) if "current" in cols
+               else spec.transmission.pwm_gain * float(np.max(np.abs(cols["command"]))) / m.resistance)
+    return FRICTION_START * m.torque_constant * current / spec.transmission.speed_ratio
+
+
+def _in_errors(estimate: Estimate) -> str:
+    return "an unbounded number of" if not estimate.relative_error else f"{1.0 / estimate.relative_error:.3g}"
+
+
+def _flagged(fit: MotorFit, spec: Spec) -> MotorFit:
+    """The fit with its implausible answers flagged: a viscous damping many times the datasheet's is
+    what unmodelled Coulomb friction fits as (docs/identify.md)."""
+    flags = []
+    for e in fit.estimates:
+        if e.name == "motor.damping" and e.value > spec.identify.max_damping_ratio * e.start:
+            friction = fit.friction_test
+            flags.append(f"motor.damping = {e.value:.4g} N m s/rad is {e.value / e.start:.3g} times the spec's "
+                         f"{e.start:.4g} (above identify.max_damping_ratio = {spec.identify.max_damping_ratio:g}): "
+                         "implausible for the motor; unmodelled Coulomb friction or a load the spec lacks fits as "
+                         "viscous damping" + ("" if friction is None else
+                                              f" (the friction test: {friction.get('reason', '')})"))
+    return dataclasses.replace(fit, flags=tuple(flags)) if flags else fit
+
+
+def _identify(log: Log, spec: Spec, names: tuple[str, ...], say) -> MotorFit:
+    """:func:`identify_motor` of the parameters ``names`` (their starts the spec's)."""
     p_count = len(names)
     start = np.array([value_of(spec, n) for n in names])
     substeps = _substeps(spec, log)
@@ -673,7 +756,8 @@ def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, sub
     x0 = problem.state_guess.copy()
     x0[problem.state_free] += problem.state_scale[problem.state_free] * w[p_count:]
     rms = {s: float(np.sqrt(np.mean((simulated[s] - log.columns[s]) ** 2))) for s in log.signals}
-    return MotorFit(spec=fitted, estimates=estimates, correlations=sub / np.outer(d, d) if sel.size else sub,
+    box = identified_box(names, values, cov, blind, spec, tuple(log.signals), not misfits)
+    return MotorFit(spec=with_box(fitted, box), estimates=estimates, correlations=sub / np.outer(d, d) if sel.size else sub,
                     directions=directions, residual_rms=rms,
                     initial_state={"position": float(x0[0] if "position" in log.columns
                                                      else math.remainder(x0[0], 2 * math.pi)),
@@ -683,4 +767,5 @@ def _summarise(problem, log, spec, fitted, w, cost, status, weights, starts, sub
                     samples=len(log.time), substeps=substeps, prior_shift=prior_shift, misfits=misfits,
                     input_correlations=correlations,
                     noise_levels={s: noise_level(log.columns[s]) for s in log.signals},
-                    emf_tied=spec.identify.emf_equals_torque_constant and "motor.torque_constant" in names)
+                    emf_tied=spec.identify.emf_equals_torque_constant and "motor.torque_constant" in names,
+                    covariance=cov, blind=blind, box=box)
