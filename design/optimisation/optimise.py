@@ -53,12 +53,14 @@ from fuzzimp.design.optimisation.objective import (
     worst_violation,
 )
 from fuzzimp.design.optimisation.space import DesignSpace, apply_design, design_space, design_values
-from fuzzimp.design.model.linear import inner_margins, loop_radii
+from fuzzimp.design.model.linear import first_unstable_stiffness, inner_margins, loop_radii
+from fuzzimp.design.optimisation.stability import stiffness_margin_points
 from fuzzimp.design.optimisation.adversarial import starts_in_turn, worst_case_search
 from fuzzimp.design.requirements import (
     COMPARISONS,
     GOALS,
     PlantCase,
+    damping_ends,
     requirement,
     eq22_required_damping,
     lowest_damping,
@@ -217,7 +219,27 @@ def linear_postchecks(design_spec: Spec) -> tuple[PostCheck, ...]:
     for name, value, where in values:
         r = requirement(name)
         out.append(PostCheck(name, value, r.limit_for(design_spec), r.comparison, where))
-    return tuple(out)
+    margin = margin_postcheck(design_spec)
+    return tuple(out) + (() if margin is None else (margin,))
+
+
+MARGIN_SCAN = 200  # log-spaced stiffnesses of the design's scan above the range (each damping end)
+
+
+def margin_postcheck(design_spec: Spec) -> PostCheck | None:
+    """The first unstable K_e a scan finds above the range, up to MARGIN_HEADROOM ×
+    ``verify.min_stiffness_margin`` × K_max (the verification proves the margin a few per cent short
+    of its first instability: :data:`~fuzzimp.design.optimisation.stability.MARGIN_HEADROOM`);
+    None without a margin or stability requirement. Sampled: the verification proves it."""
+    points = stiffness_margin_points(design_spec) if design_spec.design.stability != "none" else []
+    if not points:
+        return None
+    hi, top = float(design_spec.environment.stiffness_range[1]), points[-1]
+    found = first_unstable_stiffness(design_spec, hi, top, list(damping_ends(design_spec)), points=MARGIN_SCAN)
+    value = top if found is None else found[1]
+    where = (f"no instability in a scan of {MARGIN_SCAN} stiffnesses up to K_e = {top:.6g} N m/rad"
+             if found is None else f"unstable at K_e = {found[1]:.6g} N m/rad ({found[1] / hi:.4g} x the range's end)")
+    return PostCheck("stiffness_margin", value, top, ">=", where)
 
 
 def draft_design_problem(spec: Spec) -> Spec:
@@ -689,6 +711,15 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
         index, goal, ratio = worst_violation(everything)
         worst = everything[index]
         violated = not all(r.feasible for r in everything)
+        margin = None if run.settings.nlp.stiffness_margin_rows else margin_postcheck(candidate)
+        if margin is not None and not margin.passed and best.ok and rnd < d.max_rounds:
+            # unstable above the range, where the verification proves the margin: the next rounds
+            # keep the loop decaying there (rows that only perturb IPOPT's path while not needed)
+            run.settings = dataclasses.replace(run.settings, nlp=dataclasses.replace(run.settings.nlp,
+                                                                                     stiffness_margin_rows=True))
+            run.report(f"round {rnd}: {margin.where}, below {margin.limit:.6g}: the next rounds keep the loop "
+                       "decaying up to there")
+            violated = True
         added = None
         if violated and best.ok and rnd < d.max_rounds and index >= len(samples):
             added = dataclasses.replace(worst.case, origin=f"worst case, round {rnd}")

@@ -104,6 +104,11 @@ class NlpSettings:
     decay_margin : float
         With ``design.stability = "exact"`` the NLP asks every mode's decay rate (its smooth lower
         bound) >= (1 + margin) ``verify.min_decay_rate``.
+    stiffness_margin_rows : bool
+        The NLP also asks it above the range, up to ``verify.min_stiffness_margin`` × K_max
+        (:func:`~fuzzimp.design.optimisation.stability.stiffness_margin_decay`). Off at the start:
+        :func:`~fuzzimp.design.optimisation.optimise.optimise` turns it on for the next round
+        when a round's design is unstable there (rows far from binding only perturb IPOPT's path).
     jacobian : str
         ``"sensitivity"`` (forward sensitivities of the step, 3x cheaper, measured) or
         ``"mapaccum"`` (CasADi's AD through the rollout).
@@ -127,6 +132,7 @@ class NlpSettings:
     contact_watch: float = 0.5
     eq22_margin: float = 0.005
     decay_margin: float = 0.01
+    stiffness_margin_rows: bool = False
     jacobian: str = "sensitivity"
     threads: int = 2
     ipopt: Mapping[str, object] = field(default_factory=lambda: IPOPT_DEFAULTS)

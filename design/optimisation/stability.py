@@ -41,7 +41,8 @@ from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_structure
 from fuzzimp.design.requirements import LAW_TOLERANCES, PlantCase, damping_extreme_parameters, stiffness_grid
 from fuzzimp.design.spec import Spec
 
-__all__ = ["DECAY_SHARPNESS", "DecayRate", "decay_function", "decay_margins", "smooth_decay", "smooth_decay_gradient"]
+__all__ = ["DECAY_SHARPNESS", "DecayRate", "decay_function", "decay_margins", "smooth_decay", "smooth_decay_gradient",
+           "stiffness_margin_decay", "stiffness_margin_points"]
 
 DECAY_SHARPNESS = 125.0  # s · min_decay_rate: ln(12) / 125 = 2 % of the required rate at most
 SCALE_FLOOR = 1e-12  # |λ wᴴv| is kept above this (unit eigenvectors): a defective eigenvalue's gradient stays finite
@@ -175,9 +176,39 @@ def decay_margins(spec: Spec, cases: Sequence[PlantCase], design_p: Mapping[int,
         if key not in seen:
             seen.add(key)
             points.append(case)
+    return _decay_rows(spec, points, design_p, max(p.env_stiffness for p in points), "decay")
+
+
+MARGIN_POINTS = 4  # design rows above the range: K_max g^(j/4), j = 1..4, g = MARGIN_HEADROOM x the margin
+# The margin's proof stops verify's MARGIN_GAP (5 %) short of the first instability it finds, so a
+# loop unstable just above f K_max fails it (a design kept stable at 2.0 x K_max went unstable at
+# 2.005 x): the rows reach 10 % beyond (tests/design check it against MARGIN_GAP).
+MARGIN_HEADROOM = 1.1
+
+
+def stiffness_margin_points(spec: Spec) -> list[float]:
+    """The stiffnesses above the range where the design keeps the loop decaying: log-spaced up to
+    :data:`MARGIN_HEADROOM` × ``verify.min_stiffness_margin`` × K_max (none when the margin is 1)."""
+    hi, f = float(spec.environment.stiffness_range[1]), float(spec.verify.min_stiffness_margin)
+    top = MARGIN_HEADROOM * f
+    return [] if f <= 1.0 else [hi * top ** (j / MARGIN_POINTS) for j in range(1, MARGIN_POINTS + 1)]
+
+
+def stiffness_margin_decay(spec: Spec, design_p: Mapping[int, ca.MX]) -> list[tuple[str, ca.MX]]:
+    """:func:`decay_margins`' rows at :func:`stiffness_margin_points` (nominal plant, each damping
+    end frozen): the verification's ``stiffness_margin`` proves stability up to
+    ``min_stiffness_margin`` × K_max, which a design on the range alone need not keep (a design
+    of the harmonic-drive axis on [1,200, 3,750] N m/rad went unstable at 1.87 × K_max). The
+    loop's RK4 substeps are those of the highest point, as the margin's proof takes them."""
+    points = [PlantCase(k, (), "stiffness margin") for k in stiffness_margin_points(spec)]
+    return _decay_rows(spec, points, design_p, points[-1].env_stiffness, "stiffness margin") if points else []
+
+
+def _decay_rows(spec: Spec, points: Sequence[PlantCase], design_p: Mapping[int, ca.MX], max_stiffness: float,
+                what: str) -> list[tuple[str, ca.MX]]:
     rate = spec.verify.min_decay_rate
     decay = decay_function(len(LINEAR_STATES), spec.controller.sample_time, DECAY_SHARPNESS / rate)
-    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=max(p.env_stiffness for p in points))
+    structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=max_stiffness)
     out = []
     for case in points:
         column = case.parameter_column(spec)
@@ -186,5 +217,5 @@ def decay_margins(spec: Spec, cases: Sequence[PlantCase], design_p: Mapping[int,
             frozen = list(p)
             frozen[PARAMETERS["impedance_damping"]] = p[PARAMETERS[name]]
             A = transition_matrix(spec, structure, case.env_stiffness, ca.vertcat(*frozen))
-            out.append((f"decay {name} {case.label}", decay(ca.vec(A)) / rate))
+            out.append((f"{what} {name} {case.label}", decay(ca.vec(A)) / rate))
     return out

@@ -90,7 +90,7 @@ from fuzzimp.design.requirements import (
 from fuzzimp.design.model.reference import reference
 from fuzzimp.design.optimisation.sensitivity import torque_trajectories
 from fuzzimp.design.optimisation.settings import NlpSettings
-from fuzzimp.design.optimisation.stability import decay_margins
+from fuzzimp.design.optimisation.stability import decay_margins, stiffness_margin_decay
 from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, initial_state, simulate_batch, tail_applicability
 from fuzzimp.design.spec import Spec
 from fuzzimp.design.simulation.tail import equilibrium_operating_point, equilibrium_torque_function
@@ -529,7 +529,15 @@ def _eq22_rows(rows: _Rows, spec: Spec, stiffness: Sequence[float], parameter: C
 def _exact_stability_rows(rows: _Rows, spec: Spec, cases: Sequence[PlantCase], design_p: Mapping[int, ca.MX],
                           settings: NlpSettings) -> None:
     """``design.stability = "exact"``: every mode of the sampled loop decays at
-    ``verify.min_decay_rate`` (:func:`fuzzimp.design.optimisation.stability.decay_margins`)."""
+    ``verify.min_decay_rate`` (:func:`fuzzimp.design.optimisation.stability.decay_margins`); with
+    ``"eq22"`` or ``"exact"`` and ``settings.stiffness_margin_rows``, also above the range up to
+    ``verify.min_stiffness_margin`` × K_max
+    (:func:`~fuzzimp.design.optimisation.stability.stiffness_margin_decay`), where the verification
+    proves stability."""
+    if spec.design.stability != "none" and settings.stiffness_margin_rows:
+        # the verification proves stability up to verify.min_stiffness_margin x K_max: kept here
+        for label, margin in stiffness_margin_decay(spec, design_p):
+            rows.add(label, -1, margin, 1.0 + settings.decay_margin, ca.inf)
     if spec.design.stability != "exact":
         return
     for label, margin in decay_margins(spec, cases, design_p):
