@@ -20,6 +20,7 @@ an HTML summary in a notebook, and ``.plot()`` where there is something to draw.
 ``report(run_dir)``, ``reproduce(run_dir)``  ``fimp report``, ``fimp verify --reproduce``
 ``check_certificate(run_dir)``              ``fimp certificate check``: numpy re-checks every claim
 ``identify(log, spec)``                     ``fimp identify``: motor or K_e from a log
+``commission(free, contact, spec, out=)``   ``fimp commission``: two logs -> a signed-off controller in C
 ``export(spec, design=None, out=None)``     ``fimp export``: the controller as C99 sources
 ``generate_key``, ``load_signing_key``,     ``fimp keygen``, ``--sign KEYFILE``, ``--trust KEY.pub``
 ``load_trusted_keys``, ``check_signature``
@@ -130,6 +131,8 @@ _API = {
     "check_certificate": "fuzzimp.app",
     "identify": "fuzzimp.app",
     "Identification": "fuzzimp.app",
+    "commission": "fuzzimp.app",
+    "CommissionResult": "fuzzimp.app",
     "export": "fuzzimp.app",
     "model": "fuzzimp.app",
     "fis_export": "fuzzimp.app",

@@ -21,7 +21,8 @@ EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 EXIT_CODES = """\
 exit codes:
   0    success: every check passed, the claims hold, the file was written
-  1    a check failed (verify, signoff, design infeasible, certificate check, identify: model does not fit)
+  1    a check failed (verify, signoff, design infeasible, certificate check, identify: model does not fit,
+       commission: a stage stopped)
   2    bad input or a run that could not complete (the message names the field, the value and what is allowed)
   130  interrupted by SIGINT (Ctrl-C); 143 by SIGTERM: the output folder is left exactly as it was
 """
@@ -32,7 +33,8 @@ SETUP_HINT = ("run `make test` (or `make signoff`) once in the checkout: it crea
 _FLAGS = {"spec": "--spec", "overrides": "--set", "limits": "--limit", "log": "--data", "goals": "--pareto",
           "points": "--pareto-points", "csv": "--csv", "design": "--design", "scheduler": "--scheduler",
           "sign": "--sign", "trust": "--trust", "keyfile": "KEYFILE", "out": "--out", "warm_start": "--warm-start",
-          "run_dir": "RUN_DIR", "draft": "--draft"}
+          "run_dir": "RUN_DIR", "draft": "--draft", "free_space": "--free-space", "contact": "--contact",
+          "rounds": "--rounds"}
 
 
 def _flagged(exc) -> str:
@@ -388,6 +390,27 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_commission(args: argparse.Namespace) -> int:
+    from fuzzimp.app.commissioning import commission
+
+    key = _signing_key(args)  # a bad key is refused before any work
+    result = commission(args.free_space, args.contact, args.spec, out=args.out, overrides=args.overrides,
+                        rounds=args.rounds, sign=key, progress=_progress)
+    for stage in result.stages:
+        print(f"  {stage['name']:<17} {stage['status']:<8} " + ", ".join(stage["files"])
+              + (f"\n    {stage['reason']}" if stage["reason"] else ""))
+    if result.signoff is not None:
+        _print_verdict(result.signoff.verdict)
+    if result.passed:
+        print(f"SIGNED OFF, controller exported: {args.out}/report.html, report.pdf, identify.json, identified.toml, "
+              f"design.json, verdict.json, controller/, commission.json"
+              + ("" if key is None else f", signature.json (key {key.fingerprint})"))
+        return EXIT_OK
+    stop = result.stopped
+    print(f"NOT SIGNED OFF: stopped at {stop['name']}: {stop['reason']} ({args.out}/commission.json)", file=sys.stderr)
+    return EXIT_CHECK_FAILED
+
+
 def _print_identification(fit) -> None:
     if hasattr(fit, "estimates"):
         for e in fit.estimates:
@@ -397,6 +420,17 @@ def _print_identification(fit) -> None:
         for d in fit.directions:
             print(f"  unidentified ({d.kind}): {d.text()}")
         print("  residual RMS: " + ", ".join(f"{s} {v:.3g}" for s, v in fit.residual_rms.items()))
+        if fit.friction_test:
+            print(f"  Coulomb friction tested: {fit.friction_test.get('reason', '')}")
+        for flag in fit.flags:
+            print(f"  FLAGGED: {flag}")
+        box = fit.box
+        if box is not None and box.built:
+            print(f"  [uncertainty] from the fit at {box.sigma:g} standard errors: " + ", ".join(
+                f"{r.field} ±{100 * r.tolerance:.3g} %" + ("" if r.source == "estimate" else " (the spec's)")
+                for r in box.rows))
+        elif box is not None:
+            print(f"  [uncertainty] NOT from the fit (the input spec's kept): {box.refused}")
         return
     lo, hi = fit.stiffness_interval
     print(f"  K_e = {fit.stiffness:.6g} N m/rad, {100 * fit.confidence:g} % interval [{lo:.6g}, {hi:.6g}], "
@@ -497,6 +531,22 @@ def _add_design_parser(sub) -> None:
     p.set_defaults(run=_cmd_design)
 
 
+def _add_commission_parser(sub) -> None:
+    p = _command(sub, "commission", help="from the machine's two logs to a signed-off controller: identify the motor "
+                                          "and the surface, design, verify over the identified box, sign off, export C")
+    _add_spec_args(p)
+    p.add_argument("--free-space", required=True, metavar="LOG.csv", help="the free-space log (time, command and "
+                                                                           "position/speed/current)")
+    p.add_argument("--contact", required=True, metavar="LOG.csv", help="the contact log (time, torque, position; "
+                                                                        "optionally surface, speed)")
+    p.add_argument("--rounds", type=int, default=8, metavar="N",
+                   help="the design's budget of worst-case rounds (default 8; it stops as soon as nothing is violated)")
+    p.add_argument("--out", default="runs/commission", metavar="DIR", help="output folder (default: runs/commission)")
+    _add_sign_arg(p)
+    _add_limit_arg(p)
+    p.set_defaults(run=_cmd_commission)
+
+
 def _add_identify_parser(sub) -> None:
     p = _command(sub, "identify", help="estimate motor parameters (free-space log) or K_e (contact log) from a CSV; "
                                         "write identify.json, identified.toml and a plot")
@@ -582,6 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
     q.set_defaults(run=_cmd_fis_show)
 
     _add_identify_parser(sub)
+    _add_commission_parser(sub)
     p = _command(sub, "export", help="generate the C99 controller (fimp_controller.h/.c + CasADi core)")
     _add_spec_args(p)
     p.add_argument("--design", metavar="FILE", help="export this design.json's parameters (a feasible design only)")

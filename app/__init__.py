@@ -20,6 +20,7 @@ command                    function                            returns
 ``fimp report``            :func:`report`                      :class:`ReportResult`
 ``fimp certificate check``  :func:`check_certificate`          :class:`CertificateCheck`
 ``fimp identify``          :func:`identify`                    :class:`Identification`
+``fimp commission``        :func:`commission`                  :class:`CommissionResult`
 ``fimp export``            :func:`export`                      ``GeneratedController``
 ``fimp fis export|eval|show``  :func:`fis_export`, :func:`fis_eval`, :func:`fis_show`
 ``fimp keygen``            :func:`fuzzimp.generate_key`        ``SigningKey``
@@ -38,7 +39,7 @@ _HOMES = {  # imported on first use: the reviewer's commands (records) load no s
     "FisView": "axis", "design": "optimising", "optimise": "optimising", "pareto": "optimising", "ParetoStudy": "optimising",
     "verify": "verifying", "reproduce": "verifying", "signoff": "signing_off", "SignoffResult": "signing_off",
     "OPTIMISE": "signing_off", "report": "records", "ReportResult": "records", "check_certificate": "records",
-    "CertificateCheck": "records",
+    "CertificateCheck": "records", "commission": "commissioning", "CommissionResult": "commissioning",
 }
 __all__ = list(_HOMES)
 

@@ -80,7 +80,7 @@ def report(run_dir: PathLike, *, trust: PathLike | list | dict | None = None) ->
     from fuzzimp.reports.report import render_report
 
     folder = require_run_folder(run_dir)
-    if (folder / "identify.json").is_file():
+    if (folder / "identify.json").is_file() and not (folder / "verdict.json").is_file():  # (a commission has both)
         raise RunFolderError(f"{run_dir}: an identification (fimp identify) has no report; its "
                              "identify.json, identified.toml and fit.png or contact.png are the result "
                              "(docs/identify.md)")

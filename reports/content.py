@@ -18,6 +18,7 @@ import numpy as np
 from fuzzimp.design.requirements import requirement
 from fuzzimp.verify.verdict import MARGINAL_FRACTION
 from fuzzimp.reports.design_section import fuzzy_section, optimisation_section, parameters_section
+from fuzzimp.reports.identify_section import identification_section
 from fuzzimp.reports.document import (
     FAIL, PASS, WARN, BulletList, Cell, Document, Equation, Figure, Paragraph, Section, Table,
 )
@@ -505,7 +506,9 @@ def build_document(run: RunInputs, signature: SignatureStatus | None = None, tru
                 f"{run.provenance.get('date', NO_VALUE)} · {run.provenance.get('tool', 'fuzzimp')} "
                 f"{run.provenance.get('tool_version', '')}").strip()
     optimisation = optimisation_section(run)
-    sections = [_verdict_section(run), _traceability_section(run), parameters_section(run),
+    identification = identification_section(run)
+    sections = [_verdict_section(run), _traceability_section(run), *([identification] if identification else []),
+                parameters_section(run),
                 *([optimisation] if optimisation is not None else []), _model_section(),
                 _plots_section(run), fuzzy_section(run)]
     other = _other_checks_section(run)

@@ -24,7 +24,7 @@ from fuzzimp.design.spec import spec_from_mapping
 from fuzzimp.errors import RunFolderError, SpecError
 from fuzzimp.textfile import read_json
 
-__all__ = ["Reproduction", "reproduce", "verdict_differences", "REPRODUCE_RTOL"]
+__all__ = ["Reproduction", "reproduce", "verdict_differences", "identification_differences", "REPRODUCE_RTOL"]
 
 REPRODUCE_RTOL = 1e-6  # numbers must agree to this (relative; 1e-12 absolute): solvers and BLAS round alike
 REPRODUCE_ATOL = 1e-12
@@ -154,4 +154,64 @@ def reproduce(run_dir: str | Path, progress=None, scheduler: str = "") -> Reprod
     run = verify(spec, progress=progress, design=design)
     recomputed = json.loads(json.dumps(run.verdict.to_dict(), allow_nan=False))
     differences = verdict_differences(recorded, recomputed)
+    if (folder / "commission.json").is_file():
+        differences += identification_differences(folder, spec, progress)
     return Reproduction(tuple(differences), run, len(recomputed["checks"]))
+
+
+_IDENTIFY_SKIPPED = frozenset({"environment", "path"})  # the machine's, and where the log was read from
+
+
+def _identification_walk(recorded: Any, recomputed: Any, where: str, out: list[str]) -> None:
+    if isinstance(recorded, dict) and isinstance(recomputed, dict):
+        for key in sorted(set(recorded) | set(recomputed)):
+            if key not in _IDENTIFY_SKIPPED:
+                _identification_walk(recorded.get(key), recomputed.get(key), f"{where}.{key}", out)
+        return
+    if isinstance(recorded, list) and isinstance(recomputed, list) and len(recorded) == len(recomputed):
+        for k, (a, b) in enumerate(zip(recorded, recomputed)):
+            _identification_walk(a, b, f"{where}[{k}]", out)
+        return
+    if not _same(recorded, recomputed):
+        out.append(f"identification{where}: recorded {_short(recorded)}, recomputed {_short(recomputed)}")
+
+
+def identification_differences(folder: Path, verified, progress=None) -> list[str]:
+    """A commissioned folder's identification recomputed from its own logs and start spec
+    (``logs/``, ``start.toml``) and compared with identify.json and identified.toml; and the
+    verified spec (``verified``: provenance.spec, the design applied) checked to be the
+    identified one in everything the identification decides (motor, loads, box, environment)."""
+    from fuzzimp.app.commissioning import START_SPEC, commissioned_spec
+    from fuzzimp.design.identify import identify_contact, identify_motor, read_log
+    from fuzzimp.design.spec import spec_hash
+    from fuzzimp.reports.identify import commission_identification
+    from fuzzimp.specs import load_spec
+
+    try:
+        record = read_json(folder / "commission.json")
+        recorded = read_json(folder / "identify.json")
+        start = load_spec(folder / START_SPEC, [])
+        identified = load_spec(folder / "identified.toml", [])
+        source, rounds = recorded["start_spec"]["source"], int(recorded["design_rounds_budget"])
+    except (OSError, KeyError, TypeError, ValueError, SpecError) as exc:
+        raise RunFolderError(f"{folder}: a commissioned folder whose identification cannot be read ({exc})") from None
+    out = []
+    if record.get("design_rounds_budget") != rounds:
+        out.append(f"identification: commission.json's design_rounds_budget {record.get('design_rounds_budget')!r} "
+                   f"is not identify.json's {rounds}")
+    say = progress or (lambda _text: None)
+    say("the identification recomputed from the folder's logs and start spec")
+    free = read_log(folder / "logs" / "free_space.csv", start, kind="free_space")
+    motor = identify_motor(free, start)
+    contact = read_log(folder / "logs" / "contact.csv", motor.spec, kind="contact")
+    surface = identify_contact(contact, motor.spec)
+    spec = commissioned_spec(surface.spec, rounds)
+    data, _ = commission_identification(motor, free, surface, contact, start, source, rounds, spec=spec)
+    _identification_walk(recorded, json.loads(json.dumps(data, allow_nan=False)), "", out)
+    if spec_hash(identified) != spec_hash(spec):
+        out.append("identification: identified.toml is not the spec its logs give (hash "
+                   f"{spec_hash(identified)[:12]}, recomputed {spec_hash(spec)[:12]})")
+    for section in ("motor", "loads", "uncertainty", "environment", "transmission"):
+        if getattr(verified, section) != getattr(identified, section):
+            out.append(f"identification: the verified spec's [{section}] is not identified.toml's")
+    return out

@@ -108,6 +108,7 @@ class RunInputs:
     verdict_sha256: str
     fuzzy: dict[str, Any] | None = None
     manifest: dict[str, Any] | None = None
+    identification: dict[str, Any] | None = None  # fimp commission's identify.json (its figures beside it)
 
     @property
     def spec(self) -> dict[str, Any]:
@@ -331,7 +332,7 @@ def read_run_folder(run_dir: Path) -> RunInputs:
     return RunInputs(run_dir=run_dir, passed=passed, checks=checks, provenance=provenance,
                      traces=_read_traces(run_dir), design=design,
                      verdict_sha256=digest, fuzzy=_read_optional_object(run_dir, FUZZY_FILE),
-                     manifest=read_manifest(run_dir))
+                     manifest=read_manifest(run_dir), identification=_read_optional_object(run_dir, "identify.json"))
 
 
 def require_as_written(run_dir: Path, command: str = "fimp verify --out") -> None:

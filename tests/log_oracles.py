@@ -155,6 +155,20 @@ def write_example_logs(folder: Path) -> tuple[Path, Path]:
     return motor, contact
 
 
+# fimp commission's worked example (docs/identify.md, "Commissioning"): the same motor's free-space log, and
+# the polishing tool pressing two spots of a mould within the harmonic-drive axis's own stiffness regime
+# (1,500 and 3,000 N m/rad through the tool, surfaces 0.1 and 0.1004 rad, not logged).
+COMMISSION_STIFFNESS = (1500.0, 3000.0)
+
+
+def write_commission_logs(folder: Path) -> tuple[Path, Path]:
+    contact = write_contact_log(folder / "hd_contact_log.csv", list(COMMISSION_STIFFNESS), 0.5, [0.1, 0.1004],
+                                dt=1e-3, noise=0.01, seed=9, digits=9)
+    return folder / "harmonic_drive_log.csv", contact
+
+
 if __name__ == "__main__":
-    for written in write_example_logs(Path(__file__).resolve().parents[1] / "docs" / "examples"):
+    folder = Path(__file__).resolve().parents[1] / "docs" / "examples"
+    write_commission_logs(folder)
+    for written in (*write_example_logs(folder), folder / "hd_contact_log.csv"):
         print(f"wrote {written}")
