@@ -31,16 +31,15 @@ from fuzzimp.app.inputs import PathLike, as_path, as_signing_key, as_spec
 from fuzzimp.design.spec import Spec, spec_hash, spec_to_toml
 from fuzzimp.errors import SpecError
 from fuzzimp.notices import Progress
+from fuzzimp.reports.identify import START_SPEC, commissioned_spec
 from fuzzimp.reports.signature import SigningKey
 
-__all__ = ["COMMISSION_FILE", "COMMISSION_SCHEMA", "DEFAULT_ROUNDS", "CommissionResult", "commission",
-           "commissioned_spec"]
+__all__ = ["COMMISSION_FILE", "COMMISSION_SCHEMA", "DEFAULT_ROUNDS", "CommissionResult", "commission"]
 
 COMMISSION_FILE, COMMISSION_SCHEMA = "commission.json", "fuzzimp.commission/1"
 DEFAULT_ROUNDS = 8  # the design stage's budget of worst-case rounds (it stops as soon as nothing is violated)
 CONTROLLER_FOLDER = "controller"  # the C sources, beside the report
 LOGS_FOLDER = "logs"  # the two logs as given (their SHA-256 in identify.json): the folder re-derives itself
-START_SPEC = "start.toml"  # the spec it started from, as given
 STAGES = ("identify motor", "identify surface", "design", "verify", "export")
 
 
@@ -153,13 +152,6 @@ def commission(free_space: PathLike, contact: PathLike, spec: Spec | PathLike | 
                 say(f"stopped at {run.stages[-1]['name']}: {stop}")
                 run.record()
     return CommissionResult(Path(out), tuple(run.stages), run.state.get("spec"), run.state.get("run"))
-
-
-def commissioned_spec(identified: Spec, rounds: int) -> Spec:
-    """The spec a commission designs and verifies: the identified one with ``design.max_rounds``
-    the run's budget and the box certificate on."""
-    return dataclasses.replace(identified, design=dataclasses.replace(identified.design, max_rounds=rounds),
-                               verify=dataclasses.replace(identified.verify, box_certificate=True))
 
 
 @dataclass

@@ -18,6 +18,7 @@ reader never sees a half-written identification.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from pathlib import Path
@@ -34,10 +35,12 @@ from fuzzimp.reports.provenance import TOOL_VERSION, environment
 from fuzzimp.reports.rundir import file_sha256
 
 __all__ = ["IDENTIFY_FILE", "IDENTIFIED_SPEC", "IDENTIFY_SCHEMA", "COMMISSION_IDENTIFY_SCHEMA", "identification_to_dict",
-           "write_identification", "write_identify_figures", "commission_identification"]
+           "write_identification", "write_identify_figures", "commission_identification", "commissioned_spec",
+           "START_SPEC"]
 
 IDENTIFY_FILE, IDENTIFIED_SPEC, IDENTIFY_SCHEMA = "identify.json", "identified.toml", "fuzzimp.identify/1"
 COMMISSION_IDENTIFY_SCHEMA = "fuzzimp.commission-identify/1"  # fimp commission's identify.json: both logs
+START_SPEC = "start.toml"  # in a commissioned folder: the spec the run started from, as given
 UNITS = {"position": "rad", "speed": "rad/s", "current": "A"}
 
 
@@ -227,6 +230,13 @@ def write_identify_figures(stage: str | os.PathLike[str], fit: MotorFit | Contac
     name = "fit.png" if isinstance(fit, MotorFit) else "contact.png"
     (Path(stage) / name).write_bytes(_plot_motor(fit) if isinstance(fit, MotorFit) else _plot_contact(fit))
     return [name]
+
+
+def commissioned_spec(identified: Spec, rounds: int) -> Spec:
+    """The spec ``fimp commission`` designs and verifies: the identified one with
+    ``design.max_rounds`` the run's budget and the box certificate on."""
+    return dataclasses.replace(identified, design=dataclasses.replace(identified.design, max_rounds=rounds),
+                               verify=dataclasses.replace(identified.verify, box_certificate=True))
 
 
 def commission_identification(motor: MotorFit, free_log: Log, surface: ContactFit | None, contact_log: Log | None,

@@ -181,10 +181,9 @@ def identification_differences(folder: Path, verified, progress=None) -> list[st
     (``logs/``, ``start.toml``) and compared with identify.json and identified.toml; and the
     verified spec (``verified``: provenance.spec, the design applied) checked to be the
     identified one in everything the identification decides (motor, loads, box, environment)."""
-    from fuzzimp.app.commissioning import START_SPEC, commissioned_spec
     from fuzzimp.design.identify import identify_contact, identify_motor, read_log
     from fuzzimp.design.spec import spec_hash
-    from fuzzimp.reports.identify import commission_identification
+    from fuzzimp.reports.identify import START_SPEC, commission_identification, commissioned_spec
     from fuzzimp.specs import load_spec
 
     try:
