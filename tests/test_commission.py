@@ -74,7 +74,7 @@ def test_an_implausible_damping_stops_the_run_rather_than_design_for_it(tmp_path
 
 def test_a_box_the_log_cannot_support_stops_and_names_the_signal_to_log(tmp_path, logs):
     """Position alone: J, b, K_T, R and L reach it through three coefficients only."""
-    free = write_free_space_log(tmp_path / "p.csv", EXAMPLE_MOTOR, n=0.01, link=HD_LINK, dt=1e-4, rows=2500,
+    free = write_free_space_log(tmp_path / "p.csv", EXAMPLE_MOTOR, n=0.01, link=HD_LINK, dt=1e-4, rows=1000,
                                 amplitude=3.0, hold=40, noise=5e-4, seed=3, signals=("position",))
     code, out = _commission(tmp_path, free, logs[1], "--set", 'identify.friction="fixed"',
                             "--set", "identify.multistart=1")
