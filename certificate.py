@@ -7,6 +7,8 @@ verdict, or read it, and need not trust the solver or the code that called it. (
 the toolkit: :mod:`fuzzimp.certificate_loop`, numpy; :mod:`fuzzimp.errors` and the bounded JSON
 reader of :mod:`fuzzimp.textfile`, the standard library.) A verdict whose values are not of the
 types the checker reads them as (:func:`verdict_structure`) is refused before anything is checked.
+A ``fimp commission`` folder's tolerance box is re-derived too, from its identify.json
+(:mod:`fuzzimp.certificate_identify`: the box's arithmetic, tied to the verified spec).
 
 **Nothing recorded about the loop is taken on trust.** The checker builds its own model of
 the sampled contact loop from the spec the verdict records (:mod:`fuzzimp.certificate_loop`:
@@ -176,4 +178,30 @@ def check_run(run_dir: str | Path) -> list[Finding]:
                                     "verdict.json matches its recorded SHA-256" if actual == recorded else
                                     f"verdict.json has changed since the run wrote it (SHA-256 {actual[:12]}…, "
                                     f"recorded {recorded[:12]}…)"))
-    return findings + check_verdict(verdict, str(path))
+    return findings + check_verdict(verdict, str(path)) + _identification(folder, verdict)
+
+
+def _identification(folder: Path, verdict: dict) -> list[Finding]:
+    """A commissioned folder's box re-derived from identify.json (:mod:`fuzzimp.certificate_identify`),
+    the file tied to the manifest's hash; nothing for any other folder."""
+    from fuzzimp.certificate_identify import SCHEMA, identification_findings
+
+    path = folder / "identify.json"
+    if not path.is_file():
+        return []
+    try:
+        text = read_text(path, max_bytes=MAX_JSON_BYTES)
+        data = parse_json(text, str(path))
+    except UnreadableFile as exc:
+        return [Finding("identify.json", False, f"unreadable: {exc.reason}")]
+    if not isinstance(data, dict) or data.get("schema") != SCHEMA:
+        return []  # an identification of fimp identify's own, not a commissioned box
+    findings = []
+    try:
+        recorded = read_json(folder / "manifest.json")["files"]["identify.json"]["sha256"]
+        actual = hashlib.sha256(text.encode("utf-8")).hexdigest()
+        findings.append(Finding("manifest.json", actual == recorded, "identify.json matches its recorded SHA-256"
+                                if actual == recorded else "identify.json has changed since the run wrote it"))
+    except (UnreadableFile, KeyError, TypeError):
+        findings.append(Finding("manifest.json", False, "no SHA-256 of identify.json in a readable manifest"))
+    return findings + identification_findings(data, verdict)

@@ -61,6 +61,16 @@ class CommissionResult:
     def stopped(self) -> dict | None:
         return next((s for s in self.stages if s["status"] != "done"), None)
 
+    def _repr_html_(self) -> str:
+        from fuzzimp.design.display import status_html, table_html
+
+        rows = [(s["name"], status_html(s["status"] == "done", "" if s["status"] == "done" else "stopped"),
+                 ", ".join(s["files"]), s["reason"]) for s in self.stages]
+        decision = "SIGNED OFF, controller exported" if self.passed else "NOT SIGNED OFF"
+        head = table_html(rows, header=("stage", "result", "files", "why it stopped"),
+                          caption=f"fimp commission: {decision} ({self.out})")
+        return head + (self.signoff.verdict._repr_html_() if self.signoff is not None else "")
+
     def __repr__(self) -> str:
         stop = self.stopped
         return (f"CommissionResult({'SIGNED OFF, controller exported' if self.passed else 'NOT SIGNED OFF'}: {self.out}"
@@ -120,6 +130,8 @@ def commission(free_space: PathLike, contact: PathLike, spec: Spec | PathLike | 
     >>> result = fuzzimp.commission(folder / "free.csv", folder / "press.csv", out=folder / "run")
     >>> result.passed, result.stopped["name"], "log the motor current too" in result.stopped["reason"]
     (False, 'identify motor', True)
+    >>> "FAIL (stopped)" in result._repr_html_()  # a notebook shows the stages as a table
+    True
     >>> sorted(p.name for p in (folder / "run").iterdir())
     ['commission.json', 'fit.png', 'identify.json', 'logs', 'manifest.json', 'start.toml']
     """
@@ -241,7 +253,8 @@ class _Run:
         record = read_design(write_design(self.stage, found, spec), require_feasible=False)
         entry["files"] = sorted(p.name for p in self.stage.glob("design*.json"))
         if not found.feasible:
-            raise _Stop(f"the design is infeasible within {self.rounds} rounds on the identified box: "
+            raise _Stop(f"the design is infeasible within {self.rounds} round{'s' * (self.rounds != 1)} on the "
+                        "identified box: "
                         f"{', '.join(found.violated) or 'its checks'} not met (design.infeasible.json)")
         entry["status"] = "done"
         return record

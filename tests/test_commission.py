@@ -102,6 +102,19 @@ def test_an_unreadable_log_exits_2_and_leaves_an_earlier_run_as_it_was(tmp_path,
 
 
 @pytest.mark.acceptance
+def test_goals_no_design_meets_stop_at_the_design_with_its_record_and_no_verdict(tmp_path, logs):
+    """An overshoot limit of 1 % on the example axis: one round, infeasible, stopped there."""
+    code, out = _commission(tmp_path, *logs, "--rounds", "1", "--set", "goals.max_overshoot_pct=1.0")
+    assert code == 1
+    names = {p.name for p in out.iterdir()}
+    assert "design.infeasible.json" in names and not names & {"verdict.json", "report.html", "controller"}
+    record = json.loads((out / "commission.json").read_text())
+    assert record["stopped"]["stage"] == "design" and record["design_rounds_budget"] == 1
+    assert record["stopped"]["reason"].startswith("the design is infeasible within 1 round on the identified box")
+    assert "max_overshoot_pct" in record["stopped"]["reason"]
+
+
+@pytest.mark.acceptance
 def test_the_worked_example_signs_off_a_box_that_holds_the_true_axis(tmp_path, logs, capsys):
     """The harmonic-drive joint's two logs (docs/identify.md, "Commissioning"): exit 0, one folder
     with the report, the identification, the design, the verdict and the C sources; the proved
@@ -178,3 +191,6 @@ def _forgeries_are_refused(out, tmp_path, capsys):
     assert main(["verify", "--reproduce", str(box)]) == 1
     printed = capsys.readouterr().out
     assert "uncertainty_box.fields[1].tolerance: recorded 0.2" in printed and "identified.toml is not" in printed
+    # the numpy checker, without re-running the fit: the box's arithmetic and the verified spec refuse it
+    assert main(["certificate", "check", str(box)]) == 1
+    assert "FAIL identify.json box damping" in capsys.readouterr().out
