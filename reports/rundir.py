@@ -50,7 +50,7 @@ FIMP_FILES = frozenset({
     "report.html", "report.pdf", "timeseries.csv", "metrics.json", "position.png", "speed.png", "torque.png",
     "damping.png", "memberships.png", "surface.png", "fimp_core.c", "fimp_core.h", "fimp_controller.c",
     "fimp_controller.h", "pareto.json", "front.csv", "points", "identify.json", "identified.toml", "fit.png",
-    "contact.png", SIGNATURE,
+    "contact.png", "commission.json", "start.toml", "logs", "controller", SIGNATURE,
 })
 _STAGE, _OLD, _LOCK = ".partial-", ".old-", ".lock"
 # ``carried_from`` of a file a run kept (``report``) that no manifest recorded: its bytes are not
@@ -98,7 +98,8 @@ def read_manifest(folder: str | os.PathLike[str]) -> dict | None:
 # What a run writes below the top of its folder (anything else there, a manifest above all, is not
 # a run's: a run of its own or a user's): ``fimp design --pareto``'s point records
 # (reports.pareto.point_folder; tests/reports/test_rundir_confined.py holds the two together).
-FIMP_NESTED = re.compile(r"points/[a-z_]+-[0-9]+/design(\.infeasible)?\.json")
+FIMP_NESTED = re.compile(r"points/[a-z_]+-[0-9]+/design(\.infeasible)?\.json"  # and fimp commission's:
+                         r"|logs/(free_space|contact)\.csv|controller/fimp_(core|controller)\.[ch]")
 
 
 def _walk(path: Path) -> Iterator[Path]:

@@ -81,6 +81,13 @@ def test_a_box_the_log_cannot_support_stops_and_names_the_signal_to_log(tmp_path
     assert code == 1
     reason = _stopped(out, "identify motor")["stopped"]["reason"]
     assert reason.startswith("no [uncertainty] box from the fit") and "log the motor current too" in reason
+    # every name a commission writes is a run's (reports/rundir.py): its folder is replaced even without
+    # the manifest that lists them, and a stranger's file in it is still refused
+    (out / "manifest.json").unlink()
+    assert _commission(tmp_path, free, logs[1], "--set", 'identify.friction="fixed"',
+                       "--set", "identify.multistart=1")[0] == 1
+    (out / "logs" / "notes.txt").write_text("mine")
+    assert _commission(tmp_path, free, logs[1])[0] == 2 and (out / "logs" / "notes.txt").exists()
 
 
 @pytest.mark.parametrize("args, expected", [
