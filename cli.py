@@ -239,7 +239,9 @@ def _print_reproduction(run_dir: str, result) -> None:
               "its recomputation")
     else:
         print(f"REPRODUCED: {result.checks} checks recomputed from {run_dir}'s own spec and design, every pass, "
-              "value, witness and evidence as recorded (timings aside)")
+              "value, witness and evidence as recorded (timings aside)"
+              + ("; its identification re-derived from its own logs and start spec, as identify.json and "
+                 "identified.toml record it" if getattr(result, "identification", False) else ""))
 
 
 def _reproduced(run_dir: str, scheduler: str = "") -> bool:
@@ -533,7 +535,8 @@ def _add_design_parser(sub) -> None:
 
 def _add_commission_parser(sub) -> None:
     p = _command(sub, "commission", help="from the machine's two logs to a signed-off controller: identify the motor "
-                                          "and the surface, design, verify over the identified box, sign off, export C")
+                                          "and the surface, design, verify over the identified box, report, export C "
+                                          "(one folder; docs/identify.md)")
     _add_spec_args(p)
     p.add_argument("--free-space", required=True, metavar="LOG.csv", help="the free-space log (time, command and "
                                                                            "position/speed/current)")

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -139,8 +140,11 @@ def commission(free_space: PathLike, contact: PathLike, spec: Spec | PathLike | 
     from fuzzimp.reports.rundir import claim_run_folder, run_transaction
     from fuzzimp.reports.verdict_files import signer
 
-    as_path(free_space, "free_space", "a CSV log's path")
-    as_path(contact, "contact", "a CSV log's path")
+    for name, path in (("free_space", free_space), ("contact", contact)):
+        as_path(path, name, "a CSV log's path")
+        if not Path(path).is_file() or not os.access(path, os.R_OK):
+            raise SpecError(name, os.fspath(path), "a readable CSV log file",
+                            "no such file" if not Path(path).exists() else "not a readable file")
     as_path(out, "out")
     if isinstance(rounds, bool) or not isinstance(rounds, int) or not 1 <= rounds <= 50:
         raise SpecError("rounds", rounds, "a whole number of design rounds in [1, 50]")
@@ -210,7 +214,7 @@ class _Run:
         free_log = read_log(free_space, self.start, kind="free_space")
         motor = identify_motor(free_log, self.start, self.progress)
         self.state["motor"] = (motor, free_log)
-        entry["files"] = write_identify_figures(self.stage, motor)
+        entry["files"] = write_identify_figures(self.stage, motor) + ["identify.json"]
         if not motor.model_fits:
             raise _Stop("the model does not fit the free-space log: " + ", ".join(
                 f"{s}'s residual carries the command ({r:.3g} standard deviations)" for s, r in motor.misfits.items())

@@ -126,7 +126,8 @@ def _header(fit: MotorFit | ContactFit, log: Log, spec_source: str) -> list[str]
             lines.append("# THE MODEL DOES NOT FIT THE LOG (identify.json fit_quality): the values below are a "
                          "least-squares answer, not estimates")
         for e in fit.estimates:
-            status = (f"{e.value:.6g} +/- {e.standard_error:.2g} {e.unit} (identified)" if e.identified
+            status = (f"{e.value:.6g} {e.unit}, one standard error {e.standard_error:.2g} (identified)"
+                      if e.identified
                       else f"{e.value:.6g} {e.unit}: NOT identified ({e.reason}); the value fits the log, "
                            "placed along what the log cannot see by the spec's values")
             lines.append(f"# {e.name} = {status}")
@@ -138,9 +139,10 @@ def _header(fit: MotorFit | ContactFit, log: Log, spec_source: str) -> list[str]
     else:
         lines.append(f"# environment.stiffness = {fit.stiffness:.6g} N m/rad, {100 * fit.confidence:g} % interval "
                      f"[{fit.stiffness_interval[0]:.6g}, {fit.stiffness_interval[1]:.6g}]")
+        margin = fit.spec.identify.stiffness_margin
         lines.append(f"# environment.stiffness_range = [{fit.suggested_range[0]:.6g}, {fit.suggested_range[1]:.6g}]:"
-                     f" the {len(fit.presses)} press(es)' intervals widened by identify.stiffness_margin; it covers "
-                     "only the surfaces the log touched")
+                     f" the {len(fit.presses)} press(es)' intervals, their lowest end / {margin:g} and highest x "
+                     f"{margin:g} (identify.stiffness_margin); it covers only the surfaces the log touched")
         if not fit.consistent:
             lines.append("# the presses differ beyond their intervals: the surface is not one stiffness "
                          "(identify.json lists each press)")

@@ -51,18 +51,28 @@ def _parameter_rows(motor: Any, box: Any) -> tuple[tuple[Cell, ...], ...]:
         if not isinstance(p, dict):
             continue
         field = fields.get(p.get("name"), {})
-        error = p.get("standard_error")
-        rows.append((Cell(str(p.get("name", NO_VALUE))), Cell(format_value(p.get("start"))),
-                     Cell(format_value(p.get("value")), data=(("value", repr(p.get("value"))),)),
-                     Cell(format_value(error) if error is not None else NO_VALUE),
+        error, unit = p.get("standard_error"), str(p.get("unit") or "")
+        rows.append((Cell(str(p.get("name", NO_VALUE))), Cell(f"{format_value(p.get('start'))} {unit}".strip()),
+                     Cell(f"{format_value(p.get('value'))} {unit}".strip(), data=(("value", repr(p.get("value"))),)),
+                     Cell(f"{format_value(error)} {unit}".strip() if error is not None else NO_VALUE),
                      Cell("yes" if p.get("identified") else "no", "" if p.get("identified") else "warn"),
                      Cell(_pct(field.get("tolerance")) if field else "not in the box",
-                          data=(("tolerance", repr(field.get("tolerance"))),) if field else ())))
+                          data=(("tolerance", repr(field.get("tolerance"))),) if field else ()),
+                     Cell(_source(field) if field else "verified at the estimate")))
     for f in fields.values():
         if f.get("source") == "spec":
             rows.append((Cell(str(f.get("parameter"))), Cell(NO_VALUE), Cell(format_value(f.get("value"))),
-                         Cell(NO_VALUE), Cell("not estimated"), Cell(_pct(f.get("tolerance")) + " (the spec's)")))
+                         Cell(NO_VALUE), Cell("not estimated"), Cell(_pct(f.get("tolerance"))), Cell(_source(f))))
     return tuple(rows)
+
+
+def _source(field: dict) -> str:
+    if field.get("source") == "spec":
+        return "the start spec's (not estimated)"
+    se, width = field.get("standard_error_log"), field.get("half_width_log")
+    if isinstance(se, (int, float)) and isinstance(width, (int, float)):
+        return f"exp({width:.4g}) - 1: {width / se:g} x the marginal standard error {100 * se:.3g} %"
+    return NO_VALUE
 
 
 def identification_section(run: RunInputs) -> Section | None:
@@ -87,8 +97,8 @@ def identification_section(run: RunInputs) -> Section | None:
         f"{f'{coverage:.3g}' if isinstance(coverage, float) else NO_VALUE}; "
         "that holds only where the model fits the log (below). The range certificate proves the loop over this box."))
     blocks.append(Table("identified_parameters", ("parameter", "start (spec)", "estimate", "standard error",
-                                                  "identified", "box tolerance"),
-                        _parameter_rows(motor, box), (2.4, 1.2, 1.4, 1.2, 0.9, 1.3)))
+                                                  "identified", "box tolerance", "tolerance's source"),
+                        _parameter_rows(motor, box), (1.9, 1.2, 1.4, 1.2, 0.95, 0.9, 2.05)))
     notes = []
     fits = _get(motor, "model_fits")
     notes.append(("model fits the free-space log", "yes" if fits is True else "NO" if fits is False else NO_VALUE))
@@ -102,9 +112,11 @@ def identification_section(run: RunInputs) -> Section | None:
         notes.append(("flagged", str(flag)))
     suggested = _get(surface, "suggested_stiffness_range")
     if isinstance(suggested, list) and len(suggested) == 2:
+        margin = _get(run.spec, "identify", "stiffness_margin")
         notes.append(("environment.stiffness_range", f"[{format_value(suggested[0])}, {format_value(suggested[1])}] "
-                      "N m/rad: the usable presses' intervals widened by identify.stiffness_margin; it covers only "
-                      "the surfaces the log touched"))
+                      f"N m/rad: the usable presses' intervals, their lowest end / {format_value(margin)} and highest "
+                      f"x {format_value(margin)} (identify.stiffness_margin); it covers only the surfaces the log "
+                      "touched"))
     notes.append(("design rounds budget", format_value(data.get("design_rounds_budget"))))
     blocks.append(BulletList(tuple(notes)))
     presses = [p for p in (_get(surface, "presses") or []) if isinstance(p, dict)]

@@ -42,6 +42,7 @@ class Reproduction:
     differences: tuple[str, ...]
     recomputed: Any  # the VerificationRun
     checks: int
+    identification: bool = False  # a commissioned folder: its identification re-derived too
 
     @property
     def reproduced(self) -> bool:
@@ -154,9 +155,10 @@ def reproduce(run_dir: str | Path, progress=None, scheduler: str = "") -> Reprod
     run = verify(spec, progress=progress, design=design)
     recomputed = json.loads(json.dumps(run.verdict.to_dict(), allow_nan=False))
     differences = verdict_differences(recorded, recomputed)
-    if (folder / "commission.json").is_file():
+    commissioned = (folder / "commission.json").is_file()
+    if commissioned:
         differences += identification_differences(folder, spec, progress)
-    return Reproduction(tuple(differences), run, len(recomputed["checks"]))
+    return Reproduction(tuple(differences), run, len(recomputed["checks"]), commissioned)
 
 
 _IDENTIFY_SKIPPED = frozenset({"environment", "path"})  # the machine's, and where the log was read from

@@ -104,7 +104,8 @@ def test_an_unreadable_log_exits_2_and_leaves_an_earlier_run_as_it_was(tmp_path,
     out = tmp_path / "run"
     out.mkdir()
     code, _ = _commission(tmp_path, logs[0], tmp_path / "missing.csv")
-    assert code == 2 and "missing.csv" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert code == 2 and "--contact = " in err and "missing.csv" in err and "a readable CSV log file" in err
     assert list(out.iterdir()) == []
 
 
@@ -157,7 +158,7 @@ def test_the_worked_example_signs_off_a_box_that_holds_the_true_axis(tmp_path, l
     assert "Identification: from the machine" in html and 'id="identified_parameters"' in html
     assert main(["certificate", "check", str(out)]) == 0
     assert main(["verify", "--reproduce", str(out)]) == 0
-    capsys.readouterr()
+    assert "its identification re-derived from its own logs" in capsys.readouterr().out
     _forgeries_are_refused(out, tmp_path, capsys)
 
 
