@@ -191,7 +191,29 @@ class _Run:
         return entry
 
     def record(self) -> None:
-        _write_record(self.stage, self.stages, self.state, self.source, self.rounds)
+        """commission.json: the stages, their files and where the run stopped (identify.json too
+        when the run stopped before the surface stage wrote it)."""
+        if "motor" in self.state and not (self.stage / "identify.json").exists():
+            self.write_identification()
+        spec = self.state.get("spec")
+        stopped = next((s for s in self.stages if s["status"] != "done"), None)
+        data = {"schema": COMMISSION_SCHEMA, "start_spec": self.source,
+                "identified_spec": None if spec is None else {"file": "identified.toml", "hash": spec_hash(spec)},
+                "design_rounds_budget": self.rounds, "stages": self.stages,
+                "signed_off": stopped is None and len(self.stages) == len(STAGES),
+                "stopped": None if stopped is None else {"stage": stopped["name"], "reason": stopped["reason"]}}
+        _write_json(self.stage / COMMISSION_FILE, data)
+
+    def write_identification(self) -> list[str]:
+        """identify.json from what has been identified so far; returns identified.toml's header lines."""
+        from fuzzimp.reports.identify import commission_identification
+
+        motor, free_log = self.state["motor"]
+        surface, contact_log = self.state.get("contact", (None, None))
+        data, header = commission_identification(motor, free_log, surface, contact_log, self.start, self.source,
+                                                 self.rounds, spec=self.state.get("spec"))
+        _write_json(self.stage / "identify.json", data)
+        return header
 
     def all(self, free_space: Path, contact: Path) -> None:
         """Every stage in turn (commission.json and the report written where it ends normally)."""
@@ -227,10 +249,10 @@ class _Run:
 
     def identify_surface(self, contact: Path) -> Spec:
         from fuzzimp.design.identify import identify_contact, read_log
-        from fuzzimp.reports.identify import commission_identification, write_identify_figures
+        from fuzzimp.reports.identify import write_identify_figures
 
         entry = self.begin("identify surface")
-        motor, free_log = self.state["motor"]
+        motor = self.state["motor"][0]
         contact_log = read_log(contact, motor.spec, kind="contact")
         surface = identify_contact(contact_log, motor.spec)
         self.state["contact"] = (surface, contact_log)
@@ -239,12 +261,10 @@ class _Run:
             raise _Stop("no press of the contact log bounds K_e away from 0 (identify.json presses)")
         spec = commissioned_spec(surface.spec, self.rounds)
         self.state["spec"] = spec
-        header = commission_identification(motor, free_log, surface, contact_log, self.start, self.source,
-                                           self.rounds)[1]
+        header = self.write_identification()
         (self.stage / "identified.toml").write_text("\n".join(header) + spec_to_toml(spec), encoding="utf-8")
         entry["files"] += ["identified.toml"]
         entry["status"] = "done"
-        _write_identify(self.stage, self.state, self.start, self.source, self.rounds)
         return spec
 
     def design(self, spec: Spec) -> dict:
@@ -302,26 +322,5 @@ class _Run:
         write_report(self.stage, "commission", self.key)  # last: it shows the manifest of every file above
 
 
-def _write_identify(stage: Path, state: dict, start: Spec, source: str, rounds: int) -> None:
-    from fuzzimp.reports.identify import commission_identification
-
-    motor, free_log = state["motor"]
-    surface, contact_log = state.get("contact", (None, None))
-    data, _ = commission_identification(motor, free_log, surface, contact_log, start, source, rounds,
-                                        spec=state.get("spec"))
-    (stage / "identify.json").write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-
-
-def _write_record(stage: Path, stages: list, state: dict, source: str, rounds: int) -> None:
-    """commission.json: the stages, their files and where the run stopped (rewritten as it goes)."""
-    if "motor" in state and not (stage / "identify.json").exists():
-        _write_identify(stage, state, state["motor"][0].spec, source, rounds)
-    spec = state.get("spec")
-    stopped = next((s for s in stages if s["status"] != "done"), None)
-    data = {"schema": COMMISSION_SCHEMA, "start_spec": source,
-            "identified_spec": None if spec is None else {"file": "identified.toml", "hash": spec_hash(spec)},
-            "design_rounds_budget": rounds, "stages": stages,
-            "signed_off": stopped is None and len(stages) == len(STAGES),
-            "stopped": None if stopped is None else {"stage": stopped["name"], "reason": stopped["reason"]}}
-    (stage / COMMISSION_FILE).write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-
+def _write_json(path: Path, data: dict) -> None:
+    path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n", encoding="utf-8")

@@ -18,6 +18,7 @@ import pytest
 from fuzzimp.cli import main
 from fuzzimp.design.identify.box import BOX_FIELDS
 from fuzzimp.design.spec import spec_from_mapping, spec_hash
+from fuzzimp.specs import load_spec
 from tests.log_oracles import COMMISSION_STIFFNESS, EXAMPLE_MOTOR, write_commission_logs, write_free_space_log
 
 HARMONIC = "specs/examples/harmonic_drive.toml"
@@ -58,6 +59,9 @@ def test_a_log_the_model_does_not_fit_stops_at_the_motor_and_nothing_downstream_
     assert "NOT SIGNED OFF: stopped at identify motor" in capsys.readouterr().err
     identified = json.loads((out / "identify.json").read_text())
     assert identified["free_space"]["free_space"]["model_fits"] is False and identified["contact"] is None
+    # a run stopped at its first stage still records the spec it started from, not the fit's
+    start = load_spec(HARMONIC, ["identify.multistart=1"])
+    assert identified["start_spec"]["hash"] == identified["free_space"]["spec"]["hash"] == spec_hash(start)
     assert (out / "logs" / "free_space.csv").read_bytes() == free.read_bytes()
 
 
