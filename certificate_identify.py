@@ -22,12 +22,12 @@ from __future__ import annotations
 import math
 
 from fuzzimp.certificate_claims import Finding
+from fuzzimp.certificate_claims import _close as close
 
 __all__ = ["identification_findings", "chi2_cdf"]
 
 SCHEMA = "fuzzimp.commission-identify/1"
 BOX_FIELDS = ("inertia", "damping", "torque_constant", "resistance", "inductance")  # [uncertainty]'s plant fields
-ARITHMETIC_RTOL = 1e-12  # the toolkit writes these with full float precision: any difference is an edit
 
 
 def chi2_cdf(x: float, k: int) -> float:
@@ -54,8 +54,10 @@ def chi2_cdf(x: float, k: int) -> float:
 
 
 def _close(a, b) -> bool:
-    return isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool) \
-        and not isinstance(b, bool) and math.isclose(float(a), float(b), rel_tol=ARITHMETIC_RTOL, abs_tol=0.0)
+    """Two recorded numbers agree as the checker's end points do (certificate_claims, RANGE_TOL: the
+    toolkit writes them at full precision, so any difference is an edit); anything else does not."""
+    numbers = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (a, b))
+    return numbers and close(float(a), float(b))
 
 
 def identification_findings(identification: dict, verdict: dict) -> list[Finding]:

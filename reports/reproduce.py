@@ -57,23 +57,24 @@ def _same(a: Any, b: Any) -> bool:
     return a == b
 
 
-def _walk(recorded: Any, recomputed: Any, where: str, out: list[str]) -> None:
+def _walk(recorded: Any, recomputed: Any, where: str, out: list[str], skipped: frozenset = frozenset()) -> None:
+    """Name every difference below ``where``; timings, and the keys ``skipped``, left out."""
     if isinstance(recorded, dict) and isinstance(recomputed, dict):
         for key in sorted(set(recorded) | set(recomputed)):
-            if key in _TIMING_KEYS or key.endswith(_TIMING_SUFFIXES):
+            if key in _TIMING_KEYS or key.endswith(_TIMING_SUFFIXES) or key in skipped:
                 continue
             if key not in recomputed:
                 out.append(f"{where}.{key}: recorded, but the recomputation has none")
             elif key not in recorded:
                 out.append(f"{where}.{key}: missing from the record")
             else:
-                _walk(recorded[key], recomputed[key], f"{where}.{key}", out)
+                _walk(recorded[key], recomputed[key], f"{where}.{key}", out, skipped)
     elif isinstance(recorded, list) and isinstance(recomputed, list):
         if len(recorded) != len(recomputed):
             out.append(f"{where}: {len(recorded)} entries recorded, {len(recomputed)} recomputed")
             return
         for k, (a, b) in enumerate(zip(recorded, recomputed)):
-            _walk(a, b, f"{where}[{k}]", out)
+            _walk(a, b, f"{where}[{k}]", out, skipped)
     elif not _same(recorded, recomputed):
         out.append(f"{where}: recorded {_short(recorded)}, recomputed {_short(recomputed)}")
 
@@ -164,20 +165,6 @@ def reproduce(run_dir: str | Path, progress=None, scheduler: str = "") -> Reprod
 _IDENTIFY_SKIPPED = frozenset({"environment", "path"})  # the machine's, and where the log was read from
 
 
-def _identification_walk(recorded: Any, recomputed: Any, where: str, out: list[str]) -> None:
-    if isinstance(recorded, dict) and isinstance(recomputed, dict):
-        for key in sorted(set(recorded) | set(recomputed)):
-            if key not in _IDENTIFY_SKIPPED:
-                _identification_walk(recorded.get(key), recomputed.get(key), f"{where}.{key}", out)
-        return
-    if isinstance(recorded, list) and isinstance(recomputed, list) and len(recorded) == len(recomputed):
-        for k, (a, b) in enumerate(zip(recorded, recomputed)):
-            _identification_walk(a, b, f"{where}[{k}]", out)
-        return
-    if not _same(recorded, recomputed):
-        out.append(f"identification{where}: recorded {_short(recorded)}, recomputed {_short(recomputed)}")
-
-
 def identification_differences(folder: Path, verified, progress=None) -> list[str]:
     """A commissioned folder's identification recomputed from its own logs and start spec
     (``logs/``, ``start.toml``) and compared with identify.json and identified.toml; and the
@@ -208,7 +195,7 @@ def identification_differences(folder: Path, verified, progress=None) -> list[st
     surface = identify_contact(contact, motor.spec)
     spec = commissioned_spec(surface.spec, rounds)
     data, _ = commission_identification(motor, free, surface, contact, start, source, rounds, spec=spec)
-    _identification_walk(recorded, json.loads(json.dumps(data, allow_nan=False)), "", out)
+    _walk(recorded, json.loads(json.dumps(data, allow_nan=False)), "identification", out, _IDENTIFY_SKIPPED)
     if spec_hash(identified) != spec_hash(spec):
         out.append("identification: identified.toml is not the spec its logs give (hash "
                    f"{spec_hash(identified)[:12]}, recomputed {spec_hash(spec)[:12]})")
