@@ -14,8 +14,9 @@ the equations, not from the CasADi graph (design/model/loop.py; the two are comp
   closed, the force error ``T_L - T_d`` (or ``T_L``, impedance mode), the admittance of eq. (20)
   discretised by the generalised bilinear transform (Tustin, α = 1/2, or backward Euler, α = 1)
   with the damping B frozen, the correction on the position (or speed) reference, the PID with
-  its backward-Euler filtered derivative, saturation and back-calculation, the optional one-sample
-  delay of the command;
+  its backward-Euler filtered derivative, saturation and back-calculation, a delay line of
+  ``controller.delay_samples`` samples on the command and one of ``controller.force_delay_samples``
+  on the force sensor's reading (before its low-pass);
 * the number of RK4 substeps: ``controller.substeps``, or (0) the fewest keeping
   ``h |λ|max <= 0.25`` for the plant's fastest mode free and pressing on the stiffest surface
   (the toolkit's rule, design/model/loop.py ``required_substeps``).
@@ -28,7 +29,8 @@ too), and for the affine step of a linear loop the imaginary part is ``h A e_j``
 branches (contact, saturation) are decided on the real part, as they are at x₀.
 
 States are named as the toolkit names them (:data:`LOOP_STATES`, the latch dropped: it is
-constant once closed); a verdict's matrices are compared by those names.
+constant once closed, then the delay lines' further entries, :attr:`SampledLoop.states`); a
+verdict's matrices are compared by those names.
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ STAGE_ROWS = (*LOOP_STATES[:PLANT], "held_command", *LOOP_STATES[PLANT:])
 PLANT_FACTORS = ("inertia", "damping", "torque_constant", "resistance", "inductance")
 RECIPROCAL_FACTORS = frozenset({"inertia", "inductance"})  # the loop only divides by J and L
 ACCURACY_LIMIT = 0.25  # h |λ|max of an automatic substep (the toolkit's RK4_ACCURACY_LIMIT)
+MAX_DELAY = 10  # the longest delay line a spec may ask for (the toolkit's MAX_DELAY_SAMPLES)
 MAX_SUBSTEPS = 10_000  # substeps per sample: 10x the toolkit's own default limit (limits.Limits.substeps)
 COMPLEX_STEP = 1e-20  # its imaginary step: second-order terms (1e-40 relative) vanish in rounding
 
@@ -98,7 +101,8 @@ class SampledLoop:
     flow: str
     discretization: str
     antiwindup: str
-    delay: int
+    delay: int  # samples of delay on the command
+    force_delay: int  # samples of delay on the force sensor's reading
     inertia: float  # J of the equations (output coordinates)
     damping: float  # B of the equations
     emf_constant: float
@@ -127,6 +131,19 @@ class SampledLoop:
     damping_bounds: tuple[float, float]  # the loop's clamp of B (none with fixed damping)
     stiffness_range: tuple[float, float]
     tolerances: dict  # plant factor -> t (> 0) of [uncertainty]
+
+    @property
+    def states(self) -> tuple[str, ...]:
+        """:data:`LOOP_STATES`, then the delay lines' entries beyond ``previous_command``: the command
+        of k samples ago (``command_delay_k``, k = 2 … delay), the reading of k samples ago
+        (``force_delay_k``, k = 1 … force_delay)."""
+        return (LOOP_STATES + tuple(f"command_delay_{k}" for k in range(2, self.delay + 1))
+                + tuple(f"force_delay_{k}" for k in range(1, self.force_delay + 1)))
+
+    @property
+    def stage_rows(self) -> tuple[str, ...]:
+        """The substeps' state (:data:`STAGE_ROWS` with the delay lines)."""
+        return (*self.states[:PLANT], "held_command", *self.states[PLANT:])
 
     # ----------------------------------------------------------------------------- the step
 
@@ -180,8 +197,11 @@ class SampledLoop:
         (its next memory, in :data:`LOOP_STATES` order from admittance_0, and the applied command)."""
         theta_r, omega_r, torque_d = reference
         theta, omega = x[0], x[1]
-        w0, w1, integral, derivative, previous_error, previous_command, filtered, _, _ = x[PLANT:]
-        torque = self._contact(theta, omega, env_stiffness)
+        w0, w1, integral, derivative, previous_error, previous_command, filtered, _, _ = x[PLANT:len(LOOP_STATES)]
+        lines = x[len(LOOP_STATES):]
+        commands = [previous_command] + lines[:max(self.delay - 1, 0)]  # 1, 2, … samples ago
+        readings = [self._contact(theta, omega, env_stiffness)] + lines[max(self.delay - 1, 0):]  # 0, 1, … ago
+        torque = readings[self.force_delay]
         measured = self.filter_alpha * filtered + (1.0 - self.filter_alpha) * torque
         force_error = measured - torque_d if self.mode == "force_tracking" else measured  # the latch is closed
         damping = np.clip(damping, *self.damping_bounds)
@@ -198,9 +218,9 @@ class SampledLoop:
         integral_next = integral + h * self.ki * error
         if self.antiwindup == "back_calculation":
             integral_next = integral_next + h / self.tracking_time * (command - raw)
-        applied = previous_command if self.delay else command
+        applied = ([command] + commands)[self.delay]
         memory = [w0_next, w1_next, integral_next, derivative_next, error, command, measured, force_error,
-                  damping + 0.0 * theta]
+                  damping + 0.0 * theta] + commands[:self.delay - 1] + readings[:self.force_delay]
         return memory, applied
 
     def _operating_point(self, env_stiffness):
@@ -209,6 +229,7 @@ class SampledLoop:
         theta = self.surface + self.press_torque / env_stiffness
         zero = np.zeros_like(theta)
         x = [theta, zero, zero] + [zero] * 6 + [zero + self.press_torque, zero, zero]
+        x += [zero] * max(self.delay - 1, 0) + [zero + self.press_torque] * self.force_delay  # the lines: their past
         return x, (theta, zero, zero + self.press_torque)
 
     # ----------------------------------------------------------------------------- the matrices
@@ -221,9 +242,9 @@ class SampledLoop:
         return k[:, None], b[:, None], f
 
     def transition(self, env_stiffness, damping, factors=None) -> np.ndarray:
-        """A at each point (K_e, B, plant factors): shape (points, 12, 12), :data:`LOOP_STATES`."""
+        """A at each point (K_e, B, plant factors): shape (points, n, n) over :attr:`states`."""
         k, b, f = self._points(env_stiffness, damping, factors or {})
-        n = len(LOOP_STATES)
+        n = len(self.states)
         x0, reference = self._operating_point(k)
         x = [v + 1j * COMPLEX_STEP * np.eye(n)[j][None, :] for j, v in enumerate(x0)]  # column j moves state j
         memory, applied = self._controller(x, reference, k, b)
@@ -236,10 +257,10 @@ class SampledLoop:
 
     def stages(self, env_stiffness, damping, factors=None) -> tuple[np.ndarray, np.ndarray]:
         """The sample's two stages at each point: G, the controller's sample from the loop's state to
-        the substeps' state (points, 13, 12: :data:`STAGE_ROWS` x :data:`LOOP_STATES`), and S, one
+        the substeps' state (points, n + 1, n: :attr:`stage_rows` x :attr:`states`), and S, one
         RK4 substep over (the plant's states, the held command) (points, 4, 4); A = E Sⁿ G."""
         k, b, f = self._points(env_stiffness, damping, factors or {})
-        n = len(LOOP_STATES)
+        n = len(self.states)
         x0, reference = self._operating_point(k)
         x = [v + 1j * COMPLEX_STEP * np.eye(n)[j][None, :] for j, v in enumerate(x0)]
         memory, applied = self._controller(x, reference, k, b)
@@ -275,7 +296,8 @@ _EXAMPLE = {  # the default spec's loop (a doctest's input): the seed's motor an
     "environment": {"stiffness_range": [1.0, 100.0], "stiffness": 10.0, "position": 0.1, "damping": 0.0},
     "pid": {"kp": 150.0, "ki": 50.0, "kd": 80.0, "derivative_filter": 0.005, "output_limit": 24.0,
             "antiwindup": "back_calculation", "tracking_time": 0.05},
-    "controller": {"sample_time": 0.001, "substeps": 0, "delay_samples": 0, "force_filter_cutoff": 0.0,
+    "controller": {"sample_time": 0.001, "substeps": 0, "delay_samples": 0, "force_delay_samples": 0,
+                   "force_filter_cutoff": 0.0,
                    "contact_threshold": 0.002},
     "scenario": {"desired_torque": 0.05}, "fuzzy": {"enabled": False, "damping_min": 0.05, "damping_max": 1.0},
     "uncertainty": {"inertia": 0.05},
@@ -326,16 +348,20 @@ def sampled_loop(spec: dict) -> SampledLoop:
             tolerances[name] = t
     desired = _number(spec, "scenario.desired_torque")
     threshold = _number(spec, "controller.contact_threshold", 0.0)
-    delay = _get(spec, "controller.delay_samples")
-    if delay not in (0, 1):
-        raise ValueError(f"the verdict's spec has controller.delay_samples = {delay!r}: not 0 or 1")
+    delays = {}
+    for path in ("controller.delay_samples", "controller.force_delay_samples"):
+        delay = _get(spec, path)
+        if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY:
+            raise ValueError(f"the verdict's spec has {path} = {delay!r}: not a whole number in [0, {MAX_DELAY}]")
+        delays[path] = delay
     loop = SampledLoop(
         sample_time=h, substeps=1,
         mode=_choice(spec, "impedance.mode", ("force_tracking", "impedance")),
         flow=_choice(spec, "impedance.flow", ("position", "speed")),
         discretization=_choice(spec, "impedance.discretization", ("tustin", "backward_euler")),
         antiwindup=_choice(spec, "pid.antiwindup", ("back_calculation", "none")),
-        delay=int(delay), inertia=J, damping=B,
+        delay=delays["controller.delay_samples"], force_delay=delays["controller.force_delay_samples"],
+        inertia=J, damping=B,
         emf_constant=_number(spec, "motor.emf_constant", 0.0),
         torque_constant=_number(spec, "motor.torque_constant", 0.0),
         resistance=_number(spec, "motor.resistance", 0.0), inductance=_positive(spec, "motor.inductance"),

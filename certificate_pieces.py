@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from fuzzimp.certificate_claims import TIE_RTOL, Finding, _tie, _tie_text
-from fuzzimp.certificate_loop import (LOOP_STATES, PLANT, STAGE_ROWS, SampledLoop, box_parameters, degree_bound,
+from fuzzimp.certificate_loop import (PLANT, SampledLoop, box_parameters, degree_bound,
                                       interpolated, lobatto_nodes)
 from fuzzimp.certificate_polynomials import LIFTED_INPUT, _along, polynomial_values
 from fuzzimp.certificate_records import RANGE_CHECK
@@ -34,10 +34,11 @@ def _pieces(evidence: dict, names: list, all_states: list, loop: SampledLoop, ce
     Returns (per piece ``(home, own polynomials, own stages)`` or None when unreadable; per piece whether
     the record is the spec's loop; the findings)."""
     out, tied, findings = [], [], []
-    order = [LOOP_STATES.index(s) for s in all_states if s in LOOP_STATES]
-    if sorted(order) != list(range(len(LOOP_STATES))) or len(all_states) != len(LOOP_STATES):
+    states = loop.states
+    order = [states.index(s) for s in all_states if s in states]
+    if sorted(order) != list(range(len(states))) or len(all_states) != len(states):
         findings.append(Finding(f"{RANGE_CHECK} states", False,
-                                f"the evidence's states {all_states} are not the loop's {list(LOOP_STATES)} "
+                                f"the evidence's states {all_states} are not the loop's {list(states)} "
                                 "(in some order)"))
         pieces = evidence.get("pieces") or []
         return [None] * len(pieces), [False] * len(pieces), findings
@@ -54,9 +55,9 @@ def _pieces(evidence: dict, names: list, all_states: list, loop: SampledLoop, ce
                 if not isinstance(substeps, int) or isinstance(substeps, bool) or substeps < 1:
                     raise ValueError(f"substeps {substeps!r} is not a positive whole number")
                 stages = (_dense(piece["substep"], 1 + len(names), (LIFTED_INPUT + 1,) * 2), substeps)
-                if list(all_states[:PLANT]) != list(LOOP_STATES[:PLANT]):
+                if list(all_states[:PLANT]) != list(states[:PLANT]):
                     raise ValueError(f"the evidence's first states {all_states[:PLANT]} are not the plant's "
-                                     f"{list(LOOP_STATES[:PLANT])} (the substep acts on them)")
+                                     f"{list(states[:PLANT])} (the substep acts on them)")
             home = (float(piece["stiffness"][0]), float(piece["stiffness"][1]),
                     {k: (float(v[0]), float(v[1])) for k, v in piece["plant_box"].items()})
             if sorted(home[2]) != sorted(names):
@@ -109,8 +110,9 @@ def _own_piece(where: str, loop: SampledLoop, names: list, box: list, hull: list
     m = 1 + len(names)
     rng = np.random.default_rng(20180)  # seeded: the same points on every check of the same record
     random = rng.uniform(-1.0, 1.0, (TIE_RANDOM_POINTS, m))
-    stage_rows = [STAGE_ROWS.index(s) for s in (*[LOOP_STATES[j] for j in order[:PLANT]], "held_command",
-                                                 *[LOOP_STATES[j] for j in order[PLANT:]])]
+    states, all_rows = loop.states, loop.stage_rows
+    stage_rows = [all_rows.index(s) for s in (*[states[j] for j in order[:PLANT]], "held_command",
+                                              *[states[j] for j in order[PLANT:]])]
 
     def values(kind: str, damping: float, over: list):
         def evaluate(sigmas):
@@ -144,10 +146,10 @@ def _own_piece(where: str, loop: SampledLoop, names: list, box: list, hull: list
             x = lobatto_nodes(d)
             rec_grid = _along(x[:, None] ** np.arange(recorded.shape[axis])[None, :], rec_grid, axis)
         at_random = np.asarray(evaluate(random))
-        rows = STAGE_ROWS if kind == "G" else ("position", "speed", "current", "held_command") if kind == "S" \
-            else tuple(LOOP_STATES[j] for j in order)
+        rows = all_rows if kind == "G" else ("position", "speed", "current", "held_command") if kind == "S" \
+            else tuple(states[j] for j in order)
         columns = ("position", "speed", "current", "held_command") if kind == "S" else \
-            tuple(LOOP_STATES[j] for j in order)
+            tuple(states[j] for j in order)
         n_grid = math.prod(d + 1 for d in degrees)
         shape = grid_values.shape[m:]
         grid_dev, p, entry = _tie(rec_grid.reshape((-1,) + shape), grid_values.reshape((-1,) + shape), rows, columns)

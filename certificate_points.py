@@ -13,7 +13,7 @@ import numpy as np
 
 from fuzzimp.certificate_claims import (TIE_RTOL, Finding, _close, _damping_cover, _lyapunov, _matrix, _segment, _tie,
                                         _tie_text)
-from fuzzimp.certificate_loop import LOOP_STATES, SampledLoop
+from fuzzimp.certificate_loop import SampledLoop
 from fuzzimp.certificate_polynomials import reduced
 
 
@@ -94,21 +94,21 @@ def _point(k: int, point: dict, loop: SampledLoop, env_stiffness: float, damping
         scaling = np.asarray(point["state_scaling"], dtype=float)
         if scaling.shape != (len(states),) or not np.all(np.isfinite(scaling)) or not np.all(scaling > 0):
             raise ValueError(f"state_scaling is not {len(states)} positive finite numbers")
-        unknown = [s for s in states if s not in LOOP_STATES]
+        unknown = [s for s in states if s not in loop.states]
         if unknown or len(set(states)) != len(states):
-            raise ValueError(f"states {unknown or states} are not distinct states of the loop {list(LOOP_STATES)}")
+            raise ValueError(f"states {unknown or states} are not distinct states of the loop {list(loop.states)}")
     except (KeyError, TypeError, ValueError) as exc:
         return [Finding(where, False, f"malformed certificate: {exc}")]
     if not vertices or len(vertices) != len(damping):
         return [Finding(where, False, f"{len(vertices)} vertex matrices for {len(damping)} vertex dampings")]
-    kept = [LOOP_STATES.index(s) for s in states]
+    kept = [loop.states.index(s) for s in states]
     full = loop.transition(np.full(dampings.size, env_stiffness), dampings)
     out = [_damping_cover(where, damping, (loop.damping_ends[0], loop.damping_ends[-1]))]
     labelled = len(damping) == dampings.size and all(_close(a, b) for a, b in zip(damping, dampings))
     out.append(Finding(where, labelled, f"vertex dampings {[float(f'{b:.6g}') for b in damping]}" + (
         " are the spec's" if labelled else
         f", the spec's are {[float(f'{b:.6g}') for b in dampings]} (verify.lmi_damping_points over the law's range)")))
-    feeding = [LOOP_STATES[i] for i in range(len(LOOP_STATES)) if i not in kept and np.any(full[:, :, i])]
+    feeding = [loop.states[i] for i in range(len(loop.states)) if i not in kept and np.any(full[:, :, i])]
     if feeding:
         return out + [Finding(where, False, f"states {feeding} are left out of P but feed the spec's loop (non-zero "
                                             "columns of its matrices): the kept states' certificate says nothing then")]

@@ -424,6 +424,8 @@ def _print_identification(fit) -> None:
         print("  residual RMS: " + ", ".join(f"{s} {v:.3g}" for s, v in fit.residual_rms.items()))
         if fit.friction_test:
             print(f"  Coulomb friction tested: {fit.friction_test.get('reason', '')}")
+        if fit.delay_test:
+            print(f"  command delay estimated: {fit.delay_test['reason']}; {fit.delay_test['controller_note']}")
         for flag in fit.flags:
             print(f"  FLAGGED: {flag}")
         box = fit.box

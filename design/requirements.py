@@ -620,6 +620,8 @@ _TABLE: tuple[Requirement, ...] = (
     Requirement("stiffness_margin", ">=", "N m/rad",
                 lambda s: s.verify.min_stiffness_margin * s.environment.stiffness_range[1],
                 "stiffness margin k_e,max"),
+    Requirement("delay_margin", ">=", "samples", lambda s: s.verify.min_delay_margin,
+                "delay margin (samples of command delay beyond controller.delay_samples)"),
     *(Requirement(f"sweep_{g.name}", "<=", g.unit, g.limit_for_spec, f"{g.title} goal") for g in GOALS),
     Requirement("lmi_common_lyapunov", "<", "per sample", lambda s: 1.0, "LMI stability certificate"),
     Requirement(RANGE_CHECK, "<=", "of the box", lambda s: 0.0,

@@ -198,6 +198,10 @@ class Pid:
         require_choice(self, "antiwindup", ("back_calculation", "none"))
 
 
+MAX_DELAY_SAMPLES = 10  # the longest delay line a spec's loop is built with (command or force sensor)
+DELAY_SCAN_SAMPLES = 32  # the delay margin's scan tries every command delay up to this many samples
+
+
 @dataclass(frozen=True, slots=True, repr=False)
 class Controller:
     """Sampling and measurement chain of the discrete controller."""
@@ -206,14 +210,16 @@ class Controller:
     SECTION: ClassVar[str] = "controller"
     sample_time: float = quantity(0.001, "s")  # T_s
     substeps: int = 0  # RK4 substeps per sample for the plant; 0 = choose from the fastest mode
-    delay_samples: int = 0  # 0 or 1 sample of computation delay on the command
+    delay_samples: int = 0  # samples between the PID's command and the plant (computation, fieldbus, drive)
+    force_delay_samples: int = 0  # samples between the force sensor's reading and the controller
     force_filter_cutoff: float = quantity(0.0, "Hz")  # first-order force-sensor low-pass; 0 = none
     contact_threshold: float = quantity(0.002, "N m")  # measured torque that latches "in contact"
 
     def __post_init__(self) -> None:
         require_positive(self, "sample_time")
         require_int_range(self, "substeps", 0, 10_000)
-        require_int_range(self, "delay_samples", 0, 1)
+        require_int_range(self, "delay_samples", 0, MAX_DELAY_SAMPLES)
+        require_int_range(self, "force_delay_samples", 0, MAX_DELAY_SAMPLES)
         require_nonnegative(self, "force_filter_cutoff", "contact_threshold")
         if self.force_filter_cutoff >= 0.5 / self.sample_time:
             raise SpecError(
@@ -339,6 +345,7 @@ class Verification:
     search_starts: int = 3  # starts per goal of the adversarial worst-case search; 0 = not run
     box_certificate: bool = True  # lmi_range_certificate proves the tolerance box too (false: nominal plant only)
     min_stiffness_margin: float = 2.0  # stability must be proved up to this multiple of the range's upper end
+    min_delay_margin: int = 1  # samples of command delay beyond controller.delay_samples the loop must stay stable with
 
     def __post_init__(self) -> None:
         if not (isinstance(self.min_stiffness_margin, (int, float)) and math.isfinite(self.min_stiffness_margin)
@@ -348,6 +355,7 @@ class Verification:
         if not isinstance(self.box_certificate, bool):
             raise SpecError(field_name(self, "box_certificate"), self.box_certificate, "true or false")
         require_int_range(self, "grid_points", 2, 100_000)
+        require_int_range(self, "min_delay_margin", 0, DELAY_SCAN_SAMPLES)
         require_int_range(self, "search_starts", 0, 100)
         require_int_range(self, "monte_carlo_samples", 0, 1_000_000)
         require_int_range(self, "seed", 0, 2**63 - 1)
@@ -529,6 +537,9 @@ class Identification:
     max_relative_error: float = 0.01
     command_limit: float = quantity(0.0, "command units")  # |command| at or above it is saturated; 0 = pid.output_limit
     command_delay_samples: int = 0  # rows between a logged command and the axis receiving it
+    # > 0: the delay is estimated among command_delay_samples … this many rows (the fit's profile likelihood);
+    # 0: it is command_delay_samples
+    max_command_delay_samples: int = 0
     confidence: float = 0.95  # of the contact stiffness and damping intervals
     stiffness_margin: float = 1.25  # suggested stiffness_range = [low / margin, high * margin] of the measured
     # identified.toml's [uncertainty]: the box holding the estimate's confidence ellipsoid at this many standard errors
@@ -557,6 +568,11 @@ class Identification:
         require_int_range(self, "max_iterations", 1, 100_000)
         require_nonnegative(self, "command_limit")
         require_int_range(self, "command_delay_samples", 0, 1000)
+        require_int_range(self, "max_command_delay_samples", 0, 1000)
+        if 0 < self.max_command_delay_samples <= self.command_delay_samples:
+            raise SpecError(field_name(self, "max_command_delay_samples"), self.max_command_delay_samples,
+                            f"0 (no search) or more than identify.command_delay_samples = {self.command_delay_samples} "
+                            "(the search runs from it)")
         require_positive(self, "max_relative_error")
         if not 0.0 < self.confidence < 1.0:
             raise SpecError(field_name(self, "confidence"), self.confidence, "a fraction in (0, 1)")

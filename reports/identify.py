@@ -69,6 +69,7 @@ def _motor_section(fit: MotorFit) -> dict:
         "initial_state": fit.initial_state,
         "uncertainty_box": None if fit.box is None else fit.box.record(),
         "friction_test": fit.friction_test or {"tested": False},
+        "delay_test": fit.delay_test or {"tested": False},
         "flags": list(fit.flags),
         "prior_shift_in_standard_errors": fit.prior_shift,
         "fitted_speed_tf": _coefficients(transfer_functions(fit.spec).speed_tf),
@@ -135,7 +136,8 @@ def _header(fit: MotorFit | ContactFit, log: Log, spec_source: str) -> list[str]
             lines.append("# motor.emf_constant = motor.torque_constant (identify.emf_equals_torque_constant)")
         for d in fit.directions:
             lines.append(f"# unidentified ({d.kind}): {d.text()}")
-        lines += _friction_lines(fit) + [f"# FLAGGED: {flag}" for flag in fit.flags] + _box_lines(fit)
+        lines += (_friction_lines(fit) + _delay_lines(fit) + [f"# FLAGGED: {flag}" for flag in fit.flags]
+                  + _box_lines(fit))
     else:
         lines.append(f"# environment.stiffness = {fit.stiffness:.6g} N m/rad, {100 * fit.confidence:g} % interval "
                      f"[{fit.stiffness_interval[0]:.6g}, {fit.stiffness_interval[1]:.6g}]")
@@ -148,6 +150,17 @@ def _header(fit: MotorFit | ContactFit, log: Log, spec_source: str) -> list[str]
                          "(identify.json lists each press)")
         lines.append(f"# environment.damping: {fit.damping_note}")
     return lines + [""]
+
+
+def _delay_lines(fit: MotorFit) -> list[str]:
+    test = fit.delay_test
+    if not test:
+        return []
+    low, top = test["searched_rows"]
+    return [f"# identify.command_delay_samples estimated among {low} … {top} rows (the input's "
+            f"identify.command_delay_samples … max_command_delay_samples; the fit's profile likelihood): "
+            f"{test['reason']}",
+            f"#   {test['controller_note']}"]
 
 
 def _friction_lines(fit: MotorFit) -> list[str]:

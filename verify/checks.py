@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fuzzimp.design.model.linear import LINEAR_STATES, minimal_coordinates, transition_matrices
-from fuzzimp.design.model.loop import PARAMETERS
+from fuzzimp.design.model.linear import minimal_coordinates, transition_matrices
+from fuzzimp.design.model.loop import PARAMETERS, spec_state_names
 from fuzzimp.design.optimisation.adversarial import SearchBox, starts_in_turn, worst_case_search
 from fuzzimp.design.requirements import (
     GOALS,
@@ -314,6 +314,7 @@ def check_lmi(spec: Spec) -> Check:
     b_points = lmi_dampings(spec)
     start = time.perf_counter()
     points, worst = [], None
+    names = [name for name in spec_state_names(spec) if name != "engaged"]
     for k in k_points:
         cert, vertices, kept, scaling = _certify(spec, np.full(b_points.size, k), b_points)
         ok = not isinstance(cert, SolverFailure) and cert.feasible
@@ -321,7 +322,7 @@ def check_lmi(spec: Spec) -> Check:
         reason = "" if ok else (f"the SDP solver failed: {cert}" if isinstance(cert, SolverFailure) else cert.reason)
         entry = {"env_stiffness": float(k), "feasible": ok, "decay_rate": rate, "reason": reason,
                  "vertex_damping": b_points, "vertex_matrices": vertices,
-                 "states": [LINEAR_STATES[i] for i in kept], "state_scaling": scaling}
+                 "states": [names[i] for i in kept], "state_scaling": scaling}
         if ok:  # everything needed to re-verify this point with numpy from verdict.json alone
             entry.update({"P": cert.P, "margin": cert.margin})
         points.append(entry)
@@ -334,7 +335,7 @@ def check_lmi(spec: Spec) -> Check:
     evidence = cert.to_dict() if not isinstance(cert, SolverFailure) else {}
     evidence.update({
         "points": points, "worst_stiffness": entry["env_stiffness"], "vertex_damping": b_points,
-        "vertex_matrices": vertices, "states": [LINEAR_STATES[i] for i in kept], "state_scaling": scaling,
+        "vertex_matrices": vertices, "states": [names[i] for i in kept], "state_scaling": scaling,
         "coordinates": "x' = T^-1 x with T = diag(state_scaling); P is for x'",
         "joint": {"feasible": joint_ok, "decay_rate": joint.decay_rate if joint_ok else math.inf,
                   "reason": "" if joint_ok else (str(joint) if isinstance(joint, SolverFailure) else joint.reason)},

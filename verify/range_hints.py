@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from fuzzimp.certificate import covered
-from fuzzimp.design.model.linear import LINEAR_STATES, operating_point
+from fuzzimp.design.model.linear import operating_point
 from fuzzimp.design.model.loop import FIXED_DAMPING, loop_parameters, loop_structure
 from fuzzimp.design.model.polynomial import NotPolynomial
 from fuzzimp.design.requirements import damping_ends
@@ -229,7 +229,7 @@ def _replayed(out: RangeCertificate, parameters, whole: dict) -> bool:
         for record, cell_box in zip(hint, cells):
             out.tell(f"range certificate: re-verifying an earlier run's cells, {len(certified)} of {len(cells)}")
             cell = _cell(out, parameters, cell_box)
-            if [LINEAR_STATES[i] for i in cell["kept"]] != list(record["states"]):
+            if [cell["states"][i] for i in cell["kept"]] != list(record["states"]):
                 return False
             P = np.array(record["P"], float)
             rho, margin = float(record["decay_rate"]), float(record["margin"])

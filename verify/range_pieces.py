@@ -23,7 +23,7 @@ from fuzzimp.certificate import (LIFTED_INPUT, axis_map, bernstein_tensor, lifte
                                  lifted_selection, lifted_values, polynomial_product, polynomial_values, reduced,
                                  substituted)
 from fuzzimp.design.model.linear import (
-    LINEAR_STATES,
+    linear_states,
     RECIPROCAL_FACTORS,
     box_cell,
     box_column,
@@ -234,7 +234,7 @@ def _cell(out: RangeCertificate, parameters, box: _Box, own_piece: bool = False)
     rate = box.rate if box.rate is not None else out.rate if out.solves < settings.decay_solves else STABILITY_RATE
     k = kept.size
     common = {"box": box, "rate": rate, "dampings": list(out.dampings), "piece": index, "coefficients": small,
-              "kept": kept, "scale": scale}
+              "kept": kept, "scale": scale, "states": linear_states(structure)}
     if lifted:  # the first stage H = S G per damping, the later substeps' S
         control = [bernstein_tensor(polynomial_product(st, g, m), m) for g, st, _ in small]
         substep = bernstein_tensor(small[0][1], m)
@@ -356,7 +356,7 @@ def _record(cell: dict, cert) -> dict:
     re-verify it with the piece it names (the polynomial, re-expressed on the cell)."""
     out = {
         **cell["box"].record(), "piece": cell["piece"], "dampings": cell["dampings"], "degree": cell["degree"],
-        "states": [LINEAR_STATES[i] for i in cell["kept"]], "state_scaling": cell["scale"],
+        "states": [cell["states"][i] for i in cell["kept"]], "state_scaling": cell["scale"],
         "P": cert.P, "decay_rate": cert.decay_rate, "margin": cert.margin,
     }
     if cell.get("lifted"):

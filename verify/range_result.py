@@ -11,7 +11,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from fuzzimp.design.model.linear import LINEAR_STATES
+from fuzzimp.design.model.linear import LINEAR_STATES, linear_states
 from fuzzimp.verify.range_control import ControlPoints
 from fuzzimp.verify.range_pieces import STABILITY_RATE, _axes, _piece_record, _plant_text
 from fuzzimp.verify.range_settings import DEFAULT_RANGE_SETTINGS, RangeCertificateSettings
@@ -112,7 +112,7 @@ class RangeCertificate:
             "lifted": self.lifted,
             "stiffness_range": list(self.stiffness_range), "dampings": list(self.dampings),
             "plant_box": {name: [lo, hi] for name, lo, hi in self.plant_box},
-            "degree": self.degree, "axes": _axes(self.plant_box), "states": list(LINEAR_STATES),
+            "degree": self.degree, "axes": _axes(self.plant_box), "states": list(linear_states(self.context[1])) if self.context else list(LINEAR_STATES),
             "pieces": [_piece_record(piece) for piece in self.pieces],
             "cells": self.cells, "failed_cells": self.failed,
             "counterexample": self.counterexample, "damping_segment_residual": self.segment_residual,

@@ -22,6 +22,7 @@ import numpy as np
 from fuzzimp.design.model.linear import (
     MARGIN_SCAN_POINTS,
     STIFFNESS_SEARCH_LIMIT,
+    delay_tolerance,
     first_unstable_stiffness,
     inner_margins,
     loop_radii,
@@ -35,6 +36,7 @@ from fuzzimp.design.requirements import (
     lowest_damping,
 )
 from fuzzimp.design.spec import Spec
+from fuzzimp.design.spec_sections import DELAY_SCAN_SAMPLES
 from fuzzimp.verify.decision import decide, worst_on_grid
 from fuzzimp.verify.range_certificate import certify_range
 from fuzzimp.verify.verdict import Check
@@ -92,7 +94,45 @@ def check_exact_stability(spec: Spec, grid: np.ndarray, eq22: Check) -> list[Che
         spec, "exact_spectral_radius", "Spectral radius of the linearised sampled closed loop (plant, PID, "
         "admittance, ZOH, delay, filter)", value, where, evidence=evidence,
     )
-    return [spectral, check_stiffness_margin(spec)]
+    return [spectral, check_stiffness_margin(spec), check_delay_margin(spec, grid)]
+
+
+DELAY_TITLE = ("Delay margin: samples of command delay beyond controller.delay_samples with which the linearised "
+               "loop stays stable at every grid stiffness and fixed damping end (nominal plant; sampled)")
+
+
+def check_delay_margin(spec: Spec, grid: np.ndarray) -> Check:
+    """How many more samples of command delay than ``controller.delay_samples`` the loop tolerates.
+
+    Every delay from 0 up to :data:`~fuzzimp.design.spec_sections.DELAY_SCAN_SAMPLES` is tried in turn
+    (:func:`~fuzzimp.design.model.linear.delay_tolerance`: the loop's own transition matrices, broken
+    at the command and closed through the delay line, exact), at the grid's stiffnesses and the law's
+    fixed damping ends with the nominal plant, until one is unstable there (ρ(A) >= 1: a witness).
+    The value is the largest delay with every shorter one stable, less the spec's own; it passes
+    when it reaches ``verify.min_delay_margin``. Sampled, not proved: the spec's own delay is what
+    ``lmi_range_certificate`` proves over the range and the box; a fieldbus whose delay jitters by a
+    sample needs this margin. The force sensor's delay (``controller.force_delay_samples``) is kept.
+    """
+    own = spec.controller.delay_samples
+    top = max(DELAY_SCAN_SAMPLES, own + spec.verify.min_delay_margin)
+    dampings = [float(b) for b in damping_extremes(spec)]
+    largest, first = delay_tolerance(spec, grid, dampings, top)
+    if first is None:
+        where = f"stable with every delay up to {top} samples (the scan's end), at every grid point"
+    else:
+        where = (f"stable with every delay up to {largest} samples; unstable with {first['delay']} at K_e = "
+                 f"{first['env_stiffness']:.6g} N m/rad, B = {first['damping']:.6g} (rho = "
+                 f"{first['spectral_radius']:.6g})")
+    return decide(
+        spec, "delay_margin", DELAY_TITLE, float(largest - own), where, lower_bound=first is None,
+        evidence={"largest_stable_delay": largest, "own_delay": own, "force_delay": spec.controller.force_delay_samples,
+                  "first_unstable": first, "scanned_up_to": top, "env_stiffness": grid, "dampings": dampings,
+                  "sample_time": spec.controller.sample_time,
+                  "largest_stable_delay_seconds": largest * spec.controller.sample_time,
+                  "proves": "nothing over the range or the box: every delay from 0 to largest_stable_delay is "
+                            "stable at the grid's stiffnesses and the fixed damping ends with the nominal plant "
+                            "(sampled); first_unstable, if any, is a witness (an exact transition matrix with "
+                            "spectral radius >= 1)"})
 
 
 MARGIN_PROOF_FACTOR = 4.0  # the stiffness margin is proved up to this multiple of K_max (at least the required one)

@@ -64,6 +64,7 @@ import numpy as np
 from fuzzimp.design.identify.box import IdentifiedBox, identified_box, with_box
 from fuzzimp.design.identify.log import Log, noise_level, theta0_free
 from fuzzimp.design.model.loop import RK4_ACCURACY_LIMIT, rk4_plant_step
+from fuzzimp.design.spec_sections import MAX_DELAY_SAMPLES
 from fuzzimp.design.model.plant import plant_ode, plant_parameters, state_space
 from fuzzimp.design.spec import Spec
 from fuzzimp.errors import CostLimitError, SolverFailure, SpecError
@@ -171,6 +172,7 @@ class MotorFit:
     box: IdentifiedBox | None = None  # the [uncertainty] box the fit supports (fuzzimp.design.identify.box)
     friction_test: dict | None = None  # identify.friction = "auto": the fit with Coulomb friction, and its outcome
     flags: tuple[str, ...] = ()  # implausible answers the log cannot rule out (a damping many times the datasheet's)
+    delay_test: dict | None = None  # identify.max_command_delay_samples > 0: the delay's profile and its estimate
 
     @property
     def model_fits(self) -> bool:
@@ -543,6 +545,8 @@ def identify_motor(log: Log, spec: Spec, progress=None) -> MotorFit:
     {'R': (1.0, True), 'L': (0.5, True)}
     """
     names, say = unknowns_of(spec), progress or (lambda text: None)
+    if spec.identify.max_command_delay_samples > 0:
+        return _with_delay(log, spec, say)
     if not _friction_suspect(spec, names):
         return _flagged(_identify(log, spec, names, say), spec)
     say("the fit without Coulomb friction")
@@ -573,6 +577,87 @@ def identify_motor(log: Log, spec: Spec, progress=None) -> MotorFit:
                         "the fit without it is kept")
     chosen = trial if record["detected"] else base
     return _flagged(dataclasses.replace(chosen, friction_test=record), spec)
+
+
+def _with_delay(log: Log, spec: Spec, say) -> MotorFit:
+    """:func:`identify_motor` with the command delay estimated: the fit (one start, no friction test)
+    at every delay d of ``identify.command_delay_samples`` … ``identify.max_command_delay_samples``
+    rows, each scored by its profile
+    log-likelihood under independent Gaussian noise per signal with the maximum-likelihood levels,
+    ℓ(d) = -Σ_s (N/2) ln(RSS_s(d)/N); the best d is fitted in full (every start, the friction test)
+    and recorded with the profile. The delay is *identified* when every other delay's likelihood
+    ratio 2(ℓ(best) - ℓ(d)) exceeds ``identify.confidence_sigma``² (a profile-likelihood confidence
+    set of one delay); else the set of delays within it is named."""
+    low, top = spec.identify.command_delay_samples, spec.identify.max_command_delay_samples
+    one = dataclasses.replace(spec, identify=dataclasses.replace(spec.identify, multistart=1, friction="fixed",
+                                                                   max_command_delay_samples=0))
+    profile = []
+    rows = len(log.time)
+    for d in range(low, top + 1):
+        say(f"the command delay: the fit with {d} row(s) of delay ({d - low + 1} of {top - low + 1})")
+        trial = dataclasses.replace(one, identify=dataclasses.replace(one.identify, command_delay_samples=d))
+        try:
+            fit = _identify(log, trial, unknowns_of(trial), say)
+        except SolverFailure as exc:
+            profile.append({"delay": d, "log_likelihood": None, "residual_rms": None, "model_fits": False,
+                            "reason": str(exc)})
+            continue
+        rss = [max(v, 1e-300) ** 2 for v in fit.residual_rms.values()]
+        profile.append({"delay": d, "log_likelihood": float(-0.5 * rows * sum(math.log(v) for v in rss)),
+                        "residual_rms": dict(fit.residual_rms), "model_fits": fit.model_fits, "reason": ""})
+    scored = [p for p in profile if p["log_likelihood"] is not None]
+    if not scored:
+        raise SolverFailure(f"identify: no fit converged at any command delay of {low} … {top} rows "
+                            f"(identify.command_delay_samples … max_command_delay_samples); the first: "
+                            f"{profile[0]['reason']}")
+    best = max(scored, key=lambda p: p["log_likelihood"])
+    sigma = spec.identify.confidence_sigma
+    within = [p["delay"] for p in scored if 2.0 * (best["log_likelihood"] - p["log_likelihood"]) <= sigma ** 2]
+    at_edge = best["delay"] == top or (best["delay"] == low and low > 0)
+    failed = [p["delay"] for p in profile if p["log_likelihood"] is None]
+    record = {"tested": True, "searched_rows": [low, top], "no_fit_rows": failed, "estimate_rows": best["delay"], "confidence_set_rows": within,
+              "identified": within == [best["delay"]] and not at_edge and best["model_fits"],
+              "profile": profile, "sample_interval": float(np.median(np.diff(log.time)))}
+    record["estimate_seconds"] = best["delay"] * record["sample_interval"]
+    if at_edge:
+        record["reason"] = (f"the best delay is the search's end, {best['delay']} rows: the delay may lie beyond it; "
+                            "widen identify.command_delay_samples … max_command_delay_samples")
+    elif not best["model_fits"]:
+        record["reason"] = f"the model does not fit the log at its best delay, {best['delay']} rows"
+    elif len(within) > 1:
+        record["reason"] = (f"not resolved: delays {within} rows are within identify.confidence_sigma = {sigma:g} "
+                            "of the best in likelihood (a log whose command changes more often resolves it)")
+    else:
+        record["reason"] = (f"{best['delay']} rows ({record['estimate_seconds'] * 1e3:.4g} ms): every other delay of "
+                            f"{low} … {top} rows is less likely by a likelihood ratio above identify.confidence_sigma² "
+                            f"= {sigma ** 2:g}" + (f" or has no physical fit ({failed})" if failed else ""))
+    chosen = dataclasses.replace(spec, identify=dataclasses.replace(
+        spec.identify, max_command_delay_samples=0, command_delay_samples=best["delay"]))
+    say(f"the command delay: {record['reason']}; the full fit at it")
+    fit = identify_motor(log, chosen, say)
+    fitted = fit.spec  # its identify.command_delay_samples the estimate (and no search: the spec reproduces the fit)
+    samples, note = _control_delay(record, spec)
+    record["controller_delay_samples"], record["controller_note"] = samples, note
+    if samples is not None:
+        fitted = dataclasses.replace(fitted, controller=dataclasses.replace(fitted.controller, delay_samples=samples))
+    return dataclasses.replace(fit, spec=fitted, delay_test=record)
+
+
+def _control_delay(record: dict, spec: Spec) -> tuple[int | None, str]:
+    """The identified delay in control samples (``controller.delay_samples``): the log's delay over
+    ``controller.sample_time``, rounded up when it is not within 10 % of a whole number of samples (a
+    longer delay is the cautious side); None, with the reason, when it was not identified or is
+    longer than the loop's delay line."""
+    if not record["identified"]:
+        return None, f"controller.delay_samples kept at the spec's {spec.controller.delay_samples}: the delay was not identified"
+    ratio = record["estimate_seconds"] / spec.controller.sample_time
+    samples = round(ratio) if abs(ratio - round(ratio)) <= 0.1 else math.ceil(ratio)
+    if samples > MAX_DELAY_SAMPLES:
+        return None, (f"controller.delay_samples kept at the spec's {spec.controller.delay_samples}: the identified "
+                      f"{ratio:.3g} samples is more than the loop's longest line, {MAX_DELAY_SAMPLES}")
+    return samples, (f"controller.delay_samples = {samples}: {record['estimate_seconds'] * 1e3:.4g} ms over "
+                     f"controller.sample_time = {spec.controller.sample_time * 1e3:g} ms = {ratio:.3g} samples"
+                     + ("" if abs(ratio - round(ratio)) <= 0.1 else ", rounded up"))
 
 
 FRICTION = "loads.coulomb_friction"

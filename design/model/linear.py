@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Sequence
+import dataclasses
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -22,7 +23,6 @@ import numpy as np
 from fuzzimp.design.model.loop import (
     CONTROLLER_REFERENCE_NAMES,
     CONTROLLER_STATES,
-    CONTROLLER_STATE_NAMES,
     FIXED_DAMPING,
     LoopStructure,
     MEASUREMENTS,
@@ -31,20 +31,21 @@ from fuzzimp.design.model.loop import (
     PARAMETER_NAMES,
     REFERENCE_NAMES,
     STATES,
-    STATE_NAMES,
     controller_step,
+    spec_state_names,
     loop_parameters,
     loop_structure,
     plant_step,
     rk4_substep,
     sampled_controller,
 )
-from fuzzimp.design.model.linearisation import LINEAR_INDICES, LINEAR_STATES, linearisation_view
+from fuzzimp.design.model.linearisation import LINEAR_STATES, linear_indices, linear_states, linearisation_view
 from fuzzimp.design.requirements import factor_parameters, scaled_plant, stiffness_grid
 from fuzzimp.design.spec import Spec
 
 __all__ = [
     "LINEAR_STATES",
+    "linear_states",
     "transition_matrices",
     "transition_matrix",
     "stiffness_cell",
@@ -61,6 +62,9 @@ __all__ = [
     "stiffness_margin",
     "first_unstable_stiffness",
     "MARGIN_SCAN_POINTS",
+    "command_delay_split",
+    "command_delay_matrices",
+    "delay_tolerance",
     "operating_point",
     "STIFFNESS_SEARCH_LIMIT",
     "minimal_coordinates",
@@ -87,10 +91,12 @@ def operating_point(spec: Spec, env_stiffness: float) -> tuple[np.ndarray, np.nd
     """
     torque = max(spec.scenario.desired_torque, 2.0 * spec.controller.contact_threshold, 1e-6)
     theta = spec.environment.position + torque / env_stiffness
-    x = np.zeros(len(STATE_NAMES))
+    names = spec_state_names(spec)
+    x = np.zeros(len(names))
     x[STATES["position"]] = theta
     x[STATES["engaged"]] = 1.0
     x[STATES["filtered_torque"]] = torque
+    x[[k for k, name in enumerate(names) if name.startswith("force_delay_")]] = torque  # the readings it had
     r = np.array([theta, 0.0, spec.environment.position, torque])
     return x, r
 
@@ -116,8 +122,9 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
     if structure is None:
         structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=float(stiffness.max()))
     n = stiffness.size
+    keep = linear_indices(structure)
     if n == 0:
-        return np.empty((0, LINEAR_INDICES.size, LINEAR_INDICES.size))
+        return np.empty((0, keep.size, keep.size))
     p = np.repeat(loop_parameters(spec)[:, None], n, axis=1) if parameters is None else \
         np.array(parameters, float).reshape(len(PARAMETER_NAMES), n)
     p[PARAMETERS["env_stiffness"]], p[PARAMETERS["impedance_damping"]] = stiffness, damp
@@ -127,7 +134,7 @@ def transition_matrices(spec: Spec, env_stiffness: Sequence[float], damping: Seq
     jac = _mapped_jacobian(structure, n)  # one call for all the points (each column as transition_matrix's)
     full = np.array(jac(x, r, p, np.zeros((jac.size1_in(3), n))))  # (m, m n): the matrices side by side
     m = full.shape[0]
-    return full.reshape(m, n, m).transpose(1, 0, 2)[:, LINEAR_INDICES][:, :, LINEAR_INDICES]
+    return full.reshape(m, n, m).transpose(1, 0, 2)[:, keep][:, :, keep]
 
 
 @functools.lru_cache(maxsize=64)
@@ -142,7 +149,8 @@ def transition_matrix(spec: Spec, structure: LoopStructure, env_stiffness: float
     jac = _transition_function(structure)
     x, r = operating_point(spec, env_stiffness)
     A = jac(x, r, parameters, np.zeros(jac.size1_in(3)))
-    return A[LINEAR_INDICES.tolist(), LINEAR_INDICES.tolist()]
+    keep = linear_indices(structure).tolist()
+    return A[keep, keep]
 
 
 def stiffness_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: float,
@@ -221,7 +229,8 @@ def box_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, low: 
     jac = _transition_function(structure)
     x, r, p, substitutions = _cell_inputs(spec, parameters, low, high, factors, 2)
     (C,) = polynomial_tensor(jac, [x, r, p, np.zeros(jac.size1_in(3))], substitutions, 1 + len(factors))
-    return C[..., LINEAR_INDICES, :][..., LINEAR_INDICES]
+    keep = linear_indices(structure)
+    return C[..., keep, :][..., keep]
 
 
 def _cell_inputs(spec: Spec, parameters: np.ndarray, low: float, high: float,
@@ -265,7 +274,7 @@ LIFTED_STATES = (*LINEAR_STATES[:PLANT_STATE_COUNT], "held_command", *LINEAR_STA
 @functools.lru_cache(maxsize=16)
 def _lifted_functions(structure: LoopStructure) -> tuple[ca.Function, ca.Function]:
     """The Jacobians of the sample's two stages (:func:`lifted_cell`)."""
-    x = ca.SX.sym("x", len(STATE_NAMES))
+    x = ca.SX.sym("x", len(structure.state_names))
     r = ca.SX.sym("r", len(REFERENCE_NAMES))
     p = ca.SX.sym("p", len(PARAMETER_NAMES))
     q = ca.SX.sym("q", structure.damping_law.n_parameters)
@@ -321,8 +330,9 @@ def lifted_cell(spec: Spec, structure: LoopStructure, parameters: np.ndarray, lo
     moved = {(3, entry): value for (_, entry), value in substitutions.items()}
     (S,) = polynomial_tensor(substep, [x[:PLANT_STATE_COUNT], 0.0, r[2], p], moved, m)
     # rows: the plant's states and the command, then the memory's kept states (each one further down in w)
-    rows = np.concatenate([np.arange(PLANT_STATE_COUNT + 1), 1 + LINEAR_INDICES[PLANT_STATE_COUNT:]])
-    return G[..., rows, :][..., LINEAR_INDICES], S
+    keep = linear_indices(structure)
+    rows = np.concatenate([np.arange(PLANT_STATE_COUNT + 1), 1 + keep[PLANT_STATE_COUNT:]])
+    return G[..., rows, :][..., keep], S
 
 
 def box_point(sigma: Sequence[float], factors: Sequence[tuple[str, float, float]]) -> dict[str, float]:
@@ -385,6 +395,79 @@ def spectral_radii(matrices: np.ndarray) -> np.ndarray:
     """
     stack = np.asarray(matrices, dtype=float)  # one LAPACK call per matrix either way: the same bits as one
     return np.max(np.abs(np.linalg.eigvals(stack)), axis=-1)  # by one, without a Python loop (2x on 5,000)
+
+
+def command_delay_split(spec: Spec, env_stiffness: Sequence[float],
+                        damping: Sequence[float] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The loop broken where its command enters the delay line: ``x' = A_o x + b u`` with ``u`` the
+    command the plant gets, and the command the PID computes ``k x``, at each stiffness.
+
+    Read off the transition matrices of the loop with one sample of command delay (the spec's
+    force-sensor delay kept): there the applied command is the state ``previous_command``, whose
+    column is ``b`` and whose row is ``k`` (the PID does not read it). Exact, as the loop's own A is:
+    :func:`command_delay_matrices` closes the loop through any delay from it.
+
+    Returns ``(A_o (n, m, m), b (n, m), k (n, m))`` over :func:`linear_states` but
+    ``previous_command``.
+    """
+    one = dataclasses.replace(spec, controller=dataclasses.replace(spec.controller, delay_samples=1))
+    A = transition_matrices(one, env_stiffness, damping)
+    names = [n for n in spec_state_names(one) if n != "engaged"]
+    j = names.index("previous_command")
+    if np.any(A[:, j, j] != 0.0):
+        raise RuntimeError("the PID's command reads the delay line's own state: the loop cannot be broken there")
+    rest = [i for i in range(len(names)) if i != j]
+    return A[:, rest][:, :, rest], A[:, rest, j], A[:, j, rest]
+
+
+def command_delay_matrices(split: tuple[np.ndarray, np.ndarray, np.ndarray], delay: int) -> np.ndarray:
+    """The transition matrices of the loop of :func:`command_delay_split` closed through ``delay``
+    samples of command delay: states the loop's, then the commands of 1 … ``delay`` samples ago
+    (``previous_command``, ``command_delay_2``, …), shape (n, m + delay, m + delay); for 0 the
+    loop ``A_o + b k`` itself.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> from fuzzimp.specs import load_spec
+    >>> spec = load_spec(None, ["controller.delay_samples=2"])
+    >>> built = command_delay_matrices(command_delay_split(spec, [100.0]), 2)[0]
+    >>> own = transition_matrices(spec, [100.0])[0]  # the loop graph with its two-sample delay line
+    >>> bool(np.allclose(np.sort_complex(np.linalg.eigvals(built)), np.sort_complex(np.linalg.eigvals(own)),
+    ...                  rtol=0, atol=1e-9))
+    True
+    """
+    A, b, k = split
+    n, m = b.shape
+    if delay == 0:
+        return A + b[:, :, None] * k[:, None, :]
+    out = np.zeros((n, m + delay, m + delay))
+    out[:, :m, :m] = A
+    out[:, :m, m + delay - 1] = b  # the plant gets the oldest command
+    out[:, m, :m] = k  # the newest is the PID's
+    for i in range(1, delay):
+        out[:, m + i, m + i - 1] = 1.0  # each sample the line moves on
+    return out
+
+
+def delay_tolerance(spec: Spec, env_stiffness: Sequence[float], dampings: Sequence[float],
+                    top: int) -> tuple[int, dict | None]:
+    """The largest command delay d (samples, at most ``top``) such that the loop is stable, ρ(A) < 1,
+    at every stiffness and fixed damping given with every delay from 0 to d; and the first
+    instability: ``{"delay", "env_stiffness", "damping", "spectral_radius"}``, or None when every
+    delay up to ``top`` is stable there. -1 if the loop is unstable without delay. Sampled, at
+    those points with the spec's plant: a witness when it finds an instability, no proof when it
+    does not."""
+    grid = np.asarray(env_stiffness, float)
+    splits = [(float(b), command_delay_split(spec, grid, np.full(grid.size, b))) for b in dampings]
+    for d in range(top + 1):
+        for b, split in splits:
+            radii = spectral_radii(command_delay_matrices(split, d))
+            if np.any(radii >= 1.0):
+                i = int(np.argmax(radii))
+                return d - 1, {"delay": d, "env_stiffness": float(grid[i]), "damping": b,
+                               "spectral_radius": float(radii[i])}
+    return top, None
 
 
 MARGIN_SCAN_POINTS = 2000  # log-spaced stiffnesses a scan for the first unstable K_e evaluates (then bisects)
@@ -504,7 +587,7 @@ def _inner_loop_functions(structure: LoopStructure) -> tuple[ca.Function, ca.Fun
     x_next = plant(x, u, surface, p)
     plant_jac = ca.Function("plant_jacobians", [x, u, surface, p], [ca.jacobian(x_next, x), ca.jacobian(x_next, u)])
     ctrl = controller_step(structure)
-    c = ca.SX.sym("c", len(CONTROLLER_STATE_NAMES))
+    c = ca.SX.sym("c", len(structure.controller_state_names))
     m = ca.SX.sym("m", len(MEASUREMENT_NAMES))
     r = ca.SX.sym("r", len(CONTROLLER_REFERENCE_NAMES))
     pc = ca.SX.sym("p", len(PARAMETER_NAMES))
@@ -581,7 +664,7 @@ def _inner_loop_parts(spec: Spec, env_stiffness: float):
     # In contact: pressing at T_d (the contact branch of eq. 21); in free space: off the surface.
     position = surface + (max(spec.scenario.desired_torque, 1e-6) / env_stiffness if env_stiffness > 0 else -1.0)
     A_p, B_p = (np.array(M, float) for M in plant_jac([position, 0.0, 0.0], 0.0, surface, p))
-    c = np.zeros(len(CONTROLLER_STATE_NAMES))
+    c = np.zeros(len(structure.controller_state_names))
     c[CONTROLLER_STATES["engaged"]] = 1.0
     m = np.array([position, 0.0, 0.0])
     r = np.array([position, 0.0, 0.0])

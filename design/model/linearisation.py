@@ -53,12 +53,35 @@ __all__ = [
     "LINEAR_STATES",
     "LINEAR_INDICES",
     "LINEAR_OUTPUTS",
+    "linear_indices",
+    "linear_states",
     "loop_linearisation",
     "linearisation_view",
 ]
 
 LINEAR_STATES = tuple(n for n in STATE_NAMES if n != "engaged")  # the latch is constant once closed
 LINEAR_INDICES = np.array(STATES.indices(LINEAR_STATES))  # where LINEAR_STATES are in the loop's state
+
+
+def linear_states(structure: LoopStructure) -> tuple[str, ...]:
+    """:data:`LINEAR_STATES` of a loop with its delay lines: every state of the structure but the latch.
+
+    Examples
+    --------
+    >>> from fuzzimp.design.spec import Spec
+    >>> from fuzzimp.design.model.loop import loop_structure
+    >>> from fuzzimp.specs import load_spec
+    >>> linear_states(loop_structure(load_spec(None, ["controller.delay_samples=2"])))[-2:]
+    ('previous_damping', 'command_delay_2')
+    """
+    return tuple(n for n in structure.state_names if n != "engaged")
+
+
+def linear_indices(structure: LoopStructure) -> np.ndarray:
+    """Where :func:`linear_states` are in the structure's state (:data:`LINEAR_INDICES`, then the
+    delay lines' entries, which follow the loop's own states)."""
+    extra = np.arange(len(STATE_NAMES), len(structure.state_names))
+    return np.concatenate([LINEAR_INDICES, extra]).astype(int)
 # the outputs whose Jacobian C is taken: the contact torque, and the position and command whose
 # bounds (theta > theta_e, |u| < limit) delimit the region where the step is affine
 LINEAR_OUTPUTS = ("torque", "position", "command")
@@ -83,7 +106,7 @@ def loop_linearisation(structure: LoopStructure) -> ca.Function:
     ((13, 13), (3, 13), 12)
     """
     step = closed_loop_step(structure)
-    x = ca.SX.sym("x", len(STATE_NAMES))
+    x = ca.SX.sym("x", len(structure.state_names))
     r = ca.SX.sym("r", len(REFERENCE_NAMES))
     p = ca.SX.sym("p", len(PARAMETER_NAMES))
     q = ca.SX.sym("q", step.size1_in(3))

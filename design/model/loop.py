@@ -1,8 +1,8 @@
 """The closed loop of Figures 1, 7 and 10 as one CasADi graph: the single source of truth.
 
 One sample of the discrete controller (force measurement, contact latch, admittance with a
-damping that may change every sample, inner PID with saturation and anti-windup, optional
-one-sample delay) followed by the continuous plant integrated over the sample with RK4
+damping that may change every sample, inner PID with saturation and anti-windup, delay lines on
+the command and on the force sensor's reading) followed by the continuous plant integrated over the sample with RK4
 substeps, is built once as :func:`closed_loop_step`. Simulation rolls it with
 ``Function.mapaccum`` and batches it with ``Function.map``; optimisation and verification
 differentiate and linearise the same graph.
@@ -32,9 +32,13 @@ from fuzzimp.errors import CostLimitError, SpecError
 from fuzzimp.limits import current as current_limits, require_substeps
 from fuzzimp.design.model.plant import contact_torque, equation_inertia, plant_ode, plant_parameters, state_matrices
 from fuzzimp.design.spec import Spec
+from fuzzimp.design.spec_sections import MAX_DELAY_SAMPLES
 
 __all__ = [
     "Layout",
+    "MAX_DELAY_SAMPLES",
+    "delay_state_names",
+    "spec_state_names",
     "rk4_plant_step",
     "rk4_substep",
     "sampled_controller",
@@ -70,7 +74,7 @@ STATE_NAMES = (
     "position", "speed", "current",  # plant
     "admittance_0", "admittance_1",  # Δθ, Δθ̇ of the admittance (eq. 20)
     "pid_integral", "pid_derivative", "pid_previous_error",
-    "previous_command",  # for the optional one-sample delay
+    "previous_command",  # the command one sample ago (the delay line's first entry)
     "filtered_torque",  # force-sensor low-pass state
     "engaged",  # contact latch (0/1)
     "previous_force_error",  # for the change of error EC
@@ -92,6 +96,27 @@ OUTPUT_NAMES = (
     "position", "speed", "current", "torque", "measured_torque", "command", "damping",
     "correction", "commanded", "force_error", "engaged", "in_contact",
 )
+
+def delay_state_names(delay_samples: int, force_delay_samples: int = 0) -> tuple[str, ...]:
+    """The delay lines' states beyond ``previous_command``: ``command_delay_k`` holds the command
+    of k samples ago (k = 2 … ``delay_samples``), ``force_delay_k`` the force sensor's reading of
+    k samples ago (k = 1 … ``force_delay_samples``).
+
+    Examples
+    --------
+    >>> delay_state_names(3, 1)
+    ('command_delay_2', 'command_delay_3', 'force_delay_1')
+    >>> delay_state_names(1)
+    ()
+    """
+    return (tuple(f"command_delay_{k}" for k in range(2, delay_samples + 1))
+            + tuple(f"force_delay_{k}" for k in range(1, force_delay_samples + 1)))
+
+
+def spec_state_names(spec: Spec) -> tuple[str, ...]:
+    """The loop's state for ``spec``: :attr:`LoopStructure.state_names` of its structure."""
+    return STATE_NAMES + delay_state_names(spec.controller.delay_samples, spec.controller.force_delay_samples)
+
 
 class Layout:
     """The named entries of a vector — a state, a parameter column, an output row — in the spirit
@@ -166,9 +191,21 @@ class LoopStructure:
     flow: str  # "position" | "speed"
     discretization: str  # "tustin" | "backward_euler"
     antiwindup: str  # "back_calculation" | "none"
-    delay_samples: int  # 0 | 1
+    delay_samples: int  # samples between the PID's command and the plant (0 to MAX_DELAY_SAMPLES)
     gravity_mode: str  # "constant" | "cosine"
     damping_law: DampingLaw = FIXED_DAMPING
+    force_delay_samples: int = 0  # samples between the force sensor and the controller
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """The loop's state: :data:`STATE_NAMES`, then the delay lines' further entries
+        (:func:`delay_state_names`), so every state of a loop without them keeps its index."""
+        return STATE_NAMES + delay_state_names(self.delay_samples, self.force_delay_samples)
+
+    @property
+    def controller_state_names(self) -> tuple[str, ...]:
+        """The controller's memory: :data:`CONTROLLER_STATE_NAMES`, then the delay lines' entries."""
+        return CONTROLLER_STATE_NAMES + delay_state_names(self.delay_samples, self.force_delay_samples)
 
 
 def _fastest_rate(spec: Spec, env_stiffness: float) -> float:
@@ -268,7 +305,7 @@ def loop_structure(spec: Spec, damping_law: DampingLaw = FIXED_DAMPING,
         sample_time=c.sample_time, substeps=substeps, mode=spec.impedance.mode,
         flow=spec.impedance.flow, discretization=spec.impedance.discretization,
         antiwindup=spec.pid.antiwindup, delay_samples=c.delay_samples,
-        gravity_mode=spec.loads.gravity_mode, damping_law=damping_law,
+        gravity_mode=spec.loads.gravity_mode, damping_law=damping_law, force_delay_samples=c.force_delay_samples,
     )
 
 
@@ -380,17 +417,20 @@ def controller_step(structure: LoopStructure, law_held: bool = False) -> ca.Func
     """
     s = structure
     h = s.sample_time
-    c = ca.SX.sym("c", len(CONTROLLER_STATE_NAMES))
+    c = ca.SX.sym("c", len(s.controller_state_names))
     m = ca.SX.sym("m", len(MEASUREMENT_NAMES))
     r = ca.SX.sym("r", len(CONTROLLER_REFERENCE_NAMES))
     p = ca.SX.sym("p", len(PARAMETER_NAMES))
     q = ca.SX.sym("q", s.damping_law.n_parameters)
     P = {name: p[k] for k, name in enumerate(PARAMETER_NAMES)}
-    C = {name: c[k] for k, name in enumerate(CONTROLLER_STATE_NAMES)}
-    theta, omega, torque = m[0], m[1], m[2]
+    C = {name: c[k] for k, name in enumerate(s.controller_state_names)}
+    theta, omega, sensed = m[0], m[1], m[2]
     theta_r, omega_r, torque_d = r[0], r[1], r[2]
 
-    # Force sensor through a first-order low-pass, then the contact latch.
+    # The force sensor's reading after its delay line, through a first-order low-pass, then the
+    # contact latch.
+    force_line = [sensed] + [C[f"force_delay_{k}"] for k in range(1, s.force_delay_samples + 1)]
+    torque = force_line[-1]
     alpha = P["force_filter_alpha"]
     measured = alpha * C["filtered_torque"] + (1 - alpha) * torque
     engaged = ca.fmax(C["engaged"], ca.if_else(measured > P["contact_threshold"], 1, 0))
@@ -438,10 +478,13 @@ def controller_step(structure: LoopStructure, law_held: bool = False) -> ca.Func
     integral = C["pid_integral"] + h * P["ki"] * error
     if s.antiwindup == "back_calculation":
         integral = integral + (h / P["tracking_time"]) * (command - raw)
-    applied = C["previous_command"] if s.delay_samples == 1 else command
+    # The command's delay line: the plant gets the command of delay_samples samples ago.
+    command_line = [command, C["previous_command"]] + [C[f"command_delay_{k}"]
+                                                       for k in range(2, s.delay_samples + 1)]
+    applied = command_line[s.delay_samples]
 
     c_next = ca.vertcat(w0_next, w1_next, integral, derivative, error, command, measured, engaged,
-                        force_error, damping)
+                        force_error, damping, *command_line[1:s.delay_samples], *force_line[:s.force_delay_samples])
     info = ca.vertcat(measured, damping, correction, commanded, force_error, engaged)
     if held:
         return ca.Function("controller_step_held", [c, m, r, p, q, b],
@@ -504,7 +547,7 @@ def closed_loop_step(structure: LoopStructure, law_held: bool = False) -> ca.Fun
     input and its inputs ``u`` an output (see :func:`controller_step`).
     """
     s = structure
-    x = ca.SX.sym("x", len(STATE_NAMES))
+    x = ca.SX.sym("x", len(s.state_names))
     r = ca.SX.sym("r", len(REFERENCE_NAMES))
     p = ca.SX.sym("p", len(PARAMETER_NAMES))
     q = ca.SX.sym("q", s.damping_law.n_parameters)

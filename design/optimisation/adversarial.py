@@ -208,7 +208,7 @@ class _Loop:
         law = fuzzy_damping_law(spec.fuzzy) if spec.fuzzy.enabled else FIXED_DAMPING
         self.structure = loop_structure(spec, law, max_env_stiffness=spec.environment.stiffness_range[1])
         self.ref = reference(spec)
-        self.x0 = initial_state(self.ref)[:, 0]
+        self.x0 = initial_state(self.ref, 1, self.structure)[:, 0]
         self.h = self.structure.sample_time
         seeds = tuple(PARAMETERS[name] for name in _SEEDED)
         # Then one direction per free law factor (a q seed, no p seed): none unless the spec frees one

@@ -31,7 +31,7 @@ from collections.abc import Sequence
 import casadi as ca
 import numpy as np
 
-from fuzzimp.design.model.loop import LoopStructure, OUTPUTS, PARAMETERS, STATE_NAMES, closed_loop_step
+from fuzzimp.design.model.loop import LoopStructure, OUTPUTS, PARAMETERS, closed_loop_step
 from fuzzimp.design.optimisation.space import DesignSpace
 from fuzzimp.design.simulation.native import NativeRollout, compile_loop, native_rollout
 from fuzzimp.design.simulation.simulate import ROLLOUT_BLOCK, _padded, rollout_function
@@ -378,7 +378,7 @@ def torque_trajectories(structure: LoopStructure, space: DesignSpace, x0: np.nda
             dv_du.append(ca.MX(space.upper[k] - space.lower[k]))
     jp = {idx: v for (kind, idx), v in zip(space.targets, vj) if kind == "p"}
     jq = {idx: v for (kind, idx), v in zip(space.targets, vj) if kind == "q"}
-    zeros = ca.DM.zeros(len(STATE_NAMES) * space.size)
+    zeros = ca.DM.zeros(len(structure.state_names) * space.size)
     columns_j = []
     for j, p in enumerate(columns):
         pp = ca.vertcat(*[jp.get(k, p[k]) for k in range(p.size)])

@@ -36,8 +36,8 @@ import casadi as ca
 import numpy as np
 import scipy.linalg
 
-from fuzzimp.design.model.linear import LINEAR_STATES, transition_matrix
-from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_structure
+from fuzzimp.design.model.linear import transition_matrix
+from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_structure, spec_state_names
 from fuzzimp.design.requirements import LAW_TOLERANCES, PlantCase, damping_extreme_parameters, stiffness_grid
 from fuzzimp.design.spec import Spec
 
@@ -207,7 +207,7 @@ def stiffness_margin_decay(spec: Spec, design_p: Mapping[int, ca.MX]) -> list[tu
 def _decay_rows(spec: Spec, points: Sequence[PlantCase], design_p: Mapping[int, ca.MX], max_stiffness: float,
                 what: str) -> list[tuple[str, ca.MX]]:
     rate = spec.verify.min_decay_rate
-    decay = decay_function(len(LINEAR_STATES), spec.controller.sample_time, DECAY_SHARPNESS / rate)
+    decay = decay_function(len(spec_state_names(spec)) - 1, spec.controller.sample_time, DECAY_SHARPNESS / rate)  # but the latch
     structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=max_stiffness)
     out = []
     for case in points:

@@ -590,7 +590,7 @@ def transcribe(spec: Spec, space: DesignSpace, cases: Sequence[PlantCase], windo
     stiffness = [case.env_stiffness for case in cases]
     structure = loop_structure(spec, law, max_env_stiffness=max(stiffness))
     ref = reference(spec)
-    x0 = initial_state(ref)[:, 0]
+    x0 = initial_state(ref, 1, structure)[:, 0]
     q0 = law_parameters_for(spec) if spec.fuzzy.enabled else np.zeros(0)
     w = lim.weights
     sizes = {"u": space.size, "peak": n_s, "overshoot": n_s if w["w_overshoot"] > 0 else 0,

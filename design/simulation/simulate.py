@@ -135,9 +135,10 @@ def _span(values: np.ndarray, unit: str, between: str = "–") -> str:
     return f"{low:.6g} {unit}" if low == high else f"{low:.6g}{between}{high:.6g} {unit}"
 
 
-def initial_state(ref: Reference, n_runs: int = 1) -> np.ndarray:
-    """Initial state (rest at the start position, controller memory cleared), (n_x, n_runs)."""
-    x0 = np.zeros((len(STATE_NAMES), n_runs))
+def initial_state(ref: Reference, n_runs: int = 1, structure: LoopStructure | None = None) -> np.ndarray:
+    """Initial state (rest at the start position, controller memory and delay lines cleared),
+    (n_x, n_runs): the states of ``structure`` (:data:`STATE_NAMES` if none is given)."""
+    x0 = np.zeros((len(STATE_NAMES if structure is None else structure.state_names), n_runs))
     x0[STATES["position"]] = ref.start_position
     x0[STATES["engaged"]] = 1.0 if ref.start_engaged else 0.0
     return x0
@@ -411,9 +412,9 @@ def simulate_batch(spec: Spec, env_stiffness: Sequence[float] | None = None, *,
     # free VM poorly on this machine, and no per-batch-size graph has to be built.
     backend = spec.compute.backend
     if native_rollout(structure, backend) is None:
-        run_rollout(structure, initial_state(ref, 1)[:, 0], ref.signals[:, :1], parameters[:, 0], q[:, 0])  # build once
+        run_rollout(structure, initial_state(ref, 1, structure)[:, 0], ref.signals[:, :1], parameters[:, 0], q[:, 0])  # build once
     workers = max(1, int(workers))
     tail_mode = tail_applicability(ref, structure.sample_time) if tails else None
-    Y, run_tails = _roll_many(structure, initial_state(ref, n_runs), ref.signals, parameters, q, workers, tail_mode,
+    Y, run_tails = _roll_many(structure, initial_state(ref, n_runs, structure), ref.signals, parameters, q, workers, tail_mode,
                               backend, batch_threads(spec.compute.threads))
     return _as_response(ref, Y, n_runs, stiffness, batched=True, tails=run_tails)

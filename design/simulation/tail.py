@@ -59,7 +59,7 @@ import casadi as ca
 import numpy as np
 
 from fuzzimp.design.model.linearisation import (
-    LINEAR_INDICES,
+    linear_indices,
     LINEAR_OUTPUTS,
     linearisation_view,
     loop_linearisation,
@@ -93,6 +93,12 @@ NEWTON_TOLERANCE = 1e-11  # relative change of the state per Newton step at conv
 LYAPUNOV_DECREASE = -0.5  # max eig(Aᵀ P A − P) must be below this (it is −1 when P is exact)
 
 _ENGAGED = STATES["engaged"]
+
+
+def _kept(state_size: int) -> np.ndarray:
+    """The linearised states (every one but the latch) of a loop state of ``state_size`` entries:
+    :func:`~fuzzimp.design.model.linearisation.linear_indices` of its structure."""
+    return np.flatnonzero(np.arange(state_size) != _ENGAGED)
 # The outputs whose future is tracked are the linearisation's (C is their Jacobian), in its order
 _ROW_INDEX = OUTPUTS.indices(LINEAR_OUTPUTS)
 _TORQUE, _POSITION, _COMMAND = (LINEAR_OUTPUTS.index(name) for name in ("torque", "position", "command"))
@@ -226,7 +232,7 @@ class Tail:
                  observed_torque: np.ndarray, witness_error: float = 0.0) -> "Tail":
         """The same model restarted at ``state`` (full, at ``start_time``), after samples the
         nonlinear loop simulated (``observed_*``)."""
-        deviation = (np.asarray(state, float) - self.equilibrium_state)[LINEAR_INDICES]
+        deviation = (np.asarray(state, float) - self.equilibrium_state)[_kept(self.equilibrium_state.size)]
         return dataclasses.replace(
             self, deviation=deviation, start_time=float(start_time),
             observed_time=np.concatenate([self.observed_time, observed_time]),
@@ -410,7 +416,7 @@ def whole_press_tail(structure: LoopStructure, state: np.ndarray, reference: np.
         return invalid_tail(f"not in the linear regime at the end of the window ({where}); lengthen "
                             "scenario.duration")
     x[_ENGAGED] = 1.0
-    keep = LINEAR_INDICES
+    keep = linear_indices(structure)
     for _ in range(NEWTON_ITERATIONS):
         x_next, rows, A, C = evaluate(x)
         residual = (x_next - x)[keep]
@@ -478,7 +484,7 @@ def equilibrium_torque_function(structure: LoopStructure) -> ca.Function:
     r = ca.MX.sym("r", affine.size1_in(1))
     p = ca.MX.sym("p", affine.size1_in(2))
     x_next, A, _ = affine(x, r, p)
-    keep = [int(k) for k in LINEAR_INDICES]
+    keep = [int(k) for k in linear_indices(structure)]
     # LAPACK LU with pivoting (the states span rad, A, V: a symbolic QR loses ~8 digits here)
     change = ca.solve(ca.MX.eye(len(keep)) - A[keep, keep], (x_next - x)[keep], "lapacklu", {})
     x_star = ca.vertcat(*[x[k] + change[keep.index(k)] if k in keep else x[k] for k in range(x.numel())])

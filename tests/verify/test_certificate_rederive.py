@@ -23,7 +23,8 @@ from fuzzimp import cli
 from fuzzimp.certificate import check_run
 from fuzzimp.certificate_claims import TIE_RTOL
 from fuzzimp.certificate_loop import LOOP_STATES, sampled_loop
-from fuzzimp.design.model.linear import LINEAR_STATES, box_point, lifted_cell, spectral_radii, transition_matrices
+from fuzzimp.design.model.linear import (LINEAR_STATES, box_point, lifted_cell, linear_states, spectral_radii,
+                                         transition_matrices)
 from fuzzimp.design.model.loop import FIXED_DAMPING, PARAMETERS, loop_parameters, loop_structure
 from fuzzimp.design.optimisation.space import apply_design
 from fuzzimp.design.requirements import PlantCase
@@ -49,6 +50,8 @@ VARIANTS = {
     "nonlinear_loads": ["loads.coulomb_friction=0.01", 'loads.gravity_mode="cosine"', "loads.gravity_torque=0.3",
                         "loads.viscous_friction=0.01"],
     "three_substeps": ["environment.stiffness_range=[1, 3000]"],
+    "delay_lines": ["controller.delay_samples=3", "controller.force_delay_samples=2",
+                    "controller.force_filter_cutoff=50"],
 }
 
 
@@ -69,14 +72,17 @@ def test_the_checkers_loop_is_the_graphs_jacobian(overrides):
                         for i, kk in enumerate(k)]).T
     graph = transition_matrices(spec, k, b, structure=structure, parameters=columns)
     own = loop.transition(k, b, factors)
-    assert list(LOOP_STATES) == list(LINEAR_STATES)
+    assert list(loop.states) == list(linear_states(structure))
+    assert list(LOOP_STATES) == list(LINEAR_STATES)  # a loop without delay lines: the toolkit's states
     scale = np.max(np.abs(graph), axis=(1, 2))
     assert np.all(np.max(np.abs(own - graph), axis=(1, 2)) <= 1e-12 * scale)  # 1e-15 measured: 1,000 x below TIE_RTOL
     assert np.array_equal(own == 0.0, graph == 0.0)  # the same states feed nothing
 
 
-def test_the_checkers_stages_are_the_graphs_lifted_stages():
-    spec = load_spec(ROOT / "specs" / "examples" / "harmonic_drive.toml", [])
+@pytest.mark.parametrize("overrides", [[], ["controller.delay_samples=4", "controller.force_delay_samples=1"]],
+                         ids=["own", "delay_lines"])
+def test_the_checkers_stages_are_the_graphs_lifted_stages(overrides):
+    spec = load_spec(ROOT / "specs" / "examples" / "harmonic_drive.toml", overrides)
     loop = sampled_loop(json.loads(json.dumps(spec_to_mapping(spec))))
     structure = loop_structure(spec, FIXED_DAMPING, max_env_stiffness=spec.environment.stiffness_range[1])
     assert loop.substeps == structure.substeps == 8

@@ -121,7 +121,7 @@ def test_transition_matrix_equals_finite_differences_of_the_step(spec):
 def test_exact_stability_passes_for_the_seed_loop_and_names_eq22_conservatism(spec):
     grid = stiffness_grid(spec, 5)
     eq22 = check_eq22(spec, grid)
-    spectral, margin = check_exact_stability(spec, grid, eq22)
+    spectral, margin, _ = check_exact_stability(spec, grid, eq22)
     assert spectral.passed and margin.passed
     assert spectral.value < 1.0
     # eq. 22 (ideal inner loop) calls every point unstable; the real sampled loop is stable.
@@ -134,7 +134,7 @@ def test_exact_stability_fails_for_an_unstable_inner_loop_where_eq22_is_optimist
     grid = stiffness_grid(spec, 5)
     eq22 = check_eq22(spec, grid)
     assert eq22.passed  # the idealised bound is satisfied...
-    spectral, margin = check_exact_stability(spec, grid, eq22)
+    spectral, margin, _ = check_exact_stability(spec, grid, eq22)
     assert not spectral.passed and spectral.value > 1.0  # ...but the real loop is unstable
     unstable = grid[np.asarray(spectral.evidence["spectral_radius"]) >= 1.0]
     assert unstable.size > 0
@@ -149,7 +149,7 @@ def test_exact_stability_fails_for_an_unstable_inner_loop_where_eq22_is_optimist
 
 def test_a_stiffness_margin_is_a_proved_lower_bound_not_a_value(spec):
     grid = stiffness_grid(spec, 5)
-    _, margin = check_exact_stability(spec, grid, check_eq22(spec, grid))
+    _, margin, _ = check_exact_stability(spec, grid, check_eq22(spec, grid))
     hi = spec.environment.stiffness_range[1]
     assert margin.passed and margin.lower_bound and margin.limit == spec.verify.min_stiffness_margin * hi
     proved = margin.evidence["k_e_max_proved"]

@@ -82,7 +82,8 @@ def fuzzy_check(fuzzy_design):
 @pytest.mark.parametrize("overrides", [
     [], ["controller.delay_samples=1", "controller.force_filter_cutoff=50"], ['impedance.flow="speed"'],
     ['impedance.discretization="backward_euler"'], ["environment.stiffness_range=[1, 3000]"],
-], ids=["default", "delay_filter", "speed_flow", "backward_euler", "three_substeps"])
+    ["controller.delay_samples=3", "controller.force_delay_samples=2", "controller.force_filter_cutoff=50"],
+], ids=["default", "delay_filter", "speed_flow", "backward_euler", "three_substeps", "delay_lines"])
 def test_the_cell_polynomial_is_the_loops_own_matrix_everywhere_in_the_cell(overrides):
     spec = load_spec(None, overrides)
     lo, hi = spec.environment.stiffness_range
@@ -101,7 +102,8 @@ def test_the_cell_polynomial_is_the_loops_own_matrix_everywhere_in_the_cell(over
 @pytest.mark.parametrize("overrides", [
     [], ["controller.delay_samples=1", "controller.force_filter_cutoff=50"], ['impedance.flow="speed"'],
     ["transmission.speed_ratio=0.1", "transmission.link_inertia=0.02"],
-], ids=["default", "delay_filter", "speed_flow", "gearing"])
+    ["controller.delay_samples=3", "controller.force_delay_samples=2"],
+], ids=["default", "delay_filter", "speed_flow", "gearing", "delay_lines"])
 def test_the_box_polynomial_is_the_loops_own_matrix_at_random_plants_of_the_box(overrides):
     # J and L enter through their reciprocals; b, K_T with K_em and R as themselves: the oracle is
     # the graph's own Jacobian at the plant of PlantCase (the Monte Carlo's parameter columns)

@@ -58,7 +58,12 @@ CASES = {
         Spec().fuzzy, enabled=True, controller="table", stages=2)),
     "delay-filter": dataclasses.replace(Spec(), controller=dataclasses.replace(
         Spec().controller, delay_samples=1, force_filter_cutoff=20.0)),
+    "delay-lines": dataclasses.replace(Spec(), controller=dataclasses.replace(
+        Spec().controller, delay_samples=3, force_delay_samples=2, force_filter_cutoff=20.0)),
+    "delay-lines-fuzzy": dataclasses.replace(Spec(), fuzzy=dataclasses.replace(Spec().fuzzy, enabled=True),
+                                             controller=dataclasses.replace(Spec().controller, delay_samples=3)),
 }
+EXACT = {"fixed", "delay-filter", "delay-lines"}  # the replay equals the simulation bit for bit (measured)
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -69,9 +74,13 @@ def test_c_controller_replays_the_simulation(tmp_path, name):
     out = replay(exe, _inputs(r), r.reference.start_engaged)
     scale = max(1.0, np.max(np.abs(r.command)))
     np.testing.assert_allclose(out[:, 0], r.command, rtol=0, atol=AGREEMENT * scale)
+    if name in EXACT:
+        assert np.array_equal(out[:, 0], r.command)
     # and the Python specialised controller gives the same states, step by step
     f = specialised_controller(spec)
-    c = initial_controller_state(r.reference.start_engaged)
+    c = initial_controller_state(r.reference.start_engaged, spec)
+    assert c.size == len(CONTROLLER_STATE_NAMES) + spec.controller.delay_samples - (spec.controller.delay_samples > 0) \
+        + spec.controller.force_delay_samples
     rows = _inputs(r)
     for k in range(0, 400):
         c_next, u, _ = f(c, rows[k, :3], rows[k, 3:])
@@ -86,6 +95,11 @@ def test_controller_state_layout_matches_the_header(tmp_path):
     for k, name in enumerate(CONTROLLER_STATE_NAMES):
         assert f"c[{k}] {name}" in header
     assert f"#define FIMP_N_STATE {len(CONTROLLER_STATE_NAMES)}" in header
+    lines = generate_controller(CASES["delay-lines"]).files["fimp_controller.h"]
+    n = len(CONTROLLER_STATE_NAMES)
+    for k, name in enumerate(("command_delay_2", "command_delay_3", "force_delay_1", "force_delay_2"), start=n):
+        assert f"c[{k}] {name}" in lines
+    assert f"#define FIMP_N_STATE {n + 4}" in lines
     assert "malloc" not in "".join(gen.files.values())
 
 

@@ -1,0 +1,126 @@
+"""What delay each shipped design and example tolerates, and what designing with the real delay buys.
+
+For each shipped design (specs/*.design.json on its spec) and each example axis (its own
+parameters, or with ``--design-examples`` the design ``fimp design`` makes for it):
+
+1. the delay margin as ``fimp verify`` computes it (``delay_margin``: every command delay from 0
+   up, at the verification's grid and fixed damping ends, nominal plant; sampled), and the first
+   unstable delay with its witness;
+2. the proof: the range certificate over the whole stiffness range and tolerance box
+   (``verify.box_certificate = true``) at every delay from 0 to min(largest sampled, 10) (10 is the
+   loop's longest line, ``controller.delay_samples``): the largest delay with every delay up to
+   it proved is the table's "proved" column (each run's cells, solves and time are recorded);
+3. designing with the delay: the default spec designed with ``controller.delay_samples = 3``
+   against the shipped default design (made without delay), both verified with 3 samples.
+
+Run: ``.venv/bin/python benchmarks/bench_delay.py`` -> ``benchmarks/results/delay.json``
+(about 15 minutes on a quiet 2-core machine; ``--quick`` proves only the own delay, 3 and the
+largest).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fuzzimp.design.optimisation.space import apply_design  # noqa: E402
+from fuzzimp.design.requirements import damping_extremes, stiffness_grid  # noqa: E402
+from fuzzimp.design.spec_sections import DELAY_SCAN_SAMPLES, MAX_DELAY_SAMPLES  # noqa: E402
+from fuzzimp.design.model.linear import delay_tolerance  # noqa: E402
+from fuzzimp.specs import load_spec  # noqa: E402
+from fuzzimp.verify.stability_checks import check_range_certificate  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results" / "delay.json"
+FIMP = [sys.executable, "-m", "fuzzimp.cli"]
+SHIPPED = (("default.toml", "default.design.json"), ("fuzzy.toml", "fuzzy.design.json"),
+           ("fuzzy_widths.toml", "fuzzy_widths.design.json"))
+EXAMPLES = ("harmonic_drive.toml", "direct_drive.toml")
+
+
+def _with_delay(spec, d: int):
+    return dataclasses.replace(spec, controller=dataclasses.replace(spec.controller, delay_samples=d),
+                               verify=dataclasses.replace(spec.verify, box_certificate=True))
+
+
+def _axis(label: str, spec, quick: bool) -> dict:
+    grid = stiffness_grid(spec, spec.verify.grid_points)
+    largest, first = delay_tolerance(spec, grid, [float(b) for b in damping_extremes(spec)], DELAY_SCAN_SAMPLES)
+    top = min(largest, MAX_DELAY_SAMPLES)
+    delays = sorted({spec.controller.delay_samples, min(3, top), top}) if quick else list(range(top + 1))
+    proofs, proved = [], -1
+    for d in delays:
+        t0 = time.perf_counter()
+        check = check_range_certificate(_with_delay(spec, d))
+        e = check.evidence
+        proofs.append({"delay": d, "passed": check.passed, "uncertified_share": check.value,
+                       "cells": len(e.get("cells", [])), "solves": e.get("solves"),
+                       "seconds": time.perf_counter() - t0, "worst_case": check.worst_case})
+        print(f"{label}: delay {d}: range certificate {'PASS' if check.passed else 'FAIL'} "
+              f"({len(e.get('cells', []))} cells, {proofs[-1]['seconds']:.1f} s)", flush=True)
+    if not quick:
+        for p in proofs:
+            if not p["passed"]:
+                break
+            proved = p["delay"]
+    return {"axis": label, "own_delay": spec.controller.delay_samples, "sample_time": spec.controller.sample_time,
+            "largest_sampled": largest, "first_unstable": first, "scanned_up_to": DELAY_SCAN_SAMPLES,
+            "proofs": proofs, "largest_proved_every_delay": None if quick else proved}
+
+
+def _verify(folder: Path, *arguments: str) -> dict:
+    subprocess.run([*FIMP, "verify", *arguments, "--out", str(folder)], cwd=ROOT, capture_output=True,
+                   text=True)
+    verdict = json.loads((folder / "verdict.json").read_text())
+    return {"passed": verdict["passed"], "failed": [c["name"] for c in verdict["checks"] if not c["passed"]],
+            "checks": {c["name"]: c["value"] for c in verdict["checks"]}}
+
+
+def _design_with_delay(tmp: Path) -> dict:
+    t0 = time.perf_counter()
+    proc = subprocess.run([*FIMP, "design", "--set", "controller.delay_samples=3", "--out", str(tmp / "d3")],
+                          cwd=ROOT, capture_output=True, text=True)
+    seconds = time.perf_counter() - t0
+    out = {"design_exit": proc.returncode, "design_seconds": seconds}
+    if (tmp / "d3" / "design.json").exists():
+        out["designed_with_delay"] = _verify(tmp / "v-d3", "--design", str(tmp / "d3" / "design.json"),
+                                             "--set", "controller.delay_samples=3")
+        out["parameters"] = json.loads((tmp / "d3" / "design.json").read_text())["parameters"]
+    out["designed_without_delay"] = _verify(tmp / "v-d0", "--design", str(ROOT / "specs" / "default.design.json"),
+                                            "--set", "controller.delay_samples=3")
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="prove the own delay, 3 and the largest only")
+    args = parser.parse_args()
+    axes = []
+    for toml, design in SHIPPED:
+        spec = apply_design(load_spec(ROOT / "specs" / toml),
+                            json.loads((ROOT / "specs" / design).read_text())["parameters"])
+        axes.append(_axis(design, spec, args.quick))
+    for toml in EXAMPLES:
+        axes.append(_axis(f"examples/{toml} (its own parameters)", load_spec(ROOT / "specs" / "examples" / toml),
+                          args.quick))
+    with tempfile.TemporaryDirectory() as tmp:
+        designed = _design_with_delay(Path(tmp))
+    result = {"command": "python benchmarks/bench_delay.py" + (" --quick" if args.quick else ""),
+              "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+              "axes": axes, "design_with_delay_3": designed}
+    RESULTS.parent.mkdir(parents=True, exist_ok=True)
+    RESULTS.write_text(json.dumps(result, indent=1, default=float))
+    print(f"wrote {RESULTS}")
+
+
+if __name__ == "__main__":
+    main()
