@@ -10,7 +10,10 @@ the equations, not from the CasADi graph (design/model/loop.py; the two are comp
   transmission's convention (``"physical"``: ``J = (J_m + n² J_l)/n``, ``B = (b_m + n² (b_l +
   b_visc))/n``; ``"seed"``: the motor's J, and b plus the viscous friction), integrated over the
   sample by classical RK4 with the command held, the contact torque of eq. (21) at every stage;
-* the controller's sample: force sensor low-pass ``α = exp(-2π f_c T_s)``, the contact latch
+* the controller's sample: force sensor low-pass ``α = exp(-2π f_c T_s)`` (first order), or
+  ``ω²/(s² + 2ζω s + ω²)`` mapped by ``s = K (z - 1)/(z + 1)``, ``K = ω / tan(ω T_s / 2)`` (second
+  order, ``controller.force_filter_order = 2``: the substitution done here on numpy polynomials,
+  not from the toolkit's closed-form coefficients), the contact latch
   closed, the force error ``T_L - T_d`` (or ``T_L``, impedance mode), the admittance of eq. (20)
   discretised by the generalised bilinear transform (Tustin, α = 1/2, or backward Euler, α = 1)
   with the damping B frozen, the correction on the position (or speed) reference, the PID with
@@ -126,6 +129,7 @@ class SampledLoop:
     output_limit: float
     tracking_time: float
     filter_alpha: float
+    filter_biquad: tuple[float, ...]  # (b0, b1, b2, a1, a2) of the second-order filter, () for the first-order
     press_torque: float  # T_d at the operating point
     damping_ends: tuple[float, ...]  # (B_t,) or (B_min, B_max) of the fuzzy law
     damping_bounds: tuple[float, float]  # the loop's clamp of B (none with fixed damping)
@@ -138,7 +142,8 @@ class SampledLoop:
         of k samples ago (``command_delay_k``, k = 2 … delay), the reading of k samples ago
         (``force_delay_k``, k = 1 … force_delay)."""
         return (LOOP_STATES + tuple(f"command_delay_{k}" for k in range(2, self.delay + 1))
-                + tuple(f"force_delay_{k}" for k in range(1, self.force_delay + 1)))
+                + tuple(f"force_delay_{k}" for k in range(1, self.force_delay + 1))
+                + (("force_filter_state",) if self.filter_biquad else ()))
 
     @property
     def stage_rows(self) -> tuple[str, ...]:
@@ -200,9 +205,16 @@ class SampledLoop:
         w0, w1, integral, derivative, previous_error, previous_command, filtered, _, _ = x[PLANT:len(LOOP_STATES)]
         lines = x[len(LOOP_STATES):]
         commands = [previous_command] + lines[:max(self.delay - 1, 0)]  # 1, 2, … samples ago
-        readings = [self._contact(theta, omega, env_stiffness)] + lines[max(self.delay - 1, 0):]  # 0, 1, … ago
+        readings = [self._contact(theta, omega, env_stiffness)]  # 0, 1, … samples ago
+        readings += lines[max(self.delay - 1, 0):max(self.delay - 1, 0) + self.force_delay]
         torque = readings[self.force_delay]
-        measured = self.filter_alpha * filtered + (1.0 - self.filter_alpha) * torque
+        if self.filter_biquad:  # transposed direct form II: y = b0 x + s1, s1' = b1 x - a1 y + s2, s2' = b2 x - a2 y
+            b0, b1, b2, a1, a2 = self.filter_biquad
+            measured = b0 * torque + filtered
+            states = [b1 * torque - a1 * measured + lines[-1], b2 * torque - a2 * measured]
+        else:
+            measured = self.filter_alpha * filtered + (1.0 - self.filter_alpha) * torque
+            states = [measured]
         force_error = measured - torque_d if self.mode == "force_tracking" else measured  # the latch is closed
         damping = np.clip(damping, *self.damping_bounds)
         Ad, Bd, Cd, Dd = self._admittance(damping)
@@ -219,8 +231,8 @@ class SampledLoop:
         if self.antiwindup == "back_calculation":
             integral_next = integral_next + h / self.tracking_time * (command - raw)
         applied = ([command] + commands)[self.delay]
-        memory = [w0_next, w1_next, integral_next, derivative_next, error, command, measured, force_error,
-                  damping + 0.0 * theta] + commands[:self.delay - 1] + readings[:self.force_delay]
+        memory = [w0_next, w1_next, integral_next, derivative_next, error, command, states[0], force_error,
+                  damping + 0.0 * theta] + commands[:self.delay - 1] + readings[:self.force_delay] + states[1:]
         return memory, applied
 
     def _operating_point(self, env_stiffness):
@@ -230,6 +242,10 @@ class SampledLoop:
         zero = np.zeros_like(theta)
         x = [theta, zero, zero] + [zero] * 6 + [zero + self.press_torque, zero, zero]
         x += [zero] * max(self.delay - 1, 0) + [zero + self.press_torque] * self.force_delay  # the lines: their past
+        if self.filter_biquad:  # the second-order filter at rest on the press torque
+            b0, _, b2, _, a2 = self.filter_biquad
+            x[PLANT + 6] = zero + (1.0 - b0) * self.press_torque
+            x.append(zero + (b2 - a2) * self.press_torque)
         return x, (theta, zero, zero + self.press_torque)
 
     # ----------------------------------------------------------------------------- the matrices
@@ -297,7 +313,7 @@ _EXAMPLE = {  # the default spec's loop (a doctest's input): the seed's motor an
     "pid": {"kp": 150.0, "ki": 50.0, "kd": 80.0, "derivative_filter": 0.005, "output_limit": 24.0,
             "antiwindup": "back_calculation", "tracking_time": 0.05},
     "controller": {"sample_time": 0.001, "substeps": 0, "delay_samples": 0, "force_delay_samples": 0,
-                   "force_filter_cutoff": 0.0,
+                   "force_filter_cutoff": 0.0, "force_filter_order": 1, "force_filter_damping": 0.7071,
                    "contact_threshold": 0.002},
     "scenario": {"desired_torque": 0.05}, "fuzzy": {"enabled": False, "damping_min": 0.05, "damping_max": 1.0},
     "uncertainty": {"inertia": 0.05},
@@ -376,6 +392,8 @@ def sampled_loop(spec: dict) -> SampledLoop:
         derivative_filter=_number(spec, "pid.derivative_filter", 0.0), output_limit=_positive(spec, "pid.output_limit"),
         tracking_time=_positive(spec, "pid.tracking_time"),
         filter_alpha=math.exp(-2.0 * math.pi * cutoff * h) if cutoff > 0 else 0.0,
+        filter_biquad=_biquad(cutoff, _number(spec, "controller.force_filter_damping", 0.0), h)
+        if _choice(spec, "controller.force_filter_order", (1, 2)) == 2 else (),
         press_torque=max(desired, 2.0 * threshold, 1e-6),
         damping_ends=ends, damping_bounds=ends if fuzzy else (0.0, math.inf),
         stiffness_range=(float(k_range[0]), float(k_range[1])), tolerances=tolerances,
@@ -396,6 +414,23 @@ def sampled_loop(spec: dict) -> SampledLoop:
     from dataclasses import replace
 
     return replace(loop, substeps=int(substeps))
+
+
+def _biquad(cutoff: float, zeta: float, h: float) -> tuple[float, ...]:
+    """(b0, b1, b2, a1, a2) of ω²/(s² + 2ζω s + ω²) under s = K (z - 1)/(z + 1), K = ω/tan(ωh/2):
+    numerator and denominator multiplied by (z + 1)², expanded as numpy polynomials in z, and
+    normalised by z²'s coefficient of the denominator."""
+    if not cutoff > 0 or not 0 < zeta or not cutoff * h < 0.5:
+        raise ValueError(f"the verdict's spec has a second-order force filter with cutoff {cutoff!r} Hz and damping "
+                         f"{zeta!r}: not a cutoff in (0, Nyquist) and a positive damping")
+    w = 2.0 * math.pi * cutoff
+    k = w / math.tan(0.5 * w * h)
+    P = np.polynomial.Polynomial
+    minus, plus = P([-1.0, 1.0]), P([1.0, 1.0])  # z - 1, z + 1
+    numerator = w * w * plus ** 2
+    denominator = k * k * minus ** 2 + 2.0 * zeta * w * k * minus * plus + w * w * plus ** 2
+    n, d = numerator.coef[::-1], denominator.coef[::-1]  # highest power first: z², z, 1
+    return (n[0] / d[0], n[1] / d[0], n[2] / d[0], d[1] / d[0], d[2] / d[0])
 
 
 # ----------------------------------------------------------------------------- over a box of the record

@@ -212,7 +212,9 @@ class Controller:
     substeps: int = 0  # RK4 substeps per sample for the plant; 0 = choose from the fastest mode
     delay_samples: int = 0  # samples between the PID's command and the plant (computation, fieldbus, drive)
     force_delay_samples: int = 0  # samples between the force sensor's reading and the controller
-    force_filter_cutoff: float = quantity(0.0, "Hz")  # first-order force-sensor low-pass; 0 = none
+    force_filter_cutoff: float = quantity(0.0, "Hz")  # force-sensor low-pass; 0 = none
+    force_filter_order: int = 1  # 1: first order; 2: ω²/(s² + 2ζω s + ω²), bilinear prewarped at the cutoff
+    force_filter_damping: float = 0.7071  # ζ of the second-order filter
     contact_threshold: float = quantity(0.002, "N m")  # measured torque that latches "in contact"
 
     def __post_init__(self) -> None:
@@ -220,6 +222,13 @@ class Controller:
         require_int_range(self, "substeps", 0, 10_000)
         require_int_range(self, "delay_samples", 0, MAX_DELAY_SAMPLES)
         require_int_range(self, "force_delay_samples", 0, MAX_DELAY_SAMPLES)
+        require_int_range(self, "force_filter_order", 1, 2)
+        if not (isinstance(self.force_filter_damping, (int, float)) and 0.05 <= self.force_filter_damping <= 10.0):
+            raise SpecError(field_name(self, "force_filter_damping"), self.force_filter_damping,
+                            "a damping ratio in [0.05, 10]")
+        if self.force_filter_order == 2 and not self.force_filter_cutoff > 0:
+            raise SpecError(field_name(self, "force_filter_cutoff"), self.force_filter_cutoff,
+                            "> 0 with controller.force_filter_order = 2 (the second-order filter's natural frequency)")
         require_nonnegative(self, "force_filter_cutoff", "contact_threshold")
         if self.force_filter_cutoff >= 0.5 / self.sample_time:
             raise SpecError(

@@ -33,6 +33,7 @@ from fuzzimp.design.model.loop import (
     STATES,
     controller_step,
     spec_state_names,
+    force_filter_coefficients,
     loop_parameters,
     loop_structure,
     plant_step,
@@ -97,6 +98,10 @@ def operating_point(spec: Spec, env_stiffness: float) -> tuple[np.ndarray, np.nd
     x[STATES["engaged"]] = 1.0
     x[STATES["filtered_torque"]] = torque
     x[[k for k, name in enumerate(names) if name.startswith("force_delay_")]] = torque  # the readings it had
+    if "force_filter_state" in names:  # the second-order filter at rest on the torque (its states at unit gain)
+        b0, _, a2 = force_filter_coefficients(spec)
+        x[STATES["filtered_torque"]] = (1.0 - b0) * torque
+        x[names.index("force_filter_state")] = (b0 - a2) * torque
     r = np.array([theta, 0.0, spec.environment.position, torque])
     return x, r
 

@@ -39,6 +39,7 @@ __all__ = [
     "MAX_DELAY_SAMPLES",
     "delay_state_names",
     "spec_state_names",
+    "force_filter_coefficients",
     "rk4_plant_step",
     "rk4_substep",
     "sampled_controller",
@@ -97,25 +98,51 @@ OUTPUT_NAMES = (
     "correction", "commanded", "force_error", "engaged", "in_contact",
 )
 
-def delay_state_names(delay_samples: int, force_delay_samples: int = 0) -> tuple[str, ...]:
-    """The delay lines' states beyond ``previous_command``: ``command_delay_k`` holds the command
-    of k samples ago (k = 2 … ``delay_samples``), ``force_delay_k`` the force sensor's reading of
-    k samples ago (k = 1 … ``force_delay_samples``).
+def delay_state_names(delay_samples: int, force_delay_samples: int = 0, filter_order: int = 1) -> tuple[str, ...]:
+    """The states a loop adds to :data:`STATE_NAMES`: the delay lines' beyond ``previous_command``
+    (``command_delay_k`` holds the command of k samples ago, k = 2 … ``delay_samples``;
+    ``force_delay_k`` the force sensor's reading of k samples ago, k = 1 … ``force_delay_samples``),
+    then a second-order force filter's second state (``force_filter_state``).
 
     Examples
     --------
     >>> delay_state_names(3, 1)
     ('command_delay_2', 'command_delay_3', 'force_delay_1')
-    >>> delay_state_names(1)
-    ()
+    >>> delay_state_names(1), delay_state_names(0, 0, 2)
+    ((), ('force_filter_state',))
     """
     return (tuple(f"command_delay_{k}" for k in range(2, delay_samples + 1))
-            + tuple(f"force_delay_{k}" for k in range(1, force_delay_samples + 1)))
+            + tuple(f"force_delay_{k}" for k in range(1, force_delay_samples + 1))
+            + (("force_filter_state",) if filter_order == 2 else ()))
 
 
 def spec_state_names(spec: Spec) -> tuple[str, ...]:
     """The loop's state for ``spec``: :attr:`LoopStructure.state_names` of its structure."""
-    return STATE_NAMES + delay_state_names(spec.controller.delay_samples, spec.controller.force_delay_samples)
+    c = spec.controller
+    return STATE_NAMES + delay_state_names(c.delay_samples, c.force_delay_samples, c.force_filter_order)
+
+
+def force_filter_coefficients(spec: Spec) -> tuple[float, float, float]:
+    """(b0, a1, a2) of the second-order force-sensor low-pass ω²/(s² + 2ζω s + ω²), ω = 2π
+    ``controller.force_filter_cutoff``, ζ = ``controller.force_filter_damping``, discretised by
+    the bilinear transform prewarped at ω (the discrete response equals the continuous one there):
+    ``H(z) = b0 (1 + 2 z⁻¹ + z⁻²) / (1 + a1 z⁻¹ + a2 z⁻²)``; () for the first-order filter.
+
+    Examples
+    --------
+    >>> from fuzzimp.specs import load_spec
+    >>> b0, a1, a2 = force_filter_coefficients(load_spec(None, ["controller.force_filter_cutoff=50",
+    ...                                                         "controller.force_filter_order=2"]))
+    >>> round(4 * b0 / (1 + a1 + a2), 12)  # unit gain at rest
+    1.0
+    """
+    c = spec.controller
+    if c.force_filter_order != 2:
+        return ()
+    w, zeta = 2.0 * math.pi * c.force_filter_cutoff, c.force_filter_damping
+    k = w / math.tan(0.5 * w * c.sample_time)
+    d = k * k + 2.0 * zeta * w * k + w * w
+    return (w * w / d, 2.0 * (w * w - k * k) / d, (k * k - 2.0 * zeta * w * k + w * w) / d)
 
 
 class Layout:
@@ -195,17 +222,23 @@ class LoopStructure:
     gravity_mode: str  # "constant" | "cosine"
     damping_law: DampingLaw = FIXED_DAMPING
     force_delay_samples: int = 0  # samples between the force sensor and the controller
+    force_filter: tuple[float, ...] = ()  # (b0, a1, a2) of a second-order force filter (force_filter_coefficients)
 
     @property
     def state_names(self) -> tuple[str, ...]:
         """The loop's state: :data:`STATE_NAMES`, then the delay lines' further entries
         (:func:`delay_state_names`), so every state of a loop without them keeps its index."""
-        return STATE_NAMES + delay_state_names(self.delay_samples, self.force_delay_samples)
+        return STATE_NAMES + delay_state_names(self.delay_samples, self.force_delay_samples, self.filter_order)
 
     @property
     def controller_state_names(self) -> tuple[str, ...]:
         """The controller's memory: :data:`CONTROLLER_STATE_NAMES`, then the delay lines' entries."""
-        return CONTROLLER_STATE_NAMES + delay_state_names(self.delay_samples, self.force_delay_samples)
+        return CONTROLLER_STATE_NAMES + delay_state_names(self.delay_samples, self.force_delay_samples,
+                                                          self.filter_order)
+
+    @property
+    def filter_order(self) -> int:
+        return 2 if self.force_filter else 1
 
 
 def _fastest_rate(spec: Spec, env_stiffness: float) -> float:
@@ -306,6 +339,7 @@ def loop_structure(spec: Spec, damping_law: DampingLaw = FIXED_DAMPING,
         flow=spec.impedance.flow, discretization=spec.impedance.discretization,
         antiwindup=spec.pid.antiwindup, delay_samples=c.delay_samples,
         gravity_mode=spec.loads.gravity_mode, damping_law=damping_law, force_delay_samples=c.force_delay_samples,
+        force_filter=force_filter_coefficients(spec),
     )
 
 
@@ -427,12 +461,18 @@ def controller_step(structure: LoopStructure, law_held: bool = False) -> ca.Func
     theta, omega, sensed = m[0], m[1], m[2]
     theta_r, omega_r, torque_d = r[0], r[1], r[2]
 
-    # The force sensor's reading after its delay line, through a first-order low-pass, then the
-    # contact latch.
+    # The force sensor's reading after its delay line, through a first- or second-order low-pass,
+    # then the contact latch.
     force_line = [sensed] + [C[f"force_delay_{k}"] for k in range(1, s.force_delay_samples + 1)]
     torque = force_line[-1]
-    alpha = P["force_filter_alpha"]
-    measured = alpha * C["filtered_torque"] + (1 - alpha) * torque
+    if s.force_filter:  # the biquad in transposed direct form II: filtered_torque and force_filter_state
+        b0, a1, a2 = s.force_filter
+        measured = b0 * torque + C["filtered_torque"]
+        filter_next = [2.0 * b0 * torque - a1 * measured + C["force_filter_state"], b0 * torque - a2 * measured]
+    else:
+        alpha = P["force_filter_alpha"]
+        measured = alpha * C["filtered_torque"] + (1 - alpha) * torque
+        filter_next = [measured]
     engaged = ca.fmax(C["engaged"], ca.if_else(measured > P["contact_threshold"], 1, 0))
     if s.mode == "force_tracking":
         force_error = measured - engaged * torque_d  # admittance driven by T_L - T_d
@@ -483,8 +523,9 @@ def controller_step(structure: LoopStructure, law_held: bool = False) -> ca.Func
                                                        for k in range(2, s.delay_samples + 1)]
     applied = command_line[s.delay_samples]
 
-    c_next = ca.vertcat(w0_next, w1_next, integral, derivative, error, command, measured, engaged,
-                        force_error, damping, *command_line[1:s.delay_samples], *force_line[:s.force_delay_samples])
+    c_next = ca.vertcat(w0_next, w1_next, integral, derivative, error, command, filter_next[0], engaged,
+                        force_error, damping, *command_line[1:s.delay_samples], *force_line[:s.force_delay_samples],
+                        *filter_next[1:])
     info = ca.vertcat(measured, damping, correction, commanded, force_error, engaged)
     if held:
         return ca.Function("controller_step_held", [c, m, r, p, q, b],

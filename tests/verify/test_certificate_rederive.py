@@ -52,6 +52,8 @@ VARIANTS = {
     "three_substeps": ["environment.stiffness_range=[1, 3000]"],
     "delay_lines": ["controller.delay_samples=3", "controller.force_delay_samples=2",
                     "controller.force_filter_cutoff=50"],
+    "second_order_filter": ["controller.delay_samples=2", "controller.force_filter_cutoff=40",
+                            "controller.force_filter_order=2", "controller.force_filter_damping=0.5"],
 }
 
 
@@ -79,8 +81,9 @@ def test_the_checkers_loop_is_the_graphs_jacobian(overrides):
     assert np.array_equal(own == 0.0, graph == 0.0)  # the same states feed nothing
 
 
-@pytest.mark.parametrize("overrides", [[], ["controller.delay_samples=4", "controller.force_delay_samples=1"]],
-                         ids=["own", "delay_lines"])
+@pytest.mark.parametrize("overrides", [[], ["controller.delay_samples=4", "controller.force_delay_samples=1",
+                                             "controller.force_filter_order=2", "controller.force_filter_cutoff=80"]],
+                         ids=["own", "delay_lines_and_second_order_filter"])
 def test_the_checkers_stages_are_the_graphs_lifted_stages(overrides):
     spec = load_spec(ROOT / "specs" / "examples" / "harmonic_drive.toml", overrides)
     loop = sampled_loop(json.loads(json.dumps(spec_to_mapping(spec))))

@@ -82,8 +82,9 @@ def fuzzy_check(fuzzy_design):
 @pytest.mark.parametrize("overrides", [
     [], ["controller.delay_samples=1", "controller.force_filter_cutoff=50"], ['impedance.flow="speed"'],
     ['impedance.discretization="backward_euler"'], ["environment.stiffness_range=[1, 3000]"],
-    ["controller.delay_samples=3", "controller.force_delay_samples=2", "controller.force_filter_cutoff=50"],
-], ids=["default", "delay_filter", "speed_flow", "backward_euler", "three_substeps", "delay_lines"])
+    ["controller.delay_samples=3", "controller.force_delay_samples=2", "controller.force_filter_cutoff=50",
+     "controller.force_filter_order=2"],
+], ids=["default", "delay_filter", "speed_flow", "backward_euler", "three_substeps", "delay_lines_biquad"])
 def test_the_cell_polynomial_is_the_loops_own_matrix_everywhere_in_the_cell(overrides):
     spec = load_spec(None, overrides)
     lo, hi = spec.environment.stiffness_range

@@ -60,10 +60,12 @@ CASES = {
         Spec().controller, delay_samples=1, force_filter_cutoff=20.0)),
     "delay-lines": dataclasses.replace(Spec(), controller=dataclasses.replace(
         Spec().controller, delay_samples=3, force_delay_samples=2, force_filter_cutoff=20.0)),
+    "delay-biquad": dataclasses.replace(Spec(), controller=dataclasses.replace(
+        Spec().controller, delay_samples=2, force_filter_cutoff=30.0, force_filter_order=2)),
     "delay-lines-fuzzy": dataclasses.replace(Spec(), fuzzy=dataclasses.replace(Spec().fuzzy, enabled=True),
                                              controller=dataclasses.replace(Spec().controller, delay_samples=3)),
 }
-EXACT = {"fixed", "delay-filter", "delay-lines"}  # the replay equals the simulation bit for bit (measured)
+EXACT = {"fixed", "delay-filter", "delay-lines", "delay-biquad"}  # the replay equals the simulation bit for bit (measured)
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -80,7 +82,7 @@ def test_c_controller_replays_the_simulation(tmp_path, name):
     f = specialised_controller(spec)
     c = initial_controller_state(r.reference.start_engaged, spec)
     assert c.size == len(CONTROLLER_STATE_NAMES) + spec.controller.delay_samples - (spec.controller.delay_samples > 0) \
-        + spec.controller.force_delay_samples
+        + spec.controller.force_delay_samples + (spec.controller.force_filter_order == 2)
     rows = _inputs(r)
     for k in range(0, 400):
         c_next, u, _ = f(c, rows[k, :3], rows[k, 3:])

@@ -130,3 +130,42 @@ def test_a_delay_longer_than_the_line_is_refused_naming_the_field():
     with pytest.raises(SpecError) as info:
         load_spec(None, ["controller.delay_samples=11"])
     assert info.value.field == "controller.delay_samples" and "[0, 10]" in str(info.value)
+
+
+# ----------------------------------------------------------------------------- the second-order force filter
+
+@pytest.mark.parametrize("cutoff, zeta", [(40.0, 0.7071), (120.0, 0.3)])
+def test_the_second_order_force_filter_is_scipys_prewarped_bilinear_transform(cutoff, zeta):
+    from scipy import signal
+
+    spec = load_spec(None, [f"controller.force_filter_cutoff={cutoff}", "controller.force_filter_order=2",
+                            f"controller.force_filter_damping={zeta}"])
+    structure = loop_structure(spec, FIXED_DAMPING)
+    ctrl, p = controller_step(structure), loop_parameters(spec)
+    h, w = spec.controller.sample_time, 2 * np.pi * cutoff
+    # the oracle: scipy's bilinear transform at the prewarped rate fs = ω / (2 tan(ω h / 2))
+    b, a = signal.bilinear([w * w], [1.0, 2 * zeta * w, w * w], fs=w / (2 * np.tan(w * h / 2)))
+    rng = np.random.default_rng(3)
+    x = rng.normal(0.0, 1.0, 300)
+    expected = signal.lfilter(b, a, x)
+    c = np.zeros(len(structure.controller_state_names))
+    c[list(structure.controller_state_names).index("engaged")] = 1.0
+    got = []
+    for v in x:
+        c_next, _, info = ctrl(c, [0.0, 0.0, v], [0.0, 0.0, 0.0], p, [])
+        got.append(float(info[0]))  # the measured torque
+        c = np.array(c_next).ravel()
+    assert np.max(np.abs(np.array(got) - expected)) <= 1e-12 * np.max(np.abs(expected))
+    # prewarped: the discrete filter's gain at the cutoff is the continuous one's, 1 / (2 ζ)
+    _, response = signal.freqz(b, a, worN=[w * h])
+    assert abs(abs(response[0]) - 1 / (2 * zeta)) < 1e-9
+
+
+def test_a_second_order_filter_needs_a_cutoff_and_a_sane_damping():
+    for sets, field in ((["controller.force_filter_order=2"], "controller.force_filter_cutoff"),
+                        (["controller.force_filter_order=3"], "controller.force_filter_order"),
+                        (["controller.force_filter_cutoff=40", "controller.force_filter_order=2",
+                          "controller.force_filter_damping=0"], "controller.force_filter_damping")):
+        with pytest.raises(SpecError) as info:
+            load_spec(None, sets)
+        assert info.value.field == field
