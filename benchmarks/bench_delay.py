@@ -8,13 +8,15 @@ parameters, or with ``--design-examples`` the design ``fimp design`` makes for i
    unstable delay with its witness;
 2. the proof: the range certificate over the whole stiffness range and tolerance box
    (``verify.box_certificate = true``) at every delay from 0 to min(largest sampled, 10) (10 is the
-   loop's longest line, ``controller.delay_samples``): the largest delay with every delay up to
-   it proved is the table's "proved" column (each run's cells, solves and time are recorded);
+   loop's longest line, ``controller.delay_samples``), in order, until ``--budget`` seconds of
+   proofs are spent on the axis (the proof's cost grows with the line: a state per sample): the
+   largest delay with every delay up to it proved is the table's "proved" column, and where the
+   budget stopped it is recorded (each run's cells, solves and time are);
 3. designing with the delay: the default spec designed with ``controller.delay_samples = 3``
    against the shipped default design (made without delay), both verified with 3 samples.
 
 Run: ``.venv/bin/python benchmarks/bench_delay.py`` -> ``benchmarks/results/delay.json``
-(about 15 minutes on a quiet 2-core machine; ``--quick`` proves only the own delay, 3 and the
+(about 25 minutes on a quiet 2-core machine; ``--quick`` proves only the own delay, 3 and the
 largest).
 """
 
@@ -52,16 +54,20 @@ def _with_delay(spec, d: int):
                                verify=dataclasses.replace(spec.verify, box_certificate=True))
 
 
-def _axis(label: str, spec, quick: bool) -> dict:
+def _axis(label: str, spec, quick: bool, budget: float) -> dict:
     grid = stiffness_grid(spec, spec.verify.grid_points)
     largest, first = delay_tolerance(spec, grid, [float(b) for b in damping_extremes(spec)], DELAY_SCAN_SAMPLES)
     top = min(largest, MAX_DELAY_SAMPLES)
     delays = sorted({spec.controller.delay_samples, min(3, top), top}) if quick else list(range(top + 1))
-    proofs, proved = [], -1
+    proofs, proved, spent, stopped = [], -1, 0.0, None
     for d in delays:
+        if spent > budget:  # the proof's cost grows with the delay line (a state per sample): stop, and say so
+            stopped = d
+            break
         t0 = time.perf_counter()
         check = check_range_certificate(_with_delay(spec, d))
         e = check.evidence
+        spent += time.perf_counter() - t0
         proofs.append({"delay": d, "passed": check.passed, "uncertified_share": check.value,
                        "cells": len(e.get("cells", [])), "solves": e.get("solves"),
                        "seconds": time.perf_counter() - t0, "worst_case": check.worst_case})
@@ -74,7 +80,8 @@ def _axis(label: str, spec, quick: bool) -> dict:
             proved = p["delay"]
     return {"axis": label, "own_delay": spec.controller.delay_samples, "sample_time": spec.controller.sample_time,
             "largest_sampled": largest, "first_unstable": first, "scanned_up_to": DELAY_SCAN_SAMPLES,
-            "proofs": proofs, "largest_proved_every_delay": None if quick else proved}
+            "proofs": proofs, "largest_proved_every_delay": None if quick else proved,
+            "proof_stopped_for_time_at": stopped, "budget_seconds": budget}
 
 
 def _verify(folder: Path, *arguments: str) -> dict:
@@ -103,18 +110,20 @@ def _design_with_delay(tmp: Path) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="prove the own delay, 3 and the largest only")
+    parser.add_argument("--budget", type=float, default=240.0,
+                        help="seconds of proofs per axis: no further delay is tried once they are spent (240)")
     args = parser.parse_args()
     axes = []
     for toml, design in SHIPPED:
         spec = apply_design(load_spec(ROOT / "specs" / toml),
                             json.loads((ROOT / "specs" / design).read_text())["parameters"])
-        axes.append(_axis(design, spec, args.quick))
+        axes.append(_axis(design, spec, args.quick, args.budget))
     for toml in EXAMPLES:
         axes.append(_axis(f"examples/{toml} (its own parameters)", load_spec(ROOT / "specs" / "examples" / toml),
-                          args.quick))
+                          args.quick, args.budget))
     with tempfile.TemporaryDirectory() as tmp:
         designed = _design_with_delay(Path(tmp))
-    result = {"command": "python benchmarks/bench_delay.py" + (" --quick" if args.quick else ""),
+    result = {"command": "python benchmarks/bench_delay.py" + (" --quick" if args.quick else "") + f" --budget {args.budget:g}",
               "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
               "axes": axes, "design_with_delay_3": designed}
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

@@ -49,6 +49,8 @@ PARAMETER_INFO: dict[str, tuple[str, str]] = {
     "pid.kp": ("K_p", "unit/rad"), "pid.ki": ("K_i", "unit/(rad s)"), "pid.kd": ("K_d", "unit s/rad"),
     "pid.derivative_filter": ("T_f", "s"), "pid.output_limit": ("U_max", "unit"),
     "controller.sample_time": ("T_s", "s"), "controller.delay_samples": ("", "samples"),
+    "controller.force_delay_samples": ("", "samples"), "controller.force_filter_cutoff": ("f_c", "Hz"),
+    "controller.force_filter_order": ("", ""),
     "environment.stiffness_range": ("K_e", "N m/rad"),
     "fuzzy.enabled": ("", ""), "fuzzy.damping_min": ("B_min", "N m s/rad"),
     "fuzzy.damping_max": ("B_max", "N m s/rad"),
