@@ -94,7 +94,9 @@ def _verify(folder: Path, *arguments: str) -> dict:
 
 def _design_with_delay(tmp: Path) -> dict:
     t0 = time.perf_counter()
-    proc = subprocess.run([*FIMP, "design", "--set", "controller.delay_samples=3", "--out", str(tmp / "d3")],
+    # three samples of delay need more IPOPT iterations than the default 300 (round 2 takes about 820)
+    proc = subprocess.run([*FIMP, "design", "--set", "controller.delay_samples=3", "--set", "design.max_iterations=1500",
+                           "--out", str(tmp / "d3")],
                           cwd=ROOT, capture_output=True, text=True)
     seconds = time.perf_counter() - t0
     out = {"design_exit": proc.returncode, "design_seconds": seconds}
@@ -110,9 +112,20 @@ def _design_with_delay(tmp: Path) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="prove the own delay, 3 and the largest only")
+    parser.add_argument("--design-only", action="store_true",
+                        help="only the design made with the delay against the one made without (delay_design.json)")
     parser.add_argument("--budget", type=float, default=240.0,
                         help="seconds of proofs per axis: no further delay is tried once they are spent (240)")
     args = parser.parse_args()
+    if args.design_only:
+        with tempfile.TemporaryDirectory() as tmp:
+            designed = _design_with_delay(Path(tmp))
+        out = RESULTS.with_name("delay_design.json")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps({"command": "python benchmarks/bench_delay.py --design-only",
+                                   "design_with_delay_3": designed}, indent=1, default=float))
+        print(f"wrote {out}")
+        return
     axes = []
     for toml, design in SHIPPED:
         spec = apply_design(load_spec(ROOT / "specs" / toml),

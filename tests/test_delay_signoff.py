@@ -34,7 +34,8 @@ def _checks(folder):
 
 def test_a_three_sample_delay_is_designed_verified_rederived_and_exported(tmp_path, capsys):
     run = tmp_path / "signoff"
-    assert cli.main(["signoff", "--set", DELAY, "--out", str(run)]) == 0
+    # three samples of delay need more IPOPT iterations than the default 300 (round 2 takes about 820)
+    assert cli.main(["signoff", "--set", DELAY, "--set", "design.max_iterations=1500", "--out", str(run)]) == 0
     verdict, checks = _checks(run)
     assert verdict["passed"] and verdict["provenance"]["spec"]["controller"]["delay_samples"] == 3
     certificate = checks["lmi_range_certificate"]["evidence"]

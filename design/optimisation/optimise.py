@@ -696,7 +696,9 @@ def optimise(spec: Spec, *, progress: Progress | None = None,
         spares.fallbacks = 0  # later rounds start from the current design
         best = solves[0]
         if not (best.ok or best.infeasible):
-            raise SolverFailure(f"IPOPT did not converge in round {rnd} from any of {len(solves)} start(s)",
+            advice = (f": raise design.max_iterations (now {d.max_iterations}; a loop with a long delay line can "
+                      "need several times more)" if best.status == "Maximum_Iterations_Exceeded" else "")
+            raise SolverFailure(f"IPOPT did not converge in round {rnd} from any of {len(solves)} start(s){advice}",
                                 best.status, run.stats(best.status, rnd))
         values = ordered(spec, space, best.transcription.design_point(best.x))
         candidate = with_values(spec, space, values)

@@ -298,6 +298,7 @@ def test_a_solver_that_does_not_converge_raises_with_status_and_stats():
     with pytest.raises(SolverFailure) as info:
         optimise(fast_spec(max_iterations=2))
     assert info.value.status == "Maximum_Iterations_Exceeded"
+    assert "raise design.max_iterations (now 2" in str(info.value)  # what to do, with the value
     assert info.value.stats.iterations >= 2 and info.value.stats.solver == "ipopt"
 
 
