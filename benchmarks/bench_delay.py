@@ -50,8 +50,9 @@ EXAMPLES = ("harmonic_drive.toml", "direct_drive.toml")
 
 
 def _with_delay(spec, d: int):
-    return dataclasses.replace(spec, controller=dataclasses.replace(spec.controller, delay_samples=d),
-                               verify=dataclasses.replace(spec.verify, box_certificate=True))
+    """The spec with ``d`` samples of command delay; its own ``verify.box_certificate`` (the direct-drive
+    example's box has an unstable corner: it proves the nominal plant, as its verification does)."""
+    return dataclasses.replace(spec, controller=dataclasses.replace(spec.controller, delay_samples=d))
 
 
 def _axis(label: str, spec, quick: bool, budget: float) -> dict:
@@ -79,6 +80,7 @@ def _axis(label: str, spec, quick: bool, budget: float) -> dict:
                 break
             proved = p["delay"]
     return {"axis": label, "own_delay": spec.controller.delay_samples, "sample_time": spec.controller.sample_time,
+            "over_the_box": spec.verify.box_certificate,
             "largest_sampled": largest, "first_unstable": first, "scanned_up_to": DELAY_SCAN_SAMPLES,
             "proofs": proofs, "largest_proved_every_delay": None if quick else proved,
             "proof_stopped_for_time_at": stopped, "budget_seconds": budget}
@@ -114,6 +116,8 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="prove the own delay, 3 and the largest only")
     parser.add_argument("--design-only", action="store_true",
                         help="only the design made with the delay against the one made without (delay_design.json)")
+    parser.add_argument("--axes", default="", help="only the axes whose label contains this text")
+    parser.add_argument("--out", type=Path, default=RESULTS, help=f"the results file ({RESULTS.name})")
     parser.add_argument("--budget", type=float, default=240.0,
                         help="seconds of proofs per axis: no further delay is tried once they are spent (240)")
     args = parser.parse_args()
@@ -130,18 +134,23 @@ def main() -> None:
     for toml, design in SHIPPED:
         spec = apply_design(load_spec(ROOT / "specs" / toml),
                             json.loads((ROOT / "specs" / design).read_text())["parameters"])
-        axes.append(_axis(design, spec, args.quick, args.budget))
+        if args.axes in design:
+            axes.append(_axis(design, spec, args.quick, args.budget))
     for toml in EXAMPLES:
+        if args.axes not in f"examples/{toml}":
+            continue
         axes.append(_axis(f"examples/{toml} (its own parameters)", load_spec(ROOT / "specs" / "examples" / toml),
                           args.quick, args.budget))
-    with tempfile.TemporaryDirectory() as tmp:
-        designed = _design_with_delay(Path(tmp))
-    result = {"command": "python benchmarks/bench_delay.py" + (" --quick" if args.quick else "") + f" --budget {args.budget:g}",
+    designed = None
+    if not args.axes:
+        with tempfile.TemporaryDirectory() as tmp:
+            designed = _design_with_delay(Path(tmp))
+    result = {"command": " ".join(["python benchmarks/bench_delay.py", *sys.argv[1:]]), "budget_seconds": args.budget,
               "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
               "axes": axes, "design_with_delay_3": designed}
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(result, indent=1, default=float))
-    print(f"wrote {RESULTS}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1, default=float))
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

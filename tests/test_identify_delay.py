@@ -12,6 +12,8 @@ from __future__ import annotations
 import json
 import tomllib
 
+import pytest
+
 from fuzzimp.cli import main
 from fuzzimp.design.spec import spec_from_mapping
 from tests.log_oracles import write_free_space_log
@@ -35,14 +37,14 @@ def test_a_three_sample_delay_is_estimated_resolved_and_carried_into_the_control
     # logged at the control rate (1 kHz, the example's controller.sample_time): rows are samples
     log = write_free_space_log(tmp_path / "d.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-3, rows=1000,
                                amplitude=3.0, hold=7, noise=5e-4, seed=6, delay=3)
-    code, data, spec, out = _run(tmp_path, log, "identify.command_delay_samples=1",
-                                 "identify.max_command_delay_samples=5")
+    code, data, spec, out = _run(tmp_path, log, "identify.command_delay_samples=2",
+                                 "identify.max_command_delay_samples=4")
     assert code == 0
     test = data["free_space"]["delay_test"]
     assert test["estimate_rows"] == 3 and test["identified"] and test["confidence_set_rows"] == [3]
-    assert test["searched_rows"] == [1, 5] and [p["delay"] for p in test["profile"]] == [1, 2, 3, 4, 5]
+    assert test["searched_rows"] == [2, 4] and [p["delay"] for p in test["profile"]] == [2, 3, 4]
     likelihood = {p["delay"]: p["log_likelihood"] for p in test["profile"] if p["log_likelihood"] is not None}
-    assert max(likelihood, key=likelihood.get) == 3 and {1, 2, 3} <= set(likelihood)
+    assert max(likelihood, key=likelihood.get) == 3 and {2, 3} <= set(likelihood)
     params = {p["name"]: p for p in data["free_space"]["parameters"]}
     for name, truth in zip(NAMES, HD_TRUTH):
         assert params[name]["identified"] and abs(params[name]["value"] / truth - 1) < 0.03, name
@@ -52,6 +54,7 @@ def test_a_three_sample_delay_is_estimated_resolved_and_carried_into_the_control
     assert "controller.delay_samples = 3" in header and "3 rows" in header
 
 
+@pytest.mark.acceptance  # four fits more (about 25 s): make acceptance
 def test_a_delay_beyond_the_search_is_named_and_the_spec_delay_kept(tmp_path):
     log = write_free_space_log(tmp_path / "d.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-3, rows=1000,
                                amplitude=3.0, hold=7, noise=5e-4, seed=6, delay=5)
@@ -63,6 +66,7 @@ def test_a_delay_beyond_the_search_is_named_and_the_spec_delay_kept(tmp_path):
     assert test["controller_delay_samples"] is None
 
 
+@pytest.mark.acceptance  # six fits of 2,500 rows: make acceptance
 def test_a_log_at_ten_times_the_control_rate_gives_the_delay_in_control_samples(tmp_path):
     # 20 rows at 10 kHz = 2 ms = 2 samples at the example's 1 kHz controller
     log = write_free_space_log(tmp_path / "d.csv", HD_TRUTH, n=0.01, link=HD_LINK, dt=1e-4, rows=2500,

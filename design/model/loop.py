@@ -461,18 +461,7 @@ def controller_step(structure: LoopStructure, law_held: bool = False) -> ca.Func
     theta, omega, sensed = m[0], m[1], m[2]
     theta_r, omega_r, torque_d = r[0], r[1], r[2]
 
-    # The force sensor's reading after its delay line, through a first- or second-order low-pass,
-    # then the contact latch.
-    force_line = [sensed] + [C[f"force_delay_{k}"] for k in range(1, s.force_delay_samples + 1)]
-    torque = force_line[-1]
-    if s.force_filter:  # the biquad in transposed direct form II: filtered_torque and force_filter_state
-        b0, a1, a2 = s.force_filter
-        measured = b0 * torque + C["filtered_torque"]
-        filter_next = [2.0 * b0 * torque - a1 * measured + C["force_filter_state"], b0 * torque - a2 * measured]
-    else:
-        alpha = P["force_filter_alpha"]
-        measured = alpha * C["filtered_torque"] + (1 - alpha) * torque
-        filter_next = [measured]
+    force_line, measured, filter_next = _force_sensor(s, C, P, sensed)
     engaged = ca.fmax(C["engaged"], ca.if_else(measured > P["contact_threshold"], 1, 0))
     if s.mode == "force_tracking":
         force_error = measured - engaged * torque_d  # admittance driven by T_L - T_d
@@ -533,6 +522,21 @@ def controller_step(structure: LoopStructure, law_held: bool = False) -> ca.Func
                            ["c", "m", "r", "p", "q", "b"], ["c_next", "command", "info", "u"])
     return ca.Function("controller_step", [c, m, r, p, q], [c_next, applied, info],
                        ["c", "m", "r", "p", "q"], ["c_next", "command", "info"])
+
+
+def _force_sensor(s: LoopStructure, C: dict, P: dict, sensed):
+    """The force sensor's reading after its delay line, through a first- or second-order low-pass:
+    (the line's entries from the newest, the measured torque, the filter's next states)."""
+    force_line = [sensed] + [C[f"force_delay_{k}"] for k in range(1, s.force_delay_samples + 1)]
+    torque = force_line[-1]
+    if s.force_filter:  # the biquad in transposed direct form II: filtered_torque and force_filter_state
+        b0, a1, a2 = s.force_filter
+        measured = b0 * torque + C["filtered_torque"]
+        return force_line, measured, [2.0 * b0 * torque - a1 * measured + C["force_filter_state"],
+                                      b0 * torque - a2 * measured]
+    alpha = P["force_filter_alpha"]
+    measured = alpha * C["filtered_torque"] + (1 - alpha) * torque
+    return force_line, measured, [measured]
 
 
 @functools.lru_cache(maxsize=64)
