@@ -11,10 +11,10 @@ optional delay and force filter). No second model is written: the matrices come 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Sequence
-import dataclasses
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -32,13 +32,13 @@ from fuzzimp.design.model.loop import (
     REFERENCE_NAMES,
     STATES,
     controller_step,
-    spec_state_names,
     force_filter_coefficients,
     loop_parameters,
     loop_structure,
     plant_step,
     rk4_substep,
     sampled_controller,
+    spec_state_names,
 )
 from fuzzimp.design.model.linearisation import LINEAR_STATES, linear_indices, linear_states, linearisation_view
 from fuzzimp.design.requirements import factor_parameters, scaled_plant, stiffness_grid
@@ -433,7 +433,6 @@ def command_delay_matrices(split: tuple[np.ndarray, np.ndarray, np.ndarray], del
 
     Examples
     --------
-    >>> from fuzzimp.design.spec import Spec
     >>> from fuzzimp.specs import load_spec
     >>> spec = load_spec(None, ["controller.delay_samples=2"])
     >>> built = command_delay_matrices(command_delay_split(spec, [100.0]), 2)[0]

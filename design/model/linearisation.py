@@ -53,6 +53,7 @@ __all__ = [
     "LINEAR_STATES",
     "LINEAR_INDICES",
     "LINEAR_OUTPUTS",
+    "latch_free",
     "linear_indices",
     "linear_states",
     "loop_linearisation",
@@ -68,7 +69,6 @@ def linear_states(structure: LoopStructure) -> tuple[str, ...]:
 
     Examples
     --------
-    >>> from fuzzimp.design.spec import Spec
     >>> from fuzzimp.design.model.loop import loop_structure
     >>> from fuzzimp.specs import load_spec
     >>> linear_states(loop_structure(load_spec(None, ["controller.delay_samples=2"])))[-2:]
@@ -77,11 +77,16 @@ def linear_states(structure: LoopStructure) -> tuple[str, ...]:
     return tuple(n for n in structure.state_names if n != "engaged")
 
 
+def latch_free(state_size: int) -> np.ndarray:
+    """The indices of every entry but the latch in a loop state of ``state_size`` entries (the latch
+    keeps its index whatever a structure appends)."""
+    return np.flatnonzero(np.arange(state_size) != STATES["engaged"])
+
+
 def linear_indices(structure: LoopStructure) -> np.ndarray:
     """Where :func:`linear_states` are in the structure's state (:data:`LINEAR_INDICES`, then the
     delay lines' entries, which follow the loop's own states)."""
-    extra = np.arange(len(STATE_NAMES), len(structure.state_names))
-    return np.concatenate([LINEAR_INDICES, extra]).astype(int)
+    return latch_free(len(structure.state_names))
 # the outputs whose Jacobian C is taken: the contact torque, and the position and command whose
 # bounds (theta > theta_e, |u| < limit) delimit the region where the step is affine
 LINEAR_OUTPUTS = ("torque", "position", "command")

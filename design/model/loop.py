@@ -32,11 +32,9 @@ from fuzzimp.errors import CostLimitError, SpecError
 from fuzzimp.limits import current as current_limits, require_substeps
 from fuzzimp.design.model.plant import contact_torque, equation_inertia, plant_ode, plant_parameters, state_matrices
 from fuzzimp.design.spec import Spec
-from fuzzimp.design.spec_sections import MAX_DELAY_SAMPLES
 
 __all__ = [
     "Layout",
-    "MAX_DELAY_SAMPLES",
     "delay_state_names",
     "spec_state_names",
     "force_filter_coefficients",
@@ -218,7 +216,7 @@ class LoopStructure:
     flow: str  # "position" | "speed"
     discretization: str  # "tustin" | "backward_euler"
     antiwindup: str  # "back_calculation" | "none"
-    delay_samples: int  # samples between the PID's command and the plant (0 to MAX_DELAY_SAMPLES)
+    delay_samples: int  # samples between the PID's command and the plant (0 to spec_sections.MAX_DELAY_SAMPLES)
     gravity_mode: str  # "constant" | "cosine"
     damping_law: DampingLaw = FIXED_DAMPING
     force_delay_samples: int = 0  # samples between the force sensor and the controller

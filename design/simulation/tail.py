@@ -59,6 +59,7 @@ import casadi as ca
 import numpy as np
 
 from fuzzimp.design.model.linearisation import (
+    latch_free,
     linear_indices,
     LINEAR_OUTPUTS,
     linearisation_view,
@@ -93,12 +94,6 @@ NEWTON_TOLERANCE = 1e-11  # relative change of the state per Newton step at conv
 LYAPUNOV_DECREASE = -0.5  # max eig(Aᵀ P A − P) must be below this (it is −1 when P is exact)
 
 _ENGAGED = STATES["engaged"]
-
-
-def _kept(state_size: int) -> np.ndarray:
-    """The linearised states (every one but the latch) of a loop state of ``state_size`` entries:
-    :func:`~fuzzimp.design.model.linearisation.linear_indices` of its structure."""
-    return np.flatnonzero(np.arange(state_size) != _ENGAGED)
 # The outputs whose future is tracked are the linearisation's (C is their Jacobian), in its order
 _ROW_INDEX = OUTPUTS.indices(LINEAR_OUTPUTS)
 _TORQUE, _POSITION, _COMMAND = (LINEAR_OUTPUTS.index(name) for name in ("torque", "position", "command"))
@@ -232,7 +227,7 @@ class Tail:
                  observed_torque: np.ndarray, witness_error: float = 0.0) -> "Tail":
         """The same model restarted at ``state`` (full, at ``start_time``), after samples the
         nonlinear loop simulated (``observed_*``)."""
-        deviation = (np.asarray(state, float) - self.equilibrium_state)[_kept(self.equilibrium_state.size)]
+        deviation = (np.asarray(state, float) - self.equilibrium_state)[latch_free(self.equilibrium_state.size)]
         return dataclasses.replace(
             self, deviation=deviation, start_time=float(start_time),
             observed_time=np.concatenate([self.observed_time, observed_time]),

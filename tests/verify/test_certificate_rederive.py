@@ -306,6 +306,24 @@ def test_a_spec_edited_to_another_integration_is_refused(honest, tmp_path):
     assert not [line for line in failures if line.startswith("FAIL point 0")]
 
 
+def test_a_delayed_loops_certificate_relabelled_as_undelayed_is_refused(tmp_path):
+    # one sample of command delay keeps the undelayed loop's state names (previous_command is in
+    # both): relabelling the spec's delay is the only edit, every label agrees and the hashes hold
+    spec = apply_design(load_spec(ROOT / "specs" / "default.toml",
+                                  ["controller.delay_samples=1", "verify.box_certificate=false",
+                                   "verify.lmi_stiffness_points=2"]), DEFAULT_DESIGN)
+    checks = (check_lmi(spec), check_range_certificate(spec))
+    assert all(c.passed for c in checks)
+    delayed = json.loads(json.dumps(Verdict(checks=checks, provenance={"spec": spec_to_mapping(spec)}).to_dict()))
+    findings = check_run(_write(tmp_path / "honest", delayed))
+    assert all(f.ok for f in findings), [f.line() for f in findings if not f.ok]  # the delayed loop's own: holds
+    forged = copy.deepcopy(delayed)
+    forged["provenance"]["spec"]["controller"]["delay_samples"] = 0
+    failures = _refusals(tmp_path, forged)
+    assert any("the recorded matrix differs from the spec's loop" in line for line in failures), failures
+    assert any(line.startswith("FAIL piece 0") and "the recorded polynomial" in line for line in failures), failures
+
+
 def test_the_refusal_names_the_entry_the_value_found_and_the_spec_s():
     from fuzzimp.certificate_claims import _tie, _tie_text
 
@@ -398,3 +416,23 @@ def test_a_lifted_verdict_ties_its_stages_and_a_foreign_admittance_is_refused(li
     assert any(line.startswith("FAIL piece 0") and "the controller stage G at B = 20: the recorded polynomial at"
                in line for line in failures), failures
     assert not [line for line in failures if "the RK4 substep S:" in line]  # the plant is the spec's still
+
+
+@pytest.mark.parametrize("path, value, fragment", [
+    ("delay_samples", 11, "controller.delay_samples = 11: not a whole number in [0, 10]"),
+    ("force_delay_samples", True, "controller.force_delay_samples = True: not a whole number in [0, 10]"),
+    ("force_filter_order", 3, "controller.force_filter_order = 3: not one of (1, 2)"),
+])
+def test_the_checker_refuses_a_delay_line_or_filter_its_loop_cannot_build(path, value, fragment):
+    mapping = json.loads(json.dumps(spec_to_mapping(load_spec(None, ["controller.force_filter_cutoff=40"]))))
+    mapping["controller"][path] = value
+    with pytest.raises(ValueError) as info:
+        sampled_loop(mapping)
+    assert fragment in str(info.value)
+
+
+def test_the_checker_refuses_a_second_order_filter_without_a_cutoff():
+    mapping = json.loads(json.dumps(spec_to_mapping(load_spec(None, []))))
+    mapping["controller"]["force_filter_order"] = 2  # the cutoff stays 0
+    with pytest.raises(ValueError, match="second-order force filter with cutoff 0.0 Hz"):
+        sampled_loop(mapping)
